@@ -1,0 +1,44 @@
+/**
+ * @file pz_types.h
+ * @brief Scalar type, status word and hard limits shared by every piezoctl controller.
+ *
+ * The status bits are part of the protocol: the Python host reads them through cffi
+ * (``lib.PZ_FAULT_*``), so there is one definition for both ends.
+ */
+#ifndef PZ_TYPES_H
+#define PZ_TYPES_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** float on the MCU (single-precision FPU); define PZ_REAL_DOUBLE for a double build. */
+#ifdef PZ_REAL_DOUBLE
+typedef double pz_real;
+#else
+typedef float pz_real;
+#endif
+
+/** Absolute output limit in volts. A lower limit is configurable, a higher one never. */
+#define PZ_U_ABS_MAX 80.0
+
+/** Maximum number of MRC elasto-slide elements. */
+#define PZ_MRC_MAX_ELEMENTS 8
+
+/* Status word: faults force 0 V out; the other bits are informative. */
+#define PZ_OK 0u
+#define PZ_FAULT_INPUT 0x0001u     /**< a non-finite input (state, reference): 0 V this step */
+#define PZ_FAULT_PARAM 0x0002u     /**< parameters invalid at init: 0 V until a valid init */
+#define PZ_FAULT_STATE 0x0004u     /**< internal state corrupted: 0 V until reset */
+#define PZ_FAULT_NUMERIC 0x0008u   /**< the law overflowed for finite inputs: 0 V this step */
+#define PZ_FAULT_UNINIT 0x0010u    /**< step called before a successful init */
+#define PZ_STATUS_SATURATED 0x0100u   /**< output clipped at the voltage limit */
+#define PZ_STATUS_INT_HELD 0x0200u    /**< anti-windup held the integrator this step */
+#define PZ_FAULT_MASK 0x00FFu
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PZ_TYPES_H */

@@ -1,0 +1,165 @@
+/* Integral continuous sliding-mode controller (ICSMC). See pz_icsmc.h. */
+#include "pz/pz_icsmc.h"
+
+#include "pz_numeric.h"
+
+static int all_finite(const pz_real *v, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; ++i) {
+        if (!pz_isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
+{
+    if (p == 0) return PZ_FAULT_PARAM;
+    const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
+                               p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
+                               p->delta_d,   p->lambda,    p->u_limit};
+    if (!all_finite(scalars, sizeof scalars / sizeof scalars[0]) || !all_finite(p->c, 5) ||
+        !all_finite(p->alpha_bar, 4) || !all_finite(p->alpha_sup, 4) ||
+        !all_finite(p->delta, 4)) {
+        return PZ_FAULT_PARAM;
+    }
+    if (!(p->Ts > 0) || !(p->lambda > 0) || p->cb_bar == 0 || !(p->delta_d > 0)) {
+        return PZ_FAULT_PARAM;
+    }
+    if (!(p->u_limit > 0) || p->u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
+    for (int i = 0; i < 4; ++i) {
+        if (!(p->delta[i] > 0)) return PZ_FAULT_PARAM;
+    }
+    if (p->use_fhat > 1 || p->antiwindup > 1) return PZ_FAULT_PARAM;
+    if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
+    return PZ_OK;
+}
+
+uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
+{
+    if (inst == 0) return PZ_FAULT_PARAM;
+    inst->status = pz_icsmc_check_params(params);
+    if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
+    inst->p = *params;
+    const pz_icsmc_params_t *p = &inst->p;
+    if (p->use_fhat) {
+        (void)pz_mrc_init(&inst->mrc, &p->mrc);
+    } else {
+        inst->mrc.p.n_elements = 0;
+    }
+    /* Everything the step can precompute, so the step is a fixed short sequence. */
+    inst->gain_s = p->cb_bar / p->lambda;
+    for (int i = 0; i < 4; ++i) {
+        inst->k_cubic[i] = p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i];
+    }
+    inst->k_beta = p->beta_sup - p->beta_bar + p->delta_d;
+    inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
+    pz_icsmc_reset(inst);
+    return PZ_OK;
+}
+
+void pz_icsmc_reset(pz_icsmc_t *inst)
+{
+    inst->z_hi = 0;
+    inst->z_lo = 0;
+    pz_mrc_reset(&inst->mrc);
+    inst->status &= ~(uint32_t)PZ_FAULT_STATE;
+}
+
+/* The control law (13) for a given integral z; s is returned through *s_out. */
+static pz_real icsmc_law(const pz_icsmc_t *inst, const pz_real x[4], pz_real r, pz_real z,
+                         pz_real fhat, pz_real *s_out)
+{
+    const pz_icsmc_params_t *p = &inst->p;
+    const pz_real s = p->c[0] * x[0] + p->c[1] * x[1] + p->c[2] * x[2] + p->c[3] * x[3] +
+                      p->c[4] * z;
+    const pz_real sg = s * inst->gain_s; /* s C^T Bbar / lambda */
+    pz_real kx = 0;
+    for (int i = 0; i < 4; ++i) {
+        /* K_i x_i = abar_i x_i + k_i (s CB / lambda) x_i^2: the cubic feedback. */
+        kx += (p->alpha_bar[i] + inst->k_cubic[i] * sg * x[i]) * x[i];
+    }
+    const pz_real c5r = p->c[4] * r;
+    /* (24); at c5 r = 0 gamma~ is undefined and the term vanishes: use gamma_bar. */
+    const pz_real g_t = c5r > 0 ? p->gamma_sup : (c5r < 0 ? p->gamma_inf : p->gamma_bar);
+    const pz_real u_d =
+        p->beta_bar + p->gamma_bar * c5r + (inst->k_beta + (g_t - p->gamma_bar) * c5r) * sg;
+    *s_out = s;
+    return -kx + fhat - u_d;
+}
+
+static uint32_t safe_output(pz_icsmc_output_t *out, uint32_t status, pz_real z)
+{
+    out->u = 0;
+    out->u_unsat = 0;
+    out->s = 0;
+    out->z = z;
+    out->fhat = 0;
+    out->status = status;
+    return status;
+}
+
+uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
+{
+    if (inst == 0 || in == 0 || out == 0) {
+        if (out != 0) (void)safe_output(out, PZ_FAULT_UNINIT, 0);
+        return PZ_FAULT_UNINIT;
+    }
+    if (inst->status & PZ_FAULT_MASK) return safe_output(out, inst->status, 0);
+    if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
+        inst->status |= PZ_FAULT_STATE; /* latched until reset */
+        return safe_output(out, inst->status, 0);
+    }
+    const pz_real z_old = inst->z_hi + inst->z_lo;
+    if (!all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
+    }
+    const pz_icsmc_params_t *p = &inst->p;
+    uint32_t status = PZ_OK;
+
+    /* Candidate integral (11): forward rectangle, compensated sum. */
+    pz_real z_hi = inst->z_hi;
+    pz_real z_lo = inst->z_lo;
+    pz_kahan_add(&z_hi, &z_lo, p->Ts * (in->r - p->phi_l * in->x[0]));
+    pz_real z = z_hi + z_lo;
+
+    pz_real fhat = 0;
+    pz_real d_b_new[PZ_MRC_MAX_ELEMENTS];
+    if (p->use_fhat) {
+        /* Evaluate on a copy of the sliders: committed only if the step succeeds. */
+        pz_mrc_t probe = inst->mrc;
+        fhat = pz_mrc_update(&probe, in->x[2]);
+        for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) d_b_new[i] = probe.d_b[i];
+    }
+
+    pz_real s;
+    pz_real u = icsmc_law(inst, in->x, in->r, z, fhat, &s);
+    if (p->antiwindup && pz_isfinite(u) && pz_abs(u) > inst->u_max) {
+        /* Conditional integration: keep the old z if integrating deepens saturation. */
+        pz_real s_old;
+        const pz_real u_old = icsmc_law(inst, in->x, in->r, z_old, fhat, &s_old);
+        if (pz_isfinite(u_old) && pz_abs(u_old) <= pz_abs(u)) {
+            z_hi = inst->z_hi;
+            z_lo = inst->z_lo;
+            z = z_old;
+            u = u_old;
+            s = s_old;
+            status |= PZ_STATUS_INT_HELD;
+        }
+    }
+    if (!pz_isfinite(u) || !pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
+        return safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
+    }
+    inst->z_hi = z_hi;
+    inst->z_lo = z_lo;
+    if (p->use_fhat) {
+        for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) inst->mrc.d_b[i] = d_b_new[i];
+    }
+    out->u_unsat = u;
+    out->u = pz_clip(u, inst->u_max);
+    if (out->u != u) status |= PZ_STATUS_SATURATED;
+    out->s = s;
+    out->z = z;
+    out->fhat = fhat;
+    out->status = status;
+    return status;
+}

@@ -1,0 +1,294 @@
+"""Thin Python classes over the C controllers in ``controller_c`` (cffi, API mode).
+
+No control math lives here: parameters are validated and packed into the C structs,
+and every step runs in C. ``precision="f64"`` uses the double build of the same
+sources, ``"f32"`` the float build that runs on the MCU.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from piezoctl import _pz_f32, _pz_f64
+from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
+
+_BACKENDS = {"f64": _pz_f64, "f32": _pz_f32}
+U_ABS_MAX = 80.0
+MRC_MAX_ELEMENTS = int(_pz_f64.lib.PZ_MRC_MAX_ELEMENTS)
+
+#: Status bits of the C controllers, shared with C through cffi (one definition).
+STATUS_BITS: dict[str, int] = {
+    name: int(getattr(_pz_f64.lib, "PZ_" + name))
+    for name in (
+        "FAULT_INPUT",
+        "FAULT_PARAM",
+        "FAULT_STATE",
+        "FAULT_NUMERIC",
+        "FAULT_UNINIT",
+        "STATUS_SATURATED",
+        "STATUS_INT_HELD",
+    )
+}
+FAULT_MASK = int(_pz_f64.lib.PZ_FAULT_MASK)
+
+
+def describe_status(status: int) -> list[str]:
+    """Names of the bits set in a status word, e.g. ``['FAULT_INPUT']``."""
+    return [name for name, bit in STATUS_BITS.items() if status & bit]
+
+
+def backend(precision: str):
+    """The cffi module for ``"f64"`` or ``"f32"``."""
+    try:
+        return _BACKENDS[precision]
+    except KeyError:
+        raise ValueError(f"precision must be 'f64' or 'f32', got {precision!r}") from None
+
+
+@dataclass(frozen=True)
+class MrcParams:
+    """MRC hysteresis model, eq. (3): ``f(Q) = h_p * sum E_i``, ``D = Q / area``."""
+
+    beta: tuple[float, ...]
+    e_rc: tuple[float, ...]
+    gamma: float
+    h_p: float
+    area: float
+
+    def __post_init__(self) -> None:
+        if len(self.beta) != len(self.e_rc) or len(self.beta) > MRC_MAX_ELEMENTS:
+            raise ValueError(
+                f"MRC: beta and e_rc need the same length <= {MRC_MAX_ELEMENTS}, "
+                f"got {len(self.beta)} and {len(self.e_rc)}"
+            )
+
+    @classmethod
+    def from_preset(cls, name_or_path: str | Path, h_p: float, area: float) -> MrcParams:
+        path = resolve_preset("hysteresis", name_or_path)
+        t = Table(load_toml(path), path).sub("hysteresis")
+        beta = t.numbers("beta", range(0, MRC_MAX_ELEMENTS + 1), positive=True)
+        e_rc = t.numbers("e_rc", len(beta), positive=True, allow_inf=True)
+        return cls(tuple(beta), tuple(e_rc), t.number("gamma", 0.0), h_p, area)
+
+    def to_c(self, ffi) -> Any:
+        p = ffi.new("pz_mrc_params_t *")
+        p.n_elements = len(self.beta)
+        for i, (b, e) in enumerate(zip(self.beta, self.e_rc)):
+            p.beta[i] = b
+            p.e_rc[i] = e
+        p.gamma, p.h_p, p.area = self.gamma, self.h_p, self.area
+        return p
+
+
+@dataclass(frozen=True)
+class NominalPlant:
+    """What a controller preset needs to know of its design plant."""
+
+    name: str
+    phi_l: float
+    L: float
+    h_p: float
+    area: float
+
+    @classmethod
+    def from_preset(cls, name_or_path: str | Path) -> NominalPlant:
+        path = resolve_preset("plants", name_or_path)
+        data = Table(load_toml(path), path)
+        plant, patch = data.sub("plant"), data.sub("patch")
+        return cls(
+            name=plant.string("name", Path(path).stem),
+            phi_l=plant.number("phi_l", positive=True),
+            L=plant.number("L", positive=True),
+            h_p=patch.number("h_p", positive=True),
+            area=patch.number("w_p", positive=True) * patch.number("l_p", positive=True),
+        )
+
+
+@dataclass(frozen=True)
+class IcsmcParams:
+    """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
+
+    Attributes mirror ``pz_icsmc_params_t``; ``cb_bar`` is ``C^T Bbar = c4 / Lbar``.
+    """
+
+    Ts: float
+    phi_l: float
+    c: tuple[float, float, float, float, float]
+    cb_bar: float
+    alpha_bar: tuple[float, float, float, float]
+    alpha_sup: tuple[float, float, float, float]
+    delta: tuple[float, float, float, float]
+    beta_bar: float
+    beta_sup: float
+    gamma_bar: float
+    gamma_sup: float
+    gamma_inf: float
+    delta_d: float
+    lam: float
+    u_limit: float = U_ABS_MAX
+    antiwindup: bool = True
+    mrc: MrcParams | None = None
+    name: str = "icsmc"
+    source: str = field(default="", compare=False)
+
+    @classmethod
+    def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcParams:
+        """Load a controller preset (``config/controllers/*.toml``) for sample time ``Ts``."""
+        path = resolve_preset("controllers", name_or_path)
+        root = Table(load_toml(path), path)
+        root.reject_unknown(
+            ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output"]
+        )
+        head = root.sub("controller")
+        head.choice("kind", ["icsmc"])
+        try:
+            nominal = NominalPlant.from_preset(head.string("nominal_plant"))
+        except FileNotFoundError as exc:
+            raise head.error("nominal_plant", str(exc)) from None
+        man, b, g = root.sub("manifold"), root.sub("bounds"), root.sub("gains")
+        c = man.numbers("c", 5)
+        if c[3] == 0:
+            raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
+        hyst = root.sub("hysteresis_estimate", required=False)
+        mrc = None
+        if hyst.boolean("enabled", True):
+            try:
+                mrc = MrcParams.from_preset(
+                    hyst.string("preset"), h_p=nominal.h_p, area=nominal.area
+                )
+            except FileNotFoundError as exc:
+                raise hyst.error("preset", str(exc)) from None
+        out = root.sub("output", required=False)
+        return cls(
+            Ts=Ts,
+            phi_l=nominal.phi_l,
+            c=tuple(c),
+            cb_bar=c[3] / nominal.L,
+            alpha_bar=tuple(b.numbers("alpha_bar", 4)),
+            alpha_sup=tuple(b.numbers("alpha_sup", 4)),
+            delta=tuple(g.numbers("delta", 4, positive=True)),
+            beta_bar=b.number("beta_bar"),
+            beta_sup=b.number("beta_sup"),
+            gamma_bar=b.number("gamma_bar"),
+            gamma_sup=b.number("gamma_sup"),
+            gamma_inf=b.number("gamma_inf"),
+            delta_d=g.number("delta_d", positive=True),
+            lam=g.number("lambda", positive=True),
+            u_limit=out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX),
+            antiwindup=out.boolean("antiwindup", True),
+            mrc=mrc,
+            name=head.string("name", Path(path).stem),
+            source=str(path),
+        )
+
+    def with_(self, **changes: Any) -> IcsmcParams:
+        """A copy with some fields changed (e.g. ``with_(mrc=None)`` for no fhat)."""
+        return replace(self, **changes)
+
+    def to_c(self, ffi) -> Any:
+        p = ffi.new("pz_icsmc_params_t *")
+        p.Ts, p.phi_l, p.cb_bar = self.Ts, self.phi_l, self.cb_bar
+        for i in range(5):
+            p.c[i] = self.c[i]
+        for i in range(4):
+            p.alpha_bar[i], p.alpha_sup[i], p.delta[i] = (
+                self.alpha_bar[i],
+                self.alpha_sup[i],
+                self.delta[i],
+            )
+        p.beta_bar, p.beta_sup = self.beta_bar, self.beta_sup
+        p.gamma_bar, p.gamma_sup, p.gamma_inf = self.gamma_bar, self.gamma_sup, self.gamma_inf
+        p.delta_d, p.u_limit = self.delta_d, self.u_limit
+        setattr(p, "lambda", self.lam)  # a Python keyword
+        p.antiwindup = int(self.antiwindup)
+        p.use_fhat = int(self.mrc is not None)
+        if self.mrc is not None:
+            p.mrc = self.mrc.to_c(ffi)[0]
+        return p
+
+
+class StepOutput(NamedTuple):
+    """One controller step: command ``u`` [V] (finite, saturated) and diagnostics."""
+
+    u: float
+    u_unsat: float
+    s: float
+    z: float
+    fhat: float
+    status: int
+
+
+class Icsmc:
+    """The C ICSMC controller.
+
+    Parameters
+    ----------
+    params : IcsmcParams
+    precision : {"f64", "f32"}
+        Which build of ``controller_c`` to call.
+
+    Raises
+    ------
+    ValueError
+        When the C side rejects the parameters (``PZ_FAULT_PARAM``).
+    """
+
+    def __init__(self, params: IcsmcParams, precision: str = "f64") -> None:
+        mod = backend(precision)
+        self.ffi, self.lib = mod.ffi, mod.lib
+        self.params = params
+        self.precision = precision
+        self._inst = self.ffi.new("pz_icsmc_t *")
+        self._in = self.ffi.new("pz_icsmc_input_t *")
+        self._out = self.ffi.new("pz_icsmc_output_t *")
+        self._c_params = params.to_c(self.ffi)
+        status = self.lib.pz_icsmc_init(self._inst, self._c_params)
+        if status != self.lib.PZ_OK:
+            raise ValueError(f"controller_c rejected the ICSMC parameters {params.source or ''}")
+
+    def reset(self) -> None:
+        """Integral and hysteresis memory back to zero."""
+        self.lib.pz_icsmc_reset(self._inst)
+
+    def step(self, x: Sequence[float], r: float) -> StepOutput:
+        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``."""
+        i, o = self._in, self._out
+        i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
+        i.r = r
+        self.lib.pz_icsmc_step(self._inst, i, o)
+        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
+
+
+class MrcEstimator:
+    """The C MRC estimator on its own (``pz_mrc_*``)."""
+
+    def __init__(self, params: MrcParams, precision: str = "f64") -> None:
+        mod = backend(precision)
+        self.ffi, self.lib = mod.ffi, mod.lib
+        self._inst = self.ffi.new("pz_mrc_t *")
+        self._c_params = params.to_c(self.ffi)
+        if self.lib.pz_mrc_init(self._inst, self._c_params) != self.lib.PZ_OK:
+            raise ValueError(f"controller_c rejected the MRC parameters {params}")
+
+    def reset(self) -> None:
+        self.lib.pz_mrc_reset(self._inst)
+
+    def update(self, charge: float) -> float:
+        """f(Q) [V] for charge ``Q`` [C]; advances the slider memory."""
+        return self.lib.pz_mrc_update(self._inst, charge)
+
+    def peek(self, charge: float) -> float:
+        return self.lib.pz_mrc_peek(self._inst, charge)
+
+    def run(self, charges: Sequence[float]) -> list[float]:
+        return [self.lib.pz_mrc_update(self._inst, q) for q in charges]
+
+
+def finite_or_raise(name: str, value: float) -> float:
+    if not math.isfinite(value):
+        raise ConfigError("<arguments>", name, f"must be finite, got {value!r}")
+    return value

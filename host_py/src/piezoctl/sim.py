@@ -1,0 +1,143 @@
+"""In-process closed loop: the C controller (cffi) against the emulated plant.
+
+Full state feedback as in the paper: at t_k the controller reads x(t_k) and r(t_k), its
+command u_k is held over [t_k, t_k + Ts) (zero-order hold), and the plant advances one
+period with fixed-step RK4.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from piezoctl_emulator.disturbance import make_disturbance
+from piezoctl_emulator.plant import Plant
+from piezoctl_emulator.presets import load_plant
+
+from piezoctl.controller import Icsmc, IcsmcParams
+from piezoctl.experiment import Experiment, check_overrides
+from piezoctl.metrics import compute_metrics
+from piezoctl.recorder import COLUMNS, Recorder
+
+log = logging.getLogger("piezoctl.sim")
+
+OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float}
+
+
+def build_controller(exp: Experiment) -> Icsmc:
+    """The controller an experiment names, with its overrides applied."""
+    check_overrides(exp, OVERRIDES)
+    params = IcsmcParams.from_toml(exp.controller, Ts=exp.Ts)
+    ov = exp.controller_overrides
+    if ov.get("use_fhat") is False:
+        params = params.with_(mrc=None)
+    if "antiwindup" in ov:
+        params = params.with_(antiwindup=ov["antiwindup"])
+    if "u_limit" in ov:
+        params = params.with_(u_limit=float(ov["u_limit"]))
+    return Icsmc(params, precision=exp.precision)
+
+
+@dataclass
+class SimResult:
+    """What a simulation produced: the log by column, metrics, and the files written."""
+
+    experiment: Experiment
+    log: dict[str, np.ndarray]
+    metrics: dict[str, float]
+    out_dir: Path | None
+    wall_time_s: float
+
+
+class Progress:
+    """A progress line on stderr, at most every 0.5 s of wall time."""
+
+    def __init__(self, label: str, total: int, enabled: bool = True) -> None:
+        self.label, self.total, self.enabled = label, total, enabled
+        self._last = 0.0
+        self._t0 = time.monotonic()
+
+    def update(self, done: int) -> None:
+        now = time.monotonic()
+        if self.enabled and (now - self._last >= 0.5 or done == self.total):
+            self._last = now
+            pct = 100.0 * done / self.total
+            sys.stderr.write(f"\r{self.label}: {pct:5.1f}% ({done}/{self.total} steps, "
+                             f"{now - self._t0:.1f} s)")
+            if done == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
+             controller_factory: Callable[[Experiment], Icsmc] = build_controller) -> SimResult:
+    """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
+    to ``out_dir`` when given."""
+    t_wall = time.monotonic()
+    params, hysteresis = load_plant(exp.plant)
+    plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
+    plant.reset(exp.x0)
+    ctrl = controller_factory(exp)
+    dist = make_disturbance(exp.disturbance, exp.Ts)
+    ref = exp.reference
+    Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
+
+    out_path = Path(out_dir) if out_dir is not None else None
+    if out_path is not None:
+        out_path.mkdir(parents=True, exist_ok=True)
+        rec = Recorder(out_path / "log.csv")
+    else:
+        rec = _MemoryRecorder()
+    bar = Progress(f"sim {exp.name}", n, enabled=progress)
+    log.info("sim %s: plant=%s controller=%s %g s at %g Hz", exp.name, exp.plant,
+             exp.controller, exp.duration, exp.rate_hz)
+    try:
+        x = plant.x
+        for k in range(n):
+            t = k * Ts
+            r = ref(t)
+            out = ctrl.step(x, r)
+            f_m = dist.value(t)
+            rec.append((t, r, phi_l * x[0], out.u, out.u_unsat, x[0], x[1], x[2], x[3],
+                        out.s, out.z, out.fhat, f_m, out.status))
+            x = plant.step(out.u, f_m)
+            if k % 2000 == 0:
+                bar.update(k)
+        bar.update(n)
+    finally:
+        rec.close()
+    data = rec.array()
+    metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
+    if out_path is not None:
+        from piezoctl.plotting import plot_run
+
+        meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
+                "controller": exp.controller, "precision": exp.precision,
+                "rate_hz": exp.rate_hz, "duration_s": exp.duration}
+        (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
+        plot_run(data, out_path / "plot.png", title=f"{exp.name} ({exp.controller})",
+                 u_limit=ctrl.params.u_limit)
+    return SimResult(exp, data, metrics, out_path, time.monotonic() - t_wall)
+
+
+class _MemoryRecorder:
+    """The Recorder interface without a file (library use, tests)."""
+
+    def __init__(self) -> None:
+        self._rows: list = []
+
+    def append(self, row) -> None:
+        self._rows.append(row)
+
+    def close(self) -> None:
+        pass
+
+    def array(self) -> dict[str, np.ndarray]:
+        data = np.array(self._rows, dtype=float).reshape(-1, len(COLUMNS))
+        return {c: data[:, i] for i, c in enumerate(COLUMNS)}
