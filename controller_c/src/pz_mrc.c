@@ -13,6 +13,11 @@ uint32_t pz_mrc_check_params(const pz_mrc_params_t *params)
     for (uint32_t i = 0; i < params->n_elements; ++i) {
         if (!pz_isfinite(params->beta[i]) || !(params->beta[i] > 0)) return PZ_FAULT_PARAM;
         if (!(params->e_rc[i] > 0)) return PZ_FAULT_PARAM; /* also rejects NaN */
+        /* The slip field must be reachable on both sides: beta^2 - 4 beta |gamma| e_rc >= 0. */
+        if (!pz_isposinf(params->e_rc[i]) &&
+            (pz_real)4 * pz_abs(params->gamma) * params->e_rc[i] > params->beta[i]) {
+            return PZ_FAULT_PARAM;
+        }
     }
     return PZ_OK;
 }
