@@ -1,0 +1,58 @@
+# piezoctl — top-level entry points.
+#
+#   make run      set up everything (venv, C extension) and run the paper's
+#                 step + disturbance experiment on the built-in emulator
+#   make test     set up everything and run the whole test suite
+#
+# Other targets:
+#   make install          create $(VENV) and install both packages (editable, with cffi build)
+#   make controller-arm   compile controller_c for Cortex-M4F (-Werror) and print its size
+#   make bench            benchmarks (ratios against a baseline in the same run)
+#   make lint             ruff over the Python sources
+#   make clean
+#
+# Variables: PYTHON (interpreter for the venv, default python3), VENV (default .venv),
+#            EXPERIMENT (for `make run`), OUT (output directory for `make run`).
+PYTHON ?= python3
+VENV ?= .venv
+EXPERIMENT ?= config/experiments/paper_step_disturbance.toml
+OUT ?= runs/paper_step_disturbance
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip --disable-pip-version-check -q
+
+C_SOURCES := $(wildcard controller_c/src/*.c controller_c/src/*.h controller_c/include/pz/*.h)
+STAMP := $(VENV)/.stamp-installed
+
+.PHONY: all install run test controller-arm bench lint clean
+all: test
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+
+# Re-installs (and so rebuilds the cffi extensions) when the C or the packaging changes.
+$(STAMP): $(PY) host_py/pyproject.toml host_py/setup.py host_py/build_cffi.py \
+          hil_emulator/pyproject.toml $(C_SOURCES)
+	$(PIP) install -e ./hil_emulator -e './host_py[dev]'
+	@touch $@
+
+install: $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/piezoctl sim $(EXPERIMENT) --out $(OUT)
+
+test: $(STAMP)
+	$(PY) -m pytest tests -q
+
+controller-arm:
+	$(MAKE) -C controller_c arm
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_controller.py
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check host_py hil_emulator tests benchmarks
+
+clean:
+	$(MAKE) -C controller_c clean
+	rm -rf runs host_py/build hil_emulator/build
