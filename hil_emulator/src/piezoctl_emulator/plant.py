@@ -1,0 +1,331 @@
+"""Beam + piezo patch + RL shunt plant, eq. (8a,b) of the paper.
+
+::
+
+    m*q'' + g*q' + k*q + k1*Q           = F_m     (8a)
+    L*Q'' + R*Q' + k2*Q + k3*q + f(Q)   = V       (8b)
+
+State ``x = [q, q', Q, Q']`` (eq. 10a), tip displacement ``y = phi_l * q``.  The plant
+is advanced one control period ``Ts`` at a time with ``V`` and ``F_m`` held (zero-order
+hold), by fixed-step classic RK4 with ``substeps`` sub-steps.  Inside a sub-step the
+hysteresis ``f(Q)`` is evaluated with its slider memory frozen; the memory is committed
+at the end of each sub-step.  The integrator works on plain Python floats because a
+numpy array of length 4 costs more per operation than it saves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from .hysteresis import MRCModel
+
+__all__ = ["PARAM_RULES", "Plant", "PlantParams", "check_param"]
+
+# Allowed ranges of each parameter: "pos" > 0, "nonneg" >= 0, "nonzero" != 0,
+# "finite" any finite value.  Shared with presets.py so file errors match.
+PARAM_RULES: dict[str, str] = {
+    "m": "pos", "g": "nonneg", "k": "pos", "k1": "finite", "k2": "nonneg",
+    "k3": "finite", "L": "pos", "R": "nonneg", "phi_l": "nonzero",
+    "h_p": "pos", "w_p": "pos", "l_p": "pos",
+}
+
+_RULE_TEXT = {
+    "pos": "must be a positive finite number",
+    "nonneg": "must be a finite number >= 0",
+    "nonzero": "must be a finite nonzero number",
+    "finite": "must be a finite number",
+}
+
+
+def check_param(name: str, value: Any, rule: str) -> float:
+    """Validate one parameter and return it as float.
+
+    Parameters
+    ----------
+    name : str
+        Name used in the error message.
+    value : Any
+        Value to check (bool is rejected even though it is an int).
+    rule : {"pos", "nonneg", "nonzero", "finite"}
+        Allowed range.
+
+    Raises
+    ------
+    ValueError
+        ``"<name>: <rule text>, got <value>"``.
+    """
+    msg = f"{name}: {_RULE_TEXT[rule]}, got {value!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(msg)  # noqa: TRY004 - one error type for config values
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(msg)
+    if (rule == "pos" and v <= 0.0) or (rule == "nonneg" and v < 0.0) or \
+            (rule == "nonzero" and v == 0.0):
+        raise ValueError(msg)
+    return v
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Coefficients of eq. (8) plus the patch geometry (SI units).
+
+    Parameters
+    ----------
+    m, g, k : float
+        Modal mass (kg), damping (N*s/m) and stiffness (N/m).
+    k1 : float
+        Coupling of the charge into the mechanical equation (N/C).
+    k2 : float
+        Inverse patch capacitance (V/C), including any linear MRC element folded in.
+    k3 : float
+        Coupling of q into the electrical equation (V/m).
+    L, R : float
+        Shunt inductance (H) and resistance (ohm).
+    phi_l : float
+        Mode shape at the tip: ``y = phi_l * q``.
+    h_p, w_p, l_p : float
+        Patch thickness, width and length (m); ``D = Q/(w_p*l_p)``.
+    """
+
+    m: float
+    g: float
+    k: float
+    k1: float
+    k2: float
+    k3: float
+    L: float
+    R: float
+    phi_l: float
+    h_p: float
+    w_p: float
+    l_p: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            object.__setattr__(self, f.name,
+                               check_param(f.name, getattr(self, f.name), PARAM_RULES[f.name]))
+
+    @property
+    def area(self) -> float:
+        """Electrode area ``w_p * l_p`` (m^2)."""
+        return self.w_p * self.l_p
+
+    @property
+    def natural_frequency_hz(self) -> float:
+        """Uncoupled mechanical natural frequency ``sqrt(k/m)/(2*pi)`` in Hz."""
+        return math.sqrt(self.k / self.m) / (2.0 * math.pi)
+
+
+class Plant:
+    """Discrete-time emulation of eq. (8) with zero-order-hold inputs.
+
+    Parameters
+    ----------
+    params : PlantParams
+        Plant coefficients.
+    hysteresis : MRCModel or None
+        The ``f(Q)`` operator; None for the linear plant.  The plant owns it (it is
+        reset with the plant); pass ``model.copy()`` to keep the original untouched.
+    Ts : float
+        Control period in s (one ``step`` call).
+    substeps : int, optional
+        RK4 sub-steps per control period (default 4).
+
+    Attributes
+    ----------
+    nonfinite_inputs : int
+        Number of ``step`` calls whose ``V`` (or ``F_m``) was NaN/inf and was
+        replaced by 0.  A broken controller output must never crash the emulator.
+    """
+
+    def __init__(self, params: PlantParams, hysteresis: MRCModel | None, Ts: float,
+                 substeps: int = 4) -> None:
+        if not isinstance(params, PlantParams):
+            raise TypeError(f"params must be PlantParams, got {type(params).__name__}")
+        if hysteresis is not None and not isinstance(hysteresis, MRCModel):
+            raise TypeError(f"hysteresis must be MRCModel or None, got {type(hysteresis).__name__}")
+        self._Ts = check_param("Ts", Ts, "pos")
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+            raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")
+        self._params = params
+        self._hyst = hysteresis
+        self._substeps = int(substeps)
+        self._h = self._Ts / self._substeps
+        p = params
+        # Precomputed state-derivative coefficients (eq. 10b-d) for the float loop.
+        self._im = 1.0 / p.m
+        self._iL = 1.0 / p.L
+        self._coef = (-p.k / p.m, -p.g / p.m, -p.k1 / p.m,
+                      -p.k3 / p.L, -p.k2 / p.L, -p.R / p.L)
+        self.nonfinite_inputs = 0
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, x0: Iterable[float] | None = None) -> None:
+        """Reset time, state, hysteresis memory and the nonfinite-input counter.
+
+        Parameters
+        ----------
+        x0 : iterable of 4 floats, optional
+            Initial ``[q, q', Q, Q']``; zeros by default.  The hysteresis is reset
+            to its virgin state and then committed at ``x0[2]``, i.e. as if the
+            charge had been ramped there monotonically from 0.
+        """
+        if x0 is None:
+            q = v = Q = I = 0.0
+        else:
+            vals = [float(a) for a in x0]
+            if len(vals) != 4 or not all(math.isfinite(a) for a in vals):
+                raise ValueError(f"x0: must be 4 finite numbers [q, dq, Q, dQ], got {x0!r}")
+            q, v, Q, I = vals
+        self._q, self._v, self._Q, self._I = q, v, Q, I
+        self._n = 0
+        self.nonfinite_inputs = 0
+        if self._hyst is not None:
+            self._hyst.reset()
+            self._hyst.update(Q)
+
+    def step(self, V: float, F_m: float = 0.0) -> tuple[float, float, float, float]:
+        """Advance exactly one control period with ``V`` and ``F_m`` held constant.
+
+        Parameters
+        ----------
+        V : float
+            Shunt input voltage V_i (V).  NaN/inf is treated as 0 V and counted.
+        F_m : float, optional
+            Generalized disturbance force (N).  NaN/inf is treated as 0 and counted.
+
+        Returns
+        -------
+        tuple of float
+            The new state ``(q, q', Q, Q')``.
+        """
+        V = float(V)
+        F_m = float(F_m)
+        if not math.isfinite(V):
+            V = 0.0
+            self.nonfinite_inputs += 1
+        if not math.isfinite(F_m):
+            F_m = 0.0
+            self.nonfinite_inputs += 1
+        aq, av, aQ, cq, cQ, cI = self._coef
+        fa = F_m * self._im  # constant forcing terms over the hold interval
+        fb = V * self._iL
+        iL = self._iL
+        h = self._h
+        hh = 0.5 * h
+        h6 = h / 6.0
+        hyst = self._hyst
+        fv = hyst.voltage if hyst is not None else None
+        q, v, Q, I = self._q, self._v, self._Q, self._I
+        for _ in range(self._substeps):
+            # k1
+            fq = fv(Q) if fv is not None else 0.0
+            a1 = aq * q + av * v + aQ * Q + fa
+            b1 = cq * q + cQ * Q + cI * I + fb - fq * iL
+            # k2 (derivative of q is v, of Q is I: no separate dq/dQ stage values)
+            q2 = q + hh * v; v2 = v + hh * a1; Q2 = Q + hh * I; I2 = I + hh * b1
+            fq = fv(Q2) if fv is not None else 0.0
+            a2 = aq * q2 + av * v2 + aQ * Q2 + fa
+            b2 = cq * q2 + cQ * Q2 + cI * I2 + fb - fq * iL
+            # k3
+            q3 = q + hh * v2; v3 = v + hh * a2; Q3 = Q + hh * I2; I3 = I + hh * b2
+            fq = fv(Q3) if fv is not None else 0.0
+            a3 = aq * q3 + av * v3 + aQ * Q3 + fa
+            b3 = cq * q3 + cQ * Q3 + cI * I3 + fb - fq * iL
+            # k4
+            q4 = q + h * v3; v4 = v + h * a3; Q4 = Q + h * I3; I4 = I + h * b3
+            fq = fv(Q4) if fv is not None else 0.0
+            a4 = aq * q4 + av * v4 + aQ * Q4 + fa
+            b4 = cq * q4 + cQ * Q4 + cI * I4 + fb - fq * iL
+            q += h6 * (v + 2.0 * (v2 + v3) + v4)
+            v += h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            Q += h6 * (I + 2.0 * (I2 + I3) + I4)
+            I += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            if hyst is not None:
+                hyst.update(Q)  # commit slider memory once per sub-step
+        self._q, self._v, self._Q, self._I = q, v, Q, I
+        self._n += 1
+        return (q, v, Q, I)
+
+    # ------------------------------------------------------------------ outputs
+    @property
+    def x(self) -> np.ndarray:
+        """Copy of the state ``[q, q', Q, Q']``."""
+        return np.array([self._q, self._v, self._Q, self._I])
+
+    @property
+    def y(self) -> float:
+        """Tip displacement ``phi_l * q`` (m)."""
+        return self._params.phi_l * self._q
+
+    @property
+    def t(self) -> float:
+        """Simulated time (s): steps taken times Ts (no accumulated rounding)."""
+        return self._n * self._Ts
+
+    @property
+    def steps(self) -> int:
+        """Number of ``step`` calls since the last reset."""
+        return self._n
+
+    @property
+    def Ts(self) -> float:
+        """Control period (s)."""
+        return self._Ts
+
+    @property
+    def substeps(self) -> int:
+        """RK4 sub-steps per control period."""
+        return self._substeps
+
+    @property
+    def params(self) -> PlantParams:
+        """Plant coefficients."""
+        return self._params
+
+    @property
+    def hysteresis(self) -> MRCModel | None:
+        """The hysteresis operator (live object, not a copy)."""
+        return self._hyst
+
+    def hysteresis_voltage(self) -> float:
+        """Current ``f(Q)`` in V (0 for the linear plant)."""
+        return self._hyst.voltage(self._Q) if self._hyst is not None else 0.0
+
+    # ------------------------------------------------------------------ analysis
+    def linearized(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """State-space matrices of eq. (10b-d) about the origin.
+
+        The hysteresis slope at Q = 0 in the virgin state (all elements elastic,
+        ``h_p*sum(beta)/area``) is folded into the Q column: ``k2_eff = k2 + dF/dQ``.
+
+        Returns
+        -------
+        A : ndarray, shape (4, 4)
+        B : ndarray, shape (4, 1)
+            Input matrix of V (``[0, 0, 0, 1/L]^T``).
+        D : ndarray, shape (4, 1)
+            Input matrix of F_m (``[0, 1/m, 0, 0]^T``).
+        """
+        p = self._params
+        k2e = p.k2 + (self._hyst.slope_at_origin() if self._hyst is not None else 0.0)
+        A = np.array([
+            [0.0, 1.0, 0.0, 0.0],
+            [-p.k / p.m, -p.g / p.m, -p.k1 / p.m, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [-p.k3 / p.L, 0.0, -k2e / p.L, -p.R / p.L],
+        ])
+        B = np.array([[0.0], [0.0], [0.0], [1.0 / p.L]])
+        D = np.array([[0.0], [1.0 / p.m], [0.0], [0.0]])
+        return A, B, D
+
+    def __repr__(self) -> str:
+        return (f"Plant(Ts={self._Ts!r}, substeps={self._substeps}, t={self.t!r}, "
+                f"hysteresis={'MRC' if self._hyst is not None else None})")
