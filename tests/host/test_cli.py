@@ -59,9 +59,9 @@ def test_sim_writes_log_metrics_plot(tmp_path, kind, extra, capsys):
 
 
 @pytest.mark.parametrize("text,needle", [
-    (SHORT.format(kind="sqare", extra=""), "field reference.kind: 'sqare' is not one of step, square, sine, zero"),
-    (SHORT.format(kind="sine", extra="").replace("amplitude = 2.0e-6", "amplitude = 2.0e-6"),
-     "field reference.frequency: missing"),
+    (SHORT.format(kind="sqare", extra=""),
+     "field reference.kind: 'sqare' is not one of step, square, sine, zero"),
+    (SHORT.format(kind="sine", extra=""), "field reference.frequency: missing"),
     (SHORT.format(kind="step", extra="").replace("duration = 0.3", "duration = -1"),
      "field experiment.duration: must be > 0, got -1.0"),
     (SHORT.format(kind="step", extra="").replace('plant = "paper"', 'plant = "papr"'),

@@ -1,6 +1,7 @@
 """``piezoctl``: the command line.
 
     piezoctl sim EXPERIMENT.toml [--out DIR]    closed loop against the built-in emulator
+    piezoctl design --plant paper --poles ...   sliding manifold, bounds, controller TOML
 """
 
 from __future__ import annotations
@@ -78,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("-v", "--verbose", action="store_true", help="debug log on stderr")
     s.set_defaults(func=cmd_sim)
+
+    from piezoctl import design_cli
+
+    design_cli.add_parser(sub)
     return p
 
 

@@ -1,0 +1,164 @@
+"""``piezoctl design``: manifold by pole placement, robustness bounds, controller TOML.
+
+    piezoctl design --plant paper --poles -4,-80,-1500,-2000 --lambda 1e-5 \\
+        --out config/controllers/my.toml [--kind icsmc|csmc]
+
+The lead's ``cli.py`` registers it with :func:`add_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+from piezoctl import design as _d
+from piezoctl.config import ConfigError
+
+#: Lets ``--poles -4,-80,-1500,-2000`` (a value that starts with '-') parse as a value.
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.eE+\-,j ]*$")
+
+
+def parse_poles(text: str | Sequence[str]) -> list[complex]:
+    """Poles from ``"-4,-80,-1500,-2000"`` (or several such words); ``-3+4j`` allowed.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        An entry that is not a number.
+    """
+    words = [text] if isinstance(text, str) else list(text)
+    out: list[complex] = []
+    for w in words:
+        for item in w.replace(";", ",").split(","):
+            item = item.strip()
+            if not item:
+                continue
+            try:
+                v = complex(item.replace(" ", ""))
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"not a pole: {item!r}") from None
+            out.append(v.real if v.imag == 0 else v)  # type: ignore[arg-type]
+    return out
+
+
+def _fmt(v: float) -> str:
+    return f"{v: .6g}"
+
+
+def _print_rows(rows: list[tuple[str, ...]], out: TextIO) -> None:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for j, r in enumerate(rows):
+        print("  " + "  ".join(x.rjust(w) if i else x.ljust(w) for i, (x, w) in
+                               enumerate(zip(r, widths, strict=True))), file=out)
+        if j == 0:
+            print("  " + "  ".join("-" * w for w in widths), file=out)
+
+
+def print_icsmc(plant: _d.Plant, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
+    """The coefficients and the Table 5 style bounds of an ICSMC design."""
+    print(f"ICSMC design on plant {plant.name!r}, poles "
+          f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
+    _print_rows([("coefficient", "value")] +
+                [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
+    print(file=out)
+    rows = [("bound", "bar", "sup", "inf")]
+    for i in range(4):
+        rows.append((f"alpha{i + 1}", _fmt(b.alpha_bar[i]), _fmt(b.alpha_sup[i]),
+                     _fmt(b.alpha_inf[i])))
+    rows.append(("beta", _fmt(b.beta_bar), _fmt(b.beta_sup), _fmt(b.beta_inf)))
+    rows.append(("gamma", _fmt(b.gamma_bar), _fmt(b.gamma_sup), _fmt(b.gamma_inf)))
+    _print_rows(rows, out)
+    print("  (alpha bar = nominal; beta bar = (sup+inf)/2 with F_m in [0, F_m_max])", file=out)
+
+
+def print_csmc(plant: _d.Plant, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
+    """The coefficients and the Table 3 style bounds of a CSMC design."""
+    print(f"CSMC design on plant {plant.name!r}, poles "
+          f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
+    _print_rows([("coefficient", "value")] +
+                [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
+    print(file=out)
+    rows = [("bound", "bar", "sup", "inf")]
+    for i in range(4):
+        rows.append((f"alpha{i + 1}", _fmt(b.alpha_bar[i]), _fmt(b.alpha_sup[i]),
+                     _fmt(b.alpha_inf[i])))
+    rows.append(("beta", _fmt(b.beta_bar), _fmt(b.beta_sup), _fmt(b.beta_inf)))
+    rows.append(("gamma", _fmt(b.gamma_bar), _fmt(b.gamma_sup), _fmt(b.gamma_inf)))
+    rows.append(("tau", _fmt(b.tau_bar), _fmt(b.tau_sup), _fmt(b.tau_inf)))
+    _print_rows(rows, out)
+    print("  (alpha bar = nominal; beta, gamma, tau bar = (sup+inf)/2)", file=out)
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    """Run ``piezoctl design``; returns the exit status."""
+    out = getattr(args, "stdout", None) or sys.stdout
+    try:
+        poles = parse_poles(args.poles) if args.poles else None
+        plant = _d.Plant.from_preset(args.plant)
+        unc = _d.Uncertainty.uniform(args.rel_uncertainty)
+        if args.kind == "csmc":
+            poles = poles or list(_d.PAPER_CSMC_POLES)
+            c = _d.csmc_manifold_coefficients(plant, poles, c4=args.c4)
+            b = _d.csmc_bounds(plant, c, unc, args.fm_max)
+            print_csmc(plant, poles, c, b, out)
+            if args.out:
+                print("note: --out is ignored for --kind csmc (no CSMC controller preset yet)",
+                      file=sys.stderr)
+            return 0
+        poles = poles or list(_d.PAPER_ICSMC_POLES)
+        design = _d.design_icsmc(
+            plant, poles, lam=args.lam, delta=args.delta, delta_d=args.delta_d,
+            uncertainty=unc, c4=args.c4, F_m_max=args.fm_max,
+            name=args.name or (Path(args.out).stem if args.out else "icsmc_design"),
+        )
+        c = design["manifold"]["c"]
+        b = _d.icsmc_bounds(plant, c, unc, args.fm_max)
+        print_icsmc(plant, poles, c, b, out)
+        if args.out:
+            path = _d.write_controller_toml(args.out, design, overwrite=args.force)
+            print(f"wrote {path}", file=out)
+    except (ValueError, FileNotFoundError, FileExistsError, ConfigError,
+            argparse.ArgumentTypeError) as exc:
+        print(f"piezoctl design: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``design`` subcommand (``func`` default: :func:`cmd_design`)."""
+    p = subparsers.add_parser(
+        "design",
+        help="design a sliding manifold and its bounds (Tables 3/5), write a controller TOML",
+        description="Place the sliding-mode poles (eq. 31 = eq. 32 for ICSMC, Appendix B for "
+        "CSMC), compute alpha/beta/gamma(/tau) over the +-REL parameter box by term-by-term "
+        "interval arithmetic, print them, and for ICSMC write a controller preset in the "
+        "schema of config/controllers/icsmc_paper.toml.",
+    )
+    # a value such as "-4,-80,-1500,-2000" must not be taken for an option
+    p._negative_number_matcher = _NEGATIVE_VALUE
+    p.add_argument("--kind", choices=["icsmc", "csmc"], default="icsmc",
+                   help="controller (default icsmc; csmc prints only)")
+    p.add_argument("--plant", default="paper",
+                   help="plant preset name or TOML path (default paper)")
+    p.add_argument("--poles", nargs="+", metavar="P",
+                   help="sliding poles in rad/s, comma separated, e.g. -4,-80,-1500,-2000 "
+                   "(4 for icsmc, 3 for csmc; default: the paper's)")
+    p.add_argument("--lambda", dest="lam", type=float, default=1e-5,
+                   help="boundary layer thickness (default 1e-5)")
+    p.add_argument("--delta", type=float, default=0.1, help="delta_1..4 (default 0.1)")
+    p.add_argument("--delta-d", dest="delta_d", type=float, default=0.1,
+                   help="delta_d (default 0.1)")
+    p.add_argument("--c4", type=float, default=1.0, help="manifold scale c4 (default 1)")
+    p.add_argument("--fm-max", dest="fm_max", type=float, default=1e-5,
+                   help="disturbance bound, generalized force F_m in [0, FM] (default 1e-5)")
+    p.add_argument("--rel-uncertainty", dest="rel_uncertainty", type=float, default=0.10,
+                   help="relative bound on m, g, k, k1, k2, k3, L, R (default 0.10)")
+    p.add_argument("--name", help="[controller] name (default: the output file's stem)")
+    p.add_argument("--out", metavar="FILE", help="controller TOML to write (icsmc only)")
+    p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    p.set_defaults(func=cmd_design)
+    return p
