@@ -41,7 +41,7 @@ install: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/piezoctl sim $(EXPERIMENT) --out $(OUT)
 
-test: $(STAMP)
+test: $(STAMP) lint
 	$(PY) -m pytest tests -q
 
 controller-arm:
