@@ -7,6 +7,8 @@
 # Other targets:
 #   make install          create $(VENV) and install both packages (editable, with cffi build)
 #   make controller-arm   compile controller_c for Cortex-M4F (-Werror) and print its size
+#   make firmware         firmware ELF for QEMU mps2-an386 (BOARD=stm32f407 for the board)
+#   make flash            flash the STM32F407 board (pyocd or openocd)
 #   make bench            benchmarks (ratios against a baseline in the same run)
 #   make lint             ruff over the Python sources
 #   make clean
@@ -23,7 +25,9 @@ PIP := $(PY) -m pip --disable-pip-version-check -q
 C_SOURCES := $(wildcard controller_c/src/*.c controller_c/src/*.h controller_c/include/pz/*.h)
 STAMP := $(VENV)/.stamp-installed
 
-.PHONY: all install run test controller-arm bench lint clean
+BOARD ?= mps2-an386
+
+.PHONY: all install run test controller-arm firmware flash bench lint clean
 all: test
 
 $(PY):
@@ -46,6 +50,12 @@ test: $(STAMP) lint
 
 controller-arm:
 	$(MAKE) -C controller_c arm
+
+firmware:
+	$(MAKE) -C controller_c/firmware BOARD=$(BOARD)
+
+flash:
+	$(MAKE) -C controller_c/firmware BOARD=stm32f407 flash
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py

@@ -1,0 +1,153 @@
+# piezoctl firmware: the controller_c sources on a Cortex-M4F, in the style of
+# libopencm3's rules.mk (documented variables, quiet rules, V=1 for full commands).
+#
+#   make                        mps2-an386 (QEMU) images + size report
+#   make BOARD=stm32f407        the same for an STM32F407 @ 168 MHz (USART2, DAC1)
+#   make qemu-selftest          boot the self-test in QEMU (semihosting exit code)
+#   make qemu                   boot the control firmware in QEMU, UART0 on TCP $(QEMU_PORT)
+#   make flash BOARD=stm32f407  program the real board (pyocd, or FLASHER=openocd)
+#   make clean
+#
+# Images (in $(BUILD)):
+#   piezoctl_fw.elf        the control loop: SysTick ISR at RATE_HZ, link on the UART
+#   piezoctl_selftest.elf  self-test + step benchmark, exits through semihosting
+#
+# Variables (override on the command line):
+#   BOARD          mps2-an386 | stm32f407                         (default: mps2-an386)
+#   RATE_HZ        control rate; also sets Ts in params_gen.h     (default: 10000)
+#   WATCHDOG       periods without a request before 0 V           (default: 10)
+#   CONTROLLER     controller preset (config/controllers) or path  (default: icsmc_paper)
+#   UART_BAUD      link baud rate (board default if empty)
+#   OPT            optimisation level                             (default: -Os, as `make arm`)
+#   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
+#   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
+#   PYTHON         interpreter for tools/gen_params.py            (default: python3)
+#   QEMU           QEMU binary                                    (default: qemu-system-arm)
+#   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu`          (default: 4321)
+#   FLASHER        pyocd | openocd                                (default: pyocd)
+#   V              1 = print the full commands
+#
+# Flags: the controller sources get exactly the `arm` target's flags of ../Makefile
+# (-std=c11 -Os -ffreestanding -fno-math-errno, Cortex-M4F hard float); -std=c11 keeps
+# -ffp-contract=off, so no multiply-add is fused and float32 results match the host build.
+
+BOARD ?= mps2-an386
+RATE_HZ ?= 10000
+WATCHDOG ?= 10
+CONTROLLER ?= icsmc_paper
+UART_BAUD ?=
+OPT ?= -Os
+STACK_SIZE ?= 1024
+PREFIX ?= arm-none-eabi-
+PYTHON ?= python3
+QEMU ?= qemu-system-arm
+QEMU_PORT ?= 4321
+FLASHER ?= pyocd
+
+ifeq ($(BOARD),mps2-an386)
+  BOARD_SRC := board/board_mps2.c
+  LDSCRIPT := mps2_an386.ld
+  NUM_IRQ := 32
+  PYOCD_TARGET :=
+else ifeq ($(BOARD),stm32f407)
+  BOARD_SRC := board/board_stm32f4.c
+  LDSCRIPT := stm32f407.ld
+  NUM_IRQ := 82
+  PYOCD_TARGET := stm32f407vg
+  OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
+else
+  $(error BOARD must be mps2-an386 or stm32f407, got '$(BOARD)')
+endif
+
+ifneq ($(V),1)
+  Q := @
+endif
+
+CC := $(PREFIX)gcc
+SIZE := $(PREFIX)size
+OBJDUMP := $(PREFIX)objdump
+BUILD ?= build/$(BOARD)
+CTRL := ..
+
+ARCH_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
+DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_WATCHDOG_PERIODS=$(WATCHDOG)u -DPZ_NUM_IRQ=$(NUM_IRQ) \
+        $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u)
+CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
+          -fdata-sections -fstack-usage $(ARCH_FLAGS) $(DEFS) -I$(CTRL)/include -I. -I$(BUILD)
+LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(LDSCRIPT) \
+           -L. -Wl,--gc-sections -Wl,--defsym=STACK_SIZE=$(STACK_SIZE) -Wl,--no-warn-rwx-segments
+LDLIBS := -lc -lgcc
+
+CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c
+COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
+FW_SRCS := main.c link.c
+ST_SRCS := selftest.c semihosting.c
+
+obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(subst ../,ctrl/,$(1)))
+CTRL_OBJS := $(call obj,$(CTRL_SRCS))
+COMMON_OBJS := $(call obj,$(COMMON_SRCS))
+FW_OBJS := $(call obj,$(FW_SRCS))
+ST_OBJS := $(call obj,$(ST_SRCS))
+PARAMS := $(BUILD)/params_gen.h
+HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcard *.h board/*.h)
+
+FW_ELF := $(BUILD)/piezoctl_fw.elf
+ST_ELF := $(BUILD)/piezoctl_selftest.elf
+
+.PHONY: all size clean qemu qemu-selftest flash FORCE
+all: $(FW_ELF) $(ST_ELF) size
+
+# Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
+# new RATE_HZ or an edited TOML always reaches the image.
+$(PARAMS): FORCE
+	@mkdir -p $(dir $@)
+	$(Q)$(PYTHON) tools/gen_params.py --controller $(CONTROLLER) --rate-hz $(RATE_HZ) -o $@
+
+$(BUILD)/obj/ctrl/%.o: $(CTRL)/%.c $(HDRS)
+	@mkdir -p $(dir $@)
+	@printf "  CC      %s\n" $<
+	$(Q)$(CC) $(CFLAGS) -I$(CTRL)/src -c $< -o $@
+$(BUILD)/obj/%.o: %.c $(HDRS) $(PARAMS)
+	@mkdir -p $(dir $@)
+	@printf "  CC      %s\n" $<
+	$(Q)$(CC) $(CFLAGS) -c $< -o $@
+
+$(FW_ELF): $(COMMON_OBJS) $(FW_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+	@printf "  LD      %s\n" $@
+	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
+$(ST_ELF): $(COMMON_OBJS) $(ST_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+	@printf "  LD      %s\n" $@
+	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
+
+# flash = text + data (the .data initialisers live in flash); RAM = data + bss, where
+# bss includes the STACK_SIZE reserved stack.
+size: $(FW_ELF) $(ST_ELF)
+	@echo "Size report ($(BOARD), RATE_HZ=$(RATE_HZ), stack $(STACK_SIZE) B):"
+	@$(SIZE) $(FW_ELF) $(ST_ELF) | awk 'NR==1{printf "  %-44s %7s %7s\n","image","flash","RAM"} \
+	    NR>1{printf "  %-44s %7d %7d\n",$$6,$$1+$$2,$$2+$$3}'
+	@printf "  deepest stack frame (-fstack-usage, per function): "
+	@cat $(BUILD)/obj/*.su $(BUILD)/obj/*/*.su $(BUILD)/obj/ctrl/src/*.su 2>/dev/null | \
+	    sort -t'	' -k2 -n | tail -1
+
+QEMU_BASE := $(QEMU) -M mps2-an386 -nographic -monitor none -icount shift=0
+qemu-selftest: $(ST_ELF)
+	timeout 60 $(QEMU_BASE) -semihosting-config enable=on,target=native -serial stdio \
+	    -kernel $(ST_ELF)
+qemu: $(FW_ELF)
+	@echo "UART0 on tcp 127.0.0.1:$(QEMU_PORT) (QEMU waits for the connection)"
+	$(QEMU_BASE) -serial tcp:127.0.0.1:$(QEMU_PORT),server=on,wait=on,nodelay=on \
+	    -kernel $(FW_ELF)
+
+flash: $(FW_ELF)
+ifeq ($(BOARD),mps2-an386)
+	$(error make flash needs BOARD=stm32f407; use `make qemu` for mps2-an386)
+endif
+ifeq ($(FLASHER),openocd)
+	openocd $(OPENOCD_CFG) -c "program $(FW_ELF) verify reset exit"
+else
+	pyocd flash --target $(PYOCD_TARGET) $(FW_ELF)
+endif
+
+clean:
+	rm -rf build

@@ -1,0 +1,57 @@
+/**
+ * @file board.h
+ * @brief The board layer: everything the firmware needs from the hardware, nothing more.
+ *
+ * One implementation per board (board_mps2.c for QEMU's mps2-an386, board_stm32f4.c for
+ * an STM32F407 at 168 MHz). The rest of the firmware never touches a register.
+ */
+#ifndef PZ_BOARD_H
+#define PZ_BOARD_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** Clocks, UART (8N1, non-blocking), the free-running counter and the output stage
+ *  (which is left at 0 V). Call once, first, with interrupts still disabled. */
+void board_init(void);
+
+/** Name printed in banners, e.g. "mps2-an386". */
+extern const char board_name[];
+
+/** Core clock [Hz] (SysTick source). */
+uint32_t board_core_hz(void);
+
+/** Start SysTick at rate_hz (reload = core_hz / rate_hz - 1) with its interrupt enabled.
+ *  Returns 0 on success, -1 if the rate cannot be represented in 24 bits. */
+int board_systick_start(uint32_t rate_hz);
+void board_systick_stop(void);
+
+/** Queue one byte for transmission if the transmitter has room: 1 if taken, 0 if full. */
+int board_uart_putc(uint8_t c);
+/** One received byte (0..255), or -1 if none is waiting. Never blocks. */
+int board_uart_getc(void);
+
+/** Free-running up-counter (wraps at 2^32; differences are modular). */
+uint32_t board_counter_read(void);
+/** Its rate [Hz]. On mps2-an386 it is the 25 MHz APB timer; under QEMU -icount shift=0
+ *  one instruction is 1 ns of virtual time, so 1 tick = 1e9 / counter_hz instructions.
+ *  On STM32F4 it is DWT->CYCCNT: 1 tick = 1 core cycle. */
+uint32_t board_counter_hz(void);
+
+/** Drive the actuator amplifier input for a command of `volts` (clipped to +-80 V by the
+ *  board). mps2: stored in board_output_volts (no DAC). STM32F4: DAC1 on PA4, 0..4095 for
+ *  -80..+80 V through the external amplifier. */
+void board_output_set(float volts);
+extern volatile float board_output_volts;
+
+/** Interrupt mask helpers. */
+static inline void board_irq_disable(void) { __asm volatile("cpsid i" ::: "memory"); }
+static inline void board_irq_enable(void) { __asm volatile("cpsie i" ::: "memory"); }
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PZ_BOARD_H */

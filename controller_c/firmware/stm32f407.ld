@@ -1,0 +1,9 @@
+/* STM32F407xG: 1 MB flash at 0x08000000 (aliased at 0 when booting from flash),
+ * 128 KB SRAM1+2 at 0x20000000 (the 64 KB CCM at 0x10000000 is not used). */
+MEMORY
+{
+    FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 1024K
+    RAM   (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
+}
+STACK_SIZE = DEFINED(STACK_SIZE) ? STACK_SIZE : 0x800;
+INCLUDE sections_cm4.ld

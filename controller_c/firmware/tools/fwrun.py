@@ -1,0 +1,200 @@
+"""Build and boot the piezoctl firmware in QEMU; parse the self-test output.
+
+Shared by tests/firmware/test_firmware_qemu.py and benchmarks/firmware_budget.py.
+Standard library only (the host comparison lives in the test).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import socket
+import struct
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+FW_DIR = Path(__file__).resolve().parents[1]
+REPO = FW_DIR.parents[1]
+PREFIX = os.environ.get("PREFIX", "arm-none-eabi-")
+QEMU = os.environ.get("QEMU", "qemu-system-arm")
+QEMU_TIMEOUT_S = 60
+
+# The synthetic sequence of selftest.c (keep in step with the comment there).
+_P = (200, 150, 250, 130)
+_M = (1000, 1333, 1100, 1500)
+_E = ((34, 32, 40, 37), (30, 28, 36, 33), (30, 28, 27, 33))
+R_STEP = math.ldexp(10737.0, -30)
+
+
+def synthetic_inputs(n: int):
+    """Yield (x[4], r) exactly as gen_input() in selftest.c (all values exact in float32)."""
+    lcg = 12345
+    for k in range(n):
+        phase = 0 if k < n // 3 else (1 if k < 2 * (n // 3) else 2)
+        x = []
+        for i in range(4):
+            lcg = (lcg * 1664525 + 1013904223) & 0xFFFFFFFF
+            noise = (lcg >> 24) - 128
+            ph = k % _P[i]
+            v = (2 * min(ph, _P[i] - ph) - _P[i] // 2) * _M[i] + 16 * noise
+            x.append(math.ldexp(float(v), -_E[phase][i]))
+        if k % 397 == 396:
+            x[1] = math.nan
+        yield x, (R_STEP if k >= 50 else 0.0)
+
+
+def tools_missing() -> list[str]:
+    return [t for t in (PREFIX + "gcc", QEMU, "make") if shutil.which(t) is None]
+
+
+def make(build_dir: Path, *args: str) -> str:
+    """Build both images into build_dir; returns make's stdout (with the size report)."""
+    cmd = ["make", "-C", str(FW_DIR), f"BUILD={build_dir}", f"PREFIX={PREFIX}", *args]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stdout}\n{res.stderr}")
+    return res.stdout
+
+
+def elf_size(elf: Path) -> dict[str, int]:
+    out = subprocess.run([PREFIX + "size", str(elf)], capture_output=True, text=True,
+                         check=True).stdout.splitlines()[1].split()
+    text, data, bss = (int(v) for v in out[:3])
+    return {"text": text, "data": data, "bss": bss, "flash": text + data, "ram": data + bss}
+
+
+def qemu_cmd(elf: Path, *extra: str) -> list[str]:
+    return ["timeout", str(QEMU_TIMEOUT_S), QEMU, "-M", "mps2-an386", "-nographic",
+            "-monitor", "none", "-icount", "shift=0", *extra, "-kernel", str(elf)]
+
+
+@dataclass
+class SelfTest:
+    returncode: int
+    banner: str = ""
+    steps: list[tuple[int, ...]] = field(default_factory=list)  # (u, u_unsat, s, z, fhat, status) bits
+    checksum: int | None = None
+    cal: tuple[int, int, int] | None = None                      # instructions, ticks, counter_hz
+    bench: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    end: bool = False
+    raw: str = ""
+
+    def instr_per_tick(self) -> float:
+        assert self.cal is not None
+        return self.cal[0] / self.cal[1]
+
+
+def run_selftest(elf: Path) -> SelfTest:
+    res = subprocess.run(
+        qemu_cmd(elf, "-semihosting-config", "enable=on,target=native", "-serial", "stdio"),
+        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30)
+    st = SelfTest(res.returncode, raw=res.stdout + res.stderr)
+    for line in res.stdout.splitlines():
+        f = line.split()
+        if not f:
+            continue
+        if f[0] == "PZFW":
+            st.banner = line
+        elif f[0] == "S" and len(f) == 8:
+            assert int(f[1]) == len(st.steps), f"step index out of order: {line}"
+            st.steps.append(tuple(int(v, 16) for v in f[2:]))
+        elif f[0] == "CHK":
+            st.checksum = int(f[1], 16)
+        elif f[0] == "CAL":
+            st.cal = tuple(int(v) for v in f[1:4])
+        elif f[0] == "BENCH":
+            st.bench[f[1]] = tuple(int(v) for v in f[2:])
+        elif f[0] == "END":
+            st.end = True
+    return st
+
+
+def fnv1a(words) -> int:
+    h = 2166136261
+    for w in words:
+        for i in range(4):
+            h ^= (w >> (8 * i)) & 0xFF
+            h = (h * 16777619) & 0xFFFFFFFF
+    return h
+
+
+def f32(bits: int) -> float:
+    return struct.unpack("<f", struct.pack("<I", bits))[0]
+
+
+# ---- the control image over a TCP-backed UART -------------------------------------------
+REQ = struct.Struct("<BB5fB")   # sync, seq, x0..x3, r, sum8
+REP = struct.Struct("<BBfHIB")  # sync, seq, u, status, tick, sum8
+FW_STATUS_WATCHDOG, FW_STATUS_RESYNC, FW_STATUS_LINK_ERR = 0x1000, 0x2000, 0x4000
+
+
+def sum8(b: bytes) -> int:
+    return 0xFF - (sum(b) & 0xFF)
+
+
+def encode_request(seq: int, x, r: float) -> bytes:
+    body = struct.pack("<B5f", seq & 0xFF, *x, r)
+    return bytes([0xA5]) + body + bytes([sum8(body)])
+
+
+class FirmwareLink:
+    """QEMU running piezoctl_fw.elf with UART0 on a loopback TCP socket."""
+
+    def __init__(self, elf: Path) -> None:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.proc = subprocess.Popen(
+            qemu_cmd(elf, "-serial", f"tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), timeout=1)
+                break
+            except OSError:
+                if time.monotonic() > deadline or self.proc.poll() is not None:
+                    self.close()
+                    raise RuntimeError("QEMU did not open its serial socket")
+                time.sleep(0.05)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buf = b""
+
+    def send(self, seq: int, x, r: float) -> None:
+        self.sock.sendall(encode_request(seq, x, r))
+
+    def recv(self, timeout: float = 5.0) -> tuple[int, float, int, int]:
+        """One reply (seq, u, status, tick); raises TimeoutError."""
+        deadline = time.monotonic() + timeout
+        while True:
+            i = self.buf.find(b"\x5a")
+            if i >= 0 and len(self.buf) - i >= REP.size:
+                frame = self.buf[i:i + REP.size]
+                sync, seq, u, status, tick, chk = REP.unpack(frame)
+                if chk == sum8(frame[1:-1]):
+                    self.buf = self.buf[i + REP.size:]
+                    return seq, u, status, tick
+                self.buf = self.buf[i + 1:]
+                continue
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("no reply from the firmware")
+            self.sock.settimeout(left)
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                raise ConnectionError("QEMU closed the serial socket")
+            self.buf += chunk
+
+    def close(self) -> None:
+        if getattr(self, "sock", None) is not None:
+            self.sock.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()

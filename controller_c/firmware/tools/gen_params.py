@@ -1,0 +1,193 @@
+#!/usr/bin/env python3
+"""Generate ``params_gen.h``: the firmware's default ``pz_icsmc_params_t`` from TOML.
+
+Reads a controller preset (default ``config/controllers/icsmc_paper.toml``), the nominal
+plant it names (``config/plants/<nominal_plant>.toml``) and the hysteresis preset it names
+(``config/hysteresis/<preset>.toml``), with exactly the meaning of
+``piezoctl.controller.IcsmcParams.from_toml``. When the ``piezoctl`` package is importable
+it is used directly (one loader, no drift); otherwise (a firmware-only checkout, or
+``--standalone``) a small tomllib reader below applies the same rules.
+
+Every number is written as the exact double the host would pass to cffi, cast to
+``pz_real``: the compiler then performs the same double -> float rounding as the host's
+float32 build, so target and host start from bit-identical parameters.
+
+Usage: gen_params.py --rate-hz 10000 [--controller PATH] [--standalone] -o build/params_gen.h
+The output file is rewritten only if its content changes (make does not rebuild needlessly).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[3]
+CONFIG = REPO / "config"
+U_ABS_MAX = 80.0
+MRC_MAX_ELEMENTS = 8
+
+
+def _resolve(kind: str, name: str) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    p = CONFIG / kind / f"{name}.toml"
+    if not p.exists():
+        raise SystemExit(f"gen_params: no {kind} preset {name!r} ({p})")
+    return p
+
+
+def _load(path: Path) -> dict:
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def load_standalone(controller: str, Ts: float) -> dict:
+    """The subset of IcsmcParams.from_toml the header needs, with tomllib only."""
+    root = _load(_resolve("controllers", controller))
+    head = root["controller"]
+    if head.get("kind") != "icsmc":
+        raise SystemExit("gen_params: controller.kind must be 'icsmc'")
+    plant_d = _load(_resolve("plants", head["nominal_plant"]))
+    plant, patch = plant_d["plant"], plant_d["patch"]
+    c = [float(v) for v in root["manifold"]["c"]]
+    if len(c) != 5 or c[3] == 0:
+        raise SystemExit("gen_params: manifold.c needs 5 numbers with c4 != 0")
+    b, g = root["bounds"], root["gains"]
+    hyst = root.get("hysteresis_estimate", {})
+    out = root.get("output", {})
+    mrc = None
+    if hyst.get("enabled", True):
+        h = _load(_resolve("hysteresis", hyst["preset"]))["hysteresis"]
+        beta = [float(v) for v in h["beta"]]
+        e_rc = [float(v) for v in h["e_rc"]]
+        if len(beta) != len(e_rc) or len(beta) > MRC_MAX_ELEMENTS:
+            raise SystemExit("gen_params: hysteresis beta/e_rc lengths")
+        mrc = dict(beta=beta, e_rc=e_rc, gamma=float(h.get("gamma", 0.0)),
+                   h_p=float(patch["h_p"]), area=float(patch["w_p"]) * float(patch["l_p"]))
+    u_limit = float(out.get("u_limit", U_ABS_MAX))
+    if not 0 < u_limit <= U_ABS_MAX:
+        raise SystemExit("gen_params: output.u_limit must be in (0, 80]")
+    return dict(
+        Ts=Ts, phi_l=float(plant["phi_l"]), c=c, cb_bar=c[3] / float(plant["L"]),
+        alpha_bar=[float(v) for v in b["alpha_bar"]],
+        alpha_sup=[float(v) for v in b["alpha_sup"]],
+        delta=[float(v) for v in g["delta"]],
+        beta_bar=float(b["beta_bar"]), beta_sup=float(b["beta_sup"]),
+        gamma_bar=float(b["gamma_bar"]), gamma_sup=float(b["gamma_sup"]),
+        gamma_inf=float(b["gamma_inf"]), delta_d=float(g["delta_d"]),
+        lam=float(g["lambda"]), u_limit=u_limit,
+        antiwindup=bool(out.get("antiwindup", True)), mrc=mrc,
+        name=str(head.get("name", "icsmc")),
+    )
+
+
+def load_piezoctl(controller: str, Ts: float) -> dict:
+    from piezoctl.controller import IcsmcParams
+
+    p = IcsmcParams.from_toml(controller, Ts=Ts)
+    mrc = None
+    if p.mrc is not None:
+        mrc = dict(beta=list(p.mrc.beta), e_rc=list(p.mrc.e_rc), gamma=p.mrc.gamma,
+                   h_p=p.mrc.h_p, area=p.mrc.area)
+    return dict(Ts=p.Ts, phi_l=p.phi_l, c=list(p.c), cb_bar=p.cb_bar,
+                alpha_bar=list(p.alpha_bar), alpha_sup=list(p.alpha_sup),
+                delta=list(p.delta), beta_bar=p.beta_bar, beta_sup=p.beta_sup,
+                gamma_bar=p.gamma_bar, gamma_sup=p.gamma_sup, gamma_inf=p.gamma_inf,
+                delta_d=p.delta_d, lam=p.lam, u_limit=p.u_limit,
+                antiwindup=p.antiwindup, mrc=mrc, name=p.name)
+
+
+def _num(v: float) -> str:
+    if math.isinf(v):
+        return "PZ_GEN_INF" if v > 0 else "(-PZ_GEN_INF)"
+    if math.isnan(v):
+        raise SystemExit("gen_params: NaN parameter")
+    return f"(pz_real){v!r}"
+
+
+def _arr(vals: list[float], n: int) -> str:
+    vals = list(vals) + [0.0] * (n - len(vals))
+    return "{" + ", ".join(_num(v) for v in vals) + "}"
+
+
+def render(p: dict, rate_hz: float, source: str) -> str:
+    m = p["mrc"]
+    if m is None:
+        mrc = "{0u, {0}, {0}, (pz_real)0.0, (pz_real)1.0, (pz_real)1.0}"
+    else:
+        mrc = (f"{{\n        {len(m['beta'])}u,\n"
+               f"        {_arr(m['beta'], MRC_MAX_ELEMENTS)},\n"
+               f"        {_arr(m['e_rc'], MRC_MAX_ELEMENTS)},\n"
+               f"        {_num(m['gamma'])}, {_num(m['h_p'])}, {_num(m['area'])}\n    }}")
+    return f"""/* GENERATED by controller_c/firmware/tools/gen_params.py -- do not edit.
+ * controller: {p['name']} ({source})
+ * rate: {rate_hz!r} Hz (Ts = 1 / rate)
+ */
+#ifndef PZ_PARAMS_GEN_H
+#define PZ_PARAMS_GEN_H
+
+#include "pz/pz_icsmc.h"
+
+#define PZ_GEN_RATE_HZ {rate_hz!r}
+#define PZ_GEN_CONTROLLER_NAME "{p['name']}"
+#define PZ_GEN_INF ((pz_real)__builtin_inf())
+
+static const pz_icsmc_params_t pz_default_params = {{
+    .Ts = {_num(p['Ts'])},
+    .phi_l = {_num(p['phi_l'])},
+    .c = {_arr(p['c'], 5)},
+    .cb_bar = {_num(p['cb_bar'])},
+    .alpha_bar = {_arr(p['alpha_bar'], 4)},
+    .alpha_sup = {_arr(p['alpha_sup'], 4)},
+    .delta = {_arr(p['delta'], 4)},
+    .beta_bar = {_num(p['beta_bar'])},
+    .beta_sup = {_num(p['beta_sup'])},
+    .gamma_bar = {_num(p['gamma_bar'])},
+    .gamma_sup = {_num(p['gamma_sup'])},
+    .gamma_inf = {_num(p['gamma_inf'])},
+    .delta_d = {_num(p['delta_d'])},
+    .lambda = {_num(p['lam'])},
+    .u_limit = {_num(p['u_limit'])},
+    .use_fhat = {1 if m is not None else 0}u,
+    .antiwindup = {1 if p['antiwindup'] else 0}u,
+    .mrc = {mrc},
+}};
+
+#endif /* PZ_PARAMS_GEN_H */
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="icsmc_paper",
+                    help="preset name in config/controllers or a .toml path")
+    ap.add_argument("--rate-hz", type=float, default=10000.0)
+    ap.add_argument("--standalone", action="store_true",
+                    help="do not import piezoctl; use the tomllib reader")
+    ap.add_argument("-o", "--output", required=True)
+    a = ap.parse_args(argv)
+    if not a.rate_hz > 0:
+        raise SystemExit("gen_params: --rate-hz must be > 0")
+    Ts = 1.0 / a.rate_hz
+    p, source = None, "tomllib reader"
+    if not a.standalone:
+        try:
+            p, source = load_piezoctl(a.controller, Ts), "piezoctl.controller.IcsmcParams"
+        except ImportError:
+            pass
+    if p is None:
+        p = load_standalone(a.controller, Ts)
+    text = render(p, a.rate_hz, source)
+    out = Path(a.output)
+    if not out.exists() or out.read_text() != text:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
