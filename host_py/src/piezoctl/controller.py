@@ -8,10 +8,10 @@ sources, ``"f32"`` the float build that runs on the MCU.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from piezoctl import _pz_f32, _pz_f64
 from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
@@ -144,7 +144,7 @@ class IcsmcParams:
             ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output"]
         )
         head = root.sub("controller")
-        head.choice("kind", ["icsmc"])
+        head.choice("kind", ["icsmc"])  # other kinds: load_controller
         try:
             nominal = NominalPlant.from_preset(head.string("nominal_plant"))
         except FileNotFoundError as exc:
@@ -286,6 +286,70 @@ class MrcEstimator:
 
     def run(self, charges: Sequence[float]) -> list[float]:
         return [self.lib.pz_mrc_update(self._inst, q) for q in charges]
+
+
+class Controller(Protocol):
+    """What the loop runners need of a controller (ICSMC, CSMC, IVSC, LQR, ...)."""
+
+    params: Any  # has .u_limit [V] and .Ts [s]
+
+    def step(self, x: Sequence[float], r: float) -> StepOutput: ...
+
+    def reset(self) -> None: ...
+
+
+#: kind -> factory(path, Ts, precision, overrides) -> Controller
+ControllerFactory = Callable[[Path, float, str, Mapping[str, Any]], Controller]
+_FACTORIES: dict[str, ControllerFactory] = {}
+
+
+def register_controller(kind: str, factory: ControllerFactory) -> None:
+    """Make ``[controller] kind = "<kind>"`` loadable by :func:`load_controller`."""
+    _FACTORIES[kind] = factory
+
+
+def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Icsmc:
+    params = IcsmcParams.from_toml(path, Ts=Ts)
+    if ov.get("use_fhat") is False:
+        params = params.with_(mrc=None)
+    if "antiwindup" in ov:
+        params = params.with_(antiwindup=bool(ov["antiwindup"]))
+    if "u_limit" in ov:
+        params = params.with_(u_limit=float(ov["u_limit"]))
+    return Icsmc(params, precision=precision)
+
+
+register_controller("icsmc", _icsmc_factory)
+
+
+def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
+    path = resolve_preset("controllers", name_or_path)
+    head = Table(load_toml(path), path).sub("controller")
+    _load_plugins()
+    return path, head.choice("kind", sorted(_FACTORIES))
+
+
+def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
+                    overrides: Mapping[str, Any] | None = None) -> Controller:
+    """Any controller preset, by its ``[controller] kind``.
+
+    ``overrides`` (``use_fhat``, ``antiwindup``, ``u_limit``) are applied where the kind
+    has them.
+    """
+    path, kind = controller_kind(name_or_path)
+    return _FACTORIES[kind](path, Ts, precision, overrides or {})
+
+
+def _load_plugins() -> None:
+    """Baseline controllers register themselves when their module is importable."""
+    import importlib
+
+    for mod in ("piezoctl.baselines",):
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
 
 
 def finite_or_raise(name: str, value: float) -> float:

@@ -20,7 +20,7 @@ from piezoctl_emulator.disturbance import make_disturbance
 from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 
-from piezoctl.controller import Icsmc, IcsmcParams
+from piezoctl.controller import Controller, load_controller
 from piezoctl.experiment import Experiment, check_overrides
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import COLUMNS, Recorder
@@ -30,18 +30,10 @@ log = logging.getLogger("piezoctl.sim")
 OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float}
 
 
-def build_controller(exp: Experiment) -> Icsmc:
+def build_controller(exp: Experiment) -> Controller:
     """The controller an experiment names, with its overrides applied."""
     check_overrides(exp, OVERRIDES)
-    params = IcsmcParams.from_toml(exp.controller, Ts=exp.Ts)
-    ov = exp.controller_overrides
-    if ov.get("use_fhat") is False:
-        params = params.with_(mrc=None)
-    if "antiwindup" in ov:
-        params = params.with_(antiwindup=ov["antiwindup"])
-    if "u_limit" in ov:
-        params = params.with_(u_limit=float(ov["u_limit"]))
-    return Icsmc(params, precision=exp.precision)
+    return load_controller(exp.controller, exp.Ts, exp.precision, exp.controller_overrides)
 
 
 @dataclass
@@ -76,7 +68,7 @@ class Progress:
 
 
 def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
-             controller_factory: Callable[[Experiment], Icsmc] = build_controller) -> SimResult:
+             controller_factory: Callable[[Experiment], Controller] = build_controller) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given."""
     t_wall = time.monotonic()
