@@ -65,27 +65,41 @@ void pz_icsmc_reset(pz_icsmc_t *inst)
     inst->status &= ~(uint32_t)PZ_FAULT_STATE;
 }
 
-/* The control law (13) for a given integral z; s is returned through *s_out. */
-static pz_real icsmc_law(const pz_icsmc_t *inst, const pz_real x[4], pz_real r, pz_real z,
-                         pz_real fhat, pz_real *s_out)
+/* The law (13) is affine in the integral z once x, r and fhat are fixed:
+ *   u(z) = u0 - w (s_x + c5 z) CB / lambda,   s = s_x + c5 z,
+ *   u0 = -sum abar_i x_i + fhat - bbar - gbar c5 r,
+ *   w  = sum k_i x_i^2 + k_beta + (g~ - gbar) c5 r.
+ * Splitting it this way makes the anti-windup's second evaluation one multiply-add. */
+typedef struct {
+    pz_real u0;
+    pz_real w_gain; /* w CB / lambda */
+    pz_real s_x;
+} icsmc_terms_t;
+
+static icsmc_terms_t icsmc_terms(const pz_icsmc_t *inst, const pz_real x[4], pz_real r,
+                                 pz_real fhat)
 {
     const pz_icsmc_params_t *p = &inst->p;
-    const pz_real s = p->c[0] * x[0] + p->c[1] * x[1] + p->c[2] * x[2] + p->c[3] * x[3] +
-                      p->c[4] * z;
-    const pz_real sg = s * inst->gain_s; /* s C^T Bbar / lambda */
-    pz_real kx = 0;
+    pz_real lin = 0;
+    pz_real w = inst->k_beta;
+    pz_real s_x = 0;
     for (int i = 0; i < 4; ++i) {
-        /* K_i x_i = abar_i x_i + k_i (s CB / lambda) x_i^2: the cubic feedback. */
-        kx += (p->alpha_bar[i] + inst->k_cubic[i] * sg * x[i]) * x[i];
+        lin += p->alpha_bar[i] * x[i];
+        w += inst->k_cubic[i] * x[i] * x[i]; /* (22): the cubic feedback */
+        s_x += p->c[i] * x[i];               /* (12) without the integral */
     }
     const pz_real c5r = p->c[4] * r;
     /* (24); at c5 r = 0 gamma~ is undefined and the term vanishes: use gamma_bar. */
     const pz_real g_t = c5r > 0 ? p->gamma_sup : (c5r < 0 ? p->gamma_inf : p->gamma_bar);
-    const pz_real u_d =
-        p->beta_bar + p->gamma_bar * c5r + (inst->k_beta + (g_t - p->gamma_bar) * c5r) * sg;
-    *s_out = s;
-    return -kx + fhat - u_d;
+    w += (g_t - p->gamma_bar) * c5r; /* (23) */
+    icsmc_terms_t t;
+    t.u0 = -lin + fhat - p->beta_bar - p->gamma_bar * c5r;
+    t.w_gain = w * inst->gain_s;
+    t.s_x = s_x;
+    return t;
 }
+
+static inline pz_real icsmc_u(const icsmc_terms_t *t, pz_real s) { return t->u0 - t->w_gain * s; }
 
 static uint32_t safe_output(pz_icsmc_output_t *out, uint32_t status, pz_real z)
 {
@@ -125,18 +139,17 @@ uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_ou
     pz_real fhat = 0;
     pz_real d_b_new[PZ_MRC_MAX_ELEMENTS];
     if (p->use_fhat) {
-        /* Evaluate on a copy of the sliders: committed only if the step succeeds. */
-        pz_mrc_t probe = inst->mrc;
-        fhat = pz_mrc_update(&probe, in->x[2]);
-        for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) d_b_new[i] = probe.d_b[i];
+        /* Sliders are committed only if the step succeeds. */
+        fhat = pz_mrc_evaluate(&inst->mrc, in->x[2], d_b_new);
     }
 
-    pz_real s;
-    pz_real u = icsmc_law(inst, in->x, in->r, z, fhat, &s);
+    const icsmc_terms_t terms = icsmc_terms(inst, in->x, in->r, fhat);
+    pz_real s = terms.s_x + p->c[4] * z;
+    pz_real u = icsmc_u(&terms, s);
     if (p->antiwindup && pz_isfinite(u) && pz_abs(u) > inst->u_max) {
         /* Conditional integration: keep the old z if integrating deepens saturation. */
-        pz_real s_old;
-        const pz_real u_old = icsmc_law(inst, in->x, in->r, z_old, fhat, &s_old);
+        const pz_real s_old = terms.s_x + p->c[4] * z_old;
+        const pz_real u_old = icsmc_u(&terms, s_old);
         if (pz_isfinite(u_old) && pz_abs(u_old) <= pz_abs(u)) {
             z_hi = inst->z_hi;
             z_lo = inst->z_lo;
@@ -151,9 +164,7 @@ uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_ou
     }
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;
-    if (p->use_fhat) {
-        for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) inst->mrc.d_b[i] = d_b_new[i];
-    }
+    if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
     out->u_unsat = u;
     out->u = pz_clip(u, inst->u_max);
     if (out->u != u) status |= PZ_STATUS_SATURATED;

@@ -22,6 +22,16 @@ uint32_t pz_mrc_check_params(const pz_mrc_params_t *params)
     return PZ_OK;
 }
 
+/* The d at which an element sits on its slip limit c = +-e_rc: solves
+ * beta gamma d^2 + beta d - c = 0 with the root that tends to c/beta as gamma -> 0.
+ * Computed once at init, so the step needs neither a square root nor a division. */
+static pz_real slip_displacement(pz_real beta, pz_real gamma, pz_real c)
+{
+    pz_real disc = beta * beta + (pz_real)4 * beta * gamma * c;
+    if (!(disc > 0)) disc = 0; /* excluded by check_params; kept for safety */
+    return (pz_real)2 * c / (beta + PZ_SQRT(disc));
+}
+
 uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
 {
     if (inst == 0) return PZ_FAULT_PARAM;
@@ -30,6 +40,12 @@ uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
     if (inst->status != PZ_OK) return inst->status;
     inst->p = *params;
     inst->inv_area = (pz_real)1 / params->area;
+    for (uint32_t i = 0; i < params->n_elements; ++i) {
+        const pz_real e = params->e_rc[i];
+        const int linear = pz_isposinf(e);
+        inst->d_slip_pos[i] = linear ? PZ_INF : slip_displacement(params->beta[i], params->gamma, e);
+        inst->d_slip_neg[i] = linear ? -PZ_INF : slip_displacement(params->beta[i], params->gamma, -e);
+    }
     pz_mrc_reset(inst);
     return PZ_OK;
 }
@@ -39,46 +55,48 @@ void pz_mrc_reset(pz_mrc_t *inst)
     for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) inst->d_b[i] = 0;
 }
 
-/* Element stress for the displacement d = D - D_b (before clipping). */
-static inline pz_real element_stress(pz_real beta, pz_real gamma, pz_real d)
-{
-    return beta * ((pz_real)1 + gamma * d) * d;
-}
-
-/* The d at which the element sits on its slip limit c = +-e_rc: solves
- * beta gamma d^2 + beta d - c = 0 with the root that tends to c/beta as gamma -> 0. */
-static inline pz_real slip_displacement(pz_real beta, pz_real gamma, pz_real c)
-{
-    pz_real disc = beta * beta + (pz_real)4 * beta * gamma * c;
-    if (!(disc > 0)) disc = 0; /* no real root: take the vertex of the parabola */
-    return (pz_real)2 * c / (beta + PZ_SQRT(disc));
-}
-
-/* Shared by peek and update: sliders are written to d_b_out when it is not null. */
-static pz_real mrc_eval(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_out)
+pz_real pz_mrc_evaluate(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_next)
 {
     const pz_mrc_params_t *p = &inst->p;
-    if (!pz_isfinite(charge)) return 0;
+    const uint32_t n = p->n_elements;
+    if (!pz_isfinite(charge)) {
+        for (uint32_t i = 0; i < n; ++i) d_b_next[i] = inst->d_b[i];
+        return 0;
+    }
     const pz_real D = charge * inst->inv_area;
     pz_real sum = 0;
-    for (uint32_t i = 0; i < p->n_elements; ++i) {
-        const pz_real d = D - inst->d_b[i];
-        const pz_real e = element_stress(p->beta[i], p->gamma, d);
-        const pz_real lim = p->e_rc[i];
-        if (pz_isposinf(lim) || pz_abs(e) < lim) {
-            sum += e;
+    for (uint32_t i = 0; i < n; ++i) {
+        const pz_real d_b = inst->d_b[i];
+        const pz_real d = D - d_b;
+        /* E(d) = beta (1 + gamma d) d is monotone between the two slip displacements
+         * (4 |gamma| e_rc <= beta), so comparing d is the same as comparing |E| with
+         * e_rc, also past the parabola's turning point. Linear elements: +-inf. */
+        if (d >= inst->d_slip_pos[i]) {
+            d_b_next[i] = D - inst->d_slip_pos[i];
+            sum += p->e_rc[i];
+        } else if (d <= inst->d_slip_neg[i]) {
+            d_b_next[i] = D - inst->d_slip_neg[i];
+            sum -= p->e_rc[i];
         } else {
-            const pz_real c = e > 0 ? lim : -lim;
-            if (d_b_out) d_b_out[i] = D - slip_displacement(p->beta[i], p->gamma, c);
-            sum += c;
+            d_b_next[i] = d_b;
+            sum += p->beta[i] * ((pz_real)1 + p->gamma * d) * d; /* eq. (3b) */
         }
     }
     return p->h_p * sum;
 }
 
-pz_real pz_mrc_update(pz_mrc_t *inst, pz_real charge)
+void pz_mrc_commit(pz_mrc_t *inst, const pz_real *d_b_next)
 {
-    return mrc_eval(inst, charge, inst->d_b);
+    for (uint32_t i = 0; i < inst->p.n_elements; ++i) inst->d_b[i] = d_b_next[i];
 }
 
-pz_real pz_mrc_peek(const pz_mrc_t *inst, pz_real charge) { return mrc_eval(inst, charge, 0); }
+pz_real pz_mrc_update(pz_mrc_t *inst, pz_real charge)
+{
+    return pz_mrc_evaluate(inst, charge, inst->d_b);
+}
+
+pz_real pz_mrc_peek(const pz_mrc_t *inst, pz_real charge)
+{
+    pz_real scratch[PZ_MRC_MAX_ELEMENTS];
+    return pz_mrc_evaluate(inst, charge, scratch);
+}

@@ -28,6 +28,8 @@ typedef struct {
 typedef struct {
     pz_mrc_params_t p;                   /**< copy taken at init */
     pz_real d_b[PZ_MRC_MAX_ELEMENTS];    /**< slider positions D_b,i [C / m^2] */
+    pz_real d_slip_pos[PZ_MRC_MAX_ELEMENTS]; /**< D - D_b on the +e_rc limit (precomputed) */
+    pz_real d_slip_neg[PZ_MRC_MAX_ELEMENTS]; /**< D - D_b on the -e_rc limit (precomputed) */
     pz_real inv_area;
     uint32_t status;
 } pz_mrc_t;
@@ -39,6 +41,11 @@ void pz_mrc_reset(pz_mrc_t *inst);
 /** Estimate f(Q) [V] for charge Q [C] and advance the slider memory. Non-finite Q
  *  leaves the memory untouched and returns 0. */
 pz_real pz_mrc_update(pz_mrc_t *inst, pz_real charge);
+/** Evaluate f(Q) with the current memory and write the slider positions that would
+ *  follow into d_b_next[0..n_elements-1] (may be inst->d_b itself); inst is unchanged. */
+pz_real pz_mrc_evaluate(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_next);
+/** Adopt slider positions computed by pz_mrc_evaluate. */
+void pz_mrc_commit(pz_mrc_t *inst, const pz_real *d_b_next);
 /** Evaluate f(Q) with the current memory, without changing it. */
 pz_real pz_mrc_peek(const pz_mrc_t *inst, pz_real charge);
 /** PZ_OK if the parameters are valid, else PZ_FAULT_PARAM. */
