@@ -17,10 +17,11 @@ from __future__ import annotations
 import math
 import struct
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 __all__ = [
     "FIELD_TYPES",
