@@ -2,6 +2,7 @@
 
     piezoctl sim EXPERIMENT.toml [--out DIR]    closed loop against the built-in emulator
     piezoctl design --plant paper --poles ...   sliding manifold, bounds, controller TOML
+    piezoctl robust CONTROLLER [--plant P]      stability over the uncertainty box
 """
 
 from __future__ import annotations
@@ -54,6 +55,36 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robust(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from piezoctl.experiment import Experiment, Reference
+    from piezoctl.robust import analyse, plot_robust
+    from piezoctl.sim import Progress
+
+    out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
+    out.mkdir(parents=True, exist_ok=True)
+    _setup_logging(out, False)
+    exp = None
+    if not args.linear_only:
+        exp = replace(Experiment.load("paper_step_disturbance"), name="robust_step",
+                      duration=args.duration, disturbance={"kind": "none"},
+                      reference=Reference(kind="step", amplitude=1e-5, t0=0.1))
+    bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
+    res = analyse(args.controller, args.plant, rel=args.rel, experiment=exp,
+                  nonlinear=exp is not None, settle_tol=args.settle_tol,
+                  progress=lambda done, total: bar.update(done))
+    table = res.table()
+    (out / "corners.txt").write_text(table + "\n")
+    plot_robust(res, out / "robust.png")
+    print("\n".join(table.splitlines()[:2]))
+    for c in res.corners:
+        if not c.stable:
+            print(f"  unstable: #{c.index} {c.label()} (rho {c.spectral_radius:.6f})")
+    print(f"  table: {out / 'corners.txt'}\n  plot:  {out / 'robust.png'}")
+    return 1 if res.n_unstable else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="piezoctl",
@@ -79,6 +110,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("-v", "--verbose", action="store_true", help="debug log on stderr")
     s.set_defaults(func=cmd_sim)
+
+    r = sub.add_parser(
+        "robust",
+        help="stability at every corner of the parameter uncertainty box",
+        description="Closed-loop stability of CONTROLLER at all 2^8 corners of the box "
+        "(m, g, k, k1, L, R, k2, k3 each at 1 +- REL): eigenvalues of the linearized "
+        "discrete loop (the C controller's own Jacobian) and a nonlinear 10 um step run per "
+        "corner. Writes corners.txt and robust.png; exits 1 if any corner is unstable.",
+    )
+    r.add_argument("controller", help="controller preset name or TOML file")
+    r.add_argument("--plant", default="paper", help="plant preset (default paper)")
+    r.add_argument("--rel", type=float, default=0.10, help="relative box size (default 0.10)")
+    r.add_argument("--duration", type=float, default=2.0,
+                   help="nonlinear run length in s (default 2.0)")
+    r.add_argument("--settle-tol", type=float, default=0.02,
+                   help="max |error| over the last 10%% of a run, as a fraction of the step")
+    r.add_argument("--linear-only", action="store_true", help="skip the nonlinear runs")
+    r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
+    r.add_argument("--quiet", action="store_true", help="no progress line")
+    r.set_defaults(func=cmd_robust)
 
     from piezoctl import design_cli
 

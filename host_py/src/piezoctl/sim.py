@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from piezoctl_emulator.disturbance import make_disturbance
@@ -68,11 +69,16 @@ class Progress:
 
 
 def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
-             controller_factory: Callable[[Experiment], Controller] = build_controller) -> SimResult:
+             controller_factory: Callable[[Experiment], Controller] = build_controller,
+             plant: tuple[Any, Any] | None = None) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
-    to ``out_dir`` when given."""
+    to ``out_dir`` when given.
+
+    ``plant`` = ``(PlantParams, MRCModel | None)`` replaces the experiment's plant preset
+    (robustness analysis runs the same experiment on perturbed plants).
+    """
     t_wall = time.monotonic()
-    params, hysteresis = load_plant(exp.plant)
+    params, hysteresis = plant if plant is not None else load_plant(exp.plant)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
     ctrl = controller_factory(exp)

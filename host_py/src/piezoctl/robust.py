@@ -1,0 +1,192 @@
+"""Robust stability over the uncertainty box (Section 4.2: ±10 % on m, g, k, k1, L, R, k2, k3).
+
+For every corner of the box:
+
+* **linearized**: the discrete-time closed loop at the origin. The plant is the emulator's
+  linearization (eq. 10, hysteresis slope folded in) discretised with a zero-order hold;
+  the controller's Jacobian is taken by central differences of the *C controller itself*
+  (so no control law is re-implemented here). State [x_k, z_{k-1}]; stable iff the spectral
+  radius is < 1.
+* **nonlinear**: an experiment (the CLI uses the paper's 10 um step, no disturbance) run
+  on the perturbed plant; it counts as stable when, over the last 10 % of the run, the
+  error stays below ``settle_tol`` times the reference amplitude and the voltage never
+  touches the limit (an unstable corner limit-cycles at the rails instead).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import expm
+
+from piezoctl.controller import Controller, load_controller
+from piezoctl.experiment import Experiment
+
+PARAMETERS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")
+
+
+@dataclass(frozen=True)
+class Corner:
+    """One corner: relative factors (1 ± rel) per parameter, and the results."""
+
+    index: int
+    factors: dict[str, float]
+    spectral_radius: float
+    slowest_pole_rad_s: float
+    linear_stable: bool
+    final_error_m: float = math.nan
+    peak_abs_u_V: float = math.nan
+    time_at_limit_end_s: float = math.nan
+    nonlinear_stable: bool | None = None
+
+    @property
+    def stable(self) -> bool:
+        return self.linear_stable and self.nonlinear_stable is not False
+
+    def label(self) -> str:
+        return " ".join(f"{p}{'+' if f > 1 else '-'}" for p, f in self.factors.items())
+
+
+@dataclass
+class RobustResult:
+    controller: str
+    plant: str
+    rel: float
+    corners: list[Corner] = field(default_factory=list)
+
+    @property
+    def n_unstable(self) -> int:
+        return sum(not c.stable for c in self.corners)
+
+    def table(self) -> str:
+        lines = [f"robustness of {self.controller} on plant {self.plant}: ±{self.rel:.0%} box, "
+                 f"{len(self.corners)} corners, {self.n_unstable} unstable",
+                 f"{'#':>3s}  {'corner':40s} {'rho':>9s} {'slow pole':>10s} {'lin':>4s} "
+                 f"{'final err':>10s} {'peak|u|':>8s} {'nonlin':>6s}"]
+        for c in self.corners:
+            nl = "-" if c.nonlinear_stable is None else ("ok" if c.nonlinear_stable else "FAIL")
+            lines.append(f"{c.index:3d}  {c.label():40s} {c.spectral_radius:9.6f} "
+                         f"{c.slowest_pole_rad_s:10.3f} {'ok' if c.linear_stable else 'FAIL':>4s} "
+                         f"{c.final_error_m * 1e9:8.2f}nm {c.peak_abs_u_V:8.2f} {nl:>6s}")
+        return "\n".join(lines)
+
+
+def controller_jacobian(ctrl_factory: Callable[[], Controller], eps: Sequence[float] | None = None
+                        ) -> tuple[np.ndarray, float]:
+    """d u / d x (including the integral update inside the step) and d u / d z_prev at the
+    origin with r = 0, by central differences of the controller's first step."""
+    eps = eps or (1e-9, 1e-7, 1e-12, 1e-10)
+    Jx = np.zeros(4)
+    for i, h in enumerate(eps):
+        x = [0.0] * 4
+        up, um = ctrl_factory(), ctrl_factory()
+        x[i] = h
+        u_p = up.step(x, 0.0).u_unsat
+        x[i] = -h
+        u_m = um.step(x, 0.0).u_unsat
+        Jx[i] = (u_p - u_m) / (2 * h)
+    hz = 1e-12
+    vals = []
+    for sgn in (1, -1):
+        c = ctrl_factory()
+        c._inst.z_hi = sgn * hz  # the integral is caller-visible state in the C instance
+        vals.append(c.step([0.0] * 4, 0.0).u_unsat)
+    Jz = (vals[0] - vals[1]) / (2 * hz)
+    return Jx, Jz
+
+
+def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
+                       Jx: np.ndarray, Jz: float) -> np.ndarray:
+    """5x5 discrete closed loop in [x_k, z_{k-1}] with ZOH on u."""
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * Ts)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    cl = np.zeros((n + 1, n + 1))
+    cl[:n, :n] = Ad + Bd @ Jx[None, :]
+    cl[:n, n] = (Bd * Jz)[:, 0]
+    cl[n, 0] = -Ts * phi_l
+    cl[n, n] = 1.0
+    return cl
+
+
+def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_hz: float = 1e4,
+            experiment: Experiment | None = None, nonlinear: bool = True,
+            settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None
+            ) -> RobustResult:
+    """Linearized and (optionally) nonlinear stability at every corner of the ±rel box."""
+    from piezoctl_emulator.plant import Plant
+    from piezoctl_emulator.presets import load_plant
+
+    from piezoctl.sim import simulate
+
+    Ts = 1.0 / rate_hz
+    nominal, hyst = load_plant(plant_preset)
+    Jx, Jz = controller_jacobian(lambda: load_controller(controller, Ts))
+    res = RobustResult(str(controller), plant_preset, rel)
+    corners = list(itertools.product((1 - rel, 1 + rel), repeat=len(PARAMETERS)))
+    for idx, signs in enumerate(corners):
+        factors = dict(zip(PARAMETERS, signs, strict=True))
+        params = replace(nominal, **{p: getattr(nominal, p) * f for p, f in factors.items()})
+        A, B, _ = Plant(params, hyst.copy() if hyst else None, Ts).linearized()
+        cl = closed_loop_matrix(A, B, Ts, params.phi_l, Jx, Jz)
+        eig = np.linalg.eigvals(cl)
+        rho = float(np.max(np.abs(eig)))
+        slow = float(-np.log(rho) / Ts) if rho > 0 else math.inf
+        corner = Corner(idx, factors, rho, slow, rho < 1.0)
+        if nonlinear and experiment is not None:
+            sim = simulate(replace(experiment, controller=str(controller), rate_hz=rate_hz),
+                           plant=(params, hyst.copy() if hyst else None))
+            log, m = sim.log, sim.metrics
+            tail = log["t"] >= log["t"][-1] - 0.1 * experiment.duration
+            at_lim = float(np.count_nonzero(np.abs(log["u"][tail]) >= 80 * (1 - 1e-6)) * Ts)
+            final = float(np.max(np.abs((log["r"] - log["y"])[tail])))
+            scale = max(float(np.max(np.abs(log["r"]))), 1e-12)
+            corner = replace(corner, final_error_m=final, peak_abs_u_V=m["peak_abs_u_V"],
+                             time_at_limit_end_s=at_lim,
+                             nonlinear_stable=bool(final < settle_tol * scale and at_lim == 0.0))
+        res.corners.append(corner)
+        if progress:
+            progress(idx + 1, len(corners))
+    return res
+
+
+def plot_robust(res: RobustResult, path: str | Path) -> Path:
+    """Spectral radius per corner (left) and final error per corner (right)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    idx = np.arange(len(res.corners))
+    rho = np.array([c.spectral_radius for c in res.corners])
+    fe = np.array([c.final_error_m for c in res.corners]) * 1e9
+    ok = np.array([c.stable for c in res.corners])
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].scatter(idx[ok], rho[ok], s=8, c="C2", label="stable")
+    ax[0].scatter(idx[~ok], rho[~ok], s=12, c="C3", label="unstable")
+    ax[0].axhline(1.0, color="k", lw=0.8)
+    ax[0].set_xlabel("corner index")
+    ax[0].set_ylabel("spectral radius (discrete closed loop)")
+    ax[0].legend()
+    if np.all(np.isnan(fe)):
+        ax[1].text(0.5, 0.5, "linear analysis only", ha="center", transform=ax[1].transAxes)
+    else:
+        ax[1].scatter(idx[ok], np.maximum(fe[ok], 1e-3), s=8, c="C2")
+        ax[1].scatter(idx[~ok], np.maximum(fe[~ok], 1e-3), s=12, c="C3")
+        ax[1].set_yscale("log")
+    ax[1].set_xlabel("corner index")
+    ax[1].set_ylabel("max |error| at the end [nm]")
+    fig.suptitle(f"{Path(res.controller).stem} on {res.plant}: {res.n_unstable}/"
+                 f"{len(res.corners)} corners unstable")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
