@@ -85,6 +85,62 @@ def cmd_robust(args: argparse.Namespace) -> int:
     return 1 if res.n_unstable else 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from piezoctl.experiment import Experiment
+    from piezoctl.protocol import link_capacity
+    from piezoctl.runner import EXIT_CONFIG, run_experiment
+    from piezoctl.transport import LinkError, open_transport
+
+    exp = Experiment.load(args.experiment)
+    observer = args.observer or exp.observer or "paper_kalman"
+    out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
+    _setup_logging(out, args.verbose)
+    kind = args.transport.split(":", 1)[0]
+    bitrate = _spec_bitrate(args.transport)
+    if args.clock == "realtime" and kind in ("serial", "can") and bitrate is not None:
+        fits, why = link_capacity("serial" if kind == "serial" else "can", bitrate, exp.rate_hz)
+        if not fits:
+            print(f"piezoctl: error: {exp.rate_hz:g} Hz does not fit on {args.transport}: {why}",
+                  file=sys.stderr)
+            return EXIT_CONFIG
+
+    def bench():
+        from piezoctl_emulator.bench import EmulatedBench
+        from piezoctl_emulator.devices import DeviceConfig
+
+        return EmulatedBench(exp, DeviceConfig.ideal(), clock=args.clock)
+
+    try:
+        transport = open_transport(args.transport, bench_factory=bench)
+    except (LinkError, ValueError) as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return 3
+    res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
+                         progress=not args.quiet)
+    m = res.metrics
+    print(f"{exp.name} via {transport.name} ({args.clock}): {res.steps} samples, "
+          f"exit {res.exit_code}: {res.reason}")
+    if "peak_abs_u_V" in m:
+        print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
+              f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
+        print(f"  loop {m['loop_rate_hz']:.0f} Hz, latency p50 {m['latency_p50_s'] * 1e6:.0f} us"
+              f" p99 {m['latency_p99_s'] * 1e6:.0f} us, deadline misses {m['deadline_misses']},"
+              f" frames dropped {m['frames_dropped']}")
+    print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}")
+    return res.exit_code
+
+
+def _spec_bitrate(spec: str) -> float | None:
+    kind, _, rest = spec.partition(":")
+    if kind == "serial":
+        url, _, baud = rest.partition("@")
+        return None if url.startswith("socket://") and not baud else float(baud or 921600)
+    if kind == "can":
+        _, _, rate = rest.rpartition("@")
+        return float(rate) if "@" in rest else 1e6
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="piezoctl",
@@ -110,6 +166,31 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("-v", "--verbose", action="store_true", help="debug log on stderr")
     s.set_defaults(func=cmd_sim)
+
+    u = sub.add_parser(
+        "run",
+        help="run an experiment through a transport (bench, emulator process or inproc)",
+        description="The host loop: read a measurement (tip, charge, current), estimate the "
+        "state with the C observer, step the C controller, send the command, at the "
+        "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
+        "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
+        "can:slcan:/dev/pts/7), inproc (the emulated bench in this process). On Ctrl-C, a "
+        "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
+        "exit code says why: 3 link, 4 sensor, 5 device/controller fault, 130 Ctrl-C. "
+        "A rate the link cannot carry in real time is refused (exit 2).",
+    )
+    u.add_argument("experiment", help="experiment TOML file or preset name")
+    u.add_argument("--transport", required=True, metavar="SPEC",
+                   help="serial:PATH|URL[@BAUD] | can:IFACE:CHANNEL[@BITRATE] | inproc")
+    u.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: the bench advances one period per command (deterministic);"
+                   " realtime: the bench runs on the wall clock")
+    u.add_argument("--observer", help="observer preset (default: the experiment's, else "
+                   "paper_kalman)")
+    u.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>_run)")
+    u.add_argument("--quiet", action="store_true", help="no progress line")
+    u.add_argument("-v", "--verbose", action="store_true")
+    u.set_defaults(func=cmd_run)
 
     r = sub.add_parser(
         "robust",

@@ -84,6 +84,7 @@ class Experiment:
     substeps: int = 4
     precision: str = "f64"
     controller_overrides: dict[str, Any] = field(default_factory=dict)
+    observer: str | None = None
     source: str = ""
 
     @property
@@ -102,10 +103,13 @@ class Experiment:
         root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator"])
         e = root.sub("experiment")
         e.reject_unknown(
-            ["name", "description", "plant", "controller", "duration", "rate_hz", "precision",
-             "controller_overrides"]
+            ["name", "description", "plant", "controller", "observer", "duration", "rate_hz",
+             "precision", "controller_overrides"]
         )
-        for key, kind in (("plant", "plants"), ("controller", "controllers")):
+        for key, kind in (("plant", "plants"), ("controller", "controllers"),
+                          ("observer", "observers")):
+            if key == "observer" and not e.has("observer"):
+                continue
             try:
                 resolve_preset(kind, e.string(key))
             except FileNotFoundError as exc:
@@ -144,6 +148,7 @@ class Experiment:
             substeps=emu.integer("substeps", 4, minimum=1),
             precision=e.choice("precision", ["f64", "f32"], "f64"),
             controller_overrides=overrides,
+            observer=e.string("observer") if e.has("observer") else None,
             source=str(path),
         )
 

@@ -13,10 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-#: Columns of log.csv, SI units: s, m, m, V, ..., states [m, m/s, C, A], force [N].
+#: Columns of log.csv, SI units: s, m, m, V, ..., states [m, m/s, C, A] (the state the
+#: controller used: true in ``sim`` without an observer, estimated otherwise), force [N]
+#: (NaN when unknown, i.e. on a bench), status word, then loop timing: ``t_wall`` [s since
+#: start] and ``latency`` [s from measurement to command].
 COLUMNS = (
     "t", "r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot",
-    "s", "z", "fhat", "F_m", "status",
+    "s", "z", "fhat", "F_m", "status", "t_wall", "latency",
 )
 
 

@@ -82,6 +82,12 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
     ctrl = controller_factory(exp)
+    obs = None
+    if exp.observer is not None:
+        from piezoctl.observer import load_observer
+
+        obs = load_observer(exp.observer, exp.Ts, exp.precision)
+        obs.reset()
     dist = make_disturbance(exp.disturbance, exp.Ts)
     ref = exp.reference
     Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
@@ -95,15 +101,23 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     bar = Progress(f"sim {exp.name}", n, enabled=progress)
     log.info("sim %s: plant=%s controller=%s %g s at %g Hz", exp.name, exp.plant,
              exp.controller, exp.duration, exp.rate_hz)
+    clock = time.monotonic
+    t_start = clock()
     try:
         x = plant.x
         for k in range(n):
             t = k * Ts
             r = ref(t)
-            out = ctrl.step(x, r)
+            t0 = clock()
+            # with an observer the controller sees the estimate from the ideal sensors
+            # (tip, Q, dQ/dt), exactly as `piezoctl run` does from the wire
+            xc = obs.correct((phi_l * x[0], x[2], x[3])).x if obs is not None else x
+            out = ctrl.step(xc, r)
+            if obs is not None:
+                obs.predict(out.u)
             f_m = dist.value(t)
-            rec.append((t, r, phi_l * x[0], out.u, out.u_unsat, x[0], x[1], x[2], x[3],
-                        out.s, out.z, out.fhat, f_m, out.status))
+            rec.append((t, r, phi_l * x[0], out.u, out.u_unsat, xc[0], xc[1], xc[2], xc[3],
+                        out.s, out.z, out.fhat, f_m, out.status, t0 - t_start, clock() - t0))
             x = plant.step(out.u, f_m)
             if k % 2000 == 0:
                 bar.update(k)
@@ -116,7 +130,8 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         from piezoctl.plotting import plot_run
 
         meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
-                "controller": exp.controller, "precision": exp.precision,
+                "controller": exp.controller, "observer": exp.observer,
+                "precision": exp.precision,
                 "rate_hz": exp.rate_hz, "duration_s": exp.duration}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
         plot_run(data, out_path / "plot.png", title=f"{exp.name} ({exp.controller})",

@@ -1,0 +1,228 @@
+"""The host loop: measurement -> observer -> C controller -> command, at a fixed rate,
+over any :mod:`piezoctl.transport`.
+
+Safety (docs/decisions/007-host-loop-safety.md): on Ctrl-C, a link error, a sensor fault
+(non-finite, out of range, stale or missing sequence number) or a Fault frame, the loop
+ramps the command to 0 V, stops and returns a non-zero exit code with the reason. The log
+is flushed at least every 0.1 s, so a killed process leaves a readable log.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from piezoctl.controller import FAULT_MASK, load_controller
+from piezoctl.experiment import Experiment, check_overrides
+from piezoctl.metrics import compute_metrics
+from piezoctl.recorder import Recorder
+from piezoctl.sim import OVERRIDES, Progress
+from piezoctl.transport import LinkError, Measurement, Transport
+
+log = logging.getLogger("piezoctl.run")
+
+# exit codes (documented in `piezoctl run --help`)
+EXIT_OK, EXIT_CONFIG, EXIT_LINK, EXIT_SENSOR, EXIT_DEVICE, EXIT_INTERRUPT = 0, 2, 3, 4, 5, 130
+
+#: Sensor plausibility limits (the CAN signal ranges of the protocol are wider).
+TIP_RANGE_M = 1e-3
+CHARGE_RANGE_C = 1e-4
+CURRENT_RANGE_A = 1.6e-2
+DEVICE_FAULT_BITS = 0x1000 | 0x8000  # PZ_STATUS_WATCHDOG, PZ_STATUS_SENSOR_RANGE
+
+
+class Stop(Exception):
+    """Ends the loop: ``code`` is the exit code, ``reason`` says why."""
+
+    def __init__(self, code: int, reason: str) -> None:
+        super().__init__(reason)
+        self.code, self.reason = code, reason
+
+
+@dataclass
+class RunResult:
+    exit_code: int
+    reason: str
+    steps: int
+    metrics: dict[str, float] = field(default_factory=dict)
+    out_dir: Path | None = None
+
+
+def check_measurement(m: Measurement, k: int) -> None:
+    """Raise :class:`Stop` for a sample the controller must not act on."""
+    vals = {"tip_displacement": m.tip, "charge": m.charge, "current": m.current}
+    for name, v in vals.items():
+        if not math.isfinite(v):
+            raise Stop(EXIT_SENSOR, f"sensor fault at sample {k}: {name} = {v!r}")
+    for name, v, lim in (("tip_displacement", m.tip, TIP_RANGE_M),
+                         ("charge", m.charge, CHARGE_RANGE_C),
+                         ("current", m.current, CURRENT_RANGE_A)):
+        if abs(v) > lim:
+            raise Stop(EXIT_SENSOR, f"sensor fault at sample {k}: {name} = {v:g} outside "
+                                    f"±{lim:g}")
+    if m.status & DEVICE_FAULT_BITS:
+        raise Stop(EXIT_DEVICE, f"device status 0x{m.status:04x} at sample {k} "
+                                "(watchdog or sensor range)")
+
+
+def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
+                   observer: str, clock: str = "lockstep", read_timeout: float | None = None,
+                   ramp_steps: int = 20, progress: bool = True) -> RunResult:
+    """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir."""
+    from piezoctl.observer import load_observer
+
+    check_overrides(exp, OVERRIDES)
+    Ts, n = exp.Ts, exp.n_steps
+    ctrl = load_controller(exp.controller, Ts, exp.precision, exp.controller_overrides)
+    obs = load_observer(observer, Ts, exp.precision)
+    obs.reset()
+    if read_timeout is None:
+        read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rec = Recorder(out / "log.csv")
+    bar = Progress(f"run {exp.name} [{transport.name}]", n, enabled=progress)
+    ref = exp.reference
+    seen_faults = 0
+    k = 0
+    u_last = 0.0
+    code, reason = EXIT_OK, "completed"
+    stale = missed = 0
+    t_start = time.monotonic()
+
+    def next_measurement(expect: int) -> Measurement:
+        nonlocal stale, missed
+        while True:
+            m = transport.read_measurement(read_timeout)
+            if m is None:
+                raise Stop(EXIT_LINK, f"link timeout: no measurement for sample {expect} "
+                                      f"within {read_timeout:g} s on {transport.name}")
+            lag = (m.seq - expect) & 0xFFFF
+            if lag == 0:
+                return m
+            if lag >= 0x8000:  # older than expected: a stale duplicate, drop it
+                stale += 1
+                if stale > 100:
+                    raise Stop(EXIT_SENSOR, f"stale sequence numbers: {stale} samples older "
+                                            f"than {expect}")
+                continue
+            if clock == "lockstep":
+                raise Stop(EXIT_SENSOR, f"sequence gap in lockstep: got {m.seq}, expected "
+                                        f"{expect & 0xFFFF}")
+            missed += lag  # real time: samples were lost; act on the newest one
+            return m
+
+    try:
+        transport.request_sample()
+        m = next_measurement(0)
+        while k < n:
+            if len(transport.faults) > seen_faults:
+                f = transport.faults[seen_faults]
+                seen_faults = len(transport.faults)
+                raise Stop(EXIT_DEVICE, f"fault frame from the bench at sample {k}: {f.name} "
+                                        f"(status 0x{f.status:04x}, detail {f.detail})")
+            if clock == "realtime":
+                k = max(k, _unwrap(m.seq, k))
+                if k >= n:
+                    break
+            check_measurement(m, k)
+            t = k * Ts
+            r = ref(t)
+            est = obs.correct((m.tip, m.charge, m.current))
+            o = ctrl.step(est.x, r)
+            if o.status & FAULT_MASK:
+                raise Stop(EXIT_DEVICE, f"controller fault at sample {k}: status 0x{o.status:04x}")
+            transport.write_command(k, o.u)
+            u_last = o.u
+            obs.predict(o.u)
+            now = time.monotonic()
+            x = est.x
+            rec.append((t, r, m.tip, o.u, o.u_unsat, x[0], x[1], x[2], x[3], o.s, o.z, o.fhat,
+                        math.nan, o.status, m.t_rx - t_start, now - m.t_rx))
+            k += 1
+            if k % 1000 == 0:
+                bar.update(k)
+            if k < n:
+                m = next_measurement(k)
+        bar.update(n)
+    except Stop as exc:
+        code, reason = exc.code, exc.reason
+    except LinkError as exc:
+        code, reason = EXIT_LINK, f"link error: {exc}"
+    except KeyboardInterrupt:
+        code, reason = EXIT_INTERRUPT, "interrupted (Ctrl-C)"
+    finally:
+        if code != EXIT_OK:
+            log.error("stopping at sample %d: %s", k, reason)
+            _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)
+        rec.close()
+        transport.close()
+
+    data = rec.array()
+    metrics: dict[str, float] = {}
+    if data["t"].size:
+        metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
+        metrics.update(loop_timing(data, Ts, clock))
+    c = transport.counters
+    metrics.update({"exit_code": code, "reason": reason, "transport": transport.name,
+                    "clock": clock, "stale_samples": stale, "missed_samples": missed,
+                    "frames_dropped": c.dropped, "fault_frames": c.faults,
+                    "commands_sent": c.commands})
+    (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
+                                                 indent=2, default=float) + "\n")
+    if data["t"].size:
+        from piezoctl.plotting import plot_run
+
+        plot_run(data, out / "plot.png", title=f"{exp.name} via {transport.name}",
+                 u_limit=ctrl.params.u_limit)
+    return RunResult(code, reason, int(data["t"].size), metrics, out)
+
+
+def _unwrap(seq16: int, near: int) -> int:
+    """The sample index with low 16 bits ``seq16`` closest to ``near``."""
+    base = near - (near & 0xFFFF)
+    cand = base + seq16
+    if cand < near - 0x8000:
+        cand += 0x10000
+    elif cand > near + 0x8000:
+        cand -= 0x10000
+    return cand
+
+
+def _ramp_to_zero(transport: Transport, k: int, u: float, steps: int, Ts: float,
+                  clock: str) -> None:
+    """Bring the amplifier to 0 V in `steps` periods, then hold 0 V; never raises."""
+    try:
+        for i in range(1, steps + 1):
+            transport.write_command(k + i - 1, u * (1 - i / steps))
+            if clock == "lockstep":
+                transport.read_measurement(0.2)
+            else:
+                time.sleep(Ts)
+        log.info("output ramped to 0 V")
+    except Exception as exc:  # noqa: BLE001 - the link may be gone; the watchdog takes over
+        log.warning("could not ramp to 0 V (%s); relying on the amplifier watchdog", exc)
+
+
+def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str, float]:
+    """Period, jitter and latency statistics of a run (wall clock)."""
+    tw, lat = data["t_wall"], data["latency"]
+    period = np.diff(tw) if tw.size > 1 else np.array([math.nan])
+    res = {
+        "loop_rate_hz": float(1.0 / np.mean(period)) if tw.size > 1 else math.nan,
+        "period_p50_s": float(np.percentile(period, 50)),
+        "period_p99_s": float(np.percentile(period, 99)),
+        "period_jitter_s": float(np.std(period)),
+        "latency_p50_s": float(np.percentile(lat, 50)),
+        "latency_p99_s": float(np.percentile(lat, 99)),
+        "latency_max_s": float(np.max(lat)),
+    }
+    # a deadline miss: the command left more than one period after the measurement arrived
+    res["deadline_misses"] = int(np.count_nonzero(lat > Ts)) if clock == "realtime" else 0
+    return res

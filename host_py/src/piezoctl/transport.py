@@ -1,0 +1,282 @@
+"""Transports: one interface for the loop runner, whatever is on the other end.
+
+``serial:URL``      pyserial ``serial_for_url`` (``/dev/ttyUSB0``, a pty path, ``socket://host:port``)
+``can:IFACE:CHAN``  python-can, configured the standard way (``can:slcan:/dev/pts/7``,
+                    ``can:socketcan:can0``, ``can:virtual:bench``); ``@BITRATE`` suffix optional
+``inproc``          the emulated bench in this process, no wire
+
+All speak the protocol of ``config/protocol/piezoctl_protocol.toml`` through
+:mod:`piezoctl.protocol`; only the far end of the wire differs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from piezoctl.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+
+
+class LinkError(RuntimeError):
+    """The link is unusable (open failed, closed by the peer, I/O error)."""
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One DAQ sample as received: SI units, the sender's status word."""
+
+    seq: int
+    tip: float
+    charge: float
+    current: float
+    amp_voltage: float
+    status: int
+    t_rx: float  # host monotonic time of reception [s]
+
+
+@dataclass
+class FaultReport:
+    code: int
+    name: str
+    status: int
+    detail: int
+    t_rx: float
+
+
+@dataclass
+class LinkCounters:
+    commands: int = 0
+    measurements: int = 0
+    faults: int = 0
+    dropped: int = 0  # frames the decoder rejected (bad CRC, garbage, ...)
+    other: int = 0
+
+
+class Transport(Protocol):
+    name: str
+    bitrate: float | None  # bit/s (or baud) when the link has one, None otherwise
+    counters: LinkCounters
+    faults: list[FaultReport]
+
+    def request_sample(self) -> None: ...
+
+    def write_command(self, seq: int, voltage: float) -> None: ...
+
+    def read_measurement(self, timeout: float) -> Measurement | None: ...
+
+    def close(self) -> None: ...
+
+
+def _measurement(seq: int, f: dict[str, Any]) -> Measurement:
+    return Measurement(seq, float(f["tip_displacement"]), float(f["charge"]), float(f["current"]),
+                       float(f["amp_voltage"]), int(f["status"]), time.monotonic())
+
+
+@dataclass
+class _Base:
+    name: str
+    bitrate: float | None = None
+    counters: LinkCounters = field(default_factory=LinkCounters)
+    faults: list[FaultReport] = field(default_factory=list)
+    _hb_seq: int = 0
+
+    def _on_message(self, msg_name: str, seq: int, fields: dict[str, Any]) -> Measurement | None:
+        if msg_name == "Measurement":
+            self.counters.measurements += 1
+            return _measurement(seq, fields)
+        if msg_name == "Fault":
+            self.counters.faults += 1
+            proto = load_protocol()
+            code = int(fields["code"])
+            name = next((e.name for e in proto.errors if e.code == code), f"code {code}")
+            self.faults.append(FaultReport(code, name, int(fields["status"]),
+                                           int(fields["detail"]), time.monotonic()))
+            return None
+        self.counters.other += 1
+        return None
+
+    def _heartbeat_fields(self) -> dict[str, Any]:
+        uptime = int(time.monotonic() * 1000) & 0xFFFFFFFF
+        return {"uptime": uptime, "protocol_version": load_protocol().version, "state": 0}
+
+
+class SerialTransport(_Base):
+    """Framed (COBS + CRC-16) messages over anything pyserial's ``serial_for_url`` opens."""
+
+    def __init__(self, url: str, baudrate: int = 921_600) -> None:
+        import serial
+
+        super().__init__(name=f"serial:{url}", bitrate=None if url.startswith("socket://")
+                         else float(baudrate))
+        try:
+            self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0,
+                                              write_timeout=1.0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open serial link {url!r}: {exc}") from exc
+        self._dec = FrameDecoder()
+        self._pending: list[Measurement] = []
+        self._serial_exc = serial.SerialException
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self._ser.write(data)
+        except (self._serial_exc, OSError) as exc:
+            raise LinkError(f"{self.name}: write failed: {exc}") from exc
+
+    def request_sample(self) -> None:
+        self._hb_seq = (self._hb_seq + 1) & 0xFFFF
+        self._send(encode_message("Heartbeat", self._heartbeat_fields(), self._hb_seq))
+
+    def write_command(self, seq: int, voltage: float) -> None:
+        self._send(encode_message("VoltageCommand", {"voltage": voltage}, seq & 0xFFFF))
+        self.counters.commands += 1
+
+    def read_measurement(self, timeout: float) -> Measurement | None:
+        deadline = time.monotonic() + timeout
+        while True:
+            if self._pending:
+                return self._pending.pop(0)
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                self._ser.timeout = remaining
+                first = self._ser.read(1)
+                rest = self._ser.read(self._ser.in_waiting) if first else b""
+            except (self._serial_exc, OSError) as exc:
+                raise LinkError(f"{self.name}: read failed: {exc}") from exc
+            for frame in self._dec.feed(first + rest):
+                msg, fields = decode_message(frame)
+                m = self._on_message(msg.name, frame.seq, fields)
+                if m is not None:
+                    self._pending.append(m)
+            c = self._dec.counters
+            self.counters.dropped = c.bad_crc + c.bad_length + c.overlong + c.garbage + \
+                c.unknown_msg
+
+    def close(self) -> None:
+        try:
+            self._ser.close()
+        except Exception:  # noqa: BLE001 - closing a dead link must not raise
+            pass
+
+
+class CanTransport(_Base):
+    """The protocol's CAN mapping (DBC) over any python-can bus."""
+
+    def __init__(self, interface: str, channel: str, bitrate: int = 1_000_000,
+                 **bus_kwargs: Any) -> None:
+        import can
+
+        from piezoctl.protocol import CanAssembler, CanCodec
+
+        super().__init__(name=f"can:{interface}:{channel}", bitrate=float(bitrate))
+        try:
+            self._bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate,
+                                **bus_kwargs)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
+        self._codec = CanCodec()
+        self._asm = CanAssembler(self._codec)
+        self._can_error = can.CanError
+
+    def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        try:
+            for frame in self._codec.encode(msg, fields, seq, node="host"):
+                self._bus.send(frame.to_python_can(), timeout=0.5)
+        except (self._can_error, OSError) as exc:
+            raise LinkError(f"{self.name}: send failed: {exc}") from exc
+
+    def request_sample(self) -> None:
+        self._hb_seq = (self._hb_seq + 1) & 0xFFFF
+        self._send("Heartbeat", self._heartbeat_fields(), self._hb_seq)
+
+    def write_command(self, seq: int, voltage: float) -> None:
+        # CAN signals are scaled integers: a non-finite command is sent as 0 V (the
+        # controller never produces one; this is the last line of defence).
+        v = voltage if math.isfinite(voltage) else 0.0
+        self._send("VoltageCommand", {"voltage": v}, seq)
+        self.counters.commands += 1
+
+    def read_measurement(self, timeout: float) -> Measurement | None:
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                rx = self._bus.recv(timeout=remaining)
+            except (self._can_error, OSError) as exc:
+                raise LinkError(f"{self.name}: receive failed: {exc}") from exc
+            if rx is None:
+                return None
+            done = self._asm.feed(rx.arbitration_id, bytes(rx.data))
+            self.counters.dropped = self._asm.errors
+            if done is None:
+                continue
+            name, _node, seq, fields = done
+            m = self._on_message(name, seq, fields)
+            if m is not None:
+                return m
+
+    def close(self) -> None:
+        try:
+            self._bus.shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+class InprocTransport(_Base):
+    """The emulated bench in this process: the same messages, no bytes."""
+
+    def __init__(self, bench: Any) -> None:
+        super().__init__(name="inproc", bitrate=None)
+        self._bench = bench
+        self._queue: list[tuple[str, dict, int]] = []
+        self._t0 = time.monotonic()
+
+    def _deliver(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        self._queue.extend(self._bench.handle(msg, fields, seq, time.monotonic() - self._t0))
+
+    def request_sample(self) -> None:
+        self._hb_seq = (self._hb_seq + 1) & 0xFFFF
+        self._deliver("Heartbeat", self._heartbeat_fields(), self._hb_seq)
+
+    def write_command(self, seq: int, voltage: float) -> None:
+        self._deliver("VoltageCommand", {"voltage": voltage}, seq)
+        self.counters.commands += 1
+
+    def read_measurement(self, timeout: float) -> Measurement | None:
+        if not self._queue:
+            self._queue.extend(self._bench.tick(time.monotonic() - self._t0))
+        while self._queue:
+            name, fields, seq = self._queue.pop(0)
+            m = self._on_message(name, seq, fields)
+            if m is not None:
+                return m
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def open_transport(spec: str, bench_factory: Any = None) -> Transport:
+    """A transport from its command-line spelling (see the module docstring)."""
+    kind, _, rest = spec.partition(":")
+    if kind == "serial" and rest:
+        url, _, baud = rest.partition("@")
+        return SerialTransport(url, int(float(baud)) if baud else 921_600)
+    if kind == "can" and rest:
+        iface, _, chan = rest.partition(":")
+        chan, _, rate = chan.partition("@")
+        if not iface or not chan:
+            raise ValueError(f"CAN transport needs can:INTERFACE:CHANNEL, got {spec!r}")
+        return CanTransport(iface, chan, int(float(rate)) if rate else 1_000_000)
+    if kind == "inproc":
+        if bench_factory is None:
+            raise ValueError("inproc transport needs an emulated bench")
+        return InprocTransport(bench_factory())
+    raise ValueError(f"unknown transport {spec!r}: use serial:PATH|URL[@BAUD], "
+                     "can:INTERFACE:CHANNEL[@BITRATE] or inproc")
