@@ -1,0 +1,113 @@
+/**
+ * @file pz_observer.h
+ * @brief Fixed-rate state observer for eq. (8): Kalman / Luenberger predictor-corrector.
+ *
+ * The bench measures the tip y = phi_l q, the charge Q and the current Q', not q'. The
+ * observer rebuilds x = [q, q', Q, Q'] for the ICSMC from the linear part of eq. (8) with
+ * the hysteresis treated as a known input, fhat = MRC(Q) (pz_mrc, eq. 3):
+ *
+ *   correct:  x+_k   = x-_k + L (y_k - C x-_k)          (measurement update)
+ *   predict:  x-_k+1 = Ad x+_k + Bd (u_k - fhat_k)      (time update, ZOH)
+ *
+ * Timing convention (one control period, sample k):
+ *   read y_k -> pz_observer_correct (out = x+_k) -> pz_icsmc_step(x+_k) -> apply u_k
+ *            -> pz_observer_predict(u_k)   (x-_k+1 is ready for the next sample)
+ * fhat_k is the MRC estimate at the corrected charge x+_k[2] (updated in correct), i.e.
+ * the same value the ICSMC's own estimator computes from the same state.
+ *
+ * Scaling (docs/decisions/006-observer.md): the observer works on scaled states
+ * xs = x / x_scale and scaled measurements ys = y / y_scale (elementwise). All matrices
+ * in the parameters are for the scaled coordinates:
+ *   ad_delta = S^-1 (Ad - I) S   (the "delta form": Ad is close to I at 10 kHz, so
+ *                                 storing Ad - I keeps the float32 digits that matter)
+ *   bd = S^-1 Bd,  c = Sy^-1 C S,  l = S^-1 L Sy,   S = diag(x_scale), Sy = diag(y_scale)
+ * Inputs and outputs of the API are in SI units; piezoctl.observer.design_observer
+ * computes everything (powers of two for the scales, so scaling itself is exact).
+ *
+ * Channels: channel_mask selects the measurements the design uses (e.g. no current
+ * sensor: PZ_OBS_CH_TIP | PZ_OBS_CH_CHARGE, with a gain L designed for that subset).
+ * A non-finite value on a used channel skips that channel's correction for this step and
+ * sets PZ_FAULT_INPUT in the returned status; the estimate stays finite. Unused channels
+ * are never read.
+ *
+ * Faults: invalid parameters latch PZ_FAULT_PARAM, a non-finite internal state latches
+ * PZ_FAULT_STATE (until reset). While a fault is latched, correct writes NaN into
+ * out->x, so a downstream pz_icsmc_step sees a non-finite state and outputs 0 V.
+ *
+ * Cost: fixed, no heap, no recursion. correct: 12 + 12 multiply-adds (+3 + 4 scalings,
+ * + the MRC update, O(n_elements)); predict: 16 + 4 multiply-adds.
+ */
+#ifndef PZ_OBSERVER_H
+#define PZ_OBSERVER_H
+
+#include "pz/pz_mrc.h"
+#include "pz/pz_types.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define PZ_OBS_NX 4 /**< states [q, q', Q, Q'] */
+#define PZ_OBS_NY 3 /**< measurements [tip, Q, Q'] */
+
+/* Measurement channels (bit i = y[i]). */
+#define PZ_OBS_CH_TIP 0x1u     /**< y[0]: tip displacement [m] */
+#define PZ_OBS_CH_CHARGE 0x2u  /**< y[1]: charge [C] */
+#define PZ_OBS_CH_CURRENT 0x4u /**< y[2]: current [A] */
+#define PZ_OBS_CH_ALL 0x7u
+
+typedef struct {
+    pz_real x_scale[PZ_OBS_NX];                /**< x = x_scale * xs, each > 0 */
+    pz_real y_scale[PZ_OBS_NY];                /**< y = y_scale * ys, each > 0 */
+    pz_real ad_delta[PZ_OBS_NX][PZ_OBS_NX];    /**< S^-1 (Ad - I) S */
+    pz_real bd[PZ_OBS_NX];                     /**< S^-1 Bd (input: voltage [V]) */
+    pz_real c[PZ_OBS_NY][PZ_OBS_NX];           /**< Sy^-1 C S */
+    pz_real l[PZ_OBS_NX][PZ_OBS_NY];           /**< S^-1 L Sy (filter-form gain) */
+    uint32_t channel_mask;                     /**< PZ_OBS_CH_* bits used, != 0 */
+    uint32_t use_mrc;                          /**< 1: subtract the internal MRC fhat */
+    pz_mrc_params_t mrc;                       /**< hysteresis estimator (use_mrc) */
+} pz_observer_params_t;
+
+typedef struct {
+    pz_real y[PZ_OBS_NY];  /**< [tip [m], charge [C], current [A]]; NaN = missing */
+} pz_observer_meas_t;
+
+typedef struct {
+    pz_real x[PZ_OBS_NX];      /**< corrected estimate x+_k [q, q', Q, Q'] in SI units */
+    pz_real innov[PZ_OBS_NY];  /**< y_k - C x-_k in SI units; 0 on a skipped channel */
+    pz_real fhat;              /**< hysteresis estimate used by the next predict [V] */
+    uint32_t status;           /**< PZ_* bits */
+} pz_observer_output_t;
+
+typedef struct {
+    pz_observer_params_t p;
+    pz_mrc_t mrc;
+    pz_real xs[PZ_OBS_NX];               /**< current scaled estimate (x+ or x-) */
+    pz_real inv_x_scale[PZ_OBS_NX];
+    pz_real inv_y_scale[PZ_OBS_NY];
+    pz_real fhat;                        /**< fhat_k from the last correct [V] */
+    uint32_t status;                     /**< latched faults (PARAM, STATE) */
+} pz_observer_t;
+
+/** Validate and copy the parameters, state at 0. PZ_OK or PZ_FAULT_PARAM (latched). */
+uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params);
+/** Estimate to x0 (SI; NULL: zeros) and the MRC memory committed at x0[2] (as the
+ *  emulator's Plant.reset does). Clears a latched state fault. A non-finite x0 gives the
+ *  zero state and PZ_FAULT_INPUT. */
+uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0);
+/** Measurement update at sample k (see the timing convention). Writes out; returns
+ *  out->status. */
+uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
+                             pz_observer_output_t *out);
+/** Time update with the command u_k [V] held over the period (ZOH). With use_mrc = 0
+ *  pass u_k - fhat_k yourself. A non-finite u is taken as 0 V (what the amplifier
+ *  outputs on a controller fault) and gives PZ_FAULT_INPUT. */
+uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u);
+/** Current estimate in SI units (x+ after correct, x- after predict). */
+void pz_observer_get_state(const pz_observer_t *inst, pz_real x[PZ_OBS_NX]);
+uint32_t pz_observer_check_params(const pz_observer_params_t *params);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PZ_OBSERVER_H */
