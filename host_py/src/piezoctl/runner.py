@@ -15,10 +15,11 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
-from piezoctl.controller import FAULT_MASK, load_controller
+from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.experiment import Experiment, check_overrides
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
@@ -71,10 +72,28 @@ def check_measurement(m: Measurement, k: int) -> None:
                                 "(watchdog or sensor range)")
 
 
+class RemoteStepper(Protocol):
+    """A controller that runs elsewhere (the firmware) and is fed measurements: it does
+    its own state estimation. ``step`` returns the command for sample ``k``."""
+
+    name: str
+    u_limit: float
+
+    def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
+        ...
+
+    def close(self) -> None: ...
+
+
 def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                    observer: str, clock: str = "lockstep", read_timeout: float | None = None,
-                   ramp_steps: int = 20, progress: bool = True) -> RunResult:
-    """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir."""
+                   ramp_steps: int = 20, progress: bool = True,
+                   remote: RemoteStepper | None = None) -> RunResult:
+    """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
+
+    With ``remote`` the control step (observer + controller) runs on the remote stepper
+    (e.g. the firmware); the host still checks every sample, logs and keeps the safety.
+    """
     from piezoctl.observer import load_observer
 
     check_overrides(exp, OVERRIDES)
@@ -82,6 +101,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     ctrl = load_controller(exp.controller, Ts, exp.precision, exp.controller_overrides)
     obs = load_observer(observer, Ts, exp.precision)
     obs.reset()
+    nan4 = (math.nan,) * 4
     if read_timeout is None:
         read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
     out = Path(out_dir)
@@ -134,15 +154,20 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
             check_measurement(m, k)
             t = k * Ts
             r = ref(t)
-            est = obs.correct((m.tip, m.charge, m.current))
-            o = ctrl.step(est.x, r)
+            if remote is None:
+                est = obs.correct((m.tip, m.charge, m.current))
+                o = ctrl.step(est.x, r)
+                x = est.x
+            else:
+                o = remote.step(k, m.tip, m.charge, m.current, r)
+                x = nan4  # the state estimate lives on the target
             if o.status & FAULT_MASK:
                 raise Stop(EXIT_DEVICE, f"controller fault at sample {k}: status 0x{o.status:04x}")
             transport.write_command(k, o.u)
             u_last = o.u
-            obs.predict(o.u)
+            if remote is None:
+                obs.predict(o.u)
             now = time.monotonic()
-            x = est.x
             rec.append((t, r, m.tip, o.u, o.u_unsat, x[0], x[1], x[2], x[3], o.s, o.z, o.fhat,
                         math.nan, o.status, m.t_rx - t_start, now - m.t_rx))
             k += 1
@@ -163,6 +188,8 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
             _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)
         rec.close()
         transport.close()
+        if remote is not None:
+            remote.close()
 
     data = rec.array()
     metrics: dict[str, float] = {}

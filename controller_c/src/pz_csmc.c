@@ -1,0 +1,160 @@
+/* Continuous sliding-mode controller (CSMC), Appendix B. See pz_csmc.h. */
+#include "pz/pz_csmc.h"
+
+#include "pz_numeric.h"
+
+/* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
+ * every static name here carries the csmc_ prefix. */
+static int csmc_all_finite(const pz_real *v, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; ++i) {
+        if (!pz_isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
+{
+    if (p == 0) return PZ_FAULT_PARAM;
+    const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
+                               p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
+                               p->tau_bar,   p->tau_sup,   p->tau_inf,   p->delta_d,
+                               p->lambda,    p->r_rate_max, p->u_limit};
+    if (!csmc_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
+        !csmc_all_finite(p->c, 4) || !csmc_all_finite(p->alpha_bar, 4) ||
+        !csmc_all_finite(p->alpha_sup, 4) || !csmc_all_finite(p->delta, 4)) {
+        return PZ_FAULT_PARAM;
+    }
+    if (!(p->Ts > 0) || !(p->lambda > 0) || p->cb_bar == 0 || !(p->delta_d > 0) ||
+        !(p->r_rate_max >= 0)) {
+        return PZ_FAULT_PARAM;
+    }
+    if (!(p->u_limit > 0) || p->u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
+    for (int i = 0; i < 4; ++i) {
+        if (!(p->delta[i] > 0)) return PZ_FAULT_PARAM;
+    }
+    /* the step precomputes CB/lambda, 1/Ts and rate*Ts: they must stay finite */
+    if (!pz_isfinite(p->cb_bar / p->lambda) || !pz_isfinite((pz_real)1 / p->Ts) ||
+        !pz_isfinite(p->r_rate_max * p->Ts)) {
+        return PZ_FAULT_PARAM;
+    }
+    if (p->use_fhat > 1) return PZ_FAULT_PARAM;
+    if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
+    return PZ_OK;
+}
+
+uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
+{
+    if (inst == 0) return PZ_FAULT_PARAM;
+    inst->status = pz_csmc_check_params(params);
+    if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
+    inst->p = *params;
+    const pz_csmc_params_t *p = &inst->p;
+    if (p->use_fhat) {
+        (void)pz_mrc_init(&inst->mrc, &p->mrc);
+    } else {
+        inst->mrc.p.n_elements = 0;
+    }
+    inst->gain_s = p->cb_bar / p->lambda;
+    for (int i = 0; i < 4; ++i) {
+        inst->k_cubic[i] = p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i];
+    }
+    inst->k_beta = p->beta_sup - p->beta_bar + p->delta_d;
+    inst->r_step_max = p->r_rate_max * p->Ts;
+    inst->inv_Ts = (pz_real)1 / p->Ts;
+    inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
+    pz_csmc_reset(inst);
+    return PZ_OK;
+}
+
+void pz_csmc_reset(pz_csmc_t *inst)
+{
+    inst->r_d = 0;
+    inst->rdot_d = 0;
+    inst->r_started = 0;
+    pz_mrc_reset(&inst->mrc);
+    inst->status &= ~(uint32_t)PZ_FAULT_STATE;
+}
+
+static uint32_t csmc_safe_output(pz_csmc_output_t *out, uint32_t status)
+{
+    out->u = 0;
+    out->u_unsat = 0;
+    out->s = 0;
+    out->z = 0;
+    out->fhat = 0;
+    out->status = status;
+    return status;
+}
+
+uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
+{
+    if (inst == 0 || in == 0 || out == 0) {
+        if (out != 0) (void)csmc_safe_output(out, PZ_FAULT_UNINIT);
+        return PZ_FAULT_UNINIT;
+    }
+    if (inst->status & PZ_FAULT_MASK) return csmc_safe_output(out, inst->status);
+    if (!pz_isfinite(inst->r_d) || inst->r_started > 1) {
+        inst->status |= PZ_FAULT_STATE; /* latched until reset */
+        return csmc_safe_output(out, inst->status);
+    }
+    if (!csmc_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return csmc_safe_output(out, PZ_FAULT_INPUT); /* memory untouched */
+    }
+    const pz_csmc_params_t *p = &inst->p;
+    const pz_real *x = in->x;
+    uint32_t status = PZ_OK;
+
+    /* Rate-limited reference: r_d follows r at no more than r_rate_max. */
+    pz_real r_d;
+    pz_real rdot_d;
+    if (inst->r_step_max > 0) {
+        const pz_real r_prev = inst->r_started ? inst->r_d : p->phi_l * x[0];
+        r_d = r_prev + pz_clip(in->r - r_prev, inst->r_step_max);
+        rdot_d = (r_d - r_prev) * inst->inv_Ts;
+    } else {
+        r_d = in->r; /* limiter off: the paper-literal law, rdot_d = 0 */
+        rdot_d = 0;
+    }
+
+    pz_real fhat = 0;
+    pz_real d_b_new[PZ_MRC_MAX_ELEMENTS];
+    if (p->use_fhat) {
+        /* Sliders are committed only if the step succeeds. */
+        fhat = pz_mrc_evaluate(&inst->mrc, x[2], d_b_new);
+    }
+
+    /* (B.6), (B.4): s = C^T zbar - c1 r_d = C^T ztilde */
+    const pz_real zt[4] = {p->phi_l * x[0] - r_d, x[1], x[2], x[3]};
+    const pz_real s = p->c[0] * zt[0] + p->c[1] * zt[1] + p->c[2] * zt[2] + p->c[3] * zt[3];
+    const pz_real sg = s * inst->gain_s; /* s C^T Bbar / lambda */
+    pz_real kz = 0;
+    for (int i = 0; i < 4; ++i) {
+        /* (B.16): K_i ztilde_i = abar_i zt_i + k_i (s CB / lambda) zt_i^2 */
+        kz += (p->alpha_bar[i] + inst->k_cubic[i] * sg * zt[i]) * zt[i];
+    }
+    /* (B.18), (B.19); undefined at 0: use the bar values (the term vanishes anyway) */
+    const pz_real g_t = r_d > 0 ? p->gamma_sup : (r_d < 0 ? p->gamma_inf : p->gamma_bar);
+    const pz_real t_t = rdot_d > 0 ? p->tau_sup : (rdot_d < 0 ? p->tau_inf : p->tau_bar);
+    /* (B.17) corrected: gbar r_d (no c5) and the tbar rdot_d term */
+    const pz_real u_d = p->beta_bar + p->gamma_bar * r_d + p->tau_bar * rdot_d +
+                        (inst->k_beta + (g_t - p->gamma_bar) * r_d +
+                         (t_t - p->tau_bar) * rdot_d) * sg;
+    const pz_real u = -kz + fhat - u_d; /* (B.5) */
+
+    if (!pz_isfinite(u) || !pz_isfinite(r_d) || !pz_isfinite(rdot_d)) {
+        return csmc_safe_output(out, PZ_FAULT_NUMERIC); /* nothing committed */
+    }
+    inst->r_d = r_d;
+    inst->rdot_d = rdot_d;
+    inst->r_started = 1;
+    if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
+    out->u_unsat = u;
+    out->u = pz_clip(u, inst->u_max);
+    if (out->u != u) status |= PZ_STATUS_SATURATED;
+    out->s = s;
+    out->z = 0;
+    out->fhat = fhat;
+    out->status = status;
+    return status;
+}
