@@ -115,8 +115,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (LinkError, ValueError) as exc:
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return 3
+    remote = None
+    if args.remote:
+        from piezoctl.remote import open_remote
+
+        try:
+            remote = open_remote(args.remote, exp)
+        except (LinkError, ValueError) as exc:
+            transport.close()
+            print(f"piezoctl: error: {exc}", file=sys.stderr)
+            return 3
     res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
-                         progress=not args.quiet)
+                         progress=not args.quiet, remote=remote)
     m = res.metrics
     print(f"{exp.name} via {transport.name} ({args.clock}): {res.steps} samples, "
           f"exit {res.exit_code}: {res.reason}")
@@ -187,6 +197,10 @@ def build_parser() -> argparse.ArgumentParser:
                    " realtime: the bench runs on the wall clock")
     u.add_argument("--observer", help="observer preset (default: the experiment's, else "
                    "paper_kalman)")
+    u.add_argument("--remote", metavar="SPEC",
+                   help="run observer + controller on a target instead of the host, e.g. "
+                   "firmware:socket://127.0.0.1:4321 (the firmware in QEMU) or "
+                   "firmware:/dev/ttyACM0")
     u.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>_run)")
     u.add_argument("--quiet", action="store_true", help="no progress line")
     u.add_argument("-v", "--verbose", action="store_true")
