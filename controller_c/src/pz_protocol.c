@@ -134,6 +134,26 @@ int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf,
     return PZ_ERR_OK;
 }
 
+size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_CONTROL_REQUEST_LEN) return 0u;
+    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT], m->tip_displacement);
+    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CHARGE], m->charge);
+    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CURRENT], m->current);
+    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE], m->reference);
+    return PZ_MSG_CONTROL_REQUEST_LEN;
+}
+
+int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_REQUEST_LEN) return PZ_ERR_BAD_LENGTH;
+    m->tip_displacement = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT]);
+    m->charge = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CHARGE]);
+    m->current = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CURRENT]);
+    m->reference = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE]);
+    return PZ_ERR_OK;
+}
+
 size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t cap)
 {
     if (m == NULL || buf == NULL || cap < PZ_MSG_HEARTBEAT_LEN) return 0u;
@@ -212,6 +232,7 @@ int pz_msg_payload_len(uint8_t msg_id)
     case PZ_MSG_MEASUREMENT: return (int)PZ_MSG_MEASUREMENT_LEN;
     case PZ_MSG_STATE_COMMAND: return (int)PZ_MSG_STATE_COMMAND_LEN;
     case PZ_MSG_CONTROL_OUTPUT: return (int)PZ_MSG_CONTROL_OUTPUT_LEN;
+    case PZ_MSG_CONTROL_REQUEST: return (int)PZ_MSG_CONTROL_REQUEST_LEN;
     case PZ_MSG_HEARTBEAT: return (int)PZ_MSG_HEARTBEAT_LEN;
     case PZ_MSG_PARAM_GET: return (int)PZ_MSG_PARAM_GET_LEN;
     case PZ_MSG_PARAM_SET: return (int)PZ_MSG_PARAM_SET_LEN;
@@ -228,6 +249,7 @@ int pz_msg_field_count(uint8_t msg_id)
     case PZ_MSG_MEASUREMENT: return 5;
     case PZ_MSG_STATE_COMMAND: return 5;
     case PZ_MSG_CONTROL_OUTPUT: return 3;
+    case PZ_MSG_CONTROL_REQUEST: return 4;
     case PZ_MSG_HEARTBEAT: return 3;
     case PZ_MSG_PARAM_GET: return 2;
     case PZ_MSG_PARAM_SET: return 3;
@@ -282,6 +304,15 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
         m.status = (uint16_t)w[1];
         m.tick = w[2];
         return pz_msg_control_output_encode(&m, buf, cap);
+    }
+    case PZ_MSG_CONTROL_REQUEST: {
+        pz_msg_control_request_t m;
+        if (n_words < 4u) return 0u;
+        m.tip_displacement = pz_proto_f32_from_bits(w[0]);
+        m.charge = pz_proto_f32_from_bits(w[1]);
+        m.current = pz_proto_f32_from_bits(w[2]);
+        m.reference = pz_proto_f32_from_bits(w[3]);
+        return pz_msg_control_request_encode(&m, buf, cap);
     }
     case PZ_MSG_HEARTBEAT: {
         pz_msg_heartbeat_t m;
@@ -378,6 +409,18 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
         w[0] = pz_proto_f32_to_bits(m.u);
         w[1] = (uint32_t)m.status;
         w[2] = m.tick;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_CONTROL_REQUEST: {
+        pz_msg_control_request_t m;
+        int rc;
+        if (n_words < 4u) return PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_control_request_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = pz_proto_f32_to_bits(m.tip_displacement);
+        w[1] = pz_proto_f32_to_bits(m.charge);
+        w[2] = pz_proto_f32_to_bits(m.current);
+        w[3] = pz_proto_f32_to_bits(m.reference);
         return PZ_ERR_OK;
     }
     case PZ_MSG_HEARTBEAT: {

@@ -210,7 +210,7 @@ size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf
 /** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN. */
 int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len);
 
-/* ---- ControlOutput (0x09): Firmware -> host: the controller's output for the StateCommand with the same seq (serial only). */
+/* ---- ControlOutput (0x09): Firmware -> host: the controller's output for the StateCommand / ControlRequest with the same seq (serial only). */
 #define PZ_MSG_CONTROL_OUTPUT 0x09u
 #define PZ_MSG_CONTROL_OUTPUT_LEN 10u
 #define PZ_MSG_CONTROL_OUTPUT_OFF_U 0u
@@ -225,6 +225,24 @@ typedef struct {
 size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *buf, size_t cap);
 /** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN. */
 int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len);
+
+/* ---- ControlRequest (0x0A): Host -> firmware: one sample of the sensors and the reference; the firmware runs observer + controller and answers ControlOutput with the same seq (serial only). */
+#define PZ_MSG_CONTROL_REQUEST 0x0Au
+#define PZ_MSG_CONTROL_REQUEST_LEN 16u
+#define PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT 0u
+#define PZ_MSG_CONTROL_REQUEST_OFF_CHARGE 4u
+#define PZ_MSG_CONTROL_REQUEST_OFF_CURRENT 8u
+#define PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE 12u
+typedef struct {
+    float tip_displacement; /**< y[0]: measured beam tip displacement [m] */
+    float charge; /**< y[1]: measured patch charge [C] */
+    float current; /**< y[2]: measured charge rate (amplifier current) [A] */
+    float reference; /**< r: displacement reference [m] */
+} pz_msg_control_request_t;
+/** Payload of ControlRequest into buf; returns PZ_MSG_CONTROL_REQUEST_LEN, or 0 if cap is too small. */
+size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap);
+/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN. */
+int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Heartbeat (0x10): Every node, both ways, every 100 ms (at least 5 per LINK_LOST timeout). */
 #define PZ_MSG_HEARTBEAT 0x10u

@@ -739,9 +739,18 @@ def load_protocol(path: str | Path | None = None) -> Protocol:
     ProtocolError
         An invalid definition (the message names the offending table / key).
     """
-    p = Path(path) if path is not None else default_protocol_path()
-    p = p.resolve()
+    global _DEFAULT
+    if path is None:
+        # the hot path (every encode/decode): resolve the default file once per process
+        if _DEFAULT is None:
+            p = default_protocol_path().resolve()
+            _DEFAULT = _load_cached(p, p.stat().st_mtime_ns)
+        return _DEFAULT
+    p = Path(path).resolve()
     return _load_cached(p, p.stat().st_mtime_ns)
+
+
+_DEFAULT: Protocol | None = None
 
 
 def can_classic_frame_bits(n_bytes: int) -> int:

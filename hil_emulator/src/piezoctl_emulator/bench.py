@@ -1,0 +1,456 @@
+"""The emulated bench: HV amplifier + charge amplifier + displacement sensor around the
+plant, speaking protocol messages (``config/protocol/piezoctl_protocol.toml``).
+
+Transport-agnostic and free of I/O: a server (:mod:`.servers`) or the host's in-process
+transport feeds it decoded messages with :meth:`EmulatedBench.handle` and calls
+:meth:`EmulatedBench.tick` regularly; both return the replies as
+``(message name, fields, seq)`` tuples.
+
+Clocks
+------
+``lockstep`` (deterministic, for CI)
+    The bench holds sample index ``k`` (``t_k = k*Ts``). A host ``Heartbeat`` is
+    answered with a ``Heartbeat`` and the ``Measurement`` of sample ``k`` (seq ``k``)
+    without advancing. A ``VoltageCommand`` with seq ``k`` is applied through the
+    amplifier over ``[t_k, t_k+1)`` with the disturbance ``F_m(t_k)``, the plant advances
+    one period, ``k += 1`` and the reply is the ``Measurement`` with seq ``k`` (the state
+    at ``t_k+1``). A command with any other seq is answered with ``Fault STALE_SEQ``
+    (detail = ``expected << 16 | received``, both mod 2^16) and ignored.
+``realtime``
+    The plant runs on the wall clock ``now`` (seconds, from the first message the bench
+    receives: the bench "powers up" when the host first talks to it) with the last
+    commanded voltage; one ``Measurement`` per period (seq ``k`` after the step).
+    A command must be newer than the last accepted one (modular, half range), else
+    ``STALE_SEQ``; it takes effect from the next period boundary.
+
+Measurement of sample k
+-----------------------
+``tip_displacement`` = sensor(phi_l * q), ``charge`` = charge amplifier(Q),
+``current`` = current monitor(dQ/dt), ``amp_voltage`` = the amplifier output actually
+applied over the period that ended at ``t_k``, ``status`` = device bits. The values of a
+sample are computed (and the noise drawn) once, so asking twice gives the same numbers.
+
+Watchdog
+--------
+Armed by the first valid ``VoltageCommand``. When no valid command arrived for
+``watchdog_ms`` of the wall clock ``now`` (checked in ``handle`` and ``tick``, both
+clocks), the amplifier goes to 0 V, ``PZ_STATUS_WATCHDOG`` is set and one
+``Fault WATCHDOG`` (detail = ms since the last command) is emitted; the next valid
+command clears it. Frames that fail decoding never reach the bench, so they do not feed
+it; neither does a stale or a non-finite command.
+
+Other messages
+--------------
+* A non-finite ``voltage`` is applied as 0 V and answered with ``Fault BAD_PARAM``
+  (detail = 0x02, the VoltageCommand id). In lockstep it still advances ``k`` (the reply
+  Measurement follows), so the host's loop does not stall; it does not feed the watchdog.
+* A ``Heartbeat`` with another ``protocol_version`` → ``Fault VERSION_MISMATCH``
+  (detail = the peer's version); the amplifier stays at 0 V until a Heartbeat with the
+  right version arrives.
+* ``ParamGet`` / ``ParamSet`` addressed to the amplifier, the DAQ or broadcast →
+  ``ParamValue`` with the request's seq: WATCHDOG_MS (rw, 1..1000), VOLTAGE_LIMIT (rw,
+  0..80 V, above → BAD_PARAM, unchanged), SAMPLE_RATE (read-only here: the rate is the
+  experiment's → READ_ONLY), PROTOCOL_VERSION, NODE_ID (ro). Unknown param → BAD_PARAM,
+  value 0. Requests addressed to another node are ignored (counted).
+* Messages a bench does not take (StateCommand, Measurement, ...) → ``Fault UNKNOWN_MSG``
+  (detail = msg id). A Fault from the host is counted, not answered.
+
+Reply seqs: Measurement = ``k mod 2^seq_bits``; ParamValue = the request's; Heartbeat and
+Fault = the bench's own per-stream counters.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from piezoctl.protocol import load_protocol
+
+from .devices import (
+    Amplifier,
+    ChargeAmplifier,
+    CurrentMonitor,
+    DeviceConfig,
+    DisplacementSensor,
+)
+from .disturbance import make_disturbance
+from .plant import Plant
+from .presets import load_plant
+
+__all__ = ["CLOCKS", "EmulatedBench"]
+
+CLOCKS = ("lockstep", "realtime")
+
+Reply = tuple[str, dict[str, Any], int]
+
+#: CAN node that sends each reply (the bench emulates the amplifier and the DAQ).
+_SENDER = {"Measurement": "daq", "Heartbeat": "amplifier", "ParamValue": "amplifier",
+           "Fault": "amplifier"}
+
+
+class EmulatedBench:
+    """Amplifier + sensors + plant behind the protocol (see the module docstring).
+
+    Parameters
+    ----------
+    experiment : piezoctl.experiment.Experiment
+        Plant preset, rate, x0, substeps and disturbance are taken from it.
+    devices : DeviceConfig, optional
+        Device non-idealities; default :meth:`DeviceConfig.ideal`.
+    clock : {"lockstep", "realtime"}
+        See the module docstring.
+    watchdog_ms : float
+        Watchdog time, 1..1000 ms (default 20, the protocol's).
+    seq_bits : int, keyword-only
+        Width of the seq the transport delivers: 16 on serial (default), 8 on CAN.
+    max_catchup : int, keyword-only
+        Realtime: at most this many periods per ``tick``/``handle`` call; a bench more
+        than 1 s behind the wall clock skips ahead (``counters["skipped_periods"]``).
+    """
+
+    def __init__(self, experiment: Any, devices: DeviceConfig | None = None,
+                 clock: str = "lockstep", watchdog_ms: float = 20.0, *,
+                 seq_bits: int = 16, max_catchup: int = 256) -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock: must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        if not _valid_watchdog(watchdog_ms):
+            raise ValueError(f"watchdog_ms: must be a number in 1..1000, got {watchdog_ms!r}")
+        if seq_bits not in (8, 16):
+            raise ValueError(f"seq_bits: must be 8 or 16, got {seq_bits!r}")
+        self._proto = load_protocol()
+        p = self._proto
+        self._status_bit = {b.name: b.value for b in p.status_bits}
+        self._err = {e.name: e.code for e in p.errors}
+        self._params = {q.name: q for q in p.params}
+        self._param_by_id = {q.id: q for q in p.params}
+        self._nodes = p.nodes
+        self.clock = clock
+        self.experiment = experiment
+        self._devices = devices if devices is not None else DeviceConfig.ideal()
+        self.rate_hz = float(experiment.rate_hz)
+        self.Ts = 1.0 / self.rate_hz
+        params, hyst = load_plant(experiment.plant)
+        self.plant = Plant(params, hyst, self.Ts, experiment.substeps)
+        self.plant.reset(experiment.x0)
+        self._phi_l = params.phi_l
+        self.disturbance = make_disturbance(experiment.disturbance, self.Ts)
+        d = self._devices
+        self.amplifier = Amplifier(d, self.Ts)
+        self.charge_amp = ChargeAmplifier(d, d._rng(0))
+        self.sensor = DisplacementSensor(d, d._rng(1))
+        self.current_monitor = CurrentMonitor(d, d._rng(2))
+        self.seq_bits = seq_bits
+        self.max_catchup = int(max_catchup)
+        self.watchdog_ms = float(watchdog_ms)
+        self._k = 0
+        self._applied = 0.0           # amplifier output over the last period
+        self._voltage_cmd = 0.0       # realtime: last commanded voltage
+        self._t0: float | None = None  # realtime: wall time of sample 0
+        self._last_cmd_seq: int | None = None
+        self._armed = False
+        self._last_cmd_t = 0.0
+        self._tripped = False
+        self._version_mismatch = False
+        self._link_err = False
+        self._sensor_was_ok = True
+        self._hb_seq = 0
+        self._fault_seq = 0
+        self._counters: dict[str, int] = dict.fromkeys(
+            ("messages", "commands", "stale", "nonfinite", "measurements", "heartbeats",
+             "version_mismatch", "param_requests", "param_errors", "other_target",
+             "unexpected", "faults_rx", "faults_tx", "watchdog_trips", "watchdog_recoveries",
+             "sensor_range", "link_errors", "skipped_periods"), 0)
+        self._sample = self._measure()
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def k(self) -> int:
+        """Current sample index."""
+        return self._k
+
+    @property
+    def t(self) -> float:
+        """Bench time of the current sample, ``k * Ts`` (s)."""
+        return self._k * self.Ts
+
+    @property
+    def true_state(self) -> Any:
+        """Copy of the plant state ``[q, dq, Q, dQ]`` (numpy array)."""
+        return self.plant.x
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Copy of the counters."""
+        return dict(self._counters)
+
+    @property
+    def devices(self) -> DeviceConfig:
+        """The device configuration."""
+        return self._devices
+
+    @property
+    def tripped(self) -> bool:
+        """True while the watchdog holds the amplifier at 0 V."""
+        return self._tripped
+
+    @property
+    def status(self) -> int:
+        """The device status word now (without consuming the LINK_ERR report)."""
+        return self._status(consume=False)
+
+    @staticmethod
+    def sender(msg_name: str) -> str:
+        """The node name a reply is sent from on CAN (Measurement: daq; else amplifier)."""
+        return _SENDER.get(msg_name, "amplifier")
+
+    def time_to_next_period(self, now: float) -> float | None:
+        """Realtime, once started: seconds until the next period boundary; else None."""
+        if self.clock != "realtime" or self._t0 is None:
+            return None
+        return max(0.0, self._t0 + (self._k + 1) * self.Ts - now)
+
+    def link_error(self) -> None:
+        """Report bad frames / TX overflow: ``PZ_STATUS_LINK_ERR`` in the next Measurement."""
+        self._link_err = True
+        self._counters["link_errors"] += 1
+
+    def measurement(self) -> dict[str, Any]:
+        """Fields of the Measurement of the current sample (LINK_ERR not consumed)."""
+        f = dict(self._sample[0])
+        f["status"] = self._status(consume=False)
+        return f
+
+    # ------------------------------------------------------------------ internals
+    def _status(self, consume: bool = True) -> int:
+        b = self._status_bit
+        s = 0
+        if self._tripped:
+            s |= b["STATUS_WATCHDOG"]
+        if not self._sample[1]:
+            s |= b["STATUS_SENSOR_RANGE"]
+        if self._link_err:
+            s |= b["STATUS_LINK_ERR"]
+            if consume:
+                self._link_err = False
+        return s
+
+    def _measure(self) -> tuple[dict[str, float], bool]:
+        q, _v, Q, I = self.plant.x.tolist()
+        tip, ok = self.sensor.read(self._phi_l * q)
+        return ({"tip_displacement": tip,
+                 "charge": self.charge_amp.read(Q, self._k * self.Ts),
+                 "current": self.current_monitor.read(I),
+                 "amp_voltage": self._applied}, ok)
+
+    def _measurement_reply(self) -> Reply:
+        f = dict(self._sample[0])
+        f["status"] = self._status()
+        self._counters["measurements"] += 1
+        return ("Measurement", f, self._k & ((1 << self.seq_bits) - 1))
+
+    def _fault(self, code: str, detail: int = 0) -> Reply:
+        self._fault_seq = (self._fault_seq + 1) & 0xFFFF
+        self._counters["faults_tx"] += 1
+        return ("Fault", {"code": self._err[code], "status": self._status(consume=False),
+                          "detail": int(detail) & 0xFFFFFFFF}, self._fault_seq)
+
+    def _advance(self, command: float) -> list[Reply]:
+        """One period with ``command`` through the amplifier; the new sample's replies."""
+        if self._tripped or self._version_mismatch:
+            v = self.amplifier.force_zero()
+        else:
+            v = self.amplifier.apply(command)
+        f_m = self.disturbance.value(self._k * self.Ts)
+        self.plant.step(v, f_m)
+        self._applied = v
+        self._k += 1
+        self._sample = self._measure()
+        out: list[Reply] = []
+        ok = self._sample[1]
+        if not ok:
+            self._counters["sensor_range"] += 1
+            if self._sensor_was_ok:
+                out.append(self._fault("SENSOR_RANGE"))
+        self._sensor_was_ok = ok
+        out.append(self._measurement_reply())
+        return out
+
+    def _check_watchdog(self, now: float) -> list[Reply]:
+        if self._armed and not self._tripped and \
+                (now - self._last_cmd_t) * 1000.0 >= self.watchdog_ms:
+            self._tripped = True
+            self.amplifier.force_zero()
+            self._counters["watchdog_trips"] += 1
+            return [self._fault("WATCHDOG", round((now - self._last_cmd_t) * 1000.0))]
+        return []
+
+    def _run_realtime(self, now: float) -> list[Reply]:
+        if self.clock != "realtime" or self._t0 is None:
+            return []
+        target = math.floor((now - self._t0) / self.Ts + 1e-9)
+        behind = target - self._k
+        if behind * self.Ts > 1.0:  # hopelessly late: skip ahead, keep the time base
+            skip = behind - self.max_catchup
+            self._t0 += skip * self.Ts
+            self._counters["skipped_periods"] += skip
+            behind = self.max_catchup
+        out: list[Reply] = []
+        for _ in range(max(0, min(behind, self.max_catchup))):
+            # the watchdog is checked at each period start, so a trip inside a catch-up
+            # burst zeroes exactly the periods after it
+            out += self._check_watchdog(self._t0 + self._k * self.Ts)
+            out += self._advance(self._voltage_cmd)
+        return out
+
+    def _seq_newer(self, seq: int) -> bool:
+        if self._last_cmd_seq is None:
+            return True
+        mod = 1 << self.seq_bits
+        d = (seq - self._last_cmd_seq) % mod
+        return 0 < d < mod // 2
+
+    # ------------------------------------------------------------------ API
+    def tick(self, now: float) -> list[Reply]:
+        """Realtime: advance to the wall clock ``now``; both clocks: check the watchdog."""
+        out = self._run_realtime(now)
+        return self._check_watchdog(now) + out
+
+    def handle(self, msg_name: str, fields: dict[str, Any], seq: int,
+               now: float) -> list[Reply]:
+        """One decoded message from the host -> the replies. Never raises on bad input."""
+        self._counters["messages"] += 1
+        if self.clock == "realtime" and self._t0 is None:
+            self._t0 = now
+        out = self._run_realtime(now)
+        out = self._check_watchdog(now) + out
+        try:
+            if msg_name == "VoltageCommand":
+                out += self._on_command(float(fields["voltage"]), int(seq), now)
+            elif msg_name == "Heartbeat":
+                out += self._on_heartbeat(fields, now)
+            elif msg_name in ("ParamGet", "ParamSet"):
+                out += self._on_param(msg_name, fields, int(seq))
+            elif msg_name == "Fault":
+                self._counters["faults_rx"] += 1
+            else:
+                self._counters["unexpected"] += 1
+                mid = self._proto.message(msg_name).id if _known(self._proto, msg_name) else 0
+                out.append(self._fault("UNKNOWN_MSG", mid))
+        except (KeyError, TypeError, ValueError, OverflowError):
+            self._counters["unexpected"] += 1
+            out.append(self._fault("BAD_PARAM", _msg_id(self._proto, msg_name)))
+        return out
+
+    # ------------------------------------------------------------------ handlers
+    def _on_command(self, voltage: float, seq: int, now: float) -> list[Reply]:
+        mod = 1 << self.seq_bits
+        if self.clock == "lockstep":
+            fresh = seq % mod == self._k % mod
+        else:
+            fresh = self._seq_newer(seq % mod)
+        if not fresh:
+            self._counters["stale"] += 1
+            expected = self._k if self.clock == "lockstep" else (self._last_cmd_seq or 0) + 1
+            return [self._fault("STALE_SEQ", ((expected & 0xFFFF) << 16) | (seq & 0xFFFF))]
+        self._counters["commands"] += 1
+        out: list[Reply] = []
+        if math.isfinite(voltage):
+            self._armed = True
+            self._last_cmd_t = now
+            if self._tripped:
+                self._tripped = False
+                self._counters["watchdog_recoveries"] += 1
+        else:
+            self._counters["nonfinite"] += 1
+            self.amplifier.nonfinite_commands += 1
+            voltage = 0.0
+            out.append(self._fault("BAD_PARAM", self._proto.message("VoltageCommand").id))
+        self._last_cmd_seq = seq % mod
+        if self.clock == "lockstep":
+            out += self._advance(voltage)
+        else:
+            self._voltage_cmd = voltage
+        return out
+
+    def _on_heartbeat(self, fields: dict[str, Any], now: float) -> list[Reply]:
+        self._counters["heartbeats"] += 1
+        version = int(fields["protocol_version"])
+        if version != self._proto.version:
+            self._counters["version_mismatch"] += 1
+            self._version_mismatch = True
+            self.amplifier.force_zero()
+            return [self._fault("VERSION_MISMATCH", version)]
+        self._version_mismatch = False
+        if self._tripped:
+            state = 3
+        elif self._armed:
+            state = 2
+        else:
+            state = 1
+        self._hb_seq = (self._hb_seq + 1) & 0xFFFF
+        out: list[Reply] = [("Heartbeat", {"uptime": int(max(now, 0.0) * 1000.0) & 0xFFFFFFFF,
+                                           "protocol_version": self._proto.version,
+                                           "state": state}, self._hb_seq)]
+        if self.clock == "lockstep":
+            out.append(self._measurement_reply())
+        return out
+
+    def _on_param(self, msg_name: str, fields: dict[str, Any], seq: int) -> list[Reply]:
+        target = int(fields["target"])
+        ours = (self._nodes["amplifier"], self._nodes["daq"], self._nodes["broadcast"])
+        if target not in ours:
+            self._counters["other_target"] += 1
+            return []
+        self._counters["param_requests"] += 1
+        pid = int(fields["param"])
+        param = self._param_by_id.get(pid)
+        ok, bad, ro = self._err["OK"], self._err["BAD_PARAM"], self._err["READ_ONLY"]
+        result = ok
+        if param is None:
+            self._counters["param_errors"] += 1
+            return [("ParamValue", {"param": pid, "value": 0.0, "result": bad}, seq)]
+        name = param.name
+        if msg_name == "ParamSet":
+            value = float(fields["value"])
+            if name == "WATCHDOG_MS":
+                if _valid_watchdog(value):
+                    self.watchdog_ms = value
+                else:
+                    result = bad
+            elif name == "VOLTAGE_LIMIT":
+                if not self.amplifier.set_voltage_limit(value):
+                    result = bad
+            else:  # SAMPLE_RATE (fixed by the experiment), PROTOCOL_VERSION, NODE_ID
+                result = ro
+            if result != ok:
+                self._counters["param_errors"] += 1
+        current = {
+            "WATCHDOG_MS": self.watchdog_ms,
+            "VOLTAGE_LIMIT": self.amplifier.voltage_limit,
+            "SAMPLE_RATE": self.rate_hz,
+            "PROTOCOL_VERSION": float(self._proto.version),
+            "NODE_ID": float(target if target == self._nodes["daq"]
+                             else self._nodes["amplifier"]),
+        }.get(name, 0.0)
+        return [("ParamValue", {"param": pid, "value": float(current), "result": result}, seq)]
+
+    def __repr__(self) -> str:
+        return (f"EmulatedBench(plant={self.experiment.plant!r}, rate_hz={self.rate_hz!r}, "
+                f"clock={self.clock!r}, k={self._k}, watchdog_ms={self.watchdog_ms!r})")
+
+
+def _valid_watchdog(v: Any) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+            and 1.0 <= v <= 1000.0)
+
+
+def _known(proto: Any, name: str) -> bool:
+    try:
+        proto.message(name)
+    except KeyError:
+        return False
+    return True
+
+
+def _msg_id(proto: Any, name: str) -> int:
+    return proto.message(name).id if _known(proto, name) else 0

@@ -1,0 +1,167 @@
+"""``piezoctl-emulator``: the emulated bench as its own process, speaking the real protocol.
+
+Prints exactly one line to stdout as soon as it listens (then flushes)::
+
+    PIEZOCTL-EMULATOR serial pty /dev/pts/5
+    PIEZOCTL-EMULATOR serial tcp 127.0.0.1 40123
+    PIEZOCTL-EMULATOR can slcan /dev/pts/6
+
+and serves until SIGTERM/SIGINT, the TCP client disconnects, or ``--exit-after-idle``
+seconds pass without received bytes. On exit, one summary line of counters goes to
+stderr. Exit status 0; 2 for a usage or configuration error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_server", "main"]
+
+EPILOG = """\
+examples:
+  piezoctl-emulator config/experiments/paper_step_disturbance.toml --serial pty
+  piezoctl-emulator paper_step_disturbance --serial tcp:0 --bench realistic
+  piezoctl-emulator paper_step_disturbance --can slcan-pty --clock realtime
+
+The listening line (stdout, one line, flushed):
+  PIEZOCTL-EMULATOR serial pty PATH         host: serial:PATH
+  PIEZOCTL-EMULATOR serial tcp HOST PORT    host: serial:socket://HOST:PORT
+  PIEZOCTL-EMULATOR can slcan PATH          host: can:slcan:PATH (python-can slcan)
+
+lockstep: a VoltageCommand with seq k is answered by the Measurement seq k+1 (the plant
+advanced one period); a Heartbeat by a Heartbeat and the Measurement of the current
+sample. realtime: the plant runs on the wall clock from the first message received and
+streams one Measurement per period.
+
+--bench FILE.toml reads a [bench] table: preset = "ideal"|"realistic" plus any of the
+DeviceConfig fields (seed, amp_gain, amp_rail_v, amp_slew_v_per_s, amp_bandwidth_hz,
+current_noise_a, current_resolution_a, charge_gain_error, charge_offset_c,
+charge_drift_c_per_s, charge_noise_c, charge_resolution_c, sensor_noise_m,
+sensor_resolution_m, sensor_range_m).
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="piezoctl-emulator",
+        description="Emulated piezo bench (HV amplifier, charge amplifier, displacement "
+                    "sensor around the plant) behind the piezoctl wire protocol.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("experiment", help="experiment TOML file or preset name "
+                   "(plant, rate, x0, substeps, disturbance are used)")
+    link = p.add_mutually_exclusive_group(required=True)
+    link.add_argument("--serial", metavar="pty|tcp:PORT",
+                      help="framed serial protocol on a new pseudo-terminal, or on TCP "
+                           "127.0.0.1:PORT (0: ephemeral port, reported in the line)")
+    link.add_argument("--can", metavar="slcan-pty",
+                      help="slcan (Lawicel) CAN adapter emulated on a new pseudo-terminal")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep (deterministic, default) or realtime")
+    p.add_argument("--bench", default="ideal", metavar="ideal|realistic|FILE.toml",
+                   help="device models (default ideal)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="override the device noise seed")
+    p.add_argument("--watchdog-ms", type=float, default=20.0,
+                   help="amplifier watchdog time in ms, 1..1000 (default 20)")
+    p.add_argument("--latency", type=float, default=0.0, metavar="S",
+                   help="delay of every reply in seconds (default 0)")
+    p.add_argument("--baud", type=float, default=None,
+                   help="serial only: pace replies at this baud rate, 8N1 (default: none)")
+    p.add_argument("--exit-after-idle", type=float, default=5.0, metavar="S",
+                   help="exit after S seconds without received bytes (default 5; 0: never)")
+    return p
+
+
+def _devices(spec: str, seed: int | None) -> Any:
+    from dataclasses import replace
+
+    from .devices import DeviceConfig
+
+    if spec == "ideal":
+        cfg = DeviceConfig.ideal()
+    elif spec == "realistic":
+        cfg = DeviceConfig.realistic()
+    else:
+        path = Path(spec)
+        try:
+            with path.open("rb") as f:
+                data = tomllib.load(f)
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"--bench {spec}: {exc}") from None
+        if "bench" not in data:
+            raise ValueError(f"--bench {spec}: no [bench] table")
+        try:
+            cfg = DeviceConfig.from_dict(data["bench"])
+        except ValueError as exc:
+            raise ValueError(f"{spec}: {exc}") from None
+    if seed is not None:
+        cfg = replace(cfg, seed=seed)
+    return cfg
+
+
+def build_server(args: argparse.Namespace) -> Any:
+    """The server for parsed arguments (raises ValueError/FileNotFoundError on bad config)."""
+    from piezoctl.experiment import Experiment
+
+    from .bench import EmulatedBench
+    from .servers import SerialServer, SlcanServer
+
+    exp = Experiment.load(args.experiment)
+    devices = _devices(args.bench, args.seed)
+    if args.can is not None:
+        if args.can != "slcan-pty":
+            raise ValueError(f"--can: only 'slcan-pty' is supported, got {args.can!r}")
+        if args.baud is not None:
+            raise ValueError("--baud applies to --serial only")
+        bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=8)
+        return SlcanServer(bench, latency=args.latency, exit_after_idle=args.exit_after_idle)
+    bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=16)
+    spec = args.serial
+    if spec == "pty":
+        return SerialServer(bench, "pty", latency=args.latency, baud=args.baud,
+                            exit_after_idle=args.exit_after_idle)
+    if spec.startswith("tcp:"):
+        try:
+            port = int(spec[4:])
+        except ValueError:
+            raise ValueError(f"--serial tcp:PORT: bad port {spec[4:]!r}") from None
+        if not 0 <= port <= 65535:
+            raise ValueError(f"--serial tcp:PORT: port out of range: {port}")
+        return SerialServer(bench, "tcp", port, latency=args.latency, baud=args.baud,
+                            exit_after_idle=args.exit_after_idle)
+    raise ValueError(f"--serial: expected 'pty' or 'tcp:PORT', got {spec!r}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``piezoctl-emulator``."""
+    args = _parser().parse_args(argv)
+    try:
+        server = build_server(args)
+    except (ValueError, FileNotFoundError, OSError) as exc:
+        print(f"piezoctl-emulator: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - config errors of other types (ConfigError)
+        print(f"piezoctl-emulator: error: {exc}", file=sys.stderr)
+        return 2
+
+    def _stop(signum: int, _frame: Any) -> None:
+        server.stop()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    print(server.listen_line(), flush=True)
+    reason = server.serve_forever()
+    s = server.summary()
+    s["exit"] = reason
+    print("piezoctl-emulator: " + " ".join(f"{k}={v}" for k, v in s.items()),
+          file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
