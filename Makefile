@@ -9,6 +9,7 @@
 #   make controller-arm   compile controller_c for Cortex-M4F (-Werror) and print its size
 #   make firmware         firmware ELF for QEMU mps2-an386 (BOARD=stm32f407 for the board)
 #   make flash            flash the STM32F407 board (pyocd or openocd)
+#   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
 #   make bench            benchmarks (ratios against a baseline in the same run)
 #   make lint             ruff over the Python sources
 #   make clean
@@ -27,7 +28,7 @@ STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
 
-.PHONY: all install run test controller-arm firmware flash bench lint clean
+.PHONY: all install run test controller-arm firmware flash hil-qemu bench lint clean
 all: test
 
 $(PY):
@@ -56,6 +57,9 @@ firmware:
 
 flash:
 	$(MAKE) -C controller_c/firmware BOARD=stm32f407 flash
+
+hil-qemu: $(STAMP)
+	$(MAKE) -C controller_c/firmware hil-qemu PYTHON=$(abspath $(PY))
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py

@@ -5,25 +5,31 @@
 #   make BOARD=stm32f407        the same for an STM32F407 @ 168 MHz (USART2, DAC1)
 #   make qemu-selftest          boot the self-test in QEMU (semihosting exit code)
 #   make qemu                   boot the control firmware in QEMU, UART0 on TCP $(QEMU_PORT)
+#   make hil-qemu               the HIL test: firmware in QEMU as the controller of the
+#                               emulated plant, vs the host controller (tests/firmware)
 #   make flash BOARD=stm32f407  program the real board (pyocd, or FLASHER=openocd)
 #   make clean
 #
 # Images (in $(BUILD)):
-#   piezoctl_fw.elf        the control loop: SysTick ISR at RATE_HZ, link on the UART
+#   piezoctl_fw.elf        the control loop: observer + ICSMC in the SysTick ISR at RATE_HZ,
+#                          protocol v1 (COBS + CRC-16 frames) on the UART
 #   piezoctl_selftest.elf  self-test + step benchmark, exits through semihosting
 #
 # Variables (override on the command line):
 #   BOARD          mps2-an386 | stm32f407                         (default: mps2-an386)
-#   RATE_HZ        control rate; also sets Ts in params_gen.h     (default: 10000)
-#   WATCHDOG       periods without a request before 0 V           (default: 10)
+#   RATE_HZ        control rate (multiple of 1000); Ts in params_gen.h (default: 10000)
+#   WATCHDOG_MS    default watchdog time [ms] (ParamSet WATCHDOG_MS) (default: 20, the protocol's)
 #   CONTROLLER     controller preset (config/controllers) or path  (default: icsmc_paper)
+#   OBSERVER       observer preset (config/observers) or path      (default: paper_kalman)
 #   UART_BAUD      link baud rate (board default if empty)
 #   OPT            optimisation level                             (default: -Os, as `make arm`)
 #   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
 #   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
-#   PYTHON         interpreter for tools/gen_params.py            (default: python3)
+#   PYTHON         interpreter with piezoctl for gen_params.py / hil-qemu
+#                  (default: ../../.venv/bin/python if present, else python3)
 #   QEMU           QEMU binary                                    (default: qemu-system-arm)
 #   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu`          (default: 4321)
+#   HIL_DURATION   seconds of the paper experiment in hil-qemu     (default: 3)
 #   FLASHER        pyocd | openocd                                (default: pyocd)
 #   V              1 = print the full commands
 #
@@ -33,13 +39,16 @@
 
 BOARD ?= mps2-an386
 RATE_HZ ?= 10000
-WATCHDOG ?= 10
+WATCHDOG_MS ?=
 CONTROLLER ?= icsmc_paper
+OBSERVER ?= paper_kalman
 UART_BAUD ?=
 OPT ?= -Os
 STACK_SIZE ?= 1024
 PREFIX ?= arm-none-eabi-
-PYTHON ?= python3
+VENV_PY := $(wildcard $(abspath ../../.venv/bin/python))
+PYTHON ?= $(if $(VENV_PY),$(VENV_PY),python3)
+HIL_DURATION ?= 3
 QEMU ?= qemu-system-arm
 QEMU_PORT ?= 4321
 FLASHER ?= pyocd
@@ -71,7 +80,8 @@ CTRL := ..
 
 ARCH_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
-DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_WATCHDOG_PERIODS=$(WATCHDOG)u -DPZ_NUM_IRQ=$(NUM_IRQ) \
+DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) \
+        $(if $(WATCHDOG_MS),-DPZ_WATCHDOG_MS=$(WATCHDOG_MS)u) \
         $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u)
 CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
           -fdata-sections -fstack-usage $(ARCH_FLAGS) $(DEFS) -I$(CTRL)/include -I. -I$(BUILD)
@@ -79,7 +89,8 @@ LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(
            -L. -Wl,--gc-sections -Wl,--defsym=STACK_SIZE=$(STACK_SIZE) -Wl,--no-warn-rwx-segments
 LDLIBS := -lc -lgcc
 
-CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c
+CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c $(CTRL)/src/pz_observer.c \
+             $(CTRL)/src/pz_frame.c $(CTRL)/src/pz_protocol.c
 COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
 FW_SRCS := main.c link.c
 ST_SRCS := selftest.c semihosting.c
@@ -95,14 +106,15 @@ HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcar
 FW_ELF := $(BUILD)/piezoctl_fw.elf
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
 
-.PHONY: all size clean qemu qemu-selftest flash FORCE
+.PHONY: all size clean qemu qemu-selftest flash hil-qemu FORCE
 all: $(FW_ELF) $(ST_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
 # new RATE_HZ or an edited TOML always reaches the image.
 $(PARAMS): FORCE
 	@mkdir -p $(dir $@)
-	$(Q)$(PYTHON) tools/gen_params.py --controller $(CONTROLLER) --rate-hz $(RATE_HZ) -o $@
+	$(Q)$(PYTHON) tools/gen_params.py --controller $(CONTROLLER) --observer $(OBSERVER) \
+	    --rate-hz $(RATE_HZ) -o $@
 
 $(BUILD)/obj/ctrl/%.o: $(CTRL)/%.c $(HDRS)
 	@mkdir -p $(dir $@)
@@ -138,6 +150,13 @@ qemu: $(FW_ELF)
 	@echo "UART0 on tcp 127.0.0.1:$(QEMU_PORT) (QEMU waits for the connection)"
 	$(QEMU_BASE) -serial tcp:127.0.0.1:$(QEMU_PORT),server=on,wait=on,nodelay=on \
 	    -kernel $(FW_ELF)
+
+# The HIL test builds its own images (into a temporary BUILD) and boots QEMU itself;
+# PIEZOCTL_REQUIRE_ARM=1 turns a missing toolchain into a failure instead of a skip.
+hil-qemu:
+	PIEZOCTL_REQUIRE_ARM=1 PIEZOCTL_HIL_DURATION=$(HIL_DURATION) PREFIX=$(PREFIX) QEMU=$(QEMU) \
+	    $(PYTHON) -m pytest $(abspath ../../tests/firmware/test_hil_qemu.py) -q -s \
+	    -p no:cacheprovider
 
 flash: $(FW_ELF)
 ifeq ($(BOARD),mps2-an386)

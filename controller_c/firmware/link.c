@@ -1,58 +1,15 @@
-/* Host link, see link.h. */
+/* Host link: the protocol v1 frame codec on the UART, see link.h. */
 #include "link.h"
 
 #include <string.h>
 
 #include "board/board.h"
+#include "pz/pz_protocol.h"
 
-/* ---- codec (swap this block for the COBS + CRC-16 frame codec) ---------------------- */
+static pz_frame_decoder_t dec;
+static pz_frame_t rx_frame;
+static link_service_fn on_service;
 
-static uint8_t sum8(const uint8_t *p, uint32_t n)
-{
-    uint32_t s = 0;
-    for (uint32_t i = 0; i < n; ++i) s += p[i];
-    return (uint8_t)(0xFFu - (s & 0xFFu));
-}
-
-int link_codec_feed(link_codec_t *c, uint8_t byte, link_request_t *req)
-{
-    if (c->n == 0 && byte != LINK_REQ_SYNC) return 0; /* hunting for sync */
-    c->buf[c->n++] = byte;
-    if (c->n < LINK_REQ_SIZE) return 0;
-    c->n = 0;
-    if (sum8(&c->buf[1], LINK_REQ_SIZE - 2u) != c->buf[LINK_REQ_SIZE - 1u]) {
-        /* Resynchronise on the next sync byte inside the rejected frame, if any. */
-        for (uint32_t i = 1; i < LINK_REQ_SIZE; ++i) {
-            if (c->buf[i] == LINK_REQ_SYNC) {
-                c->n = LINK_REQ_SIZE - i;
-                memmove(c->buf, &c->buf[i], c->n);
-                break;
-            }
-        }
-        return -1;
-    }
-    req->seq = c->buf[1];
-    float v[5];
-    memcpy(v, &c->buf[2], sizeof v); /* little-endian target: the wire order */
-    for (int i = 0; i < 4; ++i) req->in.x[i] = (pz_real)v[i];
-    req->in.r = (pz_real)v[4];
-    return 1;
-}
-
-uint32_t link_codec_encode_reply(const link_reply_t *rep, uint8_t *buf)
-{
-    buf[0] = LINK_REP_SYNC;
-    buf[1] = rep->seq;
-    memcpy(&buf[2], &rep->u, 4);
-    memcpy(&buf[6], &rep->status, 2);
-    memcpy(&buf[8], &rep->tick, 4);
-    buf[12] = sum8(&buf[1], LINK_REP_SIZE - 2u);
-    return LINK_REP_SIZE;
-}
-
-/* ---- plumbing ------------------------------------------------------------------------ */
-
-static link_codec_t codec;
 /* Mailbox: the main loop fills mbox[!pub], then flips pub. The ISR preempts the main
  * loop (never the reverse), so its read of mbox[pub] is never torn. */
 static link_request_t mbox[2];
@@ -60,42 +17,76 @@ static volatile uint32_t mbox_pub;
 static volatile uint32_t mbox_seq; /* incremented per published request */
 static uint32_t isr_seen;          /* ISR-private: last mbox_seq consumed */
 
-#define TX_RING 256u /* power of two; > 8 replies */
+#define TX_RING 256u /* power of two; > 3 largest frames */
 static uint8_t tx_ring[TX_RING];
-static volatile uint32_t tx_head; /* written by the ISR */
+static volatile uint32_t tx_head; /* written by the producers */
 static volatile uint32_t tx_tail; /* written by the main loop */
 
-static volatile uint32_t bad_frames, tx_dropped, err_flag;
+static volatile uint32_t tx_dropped, err_flag;
 
-void link_init(void)
+void link_init(link_service_fn service)
 {
-    memset(&codec, 0, sizeof codec);
+    pz_frame_decoder_init(&dec);
+    on_service = service;
     mbox_pub = 0;
     mbox_seq = 0;
     isr_seen = 0;
     tx_head = tx_tail = 0;
-    bad_frames = tx_dropped = err_flag = 0;
+    tx_dropped = err_flag = 0;
 }
 
-void link_poll(void)
+static void publish(const pz_frame_t *f)
 {
+    const uint32_t w = mbox_pub ^ 1u;
+    link_request_t *r = &mbox[w];
+    r->seq = f->seq;
+    if (f->msg_id == PZ_MSG_CONTROL_REQUEST) {
+        pz_msg_control_request_t m;
+        if (pz_msg_control_request_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
+        r->kind = LINK_REQ_CONTROL;
+        r->v[0] = (pz_real)m.tip_displacement;
+        r->v[1] = (pz_real)m.charge;
+        r->v[2] = (pz_real)m.current;
+        r->v[3] = (pz_real)m.reference;
+        r->v[4] = 0;
+    } else {
+        pz_msg_state_command_t m;
+        if (pz_msg_state_command_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
+        r->kind = LINK_REQ_STATE;
+        r->v[0] = (pz_real)m.q;
+        r->v[1] = (pz_real)m.dq;
+        r->v[2] = (pz_real)m.charge;
+        r->v[3] = (pz_real)m.dcharge;
+        r->v[4] = (pz_real)m.reference;
+    }
+    mbox_pub = w;
+    mbox_seq = mbox_seq + 1u;
+}
+
+int link_poll(void)
+{
+    int busy = 0;
     for (int budget = 64; budget > 0; --budget) {
-        int c = board_uart_getc();
+        const int c = board_uart_getc();
         if (c < 0) break;
-        const uint32_t w = mbox_pub ^ 1u;
-        int r = link_codec_feed(&codec, (uint8_t)c, &mbox[w]);
-        if (r > 0) {
-            mbox_pub = w;
-            mbox_seq = mbox_seq + 1u;
+        busy = 1;
+        const int r = pz_frame_decoder_feed(&dec, (uint8_t)c, &rx_frame);
+        if (r == PZ_FRAME_READY) {
+            if (rx_frame.msg_id == PZ_MSG_CONTROL_REQUEST || rx_frame.msg_id == PZ_MSG_STATE_COMMAND) {
+                publish(&rx_frame);
+            } else if (on_service) {
+                on_service(&rx_frame);
+            }
         } else if (r < 0) {
-            bad_frames = bad_frames + 1u;
             err_flag = 1u;
         }
     }
     while (tx_tail != tx_head) {
+        busy = 1; /* bytes still to send: do not sleep */
         if (!board_uart_putc(tx_ring[tx_tail & (TX_RING - 1u)])) break;
         tx_tail = tx_tail + 1u;
     }
+    return busy;
 }
 
 int link_take_request(link_request_t *req)
@@ -107,22 +98,35 @@ int link_take_request(link_request_t *req)
     return 1;
 }
 
-void link_send_reply(const link_reply_t *rep)
+static int ring_put(const uint8_t *buf, uint32_t n)
 {
-    uint8_t buf[LINK_REP_MAX];
-    const uint32_t n = link_codec_encode_reply(rep, buf);
     const uint32_t head = tx_head;
-    if (TX_RING - (head - tx_tail) < n) {
+    if (n == 0u || TX_RING - (head - tx_tail) < n) {
         tx_dropped = tx_dropped + 1u;
         err_flag = 1u;
-        return;
+        return 0;
     }
     for (uint32_t i = 0; i < n; ++i) tx_ring[(head + i) & (TX_RING - 1u)] = buf[i];
     tx_head = head + n;
+    return 1;
 }
 
-uint32_t link_bad_frames(void) { return bad_frames; }
-uint32_t link_tx_dropped(void) { return tx_dropped; }
+int link_send_isr(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len)
+{
+    uint8_t buf[PZ_FRAME_WIRE_MAX];
+    const size_t n = pz_frame_encode(msg_id, seq, payload, len, buf, sizeof buf);
+    return ring_put(buf, (uint32_t)n);
+}
+
+int link_send_main(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len)
+{
+    uint8_t buf[PZ_FRAME_WIRE_MAX];
+    const size_t n = pz_frame_encode(msg_id, seq, payload, len, buf, sizeof buf);
+    board_irq_disable();
+    const int ok = ring_put(buf, (uint32_t)n);
+    board_irq_enable();
+    return ok;
+}
 
 int link_take_error_flag(void)
 {
@@ -130,3 +134,6 @@ int link_take_error_flag(void)
     err_flag = 0;
     return f;
 }
+
+const pz_frame_counters_t *link_rx_counters(void) { return &dec.counters; }
+uint32_t link_tx_dropped(void) { return tx_dropped; }

@@ -1,77 +1,64 @@
 /**
  * @file link.h
- * @brief The host link: requests (state + reference) in, replies (command + status) out.
+ * @brief The host link over the UART: the piezoctl protocol v1 (docs/protocol.md).
  *
- * Split in two so the wire format can be swapped without touching the control loop:
- *   - the codec, link_codec_feed() / link_codec_encode_reply(): bytes <-> structs. This is
- *     the ONE place to replace with the COBS + CRC-16 frame codec of the protocol issue;
- *   - the plumbing (link_poll / link_take_request / link_send_reply): a double-buffered
- *     request mailbox written by the main loop and read by the SysTick ISR, and a TX ring
- *     filled by the ISR and drained by the main loop. Neither side ever blocks.
+ * Frames are COBS( msg_id | seq u16 | len | payload | crc16 ) 0x00, decoded by
+ * pz_frame_decoder_feed and built by pz_frame_encode (controller_c/src/pz_frame.c); the
+ * payloads by the generated pz_msg_* codecs (pz_protocol.c). Two contexts share the link:
  *
- * Interim wire format (little-endian, fixed size):
- *   request  23 B: 0xA5, seq u8, x[0..3] f32, r f32, sum8
- *   reply    13 B: 0x5A, seq u8, u f32, status u16, tick u32, sum8
- * sum8 = 0xFF - (sum of the bytes between the sync byte and the checksum) mod 256.
+ *   - the main loop (link_poll): moves received bytes through the frame decoder. A
+ *     ControlRequest or StateCommand goes into a double-buffered mailbox for the SysTick
+ *     ISR (a newer one overwrites an unconsumed one); every other valid frame is handed to
+ *     the service callback (Heartbeat, ParamGet, ParamSet: main.c), which answers with
+ *     link_send_main(). It also drains the TX ring into the UART.
+ *   - the SysTick ISR: link_take_request(), then link_send_isr() for its ControlOutput.
+ *
+ * TX ring: the ISR writes without locking (it preempts the main loop, never the reverse);
+ * the main loop's writes mask interrupts for the copy (< 80 bytes). Nothing ever blocks:
+ * a full ring drops the frame and flags PZ_STATUS_LINK_ERR in the next ControlOutput, as
+ * does any frame the decoder rejects (bad CRC, garbage, overlong, bad length, unknown id).
  */
 #ifndef PZ_LINK_H
 #define PZ_LINK_H
 
+#include <stddef.h>
 #include <stdint.h>
 
-#include "pz/pz_icsmc.h"
+#include "pz/pz_frame.h"
+#include "pz/pz_types.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define LINK_REQ_SYNC 0xA5u
-#define LINK_REP_SYNC 0x5Au
-#define LINK_REQ_SIZE 23u
-#define LINK_REP_SIZE 13u
-#define LINK_REP_MAX 32u /* room for a future framed reply (COBS + CRC adds bytes) */
-
-/* Firmware status bits in the reply, above the controller's PZ_* bits (0x0000-0x0FFF). */
-#define FW_STATUS_WATCHDOG 0x1000u /* no request for the watchdog period: output is 0 V */
-#define FW_STATUS_RESYNC 0x2000u   /* the controller was reset after a watchdog trip */
-#define FW_STATUS_LINK_ERR 0x4000u /* bad frames or TX overflow since the last reply */
+/** What the ISR runs for a request. */
+#define LINK_REQ_CONTROL 1u /**< ControlRequest: v = tip, charge, current, reference */
+#define LINK_REQ_STATE 2u   /**< StateCommand:   v = q, dq, Q, dQ, reference */
 
 typedef struct {
-    uint8_t seq;
-    pz_icsmc_input_t in;
+    uint32_t kind; /**< LINK_REQ_* */
+    uint16_t seq;
+    pz_real v[5];
 } link_request_t;
 
-typedef struct {
-    uint8_t seq;
-    float u;
-    uint16_t status;
-    uint32_t tick;
-} link_reply_t;
+/** Service callback (main loop context) for every valid frame that is not a request. */
+typedef void (*link_service_fn)(const pz_frame_t *frame);
 
-/* --- codec: the part to swap for COBS + CRC-16 ------------------------------------ */
-typedef struct {
-    uint8_t buf[LINK_REQ_SIZE];
-    uint32_t n;
-} link_codec_t;
-/** Feed one received byte; returns 1 and fills *req when it completed a valid request,
- *  -1 on a rejected frame, 0 otherwise. */
-int link_codec_feed(link_codec_t *c, uint8_t byte, link_request_t *req);
-/** Encode a reply into buf (>= LINK_REP_MAX bytes); returns its length. */
-uint32_t link_codec_encode_reply(const link_reply_t *rep, uint8_t *buf);
-
-/* --- plumbing ---------------------------------------------------------------------- */
-void link_init(void);
-/** Main loop: move received bytes through the codec, drain the TX ring. Non-blocking. */
-void link_poll(void);
-/** ISR: the latest complete request, if one arrived since the last call (1), else 0. */
+void link_init(link_service_fn service);
+/** Main loop: decode received bytes (at most 64 per call), drain the TX ring. Returns 1
+ *  if it did anything (a byte moved), 0 if idle (then board_idle() may sleep). */
+int link_poll(void);
+/** ISR: the latest request, if one arrived since the last call (1), else 0. */
 int link_take_request(link_request_t *req);
-/** ISR: queue a reply; a full ring drops it and flags FW_STATUS_LINK_ERR next time. */
-void link_send_reply(const link_reply_t *rep);
-/** Counters for diagnostics. */
-uint32_t link_bad_frames(void);
-uint32_t link_tx_dropped(void);
-/** Consume the "errors since the last reply" flag. */
+/** ISR: frame and queue a message (payload already encoded). 1 queued, 0 dropped. */
+int link_send_isr(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len);
+/** Main loop: the same, with interrupts masked around the ring update. */
+int link_send_main(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len);
+/** Consume the "bad frames or TX overflow since the last call" flag. */
 int link_take_error_flag(void);
+/** Diagnostics. */
+const pz_frame_counters_t *link_rx_counters(void);
+uint32_t link_tx_dropped(void);
 
 #ifdef __cplusplus
 }

@@ -1,74 +1,345 @@
-/* piezoctl firmware: the ICSMC (+ MRC estimator) at a fixed rate in the SysTick ISR.
+/* piezoctl firmware: observer + ICSMC (+ MRC estimator) at a fixed rate in the SysTick ISR,
+ * protocol v1 (docs/protocol.md) on the UART. See docs/firmware.md.
  *
- * Each period the ISR takes the latest request from the link (state x, reference r),
- * runs one pz_icsmc_step, drives the output and queues a reply. If no request arrived for
- * PZ_WATCHDOG_PERIODS periods in a row, the output is commanded to 0 V, one reply with
- * FW_STATUS_WATCHDOG is sent, and the controller is reset before the next request is used
- * (its integral and hysteresis memory no longer describe the plant). Between requests the
- * last command is held (zero-order hold). The main loop only moves bytes (link_poll).
+ * SysTick ISR, each period (PZ_RATE_HZ):
+ *   - a new ControlRequest seq k (tip, charge, current, r): pz_observer_correct ->
+ *     pz_icsmc_step(x+_k, r) -> output u_k -> pz_observer_predict(u_k) -> ControlOutput
+ *     seq k (u, status, tick). All float32, the timing convention of pz_observer.h.
+ *   - a new StateCommand seq k (x, r): pz_icsmc_step only (the host estimated x), same
+ *     reply. Mixing the two is allowed but the observer is not updated by StateCommand.
+ *   - no request for wd_periods periods in a row (WATCHDOG_MS, default
+ *     PZ_WATCHDOG_DEFAULT_MS): output 0 V, one ControlOutput (seq of the last request,
+ *     u = 0, PZ_STATUS_WATCHDOG) and one Fault WATCHDOG (detail = periods); the next
+ *     request resets controller and observer first and carries PZ_STATUS_RESYNC. The
+ *     firmware boots in that tripped state (0 V until the first request), without a Fault.
+ * Between requests the last command is held (zero-order hold).
  *
- * Build-time settings (Makefile): PZ_RATE_HZ, PZ_WATCHDOG_PERIODS; parameters from
- * params_gen.h (tools/gen_params.py). */
+ * Main loop: bytes in/out (link_poll) and the service messages (this file, service()):
+ *   Heartbeat -> Heartbeat (uptime ms, version, state 1 idle / 2 running / 3 faulted);
+ *                another protocol version -> Fault VERSION_MISMATCH.
+ *   ParamGet / ParamSet (target firmware or broadcast) -> ParamValue, request's seq:
+ *     WATCHDOG_MS rw 1..1000; VOLTAGE_LIMIT rw (0, 80] V, an output clamp after the
+ *     controller; SAMPLE_RATE, PROTOCOL_VERSION, NODE_ID read-only;
+ *     FW_PARAM_CTRL_WORD + i: word i of a staged pz_icsmc_params_t, FW_PARAM_CTRL_COMMIT;
+ *     FW_PARAM_OBS_WORD + i: word i of a staged pz_observer_params_t, FW_PARAM_OBS_COMMIT
+ *     (fw_params.h; docs/firmware.md "Parameters").
+ *   any other valid message -> Fault UNKNOWN_MSG (detail = msg id); a Fault is ignored. */
+#include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "board/board.h"
+#include "fw_params.h"
 #include "link.h"
 #include "params_gen.h"
 #include "pz/pz_icsmc.h"
+#include "pz/pz_observer.h"
+#include "pz/pz_protocol.h"
 
 #ifndef PZ_RATE_HZ
 #define PZ_RATE_HZ 10000u
 #endif
-#ifndef PZ_WATCHDOG_PERIODS
-#define PZ_WATCHDOG_PERIODS 10u
+#ifndef PZ_WATCHDOG_MS
+#define PZ_WATCHDOG_MS PZ_WATCHDOG_DEFAULT_MS
+#endif
+#if (PZ_RATE_HZ % 1000u) != 0u
+#error "PZ_RATE_HZ must be a multiple of 1000 (uptime in ms)"
+#endif
+#if !PZ_GEN_HAVE_OBSERVER
+#error "params_gen.h has no observer (gen_params.py --no-observer): the firmware needs one"
+#endif
+
+#ifndef PZ_IDLE_SPINS
+#define PZ_IDLE_SPINS 16u /* empty polls before board_idle(); see board.h */
 #endif
 
 static pz_icsmc_t ctl;
+static pz_observer_t obs;
 static volatile uint32_t tick;
-static uint32_t missed = PZ_WATCHDOG_PERIODS; /* start tripped: 0 V until the first request */
-static uint32_t tripped = 1;
-static uint8_t last_seq;
+static volatile uint32_t uptime_ms;
+static uint32_t ms_sub;
+static uint32_t missed;
+static volatile uint32_t tripped = 1; /* start tripped: 0 V until the first request */
+static uint16_t last_seq;
+static uint16_t fault_seq;
+static volatile uint32_t wd_ms = PZ_WATCHDOG_MS;
+static volatile uint32_t wd_periods = (PZ_WATCHDOG_MS * PZ_RATE_HZ + 999u) / 1000u;
+static volatile float u_lim = 80.0f;
+static volatile uint32_t latched_fault; /* controller or observer rejected params at init */
+
+static void send_fault_isr(uint8_t code, uint16_t status, uint32_t detail)
+{
+    pz_msg_fault_t f = {code, status, detail};
+    uint8_t pl[PZ_MSG_FAULT_LEN];
+    (void)pz_msg_fault_encode(&f, pl, sizeof pl);
+    fault_seq = (uint16_t)(fault_seq + 1u);
+    (void)link_send_isr(PZ_MSG_FAULT, fault_seq, pl, sizeof pl);
+}
+
+static void send_output_isr(uint16_t seq, float u, uint16_t status, uint32_t t)
+{
+    pz_msg_control_output_t m = {u, status, t};
+    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
+    (void)pz_msg_control_output_encode(&m, pl, sizeof pl);
+    (void)link_send_isr(PZ_MSG_CONTROL_OUTPUT, seq, pl, sizeof pl);
+}
 
 void SysTick_Handler(void)
 {
     const uint32_t t = tick + 1u;
     tick = t;
+    if (++ms_sub >= PZ_RATE_HZ / 1000u) {
+        ms_sub = 0;
+        uptime_ms = uptime_ms + 1u;
+    }
     link_request_t req;
     if (link_take_request(&req)) {
-        uint16_t fw = 0;
+        uint32_t fw = 0;
         if (tripped) {
             pz_icsmc_reset(&ctl);
+            (void)pz_observer_reset(&obs, NULL);
             tripped = 0;
-            fw |= FW_STATUS_RESYNC;
+            fw |= PZ_STATUS_RESYNC;
         }
         missed = 0;
-        pz_icsmc_output_t out;
-        const uint32_t st = pz_icsmc_step(&ctl, &req.in, &out);
-        board_output_set(out.u);
-        if (link_take_error_flag()) fw |= FW_STATUS_LINK_ERR;
         last_seq = req.seq;
-        const link_reply_t rep = {req.seq, out.u, (uint16_t)((st & 0x0FFFu) | fw), t};
-        link_send_reply(&rep);
-    } else if (!tripped && ++missed >= PZ_WATCHDOG_PERIODS) {
+        pz_icsmc_input_t in;
+        uint32_t st_obs = 0;
+        if (req.kind == LINK_REQ_CONTROL) {
+            const pz_observer_meas_t m = {{req.v[0], req.v[1], req.v[2]}};
+            pz_observer_output_t o;
+            st_obs = pz_observer_correct(&obs, &m, &o);
+            for (int i = 0; i < 4; ++i) in.x[i] = o.x[i];
+            in.r = req.v[3];
+        } else {
+            for (int i = 0; i < 4; ++i) in.x[i] = req.v[i];
+            in.r = req.v[4];
+        }
+        pz_icsmc_output_t out;
+        const uint32_t st = pz_icsmc_step(&ctl, &in, &out);
+        float u = (float)out.u;
+        const float lim = u_lim;
+        if (u > lim) {
+            u = lim;
+            fw |= PZ_STATUS_SATURATED;
+        } else if (u < -lim) {
+            u = -lim;
+            fw |= PZ_STATUS_SATURATED;
+        }
+        board_output_set(u);
+        if (req.kind == LINK_REQ_CONTROL) st_obs |= pz_observer_predict(&obs, (pz_real)u);
+        if (link_take_error_flag()) fw |= PZ_STATUS_LINK_ERR;
+        send_output_isr(req.seq, u, (uint16_t)(((st | st_obs) & 0x0FFFu) | fw), t);
+    } else if (!tripped && ++missed >= wd_periods) {
         tripped = 1;
         board_output_set(0.0f);
-        const link_reply_t rep = {last_seq, 0.0f, FW_STATUS_WATCHDOG, t};
-        link_send_reply(&rep);
+        send_output_isr(last_seq, 0.0f, (uint16_t)PZ_STATUS_WATCHDOG, t);
+        send_fault_isr((uint8_t)PZ_ERR_WATCHDOG, (uint16_t)PZ_STATUS_WATCHDOG, missed);
+    }
+}
+
+/* ---- service messages (main loop) ------------------------------------------------------ */
+
+static pz_icsmc_params_t staged_ctl;
+static pz_observer_params_t staged_obs;
+static uint16_t hb_seq, svc_fault_seq;
+
+/* Integer words of the parameter structs (sent as the float of the integer). */
+#define W(type, member) ((uint32_t)(offsetof(type, member) / 4u))
+static int ctl_word_is_int(uint32_t i)
+{
+    return i == W(pz_icsmc_params_t, use_fhat) || i == W(pz_icsmc_params_t, antiwindup) ||
+           i == W(pz_icsmc_params_t, mrc.n_elements);
+}
+static int obs_word_is_int(uint32_t i)
+{
+    return i == W(pz_observer_params_t, channel_mask) || i == W(pz_observer_params_t, use_mrc) ||
+           i == W(pz_observer_params_t, mrc.n_elements);
+}
+#undef W
+
+static void send_fault_main(uint8_t code, uint32_t detail)
+{
+    pz_msg_fault_t f = {code, (uint16_t)(tripped ? PZ_STATUS_WATCHDOG : 0u), detail};
+    uint8_t pl[PZ_MSG_FAULT_LEN];
+    (void)pz_msg_fault_encode(&f, pl, sizeof pl);
+    svc_fault_seq = (uint16_t)(svc_fault_seq + 1u);
+    (void)link_send_main(PZ_MSG_FAULT, svc_fault_seq, pl, sizeof pl);
+}
+
+/* A word of a staged struct: get (set == 0) or set. Returns PZ_ERR_*. */
+static int word_access(uint32_t *words, uint32_t i, int is_int, int set, float *value)
+{
+    if (!set) {
+        if (is_int) {
+            *value = (float)words[i];
+        } else {
+            memcpy(value, &words[i], 4);
+        }
+        return PZ_ERR_OK;
+    }
+    const float v = *value;
+    if (is_int) {
+        if (!(v >= 0.0f && v <= 16777216.0f) || (float)(uint32_t)v != v) return PZ_ERR_BAD_PARAM;
+        words[i] = (uint32_t)v;
+    } else {
+        memcpy(&words[i], &v, 4); /* inf allowed (e_rc); NaN rejected at commit */
+    }
+    return PZ_ERR_OK;
+}
+
+/* Apply the staged parameters: output 0 V and trip, so the next request resets both. */
+static int commit(int which, int set, float *value)
+{
+    if (!set) {
+        *value = (float)latched_fault;
+        return PZ_ERR_OK;
+    }
+    if (*value == 0.0f) { /* reload the build-time defaults into the staging copy */
+        if (which == 0) staged_ctl = pz_default_params;
+        else staged_obs = pz_default_observer_params;
+        return PZ_ERR_OK;
+    }
+    if (*value != 1.0f) return PZ_ERR_BAD_PARAM;
+    if (which == 0 ? pz_icsmc_check_params(&staged_ctl) != PZ_OK
+                   : pz_observer_check_params(&staged_obs) != PZ_OK)
+        return PZ_ERR_BAD_PARAM;
+    board_irq_disable();
+    tripped = 1;
+    board_output_set(0.0f);
+    if (which == 0) (void)pz_icsmc_init(&ctl, &staged_ctl);
+    else (void)pz_observer_init(&obs, &staged_obs);
+    board_irq_enable();
+    return PZ_ERR_OK;
+}
+
+static int param(uint16_t id, int set, float *value)
+{
+    float v = set ? *value : 0.0f;
+    int res = PZ_ERR_OK;
+    switch (id) {
+    case PZ_PARAM_WATCHDOG_MS:
+        if (set) {
+            if (!(v >= 1.0f && v <= 1000.0f)) return PZ_ERR_BAD_PARAM;
+            const uint32_t ms = (uint32_t)(v + 0.5f);
+            wd_ms = ms;
+            wd_periods = (ms * PZ_RATE_HZ + 999u) / 1000u;
+        }
+        *value = (float)wd_ms;
+        return PZ_ERR_OK;
+    case PZ_PARAM_VOLTAGE_LIMIT:
+        if (set) {
+            if (!(v > 0.0f && v <= (float)PZ_U_ABS_MAX)) {
+                *value = u_lim;
+                return PZ_ERR_BAD_PARAM;
+            }
+            u_lim = v;
+        }
+        *value = u_lim;
+        return PZ_ERR_OK;
+    case PZ_PARAM_SAMPLE_RATE:
+        res = set ? PZ_ERR_READ_ONLY : PZ_ERR_OK;
+        *value = (float)PZ_RATE_HZ;
+        return res;
+    case PZ_PARAM_PROTOCOL_VERSION:
+        res = set ? PZ_ERR_READ_ONLY : PZ_ERR_OK;
+        *value = (float)PZ_PROTOCOL_VERSION;
+        return res;
+    case PZ_PARAM_NODE_ID:
+        res = set ? PZ_ERR_READ_ONLY : PZ_ERR_OK;
+        *value = (float)PZ_NODE_FIRMWARE;
+        return res;
+    case FW_PARAM_CTRL_COMMIT:
+        return commit(0, set, value);
+    case FW_PARAM_OBS_COMMIT:
+        return commit(1, set, value);
+    default:
+        break;
+    }
+    if (id >= FW_PARAM_CTRL_WORD && id < FW_PARAM_CTRL_WORD + FW_CTRL_WORDS) {
+        const uint32_t i = id - FW_PARAM_CTRL_WORD;
+        return word_access((uint32_t *)(void *)&staged_ctl, i, ctl_word_is_int(i), set, value);
+    }
+    if (id >= FW_PARAM_OBS_WORD && id < FW_PARAM_OBS_WORD + FW_OBS_WORDS) {
+        const uint32_t i = id - FW_PARAM_OBS_WORD;
+        return word_access((uint32_t *)(void *)&staged_obs, i, obs_word_is_int(i), set, value);
+    }
+    *value = 0.0f;
+    return PZ_ERR_BAD_PARAM;
+}
+
+static void service(const pz_frame_t *f)
+{
+    switch (f->msg_id) {
+    case PZ_MSG_HEARTBEAT: {
+        pz_msg_heartbeat_t hb;
+        if (pz_msg_heartbeat_decode(&hb, f->payload, f->len) != PZ_ERR_OK) return;
+        if (hb.protocol_version != PZ_PROTOCOL_VERSION) {
+            send_fault_main((uint8_t)PZ_ERR_VERSION_MISMATCH, hb.protocol_version);
+            return;
+        }
+        const pz_msg_heartbeat_t me = {uptime_ms, (uint8_t)PZ_PROTOCOL_VERSION,
+                                       (uint8_t)(latched_fault ? 3u : (tripped ? 1u : 2u))};
+        uint8_t pl[PZ_MSG_HEARTBEAT_LEN];
+        (void)pz_msg_heartbeat_encode(&me, pl, sizeof pl);
+        hb_seq = (uint16_t)(hb_seq + 1u);
+        (void)link_send_main(PZ_MSG_HEARTBEAT, hb_seq, pl, sizeof pl);
+        return;
+    }
+    case PZ_MSG_PARAM_GET:
+    case PZ_MSG_PARAM_SET: {
+        uint8_t target;
+        uint16_t id;
+        float value = 0.0f;
+        int set = f->msg_id == PZ_MSG_PARAM_SET;
+        if (set) {
+            pz_msg_param_set_t m;
+            if (pz_msg_param_set_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
+            target = m.target;
+            id = m.param;
+            value = m.value;
+        } else {
+            pz_msg_param_get_t m;
+            if (pz_msg_param_get_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
+            target = m.target;
+            id = m.param;
+        }
+        if (target != PZ_NODE_FIRMWARE && target != PZ_NODE_BROADCAST) return;
+        const int res = param(id, set, &value);
+        const pz_msg_param_value_t pv = {id, value, (uint8_t)res};
+        uint8_t pl[PZ_MSG_PARAM_VALUE_LEN];
+        (void)pz_msg_param_value_encode(&pv, pl, sizeof pl);
+        (void)link_send_main(PZ_MSG_PARAM_VALUE, f->seq, pl, sizeof pl);
+        return;
+    }
+    case PZ_MSG_FAULT:
+        return;
+    default:
+        send_fault_main((uint8_t)PZ_ERR_UNKNOWN_MSG, f->msg_id);
+        return;
     }
 }
 
 int main(void)
 {
     board_init(); /* output at 0 V */
-    link_init();
-    if (pz_icsmc_init(&ctl, &pz_default_params) != PZ_OK) {
-        /* Invalid generated parameters: never start the loop; the output stays at 0 V. */
-        for (;;) {
-        }
-    }
+    link_init(service);
+    staged_ctl = pz_default_params;
+    staged_obs = pz_default_observer_params;
+    if (pz_icsmc_init(&ctl, &pz_default_params) != PZ_OK) latched_fault |= 1u;
+    if (pz_observer_init(&obs, &pz_default_observer_params) != PZ_OK) latched_fault |= 2u;
+    /* Invalid generated parameters still start the loop: the controller then answers
+     * every request with PZ_FAULT_PARAM and 0 V, and valid ones can be uploaded. */
     if (board_systick_start(PZ_RATE_HZ) != 0) {
         for (;;) {
         }
     }
-    for (;;) link_poll();
+    uint32_t idle = 0;
+    for (;;) {
+        if (link_poll()) {
+            idle = 0;
+        } else if (++idle >= PZ_IDLE_SPINS) {
+            board_idle();
+        }
+    }
 }

@@ -8,8 +8,11 @@
  *      (tests/firmware/test_firmware_qemu.py) regenerates the same inputs and compares
  *      with the host's float32 cffi build.
  *   3. Step cost: counter ticks for PZ_BENCH_N steps minus the same loop calling an
- *      empty function, for three cases (see bench_case), plus a calibration loop of a
- *      known instruction count (under QEMU -icount shift=0: instructions per tick).
+ *      empty function, for three cases of pz_icsmc_step alone (see bench_case) and two
+ *      of the firmware's whole control step (bench_full: a ControlRequest frame through
+ *      pz_frame_decoder_feed + payload decode, observer correct, ICSMC, observer predict,
+ *      ControlOutput payload + pz_frame_encode), plus a calibration loop of a known
+ *      instruction count (under QEMU -icount shift=0: instructions per tick).
  *   4. Exit through semihosting with 0, or a failure code (see EXIT_*).
  *
  * Synthetic sequence (mirrored exactly in the Python test; keep them in step):
@@ -25,7 +28,10 @@
 
 #include "board/board.h"
 #include "params_gen.h"
+#include "pz/pz_frame.h"
 #include "pz/pz_icsmc.h"
+#include "pz/pz_observer.h"
+#include "pz/pz_protocol.h"
 #include "semihosting.h"
 
 #ifndef PZ_SELFTEST_N
@@ -175,6 +181,117 @@ static void bench_case(const char *name, const pz_icsmc_params_t *p, uint32_t ph
     put('\n');
 }
 
+/* ---- the firmware's whole control step (main.c's ISR path + the frame codec) -------- */
+static pz_frame_decoder_t bdec;
+static pz_frame_t bframe;
+
+__attribute__((noinline)) static uint32_t full_step(pz_icsmc_t *c, pz_observer_t *o,
+                                                    const uint8_t *wire, uint32_t n,
+                                                    uint8_t *tx)
+{
+    int r = PZ_FRAME_NONE;
+    for (uint32_t i = 0; i < n; ++i) r = pz_frame_decoder_feed(&bdec, wire[i], &bframe);
+    if (r != PZ_FRAME_READY) return 0u;
+    pz_msg_control_request_t m;
+    if (pz_msg_control_request_decode(&m, bframe.payload, bframe.len) != PZ_ERR_OK) return 0u;
+    const pz_observer_meas_t meas = {{m.tip_displacement, m.charge, m.current}};
+    pz_observer_output_t est;
+    uint32_t st = pz_observer_correct(o, &meas, &est);
+    pz_icsmc_input_t in = {{est.x[0], est.x[1], est.x[2], est.x[3]}, m.reference};
+    pz_icsmc_output_t out;
+    st |= pz_icsmc_step(c, &in, &out);
+    st |= pz_observer_predict(o, out.u);
+    const pz_msg_control_output_t co = {out.u, (uint16_t)(st & 0x0FFFu), bframe.seq};
+    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
+    (void)pz_msg_control_output_encode(&co, pl, sizeof pl);
+    return (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_OUTPUT, bframe.seq, pl, sizeof pl, tx,
+                                     PZ_FRAME_WIRE_MAX);
+}
+
+/* The frame codec alone: the same decode + encode, no observer, no controller. */
+__attribute__((noinline)) static uint32_t codec_step(pz_icsmc_t *c, pz_observer_t *o,
+                                                     const uint8_t *wire, uint32_t n,
+                                                     uint8_t *tx)
+{
+    (void)c;
+    (void)o;
+    int r = PZ_FRAME_NONE;
+    for (uint32_t i = 0; i < n; ++i) r = pz_frame_decoder_feed(&bdec, wire[i], &bframe);
+    if (r != PZ_FRAME_READY) return 0u;
+    pz_msg_control_request_t m;
+    if (pz_msg_control_request_decode(&m, bframe.payload, bframe.len) != PZ_ERR_OK) return 0u;
+    const pz_msg_control_output_t co = {m.reference, 0u, bframe.seq};
+    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
+    (void)pz_msg_control_output_encode(&co, pl, sizeof pl);
+    return (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_OUTPUT, bframe.seq, pl, sizeof pl, tx,
+                                     PZ_FRAME_WIRE_MAX);
+}
+
+__attribute__((noinline)) static uint32_t empty_full(pz_icsmc_t *c, pz_observer_t *o,
+                                                     const uint8_t *wire, uint32_t n,
+                                                     uint8_t *tx)
+{
+    __asm volatile("" ::"r"(c), "r"(o), "r"(wire), "r"(n), "r"(tx) : "memory");
+    return 0;
+}
+
+typedef uint32_t (*full_fn)(pz_icsmc_t *, pz_observer_t *, const uint8_t *, uint32_t,
+                            uint8_t *);
+
+static uint32_t bench_full_loop(pz_icsmc_t *c, pz_observer_t *o, full_fn fn, uint32_t k0,
+                                uint32_t *max_one, uint32_t *bad)
+{
+    gen_t g = {12345u, 3u * PZ_BENCH_N};
+    pz_icsmc_input_t x;
+    uint8_t wire[PZ_FRAME_WIRE_MAX], tx[PZ_FRAME_WIRE_MAX], pl[PZ_MSG_CONTROL_REQUEST_LEN];
+    uint32_t total = 0, mx = 0;
+    for (uint32_t k = 0; k < PZ_BENCH_N; ++k) {
+        gen_input(&g, k0 + k, &x);
+        /* measurements y = [phi_l q, Q, dQ] of the synthetic state */
+        const pz_msg_control_request_t m = {0.72f * x.x[0], x.x[2], x.x[3], x.r};
+        (void)pz_msg_control_request_encode(&m, pl, sizeof pl);
+        const uint32_t n = (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_REQUEST, (uint16_t)k, pl,
+                                                     sizeof pl, wire, sizeof wire);
+        const uint32_t t0 = board_counter_read();
+        const uint32_t sent = fn(c, o, wire, n, tx);
+        const uint32_t dt = board_counter_read() - t0;
+        if (fn != empty_full && sent == 0u) *bad = *bad + 1u;
+        total += dt;
+        if (dt > mx) mx = dt;
+    }
+    *max_one = mx;
+    return total;
+}
+
+static void bench_full(const char *name, full_fn fn, const pz_icsmc_params_t *p,
+                       const pz_observer_params_t *op, uint32_t phase)
+{
+    static pz_icsmc_t c;
+    static pz_observer_t o;
+    (void)pz_icsmc_init(&c, p);
+    (void)pz_observer_init(&o, op);
+    pz_frame_decoder_init(&bdec);
+    uint32_t mx_step, mx_base, bad = 0;
+    const uint32_t k0 = phase * PZ_BENCH_N;
+    const uint32_t t_step = bench_full_loop(&c, &o, fn, k0, &mx_step, &bad);
+    const uint32_t t_base = bench_full_loop(&c, &o, empty_full, k0, &mx_base, &bad);
+    puts_("BENCH ");
+    puts_(name);
+    put(' ');
+    put_dec(PZ_BENCH_N);
+    put(' ');
+    put_dec(t_step);
+    put(' ');
+    put_dec(t_base);
+    put(' ');
+    put_dec(mx_step);
+    put(' ');
+    put_dec(mx_base);
+    put(' ');
+    put_dec(bad); /* frames the decoder did not return: must be 0 */
+    put('\n');
+}
+
 /* 2 instructions per iteration (subs + bne), n iterations: counter ticks. */
 static uint32_t calibrate(uint32_t n)
 {
@@ -246,6 +363,13 @@ int main(void)
     p5.mrc.beta[4] = (pz_real)1.67796e6;
     p5.mrc.e_rc[4] = (pz_real)0.2e6;
     bench_case("mrc5_slip_worst", &p5, 2);
+    /* The firmware's control step: frame decode + observer + ICSMC + predict + encode. */
+    bench_full("codec_only", codec_step, &pz_default_params, &pz_default_observer_params, 1);
+    bench_full("full_paper4_sat", full_step, &pz_default_params, &pz_default_observer_params, 1);
+    static pz_observer_params_t o5;
+    o5 = pz_default_observer_params;
+    o5.mrc = p5.mrc; /* the observer's MRC with the same 5 slipping elements */
+    bench_full("full_mrc5_worst", full_step, &p5, &o5, 2);
     puts_("END 0\n");
     sh_exit(EXIT_OK);
 }

@@ -21,6 +21,9 @@ void SVC_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void DebugMon_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void PendSV_Handler(void) __attribute__((weak, alias("Default_Handler")));
 void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
+/* External interrupt 0: the mps2-an386 UART0 RX interrupt (board_idle wake-up); the
+ * STM32F407's WWDG, never enabled there. */
+void Irq0_Handler(void) __attribute__((weak, alias("Default_Handler")));
 
 typedef void (*vector_t)(void);
 
@@ -36,7 +39,8 @@ __attribute__((section(".isr_vector"), used)) const vector_t pz_vectors[16 + PZ_
     [12] = DebugMon_Handler,
     [14] = PendSV_Handler,
     [15] = SysTick_Handler,
-    [16 ... 16 + PZ_NUM_IRQ - 1] = Default_Handler,
+    [16] = Irq0_Handler,
+    [17 ... 16 + PZ_NUM_IRQ - 1] = Default_Handler,
 };
 
 /* No floating-point instruction may execute before CPACR grants CP10/CP11, so this

@@ -31,7 +31,6 @@ import fwrun  # noqa: E402
 
 RATE_HZ = 10000
 N_STEPS = 1200  # PZ_SELFTEST_N
-WATCHDOG = 10
 PZ_STATUS_SATURATED, PZ_STATUS_INT_HELD, PZ_FAULT_INPUT = 0x100, 0x200, 0x1
 TOL = {  # signal: (absolute, relative)
     "u": (1e-3, 1e-6),
@@ -51,7 +50,7 @@ if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
 def build(tmp_path_factory):
     assert not _missing, f"PIEZOCTL_REQUIRE_ARM is set but {_missing} are missing"
     out = tmp_path_factory.mktemp("fw")
-    log = fwrun.make(out, f"RATE_HZ={RATE_HZ}", f"WATCHDOG={WATCHDOG}")
+    log = fwrun.make(out, f"RATE_HZ={RATE_HZ}")
     assert "Size report" in log
     return out
 
@@ -120,50 +119,17 @@ def test_sequence_covers_the_branches(selftest):
 def test_step_budget_is_measured(selftest):
     cal_instr, cal_ticks, hz = selftest.cal
     assert hz == 25_000_000 and cal_instr / cal_ticks == pytest.approx(40.0, rel=0.01)
-    for name in ("paper4_small", "paper4_sat", "mrc5_slip_worst"):
+    instr = {}
+    for name in ("paper4_small", "paper4_sat", "mrc5_slip_worst", "codec_only",
+                 "full_paper4_sat", "full_mrc5_worst"):
         n, t_step, t_base = selftest.bench[name][:3]
-        instr = (t_step - t_base) * selftest.instr_per_tick() / n
-        assert 50 < instr < 5000, (name, instr)
+        instr[name] = (t_step - t_base) * selftest.instr_per_tick() / n
+        assert 50 < instr[name] < 20000, (name, instr[name])
+    for name in ("codec_only", "full_paper4_sat", "full_mrc5_worst"):
+        assert selftest.bench[name][5] == 0, f"{name}: frames not decoded"
+    # the whole control step costs more than its parts
+    assert instr["full_mrc5_worst"] > instr["mrc5_slip_worst"] + instr["codec_only"]
 
 
-def test_control_loop_over_uart_and_watchdog(build):
-    """The real image: requests over the UART, one step per SysTick, watchdog to 0 V."""
-    ctl = host_controller()
-    inputs = [(x, r) for x, r in fwrun.synthetic_inputs(120)
-              if not any(math.isnan(v) for v in x)][:100]
-    link = fwrun.FirmwareLink(build / "piezoctl_fw.elf")
-    try:
-        ticks = []
-        for seq, (x, r) in enumerate(inputs):
-            link.send(seq, x, r)
-            rseq, u, status, tick = link.recv()
-            ref = ctl.step(x, r)
-            assert rseq == seq & 0xFF
-            assert abs(u - ref.u) <= TOL["u"][0] + TOL["u"][1] * abs(ref.u), (seq, u, ref.u)
-            assert status & 0x0FFF == ref.status
-            assert bool(status & fwrun.FW_STATUS_RESYNC) == (seq == 0)
-            assert not status & (fwrun.FW_STATUS_WATCHDOG | fwrun.FW_STATUS_LINK_ERR)
-            ticks.append(tick)
-        assert all(b > a for a, b in zip(ticks, ticks[1:]))  # one request per period at most
-        # Silence: after WATCHDOG periods the firmware reports 0 V once.
-        seq_w, u_w, status_w, tick_w = link.recv(timeout=10)
-        assert status_w == fwrun.FW_STATUS_WATCHDOG and u_w == 0.0
-        assert seq_w == (len(inputs) - 1) & 0xFF
-        assert tick_w - ticks[-1] == WATCHDOG
-        # The next request restarts a freshly reset controller.
-        ctl.reset()
-        x, r = inputs[0]
-        link.send(7, x, r)
-        rseq, u, status, _ = link.recv()
-        assert rseq == 7 and status & fwrun.FW_STATUS_RESYNC
-        assert abs(u - ctl.step(x, r).u) <= TOL["u"][0]
-        # A corrupted frame is dropped and flagged, the link resynchronises.
-        bad = bytearray(fwrun.encode_request(8, *inputs[1]))
-        bad[5] ^= 0xFF
-        link.sock.sendall(bytes(bad))
-        link.send(9, *inputs[1])
-        rseq, u, status, _ = link.recv()
-        assert rseq == 9 and status & fwrun.FW_STATUS_LINK_ERR
-        assert abs(u - ctl.step(*inputs[1]).u) <= TOL["u"][0]
-    finally:
-        link.close()
+# The control image over the UART (protocol v1 frames, observer + ICSMC, watchdog, params,
+# bad frames) is tested in test_hil_qemu.py.

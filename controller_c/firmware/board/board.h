@@ -34,6 +34,13 @@ int board_uart_putc(uint8_t c);
 /** One received byte (0..255), or -1 if none is waiting. Never blocks. */
 int board_uart_getc(void);
 
+/** Main loop idle hook, called with nothing to receive or transmit: may sleep until the
+ *  next interrupt (UART RX or SysTick). mps2-an386: WFI with the UART0 RX interrupt
+ *  enabled. Under QEMU -icount that matters: a guest that busy-polls the UART runs ~20x
+ *  slower than real time (every MMIO access ends a translation block), a sleeping guest
+ *  lets virtual time pass at real-time speed. STM32F4: returns at once (busy polling). */
+void board_idle(void);
+
 /** Free-running up-counter (wraps at 2^32; differences are modular). */
 uint32_t board_counter_read(void);
 /** Its rate [Hz]. On mps2-an386 it is the 25 MHz APB timer; under QEMU -icount shift=0

@@ -11,7 +11,10 @@
 #define UART_DATA PZ_REG32(UART0_BASE + 0x00u)
 #define UART_STATE PZ_REG32(UART0_BASE + 0x04u)  /* bit0 TX full, bit1 RX full */
 #define UART_CTRL PZ_REG32(UART0_BASE + 0x08u)   /* bit0 TX en, bit1 RX en */
+#define UART_INTCLR PZ_REG32(UART0_BASE + 0x0Cu)  /* write 1: bit0 TX, bit1 RX */
 #define UART_BAUDDIV PZ_REG32(UART0_BASE + 0x10u)
+#define NVIC_ISER0 PZ_REG32(0xE000E100u)
+#define UART0_RX_IRQ 0u /* mps2-an386: UART0 RX = external interrupt 0 */
 
 #define TIMER0_BASE 0x40000000u
 #define TIMER_CTRL PZ_REG32(TIMER0_BASE + 0x00u)   /* bit0 enable */
@@ -29,7 +32,8 @@ void board_init(void)
 {
     UART_CTRL = 0;
     UART_BAUDDIV = MPS2_SYSCLK_HZ / PZ_UART_BAUD;
-    UART_CTRL = 0x3u;
+    UART_CTRL = 0x3u | 0x8u; /* TX, RX, RX interrupt (wakes board_idle) */
+    NVIC_ISER0 = 1u << UART0_RX_IRQ;
     TIMER_CTRL = 0;
     TIMER_RELOAD = 0xFFFFFFFFu;
     TIMER_VALUE = 0xFFFFFFFFu;
@@ -52,6 +56,18 @@ int board_uart_getc(void)
 {
     if (!(UART_STATE & 0x2u)) return -1;
     return (int)(UART_DATA & 0xFFu);
+}
+
+/* UART0 RX: only wakes the core out of WFI; the main loop reads the data. */
+void Irq0_Handler(void) { UART_INTCLR = 0x2u; }
+
+void board_idle(void)
+{
+    board_irq_disable();
+    /* WFI wakes on a pending interrupt even with PRIMASK set, so a byte that arrives
+     * between the check and the WFI is not slept through. */
+    if (!(UART_STATE & 0x2u)) __asm volatile("wfi" ::: "memory");
+    board_irq_enable();
 }
 
 uint32_t board_counter_read(void) { return 0xFFFFFFFFu - TIMER_VALUE; }

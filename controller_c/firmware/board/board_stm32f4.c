@@ -107,6 +107,8 @@ int board_uart_getc(void)
     return (int)(d & 0xFFu);
 }
 
+void board_idle(void) {}
+
 uint32_t board_counter_read(void) { return DWT_CYCCNT; }
 uint32_t board_counter_hz(void) { return CORE_HZ; }
 

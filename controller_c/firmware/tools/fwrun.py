@@ -1,7 +1,9 @@
 """Build and boot the piezoctl firmware in QEMU; parse the self-test output.
 
 Shared by tests/firmware/test_firmware_qemu.py and benchmarks/firmware_budget.py.
-Standard library only (the host comparison lives in the test).
+Standard library only (the protocol client is piezoctl.remote; the host comparison lives in
+the tests). ``make`` is run with PYTHON = this interpreter, which must import piezoctl
+(tools/gen_params.py designs the observer with it).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import shutil
 import socket
 import struct
 import subprocess
-import time
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,7 +54,8 @@ def tools_missing() -> list[str]:
 
 def make(build_dir: Path, *args: str) -> str:
     """Build both images into build_dir; returns make's stdout (with the size report)."""
-    cmd = ["make", "-C", str(FW_DIR), f"BUILD={build_dir}", f"PREFIX={PREFIX}", *args]
+    cmd = ["make", "-C", str(FW_DIR), f"BUILD={build_dir}", f"PREFIX={PREFIX}",
+           f"PYTHON={sys.executable}", *args]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stdout}\n{res.stderr}")
@@ -125,72 +128,34 @@ def f32(bits: int) -> float:
     return struct.unpack("<f", struct.pack("<I", bits))[0]
 
 
-# ---- the control image over a TCP-backed UART -------------------------------------------
-REQ = struct.Struct("<BB5fB")   # sync, seq, x0..x3, r, sum8
-REP = struct.Struct("<BBfHIB")  # sync, seq, u, status, tick, sum8
-FW_STATUS_WATCHDOG, FW_STATUS_RESYNC, FW_STATUS_LINK_ERR = 0x1000, 0x2000, 0x4000
+# ---- the control image with its UART on a loopback TCP socket --------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
-def sum8(b: bytes) -> int:
-    return 0xFF - (sum(b) & 0xFF)
+class QemuFirmware:
+    """QEMU running piezoctl_fw.elf (under `timeout`) with UART0 on tcp 127.0.0.1:port.
 
+    QEMU waits (wait=on) for the first connection before it starts the guest; connect with
+    ``piezoctl.remote.FirmwareStepper(self.url, connect_timeout=10)`` (it retries while QEMU
+    is still starting). The protocol itself lives in piezoctl.remote, not here.
+    """
 
-def encode_request(seq: int, x, r: float) -> bytes:
-    body = struct.pack("<B5f", seq & 0xFF, *x, r)
-    return bytes([0xA5]) + body + bytes([sum8(body)])
+    def __init__(self, elf: Path, timeout_s: float = QEMU_TIMEOUT_S) -> None:
+        self.port = free_port()
+        self.url = f"socket://127.0.0.1:{self.port}"
+        cmd = qemu_cmd(elf, "-serial",
+                       f"tcp:127.0.0.1:{self.port},server=on,wait=on,nodelay=on")
+        cmd[1] = str(int(timeout_s))  # timeout's duration
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
+    def alive(self) -> bool:
+        return self.proc.poll() is None
 
-class FirmwareLink:
-    """QEMU running piezoctl_fw.elf with UART0 on a loopback TCP socket."""
-
-    def __init__(self, elf: Path) -> None:
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
-        self.proc = subprocess.Popen(
-            qemu_cmd(elf, "-serial", f"tcp:127.0.0.1:{port},server=on,wait=on,nodelay=on"),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 10
-        while True:
-            try:
-                self.sock = socket.create_connection(("127.0.0.1", port), timeout=1)
-                break
-            except OSError:
-                if time.monotonic() > deadline or self.proc.poll() is not None:
-                    self.close()
-                    raise RuntimeError("QEMU did not open its serial socket")
-                time.sleep(0.05)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.buf = b""
-
-    def send(self, seq: int, x, r: float) -> None:
-        self.sock.sendall(encode_request(seq, x, r))
-
-    def recv(self, timeout: float = 5.0) -> tuple[int, float, int, int]:
-        """One reply (seq, u, status, tick); raises TimeoutError."""
-        deadline = time.monotonic() + timeout
-        while True:
-            i = self.buf.find(b"\x5a")
-            if i >= 0 and len(self.buf) - i >= REP.size:
-                frame = self.buf[i:i + REP.size]
-                sync, seq, u, status, tick, chk = REP.unpack(frame)
-                if chk == sum8(frame[1:-1]):
-                    self.buf = self.buf[i + REP.size:]
-                    return seq, u, status, tick
-                self.buf = self.buf[i + 1:]
-                continue
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError("no reply from the firmware")
-            self.sock.settimeout(left)
-            chunk = self.sock.recv(4096)
-            if not chunk:
-                raise ConnectionError("QEMU closed the serial socket")
-            self.buf += chunk
-
-    def close(self) -> None:
-        if getattr(self, "sock", None) is not None:
-            self.sock.close()
+    def close(self) -> str:
+        """Stop QEMU (SIGTERM, then SIGKILL); returns its stderr for diagnostics."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -198,3 +163,14 @@ class FirmwareLink:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+        err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f:
+                f.close()
+        return err
+
+    def __enter__(self) -> QemuFirmware:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -70,12 +70,15 @@ class Progress:
 
 def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
              controller_factory: Callable[[Experiment], Controller] = build_controller,
-             plant: tuple[Any, Any] | None = None) -> SimResult:
+             plant: tuple[Any, Any] | None = None,
+             perturb: Callable[[int], tuple[float, float, float]] | None = None) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
     ``plant`` = ``(PlantParams, MRCModel | None)`` replaces the experiment's plant preset
-    (robustness analysis runs the same experiment on perturbed plants).
+    (robustness analysis runs the same experiment on perturbed plants). ``perturb(k)``
+    adds to the measurements (tip, Q, dQ/dt) the observer sees at sample k (sensitivity
+    analysis, e.g. the impulse response from a measurement channel).
     """
     t_wall = time.monotonic()
     params, hysteresis = plant if plant is not None else load_plant(exp.plant)
@@ -111,7 +114,13 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
             t0 = clock()
             # with an observer the controller sees the estimate from the ideal sensors
             # (tip, Q, dQ/dt), exactly as `piezoctl run` does from the wire
-            xc = obs.correct((phi_l * x[0], x[2], x[3])).x if obs is not None else x
+            if obs is not None:
+                meas = (phi_l * x[0], x[2], x[3])
+                if perturb is not None:
+                    meas = tuple(a + b for a, b in zip(meas, perturb(k), strict=True))
+                xc = obs.correct(meas).x
+            else:
+                xc = x
             out = ctrl.step(xc, r)
             if obs is not None:
                 obs.predict(out.u)

@@ -173,6 +173,9 @@ class CanTransport(_Base):
         from piezoctl.protocol import CanAssembler, CanCodec
 
         super().__init__(name=f"can:{interface}:{channel}", bitrate=float(bitrate))
+        if interface == "slcan" and channel.startswith("/dev/pts/"):
+            # python-can waits 2 s for a USB adapter to boot; an emulated one on a pty is ready
+            bus_kwargs.setdefault("sleep_after_open", 0)
         try:
             self._bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate,
                                 **bus_kwargs)
@@ -181,6 +184,7 @@ class CanTransport(_Base):
         self._codec = CanCodec()
         self._asm = CanAssembler(self._codec)
         self._can_error = can.CanError
+        self._seq16 = 0  # CAN frames carry seq mod 256: unwrapped against the last one
 
     def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         try:
@@ -217,6 +221,12 @@ class CanTransport(_Base):
             if done is None:
                 continue
             name, _node, seq, fields = done
+            if name == "Measurement":
+                delta = (seq - self._seq16) & 0xFF
+                if delta >= 0x80:
+                    delta -= 0x100
+                self._seq16 = (self._seq16 + delta) & 0xFFFF
+                seq = self._seq16
             m = self._on_message(name, seq, fields)
             if m is not None:
                 return m

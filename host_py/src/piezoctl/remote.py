@@ -1,0 +1,270 @@
+"""Remote steppers: the control step (observer + controller) running on a target.
+
+``firmware:URL[@BAUD]``
+    The piezoctl firmware (controller_c/firmware, docs/firmware.md) over pyserial's
+    ``serial_for_url``: ``socket://127.0.0.1:PORT`` for QEMU (``make -C
+    controller_c/firmware qemu``), ``/dev/ttyACM0`` (default 2.625 Mbaud) for a board.
+
+Per sample ``k`` the host sends ``ControlRequest`` seq ``k mod 2^16`` (tip, charge,
+current, reference) and waits for the ``ControlOutput`` of the same seq (u, status,
+tick). The firmware runs ``pz_observer_correct -> pz_icsmc_step -> pz_observer_predict``
+in float32 in its SysTick ISR. A silent or dead target raises
+:class:`piezoctl.transport.LinkError` after ``timeout`` seconds, never hangs; so does a
+firmware watchdog trip during a run (the target went to 0 V and will reset its state).
+
+:func:`open_remote` opens the link, checks the protocol version (Heartbeat) and the
+firmware's rate against the experiment, and uploads the experiment's controller
+parameters and the observer design for its Ts (word by word, ``FW_PARAM_*`` ids of
+``controller_c/firmware/fw_params.h``), so the target runs exactly the numbers the host
+would, whatever the image was built with.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from typing import Any
+
+from piezoctl.controller import StepOutput
+from piezoctl.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+from piezoctl.transport import LinkError
+
+__all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
+           "FW_PARAM_OBS_WORD", "FirmwareStepper", "RemoteError", "open_remote",
+           "struct_words"]
+
+# controller_c/firmware/fw_params.h
+FW_PARAM_CTRL_WORD, FW_PARAM_CTRL_COMMIT = 0x1000, 0x10FF
+FW_PARAM_OBS_WORD, FW_PARAM_OBS_COMMIT = 0x1100, 0x11FF
+_INT_FIELDS = {"pz_icsmc_params_t": ("use_fhat", "antiwindup"),
+               "pz_observer_params_t": ("channel_mask", "use_mrc")}
+STATUS_WATCHDOG, STATUS_RESYNC, STATUS_LINK_ERR = 0x1000, 0x2000, 0x4000
+NAN = math.nan
+
+
+class RemoteError(ValueError):
+    """The target rejected a request (a ParamSet with BAD_PARAM, a bad commit, ...)."""
+
+
+def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
+    """A float32-build parameter struct as the firmware's ParamSet words: float words as
+    their float32 value, the integer words (see fw_params.h) as the integer."""
+    raw = bytes(ffi.buffer(cdata))
+    n = len(raw) // 4
+    ints = {ffi.offsetof(ctype, f) // 4 for f in _INT_FIELDS[ctype]}
+    mrc = ffi.offsetof(ctype, "mrc") // 4  # mrc.n_elements is the first member
+    ints.add(mrc)
+    words = struct.unpack(f"<{n}I", raw)
+    floats = struct.unpack(f"<{n}f", raw)
+    return [float(words[i]) if i in ints else floats[i] for i in range(n)]
+
+
+class FirmwareStepper:
+    """The firmware as a :class:`piezoctl.runner.RemoteStepper` over a serial URL.
+
+    Parameters
+    ----------
+    url : str
+        Anything ``serial.serial_for_url`` opens.
+    baudrate : int
+        Ignored for ``socket://``.
+    timeout : float
+        Seconds to wait for any single answer (ControlOutput, ParamValue, Heartbeat).
+    connect_timeout : float
+        Keep retrying to open a ``socket://`` URL for this long (QEMU still starting).
+    """
+
+    def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 1.0,
+                 connect_timeout: float = 0.0) -> None:
+        import serial
+
+        self.url = url
+        self.name = f"firmware:{url}"
+        self.u_limit = 80.0
+        self.timeout = float(timeout)
+        self._proto = load_protocol()
+        self._dec = FrameDecoder()
+        self._serial_exc = serial.SerialException
+        self.faults: list[dict[str, Any]] = []
+        self.watchdog_reports: list[tuple[int, int]] = []  # (seq, tick) of 0 V reports
+        self.link_errors = 0
+        self._seq_hb = self._seq_param = 0
+        self._ser = None
+        deadline = time.monotonic() + max(0.0, connect_timeout)
+        while True:
+            try:
+                self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05,
+                                                  write_timeout=self.timeout)
+                break
+            except (serial.SerialException, OSError, ValueError) as exc:
+                if time.monotonic() >= deadline:
+                    raise LinkError(f"cannot open firmware link {url!r}: {exc}") from exc
+                time.sleep(0.05)
+        self._running = False
+
+    # ------------------------------------------------------------------ wire
+    def _send(self, message: str, values: dict[str, Any], seq: int) -> None:
+        if self._ser is None:
+            raise LinkError(f"{self.name}: link closed")
+        try:
+            self._ser.write(encode_message(message, values, seq & 0xFFFF, self._proto))
+        except (self._serial_exc, OSError) as exc:
+            raise LinkError(f"{self.name}: write failed: {exc}") from exc
+
+    def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
+        """Wait for message ``want`` (with ``seq`` if given); Faults are recorded."""
+        deadline = time.monotonic() + self.timeout
+        while True:
+            for frame in self._frames(deadline):
+                msg, fields = decode_message(frame, self._proto)
+                if msg.name == "Fault":
+                    self.faults.append({"seq": frame.seq, **fields})
+                    continue
+                if msg.name == "ControlOutput" and fields["status"] & STATUS_WATCHDOG:
+                    self.watchdog_reports.append((frame.seq, int(fields["tick"])))
+                    if self._running:
+                        raise LinkError(f"{self.name}: firmware watchdog tripped after seq "
+                                        f"{frame.seq} (no request in time); it is at 0 V")
+                    continue
+                if msg.name == want and (seq is None or frame.seq == (seq & 0xFFFF)):
+                    fields["_seq"] = frame.seq
+                    return fields
+            if time.monotonic() >= deadline:
+                raise LinkError(f"{self.name}: no {what} within {self.timeout:g} s "
+                                "(target dead or not running the piezoctl firmware?)")
+
+    def _frames(self, deadline: float):
+        assert self._ser is not None
+        try:
+            self._ser.timeout = max(0.0, min(0.05, deadline - time.monotonic()))
+            n = self._ser.in_waiting
+            data = self._ser.read(n if n else 1)
+        except (self._serial_exc, OSError) as exc:
+            raise LinkError(f"{self.name}: read failed: {exc}") from exc
+        before = self._dec.counters.dropped
+        frames = self._dec.feed(data) if data else []
+        self.link_errors += self._dec.counters.dropped - before
+        return frames
+
+    # ------------------------------------------------------------------ services
+    def heartbeat(self) -> dict[str, Any]:
+        """Heartbeat -> the firmware's Heartbeat (uptime, version, state)."""
+        self._seq_hb = (self._seq_hb + 1) & 0xFFFF
+        self._send("Heartbeat", {"uptime": int(time.monotonic() * 1000) & 0xFFFFFFFF,
+                                 "protocol_version": self._proto.version, "state": 2},
+                   self._seq_hb)
+        hb = self._recv("Heartbeat", None, "Heartbeat")
+        if hb["protocol_version"] != self._proto.version:
+            raise LinkError(f"{self.name}: protocol version {hb['protocol_version']} != "
+                            f"{self._proto.version}")
+        return hb
+
+    def _param(self, msg: str, pid: int, value: float | None) -> tuple[float, int]:
+        self._seq_param = (self._seq_param + 1) & 0xFFFF
+        fields: dict[str, Any] = {"target": self._proto.node_id("firmware"), "param": pid}
+        if value is not None:
+            fields["value"] = value
+        self._send(msg, fields, self._seq_param)
+        pv = self._recv("ParamValue", self._seq_param, f"ParamValue for param 0x{pid:04x}")
+        return float(pv["value"]), int(pv["result"])
+
+    def get_param(self, pid: int) -> float:
+        v, res = self._param("ParamGet", pid, None)
+        if res:
+            raise RemoteError(f"ParamGet 0x{pid:04x}: result {res}")
+        return v
+
+    def set_param(self, pid: int, value: float) -> float:
+        """ParamSet; returns the value now in effect, raises RemoteError on a refusal."""
+        v, res = self._param("ParamSet", pid, value)
+        if res:
+            raise RemoteError(f"ParamSet 0x{pid:04x} = {value!r}: result {res}")
+        return v
+
+    def _upload(self, base: int, commit: int, words: list[float]) -> None:
+        for i, w in enumerate(words):
+            got = self.set_param(base + i, w)
+            if not (got == w or (math.isnan(got) and math.isnan(w))):
+                raise RemoteError(f"param 0x{base + i:04x}: wrote {w!r}, read back {got!r}")
+        self.set_param(commit, 1.0)
+
+    def upload_controller(self, params: Any) -> None:
+        """Load an :class:`piezoctl.controller.IcsmcParams` (as its float32 C struct)."""
+        from piezoctl.controller import backend
+
+        ffi = backend("f32").ffi
+        self._upload(FW_PARAM_CTRL_WORD, FW_PARAM_CTRL_COMMIT,
+                     struct_words(ffi, "pz_icsmc_params_t", params.to_c(ffi)))
+        self.u_limit = float(params.u_limit)
+
+    def upload_observer(self, design: Any) -> None:
+        """Load an :class:`piezoctl.observer.ObserverDesign` (``to_c``, float32)."""
+        from piezoctl.controller import backend
+
+        ffi = backend("f32").ffi
+        self._upload(FW_PARAM_OBS_WORD, FW_PARAM_OBS_COMMIT,
+                     struct_words(ffi, "pz_observer_params_t", design.to_c(ffi)))
+
+    # ------------------------------------------------------------------ RemoteStepper
+    def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
+        self._running = True
+        self._send("ControlRequest", {"tip_displacement": tip, "charge": charge,
+                                      "current": current, "reference": r}, k)
+        out = self._recv("ControlOutput", k, f"ControlOutput for sample {k}")
+        self.last_tick = int(out["tick"])
+        return StepOutput(float(out["u"]), NAN, NAN, NAN, NAN, int(out["status"]))
+
+    def close(self) -> None:
+        if self._ser is not None:
+            try:
+                self._ser.close()
+            except Exception:  # noqa: BLE001 - closing a dead link
+                pass
+            self._ser = None
+
+
+def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
+                watchdog_ms: float | None = None, timeout: float = 1.0,
+                connect_timeout: float = 0.0, upload: bool = True) -> FirmwareStepper:
+    """``firmware:URL[@BAUD]`` -> a connected, configured :class:`FirmwareStepper`.
+
+    Uploads the controller of ``exp`` (with its overrides, at ``exp.Ts``) and the
+    observer preset ``observer`` designed for ``exp.Ts``; sets WATCHDOG_MS if given.
+    Raises ValueError for a bad spec or an experiment the firmware cannot run, and
+    LinkError when the target does not answer.
+    """
+    kind, _, rest = spec.partition(":")
+    if kind != "firmware" or not rest:
+        raise ValueError(f"unknown remote {spec!r}: use firmware:URL[@BAUD] "
+                         "(e.g. firmware:socket://127.0.0.1:4321, firmware:/dev/ttyACM0)")
+    url, _, baud = rest.rpartition("@") if "@" in rest else (rest, "", "")
+    fw = FirmwareStepper(url, int(float(baud)) if baud else 2_625_000, timeout=timeout,
+                         connect_timeout=connect_timeout)
+    try:
+        fw.heartbeat()
+        rate = fw.get_param(0x0003)  # SAMPLE_RATE
+        if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
+            raise ValueError(f"firmware runs at {rate:g} Hz, experiment {exp.name} at "
+                             f"{exp.rate_hz:g} Hz: rebuild with RATE_HZ={exp.rate_hz:g}")
+        if watchdog_ms is not None:
+            fw.set_param(0x0001, float(watchdog_ms))
+        if upload:
+            from piezoctl.controller import load_controller
+            from piezoctl.observer import load_observer_design
+
+            ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+            params = getattr(ctrl, "params", None)
+            if params is None or type(params).__name__ != "IcsmcParams":
+                raise ValueError(f"the firmware runs the ICSMC; {exp.controller!r} is not one")
+            fw.upload_controller(params)
+            fw.upload_observer(load_observer_design(observer, exp.Ts))
+        else:
+            fw.u_limit = fw.get_param(0x0002)  # VOLTAGE_LIMIT
+    except RemoteError as exc:
+        fw.close()
+        raise ValueError(f"firmware refused the configuration: {exc}") from exc
+    except BaseException:
+        fw.close()
+        raise
+    return fw

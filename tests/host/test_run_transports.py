@@ -1,0 +1,231 @@
+"""`piezoctl run` through the emulator process: serial (pty) and CAN (slcan on a pty) in
+lockstep against the in-process `sim`, safety (watchdog, link loss, sensor faults,
+kill -9), malformed frames, and the link-capacity check. The host code is the real code;
+only the far end of the wire is emulated."""
+
+from __future__ import annotations
+
+import os
+import pty
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from piezoctl.cli import main
+from piezoctl.experiment import Experiment, Reference
+from piezoctl.protocol import encode_message
+from piezoctl.recorder import read_log
+from piezoctl.runner import EXIT_LINK, EXIT_OK, EXIT_SENSOR, run_experiment
+from piezoctl.sim import simulate
+from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
+
+BIN = Path(sys.executable).parent
+EXP = "config/experiments/paper_step_disturbance.toml"
+
+
+@contextmanager
+def emulator(*args: str, exp: str = EXP, idle: float = 10.0) -> Iterator[tuple[subprocess.Popen, list[str]]]:
+    """Start `piezoctl-emulator`, yield (process, its listening line split)."""
+    proc = subprocess.Popen([str(BIN / "piezoctl-emulator"), exp, *args, "--exit-after-idle",
+                             str(idle)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline().split()
+        assert line[:1] == ["PIEZOCTL-EMULATOR"], (line, proc.stderr.read())
+        yield proc, line
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def l1_gains(exp: Experiment) -> list[float]:
+    """l1 norms of the closed loop's impulse responses from each measurement channel
+    (tip, Q, dQ/dt) to the tip, measured on the real loop (observer + C controller +
+    plant) with `sim`'s perturbation hook, at the 10 um operating point."""
+    base = replace(exp, duration=4.0, disturbance={"kind": "none"},
+                   reference=Reference("step", 1e-5, 0.0))
+    y0 = simulate(base).log["y"]
+    k0, gains = 10_000, []
+    for ch, d in enumerate((1e-9, 1e-10, 1e-6)):
+        def pert(k: int, ch=ch, d=d) -> tuple[float, float, float]:
+            v = [0.0, 0.0, 0.0]
+            if k == k0:
+                v[ch] = d
+            return tuple(v)
+
+        gains.append(float(np.sum(np.abs(simulate(base, perturb=pert).log["y"] - y0))) / d)
+    return gains
+
+
+@pytest.fixture(scope="module")
+def quantisation_bound(paper_exp):
+    """Worst-case |Δy| when every measurement carries an error of at most half an LSB per
+    sample: sum over channels of l1 gain x half LSB (exact for the linearized loop)."""
+    gains = l1_gains(paper_exp)
+    return lambda half_lsb: sum(g * h for g, h in zip(gains, half_lsb, strict=True))
+
+
+@pytest.fixture(scope="module")
+def paper_exp() -> Experiment:
+    return replace(Experiment.load("paper_step_disturbance"), observer="paper_kalman")
+
+
+@pytest.fixture(scope="module")
+def sim_log(paper_exp):
+    return simulate(paper_exp).log
+
+
+def compare(sim_log, run_dir: Path) -> tuple[float, float]:
+    log = read_log(run_dir / "log.csv")
+    assert len(log["t"]) == len(sim_log["t"])
+    return (float(np.max(np.abs(log["y"] - sim_log["y"]))),
+            float(np.max(np.abs(log["u"] - sim_log["u"]))))
+
+
+def test_serial_pty_lockstep_matches_sim(tmp_path, paper_exp, sim_log, quantisation_bound):
+    """Serial carries float32: half an ulp of |tip| <= 11 um, |Q| <= 3 uC, |I| <= 0.1 mA.
+    Voltage commands are float32 too (half ulp ~5e-7 V): a factor 2 covers them."""
+    ulp = 2.0**-24
+    bound = 2 * quantisation_bound((ulp * 1.1e-5, ulp * 3e-6, ulp * 1e-4))
+    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
+        res = run_experiment(paper_exp, SerialTransport(line[-1]), tmp_path, "paper_kalman",
+                             progress=False)
+    assert res.exit_code == EXIT_OK, res.reason
+    dy, du = compare(sim_log, tmp_path)
+    assert dy <= bound, (dy, bound)
+    assert bound < 1e-9  # i.e. a sub-nm agreement
+    assert res.metrics["frames_dropped"] == 0
+
+
+def test_can_slcan_lockstep_matches_sim(tmp_path, paper_exp, sim_log, quantisation_bound):
+    """CAN carries scaled integers (DBC): 1 nm tip, 0.1 nC charge, 1 uA current. The bound
+    is the l1 bound of that quantisation; 20 % is left for the loop's nonlinearity and the
+    0.1 mV voltage resolution."""
+    bound = 1.2 * quantisation_bound((0.5e-9, 0.05e-9, 0.5e-6))
+    with emulator("--can", "slcan-pty", "--watchdog-ms", "1000") as (_, line):
+        res = run_experiment(paper_exp, CanTransport("slcan", line[-1]), tmp_path,
+                             "paper_kalman", progress=False)
+    assert res.exit_code == EXIT_OK, res.reason
+    dy, du = compare(sim_log, tmp_path)
+    assert dy <= bound, (dy, bound)
+    assert 1e-9 < bound < 2e-7  # dominated by the 1 uA current LSB (l1 gain 0.11 m/A)
+    # tracking survives the quantisation: steady state within a few LSB before and after
+    log = read_log(tmp_path / "log.csv")
+    for t0, t1 in ((2.3, 2.5), (4.5, 5.0)):
+        sel = (log["t"] >= t0) & (log["t"] < t1)
+        assert np.max(np.abs(log["r"][sel] - log["y"][sel])) < 1e-8
+
+
+def test_amplifier_watchdog_drops_to_zero_and_recovers():
+    with emulator("--serial", "pty", "--watchdog-ms", "20") as (_, line):
+        tr = SerialTransport(line[-1])
+        tr.request_sample()
+        assert tr.read_measurement(2.0).seq == 0
+        for k in range(5):
+            tr.write_command(k, 50.0)
+            m = tr.read_measurement(2.0)
+        assert m.amp_voltage == pytest.approx(50.0)
+        time.sleep(0.1)  # commands stop for 5 watchdog periods
+        tr.request_sample()
+        m = tr.read_measurement(2.0)
+        assert m.amp_voltage == 0.0 and m.status & 0x1000
+        assert [f.name for f in tr.faults] == ["WATCHDOG"]
+        tr.write_command(m.seq, 10.0)  # the next valid command resumes output
+        assert tr.read_measurement(2.0).amp_voltage == pytest.approx(10.0)
+        tr.close()
+
+
+def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path):
+    out = tmp_path / "run"
+    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (proc, line):
+        killer = threading.Timer(1.0, proc.kill)
+        killer.start()
+        t0 = time.monotonic()
+        code = main(["run", EXP, "--transport", f"serial:{line[-1]}", "--out", str(out),
+                     "--quiet"])
+        killer.cancel()
+    assert code == EXIT_LINK
+    assert time.monotonic() - t0 < 10  # timeout, not a hang
+    log = read_log(out / "log.csv")
+    assert len(log["t"]) > 100
+    assert "link" in (out / "run.log").read_text()
+
+
+def test_kill_9_leaves_a_readable_log(tmp_path):
+    out = tmp_path / "run"
+    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
+        host = subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                                 f"serial:{line[-1]}", "--out", str(out), "--quiet"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(2.5)
+        os.kill(host.pid, signal.SIGKILL)
+        host.wait(timeout=10)
+    log = read_log(out / "log.csv")  # tolerates a torn last line
+    assert len(log["t"]) > 500
+    np.testing.assert_allclose(np.diff(log["t"]), 1e-4, rtol=1e-6)  # nothing lost in between
+
+
+class _NanAt:
+    """An emulated bench whose displacement sensor returns NaN from sample `k_bad` on."""
+
+    def __init__(self, bench, k_bad: int) -> None:
+        self.bench, self.k_bad = bench, k_bad
+
+    def handle(self, msg, fields, seq, now):
+        out = []
+        for name, f, s in self.bench.handle(msg, fields, seq, now):
+            if name == "Measurement" and s >= self.k_bad:
+                f = {**f, "tip_displacement": float("nan")}
+            out.append((name, f, s))
+        return out
+
+    def tick(self, now):
+        return self.bench.tick(now)
+
+
+def test_nan_sensor_stops_and_ramps_to_zero(tmp_path, paper_exp):
+    from piezoctl_emulator.bench import EmulatedBench
+    from piezoctl_emulator.devices import DeviceConfig
+
+    bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
+    res = run_experiment(paper_exp, InprocTransport(_NanAt(bench, 3000)), tmp_path,
+                         "paper_kalman", progress=False)
+    assert res.exit_code == EXIT_SENSOR and "tip_displacement = nan" in res.reason
+    assert res.steps == 3000  # every good sample was recorded
+    assert bench.amplifier.output == 0.0  # the ramp ended at 0 V
+
+
+def test_host_drops_malformed_frames_and_keeps_reading():
+    master, slave = pty.openpty()
+    tr = SerialTransport(os.ttyname(slave))
+    good = encode_message("Measurement", {"tip_displacement": 1e-6, "charge": 1e-7,
+                                          "current": 0.0, "amp_voltage": 1.0, "status": 0}, 7)
+    bad_crc = bytearray(good)
+    bad_crc[3] ^= 0x55
+    os.write(master, b"\x00garbage\x00" + bytes(bad_crc) + good[:5] + b"\x00" + good)
+    m = tr.read_measurement(2.0)
+    assert m is not None and m.seq == 7 and m.tip == pytest.approx(1e-6)
+    assert tr.counters.dropped >= 3
+    assert tr.read_measurement(0.05) is None  # nothing else, and no hang
+    tr.close()
+    os.close(master)
+    os.close(slave)
+
+
+def test_rate_the_link_cannot_carry_is_refused(capsys):
+    code = main(["run", EXP, "--transport", "can:slcan:/dev/null", "--clock", "realtime",
+                 "--quiet", "--out", "/tmp/piezoctl-refused"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "10000 Hz does not fit" in err and "kHz" in err
