@@ -40,6 +40,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         exp = replace(exp, precision=args.precision)
     out = Path(args.out) if args.out else Path("runs") / exp.name
     _setup_logging(out, args.verbose)
+    if exp.analysis is not None:  # e.g. [analysis] kind = "bode": no simulation
+        from piezoctl.casestudies import run_analysis
+
+        return run_analysis(exp, out)
     res = simulate(exp, out, progress=not args.quiet)
     m = res.metrics
     print(f"{exp.name}: {m['n_samples']} steps in {res.wall_time_s:.1f} s wall")
@@ -229,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     from piezoctl import design_cli
 
     design_cli.add_parser(sub)
+    from piezoctl import report_cli
+
+    report_cli.add_parser(sub)
     return p
 
 

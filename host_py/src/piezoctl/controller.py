@@ -344,7 +344,7 @@ def _load_plugins() -> None:
     """Baseline controllers register themselves when their module is importable."""
     import importlib
 
-    for mod in ("piezoctl.baselines",):
+    for mod in ("piezoctl.baselines", "piezoctl.casestudies"):
         try:
             importlib.import_module(mod)
         except ModuleNotFoundError as exc:

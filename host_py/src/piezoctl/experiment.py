@@ -12,6 +12,7 @@ from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
 
 REFERENCE_KINDS = ("step", "square", "sine", "zero")
 DISTURBANCE_KINDS = ("none", "step", "gaussian")
+ANALYSIS_KINDS = ("bode",)
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,7 @@ class Experiment:
     precision: str = "f64"
     controller_overrides: dict[str, Any] = field(default_factory=dict)
     observer: str | None = None
+    analysis: dict[str, Any] | None = None
     source: str = ""
 
     @property
@@ -100,7 +102,8 @@ class Experiment:
         """Read and validate an experiment file; errors name the file and the field."""
         path = resolve_preset("experiments", path_or_name)
         root = Table(load_toml(path), path)
-        root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator"])
+        root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator",
+                             "analysis"])
         e = root.sub("experiment")
         e.reject_unknown(
             ["name", "description", "plant", "controller", "observer", "duration", "rate_hz",
@@ -133,6 +136,16 @@ class Experiment:
         x0 = tuple(init.numbers("x0", 4, default=[0.0] * 4))
         emu = root.sub("emulator", required=False)
         emu.reject_unknown(["substeps"])
+        analysis = None
+        if root.has("analysis"):  # an analysis instead of a simulation (cli: piezoctl sim)
+            a = root.sub("analysis")
+            a.reject_unknown(["kind", "f_min_hz", "f_max_hz", "n_points"])
+            analysis = {"kind": a.choice("kind", ANALYSIS_KINDS),
+                        "f_min_hz": a.number("f_min_hz", 0.01, positive=True),
+                        "f_max_hz": a.number("f_max_hz", 1000.0, positive=True),
+                        "n_points": a.integer("n_points", 400, minimum=2)}
+            if analysis["f_max_hz"] <= analysis["f_min_hz"]:
+                raise a.error("f_max_hz", "must be larger than f_min_hz")
         overrides = e.data.get("controller_overrides", {})
         if not isinstance(overrides, dict):
             raise e.error("controller_overrides", f"must be a table, got {overrides!r}")
@@ -149,6 +162,7 @@ class Experiment:
             precision=e.choice("precision", ["f64", "f32"], "f64"),
             controller_overrides=overrides,
             observer=e.string("observer") if e.has("observer") else None,
+            analysis=analysis,
             source=str(path),
         )
 

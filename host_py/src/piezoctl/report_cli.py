@@ -1,0 +1,48 @@
+"""``piezoctl report [--out DIR] [--only NAME...]``: the paper's case studies, claims table.
+
+The lead's ``cli.py`` registers it with :func:`add_parser` (next to ``design_cli``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from piezoctl.casestudies import CASES
+    from piezoctl.report import run_report
+
+    names = [c.name for c in CASES]
+    unknown = [n for n in (args.only or []) if n not in names]
+    if unknown:
+        print(f"piezoctl report: error: unknown case study {', '.join(unknown)} "
+              f"(have: {', '.join(names)})", file=sys.stderr)
+        return 2
+    path, outcomes = run_report(args.out, args.only, progress=not args.quiet)
+    for o in outcomes:
+        for cl in o.claims:
+            print(f"{cl.figure:<18s} {cl.verdict:<40s} {o.case.name}")
+    print(f"report: {path}")
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``report`` subcommand (imports nothing heavy: the case list is loaded
+    when the command runs)."""
+    p = subparsers.add_parser(
+        "report",
+        help="run the paper's case studies and write report.md with a claims table",
+        description="Run every case study of piezoctl.casestudies (Figs. 5, 7-15, the "
+        "hysteresis-compensation and robustness claims) in process, draw one PNG per case "
+        "and write DIR/report.md: each claim quoted from the paper, the measured values, a "
+        "verdict (reproduced / not reproduced / reproduced only under stated conditions) "
+        "and why. Also DIR/claims.json. Names for --only: see piezoctl.casestudies.CASES "
+        "(an unknown name lists them).",
+    )
+    p.add_argument("--out", metavar="DIR", default="runs/report",
+                   help="output directory (default runs/report)")
+    p.add_argument("--only", nargs="+", metavar="NAME", help="run only these case studies")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_report)
+    return p
