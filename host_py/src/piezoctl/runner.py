@@ -125,7 +125,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                                       f"within {read_timeout:g} s on {transport.name}")
             lag = (m.seq - expect) & 0xFFFF
             if lag == 0:
-                return m
+                return m if clock == "lockstep" else _newest(m)
             if lag >= 0x8000:  # older than expected: a stale duplicate, drop it
                 stale += 1
                 if stale > 100:
@@ -136,7 +136,15 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 raise Stop(EXIT_SENSOR, f"sequence gap in lockstep: got {m.seq}, expected "
                                         f"{expect & 0xFFFF}")
             missed += lag  # real time: samples were lost; act on the newest one
-            return m
+            return _newest(m)
+
+    def _newest(m: Measurement) -> Measurement:
+        """Real time: if more samples are already waiting, act on the newest one."""
+        nonlocal missed
+        while (later := transport.read_measurement(0.0)) is not None:
+            missed += 1
+            m = later
+        return m
 
     try:
         transport.request_sample()

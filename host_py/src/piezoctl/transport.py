@@ -259,14 +259,18 @@ class InprocTransport(_Base):
         self.counters.commands += 1
 
     def read_measurement(self, timeout: float) -> Measurement | None:
-        if not self._queue:
-            self._queue.extend(self._bench.tick(time.monotonic() - self._t0))
-        while self._queue:
-            name, fields, seq = self._queue.pop(0)
-            m = self._on_message(name, seq, fields)
-            if m is not None:
-                return m
-        return None
+        deadline = time.monotonic() + timeout
+        while True:
+            if not self._queue:
+                self._queue.extend(self._bench.tick(time.monotonic() - self._t0))
+            while self._queue:
+                name, fields, seq = self._queue.pop(0)
+                m = self._on_message(name, seq, fields)
+                if m is not None:
+                    return m
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(min(1e-4, max(0.0, deadline - time.monotonic())))  # real-time bench
 
     def close(self) -> None:
         pass
