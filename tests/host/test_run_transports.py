@@ -139,10 +139,13 @@ def test_amplifier_watchdog_drops_to_zero_and_recovers():
         time.sleep(0.1)  # commands stop for 5 watchdog periods
         tr.request_sample()
         m = tr.read_measurement(2.0)
-        assert m.amp_voltage == 0.0 and m.status & 0x1000
+        # in lockstep the bench has not advanced, so amp_voltage still reports the last
+        # period; the trip shows in the status word and as a Fault frame
+        assert m.status & 0x1000
         assert [f.name for f in tr.faults] == ["WATCHDOG"]
         tr.write_command(m.seq, 10.0)  # the next valid command resumes output
-        assert tr.read_measurement(2.0).amp_voltage == pytest.approx(10.0)
+        m = tr.read_measurement(2.0)
+        assert m.amp_voltage == pytest.approx(10.0) and not m.status & 0x1000
         tr.close()
 
 
@@ -228,4 +231,62 @@ def test_rate_the_link_cannot_carry_is_refused(capsys):
                  "--quiet", "--out", "/tmp/piezoctl-refused"])
     err = capsys.readouterr().err
     assert code == 2
-    assert "10000 Hz does not fit" in err and "kHz" in err
+    assert "10000 Hz does not fit" in err and "max rate 2817 Hz" in err
+
+
+def test_device_layer_over_the_wire():
+    """Amplifier parameters through ParamGet/ParamSet against the emulator process."""
+    from piezoctl.devices import Bench, DeviceError
+
+    with emulator("--serial", "pty", "--watchdog-ms", "20") as (_, line):
+        bench = Bench(SerialTransport(line[-1]))
+        amp = bench.amplifier
+        assert amp.watchdog_ms == pytest.approx(20.0)
+        amp.watchdog_ms = 250
+        assert amp.watchdog_ms == pytest.approx(250.0)
+        amp.voltage_limit = 40.0
+        with pytest.raises(DeviceError, match="BAD_PARAM"):
+            amp.voltage_limit = 100.0  # never above the 80 V rails
+        bench.transport.request_sample()
+        m = bench.transport.read_measurement(2.0)
+        amp.command(m.seq, 75.0)
+        m = bench.transport.read_measurement(2.0)
+        assert amp.monitor(m) == pytest.approx(40.0)  # the lowered limit applies
+        assert bench.sensor.tip(m) == m.tip and bench.charge_amp.charge(m) == m.charge
+        bench.transport.close()
+
+
+def test_fault_frame_stops_the_run(tmp_path, paper_exp):
+    """A Fault from the bench (here: the amplifier watchdog, provoked by a 5 ms watchdog
+    and a host that stalls once) ends the run with exit code 5 and a ramp to 0 V."""
+    from piezoctl.runner import EXIT_DEVICE
+    from piezoctl_emulator.bench import EmulatedBench
+    from piezoctl_emulator.devices import DeviceConfig
+
+    bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=5)
+
+    class Stall(InprocTransport):
+        def write_command(self, seq, voltage):
+            if seq == 2000:
+                time.sleep(0.05)
+            super().write_command(seq, voltage)
+
+    res = run_experiment(paper_exp, Stall(bench), tmp_path, "paper_kalman", progress=False)
+    assert res.exit_code == EXIT_DEVICE and "WATCHDOG" in res.reason
+    assert bench.amplifier.output == 0.0
+
+
+def test_ctrl_c_ramps_and_exits_130(tmp_path):
+    out = tmp_path / "run"
+    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
+        host = subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                                 f"serial:{line[-1]}", "--out", str(out), "--quiet"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)
+        host.send_signal(signal.SIGINT)
+        stdout, _ = host.communicate(timeout=20)
+    assert host.returncode == 130
+    assert "interrupted" in stdout
+    log = read_log(out / "log.csv")
+    assert len(log["t"]) > 100
+    assert "ramped to 0 V" in (out / "run.log").read_text()

@@ -59,6 +59,9 @@ class Transport(Protocol):
     bitrate: float | None  # bit/s (or baud) when the link has one, None otherwise
     counters: LinkCounters
     faults: list[FaultReport]
+    replies: list[tuple[str, int, dict[str, Any]]]
+
+    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None: ...
 
     def request_sample(self) -> None: ...
 
@@ -80,6 +83,8 @@ class _Base:
     bitrate: float | None = None
     counters: LinkCounters = field(default_factory=LinkCounters)
     faults: list[FaultReport] = field(default_factory=list)
+    #: other messages received (ParamValue, Heartbeat, ...) as (name, seq, fields)
+    replies: list[tuple[str, int, dict[str, Any]]] = field(default_factory=list)
     _hb_seq: int = 0
 
     def _on_message(self, msg_name: str, seq: int, fields: dict[str, Any]) -> Measurement | None:
@@ -95,6 +100,8 @@ class _Base:
                                            int(fields["detail"]), time.monotonic()))
             return None
         self.counters.other += 1
+        self.replies.append((msg_name, seq, fields))
+        del self.replies[:-64]  # bounded: nobody reading them must not grow memory
         return None
 
     def _heartbeat_fields(self) -> dict[str, Any]:
@@ -124,6 +131,9 @@ class SerialTransport(_Base):
             self._ser.write(data)
         except (self._serial_exc, OSError) as exc:
             raise LinkError(f"{self.name}: write failed: {exc}") from exc
+
+    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        self._send(encode_message(msg, fields, seq & 0xFFFF))
 
     def request_sample(self) -> None:
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
@@ -185,6 +195,9 @@ class CanTransport(_Base):
         self._asm = CanAssembler(self._codec)
         self._can_error = can.CanError
         self._seq16 = 0  # CAN frames carry seq mod 256: unwrapped against the last one
+
+    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        self._send(msg, fields, seq)
 
     def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         try:
@@ -249,6 +262,9 @@ class InprocTransport(_Base):
 
     def _deliver(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         self._queue.extend(self._bench.handle(msg, fields, seq, time.monotonic() - self._t0))
+
+    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        self._deliver(msg, fields, seq)
 
     def request_sample(self) -> None:
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
