@@ -2,17 +2,10 @@
 #include "pz/pz_csmc.h"
 
 #include "pz_numeric.h"
+#include "pz_step_common.h"
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the csmc_ prefix. */
-static int csmc_all_finite(const pz_real *v, uint32_t n)
-{
-    for (uint32_t i = 0; i < n; ++i) {
-        if (!pz_isfinite(v[i])) return 0;
-    }
-    return 1;
-}
-
 uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
 {
     if (p == 0) return PZ_FAULT_PARAM;
@@ -20,9 +13,9 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
                                p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
                                p->tau_bar,   p->tau_sup,   p->tau_inf,   p->delta_d,
                                p->lambda,    p->r_rate_max, p->u_limit};
-    if (!csmc_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
-        !csmc_all_finite(p->c, 4) || !csmc_all_finite(p->alpha_bar, 4) ||
-        !csmc_all_finite(p->alpha_sup, 4) || !csmc_all_finite(p->delta, 4)) {
+    if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
+        !pz_all_finite(p->c, 4) || !pz_all_finite(p->alpha_bar, 4) ||
+        !pz_all_finite(p->alpha_sup, 4) || !pz_all_finite(p->delta, 4)) {
         return PZ_FAULT_PARAM;
     }
     if (!(p->Ts > 0) || !(p->lambda > 0) || p->cb_bar == 0 || !(p->delta_d > 0) ||
@@ -76,30 +69,19 @@ void pz_csmc_reset(pz_csmc_t *inst)
     inst->status &= ~(uint32_t)PZ_FAULT_STATE;
 }
 
-static uint32_t csmc_safe_output(pz_csmc_output_t *out, uint32_t status)
-{
-    out->u = 0;
-    out->u_unsat = 0;
-    out->s = 0;
-    out->z = 0;
-    out->fhat = 0;
-    out->status = status;
-    return status;
-}
-
 uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
 {
     if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)csmc_safe_output(out, PZ_FAULT_UNINIT);
+        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
         return PZ_FAULT_UNINIT;
     }
-    if (inst->status & PZ_FAULT_MASK) return csmc_safe_output(out, inst->status);
+    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     if (!pz_isfinite(inst->r_d) || inst->r_started > 1) {
         inst->status |= PZ_FAULT_STATE; /* latched until reset */
-        return csmc_safe_output(out, inst->status);
+        return pz_step_safe_output(out, inst->status, 0);
     }
-    if (!csmc_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        return csmc_safe_output(out, PZ_FAULT_INPUT); /* memory untouched */
+    if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return pz_step_safe_output(out, PZ_FAULT_INPUT, 0); /* memory untouched */
     }
     const pz_csmc_params_t *p = &inst->p;
     const pz_real *x = in->x;
@@ -143,7 +125,7 @@ uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output
     const pz_real u = -kz + fhat - u_d; /* (B.5) */
 
     if (!pz_isfinite(u) || !pz_isfinite(r_d) || !pz_isfinite(rdot_d)) {
-        return csmc_safe_output(out, PZ_FAULT_NUMERIC); /* nothing committed */
+        return pz_step_safe_output(out, PZ_FAULT_NUMERIC, 0); /* nothing committed */
     }
     inst->r_d = r_d;
     inst->rdot_d = rdot_d;

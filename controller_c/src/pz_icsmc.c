@@ -2,14 +2,7 @@
 #include "pz/pz_icsmc.h"
 
 #include "pz_numeric.h"
-
-static int all_finite(const pz_real *v, uint32_t n)
-{
-    for (uint32_t i = 0; i < n; ++i) {
-        if (!pz_isfinite(v[i])) return 0;
-    }
-    return 1;
-}
+#include "pz_step_common.h"
 
 uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
 {
@@ -17,9 +10,9 @@ uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
     const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
                                p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
                                p->delta_d,   p->lambda,    p->u_limit};
-    if (!all_finite(scalars, sizeof scalars / sizeof scalars[0]) || !all_finite(p->c, 5) ||
-        !all_finite(p->alpha_bar, 4) || !all_finite(p->alpha_sup, 4) ||
-        !all_finite(p->delta, 4)) {
+    if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) || !pz_all_finite(p->c, 5) ||
+        !pz_all_finite(p->alpha_bar, 4) || !pz_all_finite(p->alpha_sup, 4) ||
+        !pz_all_finite(p->delta, 4)) {
         return PZ_FAULT_PARAM;
     }
     if (!(p->Ts > 0) || !(p->lambda > 0) || p->cb_bar == 0 || !(p->delta_d > 0)) {
@@ -101,31 +94,20 @@ static icsmc_terms_t icsmc_terms(const pz_icsmc_t *inst, const pz_real x[4], pz_
 
 static inline pz_real icsmc_u(const icsmc_terms_t *t, pz_real s) { return t->u0 - t->w_gain * s; }
 
-static uint32_t safe_output(pz_icsmc_output_t *out, uint32_t status, pz_real z)
-{
-    out->u = 0;
-    out->u_unsat = 0;
-    out->s = 0;
-    out->z = z;
-    out->fhat = 0;
-    out->status = status;
-    return status;
-}
-
 uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
     if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)safe_output(out, PZ_FAULT_UNINIT, 0);
+        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
         return PZ_FAULT_UNINIT;
     }
-    if (inst->status & PZ_FAULT_MASK) return safe_output(out, inst->status, 0);
+    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
         inst->status |= PZ_FAULT_STATE; /* latched until reset */
-        return safe_output(out, inst->status, 0);
+        return pz_step_safe_output(out, inst->status, 0);
     }
     const pz_real z_old = inst->z_hi + inst->z_lo;
-    if (!all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        return safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
+    if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return pz_step_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
     }
     const pz_icsmc_params_t *p = &inst->p;
     uint32_t status = PZ_OK;
@@ -160,7 +142,7 @@ uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_ou
         }
     }
     if (!pz_isfinite(u) || !pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
-        return safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
+        return pz_step_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
     }
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;

@@ -2,23 +2,16 @@
 #include "pz/pz_ivsc.h"
 
 #include "pz_numeric.h"
+#include "pz_step_common.h"
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the ivsc_ prefix. */
-static int ivsc_all_finite(const pz_real *v, uint32_t n)
-{
-    for (uint32_t i = 0; i < n; ++i) {
-        if (!pz_isfinite(v[i])) return 0;
-    }
-    return 1;
-}
-
 uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
 {
     if (p == 0) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->cb_bar, p->eta, p->xi0, p->xi1, p->u_limit};
-    if (!ivsc_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
-        !ivsc_all_finite(p->c, 5) || !ivsc_all_finite(p->alpha_eq, 4)) {
+    if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
+        !pz_all_finite(p->c, 5) || !pz_all_finite(p->alpha_eq, 4)) {
         return PZ_FAULT_PARAM;
     }
     if (!(p->Ts > 0) || p->cb_bar == 0 || !(p->eta > 0) || !(p->xi0 > 0) || !(p->xi1 >= 0)) {
@@ -73,31 +66,20 @@ static pz_real ivsc_law(const pz_ivsc_t *inst, const pz_real x[4], pz_real r, pz
     return u_eq + u_s;
 }
 
-static uint32_t ivsc_safe_output(pz_ivsc_output_t *out, uint32_t status, pz_real z)
-{
-    out->u = 0;
-    out->u_unsat = 0;
-    out->s = 0;
-    out->z = z;
-    out->fhat = 0;
-    out->status = status;
-    return status;
-}
-
 uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out)
 {
     if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)ivsc_safe_output(out, PZ_FAULT_UNINIT, 0);
+        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
         return PZ_FAULT_UNINIT;
     }
-    if (inst->status & PZ_FAULT_MASK) return ivsc_safe_output(out, inst->status, 0);
+    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
         inst->status |= PZ_FAULT_STATE; /* latched until reset */
-        return ivsc_safe_output(out, inst->status, 0);
+        return pz_step_safe_output(out, inst->status, 0);
     }
     const pz_real z_old = inst->z_hi + inst->z_lo;
-    if (!ivsc_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        return ivsc_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
+    if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return pz_step_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
     }
     const pz_ivsc_params_t *p = &inst->p;
     uint32_t status = PZ_OK;
@@ -131,7 +113,7 @@ uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output
         }
     }
     if (!pz_isfinite(u) || !pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
-        return ivsc_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
+        return pz_step_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
     }
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;

@@ -2,23 +2,16 @@
 #include "pz/pz_lqr.h"
 
 #include "pz_numeric.h"
+#include "pz_step_common.h"
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the lqr_ prefix. */
-static int lqr_all_finite(const pz_real *v, uint32_t n)
-{
-    for (uint32_t i = 0; i < n; ++i) {
-        if (!pz_isfinite(v[i])) return 0;
-    }
-    return 1;
-}
-
 uint32_t pz_lqr_check_params(const pz_lqr_params_t *p)
 {
     if (p == 0) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->u_limit};
-    if (!lqr_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
-        !lqr_all_finite(p->k, 5)) {
+    if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
+        !pz_all_finite(p->k, 5)) {
         return PZ_FAULT_PARAM;
     }
     if (!(p->Ts > 0)) return PZ_FAULT_PARAM;
@@ -60,31 +53,20 @@ static pz_real lqr_law(const pz_lqr_t *inst, const pz_real x[4], pz_real z, pz_r
     return -(k[0] * x[0] + k[1] * x[1] + k[2] * x[2] + k[3] * x[3] + k[4] * z) + fhat;
 }
 
-static uint32_t lqr_safe_output(pz_lqr_output_t *out, uint32_t status, pz_real z)
-{
-    out->u = 0;
-    out->u_unsat = 0;
-    out->s = 0;
-    out->z = z;
-    out->fhat = 0;
-    out->status = status;
-    return status;
-}
-
 uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *out)
 {
     if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)lqr_safe_output(out, PZ_FAULT_UNINIT, 0);
+        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
         return PZ_FAULT_UNINIT;
     }
-    if (inst->status & PZ_FAULT_MASK) return lqr_safe_output(out, inst->status, 0);
+    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
         inst->status |= PZ_FAULT_STATE; /* latched until reset */
-        return lqr_safe_output(out, inst->status, 0);
+        return pz_step_safe_output(out, inst->status, 0);
     }
     const pz_real z_old = inst->z_hi + inst->z_lo;
-    if (!lqr_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        return lqr_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
+    if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
+        return pz_step_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
     }
     const pz_lqr_params_t *p = &inst->p;
     uint32_t status = PZ_OK;
@@ -115,7 +97,7 @@ uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *
         }
     }
     if (!pz_isfinite(u) || !pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
-        return lqr_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
+        return pz_step_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
     }
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;

@@ -16,6 +16,15 @@ static inline int pz_isfinite(pz_real v) { return __builtin_isfinite(v); }
 static inline int pz_isposinf(pz_real v) { return __builtin_isinf(v) && v > (pz_real)0; }
 static inline pz_real pz_abs(pz_real v) { return v < (pz_real)0 ? -v : v; }
 
+/* 1 if all n values are finite. */
+static inline int pz_all_finite(const pz_real *v, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; ++i) {
+        if (!pz_isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
 /* Clip to [-lim, lim]; a NaN argument maps to 0 (the comparisons are false for NaN). */
 static inline pz_real pz_clip(pz_real v, pz_real lim)
 {

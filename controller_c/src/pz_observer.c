@@ -10,22 +10,14 @@
 #define PZ_OBS_NAN __builtin_nanf("")
 #endif
 
-static int obs_all_finite(const pz_real *v, uint32_t n)
-{
-    for (uint32_t i = 0; i < n; ++i) {
-        if (!pz_isfinite(v[i])) return 0;
-    }
-    return 1;
-}
-
 uint32_t pz_observer_check_params(const pz_observer_params_t *p)
 {
     if (p == 0) return PZ_FAULT_PARAM;
-    if (!obs_all_finite(p->x_scale, PZ_OBS_NX) || !obs_all_finite(p->y_scale, PZ_OBS_NY) ||
-        !obs_all_finite(&p->ad_delta[0][0], PZ_OBS_NX * PZ_OBS_NX) ||
-        !obs_all_finite(p->bd, PZ_OBS_NX) ||
-        !obs_all_finite(&p->c[0][0], PZ_OBS_NY * PZ_OBS_NX) ||
-        !obs_all_finite(&p->l[0][0], PZ_OBS_NX * PZ_OBS_NY)) {
+    if (!pz_all_finite(p->x_scale, PZ_OBS_NX) || !pz_all_finite(p->y_scale, PZ_OBS_NY) ||
+        !pz_all_finite(&p->ad_delta[0][0], PZ_OBS_NX * PZ_OBS_NX) ||
+        !pz_all_finite(p->bd, PZ_OBS_NX) ||
+        !pz_all_finite(&p->c[0][0], PZ_OBS_NY * PZ_OBS_NX) ||
+        !pz_all_finite(&p->l[0][0], PZ_OBS_NX * PZ_OBS_NY)) {
         return PZ_FAULT_PARAM;
     }
     for (uint32_t i = 0; i < PZ_OBS_NX; ++i) {
@@ -71,7 +63,7 @@ uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0)
     inst->fhat = 0;
     if (inst->status & PZ_FAULT_PARAM) return inst->status; /* no valid parameters */
     if (x0 != 0) {
-        if (obs_all_finite(x0, PZ_OBS_NX)) {
+        if (pz_all_finite(x0, PZ_OBS_NX)) {
             for (uint32_t i = 0; i < PZ_OBS_NX; ++i) inst->xs[i] = x0[i] * inst->inv_x_scale[i];
         } else {
             status = PZ_FAULT_INPUT;
@@ -98,7 +90,7 @@ static uint32_t obs_fault_output(pz_observer_output_t *out, uint32_t status)
 /* Latch a state fault if the stored estimate is not finite; the latched bits. */
 static uint32_t obs_latched(pz_observer_t *inst)
 {
-    if (!(inst->status & PZ_FAULT_MASK) && !obs_all_finite(inst->xs, PZ_OBS_NX)) {
+    if (!(inst->status & PZ_FAULT_MASK) && !pz_all_finite(inst->xs, PZ_OBS_NX)) {
         inst->status |= PZ_FAULT_STATE; /* until reset */
     }
     return inst->status & PZ_FAULT_MASK;
@@ -136,7 +128,7 @@ uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas
         for (uint32_t j = 0; j < PZ_OBS_NY; ++j) dx += p->l[i][j] * nu[j];
         xn[i] = inst->xs[i] + dx;
     }
-    if (!obs_all_finite(nu, PZ_OBS_NY) || !obs_all_finite(xn, PZ_OBS_NX)) {
+    if (!pz_all_finite(nu, PZ_OBS_NY) || !pz_all_finite(xn, PZ_OBS_NX)) {
         status |= PZ_FAULT_NUMERIC; /* finite inputs overflowed: keep the prior */
         for (uint32_t i = 0; i < PZ_OBS_NX; ++i) xn[i] = inst->xs[i];
         for (uint32_t j = 0; j < PZ_OBS_NY; ++j) nu[j] = 0;
@@ -170,7 +162,7 @@ uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u)
         for (uint32_t k = 0; k < PZ_OBS_NX; ++k) dx += p->ad_delta[i][k] * inst->xs[k];
         xn[i] = inst->xs[i] + dx;
     }
-    if (!obs_all_finite(xn, PZ_OBS_NX)) return status | PZ_FAULT_NUMERIC; /* not committed */
+    if (!pz_all_finite(xn, PZ_OBS_NX)) return status | PZ_FAULT_NUMERIC; /* not committed */
     for (uint32_t i = 0; i < PZ_OBS_NX; ++i) inst->xs[i] = xn[i];
     return status;
 }
