@@ -24,10 +24,10 @@ import numpy as np
 from piezoctl.config import Table, load_toml, resolve_preset
 from piezoctl.controller import (
     U_ABS_MAX,
+    CController,
     MrcParams,
     NominalPlant,
-    StepOutput,
-    backend,
+    apply_overrides,
     register_controller,
 )
 
@@ -78,52 +78,6 @@ def _design_plant(nominal_plant: str):
     from piezoctl.design import Plant
 
     return Plant.from_preset(nominal_plant)
-
-
-class _CController:
-    """Common shell of the C baselines: init (ValueError on PZ_FAULT_PARAM), reset, step."""
-
-    _kind = ""
-
-    def __init__(self, params: Any, precision: str = "f64") -> None:
-        mod = backend(precision)
-        self.ffi, self.lib = mod.ffi, mod.lib
-        self.params = params
-        self.precision = precision
-        k = self._kind
-        self._inst = self.ffi.new(f"pz_{k}_t *")
-        self._in = self.ffi.new(f"pz_{k}_input_t *")
-        self._out = self.ffi.new(f"pz_{k}_output_t *")
-        self._c_params = params.to_c(self.ffi)
-        self._step = getattr(self.lib, f"pz_{k}_step")
-        self._reset = getattr(self.lib, f"pz_{k}_reset")
-        status = getattr(self.lib, f"pz_{k}_init")(self._inst, self._c_params)
-        if status != self.lib.PZ_OK:
-            raise ValueError(
-                f"controller_c rejected the {k.upper()} parameters {params.source or ''}"
-            )
-
-    def reset(self) -> None:
-        """Controller memory (integral / reference limiter, hysteresis) back to the start."""
-        self._reset(self._inst)
-
-    def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``."""
-        i, o = self._in, self._out
-        i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
-        i.r = r
-        self._step(self._inst, i, o)
-        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
-
-
-def _apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool) -> Any:
-    if ov.get("use_fhat") is False:
-        params = params.with_(mrc=None)
-    if has_integral and "antiwindup" in ov:
-        params = params.with_(antiwindup=bool(ov["antiwindup"]))
-    if "u_limit" in ov:
-        params = params.with_(u_limit=float(ov["u_limit"]))
-    return params
 
 
 # -------------------------------------------------------------------------- CSMC
@@ -218,7 +172,7 @@ class CsmcParams:
         return p
 
 
-class Csmc(_CController):
+class Csmc(CController):
     """The C CSMC controller (no integral action). ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "csmc"
@@ -319,7 +273,7 @@ class IvscParams:
         return p
 
 
-class Ivsc(_CController):
+class Ivsc(CController):
     """The C IVSC controller. ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "ivsc"
@@ -462,7 +416,7 @@ class LqrParams:
         return p
 
 
-class Lqr(_CController):
+class Lqr(CController):
     """The C LQR with integral action. ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "lqr"
@@ -472,17 +426,17 @@ class Lqr(_CController):
 
 
 def _csmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Csmc:
-    return Csmc(_apply_overrides(CsmcParams.from_toml(path, Ts), ov, False), precision)
+    return Csmc(apply_overrides(CsmcParams.from_toml(path, Ts), ov, False), precision)
 
 
 def _ivsc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Ivsc:
-    return Ivsc(_apply_overrides(IvscParams.from_toml(path, Ts), ov, True), precision)
+    return Ivsc(apply_overrides(IvscParams.from_toml(path, Ts), ov, True), precision)
 
 
 def _lqr_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Lqr:
     use_fhat = ov.get("use_fhat")
     params = LqrParams.from_toml(path, Ts, None if use_fhat is None else bool(use_fhat))
-    return Lqr(_apply_overrides(params, ov, True), precision)
+    return Lqr(apply_overrides(params, ov, True), precision)
 
 
 register_controller("csmc", _csmc_factory)

@@ -222,7 +222,44 @@ class StepOutput(NamedTuple):
     status: int
 
 
-class Icsmc:
+class CController:
+    """Common shell of every C controller (``pz_<kind>_init/_reset/_step``): init raises
+    ValueError on PZ_FAULT_PARAM; all kinds share the ICSMC input/output structs."""
+
+    _kind = ""
+
+    def __init__(self, params: Any, precision: str = "f64") -> None:
+        mod = backend(precision)
+        self.ffi, self.lib = mod.ffi, mod.lib
+        self.params = params
+        self.precision = precision
+        k = self._kind
+        self._inst = self.ffi.new(f"pz_{k}_t *")
+        self._in = self.ffi.new(f"pz_{k}_input_t *")
+        self._out = self.ffi.new(f"pz_{k}_output_t *")
+        self._c_params = params.to_c(self.ffi)
+        self._step = getattr(self.lib, f"pz_{k}_step")
+        self._reset = getattr(self.lib, f"pz_{k}_reset")
+        status = getattr(self.lib, f"pz_{k}_init")(self._inst, self._c_params)
+        if status != self.lib.PZ_OK:
+            raise ValueError(
+                f"controller_c rejected the {k.upper()} parameters {params.source or ''}"
+            )
+
+    def reset(self) -> None:
+        """Controller memory (integral / reference limiter, hysteresis) back to the start."""
+        self._reset(self._inst)
+
+    def step(self, x: Sequence[float], r: float) -> StepOutput:
+        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``."""
+        i, o = self._in, self._out
+        i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
+        i.r = r
+        self._step(self._inst, i, o)
+        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
+
+
+class Icsmc(CController):
     """The C ICSMC controller.
 
     Parameters
@@ -237,30 +274,7 @@ class Icsmc:
         When the C side rejects the parameters (``PZ_FAULT_PARAM``).
     """
 
-    def __init__(self, params: IcsmcParams, precision: str = "f64") -> None:
-        mod = backend(precision)
-        self.ffi, self.lib = mod.ffi, mod.lib
-        self.params = params
-        self.precision = precision
-        self._inst = self.ffi.new("pz_icsmc_t *")
-        self._in = self.ffi.new("pz_icsmc_input_t *")
-        self._out = self.ffi.new("pz_icsmc_output_t *")
-        self._c_params = params.to_c(self.ffi)
-        status = self.lib.pz_icsmc_init(self._inst, self._c_params)
-        if status != self.lib.PZ_OK:
-            raise ValueError(f"controller_c rejected the ICSMC parameters {params.source or ''}")
-
-    def reset(self) -> None:
-        """Integral and hysteresis memory back to zero."""
-        self.lib.pz_icsmc_reset(self._inst)
-
-    def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``."""
-        i, o = self._in, self._out
-        i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
-        i.r = r
-        self.lib.pz_icsmc_step(self._inst, i, o)
-        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
+    _kind = "icsmc"
 
 
 class MrcEstimator:
@@ -308,15 +322,19 @@ def register_controller(kind: str, factory: ControllerFactory) -> None:
     _FACTORIES[kind] = factory
 
 
-def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Icsmc:
-    params = IcsmcParams.from_toml(path, Ts=Ts)
+def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool) -> Any:
+    """An experiment's ``controller_overrides`` (use_fhat, antiwindup, u_limit)."""
     if ov.get("use_fhat") is False:
         params = params.with_(mrc=None)
-    if "antiwindup" in ov:
+    if has_integral and "antiwindup" in ov:
         params = params.with_(antiwindup=bool(ov["antiwindup"]))
     if "u_limit" in ov:
         params = params.with_(u_limit=float(ov["u_limit"]))
-    return Icsmc(params, precision=precision)
+    return params
+
+
+def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Icsmc:
+    return Icsmc(apply_overrides(IcsmcParams.from_toml(path, Ts=Ts), ov, True), precision)
 
 
 register_controller("icsmc", _icsmc_factory)
