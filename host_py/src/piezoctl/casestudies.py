@@ -699,18 +699,25 @@ def _eval_fig14(res: dict[str, Any]) -> list[ClaimResult]:
         sel = window(log, t_end - 1.0, t_end + 1.0)
         vals[f"{k}_rms_last_1s_m"] = float(np.sqrt(np.mean((log["r"] - log["y"])[sel] ** 2)))
         vals[f"{k}_mean_u_first_0p1s_V"] = float(np.mean(log["u"][window(log, 0.0, 0.1)]))
+    if "icsmc_no_offset" in res:
+        vals["icsmc_no_offset_rms_m"] = res["icsmc_no_offset"].metrics["rms_error_m"]
     measured = (f"RMS tip error IVSC {_nm(vals['ivsc_rms_m'])} vs ICSMC "
                 f"{_nm(vals['icsmc_rms_m'])} (ratio {rel:.3f}); peak {_nm(vals['ivsc_peak_m'])}"
                 f" vs {_nm(vals['icsmc_peak_m'])}; last 1 s only: IVSC "
                 f"{_nm(vals['ivsc_rms_last_1s_m'])} vs ICSMC {_nm(vals['icsmc_rms_last_1s_m'])};"
                 f" mean u over the first 0.1 s: IVSC {vals['ivsc_mean_u_first_0p1s_V']:.3f} V, "
-                f"ICSMC {vals['icsmc_mean_u_first_0p1s_V']:.3f} V")
+                f"ICSMC {vals['icsmc_mean_u_first_0p1s_V']:.3f} V"
+                + (f"; ICSMC without the β̄ offset (diagnostic preset) "
+                   f"{_nm(vals['icsmc_no_offset_rms_m'])}" if "icsmc_no_offset_rms_m" in vals
+                   else ""))
     ok = rel <= 0.8
     why = ("Zero reference, white F_m with std 1e-5. Criterion for 'much improved': ICSMC "
            "whole-run RMS ≤ 0.8 × IVSC's. The ICSMC is worse, mostly through a larger start "
            "transient (see the peak); in the last second the two are within ~10 %, ICSMC "
-           "still not better. paper-notes §5 names the constant β̄ = 1.21 V in u_d as a start "
-           "offset; that mechanism was not isolated here. The cubic terms scale with "
+           "still not better. The start transient is the constant β̄ = 1.21 V of u_d "
+           "(paper-notes §5): removing it alone (icsmc_paper_no_beta_offset, same gain on s) "
+           "removes most of the gap, but the ICSMC is still not better than the IVSC. "
+           "The cubic terms scale with "
            "s CᵀB̄ x_i/λ, tiny at "
            "nm-level states, so they add no attenuation here.")
     return [ClaimResult("fig14_zero_gaussian", "Fig. 14", Q_FIG14, measured,
@@ -961,7 +968,9 @@ CASES: tuple[CaseStudy, ...] = (
               _eval_fig13, _plot_generic("Fig. 13: square wave, Gaussian F_m")),
     CaseStudy("fig14_zero_gaussian", "Fig. 14", "Zero reference + Gaussian disturbance",
               (Run("ivsc", "fig14_zero_gaussian_ivsc"),
-               Run("icsmc", "fig14_zero_gaussian_icsmc")),
+               Run("icsmc", "fig14_zero_gaussian_icsmc"),
+               Run("icsmc_no_offset", "fig14_zero_gaussian_icsmc",
+                   {"controller": "icsmc_paper_no_beta_offset"})),
               _eval_fig14, _plot_generic("Fig. 14: vibration suppression, Gaussian F_m")),
     CaseStudy("fig15_initial_velocity", "Fig. 15", "Initial tip velocity + Gaussian disturbance",
               (Run("uncontrolled", "fig15_initial_velocity_uncontrolled"),
