@@ -75,3 +75,19 @@ def test_f32_controller_agrees_with_f64():
     y64 = simulate(exp).log["y"]
     y32 = simulate(replace(exp, precision="f32")).log["y"]
     assert np.max(np.abs(y64 - y32)) < 1e-9
+
+
+def test_sim_with_observer_reports_estimation_error(tmp_path):
+    """The experiment with the Kalman observer writes observer.png and the estimation
+    error per state; before the (unmodelled) force step it is negligible, after it the
+    4-state observer explains the constant force by a velocity bias (shown, not hidden)."""
+    import json
+    from dataclasses import replace
+
+    exp = replace(Experiment.load("paper_step_disturbance_observer"), duration=3.0)
+    res = simulate(exp, out_dir=tmp_path)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert (tmp_path / "observer.png").exists()
+    assert m["observer_rms_error_q"] < 1e-9  # < 1 nm on q (0.09 nm on the tip)
+    assert 0 < m["observer_rms_error_qdot"] < 1e-5
+    assert np.max(np.abs(res.log["r"] - res.log["y"])[res.log["t"] > 2.3]) < 1e-6

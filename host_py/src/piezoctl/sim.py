@@ -106,6 +106,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
              exp.controller, exp.duration, exp.rate_hz)
     clock = time.monotonic
     t_start = clock()
+    true_states: list = []  # with an observer: the true x, to report its estimation error
     try:
         x = plant.x
         for k in range(n):
@@ -119,6 +120,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
                 if perturb is not None:
                     meas = tuple(a + b for a, b in zip(meas, perturb(k), strict=True))
                 xc = obs.correct(meas).x
+                true_states.append(x)
             else:
                 xc = x
             out = ctrl.step(xc, r)
@@ -135,6 +137,10 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         rec.close()
     data = rec.array()
     metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
+    if true_states:
+        err = np.column_stack([data[c] for c in ("q", "qdot", "Q", "Qdot")]) - np.array(true_states)
+        for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
+            metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
     if out_path is not None:
         from piezoctl.plotting import plot_run
 
@@ -145,6 +151,11 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
         plot_run(data, out_path / "plot.png", title=f"{exp.name} ({exp.controller})",
                  u_limit=ctrl.params.u_limit)
+        if true_states:
+            from piezoctl.plotting import plot_observer
+
+            plot_observer(data, np.array(true_states), out_path / "observer.png",
+                          title=f"{exp.name}: observer {exp.observer}")
     return SimResult(exp, data, metrics, out_path, time.monotonic() - t_wall)
 
 
