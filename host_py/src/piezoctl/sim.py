@@ -58,13 +58,14 @@ class Progress:
 
     def update(self, done: int) -> None:
         now = time.monotonic()
-        if self.enabled and (now - self._last >= 0.5 or done == self.total):
+        tty = sys.stderr.isatty()
+        every = 0.5 if tty else 5.0  # a log file gets a line every 5 s, a terminal one line
+        if self.enabled and (now - self._last >= every or done == self.total):
             self._last = now
             pct = 100.0 * done / self.total
-            sys.stderr.write(f"\r{self.label}: {pct:5.1f}% ({done}/{self.total} steps, "
-                             f"{now - self._t0:.1f} s)")
-            if done == self.total:
-                sys.stderr.write("\n")
+            line = f"{self.label}: {pct:5.1f}% ({done}/{self.total} steps, {now - self._t0:.1f} s)"
+            sys.stderr.write(("\r" + line + ("\n" if done == self.total else "")) if tty
+                             else line + "\n")
             sys.stderr.flush()
 
 
