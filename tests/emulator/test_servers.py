@@ -429,3 +429,31 @@ def test_cli_errors(tmp_path):
     r = subprocess.run([sys.executable, "-m", "piezoctl_emulator.cli", "--help"],
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 0 and "PIEZOCTL-EMULATOR serial pty PATH" in r.stdout
+
+
+def test_slcan_pacing_follows_the_bus_bit_rate(exp):
+    """With pace=True the two Measurement frames (125 + 135 worst-case bits) leave at the
+    adapter's bit rate: at 10 kbit/s (S0) each reply takes >= 26 ms on the bus."""
+    can = pytest.importorskip("can")
+    from piezoctl.protocol import can_classic_frame_bits
+
+    server = SlcanServer(EmulatedBench(exp, DeviceConfig.ideal(), seq_bits=8),
+                         exit_after_idle=30, pace=True)
+    codec = CanCodec()
+    bits = sum(can_classic_frame_bits(n) for n in (7, 8))
+    with running(server):
+        bus = can.Bus(interface="slcan", channel=server.path, bitrate=10_000, sleep_after_open=0)
+        try:
+            assert server.bitrate == 10_000
+            t0 = time.monotonic()
+            for k in range(3):
+                for fr in codec.encode("VoltageCommand", {"voltage": 1.0}, k, "host"):
+                    bus.send(fr.to_python_can())
+            got = 0
+            deadline = time.monotonic() + TIMEOUT
+            while got < 6 and time.monotonic() < deadline:
+                got += bus.recv(timeout=0.2) is not None
+            assert got == 6
+            assert time.monotonic() - t0 >= 3 * bits / 10_000 * 0.99
+        finally:
+            bus.shutdown()

@@ -290,3 +290,29 @@ def test_ctrl_c_ramps_and_exits_130(tmp_path):
     log = read_log(out / "log.csv")
     assert len(log["t"]) > 100
     assert "ramped to 0 V" in (out / "run.log").read_text()
+
+
+def test_can_transport_from_python_can_config_puts_dbc_frames_on_the_bus(monkeypatch):
+    """`--transport can` takes python-can's own configuration (here the environment);
+    what it sends decodes with cantools and the project's DBC."""
+    import can
+    import cantools
+
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "piezoctl-test")
+    from piezoctl.transport import open_transport
+
+    tr = open_transport("can")
+    peer = can.Bus(interface="virtual", channel="piezoctl-test")
+    try:
+        tr.write_command(300, 12.3456)
+        rx = peer.recv(timeout=2.0)
+        db = cantools.database.load_file("config/can/piezoctl.dbc")
+        msg = db.get_message_by_frame_id(rx.arbitration_id)
+        fields = msg.decode(rx.data)
+        assert rx.arbitration_id == (0x02 << 4) | 0  # VoltageCommand from the host node
+        assert fields["voltage"] == pytest.approx(12.3456, abs=1e-4)
+        assert fields["seq"] == 300 % 256
+    finally:
+        tr.close()
+        peer.shutdown()

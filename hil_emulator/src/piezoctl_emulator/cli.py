@@ -68,6 +68,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="override the device noise seed")
     p.add_argument("--watchdog-ms", type=float, default=20.0,
                    help="amplifier watchdog time in ms, 1..1000 (default 20)")
+    p.add_argument("--pace-can", action="store_true",
+                   help="CAN only: deliver replies at the adapter's bit rate (the S command "
+                   "python-can sends), worst-case bit stuffing")
     p.add_argument("--latency", type=float, default=0.0, metavar="S",
                    help="delay of every reply in seconds (default 0)")
     p.add_argument("--baud", type=float, default=None,
@@ -119,7 +122,8 @@ def build_server(args: argparse.Namespace) -> Any:
         if args.baud is not None:
             raise ValueError("--baud applies to --serial only")
         bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=8)
-        return SlcanServer(bench, latency=args.latency, exit_after_idle=args.exit_after_idle)
+        return SlcanServer(bench, latency=args.latency, exit_after_idle=args.exit_after_idle,
+                           pace=args.pace_can)
     bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=16)
     spec = args.serial
     if spec == "pty":

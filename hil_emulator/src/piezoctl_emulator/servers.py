@@ -431,7 +431,7 @@ class SlcanServer(_Server):
     MAX_LINE = 64
 
     def __init__(self, bench: EmulatedBench, *, latency: float = 0.0,
-                 exit_after_idle: float | None = 5.0) -> None:
+                 exit_after_idle: float | None = 5.0, pace: bool = False) -> None:
         from piezoctl.protocol import CanAssembler, CanCodec
 
         if bench.seq_bits != 8:
@@ -449,6 +449,11 @@ class SlcanServer(_Server):
         self.timestamps = False
         self._overrun = False
         self._errors = 0
+        # bus model: with `pace`, replies leave at the adapter's bit rate (worst-case
+        # stuffed classic frames, piezoctl.protocol.can_classic_frame_bits)
+        self.pace = pace
+        self._bits_pending = 0
+        self._bus_free = 0.0
         self.stats.update(lines=0, cmd_errors=0, frames_rx=0, frames_tx=0, messages_rx=0,
                           ignored_frames=0, dropped_closed=0)
 
@@ -468,14 +473,26 @@ class SlcanServer(_Server):
         if not self.is_open:
             self.stats["dropped_closed"] += 1
             return b""
+        from piezoctl.protocol import can_classic_frame_bits
+
         out = bytearray()
         for fr in self.codec.encode(msg, fields, seq, node=self.bench.sender(msg)):
+            self._bits_pending += can_classic_frame_bits(len(fr.data))
             out += f"t{fr.arbitration_id:03X}{len(fr.data):d}{fr.data.hex().upper()}".encode()
             if self.timestamps:
                 out += f"{int(self.now() * 1000) % 60000:04X}".encode()
             out += b"\r"
             self.stats["frames_tx"] += 1
         return bytes(out)
+
+    def _due(self, now: float, nbytes: int) -> float:
+        due = now + self.latency
+        bits, self._bits_pending = self._bits_pending, 0
+        if not self.pace or not self.bitrate:
+            return due
+        start = max(due, self._bus_free)
+        self._bus_free = start + bits / self.bitrate
+        return self._bus_free
 
     def _flush(self, now: float) -> None:
         before = self.stats["tx_overflow"]

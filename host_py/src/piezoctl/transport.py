@@ -2,7 +2,9 @@
 
 ``serial:URL``      pyserial ``serial_for_url`` (``/dev/ttyUSB0``, a pty path, ``socket://host:port``)
 ``can:IFACE:CHAN``  python-can, configured the standard way (``can:slcan:/dev/pts/7``,
-                    ``can:socketcan:can0``, ``can:virtual:bench``); ``@BITRATE`` suffix optional
+                    ``can:socketcan:can0``, ``can:virtual:bench``); ``@BITRATE`` suffix optional;
+                    plain ``can`` takes interface, channel and bitrate from python-can's own
+                    configuration (``~/.canrc``, ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``)
 ``inproc``          the emulated bench in this process, no wire
 
 All speak the protocol of ``config/protocol/piezoctl_protocol.toml`` through
@@ -176,20 +178,25 @@ class SerialTransport(_Base):
 class CanTransport(_Base):
     """The protocol's CAN mapping (DBC) over any python-can bus."""
 
-    def __init__(self, interface: str, channel: str, bitrate: int = 1_000_000,
-                 **bus_kwargs: Any) -> None:
+    def __init__(self, interface: str | None, channel: str | None,
+                 bitrate: int | None = 1_000_000, **bus_kwargs: Any) -> None:
         import can
 
         from piezoctl.protocol import CanAssembler, CanCodec
 
-        super().__init__(name=f"can:{interface}:{channel}", bitrate=float(bitrate))
-        if interface == "slcan" and channel.startswith("/dev/pts/"):
+        if interface is None:  # python-can's configuration decides everything
+            cfg = can.util.load_config()
+            interface, channel = cfg.get("interface"), cfg.get("channel")
+            bitrate = cfg.get("bitrate", bitrate)
+        super().__init__(name=f"can:{interface}:{channel}",
+                         bitrate=float(bitrate) if bitrate else None)
+        if interface == "slcan" and str(channel).startswith("/dev/pts/"):
             # python-can waits 2 s for a USB adapter to boot; an emulated one on a pty is ready
             bus_kwargs.setdefault("sleep_after_open", 0)
         try:
             self._bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate,
                                 **bus_kwargs)
-        except (can.CanError, OSError, ValueError) as exc:
+        except (can.CanError, OSError, ValueError, NotImplementedError) as exc:
             raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._codec = CanCodec()
         self._asm = CanAssembler(self._codec)
@@ -298,6 +305,8 @@ def open_transport(spec: str, bench_factory: Any = None) -> Transport:
     if kind == "serial" and rest:
         url, _, baud = rest.partition("@")
         return SerialTransport(url, int(float(baud)) if baud else 921_600)
+    if spec == "can":
+        return CanTransport(None, None)
     if kind == "can" and rest:
         iface, _, chan = rest.partition(":")
         chan, _, rate = chan.partition("@")
