@@ -188,14 +188,15 @@ def build_parser() -> argparse.ArgumentParser:
         "state with the C observer, step the C controller, send the command, at the "
         "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
         "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
-        "can:slcan:/dev/pts/7), inproc (the emulated bench in this process). On Ctrl-C, a "
+        "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
+        "inproc (the emulated bench in this process). On Ctrl-C, a "
         "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
         "exit code says why: 3 link, 4 sensor, 5 device/controller fault, 130 Ctrl-C. "
         "A rate the link cannot carry in real time is refused (exit 2).",
     )
     u.add_argument("experiment", help="experiment TOML file or preset name")
     u.add_argument("--transport", required=True, metavar="SPEC",
-                   help="serial:PATH|URL[@BAUD] | can:IFACE:CHANNEL[@BITRATE] | inproc")
+                   help="serial:PATH|URL[@BAUD] | can[:IFACE:CHANNEL[@BITRATE]] | inproc")
     u.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: the bench advances one period per command (deterministic);"
                    " realtime: the bench runs on the wall clock")
