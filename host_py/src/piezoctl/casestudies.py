@@ -530,30 +530,37 @@ def sine_errors(r) -> dict[str, float]:
             "peak_u_V": float(r.metrics["peak_abs_u_V"])}
 
 
-def _eval_fig08(res: dict[str, Any]) -> list[ClaimResult]:
-    ic, lq = sine_errors(res["icsmc"]), sine_errors(res["lqr"])
-    vals = {f"icsmc_{k}": v for k, v in ic.items()} | {f"lqr_{k}": v for k, v in lq.items()}
-    eq = abs(ic["peak_u_V"] - lq["peak_u_V"]) / ic["peak_u_V"]
-    vals["peak_u_mismatch_pct"] = 100 * eq
-    measured = (f"peak |e|/A over the last period: ICSMC {ic['peak_err_pct']:.1f} %, LQR "
-                f"{lq['peak_err_pct']:.1f} % (whole run {ic['peak_err_whole_pct']:.1f} % / "
-                f"{lq['peak_err_whole_pct']:.1f} %); peak |u| ICSMC {ic['peak_u_V']:.3f} V, LQR "
-                f"{lq['peak_u_V']:.3f} V (mismatch {100 * eq:.2f} %)")
-    ok_ic = 5 <= ic["peak_err_pct"] <= 15
-    ok_lq = 15 <= lq["peak_err_pct"] <= 37.5
-    if ok_ic and ok_lq:
-        verdict = REPRODUCED
-    else:
-        verdict = NOT_REPRODUCED
-    lower = "lower" if ic["peak_err_pct"] < lq["peak_err_pct"] else "higher"
-    why = (f"5 µm, 1 Hz sine (the paper gives neither), paper plant (Table 1 hysteresis, "
-           f"≈ linear here), LQR input weight found for equal peak |u| (lqr_fig8). The ICSMC "
-           f"error is {lower} than the LQR's, but its magnitude is set by the −4 rad/s "
-           f"sliding pole (Fig. 7: 10 % sliding-dynamics error already at "
-           f"{res.get('_f10', math.nan):.3f} Hz), not by hysteresis. Criterion: ICSMC in "
-           f"[5, 15] %, LQR in [15, 37.5] %.")
-    return [ClaimResult("fig08_sine_lqr_vs_icsmc", "Fig. 8", Q_FIG8[0], measured, verdict, why,
-                        vals)]
+def _fig08_evaluator(case_id: str, if_ok: str) -> Callable[[dict[str, Any]], list[ClaimResult]]:
+    """Fig. 8's claim on one sine: ``if_ok`` is the verdict when both errors are in range
+    (``CONDITIONAL`` where the frequency itself is a stated condition)."""
+
+    def evaluate(res: dict[str, Any]) -> list[ClaimResult]:
+        ic, lq = sine_errors(res["icsmc"]), sine_errors(res["lqr"])
+        vals = {f"icsmc_{k}": v for k, v in ic.items()} | {f"lqr_{k}": v for k, v in lq.items()}
+        eq = abs(ic["peak_u_V"] - lq["peak_u_V"]) / ic["peak_u_V"]
+        vals["peak_u_mismatch_pct"] = 100 * eq
+        ref = res["icsmc"].experiment.reference
+        lqr_name = res["lqr"].experiment.controller
+        measured = (f"{ref.amplitude * 1e6:g} µm, {ref.frequency:g} Hz: peak |e|/A over the "
+                    f"last period: ICSMC {ic['peak_err_pct']:.1f} %, LQR "
+                    f"{lq['peak_err_pct']:.1f} % (whole run {ic['peak_err_whole_pct']:.1f} % / "
+                    f"{lq['peak_err_whole_pct']:.1f} %); peak |u| ICSMC {ic['peak_u_V']:.3f} V, "
+                    f"LQR {lq['peak_u_V']:.3f} V (mismatch {100 * eq:.2f} %)")
+        ok = 5 <= ic["peak_err_pct"] <= 15 and 15 <= lq["peak_err_pct"] <= 37.5
+        lower = "lower" if ic["peak_err_pct"] < lq["peak_err_pct"] else "higher"
+        why = (f"{ref.amplitude * 1e6:g} µm, {ref.frequency:g} Hz sine (the paper gives "
+               f"neither), paper plant (Table 1 hysteresis, ≈ linear here), LQR input weight "
+               f"found for equal peak |u| ({lqr_name}). The ICSMC error is {lower} than the "
+               f"LQR's; its magnitude is set by the −4 rad/s sliding pole (Fig. 7: 10 % "
+               f"sliding-dynamics error at 0.062 Hz), not by hysteresis. Criterion: ICSMC in "
+               f"[5, 15] %, LQR in [15, 37.5] %.")
+        return [ClaimResult(case_id, "Fig. 8", Q_FIG8[0], measured,
+                            if_ok if ok else NOT_REPRODUCED, why, vals)]
+
+    return evaluate
+
+
+_eval_fig08 = _fig08_evaluator("fig08_sine_lqr_vs_icsmc", REPRODUCED)
 
 
 # --- Fig. 9 / 10 -------------------------------------------------------------
@@ -952,6 +959,11 @@ CASES: tuple[CaseStudy, ...] = (
               (Run("icsmc", "fig08_sine_lqr_vs_icsmc_icsmc"),
                Run("lqr", "fig08_sine_lqr_vs_icsmc_lqr")),
               _eval_fig08, _plot_generic("Fig. 8: ICSMC vs LQR (equal peak |u|), 5 µm 1 Hz")),
+    CaseStudy("fig08_slow_sine", "Fig. 8",
+              "Sinusoid tracking at the 10 % bandwidth of the Table 5 sliding dynamics",
+              (Run("icsmc", "fig08_slow_sine_icsmc"), Run("lqr", "fig08_slow_sine_lqr")),
+              _fig08_evaluator("fig08_slow_sine", CONDITIONAL),
+              _plot_generic("Fig. 8 at 0.062 Hz: ICSMC vs LQR (equal peak |u|), 5 µm")),
     CaseStudy("fig09_csmc_step_disturbance", "Fig. 9", "CSMC: step reference, step disturbance",
               (Run("csmc", "fig09_csmc_step_disturbance"), Run("icsmc", "fig11_12_icsmc")),
               _eval_fig09, _plot_generic("Fig. 9: CSMC (Table 3) vs ICSMC, step + disturbance")),
@@ -1037,22 +1049,23 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
             "experiment": icsmc_experiment, "base": base_preset}
 
 
-def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any]) -> Path:
+def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fig8") -> Path:
     q = ", ".join(repr(float(v)) for v in fit["q"])
     k = ", ".join(f"{v:.10g}" for v in fit["k"])
     text = f"""# LQR with integral action for Fig. 8 ("we adjust the weightings in the LQR design so that
 # the peak control voltage requirements for both controllers are the same under zero external
-# excitations"). Written by `python -m piezoctl.casestudies fit-lqr-fig8`
+# excitations"). Written by `python -m piezoctl.casestudies fit-lqr-fig8 --experiment
+# {fit['experiment']} --name {name}`
 # (piezoctl.casestudies.fit_lqr_equal_peak): the state weights q are those of lqr_paper.toml;
 # the input weight r was searched with scipy.optimize.brentq over log10 r in [-6, 2] so that
-# the LQR's peak |u| on {fit['experiment']} (5 um, 1 Hz sine, F_m = 0, paper plant,
-# 10 kHz) equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
+# the LQR's peak |u| on {fit['experiment']} (F_m = 0, paper plant, 10 kHz)
+# equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
 # after {len(fit['evaluations'])} simulations. K = piezoctl.baselines.lqr_design(
 # Plant.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
 [controller]
 kind = "lqr"
-name = "lqr_fig8"
-description = "LQR + integral, input weight set for equal peak |u| with ICSMC on the Fig. 8 sine"
+name = "{name}"
+description = "LQR + integral, input weight set for equal peak |u| with ICSMC on {fit['experiment']}"
 nominal_plant = "paper"
 
 [design]
@@ -1081,14 +1094,17 @@ def _main(argv: Sequence[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m piezoctl.casestudies")
     p.add_argument("command", choices=["fit-lqr-fig8"])
+    p.add_argument("--experiment", default="fig08_sine_lqr_vs_icsmc_icsmc",
+                   help="the ICSMC experiment whose peak |u| the LQR must match")
+    p.add_argument("--name", default="lqr_fig8", help="preset name (default lqr_fig8)")
     p.add_argument("--out", default=None, help="preset to write (default "
-                   "config/controllers/lqr_fig8.toml)")
+                   "config/controllers/NAME.toml)")
     a = p.parse_args(argv)
     from piezoctl.config import config_dir
 
-    fit = fit_lqr_equal_peak()
-    out = Path(a.out) if a.out else config_dir() / "controllers" / "lqr_fig8.toml"
-    write_lqr_fig8(out, fit)
+    fit = fit_lqr_equal_peak(a.experiment)
+    out = Path(a.out) if a.out else config_dir() / "controllers" / f"{a.name}.toml"
+    write_lqr_fig8(out, fit, a.name)
     for r, pk in fit["evaluations"]:
         print(f"  r = {r:.6g}  peak |u| = {pk:.6f} V")
     print(f"r = {fit['r']:.6g}, K = {fit['k']}, peak {fit['peak_u_V']:.6f} V "
