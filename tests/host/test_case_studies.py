@@ -28,7 +28,7 @@ def test_every_case_experiment_exists():
     for c in cs.CASES:
         for run in c.runs:
             assert run.experiment in EXPERIMENTS, run.experiment
-    assert len(EXPERIMENTS) == 21
+    assert len(EXPERIMENTS) == 23
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
