@@ -444,6 +444,7 @@ def test_slcan_pacing_follows_the_bus_bit_rate(exp):
     with running(server):
         bus = can.Bus(interface="slcan", channel=server.path, bitrate=10_000, sleep_after_open=0)
         try:
+            assert bus.get_version(timeout=TIMEOUT) is not None  # S0 and O were processed
             assert server.bitrate == 10_000
             t0 = time.monotonic()
             for k in range(3):
