@@ -10,7 +10,6 @@ import pty
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -149,29 +148,41 @@ def test_amplifier_watchdog_drops_to_zero_and_recovers():
         tr.close()
 
 
+def _wait_for_rows(log: Path, rows: int, timeout: float = 30.0) -> None:
+    """Block until the host's log has `rows` data rows (the loop is really running)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.exists() and log.read_bytes().count(b"\n") > rows:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{log} did not reach {rows} rows in {timeout} s")
+
+
+def _host(out: Path, line: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                             f"serial:{line[-1]}", "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (proc, line):
-        killer = threading.Timer(1.0, proc.kill)
-        killer.start()
+        host = _host(out, line)
+        _wait_for_rows(out / "log.csv", 200)
+        proc.kill()  # the far end dies mid-run
         t0 = time.monotonic()
-        code = main(["run", EXP, "--transport", f"serial:{line[-1]}", "--out", str(out),
-                     "--quiet"])
-        killer.cancel()
-    assert code == EXIT_LINK
-    assert time.monotonic() - t0 < 10  # timeout, not a hang
-    log = read_log(out / "log.csv")
-    assert len(log["t"]) > 100
+        stdout, _ = host.communicate(timeout=30)
+    assert host.returncode == EXIT_LINK, stdout
+    assert time.monotonic() - t0 < 10  # a timeout, not a hang
+    assert len(read_log(out / "log.csv")["t"]) > 200
     assert "link" in (out / "run.log").read_text()
 
 
 def test_kill_9_leaves_a_readable_log(tmp_path):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
-                                 f"serial:{line[-1]}", "--out", str(out), "--quiet"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(2.5)
+        host = _host(out, line)
+        _wait_for_rows(out / "log.csv", 600)
         os.kill(host.pid, signal.SIGKILL)
         host.wait(timeout=10)
     log = read_log(out / "log.csv")  # tolerates a torn last line
@@ -279,10 +290,8 @@ def test_fault_frame_stops_the_run(tmp_path, paper_exp):
 def test_ctrl_c_ramps_and_exits_130(tmp_path):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
-                                 f"serial:{line[-1]}", "--out", str(out), "--quiet"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(2.5)
+        host = _host(out, line)
+        _wait_for_rows(out / "log.csv", 200)
         host.send_signal(signal.SIGINT)
         stdout, _ = host.communicate(timeout=20)
     assert host.returncode == 130
