@@ -63,6 +63,8 @@ hil-qemu: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py
+	$(PY) benchmarks/bench_transports.py
+	$(PY) benchmarks/firmware_budget.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check host_py hil_emulator tests benchmarks
