@@ -23,6 +23,10 @@
 #   OBSERVER       observer preset (config/observers) or path      (default: paper_kalman)
 #   UART_BAUD      link baud rate (board default if empty)
 #   OPT            optimisation level                             (default: -Os, as `make arm`)
+#   HOT_OPT        extra flags for HOT_FILES, the per-step code where unrolling pays: the
+#                  observer's fixed 4x3 loops go from ~790 to ~530 instructions for +1.9 KB
+#                  flash (default: -O2 -funroll-loops; empty = OPT)
+#   HOT_FILES      objects compiled with HOT_OPT                  (default: pz_observer.o)
 #   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
 #   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
 #   PYTHON         interpreter with piezoctl for gen_params.py / hil-qemu
@@ -44,6 +48,8 @@ CONTROLLER ?= icsmc_paper
 OBSERVER ?= paper_kalman
 UART_BAUD ?=
 OPT ?= -Os
+HOT_OPT ?= -O2 -funroll-loops
+HOT_FILES ?= pz_observer.o
 STACK_SIZE ?= 1024
 PREFIX ?= arm-none-eabi-
 VENV_PY := $(wildcard $(abspath ../../.venv/bin/python))
@@ -115,6 +121,10 @@ $(PARAMS): FORCE
 	@mkdir -p $(dir $@)
 	$(Q)$(PYTHON) tools/gen_params.py --controller $(CONTROLLER) --observer $(OBSERVER) \
 	    --rate-hz $(RATE_HZ) -o $@
+
+# the control-rate code is compiled for speed (HOT_OPT comes after OPT, so it wins)
+HOT_OBJS := $(addprefix $(BUILD)/obj/ctrl/src/,$(HOT_FILES))
+$(HOT_OBJS): CFLAGS += $(HOT_OPT)
 
 $(BUILD)/obj/ctrl/%.o: $(CTRL)/%.c $(HDRS)
 	@mkdir -p $(dir $@)
