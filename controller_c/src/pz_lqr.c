@@ -59,15 +59,11 @@ uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *
         if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
         return PZ_FAULT_UNINIT;
     }
-    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
-    if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
-        inst->status |= PZ_FAULT_STATE; /* latched until reset */
-        return pz_step_safe_output(out, inst->status, 0);
+    uint32_t blocked;
+    if (pz_step_blocked(&inst->status, inst->z_hi, inst->z_lo, in, out, &blocked)) {
+        return blocked;
     }
     const pz_real z_old = inst->z_hi + inst->z_lo;
-    if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        return pz_step_safe_output(out, PZ_FAULT_INPUT, z_old); /* memory untouched */
-    }
     const pz_lqr_params_t *p = &inst->p;
     uint32_t status = PZ_OK;
 
