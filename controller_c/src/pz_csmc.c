@@ -131,12 +131,5 @@ uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output
     inst->rdot_d = rdot_d;
     inst->r_started = 1;
     if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
-    out->u_unsat = u;
-    out->u = pz_clip(u, inst->u_max);
-    if (out->u != u) status |= PZ_STATUS_SATURATED;
-    out->s = s;
-    out->z = 0;
-    out->fhat = fhat;
-    out->status = status;
-    return status;
+    return pz_step_output(out, u, inst->u_max, s, 0, fhat, status);
 }

@@ -143,12 +143,5 @@ uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_ou
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;
     if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
-    out->u_unsat = u;
-    out->u = pz_clip(u, inst->u_max);
-    if (out->u != u) status |= PZ_STATUS_SATURATED;
-    out->s = s;
-    out->z = z;
-    out->fhat = fhat;
-    out->status = status;
-    return status;
+    return pz_step_output(out, u, inst->u_max, s, z, fhat, status);
 }

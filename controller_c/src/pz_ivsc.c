@@ -114,12 +114,5 @@ uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;
     if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
-    out->u_unsat = u;
-    out->u = pz_clip(u, inst->u_max);
-    if (out->u != u) status |= PZ_STATUS_SATURATED;
-    out->s = s;
-    out->z = z;
-    out->fhat = fhat;
-    out->status = status;
-    return status;
+    return pz_step_output(out, u, inst->u_max, s, z, fhat, status);
 }

@@ -98,12 +98,5 @@ uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *
     inst->z_hi = z_hi;
     inst->z_lo = z_lo;
     if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
-    out->u_unsat = u;
-    out->u = pz_clip(u, inst->u_max);
-    if (out->u != u) status |= PZ_STATUS_SATURATED;
-    out->s = 0;
-    out->z = z;
-    out->fhat = fhat;
-    out->status = status;
-    return status;
+    return pz_step_output(out, u, inst->u_max, 0, z, fhat, status);
 }

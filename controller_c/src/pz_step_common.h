@@ -17,6 +17,20 @@ static inline uint32_t pz_step_safe_output(pz_icsmc_output_t *out, uint32_t stat
     return status;
 }
 
+/* The normal output: u clipped to +-u_max (PZ_STATUS_SATURATED when it was), diagnostics. */
+static inline uint32_t pz_step_output(pz_icsmc_output_t *out, pz_real u, pz_real u_max,
+                                      pz_real s, pz_real z, pz_real fhat, uint32_t status)
+{
+    out->u_unsat = u;
+    out->u = pz_clip(u, u_max);
+    if (out->u != u) status |= PZ_STATUS_SATURATED;
+    out->s = s;
+    out->z = z;
+    out->fhat = fhat;
+    out->status = status;
+    return status;
+}
+
 /* Entry checks of the controllers with an integral (ICSMC, IVSC, LQR), after the null
  * checks: a latched fault, a corrupted integral (latched as PZ_FAULT_STATE) or a non-finite
  * input stop the step with 0 V. Returns 1 and the status in *ret when the step must not
