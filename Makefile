@@ -23,7 +23,8 @@ OUT ?= runs/paper_step_disturbance
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
-C_SOURCES := $(wildcard controller_c/src/*.c controller_c/src/*.h controller_c/include/pz/*.h)
+C_SOURCES := $(wildcard controller_c/src/*.c controller_c/src/*.h controller_c/include/pz/*.h \
+             hil_emulator/csrc/* host_py/csrc/*)
 STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
@@ -37,7 +38,8 @@ $(PY):
 
 # Re-installs (and so rebuilds the cffi extensions) when the C or the packaging changes.
 $(STAMP): $(PY) host_py/pyproject.toml host_py/setup.py host_py/build_cffi.py \
-          hil_emulator/pyproject.toml $(C_SOURCES)
+          hil_emulator/pyproject.toml hil_emulator/setup.py hil_emulator/build_cffi.py \
+          $(C_SOURCES)
 	$(PIP) install -e ./hil_emulator -e './host_py[dev]'
 	@touch $@
 

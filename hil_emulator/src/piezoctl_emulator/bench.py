@@ -66,6 +66,7 @@ from typing import Any
 
 from piezoctl.protocol import load_protocol
 
+from .cplant import make_plant
 from .devices import (
     Amplifier,
     ChargeAmplifier,
@@ -74,7 +75,6 @@ from .devices import (
     DisplacementSensor,
 )
 from .disturbance import make_disturbance
-from .plant import Plant
 from .presets import load_plant
 
 __all__ = ["CLOCKS", "EmulatedBench"]
@@ -106,11 +106,14 @@ class EmulatedBench:
     max_catchup : int, keyword-only
         Realtime: at most this many periods per ``tick``/``handle`` call; a bench more
         than 1 s behind the wall clock skips ahead (``counters["skipped_periods"]``).
+    plant_engine : {"c", "python"}, keyword-only
+        The plant in C (default, ≈ 1 µs per period) or the Python reference (≈ 25 µs).
     """
 
     def __init__(self, experiment: Any, devices: DeviceConfig | None = None,
                  clock: str = "lockstep", watchdog_ms: float = 20.0, *,
-                 seq_bits: int = 16, max_catchup: int = 256) -> None:
+                 seq_bits: int = 16, max_catchup: int = 256,
+                 plant_engine: str = "c") -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock: must be one of {', '.join(CLOCKS)}, got {clock!r}")
         if not _valid_watchdog(watchdog_ms):
@@ -130,7 +133,7 @@ class EmulatedBench:
         self.rate_hz = float(experiment.rate_hz)
         self.Ts = 1.0 / self.rate_hz
         params, hyst = load_plant(experiment.plant)
-        self.plant = Plant(params, hyst, self.Ts, experiment.substeps)
+        self.plant = make_plant(params, hyst, self.Ts, experiment.substeps, plant_engine)
         self.plant.reset(experiment.x0)
         self._phi_l = params.phi_l
         self.disturbance = make_disturbance(experiment.disturbance, self.Ts)
