@@ -11,6 +11,10 @@ from pathlib import Path
 from cffi import FFI
 
 ROOT = Path(__file__).resolve().parent.parent / "controller_c"
+# The batch loop (host_py/csrc/pz_batch.c) steps the emulator's C plant, compiled in from
+# its own sources (host -> emulator is the allowed direction; controller_c stays MCU-only).
+HOST_CSRC = Path(__file__).resolve().parent / "csrc"
+EMU_CSRC = Path(__file__).resolve().parent.parent / "hil_emulator" / "csrc"
 # Compiled as one translation unit per precision (the sources are #included), so the
 # float and double extensions never share object files in setuptools' build directory.
 SOURCES = sorted(p.name for p in (ROOT / "src").glob("*.c"))
@@ -21,7 +25,8 @@ CDEF_DIR = Path(__file__).resolve().parent / "cdef"
 
 
 def _cdef(real: str) -> str:
-    text = "\n".join(p.read_text() for p in sorted(CDEF_DIR.glob("*.cdef")))
+    files = [EMU_CSRC / "pz_emu_plant.cdef", *sorted(CDEF_DIR.glob("*.cdef"))]
+    text = "\n".join(p.read_text() for p in files)
     return text.replace("PZ_REAL_T", real)
 
 
@@ -39,10 +44,13 @@ def _make(real: str, module: str, defines: list[tuple[str, str | None]]) -> FFI:
     ffi.cdef(_cdef(real))
     ffi.set_source(
         module,
-        "".join(f'#include "{name}"\n' for name in SOURCES) + BENCH_SRC,
-        include_dirs=[str(ROOT / "include"), str(ROOT / "src")],
-        define_macros=defines,
-        extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra"],
+        "".join(f'#include "{name}"\n' for name in SOURCES)
+        + '#include "pz_emu_plant.c"\n#include "pz_batch.c"\n' + BENCH_SRC,
+        include_dirs=[str(ROOT / "include"), str(ROOT / "src"), str(HOST_CSRC), str(EMU_CSRC)],
+        define_macros=[*defines, ("_POSIX_C_SOURCE", "200809L")],
+        # no fused multiply-add: the plant rounds like its Python reference
+        extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-ffp-contract=off"],
+        libraries=["m"],
     )
     return ffi
 

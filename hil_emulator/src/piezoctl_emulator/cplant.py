@@ -26,7 +26,7 @@ PLANT_ENGINES = ("c", "python")
 
 
 def c_params(params: PlantParams, hysteresis: MRCModel | None, Ts: float,
-             substeps: int = 4) -> Any:
+             substeps: int = 4, cffi_ffi: Any = None) -> Any:
     """A filled ``pz_emu_plant_params_t *`` (cffi) for these coefficients.
 
     Parameters
@@ -39,13 +39,16 @@ def c_params(params: PlantParams, hysteresis: MRCModel | None, Ts: float,
         Control period (s).
     substeps : int
         RK4 sub-steps per period.
+    cffi_ffi : cffi.FFI, optional
+        The ffi of another extension that compiles ``pz_emu_plant.c`` in (the host's
+        batch loop); default this package's.
 
     Returns
     -------
     cdata
         ``pz_emu_plant_params_t *``, owned by the returned object.
     """
-    p = ffi.new("pz_emu_plant_params_t *")
+    p = (cffi_ffi or ffi).new("pz_emu_plant_params_t *")
     for name in ("m", "g", "k", "k1", "k2", "k3", "L", "R", "phi_l"):
         setattr(p, name, getattr(params, name))
     p.Ts = Ts

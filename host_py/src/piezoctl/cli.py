@@ -44,7 +44,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from piezoctl.casestudies import run_analysis
 
         return run_analysis(exp, out)
-    res = simulate(exp, out, progress=not args.quiet)
+    res = simulate(exp, out, progress=not args.quiet, engine=args.engine)
     m = res.metrics
     print(f"{exp.name}: {m['n_samples']} steps in {res.wall_time_s:.1f} s wall")
     print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, max |du| = {m['max_abs_du_V']:.3f} V, "
@@ -77,7 +77,7 @@ def cmd_robust(args: argparse.Namespace) -> int:
     bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
     res = analyse(args.controller, args.plant, rel=args.rel, experiment=exp,
                   nonlinear=exp is not None, settle_tol=args.settle_tol,
-                  progress=lambda done, total: bar.update(done))
+                  progress=lambda done, total: bar.update(done), engine=args.engine)
     table = res.table()
     (out / "corners.txt").write_text(table + "\n")
     plot_robust(res, out / "robust.png")
@@ -177,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--precision", choices=["f64", "f32"],
                    help="controller build: double (host default) or float (as on the MCU)")
     s.add_argument("--quiet", action="store_true", help="no progress line")
+    s.add_argument("--engine", choices=["c", "python"], default="c",
+                   help="c: the whole loop in C (default); python: the Python reference loop")
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("-v", "--verbose", action="store_true", help="debug log on stderr")
     s.set_defaults(func=cmd_sim)
@@ -227,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--settle-tol", type=float, default=0.02,
                    help="max |error| over the last 10%% of a run, as a fraction of the step")
     r.add_argument("--linear-only", action="store_true", help="skip the nonlinear runs")
+    r.add_argument("--engine", choices=["c", "python"], default="c",
+                   help="nonlinear runs: c (default) or the Python reference loop")
     r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
     r.add_argument("--quiet", action="store_true", help="no progress line")
     r.set_defaults(func=cmd_robust)

@@ -36,6 +36,7 @@ class Recorder:
         self._f.flush()
         self._pending: list[Sequence[float]] = []
         self._rows: list[Sequence[float]] = []
+        self._blocks: list[np.ndarray] = []  # append_block's rows (kept apart: no per-row lists)
         self._interval = flush_interval
         self._last = time.monotonic()
 
@@ -44,6 +45,32 @@ class Recorder:
         now = time.monotonic()
         if now - self._last >= self._interval:
             self.flush(now)
+
+    def append_block(self, block: np.ndarray, int_columns: Sequence[str] = ("status",)) -> None:
+        """Append many rows at once (the C loop's record, one chunk at a time).
+
+        Parameters
+        ----------
+        block : ndarray, shape (m, len(columns))
+            Rows in column order; ``int_columns`` are written as integers, the rest as
+            ``repr(float)``, exactly as :meth:`append` writes them.
+        int_columns : sequence of str
+            Columns holding integers.
+        """
+        block = np.asarray(block, dtype=float)
+        if block.ndim != 2 or block.shape[1] != len(self.columns):
+            raise ValueError(f"block: need shape (m, {len(self.columns)}), got {block.shape}")
+        self.flush()
+        cols = []
+        for i, c in enumerate(self.columns):
+            col = block[:, i]
+            cols.append(list(map(str, col.astype(np.int64).tolist())) if c in int_columns
+                        else list(map(repr, col.tolist())))
+        if block.shape[0]:
+            self._f.write("\r\n".join(map(",".join, zip(*cols, strict=True))) + "\r\n")
+        self._blocks.append(block)
+        self._f.flush()
+        self._last = time.monotonic()
 
     def flush(self, now: float | None = None) -> None:
         if self._pending:
@@ -67,6 +94,10 @@ class Recorder:
     def array(self) -> dict[str, np.ndarray]:
         """Everything recorded so far, by column."""
         data = np.array(self._rows + self._pending, dtype=float).reshape(-1, len(self.columns))
+        if self._blocks:
+            if len(data):
+                raise RuntimeError("array(): rows from append and append_block are not ordered")
+            data = np.vstack(self._blocks)
         return {c: data[:, i] for i, c in enumerate(self.columns)}
 
 

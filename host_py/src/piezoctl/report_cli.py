@@ -12,7 +12,9 @@ import sys
 def cmd_report(args: argparse.Namespace) -> int:
     from piezoctl.casestudies import CASES
     from piezoctl.report import run_report
+    from piezoctl.sim import set_default_engine
 
+    set_default_engine(args.engine)
     names = [c.name for c in CASES]
     unknown = [n for n in (args.only or []) if n not in names]
     if unknown:
@@ -44,5 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="output directory (default runs/report)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these case studies")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--engine", choices=["c", "python"], default="c",
+                   help="simulations: c (default, the whole loop in C) or the Python reference")
     p.set_defaults(func=cmd_report)
     return p

@@ -118,9 +118,12 @@ def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
 
 def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_hz: float = 1e4,
             experiment: Experiment | None = None, nonlinear: bool = True,
-            settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None
-            ) -> RobustResult:
-    """Linearized and (optionally) nonlinear stability at every corner of the ±rel box."""
+            settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None,
+            engine: str | None = None) -> RobustResult:
+    """Linearized and (optionally) nonlinear stability at every corner of the ±rel box.
+
+    ``engine`` is that of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its
+    default, the C loop)."""
     from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
@@ -142,7 +145,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
         corner = Corner(idx, factors, rho, slow, rho < 1.0)
         if nonlinear and experiment is not None:
             sim = simulate(replace(experiment, controller=str(controller), rate_hz=rate_hz),
-                           plant=(params, hyst.copy() if hyst else None))
+                           plant=(params, hyst.copy() if hyst else None), engine=engine)
             log, m = sim.log, sim.metrics
             tail = log["t"] >= log["t"][-1] - 0.1 * experiment.duration
             at_lim = float(np.count_nonzero(np.abs(log["u"][tail]) >= 80 * (1 - 1e-6)) * Ts)

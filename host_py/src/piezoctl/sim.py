@@ -3,6 +3,11 @@
 Full state feedback as in the paper: at t_k the controller reads x(t_k) and r(t_k), its
 command u_k is held over [t_k, t_k + Ts) (zero-order hold), and the plant advances one
 period with fixed-step RK4.
+
+Two engines run the same loop: ``"c"`` (default) runs the whole experiment in C
+(:mod:`piezoctl.batch`: controller_c against the emulator's C plant, record in arrays,
+the log written chunk by chunk as the run goes); ``"python"`` steps the C controller from
+Python against the Python plant, the reference the C engine is tested against.
 """
 
 from __future__ import annotations
@@ -29,6 +34,20 @@ from piezoctl.recorder import COLUMNS, Recorder
 log = logging.getLogger("piezoctl.sim")
 
 OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float}
+
+#: The engine :func:`simulate` uses when it is not told (``--engine`` of sim/report/robust).
+_default_engine = "c"
+
+
+def set_default_engine(engine: str) -> None:
+    """Make ``engine`` (``"c"`` or ``"python"``) the default of :func:`simulate`, e.g. for
+    every run of ``piezoctl report --engine python``."""
+    from piezoctl.batch import ENGINES
+
+    global _default_engine
+    if engine not in ENGINES:
+        raise ValueError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
+    _default_engine = engine
 
 
 def build_controller(exp: Experiment) -> Controller:
@@ -72,7 +91,8 @@ class Progress:
 def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
              controller_factory: Callable[[Experiment], Controller] = build_controller,
              plant: tuple[Any, Any] | None = None,
-             perturb: Callable[[int], tuple[float, float, float]] | None = None) -> SimResult:
+             perturb: Callable[[int], tuple[float, float, float]] | None = None,
+             engine: str | None = None) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
@@ -80,11 +100,19 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     (robustness analysis runs the same experiment on perturbed plants). ``perturb(k)``
     adds to the measurements (tip, Q, dQ/dt) the observer sees at sample k (sensitivity
     analysis, e.g. the impulse response from a measurement channel).
+
+    ``engine``: ``"c"`` (the whole loop in C, :mod:`piezoctl.batch`) or ``"python"`` (the
+    reference loop); None: the default (``"c"``, see :func:`set_default_engine`). A
+    controller the C loop does not know (a Python ``controller_factory``
+    of another kind) runs on the Python engine.
     """
+    from piezoctl.batch import ENGINES
+
+    engine = _default_engine if engine is None else engine
+    if engine not in ENGINES:
+        raise ValueError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
     t_wall = time.monotonic()
     params, hysteresis = plant if plant is not None else load_plant(exp.plant)
-    plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
-    plant.reset(exp.x0)
     ctrl = controller_factory(exp)
     obs = None
     if exp.observer is not None:
@@ -95,6 +123,13 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     dist = make_disturbance(exp.disturbance, exp.Ts)
     ref = exp.reference
     Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
+    if engine == "c":
+        from piezoctl.batch import supported
+
+        if not supported(ctrl, obs):
+            log.info("sim %s: %s is not a controller_c kind; Python engine", exp.name,
+                     type(ctrl).__name__)
+            engine = "python"
 
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
@@ -108,6 +143,11 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     clock = time.monotonic
     t_start = clock()
     true_states: list = []  # with an observer: the true x, to report its estimation error
+    if engine == "c":
+        data, true_x = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar, perturb)
+        return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall)
+    plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
+    plant.reset(exp.x0)
     try:
         x = plant.x
         for k in range(n):
@@ -136,9 +176,43 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         bar.update(n)
     finally:
         rec.close()
-    data = rec.array()
+    return _finish(exp, rec.array(), true_states, ctrl, out_path, t_wall)
+
+
+def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis: Any,
+           dist: Any, rec: Any, bar: Progress,
+           perturb: Callable[[int], tuple[float, float, float]] | None
+           ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+    """The experiment in C (:func:`piezoctl.batch.run_batch`); the log chunk by chunk."""
+    from piezoctl.batch import disturbance_series, reference_series, run_batch
+
+    Ts, n = exp.Ts, exp.n_steps
+    pert = None
+    if perturb is not None and obs is not None:
+        pert = np.array([perturb(k) for k in range(n)], dtype=float).reshape(n, 3)
+
+    def on_chunk(block: np.ndarray, k0: int, k1: int) -> None:
+        if not isinstance(rec, _MemoryRecorder):
+            rec.append_block(block[k0:k1])
+        bar.update(k1)
+
+    try:
+        run = run_batch(ctrl, obs, params, hysteresis.copy() if hysteresis else None, Ts=Ts,
+                        n=n, substeps=exp.substeps, x0=exp.x0,
+                        r=reference_series(exp.reference, n, Ts),
+                        f_m=disturbance_series(dist, n, Ts), precision=exp.precision,
+                        perturb=pert, on_chunk=on_chunk)
+    finally:
+        rec.close()
+    return run.log(), run.x_true
+
+
+def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl: Controller,
+            out_path: Path | None, t_wall: float) -> SimResult:
+    """Metrics, metrics.json and the plots from a finished run's log."""
+    Ts = exp.Ts
     metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
-    if true_states:
+    if len(true_states):
         err = np.column_stack([data[c] for c in ("q", "qdot", "Q", "Qdot")]) - np.array(true_states)
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
             metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
@@ -152,7 +226,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
         plot_run(data, out_path / "plot.png", title=f"{exp.name} ({exp.controller})",
                  u_limit=ctrl.params.u_limit)
-        if true_states:
+        if len(true_states):
             from piezoctl.plotting import plot_observer
 
             plot_observer(data, np.array(true_states), out_path / "observer.png",

@@ -1,0 +1,68 @@
+/**
+ * @file pz_batch.h
+ * @brief A whole closed-loop experiment in C: controller_c's controller (and observer)
+ *        against the emulator's C plant (hil_emulator/csrc/pz_emu_plant.c), with the
+ *        record kept in caller-owned arrays. Host-side only (simulation, sweeps); it is
+ *        not part of the firmware.
+ *
+ * Per step k (the order of piezoctl.sim's Python loop, which stays the reference):
+ *   x = plant state; t = k Ts
+ *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
+ *   out = controller step(xc, r[k]); with an observer: predict(out.u)
+ *   record row k; plant step(out.u, f_m[k])
+ * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
+ *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
+ * (t_wall and latency are wall-clock diagnostics; nothing else depends on them).
+ */
+#ifndef PZ_BATCH_H
+#define PZ_BATCH_H
+
+#include <stdint.h>
+
+#include "pz/pz_csmc.h"
+#include "pz/pz_icsmc.h"
+#include "pz/pz_ivsc.h"
+#include "pz/pz_lqr.h"
+#include "pz/pz_observer.h"
+#include "pz_emu_plant.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define PZ_BATCH_NCOL 16u          /**< columns of a record row */
+#define PZ_BATCH_OPEN_LOOP 0u      /**< u = 0 V (uncontrolled beam) */
+#define PZ_BATCH_ICSMC 1u          /**< ctrl is a pz_icsmc_t */
+#define PZ_BATCH_CSMC 2u           /**< ctrl is a pz_csmc_t */
+#define PZ_BATCH_IVSC 3u           /**< ctrl is a pz_ivsc_t */
+#define PZ_BATCH_LQR 4u            /**< ctrl is a pz_lqr_t */
+
+/** One experiment: what to step, the inputs, the record (all caller-owned). */
+typedef struct {
+    uint32_t kind;            /**< PZ_BATCH_* */
+    void *ctrl;               /**< the initialised controller instance of that kind */
+    pz_observer_t *obs;       /**< initialised and reset observer, or NULL (true state) */
+    pz_emu_plant_t *plant;    /**< initialised and reset plant */
+    const double *r;          /**< n references [m] */
+    const double *f_m;        /**< n disturbance forces [N] */
+    const double *perturb;    /**< n x 3 added to the observer's measurements, or NULL */
+    double *rec;              /**< n x PZ_BATCH_NCOL record rows */
+    double *x_true;           /**< n x 4 true states (with an observer), or NULL */
+    double Ts;                /**< control period [s] */
+    uint32_t n;               /**< steps of the experiment */
+    uint32_t k;               /**< next step (0 at the start) */
+    double t_start;           /**< wall clock of step 0 [s] (set by the first run) */
+} pz_batch_t;
+
+/**
+ * @brief Run up to max_steps more steps of the experiment (resumable: call again).
+ * @param b the experiment (b->k advances)
+ * @param max_steps most steps to run in this call
+ * @return the steps run (0 when the experiment is complete or b is invalid)
+ */
+uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* PZ_BATCH_H */

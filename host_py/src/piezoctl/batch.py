@@ -1,0 +1,186 @@
+"""A whole experiment in C: ``host_py/csrc/pz_batch.c`` runs controller_c's controller (and
+observer) against the emulator's C plant with no Python per step, and writes the record
+into numpy arrays.
+
+:func:`piezoctl.sim.simulate` uses it by default (``engine="c"``); its Python loop over
+:class:`piezoctl_emulator.plant.Plant` stays the reference (``engine="python"``). The C
+loop keeps the Python loop's order of operations and its conversions to ``pz_real``, so
+the two give the same log to the last bit (except the wall-clock columns).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from piezoctl_emulator.cplant import c_params
+from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
+
+from piezoctl.controller import backend
+from piezoctl.recorder import COLUMNS
+
+__all__ = ["ENGINES", "BatchRun", "disturbance_series", "reference_series", "run_batch",
+           "supported"]
+
+#: ``engine`` values of :func:`piezoctl.sim.simulate` and the CLI.
+ENGINES = ("c", "python")
+
+_KINDS = {"icsmc": "PZ_BATCH_ICSMC", "csmc": "PZ_BATCH_CSMC", "ivsc": "PZ_BATCH_IVSC",
+          "lqr": "PZ_BATCH_LQR"}
+
+#: Steps per C call: a chunk is a few ms of C, so the log can be written as the run goes.
+CHUNK_STEPS = 5000
+
+
+def _batch_kind(ctrl: Any) -> str | None:
+    kind = getattr(ctrl, "_kind", None)
+    if kind in _KINDS:
+        return _KINDS[kind]
+    if type(ctrl).__name__ == "OpenLoop":  # u = 0 V, no C instance
+        return "PZ_BATCH_OPEN_LOOP"
+    return None
+
+
+def supported(ctrl: Any, obs: Any = None) -> bool:
+    """True when the C loop can run this controller (a controller_c kind or the open
+    loop) and observer (the controller's precision build)."""
+    kind = _batch_kind(ctrl)
+    if kind is None:
+        return False
+    if obs is not None and kind != "PZ_BATCH_OPEN_LOOP" and obs.ffi is not ctrl.ffi:
+        return False
+    return True
+
+
+def reference_series(ref: Callable[[float], float], n: int, Ts: float) -> np.ndarray:
+    """``ref(k*Ts)`` for k = 0..n-1, bit-identical to calling ``ref`` per step.
+
+    Step, square and zero references (:class:`piezoctl.experiment.Reference`) are
+    evaluated with numpy by the same expressions; anything else (a sine: ``math.sin``
+    and ``np.sin`` may round differently) by calling it.
+    """
+    t = np.arange(n, dtype=np.float64) * Ts
+    kind = getattr(ref, "kind", None)
+    if kind == "zero":
+        return np.zeros(n)
+    if kind == "step":
+        return np.where(t < ref.t0, ref.offset, ref.offset + ref.amplitude)
+    if kind == "square":
+        frac = np.fmod((t - ref.t0) * ref.frequency, 1.0)  # = Python's % for t >= t0
+        val = ref.offset + np.where(frac < 0.5, ref.amplitude, -ref.amplitude)
+        return np.where(t < ref.t0, ref.offset, val)
+    return np.fromiter((ref(k * Ts) for k in range(n)), dtype=np.float64, count=n)
+
+
+def disturbance_series(dist: Any, n: int, Ts: float) -> np.ndarray:
+    """``dist.value(k*Ts)`` for k = 0..n-1 (step and none vectorised, the rest called)."""
+    if isinstance(dist, NoDisturbance):
+        return np.zeros(n)
+    t = np.arange(n, dtype=np.float64) * Ts
+    if isinstance(dist, StepDisturbance):
+        return np.where(t >= dist.t0 - 1e-12, dist.amplitude, 0.0)
+    return np.fromiter((dist.value(k * Ts) for k in range(n)), dtype=np.float64, count=n)
+
+
+@dataclass
+class BatchRun:
+    """The record of a C run: ``rec`` (n, 16) in the order of ``COLUMNS``, and the true
+    plant states (n, 4) when an observer was in the loop (else None)."""
+
+    rec: np.ndarray
+    x_true: np.ndarray | None
+    nonfinite_plant_inputs: int
+
+    def log(self) -> dict[str, np.ndarray]:
+        """The record by column name (views into ``rec``)."""
+        return {c: self.rec[:, i] for i, c in enumerate(COLUMNS)}
+
+
+def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: float,
+              n: int, substeps: int, x0: Any, r: np.ndarray, f_m: np.ndarray,
+              precision: str = "f64", perturb: np.ndarray | None = None,
+              on_chunk: Callable[[np.ndarray, int, int], None] | None = None,
+              chunk_steps: int = CHUNK_STEPS) -> BatchRun:
+    """Run ``n`` steps of the closed loop in C.
+
+    Parameters
+    ----------
+    ctrl : CController or OpenLoop
+        Controller, reset (its C instance is stepped in place).
+    obs : Observer or None
+        Observer, reset; None: the controller sees the true state.
+    plant_params : PlantParams
+        Plant coefficients; ``hysteresis`` (MRCModel or None) its f(Q) parameters.
+    Ts, n, substeps, x0
+        Period (s), steps, RK4 sub-steps, initial state.
+    r, f_m : ndarray, shape (n,)
+        Reference (m) and disturbance force (N) per step.
+    precision : {"f64", "f32"}
+        Build of controller_c (that of ``ctrl``).
+    perturb : ndarray, shape (n, 3), optional
+        Added to the observer's measurements (tip, Q, dQ/dt).
+    on_chunk : callable, optional
+        ``on_chunk(rec, k0, k1)`` after each chunk of steps ``k0..k1-1`` (recorder, progress).
+    chunk_steps : int
+        Steps per C call.
+
+    Returns
+    -------
+    BatchRun
+
+    Raises
+    ------
+    ValueError
+        When the controller/observer is not one the C loop runs (see :func:`supported`).
+    """
+    kind = _batch_kind(ctrl)
+    if kind is None or not supported(ctrl, obs):
+        raise ValueError(f"the C loop cannot run {type(ctrl).__name__}; use engine='python'")
+    if kind == "PZ_BATCH_OPEN_LOOP":
+        ffi, lib = backend(precision).ffi, backend(precision).lib
+    else:
+        ffi, lib = ctrl.ffi, ctrl.lib
+    if obs is not None and obs.ffi is not ffi:
+        raise ValueError("observer and controller must use the same precision build")
+    plant_p = c_params(plant_params, hysteresis, Ts, substeps, cffi_ffi=ffi)
+    plant = ffi.new("pz_emu_plant_t *")
+    if lib.pz_emu_plant_init(plant, plant_p) != lib.PZ_EMU_OK:
+        raise ValueError("pz_emu_plant_init rejected the plant parameters")
+    x0_c = ffi.new("double[4]", [float(v) for v in x0])
+    if not all(math.isfinite(v) for v in x0_c):
+        raise ValueError(f"x0: must be 4 finite numbers, got {x0!r}")
+    lib.pz_emu_plant_reset(plant, x0_c)
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    f_m = np.ascontiguousarray(f_m, dtype=np.float64)
+    if r.shape != (n,) or f_m.shape != (n,):
+        raise ValueError(f"r and f_m: need {n} values each, got {r.shape} and {f_m.shape}")
+    rec = np.zeros((n, int(lib.PZ_BATCH_NCOL)))
+    x_true = np.zeros((n, 4)) if obs is not None else None
+    b = ffi.new("pz_batch_t *")
+    b.kind = getattr(lib, kind)
+    b.ctrl = ctrl._inst if kind != "PZ_BATCH_OPEN_LOOP" else ffi.NULL
+    b.obs = obs._inst if obs is not None else ffi.NULL
+    b.plant = plant
+    keep = [ffi.from_buffer("double[]", r), ffi.from_buffer("double[]", f_m),
+            ffi.from_buffer("double[]", rec)]
+    b.r, b.f_m, b.rec = keep
+    if perturb is not None:
+        perturb = np.ascontiguousarray(perturb, dtype=np.float64)
+        if perturb.shape != (n, 3):
+            raise ValueError(f"perturb: need shape ({n}, 3), got {perturb.shape}")
+        keep.append(ffi.from_buffer("double[]", perturb))
+        b.perturb = keep[-1]
+    if x_true is not None:
+        keep.append(ffi.from_buffer("double[]", x_true))
+        b.x_true = keep[-1]
+    b.Ts, b.n, b.k = Ts, n, 0
+    while b.k < n:
+        k0 = b.k
+        if lib.pz_batch_run(b, chunk_steps) == 0:
+            raise RuntimeError("pz_batch_run made no progress")  # pragma: no cover
+        if on_chunk is not None:
+            on_chunk(rec, k0, b.k)
+    return BatchRun(rec, x_true, int(plant.nonfinite_inputs))
