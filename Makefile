@@ -5,7 +5,7 @@
 #   make test     set up everything and run the whole test suite
 #
 # Other targets:
-#   make install          create $(VENV) and install both packages (editable, with cffi build)
+#   make install          create $(VENV) and install the three packages (editable, with cffi build)
 #   make controller-arm   compile controller_c for Cortex-M4F (-Werror) and print its size
 #   make firmware         firmware ELF for QEMU mps2-an386 (BOARD=stm32f407 for the board)
 #   make flash            flash the STM32F407 board (pyocd or openocd)
@@ -39,8 +39,8 @@ $(PY):
 # Re-installs (and so rebuilds the cffi extensions) when the C or the packaging changes.
 $(STAMP): $(PY) host_py/pyproject.toml host_py/setup.py host_py/build_cffi.py \
           hil_emulator/pyproject.toml hil_emulator/setup.py hil_emulator/build_cffi.py \
-          $(C_SOURCES)
-	$(PIP) install -e ./hil_emulator -e './host_py[dev]'
+          core_py/pyproject.toml $(C_SOURCES)
+	$(PIP) install -e ./core_py -e ./hil_emulator -e './host_py[dev]'
 	@touch $@
 
 install: $(STAMP)
@@ -69,8 +69,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/firmware_budget.py
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check host_py hil_emulator tests benchmarks
+	$(VENV)/bin/ruff check core_py host_py hil_emulator tests benchmarks tools
 
 clean:
 	$(MAKE) -C controller_c clean
-	rm -rf runs host_py/build hil_emulator/build
+	rm -rf runs host_py/build hil_emulator/build core_py/build

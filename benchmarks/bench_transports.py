@@ -22,9 +22,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from piezoctl.experiment import Experiment
 from piezoctl.runner import run_experiment
 from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
+from piezoctl_core.experiment import Experiment
 
 BIN = Path(sys.executable).parent
 

@@ -27,9 +27,9 @@ from decimal import Decimal
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "host_py" / "src"))
+sys.path.insert(0, str(ROOT / "core_py" / "src"))
 
-from piezoctl.protocol.definition import (  # noqa: E402
+from piezoctl_core.protocol.definition import (  # noqa: E402
     FRAME_OVERHEAD,
     CanSignal,
     Message,
@@ -37,7 +37,7 @@ from piezoctl.protocol.definition import (  # noqa: E402
     link_capacity,
     load_protocol,
 )
-from piezoctl.protocol.framing import (  # noqa: E402
+from piezoctl_core.protocol.framing import (  # noqa: E402
     FrameDecoder,
     cobs_encode,
     crc16,
@@ -445,7 +445,7 @@ def gen_tables(p: Protocol) -> str:
     L += [f"| 0x{q.id:04X} | {q.name} | {q.unit} | {'ro' if q.read_only else 'rw'} | {q.doc} |"
           for q in p.params]
     L += ["", "## Link capacity (one VoltageCommand + one Measurement per period)", "",
-          "Computed by `piezoctl.protocol.link_capacity`.", "",
+          "Computed by `piezoctl_core.protocol.link_capacity`.", "",
           "| link | bitrate | rate | fits | numbers |", "|---|---|---|---|---|"]
     for link, br, rate in (("serial", 921600, 10000), ("serial", 921600, 2000),
                            ("serial", 3000000, 10000), ("can", 1e6, 10000), ("can", 1e6, 3000),
@@ -541,7 +541,7 @@ def corrupted_streams(p: Protocol) -> list[dict]:
 
 
 def gen_vectors(p: Protocol) -> str:
-    from piezoctl.protocol.can_codec import CanCodec
+    from piezoctl_core.protocol.can_codec import CanCodec
 
     codec = CanCodec(ROOT / "config" / "can" / "piezoctl.dbc", p)
     msgs = []

@@ -429,8 +429,8 @@ substeps = 4
 
 
 def _simulate(tmp_path, controller, precision="f64", duration=5.0):
-    from piezoctl.experiment import Experiment
     from piezoctl.sim import simulate
+    from piezoctl_core.experiment import Experiment
 
     path = tmp_path / f"{controller}_{precision}.toml"
     path.write_text(EXPERIMENT.format(name=f"{controller}_step_disturbance",

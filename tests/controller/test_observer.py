@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 from piezoctl.controller import backend, load_controller
-from piezoctl.experiment import Experiment
 from piezoctl.observer import (
     Observer,
     ObserverConfig,
@@ -28,6 +27,7 @@ from piezoctl.observer import (
     load_observer,
     load_observer_design,
 )
+from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.disturbance import make_disturbance
 from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant

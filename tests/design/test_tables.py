@@ -16,9 +16,9 @@ import tomllib
 import numpy as np
 import pytest
 from piezoctl import design as d
-from piezoctl.config import resolve_preset
 from piezoctl.controller import Icsmc, IcsmcParams
 from piezoctl.design_cli import add_parser, parse_poles
+from piezoctl_core.config import resolve_preset
 
 RTOL = 1e-3
 

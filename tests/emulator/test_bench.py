@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.experiment import Experiment
-from piezoctl.protocol import load_protocol
+from piezoctl_core.experiment import Experiment
+from piezoctl_core.protocol import load_protocol
 from piezoctl_emulator.bench import EmulatedBench
 from piezoctl_emulator.devices import Amplifier, DeviceConfig, quantise
 from piezoctl_emulator.disturbance import make_disturbance

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl_core.config import config_dir
+from piezoctl_core.plant import PlantParams
 from piezoctl_emulator import beam
 from piezoctl_emulator.disturbance import (
     GaussianDisturbance,
@@ -16,8 +18,8 @@ from piezoctl_emulator.disturbance import (
     StepDisturbance,
     make_disturbance,
 )
-from piezoctl_emulator.plant import Plant, PlantParams
-from piezoctl_emulator.presets import config_dir, load_plant
+from piezoctl_emulator.plant import Plant
+from piezoctl_emulator.presets import load_plant
 
 try:  # the reference the brief asks for; a numpy fallback keeps CI meaningful without it
     from scipy.linalg import expm

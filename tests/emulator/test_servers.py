@@ -17,8 +17,8 @@ import threading
 import time
 
 import pytest
-from piezoctl.experiment import Experiment
-from piezoctl.protocol import (
+from piezoctl_core.experiment import Experiment
+from piezoctl_core.protocol import (
     CanAssembler,
     CanCodec,
     FrameDecoder,
@@ -435,7 +435,7 @@ def test_slcan_pacing_follows_the_bus_bit_rate(exp):
     """With pace=True the two Measurement frames (125 + 135 worst-case bits) leave at the
     adapter's bit rate: at 10 kbit/s (S0) each reply takes >= 26 ms on the bus."""
     can = pytest.importorskip("can")
-    from piezoctl.protocol import can_classic_frame_bits
+    from piezoctl_core.protocol import can_classic_frame_bits
 
     server = SlcanServer(EmulatedBench(exp, DeviceConfig.ideal(), seq_bits=8),
                          exit_after_idle=30, pace=True)

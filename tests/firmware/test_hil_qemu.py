@@ -74,7 +74,7 @@ def build(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def experiment():
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load("paper_step_disturbance")
     return dataclasses.replace(exp, duration=min(DURATION, exp.duration))
@@ -190,9 +190,9 @@ def test_hil_firmware_vs_host(build, experiment, tmp_path):
 
 
 def test_services_watchdog_and_bad_frames(build, experiment):
-    from piezoctl.protocol import encode_message
     from piezoctl.remote import FW_PARAM_CTRL_COMMIT, FW_PARAM_CTRL_WORD, RemoteError
     from piezoctl.transport import LinkError
+    from piezoctl_core.protocol import encode_message
 
     exp = experiment
     with fwrun.QemuFirmware(build, timeout_s=120) as q:
@@ -261,9 +261,9 @@ def test_services_watchdog_and_bad_frames(build, experiment):
 
 def test_dead_target_raises_link_error():
     """A listener that never answers: LinkError after the timeout, not a hang."""
-    from piezoctl.experiment import Experiment
     from piezoctl.remote import open_remote
     from piezoctl.transport import LinkError
+    from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load("paper_step_disturbance")
     with socket.socket() as srv:

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from piezoctl import casestudies as cs
 from piezoctl.cli import main
-from piezoctl.config import config_dir
-from piezoctl.experiment import Experiment
 from piezoctl.sim import simulate
+from piezoctl_core.config import config_dir
+from piezoctl_core.experiment import Experiment
 
 EXPERIMENTS = sorted(p.stem for p in (config_dir() / "experiments").glob("*.toml")
                      if p.stem.startswith(("fig", "hysteresis_")))

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.experiment import Experiment
 from piezoctl.sim import simulate
+from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.presets import load_plant
 
 

@@ -8,9 +8,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.experiment import Experiment, Reference
 from piezoctl.robust import analyse
 from piezoctl.sim import simulate
+from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_emulator.presets import load_plant
 
 STEP = replace(Experiment.load("paper_step_disturbance"), duration=0.6,

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.experiment import Experiment, Reference
-from piezoctl.protocol import encode_message
 from piezoctl.recorder import read_log
 from piezoctl.runner import EXIT_LINK, EXIT_OK, EXIT_SENSOR, run_experiment
 from piezoctl.sim import simulate
 from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
+from piezoctl_core.experiment import Experiment, Reference
+from piezoctl_core.protocol import encode_message
 
 BIN = Path(sys.executable).parent
 EXP = "config/experiments/paper_step_disturbance.toml"

@@ -11,7 +11,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from piezoctl.protocol import FrameDecoder, encode_message, load_protocol
+from piezoctl_core.protocol import FrameDecoder, encode_message, load_protocol
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from piezoctl.protocol import (
+from piezoctl_core.protocol import (
     FrameDecoder,
     ProtocolError,
     cobs_decode,
@@ -199,7 +199,7 @@ def test_link_capacity_numbers():
     assert not fits and "38 B" in text
     assert link_capacity("serial", 921_600, 2_000)[0]
     # the formula 47 + 8n + floor((34 + 8n - 1) / 4): 8 bytes -> 135 bits
-    from piezoctl.protocol import can_classic_frame_bits
+    from piezoctl_core.protocol import can_classic_frame_bits
 
     assert can_classic_frame_bits(8) == 135 and can_classic_frame_bits(0) == 55
     with pytest.raises(ValueError):

@@ -11,7 +11,7 @@ import cantools
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from piezoctl.protocol import CanAssembler, CanCodec, ProtocolError, load_protocol
+from piezoctl_core.protocol import CanAssembler, CanCodec, ProtocolError, load_protocol
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent

@@ -22,7 +22,7 @@ def test_vectors_reproduce(tmp_path):
         import gen_protocol
     finally:
         sys.path.remove(str(ROOT / "tools"))
-    from piezoctl.protocol import load_protocol
+    from piezoctl_core.protocol import load_protocol
 
     now = gen_protocol.gen_vectors(load_protocol(ROOT / gen_protocol.TOML_REL))
     assert now == (ROOT / "tests" / "protocol" / "vectors.json").read_text(), (

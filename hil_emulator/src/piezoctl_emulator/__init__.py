@@ -4,12 +4,13 @@ Public API
 ----------
 MRCModel
     Maxwell resistive capacitor hysteresis f(Q) (eq. 3).
-PlantParams, Plant
-    Coefficients and RK4/zero-order-hold emulation of eq. (8).
+Plant
+    RK4/zero-order-hold emulation of eq. (8) (coefficients: :class:`piezoctl_core.plant.PlantParams`).
 NoDisturbance, StepDisturbance, GaussianDisturbance, make_disturbance
     Generalized disturbance force generators.
-config_dir, load_plant, load_hysteresis
-    Presets from the repository's ``config/`` directory.
+load_plant, load_hysteresis
+    Presets from the repository's ``config/`` directory (found by
+    :func:`piezoctl_core.config.config_dir`).
 """
 
 from .disturbance import (
@@ -19,17 +20,15 @@ from .disturbance import (
     make_disturbance,
 )
 from .hysteresis import MRCModel
-from .plant import Plant, PlantParams
-from .presets import config_dir, load_hysteresis, load_plant
+from .plant import Plant
+from .presets import load_hysteresis, load_plant
 
 __all__ = [
     "GaussianDisturbance",
     "MRCModel",
     "NoDisturbance",
     "Plant",
-    "PlantParams",
     "StepDisturbance",
-    "config_dir",
     "load_hysteresis",
     "load_plant",
     "make_disturbance",

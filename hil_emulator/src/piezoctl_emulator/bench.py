@@ -64,7 +64,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from piezoctl.protocol import load_protocol
+from piezoctl_core.protocol import load_protocol
 
 from .cplant import make_plant
 from .devices import (
@@ -93,7 +93,7 @@ class EmulatedBench:
 
     Parameters
     ----------
-    experiment : piezoctl.experiment.Experiment
+    experiment : piezoctl_core.experiment.Experiment
         Plant preset, rate, x0, substeps and disturbance are taken from it.
     devices : DeviceConfig, optional
         Device non-idealities; default :meth:`DeviceConfig.ideal`.

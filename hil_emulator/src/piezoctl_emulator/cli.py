@@ -109,7 +109,7 @@ def _devices(spec: str, seed: int | None) -> Any:
 
 def build_server(args: argparse.Namespace) -> Any:
     """The server for parsed arguments (raises ValueError/FileNotFoundError on bad config)."""
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
 
     from .bench import EmulatedBench
     from .servers import SerialServer, SlcanServer

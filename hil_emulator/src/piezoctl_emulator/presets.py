@@ -17,62 +17,21 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from piezoctl_core.config import config_dir
+from piezoctl_core.plant import PARAM_RULES, PlantParams, check_param
+
 from .hysteresis import MRCModel
-from .plant import PARAM_RULES, PlantParams, check_param
 
 __all__ = [
-    "ENV_VAR",
-    "config_dir",
     "list_plants",
     "load_hysteresis",
     "load_plant",
     "plant_path",
 ]
 
-#: Environment variable that overrides the config directory.
-ENV_VAR = "PIEZOCTL_CONFIG"
-
 _PLANT_FIELDS = ("m", "g", "k", "k1", "k2", "k3", "L", "R", "phi_l")
 _PATCH_FIELDS = ("h_p", "w_p", "l_p")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
-
-
-def _find_upwards(start: Path) -> Path | None:
-    for d in (start, *start.parents):
-        if (d / "config" / "plants").is_dir():
-            return d / "config"
-    return None
-
-
-def config_dir() -> Path:
-    """Locate the repository's ``config/`` directory.
-
-    ``$PIEZOCTL_CONFIG`` wins if set.  Otherwise walk up from this file (works for an
-    editable install inside the repo) and then from the current directory, looking
-    for a directory that contains ``config/plants``.
-
-    Returns
-    -------
-    pathlib.Path
-
-    Raises
-    ------
-    FileNotFoundError
-        If nothing is found, or the environment variable names no directory.
-    """
-    env = os.environ.get(ENV_VAR)
-    if env:
-        p = Path(env).expanduser()
-        if not p.is_dir():
-            raise FileNotFoundError(f"${ENV_VAR}={env!r} is not a directory")
-        return p.resolve()
-    for start in (Path(__file__).resolve().parent, Path.cwd().resolve()):
-        found = _find_upwards(start)
-        if found is not None:
-            return found
-    raise FileNotFoundError(
-        f"cannot find a config/ directory containing plants/ above {Path(__file__).parent} "
-        f"or {Path.cwd()}; set ${ENV_VAR}")
 
 
 def _display(path: Path) -> str:

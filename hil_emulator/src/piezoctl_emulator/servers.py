@@ -1,7 +1,7 @@
 """Wire servers around an :class:`~piezoctl_emulator.bench.EmulatedBench`.
 
 Single-threaded ``select()`` loops, robust to garbage: undecodable input is counted and
-dropped (:class:`piezoctl.protocol.FrameDecoder` for serial, :class:`CanAssembler` for
+dropped (:class:`piezoctl_core.protocol.FrameDecoder` for serial, :class:`CanAssembler` for
 CAN), never raises, never blocks on a reader that does not read (bounded TX buffer,
 overflow counted and reported as ``PZ_STATUS_LINK_ERR``).
 
@@ -36,7 +36,7 @@ import tty
 from collections import deque
 from typing import Any
 
-from piezoctl.protocol import (
+from piezoctl_core.protocol import (
     FrameDecoder,
     ProtocolError,
     decode_message,
@@ -432,7 +432,7 @@ class SlcanServer(_Server):
 
     def __init__(self, bench: EmulatedBench, *, latency: float = 0.0,
                  exit_after_idle: float | None = 5.0, pace: bool = False) -> None:
-        from piezoctl.protocol import CanAssembler, CanCodec
+        from piezoctl_core.protocol import CanAssembler, CanCodec
 
         if bench.seq_bits != 8:
             raise ValueError("SlcanServer needs a bench with seq_bits=8 (CAN seq is mod 256)")
@@ -450,7 +450,7 @@ class SlcanServer(_Server):
         self._overrun = False
         self._errors = 0
         # bus model: with `pace`, replies leave at the adapter's bit rate (worst-case
-        # stuffed classic frames, piezoctl.protocol.can_classic_frame_bits)
+        # stuffed classic frames, piezoctl_core.protocol.can_classic_frame_bits)
         self.pace = pace
         self._bits_pending = 0
         self._bus_free = 0.0
@@ -473,7 +473,7 @@ class SlcanServer(_Server):
         if not self.is_open:
             self.stats["dropped_closed"] += 1
             return b""
-        from piezoctl.protocol import can_classic_frame_bits
+        from piezoctl_core.protocol import can_classic_frame_bits
 
         out = bytearray()
         for fr in self.codec.encode(msg, fields, seq, node=self.bench.sender(msg)):

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from piezoctl_core.config import Table, load_toml, resolve_preset
 
-from piezoctl.config import Table, load_toml, resolve_preset
 from piezoctl.controller import (
     U_ABS_MAX,
     CController,

@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from piezoctl_core.config import Table, load_toml
 
-from piezoctl.config import Table, load_toml
 from piezoctl.controller import U_ABS_MAX, StepOutput, register_controller
 
 # ------------------------------------------------------------------ open loop
@@ -101,7 +101,7 @@ def bode_data(exp) -> dict[str, np.ndarray]:
 
 
 def _manifold(controller: str) -> list[float]:
-    from piezoctl.config import resolve_preset
+    from piezoctl_core.config import resolve_preset
 
     path = resolve_preset("controllers", controller)
     return Table(load_toml(path), path).sub("manifold").numbers("c", 5)
@@ -351,7 +351,7 @@ class Run:
     changes: Mapping[str, Any] = field(default_factory=dict)
 
     def load(self):
-        from piezoctl.experiment import Experiment
+        from piezoctl_core.experiment import Experiment
 
         exp = Experiment.load(self.experiment)
         return replace(exp, **self.changes) if self.changes else exp
@@ -460,7 +460,7 @@ Q_FIG7 = ("the transfer function from the reference input signal to the output h
 
 
 def _special_fig07() -> dict[str, Any]:
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load("fig07_bode")
     b = bode_data(exp)
@@ -1018,11 +1018,11 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
     simulates the ICSMC experiment with the LQR in its place; ``scipy.optimize.brentq``
     finds the root of peak|u|_LQR(log10 r) - peak|u|_ICSMC.
     """
+    from piezoctl_core.experiment import Experiment
     from scipy.optimize import brentq
 
     from piezoctl.baselines import Lqr, LqrParams, lqr_design
     from piezoctl.design import Plant
-    from piezoctl.experiment import Experiment
     from piezoctl.sim import simulate
 
     exp = Experiment.load(icsmc_experiment)
@@ -1100,7 +1100,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="preset to write (default "
                    "config/controllers/NAME.toml)")
     a = p.parse_args(argv)
-    from piezoctl.config import config_dir
+    from piezoctl_core.config import config_dir
 
     fit = fit_lqr_equal_peak(a.experiment)
     out = Path(a.out) if a.out else config_dir() / "controllers" / f"{a.name}.toml"

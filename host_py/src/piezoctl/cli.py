@@ -13,8 +13,9 @@ import logging
 import sys
 from pathlib import Path
 
+from piezoctl_core.config import ConfigError
+
 from piezoctl import __version__
-from piezoctl.config import ConfigError
 
 
 def _setup_logging(out_dir: Path | None, verbose: bool) -> None:
@@ -30,7 +31,8 @@ def _setup_logging(out_dir: Path | None, verbose: bool) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
+
     from piezoctl.sim import simulate
 
     exp = Experiment.load(args.experiment)
@@ -62,7 +64,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 def cmd_robust(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from piezoctl.experiment import Experiment, Reference
+    from piezoctl_core.experiment import Experiment, Reference
+
     from piezoctl.robust import analyse, plot_robust
     from piezoctl.sim import Progress
 
@@ -90,8 +93,9 @@ def cmd_robust(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from piezoctl.experiment import Experiment
-    from piezoctl.protocol import link_capacity
+    from piezoctl_core.experiment import Experiment
+    from piezoctl_core.protocol import link_capacity
+
     from piezoctl.runner import EXIT_CONFIG, run_experiment
     from piezoctl.transport import LinkError, open_transport
 

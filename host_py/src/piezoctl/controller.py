@@ -13,8 +13,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
+from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
+
 from piezoctl import _pz_f32, _pz_f64
-from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
 
 _BACKENDS = {"f64": _pz_f64, "f32": _pz_f32}
 U_ABS_MAX = 80.0

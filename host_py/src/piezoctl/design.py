@@ -44,8 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from piezoctl.config import Table, load_toml, resolve_preset
+from piezoctl_core.config import Table, load_toml, resolve_preset
 
 __all__ = [
     "PAPER_CSMC_POLES",

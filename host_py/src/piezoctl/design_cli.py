@@ -15,8 +15,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
+from piezoctl_core.config import ConfigError
+
 from piezoctl import design as _d
-from piezoctl.config import ConfigError
 
 #: Lets ``--poles -4,-80,-1500,-2000`` (a value that starts with '-') parse as a value.
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.eE+\-,j ]*$")

@@ -13,7 +13,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from piezoctl.protocol import load_protocol
+from piezoctl_core.protocol import load_protocol
+
 from piezoctl.transport import LinkError, Measurement, Transport
 
 

@@ -34,8 +34,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as sig
+from piezoctl_core.config import Table, load_toml, resolve_preset
 
-from piezoctl.config import Table, load_toml, resolve_preset
 from piezoctl.controller import MrcParams, backend
 
 #: Measurement channels, in the order of ``pz_observer_meas_t.y`` and the mask bits.

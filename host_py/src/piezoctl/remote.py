@@ -26,8 +26,9 @@ import struct
 import time
 from typing import Any
 
+from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+
 from piezoctl.controller import StepOutput
-from piezoctl.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 from piezoctl.transport import LinkError
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",

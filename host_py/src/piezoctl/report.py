@@ -82,8 +82,9 @@ def run_case(c: CaseStudy, fig_dir: Path, bar: ProgressBar | None = None) -> Cas
         if bar:
             bar.step(f"{c.name}: {exp.name}")
     if c.name == "fig08_sine_lqr_vs_icsmc":  # the Fig. 7 10 % frequency, for the 'why'
+        from piezoctl_core.experiment import Experiment
+
         from piezoctl.casestudies import bode_data, bode_metrics
-        from piezoctl.experiment import Experiment
 
         results["_f10"] = bode_metrics(bode_data(Experiment.load("fig07_bode")))[
             "tracking_error_10pct_f_hz"]

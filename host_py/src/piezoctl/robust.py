@@ -22,10 +22,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from piezoctl_core.experiment import Experiment
 from scipy.linalg import expm
 
 from piezoctl.controller import Controller, load_controller
-from piezoctl.experiment import Experiment
 
 PARAMETERS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")
 

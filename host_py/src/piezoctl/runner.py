@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
+from piezoctl_core.experiment import Experiment, check_overrides
 
 from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
-from piezoctl.experiment import Experiment, check_overrides
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
 from piezoctl.sim import OVERRIDES, Progress

@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from piezoctl_core.experiment import Experiment, check_overrides
 from piezoctl_emulator.disturbance import make_disturbance
 from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 
 from piezoctl.controller import Controller, load_controller
-from piezoctl.experiment import Experiment, check_overrides
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import COLUMNS, Recorder
 

@@ -8,7 +8,7 @@
 ``inproc``          the emulated bench in this process, no wire
 
 All speak the protocol of ``config/protocol/piezoctl_protocol.toml`` through
-:mod:`piezoctl.protocol`; only the far end of the wire differs.
+:mod:`piezoctl_core.protocol`; only the far end of the wire differs.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from piezoctl.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
 
 class LinkError(RuntimeError):
@@ -181,8 +181,7 @@ class CanTransport(_Base):
     def __init__(self, interface: str | None, channel: str | None,
                  bitrate: int | None = 1_000_000, **bus_kwargs: Any) -> None:
         import can
-
-        from piezoctl.protocol import CanAssembler, CanCodec
+        from piezoctl_core.protocol import CanAssembler, CanCodec
 
         if interface is None:  # python-can's configuration decides everything
             cfg = can.util.load_config()

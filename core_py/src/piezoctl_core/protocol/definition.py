@@ -503,7 +503,7 @@ class Protocol:
 def default_protocol_path() -> Path:
     """``config/protocol/piezoctl_protocol.toml`` of the repository (``PIEZOCTL_CONFIG``
     overrides the config directory)."""
-    from piezoctl.config import config_dir
+    from piezoctl_core.config import config_dir
 
     return config_dir() / "protocol" / "piezoctl_protocol.toml"
 

@@ -25,7 +25,7 @@ __all__ = ["CanAssembler", "CanCodec", "CanDecoded", "CanFrame", "default_dbc_pa
 
 def default_dbc_path() -> Path:
     """``config/can/piezoctl.dbc`` of the repository."""
-    from piezoctl.config import config_dir
+    from piezoctl_core.config import config_dir
 
     return config_dir() / "can" / "piezoctl.dbc"
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
+from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
 
 REFERENCE_KINDS = ("step", "square", "sine", "zero")
 DISTURBANCE_KINDS = ("none", "step", "gaussian")

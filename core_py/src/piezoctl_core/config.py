@@ -25,16 +25,47 @@ class ConfigError(ValueError):
         super().__init__(where + message)
 
 
+#: Environment variable that overrides the config directory.
+ENV_VAR = "PIEZOCTL_CONFIG"
+
+
+def _find_upwards(start: Path) -> Path | None:
+    for d in (start, *start.parents):
+        if (d / "config" / "plants").is_dir():
+            return d / "config"
+    return None
+
+
 def config_dir() -> Path:
-    """The repository's ``config/`` directory (``PIEZOCTL_CONFIG`` overrides)."""
-    env = os.environ.get("PIEZOCTL_CONFIG")
+    """The repository's ``config/`` directory: the one rule the host and the emulator share.
+
+    ``$PIEZOCTL_CONFIG`` wins if set (it must name a directory).  Otherwise the first
+    directory containing ``config/plants`` walking up from the current directory, then
+    walking up from this package (an editable install inside the repository).
+
+    Returns
+    -------
+    pathlib.Path
+        The config directory (absolute).
+
+    Raises
+    ------
+    FileNotFoundError
+        If nothing is found, or the environment variable names no directory.
+    """
+    env = os.environ.get(ENV_VAR)
     if env:
-        return Path(env)
-    for start in (Path.cwd(), Path(__file__).resolve().parent):
-        for d in (start, *start.parents):
-            if (d / "config" / "plants").is_dir():
-                return d / "config"
-    raise FileNotFoundError("cannot find piezoctl's config/ directory; set PIEZOCTL_CONFIG")
+        p = Path(env).expanduser()
+        if not p.is_dir():
+            raise FileNotFoundError(f"${ENV_VAR}={env!r} is not a directory")
+        return p.resolve()
+    for start in (Path.cwd().resolve(), Path(__file__).resolve().parent):
+        found = _find_upwards(start)
+        if found is not None:
+            return found
+    raise FileNotFoundError(
+        f"cannot find a config/ directory containing plants/ above {Path.cwd()} "
+        f"or {Path(__file__).parent}; set ${ENV_VAR}")
 
 
 def resolve_preset(kind: str, name_or_path: str | Path) -> Path:
