@@ -14,10 +14,11 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
+from piezoctl_core.plant import PlantParams, check_param
 
 from ._pz_plant import ffi, lib
 from .hysteresis import MRCModel
-from .plant import Plant, PlantParams, check_param
+from .plant import Plant
 
 __all__ = ["PLANT_ENGINES", "CPlant", "c_params", "make_plant"]
 
