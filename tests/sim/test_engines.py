@@ -11,9 +11,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from piezoctl.experiment import Experiment, Reference
 from piezoctl.recorder import COLUMNS, read_log
 from piezoctl.sim import simulate
+from piezoctl_core.experiment import Experiment, Reference
 
 WALL = ("t_wall", "latency")
 

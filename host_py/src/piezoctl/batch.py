@@ -58,7 +58,7 @@ def supported(ctrl: Any, obs: Any = None) -> bool:
 def reference_series(ref: Callable[[float], float], n: int, Ts: float) -> np.ndarray:
     """``ref(k*Ts)`` for k = 0..n-1, bit-identical to calling ``ref`` per step.
 
-    Step, square and zero references (:class:`piezoctl.experiment.Reference`) are
+    Step, square and zero references (:class:`piezoctl_core.experiment.Reference`) are
     evaluated with numpy by the same expressions; anything else (a sine: ``math.sin``
     and ``np.sin`` may round differently) by calling it.
     """
