@@ -38,7 +38,8 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
 
 uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_PARAM;
+    if (inst == 0) return PZ_FAULT_UNINIT;
+    inst->magic = PZ_INIT_MAGIC;
     inst->status = pz_csmc_check_params(params);
     if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
     inst->p = *params;
@@ -47,6 +48,7 @@ uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
         (void)pz_mrc_init(&inst->mrc, &p->mrc);
     } else {
         inst->mrc.p.n_elements = 0;
+        inst->mrc.magic = 0;
     }
     inst->gain_s = p->cb_bar / p->lambda;
     for (int i = 0; i < 4; ++i) {
@@ -56,24 +58,25 @@ uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
     inst->r_step_max = p->r_rate_max * p->Ts;
     inst->inv_Ts = (pz_real)1 / p->Ts;
     inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
-    pz_csmc_reset(inst);
+    (void)pz_csmc_reset(inst);
     return PZ_OK;
 }
 
-void pz_csmc_reset(pz_csmc_t *inst)
+uint32_t pz_csmc_reset(pz_csmc_t *inst)
 {
+    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     inst->r_d = 0;
     inst->rdot_d = 0;
     inst->r_started = 0;
-    pz_mrc_reset(&inst->mrc);
+    if (inst->p.use_fhat) (void)pz_mrc_reset(&inst->mrc);
     inst->status &= ~(uint32_t)PZ_FAULT_STATE;
+    return inst->status;
 }
 
 uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
-        return PZ_FAULT_UNINIT;
+    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
+        return pz_step_uninit(out);
     }
     if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     if (!pz_isfinite(inst->r_d) || inst->r_started > 1) {

@@ -77,18 +77,18 @@ size_t pz_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap)
 
 int pz_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len)
 {
-    if ((in == NULL && n > 0u) || out == NULL || out_len == NULL) return PZ_ERR_GARBAGE;
+    if ((in == NULL && n > 0u) || out == NULL || out_len == NULL) return -PZ_ERR_GARBAGE;
     size_t i = 0u, o = 0u;
     while (i < n) {
         const uint8_t code = in[i++];
-        if (code == 0u || (size_t)(code - 1u) > n - i) return PZ_ERR_GARBAGE;
+        if (code == 0u || (size_t)(code - 1u) > n - i) return -PZ_ERR_GARBAGE;
         for (uint8_t k = 1u; k < code; ++k) {
             const uint8_t b = in[i++];
-            if (b == 0u || o >= cap) return PZ_ERR_GARBAGE;
+            if (b == 0u || o >= cap) return -PZ_ERR_GARBAGE;
             out[o++] = b; /* o < i: safe in place */
         }
         if (code != 0xFFu && i < n) {
-            if (o >= cap) return PZ_ERR_GARBAGE;
+            if (o >= cap) return -PZ_ERR_GARBAGE;
             out[o++] = 0u;
         }
     }

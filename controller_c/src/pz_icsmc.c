@@ -22,6 +22,18 @@ uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
     for (int i = 0; i < 4; ++i) {
         if (!(p->delta[i] > 0)) return PZ_FAULT_PARAM;
     }
+    /* The precomputed coefficients (pz_icsmc_t) must be finite. */
+    const pz_real g = p->cb_bar / p->lambda;
+    pz_real pre[8] = {g,
+                      (p->beta_sup - p->beta_bar + p->delta_d) * g,
+                      (p->gamma_sup - p->gamma_bar) * p->c[4] * g,
+                      (p->gamma_inf - p->gamma_bar) * p->c[4] * g,
+                      p->gamma_bar * p->c[4], 0, 0, 0};
+    for (int i = 0; i < 3; ++i) pre[5 + i] = (p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i]) * g;
+    if (!pz_all_finite(pre, 8) ||
+        !pz_isfinite((p->alpha_sup[3] - p->alpha_bar[3] + p->delta[3]) * g)) {
+        return PZ_FAULT_PARAM;
+    }
     if (p->use_fhat > 1 || p->antiwindup > 1) return PZ_FAULT_PARAM;
     if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
     return PZ_OK;
@@ -29,7 +41,8 @@ uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
 
 uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_PARAM;
+    if (inst == 0) return PZ_FAULT_UNINIT;
+    inst->magic = PZ_INIT_MAGIC;
     inst->status = pz_icsmc_check_params(params);
     if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
     inst->p = *params;
@@ -38,110 +51,83 @@ uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
         (void)pz_mrc_init(&inst->mrc, &p->mrc);
     } else {
         inst->mrc.p.n_elements = 0;
+        inst->mrc.magic = 0;
     }
     /* Everything the step can precompute, so the step is a fixed short sequence. */
-    inst->gain_s = p->cb_bar / p->lambda;
+    const pz_real g = p->cb_bar / p->lambda;
     for (int i = 0; i < 4; ++i) {
-        inst->k_cubic[i] = p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i];
+        inst->kg[i] = (p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i]) * g; /* (22) */
     }
-    inst->k_beta = p->beta_sup - p->beta_bar + p->delta_d;
+    inst->kbg = (p->beta_sup - p->beta_bar + p->delta_d) * g; /* (23) */
+    /* (24): g~ = gamma_sup for c5 r > 0, gamma_inf for c5 r < 0; at c5 r = 0 the term
+     * vanishes. By the sign of r: */
+    const pz_real g_sup = (p->gamma_sup - p->gamma_bar) * p->c[4] * g;
+    const pz_real g_inf = (p->gamma_inf - p->gamma_bar) * p->c[4] * g;
+    const int c5_pos = p->c[4] > 0;
+    inst->g_rpos = c5_pos ? g_sup : g_inf;
+    inst->g_rneg = c5_pos ? g_inf : g_sup;
+    if (p->c[4] == 0) inst->g_rpos = inst->g_rneg = 0;
+    inst->gbar_c5 = p->gamma_bar * p->c[4];
     inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
-    pz_icsmc_reset(inst);
+    (void)pz_icsmc_reset(inst);
     return PZ_OK;
 }
 
-void pz_icsmc_reset(pz_icsmc_t *inst)
+uint32_t pz_icsmc_reset(pz_icsmc_t *inst)
 {
+    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     inst->z_hi = 0;
     inst->z_lo = 0;
-    pz_mrc_reset(&inst->mrc);
+    if (inst->p.use_fhat) (void)pz_mrc_reset(&inst->mrc);
     inst->status &= ~(uint32_t)PZ_FAULT_STATE;
+    return inst->status;
 }
 
-/* The law (13) is affine in the integral z once x, r and fhat are fixed:
- *   u(z) = u0 - w (s_x + c5 z) CB / lambda,   s = s_x + c5 z,
- *   u0 = -sum abar_i x_i + fhat - bbar - gbar c5 r,
- *   w  = sum k_i x_i^2 + k_beta + (g~ - gbar) c5 r.
- * Splitting it this way makes the anti-windup's second evaluation one multiply-add. */
-typedef struct {
-    pz_real u0;
-    pz_real w_gain; /* w CB / lambda */
-    pz_real s_x;
-} icsmc_terms_t;
-
-static icsmc_terms_t icsmc_terms(const pz_icsmc_t *inst, const pz_real x[4], pz_real r,
-                                 pz_real fhat)
+/* The law (13), affine in the integral once x, r and fhat are fixed (see pz_icsmc_t):
+ *   u(z) = u0 - w_gain (s_x + c5 z). */
+static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
+                                 const pz_real *fhat_ext, pz_icsmc_output_t *out)
 {
+    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     const pz_icsmc_params_t *p = &inst->p;
-    pz_real lin = 0;
-    pz_real w = inst->k_beta;
-    pz_real s_x = 0;
-    for (int i = 0; i < 4; ++i) {
-        lin += p->alpha_bar[i] * x[i];
-        w += inst->k_cubic[i] * x[i] * x[i]; /* (22): the cubic feedback */
-        s_x += p->c[i] * x[i];               /* (12) without the integral */
-    }
-    const pz_real c5r = p->c[4] * r;
-    /* (24); at c5 r = 0 gamma~ is undefined and the term vanishes: use gamma_bar. */
-    const pz_real g_t = c5r > 0 ? p->gamma_sup : (c5r < 0 ? p->gamma_inf : p->gamma_bar);
-    w += (g_t - p->gamma_bar) * c5r; /* (23) */
-    icsmc_terms_t t;
-    t.u0 = -lin + fhat - p->beta_bar - p->gamma_bar * c5r;
-    t.w_gain = w * inst->gain_s;
-    t.s_x = s_x;
-    return t;
-}
+    pz_istep_t st;
+    pz_mrc_t *mrc = p->use_fhat && fhat_ext == 0 ? &inst->mrc : 0;
+    const pz_real zero = 0;
+    pz_istep_begin(&st, inst->z_hi, inst->z_lo, p->Ts, p->phi_l, mrc,
+                   p->use_fhat ? fhat_ext : &zero, in);
 
-static inline pz_real icsmc_u(const icsmc_terms_t *t, pz_real s) { return t->u0 - t->w_gain * s; }
+    const pz_real *x = in->x;
+    const pz_real r = in->r;
+    const pz_real x0 = x[0], x1 = x[1], x2 = x[2], x3 = x[3];
+    const pz_real lin = p->alpha_bar[0] * x0 + p->alpha_bar[1] * x1 + p->alpha_bar[2] * x2 +
+                        p->alpha_bar[3] * x3;
+    const pz_real s_x = p->c[0] * x0 + p->c[1] * x1 + p->c[2] * x2 + p->c[3] * x3;
+    const pz_real g_r = r > 0 ? inst->g_rpos : (r < 0 ? inst->g_rneg : (pz_real)0);
+    const pz_real w_gain = inst->kg[0] * x0 * x0 + inst->kg[1] * x1 * x1 +
+                           inst->kg[2] * x2 * x2 + inst->kg[3] * x3 * x3 + inst->kbg +
+                           g_r * r; /* (22), (23) times CB / lambda */
+    const pz_real u0 = st.fhat - lin - p->beta_bar - inst->gbar_c5 * r;
+    const pz_real c5 = p->c[4];
+    const pz_real s = s_x + c5 * st.z;
+    const pz_real s_old = s_x + c5 * st.z_old;
+    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc, p->antiwindup,
+                           inst->u_max, in, u0 - w_gain * s, s, u0 - w_gain * s_old, s_old,
+                           out);
+}
 
 uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0) {
-        if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
-        return PZ_FAULT_UNINIT;
+    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
+        return pz_step_uninit(out);
     }
-    uint32_t blocked;
-    if (pz_step_blocked(&inst->status, inst->z_hi, inst->z_lo, in, out, &blocked)) {
-        return blocked;
-    }
-    const pz_real z_old = inst->z_hi + inst->z_lo;
-    const pz_icsmc_params_t *p = &inst->p;
-    uint32_t status = PZ_OK;
+    return icsmc_run(inst, in, 0, out);
+}
 
-    /* Candidate integral (11): forward rectangle, compensated sum. */
-    pz_real z_hi = inst->z_hi;
-    pz_real z_lo = inst->z_lo;
-    pz_kahan_add(&z_hi, &z_lo, p->Ts * (in->r - p->phi_l * in->x[0]));
-    pz_real z = z_hi + z_lo;
-
-    pz_real fhat = 0;
-    pz_real d_b_new[PZ_MRC_MAX_ELEMENTS];
-    if (p->use_fhat) {
-        /* Sliders are committed only if the step succeeds. */
-        fhat = pz_mrc_evaluate(&inst->mrc, in->x[2], d_b_new);
+uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
+                            pz_icsmc_output_t *out)
+{
+    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
+        return pz_step_uninit(out);
     }
-
-    const icsmc_terms_t terms = icsmc_terms(inst, in->x, in->r, fhat);
-    pz_real s = terms.s_x + p->c[4] * z;
-    pz_real u = icsmc_u(&terms, s);
-    if (p->antiwindup && pz_isfinite(u) && pz_abs(u) > inst->u_max) {
-        /* Conditional integration: keep the old z if integrating deepens saturation. */
-        const pz_real s_old = terms.s_x + p->c[4] * z_old;
-        const pz_real u_old = icsmc_u(&terms, s_old);
-        if (pz_isfinite(u_old) && pz_abs(u_old) <= pz_abs(u)) {
-            z_hi = inst->z_hi;
-            z_lo = inst->z_lo;
-            z = z_old;
-            u = u_old;
-            s = s_old;
-            status |= PZ_STATUS_INT_HELD;
-        }
-    }
-    if (!pz_isfinite(u) || !pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
-        return pz_step_safe_output(out, PZ_FAULT_NUMERIC, z_old); /* nothing committed */
-    }
-    inst->z_hi = z_hi;
-    inst->z_lo = z_lo;
-    if (p->use_fhat) pz_mrc_commit(&inst->mrc, d_b_new);
-    return pz_step_output(out, u, inst->u_max, s, z, fhat, status);
+    return icsmc_run(inst, in, &fhat, out);
 }

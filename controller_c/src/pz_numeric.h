@@ -7,9 +7,11 @@
 #ifdef PZ_REAL_DOUBLE
 #define PZ_SQRT(v) __builtin_sqrt(v)
 #define PZ_INF __builtin_inf()
+#define PZ_REAL_MAX __DBL_MAX__
 #else
 #define PZ_SQRT(v) __builtin_sqrtf(v)
 #define PZ_INF __builtin_inff()
+#define PZ_REAL_MAX __FLT_MAX__
 #endif
 
 static inline int pz_isfinite(pz_real v) { return __builtin_isfinite(v); }

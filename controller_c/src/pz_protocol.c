@@ -51,7 +51,7 @@ size_t pz_msg_fault_encode(const pz_msg_fault_t *m, uint8_t *buf, size_t cap)
 
 int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_FAULT_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_FAULT_LEN) return -PZ_ERR_BAD_LENGTH;
     m->code = buf[PZ_MSG_FAULT_OFF_CODE];
     m->status = pz_proto_get_u16(&buf[PZ_MSG_FAULT_OFF_STATUS]);
     m->detail = pz_proto_get_u32(&buf[PZ_MSG_FAULT_OFF_DETAIL]);
@@ -67,7 +67,7 @@ size_t pz_msg_voltage_command_encode(const pz_msg_voltage_command_t *m, uint8_t 
 
 int pz_msg_voltage_command_decode(pz_msg_voltage_command_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_VOLTAGE_COMMAND_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_VOLTAGE_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
     m->voltage = pz_proto_get_f32(&buf[PZ_MSG_VOLTAGE_COMMAND_OFF_VOLTAGE]);
     return PZ_ERR_OK;
 }
@@ -85,7 +85,7 @@ size_t pz_msg_measurement_encode(const pz_msg_measurement_t *m, uint8_t *buf, si
 
 int pz_msg_measurement_decode(pz_msg_measurement_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_MEASUREMENT_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_MEASUREMENT_LEN) return -PZ_ERR_BAD_LENGTH;
     m->tip_displacement = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_TIP_DISPLACEMENT]);
     m->charge = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CHARGE]);
     m->current = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CURRENT]);
@@ -107,7 +107,7 @@ size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf
 
 int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_STATE_COMMAND_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_STATE_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
     m->q = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_Q]);
     m->dq = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_DQ]);
     m->charge = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_CHARGE]);
@@ -127,7 +127,7 @@ size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *b
 
 int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_OUTPUT_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_OUTPUT_LEN) return -PZ_ERR_BAD_LENGTH;
     m->u = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_U]);
     m->status = pz_proto_get_u16(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_STATUS]);
     m->tick = pz_proto_get_u32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_TICK]);
@@ -146,7 +146,7 @@ size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t 
 
 int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_REQUEST_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_REQUEST_LEN) return -PZ_ERR_BAD_LENGTH;
     m->tip_displacement = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT]);
     m->charge = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CHARGE]);
     m->current = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CURRENT]);
@@ -165,7 +165,7 @@ size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t
 
 int pz_msg_heartbeat_decode(pz_msg_heartbeat_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_HEARTBEAT_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_HEARTBEAT_LEN) return -PZ_ERR_BAD_LENGTH;
     m->uptime = pz_proto_get_u32(&buf[PZ_MSG_HEARTBEAT_OFF_UPTIME]);
     m->protocol_version = buf[PZ_MSG_HEARTBEAT_OFF_PROTOCOL_VERSION];
     m->state = buf[PZ_MSG_HEARTBEAT_OFF_STATE];
@@ -182,7 +182,7 @@ size_t pz_msg_param_get_encode(const pz_msg_param_get_t *m, uint8_t *buf, size_t
 
 int pz_msg_param_get_decode(pz_msg_param_get_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_GET_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_GET_LEN) return -PZ_ERR_BAD_LENGTH;
     m->target = buf[PZ_MSG_PARAM_GET_OFF_TARGET];
     m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_GET_OFF_PARAM]);
     return PZ_ERR_OK;
@@ -199,7 +199,7 @@ size_t pz_msg_param_set_encode(const pz_msg_param_set_t *m, uint8_t *buf, size_t
 
 int pz_msg_param_set_decode(pz_msg_param_set_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_SET_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_SET_LEN) return -PZ_ERR_BAD_LENGTH;
     m->target = buf[PZ_MSG_PARAM_SET_OFF_TARGET];
     m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_SET_OFF_PARAM]);
     m->value = pz_proto_get_f32(&buf[PZ_MSG_PARAM_SET_OFF_VALUE]);
@@ -217,7 +217,7 @@ size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, si
 
 int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len)
 {
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_VALUE_LEN) return PZ_ERR_BAD_LENGTH;
+    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_VALUE_LEN) return -PZ_ERR_BAD_LENGTH;
     m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_VALUE_OFF_PARAM]);
     m->value = pz_proto_get_f32(&buf[PZ_MSG_PARAM_VALUE_OFF_VALUE]);
     m->result = buf[PZ_MSG_PARAM_VALUE_OFF_RESULT];
@@ -237,7 +237,7 @@ int pz_msg_payload_len(uint8_t msg_id)
     case PZ_MSG_PARAM_GET: return (int)PZ_MSG_PARAM_GET_LEN;
     case PZ_MSG_PARAM_SET: return (int)PZ_MSG_PARAM_SET_LEN;
     case PZ_MSG_PARAM_VALUE: return (int)PZ_MSG_PARAM_VALUE_LEN;
-    default: return -1;
+    default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
 
@@ -254,7 +254,7 @@ int pz_msg_field_count(uint8_t msg_id)
     case PZ_MSG_PARAM_GET: return 2;
     case PZ_MSG_PARAM_SET: return 3;
     case PZ_MSG_PARAM_VALUE: return 3;
-    default: return -1;
+    default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
 
@@ -352,12 +352,12 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
 int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
                         size_t n_words)
 {
-    if (w == NULL) return PZ_ERR_BAD_LENGTH;
+    if (w == NULL) return -PZ_ERR_BAD_LENGTH;
     switch (msg_id) {
     case PZ_MSG_FAULT: {
         pz_msg_fault_t m;
         int rc;
-        if (n_words < 3u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_fault_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = (uint32_t)m.code;
@@ -368,7 +368,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_VOLTAGE_COMMAND: {
         pz_msg_voltage_command_t m;
         int rc;
-        if (n_words < 1u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 1u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_voltage_command_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = pz_proto_f32_to_bits(m.voltage);
@@ -377,7 +377,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_MEASUREMENT: {
         pz_msg_measurement_t m;
         int rc;
-        if (n_words < 5u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 5u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_measurement_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = pz_proto_f32_to_bits(m.tip_displacement);
@@ -390,7 +390,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_STATE_COMMAND: {
         pz_msg_state_command_t m;
         int rc;
-        if (n_words < 5u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 5u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_state_command_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = pz_proto_f32_to_bits(m.q);
@@ -403,7 +403,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_CONTROL_OUTPUT: {
         pz_msg_control_output_t m;
         int rc;
-        if (n_words < 3u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_control_output_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = pz_proto_f32_to_bits(m.u);
@@ -414,7 +414,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_CONTROL_REQUEST: {
         pz_msg_control_request_t m;
         int rc;
-        if (n_words < 4u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 4u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_control_request_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = pz_proto_f32_to_bits(m.tip_displacement);
@@ -426,7 +426,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_HEARTBEAT: {
         pz_msg_heartbeat_t m;
         int rc;
-        if (n_words < 3u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_heartbeat_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = m.uptime;
@@ -437,7 +437,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_PARAM_GET: {
         pz_msg_param_get_t m;
         int rc;
-        if (n_words < 2u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_param_get_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = (uint32_t)m.target;
@@ -447,7 +447,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_PARAM_SET: {
         pz_msg_param_set_t m;
         int rc;
-        if (n_words < 3u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_param_set_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = (uint32_t)m.target;
@@ -458,7 +458,7 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
     case PZ_MSG_PARAM_VALUE: {
         pz_msg_param_value_t m;
         int rc;
-        if (n_words < 3u) return PZ_ERR_BAD_LENGTH;
+        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
         rc = pz_msg_param_value_decode(&m, buf, len);
         if (rc != PZ_ERR_OK) return rc;
         w[0] = (uint32_t)m.param;
@@ -466,6 +466,6 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
         w[2] = (uint32_t)m.result;
         return PZ_ERR_OK;
     }
-    default: return PZ_ERR_UNKNOWN_MSG;
+    default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }

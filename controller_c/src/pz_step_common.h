@@ -1,12 +1,14 @@
-/* Internal: what every controller step shares (all use the ICSMC output struct). */
+/* Internal: what every controller step shares (one input and one output shape,
+ * pz/pz_control.h), and the step skeleton of the integral controllers (ICSMC, IVSC, LQR). */
 #ifndef PZ_STEP_COMMON_H
 #define PZ_STEP_COMMON_H
 
-#include "pz/pz_icsmc.h"
+#include "pz/pz_control.h"
+#include "pz/pz_mrc.h"
 #include "pz_numeric.h"
 
 /* The safe output: 0 V, the given status, and the (unchanged) integral for diagnostics. */
-static inline uint32_t pz_step_safe_output(pz_icsmc_output_t *out, uint32_t status, pz_real z)
+static inline uint32_t pz_step_safe_output(pz_ctrl_output_t *out, uint32_t status, pz_real z)
 {
     out->u = 0;
     out->u_unsat = 0;
@@ -17,8 +19,15 @@ static inline uint32_t pz_step_safe_output(pz_icsmc_output_t *out, uint32_t stat
     return status;
 }
 
+/* A step refused before it started: NULL argument or an instance init never ran on. */
+static inline uint32_t pz_step_uninit(pz_ctrl_output_t *out)
+{
+    if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
+    return PZ_FAULT_UNINIT;
+}
+
 /* The normal output: u clipped to +-u_max (PZ_STATUS_SATURATED when it was), diagnostics. */
-static inline uint32_t pz_step_output(pz_icsmc_output_t *out, pz_real u, pz_real u_max,
+static inline uint32_t pz_step_output(pz_ctrl_output_t *out, pz_real u, pz_real u_max,
                                       pz_real s, pz_real z, pz_real fhat, uint32_t status)
 {
     out->u_unsat = u;
@@ -31,25 +40,98 @@ static inline uint32_t pz_step_output(pz_icsmc_output_t *out, pz_real u, pz_real
     return status;
 }
 
-/* Entry checks of the controllers with an integral (ICSMC, IVSC, LQR), after the null
- * checks: a latched fault, a corrupted integral (latched as PZ_FAULT_STATE) or a non-finite
- * input stop the step with 0 V. Returns 1 and the status in *ret when the step must not
- * run; the integral and every other memory stay untouched. */
-static inline int pz_step_blocked(uint32_t *latched, pz_real z_hi, pz_real z_lo,
-                                  const pz_icsmc_input_t *in, pz_icsmc_output_t *out,
-                                  uint32_t *ret)
+static inline int pz_input_finite(const pz_ctrl_input_t *in)
 {
-    if (*latched & PZ_FAULT_MASK) {
-        *ret = pz_step_safe_output(out, *latched, 0);
-    } else if (!pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
-        *latched |= PZ_FAULT_STATE; /* until reset */
-        *ret = pz_step_safe_output(out, *latched, 0);
-    } else if (!pz_all_finite(in->x, 4) || !pz_isfinite(in->r)) {
-        *ret = pz_step_safe_output(out, PZ_FAULT_INPUT, z_hi + z_lo);
+    return pz_all_finite(in->x, 4) && pz_isfinite(in->r);
+}
+
+/* ---- the integral controllers' step ----------------------------------------------------
+ *
+ *   guard  (in the .c): NULL / never initialised -> PZ_FAULT_UNINIT; latched fault -> 0 V
+ *   pz_istep_begin:  candidate integral z_k = z_k-1 + Ts (r - phi_l x1) (forward
+ *                    rectangle, compensated sum) and fhat (the MRC evaluated once, not
+ *                    committed; or the caller's estimate)
+ *   the law (in the .c): u and s at the candidate z and at the old z
+ *   pz_istep_finish: anti-windup (keep the old z when integrating deepens saturation),
+ *                    then ONE finiteness test, then commit or the safe output.
+ *
+ * One test is enough: every input (x, r, fhat) and the stored integral enter u or the
+ * candidate integral through + - * only, and an inf or NaN operand of + - * gives an inf or
+ * NaN result (0 * inf is NaN). So "u + z_hi + z_lo is finite" implies every input was
+ * finite; the converse can fail only by the sum overflowing, which the slow path sorts out
+ * (it then finds everything finite and commits). The slow path also names the fault with
+ * the old precedence: corrupted integral (latched STATE) > non-finite input > NUMERIC. */
+typedef struct {
+    pz_real z_hi, z_lo;     /* candidate compensated integral */
+    pz_real z, z_old;
+    pz_real fhat;
+    pz_real d_b[PZ_MRC_MAX_ELEMENTS]; /* MRC sliders to commit */
+} pz_istep_t;
+
+static inline void pz_istep_begin(pz_istep_t *st, pz_real z_hi, pz_real z_lo, pz_real Ts,
+                                  pz_real phi_l, const pz_mrc_t *mrc, const pz_real *fhat_ext,
+                                  const pz_ctrl_input_t *in)
+{
+    st->z_old = z_hi + z_lo;
+    pz_kahan_add(&z_hi, &z_lo, Ts * (in->r - phi_l * in->x[0]));
+    st->z_hi = z_hi;
+    st->z_lo = z_lo;
+    st->z = z_hi + z_lo;
+    if (fhat_ext != 0) {
+        st->fhat = *fhat_ext;
+    } else if (mrc != 0) {
+        st->fhat = pz_mrc_evaluate(mrc, in->x[2], st->d_b);
     } else {
-        return 0;
+        st->fhat = 0;
     }
-    return 1;
+}
+
+/* The fault found on the slow path (nothing committed). */
+static inline uint32_t pz_istep_fault(uint32_t *latched, pz_real z_hi, pz_real z_lo,
+                                      const pz_ctrl_input_t *in, const pz_istep_t *st,
+                                      pz_ctrl_output_t *out)
+{
+    if (!pz_isfinite(z_hi) || !pz_isfinite(z_lo)) {
+        *latched |= PZ_FAULT_STATE; /* until reset */
+        return pz_step_safe_output(out, *latched, 0);
+    }
+    if (!pz_input_finite(in) || !pz_isfinite(st->fhat)) {
+        return pz_step_safe_output(out, PZ_FAULT_INPUT, st->z_old);
+    }
+    return pz_step_safe_output(out, PZ_FAULT_NUMERIC, st->z_old);
+}
+
+/* u, s at the candidate integral; u_old, s_old at the old one. Commits z (and the MRC
+ * sliders when mrc != NULL) only for a finite result. */
+static inline uint32_t pz_istep_finish(pz_istep_t *st, uint32_t *latched, pz_real *z_hi,
+                                       pz_real *z_lo, pz_mrc_t *mrc, uint32_t antiwindup,
+                                       pz_real u_max, const pz_ctrl_input_t *in, pz_real u,
+                                       pz_real s, pz_real u_old, pz_real s_old,
+                                       pz_ctrl_output_t *out)
+{
+    uint32_t status = PZ_OK;
+    pz_real hi = st->z_hi, lo = st->z_lo, z = st->z;
+    const pz_real au = pz_abs(u);
+    /* Conditional integration: keep the old z if integrating deepens saturation (only for
+     * a finite u; a NaN u_old compares false). */
+    if (antiwindup && au > u_max && au < PZ_INF && pz_abs(u_old) <= au) {
+        hi = *z_hi;
+        lo = *z_lo;
+        z = st->z_old;
+        u = u_old;
+        s = s_old;
+        status |= PZ_STATUS_INT_HELD;
+    }
+    if (!pz_isfinite(u + hi + lo)) {
+        if (!pz_isfinite(u) || !pz_isfinite(hi) || !pz_isfinite(lo)) {
+            return pz_istep_fault(latched, *z_hi, *z_lo, in, st, out);
+        }
+        /* only the test's sum overflowed: everything is finite */
+    }
+    *z_hi = hi;
+    *z_lo = lo;
+    if (mrc != 0) pz_mrc_commit(mrc, st->d_b);
+    return pz_step_output(out, u, u_max, s, z, st->fhat, status);
 }
 
 #endif /* PZ_STEP_COMMON_H */

@@ -70,7 +70,7 @@ def test_message_vectors_identical_bytes(driver, tmp_path):
 
 def test_decode_errors(driver, tmp_path):
     got = run(driver, tmp_path, ["DEC 2 000000", "DEC 127 00"])
-    assert got == [f"DEC {P.error('BAD_LENGTH')} -", f"DEC {P.error('UNKNOWN_MSG')} -"]
+    assert got == [f"DEC {-P.error('BAD_LENGTH')} -", f"DEC {-P.error('UNKNOWN_MSG')} -"]
 
 
 def _python_stream(stream: bytes) -> list[str]:

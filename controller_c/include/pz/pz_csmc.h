@@ -22,13 +22,13 @@
  * reference rdot is an impulse; the rate limit turns it into a bounded ramp.
  * r_rate_max = 0 disables the limiter (r_d = r, rdot_d = 0: the paper-literal law).
  * No integral: this controller cannot reject a constant disturbance (the paper's point).
- * Input/output structs are the ICSMC ones, so every controller has one output shape
+ * Input/output structs are the neutral ones of pz/pz_control.h, so every controller has one output shape
  * (out->z is always 0: there is no integral).
  */
 #ifndef PZ_CSMC_H
 #define PZ_CSMC_H
 
-#include "pz/pz_icsmc.h"
+#include "pz/pz_control.h"
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
@@ -60,8 +60,8 @@ typedef struct {
     pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
 } pz_csmc_params_t;
 
-typedef pz_icsmc_input_t pz_csmc_input_t;
-typedef pz_icsmc_output_t pz_csmc_output_t;
+typedef pz_ctrl_input_t pz_csmc_input_t;   /**< the neutral input (pz_control.h) */
+typedef pz_ctrl_output_t pz_csmc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_csmc_params_t p;
@@ -75,15 +75,43 @@ typedef struct {
     pz_real r_step_max;    /**< r_rate_max Ts */
     pz_real inv_Ts;
     pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE, UNINIT) */
+    uint32_t status;       /**< latched faults (PARAM, STATE) */
+    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
 } pz_csmc_t;
 
-/** PZ_OK or PZ_FAULT_PARAM; on failure the instance stays safe (0 V out). */
+/**
+ * @brief Validate and copy the parameters, precompute, reset.
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
+ *         PZ_FAULT_UNINIT for a NULL inst.
+ */
 uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params);
-/** Reference limiter and hysteresis memory back to the start; clears a state fault. */
-void pz_csmc_reset(pz_csmc_t *inst);
-/** One control period. Always writes a finite, saturated out->u; returns out->status. */
+
+/**
+ * @brief Reference limiter and hysteresis memory back to the start; clears a latched state fault.
+ * @param inst initialised instance
+ * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
+ *         PZ_FAULT_UNINIT (NULL or never initialised).
+ */
+uint32_t pz_csmc_reset(pz_csmc_t *inst);
+
+/**
+ * @brief One control period.
+ * @param inst initialised instance
+ * @param in   state estimate and reference
+ * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
+ * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT,
+ *         PZ_FAULT_NUMERIC, a latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT
+ *         (NULL or never initialised).
+ */
 uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out);
+
+/**
+ * @brief Check CSMC parameters without an instance.
+ * @param params parameters (NULL is invalid)
+ * @return PZ_OK or PZ_FAULT_PARAM.
+ */
 uint32_t pz_csmc_check_params(const pz_csmc_params_t *params);
 
 #ifdef __cplusplus

@@ -8,13 +8,14 @@
  *   u_d = bbar + gbar c5 r + ((bsup - bbar) + (g~ - gbar) c5 r + delta_d) s CB / lambda (23)
  *   u   = -K x + fhat(x3) - u_d                                (13)
  * with CB = C^T Bbar = c4 / Lbar and g~ from (24). Output clipped to +-u_limit <= 80 V.
- * Discretisation (docs/decisions/003-discretisation.md): z is advanced by forward
+ * Discretisation (docs/decisions/003-discretisation-and-safety.md): z is advanced by forward
  * rectangle z_k = z_{k-1} + Ts e_k before s_k is formed, and held in a compensated
  * (Kahan) sum so that float32 keeps nm-level increments.
  */
 #ifndef PZ_ICSMC_H
 #define PZ_ICSMC_H
 
+#include "pz/pz_control.h"
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
@@ -43,38 +44,79 @@ typedef struct {
     pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
 } pz_icsmc_params_t;
 
-typedef struct {
-    pz_real x[4];          /**< [q, dq/dt, Q, dQ/dt] in SI units */
-    pz_real r;             /**< tip reference [m] */
-} pz_icsmc_input_t;
-
-typedef struct {
-    pz_real u;             /**< command [V], always finite, |u| <= u_limit */
-    pz_real u_unsat;       /**< law before clipping (0 on a fault) */
-    pz_real s;             /**< sliding variable */
-    pz_real z;             /**< integral of the tracking error [m s] */
-    pz_real fhat;          /**< hysteresis estimate [V] */
-    uint32_t status;       /**< PZ_* bits */
-} pz_icsmc_output_t;
+typedef pz_ctrl_input_t pz_icsmc_input_t;   /**< the neutral input (pz_control.h) */
+typedef pz_ctrl_output_t pz_icsmc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_icsmc_params_t p;
     pz_mrc_t mrc;
     pz_real z_hi;          /**< compensated integral: z = z_hi + z_lo */
     pz_real z_lo;
-    pz_real gain_s;        /**< CB / lambda */
-    pz_real k_cubic[4];    /**< asup - abar + delta */
-    pz_real k_beta;        /**< bsup - bbar + delta_d */
+    /* Precomputed at init (the step is then 4 + 8 + 4 multiply-adds and a few scalars):
+     *   u = u0 - w_gain s,  s = c . x + c5 z,
+     *   u0     = -abar . x + fhat - bbar - (gbar c5) r,
+     *   w_gain = sum kg_i x_i^2 + kbg + g_r r,
+     *   kg_i = (asup_i - abar_i + delta_i) CB/lambda,  kbg = (bsup - bbar + delta_d) CB/lambda,
+     *   g_r  = (g~ - gbar) c5 CB/lambda, g~ from (24) by the sign of c5 r. */
+    pz_real kg[4];
+    pz_real kbg;
+    pz_real g_rpos;        /**< g_r for r > 0 */
+    pz_real g_rneg;        /**< g_r for r < 0 */
+    pz_real gbar_c5;       /**< gamma_bar c5 */
     pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE, UNINIT) */
+    uint32_t status;       /**< latched faults (PARAM, STATE) */
+    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
 } pz_icsmc_t;
 
-/** PZ_OK or PZ_FAULT_PARAM; on failure the instance stays safe (0 V out). */
+/**
+ * @brief Validate and copy the parameters, precompute the step's coefficients, reset.
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
+ *         PZ_FAULT_UNINIT for a NULL inst.
+ */
 uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params);
-/** Integral and hysteresis memory to zero; clears a latched state fault. */
-void pz_icsmc_reset(pz_icsmc_t *inst);
-/** One control period. Always writes a finite, saturated out->u; returns out->status. */
+
+/**
+ * @brief Integral and hysteresis memory to zero; clears a latched state fault.
+ * @param inst initialised instance
+ * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
+ *         PZ_FAULT_UNINIT (NULL or never initialised).
+ */
+uint32_t pz_icsmc_reset(pz_icsmc_t *inst);
+
+/**
+ * @brief One control period, with the controller's own MRC estimate fhat(x3).
+ * @param inst initialised instance
+ * @param in   state estimate and reference
+ * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
+ * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT
+ *         (non-finite input), PZ_FAULT_NUMERIC (overflow for finite inputs), a latched
+ *         PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT (NULL or never initialised).
+ */
 uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out);
+
+/**
+ * @brief One control period with the hysteresis estimate supplied by the caller.
+ *
+ * For a loop whose observer already runs the same MRC at the same corrected charge
+ * (pz_observer_output_t.fhat): the MRC is evaluated once per period and shared. The
+ * controller's own MRC is neither evaluated nor advanced. With use_fhat = 0 the
+ * estimate is ignored (the law has no fhat term).
+ * @param inst initialised instance
+ * @param in   state estimate and reference
+ * @param fhat hysteresis estimate [V]; non-finite -> PZ_FAULT_INPUT
+ * @param out  as pz_icsmc_step
+ * @return as pz_icsmc_step
+ */
+uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
+                            pz_icsmc_output_t *out);
+
+/**
+ * @brief Check ICSMC parameters without an instance.
+ * @param params parameters (NULL is invalid)
+ * @return PZ_OK or PZ_FAULT_PARAM.
+ */
 uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *params);
 
 #ifdef __cplusplus

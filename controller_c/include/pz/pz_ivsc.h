@@ -11,15 +11,15 @@
  * alpha_eq = (C^T Bbar)^-1 (C^T Abar - A_phi) is computed on the host from the nominal
  * plant (it is the nominal alpha of eq. 16a); CB = C^T Bbar = c4 / Lbar.
  * Erratum: (C.1) prints "c5 r_d z"; the term is c5 r_d.
- * Discretisation, anti-windup and faults as for the ICSMC (docs/decisions/003): the
+ * Discretisation, anti-windup and faults as for the ICSMC (docs/decisions/003-discretisation-and-safety.md): the
  * integral is advanced by forward rectangle before s is formed, held in a compensated sum,
  * and kept at its old value when integrating would deepen saturation.
- * Input/output structs are the ICSMC ones (one output shape for every controller).
+ * Input/output structs are the neutral ones of pz/pz_control.h (one output shape for every controller).
  */
 #ifndef PZ_IVSC_H
 #define PZ_IVSC_H
 
-#include "pz/pz_icsmc.h"
+#include "pz/pz_control.h"
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
@@ -42,8 +42,8 @@ typedef struct {
     pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
 } pz_ivsc_params_t;
 
-typedef pz_icsmc_input_t pz_ivsc_input_t;
-typedef pz_icsmc_output_t pz_ivsc_output_t;
+typedef pz_ctrl_input_t pz_ivsc_input_t;   /**< the neutral input (pz_control.h) */
+typedef pz_ctrl_output_t pz_ivsc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_ivsc_params_t p;
@@ -52,15 +52,43 @@ typedef struct {
     pz_real z_lo;
     pz_real k_ref;         /**< c5 / CB */
     pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE, UNINIT) */
+    uint32_t status;       /**< latched faults (PARAM, STATE) */
+    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
 } pz_ivsc_t;
 
-/** PZ_OK or PZ_FAULT_PARAM; on failure the instance stays safe (0 V out). */
+/**
+ * @brief Validate and copy the parameters, precompute, reset.
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
+ *         PZ_FAULT_UNINIT for a NULL inst.
+ */
 uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params);
-/** Integral and hysteresis memory to zero; clears a latched state fault. */
-void pz_ivsc_reset(pz_ivsc_t *inst);
-/** One control period. Always writes a finite, saturated out->u; returns out->status. */
+
+/**
+ * @brief Integral and hysteresis memory to zero; clears a latched state fault.
+ * @param inst initialised instance
+ * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
+ *         PZ_FAULT_UNINIT (NULL or never initialised).
+ */
+uint32_t pz_ivsc_reset(pz_ivsc_t *inst);
+
+/**
+ * @brief One control period.
+ * @param inst initialised instance
+ * @param in   state estimate and reference
+ * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
+ * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT,
+ *         PZ_FAULT_NUMERIC, a latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT
+ *         (NULL or never initialised).
+ */
 uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out);
+
+/**
+ * @brief Check IVSC parameters without an instance.
+ * @param params parameters (NULL is invalid)
+ * @return PZ_OK or PZ_FAULT_PARAM.
+ */
 uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *params);
 
 #ifdef __cplusplus

@@ -7,13 +7,13 @@
  * The gains come from an LQR design on the nominal linear plant augmented with z (done on
  * the host, piezoctl.baselines.lqr_design); the C side only gets numbers. The hysteresis
  * feedforward fhat is off by default: the paper's LQR treats f(Q) as a disturbance.
- * Discretisation, anti-windup and faults as for the ICSMC (docs/decisions/003).
- * Input/output structs are the ICSMC ones; out->s is 0 (no sliding variable).
+ * Discretisation, anti-windup and faults as for the ICSMC (docs/decisions/003-discretisation-and-safety.md).
+ * Input/output structs are the neutral ones of pz/pz_control.h; out->s is 0 (no sliding variable).
  */
 #ifndef PZ_LQR_H
 #define PZ_LQR_H
 
-#include "pz/pz_icsmc.h"
+#include "pz/pz_control.h"
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
@@ -31,8 +31,8 @@ typedef struct {
     pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
 } pz_lqr_params_t;
 
-typedef pz_icsmc_input_t pz_lqr_input_t;
-typedef pz_icsmc_output_t pz_lqr_output_t;
+typedef pz_ctrl_input_t pz_lqr_input_t;   /**< the neutral input (pz_control.h) */
+typedef pz_ctrl_output_t pz_lqr_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_lqr_params_t p;
@@ -40,15 +40,43 @@ typedef struct {
     pz_real z_hi;          /**< compensated integral: z = z_hi + z_lo */
     pz_real z_lo;
     pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE, UNINIT) */
+    uint32_t status;       /**< latched faults (PARAM, STATE) */
+    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
 } pz_lqr_t;
 
-/** PZ_OK or PZ_FAULT_PARAM; on failure the instance stays safe (0 V out). */
+/**
+ * @brief Validate and copy the parameters, precompute, reset.
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
+ *         PZ_FAULT_UNINIT for a NULL inst.
+ */
 uint32_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params);
-/** Integral and hysteresis memory to zero; clears a latched state fault. */
-void pz_lqr_reset(pz_lqr_t *inst);
-/** One control period. Always writes a finite, saturated out->u; returns out->status. */
+
+/**
+ * @brief Integral and hysteresis memory to zero; clears a latched state fault.
+ * @param inst initialised instance
+ * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
+ *         PZ_FAULT_UNINIT (NULL or never initialised).
+ */
+uint32_t pz_lqr_reset(pz_lqr_t *inst);
+
+/**
+ * @brief One control period.
+ * @param inst initialised instance
+ * @param in   state estimate and reference
+ * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
+ * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT,
+ *         PZ_FAULT_NUMERIC, a latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT
+ *         (NULL or never initialised).
+ */
 uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *out);
+
+/**
+ * @brief Check LQR parameters without an instance.
+ * @param params parameters (NULL is invalid)
+ * @return PZ_OK or PZ_FAULT_PARAM.
+ */
 uint32_t pz_lqr_check_params(const pz_lqr_params_t *params);
 
 #ifdef __cplusplus

@@ -34,12 +34,21 @@
  * PZ_FAULT_STATE (until reset). While a fault is latched, correct writes NaN into
  * out->x, so a downstream pz_icsmc_step sees a non-finite state and outputs 0 V.
  *
- * Cost: fixed, no heap, no recursion. correct: 12 + 12 multiply-adds (+3 + 4 scalings,
- * + the MRC update, O(n_elements)); predict: 16 + 4 multiply-adds.
+ * Scales: 2^-100 <= x_scale, y_scale <= 2^100 (checked at init), and every committed
+ * estimate has a finite value in SI units (|xs_i| <= xs_lim_i = REAL_MAX / x_scale_i):
+ * an estimate that would leave that range is a PZ_FAULT_NUMERIC and is not committed.
+ *
+ * Cost: fixed, no heap, no recursion. The predicted measurement C x-_k+1 is formed at the
+ * end of predict, so between the measurement and the command (correct) there are 3
+ * scalings, 3 subtractions, 12 multiply-adds for L nu, 4 + 3 scalings back to SI and the
+ * MRC update (O(n_elements)); predict: 16 + 4 multiply-adds and 12 for C x-. Non-finite
+ * values are looked for once, at the end (NaN propagates), and only then channel by
+ * channel.
  */
 #ifndef PZ_OBSERVER_H
 #define PZ_OBSERVER_H
 
+#include "pz/pz_control.h"
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
@@ -85,26 +94,68 @@ typedef struct {
     pz_real xs[PZ_OBS_NX];               /**< current scaled estimate (x+ or x-) */
     pz_real inv_x_scale[PZ_OBS_NX];
     pz_real inv_y_scale[PZ_OBS_NY];
+    pz_real xs_lim[PZ_OBS_NX];           /**< |xs_i| bound that keeps x finite in SI */
+    pz_real yhat[PZ_OBS_NY];             /**< C xs (scaled), formed by predict and reset */
+    uint32_t yhat_valid;                 /**< yhat belongs to the current xs */
     pz_real fhat;                        /**< fhat_k from the last correct [V] */
     uint32_t status;                     /**< latched faults (PARAM, STATE) */
+    uint32_t magic;                      /**< PZ_INIT_MAGIC once init ran */
 } pz_observer_t;
 
-/** Validate and copy the parameters, state at 0. PZ_OK or PZ_FAULT_PARAM (latched). */
+/**
+ * @brief Validate and copy the parameters; estimate at 0.
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched: correct writes NaN states until a valid init);
+ *         PZ_FAULT_UNINIT for a NULL inst.
+ */
 uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params);
-/** Estimate to x0 (SI; NULL: zeros) and the MRC memory committed at x0[2] (as the
- *  emulator's Plant.reset does). Clears a latched state fault. A non-finite x0 gives the
- *  zero state and PZ_FAULT_INPUT. */
+
+/**
+ * @brief Estimate to x0 and the MRC memory committed at x0[2] (as the emulator's
+ *        Plant.reset does); clears a latched state fault.
+ * @param inst initialised instance
+ * @param x0   initial state in SI units, or NULL for zeros; a non-finite x0, or one
+ *             outside the scaled range, gives the zero state and PZ_FAULT_INPUT
+ * @return PZ_OK, PZ_FAULT_INPUT, the latched PZ_FAULT_PARAM, or PZ_FAULT_UNINIT (NULL or
+ *         never initialised).
+ */
 uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0);
-/** Measurement update at sample k (see the timing convention). Writes out; returns
- *  out->status. */
+
+/**
+ * @brief Measurement update at sample k (see the timing convention).
+ * @param inst initialised instance
+ * @param meas the measurements; NaN = missing on that channel
+ * @param out  corrected estimate (SI), innovation, fhat; NaN states on a latched fault
+ * @return out->status: PZ_OK; PZ_FAULT_INPUT (a used channel non-finite: skipped);
+ *         PZ_FAULT_NUMERIC (finite inputs overflowed: the prior is kept); a latched
+ *         PZ_FAULT_PARAM / PZ_FAULT_STATE; PZ_FAULT_UNINIT (NULL or never initialised).
+ */
 uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
                              pz_observer_output_t *out);
-/** Time update with the command u_k [V] held over the period (ZOH). With use_mrc = 0
- *  pass u_k - fhat_k yourself. A non-finite u is taken as 0 V (what the amplifier
- *  outputs on a controller fault) and gives PZ_FAULT_INPUT. */
+
+/**
+ * @brief Time update with the command u_k [V] held over the period (ZOH).
+ * @param inst initialised instance
+ * @param u    command [V]; with use_mrc = 0 pass u_k - fhat_k yourself. A non-finite u
+ *             is taken as 0 V (what the amplifier outputs on a controller fault)
+ * @return PZ_OK; PZ_FAULT_INPUT (non-finite u); PZ_FAULT_NUMERIC (overflow: not
+ *         committed); a latched fault; PZ_FAULT_UNINIT (NULL or never initialised).
+ */
 uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u);
-/** Current estimate in SI units (x+ after correct, x- after predict). */
+
+/**
+ * @brief Current estimate in SI units (x+ after correct, x- after predict).
+ * @param inst initialised instance
+ * @param x    out: the estimate; NaN on a latched fault, NULL or never initialised inst
+ */
 void pz_observer_get_state(const pz_observer_t *inst, pz_real x[PZ_OBS_NX]);
+
+/**
+ * @brief Check observer parameters without an instance.
+ * @param params parameters (NULL is invalid)
+ * @return PZ_OK or PZ_FAULT_PARAM.
+ */
 uint32_t pz_observer_check_params(const pz_observer_params_t *params);
 
 #ifdef __cplusplus

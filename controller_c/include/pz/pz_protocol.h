@@ -48,7 +48,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_STATUS_SENSOR_RANGE 0x8000u /**< a sensor reading is outside its measurement range (fault) */
 #define PZ_PROTO_FAULT_MASK (PZ_FAULT_MASK | PZ_STATUS_WATCHDOG | PZ_STATUS_SENSOR_RANGE) /**< bits that force 0 V */
 
-/* Error codes (u8 on the wire; pz_frame_decoder_feed returns them negated) */
+/* Error codes (u8 on the wire; the C functions return them negated, see pz/pz_control.h) */
 #define PZ_ERR_OK 0 /**< no error */
 #define PZ_ERR_BAD_CRC 1 /**< frame CRC-16 mismatch */
 #define PZ_ERR_BAD_LENGTH 2 /**< len header disagrees with the frame, or the payload size is wrong for the message */
@@ -113,7 +113,7 @@ typedef struct {
 } pz_msg_fault_t;
 /** Payload of Fault into buf; returns PZ_MSG_FAULT_LEN, or 0 if cap is too small. */
 size_t pz_msg_fault_encode(const pz_msg_fault_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_FAULT_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FAULT_LEN or NULL. */
 int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len);
 
 /* ---- VoltageCommand (0x02): Host -> amplifier: the output voltage for this period. Feeds the watchdog. */
@@ -133,7 +133,7 @@ typedef struct {
 } pz_msg_voltage_command_t;
 /** Payload of VoltageCommand into buf; returns PZ_MSG_VOLTAGE_COMMAND_LEN, or 0 if cap is too small. */
 size_t pz_msg_voltage_command_encode(const pz_msg_voltage_command_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_VOLTAGE_COMMAND_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_VOLTAGE_COMMAND_LEN or NULL. */
 int pz_msg_voltage_command_decode(pz_msg_voltage_command_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Measurement (0x03): DAQ -> host: one sample of the sensors and the amplifier monitors. */
@@ -187,7 +187,7 @@ typedef struct {
 } pz_msg_measurement_t;
 /** Payload of Measurement into buf; returns PZ_MSG_MEASUREMENT_LEN, or 0 if cap is too small. */
 size_t pz_msg_measurement_encode(const pz_msg_measurement_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_MEASUREMENT_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_MEASUREMENT_LEN or NULL. */
 int pz_msg_measurement_decode(pz_msg_measurement_t *m, const uint8_t *buf, size_t len);
 
 /* ---- StateCommand (0x08): Host -> firmware: observer state and reference for one controller step (serial only). */
@@ -207,7 +207,7 @@ typedef struct {
 } pz_msg_state_command_t;
 /** Payload of StateCommand into buf; returns PZ_MSG_STATE_COMMAND_LEN, or 0 if cap is too small. */
 size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN or NULL. */
 int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ControlOutput (0x09): Firmware -> host: the controller's output for the StateCommand / ControlRequest with the same seq (serial only). */
@@ -223,7 +223,7 @@ typedef struct {
 } pz_msg_control_output_t;
 /** Payload of ControlOutput into buf; returns PZ_MSG_CONTROL_OUTPUT_LEN, or 0 if cap is too small. */
 size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN or NULL. */
 int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ControlRequest (0x0A): Host -> firmware: one sample of the sensors and the reference; the firmware runs observer + controller and answers ControlOutput with the same seq (serial only). */
@@ -241,7 +241,7 @@ typedef struct {
 } pz_msg_control_request_t;
 /** Payload of ControlRequest into buf; returns PZ_MSG_CONTROL_REQUEST_LEN, or 0 if cap is too small. */
 size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN or NULL. */
 int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Heartbeat (0x10): Every node, both ways, every 100 ms (at least 5 per LINK_LOST timeout). */
@@ -277,7 +277,7 @@ typedef struct {
 } pz_msg_heartbeat_t;
 /** Payload of Heartbeat into buf; returns PZ_MSG_HEARTBEAT_LEN, or 0 if cap is too small. */
 size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_HEARTBEAT_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_HEARTBEAT_LEN or NULL. */
 int pz_msg_heartbeat_decode(pz_msg_heartbeat_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamGet (0x20): Host -> node: read a parameter; the node answers with ParamValue. */
@@ -305,7 +305,7 @@ typedef struct {
 } pz_msg_param_get_t;
 /** Payload of ParamGet into buf; returns PZ_MSG_PARAM_GET_LEN, or 0 if cap is too small. */
 size_t pz_msg_param_get_encode(const pz_msg_param_get_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_GET_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_GET_LEN or NULL. */
 int pz_msg_param_get_decode(pz_msg_param_get_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamSet (0x21): Host -> node: write a parameter; the node answers with ParamValue (the value now in effect). */
@@ -340,7 +340,7 @@ typedef struct {
 } pz_msg_param_set_t;
 /** Payload of ParamSet into buf; returns PZ_MSG_PARAM_SET_LEN, or 0 if cap is too small. */
 size_t pz_msg_param_set_encode(const pz_msg_param_set_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_SET_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_SET_LEN or NULL. */
 int pz_msg_param_set_decode(pz_msg_param_set_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamValue (0x22): Node -> host: a parameter's value, answer to ParamGet / ParamSet. */
@@ -375,19 +375,19 @@ typedef struct {
 } pz_msg_param_value_t;
 /** Payload of ParamValue into buf; returns PZ_MSG_PARAM_VALUE_LEN, or 0 if cap is too small. */
 size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN. */
+/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN or NULL. */
 int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len);
 
-/** Payload size of a message id, or -1 if the id is unknown. */
+/** Payload size of a message id, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */
 int pz_msg_payload_len(uint8_t msg_id);
-/** Number of fields of a message id, or -1 if unknown. */
+/** Number of fields of a message id, or -PZ_ERR_UNKNOWN_MSG if unknown. */
 int pz_msg_field_count(uint8_t msg_id);
 /** Generic encode from raw 32-bit words, one per field in wire order (integers
  *  zero-extended from their width, f32 as IEEE bits); returns bytes or 0. */
 size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *words, size_t n_words,
                            uint8_t *buf, size_t cap);
-/** Generic decode into raw words (same convention); PZ_ERR_OK, PZ_ERR_UNKNOWN_MSG or
- *  PZ_ERR_BAD_LENGTH. */
+/** Generic decode into raw words (same convention); PZ_ERR_OK, -PZ_ERR_UNKNOWN_MSG or
+ *  -PZ_ERR_BAD_LENGTH. */
 int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *words,
                         size_t n_words);
 

@@ -38,6 +38,15 @@ typedef float pz_real;
 #define PZ_STATUS_INT_HELD 0x0200u    /**< anti-windup held the integrator this step */
 #define PZ_FAULT_MASK 0x00FFu
 
+/**
+ * @brief A short English name for a status word (like osqp_error_message).
+ * @param status PZ_* bits as returned by an init, reset or step.
+ * @return a static string: the most severe fault bit set (UNINIT, PARAM, STATE, NUMERIC,
+ *         INPUT, in that order), else "saturated" / "integrator held" / "ok";
+ *         "unknown fault" for a fault bit this version does not define. Never NULL.
+ */
+const char *pz_status_str(uint32_t status);
+
 #ifdef __cplusplus
 }
 #endif

@@ -290,17 +290,25 @@ class MrcEstimator:
             raise ValueError(f"controller_c rejected the MRC parameters {params}")
 
     def reset(self) -> None:
+        """Sliders back to the virgin state."""
         self.lib.pz_mrc_reset(self._inst)
+
+    def _call(self, fn: Any, charge: float) -> float:
+        f = self.ffi.new("pz_real *")
+        fn(self._inst, charge, f)  # a non-finite charge gives 0 V, memory untouched
+        return float(f[0])
 
     def update(self, charge: float) -> float:
         """f(Q) [V] for charge ``Q`` [C]; advances the slider memory."""
-        return self.lib.pz_mrc_update(self._inst, charge)
+        return self._call(self.lib.pz_mrc_update, charge)
 
     def peek(self, charge: float) -> float:
-        return self.lib.pz_mrc_peek(self._inst, charge)
+        """f(Q) [V] for charge ``Q`` [C] without changing the memory."""
+        return self._call(self.lib.pz_mrc_peek, charge)
 
     def run(self, charges: Sequence[float]) -> list[float]:
-        return [self.lib.pz_mrc_update(self._inst, q) for q in charges]
+        """:meth:`update` for each charge in turn."""
+        return [self.update(q) for q in charges]
 
 
 class Controller(Protocol):

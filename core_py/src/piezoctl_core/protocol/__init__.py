@@ -52,7 +52,10 @@ def encode_message(message: str | int, values: dict[str, Any], seq: int,
 def decode_message(frame: Frame, protocol: Protocol | None = None) -> tuple[Message, dict]:
     """A validated :class:`Frame` -> ``(message, field values)``."""
     proto = protocol or load_protocol()
-    m = proto.message(frame.msg_id)
+    try:
+        m = proto.message(frame.msg_id)
+    except KeyError:
+        raise ProtocolError(f"unknown message id 0x{frame.msg_id:02x} (UNKNOWN_MSG)") from None
     return m, m.decode(frame.payload)
 
 
