@@ -12,7 +12,7 @@ import pytest
 from piezoctl.baselines import CsmcParams, IvscParams, LqrParams
 from piezoctl.controller import IcsmcParams, MrcParams, backend
 from piezoctl.observer import load_observer_design
-from piezoctl.protocol import Frame, ProtocolError, decode_message
+from piezoctl_core.protocol import Frame, ProtocolError, decode_message
 
 TS = 1e-4
 PRECISIONS = ("f64", "f32")
