@@ -5,6 +5,7 @@
  */
 #include "pz_batch.h"
 
+#include <math.h>
 #include <stddef.h>
 #include <time.h>
 
@@ -41,7 +42,7 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         (b->obs != NULL && b->x_true == NULL)) {
         return 0u;
     }
-    if (b->k == 0u) b->t_start = pz_batch_clock();
+    if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
     pz_emu_plant_t *plant = b->plant;
     const double phi_l = plant->p.phi_l;
     uint32_t done = 0u;
@@ -49,7 +50,7 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         const uint32_t k = b->k;
         const double *x = plant->x;
         const double t = (double)k * b->Ts;
-        const double t0 = pz_batch_clock();
+        const double t0 = b->timing ? pz_batch_clock() : (double)NAN;
         pz_icsmc_input_t in;
         pz_icsmc_output_t out;
         double xc[4];
@@ -92,7 +93,7 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         row[12] = b->f_m[k];
         row[13] = (double)out.status;
         row[14] = t0 - b->t_start;
-        row[15] = pz_batch_clock() - t0;
+        row[15] = b->timing ? pz_batch_clock() - t0 : (double)NAN;
         pz_emu_plant_step(plant, (double)out.u, b->f_m[k]);
         b->k = k + 1u;
         ++done;

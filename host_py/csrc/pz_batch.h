@@ -12,7 +12,8 @@
  *   record row k; plant step(out.u, f_m[k])
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
- * (t_wall and latency are wall-clock diagnostics; nothing else depends on them).
+ * (t_wall and latency are wall-clock diagnostics, NaN unless timing is set; nothing
+ * else depends on them).
  */
 #ifndef PZ_BATCH_H
 #define PZ_BATCH_H
@@ -51,6 +52,7 @@ typedef struct {
     double Ts;                /**< control period [s] */
     uint32_t n;               /**< steps of the experiment */
     uint32_t k;               /**< next step (0 at the start) */
+    uint32_t timing;          /**< 1: t_wall and latency from the wall clock; 0: NaN */
     double t_start;           /**< wall clock of step 0 [s] (set by the first run) */
 } pz_batch_t;
 

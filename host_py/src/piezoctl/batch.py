@@ -103,7 +103,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
               n: int, substeps: int, x0: Any, r: np.ndarray, f_m: np.ndarray,
               precision: str = "f64", perturb: np.ndarray | None = None,
               on_chunk: Callable[[np.ndarray, int, int], None] | None = None,
-              chunk_steps: int = CHUNK_STEPS) -> BatchRun:
+              chunk_steps: int = CHUNK_STEPS, timing: bool = True) -> BatchRun:
     """Run ``n`` steps of the closed loop in C.
 
     Parameters
@@ -126,6 +126,9 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         ``on_chunk(rec, k0, k1)`` after each chunk of steps ``k0..k1-1`` (recorder, progress).
     chunk_steps : int
         Steps per C call.
+    timing : bool
+        Fill ``t_wall`` and ``latency`` from the wall clock (two clock reads per step);
+        False leaves them NaN (sweeps).
 
     Returns
     -------
@@ -176,7 +179,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     if x_true is not None:
         keep.append(ffi.from_buffer("double[]", x_true))
         b.x_true = keep[-1]
-    b.Ts, b.n, b.k = Ts, n, 0
+    b.Ts, b.n, b.k, b.timing = Ts, n, 0, int(bool(timing))
     while b.k < n:
         k0 = b.k
         if lib.pz_batch_run(b, chunk_steps) == 0:

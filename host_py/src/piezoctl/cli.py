@@ -245,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     from piezoctl import report_cli
 
     report_cli.add_parser(sub)
+    from piezoctl import sweep_cli
+
+    sweep_cli.add_parser(sub)
     return p
 
 
