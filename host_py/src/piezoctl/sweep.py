@@ -55,8 +55,8 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.config import ConfigError, Table, load_toml, resolve_preset
-from piezoctl.experiment import Experiment
+from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
+from piezoctl_core.experiment import Experiment
 
 __all__ = ["PARAMETERS", "UNITS", "SweepSpec", "evaluate_points", "load_sweep", "run_sweep",
            "wilson_interval"]

@@ -9,7 +9,7 @@ import sys
 def cmd_sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from piezoctl.config import ConfigError
+    from piezoctl_core.config import ConfigError
     from piezoctl.sweep import load_sweep, run_sweep
 
     try:
