@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
 from piezoctl_core.experiment import Experiment
 

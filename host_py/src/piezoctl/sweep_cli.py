@@ -10,6 +10,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from piezoctl_core.config import ConfigError
+
     from piezoctl.sweep import load_sweep, run_sweep
 
     try:
