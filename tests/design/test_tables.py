@@ -16,8 +16,8 @@ import tomllib
 import numpy as np
 import pytest
 from piezoctl import design as d
+from piezoctl.commands.design import add_parser, parse_poles
 from piezoctl.controller import Icsmc, IcsmcParams
-from piezoctl.design_cli import add_parser, parse_poles
 from piezoctl_core.config import resolve_preset
 
 RTOL = 1e-3

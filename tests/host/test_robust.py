@@ -72,7 +72,7 @@ def test_redesign_tracks_a_sine_clearly_better():
 
 def test_cli_exit_code_reflects_stability(tmp_path, capsys):
     assert main(["robust", "icsmc_paper", "--linear-only", "--quiet",
-                 "--out", str(tmp_path / "a")]) == 1
+                 "--out", str(tmp_path / "a")]) == 6  # EXIT_UNSTABLE
     assert "unstable: #" in capsys.readouterr().out
     assert (tmp_path / "a" / "robust.png").exists()
     assert main(["robust", "icsmc_robust", "--linear-only", "--quiet",

@@ -14,15 +14,55 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+#: Every number in a config file must be representable as a normal float32 (the MCU build):
+#: 0, or 1.1754944e-38 <= |v| <= 3.4028235e38. Anything else is a typo or an overflow.
+F32_MAX = 3.4028234663852886e38
+F32_MIN_NORMAL = 1.1754943508222875e-38
+
 
 class ConfigError(ValueError):
-    """An invalid configuration file or field."""
+    """An invalid configuration file or field.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file the error is in.
+    field : str or None
+        The dotted field (``reference.kind``), None for a file-level error.
+    message : str
+        What is wrong and what is allowed (one line).
+    """
 
     def __init__(self, path: str | Path, field: str | None, message: str) -> None:
         self.path = str(path)
         self.field = field
         where = f"{self.path}: field {field}: " if field else f"{self.path}: "
-        super().__init__(where + message)
+        super().__init__(where + " ".join(str(message).split("\n")))
+
+    @classmethod
+    def from_text(cls, path: str | Path, text: str) -> ConfigError:
+        """Wrap a loader's message that may already start with the file name.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file the loader read.
+        text : str
+            Its message, e.g. ``"config/plants/x.toml: field plant.m: must be > 0"``.
+
+        Returns
+        -------
+        ConfigError
+        """
+        text = " ".join(str(text).split("\n"))
+        err = cls(path, None, text)
+        head = text.split(": ", 1)[0]
+        if head.endswith(".toml") or head == str(path):
+            err.args = (text,)
+        rest = text.split("field ", 1)
+        if len(rest) == 2:
+            err.field = rest[1].split(":", 1)[0].split(" ", 1)[0]
+        return err
 
 
 #: Environment variable that overrides the config directory.
@@ -68,11 +108,40 @@ def config_dir() -> Path:
         f"or {Path(__file__).parent}; set ${ENV_VAR}")
 
 
-def resolve_preset(kind: str, name_or_path: str | Path) -> Path:
-    """A preset name (``paper``) in ``config/<kind>/`` or an explicit path to a TOML file."""
+def is_path(name_or_path: str | Path) -> bool:
+    """True for a file path (ends in ``.toml`` or has a directory part), False for a
+    preset name such as ``paper``."""
+    s = str(name_or_path)
+    return isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or os.sep in s
+
+
+def resolve_preset(kind: str, name_or_path: str | Path, base: str | Path | None = None) -> Path:
+    """A preset name (``paper``) in ``config/<kind>/`` or an explicit path to a TOML file.
+
+    Parameters
+    ----------
+    kind : str
+        ``plants``, ``controllers``, ``hysteresis``, ``observers`` or ``experiments``.
+    name_or_path : str or Path
+        Preset name, or a path.
+    base : str or Path, optional
+        The folder of the file that names this one: a relative path is relative to it
+        (not to the working directory).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file or preset (the message lists the presets).
+    """
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
-        if not p.exists():
+    if base is not None and is_path(name_or_path) and not p.is_absolute():
+        p = Path(base) / p
+    if is_path(name_or_path) or p.exists():
+        if not p.is_file():
             raise FileNotFoundError(f"{kind} file not found: {p}")
         return p
     candidate = config_dir() / kind / f"{name_or_path}.toml"
@@ -84,13 +153,86 @@ def resolve_preset(kind: str, name_or_path: str | Path) -> Path:
     return candidate
 
 
+#: No config file of piezoctl is anywhere near this size.
+MAX_FILE_BYTES = 1 << 20
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file; a syntax error becomes a :class:`ConfigError` naming the file."""
+    """Read a TOML file; every way it can be unreadable is a :class:`ConfigError`.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict
+        The parsed document.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable, over 1 MiB, not UTF-8, invalid TOML or nested too deeply; the message
+        names the file.
+    """
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except IsADirectoryError:
+        raise ConfigError(path, None, "is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(path, None, f"cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError(path, None, f"larger than {MAX_FILE_BYTES // 1024} KiB: not a "
+                          "piezoctl config file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(path, None, f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at line "
+                          f"{line} (TOML files must be UTF-8)") from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, None, f"invalid TOML: {exc}") from exc
+        raise ConfigError(path, None, f"invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(path, None, "invalid TOML: arrays or tables nested too deeply") from None
+    check_numbers(doc, path)
+    return doc
+
+
+def check_numbers(doc: dict[str, Any], path: str | Path) -> None:
+    """Every number of a document is NaN-free and, when finite, a normal float32.
+
+    Parameters
+    ----------
+    doc : dict
+        A parsed TOML document.
+    path : str or Path
+        Its file, for the message.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first offending field (``bounds.alpha_bar[0]``); an infinity is left
+        to the field's own rule (some fields, e.g. ``e_rc``, allow it).
+    """
+    stack: list[tuple[str, Any]] = [(k, v) for k, v in reversed(doc.items())]
+    while stack:
+        name, v = stack.pop()
+        if isinstance(v, dict):
+            stack.extend((f"{name}.{k}", x) for k, x in reversed(v.items()))
+        elif isinstance(v, list):
+            stack.extend((f"{name}[{i}]", x) for i, x in reversed(list(enumerate(v))))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            f = float(v) if abs(v) < 1e308 else math.inf
+            if math.isnan(f):
+                raise ConfigError(path, name, "must be a number, got nan")
+            if math.isfinite(f) and (abs(f) > F32_MAX or 0 < abs(f) < F32_MIN_NORMAL):
+                raise ConfigError(path, name, f"{v!r} is outside the float32 range the "
+                                  "controller runs in (0 or 1.2e-38 <= |v| <= 3.4e38)")
+            if isinstance(v, int) and abs(v) >= 2**63:  # pragma: no cover - TOML limit
+                raise ConfigError(path, name, "integer out of range")
 
 
 class Table:
@@ -142,6 +284,9 @@ class Table:
         v = float(v)
         if math.isnan(v) or (math.isinf(v) and not allow_inf):
             raise self.error(key, f"must be a finite number, got {v!r}")
+        if math.isfinite(v) and (abs(v) > F32_MAX or 0 < abs(v) < F32_MIN_NORMAL):
+            raise self.error(key, f"{v!r} is outside the float32 range the controller runs in "
+                             "(0 or 1.2e-38 <= |v| <= 3.4e38)")
         if positive and not v > 0:
             raise self.error(key, f"must be > 0, got {v!r}")
         if nonnegative and not v >= 0:
@@ -179,6 +324,35 @@ class Table:
         if not isinstance(v, str):
             raise self.error(key, f"must be a string, got {v!r}")
         return v
+
+    def preset(self, key: str, kind: str, default: str | None = None) -> str:
+        """A reference to another file: a preset name, or a path relative to this file's
+        folder (not the working directory).
+
+        Parameters
+        ----------
+        key : str
+            The field, e.g. ``nominal_plant``.
+        kind : str
+            The preset folder, e.g. ``plants``.
+        default : str, optional
+
+        Returns
+        -------
+        str
+            The preset name unchanged, or the resolved path of a file.
+
+        Raises
+        ------
+        ConfigError
+            Not a string, or no such file or preset.
+        """
+        value = self.string(key, default)
+        try:
+            found = resolve_preset(kind, value, base=Path(self.path).parent)
+        except FileNotFoundError as exc:
+            raise self.error(key, str(exc)) from None
+        return str(found) if is_path(value) else value
 
     def boolean(self, key: str, default: bool | None = None) -> bool:
         v = self.data.get(key, default)

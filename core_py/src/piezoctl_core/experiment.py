@@ -8,11 +8,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
+from piezoctl_core.config import ConfigError, Table, is_path, load_toml, resolve_preset
 
 REFERENCE_KINDS = ("step", "square", "sine", "zero")
 DISTURBANCE_KINDS = ("none", "step", "gaussian")
 ANALYSIS_KINDS = ("bode",)
+
+# Physical bounds on an experiment (README "Limits"); outside them a file is refused.
+#: Control rate [Hz]: below 100 Hz the RL shunt's electrical dynamics are not sampled at
+#: all; above 100 kHz no transport or the MCU keeps up (the paper runs 10 kHz).
+RATE_MIN_HZ, RATE_MAX_HZ = 100.0, 100_000.0
+#: Samples per run: at least 10; at most 1e7 (1000 s at 10 kHz, ~2 GB of log.csv).
+STEPS_MIN, STEPS_MAX = 10, 10_000_000
+#: Tip displacement sensor range [m]: |offset| + |amplitude| of a reference must fit
+#: (the host's plausibility limit on the measured tip, runner.TIP_RANGE_M).
+TIP_RANGE_M = 1e-3
+#: Largest disturbance force F_m (amplitude or std), 1e5 times the paper's 1e-5.
+DISTURBANCE_MAX = 1.0
+#: RK4 substeps per control period.
+SUBSTEPS_MAX = 64
+#: Points of a Bode analysis.
+BODE_POINTS_MAX = 100_000
 
 
 @dataclass(frozen=True)
@@ -60,13 +76,22 @@ class Reference:
         if kind == "zero":
             return cls()
         freq = t.number("frequency", positive=True) if kind in ("square", "sine") else 1.0
+        amplitude, offset = t.number("amplitude"), t.number("offset", 0.0)
+        for key, v in (("amplitude", amplitude), ("offset", offset)):
+            if abs(v) > TIP_RANGE_M:
+                raise t.error(key, f"{v!r} m is outside the tip sensor range "
+                              f"±{TIP_RANGE_M:g} m")
+        if abs(amplitude) + abs(offset) > TIP_RANGE_M:
+            raise t.error("amplitude", f"|offset| + |amplitude| = "
+                          f"{abs(amplitude) + abs(offset):g} m exceeds the tip sensor range "
+                          f"±{TIP_RANGE_M:g} m")
         return cls(
             kind=kind,
-            amplitude=t.number("amplitude"),
+            amplitude=amplitude,
             t0=t.number("t0", 0.0, nonnegative=True),
             frequency=freq,
             phase=t.number("phase", 0.0),
-            offset=t.number("offset", 0.0),
+            offset=offset,
         )
 
 
@@ -102,6 +127,8 @@ class Experiment:
         """Read and validate an experiment file; errors name the file and the field."""
         path = resolve_preset("experiments", path_or_name)
         root = Table(load_toml(path), path)
+        if not isinstance(root.data, dict):  # pragma: no cover - tomllib returns a dict
+            raise ConfigError(path, None, "not a TOML table")
         root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator",
                              "analysis"])
         e = root.sub("experiment")
@@ -109,18 +136,25 @@ class Experiment:
             ["name", "description", "plant", "controller", "observer", "duration", "rate_hz",
              "precision", "controller_overrides"]
         )
+        refs: dict[str, str] = {}  # a path is relative to this file's folder, not the CWD
         for key, kind in (("plant", "plants"), ("controller", "controllers"),
                           ("observer", "observers")):
             if key == "observer" and not e.has("observer"):
                 continue
+            value = e.string(key)
             try:
-                resolve_preset(kind, e.string(key))
+                found = resolve_preset(kind, value, base=Path(path).parent)
             except FileNotFoundError as exc:
                 raise e.error(key, str(exc)) from None
+            refs[key] = str(found) if is_path(value) else value
         rate = e.number("rate_hz", 10_000.0, positive=True)
+        if not RATE_MIN_HZ <= rate <= RATE_MAX_HZ:
+            raise e.error("rate_hz", f"{rate:g} Hz is outside {RATE_MIN_HZ:g}..{RATE_MAX_HZ:g} Hz")
         duration = e.number("duration", positive=True)
-        if duration * rate > 5e7:
-            raise e.error("duration", f"{duration} s at {rate} Hz is more than 5e7 steps")
+        steps = round(duration * rate)
+        if not STEPS_MIN <= steps <= STEPS_MAX:
+            raise e.error("duration", f"{duration:g} s at {rate:g} Hz is {steps} steps, outside "
+                          f"{STEPS_MIN}..{STEPS_MAX:g}")
         d = root.sub("disturbance", required=False)
         dkind = d.choice("kind", DISTURBANCE_KINDS, "none")
         d.reject_unknown({"none": ["kind"], "step": ["kind", "t0", "amplitude"],
@@ -128,9 +162,15 @@ class Experiment:
         dist: dict[str, Any] = {"kind": dkind}
         if dkind == "step":
             dist.update(t0=d.number("t0", 0.0, nonnegative=True), amplitude=d.number("amplitude"))
+            if abs(dist["amplitude"]) > DISTURBANCE_MAX:
+                raise d.error("amplitude", f"|F_m| = {abs(dist['amplitude']):g} exceeds "
+                              f"{DISTURBANCE_MAX:g}")
         elif dkind == "gaussian":
-            dist.update(std=d.number("std", nonnegative=True), seed=d.integer("seed", 0, minimum=0),
+            dist.update(std=d.number("std", nonnegative=True, maximum=DISTURBANCE_MAX),
+                        seed=d.integer("seed", 0, minimum=0),
                         t0=d.number("t0", 0.0, nonnegative=True))
+            if dist["seed"] >= 2**63:
+                raise d.error("seed", f"must be < 2**63, got {dist['seed']}")
         init = root.sub("initial", required=False)
         init.reject_unknown(["x0"])
         x0 = tuple(init.numbers("x0", 4, default=[0.0] * 4))
@@ -146,32 +186,71 @@ class Experiment:
                         "n_points": a.integer("n_points", 400, minimum=2)}
             if analysis["f_max_hz"] <= analysis["f_min_hz"]:
                 raise a.error("f_max_hz", "must be larger than f_min_hz")
+            if analysis["n_points"] > BODE_POINTS_MAX:
+                raise a.error("n_points", f"must be <= {BODE_POINTS_MAX}")
         overrides = e.data.get("controller_overrides", {})
         if not isinstance(overrides, dict):
             raise e.error("controller_overrides", f"must be a table, got {overrides!r}")
+        substeps = emu.integer("substeps", 4, minimum=1)
+        if substeps > SUBSTEPS_MAX:
+            raise emu.error("substeps", f"must be <= {SUBSTEPS_MAX}, got {substeps}")
+        reference = Reference.from_table(root.sub("reference"))
+        if reference.kind in ("sine", "square") and reference.frequency > rate / 2:
+            raise ConfigError(path, "reference.frequency",
+                              f"{reference.frequency:g} Hz is above the Nyquist frequency "
+                              f"{rate / 2:g} Hz of rate_hz")
         return cls(
             name=e.string("name", Path(path).stem),
-            plant=e.string("plant"),
-            controller=e.string("controller"),
+            plant=refs["plant"],
+            controller=refs["controller"],
             duration=duration,
             rate_hz=rate,
-            reference=Reference.from_table(root.sub("reference")),
+            reference=reference,
             disturbance=dist,
             x0=x0,  # type: ignore[arg-type]
-            substeps=emu.integer("substeps", 4, minimum=1),
+            substeps=substeps,
             precision=e.choice("precision", ["f64", "f32"], "f64"),
             controller_overrides=overrides,
-            observer=e.string("observer") if e.has("observer") else None,
+            observer=refs.get("observer"),
             analysis=analysis,
             source=str(path),
         )
 
 
 def check_overrides(exp: Experiment, allowed: dict[str, type]) -> None:
+    """Validate an experiment's ``controller_overrides`` against ``{name: type}``.
+
+    Parameters
+    ----------
+    exp : Experiment
+    allowed : dict
+        Override name to its type (``float`` also takes an integer).
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, wrong type, or ``u_limit`` outside (0, 80] V; names the experiment
+        file and ``experiment.controller_overrides.<name>``.
+    """
+    from piezoctl_core.config import F32_MAX
+
     for key, value in exp.controller_overrides.items():
+        field_ = f"experiment.controller_overrides.{key}"
         if key not in allowed:
-            raise ConfigError(exp.source, f"experiment.controller_overrides.{key}",
+            raise ConfigError(exp.source, field_,
                               f"unknown override (allowed: {', '.join(sorted(allowed))})")
-        if not isinstance(value, allowed[key]):
-            raise ConfigError(exp.source, f"experiment.controller_overrides.{key}",
-                              f"must be {allowed[key].__name__}, got {value!r}")
+        want = allowed[key]
+        ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            ok = True
+        if not ok:
+            raise ConfigError(exp.source, field_, f"must be {want.__name__}, got {value!r}")
+        if want is float and not (math.isfinite(value) and abs(value) <= F32_MAX):
+            raise ConfigError(exp.source, field_, f"must be a finite number, got {value!r}")
+        if key == "u_limit" and not 0 < value <= U_ABS_MAX_V:
+            raise ConfigError(exp.source, field_,
+                              f"must be in (0, {U_ABS_MAX_V:g}] V, got {value!r}")
+
+
+#: The amplifier's absolute output limit (the C's PZ_U_ABS_MAX).
+U_ABS_MAX_V = 80.0

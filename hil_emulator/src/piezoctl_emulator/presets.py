@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import os
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from piezoctl_core.config import config_dir
+from piezoctl_core.config import config_dir, load_toml
 from piezoctl_core.plant import PARAM_RULES, PlantParams, check_param
 
 from .hysteresis import MRCModel
@@ -71,11 +70,8 @@ def _read_toml(path: Path) -> dict[str, Any]:
     shown = _display(path)
     if not path.is_file():
         raise FileNotFoundError(f"{shown}: no such preset file")
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{shown}: invalid TOML: {exc}") from None
+    # the one reader (piezoctl_core.config): size, UTF-8, syntax, nesting, float32 range
+    return load_toml(shown if Path(shown).is_file() else path)
 
 
 def _table(data: dict[str, Any], name: str, shown: str, required: bool = True) -> dict | None:

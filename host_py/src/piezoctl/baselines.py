@@ -54,10 +54,7 @@ def _load(name_or_path: str | Path, kind: str, tables: Sequence[str]):
     head = root.sub("controller")
     head.reject_unknown(["kind", "name", "description", "nominal_plant"])
     head.choice("kind", [kind])
-    try:
-        nominal = NominalPlant.from_preset(head.string("nominal_plant"))
-    except FileNotFoundError as exc:
-        raise head.error("nominal_plant", str(exc)) from None
+    nominal = NominalPlant.from_preset(head.preset("nominal_plant", "plants"))
     return path, root, head, nominal
 
 
@@ -68,10 +65,8 @@ def _mrc(root: Table, nominal: NominalPlant, default_enabled: bool,
     on = hyst.boolean("enabled", default_enabled)
     if not (on if enabled is None else enabled):
         return None
-    try:
-        return MrcParams.from_preset(hyst.string("preset"), h_p=nominal.h_p, area=nominal.area)
-    except FileNotFoundError as exc:
-        raise hyst.error("preset", str(exc)) from None
+    return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
+                                 area=nominal.area)
 
 
 def _design_plant(nominal_plant: str):
@@ -238,7 +233,7 @@ class IvscParams:
         if c[3] == 0:
             raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
         out = root.sub("output", required=False)
-        plant = _design_plant(head.string("nominal_plant"))
+        plant = _design_plant(head.preset("nominal_plant", "plants"))
         return cls(
             Ts=Ts,
             phi_l=nominal.phi_l,

@@ -146,10 +146,7 @@ class IcsmcParams:
         )
         head = root.sub("controller")
         head.choice("kind", ["icsmc"])  # other kinds: load_controller
-        try:
-            nominal = NominalPlant.from_preset(head.string("nominal_plant"))
-        except FileNotFoundError as exc:
-            raise head.error("nominal_plant", str(exc)) from None
+        nominal = NominalPlant.from_preset(head.preset("nominal_plant", "plants"))
         man, b, g = root.sub("manifold"), root.sub("bounds"), root.sub("gains")
         c = man.numbers("c", 5)
         if c[3] == 0:
@@ -157,12 +154,9 @@ class IcsmcParams:
         hyst = root.sub("hysteresis_estimate", required=False)
         mrc = None
         if hyst.boolean("enabled", True):
-            try:
-                mrc = MrcParams.from_preset(
-                    hyst.string("preset"), h_p=nominal.h_p, area=nominal.area
-                )
-            except FileNotFoundError as exc:
-                raise hyst.error("preset", str(exc)) from None
+            mrc = MrcParams.from_preset(
+                hyst.preset("preset", "hysteresis"), h_p=nominal.h_p, area=nominal.area
+            )
         out = root.sub("output", required=False)
         return cls(
             Ts=Ts,
@@ -243,9 +237,7 @@ class CController:
         self._reset = getattr(self.lib, f"pz_{k}_reset")
         status = getattr(self.lib, f"pz_{k}_init")(self._inst, self._c_params)
         if status != self.lib.PZ_OK:
-            raise ValueError(
-                f"controller_c rejected the {k.upper()} parameters {params.source or ''}"
-            )
+            raise c_rejection(params, f"the {k.upper()} parameters", precision, status)
 
     def reset(self) -> None:
         """Controller memory (integral / reference limiter, hysteresis) back to the start."""
@@ -286,8 +278,9 @@ class MrcEstimator:
         self.ffi, self.lib = mod.ffi, mod.lib
         self._inst = self.ffi.new("pz_mrc_t *")
         self._c_params = params.to_c(self.ffi)
-        if self.lib.pz_mrc_init(self._inst, self._c_params) != self.lib.PZ_OK:
-            raise ValueError(f"controller_c rejected the MRC parameters {params}")
+        status = self.lib.pz_mrc_init(self._inst, self._c_params)
+        if status != self.lib.PZ_OK:
+            raise c_rejection(params, "the MRC parameters", precision, status)
 
     def reset(self) -> None:
         """Sliders back to the virgin state."""
@@ -377,6 +370,73 @@ def _load_plugins() -> None:
         except ModuleNotFoundError as exc:
             if exc.name != mod:
                 raise
+
+
+def _representable(v: float, precision: str) -> bool:
+    from piezoctl_core.config import F32_MAX, F32_MIN_NORMAL
+
+    if not math.isfinite(v):
+        return False
+    return precision != "f32" or v == 0 or F32_MIN_NORMAL <= abs(v) <= F32_MAX
+
+
+def _first_unrepresentable(obj: Any, precision: str, prefix: str = "") -> str | None:
+    """Dotted name of the first number in a parameter dataclass (tuples, nested
+    dataclasses and arrays included) that the C build of ``precision`` cannot hold."""
+    import dataclasses
+
+    import numpy as np
+
+    if dataclasses.is_dataclass(obj):
+        for f in dataclasses.fields(obj):
+            if f.name in ("name", "source"):
+                continue
+            found = _first_unrepresentable(getattr(obj, f.name), precision, f"{prefix}{f.name}")
+            if found:
+                return found
+        return None
+    if isinstance(obj, np.ndarray):
+        obj = obj.ravel().tolist()
+    if isinstance(obj, (tuple, list)):
+        for i, v in enumerate(obj):
+            found = _first_unrepresentable(v, precision, f"{prefix}[{i}]")
+            if found:
+                return found
+        return None
+    if isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        return None if _representable(float(obj), precision) else prefix
+    return None
+
+
+def c_rejection(params: Any, what: str, precision: str, status: int) -> ConfigError:
+    """The error for parameters ``controller_c``'s init refused (``PZ_FAULT_PARAM``).
+
+    It names the parameter file (``params.source``) and, where one is to blame, the first
+    value the ``precision`` build cannot represent (a float32 overflow of a derived value
+    such as ``cb_bar = c4 / L``).
+
+    Parameters
+    ----------
+    params : dataclass
+        The parameters handed to init (their ``source`` is the file they came from).
+    what : str
+        E.g. ``"the ICSMC parameters"``.
+    precision : {"f64", "f32"}
+    status : int
+        The init's status word.
+
+    Returns
+    -------
+    ConfigError
+    """
+    source = getattr(params, "source", "") or "<parameters>"
+    bad = _first_unrepresentable(params, precision)
+    build = "float32" if precision == "f32" else "double"
+    if bad:
+        return ConfigError(source, None, f"controller_c ({build}) rejected {what}: "
+                           f"the derived value {bad} is out of its range")
+    return ConfigError(source, None, f"controller_c ({build}) rejected {what} "
+                       f"(status 0x{status:04x}: {', '.join(describe_status(status))})")
 
 
 def finite_or_raise(name: str, value: float) -> float:

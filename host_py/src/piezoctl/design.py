@@ -125,7 +125,10 @@ class Plant:
         """
         path = resolve_preset("plants", name_or_path)
         root = Table(load_toml(path), path)
+        root.reject_unknown(["plant", "patch", "hysteresis"])
         t = root.sub("plant")
+        t.reject_unknown(["name", "description", "m", "g", "k", "k1", "k2", "k3", "L", "R",
+                          "phi_l"])
         vals = {key: t.number(key) for key in ("m", "g", "k", "k1", "k2", "k3", "L", "R")}
         for key in ("m", "g", "k", "L", "R"):
             if not vals[key] > 0:
@@ -135,6 +138,7 @@ class Plant:
                 raise t.error(key, "must be non-zero (the manifold design divides by it)")
         phi_l = t.number("phi_l", positive=True)
         hyst = root.sub("hysteresis", required=False)
+        hyst.reject_unknown(["preset"])
         hyst_preset = hyst.string("preset", "table1")
         # a preset given by name is written back by name; a path stays a path
         p = Path(name_or_path)

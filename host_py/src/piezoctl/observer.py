@@ -353,10 +353,7 @@ class ObserverConfig:
         if not isinstance(chans, list) or not chans or any(c not in CHANNELS for c in chans):
             raise head.error("channels", f"must be a non-empty list of {', '.join(CHANNELS)}, "
                                          f"got {chans!r}")
-        try:
-            resolve_preset("plants", head.string("plant"))
-        except FileNotFoundError as exc:
-            raise head.error("plant", str(exc)) from None
+        plant = head.preset("plant", "plants")
         sn = root.sub("sensor_noise")
         sn.reject_unknown(CHANNELS)
         sensor = {c: sn.number(c, 0.0, nonnegative=True) for c in CHANNELS}
@@ -376,11 +373,12 @@ class ObserverConfig:
             poles = tuple(complex(a, b) for a, b in zip(re_, im))
         hyst = root.sub("hysteresis_estimate", required=False)
         hyst.reject_unknown(["enabled", "preset"])
-        hname = hyst.string("preset", "table1") if hyst.boolean("enabled", True) else None
+        hname = (hyst.preset("preset", "hysteresis", "table1") if hyst.boolean("enabled", True)
+                 else None)
         sc = root.sub("scaling", required=False)
         sc.reject_unknown(["y_nominal"])
         return cls(
-            name=head.string("name", Path(path).stem), plant=head.string("plant"),
+            name=head.string("name", Path(path).stem), plant=plant,
             channels=tuple(chans), sensor_noise=sensor, process_noise=process, poles=poles,
             hysteresis=hname, y_nominal=sc.number("y_nominal", 1e-5, positive=True),
             source=str(path),
@@ -438,8 +436,11 @@ class Observer:
         self._x0 = self.ffi.new("pz_real[4]")
         self._xbuf = self.ffi.new("pz_real[4]")
         self._c_params = design.to_c(self.ffi)
-        if self.lib.pz_observer_init(self._inst, self._c_params) != self.lib.PZ_OK:
-            raise ValueError(f"controller_c rejected the observer parameters {design.source}")
+        status = self.lib.pz_observer_init(self._inst, self._c_params)
+        if status != self.lib.PZ_OK:
+            from piezoctl.controller import c_rejection
+
+            raise c_rejection(design, "the observer parameters", precision, status)
 
     def reset(self, x0: Sequence[float] | None = None) -> int:
         """Estimate to ``x0`` (SI, default zeros); MRC memory committed at ``x0[2]``."""

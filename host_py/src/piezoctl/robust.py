@@ -26,6 +26,7 @@ from piezoctl_core.experiment import Experiment
 from scipy.linalg import expm
 
 from piezoctl.controller import Controller, load_controller
+from piezoctl.verdict import NOT_SETTLED, OK, SATURATED, UNSTABLE, Verdict, corner_verdict
 
 PARAMETERS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")
 
@@ -58,21 +59,43 @@ class RobustResult:
     plant: str
     rel: float
     corners: list[Corner] = field(default_factory=list)
+    #: Length of the nonlinear runs [s] (None: linear analysis only).
+    duration_s: float | None = None
+
+    def verdict(self, c: Corner) -> Verdict:
+        """Unstable, saturated, not settled or ok (:func:`piezoctl.verdict.corner_verdict`)."""
+        return corner_verdict(c.linear_stable, c.spectral_radius, c.slowest_pole_rad_s,
+                              c.nonlinear_stable, c.time_at_limit_end_s, self.duration_s)
+
+    def counts(self) -> dict[str, int]:
+        """Corners per verdict kind."""
+        out = dict.fromkeys((OK, UNSTABLE, SATURATED, NOT_SETTLED), 0)
+        for c in self.corners:
+            out[self.verdict(c).kind] += 1
+        return out
 
     @property
     def n_unstable(self) -> int:
-        return sum(not c.stable for c in self.corners)
+        """Corners whose linearized loop is unstable (not those merely slow to settle)."""
+        return sum(not c.linear_stable for c in self.corners)
+
+    def summary(self) -> str:
+        """``256 corners: 128 ok, 64 unstable, 0 saturated, 64 not settled``."""
+        n = self.counts()
+        return (f"{len(self.corners)} corners: {n[OK]} ok, {n[UNSTABLE]} unstable, "
+                f"{n[SATURATED]} saturated, {n[NOT_SETTLED]} not settled")
 
     def table(self) -> str:
         lines = [f"robustness of {self.controller} on plant {self.plant}: ±{self.rel:.0%} box, "
-                 f"{len(self.corners)} corners, {self.n_unstable} unstable",
+                 f"{self.summary()}",
                  f"{'#':>3s}  {'corner':40s} {'rho':>9s} {'slow pole':>10s} {'lin':>4s} "
-                 f"{'final err':>10s} {'peak|u|':>8s} {'nonlin':>6s}"]
+                 f"{'final err':>10s} {'peak|u|':>8s} {'nonlin':>6s} verdict"]
         for c in self.corners:
             nl = "-" if c.nonlinear_stable is None else ("ok" if c.nonlinear_stable else "FAIL")
             lines.append(f"{c.index:3d}  {c.label():40s} {c.spectral_radius:9.6f} "
                          f"{c.slowest_pole_rad_s:10.3f} {'ok' if c.linear_stable else 'FAIL':>4s} "
-                         f"{c.final_error_m * 1e9:8.2f}nm {c.peak_abs_u_V:8.2f} {nl:>6s}")
+                         f"{c.final_error_m * 1e9:8.2f}nm {c.peak_abs_u_V:8.2f} {nl:>6s} "
+                         f"{self.verdict(c).kind}")
         return "\n".join(lines)
 
 

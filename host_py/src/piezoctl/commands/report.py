@@ -1,12 +1,14 @@
 """``piezoctl report [--out DIR] [--only NAME...]``: the paper's case studies, claims table.
 
-The lead's ``cli.py`` registers it with :func:`add_parser` (next to ``design_cli``).
+:mod:`piezoctl.cli` registers it with :func:`add_parser`.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+from piezoctl.commands._common import add_command
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -32,8 +34,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``report`` subcommand (imports nothing heavy: the case list is loaded
     when the command runs)."""
-    p = subparsers.add_parser(
-        "report",
+    p = add_command(
+        subparsers, "report",
         help="run the paper's case studies and write report.md with a claims table",
         description="Run every case study of piezoctl.casestudies (Figs. 5, 7-15, the "
         "hysteresis-compensation and robustness claims) in process, draw one PNG per case "

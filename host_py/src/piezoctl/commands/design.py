@@ -3,7 +3,7 @@
     piezoctl design --plant paper --poles -4,-80,-1500,-2000 --lambda 1e-5 \\
         --out config/controllers/my.toml [--kind icsmc|csmc]
 
-The lead's ``cli.py`` registers it with :func:`add_parser`.
+:mod:`piezoctl.cli` registers it with :func:`add_parser`.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from typing import TextIO
 from piezoctl_core.config import ConfigError
 
 from piezoctl import design as _d
+from piezoctl.commands._common import add_command
 
 #: Lets ``--poles -4,-80,-1500,-2000`` (a value that starts with '-') parse as a value.
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.eE+\-,j ]*$")
@@ -96,9 +97,26 @@ def print_csmc(plant: _d.Plant, poles, c, b: _d.CsmcBounds, out: TextIO = sys.st
 
 def cmd_design(args: argparse.Namespace) -> int:
     """Run ``piezoctl design``; returns the exit status."""
+    import math
+
+    from piezoctl.preflight import check_plant
+
     out = getattr(args, "stdout", None) or sys.stdout
     try:
+        for opt, v, lo in (("--lambda", args.lam, 0.0), ("--delta", args.delta, 0.0),
+                           ("--delta-d", args.delta_d, 0.0), ("--fm-max", args.fm_max, None),
+                           ("--rel-uncertainty", args.rel_uncertainty, None),
+                           ("--c4", args.c4, None)):
+            if not math.isfinite(v) or (lo is not None and not v > lo):
+                raise ConfigError(opt, None, f"must be a finite number{' > 0' if lo is not None else ''}"
+                                  f", got {v!r}")
+        if not 0 <= args.rel_uncertainty < 1:
+            raise ConfigError("--rel-uncertainty", None,
+                              f"must be in [0, 1), got {args.rel_uncertainty!r}")
         poles = parse_poles(args.poles) if args.poles else None
+        if poles and not all(math.isfinite(abs(w)) for w in poles):
+            raise ConfigError("--poles", None, "every pole must be finite")
+        check_plant(args.plant)
         plant = _d.Plant.from_preset(args.plant)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
         if args.kind == "csmc":
@@ -131,8 +149,8 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``design`` subcommand (``func`` default: :func:`cmd_design`)."""
-    p = subparsers.add_parser(
-        "design",
+    p = add_command(
+        subparsers, "design",
         help="design a sliding manifold and its bounds (Tables 3/5), write a controller TOML",
         description="Place the sliding-mode poles (eq. 31 = eq. 32 for ICSMC, Appendix B for "
         "CSMC), compute alpha/beta/gamma(/tau) over the +-REL parameter box by term-by-term "

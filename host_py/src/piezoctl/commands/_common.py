@@ -1,0 +1,59 @@
+"""What the subcommands share: logging into the output folder, the help layout."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from piezoctl.exitcodes import epilog
+
+
+def setup_logging(out_dir: Path | None, verbose: bool) -> None:
+    """Log to stderr (warnings, or debug with ``verbose``) and to ``out_dir/run.log``.
+
+    Call it only once every input is validated: it creates ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : Path or None
+        Output folder; None logs to stderr only.
+    verbose : bool
+    """
+    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
+    handlers[0].setLevel(logging.DEBUG if verbose else logging.WARNING)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fh = logging.FileHandler(out_dir / "run.log")  # line-buffered: survives a crash
+        fh.setLevel(logging.DEBUG)
+        handlers.append(fh)
+    logging.basicConfig(level=logging.DEBUG, handlers=handlers,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Wraps the description as usual, keeps the exit-code table's lines."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("exit codes:"):
+            return "\n".join(indent + line for line in text.splitlines())
+        return super()._fill_text(text, width, indent)
+
+
+def add_command(subparsers: argparse._SubParsersAction, name: str, **kwargs) -> argparse.ArgumentParser:
+    """A subparser whose ``--help`` ends with the exit-code table.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+    name : str
+    **kwargs
+        ``help``, ``description``, ... as for ``add_parser``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    return subparsers.add_parser(name, epilog=epilog(),
+                                 formatter_class=_HelpFormatter, **kwargs)

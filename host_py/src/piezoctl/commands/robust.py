@@ -1,0 +1,99 @@
+"""``piezoctl robust CONTROLLER [--plant P]``: every corner of the uncertainty box, with
+verdicts that tell unstable from slow."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from piezoctl_core.config import ConfigError
+
+from piezoctl.commands._common import add_command, setup_logging
+
+#: The rate the analysis runs at [Hz] (the paper's).
+RATE_HZ = 1e4
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    from piezoctl_core.experiment import STEPS_MAX
+
+    if not (math.isfinite(args.rel) and 0 < args.rel < 1):
+        raise ConfigError("--rel", None, f"must be in (0, 1), got {args.rel!r}")
+    if not (math.isfinite(args.duration) and 0.01 <= args.duration <= STEPS_MAX / RATE_HZ):
+        raise ConfigError("--duration", None, f"must be in 0.01..{STEPS_MAX / RATE_HZ:g} s, "
+                          f"got {args.duration!r}")
+    if not (math.isfinite(args.settle_tol) and args.settle_tol > 0):
+        raise ConfigError("--settle-tol", None, f"must be > 0, got {args.settle_tol!r}")
+
+
+def cmd_robust(args: argparse.Namespace) -> int:
+    """Run ``piezoctl robust``; returns the exit code (:mod:`piezoctl.exitcodes`): 0 all ok,
+    6 a corner is linearly unstable, 7 a stable corner rides the rails, 8 stable corners do
+    not settle within the run (the worst present wins)."""
+    from dataclasses import replace
+
+    from piezoctl_core.experiment import Experiment, Reference
+
+    from piezoctl.preflight import check_controller, check_plant
+    from piezoctl.robust import analyse, plot_robust
+    from piezoctl.sim import Progress
+    from piezoctl.verdict import EXIT_CODES, worst
+
+    _check_args(args)
+    check_plant(args.plant)
+    check_controller(args.controller, 1.0 / RATE_HZ)
+    exp = None
+    if not args.linear_only:
+        exp = replace(Experiment.load("paper_step_disturbance"), name="robust_step",
+                      duration=args.duration, disturbance={"kind": "none"},
+                      reference=Reference(kind="step", amplitude=1e-5, t0=0.1))
+    out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
+    setup_logging(out, False)
+    bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
+    res = analyse(args.controller, args.plant, rel=args.rel, rate_hz=RATE_HZ, experiment=exp,
+                  nonlinear=exp is not None, settle_tol=args.settle_tol,
+                  progress=lambda done, total: bar.update(done), engine=args.engine)
+    res.duration_s = exp.duration if exp is not None else None
+    table = res.table()
+    (out / "corners.txt").write_text(table + "\n")
+    plot_robust(res, out / "robust.png")
+    print("\n".join(table.splitlines()[:2]))
+    verdicts = [res.verdict(c) for c in res.corners]
+    for c, v in zip(res.corners, verdicts, strict=True):
+        if v.kind != "ok":
+            print(f"  {v.kind}: #{c.index} {c.label()} ({v.reason})")
+    kind = worst(verdicts)
+    print(f"verdict: {kind} ({res.summary()})")
+    print(f"  table: {out / 'corners.txt'}\n  plot:  {out / 'robust.png'}")
+    return EXIT_CODES[kind]
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``robust``."""
+    r = add_command(
+        subparsers, "robust",
+        help="stability at every corner of the parameter uncertainty box",
+        description="Closed-loop stability of CONTROLLER at all 2^8 corners of the box "
+        "(m, g, k, k1, L, R, k2, k3 each at 1 +- REL): eigenvalues of the linearized "
+        "discrete loop (the C controller's own Jacobian) and a nonlinear 10 um step run per "
+        "corner. Each corner gets a verdict: unstable (a pole outside the unit circle), "
+        "saturated (linearly stable, but the run ends at the voltage limit), not settled "
+        "(stable, but the error is above --settle-tol at the end of the run: too slow for "
+        "--duration) or ok. Writes corners.txt and robust.png; the exit code is the worst "
+        "verdict present.",
+    )
+    r.add_argument("controller", help="controller preset name or TOML file")
+    r.add_argument("--plant", default="paper", help="plant preset (default paper)")
+    r.add_argument("--rel", type=float, default=0.10, help="relative box size (default 0.10)")
+    r.add_argument("--duration", type=float, default=2.0,
+                   help="nonlinear run length in s (default 2.0)")
+    r.add_argument("--settle-tol", type=float, default=0.02,
+                   help="max |error| over the last 10%% of a run, as a fraction of the step")
+    r.add_argument("--linear-only", action="store_true", help="skip the nonlinear runs")
+    r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
+    r.add_argument("--engine", choices=["c", "python"], default="c",
+                   help="nonlinear runs: c (default) or the Python reference loop")
+    r.add_argument("--quiet", action="store_true", help="no progress line")
+    r.set_defaults(func=cmd_robust)
+    return r

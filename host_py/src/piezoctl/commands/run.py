@@ -1,0 +1,184 @@
+"""``piezoctl run EXPERIMENT --transport SPEC``: the host loop over a wire."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from piezoctl_core.config import ConfigError
+
+from piezoctl.commands._common import add_command, setup_logging
+
+TRANSPORT_FORMS = ("serial:PATH|URL[@BAUD], can (python-can's own configuration), "
+                   "can:INTERFACE:CHANNEL[@BITRATE], inproc")
+
+
+def _rate(spec: str, text: str, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (v > 0 and v == int(v) and v <= 1e8):
+        raise ConfigError("--transport", None, f"{spec!r}: {what} {text!r} is not a positive "
+                          f"integer (allowed forms: {TRANSPORT_FORMS})")
+    return v
+
+
+def check_transport_spec(spec: str) -> float | None:
+    """Validate a ``--transport`` spelling without opening anything.
+
+    Parameters
+    ----------
+    spec : str
+        ``serial:PATH|URL[@BAUD]``, ``can``, ``can:INTERFACE:CHANNEL[@BITRATE]`` or
+        ``inproc``.
+
+    Returns
+    -------
+    float or None
+        The link's bit rate (None: no fixed rate, e.g. a TCP socket or inproc).
+
+    Raises
+    ------
+    ConfigError
+        An unknown form, a bad baud or bit rate, an unknown python-can interface, or a bare
+        ``can`` without python-can configuration; the message lists the allowed forms.
+    """
+    kind, sep, rest = spec.partition(":")
+    if kind == "serial" and rest:
+        url, _, baud = rest.partition("@")
+        if not url:
+            raise ConfigError("--transport", None, f"{spec!r}: no port (allowed forms: "
+                              f"{TRANSPORT_FORMS})")
+        if baud:
+            return _rate(spec, baud, "baud")
+        return None if url.startswith("socket://") else 921_600.0
+    if spec == "can":
+        import can
+
+        try:
+            cfg = can.util.load_config()
+        except (can.CanError, ValueError, NotImplementedError, OSError) as exc:
+            raise ConfigError("--transport", None, f"'can' uses python-can's own configuration "
+                              f"(~/.canrc, can.ini or $CAN_INTERFACE/$CAN_CHANNEL), which gives "
+                              f"none ({exc}); or spell it can:INTERFACE:CHANNEL[@BITRATE]"
+                              ) from None
+        return float(cfg.get("bitrate") or 1e6)
+    if kind == "can" and rest:
+        import can
+
+        iface, _, chan = rest.partition(":")
+        chan, _, rate = chan.partition("@")
+        if not iface or not chan:
+            raise ConfigError("--transport", None, f"{spec!r}: CAN needs can:INTERFACE:CHANNEL"
+                              f" (allowed forms: {TRANSPORT_FORMS})")
+        if iface not in can.VALID_INTERFACES:
+            raise ConfigError("--transport", None, f"{spec!r}: unknown python-can interface "
+                              f"{iface!r} (e.g. slcan, socketcan, virtual, pcan, kvaser)")
+        return _rate(spec, rate, "bit rate") if rate else 1e6
+    if spec == "inproc":
+        return None
+    raise ConfigError("--transport", None, f"unknown transport {spec!r} (allowed forms: "
+                      f"{TRANSPORT_FORMS})")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run ``piezoctl run``; returns the exit code (:mod:`piezoctl.exitcodes`).
+
+    The experiment, every file it names, the observer and the transport spelling are
+    validated before anything is opened or written.
+    """
+    from piezoctl_core.experiment import Experiment
+    from piezoctl_core.protocol import link_capacity
+
+    from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
+    from piezoctl.preflight import check_experiment
+
+    exp = Experiment.load(args.experiment)
+    observer = args.observer or exp.observer or "paper_kalman"
+    check_experiment(exp, observer=observer)
+    bitrate = check_transport_spec(args.transport)
+    if args.remote and not args.remote.startswith("firmware:"):
+        raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
+                          "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
+    kind = args.transport.split(":", 1)[0]
+    if args.clock == "realtime" and kind in ("serial", "can") and bitrate is not None:
+        fits, why = link_capacity("serial" if kind == "serial" else "can", bitrate, exp.rate_hz)
+        if not fits:
+            print(f"piezoctl: error: {exp.rate_hz:g} Hz does not fit on {args.transport}: {why}",
+                  file=sys.stderr)
+            return EXIT_CONFIG
+    out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
+
+    from piezoctl.runner import run_experiment
+    from piezoctl.transport import LinkError, open_transport
+
+    def bench():
+        from piezoctl_emulator.bench import EmulatedBench
+        from piezoctl_emulator.devices import DeviceConfig
+
+        return EmulatedBench(exp, DeviceConfig.ideal(), clock=args.clock)
+
+    try:
+        transport = open_transport(args.transport, bench_factory=bench)
+    except (LinkError, ValueError, OSError) as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_LINK
+    remote = None
+    if args.remote:
+        from piezoctl.remote import open_remote
+
+        try:
+            remote = open_remote(args.remote, exp)
+        except (LinkError, ValueError, OSError) as exc:
+            transport.close()
+            print(f"piezoctl: error: {exc}", file=sys.stderr)
+            return EXIT_LINK
+    setup_logging(out, args.verbose)
+    res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
+                         progress=not args.quiet, remote=remote)
+    m = res.metrics
+    print(f"{exp.name} via {transport.name} ({args.clock}): {res.steps} samples, "
+          f"exit {res.exit_code}: {res.reason}")
+    if "peak_abs_u_V" in m:
+        print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
+              f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
+        print(f"  loop {m['loop_rate_hz']:.0f} Hz, latency p50 {m['latency_p50_s'] * 1e6:.0f} us"
+              f" p99 {m['latency_p99_s'] * 1e6:.0f} us, deadline misses {m['deadline_misses']},"
+              f" frames dropped {m['frames_dropped']}")
+    print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}")
+    return res.exit_code
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``run``."""
+    u = add_command(
+        subparsers, "run",
+        help="run an experiment through a transport (bench, emulator process or inproc)",
+        description="The host loop: read a measurement (tip, charge, current), estimate the "
+        "state with the C observer, step the C controller, send the command, at the "
+        "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
+        "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
+        "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
+        "inproc (the emulated bench in this process). On Ctrl-C, a "
+        "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
+        "exit code says why. A rate the link cannot carry in real time is refused (exit 2).",
+    )
+    u.add_argument("experiment", help="experiment TOML file or preset name")
+    u.add_argument("--transport", required=True, metavar="SPEC",
+                   help="serial:PATH|URL[@BAUD] | can[:IFACE:CHANNEL[@BITRATE]] | inproc")
+    u.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: the bench advances one period per command (deterministic);"
+                   " realtime: the bench runs on the wall clock")
+    u.add_argument("--observer", help="observer preset (default: the experiment's, else "
+                   "paper_kalman)")
+    u.add_argument("--remote", metavar="SPEC",
+                   help="run observer + controller on a target instead of the host, e.g. "
+                   "firmware:socket://127.0.0.1:4321 (the firmware in QEMU) or "
+                   "firmware:/dev/ttyACM0")
+    u.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>_run)")
+    u.add_argument("--quiet", action="store_true", help="no progress line")
+    u.add_argument("-v", "--verbose", action="store_true")
+    u.set_defaults(func=cmd_run)
+    return u

@@ -1,0 +1,49 @@
+"""The exit codes of every ``piezoctl`` command (one table, printed in each ``--help``)."""
+
+from __future__ import annotations
+
+#: Completed; the closed loop is stable and settled (or the command has no verdict).
+EXIT_OK = 0
+#: An internal error: an uncaught exception (a bug; please report it with the traceback).
+EXIT_INTERNAL = 1
+#: Usage or configuration error: one line naming the file and the field, nothing written.
+EXIT_CONFIG = 2
+#: Link error (run): the bench stopped answering, a lost or unopenable port.
+EXIT_LINK = 3
+#: Sensor fault (run): a NaN, out-of-range or stale measurement.
+EXIT_SENSOR = 4
+#: Device or controller fault (run): a fault frame, the watchdog, a C fault status.
+EXIT_DEVICE = 5
+#: Unstable: the simulated loop diverged (sim), a corner's linearized loop is unstable
+#: (robust).
+EXIT_UNSTABLE = 6
+#: Saturated: the command sits at the voltage limit over the end of the run (sim), a
+#: linearly stable corner rides the rails in its nonlinear run (robust).
+EXIT_SATURATED = 7
+#: Not settled: stable, but the error has not settled by the end of the run (robust).
+EXIT_NOT_SETTLED = 8
+#: Interrupted (Ctrl-C); the output was ramped to 0 V first.
+EXIT_INTERRUPT = 130
+
+TABLE: tuple[tuple[int, str], ...] = (
+    (EXIT_OK, "ok: completed, the loop stable and settled"),
+    (EXIT_INTERNAL, "internal error (a bug: please report the traceback)"),
+    (EXIT_CONFIG, "usage or config error: one line naming file and field, nothing written"),
+    (EXIT_LINK, "link error (run)"),
+    (EXIT_SENSOR, "sensor fault (run)"),
+    (EXIT_DEVICE, "device or controller fault (run)"),
+    (EXIT_UNSTABLE, "unstable: sim diverged / robust: a corner linearly unstable"),
+    (EXIT_SATURATED, "saturated: the command sits at the voltage limit at the end"),
+    (EXIT_NOT_SETTLED, "not settled: stable, but not settled within the run (robust)"),
+    (EXIT_INTERRUPT, "interrupted (Ctrl-C), output ramped to 0 V"),
+)
+
+
+def epilog() -> str:
+    """The table as the epilog of a ``--help``.
+
+    Returns
+    -------
+    str
+    """
+    return "exit codes:\n" + "\n".join(f"  {code:<4d} {text}" for code, text in TABLE)
