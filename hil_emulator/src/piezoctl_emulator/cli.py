@@ -91,6 +91,9 @@ def _devices(spec: str, seed: int | None) -> Any:
         cfg = DeviceConfig.realistic()
     else:
         path = Path(spec)
+        if not path.is_file():
+            raise ValueError(f"--bench: {spec!r} is not 'ideal', 'realistic' or an existing "
+                             "FILE.toml with a [bench] table")
         try:
             with path.open("rb") as f:
                 data = tomllib.load(f)

@@ -75,7 +75,8 @@ def check_transport_spec(spec: str) -> float | None:
                               f" (allowed forms: {TRANSPORT_FORMS})")
         if iface not in can.VALID_INTERFACES:
             raise ConfigError("--transport", None, f"{spec!r}: unknown python-can interface "
-                              f"{iface!r} (e.g. slcan, socketcan, virtual, pcan, kvaser)")
+                              f"{iface!r}: e.g. slcan, socketcan, virtual, pcan, kvaser "
+                              f"(allowed forms: {TRANSPORT_FORMS})")
         return _rate(spec, rate, "bit rate") if rate else 1e6
     if spec == "inproc":
         return None
