@@ -22,6 +22,7 @@ from piezoctl_core.config import ConfigError
 
 from piezoctl import __version__
 from piezoctl.commands import MODULES
+from piezoctl.commands._common import HelpFormatter
 from piezoctl.exitcodes import EXIT_CONFIG, EXIT_INTERRUPT, epilog
 
 
@@ -48,7 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"piezoctl {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module in MODULES.values():
-        importlib.import_module(module).add_parser(sub)
+        sp = importlib.import_module(module).add_parser(sub)
+        if sp.epilog is None:  # every --help ends with the exit-code table
+            sp.epilog, sp.formatter_class = epilog(), HelpFormatter
     return p
 
 

@@ -32,7 +32,7 @@ def setup_logging(out_dir: Path | None, verbose: bool) -> None:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
 
 
-class _HelpFormatter(argparse.HelpFormatter):
+class HelpFormatter(argparse.HelpFormatter):
     """Wraps the description as usual, keeps the exit-code table's lines."""
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
@@ -56,4 +56,4 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, **kwargs) -> 
     argparse.ArgumentParser
     """
     return subparsers.add_parser(name, epilog=epilog(),
-                                 formatter_class=_HelpFormatter, **kwargs)
+                                 formatter_class=HelpFormatter, **kwargs)
