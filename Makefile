@@ -12,6 +12,8 @@
 #   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
 #   make bench            benchmarks (ratios against a baseline in the same run)
 #   make lint             ruff over the Python sources
+#   make fuzz             the fuzzers' long budget (FUZZ_RUNS per C build, FUZZ_PY_RUNS Python
+#                         inputs; clang 14 + libFuzzer): prints inputs and defects
 #   make clean
 #
 # Variables: PYTHON (interpreter for the venv, default python3), VENV (default .venv),
@@ -29,7 +31,7 @@ STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
 
-.PHONY: all install run test controller-arm firmware flash hil-qemu bench lint clean
+.PHONY: all install run test controller-arm firmware flash hil-qemu bench lint clean fuzz
 all: test
 
 $(PY):
@@ -67,6 +69,11 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py
 	$(PY) benchmarks/bench_transports.py
 	$(PY) benchmarks/firmware_budget.py
+
+FUZZ_RUNS ?= 10000000
+FUZZ_PY_RUNS ?= 10000000
+fuzz: $(STAMP)
+	$(PY) tests/fuzz/run_fuzz.py --runs $(FUZZ_RUNS) --py-runs $(FUZZ_PY_RUNS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check core_py host_py hil_emulator tests benchmarks tools
