@@ -334,3 +334,14 @@ def test_emulator_cli_names_the_file_and_field(tree, name):
                        env={**os.environ, "PYTHONWARNINGS": "ignore"})
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and c.file in p.stderr, p.stderr
+
+
+def test_emulator_cli_bench_file_not_utf8(tree):
+    bench = tree / "bench.toml"
+    bench.write_bytes(b'[bench]\npreset = "ideal"\n# caf\xe9\n')
+    p = subprocess.run([str(BIN / "piezoctl-emulator"), str(tree / "exp.toml"), "--serial",
+                        "pty", "--bench", str(bench)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert "bench.toml" in p.stderr and "UTF-8" in p.stderr, p.stderr

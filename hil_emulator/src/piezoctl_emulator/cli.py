@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -94,11 +93,9 @@ def _devices(spec: str, seed: int | None) -> Any:
         if not path.is_file():
             raise ValueError(f"--bench: {spec!r} is not 'ideal', 'realistic' or an existing "
                              "FILE.toml with a [bench] table")
-        try:
-            with path.open("rb") as f:
-                data = tomllib.load(f)
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise ValueError(f"--bench {spec}: {exc}") from None
+        from piezoctl_core.config import load_toml
+
+        data = load_toml(path)  # UTF-8, syntax, nesting, NaN/float32: errors name the file
         if "bench" not in data:
             raise ValueError(f"--bench {spec}: no [bench] table")
         try:

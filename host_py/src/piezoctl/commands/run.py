@@ -148,8 +148,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  loop {m['loop_rate_hz']:.0f} Hz, latency p50 {m['latency_p50_s'] * 1e6:.0f} us"
               f" p99 {m['latency_p99_s'] * 1e6:.0f} us, deadline misses {m['deadline_misses']},"
               f" frames dropped {m['frames_dropped']}")
+    code = res.exit_code
+    if code == 0 and (out / "log.csv").is_file():  # completed: what did the loop do?
+        from piezoctl.commands.sim import _record_verdict, _u_limit
+        from piezoctl.recorder import read_log
+        from piezoctl.verdict import sim_verdict
+
+        verdict = sim_verdict(read_log(out / "log.csv"), _u_limit(exp))
+        _record_verdict(out / "metrics.json", verdict)
+        print(f"  {verdict.line()}")
+        code = verdict.exit_code
     print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}")
-    return res.exit_code
+    return code
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -164,7 +174,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
         "inproc (the emulated bench in this process). On Ctrl-C, a "
         "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
-        "exit code says why. A rate the link cannot carry in real time is refused (exit 2).",
+        "exit code says why. A completed run gets the verdict of `piezoctl sim` (ok, "
+        "unstable, saturated) from its log. A rate the link cannot carry in real time is "
+        "refused (exit 2).",
     )
     u.add_argument("experiment", help="experiment TOML file or preset name")
     u.add_argument("--transport", required=True, metavar="SPEC",
