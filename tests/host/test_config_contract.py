@@ -345,3 +345,41 @@ def test_emulator_cli_bench_file_not_utf8(tree):
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     assert "bench.toml" in p.stderr and "UTF-8" in p.stderr, p.stderr
+
+
+# ------------------------------------------------------------------------- sweep
+SWEEP = """[sweep]
+name = "s"
+experiment = "exp.toml"
+controller = "ctrl.toml"
+plant = "plant.toml"
+n = 2
+seed = 1
+[random]
+k = { dist = "uniform", rel = 0.1 }
+"""
+
+
+@pytest.mark.parametrize("name", ["ctrl_u_limit_500", "plant_not_utf8", "obs_kind_typo",
+                                  "hyst_beta_negative", "exp_rate_1e9"])
+def test_sweep_validates_every_file_it_names_before_writing(tree, capsys, name):
+    """A sweep file names its experiment, controller and plant relative to itself."""
+    c = next(x for x in CASES if x.name == name)
+    (tree / "sweep.toml").write_text(SWEEP)
+    _apply(tree, c)
+    code = main(["sweep", str(tree / "sweep.toml"), "--out", str(tree / "out"), "--workers",
+                 "0", "--quiet"])
+    _check(c, tree, code, capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("text,field", [
+    (SWEEP.replace("n = 2", "n = 100000000000"), "sweep.n"),
+    (SWEEP.replace("seed = 1", "seed = 1\nduration = 1e6"), "sweep.duration"),
+    (SWEEP.replace('plant = "plant.toml"', 'plant = "elsewhere.toml"'), "sweep.plant"),
+])
+def test_sweep_bounds(tree, capsys, text, field):
+    (tree / "sweep.toml").write_text(text)
+    code = main(["sweep", str(tree / "sweep.toml"), "--out", str(tree / "out"), "--workers",
+                 "0", "--quiet"])
+    _check(Case("sweep", (), "sweep.toml", field, ("sweep",)), tree, code,
+           capsys.readouterr().err)

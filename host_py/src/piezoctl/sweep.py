@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
-from piezoctl_core.experiment import Experiment
+from piezoctl_core.experiment import STEPS_MAX, STEPS_MIN, Experiment
 
 __all__ = ["PARAMETERS", "UNITS", "SweepSpec", "evaluate_points", "load_sweep", "run_sweep",
            "wilson_interval"]
@@ -136,6 +136,10 @@ def _grid_key_ok(key: str) -> bool:
     return head == "controller" and tail.isidentifier()
 
 
+#: Points of one sweep at most (n times the grid).
+MAX_POINTS = 1_000_000
+
+
 def load_sweep(path_or_name: str | Path) -> SweepSpec:
     """Read and check a sweep file (a path, or a name in ``config/sweeps``).
 
@@ -152,25 +156,23 @@ def load_sweep(path_or_name: str | Path) -> SweepSpec:
     s = root.sub("sweep")
     s.reject_unknown(["name", "description", "experiment", "controller", "plant", "n", "seed",
                       "duration", "settle_tol", "nonlinear", "precision"])
-    try:
-        exp = Experiment.load(s.string("experiment"))
-    except FileNotFoundError as exc:
-        raise s.error("experiment", str(exc)) from None
+    exp = Experiment.load(s.preset("experiment", "experiments"))  # paths: beside this file
     changes: dict[str, Any] = {}
     for key, kind in (("controller", "controllers"), ("plant", "plants")):
         if key in s.data:
-            value = s.string(key)
-            try:
-                resolve_preset(kind, value)
-            except FileNotFoundError as exc:
-                raise s.error(key, str(exc)) from None
-            changes[key] = value
+            changes[key] = s.preset(key, kind)
     if "duration" in s.data:
         changes["duration"] = s.number("duration", positive=True)
+        steps = round(changes["duration"] * exp.rate_hz)
+        if not STEPS_MIN <= steps <= STEPS_MAX:
+            raise s.error("duration", f"{changes['duration']:g} s at {exp.rate_hz:g} Hz is "
+                          f"{steps} steps, outside {STEPS_MIN}..{STEPS_MAX:g}")
     if "precision" in s.data:
         changes["precision"] = s.choice("precision", ["f64", "f32"])
     exp = replace(exp, **changes)
     n = s.integer("n", 1, minimum=1)
+    if n > MAX_POINTS:
+        raise s.error("n", f"must be <= {MAX_POINTS:g}, got {n}")
     seed = s.integer("seed", 0, minimum=0)
     nonlinear = s.boolean("nonlinear", True)
     randoms: list[RandomParam] = []
@@ -204,6 +206,10 @@ def load_sweep(path_or_name: str | Path) -> SweepSpec:
         grid.append((key, tuple(float(v) for v in values)))
     if not randoms:
         n = 1  # nothing random: one draw per grid point
+    total = n * math.prod(len(v) for _, v in grid)
+    if total > MAX_POINTS:
+        raise ConfigError(path, "grid", f"{total} points (n times the grid) is more than "
+                          f"{MAX_POINTS:g}")
     return SweepSpec(name=s.string("name", Path(path).stem), source=str(path), experiment=exp,
                      random=tuple(randoms), grid=tuple(grid), n=n, seed=seed,
                      settle_tol=s.number("settle_tol", 0.02, positive=True),

@@ -11,10 +11,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     from piezoctl_core.config import ConfigError
 
-    from piezoctl.sweep import load_sweep, run_sweep
+    from piezoctl.preflight import check_experiment
+    from piezoctl.sweep import MAX_POINTS, load_sweep, run_sweep
 
     try:
+        if args.n is not None and not 1 <= args.n <= MAX_POINTS:
+            raise ConfigError("--n", None, f"must be in 1..{MAX_POINTS:g}, got {args.n}")
         spec = load_sweep(args.sweep).with_n(args.n)
+        check_experiment(spec.experiment)  # every file it names, before DIR is created
     except (ConfigError, FileNotFoundError) as exc:
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return 2
