@@ -47,7 +47,8 @@ def _make(real: str, module: str, defines: list[tuple[str, str | None]]) -> FFI:
         "".join(f'#include "{name}"\n' for name in SOURCES)
         + '#include "pz_emu_plant.c"\n#include "pz_batch.c"\n' + BENCH_SRC,
         include_dirs=[str(ROOT / "include"), str(ROOT / "src"), str(HOST_CSRC), str(EMU_CSRC)],
-        define_macros=[*defines, ("_POSIX_C_SOURCE", "200809L")],
+        # _GNU_SOURCE before the first system header: pz_rtloop.c (host only) needs ppoll
+        define_macros=[*defines, ("_POSIX_C_SOURCE", "200809L"), ("_GNU_SOURCE", "1")],
         # no fused multiply-add: the plant rounds like its Python reference
         extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-ffp-contract=off"],
         libraries=["m"],

@@ -15,7 +15,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from piezoctl_core.experiment import Experiment, check_overrides
@@ -23,6 +23,7 @@ from piezoctl_core.experiment import Experiment, check_overrides
 from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
+from piezoctl.rtloop import LoopOutcome
 from piezoctl.sim import OVERRIDES, Progress
 from piezoctl.transport import LinkError, Measurement, Transport
 
@@ -85,29 +86,117 @@ class RemoteStepper(Protocol):
     def close(self) -> None: ...
 
 
+LOOPS = ("auto", "c", "python")
+
+
 def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                    observer: str, clock: str = "lockstep", read_timeout: float | None = None,
                    ramp_steps: int = 20, progress: bool = True,
-                   remote: RemoteStepper | None = None) -> RunResult:
+                   remote: RemoteStepper | None = None, loop: str = "auto",
+                   rt_priority: int | None = None, lock_memory: bool | None = None,
+                   **c_loop_options: Any) -> RunResult:
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
     With ``remote`` the control step (observer + controller) runs on the remote stepper
     (e.g. the firmware); the host still checks every sample, logs and keeps the safety.
+
+    ``loop``: ``"c"`` runs every per-sample operation in the C loop of
+    :mod:`piezoctl.rtloop` (a transport with a file descriptor: serial, pty, TCP);
+    ``"python"`` the reference loop below; ``"auto"`` (default) C where it can run, else
+    Python (CAN, inproc, a remote stepper). ``rt_priority`` / ``lock_memory`` (C loop):
+    SCHED_FIFO priority and mlockall; default 80 / True in real time, off in lockstep.
     """
     from piezoctl.observer import load_observer
+    from piezoctl.rtloop import CLoopUnavailable, controller_binding, transport_fd
 
+    if loop not in LOOPS:
+        raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
     check_overrides(exp, OVERRIDES)
     Ts, n = exp.Ts, exp.n_steps
     ctrl = load_controller(exp.controller, Ts, exp.precision, exp.controller_overrides)
     obs = load_observer(observer, Ts, exp.precision)
     obs.reset()
-    nan4 = (math.nan,) * 4
+    use_c = False
+    if loop != "python":
+        try:
+            if remote is not None:
+                raise CLoopUnavailable("a remote stepper runs in the Python loop")
+            transport_fd(transport)
+            controller_binding(ctrl, obs.lib)
+            use_c = True
+        except CLoopUnavailable as exc:
+            if loop == "c":
+                raise ValueError(f"--loop c: {exc}") from None
     if read_timeout is None:
         read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rec = Recorder(out / "log.csv")
     bar = Progress(f"run {exp.name} [{transport.name}]", n, enabled=progress)
+    try:
+        if use_c:
+            from piezoctl.rtloop import run_c_loop
+
+            realtime = clock == "realtime"
+            ref = np.array([exp.reference(k * Ts) for k in range(n)], dtype=float)
+
+            def rows(batch: list[tuple]) -> None:
+                for row in batch:
+                    rec.append(row)
+
+            res = run_c_loop(transport, ctrl, obs, ref, Ts, clock, read_timeout, ramp_steps,
+                             rows, lambda k: bar.update(k - k % 1000),
+                             rt_priority=(80 if realtime else 0) if rt_priority is None
+                             else rt_priority,
+                             lock_memory=realtime if lock_memory is None else lock_memory,
+                             **c_loop_options)
+        else:
+            res = _python_loop(exp, transport, ctrl, obs, rec, bar, clock, read_timeout,
+                               ramp_steps, remote)
+        if res.code == EXIT_OK:
+            bar.update(n)
+        else:
+            log.error("stopping at sample %d: %s", res.k, res.reason)
+            if res.ramped:
+                log.info("output ramped to 0 V")
+            else:
+                log.warning("could not ramp to 0 V (%s); relying on the amplifier watchdog",
+                            res.ramp_error)
+    finally:
+        rec.close()
+        transport.close()
+        if remote is not None:
+            remote.close()
+    code, reason = res.code, res.reason
+
+    data = rec.array()
+    metrics: dict[str, Any] = {}
+    if data["t"].size:
+        metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
+        metrics.update(loop_timing(data, Ts, clock))
+    c = transport.counters
+    counters = {"dropped": c.dropped, "faults": c.faults, "commands": c.commands,
+                **res.counters}
+    metrics.update({"exit_code": code, "reason": reason, "transport": transport.name,
+                    "clock": clock, "stale_samples": res.stale, "missed_samples": res.missed,
+                    "frames_dropped": counters["dropped"], "fault_frames": counters["faults"],
+                    "commands_sent": counters["commands"], "loop": "python", **res.extra})
+    (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
+                                                 indent=2, default=float) + "\n")
+    if data["t"].size:
+        from piezoctl.plotting import plot_run
+
+        plot_run(data, out / "plot.png", title=f"{exp.name} via {transport.name}",
+                 u_limit=ctrl.params.u_limit)
+    return RunResult(code, reason, int(data["t"].size), metrics, out)
+
+
+def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,
+                 bar: Progress, clock: str, read_timeout: float, ramp_steps: int,
+                 remote: RemoteStepper | None) -> LoopOutcome:
+    """The reference loop: every per-sample step in Python, calling the C law (cffi)."""
+    Ts, n = exp.Ts, exp.n_steps
+    nan4 = (math.nan,) * 4
     ref = exp.reference
     seen_faults = 0
     k = 0
@@ -115,6 +204,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     code, reason = EXIT_OK, "completed"
     stale = missed = 0
     t_start = time.monotonic()
+    cpu0 = time.thread_time()
 
     def next_measurement(expect: int) -> Measurement:
         nonlocal stale, missed
@@ -156,9 +246,13 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 raise Stop(EXIT_DEVICE, f"fault frame from the bench at sample {k}: {f.name} "
                                         f"(status 0x{f.status:04x}, detail {f.detail})")
             if clock == "realtime":
-                k = max(k, _unwrap(m.seq, k))
-                if k >= n:
+                k_new = max(k, _unwrap(m.seq, k))
+                if k_new >= n:
                     break
+                if remote is None:  # gap rule: the amplifier held u_last meanwhile
+                    for _ in range(k_new - k):
+                        obs.predict(u_last)
+                k = k_new
             check_measurement(m, k)
             t = k * Ts
             r = ref(t)
@@ -183,40 +277,18 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 bar.update(k)
             if k < n:
                 m = next_measurement(k)
-        bar.update(n)
     except Stop as exc:
         code, reason = exc.code, exc.reason
     except LinkError as exc:
         code, reason = EXIT_LINK, f"link error: {exc}"
     except KeyboardInterrupt:
         code, reason = EXIT_INTERRUPT, "interrupted (Ctrl-C)"
-    finally:
-        if code != EXIT_OK:
-            log.error("stopping at sample %d: %s", k, reason)
-            _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)
-        rec.close()
-        transport.close()
-        if remote is not None:
-            remote.close()
-
-    data = rec.array()
-    metrics: dict[str, float] = {}
-    if data["t"].size:
-        metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
-        metrics.update(loop_timing(data, Ts, clock))
-    c = transport.counters
-    metrics.update({"exit_code": code, "reason": reason, "transport": transport.name,
-                    "clock": clock, "stale_samples": stale, "missed_samples": missed,
-                    "frames_dropped": c.dropped, "fault_frames": c.faults,
-                    "commands_sent": c.commands})
-    (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
-                                                 indent=2, default=float) + "\n")
-    if data["t"].size:
-        from piezoctl.plotting import plot_run
-
-        plot_run(data, out / "plot.png", title=f"{exp.name} via {transport.name}",
-                 u_limit=ctrl.params.u_limit)
-    return RunResult(code, reason, int(data["t"].size), metrics, out)
+    cpu = time.thread_time() - cpu0
+    ramp_error = ""
+    if code != EXIT_OK:
+        ramp_error = _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)
+    return LoopOutcome(code, reason, k, stale, missed, {},
+                       {"cpu_per_period_s": cpu / max(1, k)}, not ramp_error, ramp_error)
 
 
 def _unwrap(seq16: int, near: int) -> int:
@@ -231,8 +303,9 @@ def _unwrap(seq16: int, near: int) -> int:
 
 
 def _ramp_to_zero(transport: Transport, k: int, u: float, steps: int, Ts: float,
-                  clock: str) -> None:
-    """Bring the amplifier to 0 V in `steps` periods, then hold 0 V; never raises."""
+                  clock: str) -> str:
+    """Bring the amplifier to 0 V in `steps` periods, then hold 0 V; never raises.
+    Returns "" when the ramp was sent, else why not."""
     try:
         for i in range(1, steps + 1):
             transport.write_command(k + i - 1, u * (1 - i / steps))
@@ -240,9 +313,9 @@ def _ramp_to_zero(transport: Transport, k: int, u: float, steps: int, Ts: float,
                 transport.read_measurement(0.2)
             else:
                 time.sleep(Ts)
-        log.info("output ramped to 0 V")
     except Exception as exc:  # noqa: BLE001 - the link may be gone; the watchdog takes over
-        log.warning("could not ramp to 0 V (%s); relying on the amplifier watchdog", exc)
+        return str(exc) or type(exc).__name__
+    return ""
 
 
 def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str, float]:

@@ -128,6 +128,10 @@ class SerialTransport(_Base):
         self._pending: list[Measurement] = []
         self._serial_exc = serial.SerialException
 
+    def fileno(self) -> int:
+        """The link's file descriptor (device, pty or socket), for the C loop."""
+        return int(self._ser.fileno())
+
     def _send(self, data: bytes) -> None:
         try:
             self._ser.write(data)
