@@ -275,7 +275,8 @@ static void pz_rt_on_frame(pz_rtloop_t *L, const pz_frame_t *f, double t_rx)
     }
 }
 
-/* One read of what is there. 1: bytes processed, 0: nothing (EAGAIN), -1: link error. */
+/* One read after poll reported the fd readable. 1: bytes processed, 0: nothing (EAGAIN),
+ * -1: link error (0 bytes from a readable fd is the peer's end of file). */
 static int pz_rt_read_some(pz_rtloop_t *L)
 {
     ssize_t n = read(L->cfg.fd, L->rx, sizeof L->rx);
@@ -329,7 +330,11 @@ static int pz_rt_wait_meas(pz_rtloop_t *L, double timeout, pz_rtloop_meas_t *m,
 /* Real time: if more samples are already there, act on the newest one. */
 static int pz_rt_newest(pz_rtloop_t *L, pz_rtloop_meas_t *m)
 {
-    if (pz_rt_read_some(L) < 0) return -1;
+    /* read only what poll reports: a tty with VMIN = VTIME = 0 (pyserial) returns 0
+     * from read() when it is empty, which would look like an end of file */
+    struct pollfd p = {L->cfg.fd, POLLIN, 0};
+    struct timespec zero = {0, 0};
+    if (ppoll(&p, 1, &zero, NULL) > 0 && pz_rt_read_some(L) < 0) return -1;
     pz_rtloop_meas_t later;
     while (pz_rt_pop(L, &later)) {
         L->res.missed++;

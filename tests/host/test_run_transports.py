@@ -158,16 +158,21 @@ def _wait_for_rows(log: Path, rows: int, timeout: float = 30.0) -> None:
     raise AssertionError(f"{log} did not reach {rows} rows in {timeout} s")
 
 
-def _host(out: Path, line: list[str]) -> subprocess.Popen:
+LOOPS = ("c", "python")
+
+
+def _host(out: Path, line: list[str], loop: str = "auto") -> subprocess.Popen:
     return subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
-                             f"serial:{line[-1]}", "--out", str(out), "--quiet"],
+                             f"serial:{line[-1]}", "--out", str(out), "--quiet",
+                             "--loop", loop],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path):
+@pytest.mark.parametrize("loop", LOOPS)
+def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path, loop):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (proc, line):
-        host = _host(out, line)
+        host = _host(out, line, loop)
         _wait_for_rows(out / "log.csv", 200)
         proc.kill()  # the far end dies mid-run
         t0 = time.monotonic()
@@ -178,10 +183,11 @@ def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path):
     assert "link" in (out / "run.log").read_text()
 
 
-def test_kill_9_leaves_a_readable_log(tmp_path):
+@pytest.mark.parametrize("loop", LOOPS)
+def test_kill_9_leaves_a_readable_log(tmp_path, loop):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = _host(out, line)
+        host = _host(out, line, loop)
         _wait_for_rows(out / "log.csv", 600)
         os.kill(host.pid, signal.SIGKILL)
         host.wait(timeout=10)
@@ -190,11 +196,43 @@ def test_kill_9_leaves_a_readable_log(tmp_path):
     np.testing.assert_allclose(np.diff(log["t"]), 1e-4, rtol=1e-6)  # nothing lost in between
 
 
-class _NanAt:
+class _Wrapped:
+    """An emulated bench with some behaviour changed; everything else is the bench's."""
+
+    def __init__(self, bench) -> None:
+        self.bench = bench
+
+    def __getattr__(self, name):
+        return getattr(self.bench, name)
+
+
+@contextmanager
+def bench_link(bench, loop: str) -> Iterator:
+    """The transport a loop reaches `bench` through: in process for the Python loop (no
+    wire), a pty served from a thread of this process for the C loop (it needs an fd)."""
+    if loop == "python":
+        yield InprocTransport(bench)
+        return
+    import threading
+
+    from piezoctl_emulator.servers import SerialServer
+
+    server = SerialServer(bench, "pty", exit_after_idle=30.0)
+    th = threading.Thread(target=server.serve_forever, daemon=True)
+    th.start()
+    try:
+        yield SerialTransport(server.path)
+    finally:
+        server.stop()
+        th.join(10)
+
+
+class _NanAt(_Wrapped):
     """An emulated bench whose displacement sensor returns NaN from sample `k_bad` on."""
 
     def __init__(self, bench, k_bad: int) -> None:
-        self.bench, self.k_bad = bench, k_bad
+        super().__init__(bench)
+        self.k_bad = k_bad
 
     def handle(self, msg, fields, seq, now):
         out = []
@@ -208,13 +246,16 @@ class _NanAt:
         return self.bench.tick(now)
 
 
-def test_nan_sensor_stops_and_ramps_to_zero(tmp_path, paper_exp):
+@pytest.mark.parametrize("loop", LOOPS)
+def test_nan_sensor_stops_and_ramps_to_zero(tmp_path, paper_exp, loop):
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
 
     bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    res = run_experiment(paper_exp, InprocTransport(_NanAt(bench, 3000)), tmp_path,
-                         "paper_kalman", progress=False)
+    with bench_link(_NanAt(bench, 3000), loop) as tr:
+        res = run_experiment(paper_exp, tr, tmp_path, "paper_kalman", progress=False,
+                             loop=loop)
+    assert res.metrics["loop"] == loop
     assert res.exit_code == EXIT_SENSOR and "tip_displacement = nan" in res.reason
     assert res.steps == 3000  # every good sample was recorded
     assert bench.amplifier.output == 0.0  # the ramp ended at 0 V
@@ -287,10 +328,45 @@ def test_fault_frame_stops_the_run(tmp_path, paper_exp):
     assert bench.amplifier.output == 0.0
 
 
-def test_ctrl_c_ramps_and_exits_130(tmp_path):
+class _LateAt(_Wrapped):
+    """The bench sees command `k_late` 2 s late (as if the host had stalled once)."""
+
+    def __init__(self, bench, k_late: int) -> None:
+        super().__init__(bench)
+        self.k_late, self.shift = k_late, 0.0
+
+    def handle(self, msg, fields, seq, now):
+        if msg == "VoltageCommand" and seq == self.k_late:
+            self.shift = 2.0
+        return self.bench.handle(msg, fields, seq, now + self.shift)
+
+    def tick(self, now):
+        return self.bench.tick(now + self.shift)
+
+
+@pytest.mark.parametrize("loop", LOOPS)
+def test_fault_frame_stops_the_run_through_either_loop(tmp_path, paper_exp, loop):
+    """The same watchdog Fault, the stall seen from the bench's side (its clock jumps
+    past a 1 s watchdog), through both loops."""
+    from piezoctl.runner import EXIT_DEVICE
+    from piezoctl_emulator.bench import EmulatedBench
+    from piezoctl_emulator.devices import DeviceConfig
+
+    bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
+    with bench_link(_LateAt(bench, 2000), loop) as tr:
+        res = run_experiment(paper_exp, tr, tmp_path, "paper_kalman", progress=False,
+                             loop=loop)
+    assert res.exit_code == EXIT_DEVICE and "WATCHDOG" in res.reason, res.reason
+    # command 2000 trips it: the Fault arrives with Measurement 2001, before it is used
+    assert res.steps == 2001 and "at sample 2001" in res.reason and res.metrics["loop"] == loop
+    assert bench.amplifier.output == 0.0
+
+
+@pytest.mark.parametrize("loop", LOOPS)
+def test_ctrl_c_ramps_and_exits_130(tmp_path, loop):
     out = tmp_path / "run"
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = _host(out, line)
+        host = _host(out, line, loop)
         _wait_for_rows(out / "log.csv", 200)
         host.send_signal(signal.SIGINT)
         stdout, _ = host.communicate(timeout=20)

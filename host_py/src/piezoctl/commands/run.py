@@ -104,6 +104,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
     kind = args.transport.split(":", 1)[0]
+    if args.loop == "c" and (kind != "serial" or args.remote):
+        raise ConfigError("--loop", None, "c: the C loop needs a serial:PATH|URL transport "
+                          "(serial device, pty or socket://) and no --remote; use --loop "
+                          "auto or python")
     if args.clock == "realtime" and kind in ("serial", "can") and bitrate is not None:
         fits, why = link_capacity("serial" if kind == "serial" else "can", bitrate, exp.rate_hz)
         if not fits:
@@ -137,11 +141,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"piezoctl: error: {exc}", file=sys.stderr)
             return EXIT_LINK
     setup_logging(out, args.verbose)
-    res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
-                         progress=not args.quiet, remote=remote)
+    try:
+        res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
+                             progress=not args.quiet, remote=remote, loop=args.loop)
+    except ValueError as exc:  # --loop c with a controller that has no C step
+        transport.close()
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     m = res.metrics
-    print(f"{exp.name} via {transport.name} ({args.clock}): {res.steps} samples, "
-          f"exit {res.exit_code}: {res.reason}")
+    print(f"{exp.name} via {transport.name} ({args.clock}, {m.get('loop', 'python')} loop): "
+          f"{res.steps} samples, exit {res.exit_code}: {res.reason}")
+    if args.clock == "realtime" and "scheduling" in m:
+        print(f"  scheduling: {m['scheduling']}")
     if "peak_abs_u_V" in m:
         print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
               f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
@@ -184,6 +195,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     u.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: the bench advances one period per command (deterministic);"
                    " realtime: the bench runs on the wall clock")
+    u.add_argument("--loop", choices=["auto", "c", "python"], default="auto",
+                   help="auto (default): the C real-time loop on serial/pty/TCP, the Python "
+                   "loop on CAN, inproc and with --remote; c: the C loop or an error; python: "
+                   "the reference Python loop")
     u.add_argument("--observer", help="observer preset (default: the experiment's, else "
                    "paper_kalman)")
     u.add_argument("--remote", metavar="SPEC",
