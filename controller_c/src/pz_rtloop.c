@@ -16,6 +16,7 @@
 #include <poll.h>
 #include <pthread.h>
 #include <sched.h>
+#include <signal.h>
 #include <string.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
@@ -291,6 +292,14 @@ static int pz_rt_read_some(pz_rtloop_t *L)
         return 1;
     }
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) return 0;
+    if (n == 0) {
+        /* a tty with VMIN = VTIME = 0 also returns 0 when empty: only a hang-up is an end */
+        struct pollfd p = {L->cfg.fd, POLLIN, 0};
+        struct timespec zero = {0, 0};
+        if (ppoll(&p, 1, &zero, NULL) >= 0 && !(p.revents & (POLLHUP | POLLERR | POLLNVAL))) {
+            return 0;
+        }
+    }
     L->res.err_no = n < 0 ? errno : 0;
     return -1;
 }
@@ -539,6 +548,10 @@ int pz_rtloop_run(pz_rtloop_t *loop)
     L->is_socket = fstat(c->fd, &st) == 0 && S_ISSOCK(st.st_mode);
     int fl = fcntl(c->fd, F_GETFL);
     if (fl >= 0 && !(fl & O_NONBLOCK)) (void)fcntl(c->fd, F_SETFL, fl | O_NONBLOCK);
+    /* signals go to the other threads (Python handles them in its main thread) */
+    sigset_t all, old_mask;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old_mask);
     pz_rt_sched_enter(L, &restore);
     double cpu0 = pz_rt_thread_cpu();
     L->t_start = pz_rt_now();
@@ -647,5 +660,6 @@ stop:
     L->res.wall_s = pz_rt_now() - L->t_start;
     pz_rt_sched_leave(L, restore);
     if (fl >= 0 && !(fl & O_NONBLOCK)) (void)fcntl(c->fd, F_SETFL, fl);
+    pthread_sigmask(SIG_SETMASK, &old_mask, NULL);
     return L->res.exit_code;
 }

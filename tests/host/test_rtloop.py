@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.experiment import Experiment
 from piezoctl.recorder import read_log
 from piezoctl.runner import EXIT_OK, run_experiment
 from piezoctl.transport import SerialTransport
+from piezoctl_core.experiment import Experiment
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

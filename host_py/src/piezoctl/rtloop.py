@@ -19,7 +19,6 @@ import logging
 import math
 import os
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -120,7 +119,7 @@ def _reason(res: Any, lib: Any, name: str, read_timeout: float) -> str:
     if r == lib.PZ_RTLOOP_R_DEVICE_STATUS:
         return f"device status 0x{res.status:04x} at sample {k} (watchdog or sensor range)"
     if r == lib.PZ_RTLOOP_R_FAULT_FRAME:
-        from piezoctl.protocol import load_protocol
+        from piezoctl_core.protocol import load_protocol
 
         code = int(res.fault_code)
         fname = next((e.name for e in load_protocol().errors if e.code == code), f"code {code}")
@@ -166,7 +165,8 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         ring_capacity = 1 << max(12, math.ceil(math.log2(max(2.0, 1.0 / Ts))))
     if ring_capacity < 2 or ring_capacity & (ring_capacity - 1):
         raise ValueError(f"ring_capacity must be a power of two >= 2, got {ring_capacity}")
-    from piezoctl.protocol import load_protocol
+    from piezoctl_core.protocol import load_protocol
+
     from piezoctl.runner import (
         CHARGE_RANGE_C,
         CURRENT_RANGE_A,
@@ -209,12 +209,20 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
                      for t, r, y, u, uu, s, z, fh, st, tw, lat, xi in zip(*cols, x)])
         return got
 
-    worker = threading.Thread(target=lib.pz_rtloop_run, args=(loop,), name="pz_rtloop",
-                              daemon=True)
+    # completion is an Event, not Thread.is_alive(): a join interrupted by Ctrl-C can mark
+    # a thread stopped while it still runs (CPython 3.11)
+    done = threading.Event()
+
+    def body() -> None:
+        try:
+            lib.pz_rtloop_run(loop)
+        finally:
+            done.set()
+
+    worker = threading.Thread(target=body, name="pz_rtloop", daemon=True)
     worker.start()
     try:
-        while worker.is_alive():
-            worker.join(drain_period)
+        while not done.wait(drain_period):
             if consumer_delay is not None:
                 consumer_delay()
             while drain() == batch_n:
@@ -223,9 +231,10 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
                 on_progress(int(lib.pz_rtloop_progress(loop)))
     except KeyboardInterrupt:
         lib.pz_rtloop_request_stop(loop, lib.PZ_RTLOOP_EXIT_INTERRUPT)
-        while worker.is_alive():
+        while True:
             try:
-                worker.join(0.05)
+                if done.wait(0.05):
+                    break
             except KeyboardInterrupt:  # a second Ctrl-C: the ramp is already under way
                 pass
     while drain():
@@ -246,6 +255,5 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         "cpu_per_period_s": float(res.cpu_s) / max(1, int(res.steps)),
         "loop_wall_s": float(res.wall_s), "measurement_queue_overflow": int(res.queue_overflow),
     }
-    time.sleep(0)  # let the worker thread object finish
     return LoopOutcome(int(res.exit_code), reason, int(res.k), int(res.stale), int(res.missed),
                        counters, extra, bool(res.ramped), ramp_error)
