@@ -61,11 +61,11 @@ uint32_t pz_mrc_reset(pz_mrc_t *inst)
     return inst->status;
 }
 
-pz_real pz_mrc_evaluate(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_next)
+/* The estimator itself, for D = charge / area (inlined into the checked paths). */
+static inline pz_real mrc_eval_d(const pz_mrc_t *inst, pz_real D, pz_real *d_b_next)
 {
     const pz_mrc_params_t *p = &inst->p;
     const uint32_t n = p->n_elements;
-    const pz_real D = charge * inst->inv_area;
     const pz_real gamma = p->gamma;
     pz_real sum = 0;
     for (uint32_t i = 0; i < n; ++i) {
@@ -89,26 +89,32 @@ pz_real pz_mrc_evaluate(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_next)
     return p->h_p * sum;
 }
 
+pz_real pz_mrc_evaluate(const pz_mrc_t *inst, pz_real charge, pz_real *d_b_next)
+{
+    return mrc_eval_d(inst, charge * inst->inv_area, d_b_next);
+}
+
 void pz_mrc_commit(pz_mrc_t *inst, const pz_real *d_b_next)
 {
     for (uint32_t i = 0; i < inst->p.n_elements; ++i) inst->d_b[i] = d_b_next[i];
 }
 
 /* The checked evaluation behind update and peek: the status, f in *fhat, the sliders
- * that follow in next[] (valid only when PZ_OK). */
-static uint32_t mrc_checked(const pz_mrc_t *inst, pz_real charge, pz_real *fhat,
-                            pz_real *next)
+ * that follow in next[] (valid only when PZ_OK). A finite D keeps every slider finite
+ * (D - d_slip or the old slider), so D and f are the only values to test. */
+static inline uint32_t mrc_checked(const pz_mrc_t *inst, pz_real charge, pz_real *fhat,
+                                   pz_real *next)
 {
     if (fhat == 0) return PZ_FAULT_UNINIT;
     *fhat = 0;
     if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     if (inst->status & PZ_FAULT_MASK) return inst->status;
     if (!pz_isfinite(charge)) return PZ_FAULT_INPUT;
-    const pz_real f = pz_mrc_evaluate(inst, charge, next);
-    /* An overflow shows in f or in a slider (D = charge / area beyond the range). */
-    pz_real chk = f - f;
-    for (uint32_t i = 0; i < inst->p.n_elements; ++i) chk += next[i] - next[i];
-    if (chk != 0) return PZ_FAULT_NUMERIC; /* NaN != 0 */
+    const pz_real D = charge * inst->inv_area;
+    const pz_real f = mrc_eval_d(inst, D, next);
+    if (!pz_isfinite(f + D)) { /* overflow (or the test's own sum: check apart) */
+        if (!pz_isfinite(f) || !pz_isfinite(D)) return PZ_FAULT_NUMERIC;
+    }
     *fhat = f;
     return PZ_OK;
 }
@@ -117,7 +123,9 @@ uint32_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat)
 {
     pz_real next[PZ_MRC_MAX_ELEMENTS];
     const uint32_t st = mrc_checked(inst, charge, fhat, next);
-    if (st == PZ_OK) pz_mrc_commit(inst, next);
+    if (st == PZ_OK) {
+        for (uint32_t i = 0; i < inst->p.n_elements; ++i) inst->d_b[i] = next[i];
+    }
     return st;
 }
 

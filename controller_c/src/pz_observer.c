@@ -42,16 +42,14 @@ uint32_t pz_observer_check_params(const pz_observer_params_t *p)
     return PZ_OK;
 }
 
-/* The predicted measurement C xs for the next correct (used channels; 0 elsewhere). */
+/* The predicted measurement C xs for the next correct; c_used has the rows of unused
+ * channels zeroed at init, so this is 12 straight multiply-adds. */
 static void obs_form_yhat(pz_observer_t *inst)
 {
-    const pz_observer_params_t *p = &inst->p;
+    const pz_real *x = inst->xs;
     for (uint32_t j = 0; j < PZ_OBS_NY; ++j) {
-        pz_real cx = 0;
-        if (p->channel_mask & (1u << j)) {
-            for (uint32_t i = 0; i < PZ_OBS_NX; ++i) cx += p->c[j][i] * inst->xs[i];
-        }
-        inst->yhat[j] = cx;
+        const pz_real *c = inst->c_used[j];
+        inst->yhat[j] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
     }
     inst->yhat_valid = 1;
 }
@@ -77,6 +75,8 @@ uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *param
     }
     for (uint32_t j = 0; j < PZ_OBS_NY; ++j) {
         inst->inv_y_scale[j] = (pz_real)1 / params->y_scale[j];
+        const int used = (params->channel_mask & (1u << j)) != 0;
+        for (uint32_t i = 0; i < PZ_OBS_NX; ++i) inst->c_used[j][i] = used ? params->c[j][i] : 0;
     }
     (void)pz_observer_reset(inst, 0);
     return PZ_OK;

@@ -95,6 +95,7 @@ typedef struct {
     pz_real inv_x_scale[PZ_OBS_NX];
     pz_real inv_y_scale[PZ_OBS_NY];
     pz_real xs_lim[PZ_OBS_NX];           /**< |xs_i| bound that keeps x finite in SI */
+    pz_real c_used[PZ_OBS_NY][PZ_OBS_NX]; /**< c with the rows of unused channels at 0 */
     pz_real yhat[PZ_OBS_NY];             /**< C xs (scaled), formed by predict and reset */
     uint32_t yhat_valid;                 /**< yhat belongs to the current xs */
     pz_real fhat;                        /**< fhat_k from the last correct [V] */
