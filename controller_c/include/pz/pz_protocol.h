@@ -111,9 +111,11 @@ typedef struct {
     uint16_t status; /**< sender's status word (status_bits) */
     uint32_t detail; /**< code-specific detail (e.g. the offending msg id, counter value) */
 } pz_msg_fault_t;
-/** Payload of Fault into buf; returns PZ_MSG_FAULT_LEN, or 0 if cap is too small. */
+/** @brief Payload of Fault into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_FAULT_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_fault_encode(const pz_msg_fault_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FAULT_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FAULT_LEN or NULL. */
 int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len);
 
 /* ---- VoltageCommand (0x02): Host -> amplifier: the output voltage for this period. Feeds the watchdog. */
@@ -131,9 +133,11 @@ int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len);
 typedef struct {
     float voltage; /**< commanded amplifier output [V] */
 } pz_msg_voltage_command_t;
-/** Payload of VoltageCommand into buf; returns PZ_MSG_VOLTAGE_COMMAND_LEN, or 0 if cap is too small. */
+/** @brief Payload of VoltageCommand into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_VOLTAGE_COMMAND_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_voltage_command_encode(const pz_msg_voltage_command_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_VOLTAGE_COMMAND_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_VOLTAGE_COMMAND_LEN or NULL. */
 int pz_msg_voltage_command_decode(pz_msg_voltage_command_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Measurement (0x03): DAQ -> host: one sample of the sensors and the amplifier monitors. */
@@ -185,9 +189,11 @@ typedef struct {
     float amp_voltage; /**< amplifier output voltage monitor [V] */
     uint16_t status; /**< sender's status word (status_bits) */
 } pz_msg_measurement_t;
-/** Payload of Measurement into buf; returns PZ_MSG_MEASUREMENT_LEN, or 0 if cap is too small. */
+/** @brief Payload of Measurement into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_MEASUREMENT_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_measurement_encode(const pz_msg_measurement_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_MEASUREMENT_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_MEASUREMENT_LEN or NULL. */
 int pz_msg_measurement_decode(pz_msg_measurement_t *m, const uint8_t *buf, size_t len);
 
 /* ---- StateCommand (0x08): Host -> firmware: observer state and reference for one controller step (serial only). */
@@ -205,9 +211,11 @@ typedef struct {
     float dcharge; /**< x[3]: charge rate [A] */
     float reference; /**< r: displacement reference [m] */
 } pz_msg_state_command_t;
-/** Payload of StateCommand into buf; returns PZ_MSG_STATE_COMMAND_LEN, or 0 if cap is too small. */
+/** @brief Payload of StateCommand into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_STATE_COMMAND_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN or NULL. */
 int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ControlOutput (0x09): Firmware -> host: the controller's output for the StateCommand / ControlRequest with the same seq (serial only). */
@@ -221,9 +229,11 @@ typedef struct {
     uint16_t status; /**< status word (status_bits) */
     uint32_t tick; /**< firmware control tick of this step [tick] */
 } pz_msg_control_output_t;
-/** Payload of ControlOutput into buf; returns PZ_MSG_CONTROL_OUTPUT_LEN, or 0 if cap is too small. */
+/** @brief Payload of ControlOutput into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_CONTROL_OUTPUT_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN or NULL. */
 int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ControlRequest (0x0A): Host -> firmware: one sample of the sensors and the reference; the firmware runs observer + controller and answers ControlOutput with the same seq (serial only). */
@@ -239,9 +249,11 @@ typedef struct {
     float current; /**< y[2]: measured charge rate (amplifier current) [A] */
     float reference; /**< r: displacement reference [m] */
 } pz_msg_control_request_t;
-/** Payload of ControlRequest into buf; returns PZ_MSG_CONTROL_REQUEST_LEN, or 0 if cap is too small. */
+/** @brief Payload of ControlRequest into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_CONTROL_REQUEST_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN or NULL. */
 int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Heartbeat (0x10): Every node, both ways, every 100 ms (at least 5 per LINK_LOST timeout). */
@@ -275,9 +287,11 @@ typedef struct {
     uint8_t protocol_version; /**< the sender's [protocol].version */
     uint8_t state; /**< node state: 0 init, 1 idle (0 V), 2 running, 3 faulted */
 } pz_msg_heartbeat_t;
-/** Payload of Heartbeat into buf; returns PZ_MSG_HEARTBEAT_LEN, or 0 if cap is too small. */
+/** @brief Payload of Heartbeat into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_HEARTBEAT_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_HEARTBEAT_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_HEARTBEAT_LEN or NULL. */
 int pz_msg_heartbeat_decode(pz_msg_heartbeat_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamGet (0x20): Host -> node: read a parameter; the node answers with ParamValue. */
@@ -303,9 +317,11 @@ typedef struct {
     uint8_t target; /**< addressed node id */
     uint16_t param; /**< parameter id (params table) */
 } pz_msg_param_get_t;
-/** Payload of ParamGet into buf; returns PZ_MSG_PARAM_GET_LEN, or 0 if cap is too small. */
+/** @brief Payload of ParamGet into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_PARAM_GET_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_param_get_encode(const pz_msg_param_get_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_GET_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_GET_LEN or NULL. */
 int pz_msg_param_get_decode(pz_msg_param_get_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamSet (0x21): Host -> node: write a parameter; the node answers with ParamValue (the value now in effect). */
@@ -338,9 +354,11 @@ typedef struct {
     uint16_t param; /**< parameter id (params table) */
     float value; /**< new value (unit of the parameter) */
 } pz_msg_param_set_t;
-/** Payload of ParamSet into buf; returns PZ_MSG_PARAM_SET_LEN, or 0 if cap is too small. */
+/** @brief Payload of ParamSet into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_PARAM_SET_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_param_set_encode(const pz_msg_param_set_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_SET_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_SET_LEN or NULL. */
 int pz_msg_param_set_decode(pz_msg_param_set_t *m, const uint8_t *buf, size_t len);
 
 /* ---- ParamValue (0x22): Node -> host: a parameter's value, answer to ParamGet / ParamSet. */
@@ -373,20 +391,28 @@ typedef struct {
     float value; /**< current value (unit of the parameter) */
     uint8_t result; /**< error code: OK, BAD_PARAM or READ_ONLY */
 } pz_msg_param_value_t;
-/** Payload of ParamValue into buf; returns PZ_MSG_PARAM_VALUE_LEN, or 0 if cap is too small. */
+/** @brief Payload of ParamValue into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_PARAM_VALUE_LEN, or 0 if cap is too small or NULL. */
 size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, size_t cap);
-/** buf -> *m; PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN or NULL. */
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN or NULL. */
 int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len);
 
-/** Payload size of a message id, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */
+/** @brief Payload size of a message. @param msg_id message id
+ *  @return the size, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */
 int pz_msg_payload_len(uint8_t msg_id);
-/** Number of fields of a message id, or -PZ_ERR_UNKNOWN_MSG if unknown. */
+/** @brief Number of fields of a message. @param msg_id message id
+ *  @return the count, or -PZ_ERR_UNKNOWN_MSG if unknown. */
 int pz_msg_field_count(uint8_t msg_id);
-/** Generic encode from raw 32-bit words, one per field in wire order (integers
- *  zero-extended from their width, f32 as IEEE bits); returns bytes or 0. */
+/** @brief Generic encode from raw 32-bit words, one per field in wire order (integers
+ *  zero-extended from their width, f32 as IEEE bits). @param msg_id message id
+ *  @param words the fields @param n_words how many @param buf output @param cap its size
+ *  @return bytes written, or 0 (unknown id, too few words, cap too small, NULL). */
 size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *words, size_t n_words,
                            uint8_t *buf, size_t cap);
-/** Generic decode into raw words (same convention); PZ_ERR_OK, -PZ_ERR_UNKNOWN_MSG or
+/** @brief Generic decode into raw words (same convention). @param msg_id message id
+ *  @param buf payload @param len its length @param words out: the fields
+ *  @param n_words room in words @return PZ_ERR_OK, -PZ_ERR_UNKNOWN_MSG or
  *  -PZ_ERR_BAD_LENGTH. */
 int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *words,
                         size_t n_words);
