@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from piezoctl_core.experiment import Experiment
 from scipy.linalg import expm
+from threadpoolctl import threadpool_limits
 
 from piezoctl.controller import Controller, load_controller
 from piezoctl.verdict import NOT_SETTLED, OK, SATURATED, UNSTABLE, Verdict, corner_verdict
@@ -139,6 +140,9 @@ def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
     return cl
 
 
+# 5x5 matrices: BLAS threads only cost (an expm took 13 ms on the loaded 2-core machine
+# with OpenBLAS threads, 0.1 ms with one)
+@threadpool_limits.wrap(limits=1)
 def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_hz: float = 1e4,
             experiment: Experiment | None = None, nonlinear: bool = True,
             settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None,
@@ -150,7 +154,15 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
     from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.sim import simulate
+    from piezoctl.sim import build_controller, simulate
+
+    ctrl_cache: list[Controller] = []
+
+    def reused(e: Experiment) -> Controller:  # one controller, reset per corner
+        if not ctrl_cache:
+            ctrl_cache.append(build_controller(e))
+        ctrl_cache[0].reset()
+        return ctrl_cache[0]
 
     Ts = 1.0 / rate_hz
     nominal, hyst = load_plant(plant_preset)
@@ -168,7 +180,8 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
         corner = Corner(idx, factors, rho, slow, rho < 1.0)
         if nonlinear and experiment is not None:
             sim = simulate(replace(experiment, controller=str(controller), rate_hz=rate_hz),
-                           plant=(params, hyst.copy() if hyst else None), engine=engine)
+                           plant=(params, hyst.copy() if hyst else None), engine=engine,
+                           controller_factory=reused)
             log, m = sim.log, sim.metrics
             tail = log["t"] >= log["t"][-1] - 0.1 * experiment.duration
             at_lim = float(np.count_nonzero(np.abs(log["u"][tail]) >= 80 * (1 - 1e-6)) * Ts)

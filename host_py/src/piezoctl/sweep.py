@@ -387,7 +387,10 @@ def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
 
 def evaluate_points(spec: SweepSpec, pts: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Rows for a chunk of points (one Dask task)."""
-    return [evaluate_point(spec, p) for p in pts]
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # 5x5 matrices: BLAS threads only cost
+        return [evaluate_point(spec, p) for p in pts]
 
 
 # ------------------------------------------------------------------ results
