@@ -19,15 +19,15 @@ from piezoctl.baselines import (
     Lqr,
     LqrParams,
     ivsc_equivalent_gains,
-    lqr_design,
 )
 from piezoctl.controller import FAULT_MASK, STATUS_BITS, backend, load_controller
 from piezoctl.design import (
     PAPER_CSMC_POLES,
-    Plant,
     csmc_bounds,
     csmc_manifold_coefficients,
+    lqr_design,
 )
+from piezoctl_core.plant import PlantParams
 from piezoctl_emulator.hysteresis import MRCModel
 
 from tests.reference.baselines_reference import (
@@ -45,7 +45,7 @@ SCALE = np.array([2e-4, 2e-2, 4e-6, 2e-4])
 
 @pytest.fixture(scope="module")
 def plant():
-    return Plant.from_preset("paper")
+    return PlantParams.from_preset("paper")
 
 
 @pytest.fixture(scope="module")
@@ -251,7 +251,7 @@ def test_lqr_preset_gains_are_the_design(lqr_params, plant):
     # for Ts = 1e-4 is within a few per cent, and both closed loops are stable
     Kd = lqr_design(plant, lqr_params.q, lqr_params.r, Ts=TS)
     assert np.allclose(Kd, K, rtol=0.05)
-    from piezoctl.baselines import augmented_plant
+    from piezoctl.design import augmented_plant
 
     A, B = augmented_plant(plant)
     assert np.all(np.linalg.eigvals(A - B @ K[None, :]).real < -20)

@@ -12,6 +12,7 @@ import io
 import itertools
 import math
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from piezoctl import design as d
 from piezoctl.commands.design import add_parser, parse_poles
 from piezoctl.controller import Icsmc, IcsmcParams
 from piezoctl_core.config import resolve_preset
+from piezoctl_core.plant import PlantParams
 
 RTOL = 1e-3
 
@@ -56,8 +58,8 @@ TABLE3_SUP_GAMMA_AS_PRINTED = -4.8459e-4
 
 
 @pytest.fixture(scope="module")
-def plant() -> d.Plant:
-    return d.Plant.from_preset("paper")
+def plant() -> PlantParams:
+    return PlantParams.from_preset("paper")
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +151,7 @@ POLE_SETS = [
 @pytest.mark.parametrize("plant_name", ["paper", "euler_bernoulli"])
 @pytest.mark.parametrize("poles", POLE_SETS, ids=str)
 def test_icsmc_places_poles(plant_name, poles):
-    plant = d.Plant.from_preset(plant_name)
+    plant = PlantParams.from_preset(plant_name)
     for c4 in (1.0, 2.5):
         c = d.manifold_coefficients(plant, poles, c4=c4)
         assert c[3] == c4
@@ -197,8 +199,8 @@ def test_bounds_enclose_every_corner(plant, icsmc):
     lo = np.full(4, np.inf)
     hi = np.full(4, -np.inf)
     for signs in itertools.product((-0.1, 0.1), repeat=8):
-        p = d.Plant(**{n: getattr(plant, n) * (1 + s) for n, s in zip(names, signs, strict=True)},
-                    phi_l=plant.phi_l)
+        p = replace(plant, **{n: getattr(plant, n) * (1 + s)
+                              for n, s in zip(names, signs, strict=True)})
         a = np.array(d.icsmc_bounds(p, c, d.Uncertainty.uniform(0.0)).alpha_bar)
         lo, hi = np.minimum(lo, a), np.maximum(hi, a)
         beta = p.L * c[1] * 1e-5 / (c[3] * p.m)
@@ -294,7 +296,7 @@ def test_cli_other_poles(tmp_path):
     rc, _ = _run(["design", "--poles", "-20,-80,-1500,-2000", "--out", str(out)])
     assert rc == 0
     p = IcsmcParams.from_toml(out, Ts=1e-4)
-    plant = d.Plant.from_preset("paper")
+    plant = PlantParams.from_preset("paper")
     eig = np.sort(np.linalg.eigvals(d.sliding_matrix(plant, p.c)).real)
     np.testing.assert_allclose(eig, [-2000, -1500, -80, -20], rtol=1e-6)
 

@@ -78,9 +78,9 @@ def test_strong_hysteresis_loop_is_wide():
 
 
 def test_paper_strong_has_the_paper_linear_part():
-    from piezoctl.design import Plant
+    from piezoctl_core.plant import PlantParams
 
-    a, b = Plant.from_preset("paper"), Plant.from_preset("paper_strong")
+    a, b = PlantParams.from_preset("paper"), PlantParams.from_preset("paper_strong")
     for k in ("m", "g", "k", "k1", "k2", "k3", "L", "R", "phi_l"):
         assert getattr(a, k) == getattr(b, k)
     assert b.hysteresis_preset == "strong_pzt"
@@ -145,11 +145,12 @@ def test_fhat_on_the_strong_preset():
 
 
 def test_lqr_fig8_has_the_icsmc_peak_voltage():
-    from piezoctl.baselines import LqrParams, lqr_design
-    from piezoctl.design import Plant
+    from piezoctl.baselines import LqrParams
+    from piezoctl.design import lqr_design
+    from piezoctl_core.plant import PlantParams
 
     p = LqrParams.from_toml("lqr_fig8", 1e-4)
-    K = lqr_design(Plant.from_preset("paper"), p.q, p.r)
+    K = lqr_design(PlantParams.from_preset("paper"), p.q, p.r)
     np.testing.assert_allclose(p.k, K, rtol=1e-6)
     peaks = [simulate(short(f"fig08_sine_lqr_vs_icsmc_{c}", 0.6)).metrics["peak_abs_u_V"]
              for c in ("icsmc", "lqr")]

@@ -105,7 +105,7 @@ class ReferenceCSMC:
 
 
 def plant_matrices(plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A, B, D of eq. (10) for a piezoctl.design.Plant."""
+    """A, B, D of eq. (10) for a piezoctl_core.plant.PlantParams."""
     p = plant
     A = np.array([
         [0.0, 1.0, 0.0, 0.0],

@@ -55,14 +55,27 @@ def _load(path: Path) -> dict:
         return tomllib.load(f)
 
 
+def _nominal_plant(name: str):
+    """The plant through the one plant loader, ``piezoctl_core.plant`` (standard library
+    only, so it is imported from the source tree when the packages are not installed)."""
+    try:
+        from piezoctl_core.plant import PlantParams
+    except ImportError:
+        sys.path.insert(0, str(REPO / "core_py" / "src"))
+        from piezoctl_core.plant import PlantParams
+    try:
+        return PlantParams.from_preset(name)
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"gen_params: {exc}") from None
+
+
 def load_standalone(controller: str, Ts: float) -> dict:
     """The subset of IcsmcParams.from_toml the header needs, with tomllib only."""
     root = _load(_resolve("controllers", controller))
     head = root["controller"]
     if head.get("kind") != "icsmc":
         raise SystemExit("gen_params: controller.kind must be 'icsmc'")
-    plant_d = _load(_resolve("plants", head["nominal_plant"]))
-    plant, patch = plant_d["plant"], plant_d["patch"]
+    plant = _nominal_plant(head["nominal_plant"])
     c = [float(v) for v in root["manifold"]["c"]]
     if len(c) != 5 or c[3] == 0:
         raise SystemExit("gen_params: manifold.c needs 5 numbers with c4 != 0")
@@ -77,12 +90,12 @@ def load_standalone(controller: str, Ts: float) -> dict:
         if len(beta) != len(e_rc) or len(beta) > MRC_MAX_ELEMENTS:
             raise SystemExit("gen_params: hysteresis beta/e_rc lengths")
         mrc = dict(beta=beta, e_rc=e_rc, gamma=float(h.get("gamma", 0.0)),
-                   h_p=float(patch["h_p"]), area=float(patch["w_p"]) * float(patch["l_p"]))
+                   h_p=plant.h_p, area=plant.area)
     u_limit = float(out.get("u_limit", U_ABS_MAX))
     if not 0 < u_limit <= U_ABS_MAX:
         raise SystemExit("gen_params: output.u_limit must be in (0, 80]")
     return dict(
-        Ts=Ts, phi_l=float(plant["phi_l"]), c=c, cb_bar=c[3] / float(plant["L"]),
+        Ts=Ts, phi_l=plant.phi_l, c=c, cb_bar=c[3] / plant.L,
         alpha_bar=[float(v) for v in b["alpha_bar"]],
         alpha_sup=[float(v) for v in b["alpha_sup"]],
         delta=[float(v) for v in g["delta"]],

@@ -205,7 +205,8 @@ class Plant:
 
     # ------------------------------------------------------------------ analysis
     def linearized(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """State-space matrices of eq. (10b-d) about the origin.
+        """State-space matrices of eq. (10b-d) about the origin
+        (:func:`piezoctl_core.plant.linear_model`).
 
         The hysteresis slope at Q = 0 in the virgin state (all elements elastic,
         ``h_p*sum(beta)/area``) is folded into the Q column: ``k2_eff = k2 + dF/dQ``.
@@ -218,17 +219,8 @@ class Plant:
         D : ndarray, shape (4, 1)
             Input matrix of F_m (``[0, 1/m, 0, 0]^T``).
         """
-        p = self._params
-        k2e = p.k2 + (self._hyst.slope_at_origin() if self._hyst is not None else 0.0)
-        A = np.array([
-            [0.0, 1.0, 0.0, 0.0],
-            [-p.k / p.m, -p.g / p.m, -p.k1 / p.m, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-            [-p.k3 / p.L, 0.0, -k2e / p.L, -p.R / p.L],
-        ])
-        B = np.array([[0.0], [0.0], [0.0], [1.0 / p.L]])
-        D = np.array([[0.0], [1.0 / p.m], [0.0], [0.0]])
-        return A, B, D
+        slope = self._hyst.slope_at_origin() if self._hyst is not None else 0.0
+        return self._params.linear_model(k2_extra=slope)
 
     def __repr__(self) -> str:
         return (f"Plant(Ts={self._Ts!r}, substeps={self._substeps}, t={self.t!r}, "

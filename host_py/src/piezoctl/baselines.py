@@ -4,8 +4,8 @@ integral action (Section 4.1), as thin classes over the C code in ``controller_c
 As for the ICSMC (:mod:`piezoctl.controller`), no control law runs in Python: parameters
 are validated, packed into the C structs and every step is a C call. The only numerics
 here are design-time: the IVSC equivalent-control gains from the nominal plant
-(:func:`ivsc_equivalent_gains`) and the LQR gains (:func:`lqr_design`, a Riccati
-equation solved by SciPy), whose result is written into ``config/controllers/lqr_*.toml``.
+(:func:`ivsc_equivalent_gains`); the LQR gains come from :func:`piezoctl.design.lqr_design`
+(a Riccati equation solved by SciPy) and are written into ``config/controllers/lqr_*.toml``.
 
 Importing this module registers the kinds ``csmc``, ``ivsc`` and ``lqr`` with
 :func:`piezoctl.controller.load_controller` (which imports it on demand).
@@ -21,15 +21,16 @@ from typing import Any
 
 import numpy as np
 from piezoctl_core.config import Table, load_toml, resolve_preset
+from piezoctl_core.plant import PlantParams
 
 from piezoctl.controller import (
     U_ABS_MAX,
     CController,
     MrcParams,
-    NominalPlant,
     apply_overrides,
     register_controller,
 )
+from piezoctl.cstruct import pack
 
 __all__ = [
     "Csmc",
@@ -38,9 +39,7 @@ __all__ = [
     "IvscParams",
     "Lqr",
     "LqrParams",
-    "augmented_plant",
     "ivsc_equivalent_gains",
-    "lqr_design",
 ]
 
 
@@ -54,11 +53,11 @@ def _load(name_or_path: str | Path, kind: str, tables: Sequence[str]):
     head = root.sub("controller")
     head.reject_unknown(["kind", "name", "description", "nominal_plant"])
     head.choice("kind", [kind])
-    nominal = NominalPlant.from_preset(head.preset("nominal_plant", "plants"))
+    nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
     return path, root, head, nominal
 
 
-def _mrc(root: Table, nominal: NominalPlant, default_enabled: bool,
+def _mrc(root: Table, nominal: PlantParams, default_enabled: bool,
          enabled: bool | None = None) -> MrcParams | None:
     hyst = root.sub("hysteresis_estimate", required=False)
     hyst.reject_unknown(["enabled", "preset"])
@@ -67,12 +66,6 @@ def _mrc(root: Table, nominal: NominalPlant, default_enabled: bool,
         return None
     return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
                                  area=nominal.area)
-
-
-def _design_plant(nominal_plant: str):
-    from piezoctl.design import Plant
-
-    return Plant.from_preset(nominal_plant)
 
 
 # -------------------------------------------------------------------------- CSMC
@@ -150,21 +143,8 @@ class CsmcParams:
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_csmc_params_t *")
-        p.Ts, p.phi_l, p.cb_bar = self.Ts, self.phi_l, self.cb_bar
-        for i in range(4):
-            p.c[i] = self.c[i]
-            p.alpha_bar[i], p.alpha_sup[i], p.delta[i] = (
-                self.alpha_bar[i], self.alpha_sup[i], self.delta[i])
-        p.beta_bar, p.beta_sup = self.beta_bar, self.beta_sup
-        p.gamma_bar, p.gamma_sup, p.gamma_inf = self.gamma_bar, self.gamma_sup, self.gamma_inf
-        p.tau_bar, p.tau_sup, p.tau_inf = self.tau_bar, self.tau_sup, self.tau_inf
-        p.delta_d, p.r_rate_max, p.u_limit = self.delta_d, self.r_rate_max, self.u_limit
-        setattr(p, "lambda", self.lam)  # a Python keyword
-        p.use_fhat = int(self.mrc is not None)
-        if self.mrc is not None:
-            p.mrc = self.mrc.to_c(ffi)[0]
-        return p
+        """The ``pz_csmc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_csmc_params_t", self, use_fhat=self.mrc is not None)
 
 
 class Csmc(CController):
@@ -184,7 +164,7 @@ class Csmc(CController):
 def ivsc_equivalent_gains(plant, c: Sequence[float]) -> tuple[float, float, float, float]:
     """``alpha_eq = (C^T Bbar)^-1 (C^T Abar - A_phi)`` of eq. (C.3) on the nominal plant.
 
-    ``plant`` is a :class:`piezoctl.design.Plant`; ``c = c1..c5``. This is the nominal
+    ``plant`` is a :class:`piezoctl_core.plant.PlantParams`; ``c = c1..c5``. This is the nominal
     alpha of eq. (16a) (what Table 5 prints as alpha-bar for the same manifold).
     """
     c1, c2, c3, c4, c5 = (float(v) for v in c)
@@ -233,13 +213,12 @@ class IvscParams:
         if c[3] == 0:
             raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
         out = root.sub("output", required=False)
-        plant = _design_plant(head.preset("nominal_plant", "plants"))
         return cls(
             Ts=Ts,
             phi_l=nominal.phi_l,
             c=tuple(c),
             cb_bar=c[3] / nominal.L,
-            alpha_eq=ivsc_equivalent_gains(plant, c),
+            alpha_eq=ivsc_equivalent_gains(nominal, c),
             eta=sw.number("eta", positive=True),
             xi0=sw.number("xi0", positive=True),
             xi1=sw.number("xi1", nonnegative=True),
@@ -254,18 +233,8 @@ class IvscParams:
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_ivsc_params_t *")
-        p.Ts, p.phi_l, p.cb_bar = self.Ts, self.phi_l, self.cb_bar
-        for i in range(5):
-            p.c[i] = self.c[i]
-        for i in range(4):
-            p.alpha_eq[i] = self.alpha_eq[i]
-        p.eta, p.xi0, p.xi1, p.u_limit = self.eta, self.xi0, self.xi1, self.u_limit
-        p.antiwindup = int(self.antiwindup)
-        p.use_fhat = int(self.mrc is not None)
-        if self.mrc is not None:
-            p.mrc = self.mrc.to_c(ffi)[0]
-        return p
+        """The ``pz_ivsc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_ivsc_params_t", self, use_fhat=self.mrc is not None)
 
 
 class Ivsc(CController):
@@ -275,80 +244,6 @@ class Ivsc(CController):
 
 
 # --------------------------------------------------------------------------- LQR
-
-
-def augmented_plant(plant) -> tuple[np.ndarray, np.ndarray]:
-    """``(A_a, B_a)`` of the nominal linear plant (eq. 9 without f) augmented with
-    ``z' = r - phi_l x1`` (state ``[x1, x2, x3, x4, z]``, r = 0 for the design)."""
-    p = plant
-    A = np.zeros((5, 5))
-    A[:4, :4] = [
-        [0.0, 1.0, 0.0, 0.0],
-        [-p.k / p.m, -p.g / p.m, -p.k1 / p.m, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-        [-p.k3 / p.L, 0.0, -p.k2 / p.L, -p.R / p.L],
-    ]
-    A[4, 0] = -p.phi_l
-    B = np.array([[0.0], [0.0], [0.0], [1.0 / p.L], [0.0]])
-    return A, B
-
-
-def lqr_design(plant, q: Sequence[float], r: float, Ts: float | None = None) -> np.ndarray:
-    """LQR gains ``K`` (u = -K [x1, x2, x3, x4, z]) for the augmented nominal plant.
-
-    Parameters
-    ----------
-    plant : piezoctl.design.Plant
-        Nominal plant.
-    q : sequence of 5 float
-        Diagonal state weights on ``[x1, x2, x3, x4, z]`` (>= 0, SI units).
-    r : float
-        Input weight [1/V^2], > 0.
-    Ts : float, optional
-        None: continuous-time design (``solve_continuous_are``), what the presets use.
-        Given: discrete design for the sampled loop -- zero-order hold of the plant and
-        the controller's forward-rectangle integral ``z_k = z_{k-1} + Ts e_k``
-        (``solve_discrete_are``).
-
-    Returns
-    -------
-    numpy.ndarray
-        ``K`` of shape (5,).
-    """
-    from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
-
-    qd = np.asarray(q, dtype=float).ravel()
-    if qd.size != 5 or not np.all(np.isfinite(qd)) or np.any(qd < 0):
-        raise ValueError(f"q must be 5 finite weights >= 0, got {list(qd)}")
-    if not (np.isfinite(r) and r > 0):
-        raise ValueError(f"r must be finite and > 0, got {r!r}")
-    A, B = augmented_plant(plant)
-    Q, R = np.diag(qd), np.array([[float(r)]])
-    if Ts is None:
-        P = solve_continuous_are(A, B, Q, R)
-        return (np.linalg.solve(R, B.T @ P)).ravel()
-    if not (np.isfinite(Ts) and Ts > 0):
-        raise ValueError(f"Ts must be finite and > 0, got {Ts!r}")
-    # ZOH of the 4-state plant; z_k = z_{k-1} + Ts (r - phi x1_k) is formed from the
-    # *current* x_k, so in the state [x_k, z_{k-1}] the feedback is u_k = -K4 x_k - K5 z_k
-    # = -(K4 - K5 Ts phi e1) x_k - K5 z_{k-1}: design on [x_k, z_{k-1}] and map back.
-    n = 4
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n:] = A[:n, :n], B[:n]
-    E = expm(M * Ts)
-    Ad, Bd = E[:n, :n], E[:n, n:]
-    phi = plant.phi_l
-    Aa = np.zeros((5, 5))
-    Aa[:n, :n] = Ad
-    Aa[4, 4] = 1.0
-    Aa[4, 0] = -Ts * phi  # z_k = z_{k-1} - Ts phi x1_k (r = 0)
-    Ba = np.vstack([Bd, [[0.0]]])
-    P = solve_discrete_are(Aa, Ba, Q * Ts, R * Ts)
-    Kp = np.linalg.solve(R * Ts + Ba.T @ P @ Ba, Ba.T @ P @ Aa).ravel()
-    # u_k = -Kp[:4] x_k - Kp[4] z_{k-1} with z_{k-1} = z_k + Ts phi x1_k
-    K = Kp.copy()
-    K[0] = Kp[0] + Kp[4] * Ts * phi
-    return K
 
 
 @dataclass(frozen=True)
@@ -373,7 +268,7 @@ class LqrParams:
 
         ``use_fhat`` overrides ``[hysteresis_estimate] enabled`` (default false: the
         paper's LQR treats the hysteresis as a disturbance). The gains are read from
-        ``[gains] k`` as written by :func:`lqr_design`; the weights in ``[design]`` are
+        ``[gains] k`` as written by :func:`piezoctl.design.lqr_design`; the weights in ``[design]`` are
         carried for the record (and checked by the tests).
         """
         path, root, head, nominal = _load(
@@ -400,15 +295,8 @@ class LqrParams:
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_lqr_params_t *")
-        p.Ts, p.phi_l, p.u_limit = self.Ts, self.phi_l, self.u_limit
-        for i in range(5):
-            p.k[i] = self.k[i]
-        p.antiwindup = int(self.antiwindup)
-        p.use_fhat = int(self.mrc is not None)
-        if self.mrc is not None:
-            p.mrc = self.mrc.to_c(ffi)[0]
-        return p
+        """The ``pz_lqr_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_lqr_params_t", self, use_fhat=self.mrc is not None)
 
 
 class Lqr(CController):

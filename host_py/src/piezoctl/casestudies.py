@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from piezoctl_core.config import Table, load_toml
+from piezoctl_core.plant import PlantParams
 
 from piezoctl.controller import U_ABS_MAX, StepOutput, register_controller
 
@@ -74,12 +75,11 @@ def bode_data(exp) -> dict[str, np.ndarray]:
     manifold c1..c5 of its controller; B_sm = [[0, 0], [0, 1/m], [0, 0], [1, 0]]
     (columns r_d, F_m), C_sm = [phi, 0, 0, 0].
     """
-    from piezoctl_emulator.plant import Plant as EmuPlant
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.design import Plant, sliding_matrix
+    from piezoctl.design import sliding_matrix
 
-    plant = Plant.from_preset(exp.plant)
+    plant = PlantParams.from_preset(exp.plant)
     c = _manifold(exp.controller)
     A = sliding_matrix(plant, c)
     B = np.array([[0.0, 0.0], [0.0, 1.0 / plant.m], [0.0, 0.0], [1.0, 0.0]])
@@ -93,7 +93,7 @@ def bode_data(exp) -> dict[str, np.ndarray]:
     out["H_r"], out["H_F"] = H[:, 0], H[:, 1]
     # reference: the uncontrolled shunted plant (u = 0), F_m -> y (hysteresis slope at 0)
     params, hyst = load_plant(exp.plant)
-    Ao, _, Do = EmuPlant(params, hyst, Ts=1e-4).linearized()
+    Ao, _, Do = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
     Co = np.array([[params.phi_l, 0.0, 0.0, 0.0]])
     out["H_F_open"] = np.array([(Co @ np.linalg.solve(1j * wk * np.eye(4) - Ao, Do))[0, 0]
                                 for wk in w])
@@ -255,9 +255,7 @@ def quasi_static_loop(plant: str, amplitude_C: float, n: int = 2001) -> dict[str
 
 def stroke_charge_voltage(plant: str, tip_m: float = 1e-5) -> tuple[float, float]:
     """Static charge [C] and voltage [V] (linear part) for a tip stroke ``tip_m``."""
-    from piezoctl_emulator.presets import load_plant
-
-    p, _ = load_plant(plant)
+    p = PlantParams.from_preset(plant)
     q = tip_m / p.phi_l
     Q = -p.k * q / p.k1
     return Q, p.k2 * Q + p.k3 * q
@@ -1021,14 +1019,14 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
     from piezoctl_core.experiment import Experiment
     from scipy.optimize import brentq
 
-    from piezoctl.baselines import Lqr, LqrParams, lqr_design
-    from piezoctl.design import Plant
+    from piezoctl.baselines import Lqr, LqrParams
+    from piezoctl.design import lqr_design
     from piezoctl.sim import simulate
 
     exp = Experiment.load(icsmc_experiment)
     target = simulate(exp).metrics["peak_abs_u_V"]
     base = LqrParams.from_toml(base_preset, exp.Ts)
-    plant = Plant.from_preset(exp.plant)
+    plant = PlantParams.from_preset(exp.plant)
     q = list(base.q)
     evals: list[tuple[float, float]] = []
 
@@ -1060,8 +1058,8 @@ def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fi
 # the input weight r was searched with scipy.optimize.brentq over log10 r in [-6, 2] so that
 # the LQR's peak |u| on {fit['experiment']} (F_m = 0, paper plant, 10 kHz)
 # equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
-# after {len(fit['evaluations'])} simulations. K = piezoctl.baselines.lqr_design(
-# Plant.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
+# after {len(fit['evaluations'])} simulations. K = piezoctl.design.lqr_design(
+# PlantParams.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
 [controller]
 kind = "lqr"
 name = "{name}"

@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
+from piezoctl_core.plant import PlantParams
 
 from piezoctl import _pz_f32, _pz_f64
+from piezoctl.cstruct import pack
 
 _BACKENDS = {"f64": _pz_f64, "f32": _pz_f32}
 U_ABS_MAX = 80.0
@@ -76,37 +78,8 @@ class MrcParams:
         return cls(tuple(beta), tuple(e_rc), t.number("gamma", 0.0), h_p, area)
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_mrc_params_t *")
-        p.n_elements = len(self.beta)
-        for i, (b, e) in enumerate(zip(self.beta, self.e_rc)):
-            p.beta[i] = b
-            p.e_rc[i] = e
-        p.gamma, p.h_p, p.area = self.gamma, self.h_p, self.area
-        return p
-
-
-@dataclass(frozen=True)
-class NominalPlant:
-    """What a controller preset needs to know of its design plant."""
-
-    name: str
-    phi_l: float
-    L: float
-    h_p: float
-    area: float
-
-    @classmethod
-    def from_preset(cls, name_or_path: str | Path) -> NominalPlant:
-        path = resolve_preset("plants", name_or_path)
-        data = Table(load_toml(path), path)
-        plant, patch = data.sub("plant"), data.sub("patch")
-        return cls(
-            name=plant.string("name", Path(path).stem),
-            phi_l=plant.number("phi_l", positive=True),
-            L=plant.number("L", positive=True),
-            h_p=patch.number("h_p", positive=True),
-            area=patch.number("w_p", positive=True) * patch.number("l_p", positive=True),
-        )
+        """The ``pz_mrc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_mrc_params_t", self, n_elements=len(self.beta))
 
 
 @dataclass(frozen=True)
@@ -146,7 +119,7 @@ class IcsmcParams:
         )
         head = root.sub("controller")
         head.choice("kind", ["icsmc"])  # other kinds: load_controller
-        nominal = NominalPlant.from_preset(head.preset("nominal_plant", "plants"))
+        nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
         man, b, g = root.sub("manifold"), root.sub("bounds"), root.sub("gains")
         c = man.numbers("c", 5)
         if c[3] == 0:
@@ -185,25 +158,8 @@ class IcsmcParams:
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_icsmc_params_t *")
-        p.Ts, p.phi_l, p.cb_bar = self.Ts, self.phi_l, self.cb_bar
-        for i in range(5):
-            p.c[i] = self.c[i]
-        for i in range(4):
-            p.alpha_bar[i], p.alpha_sup[i], p.delta[i] = (
-                self.alpha_bar[i],
-                self.alpha_sup[i],
-                self.delta[i],
-            )
-        p.beta_bar, p.beta_sup = self.beta_bar, self.beta_sup
-        p.gamma_bar, p.gamma_sup, p.gamma_inf = self.gamma_bar, self.gamma_sup, self.gamma_inf
-        p.delta_d, p.u_limit = self.delta_d, self.u_limit
-        setattr(p, "lambda", self.lam)  # a Python keyword
-        p.antiwindup = int(self.antiwindup)
-        p.use_fhat = int(self.mrc is not None)
-        if self.mrc is not None:
-            p.mrc = self.mrc.to_c(ffi)[0]
-        return p
+        """The ``pz_icsmc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_icsmc_params_t", self, use_fhat=self.mrc is not None)
 
 
 class StepOutput(NamedTuple):

@@ -39,12 +39,12 @@ import json
 import math
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from piezoctl_core.config import Table, load_toml, resolve_preset
+from piezoctl_core.plant import PlantParams
 
 __all__ = [
     "PAPER_CSMC_POLES",
@@ -52,13 +52,14 @@ __all__ = [
     "CsmcBounds",
     "IcsmcBounds",
     "Interval",
-    "Plant",
     "Uncertainty",
+    "augmented_plant",
     "csmc_bounds",
     "csmc_manifold_coefficients",
     "csmc_sliding_matrix",
     "design_icsmc",
     "icsmc_bounds",
+    "lqr_design",
     "manifold_coefficients",
     "sliding_matrix",
     "write_controller_toml",
@@ -72,79 +73,7 @@ PAPER_CSMC_POLES: tuple[float, ...] = (-1000.0, -1000.0, -1500.0)
 _UNCERTAIN = ("m", "g", "k", "k1", "k2", "k3", "L", "R")
 
 
-# --------------------------------------------------------------------------- plant
-
-
-@dataclass(frozen=True)
-class Plant:
-    """Nominal coefficients of eqs. (8a,b), SI units.
-
-    Attributes
-    ----------
-    m, g, k : float
-        Equivalent mass [kg], damping [N s/m] and stiffness [N/m] of eq. (8a).
-    k1 : float
-        Coupling of the charge into the mechanical equation [N/C].
-    k2 : float
-        Inverse patch capacitance (with the linear MRC element) [V/C].
-    k3 : float
-        Coupling of q into the electrical equation [V/m].
-    L, R : float
-        Shunt inductance [H] and resistance [ohm].
-    phi_l : float
-        Tip value of the mode shape: tip displacement y = phi_l * q.
-    name : str
-        Preset name, written as ``nominal_plant`` of a controller preset.
-    hysteresis_preset : str
-        The plant's ``[hysteresis] preset`` (used for ``hysteresis_estimate``).
-    """
-
-    m: float
-    g: float
-    k: float
-    k1: float
-    k2: float
-    k3: float
-    L: float
-    R: float
-    phi_l: float
-    name: str = "plant"
-    hysteresis_preset: str = "table1"
-    source: str = field(default="", compare=False)
-
-    @classmethod
-    def from_preset(cls, name_or_path: str | Path) -> Plant:
-        """Read ``[plant]`` of ``config/plants/<name>.toml`` (or of an explicit path).
-
-        Raises
-        ------
-        FileNotFoundError
-            No such preset.
-        ConfigError
-            A missing or invalid field (the message names file and field).
-        """
-        path = resolve_preset("plants", name_or_path)
-        root = Table(load_toml(path), path)
-        root.reject_unknown(["plant", "patch", "hysteresis"])
-        t = root.sub("plant")
-        t.reject_unknown(["name", "description", "m", "g", "k", "k1", "k2", "k3", "L", "R",
-                          "phi_l"])
-        vals = {key: t.number(key) for key in ("m", "g", "k", "k1", "k2", "k3", "L", "R")}
-        for key in ("m", "g", "k", "L", "R"):
-            if not vals[key] > 0:
-                raise t.error(key, f"must be > 0, got {vals[key]!r}")
-        for key in ("k1", "k2"):
-            if vals[key] == 0:
-                raise t.error(key, "must be non-zero (the manifold design divides by it)")
-        phi_l = t.number("phi_l", positive=True)
-        hyst = root.sub("hysteresis", required=False)
-        hyst.reject_unknown(["preset"])
-        hyst_preset = hyst.string("preset", "table1")
-        # a preset given by name is written back by name; a path stays a path
-        p = Path(name_or_path)
-        ref = str(Path(path).resolve()) if (p.suffix == ".toml" or p.exists()) else p.name
-        return cls(**vals, phi_l=phi_l, name=ref, hysteresis_preset=hyst_preset,
-                   source=str(path))
+# ------------------------------------------------------------------ uncertainty
 
 
 @dataclass(frozen=True)
@@ -240,9 +169,9 @@ class Interval:
 
 
 class _Box:
-    """Plant parameters as Intervals (attribute access like :class:`Plant`)."""
+    """Plant parameters as Intervals (attribute access like :class:`PlantParams`)."""
 
-    def __init__(self, plant: Plant, unc: Uncertainty) -> None:
+    def __init__(self, plant: PlantParams, unc: Uncertainty) -> None:
         for name in _UNCERTAIN:
             setattr(self, name, Interval.around(getattr(plant, name), getattr(unc, name)))
         self.phi_l = plant.phi_l  # geometry: not uncertain in Section 4.2
@@ -265,7 +194,13 @@ def _poly_from_poles(poles: Sequence[complex], n: int) -> np.ndarray:
     return np.real(np.poly(w))[1:]
 
 
-def manifold_coefficients(plant: Plant, poles: Sequence[complex], c4: float = 1.0) -> np.ndarray:
+def _check_coupling(plant: PlantParams) -> None:
+    if plant.k1 == 0:
+        raise ValueError("the manifold design needs k1 != 0 (the charge must act on the beam)")
+
+
+def manifold_coefficients(plant: PlantParams, poles: Sequence[complex],
+                          c4: float = 1.0) -> np.ndarray:
     """ICSMC / IVSC manifold ``s = C^T x + c5 z`` (eq. 12) placing four sliding poles.
 
     Eq. (31) -- the characteristic polynomial of the sliding dynamics (29) -- is affine
@@ -278,7 +213,7 @@ def manifold_coefficients(plant: Plant, poles: Sequence[complex], c4: float = 1.
 
     Parameters
     ----------
-    plant : Plant
+    plant : PlantParams
         Nominal plant.
     poles : sequence of 4 complex
         Desired eigenvalues of the sliding dynamics [rad/s]; negative real parts,
@@ -293,6 +228,7 @@ def manifold_coefficients(plant: Plant, poles: Sequence[complex], c4: float = 1.
     """
     if c4 == 0 or not math.isfinite(c4):
         raise ValueError(f"c4 must be finite and non-zero, got {c4!r}")
+    _check_coupling(plant)
     sigma = _poly_from_poles(poles, 4)
     a, b, e, phi = plant.k / plant.m, plant.g / plant.m, plant.k1 / plant.m, plant.phi_l
     # coefficients of s^3, s^2, s^1, s^0  =  p0 + M @ [t1, t2, t3, t5]
@@ -307,7 +243,7 @@ def manifold_coefficients(plant: Plant, poles: Sequence[complex], c4: float = 1.
     return c4 * np.array([t1, t2, t3, 1.0, t5])
 
 
-def csmc_manifold_coefficients(plant: Plant, poles: Sequence[complex],
+def csmc_manifold_coefficients(plant: PlantParams, poles: Sequence[complex],
                                c4: float = 1.0) -> np.ndarray:
     """CSMC manifold ``s = C^T zbar - c1 r_d`` (eq. B.4), ``zbar = [phi x1, x2, x3, x4]``.
 
@@ -323,6 +259,7 @@ def csmc_manifold_coefficients(plant: Plant, poles: Sequence[complex],
     """
     if c4 == 0 or not math.isfinite(c4):
         raise ValueError(f"c4 must be finite and non-zero, got {c4!r}")
+    _check_coupling(plant)
     sigma = _poly_from_poles(poles, 3)
     a, b, e, phi = plant.k / plant.m, plant.g / plant.m, plant.k1 / plant.m, plant.phi_l
     p0 = np.array([b, a, 0.0])
@@ -335,7 +272,7 @@ def csmc_manifold_coefficients(plant: Plant, poles: Sequence[complex],
     return c4 * np.array([t1, t2, t3, 1.0])
 
 
-def sliding_matrix(plant: Plant, c: Sequence[float]) -> np.ndarray:
+def sliding_matrix(plant: PlantParams, c: Sequence[float]) -> np.ndarray:
     """A_sm of eq. (29): the dynamics of ``[x1, x2, x3, z]`` on ``s = 0`` (c = c1..c5)."""
     c1, c2, c3, c4, c5 = (float(v) for v in c)
     m = plant.m
@@ -347,7 +284,7 @@ def sliding_matrix(plant: Plant, c: Sequence[float]) -> np.ndarray:
     ])
 
 
-def csmc_sliding_matrix(plant: Plant, c: Sequence[float]) -> np.ndarray:
+def csmc_sliding_matrix(plant: PlantParams, c: Sequence[float]) -> np.ndarray:
     """Dynamics of ``[phi x1, x2, x3]`` on the CSMC manifold ``s = 0`` (r_d = 0)."""
     c1, c2, c3, c4 = (float(v) for v in c)
     m, phi = plant.m, plant.phi_l
@@ -467,7 +404,7 @@ def _check_c(c: Sequence[float], n: int) -> list[float]:
     return cc
 
 
-def _beta_bounds(plant: Plant, box: _Box, c2: float, c4: float, F_m_max: float,
+def _beta_bounds(plant: PlantParams, box: _Box, c2: float, c4: float, F_m_max: float,
                  delta_f_max: float) -> tuple[float, float, float, float]:
     if not (F_m_max >= 0 and math.isfinite(F_m_max)):
         raise ValueError(f"F_m_max must be finite and >= 0, got {F_m_max!r}")
@@ -477,13 +414,14 @@ def _beta_bounds(plant: Plant, box: _Box, c2: float, c4: float, F_m_max: float,
     return iv.mid, iv.hi, iv.lo, float(_beta(plant, c2, c4, F_m_max))
 
 
-def icsmc_bounds(plant: Plant, c: Sequence[float], uncertainty: Uncertainty | None = None,
+def icsmc_bounds(plant: PlantParams, c: Sequence[float],
+                 uncertainty: Uncertainty | None = None,
                  F_m_max: float = 1e-5, *, delta_f_max: float = 0.0) -> IcsmcBounds:
     """alpha, beta, gamma of eqs. (16a-c) over the uncertainty box (Table 5).
 
     Parameters
     ----------
-    plant : Plant
+    plant : PlantParams
         Nominal plant.
     c : sequence of 5 float
         Manifold c1..c5.
@@ -517,7 +455,8 @@ def icsmc_bounds(plant: Plant, c: Sequence[float], uncertainty: Uncertainty | No
     )
 
 
-def csmc_bounds(plant: Plant, c: Sequence[float], uncertainty: Uncertainty | None = None,
+def csmc_bounds(plant: PlantParams, c: Sequence[float],
+                uncertainty: Uncertainty | None = None,
                 F_m_max: float = 1e-5, *, delta_f_max: float = 0.0) -> CsmcBounds:
     """alpha, beta, gamma, tau of eqs. (B.9-B.12) over the uncertainty box (Table 3).
 
@@ -555,12 +494,14 @@ def csmc_bounds(plant: Plant, c: Sequence[float], uncertainty: Uncertainty | Non
 # ------------------------------------------------------------------ whole design
 
 
-def _plant_of(plant_preset: str | Path | Plant) -> Plant:
-    return plant_preset if isinstance(plant_preset, Plant) else Plant.from_preset(plant_preset)
+def _plant_of(plant_preset: str | Path | PlantParams) -> PlantParams:
+    if isinstance(plant_preset, PlantParams):
+        return plant_preset
+    return PlantParams.from_preset(plant_preset)
 
 
 def design_icsmc(
-    plant_preset: str | Path | Plant,
+    plant_preset: str | Path | PlantParams,
     poles: Sequence[complex] = PAPER_ICSMC_POLES,
     lam: float = 1e-5,
     delta: float | Sequence[float] = 0.1,
@@ -581,8 +522,8 @@ def design_icsmc(
 
     Parameters
     ----------
-    plant_preset : str, Path or Plant
-        Plant preset name (``"paper"``), path to a plant TOML, or a :class:`Plant`.
+    plant_preset : str, Path or PlantParams
+        Plant preset name (``"paper"``), path to a plant TOML, or a :class:`PlantParams`.
     poles : sequence of 4 complex
         Sliding-mode poles [rad/s].
     lam : float
@@ -649,7 +590,7 @@ def design_icsmc(
         "gains": {"lambda": float(lam), "delta": d, "delta_d": float(delta_d)},
         "hysteresis_estimate": {
             "enabled": bool(hysteresis_enabled),
-            "preset": hysteresis_preset or plant.hysteresis_preset,
+            "preset": hysteresis_preset or plant.hysteresis_preset or "table1",
         },
         "output": {"u_limit": float(u_limit), "antiwindup": bool(antiwindup)},
     }
@@ -729,3 +670,74 @@ def write_controller_toml(path: str | Path, design: dict[str, dict[str, Any]],
     path.write_text(text, encoding="utf-8")
     return path
 
+
+# --------------------------------------------------------------------------- LQR
+
+
+def augmented_plant(plant: PlantParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(A_a, B_a)`` of the nominal linear plant (eq. 9 without f) augmented with
+    ``z' = r - phi_l x1`` (state ``[x1, x2, x3, x4, z]``, r = 0 for the design)."""
+    A4, B4, _ = plant.linear_model()
+    A = np.zeros((5, 5))
+    A[:4, :4] = A4
+    A[4, 0] = -plant.phi_l
+    B = np.vstack([B4, [[0.0]]])
+    return A, B
+
+
+def lqr_design(plant: PlantParams, q: Sequence[float], r: float, Ts: float | None = None) -> np.ndarray:
+    """LQR gains ``K`` (u = -K [x1, x2, x3, x4, z]) for the augmented nominal plant.
+
+    Parameters
+    ----------
+    plant : piezoctl_core.plant.PlantParams
+        Nominal plant.
+    q : sequence of 5 float
+        Diagonal state weights on ``[x1, x2, x3, x4, z]`` (>= 0, SI units).
+    r : float
+        Input weight [1/V^2], > 0.
+    Ts : float, optional
+        None: continuous-time design (``solve_continuous_are``), what the presets use.
+        Given: discrete design for the sampled loop -- zero-order hold of the plant and
+        the controller's forward-rectangle integral ``z_k = z_{k-1} + Ts e_k``
+        (``solve_discrete_are``).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``K`` of shape (5,).
+    """
+    from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
+
+    qd = np.asarray(q, dtype=float).ravel()
+    if qd.size != 5 or not np.all(np.isfinite(qd)) or np.any(qd < 0):
+        raise ValueError(f"q must be 5 finite weights >= 0, got {list(qd)}")
+    if not (np.isfinite(r) and r > 0):
+        raise ValueError(f"r must be finite and > 0, got {r!r}")
+    A, B = augmented_plant(plant)
+    Q, R = np.diag(qd), np.array([[float(r)]])
+    if Ts is None:
+        P = solve_continuous_are(A, B, Q, R)
+        return (np.linalg.solve(R, B.T @ P)).ravel()
+    if not (np.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts must be finite and > 0, got {Ts!r}")
+    # ZOH of the 4-state plant; z_k = z_{k-1} + Ts (r - phi x1_k) is formed from the
+    # *current* x_k, so in the state [x_k, z_{k-1}] the feedback is u_k = -K4 x_k - K5 z_k
+    # = -(K4 - K5 Ts phi e1) x_k - K5 z_{k-1}: design on [x_k, z_{k-1}] and map back.
+    n = 4
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n], M[:n, n:] = A[:n, :n], B[:n]
+    E = expm(M * Ts)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    phi = plant.phi_l
+    Aa = np.zeros((5, 5))
+    Aa[:n, :n] = Ad
+    Aa[4, 4] = 1.0
+    Aa[4, 0] = -Ts * phi  # z_k = z_{k-1} - Ts phi x1_k (r = 0)
+    Ba = np.vstack([Bd, [[0.0]]])
+    P = solve_discrete_are(Aa, Ba, Q * Ts, R * Ts)
+    Kp = np.linalg.solve(R * Ts + Ba.T @ P @ Ba, Ba.T @ P @ Aa).ravel()
+    # u_k = -Kp[:4] x_k - Kp[4] z_{k-1} with z_{k-1} = z_k + Ts phi x1_k
+    K = Kp.copy()
+    K[0] = Kp[0] + Kp[4] * Ts * phi
+    return K

@@ -35,8 +35,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as sig
 from piezoctl_core.config import Table, load_toml, resolve_preset
+from piezoctl_core.plant import PlantParams, linear_model
 
 from piezoctl.controller import MrcParams, backend
+from piezoctl.cstruct import pack
 
 #: Measurement channels, in the order of ``pz_observer_meas_t.y`` and the mask bits.
 CHANNELS: tuple[str, str, str] = ("tip", "charge", "current")
@@ -47,14 +49,8 @@ NX, NY = 4, 3
 
 def _plant_matrices(pp: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A, B (voltage), D (force), C of eq. (8) in SI units, hysteresis left out (k2 only)."""
-    A = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-pp.k / pp.m, -pp.g / pp.m, -pp.k1 / pp.m, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-        [-pp.k3 / pp.L, 0.0, -pp.k2 / pp.L, -pp.R / pp.L],
-    ])
-    B = np.array([0.0, 0.0, 0.0, 1.0 / pp.L])
-    D = np.array([0.0, 1.0 / pp.m, 0.0, 0.0])
+    A, B, D = linear_model(pp)
+    B, D = B[:, 0], D[:, 0]
     C = np.array([[pp.phi_l, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
     return A, B, D, C
 
@@ -195,24 +191,9 @@ class ObserverDesign:
         }
 
     def to_c(self, ffi) -> Any:
-        p = ffi.new("pz_observer_params_t *")
-        m = self.scaled()
-        for i in range(NX):
-            p.x_scale[i] = float(self.x_scale[i])
-            p.bd[i] = float(m["bd"][i])
-            for k in range(NX):
-                p.ad_delta[i][k] = float(m["ad_delta"][i, k])
-            for j in range(NY):
-                p.l[i][j] = float(m["l"][i, j])
-        for j in range(NY):
-            p.y_scale[j] = float(self.y_scale[j])
-            for i in range(NX):
-                p.c[j][i] = float(m["c"][j, i])
-        p.channel_mask = self.channel_mask
-        p.use_mrc = int(self.mrc is not None)
-        if self.mrc is not None:
-            p.mrc = self.mrc.to_c(ffi)[0]
-        return p
+        """The ``pz_observer_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, "pz_observer_params_t", self, **self.scaled(),
+                    use_mrc=self.mrc is not None)
 
     def multiply_adds_per_step(self) -> dict[str, int]:
         """Multiply-adds of one correct + predict (matrix products; MRC not included)."""
@@ -385,9 +366,7 @@ class ObserverConfig:
         )
 
     def design(self, Ts: float) -> ObserverDesign:
-        from piezoctl_emulator.presets import load_plant
-
-        pp, _ = load_plant(self.plant)
+        pp = PlantParams.from_preset(self.plant)
         mrc = None
         if self.hysteresis is not None:
             mrc = MrcParams.from_preset(self.hysteresis, h_p=pp.h_p, area=pp.w_p * pp.l_p)

@@ -151,7 +151,6 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
 
     ``engine`` is that of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its
     default, the C loop)."""
-    from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
     from piezoctl.sim import build_controller, simulate
@@ -172,7 +171,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
     for idx, signs in enumerate(corners):
         factors = dict(zip(PARAMETERS, signs, strict=True))
         params = replace(nominal, **{p: getattr(nominal, p) * f for p, f in factors.items()})
-        A, B, _ = Plant(params, hyst.copy() if hyst else None, Ts).linearized()
+        A, B, _ = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
         cl = closed_loop_matrix(A, B, Ts, params.phi_l, Jx, Jz)
         eig = np.linalg.eigvals(cl)
         rho = float(np.max(np.abs(eig)))

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TextIO
 
 from piezoctl_core.config import ConfigError
+from piezoctl_core.plant import PlantParams
 
 from piezoctl import design as _d
 from piezoctl.commands._common import add_command
@@ -60,7 +61,7 @@ def _print_rows(rows: list[tuple[str, ...]], out: TextIO) -> None:
             print("  " + "  ".join("-" * w for w in widths), file=out)
 
 
-def print_icsmc(plant: _d.Plant, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
+def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
     """The coefficients and the Table 5 style bounds of an ICSMC design."""
     print(f"ICSMC design on plant {plant.name!r}, poles "
           f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
@@ -77,7 +78,7 @@ def print_icsmc(plant: _d.Plant, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.
     print("  (alpha bar = nominal; beta bar = (sup+inf)/2 with F_m in [0, F_m_max])", file=out)
 
 
-def print_csmc(plant: _d.Plant, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
+def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
     """The coefficients and the Table 3 style bounds of a CSMC design."""
     print(f"CSMC design on plant {plant.name!r}, poles "
           f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
@@ -117,7 +118,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         if poles and not all(math.isfinite(abs(w)) for w in poles):
             raise ConfigError("--poles", None, "every pole must be finite")
         check_plant(args.plant)
-        plant = _d.Plant.from_preset(args.plant)
+        plant = PlantParams.from_preset(args.plant)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
         if args.kind == "csmc":
             poles = poles or list(_d.PAPER_CSMC_POLES)
