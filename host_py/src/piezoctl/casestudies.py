@@ -872,6 +872,8 @@ def _save(fig, path: Path) -> Path:
 def plot_runs(res: dict[str, Any], path: Path, title: str, xlim: tuple[float, float] | None = None
               ) -> Path:
     """Reference + tip, voltage and error of every run of a case, one colour per run."""
+    from piezoctl.plots import voltage_axis
+
     plt = _plt()
     runs = {k: v for k, v in res.items() if hasattr(v, "log")}
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
@@ -883,6 +885,7 @@ def plot_runs(res: dict[str, Any], path: Path, title: str, xlim: tuple[float, fl
         ax[1].plot(r.log["t"], r.log["u"], st, lw=1, label=k)
         ax[2].plot(r.log["t"], (r.log["r"] - r.log["y"]) * 1e6, st, lw=1, label=k)
     ax[0].set_ylabel("tip y [µm]")
+    voltage_axis(ax[1], [r.log["t"] for r in runs.values()], [r.log["u"] for r in runs.values()])
     ax[1].set_ylabel("u [V]")
     ax[2].set_ylabel("error r − y [µm]")
     ax[2].set_xlabel("t [s]")

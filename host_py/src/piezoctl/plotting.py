@@ -11,33 +11,7 @@ matplotlib.use("Agg")  # headless: benches, CI
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-
-def plot_run(log: Mapping[str, np.ndarray], path: str | Path, title: str = "",
-             u_limit: float | None = None) -> Path:
-    """Reference and tip [µm], voltage [V] and tracking error [µm] over time."""
-    t = log["t"]
-    fig, ax = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
-    ax[0].plot(t, log["r"] * 1e6, "k-", lw=1, label="reference r")
-    ax[0].plot(t, log["y"] * 1e6, "C0--", lw=1.2, label="tip y")
-    ax[0].set_ylabel("displacement [µm]")
-    ax[0].legend(loc="best")
-    ax[1].plot(t, log["u"], "C1-", lw=1)
-    if u_limit is not None:
-        for sgn in (1, -1):
-            ax[1].axhline(sgn * u_limit, color="0.6", ls=":", lw=1)
-    ax[1].set_ylabel("voltage u [V]")
-    ax[2].plot(t, (log["r"] - log["y"]) * 1e6, "C3-", lw=1)
-    ax[2].set_ylabel("error r - y [µm]")
-    ax[2].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+from piezoctl.plots import plot_run  # noqa: E402,F401  (plot.png: see piezoctl.plots)
 
 
 def plot_observer(log: Mapping[str, np.ndarray], x_true: np.ndarray, path: str | Path,

@@ -196,35 +196,8 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
 
 
 def plot_robust(res: RobustResult, path: str | Path) -> Path:
-    """Spectral radius per corner (left) and final error per corner (right)."""
-    import matplotlib
+    """``robust.png``: the corners against the parameters that matter
+    (:func:`piezoctl.plots.robust_figure`)."""
+    from piezoctl.plots import plot_robust as _plot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    idx = np.arange(len(res.corners))
-    rho = np.array([c.spectral_radius for c in res.corners])
-    fe = np.array([c.final_error_m for c in res.corners]) * 1e9
-    ok = np.array([c.stable for c in res.corners])
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    ax[0].scatter(idx[ok], rho[ok], s=8, c="C2", label="stable")
-    ax[0].scatter(idx[~ok], rho[~ok], s=12, c="C3", label="unstable")
-    ax[0].axhline(1.0, color="k", lw=0.8)
-    ax[0].set_xlabel("corner index")
-    ax[0].set_ylabel("spectral radius (discrete closed loop)")
-    ax[0].legend()
-    if np.all(np.isnan(fe)):
-        ax[1].text(0.5, 0.5, "linear analysis only", ha="center", transform=ax[1].transAxes)
-    else:
-        ax[1].scatter(idx[ok], np.maximum(fe[ok], 1e-3), s=8, c="C2")
-        ax[1].scatter(idx[~ok], np.maximum(fe[~ok], 1e-3), s=12, c="C3")
-        ax[1].set_yscale("log")
-    ax[1].set_xlabel("corner index")
-    ax[1].set_ylabel("max |error| at the end [nm]")
-    fig.suptitle(f"{Path(res.controller).stem} on {res.plant}: {res.n_unstable}/"
-                 f"{len(res.corners)} corners unstable")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _plot(res, path)

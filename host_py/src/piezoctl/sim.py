@@ -217,15 +217,15 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
             metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
     if out_path is not None:
-        from piezoctl.plotting import plot_run
+        from piezoctl.plots import plot_run, run_title
 
         meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
                 "controller": exp.controller, "observer": exp.observer,
                 "precision": exp.precision,
                 "rate_hz": exp.rate_hz, "duration_s": exp.duration}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
-        plot_run(data, out_path / "plot.png", title=f"{exp.name} ({exp.controller})",
-                 u_limit=ctrl.params.u_limit)
+        plot_run(data, out_path / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
+                 metrics=metrics)
         if len(true_states):
             from piezoctl.plotting import plot_observer
 
