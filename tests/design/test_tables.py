@@ -34,7 +34,7 @@ TABLE5 = {
     "gamma_sup": 83.702,
     "gamma_inf": 68.483,
     # c2 is printed "1.2"; the value the other entries were computed with is 1.20028
-    # (five figures, paper-notes.md section 2) -- see test_table5_c2_five_figures.
+    # (five figures, docs/paper-notes.md section 2) -- see test_table5_c2_five_figures.
     "c": [23.174, 1.2, 3581.8, 1.0, -3959.7],
 }
 

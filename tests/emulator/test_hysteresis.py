@@ -200,7 +200,7 @@ def test_table1_preset_loads_and_is_elastic_at_paper_operating_point():
     m = load_hysteresis("table1", {"h_p": H_P, "w_p": 0.0343, "l_p": 0.0524})
     assert m.beta == tuple(TABLE1_BETA)
     assert m.e_rc == tuple(TABLE1_ERC)
-    # paper-notes §3: a 10 um tip step needs ~2.2 uC, far below the first slip (~0.5 mC)
+    # docs/paper-notes.md §3: a 10 um tip step needs ~2.2 uC, far below the first slip (~0.5 mC)
     q = 2.2e-6
     assert m.update(q) == pytest.approx(m.slope_at_origin() * q, rel=1e-12)
     assert 0.3 < m.voltage(q) < 0.5

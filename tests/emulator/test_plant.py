@@ -90,7 +90,7 @@ def test_static_deflection_matches_analytic_steady_state(with_hysteresis):
     for _ in range(12000):  # 12 s; slowest mode decays at ~5/s
         plant.step(V, 0.0)
     # eq. 8 at rest: k q + k1 Q = 0 and k2_eff Q + k3 q = V; the Table 1 MRC is
-    # purely elastic at this charge (paper-notes §3), so f(Q) = slope * Q.
+    # purely elastic at this charge (docs/paper-notes.md §3), so f(Q) = slope * Q.
     k2e = params.k2 + (hyst.slope_at_origin() if hyst is not None else 0.0)
     Q = V / (k2e - params.k3 * params.k1 / params.k)
     q = -params.k1 * Q / params.k

@@ -21,7 +21,7 @@ def test_table5_design_is_unstable_at_some_corners():
     res = analyse("icsmc_paper", "paper", nonlinear=False)
     bad = {c.index for c in res.corners if not c.linear_stable}
     assert 0 < len(bad) < 256
-    # paper-notes §5: k -10 % alone or k1 +10 % alone destabilise; those corners are
+    # docs/paper-notes.md §5: k -10 % alone or k1 +10 % alone destabilise; those corners are
     # among the unstable ones (corner bits: m g k k1 L R k2 k3, 1 = +10 %)
     by_label = {c.label(): c for c in res.corners}
     assert not by_label["m- g- k- k1+ L- R- k2- k3-"].linear_stable

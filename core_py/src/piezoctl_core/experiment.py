@@ -4,6 +4,7 @@ disturbance, duration and rate."""
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -123,10 +124,16 @@ class Experiment:
         return int(round(self.duration * self.rate_hz))
 
     @classmethod
-    def load(cls, path_or_name: str | Path) -> Experiment:
-        """Read and validate an experiment file; errors name the file and the field."""
+    def load(cls, path_or_name: str | Path,
+             overrides: Mapping[str, Any] | None = None) -> Experiment:
+        """Read and validate an experiment file; errors name the file and the field.
+
+        ``overrides`` (``{"experiment.rate_hz": 5000.0, ...}``, from ``--set``) change the
+        file's fields before validation (:mod:`piezoctl_core.overrides`)."""
+        from piezoctl_core.overrides import apply_overrides
+
         path = resolve_preset("experiments", path_or_name)
-        root = Table(load_toml(path), path)
+        root = Table(apply_overrides(load_toml(path), overrides, path), path)
         if not isinstance(root.data, dict):  # pragma: no cover - tomllib returns a dict
             raise ConfigError(path, None, "not a TOML table")
         root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator",

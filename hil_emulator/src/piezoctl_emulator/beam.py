@@ -6,7 +6,7 @@ assumed mode, by Gauss-Legendre quadrature of the Appendix A integrals:
 - ``m = m_b + m_p``: ``rho_b*A_b*int_0^lb phi^2`` + ``rho_p*w_p*h_p*int_patch phi^2``
 - ``k = k_b + k_p``: ``E_b*I_b*int_0^lb phi''^2`` + ``E*I_pz*int_patch phi''^2`` where
   ``I_pz = w_p*((h_b/2+h_p)^3 - (h_b/2)^3)/3`` (patch about the beam mid-plane) and
-  E is ``E_p`` (what the paper's tables used, paper-notes.md section 1) or ``c11D``
+  E is ``E_p`` (what the paper's tables used, docs/paper-notes.md section 1) or ``c11D``
   (what eq. A.7 writes)
 - ``k1 = F_p*h31*int_patch phi'' / A_e``, ``k3 = F_p*g31*(c11D+c12D)*int_patch phi'' / A_e``
   with ``F_p = w_p*((h_b/2+h_p)^2 - (h_b/2)^2)/2`` and electrode area ``A_e = w_p*l_p``
@@ -178,7 +178,7 @@ def render_toml(c: dict[str, float], alt_k: float | None = None) -> str:
 # The physical single-mode plant the paper's text describes: first clamped-free
 # Euler-Bernoulli mode normalised to phi(l_b) = 1, so y = q.  This is NOT the plant
 # the paper's Tables 3-5 were computed with (that is config/plants/paper.toml,
-# phi(x) = x^2); a controller must be designed anew for it (paper-notes.md section 1).
+# phi(x) = x^2); a controller must be designed anew for it (docs/paper-notes.md section 1).
 # Conventions, the same as paper.toml except the mode shape and L:
 #  - D = Q / (w_p l_p) (electrode area; eq. A.11's h_p l_p is an erratum);
 #  - k_p uses the patch Young's modulus E_p (as the paper's tables did)
@@ -192,7 +192,7 @@ def render_toml(c: dict[str, float], alt_k: float | None = None) -> str:
 #    the paper plant, not to this beam: sqrt(k2/L)/2pi = {c['f_shunt_hz']:.4g} Hz versus
 #    sqrt(k/m)/2pi = {c['f_mech_hz']:.4g} Hz here.
 # Intermediate values: m_b = {c['m_b']:.6g}, m_p = {c['m_p']:.6g} kg; k_b = {c['k_b']:.6g},
-# k_p = {c['k_p']:.6g} N/m.  They reproduce paper-notes.md section 1 (m = 0.07108,
+# k_p = {c['k_p']:.6g} N/m.  They reproduce docs/paper-notes.md section 1 (m = 0.07108,
 # g = 0.15432, k = 2389.6 (E_p), k1 = -19108, k2 = 3.8104e6 + linear element,
 # k3 = -6669.5).
 [plant]

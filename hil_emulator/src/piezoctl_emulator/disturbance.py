@@ -1,7 +1,7 @@
 """Generalized disturbance force F_m(t) generators, evaluated once per control step.
 
 All generators share ``value(t) -> float`` (N, the generalized force of eq. 8a; the
-paper's "100 uN" step is F_m = 1e-5, paper-notes.md section 1) and ``reset()``.
+paper's "100 uN" step is F_m = 1e-5, docs/paper-notes.md section 1) and ``reset()``.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ stiffness ``beta[i]`` (V*m/C), a slip field ``e_rc[i]`` (V/m) and a slider posit
     E_i = +/- e_rc_i                        otherwise; D_b[i] follows D
 
 and the hysteretic voltage of the patch is ``f(Q) = h_p * sum_i E_i`` with the
-electrical displacement ``D = Q / (w_p * l_p)`` (paper-notes.md section 3: electrode
+electrical displacement ``D = Q / (w_p * l_p)`` (docs/paper-notes.md section 3: electrode
 area, not eq. A.11's h_p*l_p).
 
 Implementation note

@@ -720,7 +720,7 @@ def _eval_fig14(res: dict[str, Any]) -> list[ClaimResult]:
            "whole-run RMS ≤ 0.8 × IVSC's. The ICSMC is worse, mostly through a larger start "
            "transient (see the peak); in the last second the two are within ~10 %, ICSMC "
            "still not better. The start transient is the constant β̄ = 1.21 V of u_d "
-           "(paper-notes §5): removing it alone (icsmc_paper_no_beta_offset, same gain on s) "
+           "(docs/paper-notes.md §5): removing it alone (icsmc_paper_no_beta_offset, same gain on s) "
            "removes most of the gap, but the ICSMC is still not better than the IVSC. "
            "The cubic terms scale with "
            "s CᵀB̄ x_i/λ, tiny at "

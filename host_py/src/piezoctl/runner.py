@@ -21,6 +21,7 @@ import numpy as np
 from piezoctl_core.experiment import Experiment, check_overrides
 
 from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
+from piezoctl.logfiles import open_recorder
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
 from piezoctl.rtloop import LoopOutcome
@@ -54,6 +55,7 @@ class RunResult:
     steps: int
     metrics: dict[str, float] = field(default_factory=dict)
     out_dir: Path | None = None
+    log: dict[str, np.ndarray] | None = None  # every sample of every column
 
 
 def check_measurement(m: Measurement, k: int) -> None:
@@ -94,7 +96,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                    ramp_steps: int = 20, progress: bool = True,
                    remote: RemoteStepper | None = None, loop: str = "auto",
                    rt_priority: int | None = None, lock_memory: bool | None = None,
-                   **c_loop_options: Any) -> RunResult:
+                   log_options: Any = None, **c_loop_options: Any) -> RunResult:
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
     With ``remote`` the control step (observer + controller) runs on the remote stepper
@@ -131,7 +133,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rec = Recorder(out / "log.csv")
+    rec = open_recorder(out, exp, log_options)
     bar = Progress(f"run {exp.name} [{transport.name}]", n, enabled=progress)
     try:
         if use_c:
@@ -184,11 +186,13 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
                                                  indent=2, default=float) + "\n")
     if data["t"].size:
-        from piezoctl.plotting import plot_run
+        from piezoctl.plots import plot_run, run_title, wire_subtitle
 
-        plot_run(data, out / "plot.png", title=f"{exp.name} via {transport.name}",
-                 u_limit=ctrl.params.u_limit)
-    return RunResult(code, reason, int(data["t"].size), metrics, out)
+        bench = getattr(log_options, "info", {}).get("bench")
+        plot_run(data, out / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
+                 metrics=metrics, subtitle=wire_subtitle(transport.name, bench, observer, clock,
+                                                         getattr(remote, "name", None)))
+    return RunResult(code, reason, int(data["t"].size), metrics, out, data)
 
 
 def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,

@@ -28,8 +28,9 @@ from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 
 from piezoctl.controller import Controller, load_controller
+from piezoctl.logfiles import open_recorder
 from piezoctl.metrics import compute_metrics
-from piezoctl.recorder import COLUMNS, Recorder
+from piezoctl.recorder import COLUMNS
 
 log = logging.getLogger("piezoctl.sim")
 
@@ -92,7 +93,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
              controller_factory: Callable[[Experiment], Controller] = build_controller,
              plant: tuple[Any, Any] | None = None,
              perturb: Callable[[int], tuple[float, float, float]] | None = None,
-             engine: str | None = None) -> SimResult:
+             engine: str | None = None, log_options: Any = None) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
@@ -105,6 +106,9 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     reference loop); None: the default (``"c"``, see :func:`set_default_engine`). A
     controller the C loop does not know (a Python ``controller_factory``
     of another kind) runs on the Python engine.
+
+    ``log_options``: a :class:`piezoctl.logfiles.LogOptions` (formats, channels,
+    decimation, live feed) for the files in ``out_dir``.
     """
     from piezoctl.batch import ENGINES
 
@@ -134,7 +138,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
         out_path.mkdir(parents=True, exist_ok=True)
-        rec = Recorder(out_path / "log.csv")
+        rec = open_recorder(out_path, exp, log_options)
     else:
         rec = _MemoryRecorder()
     bar = Progress(f"sim {exp.name}", n, enabled=progress)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
 from pathlib import Path
 
 from piezoctl.exitcodes import epilog
@@ -21,15 +19,9 @@ def setup_logging(out_dir: Path | None, verbose: bool) -> None:
         Output folder; None logs to stderr only.
     verbose : bool
     """
-    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
-    handlers[0].setLevel(logging.DEBUG if verbose else logging.WARNING)
-    if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fh = logging.FileHandler(out_dir / "run.log")  # line-buffered: survives a crash
-        fh.setLevel(logging.DEBUG)
-        handlers.append(fh)
-    logging.basicConfig(level=logging.DEBUG, handlers=handlers,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", force=True)
+    from piezoctl.cli_lab import setup_logging as _setup  # no third-party debug noise
+
+    _setup(out_dir, verbose)
 
 
 class HelpFormatter(argparse.HelpFormatter):

@@ -31,33 +31,39 @@ def cmd_robust(args: argparse.Namespace) -> int:
     """Run ``piezoctl robust``; returns the exit code (:mod:`piezoctl.exitcodes`): 0 all ok,
     6 a corner is linearly unstable, 7 a stable corner rides the rails, 8 stable corners do
     not settle within the run (the worst present wins)."""
+    import json
     from dataclasses import replace
 
-    from piezoctl_core.experiment import Experiment, Reference
-
+    from piezoctl.cli_lab import load_experiment
     from piezoctl.preflight import check_controller, check_plant
     from piezoctl.robust import analyse, plot_robust
     from piezoctl.sim import Progress
     from piezoctl.verdict import EXIT_CODES, worst
 
     _check_args(args)
+    # the nonlinear run: the paper's 10 um step without disturbance (--set changes it)
+    base, overrides = load_experiment("paper_step_disturbance", args, base={
+        "experiment.name": "robust_step", "experiment.duration": args.duration,
+        "experiment.rate_hz": RATE_HZ, "disturbance": {"kind": "none"},
+        "reference": {"kind": "step", "amplitude": 1e-5, "t0": 0.1}})
+    rate_hz = base.rate_hz
     check_plant(args.plant)
-    check_controller(args.controller, 1.0 / RATE_HZ)
-    exp = None
-    if not args.linear_only:
-        exp = replace(Experiment.load("paper_step_disturbance"), name="robust_step",
-                      duration=args.duration, disturbance={"kind": "none"},
-                      reference=Reference(kind="step", amplitude=1e-5, t0=0.1))
+    check_controller(args.controller, 1.0 / rate_hz)
+    exp = None if args.linear_only else replace(base, plant=args.plant)
     out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
-    setup_logging(out, False)
+    setup_logging(out, args.verbose)
     bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
-    res = analyse(args.controller, args.plant, rel=args.rel, rate_hz=RATE_HZ, experiment=exp,
+    res = analyse(args.controller, args.plant, rel=args.rel, rate_hz=rate_hz, experiment=exp,
                   nonlinear=exp is not None, settle_tol=args.settle_tol,
                   progress=lambda done, total: bar.update(done), engine=args.engine)
     res.duration_s = exp.duration if exp is not None else None
     table = res.table()
     (out / "corners.txt").write_text(table + "\n")
     plot_robust(res, out / "robust.png")
+    (out / "robust.json").write_text(json.dumps({
+        "controller": str(args.controller), "plant": args.plant, "rel": args.rel,
+        "rate_hz": rate_hz, "summary": res.summary(), "overrides": overrides}, indent=2,
+        default=str) + "\n")
     print("\n".join(table.splitlines()[:2]))
     verdicts = [res.verdict(c) for c in res.corners]
     for c, v in zip(res.corners, verdicts, strict=True):
@@ -94,6 +100,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
     r.add_argument("--engine", choices=["c", "python"], default="c",
                    help="nonlinear runs: c (default) or the Python reference loop")
-    r.add_argument("--quiet", action="store_true", help="no progress line")
+    from piezoctl import cli_lab
+
+    cli_lab.add_experiment_options(r, duration=False)
+    cli_lab.add_output_options(r)
     r.set_defaults(func=cmd_robust)
     return r

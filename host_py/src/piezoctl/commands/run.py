@@ -90,14 +90,28 @@ def cmd_run(args: argparse.Namespace) -> int:
     The experiment, every file it names, the observer and the transport spelling are
     validated before anything is opened or written.
     """
-    from piezoctl_core.experiment import Experiment
     from piezoctl_core.protocol import link_capacity
 
+    from piezoctl.cli_lab import (
+        live_feed,
+        load_experiment,
+        log_files,
+        log_options,
+        record_overrides,
+        with_live,
+    )
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
     from piezoctl.preflight import check_experiment
 
-    exp = Experiment.load(args.experiment)
+    exp, overrides = load_experiment(args.experiment, args)
     observer = args.observer or exp.observer or "paper_kalman"
+    bench_name = args.bench or ("ideal (inproc emulator)" if args.transport == "inproc"
+                                else "not named (--bench LABEL)")
+    lopts = log_options(args, {"overrides": overrides, "transport": args.transport,
+                               "clock": args.clock, "bench": bench_name,
+                               "observer_used": observer, "remote": args.remote})
+    if args.can_log and not args.transport.startswith("can"):
+        raise ConfigError("--can-log", None, f"needs a CAN transport, got {args.transport!r}")
     check_experiment(exp, observer=observer)
     bitrate = check_transport_spec(args.transport)
     if args.remote and not args.remote.startswith("firmware:"):
@@ -123,7 +137,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl_emulator.bench import EmulatedBench
         from piezoctl_emulator.devices import DeviceConfig
 
-        return EmulatedBench(exp, DeviceConfig.ideal(), clock=args.clock)
+        cfg = DeviceConfig.realistic() if args.bench == "realistic" else DeviceConfig.ideal()
+        return EmulatedBench(exp, cfg, clock=args.clock)
 
     try:
         transport = open_transport(args.transport, bench_factory=bench)
@@ -141,13 +156,23 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"piezoctl: error: {exc}", file=sys.stderr)
             return EXIT_LINK
     setup_logging(out, args.verbose)
+    if args.can_log:
+        from piezoctl.logfiles import attach_can_log
+
+        attach_can_log(transport, out / args.can_log)
+    live = live_feed(args, exp)
     try:
         res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
-                             progress=not args.quiet, remote=remote, loop=args.loop)
+                             progress=not args.quiet and live is None, remote=remote,
+                             loop=args.loop, log_options=with_live(lopts, live))
     except ValueError as exc:  # --loop c with a controller that has no C step
         transport.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_CONFIG
+    finally:
+        if live is not None:
+            live.close()
+    record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     print(f"{exp.name} via {transport.name} ({args.clock}, {m.get('loop', 'python')} loop): "
           f"{res.steps} samples, exit {res.exit_code}: {res.reason}")
@@ -160,16 +185,16 @@ def cmd_run(args: argparse.Namespace) -> int:
               f" p99 {m['latency_p99_s'] * 1e6:.0f} us, deadline misses {m['deadline_misses']},"
               f" frames dropped {m['frames_dropped']}")
     code = res.exit_code
-    if code == 0 and (out / "log.csv").is_file():  # completed: what did the loop do?
+    if code == 0 and res.log is not None:  # completed: what did the loop do?
         from piezoctl.commands.sim import _record_verdict, _u_limit
-        from piezoctl.recorder import read_log
         from piezoctl.verdict import sim_verdict
 
-        verdict = sim_verdict(read_log(out / "log.csv"), _u_limit(exp))
+        verdict = sim_verdict(res.log, _u_limit(exp))
         _record_verdict(out / "metrics.json", verdict)
         print(f"  {verdict.line()}")
         code = verdict.exit_code
-    print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}")
+    print(f"  log: {', '.join(str(out / f) for f in log_files(lopts))}\n"
+          f"  metrics: {out / 'metrics.json'}\n  plot: {out / 'plot.png'}")
     return code
 
 
@@ -206,7 +231,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "firmware:socket://127.0.0.1:4321 (the firmware in QEMU) or "
                    "firmware:/dev/ttyACM0")
     u.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>_run)")
-    u.add_argument("--quiet", action="store_true", help="no progress line")
-    u.add_argument("-v", "--verbose", action="store_true")
+    u.add_argument("--bench", metavar="ideal|realistic|LABEL",
+                   help="inproc: the emulated devices (ideal, default, or realistic); other "
+                   "transports: a label for the bench, recorded in the title and log.meta.json")
+    u.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
+                   help="live view of tip, reference and voltage (a window with a display, "
+                   "else a status line with loop rate, misses, latest error); the loop never "
+                   "waits for it")
+    u.add_argument("--can-log", metavar="FILE.asc|FILE.blf",
+                   help="CAN transports: also write every frame on the bus to DIR/FILE in a "
+                   "python-can log format (read back with can.LogReader)")
+    from piezoctl import cli_lab
+
+    cli_lab.add_experiment_options(u)
+    cli_lab.add_log_options(u)
+    cli_lab.add_output_options(u)
     u.set_defaults(func=cmd_run)
     return u

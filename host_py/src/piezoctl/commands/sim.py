@@ -15,11 +15,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     Every file is validated before the output folder is created.
     """
-    from piezoctl_core.experiment import Experiment
-
+    from piezoctl.cli_lab import (
+        live_feed,
+        load_experiment,
+        log_files,
+        log_options,
+        record_overrides,
+        with_live,
+    )
     from piezoctl.preflight import check_experiment
 
-    exp = Experiment.load(args.experiment)
+    exp, overrides = load_experiment(args.experiment, args)
+    lopts = log_options(args, {"overrides": overrides})
     if args.precision:
         exp = replace(exp, precision=args.precision)
     check_experiment(exp)
@@ -32,7 +39,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from piezoctl.sim import simulate
     from piezoctl.verdict import sim_verdict
 
-    res = simulate(exp, out, progress=not args.quiet, engine=args.engine)
+    live = live_feed(args, exp)
+    try:
+        res = simulate(exp, out, progress=not args.quiet and live is None, engine=args.engine,
+                       log_options=with_live(lopts, live))
+    finally:
+        if live is not None:
+            live.close()
+    record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     u_limit = _u_limit(exp)
     verdict = sim_verdict(res.log, u_limit)
@@ -43,7 +57,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(f"  error: rms {m['rms_error_m'] * 1e6:.4f} um, peak {m['peak_abs_error_m'] * 1e6:.4f} um"
           f", final {m['final_error_m'] * 1e9:.3f} nm")
     print(f"  {verdict.line()}")
-    print(f"  log:     {out / 'log.csv'}")
+    print(f"  log:     {', '.join(str(out / f) for f in log_files(lopts))}")
     print(f"  metrics: {out / 'metrics.json'}")
     print(f"  plot:    {out / 'plot.png'}")
     if args.json:
@@ -83,10 +97,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     s.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>)")
     s.add_argument("--precision", choices=["f64", "f32"],
                    help="controller build: double (host default) or float (as on the MCU)")
-    s.add_argument("--quiet", action="store_true", help="no progress line")
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("--engine", choices=["c", "python"], default="c",
                    help="c: the whole loop in C (default); python: the Python reference loop")
-    s.add_argument("-v", "--verbose", action="store_true", help="debug log on stderr")
+    s.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
+                   help="live view while it runs (default: a window with a display, else a "
+                   "status line)")
+    from piezoctl import cli_lab
+
+    cli_lab.add_experiment_options(s)
+    cli_lab.add_log_options(s)
+    cli_lab.add_output_options(s)
     s.set_defaults(func=cmd_sim)
     return s
