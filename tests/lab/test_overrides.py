@@ -69,3 +69,15 @@ def test_wrong_key_or_type_is_refused_in_one_line(tmp_path, capsys, command, arg
     assert needle in err and len(err.splitlines()) == 1, err
     assert err.startswith("piezoctl: error: ") and "Traceback" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--set", "sweep.nn=3"], "field sweep.nn: unknown field (allowed:"),
+    (["--set", "sweep.duration=long"], "field sweep.duration: must be a number, got 'long'"),
+])
+def test_sweep_set_is_validated_like_the_file(tmp_path, capsys, argv, needle):
+    out = tmp_path / "o"
+    assert main(["sweep", "paper_box_montecarlo", "--out", str(out), "-q", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1, err
+    assert not out.exists()

@@ -98,3 +98,23 @@ def test_robust_map_against_the_parameters_that_matter():
     assert reds[8:, :8].all()
     assert "64 unstable" in fig._suptitle.get_text()
     matplotlib.pyplot.close(fig)
+
+
+def test_robust_map_uses_the_results_own_verdicts():
+    """A result with ``verdict(corner).kind`` (ok / unstable / saturated / not settled)
+    is drawn with those verdicts."""
+    import itertools
+    from types import SimpleNamespace
+
+    class Judged(RobustResult):
+        def verdict(self, c):
+            return SimpleNamespace(kind="saturated" if c.factors["R"] > 1 else "ok")
+
+    corners = [_corner(i, dict(zip(PARAMETERS, s, strict=True)), 0.999, True)
+               for i, s in enumerate(itertools.product((0.9, 1.1), repeat=len(PARAMETERS)))]
+    fig = robust_figure(Judged("ctrl", "paper", 0.1, corners))
+    img = next(a for a in fig.axes if a.get_gid() == "corner_map").images[0].get_array()
+    purple = np.all(np.isclose(img, matplotlib.colors.to_rgb("#9467bd")), axis=-1)
+    green = np.all(np.isclose(img, matplotlib.colors.to_rgb("#2ca02c")), axis=-1)
+    assert purple.sum() == 128 and green.sum() == 128
+    matplotlib.pyplot.close(fig)

@@ -298,17 +298,24 @@ def wire_subtitle(transport: str, bench: str | None, observer: str | None, clock
 
 # --- robust.png ----------------------------------------------------------------------
 
-VERDICT_COLOURS = {"stable": "#2ca02c", "not settled": "#ff9f1a", "unstable": "#d62728",
+VERDICT_COLOURS = {"stable": "#2ca02c", "not settled": "#ff9f1a", "saturated": "#9467bd",
+                   "unstable": "#d62728",
                    "stable (linear only)": "#9ecae1"}
 
 
-def corner_verdict(c: Any) -> str:
+def corner_verdict(c: Any, res: Any = None) -> str:
     """``stable`` / ``not settled`` / ``unstable`` (/ ``stable (linear only)``) of one corner.
 
-    Uses the corner's own ``verdict`` when it has one; else: unstable when the linearized
-    loop is or the nonlinear run ends at the rails, not settled when it ends off the rails
-    with an error above the tolerance.
+    Uses the result's ``res.verdict(c).kind`` when it has one (``ok`` shown as
+    ``stable``), else the corner's own ``verdict``; else: unstable when the linearized loop
+    is or the nonlinear run ends at the rails, not settled when it ends off the rails with
+    an error above the tolerance.
     """
+    judge = getattr(res, "verdict", None)
+    if callable(judge):
+        kind = getattr(judge(c), "kind", None)
+        if isinstance(kind, str):
+            return "stable" if kind == "ok" else kind
     v = getattr(c, "verdict", None)
     if isinstance(v, str) and v:
         return v.replace("_", " ")
@@ -322,10 +329,11 @@ def corner_verdict(c: Any) -> str:
     return "unstable" if (math.isfinite(at_lim) and at_lim > 0) else "not settled"
 
 
-def parameter_influence(corners: Sequence[Any]) -> dict[str, tuple[float, float]]:
+def parameter_influence(corners: Sequence[Any], res: Any = None
+                        ) -> dict[str, tuple[float, float]]:
     """Per parameter: (share of unstable corners at its −rel side minus at its +rel side,
     mean spectral radius at −rel minus at +rel). Large magnitudes: the parameter matters."""
-    unst = np.array([corner_verdict(c) == "unstable" for c in corners])
+    unst = np.array([corner_verdict(c, res) == "unstable" for c in corners])
     rho = np.array([c.spectral_radius for c in corners])
     out = {}
     for p in corners[0].factors:
@@ -349,7 +357,7 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
     """
     corners = res.corners
     params = list(corners[0].factors)
-    infl = parameter_influence(corners)
+    infl = parameter_influence(corners, res)
     if axes is None:
         axes = sorted(params, key=lambda p: (-abs(infl[p][0]), -abs(infl[p][1])))[:2]
     px, py = axes
@@ -365,7 +373,7 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
     grid = np.full((ny, nx, 3), 1.0)
     from matplotlib.colors import to_rgb
 
-    verdicts = [corner_verdict(c) for c in corners]
+    verdicts = [corner_verdict(c, res) for c in corners]
     for c, v in zip(corners, verdicts, strict=True):
         grid[code(c, py, oy), code(c, px, ox)] = to_rgb(VERDICT_COLOURS.get(v, "#7f7f7f"))
     fig, ax = plt.subplots(1, 3, figsize=(15, 5), gridspec_kw={"width_ratios": (1.3, 1, 1)})
@@ -403,7 +411,7 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
     xs = np.arange(len(params))
     for off, side, shade in ((-0.2, "−", 0.55), (0.2, "+", 1.0)):
         base = np.zeros(len(params))
-        for v in ("unstable", "not settled"):
+        for v in ("unstable", "saturated", "not settled"):
             share = np.array([np.mean([w == v for c, w in zip(corners, verdicts, strict=True)
                                        if (c.factors[p] < 1) == (side == "−")])
                               for p in params])

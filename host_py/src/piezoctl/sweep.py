@@ -140,8 +140,9 @@ def _grid_key_ok(key: str) -> bool:
 MAX_POINTS = 1_000_000
 
 
-def load_sweep(path_or_name: str | Path) -> SweepSpec:
-    """Read and check a sweep file (a path, or a name in ``config/sweeps``).
+def load_sweep(path_or_name: str | Path, overrides: dict[str, Any] | None = None) -> SweepSpec:
+    """Read and check a sweep file (a path, or a name in ``config/sweeps``); ``overrides``
+    (``--set sweep.n=200``) change its fields before the check.
 
     Raises
     ------
@@ -150,8 +151,10 @@ def load_sweep(path_or_name: str | Path) -> SweepSpec:
     FileNotFoundError
         No such file or preset.
     """
+    from piezoctl_core.overrides import apply_overrides
+
     path = resolve_preset("sweeps", path_or_name)
-    root = Table(load_toml(path), path)
+    root = Table(apply_overrides(load_toml(path), overrides, path), path)
     root.reject_unknown(["sweep", "random", "grid"])
     s = root.sub("sweep")
     s.reject_unknown(["name", "description", "experiment", "controller", "plant", "n", "seed",

@@ -17,7 +17,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         if args.n is not None and not 1 <= args.n <= MAX_POINTS:
             raise ConfigError("--n", None, f"must be in 1..{MAX_POINTS:g}, got {args.n}")
-        spec = load_sweep(args.sweep).with_n(args.n)
+        from piezoctl_core.overrides import parse_overrides
+
+        spec = load_sweep(args.sweep, parse_overrides(args.overrides)).with_n(args.n)
         check_experiment(spec.experiment)  # every file it names, before DIR is created
     except (ConfigError, FileNotFoundError) as exc:
         print(f"piezoctl: error: {exc}", file=sys.stderr)
@@ -36,6 +38,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except OSError as exc:  # e.g. no scheduler at the address
         print(f"piezoctl: error: sweep: {exc}", file=sys.stderr)
         return 3
+    if args.overrides:
+        from piezoctl.cli_lab import record_overrides
+
+        record_overrides(out / "summary.json", parse_overrides(args.overrides))
     s = res.summary
     lo, hi = s["fraction_unstable_ci95"]
     print(f"{spec.name}: {s['n']} points ({res.computed} computed, {res.skipped} already done) "
@@ -70,6 +76,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--workers", type=int, metavar="K",
                    help="LocalCluster worker processes (default one per core; 0: in this "
                    "process, without Dask)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help="override a field of the sweep file, e.g. --set sweep.duration=1.0 "
+                   "(repeatable; validated like the file)")
+    from piezoctl.cli_lab import add_output_options
+
+    add_output_options(p)
     p.set_defaults(func=cmd_sweep)
     return p

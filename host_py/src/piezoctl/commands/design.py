@@ -103,6 +103,9 @@ def cmd_design(args: argparse.Namespace) -> int:
     from piezoctl.preflight import check_plant
 
     out = getattr(args, "stdout", None) or sys.stdout
+    from piezoctl.cli_lab import setup_logging
+
+    setup_logging(None, getattr(args, "verbose", False))
     try:
         for opt, v, lo in (("--lambda", args.lam, 0.0), ("--delta", args.delta, 0.0),
                            ("--delta-d", args.delta_d, 0.0), ("--fm-max", args.fm_max, None),
@@ -125,7 +128,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             c = _d.csmc_manifold_coefficients(plant, poles, c4=args.c4)
             b = _d.csmc_bounds(plant, c, unc, args.fm_max)
             print_csmc(plant, poles, c, b, out)
-            if args.out:
+            if args.out and not getattr(args, "quiet", False):
                 print("note: --out is ignored for --kind csmc (no CSMC controller preset yet)",
                       file=sys.stderr)
             return 0
@@ -180,5 +183,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--name", help="[controller] name (default: the output file's stem)")
     p.add_argument("--out", metavar="FILE", help="controller TOML to write (icsmc only)")
     p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    from piezoctl.cli_lab import add_output_options
+
+    add_output_options(p)
     p.set_defaults(func=cmd_design)
     return p

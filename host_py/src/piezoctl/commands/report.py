@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from piezoctl.commands._common import add_command
 
@@ -23,6 +24,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"piezoctl report: error: unknown case study {', '.join(unknown)} "
               f"(have: {', '.join(names)})", file=sys.stderr)
         return 2
+    from piezoctl.cli_lab import setup_logging
+
+    setup_logging(Path(args.out), args.verbose)
     path, outcomes = run_report(args.out, args.only, progress=not args.quiet)
     for o in outcomes:
         for cl in o.claims:
@@ -47,7 +51,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--out", metavar="DIR", default="runs/report",
                    help="output directory (default runs/report)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these case studies")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from piezoctl.cli_lab import add_output_options
+
+    add_output_options(p)
     p.add_argument("--engine", choices=["c", "python"], default="c",
                    help="simulations: c (default, the whole loop in C) or the Python reference")
     p.set_defaults(func=cmd_report)
