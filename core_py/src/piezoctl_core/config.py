@@ -108,11 +108,40 @@ def config_dir() -> Path:
         f"or {Path(__file__).parent}; set ${ENV_VAR}")
 
 
-def is_path(name_or_path: str | Path) -> bool:
-    """True for a file path (ends in ``.toml`` or has a directory part), False for a
-    preset name such as ``paper``."""
-    s = str(name_or_path)
-    return isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or os.sep in s
+def is_path(name_or_path: str | os.PathLike[str]) -> bool:
+    """True for a file path (path-like, ends in ``.toml`` or has a directory part), False
+    for a preset name such as ``paper``.
+
+    Parameters
+    ----------
+    name_or_path : str or path-like
+
+    Returns
+    -------
+    bool
+    """
+    s = os.fspath(name_or_path)
+    return isinstance(name_or_path, os.PathLike) or s.endswith(".toml") or "/" in s or os.sep in s
+
+
+def preset_path(kind: str, name_or_path: str | os.PathLike[str]) -> Path:
+    """Where a preset is looked for: ``config/<kind>/<name>.toml`` for a name, the path
+    itself for a path (the one lookup rule; :func:`resolve_preset` adds the checks).
+
+    Parameters
+    ----------
+    kind : str
+        ``plants``, ``controllers``, ``hysteresis``, ``observers`` or ``experiments``.
+    name_or_path : str or path-like
+
+    Returns
+    -------
+    Path
+        Not checked for existence.
+    """
+    if is_path(name_or_path):
+        return Path(name_or_path)
+    return config_dir() / kind / f"{os.fspath(name_or_path)}.toml"
 
 
 def resolve_preset(kind: str, name_or_path: str | Path, base: str | Path | None = None) -> Path:
@@ -144,7 +173,7 @@ def resolve_preset(kind: str, name_or_path: str | Path, base: str | Path | None 
         if not p.is_file():
             raise FileNotFoundError(f"{kind} file not found: {p}")
         return p
-    candidate = config_dir() / kind / f"{name_or_path}.toml"
+    candidate = preset_path(kind, name_or_path)
     if not candidate.exists():
         avail = sorted(q.stem for q in (config_dir() / kind).glob("*.toml"))
         raise FileNotFoundError(

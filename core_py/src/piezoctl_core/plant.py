@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .config import ConfigError, config_dir, load_toml
+from .config import ConfigError, config_dir, is_path, load_toml, preset_path
 
 if TYPE_CHECKING:  # numpy is imported where the matrices are built (the loader needs none)
     import numpy as np
@@ -28,10 +28,8 @@ __all__ = [
     "PlantParams",
     "check_param",
     "display_path",
-    "is_path",
     "linear_model",
     "load_plant_params",
-    "preset_file",
     "read_preset",
 ]
 
@@ -185,7 +183,7 @@ class PlantParams:
         return linear_model(self, k2_extra)
 
     def hysteresis_ref(self) -> str | Path | None:
-        """The hysteresis preset this plant names, as :func:`preset_file` takes it.
+        """The hysteresis preset this plant names, as :func:`piezoctl_core.config.preset_path` takes it.
 
         Returns
         -------
@@ -244,41 +242,6 @@ def linear_model(p: Any, k2_extra: float = 0.0) -> tuple[np.ndarray, np.ndarray,
 
 
 # ------------------------------------------------------------------------ loading
-
-
-def is_path(name_or_path: str | os.PathLike[str]) -> bool:
-    """True for a file path (path-like, ends in ``.toml`` or has a directory part),
-    False for a preset name such as ``paper``.
-
-    Parameters
-    ----------
-    name_or_path : str or path-like
-
-    Returns
-    -------
-    bool
-    """
-    s = os.fspath(name_or_path)
-    return isinstance(name_or_path, os.PathLike) or s.endswith(".toml") or "/" in s or os.sep in s
-
-
-def preset_file(kind: str, name_or_path: str | os.PathLike[str]) -> Path:
-    """``config/<kind>/<name>.toml`` for a preset name, the path itself for a path.
-
-    Parameters
-    ----------
-    kind : str
-        ``plants`` or ``hysteresis``.
-    name_or_path : str or path-like
-
-    Returns
-    -------
-    pathlib.Path
-        Not checked for existence (:func:`read_preset` does).
-    """
-    if is_path(name_or_path):
-        return Path(name_or_path)
-    return config_dir() / kind / f"{os.fspath(name_or_path)}.toml"
 
 
 def display_path(path: str | os.PathLike[str]) -> str:
@@ -386,7 +349,7 @@ def load_plant_params(name_or_path: str | os.PathLike[str]) -> PlantParams:
         Invalid TOML or an invalid, missing or unknown field, e.g.
         ``config/plants/x.toml: field plant.m: must be a positive finite number, got -1``.
     """
-    path = preset_file("plants", name_or_path)
+    path = preset_path("plants", name_or_path)
     shown = display_path(path)
     data = read_preset(path)
     for key in data:

@@ -13,12 +13,8 @@ from __future__ import annotations
 
 import os
 
-from piezoctl_core.plant import (
-    PlantParams,
-    display_path,
-    preset_file,
-    read_preset,
-)
+from piezoctl_core.config import preset_path
+from piezoctl_core.plant import PlantParams, display_path, read_preset
 
 from .hysteresis import MRCModel
 
@@ -40,7 +36,7 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
     -------
     MRCModel
     """
-    path = preset_file("hysteresis", name_or_path)
+    path = preset_path("hysteresis", name_or_path)
     shown = display_path(path)
     data = read_preset(path)
     t = data.get("hysteresis")
