@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl import casestudies as cs
+from piezoctl.casestudies import evaluate as cs_eval
 from piezoctl.cli import main
 from piezoctl.sim import simulate
 from piezoctl_core.config import config_dir
@@ -97,15 +98,15 @@ def _step_dist(name: str, **changes) -> Experiment:
 def test_csmc_keeps_an_offset_under_the_step_disturbance_icsmc_does_not():
     cs_log = simulate(_step_dist("fig09_csmc_step_disturbance")).log
     ic_log = simulate(_step_dist("fig11_12_icsmc")).log
-    csmc_after = cs._mean_err(cs_log, 1.4, 1.6)
-    icsmc_after = cs._mean_err(ic_log, 1.4, 1.6)
+    csmc_after = cs_eval._mean_err(cs_log, 1.4, 1.6)
+    icsmc_after = cs_eval._mean_err(ic_log, 1.4, 1.6)
     assert csmc_after == pytest.approx(-120e-9, rel=0.05)  # constant, tip past the reference
-    assert abs(cs._mean_err(cs_log, 0.6, 0.8)) < 10e-9
+    assert abs(cs_eval._mean_err(cs_log, 0.6, 0.8)) < 10e-9
     # the ICSMC's integral removes it, with the slowest sliding pole (-4 rad/s): the error
     # shrinks ~exp(-4 * 0.4) = 0.2 between these windows, while the CSMC's stays put
     assert abs(icsmc_after) < 0.5 * abs(csmc_after)
-    assert abs(cs._mean_err(ic_log, 1.5, 1.6)) < 0.4 * abs(cs._mean_err(ic_log, 1.1, 1.2))
-    assert cs._mean_err(cs_log, 1.5, 1.6) == pytest.approx(cs._mean_err(cs_log, 1.1, 1.2),
+    assert abs(cs_eval._mean_err(ic_log, 1.5, 1.6)) < 0.4 * abs(cs_eval._mean_err(ic_log, 1.1, 1.2))
+    assert cs_eval._mean_err(cs_log, 1.5, 1.6) == pytest.approx(cs_eval._mean_err(cs_log, 1.1, 1.2),
                                                            rel=0.02)
 
 
@@ -184,4 +185,4 @@ def test_report_only_writes_a_claims_table(tmp_path, capsys):
 def test_report_unknown_case_lists_names(capsys):
     with pytest.raises(KeyError):
         cs.case("nope")
-    assert Path(cs.__file__).name == "casestudies.py"
+    assert Path(cs.__file__).parent.name == "casestudies"

@@ -7,8 +7,8 @@ here are design-time: the IVSC equivalent-control gains from the nominal plant
 (:func:`ivsc_equivalent_gains`); the LQR gains come from :func:`piezoctl.design.lqr_design`
 (a Riccati equation solved by SciPy) and are written into ``config/controllers/lqr_*.toml``.
 
-Importing this module registers the kinds ``csmc``, ``ivsc`` and ``lqr`` with
-:func:`piezoctl.controller.load_controller` (which imports it on demand).
+The kinds ``csmc``, ``ivsc`` and ``lqr`` are listed in
+:data:`piezoctl.controller.CONTROLLER_KINDS` (the factories at the end of this module).
 See ``docs/decisions/005-baselines.md``.
 """
 
@@ -28,7 +28,6 @@ from piezoctl.controller import (
     CController,
     MrcParams,
     apply_overrides,
-    register_controller,
 )
 from piezoctl.cstruct import pack
 
@@ -305,7 +304,7 @@ class Lqr(CController):
     _kind = "lqr"
 
 
-# ------------------------------------------------------------------ registration
+# --------------------------------------------------- factories (CONTROLLER_KINDS)
 
 
 def _csmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Csmc:
@@ -322,6 +321,3 @@ def _lqr_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -
     return Lqr(apply_overrides(params, ov, True), precision)
 
 
-register_controller("csmc", _csmc_factory)
-register_controller("ivsc", _ivsc_factory)
-register_controller("lqr", _lqr_factory)

@@ -272,12 +272,51 @@ class Controller(Protocol):
 
 #: kind -> factory(path, Ts, precision, overrides) -> Controller
 ControllerFactory = Callable[[Path, float, str, Mapping[str, Any]], Controller]
-_FACTORIES: dict[str, ControllerFactory] = {}
+
+#: The controller kinds: ``[controller] kind`` -> ``"module:factory"``, imported when a preset
+#: of that kind is loaded (no module registers anything by being imported).
+CONTROLLER_KINDS: dict[str, str] = {
+    "icsmc": "piezoctl.controller:_icsmc_factory",
+    "csmc": "piezoctl.baselines:_csmc_factory",
+    "ivsc": "piezoctl.baselines:_ivsc_factory",
+    "lqr": "piezoctl.baselines:_lqr_factory",
+    "open_loop": "piezoctl.open_loop:factory",
+}
+_EXTRA_KINDS: dict[str, ControllerFactory] = {}
 
 
 def register_controller(kind: str, factory: ControllerFactory) -> None:
-    """Make ``[controller] kind = "<kind>"`` loadable by :func:`load_controller`."""
-    _FACTORIES[kind] = factory
+    """Add a controller kind at run time (beside the table :data:`CONTROLLER_KINDS`).
+
+    Parameters
+    ----------
+    kind : str
+        The ``[controller] kind`` it loads.
+    factory : callable
+        ``factory(path, Ts, precision, overrides) -> Controller``.
+    """
+    _EXTRA_KINDS[kind] = factory
+
+
+def controller_factory(kind: str) -> ControllerFactory:
+    """The factory of a controller kind (its module imported on first use).
+
+    Parameters
+    ----------
+    kind : str
+        A key of :data:`CONTROLLER_KINDS` or a kind given to :func:`register_controller`.
+
+    Returns
+    -------
+    callable
+        ``factory(path, Ts, precision, overrides) -> Controller``.
+    """
+    if kind in _EXTRA_KINDS:
+        return _EXTRA_KINDS[kind]
+    import importlib
+
+    module, name = CONTROLLER_KINDS[kind].split(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool) -> Any:
@@ -295,14 +334,11 @@ def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any])
     return Icsmc(apply_overrides(IcsmcParams.from_toml(path, Ts=Ts), ov, True), precision)
 
 
-register_controller("icsmc", _icsmc_factory)
-
 
 def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
     path = resolve_preset("controllers", name_or_path)
     head = Table(load_toml(path), path).sub("controller")
-    _load_plugins()
-    return path, head.choice("kind", sorted(_FACTORIES))
+    return path, head.choice("kind", sorted({*CONTROLLER_KINDS, *_EXTRA_KINDS}))
 
 
 def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
@@ -313,19 +349,7 @@ def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
     has them.
     """
     path, kind = controller_kind(name_or_path)
-    return _FACTORIES[kind](path, Ts, precision, overrides or {})
-
-
-def _load_plugins() -> None:
-    """Baseline controllers register themselves when their module is importable."""
-    import importlib
-
-    for mod in ("piezoctl.baselines", "piezoctl.casestudies"):
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
+    return controller_factory(kind)(path, Ts, precision, overrides or {})
 
 
 def _representable(v: float, precision: str) -> bool:

@@ -1,0 +1,116 @@
+"""The Fig. 8 LQR input-weight search that produced ``config/controllers/lqr_fig8.toml``
+(``python -m piezoctl.casestudies fit-lqr-fig8``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from piezoctl_core.plant import PlantParams
+
+
+def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
+                       base_preset: str = "lqr_paper", xtol: float = 1e-4
+                       ) -> dict[str, Any]:
+    """Input weight r of the LQR (state weights q of ``base_preset``) for which the LQR's
+    peak |u| equals the ICSMC's on the same sinusoid with F_m = 0.
+
+    Each evaluation designs K = lqr_design(nominal plant, q, r) (continuous Riccati) and
+    simulates the ICSMC experiment with the LQR in its place; ``scipy.optimize.brentq``
+    finds the root of peak|u|_LQR(log10 r) - peak|u|_ICSMC.
+    """
+    from piezoctl_core.experiment import Experiment
+    from scipy.optimize import brentq
+
+    from piezoctl.baselines import Lqr, LqrParams
+    from piezoctl.design import lqr_design
+    from piezoctl.sim import simulate
+
+    exp = Experiment.load(icsmc_experiment)
+    target = simulate(exp).metrics["peak_abs_u_V"]
+    base = LqrParams.from_toml(base_preset, exp.Ts)
+    plant = PlantParams.from_preset(exp.plant)
+    q = list(base.q)
+    evals: list[tuple[float, float]] = []
+
+    def peak(log_r: float) -> float:
+        K = lqr_design(plant, q, 10.0 ** log_r)
+        params = base.with_(k=tuple(float(v) for v in K))
+        res = simulate(replace(exp, controller=base_preset),
+                       controller_factory=lambda e: Lqr(params.with_(Ts=e.Ts)))
+        evals.append((10.0 ** log_r, res.metrics["peak_abs_u_V"]))
+        return res.metrics["peak_abs_u_V"] - target
+
+    lo, hi = -6.0, 2.0
+    log_r = brentq(peak, lo, hi, xtol=xtol)
+    r = 10.0 ** log_r
+    K = lqr_design(plant, q, r)
+    return {"r": r, "q": q, "k": [float(v) for v in K], "target_peak_u_V": target,
+            "peak_u_V": target + peak(log_r), "evaluations": evals,
+            "experiment": icsmc_experiment, "base": base_preset}
+
+
+def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fig8") -> Path:
+    q = ", ".join(repr(float(v)) for v in fit["q"])
+    k = ", ".join(f"{v:.10g}" for v in fit["k"])
+    text = f"""# LQR with integral action for Fig. 8 ("we adjust the weightings in the LQR design so that
+# the peak control voltage requirements for both controllers are the same under zero external
+# excitations"). Written by `python -m piezoctl.casestudies fit-lqr-fig8 --experiment
+# {fit['experiment']} --name {name}`
+# (piezoctl.casestudies.fit_lqr_equal_peak): the state weights q are those of lqr_paper.toml;
+# the input weight r was searched with scipy.optimize.brentq over log10 r in [-6, 2] so that
+# the LQR's peak |u| on {fit['experiment']} (F_m = 0, paper plant, 10 kHz)
+# equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
+# after {len(fit['evaluations'])} simulations. K = piezoctl.design.lqr_design(
+# PlantParams.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
+[controller]
+kind = "lqr"
+name = "{name}"
+description = "LQR + integral, input weight set for equal peak |u| with ICSMC on {fit['experiment']}"
+nominal_plant = "paper"
+
+[design]
+method = "continuous"
+q = [{q}]   # diag weights on [x1, x2, x3, x4, z] (SI), as lqr_paper
+r = {fit['r']:.10g}                          # 1/V^2, found by the search
+
+[gains]
+k = [{k}]
+
+[hysteresis_estimate]
+enabled = false                 # the paper's LQR treats the hysteresis as a disturbance
+preset = "table1"
+
+[output]
+u_limit = 80.0
+antiwindup = true
+"""
+    path = Path(path)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m piezoctl.casestudies")
+    p.add_argument("command", choices=["fit-lqr-fig8"])
+    p.add_argument("--experiment", default="fig08_sine_lqr_vs_icsmc_icsmc",
+                   help="the ICSMC experiment whose peak |u| the LQR must match")
+    p.add_argument("--name", default="lqr_fig8", help="preset name (default lqr_fig8)")
+    p.add_argument("--out", default=None, help="preset to write (default "
+                   "config/controllers/NAME.toml)")
+    a = p.parse_args(argv)
+    from piezoctl_core.config import config_dir
+
+    fit = fit_lqr_equal_peak(a.experiment)
+    out = Path(a.out) if a.out else config_dir() / "controllers" / f"{a.name}.toml"
+    write_lqr_fig8(out, fit, a.name)
+    for r, pk in fit["evaluations"]:
+        print(f"  r = {r:.6g}  peak |u| = {pk:.6f} V")
+    print(f"r = {fit['r']:.6g}, K = {fit['k']}, peak {fit['peak_u_V']:.6f} V "
+          f"(target {fit['target_peak_u_V']:.6f} V) -> {out}")
+    return 0
