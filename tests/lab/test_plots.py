@@ -118,3 +118,16 @@ def test_robust_map_uses_the_results_own_verdicts():
     green = np.all(np.isclose(img, matplotlib.colors.to_rgb("#2ca02c")), axis=-1)
     assert purple.sum() == 128 and green.sum() == 128
     matplotlib.pyplot.close(fig)
+
+
+def test_wire_run_title_names_transport_bench_observer_clock():
+    from piezoctl.plots import wire_subtitle
+
+    sub = wire_subtitle("serial:/dev/pts/7", "emulator realistic", "paper_kalman", "lockstep")
+    fig = run_figure(synthetic_log(8.0, with_fm=False), "exp: icsmc_paper on plant paper",
+                     80.0, subtitle=sub)
+    title = fig._suptitle.get_text()
+    for part in ("via serial:/dev/pts/7", "bench emulator realistic", "observer paper_kalman",
+                 "clock lockstep"):
+        assert part in title
+    matplotlib.pyplot.close(fig)

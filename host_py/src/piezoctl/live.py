@@ -79,6 +79,7 @@ class LiveFeed:
         self.sent = self.deferred = 0
         self.samples = self.misses = 0
         self._pending: list[np.ndarray] = []
+        self._deferred: tuple | None = None
         self._tw0 = math.nan
 
     def __call__(self, block: np.ndarray) -> None:
@@ -99,15 +100,20 @@ class LiveFeed:
         try:
             self._q.put_nowait(msg)
             self.sent += 1
-            self._pending = []
+            self._pending, self._deferred = [], None
         except queue.Full:
             self.deferred += 1
-            self._pending = [pts]
+            self._pending, self._deferred = [pts], msg
 
-    def close(self, timeout: float = 5.0) -> None:
-        """Tell the viewer the run ended and wait (at most ``timeout``) for it to draw the
-        last frame; a viewer that does not finish is terminated."""
+    def close(self, timeout: float = 10.0) -> None:
+        """Hand over what is still waiting, tell the viewer the run ended and wait (at most
+        ``timeout``) for it to draw the last frame; a viewer that does not finish is
+        terminated. Called after the loop."""
         try:
+            if self._deferred is not None:
+                self._q.put(self._deferred, timeout=timeout)
+                self.sent += 1
+                self._pending, self._deferred = [], None
             self._q.put(None, timeout=timeout)
         except queue.Full:
             pass
@@ -207,13 +213,17 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
     tty = sys.stderr.isatty()
     done = False
     while not done:
+        msgs: list[Any] = []
         try:
-            msg = q.get(timeout=period)
+            msgs.append(q.get(timeout=period))
+            while msgs[-1] is not None:  # take everything waiting: draw once for all of it
+                msgs.append(q.get_nowait())
         except queue.Empty:
-            msg = "tick"
-        if msg is None:
-            done = True
-        elif msg != "tick":
+            pass
+        for msg in msgs:
+            if msg is None:
+                done = True
+                continue
             block, samples, misses, tw0, tw1 = msg
             pts = np.vstack([pts, block])[-KEEP_POINTS:]
             if samples > 1 and tw1 > tw0:

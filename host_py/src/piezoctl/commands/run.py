@@ -140,9 +140,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg = DeviceConfig.realistic() if args.bench == "realistic" else DeviceConfig.ideal()
         return EmulatedBench(exp, cfg, clock=args.clock)
 
+    # the viewer starts (imports, opens its figure) before the link is opened: a bench
+    # that gives up after an idle time never waits for it
+    live = live_feed(args, exp)
     try:
         transport = open_transport(args.transport, bench_factory=bench)
     except (LinkError, ValueError, OSError) as exc:
+        if live is not None:
+            live.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_LINK
     remote = None
@@ -153,6 +158,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             remote = open_remote(args.remote, exp)
         except (LinkError, ValueError, OSError) as exc:
             transport.close()
+            if live is not None:
+                live.close()
             print(f"piezoctl: error: {exc}", file=sys.stderr)
             return EXIT_LINK
     setup_logging(out, args.verbose)
@@ -160,7 +167,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl.logfiles import attach_can_log
 
         attach_can_log(transport, out / args.can_log)
-    live = live_feed(args, exp)
     try:
         res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
                              progress=not args.quiet and live is None, remote=remote,
