@@ -7,6 +7,8 @@ and hands that to a ``multiprocessing`` queue with ``put_nowait`` -- when the vi
 behind, the points wait and go with the next block; the loop never waits. The viewer
 is its own process:
 
+It runs at a lower scheduling priority (``nice`` +10) than the loop.
+
 * ``window``: a matplotlib window (tip and reference, voltage), redrawn at up to 20 Hz;
 * ``status``: one terminal status line on stderr (loop rate, deadline misses, latest
   error), rewritten at up to 10 Hz -- what ``--live`` does when there is no display;
@@ -195,6 +197,10 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
                 ready: Any = None) -> None:
     """The viewer process: read blocks from ``q`` until None, draw or print the status."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's (ramp to 0 V)
+    try:
+        os.nice(10)  # the loop has the CPU first; the view takes what is left
+    except OSError:
+        pass
     view = None
     if mode != "status":
         try:
