@@ -29,14 +29,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "core_py" / "src"))
 
-from piezoctl_core.protocol.definition import (  # noqa: E402
-    FRAME_OVERHEAD,
+from piezoctl_core.protocol import (  # noqa: E402
     CanSignal,
     Message,
     Protocol,
     link_capacity,
     load_protocol,
 )
+from piezoctl_core.protocol.codec import FRAME_OVERHEAD  # noqa: E402
 from piezoctl_core.protocol.framing import (  # noqa: E402
     FrameDecoder,
     cobs_encode,

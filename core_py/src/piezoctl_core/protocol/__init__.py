@@ -1,7 +1,9 @@
 """piezoctl wire protocol, driven by ``config/protocol/piezoctl_protocol.toml``.
 
-* :mod:`.definition` — load / validate the definition, serial payload codecs, CAN signal
-  scaling, :func:`link_capacity`.
+* :mod:`.schema` — the definition as objects (:class:`Protocol`, :class:`Message`, ...).
+* :mod:`.parser` — load / validate the TOML (:func:`load_protocol`).
+* :mod:`.codec` — field types, serial payload codec, CAN signal scaling.
+* :mod:`.link` — the link budget (:func:`link_capacity`).
 * :mod:`.framing` — CRC-16/CCITT-FALSE, COBS, frames, the streaming :class:`FrameDecoder`.
 * :mod:`.can_codec` — classic CAN via ``config/can/piezoctl.dbc`` (cantools); imported
   lazily so the serial path does not need cantools.
@@ -13,22 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .definition import (
-    FIELD_TYPES,
-    CanFrameLayout,
-    CanSignal,
-    ErrorCode,
-    Field,
-    Message,
-    Param,
-    Protocol,
-    ProtocolError,
-    StatusBit,
-    can_classic_frame_bits,
-    default_protocol_path,
-    link_capacity,
-    load_protocol,
-)
+from .codec import FIELD_TYPES, ProtocolError
 from .framing import (
     DecoderCounters,
     Frame,
@@ -38,6 +25,18 @@ from .framing import (
     crc16,
     decode_frame,
     encode_frame,
+)
+from .link import can_classic_frame_bits, link_capacity
+from .parser import default_protocol_path, load_protocol
+from .schema import (
+    CanFrameLayout,
+    CanSignal,
+    ErrorCode,
+    Field,
+    Message,
+    Param,
+    Protocol,
+    StatusBit,
 )
 
 

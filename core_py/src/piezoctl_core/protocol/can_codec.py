@@ -18,7 +18,9 @@ from typing import Any
 
 import cantools
 
-from .definition import Message, Protocol, ProtocolError, load_protocol
+from .codec import ProtocolError
+from .parser import load_protocol
+from .schema import Message, Protocol
 
 __all__ = ["CanAssembler", "CanCodec", "CanDecoded", "CanFrame", "default_dbc_path"]
 

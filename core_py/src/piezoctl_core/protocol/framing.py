@@ -13,7 +13,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
 
-from .definition import FRAME_OVERHEAD, Protocol, ProtocolError, load_protocol
+from .codec import FRAME_OVERHEAD, ProtocolError
+from .parser import load_protocol
+from .schema import Protocol
 
 __all__ = [
     "DecoderCounters",
