@@ -77,6 +77,7 @@ void pz_rtloop_config_default(pz_rtloop_config_t *cfg)
     cfg->Ts = 1e-4;
     cfg->ctrl_kind = PZ_RTLOOP_CTRL_NONE;
     cfg->read_timeout = 1.0;
+    cfg->first_read_timeout = 1.0;
     cfg->write_timeout = 1.0;
     cfg->ramp_steps = 20u;
     cfg->ramp_read_timeout = 0.2;
@@ -107,7 +108,8 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
         cfg->obs == NULL || cfg->ctrl_kind < PZ_RTLOOP_CTRL_NONE ||
         cfg->ctrl_kind > PZ_RTLOOP_CTRL_LQR ||
         (cfg->ctrl_kind != PZ_RTLOOP_CTRL_NONE && cfg->ctrl == NULL) ||
-        !pz_rt_positive(cfg->read_timeout) || !pz_rt_positive(cfg->write_timeout) ||
+        !pz_rt_positive(cfg->read_timeout) || !pz_rt_positive(cfg->first_read_timeout) ||
+        !pz_rt_positive(cfg->write_timeout) ||
         !pz_rt_positive(cfg->ramp_read_timeout) || !pz_rt_positive(cfg->tip_limit) ||
         !pz_rt_positive(cfg->charge_limit) || !pz_rt_positive(cfg->current_limit)) {
         return PZ_FAULT_PARAM;
@@ -368,8 +370,9 @@ static void pz_rt_link_stop(pz_rtloop_t *L, int rc, uint32_t expect)
  * res set to the stop. */
 static int pz_rt_next(pz_rtloop_t *L, uint32_t expect, pz_rtloop_meas_t *m)
 {
+    const double timeout = expect == 0u ? L->cfg.first_read_timeout : L->cfg.read_timeout;
     for (;;) {
-        int rc = pz_rt_wait_meas(L, L->cfg.read_timeout, m, 1);
+        int rc = pz_rt_wait_meas(L, timeout, m, 1);
         if (rc != 1) {
             pz_rt_link_stop(L, rc, expect);
             return -1;
@@ -624,8 +627,10 @@ int pz_rtloop_run(pz_rtloop_t *loop)
             goto stop;
         }
         const double t_sent = pz_rt_now();
+        /* lockstep: the bench applies command k over [k, k+1); real time: from the next
+         * period boundary, so [k, k+1) still had the previous command */
+        (void)pz_observer_predict(c->obs, realtime ? (pz_real)u_last : out.u);
         u_last = (double)out.u;
-        (void)pz_observer_predict(c->obs, out.u);
         s.t = t;
         s.r = r;
         s.y = m.tip;

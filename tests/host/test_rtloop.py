@@ -93,14 +93,15 @@ def test_c_loop_lockstep_log_is_bit_identical_to_the_python_loop(tmp_path, preci
 
 
 class _Lossy:
-    """A lockstep bench that loses samples: after command k in `skip` it advances the plant
-    `skip[k]` more periods with the same voltage (the amplifier holds it) and sends only the
-    last Measurement. Records what every Measurement it sent carried (float32, as on the
+    """A lockstep bench with a real-time amplifier that loses samples: command k acts from
+    the next period boundary; after command k in `skip` the plant advances `skip[k]` more
+    periods with it held and only the last Measurement is sent. Records what every Measurement it sent carried (float32, as on the
     wire), so the test can replay the host's rule independently."""
 
     def __init__(self, bench, skip: dict[int, int]) -> None:
         self.bench, self.skip = bench, skip
         self.sent: dict[int, tuple[float, float, float]] = {}
+        self.prev = {"voltage": 0.0}
 
     def __getattr__(self, name):
         return getattr(self.bench, name)
@@ -113,11 +114,15 @@ class _Lossy:
         return replies
 
     def handle(self, msg, fields, seq, now):
-        out = self.bench.handle(msg, fields, seq, now)
-        extra = self.skip.get(seq, 0) if msg == "VoltageCommand" else 0
-        for _ in range(extra):
+        if msg != "VoltageCommand":
+            return self._note(self.bench.handle(msg, fields, seq, now))
+        # as a real-time amplifier: command k acts from the next period boundary, so the
+        # period after sample k still gets the previous command
+        held, self.prev = self.prev, dict(fields)
+        out = self.bench.handle(msg, held, seq, now)
+        for _ in range(self.skip.get(seq, 0)):
             out = [x for x in out if x[0] != "Measurement"]
-            out += self.bench.handle(msg, fields, self.bench.k, now)
+            out += self.bench.handle(msg, self.prev, self.bench.k, now)
         return self._note(out)
 
     def tick(self, now):
@@ -125,8 +130,10 @@ class _Lossy:
 
 
 def test_realtime_gap_rule_same_in_both_loops_and_as_stated(tmp_path):
-    """Real-time rule for lost samples: the observer is predicted once per missed period
-    with the held command, the controller stepped once on the newest sample. Both loops
+    """Real-time rules: a command acts from the next period boundary (the observer predicts
+    the period after sample k with the previous command) and for lost samples the observer
+    is predicted once per missed period with the held command, the controller stepped once
+    on the newest sample. Both loops
     give the same log; an independent replay of the rule gives the logged estimates; the
     closed loop rides through 3-sample gaps every 97 samples and one of 300."""
     from piezoctl.controller import load_controller
@@ -165,7 +172,7 @@ def test_realtime_gap_rule_same_in_both_loops_and_as_stated(tmp_path):
         est = obs.correct(sent[k])
         o = ctrl.step(est.x, exp.reference(k * exp.Ts))
         assert (est.x[0], o.u) == (log["q"][i], log["u"][i]), k
-        obs.predict(o.u)
+        obs.predict(u_last)  # the period after sample k still had the previous command
         u_last, k_prev = o.u, k
     # against the loss-free closed loop: the 3-sample gaps barely show (< 1 % of the 10 um
     # step before the long gap at 0.15 s); the 30 ms hold mid-transient is a real

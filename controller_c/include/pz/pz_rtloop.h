@@ -26,6 +26,10 @@
  * (T0 + (k+1) Ts, T0 the schedule anchored at the first sample). The ramp to 0 V is paced
  * by clock_nanosleep(TIMER_ABSTIME).
  *
+ * Command timing (real time): the bench applies a command from the next period boundary,
+ * so the observer predicts the period after sample k with the previous command (lockstep:
+ * with command k, which the bench applies over [k, k+1)).
+ *
  * Gap rule (real time): when the newest sample is k + g (g samples lost or skipped), the
  * amplifier held the last command u over the g missed periods, so the observer is
  * predicted g more times with that u before it is corrected with sample k + g (the state
@@ -114,6 +118,7 @@ typedef struct {
     void *ctrl;                /**< initialised controller instance (NULL for NONE) */
     pz_observer_t *obs;        /**< initialised and reset observer */
     double read_timeout;       /**< link timeout per wait [s], > 0 */
+    double first_read_timeout; /**< the same for sample 0 (the bench starting up) [s], > 0 */
     double write_timeout;      /**< blocking limit of one write [s], > 0 */
     uint32_t ramp_steps;       /**< commands from the last u to 0 V on a stop */
     double ramp_read_timeout;  /**< lockstep ramp: wait per reply [s] */

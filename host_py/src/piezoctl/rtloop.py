@@ -34,6 +34,9 @@ _SAMPLE_DTYPE = np.dtype([
     ("latency", "<f8"), ("k", "<u4"), ("status", "<u4"), ("gap", "<u4"), ("overrun", "<u4"),
 ])
 
+#: Link timeout for sample 0 (a bench starting up; nothing has been commanded yet) [s].
+FIRST_SAMPLE_TIMEOUT = 1.0
+
 _CTRL_KINDS = {"icsmc": "ICSMC", "csmc": "CSMC", "ivsc": "IVSC", "lqr": "LQR"}
 _CHANNELS = ("tip_displacement", "charge", "current")
 _SCHED = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
@@ -100,8 +103,8 @@ def _reason(res: Any, lib: Any, name: str, read_timeout: float) -> str:
     if r == lib.PZ_RTLOOP_R_COMPLETED:
         return "completed"
     if r == lib.PZ_RTLOOP_R_TIMEOUT:
-        return (f"link timeout: no measurement for sample {k} within {read_timeout:g} s "
-                f"on {name}")
+        wait = max(read_timeout, FIRST_SAMPLE_TIMEOUT) if k == 0 else read_timeout
+        return f"link timeout: no measurement for sample {k} within {wait:g} s on {name}"
     if r == lib.PZ_RTLOOP_R_READ:
         why = os.strerror(res.err_no) if res.err_no else "end of file (peer closed)"
         return f"link error: {name}: read failed: {why}"
@@ -184,6 +187,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     cfg.ctrl = ffi.NULL if inst is None else ffi.cast("void *", inst)
     cfg.obs = obs._inst
     cfg.read_timeout, cfg.ramp_steps = read_timeout, ramp_steps
+    cfg.first_read_timeout = max(read_timeout, FIRST_SAMPLE_TIMEOUT)
     cfg.tip_limit, cfg.charge_limit, cfg.current_limit = TIP_RANGE_M, CHARGE_RANGE_C, \
         CURRENT_RANGE_A
     cfg.device_fault_bits = DEVICE_FAULT_BITS

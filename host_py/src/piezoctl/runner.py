@@ -24,7 +24,7 @@ from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.logfiles import open_recorder
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
-from piezoctl.rtloop import LoopOutcome
+from piezoctl.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
 from piezoctl.sim import OVERRIDES, Progress
 from piezoctl.transport import LinkError, Measurement, Transport
 
@@ -212,11 +212,12 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
 
     def next_measurement(expect: int) -> Measurement:
         nonlocal stale, missed
+        wait = max(read_timeout, FIRST_SAMPLE_TIMEOUT) if expect == 0 else read_timeout
         while True:
-            m = transport.read_measurement(read_timeout)
+            m = transport.read_measurement(wait)
             if m is None:
                 raise Stop(EXIT_LINK, f"link timeout: no measurement for sample {expect} "
-                                      f"within {read_timeout:g} s on {transport.name}")
+                                      f"within {wait:g} s on {transport.name}")
             lag = (m.seq - expect) & 0xFFFF
             if lag == 0:
                 return m if clock == "lockstep" else _newest(m)
@@ -270,9 +271,9 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
             if o.status & FAULT_MASK:
                 raise Stop(EXIT_DEVICE, f"controller fault at sample {k}: status 0x{o.status:04x}")
             transport.write_command(k, o.u)
+            if remote is None:  # real time: command k acts from the next period boundary
+                obs.predict(u_last if clock == "realtime" else o.u)
             u_last = o.u
-            if remote is None:
-                obs.predict(o.u)
             now = time.monotonic()
             rec.append((t, r, m.tip, o.u, o.u_unsat, x[0], x[1], x[2], x[3], o.s, o.z, o.fhat,
                         math.nan, o.status, m.t_rx - t_start, now - m.t_rx))
@@ -337,4 +338,9 @@ def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str,
     }
     # a deadline miss: the command left more than one period after the measurement arrived
     res["deadline_misses"] = int(np.count_nonzero(lat > Ts)) if clock == "realtime" else 0
+    if clock == "realtime":
+        # a deadline overrun: the command for sample k left after the end of its period on
+        # the schedule anchored at the first sample (T0 + (k+1) Ts); the C loop counts the same
+        t0 = tw[0] - data["t"][0]
+        res["deadline_overruns"] = int(np.count_nonzero(tw + lat > t0 + data["t"] + Ts))
     return res

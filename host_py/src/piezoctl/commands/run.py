@@ -122,6 +122,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--loop", None, "c: the C loop needs a serial:PATH|URL transport "
                           "(serial device, pty or socket://) and no --remote; use --loop "
                           "auto or python")
+    lt = args.link_timeout
+    if lt is not None and not (lt > 0 and lt <= 60):
+        raise ConfigError("--link-timeout", None, f"{lt!r}: must be in (0, 60] seconds")
     if args.clock == "realtime" and kind in ("serial", "can") and bitrate is not None:
         fits, why = link_capacity("serial" if kind == "serial" else "can", bitrate, exp.rate_hz)
         if not fits:
@@ -170,7 +173,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
                              progress=not args.quiet and live is None, remote=remote,
-                             loop=args.loop, log_options=with_live(lopts, live))
+                             loop=args.loop, log_options=with_live(lopts, live),
+                             read_timeout=args.link_timeout)
     except ValueError as exc:  # --loop c with a controller that has no C step
         transport.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
@@ -230,6 +234,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="auto (default): the C real-time loop on serial/pty/TCP, the Python "
                    "loop on CAN, inproc and with --remote; c: the C loop or an error; python: "
                    "the reference Python loop")
+    u.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                   help="stop (exit 3) when no measurement arrives for S seconds (default 1 s "
+                   "in lockstep, max(10 periods, 20 ms) in real time; sample 0 gets at least "
+                   "1 s)")
     u.add_argument("--observer", help="observer preset (default: the experiment's, else "
                    "paper_kalman)")
     u.add_argument("--remote", metavar="SPEC",
