@@ -142,7 +142,7 @@ def main() -> None:
     base = replace(Experiment.load("paper_step_disturbance"), controller="open_loop")
     print(f"real time over a pty, {args.duration:g} s per case; SCHED_FIFO {prio} for the floor "
           f"and the C loop ({'granted' if prio else 'not permitted: SCHED_OTHER'}), the "
-          f"emulator {'SCHED_FIFO %d' % EMU_PRIO if EMU_PRIO else 'SCHED_OTHER'}, the Python "
+          f"emulator {f'SCHED_FIFO {EMU_PRIO}' if EMU_PRIO else 'SCHED_OTHER'}, the Python "
           "loop SCHED_OTHER; "
           f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
     head = (f"{'rate':>6s} {'case':10s} {'achieved':>9s} {'missed':>7s} {'overrun':>7s} "

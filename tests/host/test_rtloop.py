@@ -92,11 +92,29 @@ def test_c_loop_lockstep_log_is_bit_identical_to_the_python_loop(tmp_path, preci
         assert res["c"].metrics[key] == res["python"].metrics[key], key
 
 
+class _EmulatedTime:
+    """A lockstep bench that sees its own sample time as the wall clock, so that a loaded
+    machine cannot trip its watchdog in a deterministic test."""
+
+    def __init__(self, bench) -> None:
+        self.bench = bench
+
+    def __getattr__(self, name):
+        return getattr(self.bench, name)
+
+    def handle(self, msg, fields, seq, now):
+        return self.bench.handle(msg, fields, seq, self.bench.t)
+
+    def tick(self, now):
+        return self.bench.tick(self.bench.t)
+
+
 class _Lossy:
     """A lockstep bench with a real-time amplifier that loses samples: command k acts from
     the next period boundary; after command k in `skip` the plant advances `skip[k]` more
-    periods with it held and only the last Measurement is sent. Records what every Measurement it sent carried (float32, as on the
-    wire), so the test can replay the host's rule independently."""
+    periods with it held and only the last Measurement is sent. Records what every
+    Measurement it sent carried (float32, as on the wire), so the test can replay the
+    host's rule independently."""
 
     def __init__(self, bench, skip: dict[int, int]) -> None:
         self.bench, self.skip = bench, skip
@@ -114,6 +132,7 @@ class _Lossy:
         return replies
 
     def handle(self, msg, fields, seq, now):
+        now = self.bench.t  # emulated time: the watchdog never trips on a loaded machine
         if msg != "VoltageCommand":
             return self._note(self.bench.handle(msg, fields, seq, now))
         # as a real-time amplifier: command k acts from the next period boundary, so the
@@ -126,7 +145,7 @@ class _Lossy:
         return self._note(out)
 
     def tick(self, now):
-        return self.bench.tick(now)
+        return self.bench.tick(self.bench.t)
 
 
 def test_realtime_gap_rule_same_in_both_loops_and_as_stated(tmp_path):
@@ -192,7 +211,7 @@ def _ring_run(tmp_path, capacity: int, delay) -> tuple[dict, dict]:
 
     exp = _exp(0.3)
     bench = EmulatedBench(exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    with served(bench) as tr:
+    with served(_EmulatedTime(bench)) as tr:
         r = run_experiment(exp, tr, tmp_path, "paper_kalman", progress=False, loop="c",
                            ring_capacity=capacity, consumer_delay=lambda: delay(bench))
     assert r.exit_code == EXIT_OK, r.reason
