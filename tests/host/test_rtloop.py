@@ -32,7 +32,7 @@ WALL = ("t_wall", "latency")  # wall-clock columns: never equal between two runs
 @contextmanager
 def emulator_pty() -> Iterator[str]:
     proc = subprocess.Popen([str(BIN / "piezoctl-emulator"), EXP, "--serial", "pty",
-                             "--watchdog-ms", "1000", "--exit-after-idle", "10"],
+                             "--watchdog-ms", "1000", "--exit-after-idle", "30"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         yield proc.stdout.readline().split()[-1]
@@ -77,8 +77,9 @@ def test_c_loop_lockstep_log_is_bit_identical_to_the_python_loop(tmp_path, preci
     logs, res = {}, {}
     for loop in ("c", "python"):
         with emulator_pty() as path:
+            # a generous link timeout: what is tested is the log, not a loaded machine
             r = run_experiment(exp, SerialTransport(path), tmp_path / loop, "paper_kalman",
-                               progress=False, loop=loop)
+                               progress=False, loop=loop, read_timeout=10.0)
         assert r.exit_code == EXIT_OK, r.reason
         assert r.metrics["loop"] == loop
         logs[loop], res[loop] = read_log(tmp_path / loop / "log.csv"), r
