@@ -131,6 +131,8 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 raise ValueError(f"--loop c: {exc}") from None
     if read_timeout is None:
         read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
+    if clock == "realtime" and hasattr(transport, "set_sample_period"):
+        transport.set_sample_period(Ts)  # CAN: gaps measured from the arrival times
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rec = open_recorder(out, exp, log_options)

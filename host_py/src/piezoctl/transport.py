@@ -179,6 +179,47 @@ class SerialTransport(_Base):
             pass
 
 
+class CanSeqUnwrapper:
+    """Full sample index of Measurements whose CAN frames carry only ``seq mod 256``.
+
+    The gap is measured, not guessed: the reception time of the frame since the last
+    Measurement, divided by the sample period, says how many samples went by; of the
+    indices congruent to the received 8 bits, the one nearest to that estimate is taken.
+    Exact while the arrival jitter stays under 128 periods (12.8 ms at 10 kHz, 45 ms at
+    the 2.8 kHz classic CAN carries); a late or early frame changes the estimate by its
+    jitter, not by a multiple of 256. Without a period (``period = None``) the nearest
+    index to the last one is taken (gaps of more than 127 samples are then misread).
+
+    Parameters
+    ----------
+    period : float or None
+        Sample period [s].
+    """
+
+    def __init__(self, period: float | None = None) -> None:
+        self.period = period
+        self._last: int | None = None
+        self._t_last = 0.0
+
+    def unwrap(self, seq8: int, t_rx: float) -> int:
+        """Index (mod 2^16, as the serial seq) of a Measurement with ``seq8`` received at
+        ``t_rx`` (seconds, any clock with a fixed origin, e.g. python-can's timestamp)."""
+        if self._last is None:
+            full = seq8 & 0xFF
+        else:
+            expect = self._last
+            if self.period:
+                expect += max(0, round((t_rx - self._t_last) / self.period))
+            delta = (seq8 - expect) & 0xFF
+            if delta >= 0x80:
+                delta -= 0x100
+            full = expect + delta
+            if full < self._last:  # a stale duplicate: reported, not a new base
+                return full & 0xFFFF
+        self._last, self._t_last = full, t_rx
+        return full & 0xFFFF
+
+
 class CanTransport(_Base):
     """The protocol's CAN mapping (DBC) over any python-can bus."""
 
@@ -204,7 +245,12 @@ class CanTransport(_Base):
         self._codec = CanCodec()
         self._asm = CanAssembler(self._codec)
         self._can_error = can.CanError
-        self._seq16 = 0  # CAN frames carry seq mod 256: unwrapped against the last one
+        self._seq = CanSeqUnwrapper()  # CAN frames carry seq mod 256
+
+    def set_sample_period(self, Ts: float) -> None:
+        """The DAQ's sample period: lets a gap of any length be measured (see
+        :class:`CanSeqUnwrapper`); without it gaps of more than 127 samples are ambiguous."""
+        self._seq.period = float(Ts)
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         self._send(msg, fields, seq)
@@ -245,11 +291,7 @@ class CanTransport(_Base):
                 continue
             name, _node, seq, fields = done
             if name == "Measurement":
-                delta = (seq - self._seq16) & 0xFF
-                if delta >= 0x80:
-                    delta -= 0x100
-                self._seq16 = (self._seq16 + delta) & 0xFFFF
-                seq = self._seq16
+                seq = self._seq.unwrap(seq, float(rx.timestamp))
             m = self._on_message(name, seq, fields)
             if m is not None:
                 return m
