@@ -151,6 +151,8 @@ CASES = [
     case("plant_unknown_table", "plant.toml", append("\n[thermal]\ncoefficient = 1.0\n"), "thermal"),
     case("plant_unknown_field", "plant.toml", sub(r"^g = ", "mass = 1.0\ng = "), "plant.mass"),
     case("plant_patch_width_negative", "plant.toml", sub(r"^w_p = .*$", "w_p = -0.0343"), "patch.w_p"),
+    # valid numbers, absurd physics: a 2.3e6 rad/s mode the emulator's RK4 cannot resolve
+    case("plant_mass_1e-12_kg", "plant.toml", sub(r"^m = .*$", "m = 4.6e-12"), None, CTRL_CMDS),
     case("plant_hysteresis_file_missing", "plant.toml", sub(r'^preset = .*$', 'preset = "no_hyst.toml"'), "hysteresis.preset"),
     # ---- hysteresis file (named by the plant, the controller and the observer)
     case("hyst_not_utf8", "hyst.toml", NOT_UTF8, None),

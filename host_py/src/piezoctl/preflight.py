@@ -23,13 +23,27 @@ def _wrap(exc: Exception, path: str | Path) -> ConfigError:
     return ConfigError.from_text(path, str(exc))
 
 
-def check_plant(name_or_path: str | Path) -> tuple[Any, Any]:
+#: Largest |lambda| * h of the plant's fastest mode for the emulator's fixed-step RK4
+#: (its stability limit is ~2.8 on the real and imaginary axes): beyond it a simulated
+#: divergence would be the integrator's, not the loop's.
+RK4_LIMIT = 2.5
+
+
+def check_plant(name_or_path: str | Path, Ts: float | None = None, substeps: int = 4,
+                margin: float = 1.0) -> tuple[Any, Any]:
     """Load a plant preset (and the hysteresis preset it names) as the emulator does.
 
     Parameters
     ----------
     name_or_path : str or Path
         Preset name or path.
+    Ts : float, optional
+        Control period the plant will be simulated at: its fastest linearized mode must
+        be resolved by the RK4 sub-step ``Ts / substeps`` (``|lambda| h <= 2.5 / margin``).
+    substeps : int
+        RK4 sub-steps per period.
+    margin : float
+        Safety factor on the bound (robust perturbs the parameters by ±rel).
 
     Returns
     -------
@@ -49,9 +63,31 @@ def check_plant(name_or_path: str | Path) -> tuple[Any, Any]:
         raise ConfigError(str(name_or_path), None, str(exc)) from None
     load_toml(path)  # encoding, size, nesting, NaN and float32 range of every number
     try:
-        return load_plant(path)
+        params, hyst = load_plant(path)
     except (ValueError, FileNotFoundError) as exc:
         raise _wrap(exc, path) from None
+    _check_modes(path, params, hyst, Ts, substeps, margin)
+    return params, hyst
+
+
+def _check_modes(path: Path, params: Any, hyst: Any, Ts: float | None, substeps: int,
+                 margin: float) -> None:
+    import numpy as np
+    from piezoctl_emulator.plant import Plant
+
+    with np.errstate(all="ignore"):
+        A, _, _ = Plant(params, hyst.copy() if hyst is not None else None,
+                        Ts=Ts or 1e-4, substeps=substeps).linearized()
+        eig = np.linalg.eigvals(A) if np.all(np.isfinite(A)) else np.array([np.inf])
+    fastest = float(np.max(np.abs(eig)))
+    if not np.isfinite(fastest):
+        raise ConfigError(path, None, "the plant's linear model (eq. 10) is not finite: "
+                          "the parameters are out of any physical range")
+    if Ts is not None and fastest * Ts / substeps * margin > RK4_LIMIT:
+        raise ConfigError(path, None, f"its fastest mode, {fastest:.3g} rad/s, is too fast for "
+                          f"the emulator's RK4 at rate_hz = {1 / Ts:g} with {substeps} substeps "
+                          f"(|lambda| Ts/substeps = {fastest * Ts / substeps:.3g}, at most "
+                          f"{RK4_LIMIT / margin:g}): raise rate_hz or [emulator] substeps")
 
 
 def check_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
@@ -116,11 +152,17 @@ def check_observer(name_or_path: str | Path, Ts: float, precision: str = "f64") 
         path = resolve_preset("observers", name_or_path)
     except FileNotFoundError as exc:
         raise ConfigError(str(name_or_path), None, str(exc)) from None
+    import warnings
+
+    import numpy as np
+
     cfg = ObserverConfig.from_toml(path)
     check_plant(cfg.plant)
     try:
-        return Observer(cfg.design(Ts), precision=precision)
-    except (ValueError, FileNotFoundError, ArithmeticError) as exc:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # a failing design's numeric warnings: not news
+            return Observer(cfg.design(Ts), precision=precision)
+    except (ValueError, FileNotFoundError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise _wrap(exc, path) from None
 
 
@@ -145,7 +187,7 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
     from piezoctl.sim import OVERRIDES
 
     check_overrides(exp, OVERRIDES)
-    check_plant(exp.plant)
+    check_plant(exp.plant, exp.Ts, exp.substeps)
     check_controller(exp.controller, exp.Ts, exp.precision, exp.controller_overrides)
     obs = observer or exp.observer
     if obs is not None:

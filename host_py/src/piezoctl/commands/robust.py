@@ -47,7 +47,9 @@ def cmd_robust(args: argparse.Namespace) -> int:
         "experiment.rate_hz": RATE_HZ, "disturbance": {"kind": "none"},
         "reference": {"kind": "step", "amplitude": 1e-5, "t0": 0.1}})
     rate_hz = base.rate_hz
-    check_plant(args.plant)
+    # every corner is simulated at rate_hz: the fastest corner must be resolved too
+    check_plant(args.plant, 1.0 / rate_hz, base.substeps,
+                margin=((1 + args.rel) / (1 - args.rel)) ** 2)
     check_controller(args.controller, 1.0 / rate_hz)
     exp = None if args.linear_only else replace(base, plant=args.plant)
     out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
