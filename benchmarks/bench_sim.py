@@ -24,6 +24,8 @@ from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 from scipy.integrate import solve_ivp
 
+IVP_PERIODS = 5000  # 0.5 s of the paper run for solve_ivp
+
 
 def best_of(fn, repeat: int = 3) -> float:
     """The shortest of ``repeat`` wall times of ``fn()`` (s)."""
@@ -37,7 +39,9 @@ def best_of(fn, repeat: int = 3) -> float:
 
 def paper_run(repeat: int) -> dict[str, float]:
     """One 5 s paper run at 10 kHz: C engine, Python engine; the plant alone in C, in
-    Python and by solve_ivp (RK45, rtol 1e-9, max_step Ts) on the same input."""
+    Python and by solve_ivp (RK45, rtol 1e-7, max_step Ts) on the same input. solve_ivp
+    takes minutes for the whole run, so it and the C plant it is compared with integrate
+    the first ``IVP_PERIODS`` periods (the step response, the stiffest part)."""
     exp = Experiment.load("paper_step_disturbance")
     res = simulate(exp, engine="c")
     t_c = best_of(lambda: simulate(exp, engine="c"), repeat)
@@ -75,19 +79,25 @@ def paper_run(repeat: int) -> dict[str, float]:
         return [v, (-p_.k * q - p_.g * v - p_.k1 * Q + f_m[k]) * im, current,
                 (u[k] - p_.R * current - p_.k2 * Q - p_.k3 * q - h.voltage(Q)) * iL]
 
-    t_eval = (np.arange(n) + 1) * Ts
+    m = IVP_PERIODS
+    t_eval = (np.arange(m) + 1) * Ts
     sol = {}
 
     def ivp() -> None:
-        sol["s"] = solve_ivp(rhs, (0.0, n * Ts), np.zeros(4), method="RK45", t_eval=t_eval,
-                             rtol=1e-9, atol=1e-15, max_step=Ts)
+        sol["s"] = solve_ivp(rhs, (0.0, m * Ts), np.zeros(4), method="RK45", t_eval=t_eval,
+                             rtol=1e-7, atol=[1e-13, 1e-11, 1e-15, 1e-13], max_step=Ts)
+
+    def c_plant_m() -> None:
+        CPlant(params, hyst, Ts, exp.substeps).run(u[:m], f_m[:m])
 
     t_ivp = best_of(ivp, 1)
+    t_plant_c_m = best_of(c_plant_m, repeat)
     y_ivp = sol["s"].y[0] * params.phi_l
-    y_c = x_c[:, 0] * params.phi_l
+    y_c = x_c[:m, 0] * params.phi_l
     return {"duration_s": exp.duration, "c_engine_s": t_c, "c_engine_with_files_s": t_c_files,
             "python_engine_s": t_py, "plant_c_s": t_plant_c, "plant_python_s": t_plant_py,
-            "solve_ivp_s": t_ivp, "ivp_nfev": float(sol["s"].nfev),
+            "solve_ivp_s": t_ivp, "plant_c_ivp_span_s": t_plant_c_m,
+            "ivp_nfev": float(sol["s"].nfev),
             "ivp_vs_c_max_rel_dev": float(np.max(np.abs(y_ivp - y_c)) / np.max(np.abs(y_c)))}
 
 
@@ -128,6 +138,31 @@ def sweep_efficiency(n_points: int) -> dict[str, float]:
     return out
 
 
+def Ts_of(r: dict[str, float]) -> float:
+    """Control period of the paper run (s)."""
+    return r["duration_s"] / 50_000
+
+
+def emulator_period() -> dict[str, float]:
+    """Per-period cost of the emulated bench in lockstep (decoded VoltageCommand in,
+    amplifier, disturbance, plant, sensors, Measurement out) with each plant."""
+    from piezoctl_emulator.bench import EmulatedBench
+
+    exp = Experiment.load("paper_step_disturbance")
+    out = {}
+    for engine in ("c", "python"):
+        b = EmulatedBench(exp, clock="lockstep", plant_engine=engine)
+        n = 20_000
+
+        def run(b=b, n=n) -> None:
+            k0 = b.k
+            for k in range(n):
+                b.handle("VoltageCommand", {"voltage": 1.0}, k0 + k, 0.0)
+
+        out[engine] = best_of(run, 1) / n
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="skip robust and the sweep")
@@ -141,7 +176,7 @@ def main() -> None:
     print(f"  C engine (in memory)      {r['c_engine_s'] * 1e3:8.1f} ms  "
           f"{d / r['c_engine_s']:7.0f}x real time")
     print(f"  C engine + log/plot files {r['c_engine_with_files_s'] * 1e3:8.1f} ms  "
-          f"{d / r['c_engine_with_files_s']:7.0f}x real time")
+          f"{d / r['c_engine_with_files_s']:7.1f}x real time")
     print(f"  Python engine             {r['python_engine_s'] * 1e3:8.1f} ms  "
           f"{d / r['python_engine_s']:7.1f}x real time  "
           f"(C engine {r['python_engine_s'] / r['c_engine_s']:.0f}x faster)")
@@ -149,10 +184,17 @@ def main() -> None:
           f"({r['plant_c_s'] / 5e4 * 1e6:.2f} us/period)")
     print(f"  plant alone, Python       {r['plant_python_s'] * 1e3:8.1f} ms  "
           f"({r['plant_python_s'] / 5e4 * 1e6:.1f} us/period)")
-    print(f"  plant, solve_ivp RK45     {r['solve_ivp_s'] * 1e3:8.1f} ms  "
-          f"(C plant {r['solve_ivp_s'] / r['plant_c_s']:.0f}x faster, C engine "
-          f"{r['solve_ivp_s'] / r['c_engine_s']:.0f}x; {r['ivp_nfev']:.0f} evaluations, "
-          f"max |y_ivp - y_C| / max |y| = {r['ivp_vs_c_max_rel_dev']:.1e})")
+    print(f"  plant, solve_ivp RK45, first {IVP_PERIODS} periods {r['solve_ivp_s'] * 1e3:.1f} ms "
+          f"vs C plant {r['plant_c_ivp_span_s'] * 1e3:.2f} ms: C "
+          f"{r['solve_ivp_s'] / r['plant_c_ivp_span_s']:.0f}x faster "
+          f"({r['ivp_nfev']:.0f} evaluations, max |y_ivp - y_C| / max |y| = "
+          f"{r['ivp_vs_c_max_rel_dev']:.1e}); per simulated second the C closed loop is "
+          f"{r['solve_ivp_s'] / (IVP_PERIODS * Ts_of(r)) / (r['c_engine_s'] / d):.0f}x "
+          f"faster than solve_ivp on the plant alone")
+    e = emulator_period()
+    print(f"emulated bench, one lockstep period (handle VoltageCommand -> Measurement): "
+          f"C plant {e['c'] * 1e6:.1f} us, Python plant {e['python'] * 1e6:.1f} us "
+          f"(10 kHz leaves 100 us)")
     if args.quick:
         return
     rb = robust_corners()

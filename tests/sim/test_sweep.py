@@ -171,6 +171,28 @@ def test_monte_carlo_consistent_with_corner_analysis(preset):
     assert counts["invalid"] == 0
 
 
+def test_grid_points_change_what_they_name(tmp_path):
+    path = tmp_path / "grid.toml"
+    path.write_text('[sweep]\nexperiment = "paper_step_disturbance"\nduration = 0.4\n'
+                    '[grid]\n"controller.u_limit" = [2.0, 80.0]\n'
+                    '"reference.amplitude" = [5e-6, 1e-5]\n"plant.k2" = [1.0]\n')
+    spec = load_sweep(path)
+    res = run_sweep(spec, tmp_path / "o", workers=0, progress=False, log=lambda m: None)
+    rows = {(r["controller.u_limit"], r["reference.amplitude"]): r for r in res.rows}
+    assert len(rows) == 4
+    for amp in (5e-6, 1e-5):  # the 2 V limit is hit, 80 V is not
+        assert rows[(2.0, amp)]["peak_abs_u_V"] == pytest.approx(2.0)
+        assert rows[(80.0, amp)]["peak_abs_u_V"] > 2.0
+    # twice the step, about twice the voltage (2.06x measured: not exactly linear)
+    ratio = rows[(80.0, 1e-5)]["peak_abs_u_V"] / rows[(80.0, 5e-6)]["peak_abs_u_V"]
+    assert 1.8 < ratio < 2.3
+    with pytest.raises(ValueError, match="grid"):
+        bad = tmp_path / "bad_grid.toml"
+        bad.write_text('[sweep]\nexperiment = "paper_step_disturbance"\n'
+                       '[grid]\n"plant.phi" = [1.0]\n')
+        load_sweep(bad)
+
+
 def test_wilson_interval():
     # z = 1.96: 0 of 100 -> [0, z^2/(n + z^2)]; 50 of 100 -> 0.5 +- z*0.5/sqrt(n + z^2)
     z = 1.959963984540054

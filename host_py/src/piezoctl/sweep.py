@@ -542,7 +542,8 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, out: Path) ->
         ax.set_xlabel(a)
         ax.set_ylabel(b)
         ax.legend()
-    ax.set_title(f"{spec.name}: the two parameters that separate unstable points best")
+    ax.set_title(f"{spec.name}:\nthe two parameters that separate unstable points best",
+                 fontsize=10)
     fig.tight_layout()
     p = out / "unstable.png"
     fig.savefig(p, dpi=100)
