@@ -61,13 +61,19 @@ FLASHER ?= pyocd
 
 ifeq ($(BOARD),mps2-an386)
   BOARD_SRC := board/board_mps2.c
+  FE_SRC := board/frontend_mps2.c
   LDSCRIPT := mps2_an386.ld
   NUM_IRQ := 32
+  REC_WORDS ?= 524288
+  FE_BITS ?= 16
   PYOCD_TARGET :=
 else ifeq ($(BOARD),stm32f407)
   BOARD_SRC := board/board_stm32f4.c
+  FE_SRC := board/frontend_stm32f4.c
   LDSCRIPT := stm32f407.ld
   NUM_IRQ := 82
+  REC_WORDS ?= 24576
+  FE_BITS ?= 12
   PYOCD_TARGET := stm32f407vg
   OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
 else
@@ -86,19 +92,19 @@ CTRL := ..
 
 ARCH_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
-DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) \
+DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) -DREC_WORDS=$(REC_WORDS)u -DFE_ADC_BITS=$(FE_BITS)u \
         $(if $(WATCHDOG_MS),-DPZ_WATCHDOG_MS=$(WATCHDOG_MS)u) \
         $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u)
 CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
           -fdata-sections -fstack-usage $(ARCH_FLAGS) $(DEFS) -I$(CTRL)/include -I. -I$(BUILD)
 LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(LDSCRIPT) \
            -L. -Wl,--gc-sections -Wl,--defsym=STACK_SIZE=$(STACK_SIZE) -Wl,--no-warn-rwx-segments
-LDLIBS := -lc -lgcc
+LDLIBS := -lc -lm -lgcc
 
 CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c $(CTRL)/src/pz_observer.c \
              $(CTRL)/src/pz_frame.c $(CTRL)/src/pz_protocol.c
 COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
-FW_SRCS := main.c link.c
+FW_SRCS := main.c link.c servo.c wave.c recorder.c $(FE_SRC)
 ST_SRCS := selftest.c semihosting.c
 
 obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(subst ../,ctrl/,$(1)))
@@ -108,6 +114,7 @@ FW_OBJS := $(call obj,$(FW_SRCS))
 ST_OBJS := $(call obj,$(ST_SRCS))
 PARAMS := $(BUILD)/params_gen.h
 HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcard *.h board/*.h)
+FW_OBJS_DIRS := $(BUILD)/obj/board
 
 FW_ELF := $(BUILD)/piezoctl_fw.elf
 ST_ELF := $(BUILD)/piezoctl_selftest.elf

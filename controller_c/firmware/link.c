@@ -23,6 +23,7 @@ static volatile uint32_t tx_head; /* written by the producers */
 static volatile uint32_t tx_tail; /* written by the main loop */
 
 static volatile uint32_t tx_dropped, err_flag;
+volatile uint32_t link_host_activity; /* set per valid frame, cleared by the servo ISR */
 
 void link_init(link_service_fn service)
 {
@@ -72,6 +73,7 @@ int link_poll(void)
         busy = 1;
         const int r = pz_frame_decoder_feed(&dec, (uint8_t)c, &rx_frame);
         if (r == PZ_FRAME_READY) {
+            link_host_activity = 1u;
             if (rx_frame.msg_id == PZ_MSG_CONTROL_REQUEST || rx_frame.msg_id == PZ_MSG_STATE_COMMAND) {
                 publish(&rx_frame);
             } else if (on_service) {
@@ -124,6 +126,17 @@ int link_send_main(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t 
     const size_t n = pz_frame_encode(msg_id, seq, payload, len, buf, sizeof buf);
     board_irq_disable();
     const int ok = ring_put(buf, (uint32_t)n);
+    board_irq_enable();
+    return ok;
+}
+
+int link_send_main_if_room(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len)
+{
+    uint8_t buf[PZ_FRAME_WIRE_MAX];
+    const size_t n = pz_frame_encode(msg_id, seq, payload, len, buf, sizeof buf);
+    board_irq_disable();
+    int ok = 0;
+    if (n > 0u && TX_RING - (tx_head - tx_tail) >= n) ok = ring_put(buf, (uint32_t)n);
     board_irq_enable();
     return ok;
 }

@@ -55,6 +55,11 @@ int link_send_isr(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t l
 /** Main loop: the same, with interrupts masked around the ring update. */
 int link_send_main(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len);
 /** Consume the "bad frames or TX overflow since the last call" flag. */
+/** Like link_send_main, but a full TX ring is not an error: returns 0 and sends nothing
+ * (the caller retries later: the recorder stream). */
+int link_send_main_if_room(uint8_t msg_id, uint16_t seq, const uint8_t *payload, size_t len);
+/** Set to 1 by link_poll for every valid frame from the host (host-silence policy). */
+extern volatile uint32_t link_host_activity;
 int link_take_error_flag(void);
 /** Diagnostics. */
 const pz_frame_counters_t *link_rx_counters(void);

@@ -35,6 +35,8 @@
 #include "pz/pz_icsmc.h"
 #include "pz/pz_observer.h"
 #include "pz/pz_protocol.h"
+#include "servo.h"
+#include "wave.h"
 
 #ifndef PZ_RATE_HZ
 #define PZ_RATE_HZ 10000u
@@ -53,8 +55,8 @@
 #define PZ_IDLE_SPINS 16u /* empty polls before board_idle(); see board.h */
 #endif
 
-static pz_icsmc_t ctl;
-static pz_observer_t obs;
+pz_icsmc_t fw_ctl;
+pz_observer_t fw_obs;
 static volatile uint32_t tick;
 static volatile uint32_t uptime_ms;
 static uint32_t ms_sub;
@@ -64,7 +66,7 @@ static uint16_t last_seq;
 static uint16_t fault_seq;
 static volatile uint32_t wd_ms = PZ_WATCHDOG_MS;
 static volatile uint32_t wd_periods = (PZ_WATCHDOG_MS * PZ_RATE_HZ + 999u) / 1000u;
-static volatile float u_lim = 80.0f;
+volatile float fw_u_lim = 80.0f;
 static volatile uint32_t latched_fault; /* controller or observer rejected params at init */
 
 static void send_fault_isr(uint8_t code, uint16_t status, uint32_t detail)
@@ -96,8 +98,8 @@ void SysTick_Handler(void)
     if (link_take_request(&req)) {
         uint32_t fw = 0;
         if (tripped) {
-            pz_icsmc_reset(&ctl);
-            (void)pz_observer_reset(&obs, NULL);
+            pz_icsmc_reset(&fw_ctl);
+            (void)pz_observer_reset(&fw_obs, NULL);
             tripped = 0;
             fw |= PZ_STATUS_RESYNC;
         }
@@ -108,7 +110,7 @@ void SysTick_Handler(void)
         if (req.kind == LINK_REQ_CONTROL) {
             const pz_observer_meas_t m = {{req.v[0], req.v[1], req.v[2]}};
             pz_observer_output_t o;
-            st_obs = pz_observer_correct(&obs, &m, &o);
+            st_obs = pz_observer_correct(&fw_obs, &m, &o);
             for (int i = 0; i < 4; ++i) in.x[i] = o.x[i];
             in.r = req.v[3];
         } else {
@@ -116,9 +118,9 @@ void SysTick_Handler(void)
             in.r = req.v[4];
         }
         pz_icsmc_output_t out;
-        const uint32_t st = pz_icsmc_step(&ctl, &in, &out);
+        const uint32_t st = pz_icsmc_step(&fw_ctl, &in, &out);
         float u = (float)out.u;
-        const float lim = u_lim;
+        const float lim = fw_u_lim;
         if (u > lim) {
             u = lim;
             fw |= PZ_STATUS_SATURATED;
@@ -127,7 +129,7 @@ void SysTick_Handler(void)
             fw |= PZ_STATUS_SATURATED;
         }
         board_output_set(u);
-        if (req.kind == LINK_REQ_CONTROL) st_obs |= pz_observer_predict(&obs, (pz_real)u);
+        if (req.kind == LINK_REQ_CONTROL) st_obs |= pz_observer_predict(&fw_obs, (pz_real)u);
         if (link_take_error_flag()) fw |= PZ_STATUS_LINK_ERR;
         send_output_isr(req.seq, u, (uint16_t)(((st | st_obs) & 0x0FFFu) | fw), t);
     } else if (!tripped && ++missed >= wd_periods) {
@@ -207,8 +209,8 @@ static int commit(int which, int set, float *value)
     board_irq_disable();
     tripped = 1;
     board_output_set(0.0f);
-    if (which == 0) (void)pz_icsmc_init(&ctl, &staged_ctl);
-    else (void)pz_observer_init(&obs, &staged_obs);
+    if (which == 0) (void)pz_icsmc_init(&fw_ctl, &staged_ctl);
+    else (void)pz_observer_init(&fw_obs, &staged_obs);
     board_irq_enable();
     return PZ_ERR_OK;
 }
@@ -216,7 +218,9 @@ static int commit(int which, int set, float *value)
 static int param(uint16_t id, int set, float *value)
 {
     float v = set ? *value : 0.0f;
-    int res = PZ_ERR_OK;
+    int res = servo_param(id, set, value);
+    if (res >= 0) return res;
+    res = PZ_ERR_OK;
     switch (id) {
     case PZ_PARAM_WATCHDOG_MS:
         if (set) {
@@ -230,12 +234,12 @@ static int param(uint16_t id, int set, float *value)
     case PZ_PARAM_VOLTAGE_LIMIT:
         if (set) {
             if (!(v > 0.0f && v <= (float)PZ_U_ABS_MAX)) {
-                *value = u_lim;
+                *value = fw_u_lim;
                 return PZ_ERR_BAD_PARAM;
             }
-            u_lim = v;
+            fw_u_lim = v;
         }
-        *value = u_lim;
+        *value = fw_u_lim;
         return PZ_ERR_OK;
     case PZ_PARAM_SAMPLE_RATE:
         res = set ? PZ_ERR_READ_ONLY : PZ_ERR_OK;
@@ -268,6 +272,41 @@ static int param(uint16_t id, int set, float *value)
     return PZ_ERR_BAD_PARAM;
 }
 
+/* WaveTable (write, answered with the read-back) / WaveTableRead (answered with WaveTable).
+ * Writes are refused (Fault BAD_PARAM, detail = index) unless the servo is idle. */
+static void wave_table_msg(const pz_frame_t *f)
+{
+    uint32_t index, count;
+    pz_msg_wave_table_t t;
+    if (f->msg_id == PZ_MSG_WAVE_TABLE) {
+        if (pz_msg_wave_table_decode(&t, f->payload, f->len) != PZ_ERR_OK) return;
+        index = t.index;
+        count = t.count;
+    } else {
+        pz_msg_wave_table_read_t r;
+        if (pz_msg_wave_table_read_decode(&r, f->payload, f->len) != PZ_ERR_OK) return;
+        index = r.index;
+        count = r.count;
+    }
+    const uint32_t st = servo_state();
+    if (count < 1u || count > 12u || index + count > WAVE_TABLE_MAX ||
+        (f->msg_id == PZ_MSG_WAVE_TABLE && st != SERVO_IDLE && st != SERVO_FAULT)) {
+        send_fault_main((uint8_t)PZ_ERR_BAD_PARAM, index);
+        return;
+    }
+    float *v[12] = {&t.v0, &t.v1, &t.v2, &t.v3, &t.v4, &t.v5,
+                    &t.v6, &t.v7, &t.v8, &t.v9, &t.v10, &t.v11};
+    if (f->msg_id == PZ_MSG_WAVE_TABLE) {
+        for (uint32_t i = 0; i < count; ++i) wave_table[index + i] = *v[i];
+    }
+    t.index = (uint16_t)index;
+    t.count = (uint8_t)count;
+    for (uint32_t i = 0; i < 12u; ++i) *v[i] = i < count ? wave_table[index + i] : 0.0f;
+    uint8_t pl[PZ_MSG_WAVE_TABLE_LEN];
+    (void)pz_msg_wave_table_encode(&t, pl, sizeof pl);
+    (void)link_send_main(PZ_MSG_WAVE_TABLE, f->seq, pl, sizeof pl);
+}
+
 static void service(const pz_frame_t *f)
 {
     switch (f->msg_id) {
@@ -278,8 +317,12 @@ static void service(const pz_frame_t *f)
             send_fault_main((uint8_t)PZ_ERR_VERSION_MISMATCH, hb.protocol_version);
             return;
         }
-        const pz_msg_heartbeat_t me = {uptime_ms, (uint8_t)PZ_PROTOCOL_VERSION,
-                                       (uint8_t)(latched_fault ? 3u : (tripped ? 1u : 2u))};
+        const uint32_t sv = servo_state();
+        const uint8_t node_state =
+            (uint8_t)(latched_fault || sv == SERVO_FAULT
+                          ? 3u
+                          : ((sv == SERVO_RUNNING || sv == SERVO_RAMP || !tripped) ? 2u : 1u));
+        const pz_msg_heartbeat_t me = {uptime_ms, (uint8_t)PZ_PROTOCOL_VERSION, node_state};
         uint8_t pl[PZ_MSG_HEARTBEAT_LEN];
         (void)pz_msg_heartbeat_encode(&me, pl, sizeof pl);
         hb_seq = (uint16_t)(hb_seq + 1u);
@@ -312,6 +355,10 @@ static void service(const pz_frame_t *f)
         (void)link_send_main(PZ_MSG_PARAM_VALUE, f->seq, pl, sizeof pl);
         return;
     }
+    case PZ_MSG_WAVE_TABLE:
+    case PZ_MSG_WAVE_TABLE_READ:
+        wave_table_msg(f);
+        return;
     case PZ_MSG_FAULT:
         return;
     default:
@@ -324,10 +371,11 @@ int main(void)
 {
     board_init(); /* output at 0 V */
     link_init(service);
+    servo_init(PZ_RATE_HZ);
     staged_ctl = pz_default_params;
     staged_obs = pz_default_observer_params;
-    if (pz_icsmc_init(&ctl, &pz_default_params) != PZ_OK) latched_fault |= 1u;
-    if (pz_observer_init(&obs, &pz_default_observer_params) != PZ_OK) latched_fault |= 2u;
+    if (pz_icsmc_init(&fw_ctl, &pz_default_params) != PZ_OK) latched_fault |= 1u;
+    if (pz_observer_init(&fw_obs, &pz_default_observer_params) != PZ_OK) latched_fault |= 2u;
     /* Invalid generated parameters still start the loop: the controller then answers
      * every request with PZ_FAULT_PARAM and 0 V, and valid ones can be uploaded. */
     if (board_systick_start(PZ_RATE_HZ) != 0) {
@@ -336,7 +384,7 @@ int main(void)
     }
     uint32_t idle = 0;
     for (;;) {
-        if (link_poll()) {
+        if (link_poll() | servo_poll()) {
             idle = 0;
         } else if (++idle >= PZ_IDLE_SPINS) {
             board_idle();

@@ -24,6 +24,11 @@ void SysTick_Handler(void) __attribute__((weak, alias("Default_Handler")));
 /* External interrupt 0: the mps2-an386 UART0 RX interrupt (board_idle wake-up); the
  * STM32F407's WWDG, never enabled there. */
 void Irq0_Handler(void) __attribute__((weak, alias("Default_Handler")));
+/* Front-end interrupts: mps2-an386 UART1 RX (IRQ 2, the QEMU front-end bridge);
+ * STM32F407 TIM2 (IRQ 28, the sample clock) and DMA2 stream 0 (IRQ 56, conversion done). */
+void Irq2_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void Irq28_Handler(void) __attribute__((weak, alias("Default_Handler")));
+void Irq56_Handler(void) __attribute__((weak, alias("Default_Handler")));
 
 typedef void (*vector_t)(void);
 
@@ -40,7 +45,17 @@ __attribute__((section(".isr_vector"), used)) const vector_t pz_vectors[16 + PZ_
     [14] = PendSV_Handler,
     [15] = SysTick_Handler,
     [16] = Irq0_Handler,
-    [17 ... 16 + PZ_NUM_IRQ - 1] = Default_Handler,
+    [17] = Default_Handler,
+    [18] = Irq2_Handler,
+    [19 ... 16 + 27] = Default_Handler,
+    [16 + 28] = Irq28_Handler,
+#if PZ_NUM_IRQ > 57
+    [16 + 29 ... 16 + 55] = Default_Handler,
+    [16 + 56] = Irq56_Handler,
+    [16 + 57 ... 16 + PZ_NUM_IRQ - 1] = Default_Handler,
+#else
+    [16 + 29 ... 16 + PZ_NUM_IRQ - 1] = Default_Handler,
+#endif
 };
 
 /* No floating-point instruction may execute before CPACR grants CP10/CP11, so this

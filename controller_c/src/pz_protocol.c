@@ -224,6 +224,156 @@ int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_
     return PZ_ERR_OK;
 }
 
+size_t pz_msg_frontend_sample_encode(const pz_msg_frontend_sample_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_SAMPLE_LEN) return 0u;
+    pz_proto_put_u8(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS], m->flags);
+    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_TIP], m->tip);
+    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE], m->charge);
+    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT], m->current);
+    return PZ_MSG_FRONTEND_SAMPLE_LEN;
+}
+
+int pz_msg_frontend_sample_decode(pz_msg_frontend_sample_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_SAMPLE_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->flags = buf[PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS];
+    m->tip = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_TIP]);
+    m->charge = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE]);
+    m->current = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT]);
+    return PZ_ERR_OK;
+}
+
+size_t pz_msg_frontend_command_encode(const pz_msg_frontend_command_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_COMMAND_LEN) return 0u;
+    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_DAC], m->dac);
+    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_STATUS], m->status);
+    return PZ_MSG_FRONTEND_COMMAND_LEN;
+}
+
+int pz_msg_frontend_command_decode(pz_msg_frontend_command_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->dac = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_DAC]);
+    m->status = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_STATUS]);
+    return PZ_ERR_OK;
+}
+
+size_t pz_msg_frontend_control_encode(const pz_msg_frontend_control_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_CONTROL_LEN) return 0u;
+    pz_proto_put_u8(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND], m->command);
+    pz_proto_put_u32(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ], m->rate_hz);
+    return PZ_MSG_FRONTEND_CONTROL_LEN;
+}
+
+int pz_msg_frontend_control_decode(pz_msg_frontend_control_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_CONTROL_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->command = buf[PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND];
+    m->rate_hz = pz_proto_get_u32(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ]);
+    return PZ_ERR_OK;
+}
+
+size_t pz_msg_wave_table_encode(const pz_msg_wave_table_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_WAVE_TABLE_LEN) return 0u;
+    pz_proto_put_u16(&buf[PZ_MSG_WAVE_TABLE_OFF_INDEX], m->index);
+    pz_proto_put_u8(&buf[PZ_MSG_WAVE_TABLE_OFF_COUNT], m->count);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V0], m->v0);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V1], m->v1);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V2], m->v2);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V3], m->v3);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V4], m->v4);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V5], m->v5);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V6], m->v6);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V7], m->v7);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V8], m->v8);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V9], m->v9);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V10], m->v10);
+    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V11], m->v11);
+    return PZ_MSG_WAVE_TABLE_LEN;
+}
+
+int pz_msg_wave_table_decode(pz_msg_wave_table_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_WAVE_TABLE_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->index = pz_proto_get_u16(&buf[PZ_MSG_WAVE_TABLE_OFF_INDEX]);
+    m->count = buf[PZ_MSG_WAVE_TABLE_OFF_COUNT];
+    m->v0 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V0]);
+    m->v1 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V1]);
+    m->v2 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V2]);
+    m->v3 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V3]);
+    m->v4 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V4]);
+    m->v5 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V5]);
+    m->v6 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V6]);
+    m->v7 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V7]);
+    m->v8 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V8]);
+    m->v9 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V9]);
+    m->v10 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V10]);
+    m->v11 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V11]);
+    return PZ_ERR_OK;
+}
+
+size_t pz_msg_wave_table_read_encode(const pz_msg_wave_table_read_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_WAVE_TABLE_READ_LEN) return 0u;
+    pz_proto_put_u16(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_INDEX], m->index);
+    pz_proto_put_u8(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_COUNT], m->count);
+    return PZ_MSG_WAVE_TABLE_READ_LEN;
+}
+
+int pz_msg_wave_table_read_decode(pz_msg_wave_table_read_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_WAVE_TABLE_READ_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->index = pz_proto_get_u16(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_INDEX]);
+    m->count = buf[PZ_MSG_WAVE_TABLE_READ_OFF_COUNT];
+    return PZ_ERR_OK;
+}
+
+size_t pz_msg_recorder_record_encode(const pz_msg_recorder_record_t *m, uint8_t *buf, size_t cap)
+{
+    if (m == NULL || buf == NULL || cap < PZ_MSG_RECORDER_RECORD_LEN) return 0u;
+    pz_proto_put_u32(&buf[PZ_MSG_RECORDER_RECORD_OFF_INDEX], m->index);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V0], m->v0);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V1], m->v1);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V2], m->v2);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V3], m->v3);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V4], m->v4);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V5], m->v5);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V6], m->v6);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V7], m->v7);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V8], m->v8);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V9], m->v9);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V10], m->v10);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V11], m->v11);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V12], m->v12);
+    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V13], m->v13);
+    return PZ_MSG_RECORDER_RECORD_LEN;
+}
+
+int pz_msg_recorder_record_decode(pz_msg_recorder_record_t *m, const uint8_t *buf, size_t len)
+{
+    if (m == NULL || buf == NULL || len != PZ_MSG_RECORDER_RECORD_LEN) return -PZ_ERR_BAD_LENGTH;
+    m->index = pz_proto_get_u32(&buf[PZ_MSG_RECORDER_RECORD_OFF_INDEX]);
+    m->v0 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V0]);
+    m->v1 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V1]);
+    m->v2 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V2]);
+    m->v3 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V3]);
+    m->v4 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V4]);
+    m->v5 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V5]);
+    m->v6 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V6]);
+    m->v7 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V7]);
+    m->v8 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V8]);
+    m->v9 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V9]);
+    m->v10 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V10]);
+    m->v11 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V11]);
+    m->v12 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V12]);
+    m->v13 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V13]);
+    return PZ_ERR_OK;
+}
+
 int pz_msg_payload_len(uint8_t msg_id)
 {
     switch (msg_id) {
@@ -237,6 +387,12 @@ int pz_msg_payload_len(uint8_t msg_id)
     case PZ_MSG_PARAM_GET: return (int)PZ_MSG_PARAM_GET_LEN;
     case PZ_MSG_PARAM_SET: return (int)PZ_MSG_PARAM_SET_LEN;
     case PZ_MSG_PARAM_VALUE: return (int)PZ_MSG_PARAM_VALUE_LEN;
+    case PZ_MSG_FRONTEND_SAMPLE: return (int)PZ_MSG_FRONTEND_SAMPLE_LEN;
+    case PZ_MSG_FRONTEND_COMMAND: return (int)PZ_MSG_FRONTEND_COMMAND_LEN;
+    case PZ_MSG_FRONTEND_CONTROL: return (int)PZ_MSG_FRONTEND_CONTROL_LEN;
+    case PZ_MSG_WAVE_TABLE: return (int)PZ_MSG_WAVE_TABLE_LEN;
+    case PZ_MSG_WAVE_TABLE_READ: return (int)PZ_MSG_WAVE_TABLE_READ_LEN;
+    case PZ_MSG_RECORDER_RECORD: return (int)PZ_MSG_RECORDER_RECORD_LEN;
     default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
@@ -254,6 +410,12 @@ int pz_msg_field_count(uint8_t msg_id)
     case PZ_MSG_PARAM_GET: return 2;
     case PZ_MSG_PARAM_SET: return 3;
     case PZ_MSG_PARAM_VALUE: return 3;
+    case PZ_MSG_FRONTEND_SAMPLE: return 4;
+    case PZ_MSG_FRONTEND_COMMAND: return 2;
+    case PZ_MSG_FRONTEND_CONTROL: return 2;
+    case PZ_MSG_WAVE_TABLE: return 14;
+    case PZ_MSG_WAVE_TABLE_READ: return 2;
+    case PZ_MSG_RECORDER_RECORD: return 15;
     default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
@@ -344,6 +506,75 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
         m.value = pz_proto_f32_from_bits(w[1]);
         m.result = (uint8_t)w[2];
         return pz_msg_param_value_encode(&m, buf, cap);
+    }
+    case PZ_MSG_FRONTEND_SAMPLE: {
+        pz_msg_frontend_sample_t m;
+        if (n_words < 4u) return 0u;
+        m.flags = (uint8_t)w[0];
+        m.tip = (uint16_t)w[1];
+        m.charge = (uint16_t)w[2];
+        m.current = (uint16_t)w[3];
+        return pz_msg_frontend_sample_encode(&m, buf, cap);
+    }
+    case PZ_MSG_FRONTEND_COMMAND: {
+        pz_msg_frontend_command_t m;
+        if (n_words < 2u) return 0u;
+        m.dac = (uint16_t)w[0];
+        m.status = (uint16_t)w[1];
+        return pz_msg_frontend_command_encode(&m, buf, cap);
+    }
+    case PZ_MSG_FRONTEND_CONTROL: {
+        pz_msg_frontend_control_t m;
+        if (n_words < 2u) return 0u;
+        m.command = (uint8_t)w[0];
+        m.rate_hz = w[1];
+        return pz_msg_frontend_control_encode(&m, buf, cap);
+    }
+    case PZ_MSG_WAVE_TABLE: {
+        pz_msg_wave_table_t m;
+        if (n_words < 14u) return 0u;
+        m.index = (uint16_t)w[0];
+        m.count = (uint8_t)w[1];
+        m.v0 = pz_proto_f32_from_bits(w[2]);
+        m.v1 = pz_proto_f32_from_bits(w[3]);
+        m.v2 = pz_proto_f32_from_bits(w[4]);
+        m.v3 = pz_proto_f32_from_bits(w[5]);
+        m.v4 = pz_proto_f32_from_bits(w[6]);
+        m.v5 = pz_proto_f32_from_bits(w[7]);
+        m.v6 = pz_proto_f32_from_bits(w[8]);
+        m.v7 = pz_proto_f32_from_bits(w[9]);
+        m.v8 = pz_proto_f32_from_bits(w[10]);
+        m.v9 = pz_proto_f32_from_bits(w[11]);
+        m.v10 = pz_proto_f32_from_bits(w[12]);
+        m.v11 = pz_proto_f32_from_bits(w[13]);
+        return pz_msg_wave_table_encode(&m, buf, cap);
+    }
+    case PZ_MSG_WAVE_TABLE_READ: {
+        pz_msg_wave_table_read_t m;
+        if (n_words < 2u) return 0u;
+        m.index = (uint16_t)w[0];
+        m.count = (uint8_t)w[1];
+        return pz_msg_wave_table_read_encode(&m, buf, cap);
+    }
+    case PZ_MSG_RECORDER_RECORD: {
+        pz_msg_recorder_record_t m;
+        if (n_words < 15u) return 0u;
+        m.index = w[0];
+        m.v0 = pz_proto_f32_from_bits(w[1]);
+        m.v1 = pz_proto_f32_from_bits(w[2]);
+        m.v2 = pz_proto_f32_from_bits(w[3]);
+        m.v3 = pz_proto_f32_from_bits(w[4]);
+        m.v4 = pz_proto_f32_from_bits(w[5]);
+        m.v5 = pz_proto_f32_from_bits(w[6]);
+        m.v6 = pz_proto_f32_from_bits(w[7]);
+        m.v7 = pz_proto_f32_from_bits(w[8]);
+        m.v8 = pz_proto_f32_from_bits(w[9]);
+        m.v9 = pz_proto_f32_from_bits(w[10]);
+        m.v10 = pz_proto_f32_from_bits(w[11]);
+        m.v11 = pz_proto_f32_from_bits(w[12]);
+        m.v12 = pz_proto_f32_from_bits(w[13]);
+        m.v13 = pz_proto_f32_from_bits(w[14]);
+        return pz_msg_recorder_record_encode(&m, buf, cap);
     }
     default: return 0u;
     }
@@ -464,6 +695,93 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
         w[0] = (uint32_t)m.param;
         w[1] = pz_proto_f32_to_bits(m.value);
         w[2] = (uint32_t)m.result;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_FRONTEND_SAMPLE: {
+        pz_msg_frontend_sample_t m;
+        int rc;
+        if (n_words < 4u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_frontend_sample_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = (uint32_t)m.flags;
+        w[1] = (uint32_t)m.tip;
+        w[2] = (uint32_t)m.charge;
+        w[3] = (uint32_t)m.current;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_FRONTEND_COMMAND: {
+        pz_msg_frontend_command_t m;
+        int rc;
+        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_frontend_command_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = (uint32_t)m.dac;
+        w[1] = (uint32_t)m.status;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_FRONTEND_CONTROL: {
+        pz_msg_frontend_control_t m;
+        int rc;
+        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_frontend_control_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = (uint32_t)m.command;
+        w[1] = m.rate_hz;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_WAVE_TABLE: {
+        pz_msg_wave_table_t m;
+        int rc;
+        if (n_words < 14u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_wave_table_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = (uint32_t)m.index;
+        w[1] = (uint32_t)m.count;
+        w[2] = pz_proto_f32_to_bits(m.v0);
+        w[3] = pz_proto_f32_to_bits(m.v1);
+        w[4] = pz_proto_f32_to_bits(m.v2);
+        w[5] = pz_proto_f32_to_bits(m.v3);
+        w[6] = pz_proto_f32_to_bits(m.v4);
+        w[7] = pz_proto_f32_to_bits(m.v5);
+        w[8] = pz_proto_f32_to_bits(m.v6);
+        w[9] = pz_proto_f32_to_bits(m.v7);
+        w[10] = pz_proto_f32_to_bits(m.v8);
+        w[11] = pz_proto_f32_to_bits(m.v9);
+        w[12] = pz_proto_f32_to_bits(m.v10);
+        w[13] = pz_proto_f32_to_bits(m.v11);
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_WAVE_TABLE_READ: {
+        pz_msg_wave_table_read_t m;
+        int rc;
+        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_wave_table_read_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = (uint32_t)m.index;
+        w[1] = (uint32_t)m.count;
+        return PZ_ERR_OK;
+    }
+    case PZ_MSG_RECORDER_RECORD: {
+        pz_msg_recorder_record_t m;
+        int rc;
+        if (n_words < 15u) return -PZ_ERR_BAD_LENGTH;
+        rc = pz_msg_recorder_record_decode(&m, buf, len);
+        if (rc != PZ_ERR_OK) return rc;
+        w[0] = m.index;
+        w[1] = pz_proto_f32_to_bits(m.v0);
+        w[2] = pz_proto_f32_to_bits(m.v1);
+        w[3] = pz_proto_f32_to_bits(m.v2);
+        w[4] = pz_proto_f32_to_bits(m.v3);
+        w[5] = pz_proto_f32_to_bits(m.v4);
+        w[6] = pz_proto_f32_to_bits(m.v5);
+        w[7] = pz_proto_f32_to_bits(m.v6);
+        w[8] = pz_proto_f32_to_bits(m.v7);
+        w[9] = pz_proto_f32_to_bits(m.v8);
+        w[10] = pz_proto_f32_to_bits(m.v9);
+        w[11] = pz_proto_f32_to_bits(m.v10);
+        w[12] = pz_proto_f32_to_bits(m.v11);
+        w[13] = pz_proto_f32_to_bits(m.v12);
+        w[14] = pz_proto_f32_to_bits(m.v13);
         return PZ_ERR_OK;
     }
     default: return -PZ_ERR_UNKNOWN_MSG;

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import socket
 import struct
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -170,6 +172,104 @@ class QemuFirmware:
         return err
 
     def __enter__(self) -> QemuFirmware:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# ---- the servo image: host link on UART0, the emulated front end on UART1 --------------
+class QemuServo:
+    """QEMU running piezoctl_fw.elf with UART0 (host link) and UART1 (front end) on two
+    loopback TCP ports (both ``server=on,wait=on``: QEMU starts the guest once both are
+    connected, in order UART0 then UART1 -- connect both, each retrying).
+
+    The front end is ``python -m piezoctl_emulator.frontend_bridge`` started by
+    :meth:`start_bridge` as its own process (its own interpreter: no GIL shared with the
+    host's recorder). Determinism does not depend on any of these timings: the bridge's
+    sample frames are the target's sample clock.
+    """
+
+    def __init__(self, elf: Path, timeout_s: float = 600.0, icount: bool = False,
+                 host_link: str = "pty") -> None:
+        self.host_port, self.fe_port = free_port(), free_port()
+        self.url = f"socket://127.0.0.1:{self.host_port}"
+        host = (f"tcp:127.0.0.1:{self.host_port},server=on,wait=on,nodelay=on"
+                if host_link == "tcp" else "pty")
+        cmd = qemu_cmd(elf, "-serial", host,
+                       "-serial", f"tcp:127.0.0.1:{self.fe_port},server=on,wait=on,nodelay=on")
+        cmd[1] = str(int(timeout_s))
+        if not icount:  # the bridge is the clock: virtual time plays no part in the result
+            i = cmd.index("-icount")
+            del cmd[i:i + 2]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.bridge: subprocess.Popen | None = None
+        self._err = b""
+        self._pty = threading.Event()
+        if host_link != "tcp":
+            # QEMU names the pty on stderr (after the front-end UART's connection, as it
+            # creates the chardevs in order): collect stderr in the background
+            self.url = ""
+            threading.Thread(target=self._read_out, args=(self.proc.stdout,), daemon=True).start()
+        threading.Thread(target=self._read_out, args=(self.proc.stderr,), daemon=True).start()
+
+    def _read_out(self, stream) -> None:
+        for line in iter(stream.readline, b""):
+            self._err += line
+            m = re.search(rb"(/dev/pts/\d+)", line)
+            if m and not self._pty.is_set():
+                self.url = m.group(1).decode()
+                self._pty.set()
+
+    def host_url(self, timeout: float = 30.0) -> str:
+        """The host link's URL (the pty QEMU opened, or the TCP socket URL)."""
+        if self.url:
+            return self.url
+        if not self._pty.wait(timeout):
+            raise RuntimeError(f"QEMU did not open a pty: {self._err.decode(errors='replace')}")
+        return self.url
+
+    def start_bridge(self, experiment: str, *, bench: str | None = None,
+                     inject: str | None = None, trace: Path | None = None,
+                     max_samples: int | None = None, timeout: float = 10.0) -> None:
+        cmd = [sys.executable, "-m", "piezoctl_emulator.frontend_bridge", experiment,
+               "--connect", f"127.0.0.1:{self.fe_port}", "--timeout", str(timeout)]
+        if bench:
+            cmd += ["--bench", bench]
+        if inject:
+            cmd += ["--inject", inject]
+        if trace:
+            cmd += ["--trace", str(trace)]
+        if max_samples is not None:
+            cmd += ["--max-samples", str(max_samples)]
+        self.bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+
+    def bridge_result(self, timeout: float = 60.0) -> tuple[int, str, str]:
+        """Wait for the bridge to end: (exit code, stdout, stderr)."""
+        assert self.bridge is not None
+        try:
+            out, err = self.bridge.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.bridge.kill()
+            out, err = self.bridge.communicate()
+            return -9, out, err
+        return self.bridge.returncode, out, err
+
+    def close(self) -> str:
+        if self.bridge is not None and self.bridge.poll() is None:
+            self.bridge.kill()
+            self.bridge.communicate()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self._err.decode(errors="replace")
+
+    def __enter__(self) -> QemuServo:
         return self
 
     def __exit__(self, *exc) -> None:

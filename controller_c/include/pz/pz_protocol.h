@@ -70,6 +70,44 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_SAMPLE_RATE 0x0003u /**< measurement / control rate [Hz] */
 #define PZ_PARAM_PROTOCOL_VERSION 0x0100u /**< protocol version of the node (read-only) [] */
 #define PZ_PARAM_NODE_ID 0x0101u /**< node id of the node (read-only) [] */
+#define PZ_PARAM_SERVO_COMMAND 0x0200u /**< servo command (write): 1 arm (start on the trigger), 2 stop (ramp to 0 V), 3 recorder trigger, 4 clear a latched fault; read: last command [] */
+#define PZ_PARAM_SERVO_STATE 0x0201u /**< servo state: 0 idle, 1 armed, 2 running, 3 ramping down, 4 faulted (read-only) (read-only) [] */
+#define PZ_PARAM_SERVO_FAULT 0x0202u /**< latched servo fault code (errors table), 0 = none (read-only) (read-only) [] */
+#define PZ_PARAM_SERVO_SAMPLES 0x0203u /**< samples processed since arm, mod 2^24 (read-only) (read-only) [] */
+#define PZ_PARAM_SERVO_RAMP_V_PER_S 0x0204u /**< ramp rate to 0 V on stop / host silence (> 0) [V/s] */
+#define PZ_PARAM_FE_WATCHDOG_PERIODS 0x0210u /**< front-end watchdog: sample ticks without a completed conversion before 0 V + fault (1..1000) [] */
+#define PZ_PARAM_HOST_POLICY 0x0211u /**< host silent: 0 keep running, 1 ramp to 0 V [] */
+#define PZ_PARAM_HOST_TIMEOUT_MS 0x0212u /**< host silent for this long (counted in sample periods) triggers HOST_POLICY (1..60000) [ms] */
+#define PZ_PARAM_LIMIT_TIP 0x0213u /**< plausibility limit |tip| (> 0) [m] */
+#define PZ_PARAM_LIMIT_CHARGE 0x0214u /**< plausibility limit |charge| (> 0) [C] */
+#define PZ_PARAM_LIMIT_CURRENT 0x0215u /**< plausibility limit |current| (> 0) [A] */
+#define PZ_PARAM_FE_TIP_LSB 0x0218u /**< front end: tip ADC LSB (read-only) (read-only) [m] */
+#define PZ_PARAM_FE_CHARGE_LSB 0x0219u /**< front end: charge ADC LSB (read-only) (read-only) [C] */
+#define PZ_PARAM_FE_CURRENT_LSB 0x021Au /**< front end: current ADC LSB (read-only) (read-only) [A] */
+#define PZ_PARAM_FE_DAC_LSB 0x021Bu /**< front end: amplifier-input DAC LSB in output volts (read-only) (read-only) [V] */
+#define PZ_PARAM_FE_ADC_BITS 0x021Cu /**< front end: ADC / DAC resolution in bits (read-only) (read-only) [] */
+#define PZ_PARAM_WAVE_KIND 0x0220u /**< wave: 0 zero, 1 step, 2 square, 3 sine, 4 chirp, 5 table [] */
+#define PZ_PARAM_WAVE_AMPLITUDE 0x0221u /**< wave amplitude [m] */
+#define PZ_PARAM_WAVE_OFFSET 0x0222u /**< wave offset (the reference before the start and between repeats) [m] */
+#define PZ_PARAM_WAVE_PERIOD 0x0223u /**< square / sine: period in wave steps (>= 2); chirp: length in wave steps [] */
+#define PZ_PARAM_WAVE_PHASE 0x0224u /**< sine phase [rad] */
+#define PZ_PARAM_WAVE_CHIRP_F0 0x0225u /**< chirp start frequency in cycles per wave step [] */
+#define PZ_PARAM_WAVE_CHIRP_F1 0x0226u /**< chirp end frequency in cycles per wave step [] */
+#define PZ_PARAM_WAVE_DELAY 0x0227u /**< samples from the trigger to the first wave step [] */
+#define PZ_PARAM_WAVE_RATE_DIV 0x0228u /**< wave step every RATE_DIV samples (1..65535) [] */
+#define PZ_PARAM_WAVE_REPEAT 0x0229u /**< cycles to play (0 = forever); table, square, sine, chirp [] */
+#define PZ_PARAM_WAVE_TRIGGER 0x022Au /**< 0 start with the first sample after arm, 1 on recorder trigger command [] */
+#define PZ_PARAM_WAVE_TABLE_LEN 0x022Bu /**< points of the uploaded table used (1..WAVE_TABLE_MAX) [] */
+#define PZ_PARAM_WAVE_TABLE_MAX 0x022Cu /**< capacity of the wave table in points (read-only) (read-only) [] */
+#define PZ_PARAM_REC_CHANNELS 0x0230u /**< recorder channel mask (bit i = channel i, docs/firmware.md), at most 14 [] */
+#define PZ_PARAM_REC_RATE_DIV 0x0231u /**< record every RATE_DIV samples (1..65535) [] */
+#define PZ_PARAM_REC_TRIGGER 0x0232u /**< 0 wave start, 1 threshold, 2 host command (SERVO_COMMAND 3) [] */
+#define PZ_PARAM_REC_THRESH_CHANNEL 0x0233u /**< threshold trigger: channel index [] */
+#define PZ_PARAM_REC_THRESHOLD 0x0234u /**< threshold trigger: level (rising crossing) [] */
+#define PZ_PARAM_REC_LENGTH 0x0235u /**< records to take after the trigger (0 = until stop) [] */
+#define PZ_PARAM_REC_CAPACITY 0x0236u /**< ring buffer capacity in records at the current channel count (read-only) (read-only) [] */
+#define PZ_PARAM_REC_COUNT 0x0237u /**< records taken since the trigger (read-only) (read-only) [] */
+#define PZ_PARAM_REC_DROPPED 0x0238u /**< records overwritten before they were sent (read-only) (read-only) [] */
 
 /* CAN: 11-bit id = (can_id << PZ_CAN_NODE_BITS) | sender node; seq mod 256 at bit 0. */
 #define PZ_CAN_BITRATE 1000000u
@@ -78,7 +116,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_CAN_ID(can_id, node) \
     ((uint32_t)(((uint32_t)(can_id) << PZ_CAN_NODE_BITS) | ((uint32_t)(node) & 0xFu)))
 
-#define PZ_MSG_FIELDS_MAX 5u
+#define PZ_MSG_FIELDS_MAX 15u
 
 /* ---- Fault (0x01): A node reports an error or fault (also used as an unsolicited status report). */
 #define PZ_MSG_FAULT 0x01u
@@ -397,6 +435,156 @@ size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, si
 /** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
  *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN or NULL. */
 int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len);
+
+/* ---- FrontendSample (0x30): Front end -> firmware (QEMU bridge): one tick of the sample clock with its ADC conversion; seq = sample index mod 2^16 (serial only). */
+#define PZ_MSG_FRONTEND_SAMPLE 0x30u
+#define PZ_MSG_FRONTEND_SAMPLE_LEN 7u
+#define PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS 0u
+#define PZ_MSG_FRONTEND_SAMPLE_OFF_TIP 1u
+#define PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE 3u
+#define PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT 5u
+typedef struct {
+    uint8_t flags; /**< bit0: the conversion completed (else the tick only feeds the front-end watchdog); bit 1+i: channel i (tip, charge, current) invalid */
+    uint16_t tip; /**< tip ADC code (0..2^FE_ADC_BITS-1, mid-scale = 0) [code] */
+    uint16_t charge; /**< charge ADC code [code] */
+    uint16_t current; /**< current ADC code [code] */
+} pz_msg_frontend_sample_t;
+/** @brief Payload of FrontendSample into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_FRONTEND_SAMPLE_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_frontend_sample_encode(const pz_msg_frontend_sample_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_SAMPLE_LEN or NULL. */
+int pz_msg_frontend_sample_decode(pz_msg_frontend_sample_t *m, const uint8_t *buf, size_t len);
+
+/* ---- FrontendCommand (0x31): Firmware -> front end (QEMU bridge): the amplifier-input DAC code for the sample with the same seq (serial only). */
+#define PZ_MSG_FRONTEND_COMMAND 0x31u
+#define PZ_MSG_FRONTEND_COMMAND_LEN 4u
+#define PZ_MSG_FRONTEND_COMMAND_OFF_DAC 0u
+#define PZ_MSG_FRONTEND_COMMAND_OFF_STATUS 2u
+typedef struct {
+    uint16_t dac; /**< DAC code (0..2^bits-1, mid-scale = 0 V) [code] */
+    uint16_t status; /**< servo status word of this sample (status_bits) */
+} pz_msg_frontend_command_t;
+/** @brief Payload of FrontendCommand into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_FRONTEND_COMMAND_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_frontend_command_encode(const pz_msg_frontend_command_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_COMMAND_LEN or NULL. */
+int pz_msg_frontend_command_decode(pz_msg_frontend_command_t *m, const uint8_t *buf, size_t len);
+
+/* ---- FrontendControl (0x32): Firmware -> front end (QEMU bridge): start (1) or stop (0) the sample clock (serial only). */
+#define PZ_MSG_FRONTEND_CONTROL 0x32u
+#define PZ_MSG_FRONTEND_CONTROL_LEN 5u
+#define PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND 0u
+#define PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ 1u
+typedef struct {
+    uint8_t command; /**< 1 start sampling at rate_hz, 0 stop */
+    uint32_t rate_hz; /**< sample rate [Hz] */
+} pz_msg_frontend_control_t;
+/** @brief Payload of FrontendControl into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_FRONTEND_CONTROL_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_frontend_control_encode(const pz_msg_frontend_control_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_CONTROL_LEN or NULL. */
+int pz_msg_frontend_control_decode(pz_msg_frontend_control_t *m, const uint8_t *buf, size_t len);
+
+/* ---- WaveTable (0x40): Host <-> firmware: points index .. index+count-1 of the wave table (host -> firmware: write; firmware -> host: the answer to WaveTableRead or the write's read-back) (serial only). */
+#define PZ_MSG_WAVE_TABLE 0x40u
+#define PZ_MSG_WAVE_TABLE_LEN 51u
+#define PZ_MSG_WAVE_TABLE_OFF_INDEX 0u
+#define PZ_MSG_WAVE_TABLE_OFF_COUNT 2u
+#define PZ_MSG_WAVE_TABLE_OFF_V0 3u
+#define PZ_MSG_WAVE_TABLE_OFF_V1 7u
+#define PZ_MSG_WAVE_TABLE_OFF_V2 11u
+#define PZ_MSG_WAVE_TABLE_OFF_V3 15u
+#define PZ_MSG_WAVE_TABLE_OFF_V4 19u
+#define PZ_MSG_WAVE_TABLE_OFF_V5 23u
+#define PZ_MSG_WAVE_TABLE_OFF_V6 27u
+#define PZ_MSG_WAVE_TABLE_OFF_V7 31u
+#define PZ_MSG_WAVE_TABLE_OFF_V8 35u
+#define PZ_MSG_WAVE_TABLE_OFF_V9 39u
+#define PZ_MSG_WAVE_TABLE_OFF_V10 43u
+#define PZ_MSG_WAVE_TABLE_OFF_V11 47u
+typedef struct {
+    uint16_t index; /**< first point */
+    uint8_t count; /**< points in this frame (1..12) */
+    float v0; /**< point index+0 [m] */
+    float v1; /**< point index+1 [m] */
+    float v2; /**< point index+2 [m] */
+    float v3; /**< point index+3 [m] */
+    float v4; /**< point index+4 [m] */
+    float v5; /**< point index+5 [m] */
+    float v6; /**< point index+6 [m] */
+    float v7; /**< point index+7 [m] */
+    float v8; /**< point index+8 [m] */
+    float v9; /**< point index+9 [m] */
+    float v10; /**< point index+10 [m] */
+    float v11; /**< point index+11 [m] */
+} pz_msg_wave_table_t;
+/** @brief Payload of WaveTable into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_WAVE_TABLE_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_wave_table_encode(const pz_msg_wave_table_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_WAVE_TABLE_LEN or NULL. */
+int pz_msg_wave_table_decode(pz_msg_wave_table_t *m, const uint8_t *buf, size_t len);
+
+/* ---- WaveTableRead (0x41): Host -> firmware: read count points of the wave table from index (answered with WaveTable) (serial only). */
+#define PZ_MSG_WAVE_TABLE_READ 0x41u
+#define PZ_MSG_WAVE_TABLE_READ_LEN 3u
+#define PZ_MSG_WAVE_TABLE_READ_OFF_INDEX 0u
+#define PZ_MSG_WAVE_TABLE_READ_OFF_COUNT 2u
+typedef struct {
+    uint16_t index; /**< first point */
+    uint8_t count; /**< points (1..12) */
+} pz_msg_wave_table_read_t;
+/** @brief Payload of WaveTableRead into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_WAVE_TABLE_READ_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_wave_table_read_encode(const pz_msg_wave_table_read_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_WAVE_TABLE_READ_LEN or NULL. */
+int pz_msg_wave_table_read_decode(pz_msg_wave_table_read_t *m, const uint8_t *buf, size_t len);
+
+/* ---- RecorderRecord (0x42): Firmware -> host: one record of the data recorder; seq = low 16 bits of index (serial only). */
+#define PZ_MSG_RECORDER_RECORD 0x42u
+#define PZ_MSG_RECORDER_RECORD_LEN 60u
+#define PZ_MSG_RECORDER_RECORD_OFF_INDEX 0u
+#define PZ_MSG_RECORDER_RECORD_OFF_V0 4u
+#define PZ_MSG_RECORDER_RECORD_OFF_V1 8u
+#define PZ_MSG_RECORDER_RECORD_OFF_V2 12u
+#define PZ_MSG_RECORDER_RECORD_OFF_V3 16u
+#define PZ_MSG_RECORDER_RECORD_OFF_V4 20u
+#define PZ_MSG_RECORDER_RECORD_OFF_V5 24u
+#define PZ_MSG_RECORDER_RECORD_OFF_V6 28u
+#define PZ_MSG_RECORDER_RECORD_OFF_V7 32u
+#define PZ_MSG_RECORDER_RECORD_OFF_V8 36u
+#define PZ_MSG_RECORDER_RECORD_OFF_V9 40u
+#define PZ_MSG_RECORDER_RECORD_OFF_V10 44u
+#define PZ_MSG_RECORDER_RECORD_OFF_V11 48u
+#define PZ_MSG_RECORDER_RECORD_OFF_V12 52u
+#define PZ_MSG_RECORDER_RECORD_OFF_V13 56u
+typedef struct {
+    uint32_t index; /**< record number since the trigger (gap-free unless REC_DROPPED > 0) */
+    float v0; /**< the 0-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v1; /**< the 1-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v2; /**< the 2-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v3; /**< the 3-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v4; /**< the 4-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v5; /**< the 5-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v6; /**< the 6-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v7; /**< the 7-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v8; /**< the 8-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v9; /**< the 9-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v10; /**< the 10-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v11; /**< the 11-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v12; /**< the 12-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v13; /**< the 13-th selected channel (REC_CHANNELS order), 0 if unused */
+} pz_msg_recorder_record_t;
+/** @brief Payload of RecorderRecord into buf. @param m the fields @param buf output
+ *  @param cap its size @return PZ_MSG_RECORDER_RECORD_LEN, or 0 if cap is too small or NULL. */
+size_t pz_msg_recorder_record_encode(const pz_msg_recorder_record_t *m, uint8_t *buf, size_t cap);
+/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
+ *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_RECORDER_RECORD_LEN or NULL. */
+int pz_msg_recorder_record_decode(pz_msg_recorder_record_t *m, const uint8_t *buf, size_t len);
 
 /** @brief Payload size of a message. @param msg_id message id
  *  @return the size, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */

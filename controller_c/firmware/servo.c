@@ -1,0 +1,350 @@
+/* The servo, see servo.h. */
+#include "servo.h"
+
+#include <string.h>
+
+#include "board/board.h"
+#include "link.h"
+#include "pz/pz_protocol.h"
+#include "recorder.h"
+#include "wave.h"
+
+static volatile uint32_t state = SERVO_IDLE;
+static volatile uint32_t fault_code, last_cmd, samples;
+static uint32_t rate;
+static uint32_t fe_missed, host_silent, host_flag;
+static float ramp_u, ramp_step;
+static uint16_t fault_seq;
+
+/* configuration (main loop writes while idle; the ISR reads) */
+static volatile uint32_t fe_wd_periods = 2u, host_policy, host_timeout_ms = 100u, host_periods;
+static volatile float lim_tip, lim_charge, lim_current, ramp_rate = 100.0f;
+
+static void set_host_timeout(uint32_t ms)
+{
+    host_timeout_ms = ms;
+    host_periods = (uint32_t)(((uint64_t)ms * rate + 999u) / 1000u);
+}
+
+void servo_init(uint32_t rate_hz)
+{
+    rate = rate_hz;
+    wave_defaults();
+    recorder_defaults();
+    /* default plausibility: inside the ADC range (the rail codes 0 and FE_ADC_MAX are out) */
+    lim_tip = ((float)FE_ADC_MID - 1.5f) * FE_TIP_LSB;
+    lim_charge = ((float)FE_ADC_MID - 1.5f) * FE_CHARGE_LSB;
+    lim_current = ((float)FE_ADC_MID - 1.5f) * FE_CURRENT_LSB;
+    set_host_timeout(100u);
+    state = SERVO_IDLE;
+}
+
+uint32_t servo_state(void) { return state; }
+
+static void send_fault(uint8_t code, uint32_t status, uint32_t detail)
+{
+    pz_msg_fault_t f = {code, (uint16_t)status, detail};
+    uint8_t pl[PZ_MSG_FAULT_LEN];
+    (void)pz_msg_fault_encode(&f, pl, sizeof pl);
+    fault_seq = (uint16_t)(fault_seq + 1u);
+    (void)link_send_isr(PZ_MSG_FAULT, fault_seq, pl, sizeof pl);
+}
+
+static void latch(uint8_t code, uint32_t status, uint32_t detail)
+{
+    if (state == SERVO_FAULT) return;
+    state = SERVO_FAULT;
+    fault_code = code;
+    send_fault(code, status, detail);
+}
+
+static int in_range(float v, float lim) { return v >= -lim && v <= lim; } /* NaN: 0 */
+
+float servo_bench_frontend(const fe_sample_t *s)
+{
+    const uint32_t ok = (uint32_t)in_range(s->tip, lim_tip) &
+                        (uint32_t)in_range(s->charge, lim_charge) &
+                        (uint32_t)in_range(s->current, lim_current);
+    return ok ? s->tip : 0.0f;
+}
+
+static void record(float r, const fe_sample_t *s, const pz_icsmc_output_t *o, const float *x,
+                   float u, uint32_t status, uint32_t flags)
+{
+    const float v[REC_NCH] = {r, s->tip, u, o->u_unsat, x[0], x[1], x[2], x[3], o->s, o->z,
+                              o->fhat, (float)((status & 0xFFFFu) | (flags << 16)),
+                              s->charge, s->current};
+    recorder_sample(v);
+}
+
+/* Host-silence and ramp bookkeeping; returns the flags. */
+static uint32_t host_check(void)
+{
+    if (link_host_activity) {
+        link_host_activity = 0u;
+        host_silent = 0u;
+        host_flag = 0u;
+    } else if (host_silent < 0xFFFFFFFFu) {
+        ++host_silent;
+    }
+    if (!host_flag && host_silent >= host_periods) {
+        host_flag = 1u;
+        if (host_policy == 1u && state == SERVO_RUNNING) {
+            state = SERVO_RAMP;
+            ramp_u = board_fe_volts;
+            send_fault((uint8_t)PZ_ERR_LINK_LOST, 0u, host_silent);
+        }
+    }
+    return host_flag ? SERVO_FLAG_HOST_SILENT : 0u;
+}
+
+static float ramp_next(void)
+{
+    if (ramp_u > ramp_step) ramp_u -= ramp_step;
+    else if (ramp_u < -ramp_step) ramp_u += ramp_step;
+    else ramp_u = 0.0f;
+    return ramp_u;
+}
+
+void servo_fe_complete(const fe_sample_t *s)
+{
+    static const pz_icsmc_output_t zero_out;
+    static const float zero_x[4];
+    uint32_t flags = host_check();
+    fe_missed = 0u;
+    uint32_t st = state;
+    if (st == SERVO_ARMED) {
+        pz_icsmc_reset(&fw_ctl);
+        (void)pz_observer_reset(&fw_obs, NULL);
+        samples = 0u;
+        state = st = SERVO_RUNNING;
+        if (wave_cfg.trigger == 0u) {
+            wave_trigger();
+            if (rec_cfg.trigger == REC_TRIG_WAVE) recorder_trigger();
+        }
+    }
+    if (st == SERVO_IDLE || st == SERVO_FAULT) {
+        board_fe_write(0.0f, st == SERVO_FAULT ? PZ_STATUS_WATCHDOG : 0u);
+        return;
+    }
+    samples = samples + 1u;
+    const float r = wave_next();
+    uint32_t status = 0u;
+    if (!in_range(s->tip, lim_tip) || !in_range(s->charge, lim_charge) ||
+        !in_range(s->current, lim_current)) {
+        const uint32_t which = (uint32_t)!in_range(s->tip, lim_tip) |
+                               ((uint32_t)!in_range(s->charge, lim_charge) << 1) |
+                               ((uint32_t)!in_range(s->current, lim_current) << 2);
+        status = PZ_STATUS_SENSOR_RANGE;
+        latch((uint8_t)PZ_ERR_SENSOR_RANGE, status, which);
+        board_fe_write(0.0f, status);
+        record(r, s, &zero_out, zero_x, 0.0f, status, flags | SERVO_FLAG_FAULT);
+        return;
+    }
+    if (st == SERVO_RAMP) {
+        const float u = ramp_next();
+        board_fe_write(u, 0u);
+        record(r, s, &zero_out, zero_x, u, 0u, flags | SERVO_FLAG_RAMP);
+        if (u == 0.0f) {
+            state = SERVO_IDLE;
+            board_fe_stop();
+        }
+        return;
+    }
+    const pz_observer_meas_t m = {{s->tip, s->charge, s->current}};
+    pz_observer_output_t ob;
+    const uint32_t st_obs = pz_observer_correct(&fw_obs, &m, &ob);
+    pz_icsmc_input_t in;
+    for (int i = 0; i < 4; ++i) in.x[i] = ob.x[i];
+    in.r = r;
+    pz_icsmc_output_t out;
+    status = (pz_icsmc_step(&fw_ctl, &in, &out) | st_obs) & 0x0FFFu;
+    float u = (float)out.u;
+    const float lim = fw_u_lim;
+    if (u > lim) {
+        u = lim;
+        status |= PZ_STATUS_SATURATED;
+    } else if (u < -lim) {
+        u = -lim;
+        status |= PZ_STATUS_SATURATED;
+    }
+    board_fe_write(u, status);
+    const uint32_t st2 = pz_observer_predict(&fw_obs, (pz_real)u);
+    status |= st2 & 0x0FFFu;
+    record(r, s, &out, in.x, u, status, flags | SERVO_FLAG_RUNNING);
+}
+
+void servo_fe_tick_missed(void)
+{
+    static const pz_icsmc_output_t zero_out;
+    static const float zero_x[4];
+    const uint32_t flags = host_check() | SERVO_FLAG_FE_MISSED;
+    const uint32_t st = state;
+    if (st != SERVO_RUNNING && st != SERVO_RAMP) {
+        board_fe_write(0.0f, 0u);
+        return;
+    }
+    samples = samples + 1u;
+    const float r = wave_next();
+    const fe_sample_t none = {__builtin_nanf(""), __builtin_nanf(""), __builtin_nanf("")};
+    if (++fe_missed >= fe_wd_periods) {
+        board_fe_write(0.0f, PZ_STATUS_WATCHDOG);
+        latch((uint8_t)PZ_ERR_WATCHDOG, PZ_STATUS_WATCHDOG, fe_missed);
+        record(r, &none, &zero_out, zero_x, 0.0f, PZ_STATUS_WATCHDOG, flags | SERVO_FLAG_FAULT);
+        return;
+    }
+    const float u = board_fe_volts; /* hold the last output */
+    board_fe_write(u, 0u);
+    record(r, &none, &zero_out, zero_x, u, 0u, flags);
+}
+
+int servo_poll(void) { return recorder_poll(); }
+
+/* ---- parameters (main loop) --------------------------------------------------------- */
+static int is_count(float v, float lo, float hi)
+{
+    return v >= lo && v <= hi && (float)(uint32_t)v == v;
+}
+
+static int cmd(float v)
+{
+    if (!is_count(v, 1.0f, 4.0f)) return PZ_ERR_BAD_PARAM;
+    const uint32_t c = (uint32_t)v;
+    last_cmd = c;
+    board_irq_disable();
+    int res = PZ_ERR_OK;
+    switch (c) {
+    case 1: /* arm */
+        if (state != SERVO_IDLE || !wave_check(&wave_cfg) || !recorder_check(&rec_cfg) ||
+            (fw_ctl.status & 0x00FFu)) {
+            res = PZ_ERR_BAD_PARAM;
+            break;
+        }
+        wave_reset();
+        recorder_arm();
+        fe_missed = host_silent = host_flag = 0u;
+        link_host_activity = 0u;
+        ramp_step = ramp_rate / (float)rate;
+        state = SERVO_ARMED;
+        if (board_fe_start(rate) != 0) {
+            state = SERVO_IDLE;
+            res = PZ_ERR_BAD_PARAM;
+        }
+        break;
+    case 2: /* stop: ramp to 0 V */
+        if (state == SERVO_RUNNING) {
+            ramp_u = board_fe_volts;
+            state = SERVO_RAMP;
+        } else if (state == SERVO_ARMED) {
+            state = SERVO_IDLE;
+        }
+        break;
+    case 3: /* recorder trigger (and the wave with WAVE_TRIGGER 1) */
+        recorder_trigger();
+        if (wave_cfg.trigger == 1u && state == SERVO_RUNNING) wave_trigger();
+        break;
+    default: /* 4: clear a latched fault */
+        if (state == SERVO_FAULT) {
+            fault_code = 0u;
+            state = SERVO_IDLE;
+        }
+        break;
+    }
+    board_irq_enable();
+    return res;
+}
+
+#define RO(val)                                                                              \
+    do {                                                                                     \
+        *value = (float)(val);                                                               \
+        return set ? PZ_ERR_READ_ONLY : PZ_ERR_OK;                                           \
+    } while (0)
+#define RW_COUNT(var, lo, hi)                                                                \
+    do {                                                                                     \
+        if (set) {                                                                           \
+            if (!idle || !is_count(v, (float)(lo), (float)(hi))) {                           \
+                *value = (float)(var);                                                       \
+                return PZ_ERR_BAD_PARAM;                                                     \
+            }                                                                                \
+            var = (uint32_t)v;                                                               \
+        }                                                                                    \
+        *value = (float)(var);                                                               \
+        return PZ_ERR_OK;                                                                    \
+    } while (0)
+#define RW_FLOAT(var, ok)                                                                    \
+    do {                                                                                     \
+        if (set) {                                                                           \
+            if (!idle || !(ok)) {                                                            \
+                *value = (var);                                                              \
+                return PZ_ERR_BAD_PARAM;                                                     \
+            }                                                                                \
+            var = v;                                                                         \
+        }                                                                                    \
+        *value = (var);                                                                      \
+        return PZ_ERR_OK;                                                                    \
+    } while (0)
+#define FIN(x) ((x) == (x) && (x) - (x) == 0.0f)
+
+int servo_param(uint16_t id, int set, float *value)
+{
+    const float v = set ? *value : 0.0f;
+    const int idle = state == SERVO_IDLE || state == SERVO_FAULT;
+    switch (id) {
+    case PZ_PARAM_SERVO_COMMAND:
+        if (set) {
+            const int r = cmd(v);
+            *value = (float)last_cmd;
+            return r;
+        }
+        *value = (float)last_cmd;
+        return PZ_ERR_OK;
+    case PZ_PARAM_SERVO_STATE: RO(state);
+    case PZ_PARAM_SERVO_FAULT: RO(fault_code);
+    case PZ_PARAM_SERVO_SAMPLES: RO(samples & 0xFFFFFFu);
+    case PZ_PARAM_SERVO_RAMP_V_PER_S: RW_FLOAT(ramp_rate, v > 0.0f && v <= 1e7f);
+    case PZ_PARAM_FE_WATCHDOG_PERIODS: RW_COUNT(fe_wd_periods, 1, 1000);
+    case PZ_PARAM_HOST_POLICY: RW_COUNT(host_policy, 0, 1);
+    case PZ_PARAM_HOST_TIMEOUT_MS:
+        if (set) {
+            if (!idle || !is_count(v, 1.0f, 60000.0f)) {
+                *value = (float)host_timeout_ms;
+                return PZ_ERR_BAD_PARAM;
+            }
+            set_host_timeout((uint32_t)v);
+        }
+        *value = (float)host_timeout_ms;
+        return PZ_ERR_OK;
+    case PZ_PARAM_LIMIT_TIP: RW_FLOAT(lim_tip, v > 0.0f && FIN(v));
+    case PZ_PARAM_LIMIT_CHARGE: RW_FLOAT(lim_charge, v > 0.0f && FIN(v));
+    case PZ_PARAM_LIMIT_CURRENT: RW_FLOAT(lim_current, v > 0.0f && FIN(v));
+    case PZ_PARAM_FE_TIP_LSB: RO(FE_TIP_LSB);
+    case PZ_PARAM_FE_CHARGE_LSB: RO(FE_CHARGE_LSB);
+    case PZ_PARAM_FE_CURRENT_LSB: RO(FE_CURRENT_LSB);
+    case PZ_PARAM_FE_DAC_LSB: RO(FE_DAC_LSB);
+    case PZ_PARAM_FE_ADC_BITS: RO(FE_ADC_BITS);
+    case PZ_PARAM_WAVE_KIND: RW_COUNT(wave_cfg.kind, 0, WAVE_KINDS - 1);
+    case PZ_PARAM_WAVE_AMPLITUDE: RW_FLOAT(wave_cfg.amplitude, FIN(v));
+    case PZ_PARAM_WAVE_OFFSET: RW_FLOAT(wave_cfg.offset, FIN(v));
+    case PZ_PARAM_WAVE_PERIOD: RW_FLOAT(wave_cfg.period, v >= 2.0f && v <= 16777216.0f);
+    case PZ_PARAM_WAVE_PHASE: RW_FLOAT(wave_cfg.phase, FIN(v));
+    case PZ_PARAM_WAVE_CHIRP_F0: RW_FLOAT(wave_cfg.f0, FIN(v));
+    case PZ_PARAM_WAVE_CHIRP_F1: RW_FLOAT(wave_cfg.f1, FIN(v));
+    case PZ_PARAM_WAVE_DELAY: RW_COUNT(wave_cfg.delay, 0, 16777216);
+    case PZ_PARAM_WAVE_RATE_DIV: RW_COUNT(wave_cfg.rate_div, 1, 65535);
+    case PZ_PARAM_WAVE_REPEAT: RW_COUNT(wave_cfg.repeat, 0, 16777216);
+    case PZ_PARAM_WAVE_TRIGGER: RW_COUNT(wave_cfg.trigger, 0, 1);
+    case PZ_PARAM_WAVE_TABLE_LEN: RW_COUNT(wave_cfg.table_len, 1, WAVE_TABLE_MAX);
+    case PZ_PARAM_WAVE_TABLE_MAX: RO(WAVE_TABLE_MAX);
+    case PZ_PARAM_REC_CHANNELS: RW_COUNT(rec_cfg.channels, 1, (1u << REC_NCH) - 1u);
+    case PZ_PARAM_REC_RATE_DIV: RW_COUNT(rec_cfg.rate_div, 1, 65535);
+    case PZ_PARAM_REC_TRIGGER: RW_COUNT(rec_cfg.trigger, 0, 2);
+    case PZ_PARAM_REC_THRESH_CHANNEL: RW_COUNT(rec_cfg.thresh_channel, 0, REC_NCH - 1u);
+    case PZ_PARAM_REC_THRESHOLD: RW_FLOAT(rec_cfg.threshold, FIN(v));
+    case PZ_PARAM_REC_LENGTH: RW_COUNT(rec_cfg.length, 0, 16777216);
+    case PZ_PARAM_REC_CAPACITY: RO(recorder_capacity());
+    case PZ_PARAM_REC_COUNT: RO(recorder_count() & 0xFFFFFFu);
+    case PZ_PARAM_REC_DROPPED: RO(recorder_dropped() & 0xFFFFFFu);
+    default:
+        return -1;
+    }
+}

@@ -1,0 +1,55 @@
+/**
+ * @file servo.h
+ * @brief The servo: the loop closed on the target, paced by the analog front end.
+ *
+ * Per sample (servo_fe_complete, interrupt context of the sample completion):
+ *   plausibility of tip / charge / current (NaN or |v| > LIMIT_* -> 0 V, latched fault
+ *   SENSOR_RANGE, Fault frame) -> wave_next() = r -> pz_observer_correct ->
+ *   pz_icsmc_step -> VOLTAGE_LIMIT clamp -> board_fe_write(u) -> pz_observer_predict(u)
+ *   -> recorder_sample. A tick without a completed conversion (servo_fe_tick_missed)
+ *   holds the output; FE_WATCHDOG_PERIODS of them in a row -> 0 V, latched fault
+ *   WATCHDOG. Host silent for HOST_TIMEOUT_MS (counted in sample periods, so it is
+ *   deterministic under QEMU) -> HOST_POLICY: keep running, or ramp to 0 V (fault
+ *   LINK_LOST). SERVO_COMMAND 2 (stop) ramps to 0 V at SERVO_RAMP_V_PER_S, then idles.
+ *
+ * States: SERVO_IDLE (0 V), SERVO_ARMED (waiting for the first sample: then controller
+ * and observer are reset and the wave / recorder triggers fire), SERVO_RUNNING,
+ * SERVO_RAMP (ramping to 0 V), SERVO_FAULT (0 V until SERVO_COMMAND 4).
+ */
+#ifndef PZ_SERVO_H
+#define PZ_SERVO_H
+
+#include <stdint.h>
+
+#include "board/frontend.h"
+#include "pz/pz_icsmc.h"
+#include "pz/pz_observer.h"
+
+enum { SERVO_IDLE = 0, SERVO_ARMED = 1, SERVO_RUNNING = 2, SERVO_RAMP = 3, SERVO_FAULT = 4 };
+
+/** Servo flags in bits 16..23 of the recorder's status channel. */
+#define SERVO_FLAG_FAULT 0x01u      /**< a fault is latched (output 0 V) */
+#define SERVO_FLAG_RAMP 0x02u       /**< ramping to 0 V (stop or host silent) */
+#define SERVO_FLAG_HOST_SILENT 0x04u /**< the host was silent for HOST_TIMEOUT_MS */
+#define SERVO_FLAG_FE_MISSED 0x08u  /**< this period's conversion did not complete */
+#define SERVO_FLAG_RUNNING 0x10u    /**< the control law produced this output */
+
+/** The controller and observer instances (main.c), shared with the co-processor mode. */
+extern pz_icsmc_t fw_ctl;
+extern pz_observer_t fw_obs;
+/** Voltage limit [V] (VOLTAGE_LIMIT), shared with the co-processor mode. */
+extern volatile float fw_u_lim;
+
+void servo_init(uint32_t rate_hz);
+/** ParamGet/ParamSet of a servo parameter (PZ_PARAM_SERVO_*, FE_*, HOST_*, LIMIT_*,
+ * WAVE_*, REC_*). @return PZ_ERR_* result, or -1 if id is not a servo parameter */
+int servo_param(uint16_t id, int set, float *value);
+/** @return SERVO_* state */
+uint32_t servo_state(void);
+/** Main loop work (recorder stream). @return 1 if it did something */
+int servo_poll(void);
+
+/** Cost per part, for the self-test benchmark: one sample through each part alone. */
+float servo_bench_frontend(const fe_sample_t *s);
+
+#endif /* PZ_SERVO_H */

@@ -1,0 +1,87 @@
+"""In-process float32 twin of the firmware's servo, with the same front end.
+
+The reference the QEMU servo run is compared with: the emulator's
+:class:`piezoctl_emulator.frontend_bridge.ServoWorld` (plant, devices, ADC and DAC -- the
+very objects the bridge uses, so the same seeded noise), and per sample exactly what
+``controller_c/firmware/servo.c`` does, with the host's float32 cffi build of the same C
+observer and controller:
+
+    codes -> SI in float32 ((code - mid) * lsb, as board/frontend.h) -> plausibility ->
+    r_k = float32(exp.reference(k Ts)) (the sequence ``sim`` feeds its controller) ->
+    observer correct -> ICSMC -> VOLTAGE_LIMIT clamp -> DAC code (fe_volts_to_dac, in
+    float32) -> observer predict(u)
+
+so the difference to the target is only what the two compilers and libms do differently.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["dac_code", "simulate_servo"]
+
+F32 = np.float32
+
+
+def dac_code(volts: float, dac_lsb: float, bits: int = 12) -> int:
+    """``fe_volts_to_dac`` of board/frontend.h, in float32 arithmetic."""
+    mid = 1 << (bits - 1)
+    top = (1 << bits) - 1
+    v = F32(volts)
+    if v != v:
+        return mid
+    c = F32(v / F32(dac_lsb))
+    if c >= F32(top - mid):
+        return top
+    if c <= F32(-mid):
+        return 0
+    n = int(F32(c + (F32(0.5) if c >= 0 else F32(-0.5))))
+    return n + mid
+
+
+def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalman",
+                   u_limit: float = 80.0, n: int | None = None,
+                   frontend: Any = None) -> dict[str, np.ndarray]:
+    """Run ``exp`` as the servo would; the log columns the target records, by name.
+
+    Returns ``r, y, u, u_unsat, q, qdot, Q, Qdot, s, z, fhat, status, dac, y_true`` per
+    sample (``y`` is the measured tip, as on the target).
+    """
+    from piezoctl_emulator.frontend_bridge import ServoWorld
+
+    from piezoctl.controller import load_controller
+    from piezoctl.observer import load_observer
+
+    world = ServoWorld(exp, devices, frontend)
+    fe = world.fe
+    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+    obs = load_observer(observer, exp.Ts, "f32")
+    obs.reset()
+    n = exp.n_steps if n is None else n
+    lsb = (F32(fe.tip_lsb), F32(fe.charge_lsb), F32(fe.current_lsb))
+    lim = F32(u_limit)
+    cols = {c: np.zeros(n) for c in ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s",
+                                     "z", "fhat", "status", "dac", "y_true")}
+    for k in range(n):
+        codes = world.codes()
+        meas = tuple(float(F32(c - fe.mid) * lsb[i]) for i, c in enumerate(codes))
+        r = float(F32(exp.reference(k * exp.Ts)))
+        x = obs.correct(meas).x
+        out = ctrl.step(x, r)
+        u = F32(out.u)
+        status = int(out.status) & 0x0FFF
+        if u > lim:
+            u, status = lim, status | 0x0100
+        elif u < -lim:
+            u, status = -lim, status | 0x0100
+        code = dac_code(float(u), fe.dac_lsb, fe.dac_bits)
+        obs.predict(float(u))
+        for name, v in (("r", r), ("y", meas[0]), ("u", float(u)), ("u_unsat", out.u_unsat),
+                        ("q", x[0]), ("qdot", x[1]), ("Q", x[2]), ("Qdot", x[3]),
+                        ("s", out.s), ("z", out.z), ("fhat", out.fhat), ("status", status),
+                        ("dac", code), ("y_true", world.true_tip())):
+            cols[name][k] = v
+        world.advance(code)
+    return cols

@@ -1,0 +1,408 @@
+"""The firmware as a servo: the host configures the target and records, the loop runs
+on the target paced by its analog front end (docs/firmware.md "Servo").
+
+:class:`Target` speaks protocol v1 to the firmware over any pyserial URL
+(``socket://127.0.0.1:PORT`` for QEMU, ``/dev/ttyACM0[@BAUD]`` for a board): parameters
+(ParamGet / ParamSet, every write read back), the wave table (WaveTable, read back), the
+servo commands (``SERVO_COMMAND``: arm, stop with the ramp to 0 V, recorder trigger,
+clear fault) and the recorder stream (``RecorderRecord`` frames with a gap-free index).
+:func:`run_on_target` does a whole experiment and writes the same ``log.csv`` /
+``metrics.json`` / ``plot.png`` as ``piezoctl sim`` (the host's recorder, metrics and plot
+code).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from piezoctl.remote import FirmwareStepper, RemoteError
+from piezoctl.transport import LinkError
+
+__all__ = ["CHANNELS", "SERVO_STATES", "Target", "TargetError", "TargetRun", "open_target",
+           "recorder_config", "run_on_target", "wave_config"]
+
+#: Recorder channels, bit i of REC_CHANNELS (controller_c/firmware/recorder.h).
+CHANNELS = ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat", "status",
+            "Q_meas", "Qdot_meas")
+#: SERVO_STATE values.
+SERVO_STATES = ("idle", "armed", "running", "ramp", "fault")
+WAVE_KINDS = {"zero": 0, "step": 1, "square": 2, "sine": 3, "chirp": 4, "table": 5}
+CMD_ARM, CMD_STOP, CMD_TRIGGER, CMD_CLEAR = 1.0, 2.0, 3.0, 4.0
+#: Default channels: everything log.csv has (r .. status).
+DEFAULT_CHANNELS = CHANNELS[:12]
+
+
+class TargetError(RuntimeError):
+    """The target refused a configuration, faulted, or lost records."""
+
+
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
+    """The wave-generator parameters (``WAVE_*`` names) that play ``exp.reference``.
+
+    Step: a delay of ``k0`` samples (the first ``k`` with ``k Ts >= t0``, as ``sim``).
+    Square: period ``rate / frequency`` samples (must be an integer, even). Sine: period
+    ``rate / frequency`` samples and the phase. Zero: kind 0. Returns ``(params, table)``
+    (``table`` is None: these kinds are generated on the target).
+    """
+    ref = exp.reference
+    Ts = exp.Ts
+    p: dict[str, float] = {"WAVE_KIND": WAVE_KINDS.get(ref.kind, 0), "WAVE_AMPLITUDE":
+                           ref.amplitude, "WAVE_OFFSET": ref.offset, "WAVE_RATE_DIV": 1,
+                           "WAVE_REPEAT": 0, "WAVE_TRIGGER": 0, "WAVE_PHASE": ref.phase}
+    if ref.kind == "zero":
+        p.update(WAVE_AMPLITUDE=0.0, WAVE_OFFSET=0.0, WAVE_PHASE=0.0)
+        return p, None
+    k0 = 0
+    while k0 * Ts < ref.t0:
+        k0 += 1
+    p["WAVE_DELAY"] = k0
+    if ref.kind in ("square", "sine"):
+        period = exp.rate_hz / ref.frequency
+        if ref.kind == "square" and (abs(period - round(period)) > 1e-9 or round(period) % 2):
+            raise ValueError(f"{exp.name}: reference.frequency {ref.frequency:g} Hz: the "
+                             "target plays a square wave of an even whole number of samples")
+        p["WAVE_PERIOD"] = round(period) if ref.kind == "square" else period
+    return p, None
+
+
+def table_wave(values: list[float], rate_div: int = 1, repeat: int = 1,
+               delay: int = 0) -> tuple[dict[str, float], list[float]]:
+    """Wave parameters for an uploaded table played ``repeat`` times (amplitude 1)."""
+    return ({"WAVE_KIND": WAVE_KINDS["table"], "WAVE_AMPLITUDE": 1.0, "WAVE_OFFSET": 0.0,
+             "WAVE_RATE_DIV": rate_div, "WAVE_REPEAT": repeat, "WAVE_TRIGGER": 0,
+             "WAVE_DELAY": delay, "WAVE_TABLE_LEN": len(values)}, list(values))
+
+
+def recorder_config(channels: tuple[str, ...] = DEFAULT_CHANNELS, rate_div: int = 1,
+                    trigger: str = "wave", length: int = 0, thresh_channel: str = "y",
+                    threshold: float = 0.0) -> dict[str, float]:
+    """Recorder parameters (``REC_*`` names)."""
+    bad = [c for c in channels if c not in CHANNELS]
+    if bad or not channels:
+        raise ValueError(f"recorder channels {bad or channels!r}: choose from {', '.join(CHANNELS)}")
+    mask = sum(1 << CHANNELS.index(c) for c in set(channels))
+    return {"REC_CHANNELS": mask, "REC_RATE_DIV": rate_div,
+            "REC_TRIGGER": {"wave": 0, "threshold": 1, "host": 2}[trigger],
+            "REC_THRESH_CHANNEL": CHANNELS.index(thresh_channel), "REC_THRESHOLD": threshold,
+            "REC_LENGTH": length}
+
+
+class Target(FirmwareStepper):
+    """The firmware's servo over a serial URL (see the module docstring).
+
+    Records (``RecorderRecord``) and Faults arriving while waiting for an answer are kept
+    in :attr:`records` / :attr:`faults`; nothing is dropped.
+    """
+
+    def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 2.0,
+                 connect_timeout: float = 0.0) -> None:
+        super().__init__(url, baudrate, timeout, connect_timeout)
+        self.name = f"target:{url}"
+        self.records: list[tuple[int, tuple[float, ...]]] = []
+        self._pids = {p.name: p.id for p in self._proto.params}
+        self._seq_wave = 0
+
+    def pid(self, name: str) -> int:
+        """Parameter id of a protocol parameter name."""
+        return self._pids[name]
+
+    def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
+        deadline = time.monotonic() + self.timeout
+        while True:
+            for frame in self._frames(deadline):
+                msg, fields = self._decode(frame)
+                if msg == "RecorderRecord":
+                    self.records.append((int(fields["index"]),
+                                         tuple(fields[f"v{i}"] for i in range(14))))
+                    continue
+                if msg == "Fault":
+                    self.faults.append({"seq": frame.seq, **fields})
+                    continue
+                if msg == want and (seq is None or frame.seq == (seq & 0xFFFF)):
+                    fields["_seq"] = frame.seq
+                    return fields
+            if time.monotonic() >= deadline:
+                raise LinkError(f"{self.name}: no {what} within {self.timeout:g} s "
+                                "(target dead or not running the piezoctl firmware?)")
+
+    def _decode(self, frame: Any) -> tuple[str, dict[str, Any]]:
+        from piezoctl.protocol import decode_message
+
+        msg, fields = decode_message(frame, self._proto)
+        return msg.name, fields
+
+    def poll(self, seconds: float) -> None:
+        """Receive (records, faults) for ``seconds`` of wall time.
+
+        Reads whatever has arrived every 5 ms instead of waking per byte: the stream is
+        throughput, not latency, and a reader woken per byte competes with the target
+        (QEMU) for the CPU.
+        """
+        assert self._ser is not None
+        deadline = time.monotonic() + seconds
+        while True:
+            try:
+                n = self._ser.in_waiting
+                data = self._ser.read(n) if n else b""
+            except (self._serial_exc, OSError) as exc:
+                raise LinkError(f"{self.name}: read failed: {exc}") from exc
+            if data:
+                for frame in self._dec.feed(data):
+                    msg, fields = self._decode(frame)
+                    if msg == "RecorderRecord":
+                        self.records.append((int(fields["index"]),
+                                             tuple(fields[f"v{i}"] for i in range(14))))
+                    elif msg == "Fault":
+                        self.faults.append({"seq": frame.seq, **fields})
+            if time.monotonic() >= deadline:
+                return
+            if not data:
+                time.sleep(0.005)
+
+    # ------------------------------------------------------------------ parameters
+    def get(self, name: str) -> float:
+        """ParamGet by protocol name."""
+        return self.get_param(self.pid(name))
+
+    def set(self, name: str, value: float) -> float:
+        """ParamSet by name; the value read back must be the float32 of ``value``."""
+        got = self.set_param(self.pid(name), float(value))
+        if got != _f32(value):
+            raise TargetError(f"{name}: wrote {value!r}, target holds {got!r}")
+        return got
+
+    def configure(self, params: dict[str, float]) -> None:
+        """Set every parameter (read back and verified)."""
+        for name, value in params.items():
+            self.set(name, value)
+
+    def upload_table(self, values: list[float]) -> None:
+        """Write the wave table and read it back (12 points per frame)."""
+        vmax = int(self.get("WAVE_TABLE_MAX"))
+        if not 1 <= len(values) <= vmax:
+            raise TargetError(f"wave table of {len(values)} points: the target holds 1..{vmax}")
+        for i in range(0, len(values), 12):
+            chunk = [_f32(v) for v in values[i:i + 12]]
+            fields = {"index": i, "count": len(chunk)}
+            fields.update({f"v{j}": (chunk[j] if j < len(chunk) else 0.0) for j in range(12)})
+            self._seq_wave = (self._seq_wave + 1) & 0xFFFF
+            self._send("WaveTable", fields, self._seq_wave)
+            back = self._recv("WaveTable", self._seq_wave, f"WaveTable read-back at {i}")
+            got = [float(back[f"v{j}"]) for j in range(len(chunk))]
+            if got != chunk:
+                raise TargetError(f"wave table point {i}..: wrote {chunk}, read back {got}")
+
+    def read_table(self, n: int) -> list[float]:
+        """Read ``n`` points of the wave table."""
+        out: list[float] = []
+        for i in range(0, n, 12):
+            cnt = min(12, n - i)
+            self._seq_wave = (self._seq_wave + 1) & 0xFFFF
+            self._send("WaveTableRead", {"index": i, "count": cnt}, self._seq_wave)
+            back = self._recv("WaveTable", self._seq_wave, f"WaveTable at {i}")
+            out += [float(back[f"v{j}"]) for j in range(cnt)]
+        return out
+
+    # ------------------------------------------------------------------ servo
+    def command(self, cmd: float) -> None:
+        """SERVO_COMMAND (1 arm, 2 stop, 3 trigger, 4 clear fault)."""
+        try:
+            self.set_param(self.pid("SERVO_COMMAND"), cmd)
+        except RemoteError as exc:
+            raise TargetError(f"the target refused SERVO_COMMAND {cmd:g} (state "
+                              f"{self.state()}, fault {self.get('SERVO_FAULT'):g})") from exc
+
+    def state(self) -> str:
+        """SERVO_STATE as a name."""
+        return SERVO_STATES[int(self.get("SERVO_STATE"))]
+
+    def stop(self, timeout: float = 5.0) -> str:
+        """Stop with the ramp to 0 V; wait (records keep arriving) until idle or faulted."""
+        self.command(CMD_STOP)
+        deadline = time.monotonic() + timeout
+        st = self.state()
+        while st in ("running", "ramp", "armed") and time.monotonic() < deadline:
+            self.poll(0.05)
+            st = self.state()
+        return st
+
+    def info(self) -> dict[str, Any]:
+        """Version, rate, limits, state, front end, wave table and recorder capacity."""
+        hb = self.heartbeat()
+        names = ("SAMPLE_RATE", "VOLTAGE_LIMIT", "LIMIT_TIP", "LIMIT_CHARGE", "LIMIT_CURRENT",
+                 "FE_ADC_BITS", "FE_TIP_LSB", "FE_CHARGE_LSB", "FE_CURRENT_LSB", "FE_DAC_LSB",
+                 "FE_WATCHDOG_PERIODS", "HOST_POLICY", "HOST_TIMEOUT_MS", "WAVE_TABLE_MAX",
+                 "REC_CAPACITY", "SERVO_FAULT", "SERVO_SAMPLES")
+        d: dict[str, Any] = {"protocol_version": hb["protocol_version"], "uptime_ms": hb["uptime"],
+                             "node_state": hb["state"], "state": self.state()}
+        d.update({n.lower(): self.get(n) for n in names})
+        return d
+
+    def collect(self, n: int, timeout: float, on_progress: Callable[[int], None] | None = None
+                ) -> list[tuple[int, tuple[float, ...]]]:
+        """Receive records until ``n`` have arrived; fail on a fault or a silent target.
+
+        ``timeout`` bounds the wall time without a new record (a liveness check only).
+        """
+        last_n, last_t = len(self.records), time.monotonic()
+        while len(self.records) < n:
+            self.poll(0.2)
+            if self.faults and any(f["code"] for f in self.faults):
+                raise TargetError(f"target fault during the run: {self.faults[-1]}")
+            if len(self.records) != last_n:
+                last_n, last_t = len(self.records), time.monotonic()
+                if on_progress:
+                    on_progress(last_n)
+            elif time.monotonic() - last_t > timeout:
+                raise TargetError(f"no record for {timeout:g} s after {last_n} of {n} "
+                                  f"(state {self.state()}): the target missed samples")
+        return self.records[:n]
+
+
+def open_target(spec: str, timeout: float = 2.0, connect_timeout: float = 0.0) -> Target:
+    """``URL[@BAUD]`` (or ``firmware:URL[@BAUD]``) -> a :class:`Target` (Heartbeat checked)."""
+    rest = spec.split(":", 1)[1] if spec.startswith("firmware:") else spec
+    url, _, baud = rest.rpartition("@") if "@" in rest else (rest, "", "")
+    t = Target(url, int(float(baud)) if baud else 2_625_000, timeout, connect_timeout)
+    try:
+        t.heartbeat()
+    except BaseException:
+        t.close()
+        raise
+    return t
+
+
+def check_gap_free(records: list[tuple[int, tuple[float, ...]]]) -> None:
+    """Raise :class:`TargetError` unless the indices are 0, 1, 2, ... without a gap."""
+    idx = np.array([r[0] for r in records], dtype=np.int64)
+    bad = np.nonzero(idx != np.arange(len(idx)))[0]
+    if len(bad):
+        i = int(bad[0])
+        raise TargetError(f"recorder: record {i} has index {int(idx[i])}: "
+                          f"{int(idx[i]) - i} sample(s) lost")
+
+
+@dataclass
+class TargetRun:
+    """What :func:`run_on_target` produced."""
+
+    log: dict[str, np.ndarray]
+    metrics: dict[str, float]
+    out_dir: Path | None
+    info: dict[str, Any]
+    faults: list[dict[str, Any]]
+
+
+def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple[str, ...],
+                   Ts: float, rate_div: int = 1) -> dict[str, np.ndarray]:
+    """Records -> the columns of log.csv (missing ones NaN; status as the integer)."""
+    from piezoctl.recorder import COLUMNS
+
+    order = [c for c in CHANNELS if c in channels]
+    n = len(records)
+    vals = np.array([r[1][:len(order)] for r in records], dtype=np.float64).reshape(n, len(order))
+    log = {c: np.full(n, math.nan) for c in COLUMNS}
+    log["t"] = np.array([r[0] for r in records], dtype=np.float64) * Ts * rate_div
+    for j, c in enumerate(order):
+        if c in log:
+            log[c] = vals[:, j]
+    if "status" in order:
+        log["status"] = vals[:, order.index("status")].astype(np.int64).astype(np.float64)
+    return log
+
+
+def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
+                  observer: str = "paper_kalman", extra: dict[str, float] | None = None,
+                  table: list[float] | None = None, record_timeout: float = 30.0,
+                  progress: bool = False) -> TargetRun:
+    """Configure the target for ``exp``, run it, record ``exp.n_steps`` samples, stop.
+
+    Uploads the experiment's controller (with overrides, at Ts) and the observer design,
+    the wave (:func:`wave_config`, or ``table``), the recorder (all log channels, every
+    sample, triggered at the wave start) and ``extra`` parameters (safety limits,
+    policies); every value is read back. Then arms the servo; the front end (the sampling
+    hardware, or the QEMU bridge) paces the loop; the host only receives records. Ctrl-C
+    stops the target with the ramp to 0 V and re-raises.
+    """
+    from piezoctl.controller import load_controller
+    from piezoctl.metrics import compute_metrics
+    from piezoctl.observer import load_observer_design
+    from piezoctl.recorder import COLUMNS, Recorder
+
+    rate = target.get("SAMPLE_RATE")
+    if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
+        raise TargetError(f"the target samples at {rate:g} Hz, {exp.name} needs "
+                          f"{exp.rate_hz:g} Hz: rebuild the firmware with RATE_HZ={exp.rate_hz:g}")
+    if target.state() == "fault":
+        target.command(CMD_CLEAR)
+    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+    params = getattr(ctrl, "params", None)
+    if params is None or type(params).__name__ != "IcsmcParams":
+        raise TargetError(f"the target runs the ICSMC; {exp.controller!r} is not one")
+    target.upload_controller(params)
+    target.upload_observer(load_observer_design(observer, exp.Ts))
+    wave, _ = wave_config(exp)
+    if table is not None:
+        wave, _ = table_wave(table)
+        target.upload_table(table)
+    rec = recorder_config()
+    target.configure({**wave, **rec, **(extra or {})})
+    info = target.info()
+    n = exp.n_steps
+    target.records.clear()
+    target.faults.clear()
+    target.command(CMD_ARM)
+    try:
+        last = [0.0]
+
+        def show(k: int) -> None:
+            now = time.monotonic()
+            if progress and now - last[0] > 5.0:
+                last[0] = now
+                print(f"target {exp.name}: {k}/{n} records", flush=True)
+
+        records = target.collect(n, record_timeout, show)
+    except KeyboardInterrupt:
+        target.stop()
+        raise
+    except BaseException:
+        try:
+            target.stop()
+        except Exception:  # noqa: BLE001 - best effort on an already failing run
+            pass
+        raise
+    target.stop()
+    check_gap_free(records)
+    log = records_to_log(records, DEFAULT_CHANNELS, exp.Ts)
+    metrics = compute_metrics(log, float(params.u_limit), exp.Ts)
+    metrics["records"] = len(records)
+    metrics["recorder_dropped"] = int(target.get("REC_DROPPED"))
+    out_path = Path(out_dir) if out_dir is not None else None
+    if out_path is not None:
+        from piezoctl.plotting import plot_run
+
+        out_path.mkdir(parents=True, exist_ok=True)
+        with Recorder(out_path / "log.csv") as r:
+            for i in range(n):
+                r.append(tuple(int(log[c][i]) if c == "status" else float(log[c][i])
+                               for c in COLUMNS))
+        meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
+                "controller": exp.controller, "observer": observer, "precision": "f32",
+                "rate_hz": exp.rate_hz, "duration_s": exp.duration, "mode": "target",
+                "target": {k: v for k, v in info.items()}}
+        (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
+        plot_run(log, out_path / "plot.png", title=f"{exp.name} ({exp.controller}, on target)",
+                 u_limit=float(params.u_limit))
+    return TargetRun(log, metrics, out_path, info, list(target.faults))
