@@ -106,21 +106,24 @@ CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c $(CTRL)/src/pz_observer
 COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
 FW_SRCS := main.c link.c servo.c wave.c recorder.c $(FE_SRC)
 ST_SRCS := selftest.c semihosting.c
+SB_SRCS := servobench.c servo.c wave.c recorder.c link.c semihosting.c
 
 obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(subst ../,ctrl/,$(1)))
 CTRL_OBJS := $(call obj,$(CTRL_SRCS))
 COMMON_OBJS := $(call obj,$(COMMON_SRCS))
 FW_OBJS := $(call obj,$(FW_SRCS))
 ST_OBJS := $(call obj,$(ST_SRCS))
+SB_OBJS := $(call obj,$(SB_SRCS))
 PARAMS := $(BUILD)/params_gen.h
 HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcard *.h board/*.h)
 FW_OBJS_DIRS := $(BUILD)/obj/board
 
 FW_ELF := $(BUILD)/piezoctl_fw.elf
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
+SB_ELF := $(BUILD)/piezoctl_servobench.elf
 
 .PHONY: all size clean qemu qemu-selftest flash hil-qemu FORCE
-all: $(FW_ELF) $(ST_ELF) size
+all: $(FW_ELF) $(ST_ELF) $(SB_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
 # new RATE_HZ or an edited TOML always reaches the image.
@@ -146,6 +149,10 @@ $(FW_ELF): $(COMMON_OBJS) $(FW_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
 	@printf "  LD      %s\n" $@
 	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
 $(ST_ELF): $(COMMON_OBJS) $(ST_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+	@printf "  LD      %s\n" $@
+	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
+
+$(SB_ELF): $(COMMON_OBJS) $(SB_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
 	@printf "  LD      %s\n" $@
 	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
 

@@ -10,7 +10,9 @@
 rec_cfg_t rec_cfg;
 
 static uint32_t ring[REC_WORDS];
-static uint32_t stride = 2u, cap = REC_WORDS / 2u;
+static uint32_t stride = 2u, cap = REC_WORDS / 2u, nsel, span;
+static uint8_t sel[REC_NCH];        /* selected channel indices, in channel order */
+static uint32_t wpos, rpos;         /* word offsets of the next write / read entry */
 static volatile uint32_t head, tail; /* entries; head written by the ISR, tail by main */
 static volatile uint32_t triggered, taken, dropped;
 static uint32_t div_cnt, have_prev;
@@ -38,9 +40,14 @@ int recorder_check(const rec_cfg_t *c)
 
 void recorder_arm(void)
 {
-    stride = popcount(rec_cfg.channels) + 1u;
+    nsel = 0u;
+    for (uint32_t i = 0; i < REC_NCH; ++i)
+        if (rec_cfg.channels & (1u << i)) sel[nsel++] = (uint8_t)i;
+    stride = nsel + 1u;
     cap = REC_WORDS / stride;
+    span = cap * stride;
     head = tail = 0u;
+    wpos = rpos = 0u;
     triggered = taken = dropped = 0u;
     div_cnt = have_prev = 0u;
 }
@@ -70,10 +77,16 @@ void recorder_sample(const float v[REC_NCH])
         dropped = dropped + 1u;
         return;
     }
-    uint32_t *dst = &ring[(h % cap) * stride];
-    *dst++ = index;
-    for (uint32_t i = 0, m = c->channels; m; ++i, m >>= 1)
-        if (m & 1u) memcpy(dst++, &v[i], 4);
+    uint32_t *dst = &ring[wpos];
+    dst[0] = index;
+    for (uint32_t i = 0; i < nsel; ++i) {
+        union {
+            float f;
+            uint32_t u;
+        } w = {v[sel[i]]}; /* raw bits (no memcpy call: -ffreestanding) */
+        dst[1u + i] = w.u;
+    }
+    wpos = wpos + stride >= span ? 0u : wpos + stride;
     head = h + 1u;
 }
 
@@ -81,7 +94,7 @@ int recorder_poll(void)
 {
     const uint32_t t = tail;
     if (t == head) return 0;
-    const uint32_t *src = &ring[(t % cap) * stride];
+    const uint32_t *src = &ring[rpos];
     pz_msg_recorder_record_t m;
     memset(&m, 0, sizeof m);
     m.index = src[0];
@@ -95,6 +108,7 @@ int recorder_poll(void)
     if (!link_send_main_if_room(PZ_MSG_RECORDER_RECORD, (uint16_t)(m.index & 0xFFFFu), pl,
                                 sizeof pl))
         return 0;
+    rpos = rpos + stride >= span ? 0u : rpos + stride;
     tail = t + 1u;
     return 1;
 }

@@ -60,6 +60,16 @@ static void latch(uint8_t code, uint32_t status, uint32_t detail)
 
 static int in_range(float v, float lim) { return v >= -lim && v <= lim; } /* NaN: 0 */
 
+/* The command the DAC gets for u: the voltage limit holds for the DAC's rounded output
+ * too (a code rounded beyond +-lim is moved one code toward 0 V). */
+static float dac_safe(float u, float lim)
+{
+    const float v = (float)((int32_t)fe_volts_to_dac(u) - FE_DAC_MID) * FE_DAC_LSB;
+    if (v > lim) return u - FE_DAC_LSB;
+    if (v < -lim) return u + FE_DAC_LSB;
+    return u;
+}
+
 float servo_bench_frontend(const fe_sample_t *s)
 {
     const uint32_t ok = (uint32_t)in_range(s->tip, lim_tip) &
@@ -158,7 +168,11 @@ void servo_fe_complete(const fe_sample_t *s)
     for (int i = 0; i < 4; ++i) in.x[i] = ob.x[i];
     in.r = r;
     pz_icsmc_output_t out;
-    status = (pz_icsmc_step(&fw_ctl, &in, &out) | st_obs) & 0x0FFFu;
+    /* the observer ran the MRC at the corrected charge: share its estimate (one MRC per
+     * period); with the observer's MRC off the controller evaluates its own */
+    const uint32_t st_ctl = fw_obs.p.use_mrc ? pz_icsmc_step_fhat(&fw_ctl, &in, ob.fhat, &out)
+                                             : pz_icsmc_step(&fw_ctl, &in, &out);
+    status = (st_ctl | st_obs) & 0x0FFFu;
     float u = (float)out.u;
     const float lim = fw_u_lim;
     if (u > lim) {
@@ -168,7 +182,7 @@ void servo_fe_complete(const fe_sample_t *s)
         u = -lim;
         status |= PZ_STATUS_SATURATED;
     }
-    board_fe_write(u, status);
+    board_fe_write(dac_safe(u, lim), status);
     const uint32_t st2 = pz_observer_predict(&fw_obs, (pz_real)u);
     status |= st2 & 0x0FFFu;
     record(r, s, &out, in.x, u, status, flags | SERVO_FLAG_RUNNING);

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     t_start = time.monotonic()
 
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
     from piezoctl.target import TargetError, open_target, run_on_target
 
     exp = Experiment.load(a.experiment)

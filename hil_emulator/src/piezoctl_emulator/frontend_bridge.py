@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from piezoctl.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
 from .devices import Amplifier, ChargeAmplifier, CurrentMonitor, DeviceConfig, DisplacementSensor
 from .disturbance import make_disturbance
@@ -310,7 +310,7 @@ def _injection_from_json(text: str | None) -> Injection:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m piezoctl_emulator.frontend_bridge EXP --connect HOST:PORT``."""
-    from piezoctl.experiment import Experiment
+    from piezoctl_core.experiment import Experiment
 
     ap = argparse.ArgumentParser(prog="piezoctl-frontend-bridge",
                                  description="the emulated analog front end of the firmware")

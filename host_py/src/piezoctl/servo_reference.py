@@ -77,6 +77,11 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
         elif u < -lim:
             u, status = -lim, status | 0x0100
         code = dac_code(float(u), fe.dac_lsb, fe.dac_bits)
+        v_dac = F32(code - fe.dac_mid) * F32(fe.dac_lsb)  # servo.c dac_safe
+        if v_dac > lim:
+            code = dac_code(float(F32(u - F32(fe.dac_lsb))), fe.dac_lsb, fe.dac_bits)
+        elif v_dac < -lim:
+            code = dac_code(float(F32(u + F32(fe.dac_lsb))), fe.dac_lsb, fe.dac_bits)
         obs.predict(float(u))
         for name, v in (("r", r), ("y", meas[0]), ("u", float(u)), ("u_unsat", out.u_unsat),
                         ("q", x[0]), ("qdot", x[1]), ("Q", x[2]), ("Qdot", x[3]),

@@ -138,7 +138,7 @@ class Target(FirmwareStepper):
                                 "(target dead or not running the piezoctl firmware?)")
 
     def _decode(self, frame: Any) -> tuple[str, dict[str, Any]]:
-        from piezoctl.protocol import decode_message
+        from piezoctl_core.protocol import decode_message
 
         msg, fields = decode_message(frame, self._proto)
         return msg.name, fields

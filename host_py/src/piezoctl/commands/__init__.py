@@ -14,5 +14,6 @@ MODULES: dict[str, str] = {
     "design": "piezoctl.commands.design",
     "report": "piezoctl.commands.report",
     "sweep": "piezoctl.sweep_cli",
+    "target": "piezoctl.commands.target",
 }
 COMMANDS: tuple[str, ...] = tuple(MODULES)

@@ -1,0 +1,180 @@
+/* Servo ISR budget image: the servo's sample ISR (servo_fe_complete) and each of its parts
+ * on a synthetic closed-loop-like sample sequence, timed with the board counter; exits
+ * through semihosting. benchmarks/firmware_budget.py boots it under QEMU -icount shift=0
+ * (1 instruction = 1 ns of virtual time) and converts ticks to instructions with the CAL
+ * line; on the STM32F407 the counter is DWT->CYCCNT, i.e. the same lines give cycles.
+ *
+ * Output: "CAL instr ticks hz", then "PART name n ticks" per part:
+ *   isr        servo_fe_complete: plausibility, wave, observer correct, ICSMC (+ its MRC),
+ *              clamp, DAC write (stubbed: the code computation only), observer predict,
+ *              recorder (12 channels)
+ *   frontend   code -> SI for the three channels, plausibility, DAC code
+ *   observer   pz_observer_correct + pz_observer_predict (incl. the observer's MRC)
+ *   icsmc_mrc  pz_icsmc_step (ICSMC + its MRC)
+ *   wave       wave_next (step)
+ *   recorder   recorder_sample (12 of 14 channels, every sample)
+ *   base       the loop with an empty call (subtracted by the script) */
+#include <stdint.h>
+
+#include "board/board.h"
+#include "board/frontend.h"
+#include "params_gen.h"
+#include "pz/pz_protocol.h"
+#include "recorder.h"
+#include "semihosting.h"
+#include "servo.h"
+#include "wave.h"
+
+#ifndef PZ_BENCH_N
+#define PZ_BENCH_N 1000u
+#endif
+
+pz_icsmc_t fw_ctl;
+pz_observer_t fw_obs;
+volatile float fw_u_lim = 80.0f;
+volatile float board_fe_volts;
+static volatile uint32_t dac_sink;
+
+int board_fe_start(uint32_t rate_hz) { return rate_hz ? 0 : -1; }
+void board_fe_stop(void) {}
+void board_fe_write(float volts, uint32_t status)
+{
+    const uint32_t code = fe_volts_to_dac(volts);
+    board_fe_volts = (float)((int32_t)code - FE_DAC_MID) * FE_DAC_LSB;
+    dac_sink = code ^ status;
+}
+
+static void put(char c)
+{
+    while (!board_uart_putc((uint8_t)c)) {
+    }
+}
+static void puts_(const char *s)
+{
+    while (*s) put(*s++);
+}
+static void put_dec(uint32_t v)
+{
+    char b[11];
+    int n = 0;
+    do {
+        b[n++] = (char)('0' + v % 10u);
+        v /= 10u;
+    } while (v);
+    while (n) put(b[--n]);
+}
+
+/* A sample k of a plausible closed-loop trajectory: tip ~ 10 um step with ringing,
+ * charge ~ 2 uC, current ~ uA, as ADC codes (triangles + LCG noise, all in range). */
+static uint32_t lcg = 12345u;
+static fe_sample_t sample(uint32_t k)
+{
+    lcg = lcg * 1664525u + 1013904223u;
+    const int32_t noise = (int32_t)(lcg >> 26) - 32;
+    const int32_t tri = (int32_t)(k % 200u < 100u ? k % 200u : 200u - k % 200u) - 50;
+    const uint32_t tip = (uint32_t)(FE_ADC_MID + (FE_ADC_MID * 10) / 26 + tri * 8 + noise);
+    const uint32_t q = (uint32_t)(FE_ADC_MID + FE_ADC_MID / 5 + tri * 4 + noise);
+    const uint32_t i = (uint32_t)(FE_ADC_MID + tri * 16 + noise);
+    const fe_sample_t s = {fe_code_to_si(tip, FE_TIP_LSB), fe_code_to_si(q, FE_CHARGE_LSB),
+                           fe_code_to_si(i, FE_CURRENT_LSB)};
+    return s;
+}
+
+static fe_sample_t seq[PZ_BENCH_N];
+static float recv[REC_NCH];
+
+enum { P_ISR, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_BASE, P_N };
+static const char *const names[P_N] = {"isr", "frontend", "observer", "icsmc_mrc", "wave",
+                                       "recorder", "base"};
+
+__attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s, uint32_t k)
+{
+    switch (which) {
+    case P_ISR:
+        servo_fe_complete(s);
+        break;
+    case P_FE: {
+        const uint32_t codes[3] = {(uint32_t)(s->tip / FE_TIP_LSB) + (uint32_t)FE_ADC_MID,
+                                   (uint32_t)k & 0xFFFu, 7u};
+        fe_sample_t t = {fe_code_to_si(codes[0], FE_TIP_LSB), fe_code_to_si(codes[1], FE_CHARGE_LSB),
+                         fe_code_to_si(codes[2], FE_CURRENT_LSB)};
+        board_fe_write(servo_bench_frontend(&t), 0u);
+        break;
+    }
+    case P_OBS: {
+        const pz_observer_meas_t m = {{s->tip, s->charge, s->current}};
+        pz_observer_output_t o;
+        (void)pz_observer_correct(&fw_obs, &m, &o);
+        (void)pz_observer_predict(&fw_obs, (pz_real)(k & 7u));
+        break;
+    }
+    case P_CTL: {
+        pz_icsmc_input_t in = {{s->tip * 8.0f, 1e-4f, s->charge, s->current}, 1e-5f};
+        pz_icsmc_output_t out;
+        (void)pz_icsmc_step(&fw_ctl, &in, &out);
+        break;
+    }
+    case P_WAVE:
+        recv[0] = wave_next();
+        break;
+    case P_REC:
+        recv[1] = s->tip;
+        recorder_sample(recv);
+        break;
+    default:
+        __asm volatile("" ::"r"(s) : "memory");
+        break;
+    }
+}
+
+static uint32_t calibrate(uint32_t n)
+{
+    const uint32_t t0 = board_counter_read();
+    __asm volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n)::"cc");
+    return board_counter_read() - t0;
+}
+
+int main(void)
+{
+    board_init();
+    for (uint32_t k = 0; k < PZ_BENCH_N; ++k) seq[k] = sample(k);
+    const uint32_t cal_n = 100000u;
+    const uint32_t cal = calibrate(cal_n);
+    puts_("CAL ");
+    put_dec(2u * cal_n);
+    put(' ');
+    put_dec(cal);
+    put(' ');
+    put_dec(board_counter_hz());
+    put('\n');
+    for (uint32_t p = 0; p < P_N; ++p) {
+        (void)pz_icsmc_init(&fw_ctl, &pz_default_params);
+        (void)pz_observer_init(&fw_obs, &pz_default_observer_params);
+        servo_init(PZ_RATE_HZ);
+        float v = 1.0f; /* step wave, recorder: 12 channels, triggered at the wave start */
+        (void)servo_param(PZ_PARAM_WAVE_KIND, 1, &v);
+        v = 1e-5f;
+        (void)servo_param(PZ_PARAM_WAVE_AMPLITUDE, 1, &v);
+        v = 1.0f;
+        (void)servo_param(PZ_PARAM_SERVO_COMMAND, 1, &v); /* arm */
+        wave_trigger();
+        recorder_trigger();
+        uint32_t total = 0;
+        for (uint32_t k = 0; k < PZ_BENCH_N; ++k) {
+            const uint32_t t0 = board_counter_read();
+            part(p, &seq[k], k);
+            total += board_counter_read() - t0;
+        }
+        puts_("PART ");
+        puts_(names[p]);
+        put(' ');
+        put_dec(PZ_BENCH_N);
+        put(' ');
+        put_dec(total);
+        put(' ');
+        put_dec(servo_state());
+        put('\n');
+    }
+    puts_("END 0\n");
+    sh_exit(0);
+}

@@ -1,0 +1,132 @@
+"""``piezoctl target``: the firmware as a servo (loop on the target, host configures/records).
+
+    piezoctl target info --port SPEC
+    piezoctl target upload EXPERIMENT --port SPEC       controller, observer, wave, recorder
+    piezoctl target start --port SPEC                   arm: the loop starts with the next sample
+    piezoctl target stop --port SPEC                    ramp to 0 V, then idle
+    piezoctl target run EXPERIMENT --port SPEC --out DIR
+
+SPEC is a pyserial URL with an optional ``@BAUD``: ``/dev/ttyACM0`` (2.625 Mbaud default),
+``/dev/pts/N`` (QEMU's host UART), ``socket://127.0.0.1:PORT``. :mod:`piezoctl.cli`
+registers it with :func:`add_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from piezoctl.commands._common import add_command
+from piezoctl.exitcodes import EXIT_CONFIG, EXIT_DEVICE, EXIT_INTERRUPT, EXIT_LINK, EXIT_OK
+
+
+def _open(args: argparse.Namespace):
+    from piezoctl.target import open_target
+
+    return open_target(args.port, timeout=args.timeout, connect_timeout=args.connect_timeout)
+
+
+def _upload(tg, exp, observer: str) -> None:
+    from piezoctl.controller import load_controller
+    from piezoctl.observer import load_observer_design
+    from piezoctl.target import recorder_config, wave_config
+
+    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+    tg.upload_controller(ctrl.params)
+    tg.upload_observer(load_observer_design(observer, exp.Ts))
+    wave, _ = wave_config(exp)
+    tg.configure({**wave, **recorder_config()})
+
+
+def cmd_target(args: argparse.Namespace) -> int:
+    """Dispatch ``piezoctl target ACTION``."""
+    from piezoctl_core.experiment import Experiment
+
+    from piezoctl.remote import RemoteError
+    from piezoctl.target import CMD_ARM, TargetError, run_on_target
+    from piezoctl.transport import LinkError
+
+    exp = None
+    if args.action in ("upload", "run"):
+        if not args.experiment:
+            print(f"piezoctl: error: target {args.action} needs an EXPERIMENT", file=sys.stderr)
+            return EXIT_CONFIG
+        exp = Experiment.load(args.experiment)
+    observer = args.observer or (exp.observer if exp is not None and exp.observer else None) \
+        or "paper_kalman"
+    try:
+        tg = _open(args)
+    except (LinkError, OSError, ValueError) as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_LINK
+    try:
+        if args.action == "info":
+            info = tg.info()
+            for k, v in info.items():
+                print(f"{k:22s} {v:g}" if isinstance(v, float) else f"{k:22s} {v}")
+        elif args.action == "upload":
+            _upload(tg, exp, observer)
+            print(f"uploaded {exp.name}: controller {exp.controller}, observer {observer}, "
+                  f"wave {exp.reference.kind}, recorder (read back and verified)")
+        elif args.action == "start":
+            tg.command(CMD_ARM)
+            print(f"armed: state {tg.state()}")
+        elif args.action == "stop":
+            print(f"stopped: state {tg.stop()}")
+        else:
+            out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_target"
+            try:
+                res = run_on_target(exp, tg, out, observer=observer, progress=not args.quiet)
+            except KeyboardInterrupt:
+                print("piezoctl: interrupted: target stopped (ramp to 0 V)", file=sys.stderr)
+                return EXIT_INTERRUPT
+            m = res.metrics
+            print(f"{exp.name} on target: {m['records']} samples, recorder gap-free, "
+                  f"dropped {m['recorder_dropped']}")
+            print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
+                  f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
+            print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}\n"
+                  f"  plot: {out / 'plot.png'}")
+            (out / "target_faults.json").write_text(json.dumps(res.faults) + "\n")
+    except (TargetError, RemoteError) as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_DEVICE
+    except LinkError as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_LINK
+    except ValueError as exc:
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    finally:
+        tg.close()
+    return EXIT_OK
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``target``."""
+    t = add_command(
+        subparsers, "target",
+        help="the firmware as a servo: show, configure, start, stop, run an experiment",
+        description="The loop runs on the target, paced by its analog front end (the "
+        "STM32F407's ADC, or the emulator bridge under QEMU); the host only configures "
+        "(every value read back) and records (the recorder's stream, gap-free by its "
+        "sequence numbers). 'run' writes log.csv, metrics.json and plot.png like sim. "
+        "Ctrl-C stops the target with the ramp to 0 V.",
+    )
+    t.add_argument("action", choices=["info", "upload", "start", "stop", "run"])
+    t.add_argument("experiment", nargs="?", help="experiment TOML (upload, run)")
+    t.add_argument("--port", required=True, metavar="SPEC",
+                   help="the target's serial port: /dev/ttyACM0[@BAUD], /dev/pts/N, "
+                   "socket://127.0.0.1:PORT")
+    t.add_argument("--out", metavar="DIR", help="run: output directory (default "
+                   "runs/<name>_target)")
+    t.add_argument("--observer", help="observer preset (default: the experiment's, else "
+                   "paper_kalman)")
+    t.add_argument("--timeout", type=float, default=2.0, help="seconds per answer")
+    t.add_argument("--connect-timeout", type=float, default=0.0,
+                   help="keep retrying to open the port this long")
+    t.add_argument("-q", "--quiet", action="store_true")
+    t.set_defaults(func=cmd_target)
+    return t
