@@ -23,6 +23,14 @@ single-cycle, loads/stores pipelined, taken branches 2-4 cycles, flash at 5 wait
 hidden by the ART accelerator on straight-line code; VDIV/VSQRT 14 cycles only on the slip
 path). Measure it on the board with the same image (DWT->CYCCNT) to replace the assumption.
 
+Servo ISR (servobench.c, the loop closed on the target): instructions per part of the
+sample ISR -- front end (codes -> SI, plausibility, DAC code), observer (correct + predict
+with its MRC), ICSMC + MRC (pz_icsmc_step with its own MRC; the ISR shares the observer's
+estimate through pz_icsmc_step_fhat instead), wave (step), recorder (12 channels) -- and
+the whole ISR, against the goal of half a 20 us period at 168 MHz = 1680 cycles (the 50 kHz
+d-Drive rate). Cycles again ASSUME the CPI; on the board the same image's counter is
+DWT->CYCCNT and gives cycles directly.
+
 Usage: python benchmarks/firmware_budget.py [--opt=-Os --opt=-O3] [--cpi 1.3] [--mhz 168]
 """
 
@@ -38,6 +46,16 @@ sys.path.insert(0, str(ROOT / "controller_c" / "firmware" / "tools"))
 import fwrun  # noqa: E402
 
 GOAL_US, GOAL_FLASH, GOAL_RAM = 2.0, 16 * 1024, 4 * 1024
+SERVO_GOAL_CYCLES = 1680
+REC_WORDS = {"mps2": 524288, "stm32": 24576}  # controller_c/firmware/Makefile
+SERVO_DOC = {
+    "frontend": "3 codes -> SI, plausibility, DAC code",
+    "observer": "pz_observer_correct + pz_observer_predict (incl. its MRC)",
+    "icsmc_mrc": "pz_icsmc_step with its own MRC (the ISR shares the observer's instead)",
+    "wave": "wave_next (step)",
+    "recorder": "recorder_sample, 12 channels every sample",
+    "isr": "servo_fe_complete: all of the above, MRC once, clamp, status",
+}
 CASES = {
     "paper4_small": "ICSMC only: paper preset, 4 MRC elements, small signals",
     "paper4_sat": "ICSMC only: closed-loop magnitudes (saturation + anti-windup)",
@@ -90,10 +108,31 @@ def main() -> int:
                   f"instructions at CPI {a.cpi}: {full / goal_instr:.1f}x over "
                   f"({full * a.cpi / a.mhz:.1f} us, "
                   f"{full * a.cpi / a.mhz * 1e-6 * 10000 * 100:.1f} % of a 10 kHz period)")
+            sb = fwrun.run_servobench(mps2 / "piezoctl_servobench.elf")
+            sipt = sb["_cal"][0] / sb["_cal"][1]
+            n0, base = sb["base"]
+            print(f"servo ISR per part ({n0} samples each; instructions/sample; cycles at CPI "
+                  f"{a.cpi}; goal: whole ISR <= {SERVO_GOAL_CYCLES} cycles = half of 20 us at "
+                  f"{a.mhz:g} MHz)")
+            parts = {}
+            for name in ("frontend", "observer", "icsmc_mrc", "wave", "recorder", "isr"):
+                n, t = sb[name]
+                parts[name] = (t - base) * sipt / n
+                cyc = parts[name] * a.cpi
+                print(f"  {name:<10} {parts[name]:>7.0f} instr {cyc:>7.0f} cycles "
+                      f"{cyc / a.mhz:>6.2f} us  {SERVO_DOC[name]}")
+            isr_cyc = parts["isr"] * a.cpi
+            print(f"  whole ISR {parts['isr']:.0f} instructions ~ {isr_cyc:.0f} cycles: "
+                  f"{'within' if isr_cyc <= SERVO_GOAL_CYCLES else 'OVER'} the "
+                  f"{SERVO_GOAL_CYCLES}-cycle goal ({100 * isr_cyc / SERVO_GOAL_CYCLES:.0f} %); "
+                  f"max rate {a.mhz * 1e3 / isr_cyc:.0f} kHz at 100 % load")
             print(f"{'image':<34} {'flash B':>8} {'RAM B':>7}  goal <{GOAL_FLASH} / <{GOAL_RAM}")
             for label, elf in (("mps2-an386 piezoctl_fw.elf", mps2 / "piezoctl_fw.elf"),
                                ("stm32f407  piezoctl_fw.elf", stm / "piezoctl_fw.elf")):
                 s = fwrun.elf_size(elf)
+                ring = REC_WORDS["stm32" if "stm32" in label else "mps2"] * 4
+                s["ram"] -= ring  # the recorder ring is sized to the board's RAM on purpose
+                print(f"  (recorder ring {ring} B not counted below)")
                 ok = s["flash"] < GOAL_FLASH and s["ram"] < GOAL_RAM
                 print(f"{label:<34} {s['flash']:>8} {s['ram']:>7}  {'ok' if ok else 'OVER'}"
                       f" ({100 * s['flash'] / GOAL_FLASH:.0f} % / {100 * s['ram'] / GOAL_RAM:.0f}"

@@ -20,9 +20,9 @@
  *   ParamGet / ParamSet (target firmware or broadcast) -> ParamValue, request's seq:
  *     WATCHDOG_MS rw 1..1000; VOLTAGE_LIMIT rw (0, 80] V, an output clamp after the
  *     controller; SAMPLE_RATE, PROTOCOL_VERSION, NODE_ID read-only;
- *     FW_PARAM_CTRL_WORD + i: word i of a staged pz_icsmc_params_t, FW_PARAM_CTRL_COMMIT;
- *     FW_PARAM_OBS_WORD + i: word i of a staged pz_observer_params_t, FW_PARAM_OBS_COMMIT
- *     (fw_params.h; docs/firmware.md "Parameters").
+ *     FW_CTRL_<MEMBER>: a named member of a staged pz_icsmc_params_t, FW_PARAM_CTRL_COMMIT;
+ *     FW_OBS_<MEMBER>: the same for pz_observer_params_t, FW_PARAM_OBS_COMMIT
+ *     (fw_param_ids.h, generated from the headers; docs/firmware.md "Parameters").
  *   any other valid message -> Fault UNKNOWN_MSG (detail = msg id); a Fault is ignored. */
 #include <stddef.h>
 #include <stdint.h>
@@ -146,20 +146,6 @@ static pz_icsmc_params_t staged_ctl;
 static pz_observer_params_t staged_obs;
 static uint16_t hb_seq, svc_fault_seq;
 
-/* Integer words of the parameter structs (sent as the float of the integer). */
-#define W(type, member) ((uint32_t)(offsetof(type, member) / 4u))
-static int ctl_word_is_int(uint32_t i)
-{
-    return i == W(pz_icsmc_params_t, use_fhat) || i == W(pz_icsmc_params_t, antiwindup) ||
-           i == W(pz_icsmc_params_t, mrc.n_elements);
-}
-static int obs_word_is_int(uint32_t i)
-{
-    return i == W(pz_observer_params_t, channel_mask) || i == W(pz_observer_params_t, use_mrc) ||
-           i == W(pz_observer_params_t, mrc.n_elements);
-}
-#undef W
-
 static void send_fault_main(uint8_t code, uint32_t detail)
 {
     pz_msg_fault_t f = {code, (uint16_t)(tripped ? PZ_STATUS_WATCHDOG : 0u), detail};
@@ -169,23 +155,29 @@ static void send_fault_main(uint8_t code, uint32_t detail)
     (void)link_send_main(PZ_MSG_FAULT, svc_fault_seq, pl, sizeof pl);
 }
 
-/* A word of a staged struct: get (set == 0) or set. Returns PZ_ERR_*. */
-static int word_access(uint32_t *words, uint32_t i, int is_int, int set, float *value)
+/* A named member of a staged struct (fw_param_ids.h, generated from the headers: the
+ * member is found by its offsetof, never as "word i"): get (set == 0) or set.
+ * Returns PZ_ERR_*. */
+static int member_access(void *base, const fw_param_entry_t *e, int set, float *value)
 {
+    uint8_t *p = (uint8_t *)base + e->offset;
     if (!set) {
-        if (is_int) {
-            *value = (float)words[i];
+        if (e->is_int) {
+            uint32_t w;
+            memcpy(&w, p, 4);
+            *value = (float)w;
         } else {
-            memcpy(value, &words[i], 4);
+            memcpy(value, p, 4);
         }
         return PZ_ERR_OK;
     }
     const float v = *value;
-    if (is_int) {
+    if (e->is_int) {
         if (!(v >= 0.0f && v <= 16777216.0f) || (float)(uint32_t)v != v) return PZ_ERR_BAD_PARAM;
-        words[i] = (uint32_t)v;
+        const uint32_t w = (uint32_t)v;
+        memcpy(p, &w, 4);
     } else {
-        memcpy(&words[i], &v, 4); /* inf allowed (e_rc); NaN rejected at commit */
+        memcpy(p, &v, 4); /* inf allowed (e_rc); NaN rejected at commit */
     }
     return PZ_ERR_OK;
 }
@@ -260,14 +252,10 @@ static int param(uint16_t id, int set, float *value)
     default:
         break;
     }
-    if (id >= FW_PARAM_CTRL_WORD && id < FW_PARAM_CTRL_WORD + FW_CTRL_WORDS) {
-        const uint32_t i = id - FW_PARAM_CTRL_WORD;
-        return word_access((uint32_t *)(void *)&staged_ctl, i, ctl_word_is_int(i), set, value);
-    }
-    if (id >= FW_PARAM_OBS_WORD && id < FW_PARAM_OBS_WORD + FW_OBS_WORDS) {
-        const uint32_t i = id - FW_PARAM_OBS_WORD;
-        return word_access((uint32_t *)(void *)&staged_obs, i, obs_word_is_int(i), set, value);
-    }
+    if (id >= FW_PARAM_CTRL_WORD && id < FW_PARAM_CTRL_WORD + FW_CTRL_N)
+        return member_access(&staged_ctl, &fw_ctrl_params[id - FW_PARAM_CTRL_WORD], set, value);
+    if (id >= FW_PARAM_OBS_WORD && id < FW_PARAM_OBS_WORD + FW_OBS_N)
+        return member_access(&staged_obs, &fw_obs_params[id - FW_PARAM_OBS_WORD], set, value);
     *value = 0.0f;
     return PZ_ERR_BAD_PARAM;
 }

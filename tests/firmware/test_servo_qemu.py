@@ -77,9 +77,8 @@ class Session:
 def session(elf: Path, tmp_path: Path, exp_file: Path, n: int, *, params=None, inject=None,
             table=None, upload: bool = False, log_dir: Path | None = None) -> Session:
     """Boot, configure, arm; the bridge plays ``n`` samples; collect everything."""
-    from piezoctl_core.experiment import Experiment
-
     from piezoctl.target import CMD_ARM, open_target, recorder_config, run_on_target, wave_config
+    from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load(exp_file)
     trace = tmp_path / f"trace_{time.monotonic_ns()}.csv"
@@ -119,11 +118,10 @@ def volts(dac) -> np.ndarray:
 
 # ------------------------------------------------------------------ closed loop
 def test_servo_log_equals_float32_twin_and_repeats_bit_identically(elf, tmp_path):
-    from piezoctl_core.experiment import Experiment
-    from piezoctl_emulator.devices import DeviceConfig
-
     from piezoctl.recorder import read_log
     from piezoctl.servo_reference import simulate_servo
+    from piezoctl_core.experiment import Experiment
+    from piezoctl_emulator.devices import DeviceConfig
 
     n = 2500  # 0.25 s: the 10 um step at 0.1 s and 0.15 s of its transient
     exp_file = experiment_file(tmp_path, n * 1e-4)
@@ -216,9 +214,8 @@ def test_wave_sine_and_chirp_within_float32(elf, tmp_path):
 
 
 def test_wave_table_uploaded_read_back_and_played(elf, tmp_path):
-    from piezoctl_core.experiment import Experiment
-
     from piezoctl.target import open_target, table_wave
+    from piezoctl_core.experiment import Experiment
 
     # the host's reference: sim's sequence of a sine experiment, 4096 points
     f = experiment_file(tmp_path, 0.05, '[reference]\nkind = "sine"\namplitude = 3.0e-6\n'

@@ -274,3 +274,20 @@ class QemuServo:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def run_servobench(elf: Path) -> dict[str, tuple[int, int]]:
+    """Boot piezoctl_servobench.elf; ``{part: (n, ticks)}`` plus ``"_cal": (instr, ticks)``."""
+    res = subprocess.run(
+        qemu_cmd(elf, "-semihosting-config", "enable=on,target=native", "-serial", "stdio"),
+        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30)
+    out: dict[str, tuple[int, int]] = {}
+    for line in res.stdout.splitlines():
+        f = line.split()
+        if f[:1] == ["CAL"]:
+            out["_cal"] = (int(f[1]), int(f[2]))
+        elif f[:1] == ["PART"]:
+            out[f[1]] = (int(f[2]), int(f[3]))
+    if res.returncode != 0 or "isr" not in out:
+        raise RuntimeError(f"servo bench failed ({res.returncode}): {res.stdout[-1000:]}")
+    return out

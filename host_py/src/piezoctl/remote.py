@@ -32,8 +32,8 @@ from piezoctl.controller import StepOutput
 from piezoctl.transport import LinkError
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
-           "FW_PARAM_OBS_WORD", "FirmwareStepper", "RemoteError", "open_remote",
-           "struct_words"]
+           "FW_PARAM_OBS_WORD", "FirmwareStepper", "RemoteError", "firmware_params",
+           "named_values", "open_remote", "struct_words"]
 
 # controller_c/firmware/fw_params.h
 FW_PARAM_CTRL_WORD, FW_PARAM_CTRL_COMMIT = 0x1000, 0x10FF
@@ -46,6 +46,35 @@ NAN = math.nan
 
 class RemoteError(ValueError):
     """The target rejected a request (a ParamSet with BAD_PARAM, a bad commit, ...)."""
+
+
+def firmware_params() -> dict[str, Any]:
+    """The firmware's named parameter table (config/protocol/firmware_params.json, generated
+    from the C headers by controller_c/firmware/tools/gen_param_ids.py)."""
+    import json
+
+    from piezoctl_core.config import config_dir
+
+    return json.loads((config_dir() / "protocol" / "firmware_params.json").read_text())
+
+
+def _member(cdata: Any, path: str) -> Any:
+    """``cdata.mrc.beta[3]`` for the path ``"mrc.beta[3]"``."""
+    obj = cdata
+    for part in path.split("."):
+        name, *idx = part.replace("]", "").split("[")
+        obj = getattr(obj, name)
+        for i in idx:
+            obj = obj[int(i)]
+    return obj
+
+
+def named_values(ctype: str, cdata: Any) -> list[tuple[int, float]]:
+    """``[(param id, value)]`` of a float32-build parameter struct, member by member by
+    name (the firmware finds each id's member by offsetof): float members as their float32
+    value, integer members as the integer."""
+    tab = firmware_params()[ctype]
+    return [(f["id"], float(_member(cdata, f["name"]))) for f in tab["fields"]]
 
 
 def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
@@ -183,11 +212,11 @@ class FirmwareStepper:
             raise RemoteError(f"ParamSet 0x{pid:04x} = {value!r}: result {res}")
         return v
 
-    def _upload(self, base: int, commit: int, words: list[float]) -> None:
-        for i, w in enumerate(words):
-            got = self.set_param(base + i, w)
+    def _upload(self, commit: int, values: list[tuple[int, float]]) -> None:
+        for pid, w in values:
+            got = self.set_param(pid, w)
             if not (got == w or (math.isnan(got) and math.isnan(w))):
-                raise RemoteError(f"param 0x{base + i:04x}: wrote {w!r}, read back {got!r}")
+                raise RemoteError(f"param 0x{pid:04x}: wrote {w!r}, read back {got!r}")
         self.set_param(commit, 1.0)
 
     def upload_controller(self, params: Any) -> None:
@@ -195,8 +224,7 @@ class FirmwareStepper:
         from piezoctl.controller import backend
 
         ffi = backend("f32").ffi
-        self._upload(FW_PARAM_CTRL_WORD, FW_PARAM_CTRL_COMMIT,
-                     struct_words(ffi, "pz_icsmc_params_t", params.to_c(ffi)))
+        self._upload(FW_PARAM_CTRL_COMMIT, named_values("pz_icsmc_params_t", params.to_c(ffi)))
         self.u_limit = float(params.u_limit)
 
     def upload_observer(self, design: Any) -> None:
@@ -204,8 +232,7 @@ class FirmwareStepper:
         from piezoctl.controller import backend
 
         ffi = backend("f32").ffi
-        self._upload(FW_PARAM_OBS_WORD, FW_PARAM_OBS_COMMIT,
-                     struct_words(ffi, "pz_observer_params_t", design.to_c(ffi)))
+        self._upload(FW_PARAM_OBS_COMMIT, named_values("pz_observer_params_t", design.to_c(ffi)))
 
     # ------------------------------------------------------------------ RemoteStepper
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
