@@ -10,6 +10,8 @@
 #   make firmware         firmware ELF for QEMU mps2-an386 (BOARD=stm32f407 for the board)
 #   make flash            flash the STM32F407 board (pyocd or openocd)
 #   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
+#   make hil-servo        the loop ON the target in QEMU, the emulator as its analog front end:
+#                         runs/hil_servo/{log.csv,metrics.json,plot.png,compare.json}
 #   make bench            benchmarks (ratios against a baseline in the same run)
 #   make lint             ruff over the Python sources
 #   make fuzz             the fuzzers' long budget (FUZZ_RUNS per C build, FUZZ_PY_RUNS Python
@@ -31,7 +33,7 @@ STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
 
-.PHONY: all install run test controller-arm firmware flash hil-qemu bench lint clean fuzz
+.PHONY: all install run test controller-arm firmware flash hil-qemu hil-servo bench lint clean fuzz
 all: test
 
 $(PY):
@@ -64,6 +66,9 @@ flash:
 
 hil-qemu: $(STAMP)
 	$(MAKE) -C controller_c/firmware hil-qemu PYTHON=$(abspath $(PY))
+
+hil-servo: $(STAMP)
+	$(MAKE) -C controller_c/firmware hil-servo PYTHON=$(abspath $(PY))
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py

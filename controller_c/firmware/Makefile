@@ -7,6 +7,8 @@
 #   make qemu                   boot the control firmware in QEMU, UART0 on TCP $(QEMU_PORT)
 #   make hil-qemu               the HIL test: firmware in QEMU as the controller of the
 #                               emulated plant, vs the host controller (tests/firmware)
+#   make hil-servo              the loop on the target in QEMU, the emulator bridge as its
+#                               analog front end (tools/hil_servo.py): ../../runs/hil_servo
 #   make flash BOARD=stm32f407  program the real board (pyocd, or FLASHER=openocd)
 #   make clean
 #
@@ -122,7 +124,7 @@ FW_ELF := $(BUILD)/piezoctl_fw.elf
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
 SB_ELF := $(BUILD)/piezoctl_servobench.elf
 
-.PHONY: all size clean qemu qemu-selftest flash hil-qemu FORCE
+.PHONY: all size clean qemu qemu-selftest flash hil-qemu hil-servo FORCE
 all: $(FW_ELF) $(ST_ELF) $(SB_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
@@ -181,6 +183,14 @@ hil-qemu:
 	PIEZOCTL_REQUIRE_ARM=1 PIEZOCTL_HIL_DURATION=$(HIL_DURATION) PREFIX=$(PREFIX) QEMU=$(QEMU) \
 	    $(PYTHON) -m pytest $(abspath ../../tests/firmware/test_hil_qemu.py) -q -s \
 	    -p no:cacheprovider
+
+# Fails loudly (exit 1) on a missed sample, a recorder gap, a log outside the derived bound
+# or a run over HIL_SERVO_LIMIT seconds of wall time.
+HIL_SERVO_LIMIT ?= 900
+hil-servo:
+	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py \
+	    $(abspath ../../config/experiments/paper_step_disturbance.toml) \
+	    --out $(abspath ../../runs/hil_servo) --time-limit $(HIL_SERVO_LIMIT)
 
 flash: $(FW_ELF)
 ifeq ($(BOARD),mps2-an386)

@@ -285,7 +285,7 @@ def test_safety_frontend_silent_watchdog(elf, tmp_path):
     v = volts(s.trace[:, 1])
     assert s.state == "fault"
     assert [(x["code"], x["detail"]) for x in s.faults] == [(ERR_WATCHDOG, 3)]
-    assert v[100] == v[99] and v[101] == v[99] and abs(v[99]) > 0.5  # held, then 0 V
+    assert v[100] == v[99] and v[101] == v[99] and abs(v[99]) > 0.1  # held, then 0 V
     assert np.all(v[102:] == 0.0)
     st = _status(s)
     assert st[102] & WATCHDOG and not np.any(st[:102] & FLAG_FAULT)

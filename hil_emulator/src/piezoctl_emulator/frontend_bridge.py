@@ -337,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
         rate = br.wait_start(timeout=600.0)
         if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
             raise BridgeError(f"firmware samples at {rate} Hz, experiment at {exp.rate_hz:g}")
-        n = a.max_samples if a.max_samples is not None else 2 * exp.n_steps + 10000
+        n = a.max_samples if a.max_samples is not None else 20 * exp.n_steps + 100000
         t0 = time.monotonic()
         why = br.run(n)
         wall = time.monotonic() - t0

@@ -113,29 +113,40 @@ class Target(FirmwareStepper):
         self.records: list[tuple[int, tuple[float, ...]]] = []
         self._pids = {p.name: p.id for p in self._proto.params}
         self._seq_wave = 0
+        self._pending: list[Any] = []
 
     def pid(self, name: str) -> int:
         """Parameter id of a protocol parameter name."""
         return self._pids[name]
 
     def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
+        # frames that arrived after the wanted one in the same read are kept for the next
+        # call (the recorder streams continuously: a read holds many frames)
         deadline = time.monotonic() + self.timeout
         while True:
-            for frame in self._frames(deadline):
+            frames = self._pending or self._frames(deadline)
+            self._pending = []
+            for i, frame in enumerate(frames):
                 msg, fields = self._decode(frame)
-                if msg == "RecorderRecord":
-                    self.records.append((int(fields["index"]),
-                                         tuple(fields[f"v{i}"] for i in range(14))))
-                    continue
-                if msg == "Fault":
-                    self.faults.append({"seq": frame.seq, **fields})
+                if self._keep(msg, fields, frame):
                     continue
                 if msg == want and (seq is None or frame.seq == (seq & 0xFFFF)):
+                    self._pending = list(frames[i + 1:])
                     fields["_seq"] = frame.seq
                     return fields
             if time.monotonic() >= deadline:
                 raise LinkError(f"{self.name}: no {what} within {self.timeout:g} s "
                                 "(target dead or not running the piezoctl firmware?)")
+
+    def _keep(self, msg: str, fields: dict[str, Any], frame: Any) -> bool:
+        """Store a record or a fault; True if the frame was one."""
+        if msg == "RecorderRecord":
+            self.records.append((int(fields["index"]), tuple(fields[f"v{i}"] for i in range(14))))
+            return True
+        if msg == "Fault":
+            self.faults.append({"seq": frame.seq, **fields})
+            return True
+        return False
 
     def _decode(self, frame: Any) -> tuple[str, dict[str, Any]]:
         from piezoctl_core.protocol import decode_message
@@ -158,14 +169,10 @@ class Target(FirmwareStepper):
                 data = self._ser.read(n) if n else b""
             except (self._serial_exc, OSError) as exc:
                 raise LinkError(f"{self.name}: read failed: {exc}") from exc
-            if data:
-                for frame in self._dec.feed(data):
-                    msg, fields = self._decode(frame)
-                    if msg == "RecorderRecord":
-                        self.records.append((int(fields["index"]),
-                                             tuple(fields[f"v{i}"] for i in range(14))))
-                    elif msg == "Fault":
-                        self.faults.append({"seq": frame.seq, **fields})
+            frames, self._pending = self._pending + (self._dec.feed(data) if data else []), []
+            for frame in frames:
+                msg, fields = self._decode(frame)
+                self._keep(msg, fields, frame)
             if time.monotonic() >= deadline:
                 return
             if not data:
@@ -331,7 +338,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
 
     Uploads the experiment's controller (with overrides, at Ts) and the observer design,
     the wave (:func:`wave_config`, or ``table``), the recorder (all log channels, every
-    sample, triggered at the wave start) and ``extra`` parameters (safety limits,
+    sample, triggered at the wave start, ``exp.n_steps`` records) and ``extra`` parameters (safety limits,
     policies); every value is read back. Then arms the servo; the front end (the sampling
     hardware, or the QEMU bridge) paces the loop; the host only receives records. Ctrl-C
     stops the target with the ramp to 0 V and re-raises.
@@ -357,10 +364,10 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     if table is not None:
         wave, _ = table_wave(table)
         target.upload_table(table)
-    rec = recorder_config()
+    n = exp.n_steps
+    rec = recorder_config(length=n)  # exactly the experiment's samples, then the stream ends
     target.configure({**wave, **rec, **(extra or {})})
     info = target.info()
-    n = exp.n_steps
     target.records.clear()
     target.faults.clear()
     target.command(CMD_ARM)
