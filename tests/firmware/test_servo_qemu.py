@@ -323,3 +323,22 @@ def test_safety_voltage_limit(elf, tmp_path):
     assert np.max(np.abs(u)) == np.float32(1.0) and np.max(np.abs(v)) <= 1.0
     assert np.any(_status(s) & SATURATED) and s.state == "running"
     assert not any(math.isnan(x) for x in u)
+
+
+def test_cli_target_info_and_run(elf, tmp_path, capsys):
+    from piezoctl.cli import main
+    from piezoctl.recorder import read_log
+
+    f = experiment_file(tmp_path, 0.03)
+    with fwrun.QemuServo(elf, timeout_s=300) as q:
+        q.start_bridge(str(f), bench=json.dumps(BENCH), timeout=20.0)
+        url = q.host_url()
+        assert main(["target", "info", "--port", url, "--connect-timeout", "30"]) == 0
+        assert "fe_adc_bits" in capsys.readouterr().out
+        out = tmp_path / "cli"
+        assert main(["target", "run", str(f), "--port", url, "--out", str(out), "-q"]) == 0
+        rc, bout, _ = q.bridge_result(30)
+    assert rc == 0 and "stopped by the firmware" in bout
+    log = read_log(out / "log.csv")
+    assert len(log["t"]) == 300 and (out / "plot.png").exists()
+    assert json.loads((out / "metrics.json").read_text())["records"] == 300
