@@ -318,6 +318,14 @@ def test_bad_options_are_one_line_exit_2(tmp_path, capsys, monkeypatch, args, ne
     assert not any(tmp_path.iterdir())
 
 
+def test_inproc_bench_typo_is_refused(tree, capsys):
+    code = main(["run", str(tree / "exp.toml"), "--transport", "inproc", "--bench", "realstic",
+                 "--out", str(tree / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "'realstic' is not one of ideal, realistic" in err and not (tree / "out").exists()
+
+
 def test_emulator_cli_bench_typo_lists_the_allowed_forms(tree):
     p = subprocess.run([str(BIN / "piezoctl-emulator"), str(tree / "exp.toml"), "--serial",
                         "pty", "--bench", "realstic"], capture_output=True, text=True,

@@ -138,3 +138,25 @@ def test_exit_code_table_in_every_help_and_the_readme(capsys):
         assert f"| {code} | {text} |" in readme, code
     codes = [c for c, _ in TABLE]
     assert len(set(codes)) == len(codes)
+
+
+def test_run_gets_the_same_verdict(tmp_path, capsys, monkeypatch):
+    """`run` over inproc at 1 kHz completes (exit 0 from the loop) but sits at the rails:
+    the verdict turns it into exit 7. The bench's wall-clock watchdog is set to its 1 s
+    maximum so a loaded machine cannot stop the lockstep run first (issue 8.1)."""
+    import piezoctl_emulator.bench as bench
+
+    orig = bench.EmulatedBench.__init__
+
+    def init(self, *a, watchdog_ms=20.0, **k):
+        orig(self, *a, watchdog_ms=1000.0, **k)
+
+    monkeypatch.setattr(bench.EmulatedBench, "__init__", init)
+    exp = _exp_file(tmp_path, 1000.0)
+    exp.write_text(exp.read_text().replace("duration = 5.0", "duration = 1.0"))
+    out = tmp_path / "o"
+    assert main(["run", str(exp), "--transport", "inproc", "--out", str(out), "--quiet"]) == 7
+    text = capsys.readouterr().out
+    assert "exit 0: completed" in text and "verdict: saturated" in text
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["verdict"] == "saturated" and m["exit_code"] == 0

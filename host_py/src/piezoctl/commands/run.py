@@ -114,6 +114,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--can-log", None, f"needs a CAN transport, got {args.transport!r}")
     check_experiment(exp, observer=observer)
     bitrate = check_transport_spec(args.transport)
+    bench_opt = getattr(args, "bench", None)
+    if args.transport == "inproc" and bench_opt not in (None, "ideal", "realistic"):
+        raise ConfigError("--bench", None, f"{bench_opt!r} is not one of ideal, realistic "
+                          "(the emulated devices of an inproc bench)")
     if args.remote and not args.remote.startswith("firmware:"):
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
