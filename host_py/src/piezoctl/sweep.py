@@ -45,6 +45,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import time
@@ -672,7 +673,7 @@ def _run_dask(spec: SweepSpec, todo: Sequence[Mapping[str, Any]], parts: Path,
         else:
             n_workers = workers or os.cpu_count() or 1
             cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=40)
+                                   dashboard_address=":0", silence_logs=logging.CRITICAL)
             client = Client(cluster)
     try:
         dashboard = client.dashboard_link
