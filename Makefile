@@ -75,6 +75,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_transports.py
 	$(PY) benchmarks/firmware_budget.py
 	$(PY) benchmarks/bench_sim.py
+	$(PY) benchmarks/bench_realtime.py
 
 FUZZ_RUNS ?= 10000000
 FUZZ_PY_RUNS ?= 10000000
