@@ -204,3 +204,24 @@ def test_link_capacity_numbers():
     assert can_classic_frame_bits(8) == 135 and can_classic_frame_bits(0) == 55
     with pytest.raises(ValueError):
         link_capacity("ethernet", 1e9, 1e4)
+
+
+def _crc16_bitwise(data: bytes) -> int:
+    """Independent bit-by-bit CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF)."""
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def test_crc16_equals_the_bitwise_definition_and_chains():
+    import random
+
+    rng = random.Random(7)
+    for n in (0, 1, 2, 7, 64, 255, 1000):
+        data = bytes(rng.randrange(256) for _ in range(n))
+        assert crc16(data) == _crc16_bitwise(data)
+        k = n // 3
+        assert crc16(data[k:], crc16(data[:k])) == crc16(data)

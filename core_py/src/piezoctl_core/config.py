@@ -14,13 +14,15 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .errors import PiezoctlError
+
 #: Every number in a config file must be representable as a normal float32 (the MCU build):
 #: 0, or 1.1754944e-38 <= |v| <= 3.4028235e38. Anything else is a typo or an overflow.
 F32_MAX = 3.4028234663852886e38
 F32_MIN_NORMAL = 1.1754943508222875e-38
 
 
-class ConfigError(ValueError):
+class ConfigError(PiezoctlError, ValueError):
     """An invalid configuration file or field.
 
     Parameters

@@ -35,7 +35,6 @@ Conventions (see ``docs/decisions/004-design-bounds.md``)
 
 from __future__ import annotations
 
-import json
 import math
 import tomllib
 from collections.abc import Sequence
@@ -601,18 +600,18 @@ def _fmt_pole(w: complex) -> str:
     return f"{w.real:g}" if w.imag == 0 else f"{w.real:g}{w.imag:+g}j"
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
+def _toml_ready(v: Any) -> Any:
+    """Numbers as 10-significant-figure floats (a TOML float, never NaN/inf), lists and
+    tuples element-wise; what :mod:`tomli_w` then writes."""
+    if isinstance(v, bool) or isinstance(v, str):
+        return v
     if isinstance(v, (int, float, np.floating, np.integer)):
         x = float(v)
         if not math.isfinite(x):
             raise ValueError(f"cannot write non-finite number {x!r}")
-        return repr(float(f"{x:.10g}"))  # 10 significant figures, always a TOML float
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)  # a valid TOML basic string
+        return float(f"{x:.10g}")
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return [_toml_ready(x) for x in v]
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -656,15 +655,12 @@ def write_controller_toml(path: str | Path, design: dict[str, dict[str, Any]],
     unknown = set(design) - set(order)
     if unknown:
         raise ValueError(f"unknown controller tables: {sorted(unknown)}")
-    lines = [_HEADER.rstrip("\n")]
-    if comment:
-        lines += ["# " + ln for ln in comment.splitlines()]
-    for table in order:
-        if table not in design:
-            continue
-        lines += ["", f"[{table}]"]
-        lines += [f"{key} = {_toml_value(val)}" for key, val in design[table].items()]
-    text = "\n".join(lines) + "\n"
+    import tomli_w
+
+    head = [_HEADER.rstrip("\n")] + ["# " + ln for ln in (comment or "").splitlines()]
+    doc = {table: {k: _toml_ready(v) for k, v in design[table].items()}
+           for table in order if table in design}
+    text = "\n".join(head) + "\n\n" + tomli_w.dumps(doc)
     tomllib.loads(text)  # never write a file that does not parse
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text, encoding="utf-8")

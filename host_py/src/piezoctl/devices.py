@@ -15,10 +15,11 @@ from typing import Any
 
 from piezoctl_core.protocol import load_protocol
 
+from piezoctl.errors import PiezoctlError
 from piezoctl.transport import LinkError, Measurement, Transport
 
 
-class DeviceError(RuntimeError):
+class DeviceError(PiezoctlError, RuntimeError):
     """A device refused a request (the protocol's result code is in the message)."""
 
 

@@ -29,6 +29,7 @@ from typing import Any
 from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
 from piezoctl.controller import StepOutput
+from piezoctl.errors import PiezoctlError
 from piezoctl.transport import LinkError
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
@@ -44,7 +45,7 @@ STATUS_WATCHDOG, STATUS_RESYNC, STATUS_LINK_ERR = 0x1000, 0x2000, 0x4000
 NAN = math.nan
 
 
-class RemoteError(ValueError):
+class RemoteError(PiezoctlError, ValueError):
     """The target rejected a request (a ParamSet with BAD_PARAM, a bad commit, ...)."""
 
 

@@ -30,29 +30,49 @@ class CaseOutcome:
 
 
 class ProgressBar:
-    """``[#####.....] 3/12 label`` on stderr (one line, rewritten)."""
+    """The report's progress over its runs (tqdm on stderr), the current run as its label."""
 
-    def __init__(self, total: int, enabled: bool = True, width: int = 30) -> None:
-        self.total, self.enabled, self.width = max(total, 1), enabled, width
-        self.done = 0
-        self._t0 = time.monotonic()
+    def __init__(self, total: int, enabled: bool = True) -> None:
+        self.total, self.enabled = max(total, 1), enabled
+        self._bar: Any = None
+        if enabled:
+            from tqdm import tqdm
+
+            tty = sys.stderr.isatty()
+            self._bar = tqdm(total=self.total, unit="run", file=sys.stderr, ascii=not tty,
+                             mininterval=0.5 if tty else 5.0)
+
+    @property
+    def done(self) -> int:
+        """Runs finished."""
+        return self._bar.n if self._bar is not None else 0
 
     def show(self, label: str) -> None:
-        if not self.enabled:
-            return
-        n = int(self.width * self.done / self.total)
-        sys.stderr.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {self.done}/{self.total} "
-                         f"{time.monotonic() - self._t0:6.1f} s  {label[:50]:<50s}")
-        sys.stderr.flush()
+        """Name what runs now.
+
+        Parameters
+        ----------
+        label : str
+        """
+        if self._bar is not None:
+            self._bar.set_postfix_str(label[:50])
 
     def step(self, label: str) -> None:
-        self.done += 1
-        self.show(label)
+        """One run finished.
+
+        Parameters
+        ----------
+        label : str
+        """
+        if self._bar is not None:
+            self._bar.update(1)
+            self.show(label)
 
     def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        """End the bar (a newline on stderr)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def _units(case_: CaseStudy) -> int:

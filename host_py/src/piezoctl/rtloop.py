@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from piezoctl.errors import PiezoctlError
+
 log = logging.getLogger("piezoctl.run")
 
 #: Columns of a ring sample, in pz_rtloop_sample_t order (13 doubles + x[4] as 4).
@@ -42,7 +44,7 @@ _CHANNELS = ("tip_displacement", "charge", "current")
 _SCHED = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
 
 
-class CLoopUnavailable(ValueError):
+class CLoopUnavailable(PiezoctlError, ValueError):
     """The C loop cannot run this combination (transport without a file descriptor, a
     controller that is not C, a remote stepper)."""
 

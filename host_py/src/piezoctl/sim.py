@@ -69,24 +69,43 @@ class SimResult:
 
 
 class Progress:
-    """A progress line on stderr, at most every 0.5 s of wall time."""
+    """A progress bar on stderr (tqdm): redrawn in a terminal, at most one update every 5 s
+    when stderr is a log file.
+
+    Parameters
+    ----------
+    label : str
+        Shown before the bar.
+    total : int
+        Number of steps.
+    enabled : bool, optional
+        False: nothing is written.
+    """
 
     def __init__(self, label: str, total: int, enabled: bool = True) -> None:
         self.label, self.total, self.enabled = label, total, enabled
-        self._last = 0.0
-        self._t0 = time.monotonic()
+        self._bar: Any = None
+        if enabled:
+            from tqdm import tqdm
+
+            tty = sys.stderr.isatty()
+            self._bar = tqdm(total=total, desc=label, unit="step", file=sys.stderr,
+                             mininterval=0.5 if tty else 5.0, ascii=not tty, leave=True)
 
     def update(self, done: int) -> None:
-        now = time.monotonic()
-        tty = sys.stderr.isatty()
-        every = 0.5 if tty else 5.0  # a log file gets a line every 5 s, a terminal one line
-        if self.enabled and (now - self._last >= every or done == self.total):
-            self._last = now
-            pct = 100.0 * done / self.total
-            line = f"{self.label}: {pct:5.1f}% ({done}/{self.total} steps, {now - self._t0:.1f} s)"
-            sys.stderr.write(("\r" + line + ("\n" if done == self.total else "")) if tty
-                             else line + "\n")
-            sys.stderr.flush()
+        """``done`` of ``total`` steps are finished (the bar closes at ``total``).
+
+        Parameters
+        ----------
+        done : int
+            Steps finished so far.
+        """
+        if self._bar is None:
+            return
+        self._bar.update(done - self._bar.n)
+        if done >= self.total:
+            self._bar.close()
+            self._bar = None
 
 
 def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,

@@ -20,8 +20,10 @@ from typing import Any, Protocol
 
 from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
+from piezoctl.errors import PiezoctlError
 
-class LinkError(RuntimeError):
+
+class LinkError(PiezoctlError, RuntimeError):
     """The link is unusable (open failed, closed by the peer, I/O error)."""
 
 

@@ -12,10 +12,12 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from ..errors import PiezoctlError
+
 __all__ = ["FIELD_TYPES", "FRAME_OVERHEAD", "MessageCodec", "ProtocolError", "SignalCodec"]
 
 
-class ProtocolError(ValueError):
+class ProtocolError(PiezoctlError, ValueError):
     """An invalid protocol definition, or a value / payload that cannot be coded."""
 
 

@@ -11,6 +11,7 @@ same counters, so tests/protocol compares both on the same corrupted stream.
 
 from __future__ import annotations
 
+import binascii
 from dataclasses import dataclass, field, fields
 
 from .codec import FRAME_OVERHEAD, ProtocolError
@@ -30,7 +31,8 @@ __all__ = [
 
 
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
+    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0
+    (the standard library's table-driven ``binascii.crc_hqx``).
 
     Parameters
     ----------
@@ -44,12 +46,7 @@ def crc16(data: bytes, crc: int = 0xFFFF) -> int:
     int
         The CRC; ``crc16(b"123456789") == 0x29B1``.
     """
-    for b in data:
-        crc ^= b << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-            crc &= 0xFFFF
-    return crc
+    return binascii.crc_hqx(data, crc)
 
 
 def cobs_encode(data: bytes) -> bytes:

@@ -54,9 +54,24 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
 
 
 def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fig8") -> Path:
-    q = ", ".join(repr(float(v)) for v in fit["q"])
-    k = ", ".join(f"{v:.10g}" for v in fit["k"])
-    text = f"""# LQR with integral action for Fig. 8 ("we adjust the weightings in the LQR design so that
+    """Write the result of :func:`fit_lqr_equal_peak` as an LQR controller preset.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file to write.
+    fit : mapping
+        What :func:`fit_lqr_equal_peak` returned.
+    name : str, optional
+        ``[controller] name``.
+
+    Returns
+    -------
+    Path
+    """
+    import tomli_w
+
+    head = f"""# LQR with integral action for Fig. 8 ("we adjust the weightings in the LQR design so that
 # the peak control voltage requirements for both controllers are the same under zero external
 # excitations"). Written by `python -m piezoctl.casestudies fit-lqr-fig8 --experiment
 # {fit['experiment']} --name {name}`
@@ -66,30 +81,23 @@ def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fi
 # equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
 # after {len(fit['evaluations'])} simulations. K = piezoctl.design.lqr_design(
 # PlantParams.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
-[controller]
-kind = "lqr"
-name = "{name}"
-description = "LQR + integral, input weight set for equal peak |u| with ICSMC on {fit['experiment']}"
-nominal_plant = "paper"
-
-[design]
-method = "continuous"
-q = [{q}]   # diag weights on [x1, x2, x3, x4, z] (SI), as lqr_paper
-r = {fit['r']:.10g}                          # 1/V^2, found by the search
-
-[gains]
-k = [{k}]
-
-[hysteresis_estimate]
-enabled = false                 # the paper's LQR treats the hysteresis as a disturbance
-preset = "table1"
-
-[output]
-u_limit = 80.0
-antiwindup = true
+# design.q: diag weights on [x1, x2, x3, x4, z] (SI), as lqr_paper; design.r [1/V^2] found
+# by the search. hysteresis_estimate off: the paper's LQR treats the hysteresis as a
+# disturbance.
 """
+    doc = {
+        "controller": {"kind": "lqr", "name": name,
+                       "description": "LQR + integral, input weight set for equal peak |u| "
+                                      f"with ICSMC on {fit['experiment']}",
+                       "nominal_plant": "paper"},
+        "design": {"method": "continuous", "q": [float(v) for v in fit["q"]],
+                   "r": float(f"{fit['r']:.10g}")},
+        "gains": {"k": [float(f"{v:.10g}") for v in fit["k"]]},
+        "hysteresis_estimate": {"enabled": False, "preset": "table1"},
+        "output": {"u_limit": 80.0, "antiwindup": True},
+    }
     path = Path(path)
-    path.write_text(text, encoding="utf-8")
+    path.write_text(head + "\n" + tomli_w.dumps(doc), encoding="utf-8")
     return path
 
 
