@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from piezoctl_core.errors import PiezoctlError
 from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
 from .devices import Amplifier, ChargeAmplifier, CurrentMonitor, DeviceConfig, DisplacementSensor
@@ -46,7 +47,7 @@ __all__ = ["BridgeError", "FrontEndConfig", "FrontendBridge", "Injection", "Serv
            "adc_code"]
 
 
-class BridgeError(RuntimeError):
+class BridgeError(PiezoctlError, RuntimeError):
     """The target did not answer a sample in time, or the link broke."""
 
 

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from piezoctl.errors import PiezoctlError
 from piezoctl.remote import FirmwareStepper, RemoteError
 from piezoctl.transport import LinkError
 
@@ -40,7 +41,7 @@ CMD_ARM, CMD_STOP, CMD_TRIGGER, CMD_CLEAR = 1.0, 2.0, 3.0, 4.0
 DEFAULT_CHANNELS = CHANNELS[:12]
 
 
-class TargetError(RuntimeError):
+class TargetError(PiezoctlError, RuntimeError):
     """The target refused a configuration, faulted, or lost records."""
 
 
