@@ -278,9 +278,11 @@ class Table:
         return f"{self.prefix}{key}"
 
     def error(self, key: str, message: str) -> ConfigError:
+        """A :class:`ConfigError` for field ``key`` of this table."""
         return ConfigError(self.path, self._field(key), message)
 
     def sub(self, key: str, required: bool = True) -> Table:
+        """The sub-table ``key`` (an empty one if absent and not ``required``)."""
         v = self.data.get(key)
         if v is None:
             if required:
@@ -291,6 +293,7 @@ class Table:
         return Table(v, self.path, f"{self._field(key)}.")
 
     def has(self, key: str) -> bool:
+        """True if the table has the key ``key``."""
         return key in self.data
 
     def number(
@@ -303,6 +306,7 @@ class Table:
         allow_inf: bool = False,
         maximum: float | None = None,
     ) -> float:
+        """The number ``key`` (``default`` if absent), checked against the keyword rules."""
         if key not in self.data:
             if default is None:
                 raise self.error(key, "missing (a number is required)")
@@ -329,6 +333,7 @@ class Table:
     def numbers(
         self, key: str, length: int | Iterable[int] | None = None, default=None, **checks
     ) -> list[float]:
+        """The list of numbers ``key``, of ``length`` entries, each checked like :meth:`number`."""
         if key not in self.data:
             if default is None:
                 raise self.error(key, "missing (a list of numbers is required)")
@@ -343,6 +348,7 @@ class Table:
         return [self._check_number(f"{key}[{i}]", x, **_defaults(checks)) for i, x in enumerate(v)]
 
     def choice(self, key: str, allowed: Sequence[str], default: str | None = None) -> str:
+        """The string ``key``, one of ``allowed``."""
         v = self.data.get(key, default)
         if v is None:
             raise self.error(key, f"missing (one of {', '.join(allowed)})")
@@ -351,6 +357,7 @@ class Table:
         return str(v)
 
     def string(self, key: str, default: str | None = None) -> str:
+        """The string ``key`` (``default`` if absent)."""
         v = self.data.get(key, default)
         if not isinstance(v, str):
             raise self.error(key, f"must be a string, got {v!r}")
@@ -386,12 +393,14 @@ class Table:
         return str(found) if is_path(value) else value
 
     def boolean(self, key: str, default: bool | None = None) -> bool:
+        """The boolean ``key`` (``default`` if absent)."""
         v = self.data.get(key, default)
         if not isinstance(v, bool):
             raise self.error(key, f"must be true or false, got {v!r}")
         return v
 
     def integer(self, key: str, default: int | None = None, *, minimum: int | None = None) -> int:
+        """The integer ``key`` (``default`` if absent), at least ``minimum``."""
         v = self.data.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.error(key, f"must be an integer, got {v!r}")

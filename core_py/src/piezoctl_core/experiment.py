@@ -66,6 +66,7 @@ class Reference:
 
     @classmethod
     def from_table(cls, t: Table) -> Reference:
+        """Read a ``[reference]`` table (only the fields its ``kind`` uses)."""
         kind = t.choice("kind", REFERENCE_KINDS)
         allowed = {
             "zero": ["kind"],
@@ -117,10 +118,12 @@ class Experiment:
 
     @property
     def Ts(self) -> float:
+        """Control period ``1 / rate_hz`` [s]."""
         return 1.0 / self.rate_hz
 
     @property
     def n_steps(self) -> int:
+        """Number of control periods of the run."""
         return int(round(self.duration * self.rate_hz))
 
     @classmethod

@@ -139,6 +139,7 @@ class CsmcParams:
         )
 
     def with_(self, **changes: Any) -> CsmcParams:
+        """A copy with some fields changed."""
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
@@ -229,6 +230,7 @@ class IvscParams:
         )
 
     def with_(self, **changes: Any) -> IvscParams:
+        """A copy with some fields changed."""
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:
@@ -291,6 +293,7 @@ class LqrParams:
         )
 
     def with_(self, **changes: Any) -> LqrParams:
+        """A copy with some fields changed."""
         return replace(self, **changes)
 
     def to_c(self, ffi) -> Any:

@@ -71,6 +71,7 @@ class MrcParams:
 
     @classmethod
     def from_preset(cls, name_or_path: str | Path, h_p: float, area: float) -> MrcParams:
+        """Read ``config/hysteresis/<name>.toml`` for a patch of thickness ``h_p`` and area ``area``."""
         path = resolve_preset("hysteresis", name_or_path)
         t = Table(load_toml(path), path).sub("hysteresis")
         beta = t.numbers("beta", range(0, MRC_MAX_ELEMENTS + 1), positive=True)
@@ -265,9 +266,11 @@ class Controller(Protocol):
 
     params: Any  # has .u_limit [V] and .Ts [s]
 
-    def step(self, x: Sequence[float], r: float) -> StepOutput: ...
+    def step(self, x: Sequence[float], r: float) -> StepOutput:
+        """One control period: state ``x`` (SI) and reference ``r`` [m] -> command."""
 
-    def reset(self) -> None: ...
+    def reset(self) -> None:
+        """Controller memory back to the start."""
 
 
 #: kind -> factory(path, Ts, precision, overrides) -> Controller
@@ -336,6 +339,7 @@ def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any])
 
 
 def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
+    """The resolved file of a controller preset and its ``[controller] kind``."""
     path = resolve_preset("controllers", name_or_path)
     head = Table(load_toml(path), path).sub("controller")
     return path, head.choice("kind", sorted({*CONTROLLER_KINDS, *_EXTRA_KINDS}))
@@ -420,6 +424,7 @@ def c_rejection(params: Any, what: str, precision: str, status: int) -> ConfigEr
 
 
 def finite_or_raise(name: str, value: float) -> float:
+    """``value`` if finite, else a :class:`ConfigError` naming the argument."""
     if not math.isfinite(value):
         raise ConfigError("<arguments>", name, f"must be finite, got {value!r}")
     return value

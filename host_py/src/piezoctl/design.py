@@ -124,11 +124,13 @@ class Interval:
 
     @staticmethod
     def around(nominal: float, rel: float) -> Interval:
+        """``nominal * (1 -+ rel)`` as an interval (ordered for negative values)."""
         a, b = nominal * (1.0 - rel), nominal * (1.0 + rel)
         return Interval(min(a, b), max(a, b))
 
     @property
     def mid(self) -> float:
+        """The midpoint."""
         return 0.5 * (self.lo + self.hi)
 
     @staticmethod

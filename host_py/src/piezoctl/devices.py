@@ -75,14 +75,17 @@ class HvAmplifier:
 
     @property
     def watchdog_ms(self) -> float:
+        """The amplifier's watchdog time [ms] (0 V when no command arrives in time)."""
         return self.params.get("WATCHDOG_MS")
 
     @watchdog_ms.setter
     def watchdog_ms(self, ms: float) -> None:
+        """The amplifier's watchdog time [ms] (0 V when no command arrives in time)."""
         self.params.set("WATCHDOG_MS", ms)
 
     @property
     def voltage_limit(self) -> float:
+        """The amplifier's output limit [V]."""
         return self.params.get("VOLTAGE_LIMIT")
 
     @voltage_limit.setter
@@ -109,6 +112,7 @@ class ChargeAmplifier:
     offset_C: float = 0.0
 
     def charge(self, m: Measurement) -> float:
+        """The measured patch charge Q [C] of a measurement."""
         return (m.charge - self.offset_C) / self.gain
 
 
@@ -119,6 +123,7 @@ class DisplacementSensor:
     range_m: float = 1e-3
 
     def tip(self, m: Measurement) -> float:
+        """The measured tip displacement [m] of a measurement."""
         if not abs(m.tip) <= self.range_m:  # also catches NaN
             raise DeviceError(f"displacement {m.tip!r} m outside ±{self.range_m} m")
         return m.tip

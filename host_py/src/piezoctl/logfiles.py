@@ -85,6 +85,7 @@ class LogOptions:
     info: Mapping[str, Any] = field(default_factory=dict)
 
     def is_plain(self) -> bool:
+        """True for the default output: log.csv only, every channel, every sample, no live view."""
         return (self.formats == ("csv",) and self.channels is None and self.decimate == 1
                 and self.live is None)
 
@@ -132,6 +133,7 @@ class LabRecorder:
         self.paths: list[Path] = []
 
     def append(self, row: Sequence[float]) -> None:
+        """Record one row (all columns, in column order)."""
         self._rows.append(row)
         if self._k % self._dec == 0:
             self._file.append([row[i] for i in self._sel])
@@ -143,6 +145,7 @@ class LabRecorder:
                 self._feed(now)
 
     def append_block(self, block: np.ndarray, int_columns: Sequence[str] = ("status",)) -> None:
+        """Record many rows at once (the C loop's chunks)."""
         block = np.asarray(block, dtype=float)
         self._blocks.append(block)
         first = (-self._k) % self._dec
@@ -166,9 +169,11 @@ class LabRecorder:
                                    None, self.opts.info)
 
     def flush(self, now: float | None = None) -> None:
+        """Write what is buffered to the files."""
         self._file.flush()
 
     def close(self) -> None:
+        """Flush, write the other formats and close the files."""
         if self.opts.live is not None:
             self._feed(time.monotonic())
         if self._file._f.closed:
@@ -282,6 +287,7 @@ def git_revision(start: Path | None = None) -> str | None:
 
 
 def column_table() -> list[dict[str, str]]:
+    """Name, unit and description of every log column."""
     return [{"name": c, "unit": COLUMN_DOCS[c][0], "description": COLUMN_DOCS[c][1]}
             for c in COLUMNS]
 
@@ -323,6 +329,7 @@ def build_meta(exp: Any = None, opts: LogOptions | None = None) -> dict[str, Any
 
 
 def write_meta(path: str | Path, exp: Any = None, opts: LogOptions | None = None) -> Path:
+    """Write ``log.meta.json`` (:func:`build_meta`) to ``path``."""
     path = Path(path)
     path.write_text(json.dumps(build_meta(exp, opts), indent=2, default=str,
                                ensure_ascii=False) + "\n", encoding="utf-8")

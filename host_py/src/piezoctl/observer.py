@@ -323,6 +323,7 @@ class ObserverConfig:
 
     @classmethod
     def from_toml(cls, name_or_path: str | Path) -> ObserverConfig:
+        """Read and validate an observer preset (``config/observers/*.toml``)."""
         path = resolve_preset("observers", name_or_path)
         root = Table(load_toml(path), path)
         root.reject_unknown(["observer", "sensor_noise", "process_noise", "poles",
@@ -366,6 +367,7 @@ class ObserverConfig:
         )
 
     def design(self, Ts: float) -> ObserverDesign:
+        """The observer designed for sample time ``Ts`` on the preset's plant."""
         pp = PlantParams.from_preset(self.plant)
         mrc = None
         if self.hysteresis is not None:

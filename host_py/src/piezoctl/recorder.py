@@ -41,6 +41,7 @@ class Recorder:
         self._last = time.monotonic()
 
     def append(self, row: Sequence[float]) -> None:
+        """Record one row (flushed to the file at least every flush interval)."""
         self._pending.append(row)
         now = time.monotonic()
         if now - self._last >= self._interval:
@@ -73,6 +74,7 @@ class Recorder:
         self._last = time.monotonic()
 
     def flush(self, now: float | None = None) -> None:
+        """Write the buffered rows to the file."""
         if self._pending:
             self._w.writerows([_fmt(r) for r in self._pending])
             self._rows.extend(self._pending)
@@ -81,6 +83,7 @@ class Recorder:
         self._last = time.monotonic() if now is None else now
 
     def close(self) -> None:
+        """Flush and close the file."""
         if not self._f.closed:
             self.flush()
             self._f.close()

@@ -201,6 +201,7 @@ class FirmwareStepper:
         return float(pv["value"]), int(pv["result"])
 
     def get_param(self, pid: int) -> float:
+        """ParamGet; the value, RemoteError on a refusal."""
         v, res = self._param("ParamGet", pid, None)
         if res:
             raise RemoteError(f"ParamGet 0x{pid:04x}: result {res}")
@@ -237,6 +238,7 @@ class FirmwareStepper:
 
     # ------------------------------------------------------------------ RemoteStepper
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
+        """One ControlRequest for sample ``k`` and its ControlOutput."""
         self._running = True
         self._send("ControlRequest", {"tip_displacement": tip, "charge": charge,
                                       "current": current, "reference": r}, k)
@@ -245,6 +247,7 @@ class FirmwareStepper:
         return StepOutput(float(out["u"]), NAN, NAN, NAN, NAN, int(out["status"]))
 
     def close(self) -> None:
+        """Close the link (idempotent)."""
         if self._ser is not None:
             try:
                 self._ser.close()

@@ -22,6 +22,8 @@ from piezoctl.casestudies import CASES, CaseStudy, ClaimResult, case
 
 @dataclass
 class CaseOutcome:
+    """One case study's result: its claims, its figure, the runs' metrics."""
+
     case: CaseStudy
     claims: list[ClaimResult]
     figure: Path | None
@@ -80,6 +82,7 @@ def _units(case_: CaseStudy) -> int:
 
 
 def run_case(c: CaseStudy, fig_dir: Path, bar: ProgressBar | None = None) -> CaseOutcome:
+    """Run a case study's simulations (and analysis), evaluate its claims, draw its figure."""
     from piezoctl.sim import simulate
 
     t0 = time.monotonic()
@@ -121,6 +124,7 @@ def _cell(text: str) -> str:
 
 
 def claims_table(outcomes: Sequence[CaseOutcome]) -> str:
+    """The Markdown table of every claim and its verdict."""
     lines = ["| # | Figure | Claim (quoted from the paper) | Measured | Verdict | Why |",
              "|---|---|---|---|---|---|"]
     i = 0
@@ -141,6 +145,7 @@ def _fmt(v: Any) -> str:
 
 
 def hysteresis_table(o: CaseOutcome) -> str:
+    """The Markdown table of the hysteresis-compensation runs."""
     v = o.claims[0].values
     lines = ["| plant (hysteresis) | controller | RMS error (last period) | peak abs(e)/A (last "
              "period) | peak abs(u) |", "|---|---|---|---|---|"]
@@ -153,6 +158,7 @@ def hysteresis_table(o: CaseOutcome) -> str:
 
 
 def write_report(outcomes: Sequence[CaseOutcome], out: Path) -> Path:
+    """Write ``report.md`` for the outcomes into ``out``."""
     from piezoctl import __version__
 
     md = [f"# piezoctl {__version__}: reproduction of the paper's Section 4",

@@ -48,14 +48,18 @@ class Corner:
 
     @property
     def stable(self) -> bool:
+        """Linearized loop stable and the nonlinear run (if any) settled."""
         return self.linear_stable and self.nonlinear_stable is not False
 
     def label(self) -> str:
+        """The corner as ``m+ g- ...`` (which parameters are up or down)."""
         return " ".join(f"{p}{'+' if f > 1 else '-'}" for p, f in self.factors.items())
 
 
 @dataclass
 class RobustResult:
+    """Every corner of the uncertainty box for one controller and plant."""
+
     controller: str
     plant: str
     rel: float
@@ -87,6 +91,7 @@ class RobustResult:
                 f"{n[SATURATED]} saturated, {n[NOT_SETTLED]} not settled")
 
     def table(self) -> str:
+        """A text table of the corners and their verdicts."""
         lines = [f"robustness of {self.controller} on plant {self.plant}: ±{self.rel:.0%} box, "
                  f"{self.summary()}",
                  f"{'#':>3s}  {'corner':40s} {'rho':>9s} {'slow pole':>10s} {'lin':>4s} "

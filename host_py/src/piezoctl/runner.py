@@ -50,6 +50,8 @@ class Stop(Exception):
 
 @dataclass
 class RunResult:
+    """What a host-loop run produced: exit code, reason, steps, metrics, log."""
+
     exit_code: int
     reason: str
     steps: int
@@ -83,9 +85,11 @@ class RemoteStepper(Protocol):
     u_limit: float
 
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
+        """The command for sample ``k`` from the target's own estimate."""
         ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Close the link to the target."""
 
 
 LOOPS = ("auto", "c", "python")

@@ -7,6 +7,7 @@ import sys
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run ``piezoctl sweep``; returns the exit status."""
     from pathlib import Path
 
     from piezoctl_core.config import ConfigError

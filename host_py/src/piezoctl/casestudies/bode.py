@@ -55,6 +55,7 @@ def _manifold(controller: str) -> list[float]:
 
 
 def bode_metrics(b: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """The numbers the Fig. 7 claims are judged on (gains, bandwidth, slopes, poles)."""
     f, hr, hf = b["f_hz"], np.abs(b["H_r"]), np.abs(b["H_F"])
     below = np.nonzero(hr < 10 ** (-3 / 20))[0]
     err = np.abs(1 - b["H_r"])  # tracking error |e|/|r| of the sliding dynamics
@@ -84,6 +85,7 @@ def _first_above(f: np.ndarray, ratio: np.ndarray, level: float = 1.0) -> float:
 
 
 def plot_bode(b: Mapping[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+    """Magnitude and phase of the signal and disturbance responses, written to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")

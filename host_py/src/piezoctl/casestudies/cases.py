@@ -78,6 +78,7 @@ CASES: tuple[CaseStudy, ...] = (
 
 
 def case(name: str) -> CaseStudy:
+    """The case study called ``name`` (KeyError lists the names)."""
     for c in CASES:
         if c.name == name:
             return c

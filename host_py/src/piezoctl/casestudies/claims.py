@@ -40,6 +40,7 @@ class Run:
     changes: Mapping[str, Any] = field(default_factory=dict)
 
     def load(self):
+        """The experiment file with :attr:`changes` applied."""
         from piezoctl_core.experiment import Experiment
 
         exp = Experiment.load(self.experiment)
@@ -48,6 +49,8 @@ class Run:
 
 @dataclass(frozen=True)
 class CaseStudy:
+    """A case study: its runs, the evaluation of its claims and its figure."""
+
     name: str
     figure: str
     title: str

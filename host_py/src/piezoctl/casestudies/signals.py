@@ -12,6 +12,7 @@ from piezoctl_core.plant import PlantParams
 
 
 def window(log: Mapping[str, np.ndarray], t0: float, t1: float) -> np.ndarray:
+    """Boolean mask of the samples with ``t0 <= t < t1``."""
     t = log["t"]
     return (t >= t0 - 1e-9) & (t < t1 - 1e-9)
 
@@ -126,6 +127,7 @@ def rail_switches(u: np.ndarray, lim: float) -> int:
 
 
 def du_sign_changes(u: np.ndarray) -> int:
+    """How often the control increment changes sign (a chattering count)."""
     d = np.diff(u)
     d = d[np.abs(d) > 1e-9]
     return int(np.count_nonzero(d[:-1] * d[1:] < 0))

@@ -13,6 +13,7 @@ from piezoctl.commands._common import add_command
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """Run ``piezoctl report``; returns the exit status."""
     from piezoctl.casestudies import CASES
     from piezoctl.report import run_report
     from piezoctl.sim import set_default_engine
