@@ -213,8 +213,13 @@ uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas
     }
     inst->yhat_valid = 0; /* yhat is C x-, not C x+ */
     if (p->use_mrc) {
-        pz_real f;
-        if (pz_mrc_update(&inst->mrc, out->x[2], &f) == PZ_OK) {
+        /* The observer's MRC is valid (checked at init) and x[2] is finite here: evaluate
+         * directly, commit when f and D = Q / area are finite (then so is every slider). */
+        pz_real next[PZ_MRC_MAX_ELEMENTS];
+        const pz_real q = out->x[2];
+        const pz_real f = pz_mrc_evaluate(&inst->mrc, q, next);
+        if (pz_isfinite(f) && pz_isfinite(q * inst->mrc.inv_area)) {
+            pz_mrc_commit(&inst->mrc, next);
             inst->fhat = f;
         } else {
             status |= PZ_FAULT_NUMERIC; /* the estimate overflowed: keep the last one */
@@ -243,7 +248,11 @@ uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u)
         const pz_real *x = inst->xs;
         xn[i] = x[i] + (p->bd[i] * v + a[0] * x[0] + a[1] * x[1] + a[2] * x[2] + a[3] * x[3]);
     }
-    if (!obs_in_range(inst, xn)) {
+    /* One test: the estimate in SI units summed is finite (NaN, inf and an SI overflow all
+     * make it non-finite); only then the careful per-state check. */
+    const pz_real si = xn[0] * p->x_scale[0] + xn[1] * p->x_scale[1] + xn[2] * p->x_scale[2] +
+                       xn[3] * p->x_scale[3];
+    if (!pz_isfinite(si) && !obs_in_range(inst, xn)) {
         /* not committed; a stored estimate already out of range is a state fault */
         if (!obs_in_range(inst, inst->xs)) inst->status |= PZ_FAULT_STATE;
         return status | PZ_FAULT_NUMERIC | (inst->status & PZ_FAULT_MASK);
