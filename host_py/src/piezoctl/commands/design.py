@@ -64,7 +64,7 @@ def _print_rows(rows: list[tuple[str, ...]], out: TextIO) -> None:
 def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
     """The coefficients and the Table 5 style bounds of an ICSMC design."""
     print(f"ICSMC design on plant {plant.name!r}, poles "
-          f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
+          f"{{{', '.join(_d.fmt_pole(w) for w in poles)}}} rad/s", file=out)
     _print_rows([("coefficient", "value")] +
                 [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
     print(file=out)
@@ -81,7 +81,7 @@ def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = s
 def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
     """The coefficients and the Table 3 style bounds of a CSMC design."""
     print(f"CSMC design on plant {plant.name!r}, poles "
-          f"{{{', '.join(_d._fmt_pole(w) for w in poles)}}} rad/s", file=out)
+          f"{{{', '.join(_d.fmt_pole(w) for w in poles)}}} rad/s", file=out)
     _print_rows([("coefficient", "value")] +
                 [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
     print(file=out)
