@@ -131,3 +131,18 @@ def test_wire_run_title_names_transport_bench_observer_clock():
                  "clock lockstep"):
         assert part in title
     matplotlib.pyplot.close(fig)
+
+
+def test_a_run_that_stopped_before_the_disturbance_has_no_disturbance_zoom():
+    log = {k: v[:3000] for k, v in synthetic_log(8.0, with_fm=False).items()}  # 0.3 s
+    from types import SimpleNamespace
+
+    from piezoctl_core.experiment import Reference
+
+    exp = SimpleNamespace(reference=Reference("step", 1e-5, 0.1),
+                          disturbance={"kind": "step", "t0": 0.5, "amplitude": 1e-5})
+    fig = run_figure(log, "x", 80.0, exp=exp)
+    gids_ = [a.get_gid() for a in fig.axes]
+    assert "zoom_step" in gids_ and "zoom_disturbance" not in gids_
+    assert fig.axes[0].get_xlim()[1] < 0.4
+    matplotlib.pyplot.close(fig)

@@ -158,7 +158,9 @@ def _metrics_text(m: Mapping[str, Any]) -> str:
         val = format(int(v) if fmt == "d" else v * scale, fmt)
         lines.append(f"{label:<16s}{val:>12s} {unit}")
     if m.get("reason") and m.get("reason") != "completed":
-        lines.append(f"stop: {str(m['reason'])[:40]}")
+        import textwrap
+
+        lines += textwrap.wrap(f"stop: {m['reason']}", 34)[:3]
     return "\n".join(lines)
 
 
@@ -183,7 +185,9 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
     """
     t, r, y, u = log["t"], log["r"], log["y"], log["u"]
     e = r - y
-    ev = onsets(log, exp)
+    t_last = float(t[-1]) if t.size else 0.0
+    # events after the last sample (a run that stopped early) are not drawn
+    ev = {k: v for k, v in onsets(log, exp).items() if v <= t_last}
     fm = log.get("F_m")
     has_fm = (fm is not None and fm.size and np.all(np.isfinite(fm))
               and float(np.max(np.abs(fm))) > 0.0)
@@ -416,11 +420,13 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
                                        if (c.factors[p] < 1) == (side == "−")])
                               for p in params])
             ab.bar(xs + off, share, 0.4, bottom=base, color=VERDICT_COLOURS[v], alpha=shade,
-                   edgecolor="k", lw=0.5, label=f"{v} at {side}{rel:.0%}")
+                   edgecolor="k", lw=0.5,
+                   label=f"{v} at {side}{rel:.0%}" if share.any() else None)
             base += share
     ab.set_xticks(xs, params)
     ab.set_ylabel("share of the corners at −rel (left) / +rel (right)")
-    ab.legend(fontsize=8)
+    if ab.get_legend_handles_labels()[0]:
+        ab.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ab.grid(True, axis="y", alpha=0.3)
     fig.suptitle(f"{Path(str(res.controller)).stem} on {res.plant}: ±{rel:.0%} box, "
                  + ", ".join(f"{n} {k}" for k, n in counts.items()))

@@ -57,7 +57,7 @@ class RunResult:
     steps: int
     metrics: dict[str, float] = field(default_factory=dict)
     out_dir: Path | None = None
-    log: dict[str, np.ndarray] | None = None  # every sample of every column
+    log: dict[str, np.ndarray] | None = field(default=None, repr=False)  # every sample
 
 
 def check_measurement(m: Measurement, k: int) -> None:
