@@ -20,7 +20,8 @@ def test_run_log_has_no_third_party_debug(tmp_path):
     assert len(text) < 2000
 
 
-@pytest.mark.parametrize("command", ["sim", "run", "robust", "design", "report", "sweep"])
+@pytest.mark.parametrize("command", ["sim", "run", "robust", "design", "report", "sweep",
+                                     "target"])
 def test_every_command_has_quiet_and_verbose(command):
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     opts = {s for a in sub.choices[command]._actions for s in a.option_strings}

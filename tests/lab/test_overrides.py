@@ -59,11 +59,12 @@ def test_set_rate_duration_change_the_run_and_are_recorded(tmp_path):
     (["--set", "rate_hz"], "--set: 'rate_hz': expected section.key=value"),
     (["--rate", "-5"], "field experiment.rate_hz: must be > 0"),
 ])
-@pytest.mark.parametrize("command", ["sim", "run", "robust"])
+@pytest.mark.parametrize("command", ["sim", "run", "robust", "target"])
 def test_wrong_key_or_type_is_refused_in_one_line(tmp_path, capsys, command, argv, needle):
     out = tmp_path / "o"
     head = {"sim": ["sim", EXP], "run": ["run", EXP, "--transport", "inproc"],
-            "robust": ["robust", "icsmc_paper"]}[command]
+            "robust": ["robust", "icsmc_paper"],
+            "target": ["target", "run", EXP, "--port", "/dev/null"]}[command]
     assert main([*head, "--out", str(out), "-q", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1, err

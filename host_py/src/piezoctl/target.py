@@ -334,7 +334,7 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
 def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                   observer: str = "paper_kalman", extra: dict[str, float] | None = None,
                   table: list[float] | None = None, record_timeout: float = 30.0,
-                  progress: bool = False) -> TargetRun:
+                  progress: bool = False, log_options: Any = None) -> TargetRun:
     """Configure the target for ``exp``, run it, record ``exp.n_steps`` samples, stop.
 
     Uploads the experiment's controller (with overrides, at Ts) and the observer design,
@@ -342,12 +342,13 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     sample, triggered at the wave start, ``exp.n_steps`` records) and ``extra`` parameters (safety limits,
     policies); every value is read back. Then arms the servo; the front end (the sampling
     hardware, or the QEMU bridge) paces the loop; the host only receives records. Ctrl-C
-    stops the target with the ramp to 0 V and re-raises.
+    stops the target with the ramp to 0 V and re-raises. ``log_options``
+    (:class:`piezoctl.logfiles.LogOptions`): the log's formats, channels, decimation.
     """
     from piezoctl.controller import load_controller
     from piezoctl.metrics import compute_metrics
     from piezoctl.observer import load_observer_design
-    from piezoctl.recorder import COLUMNS, Recorder
+    from piezoctl.recorder import COLUMNS
 
     rate = target.get("SAMPLE_RATE")
     if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
@@ -399,10 +400,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     metrics["recorder_dropped"] = int(target.get("REC_DROPPED"))
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
-        from piezoctl.plotting import plot_run
+        from piezoctl.logfiles import open_recorder
+        from piezoctl.plots import plot_run, run_title
 
         out_path.mkdir(parents=True, exist_ok=True)
-        with Recorder(out_path / "log.csv") as r:
+        with open_recorder(out_path, exp, log_options) as r:
             for i in range(n):
                 r.append(tuple(int(log[c][i]) if c == "status" else float(log[c][i])
                                for c in COLUMNS))
@@ -411,6 +413,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                 "rate_hz": exp.rate_hz, "duration_s": exp.duration, "mode": "target",
                 "target": {k: v for k, v in info.items()}}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
-        plot_run(log, out_path / "plot.png", title=f"{exp.name} ({exp.controller}, on target)",
-                 u_limit=float(params.u_limit))
+        plot_run(log, out_path / "plot.png", run_title(exp), float(params.u_limit), exp=exp,
+                 metrics=metrics, subtitle=f"on the target via {getattr(target, 'name', '')} · "
+                 f"observer {observer} (f32, loop paced by the front end)")
     return TargetRun(log, metrics, out_path, info, list(target.faults))

@@ -42,7 +42,6 @@ def _upload(tg, exp, observer: str) -> None:
 
 def cmd_target(args: argparse.Namespace) -> int:
     """Dispatch ``piezoctl target ACTION``."""
-    from piezoctl_core.experiment import Experiment
 
     from piezoctl.remote import RemoteError
     from piezoctl.target import CMD_ARM, TargetError, run_on_target
@@ -53,7 +52,11 @@ def cmd_target(args: argparse.Namespace) -> int:
         if not args.experiment:
             print(f"piezoctl: error: target {args.action} needs an EXPERIMENT", file=sys.stderr)
             return EXIT_CONFIG
-        exp = Experiment.load(args.experiment)
+        from piezoctl.cli_lab import load_experiment, log_options
+
+        exp, overrides = load_experiment(args.experiment, args)
+        lopts = log_options(args, {"overrides": overrides, "transport": args.port,
+                                   "bench": "target", "mode": "target"})
     observer = args.observer or (exp.observer if exp is not None and exp.observer else None) \
         or "paper_kalman"
     try:
@@ -78,7 +81,11 @@ def cmd_target(args: argparse.Namespace) -> int:
         else:
             out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_target"
             try:
-                res = run_on_target(exp, tg, out, observer=observer, progress=not args.quiet)
+                from piezoctl.cli_lab import setup_logging
+
+                setup_logging(out, args.verbose)
+                res = run_on_target(exp, tg, out, observer=observer, progress=not args.quiet,
+                                    log_options=lopts)
             except KeyboardInterrupt:
                 print("piezoctl: interrupted: target stopped (ramp to 0 V)", file=sys.stderr)
                 return EXIT_INTERRUPT
@@ -127,6 +134,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     t.add_argument("--timeout", type=float, default=2.0, help="seconds per answer")
     t.add_argument("--connect-timeout", type=float, default=0.0,
                    help="keep retrying to open the port this long")
-    t.add_argument("-q", "--quiet", action="store_true")
+    from piezoctl import cli_lab
+
+    cli_lab.add_experiment_options(t)
+    cli_lab.add_log_options(t)
+    cli_lab.add_output_options(t)
     t.set_defaults(func=cmd_target)
     return t
