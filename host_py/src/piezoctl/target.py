@@ -375,9 +375,16 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     target.command(CMD_ARM)
     try:
         last = [0.0]
+        live = getattr(log_options, "live", None)
+        fed, t_arm = [0], time.monotonic()
 
         def show(k: int) -> None:
             now = time.monotonic()
+            if live is not None and k > fed[0]:  # the --live view: the records so far
+                part = records_to_log(target.records[fed[0]:k], DEFAULT_CHANNELS, exp.Ts)
+                part["t_wall"] = np.full(k - fed[0], now - t_arm)  # when the host got them
+                live(np.column_stack([part[c] for c in COLUMNS]))
+                fed[0] = k
             if progress and now - last[0] > 5.0:
                 last[0] = now
                 print(f"target {exp.name}: {k}/{n} records", flush=True)
@@ -404,6 +411,10 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         from piezoctl.plots import plot_run, run_title
 
         out_path.mkdir(parents=True, exist_ok=True)
+        if log_options is not None and log_options.live is not None:
+            from dataclasses import replace
+
+            log_options = replace(log_options, live=None)  # fed as the records came
         with open_recorder(out_path, exp, log_options) as r:
             for i in range(n):
                 r.append(tuple(int(log[c][i]) if c == "status" else float(log[c][i])

@@ -59,9 +59,19 @@ def cmd_target(args: argparse.Namespace) -> int:
                                    "bench": "target", "mode": "target"})
     observer = args.observer or (exp.observer if exp is not None and exp.observer else None) \
         or "paper_kalman"
+    live = None
+    if args.action == "run" and args.live is not None:
+        from dataclasses import replace
+
+        from piezoctl.cli_lab import live_feed
+
+        live = live_feed(args, exp)  # started before the port is opened
+        lopts = replace(lopts, live=live)
     try:
         tg = _open(args)
     except (LinkError, OSError, ValueError) as exc:
+        if live is not None:
+            live.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_LINK
     try:
@@ -108,6 +118,8 @@ def cmd_target(args: argparse.Namespace) -> int:
         return EXIT_CONFIG
     finally:
         tg.close()
+        if live is not None:
+            live.close()
     return EXIT_OK
 
 
@@ -136,6 +148,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="keep retrying to open the port this long")
     from piezoctl import cli_lab
 
+    t.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
+                   help="run: live view of the records as they arrive (a window with a "
+                   "display, else a status line)")
     cli_lab.add_experiment_options(t)
     cli_lab.add_log_options(t)
     cli_lab.add_output_options(t)
