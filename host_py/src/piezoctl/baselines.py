@@ -20,14 +20,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from piezoctl_core.config import Table, load_toml, resolve_preset
-from piezoctl_core.plant import PlantParams
 
 from piezoctl.controller import (
     U_ABS_MAX,
     CController,
     MrcParams,
     apply_overrides,
+    load_preset,
+    manifold_c,
+    output_fields,
+    preset_mrc,
+    sliding_mode_fields,
 )
 from piezoctl.cstruct import pack
 
@@ -43,28 +46,6 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------- helpers
-
-
-def _load(name_or_path: str | Path, kind: str, tables: Sequence[str]):
-    path = resolve_preset("controllers", name_or_path)
-    root = Table(load_toml(path), path)
-    root.reject_unknown(["controller", *tables])
-    head = root.sub("controller")
-    head.reject_unknown(["kind", "name", "description", "nominal_plant"])
-    head.choice("kind", [kind])
-    nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
-    return path, root, head, nominal
-
-
-def _mrc(root: Table, nominal: PlantParams, default_enabled: bool,
-         enabled: bool | None = None) -> MrcParams | None:
-    hyst = root.sub("hysteresis_estimate", required=False)
-    hyst.reject_unknown(["enabled", "preset"])
-    on = hyst.boolean("enabled", default_enabled)
-    if not (on if enabled is None else enabled):
-        return None
-    return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
-                                 area=nominal.area)
 
 
 # -------------------------------------------------------------------------- CSMC
@@ -104,36 +85,17 @@ class CsmcParams:
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> CsmcParams:
         """Load a CSMC preset (``config/controllers/csmc_*.toml``) for sample time ``Ts``."""
-        path, root, head, nominal = _load(
+        path, root, head, nominal = load_preset(
             name_or_path, "csmc",
             ["manifold", "bounds", "gains", "reference", "hysteresis_estimate", "output"])
-        man, b, g = root.sub("manifold"), root.sub("bounds"), root.sub("gains")
-        c = man.numbers("c", 4)
-        if c[3] == 0:
-            raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
-        ref = root.sub("reference")
-        out = root.sub("output", required=False)
+        b = root.sub("bounds")
         return cls(
-            Ts=Ts,
-            phi_l=nominal.phi_l,
-            c=tuple(c),
-            cb_bar=c[3] / nominal.L,
-            alpha_bar=tuple(b.numbers("alpha_bar", 4)),
-            alpha_sup=tuple(b.numbers("alpha_sup", 4)),
-            delta=tuple(g.numbers("delta", 4, positive=True)),
-            beta_bar=b.number("beta_bar"),
-            beta_sup=b.number("beta_sup"),
-            gamma_bar=b.number("gamma_bar"),
-            gamma_sup=b.number("gamma_sup"),
-            gamma_inf=b.number("gamma_inf"),
-            tau_bar=b.number("tau_bar"),
-            tau_sup=b.number("tau_sup"),
+            Ts=Ts, **sliding_mode_fields(root, nominal, 4),
+            tau_bar=b.number("tau_bar"), tau_sup=b.number("tau_sup"),
             tau_inf=b.number("tau_inf"),
-            delta_d=g.number("delta_d", positive=True),
-            lam=g.number("lambda", positive=True),
-            r_rate_max=ref.number("rate_max", nonnegative=True),
-            u_limit=out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX),
-            mrc=_mrc(root, nominal, True),
+            r_rate_max=root.sub("reference").number("rate_max", nonnegative=True),
+            **output_fields(root, antiwindup=False),
+            mrc=preset_mrc(root, nominal, True),
             name=head.string("name", Path(path).stem),
             source=str(path),
         )
@@ -206,13 +168,10 @@ class IvscParams:
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> IvscParams:
         """Load an IVSC preset (``config/controllers/ivsc_*.toml``) for sample time ``Ts``."""
-        path, root, head, nominal = _load(
+        path, root, head, nominal = load_preset(
             name_or_path, "ivsc", ["manifold", "switching", "hysteresis_estimate", "output"])
-        man, sw = root.sub("manifold"), root.sub("switching")
-        c = man.numbers("c", 5)
-        if c[3] == 0:
-            raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
-        out = root.sub("output", required=False)
+        c = manifold_c(root, 5)
+        sw = root.sub("switching")
         return cls(
             Ts=Ts,
             phi_l=nominal.phi_l,
@@ -222,9 +181,8 @@ class IvscParams:
             eta=sw.number("eta", positive=True),
             xi0=sw.number("xi0", positive=True),
             xi1=sw.number("xi1", nonnegative=True),
-            u_limit=out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX),
-            antiwindup=out.boolean("antiwindup", True),
-            mrc=_mrc(root, nominal, True),
+            **output_fields(root, antiwindup=True),
+            mrc=preset_mrc(root, nominal, True),
             name=head.string("name", Path(path).stem),
             source=str(path),
         )
@@ -269,23 +227,21 @@ class LqrParams:
 
         ``use_fhat`` overrides ``[hysteresis_estimate] enabled`` (default false: the
         paper's LQR treats the hysteresis as a disturbance). The gains are read from
-        ``[gains] k`` as written by :func:`piezoctl.design.lqr_design`; the weights in ``[design]`` are
+        ``[gains] k`` as written by :func:`piezoctl.design.lqr_design`; the weights in
+        ``[design]`` are
         carried for the record (and checked by the tests).
         """
-        path, root, head, nominal = _load(
+        path, root, head, nominal = load_preset(
             name_or_path, "lqr", ["design", "gains", "hysteresis_estimate", "output"])
         des = root.sub("design", required=False)
         des.reject_unknown(["method", "q", "r"])
         des.choice("method", ["continuous"], "continuous")
-        gains = root.sub("gains")
-        out = root.sub("output", required=False)
         return cls(
             Ts=Ts,
             phi_l=nominal.phi_l,
-            k=tuple(gains.numbers("k", 5)),
-            u_limit=out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX),
-            antiwindup=out.boolean("antiwindup", True),
-            mrc=_mrc(root, nominal, False, use_fhat),
+            k=tuple(root.sub("gains").numbers("k", 5)),
+            **output_fields(root, antiwindup=True),
+            mrc=preset_mrc(root, nominal, False, use_fhat),
             q=tuple(des.numbers("q", 5, nonnegative=True)) if des.has("q") else (),
             r=des.number("r", 0.0, nonnegative=True),
             name=head.string("name", Path(path).stem),

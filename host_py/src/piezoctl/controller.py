@@ -83,6 +83,136 @@ class MrcParams:
         return pack(ffi, "pz_mrc_params_t", self, n_elements=len(self.beta))
 
 
+def load_preset(name_or_path: str | Path, kind: str,
+                tables: Sequence[str]) -> tuple[Path, Table, Table, PlantParams]:
+    """Open a controller preset of ``kind``: its file, root table, ``[controller]`` table and
+    the nominal plant it names.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        Preset name or path.
+    kind : str
+        The ``[controller] kind`` it must have.
+    tables : sequence of str
+        The tables it may have besides ``[controller]``.
+
+    Returns
+    -------
+    path, root, head, nominal
+    """
+    path = resolve_preset("controllers", name_or_path)
+    root = Table(load_toml(path), path)
+    root.reject_unknown(["controller", *tables])
+    head = root.sub("controller")
+    head.reject_unknown(["kind", "name", "description", "nominal_plant"])
+    head.choice("kind", [kind])
+    nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
+    return path, root, head, nominal
+
+
+def manifold_c(root: Table, n: int) -> list[float]:
+    """``[manifold] c``: ``n`` coefficients with ``c4 != 0`` (``C^T B = c4 / L``).
+
+    Parameters
+    ----------
+    root : Table
+        The preset's root table.
+    n : int
+        4 (CSMC) or 5 (ICSMC, IVSC).
+
+    Returns
+    -------
+    list of float
+    """
+    man = root.sub("manifold")
+    c = man.numbers("c", n)
+    if c[3] == 0:
+        raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
+    return c
+
+
+def sliding_mode_fields(root: Table, nominal: PlantParams, n_c: int) -> dict[str, Any]:
+    """The parameters the ICSMC and the CSMC share: manifold, ``cb_bar``, the bounds of
+    alpha, beta, gamma and the gains (``[manifold]``, ``[bounds]``, ``[gains]``).
+
+    Parameters
+    ----------
+    root : Table
+        The preset's root table.
+    nominal : PlantParams
+        Its nominal plant (``phi_l``, ``L``).
+    n_c : int
+        Number of manifold coefficients.
+
+    Returns
+    -------
+    dict
+        Keyword arguments of the parameter class.
+    """
+    c = manifold_c(root, n_c)
+    b, g = root.sub("bounds"), root.sub("gains")
+    return dict(
+        phi_l=nominal.phi_l, c=tuple(c), cb_bar=c[3] / nominal.L,
+        alpha_bar=tuple(b.numbers("alpha_bar", 4)), alpha_sup=tuple(b.numbers("alpha_sup", 4)),
+        delta=tuple(g.numbers("delta", 4, positive=True)),
+        beta_bar=b.number("beta_bar"), beta_sup=b.number("beta_sup"),
+        gamma_bar=b.number("gamma_bar"), gamma_sup=b.number("gamma_sup"),
+        gamma_inf=b.number("gamma_inf"),
+        delta_d=g.number("delta_d", positive=True), lam=g.number("lambda", positive=True),
+    )
+
+
+def output_fields(root: Table, antiwindup: bool) -> dict[str, Any]:
+    """``[output]``: ``u_limit`` in (0, 80] V (default 80) and, for a controller with an
+    integral, ``antiwindup`` (default true).
+
+    Parameters
+    ----------
+    root : Table
+        The preset's root table.
+    antiwindup : bool
+        Whether the kind has the anti-windup switch.
+
+    Returns
+    -------
+    dict
+    """
+    out = root.sub("output", required=False)
+    fields_ = {"u_limit": out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX)}
+    if antiwindup:
+        fields_["antiwindup"] = out.boolean("antiwindup", True)
+    return fields_
+
+
+def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
+               enabled: bool | None = None) -> MrcParams | None:
+    """The hysteresis estimator of ``[hysteresis_estimate]`` (None when disabled).
+
+    Parameters
+    ----------
+    root : Table
+        The preset's root table.
+    nominal : PlantParams
+        Its nominal plant (patch geometry).
+    default_enabled : bool
+        ``enabled`` when the file does not say.
+    enabled : bool, optional
+        Overrides the file.
+
+    Returns
+    -------
+    MrcParams or None
+    """
+    hyst = root.sub("hysteresis_estimate", required=False)
+    hyst.reject_unknown(["enabled", "preset"])
+    on = hyst.boolean("enabled", default_enabled)
+    if not (on if enabled is None else enabled):
+        return None
+    return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
+                                 area=nominal.area)
+
+
 @dataclass(frozen=True)
 class IcsmcParams:
     """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
@@ -113,46 +243,13 @@ class IcsmcParams:
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcParams:
         """Load a controller preset (``config/controllers/*.toml``) for sample time ``Ts``."""
-        path = resolve_preset("controllers", name_or_path)
-        root = Table(load_toml(path), path)
-        root.reject_unknown(
-            ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output"]
-        )
-        head = root.sub("controller")
-        head.choice("kind", ["icsmc"])  # other kinds: load_controller
-        nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
-        man, b, g = root.sub("manifold"), root.sub("bounds"), root.sub("gains")
-        c = man.numbers("c", 5)
-        if c[3] == 0:
-            raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
-        hyst = root.sub("hysteresis_estimate", required=False)
-        mrc = None
-        if hyst.boolean("enabled", True):
-            mrc = MrcParams.from_preset(
-                hyst.preset("preset", "hysteresis"), h_p=nominal.h_p, area=nominal.area
-            )
-        out = root.sub("output", required=False)
-        return cls(
-            Ts=Ts,
-            phi_l=nominal.phi_l,
-            c=tuple(c),
-            cb_bar=c[3] / nominal.L,
-            alpha_bar=tuple(b.numbers("alpha_bar", 4)),
-            alpha_sup=tuple(b.numbers("alpha_sup", 4)),
-            delta=tuple(g.numbers("delta", 4, positive=True)),
-            beta_bar=b.number("beta_bar"),
-            beta_sup=b.number("beta_sup"),
-            gamma_bar=b.number("gamma_bar"),
-            gamma_sup=b.number("gamma_sup"),
-            gamma_inf=b.number("gamma_inf"),
-            delta_d=g.number("delta_d", positive=True),
-            lam=g.number("lambda", positive=True),
-            u_limit=out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX),
-            antiwindup=out.boolean("antiwindup", True),
-            mrc=mrc,
-            name=head.string("name", Path(path).stem),
-            source=str(path),
-        )
+        path, root, head, nominal = load_preset(
+            name_or_path, "icsmc",
+            ["manifold", "bounds", "gains", "hysteresis_estimate", "output"])
+        return cls(Ts=Ts, **sliding_mode_fields(root, nominal, 5),
+                   mrc=preset_mrc(root, nominal, True),
+                   **output_fields(root, antiwindup=True),
+                   name=head.string("name", Path(path).stem), source=str(path))
 
     def with_(self, **changes: Any) -> IcsmcParams:
         """A copy with some fields changed (e.g. ``with_(mrc=None)`` for no fhat)."""
