@@ -18,7 +18,7 @@ from piezoctl_core.plant import PlantParams, check_param
 
 from ._pz_plant import ffi, lib
 from .hysteresis import MRCModel
-from .plant import Plant
+from .plant import Plant, PlantSettings
 
 __all__ = ["PLANT_ENGINES", "CPlant", "c_params", "make_plant"]
 
@@ -63,7 +63,7 @@ def c_params(params: PlantParams, hysteresis: MRCModel | None, Ts: float,
     return p
 
 
-class CPlant:
+class CPlant(PlantSettings):
     """Discrete-time emulation of eq. (8) in C; the interface of
     :class:`~piezoctl_emulator.plant.Plant`.
 
@@ -182,21 +182,6 @@ class CPlant:
     def steps(self) -> int:
         """Number of ``step`` calls since the last reset."""
         return int(self._inst.steps)
-
-    @property
-    def Ts(self) -> float:
-        """Control period (s)."""
-        return self._Ts
-
-    @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per control period."""
-        return self._substeps
-
-    @property
-    def params(self) -> PlantParams:
-        """Plant coefficients."""
-        return self._params
 
     @property
     def hysteresis(self) -> MRCModel | None:

@@ -23,10 +23,34 @@ from piezoctl_core.plant import PlantParams, check_param
 
 from .hysteresis import MRCModel
 
-__all__ = ["Plant"]
+__all__ = ["Plant", "PlantSettings"]
 
 
-class Plant:
+class PlantSettings:
+    """What every plant engine exposes of its construction: ``Ts``, ``substeps``,
+    ``params`` (set as ``_Ts``, ``_substeps``, ``_params`` by the engine)."""
+
+    _Ts: float
+    _substeps: int
+    _params: PlantParams
+
+    @property
+    def Ts(self) -> float:
+        """Control period (s)."""
+        return self._Ts
+
+    @property
+    def substeps(self) -> int:
+        """RK4 sub-steps per control period."""
+        return self._substeps
+
+    @property
+    def params(self) -> PlantParams:
+        """Plant coefficients."""
+        return self._params
+
+
+class Plant(PlantSettings):
     """Discrete-time emulation of eq. (8) with zero-order-hold inputs.
 
     Parameters
@@ -178,21 +202,6 @@ class Plant:
     def steps(self) -> int:
         """Number of ``step`` calls since the last reset."""
         return self._n
-
-    @property
-    def Ts(self) -> float:
-        """Control period (s)."""
-        return self._Ts
-
-    @property
-    def substeps(self) -> int:
-        """RK4 sub-steps per control period."""
-        return self._substeps
-
-    @property
-    def params(self) -> PlantParams:
-        """Plant coefficients."""
-        return self._params
 
     @property
     def hysteresis(self) -> MRCModel | None:
