@@ -50,12 +50,15 @@ static void send_fault(uint8_t code, uint32_t status, uint32_t detail)
     (void)link_send_isr(PZ_MSG_FAULT, fault_seq, pl, sizeof pl);
 }
 
+/* A fault: 0 V (the caller writes it), latched until SERVO_COMMAND 4; the sample clock is
+ * stopped too (nothing runs until the host clears the fault and arms again). */
 static void latch(uint8_t code, uint32_t status, uint32_t detail)
 {
     if (state == SERVO_FAULT) return;
     state = SERVO_FAULT;
     fault_code = code;
     send_fault(code, status, detail);
+    board_fe_stop();
 }
 
 static int in_range(float v, float lim) { return v >= -lim && v <= lim; } /* NaN: 0 */
@@ -146,8 +149,8 @@ void servo_fe_complete(const fe_sample_t *s)
                                ((uint32_t)!in_range(s->charge, lim_charge) << 1) |
                                ((uint32_t)!in_range(s->current, lim_current) << 2);
         status = PZ_STATUS_SENSOR_RANGE;
-        latch((uint8_t)PZ_ERR_SENSOR_RANGE, status, which);
         board_fe_write(0.0f, status);
+        latch((uint8_t)PZ_ERR_SENSOR_RANGE, status, which);
         record(r, s, &zero_out, zero_x, 0.0f, status, flags | SERVO_FLAG_FAULT);
         return;
     }

@@ -5,8 +5,11 @@ config/experiments/paper_step_disturbance.toml, 5 s at 10 kHz (50 000 samples), 
 emulator bridge as the analog front end, the host only configuring and recording. Asserts
 what the tool asserts (no missed sample, gap-free recorder, the log equal to the float32
 twin within the derived bound 0) and that it wrote log.csv / metrics.json / plot.png with
-every sample. ~2-4 minutes of wall time (the QEMU UART moves one byte per main-loop turn);
-PIEZOCTL_HIL_SERVO_DURATION shortens it for a quick look.
+every sample. 3-4 minutes of wall time here (the QEMU UART moves one byte per main-loop
+turn), over the suite's budget: it runs only with PIEZOCTL_HIL_SERVO_FULL=1 (the house rule:
+long variants behind a make target -- ``make hil-servo`` runs the same tool);
+PIEZOCTL_HIL_SERVO_DURATION shortens it. The short closed-loop runs (twin, repeat, safety)
+are in test_servo_qemu.py and always run.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "controller_c" / "firmware" / "tools"))
 import fwrun  # noqa: E402
 
+if not os.environ.get("PIEZOCTL_HIL_SERVO_FULL"):
+    pytest.skip("the full paper run is `make hil-servo` (PIEZOCTL_HIL_SERVO_FULL=1 here)",
+                allow_module_level=True)
 _missing = fwrun.tools_missing()
 if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
     pytest.skip(f"ARM toolchain / QEMU not installed: {_missing}", allow_module_level=True)

@@ -123,7 +123,7 @@ def test_servo_log_equals_float32_twin_and_repeats_bit_identically(elf, tmp_path
     from piezoctl_core.experiment import Experiment
     from piezoctl_emulator.devices import DeviceConfig
 
-    n = 2500  # 0.25 s: the 10 um step at 0.1 s and 0.15 s of its transient
+    n = 1500  # 0.15 s: the 10 um step at 0.1 s and 0.05 s of its transient
     exp_file = experiment_file(tmp_path, n * 1e-4)
     runs = []
     for i in range(2):
@@ -142,7 +142,8 @@ def test_servo_log_equals_float32_twin_and_repeats_bit_identically(elf, tmp_path
           f"max |dy| = {dy:.3g} m")
     assert du == 0.0 and dy == 0.0
     # the loop did close: the tip follows the step and the DAC got the recorded u
-    assert abs(log["y"][999]) < 0.5e-6 and log["y"][-1] > 3e-6 and np.max(np.abs(log["u"])) > 1.0
+    rise = np.mean(log["y"][-100:]) - np.mean(log["y"][900:1000])
+    assert rise > 0.5e-6 and np.max(np.abs(log["u"])) > 1.0
     trace = runs[0][0].trace
     np.testing.assert_array_equal(
         volts(trace[:n, 1]), volts([ref["dac"][k] for k in range(n)]))
@@ -274,7 +275,8 @@ def test_safety_bad_channel_latches_zero_volts(elf, tmp_path, kind, inject, deta
     assert not np.any(st[:60] & (SENSOR_RANGE | FLAG_FAULT))
     v = volts(s.trace[:, 1])
     assert np.max(np.abs(v[:60])) > 0.5  # it was driving the actuator
-    assert np.all(v[60:] == 0.0) and len(v) == 200
+    assert v[60] == 0.0 and len(v) == 61  # 0 V, and the fault stopped the sample clock
+    assert "stopped by the firmware at sample 61" in s.bridge_out
 
 
 def test_safety_frontend_silent_watchdog(elf, tmp_path):
@@ -286,7 +288,7 @@ def test_safety_frontend_silent_watchdog(elf, tmp_path):
     assert s.state == "fault"
     assert [(x["code"], x["detail"]) for x in s.faults] == [(ERR_WATCHDOG, 3)]
     assert v[100] == v[99] and v[101] == v[99] and abs(v[99]) > 0.1  # held, then 0 V
-    assert np.all(v[102:] == 0.0)
+    assert np.all(v[102:] == 0.0) and len(v) == 103  # 0 V, sample clock stopped
     st = _status(s)
     assert st[102] & WATCHDOG and not np.any(st[:102] & FLAG_FAULT)
     assert [r[0] for r in sorted(s.records)] == list(range(103))

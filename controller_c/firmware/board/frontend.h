@@ -31,7 +31,7 @@ extern "C" {
 #define FE_ADC_MID ((int32_t)(1u << (FE_ADC_BITS - 1u)))
 #define FE_TIP_FS 25.6e-6f      /**< m: +-full scale of the tip channel */
 #define FE_CHARGE_FS 10.24e-6f  /**< C: +-full scale of the charge channel */
-#define FE_CURRENT_FS 51.2e-6f  /**< A: +-full scale of the current channel */
+#define FE_CURRENT_FS 102.4e-6f /**< A: +-full scale of the current channel */
 #define FE_TIP_LSB (FE_TIP_FS / (float)FE_ADC_MID)         /**< m per code */
 #define FE_CHARGE_LSB (FE_CHARGE_FS / (float)FE_ADC_MID)   /**< C per code */
 #define FE_CURRENT_LSB (FE_CURRENT_FS / (float)FE_ADC_MID) /**< A per code */

@@ -60,7 +60,7 @@ class FrontEndConfig:
     bits: int = 16
     tip_fs: float = 25.6e-6       # m, +- full scale
     charge_fs: float = 10.24e-6   # C
-    current_fs: float = 51.2e-6   # A
+    current_fs: float = 102.4e-6  # A
     dac_bits: int = 12
     dac_lsb: float = 0.0390625    # V per DAC code (80 V / 2048)
 
