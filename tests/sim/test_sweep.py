@@ -83,8 +83,10 @@ def test_local_cluster_external_scheduler_and_in_process_agree(tmp_path):
 
         with Client(addr, timeout="60s") as client:
             client.wait_for_workers(2, timeout=60)
-            ext = run_sweep(spec, tmp_path / "ext", client=client, progress=False,
-                            chunk_size=2, log=lambda m: None)
+        said: list[str] = []  # the path of --scheduler ADDRESS: run_sweep connects itself
+        ext = run_sweep(spec, tmp_path / "ext", scheduler=addr, progress=False, chunk_size=2,
+                        log=said.append)
+        assert addr in said[0] and "2 Dask worker(s)" in said[0]
         _same_rows(_rows(ref), _rows(ext))
     finally:
         for p in reversed(procs):
