@@ -280,8 +280,13 @@ def _run(argv: list[str]) -> tuple[int, str]:
                                         ["--poles", "-4", "-80", "-1500", "-2000"]])
 def test_cli_icsmc_writes_toml(tmp_path, poles_args):
     out = tmp_path / "my.toml"
+    # the paper's poles fail the +-10 % check at 10 kHz (64 k1+ corners): refused...
     rc, text = _run(["design", "--plant", "paper", *poles_args, "--lambda", "1e-5",
                      "--out", str(out)])
+    assert rc == 1 and not out.exists() and "FAILED" in text
+    # ... and written with --force, which the file records
+    rc, text = _run(["design", "--plant", "paper", *poles_args, "--lambda", "1e-5",
+                     "--out", str(out), "--force"])
     assert rc == 0
     assert "c5" in text and "-3959.67" in text and "alpha1" in text and "gamma" in text
     p = IcsmcParams.from_toml(out, Ts=1e-4)
@@ -293,7 +298,8 @@ def test_cli_icsmc_writes_toml(tmp_path, poles_args):
 
 def test_cli_other_poles(tmp_path):
     out = tmp_path / "fast.toml"
-    rc, _ = _run(["design", "--poles", "-20,-80,-1500,-2000", "--out", str(out)])
+    # these poles fail the +-10 % check (k1+ corners); this test is about the placement
+    rc, _ = _run(["design", "--poles", "-20,-80,-1500,-2000", "--out", str(out), "--force"])
     assert rc == 0
     p = IcsmcParams.from_toml(out, Ts=1e-4)
     plant = PlantParams.from_preset("paper")

@@ -198,7 +198,8 @@ def argv(cmd: str, d: Path) -> list[str]:
         "run": ["run", str(d / "exp.toml"), "--transport", "inproc", "--out", out, "--quiet"],
         "robust": ["robust", str(d / "ctrl.toml"), "--plant", str(d / "plant.toml"),
                    "--linear-only", "--out", out, "--quiet"],
-        "design": ["design", "--plant", str(d / "plant.toml"), "--out", str(d / "out.toml")],
+        "design": ["design", "--plant", str(d / "plant.toml"), "--out", str(d / "out.toml"),
+                   "--force"],  # Table 5 poles fail the +-10 % check (exit 1 without)
     }[cmd]
 
 

@@ -103,7 +103,8 @@ def load_preset(name_or_path: str | Path, kind: str,
     """
     path = resolve_preset("controllers", name_or_path)
     root = Table(load_toml(path), path)
-    root.reject_unknown(["controller", *tables])
+    root.reject_unknown(["controller", "design", *tables])
+    _check_design_table(root)
     head = root.sub("controller")
     head.reject_unknown(["kind", "name", "description", "nominal_plant"])
     head.choice("kind", [kind])
@@ -440,6 +441,41 @@ def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
     path = resolve_preset("controllers", name_or_path)
     head = Table(load_toml(path), path).sub("controller")
     return path, head.choice("kind", sorted({*CONTROLLER_KINDS, *_EXTRA_KINDS}))
+
+
+#: Fields of a controller's optional ``[design]`` table (written by ``piezoctl design``).
+DESIGN_FIELDS = ("rate_hz", "box", "box_rel", "plant", "worst_spectral_radius", "verdict",
+                 "auto")
+
+
+def _check_design_table(root: Table) -> Table:
+    d = root.sub("design", required=False)
+    d.reject_unknown(DESIGN_FIELDS)
+    if d.has("rate_hz"):
+        d.number("rate_hz", positive=True)
+    if d.has("worst_spectral_radius"):
+        d.number("worst_spectral_radius", nonnegative=True)
+    return d
+
+
+def design_record(name_or_path: str | Path) -> dict[str, Any]:
+    """The ``[design]`` table of a controller preset: the rate [Hz] and the uncertainty box
+    it was designed and checked for by ``piezoctl design`` (empty when it has none).
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        Controller preset name or TOML file.
+
+    Returns
+    -------
+    dict
+        E.g. ``{"rate_hz": 10000.0, "box_rel": 0.1, "plant": "paper", ...}``.
+    """
+    path = resolve_preset("controllers", name_or_path)
+    root = Table(load_toml(path), path)
+    _check_design_table(root)
+    return dict(root.data.get("design", {}))
 
 
 def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",

@@ -196,3 +196,39 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
         make_disturbance(exp.disturbance, exp.Ts)
     except ValueError as exc:
         raise ConfigError(exp.source, "disturbance", str(exc)) from None
+
+
+def design_rate_warning(exp: Experiment) -> str | None:
+    """The warning for an experiment whose rate is not the one its controller was designed
+    and checked for (the controller's ``[design] rate_hz``, written by ``piezoctl design``);
+    None when they agree or the controller records no rate.
+
+    Parameters
+    ----------
+    exp : Experiment
+
+    Returns
+    -------
+    str or None
+    """
+    from piezoctl.controller import design_record
+
+    try:
+        rec = design_record(exp.controller)
+    except (ConfigError, OSError):
+        return None  # the controller's own check reports it
+    rate = rec.get("rate_hz")
+    if rate is None or abs(float(rate) - exp.rate_hz) <= 1e-9 * exp.rate_hz:
+        return None
+    return (f"warning: controller {exp.controller!r} was designed and checked for "
+            f"{float(rate):g} Hz, this experiment runs at {exp.rate_hz:g} Hz (check it with "
+            f"`piezoctl design ... --rate {exp.rate_hz:g}` or `piezoctl robust`)")
+
+
+def warn_design_rate(exp: Experiment) -> None:
+    """Print :func:`design_rate_warning` to stderr, if any."""
+    import sys
+
+    msg = design_rate_warning(exp)
+    if msg:
+        print(f"piezoctl: {msg}", file=sys.stderr)

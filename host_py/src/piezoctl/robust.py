@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -53,7 +53,8 @@ class Corner:
 
     def label(self) -> str:
         """The corner as ``m+ g- ...`` (which parameters are up or down)."""
-        return " ".join(f"{p}{'+' if f > 1 else '-'}" for p, f in self.factors.items())
+        return " ".join(f"{p}{'+' if f > 1 else '-'}" for p, f in self.factors.items()
+                        if f != 1.0) or "nominal"
 
 
 @dataclass
@@ -148,14 +149,30 @@ def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
 # 5x5 matrices: BLAS threads only cost (an expm took 13 ms on the loaded 2-core machine
 # with OpenBLAS threads, 0.1 ms with one)
 @threadpool_limits.wrap(limits=1)
-def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_hz: float = 1e4,
+def box_corners(rel: float | Mapping[str, float]) -> list[dict[str, float]]:
+    """The corners of the box: per parameter of :data:`PARAMETERS` the factor 1 ± its
+    relative range (``rel`` one number for all, or a mapping; a parameter absent from the
+    mapping or at 0 stays nominal, and its duplicate corners are dropped)."""
+    rels = ({p: float(rel) for p in PARAMETERS} if not isinstance(rel, Mapping)
+            else {p: float(rel.get(p, 0.0)) for p in PARAMETERS})
+    bad = sorted(set(rel) - set(PARAMETERS)) if isinstance(rel, Mapping) else []
+    if bad:
+        raise ValueError(f"unknown parameter(s) in the box: {', '.join(bad)} "
+                         f"(allowed: {', '.join(PARAMETERS)})")
+    choices = [(1 - r, 1 + r) if r > 0 else (1.0,) for r in rels.values()]
+    return [dict(zip(PARAMETERS, f, strict=True)) for f in itertools.product(*choices)]
+
+
+def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str, float] = 0.10,
+            rate_hz: float = 1e4,
             experiment: Experiment | None = None, nonlinear: bool = True,
             settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None,
             engine: str | None = None) -> RobustResult:
     """Linearized and (optionally) nonlinear stability at every corner of the ±rel box.
 
     ``engine`` is that of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its
-    default, the C loop)."""
+    default, the C loop). ``rel`` is one relative range for every parameter or one per
+    parameter (:func:`box_corners`)."""
     from piezoctl_emulator.presets import load_plant
 
     from piezoctl.sim import build_controller, simulate
@@ -171,10 +188,10 @@ def analyse(controller: str | Path, plant_preset: str, rel: float = 0.10, rate_h
     Ts = 1.0 / rate_hz
     nominal, hyst = load_plant(plant_preset)
     Jx, Jz = controller_jacobian(lambda: load_controller(controller, Ts))
-    res = RobustResult(str(controller), plant_preset, rel)
-    corners = list(itertools.product((1 - rel, 1 + rel), repeat=len(PARAMETERS)))
-    for idx, signs in enumerate(corners):
-        factors = dict(zip(PARAMETERS, signs, strict=True))
+    res = RobustResult(str(controller), str(plant_preset),
+                       max(rel.values(), default=0.0) if isinstance(rel, Mapping) else rel)
+    corners = box_corners(rel)
+    for idx, factors in enumerate(corners):
         params = replace(nominal, **{p: getattr(nominal, p) * f for p, f in factors.items()})
         A, B, _ = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
         cl = closed_loop_matrix(A, B, Ts, params.phi_l, Jx, Jz)

@@ -122,6 +122,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             raise ConfigError("--poles", None, "every pole must be finite")
         check_plant(args.plant)
         plant = PlantParams.from_preset(args.plant)
+        rate_hz, box = _rate_and_box(args)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
         if args.kind == "csmc":
             poles = poles or list(_d.PAPER_CSMC_POLES)
@@ -138,9 +139,20 @@ def cmd_design(args: argparse.Namespace) -> int:
             uncertainty=unc, c4=args.c4, F_m_max=args.fm_max,
             name=args.name or (Path(args.out).stem if args.out else "icsmc_design"),
         )
+        _file_refs(design, args.plant, Path(args.out).parent if args.out else None)
         c = design["manifold"]["c"]
         b = _d.icsmc_bounds(plant, c, unc, args.fm_max)
+        if args.out and Path(args.out).exists() and not args.force:
+            raise FileExistsError(f"{args.out} exists (pass --force to replace it)")
         print_icsmc(plant, poles, c, b, out)
+        check = run_check(design, args, rate_hz, box, out)
+        design["design"] = check.record()
+        design["design"]["plant"] = str(args.plant)
+        if not check.ok and not args.force:
+            if args.out:
+                print(f"piezoctl design: not writing {args.out}: the design fails its check "
+                      "(--force writes it anyway)", file=sys.stderr)
+            return 1
         if args.out:
             path = _d.write_controller_toml(args.out, design, overwrite=args.force)
             print(f"wrote {path}", file=out)
@@ -149,6 +161,85 @@ def cmd_design(args: argparse.Namespace) -> int:
         print(f"piezoctl design: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, float]]:
+    """``--rate`` (default: ``--experiment``'s rate, else 10 kHz) and ``--box``."""
+    import math
+
+    from piezoctl.design.check import parse_box
+
+    rate = args.rate
+    if rate is None and args.experiment:
+        from piezoctl_core.experiment import Experiment
+
+        rate = Experiment.load(args.experiment).rate_hz
+    rate = 1e4 if rate is None else rate
+    if not (math.isfinite(rate) and 10.0 <= rate <= 1e6):
+        raise ConfigError("--rate", None, f"must be in 10..1e6 Hz, got {rate!r}")
+    try:
+        box = parse_box(args.box)
+    except ValueError as exc:
+        raise ConfigError("--box", None, str(exc).removeprefix("--box: ")) from None
+    if not (math.isfinite(args.margin) and 0 <= args.margin < 1):
+        raise ConfigError("--margin", None, f"must be in [0, 1), got {args.margin!r}")
+    return rate, box
+
+
+def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
+              box: float | dict[str, float], out: TextIO):
+    """Write ``design`` to a temporary file, check it (:mod:`piezoctl.design.check`), print
+    the verdict, the failing corners and what to change; returns the
+    :class:`~piezoctl.design.check.DesignCheck`."""
+    import tempfile
+
+    from piezoctl.design.check import check_controller_design
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_design = {k: dict(v) for k, v in design.items()}
+        _file_refs(tmp_design, args.plant, None)
+        path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
+        check = check_controller_design(path, _plant_ref(args.plant, absolute=True), rate_hz,
+                                        box, eps=args.margin)
+    print(check.verdict_line(), file=out)
+    bad = check.failing()
+    for corner in bad[:10]:
+        print(f"  failing corner #{corner.index} {corner.label()}: spectral radius "
+              f"{corner.spectral_radius:.6f}", file=out)
+    if len(bad) > 10:
+        print(f"  ... and {len(bad) - 10} more failing corners", file=out)
+    for tip in check.advice():
+        print(f"  to change: {tip}", file=out)
+    return check
+
+
+def _file_refs(design: dict, plant: str, folder: Path | None) -> None:
+    """The plant and hysteresis references of ``design`` as its file will resolve them:
+    preset names unchanged, files relative to ``folder`` (the output's; None: absolute)."""
+    import os
+
+    from piezoctl_core.config import is_path, resolve_preset
+
+    def ref(p: Path) -> str:
+        return str(p.resolve()) if folder is None else os.path.relpath(p.resolve(), folder)
+
+    if not is_path(plant):
+        design["controller"]["nominal_plant"] = plant
+        return
+    plant_file = Path(plant).resolve()
+    design["controller"]["nominal_plant"] = ref(plant_file)
+    hyst = design["hysteresis_estimate"].get("preset")
+    if hyst and is_path(hyst):
+        design["hysteresis_estimate"]["preset"] = ref(
+            resolve_preset("hysteresis", hyst, base=plant_file.parent))
+
+
+def _plant_ref(plant: str, absolute: bool = False) -> str:
+    """A plant preset name as is; a plant file as its (absolute) path."""
+    p = Path(plant)
+    if p.suffix == ".toml" or p.exists():
+        return str(p.resolve()) if absolute else str(p)
+    return plant
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -182,7 +273,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="relative bound on m, g, k, k1, k2, k3, L, R (default 0.10)")
     p.add_argument("--name", help="[controller] name (default: the output file's stem)")
     p.add_argument("--out", metavar="FILE", help="controller TOML to write (icsmc only)")
-    p.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite FILE if it exists, and write it even when the check fails")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="control rate the design is checked at (default: --experiment's, "
+                   "else 10000)")
+    p.add_argument("--experiment", metavar="EXP",
+                   help="experiment whose rate_hz is the default --rate")
+    p.add_argument("--box", default="0.1", metavar="REL",
+                   help="uncertainty box of the check: REL for every parameter (default 0.1 "
+                   "= +-10 %%) or per parameter, e.g. m=0.3,k=0.3 (others nominal)")
+    p.add_argument("--margin", type=float, default=0.0, metavar="EPS",
+                   help="a corner passes when its spectral radius is <= 1 - EPS (default 0)")
     from piezoctl.cli_lab import add_output_options
 
     add_output_options(p)

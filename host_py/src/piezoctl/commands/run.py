@@ -101,7 +101,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with_live,
     )
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
-    from piezoctl.preflight import check_experiment
+    from piezoctl.preflight import check_experiment, warn_design_rate
 
     exp, overrides = load_experiment(args.experiment, args)
     observer = args.observer or exp.observer or "paper_kalman"
@@ -113,6 +113,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.can_log and not args.transport.startswith("can"):
         raise ConfigError("--can-log", None, f"needs a CAN transport, got {args.transport!r}")
     check_experiment(exp, observer=observer)
+    warn_design_rate(exp)
     bitrate = check_transport_spec(args.transport)
     bench_opt = getattr(args, "bench", None)
     if args.transport == "inproc" and bench_opt not in (None, "ideal", "realistic"):

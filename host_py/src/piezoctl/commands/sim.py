@@ -23,13 +23,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
         record_overrides,
         with_live,
     )
-    from piezoctl.preflight import check_experiment
+    from piezoctl.preflight import check_experiment, warn_design_rate
 
     exp, overrides = load_experiment(args.experiment, args)
     lopts = log_options(args, {"overrides": overrides})
     if args.precision:
         exp = replace(exp, precision=args.precision)
     check_experiment(exp)
+    warn_design_rate(exp)
     out = Path(args.out) if args.out else Path("runs") / exp.name
     setup_logging(out, args.verbose)
     if exp.analysis is not None:  # e.g. [analysis] kind = "bode": no simulation

@@ -55,6 +55,9 @@ def cmd_target(args: argparse.Namespace) -> int:
         from piezoctl.cli_lab import load_experiment, log_options
 
         exp, overrides = load_experiment(args.experiment, args)
+        from piezoctl.preflight import warn_design_rate
+
+        warn_design_rate(exp)
         lopts = log_options(args, {"overrides": overrides, "transport": args.port,
                                    "bench": "target", "mode": "target"})
     observer = args.observer or (exp.observer if exp is not None and exp.observer else None) \

@@ -176,7 +176,8 @@ def write_controller_toml(path: str | Path, design: dict[str, dict[str, Any]],
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True / --force to replace it)")
-    order = ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output"]
+    order = ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output",
+             "design"]
     unknown = set(design) - set(order)
     if unknown:
         raise ValueError(f"unknown controller tables: {sorted(unknown)}")
