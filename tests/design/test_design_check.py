@@ -64,7 +64,7 @@ def test_good_poles_pass_and_record_rate_and_box(tmp_path):
                      "--box", "0.1", "--out", str(out)])
     assert rc == 0, text
     assert "check at 10000 Hz" in text and ": ok (256/256" in text
-    rec = tomllib.loads(out.read_text())["design"]
+    rec = tomllib.loads(out.read_text())["checked"]
     assert rec["rate_hz"] == 10000.0 and rec["box_rel"] == 0.1 and rec["verdict"] == "ok"
     assert rec["worst_spectral_radius"] < 1.0
 
@@ -78,7 +78,7 @@ def test_rate_matters_and_force_writes(tmp_path):
     assert rc == 1 and not out.exists() and "unstable" in text
     rc, _ = _run([*argv, "--force"])
     assert rc == 0
-    rec = tomllib.loads(out.read_text())["design"]
+    rec = tomllib.loads(out.read_text())["checked"]
     assert rec["rate_hz"] == 1000.0 and rec["verdict"].startswith("failed")
 
 
@@ -94,7 +94,7 @@ def test_sim_warns_on_rate_mismatch(tmp_path):
     assert design_rate_warning(exp) is None
     msg = design_rate_warning(replace(exp, rate_hz=5000.0))
     assert msg and "10000 Hz" in msg and "5000 Hz" in msg
-    # a controller without [design] (the shipped presets): no warning
+    # a controller without [checked] (the shipped presets): no warning
     assert design_rate_warning(replace(exp, controller="icsmc_paper", rate_hz=5000.0)) is None
 
 

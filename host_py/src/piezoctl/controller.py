@@ -103,7 +103,7 @@ def load_preset(name_or_path: str | Path, kind: str,
     """
     path = resolve_preset("controllers", name_or_path)
     root = Table(load_toml(path), path)
-    root.reject_unknown(["controller", "design", *tables])
+    root.reject_unknown(["controller", "checked", *tables])
     _check_design_table(root)
     head = root.sub("controller")
     head.reject_unknown(["kind", "name", "description", "nominal_plant"])
@@ -443,13 +443,13 @@ def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
     return path, head.choice("kind", sorted({*CONTROLLER_KINDS, *_EXTRA_KINDS}))
 
 
-#: Fields of a controller's optional ``[design]`` table (written by ``piezoctl design``).
+#: Fields of a controller's optional ``[checked]`` table (written by ``piezoctl design``).
 DESIGN_FIELDS = ("rate_hz", "box", "box_rel", "plant", "worst_spectral_radius", "verdict",
                  "auto")
 
 
 def _check_design_table(root: Table) -> Table:
-    d = root.sub("design", required=False)
+    d = root.sub("checked", required=False)
     d.reject_unknown(DESIGN_FIELDS)
     if d.has("rate_hz"):
         d.number("rate_hz", positive=True)
@@ -459,7 +459,7 @@ def _check_design_table(root: Table) -> Table:
 
 
 def design_record(name_or_path: str | Path) -> dict[str, Any]:
-    """The ``[design]`` table of a controller preset: the rate [Hz] and the uncertainty box
+    """The ``[checked]`` table of a controller preset: the rate [Hz] and the uncertainty box
     it was designed and checked for by ``piezoctl design`` (empty when it has none).
 
     Parameters
@@ -475,7 +475,7 @@ def design_record(name_or_path: str | Path) -> dict[str, Any]:
     path = resolve_preset("controllers", name_or_path)
     root = Table(load_toml(path), path)
     _check_design_table(root)
-    return dict(root.data.get("design", {}))
+    return dict(root.data.get("checked", {}))
 
 
 def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",

@@ -200,7 +200,7 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
 
 def design_rate_warning(exp: Experiment) -> str | None:
     """The warning for an experiment whose rate is not the one its controller was designed
-    and checked for (the controller's ``[design] rate_hz``, written by ``piezoctl design``);
+    and checked for (the controller's ``[checked] rate_hz``, written by ``piezoctl design``);
     None when they agree or the controller records no rate.
 
     Parameters

@@ -146,8 +146,8 @@ def cmd_design(args: argparse.Namespace) -> int:
             raise FileExistsError(f"{args.out} exists (pass --force to replace it)")
         print_icsmc(plant, poles, c, b, out)
         check = run_check(design, args, rate_hz, box, out)
-        design["design"] = check.record()
-        design["design"]["plant"] = str(args.plant)
+        design["checked"] = check.record()
+        design["checked"]["plant"] = str(args.plant)
         if not check.ok and not args.force:
             if args.out:
                 print(f"piezoctl design: not writing {args.out}: the design fails its check "

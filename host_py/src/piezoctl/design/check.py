@@ -101,7 +101,7 @@ class DesignCheck:
         return tips
 
     def record(self) -> dict[str, object]:
-        """The ``[design]`` table written into the controller."""
+        """The ``[checked]`` table written into the controller."""
         out: dict[str, object] = {"rate_hz": float(self.rate_hz)}
         if isinstance(self.box, Mapping):
             out["box"] = {p: float(v) for p, v in self.box.items()}
