@@ -10,8 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from piezoctl_core.config import ConfigError, Table, is_path, load_toml, resolve_preset
+from piezoctl_core.waveform import WAVE_KINDS, Waveform
 
-REFERENCE_KINDS = ("step", "square", "sine", "zero")
+REFERENCE_KINDS = ("step", "square", "sine", "zero", *WAVE_KINDS)
 DISTURBANCE_KINDS = ("none", "step", "gaussian")
 ANALYSIS_KINDS = ("bode",)
 
@@ -40,6 +41,8 @@ class Reference:
     ``square``: ``offset ± amplitude`` with ``frequency`` from ``t0`` (first half-period +).
     ``sine``: ``offset + amplitude sin(2 pi f (t - t0) + phase)`` from ``t0``.
     ``zero``: 0.
+    ``chirp``, ``multisine``, ``prbs``, ``triangle``, ``csv``: the excitation
+    :class:`piezoctl_core.waveform.Waveform` in ``wave`` (identification experiments).
     """
 
     kind: str = "zero"
@@ -48,8 +51,11 @@ class Reference:
     frequency: float = 1.0
     phase: float = 0.0
     offset: float = 0.0
+    wave: Waveform | None = None
 
     def __call__(self, t: float) -> float:
+        if self.wave is not None:
+            return self.wave(t)
         if self.kind == "zero":
             return 0.0
         if t < self.t0:
@@ -68,6 +74,9 @@ class Reference:
     def from_table(cls, t: Table) -> Reference:
         """Read a ``[reference]`` table (only the fields its ``kind`` uses)."""
         kind = t.choice("kind", REFERENCE_KINDS)
+        if kind in WAVE_KINDS:
+            w = Waveform.from_table(t, TIP_RANGE_M, "m")
+            return cls(kind=kind, t0=w.t0, offset=w.offset, amplitude=w.amplitude, wave=w)
         allowed = {
             "zero": ["kind"],
             "step": ["kind", "amplitude", "t0", "offset"],
@@ -209,6 +218,10 @@ class Experiment:
             raise ConfigError(path, "reference.frequency",
                               f"{reference.frequency:g} Hz is above the Nyquist frequency "
                               f"{rate / 2:g} Hz of rate_hz")
+        if reference.wave is not None and reference.wave.max_frequency > rate / 2:
+            raise ConfigError(path, "reference",
+                              f"{reference.wave.max_frequency:g} Hz is above the Nyquist "
+                              f"frequency {rate / 2:g} Hz of rate_hz")
         return cls(
             name=e.string("name", Path(path).stem),
             plant=refs["plant"],

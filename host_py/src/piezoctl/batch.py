@@ -39,7 +39,8 @@ def _batch_kind(ctrl: Any) -> str | None:
     kind = getattr(ctrl, "_kind", None)
     if kind in _KINDS:
         return _KINDS[kind]
-    if type(ctrl).__name__ == "OpenLoop":  # u = 0 V, no C instance
+    if type(ctrl).__name__ == "OpenLoop" and not getattr(ctrl, "driven", False):
+        # u = 0 V, no C instance (a driven open loop runs on the Python engine)
         return "PZ_BATCH_OPEN_LOOP"
     return None
 

@@ -1,5 +1,9 @@
 """``[controller] kind = "open_loop"``: a zero-output controller (u = 0 V, status 0) for the
-uncontrolled cases (Fig. 5, Fig. 15)."""
+uncontrolled cases (Fig. 5, Fig. 15), or, with a ``[controller.drive]`` table, an open-loop
+voltage drive u(k Ts) = w(k Ts) (an excitation :class:`piezoctl_core.waveform.Waveform`:
+chirp, multisine, prbs, triangle, csv; its peak must fit the ±80 V limit) for
+identification.  A driven open loop runs on the Python engine (the C batch loop only has
+the u = 0 open loop)."""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from piezoctl_core.config import Table, load_toml
+from piezoctl_core.waveform import Waveform
 
 from piezoctl.controller import U_ABS_MAX, StepOutput
 
@@ -21,20 +26,35 @@ class OpenLoopParams:
     u_limit: float = U_ABS_MAX
     name: str = "open_loop"
     source: str = ""
+    drive: Waveform | None = None
 
 
 class OpenLoop:
-    """u = 0 V at every step (the uncontrolled beam; the RL shunt stays closed)."""
+    """u = 0 V at every step (the uncontrolled beam; the RL shunt stays closed), or the
+    drive waveform at the step's time k Ts, clipped to ±u_limit."""
 
     def __init__(self, params: OpenLoopParams) -> None:
         self.params = params
+        self._k = 0
+
+    @property
+    def driven(self) -> bool:
+        """True when the controller outputs a drive waveform (not u = 0)."""
+        return self.params.drive is not None
 
     def reset(self) -> None:
-        """Nothing to reset."""
+        """Back to step 0 of the drive waveform."""
+        self._k = 0
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """0 V, status 0, whatever the state and reference."""
-        return StepOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0)
+        """The drive at k Ts (0 V without one), status 0, whatever the state and reference."""
+        w = self.params.drive
+        if w is None:
+            return StepOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0)
+        u_unsat = w(self._k * self.params.Ts)
+        self._k += 1
+        lim = self.params.u_limit
+        return StepOutput(min(max(u_unsat, -lim), lim), u_unsat, 0.0, 0.0, 0.0, 0)
 
 
 def factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> OpenLoop:
@@ -42,7 +62,9 @@ def factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Ope
     root = Table(load_toml(path), path)
     root.reject_unknown(["controller"])
     head = root.sub("controller")
-    head.reject_unknown(["kind", "name", "description"])
+    head.reject_unknown(["kind", "name", "description", "drive"])
+    drive = (Waveform.from_table(head.sub("drive"), U_ABS_MAX, "V")
+             if head.has("drive") else None)
     return OpenLoop(OpenLoopParams(Ts=Ts, name=head.string("name", Path(path).stem),
-                                   source=str(path)))
+                                   source=str(path), drive=drive))
 

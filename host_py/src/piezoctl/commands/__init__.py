@@ -15,5 +15,6 @@ MODULES: dict[str, str] = {
     "report": "piezoctl.commands.report",
     "sweep": "piezoctl.sweep_cli",
     "target": "piezoctl.commands.target",
+    "identify": "piezoctl.commands.identify",
 }
 COMMANDS: tuple[str, ...] = tuple(MODULES)

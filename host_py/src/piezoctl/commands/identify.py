@@ -1,0 +1,128 @@
+"""``piezoctl identify RUN_DIR [RUN_DIR...] --out PLANT.toml [--report DIR]``: fit eq. (8)
+to recorded runs and write a plant preset (docs/identification.md).
+
+:mod:`piezoctl.cli` registers it with :func:`add_parser`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from piezoctl.commands._common import add_command
+
+#: Plant values fitted, in the order of the written file.
+_ORDER = ("m", "g", "k", "k1", "k2", "k3", "L", "R")
+
+
+def _fail(msg: str) -> int:
+    print(f"piezoctl identify: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """Run ``piezoctl identify``; returns the exit status."""
+    from piezoctl_core.plant import load_plant_params
+
+    from piezoctl.identify import fit_runs, load_run
+
+    try:
+        geom = load_plant_params(args.geometry)
+    except FileNotFoundError as exc:
+        return _fail(f"--geometry: {exc}")
+    m = args.mass if args.mass is not None else geom.m
+    phi = args.phi_l if args.phi_l is not None else geom.phi_l
+    for name, v in (("--mass", m), ("--phi-l", phi)):
+        if not (v > 0 and v < float("inf")):
+            return _fail(f"{name}: must be a positive finite number, got {v!r}")
+    try:
+        runs = [load_run(d) for d in args.runs]
+        held = load_run(args.validate) if args.validate else None
+    except (FileNotFoundError, ValueError) as exc:
+        return _fail(str(exc))
+    res = fit_runs(runs, m=m, phi_l=phi, h_p=geom.h_p, area=geom.area,
+                   cutoff=None if args.cutoff <= 0 else args.cutoff,
+                   hysteresis=not args.no_hysteresis)
+    vals = res.plant_values()
+    bad = [k for k in ("m", "k", "L", "R", "k2") if not vals[k] > 0]
+    if bad:
+        return _fail(f"fit gave non-positive {', '.join(bad)} (is the excitation broadband "
+                     "and are y, Q, Qdot recorded?)")
+    out = Path(args.out)
+    hyst_path = out.with_name(out.stem + "_hysteresis.toml") if res.beta else None
+    import tomli_w
+
+    plant_doc = {
+        "plant": {"name": out.stem, "description": f"identified by piezoctl identify from "
+                  f"{', '.join(str(r) for r in args.runs)}",
+                  **{k: float(vals[k]) for k in _ORDER}, "phi_l": float(phi)},
+        "patch": {"h_p": geom.h_p, "w_p": geom.w_p, "l_p": geom.l_p},
+        "hysteresis": {"preset": hyst_path.name if hyst_path else "none"},
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if hyst_path is not None:
+        with open(hyst_path, "wb") as fh:
+            tomli_w.dump({"hysteresis": {"name": hyst_path.stem,
+                                         "description": "MRC elements fitted by piezoctl "
+                                         "identify (non-negative, ordered slip widths)",
+                                         "beta": res.beta, "e_rc": res.e_rc,
+                                         "gamma": 0.0}}, fh)
+    with open(out, "wb") as fh:
+        tomli_w.dump(plant_doc, fh)
+    summary = {"combinations": {k: {"value": v, "stderr": s}
+                                for k, (v, s) in res.combos.items()},
+               "stated": {"m": m, "phi_l": phi}, "plant": vals,
+               "mrc": {"beta": res.beta, "e_rc": res.e_rc},
+               "pi": {"widths": res.pi_widths, "weights": res.pi_weights, "k2": res.pi_k2},
+               "residual_rms": res.rms}
+    if held is not None or args.report:
+        from piezoctl.identify_report import validate, write_report
+
+        v = validate(out, held if held is not None else runs[0])
+        summary["validation"] = v
+        if args.report:
+            write_report(Path(args.report), res, runs, held, out, summary)
+    for k, (val, se) in res.combos.items():
+        print(f"{k:<10s} {val: .6g} ± {se:.2g}")
+    if "validation" in summary:
+        print(f"fit y {summary['validation']['fit_y']:.2f} %  "
+              f"Q {summary['validation']['fit_Q']:.2f} %")
+    print(f"identify: {out}")
+    if args.report:
+        Path(args.report).mkdir(parents=True, exist_ok=True)
+        (Path(args.report) / "identify.json").write_text(json.dumps(summary, indent=2))
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register the ``identify`` subcommand."""
+    p = add_command(
+        subparsers, "identify",
+        help="fit eq. (8) to recorded runs and write a plant TOML",
+        description="Read RUN_DIR/log.csv of each run (sim, run or a target's recorder: "
+        "columns t, u, y, Q, Qdot), fit the identifiable combinations of eq. (8) (g/m, "
+        "k/m, phi*k1/m, L, R, k2, k3/phi) by least squares with standard errors and the "
+        "MRC hysteresis elements (non-negative, ordered slip widths), and write a plant "
+        "preset that sim, design and robust accept. The modal mass and phi(l) are not "
+        "identifiable from V, y, Q, dQ/dt: they come from --geometry (a plant preset, "
+        "default euler_bernoulli: the Table 2 beam) or --mass/--phi-l. See "
+        "docs/identification.md.",
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders with log.csv")
+    p.add_argument("--out", required=True, metavar="PLANT.toml", help="plant file written")
+    p.add_argument("--report", metavar="DIR", help="write plots and identify.json here")
+    p.add_argument("--validate", metavar="RUN_DIR",
+                   help="held-out run for the validation fit % (default: the first run)")
+    p.add_argument("--geometry", default="euler_bernoulli", metavar="PLANT",
+                   help="plant preset giving m, phi(l) and the patch (default "
+                   "euler_bernoulli)")
+    p.add_argument("--mass", type=float, help="modal mass m [kg] (overrides --geometry)")
+    p.add_argument("--phi-l", type=float, help="tip mode-shape value (overrides --geometry)")
+    p.add_argument("--cutoff", type=float, default=1000.0,
+                   help="zero-phase low-pass on every signal [Hz] (0: none; default 1000)")
+    p.add_argument("--no-hysteresis", action="store_true",
+                   help="fit only the linear electrical equation")
+    p.set_defaults(func=cmd_identify)
+    return p
