@@ -275,40 +275,86 @@ def test_sensor_range_status_and_fault(exp):
 
 
 # ----------------------------------------------------------------------- watchdog
-def test_watchdog_trips_and_recovers(exp):
+def test_lockstep_watchdog_counts_bench_time_not_wall_time(exp):
+    """Lockstep: wall-clock gaps shorter than the link timeout change nothing; the watchdog
+    trips after watchdog_ms of *bench* time without a valid command (NaN commands advance
+    the bench without feeding it) and the next valid command clears it."""
     bench = EmulatedBench(exp, watchdog_ms=20.0)
     assert bench.tick(10.0) == []  # not armed before the first command
     run(bench, [30.0] * 3, t0=10.0)  # last command at t = 10.0002
-    assert bench.tick(10.015) == []
-    f = only(bench.tick(10.021), "Fault")
-    assert f[1]["code"] == ERR["WATCHDOG"] and f[1]["status"] & BIT["STATUS_WATCHDOG"]
-    assert f[1]["detail"] == 21
-    assert bench.tick(10.5) == []  # one Fault per trip
+    assert bench.tick(11.9) == [] and not bench.tripped  # 1.9 s of wall clock: nothing
+    nan = {"voltage": math.nan}
+    for i in range(199):  # 19.9 ms of bench time without a valid command
+        r = bench.handle("VoltageCommand", nan, bench.k, 11.9)
+        assert [x[0] for x in r] == ["Fault", "Measurement"], (i, r)  # BAD_PARAM only
+        assert only(r, "Fault")[1]["code"] == ERR["BAD_PARAM"]
+    assert not bench.tripped
+    r = bench.handle("VoltageCommand", nan, bench.k, 11.9)  # the period at 20 ms
+    codes = [x[1]["code"] for x in r if x[0] == "Fault"]
+    assert codes == [ERR["BAD_PARAM"], ERR["WATCHDOG"]]
+    f = [x for x in r if x[0] == "Fault"][1]
+    assert f[1]["detail"] == 20 and f[1]["status"] & BIT["STATUS_WATCHDOG"]
     assert bench.tripped and bench.amplifier.output == 0.0
-    hb = bench.handle("Heartbeat", HB, 1, 10.5)
+    assert only(r, "Measurement")[1]["amp_voltage"] == 0.0
+    hb = bench.handle("Heartbeat", HB, 1, 11.9)
     assert only(hb, "Heartbeat")[1]["state"] == 3
+    assert only(hb, "Heartbeat")[1]["uptime"] == round(bench.k * 1e-4 * 1000)  # bench time
     assert only(hb, "Measurement")[1]["status"] & BIT["STATUS_WATCHDOG"]
-    m = only(bench.handle("VoltageCommand", {"voltage": 30.0}, bench.k, 10.6), "Measurement")
+    m = only(bench.handle("VoltageCommand", {"voltage": 30.0}, bench.k, 11.9), "Measurement")
     assert m[1]["status"] == 0 and m[1]["amp_voltage"] == 30.0 and not bench.tripped
     c = bench.counters
-    assert c["watchdog_trips"] == 1 and c["watchdog_recoveries"] == 1
-    # ParamSet WATCHDOG_MS takes effect
-    bench.handle("ParamSet", {"target": 1, "param": PARAM["WATCHDOG_MS"], "value": 100.0},
-                 3, 10.6)
-    assert bench.tick(10.65) == [] and len(bench.tick(10.71)) == 1
+    assert c["watchdog_trips"] == 1 and c["watchdog_recoveries"] == 1 and c["link_lost"] == 0
 
 
-def test_watchdog_in_lockstep_does_not_change_ideal_trajectory(exp):
+def test_lockstep_link_loss_is_the_only_wall_clock_check(exp):
+    bench = EmulatedBench(exp, watchdog_ms=20.0, link_timeout_s=0.5)
+    run(bench, [30.0] * 3, t0=10.0)  # last command at t = 10.0002
+    assert bench.tick(10.49) == []
+    f = only(bench.tick(10.51), "Fault")
+    assert f[1]["code"] == ERR["LINK_LOST"] and f[1]["detail"] == 510
+    assert f[1]["status"] & BIT["STATUS_WATCHDOG"]
+    assert bench.tick(20.0) == []  # one Fault per trip
+    assert bench.tripped and bench.amplifier.output == 0.0
+    m = only(bench.handle("VoltageCommand", {"voltage": 30.0}, bench.k, 20.0), "Measurement")
+    assert m[1]["amp_voltage"] == 30.0 and not bench.tripped
+    assert bench.counters["link_lost"] == 1 and bench.counters["watchdog_trips"] == 0
+    # ParamSet WATCHDOG_MS takes effect (in bench time)
+    bench.handle("ParamSet", {"target": 1, "param": PARAM["WATCHDOG_MS"], "value": 1.0},
+                 3, 20.0)
+    for _ in range(9):  # 0.1 .. 0.9 ms of bench time after the last valid command
+        bench.handle("VoltageCommand", {"voltage": math.nan}, bench.k, 20.0)
+    assert not bench.tripped
+    r = bench.handle("VoltageCommand", {"voltage": math.nan}, bench.k, 20.0)
+    assert ERR["WATCHDOG"] in [x[1]["code"] for x in r if x[0] == "Fault"]
+    with pytest.raises(ValueError, match="link_timeout_s"):
+        EmulatedBench(exp, link_timeout_s=0.0)
+
+
+def test_lockstep_trajectory_independent_of_wall_clock_gaps(exp):
+    """1.9 s between commands (the host stalled): no trip, the same trajectory bit for bit
+    as back-to-back commands."""
     a, b = EmulatedBench(exp), EmulatedBench(exp)
     volts = voltages(50)
     ra = run(a, volts)
     rb = []
-    for k, v in enumerate(volts):  # 1 s between commands: trips every time
-        r = b.handle("VoltageCommand", {"voltage": v}, k, float(k))
+    for k, v in enumerate(volts):
+        r = b.handle("VoltageCommand", {"voltage": v}, k, 1.9 * k)
+        assert [x[0] for x in r] == ["Measurement"]
         rb.append(only(r, "Measurement")[1])
-        b.tick(k + 0.5)
+        assert b.tick(1.9 * k + 1.8) == []
     assert [m[0] for m in ra] == [m["tip_displacement"] for m in rb]
-    assert b.counters["watchdog_trips"] == 50
+    assert b.counters["watchdog_trips"] == 0 and b.counters["link_lost"] == 0
+
+
+def test_reset_starts_a_new_bench(exp):
+    bench = EmulatedBench(exp, DeviceConfig.realistic(seed=3), watchdog_ms=50.0)
+    first = run(bench, voltages(20))
+    bench.handle("ParamSet", {"target": 1, "param": PARAM["WATCHDOG_MS"], "value": 7.0},
+                 1, 0.0)
+    bench.reset()
+    assert bench.k == 0 and bench.watchdog_ms == 50.0
+    assert run(bench, voltages(20)) == first  # noise streams restart too
+    assert bench.counters["commands"] == 40  # the counters keep counting
 
 
 # ----------------------------------------------------------------------- realtime

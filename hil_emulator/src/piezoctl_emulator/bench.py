@@ -30,14 +30,26 @@ Measurement of sample k
 applied over the period that ended at ``t_k``, ``status`` = device bits. The values of a
 sample are computed (and the noise drawn) once, so asking twice gives the same numbers.
 
-Watchdog
---------
-Armed by the first valid ``VoltageCommand``. When no valid command arrived for
-``watchdog_ms`` of the wall clock ``now`` (checked in ``handle`` and ``tick``, both
-clocks), the amplifier goes to 0 V, ``PZ_STATUS_WATCHDOG`` is set and one
-``Fault WATCHDOG`` (detail = ms since the last command) is emitted; the next valid
-command clears it. Frames that fail decoding never reach the bench, so they do not feed
-it; neither does a stale or a non-finite command.
+Watchdog and link loss
+----------------------
+Armed by the first valid ``VoltageCommand``; the next valid command clears a trip. A
+trip sets the amplifier to 0 V, sets ``PZ_STATUS_WATCHDOG`` and emits one ``Fault``.
+Frames that fail decoding never reach the bench, so they do not feed it; neither does a
+stale or a non-finite command.
+
+``realtime``
+    The watchdog counts the wall clock ``now``: no valid command for ``watchdog_ms``
+    (checked in ``handle`` and ``tick``) → ``Fault WATCHDOG`` (detail = ms since the last
+    command).
+``lockstep``
+    Nothing depends on the wall clock except a dead-peer check. The watchdog counts
+    bench time: when a period is about to start ``watchdog_ms`` or more of bench time
+    after the last valid command (only non-finite commands advance the bench without
+    feeding it) → ``Fault WATCHDOG`` (detail = ms of bench time). Link loss: no valid
+    command for ``link_timeout_s`` of the wall clock (default 2 s, twice the host's 1 s
+    lockstep read timeout, so a host paused by a loaded machine is not taken for a dead
+    one) → ``Fault LINK_LOST`` (detail = ms). A loaded machine therefore changes nothing
+    in a lockstep run unless the host stalls for longer than ``link_timeout_s``.
 
 Other messages
 --------------
@@ -77,9 +89,11 @@ from .devices import (
 from .disturbance import make_disturbance
 from .presets import load_plant
 
-__all__ = ["CLOCKS", "EmulatedBench"]
+__all__ = ["CLOCKS", "LINK_TIMEOUT_S", "EmulatedBench"]
 
 CLOCKS = ("lockstep", "realtime")
+#: Lockstep dead-peer timeout (wall clock): twice the host's 1 s lockstep read timeout.
+LINK_TIMEOUT_S = 2.0
 
 Reply = tuple[str, dict[str, Any], int]
 
@@ -100,7 +114,8 @@ class EmulatedBench:
     clock : {"lockstep", "realtime"}
         See the module docstring.
     watchdog_ms : float
-        Watchdog time, 1..1000 ms (default 20, the protocol's).
+        Watchdog time, 1..1000 ms (default 20, the protocol's): wall clock in realtime,
+        bench time in lockstep.
     seq_bits : int, keyword-only
         Width of the seq the transport delivers: 16 on serial (default), 8 on CAN.
     max_catchup : int, keyword-only
@@ -108,16 +123,25 @@ class EmulatedBench:
         than 1 s behind the wall clock skips ahead (``counters["skipped_periods"]``).
     plant_engine : {"c", "python"}, keyword-only
         The plant in C (default, ≈ 1 µs per period) or the Python reference (≈ 25 µs).
+    link_timeout_s : float, keyword-only
+        Lockstep: wall-clock time without a valid command after which the peer is taken
+        for dead (``Fault LINK_LOST``, 0 V); 0.05..3600 s, default 2.
     """
 
     def __init__(self, experiment: Any, devices: DeviceConfig | None = None,
                  clock: str = "lockstep", watchdog_ms: float = 20.0, *,
                  seq_bits: int = 16, max_catchup: int = 256,
-                 plant_engine: str = "c") -> None:
+                 plant_engine: str = "c", link_timeout_s: float = LINK_TIMEOUT_S) -> None:
+        self._args = (experiment, devices, clock, watchdog_ms)
+        self._kwargs = {"seq_bits": seq_bits, "max_catchup": max_catchup,
+                        "plant_engine": plant_engine, "link_timeout_s": link_timeout_s}
         if clock not in CLOCKS:
             raise ValueError(f"clock: must be one of {', '.join(CLOCKS)}, got {clock!r}")
         if not _valid_watchdog(watchdog_ms):
             raise ValueError(f"watchdog_ms: must be a number in 1..1000, got {watchdog_ms!r}")
+        if not _valid_link_timeout(link_timeout_s):
+            raise ValueError("link_timeout_s: must be a number in 0.05..3600, got "
+                             f"{link_timeout_s!r}")
         if seq_bits not in (8, 16):
             raise ValueError(f"seq_bits: must be 8 or 16, got {seq_bits!r}")
         self._proto = load_protocol()
@@ -145,13 +169,15 @@ class EmulatedBench:
         self.seq_bits = seq_bits
         self.max_catchup = int(max_catchup)
         self.watchdog_ms = float(watchdog_ms)
+        self.link_timeout_s = float(link_timeout_s)
         self._k = 0
         self._applied = 0.0           # amplifier output over the last period
         self._voltage_cmd = 0.0       # realtime: last commanded voltage
         self._t0: float | None = None  # realtime: wall time of sample 0
         self._last_cmd_seq: int | None = None
         self._armed = False
-        self._last_cmd_t = 0.0
+        self._last_cmd_t = 0.0        # wall clock of the last valid command
+        self._last_cmd_k = 0          # sample index of the last valid command
         self._tripped = False
         self._version_mismatch = False
         self._link_err = False
@@ -162,8 +188,16 @@ class EmulatedBench:
             ("messages", "commands", "stale", "nonfinite", "measurements", "heartbeats",
              "version_mismatch", "param_requests", "param_errors", "other_target",
              "unexpected", "faults_rx", "faults_tx", "watchdog_trips", "watchdog_recoveries",
-             "sensor_range", "link_errors", "skipped_periods"), 0)
+             "sensor_range", "link_errors", "skipped_periods", "link_lost"), 0)
         self._sample = self._measure()
+
+    def reset(self) -> None:
+        """Back to the state of a new bench (sample 0, devices and parameters as built,
+        watchdog disarmed); the counters keep counting. A server calls it when a new
+        client session starts."""
+        counters = self._counters
+        self.__init__(*self._args, **self._kwargs)  # type: ignore[misc]
+        self._counters = counters
 
     # ------------------------------------------------------------------ properties
     @property
@@ -259,6 +293,8 @@ class EmulatedBench:
 
     def _advance(self, command: float) -> list[Reply]:
         """One period with ``command`` through the amplifier; the new sample's replies."""
+        out: list[Reply] = self._check_watchdog_bench_time() if self.clock == "lockstep" \
+            else []
         if self._tripped or self._version_mismatch:
             v = self.amplifier.force_zero()
         else:
@@ -268,7 +304,6 @@ class EmulatedBench:
         self._applied = v
         self._k += 1
         self._sample = self._measure()
-        out: list[Reply] = []
         ok = self._sample[1]
         if not ok:
             self._counters["sensor_range"] += 1
@@ -278,14 +313,27 @@ class EmulatedBench:
         out.append(self._measurement_reply())
         return out
 
+    def _trip(self, code: str, ms: float) -> list[Reply]:
+        self._tripped = True
+        self.amplifier.force_zero()
+        self._counters["watchdog_trips" if code == "WATCHDOG" else "link_lost"] += 1
+        return [self._fault(code, round(ms))]
+
     def _check_watchdog(self, now: float) -> list[Reply]:
-        if self._armed and not self._tripped and \
-                (now - self._last_cmd_t) * 1000.0 >= self.watchdog_ms:
-            self._tripped = True
-            self.amplifier.force_zero()
-            self._counters["watchdog_trips"] += 1
-            return [self._fault("WATCHDOG", round((now - self._last_cmd_t) * 1000.0))]
-        return []
+        """Wall-clock checks: the watchdog in realtime, the dead-peer check in lockstep."""
+        if not self._armed or self._tripped:
+            return []
+        ms = (now - self._last_cmd_t) * 1000.0
+        if self.clock == "realtime":
+            return self._trip("WATCHDOG", ms) if ms >= self.watchdog_ms else []
+        return self._trip("LINK_LOST", ms) if ms >= self.link_timeout_s * 1000.0 else []
+
+    def _check_watchdog_bench_time(self) -> list[Reply]:
+        """Lockstep: the watchdog in bench time, at the start of a period."""
+        if not self._armed or self._tripped:
+            return []
+        ms = (self._k - self._last_cmd_k) * self.Ts * 1000.0
+        return self._trip("WATCHDOG", ms) if ms >= self.watchdog_ms * (1.0 - 1e-12) else []
 
     def _run_realtime(self, now: float) -> list[Reply]:
         if self.clock != "realtime" or self._t0 is None:
@@ -360,6 +408,7 @@ class EmulatedBench:
         if math.isfinite(voltage):
             self._armed = True
             self._last_cmd_t = now
+            self._last_cmd_k = self._k
             if self._tripped:
                 self._tripped = False
                 self._counters["watchdog_recoveries"] += 1
@@ -391,7 +440,9 @@ class EmulatedBench:
         else:
             state = 1
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
-        out: list[Reply] = [("Heartbeat", {"uptime": int(max(now, 0.0) * 1000.0) & 0xFFFFFFFF,
+        # lockstep: the bench's uptime is its own time (nothing there reads the wall clock)
+        up = self._k * self.Ts if self.clock == "lockstep" else max(now, 0.0)
+        out: list[Reply] = [("Heartbeat", {"uptime": int(up * 1000.0) & 0xFFFFFFFF,
                                            "protocol_version": self._proto.version,
                                            "state": state}, self._hb_seq)]
         if self.clock == "lockstep":
@@ -445,6 +496,11 @@ class EmulatedBench:
 def _valid_watchdog(v: Any) -> bool:
     return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
             and 1.0 <= v <= 1000.0)
+
+
+def _valid_link_timeout(v: Any) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+            and 0.05 <= v <= 3600.0)
 
 
 def _known(proto: Any, name: str) -> bool:

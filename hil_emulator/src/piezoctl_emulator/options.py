@@ -1,0 +1,108 @@
+"""The bench options, shared by ``piezoctl-emulator`` and ``piezoctl run --transport
+inproc`` so that both build the same bench from the same command line.
+
+``--bench ideal|realistic|FILE.toml``, ``--seed N``, ``--watchdog-ms MS`` and
+``--link-timeout S`` (see :class:`~piezoctl_emulator.bench.EmulatedBench`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from .bench import LINK_TIMEOUT_S, EmulatedBench
+from .devices import DeviceConfig
+
+__all__ = ["BENCH_OPTIONS", "add_bench_arguments", "bench_options_given", "device_config",
+           "make_bench"]
+
+#: argparse destinations of the bench options.
+BENCH_OPTIONS = ("bench", "seed", "watchdog_ms", "link_timeout")
+
+WATCHDOG_MS = 20.0
+
+
+def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "") -> None:
+    """Add the bench options to ``parser`` (an ArgumentParser or an argument group).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser or argument group
+        Where the options go; their defaults are None (see :func:`make_bench`).
+    note : str
+        Appended to every help text (e.g. which transport they apply to).
+    """
+    parser.add_argument("--bench", default=None, metavar="ideal|realistic|FILE.toml",
+                        help="device models (default ideal)" + note)
+    parser.add_argument("--seed", type=int, default=None,
+                        help="override the device noise seed" + note)
+    parser.add_argument("--watchdog-ms", type=float, default=None, metavar="MS",
+                        help=f"amplifier watchdog in ms, 1..1000 (default {WATCHDOG_MS:g}): "
+                             "wall clock in realtime, bench time in lockstep" + note)
+    parser.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                        help="lockstep: the peer is dead (LINK_LOST, 0 V) after S seconds of "
+                             f"wall clock without a command, 0.05..3600 (default "
+                             f"{LINK_TIMEOUT_S:g})" + note)
+
+
+def bench_options_given(args: argparse.Namespace) -> list[str]:
+    """The bench options set on the command line, spelled as options."""
+    return ["--" + k.replace("_", "-") for k in BENCH_OPTIONS
+            if getattr(args, k, None) is not None]
+
+
+def device_config(spec: str | None, seed: int | None = None) -> DeviceConfig:
+    """The devices for ``--bench`` (``None``: ideal) and ``--seed``.
+
+    Raises
+    ------
+    ValueError
+        Unknown preset, unreadable or invalid file; the message names the file and the
+        field.
+    """
+    spec = "ideal" if spec is None else spec
+    if spec == "ideal":
+        cfg = DeviceConfig.ideal()
+    elif spec == "realistic":
+        cfg = DeviceConfig.realistic()
+    elif not spec.endswith(".toml"):
+        raise ValueError(f"--bench: expected ideal, realistic or a FILE.toml, got {spec!r}")
+    else:
+        path = Path(spec)
+        try:
+            with path.open("rb") as f:
+                data = tomllib.load(f)
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"--bench {spec}: {exc}") from None
+        if "bench" not in data:
+            raise ValueError(f"--bench {spec}: no [bench] table")
+        try:
+            cfg = DeviceConfig.from_dict(data["bench"])
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{spec}: {exc}") from None
+    if seed is not None:
+        try:
+            cfg = replace(cfg, seed=seed)
+        except ValueError as exc:
+            raise ValueError(f"--seed: {exc}") from None
+    return cfg
+
+
+def make_bench(experiment: Any, args: argparse.Namespace, clock: str,
+               seq_bits: int = 16) -> EmulatedBench:
+    """The bench for ``experiment`` and the parsed bench options.
+
+    Raises
+    ------
+    ValueError
+        An invalid option (the message names it).
+    """
+    devices = device_config(getattr(args, "bench", None), getattr(args, "seed", None))
+    wd = getattr(args, "watchdog_ms", None)
+    lt = getattr(args, "link_timeout", None)
+    return EmulatedBench(experiment, devices, clock,
+                         WATCHDOG_MS if wd is None else wd, seq_bits=seq_bits,
+                         link_timeout_s=LINK_TIMEOUT_S if lt is None else lt)
