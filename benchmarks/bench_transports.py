@@ -38,7 +38,7 @@ def with_emulator(args: list[str], clock: str, fn):
                              "--clock", clock, "--watchdog-ms", "1000", "--exit-after-idle", "5"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        return fn(proc.stdout.readline().split()[-1])
+        return fn(proc.stdout.readline().split()[3])  # the pty path (4th field)
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -213,46 +213,70 @@ def test_pty_unread_output_does_not_block(exp):
 
 
 # ----------------------------------------------------------------------- serial tcp
-def test_tcp_garbage_second_client_and_disconnect(exp):
+def _tcp_reader(s: socket.socket) -> Reader:
+    def read(left):
+        r, _, _ = select.select([s], [], [], min(left, 0.05))
+        return s.recv(4096) if r else b""
+
+    return Reader(read)
+
+
+def _fault_then_eof(sock: socket.socket) -> list[tuple]:
+    """Everything a refused/dropped connection receives until EOF, decoded."""
+    sock.settimeout(TIMEOUT)
+    data = b""
+    while chunk := sock.recv(4096):
+        data += chunk
+    return [(decode_message(f, PROTO)[0].name, decode_message(f, PROTO)[1])
+            for f in FrameDecoder(PROTO).feed(data)]
+
+
+def test_tcp_garbage_second_client_refused_and_server_outlives_client(exp):
     server = SerialServer(EmulatedBench(exp), "tcp", 0, exit_after_idle=30)
     assert server.port > 0
-    th = threading.Thread(target=server.serve_forever, daemon=True)
-    th.start()
-    try:
+    err = {e.name: e.code for e in PROTO.errors}
+    with running(server):
         s = socket.create_connection(("127.0.0.1", server.port), timeout=TIMEOUT)
-
-        def read(left):
-            r, _, _ = select.select([s], [], [], min(left, 0.05))
-            return s.recv(4096) if r else b""
-
-        rd = Reader(read)
+        rd = _tcp_reader(s)
         s.sendall(command(0, 5.0))
         assert rd.next("Measurement")[2] == 1
         other = socket.create_connection(("127.0.0.1", server.port), timeout=TIMEOUT)
-        other.settimeout(TIMEOUT)
-        assert other.recv(16) == b""  # closed at once: one client at a time
+        other.sendall(command(0, 1.0))  # must not reach the bench
+        got = _fault_then_eof(other)    # one Fault BUSY, then closed
+        assert [(n, f["code"]) for n, f in got] == [("Fault", err["BUSY"])]
         other.close()
         s.sendall(corrupted_stream(random.Random(2)) + command(1, 5.0))
         _, fields, seq = rd.next("Measurement")
         assert seq == 2 and fields["status"] & BIT["STATUS_LINK_ERR"]
+        s.sendall(command(2, 5.0)[:6])  # leaves mid-frame
         s.close()
-        th.join(TIMEOUT)
-        assert not th.is_alive()
-    finally:
-        server.stop()
-        th.join(TIMEOUT)
-    assert server.exit_reason == "disconnected"
+        # the server keeps listening; the next client starts from a reset bench
+        s = socket.create_connection(("127.0.0.1", server.port), timeout=TIMEOUT)
+        rd = _tcp_reader(s)
+        s.sendall(command(0, 5.0))
+        _, fields, seq = rd.next("Measurement")
+        assert seq == 1 and fields["status"] == 0 and fields["amp_voltage"] == 5.0
+        s.close()
     assert server.stats["rejected_clients"] == 1 and server.decoder.counters.dropped >= 4
+    assert server.stats["sessions"] == 2 and server.bench.counters["commands"] == 3
 
 
-def test_idle_exit(exp):
+def test_exit_after_idle_waits_for_the_first_client(exp):
     server = SerialServer(EmulatedBench(exp), "pty", exit_after_idle=0.3)
-    t0 = time.monotonic()
     with running(server):
+        time.sleep(1.0)  # far beyond 0.3 s with no client: still serving
+        assert not server.exit_reason
+        fd = os.open(server.path, os.O_RDWR | os.O_NOCTTY)
+        os.write(fd, command(0, 1.0))
         deadline = time.monotonic() + TIMEOUT
+        while server.bench.k == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.close(fd)  # the client leaves: the idle exit counts from here
+        t_left = time.monotonic()
         while not server.exit_reason and time.monotonic() < deadline:
             time.sleep(0.02)
-    assert server.exit_reason == "idle" and time.monotonic() - t0 < 2.0
+    assert server.exit_reason == "idle" and time.monotonic() - t_left >= 0.3
+    assert server.stats["sessions"] == 1
 
 
 # ----------------------------------------------------------------------- slcan
@@ -364,12 +388,17 @@ def _line(p: subprocess.Popen) -> str:
     return p.stdout.readline().strip()
 
 
+POLICY = (r" policy: one client at a time; a silent client is dropped after 30 s; each "
+          r"session starts from a reset bench; exit {}")
+
+
 def test_cli_pty_line_and_idle_exit():
     p = _cli("paper_step_disturbance", "--serial", "pty", "--exit-after-idle", "0.5")
     try:
         line = _line(p)
-        assert re.fullmatch(r"PIEZOCTL-EMULATOR serial pty /dev/\S+", line), line
-        port, rd = serial_client(line.split()[-1])
+        assert re.fullmatch(r"PIEZOCTL-EMULATOR serial pty /dev/\S+" + POLICY.format(
+            r"0\.5 s after the last client left \(never before the first\)"), line), line
+        port, rd = serial_client(line.split()[3])
         port.write(command(0, 3.0))
         assert rd.next("Measurement")[2] == 1
         port.close()
@@ -380,21 +409,27 @@ def test_cli_pty_line_and_idle_exit():
     assert "exit=idle" in err and "bench_commands=1" in err
 
 
-def test_cli_tcp_exits_when_client_disconnects():
+def test_cli_tcp_serves_client_after_client():
     p = _cli("paper_step_disturbance", "--serial", "tcp:0", "--bench", "realistic")
     try:
         line = _line(p)
-        m = re.fullmatch(r"PIEZOCTL-EMULATOR serial tcp 127\.0\.0\.1 (\d+)", line)
+        m = re.fullmatch(r"PIEZOCTL-EMULATOR serial tcp 127\.0\.0\.1 (\d+)" + POLICY.format(
+            r"never \(stop with Ctrl-C / SIGTERM\)"), line)
         assert m, line
-        s = socket.create_connection(("127.0.0.1", int(m.group(1))), timeout=TIMEOUT)
-        s.sendall(command(0, 3.0))
-        s.settimeout(TIMEOUT)
-        assert s.recv(4096)
-        s.close()
+        for _ in range(2):
+            s = socket.create_connection(("127.0.0.1", int(m.group(1))), timeout=TIMEOUT)
+            s.sendall(command(0, 3.0))
+            s.settimeout(TIMEOUT)
+            assert s.recv(4096)
+            s.close()
+        time.sleep(0.3)
+        assert p.poll() is None  # still serving
+        p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=20)
     finally:
         p.kill()
-    assert p.returncode == 0 and "exit=disconnected" in err
+    assert p.returncode == 0 and "exit=stopped" in err and "sessions=2" in err
+    assert "bench_commands=2" in err
 
 
 def test_cli_slcan_line_and_sigterm(tmp_path):
@@ -404,7 +439,7 @@ def test_cli_slcan_line_and_sigterm(tmp_path):
              "--exit-after-idle", "60")
     try:
         line = _line(p)
-        assert re.fullmatch(r"PIEZOCTL-EMULATOR can slcan /dev/\S+", line), line
+        assert re.fullmatch(r"PIEZOCTL-EMULATOR can slcan /dev/\S+ policy: .*", line), line
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=20)
     finally:

@@ -98,7 +98,7 @@ def test_serial_pty_lockstep_matches_sim(tmp_path, paper_exp, sim_log, quantisat
     ulp = 2.0**-24
     bound = 2 * quantisation_bound((ulp * 1.1e-5, ulp * 3e-6, ulp * 1e-4))
     with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        res = run_experiment(paper_exp, SerialTransport(line[-1]), tmp_path, "paper_kalman",
+        res = run_experiment(paper_exp, SerialTransport(line[3]), tmp_path, "paper_kalman",
                              progress=False)
     assert res.exit_code == EXIT_OK, res.reason
     dy, du = compare(sim_log, tmp_path)
@@ -113,7 +113,7 @@ def test_can_slcan_lockstep_matches_sim(tmp_path, paper_exp, sim_log, quantisati
     0.1 mV voltage resolution."""
     bound = 1.2 * quantisation_bound((0.5e-9, 0.05e-9, 0.5e-6))
     with emulator("--can", "slcan-pty", "--watchdog-ms", "1000") as (_, line):
-        res = run_experiment(paper_exp, CanTransport("slcan", line[-1]), tmp_path,
+        res = run_experiment(paper_exp, CanTransport("slcan", line[3]), tmp_path,
                              "paper_kalman", progress=False)
     assert res.exit_code == EXIT_OK, res.reason
     dy, du = compare(sim_log, tmp_path)
@@ -126,22 +126,23 @@ def test_can_slcan_lockstep_matches_sim(tmp_path, paper_exp, sim_log, quantisati
         assert np.max(np.abs(log["r"][sel] - log["y"][sel])) < 1e-8
 
 
-def test_amplifier_watchdog_drops_to_zero_and_recovers():
-    with emulator("--serial", "pty", "--watchdog-ms", "20") as (_, line):
-        tr = SerialTransport(line[-1])
+def test_dead_peer_drops_amplifier_to_zero_and_recovers():
+    """Lockstep: the only wall-clock check is the dead-peer timeout (here 0.2 s)."""
+    with emulator("--serial", "pty", "--link-timeout", "0.2") as (_, line):
+        tr = SerialTransport(line[3])
         tr.request_sample()
         assert tr.read_measurement(2.0).seq == 0
         for k in range(5):
             tr.write_command(k, 50.0)
             m = tr.read_measurement(2.0)
         assert m.amp_voltage == pytest.approx(50.0)
-        time.sleep(0.1)  # commands stop for 5 watchdog periods
+        time.sleep(0.6)  # commands stop for 3 link timeouts
         tr.request_sample()
         m = tr.read_measurement(2.0)
         # in lockstep the bench has not advanced, so amp_voltage still reports the last
         # period; the trip shows in the status word and as a Fault frame
         assert m.status & 0x1000
-        assert [f.name for f in tr.faults] == ["WATCHDOG"]
+        assert [f.name for f in tr.faults] == ["LINK_LOST"]
         tr.write_command(m.seq, 10.0)  # the next valid command resumes output
         m = tr.read_measurement(2.0)
         assert m.amp_voltage == pytest.approx(10.0) and not m.status & 0x1000
@@ -163,7 +164,7 @@ LOOPS = ("c", "python")
 
 def _host(out: Path, line: list[str], loop: str = "auto") -> subprocess.Popen:
     return subprocess.Popen([str(BIN / "piezoctl"), "run", EXP, "--transport",
-                             f"serial:{line[-1]}", "--out", str(out), "--quiet",
+                             f"serial:{line[3]}", "--out", str(out), "--quiet",
                              "--loop", loop],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -291,7 +292,7 @@ def test_device_layer_over_the_wire():
     from piezoctl.devices import Bench, DeviceError
 
     with emulator("--serial", "pty", "--watchdog-ms", "20") as (_, line):
-        bench = Bench(SerialTransport(line[-1]))
+        bench = Bench(SerialTransport(line[3]))
         amp = bench.amplifier
         assert amp.watchdog_ms == pytest.approx(20.0)
         amp.watchdog_ms = 250
@@ -308,10 +309,9 @@ def test_device_layer_over_the_wire():
         bench.transport.close()
 
 
-def test_fault_frame_stops_the_run(tmp_path, paper_exp):
-    """A Fault from the bench (here: the amplifier watchdog, provoked by a 5 ms watchdog
-    and a host that stalls once) ends the run with exit code 5 and a ramp to 0 V."""
-    from piezoctl.runner import EXIT_DEVICE
+def test_a_host_stall_changes_nothing_in_lockstep(tmp_path, paper_exp):
+    """Lockstep counts bench time: a 50 ms host stall against a 5 ms watchdog is not a
+    trip (it was one when the watchdog counted wall time)."""
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
 
@@ -324,40 +324,37 @@ def test_fault_frame_stops_the_run(tmp_path, paper_exp):
             super().write_command(seq, voltage)
 
     res = run_experiment(paper_exp, Stall(bench), tmp_path, "paper_kalman", progress=False)
-    assert res.exit_code == EXIT_DEVICE and "WATCHDOG" in res.reason
-    assert bench.amplifier.output == 0.0
+    assert res.exit_code == EXIT_OK, res.reason
+    assert bench.counters["watchdog_trips"] == 0 and bench.counters["faults_tx"] == 0
 
 
-class _LateAt(_Wrapped):
-    """The bench sees command `k_late` 2 s late (as if the host had stalled once)."""
+class _CorruptAt(_Wrapped):
+    """The link turns command `k_bad` into NaN on its way to the bench."""
 
-    def __init__(self, bench, k_late: int) -> None:
+    def __init__(self, bench, k_bad: int) -> None:
         super().__init__(bench)
-        self.k_late, self.shift = k_late, 0.0
+        self.k_bad = k_bad
 
     def handle(self, msg, fields, seq, now):
-        if msg == "VoltageCommand" and seq == self.k_late:
-            self.shift = 2.0
-        return self.bench.handle(msg, fields, seq, now + self.shift)
-
-    def tick(self, now):
-        return self.bench.tick(now + self.shift)
+        if msg == "VoltageCommand" and seq == self.k_bad:
+            fields = {**fields, "voltage": float("nan")}
+        return self.bench.handle(msg, fields, seq, now)
 
 
 @pytest.mark.parametrize("loop", LOOPS)
 def test_fault_frame_stops_the_run_through_either_loop(tmp_path, paper_exp, loop):
-    """The same watchdog Fault, the stall seen from the bench's side (its clock jumps
-    past a 1 s watchdog), through both loops."""
+    """A Fault from the bench (BAD_PARAM: command 2000 arrived as NaN) ends the run with
+    exit code 5 and a ramp to 0 V, through both loops."""
     from piezoctl.runner import EXIT_DEVICE
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
 
-    bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    with bench_link(_LateAt(bench, 2000), loop) as tr:
+    bench = EmulatedBench(paper_exp, DeviceConfig.ideal(), clock="lockstep")
+    with bench_link(_CorruptAt(bench, 2000), loop) as tr:
         res = run_experiment(paper_exp, tr, tmp_path, "paper_kalman", progress=False,
                              loop=loop)
-    assert res.exit_code == EXIT_DEVICE and "WATCHDOG" in res.reason, res.reason
-    # command 2000 trips it: the Fault arrives with Measurement 2001, before it is used
+    assert res.exit_code == EXIT_DEVICE and "BAD_PARAM" in res.reason, res.reason
+    # the Fault arrives with Measurement 2001, before it is used
     assert res.steps == 2001 and "at sample 2001" in res.reason and res.metrics["loop"] == loop
     assert bench.amplifier.output == 0.0
 
@@ -401,3 +398,62 @@ def test_can_transport_from_python_can_config_puts_dbc_frames_on_the_bus(monkeyp
     finally:
         tr.close()
         peer.shutdown()
+
+
+def test_second_host_on_a_pty_is_refused(tmp_path):
+    """The first host holds the pty's lock: a second one exits 3 with one clear line."""
+    with emulator("--serial", "pty") as (_, line):
+        first = SerialTransport(line[3])
+        try:
+            r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                                f"serial:{line[3]}", "--out", str(tmp_path / "b"), "--quiet"],
+                               capture_output=True, text=True, timeout=120)
+            assert r.returncode == EXIT_LINK, r.stderr
+            assert r.stderr.count("\n") == 1 and "in use by another host" in r.stderr
+            assert "Traceback" not in r.stderr + r.stdout and "sequence gap" not in r.stdout
+            first.request_sample()  # the first host is unaffected
+            assert first.read_measurement(2.0).seq == 0
+        finally:
+            first.close()
+
+
+def test_second_host_on_tcp_is_refused(tmp_path):
+    with emulator("--serial", "tcp:0") as (_, line):
+        first = SerialTransport(f"socket://127.0.0.1:{line[4]}")
+        try:
+            first.request_sample()
+            assert first.read_measurement(5.0).seq == 0
+            r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                                f"serial:socket://127.0.0.1:{line[4]}", "--out",
+                                str(tmp_path / "b"), "--quiet"],
+                               capture_output=True, text=True, timeout=120)
+            assert r.returncode == EXIT_LINK, r.stdout + r.stderr
+            assert "refused this connection (BUSY: another client controls it)" in r.stdout
+            assert "Traceback" not in r.stderr + r.stdout
+            first.write_command(0, 1.0)  # the first host is unaffected
+            assert first.read_measurement(5.0).seq == 1
+        finally:
+            first.close()
+
+
+def test_inproc_takes_the_emulator_bench_options(tmp_path):
+    """The same --bench file stops both the emulator process and inproc the same way."""
+    bench = tmp_path / "bench.toml"
+    bench.write_text('[bench]\npreset = "ideal"\nsensor_range_m = 2e-6\n')
+    outs = []
+    with emulator("--serial", "pty", "--bench", str(bench)) as (_, line):
+        for spec, extra in ((f"serial:{line[3]}", []), ("inproc", ["--bench", str(bench)])):
+            r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", spec,
+                                "--out", str(tmp_path / spec.replace("/", "_")), "--quiet",
+                                *extra], capture_output=True, text=True, timeout=200)
+            assert r.returncode == 5 and "SENSOR_RANGE" in r.stdout, r.stdout + r.stderr
+            outs.append(r.stdout.split("samples")[0].split()[-1])
+    assert outs[0] == outs[1]  # stopped at the same sample
+    r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", "serial:/dev/null",
+                        "--bench", "realistic", "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--transport inproc only" in r.stderr
+    r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", "inproc",
+                        "--bench", "realstic", "--out", str(tmp_path / "y")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--bench" in r.stderr and "Traceback" not in r.stderr

@@ -63,6 +63,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_ERR_READ_ONLY 11 /**< ParamSet on a read-only parameter */
 #define PZ_ERR_CONTROLLER_FAULT 12 /**< the controller reported a fault; detail = status word */
 #define PZ_ERR_VERSION_MISMATCH 13 /**< peer's Heartbeat announces another protocol version */
+#define PZ_ERR_BUSY 14 /**< another client controls the bench: this connection is refused and closed */
 
 /* Parameter ids (ParamGet / ParamSet / ParamValue; values are float) */
 #define PZ_PARAM_WATCHDOG_MS 0x0001u /**< watchdog time (1..1000) [ms] */

@@ -45,10 +45,11 @@ stale or a non-finite command.
     Nothing depends on the wall clock except a dead-peer check. The watchdog counts
     bench time: when a period is about to start ``watchdog_ms`` or more of bench time
     after the last valid command (only non-finite commands advance the bench without
-    feeding it) → ``Fault WATCHDOG`` (detail = ms of bench time). Link loss: no valid
-    command for ``link_timeout_s`` of the wall clock (default 2 s, twice the host's 1 s
-    lockstep read timeout, so a host paused by a loaded machine is not taken for a dead
-    one) → ``Fault LINK_LOST`` (detail = ms). A loaded machine therefore changes nothing
+    feeding it) → ``Fault WATCHDOG`` (detail = ms of bench time). Link loss, checked in
+    ``tick`` only (a message arriving proves the peer alive): no valid command for
+    ``link_timeout_s`` of the wall clock (default 2 s, twice the host's 1 s lockstep read
+    timeout, so a host paused by a loaded machine is not taken for a dead one) →
+    ``Fault LINK_LOST`` (detail = ms). A loaded machine therefore changes nothing
     in a lockstep run unless the host stalls for longer than ``link_timeout_s``.
 
 Other messages
@@ -362,7 +363,8 @@ class EmulatedBench:
 
     # ------------------------------------------------------------------ API
     def tick(self, now: float) -> list[Reply]:
-        """Realtime: advance to the wall clock ``now``; both clocks: check the watchdog."""
+        """Realtime: advance to the wall clock ``now`` and check the watchdog; lockstep:
+        the dead-peer check (call it when no input from the peer is waiting)."""
         out = self._run_realtime(now)
         return self._check_watchdog(now) + out
 
@@ -373,7 +375,11 @@ class EmulatedBench:
         if self.clock == "realtime" and self._t0 is None:
             self._t0 = now
         out = self._run_realtime(now)
-        out = self._check_watchdog(now) + out
+        if self.clock == "realtime":
+            # lockstep: a message arriving proves the peer alive; the dead-peer check is
+            # tick()'s alone (a server ticks when no input is waiting, so a bench process
+            # that was itself starved does not take its queued input for silence)
+            out = self._check_watchdog(now) + out
         try:
             if msg_name == "VoltageCommand":
                 out += self._on_command(float(fields["voltage"]), int(seq), now)

@@ -1,14 +1,17 @@
 """``piezoctl-emulator``: the emulated bench as its own process, speaking the real protocol.
 
-Prints exactly one line to stdout as soon as it listens (then flushes)::
+Prints exactly one line to stdout as soon as it listens (then flushes): the link, then
+the client and idle policy::
 
-    PIEZOCTL-EMULATOR serial pty /dev/pts/5
-    PIEZOCTL-EMULATOR serial tcp 127.0.0.1 40123
-    PIEZOCTL-EMULATOR can slcan /dev/pts/6
+    PIEZOCTL-EMULATOR serial pty /dev/pts/5 policy: one client at a time; ...
+    PIEZOCTL-EMULATOR serial tcp 127.0.0.1 40123 policy: ...
+    PIEZOCTL-EMULATOR can slcan /dev/pts/6 policy: ...
 
-and serves until SIGTERM/SIGINT, the TCP client disconnects, or ``--exit-after-idle``
-seconds pass without received bytes. On exit, one summary line of counters goes to
-stderr. Exit status 0; 2 for a usage or configuration error.
+The connection target is always the 4th field (pty path) or the 4th and 5th (TCP host
+and port). It serves client after client (one at a time, each from a reset bench) until
+SIGTERM/SIGINT or, with ``--exit-after-idle S``, S seconds after the last client left.
+On exit, one summary line of counters goes to stderr. Exit status 0; 2 for a usage or
+configuration error.
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-from pathlib import Path
 from typing import Any
+
+from .options import add_bench_arguments, make_bench
+from .server_loop import CLIENT_TIMEOUT_S
 
 __all__ = ["build_server", "main"]
 
@@ -27,10 +32,21 @@ examples:
   piezoctl-emulator paper_step_disturbance --serial tcp:0 --bench realistic
   piezoctl-emulator paper_step_disturbance --can slcan-pty --clock realtime
 
-The listening line (stdout, one line, flushed):
-  PIEZOCTL-EMULATOR serial pty PATH         host: serial:PATH
-  PIEZOCTL-EMULATOR serial tcp HOST PORT    host: serial:socket://HOST:PORT
-  PIEZOCTL-EMULATOR can slcan PATH          host: can:slcan:PATH (python-can slcan)
+The listening line (stdout, one line, flushed), then the policy in words:
+  PIEZOCTL-EMULATOR serial pty PATH policy: ...       host: serial:PATH
+  PIEZOCTL-EMULATOR serial tcp HOST PORT policy: ...  host: serial:socket://HOST:PORT
+  PIEZOCTL-EMULATOR can slcan PATH policy: ...        host: can:slcan:PATH (python-can)
+
+Clients: one at a time. TCP: a second connection gets a Fault BUSY frame and is closed
+(backlog 64); a pty is locked by the host that opens it (a second host exits 3). A
+client silent for --client-timeout seconds is dropped (TCP: Fault LINK_LOST, closed).
+Every session starts from a reset bench (sample 0). The emulator keeps serving after a
+client leaves; --exit-after-idle S ends it S seconds after the last client left (never
+before the first one connected).
+
+Watchdog: wall clock in realtime; in lockstep it counts bench time, and only a dead-peer
+check (--link-timeout, default 2 s of wall clock without a command: Fault LINK_LOST)
+reads the wall clock, so a loaded machine does not change a lockstep run.
 
 lockstep: a VoltageCommand with seq k is answered by the Measurement seq k+1 (the plant
 advanced one period); a Heartbeat by a Heartbeat and the Measurement of the current
@@ -61,12 +77,7 @@ def _parser() -> argparse.ArgumentParser:
                       help="slcan (Lawicel) CAN adapter emulated on a new pseudo-terminal")
     p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep (deterministic, default) or realtime")
-    p.add_argument("--bench", default="ideal", metavar="ideal|realistic|FILE.toml",
-                   help="device models (default ideal)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="override the device noise seed")
-    p.add_argument("--watchdog-ms", type=float, default=20.0,
-                   help="amplifier watchdog time in ms, 1..1000 (default 20)")
+    add_bench_arguments(p)
     p.add_argument("--pace-can", action="store_true",
                    help="CAN only: deliver replies at the adapter's bit rate (the S command "
                    "python-can sends), worst-case bit stuffing")
@@ -74,71 +85,46 @@ def _parser() -> argparse.ArgumentParser:
                    help="delay of every reply in seconds (default 0)")
     p.add_argument("--baud", type=float, default=None,
                    help="serial only: pace replies at this baud rate, 8N1 (default: none)")
-    p.add_argument("--exit-after-idle", type=float, default=5.0, metavar="S",
-                   help="exit after S seconds without received bytes (default 5; 0: never)")
+    p.add_argument("--exit-after-idle", type=float, default=0.0, metavar="S",
+                   help="exit S seconds after the last client left, never before the first "
+                        "client (default 0: never)")
+    p.add_argument("--client-timeout", type=float, default=CLIENT_TIMEOUT_S, metavar="S",
+                   help="drop a client silent for S seconds (default "
+                        f"{CLIENT_TIMEOUT_S:g}; 0: never)")
     return p
-
-
-def _devices(spec: str, seed: int | None) -> Any:
-    from dataclasses import replace
-
-    from .devices import DeviceConfig
-
-    if spec == "ideal":
-        cfg = DeviceConfig.ideal()
-    elif spec == "realistic":
-        cfg = DeviceConfig.realistic()
-    else:
-        path = Path(spec)
-        if not path.is_file():
-            raise ValueError(f"--bench: {spec!r} is not 'ideal', 'realistic' or an existing "
-                             "FILE.toml with a [bench] table")
-        from piezoctl_core.config import load_toml
-
-        data = load_toml(path)  # UTF-8, syntax, nesting, NaN/float32: errors name the file
-        if "bench" not in data:
-            raise ValueError(f"--bench {spec}: no [bench] table")
-        try:
-            cfg = DeviceConfig.from_dict(data["bench"])
-        except ValueError as exc:
-            raise ValueError(f"{spec}: {exc}") from None
-    if seed is not None:
-        cfg = replace(cfg, seed=seed)
-    return cfg
 
 
 def build_server(args: argparse.Namespace) -> Any:
     """The server for parsed arguments (raises ValueError/FileNotFoundError on bad config)."""
     from piezoctl_core.experiment import Experiment
 
-    from .bench import EmulatedBench
     from .servers import SerialServer, SlcanServer
 
     exp = Experiment.load(args.experiment)
-    devices = _devices(args.bench, args.seed)
+    common = {"latency": args.latency, "exit_after_idle": args.exit_after_idle,
+              "client_timeout": args.client_timeout}
     if args.can is not None:
         if args.can != "slcan-pty":
             raise ValueError(f"--can: only 'slcan-pty' is supported, got {args.can!r}")
         if args.baud is not None:
             raise ValueError("--baud applies to --serial only")
-        bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=8)
-        return SlcanServer(bench, latency=args.latency, exit_after_idle=args.exit_after_idle,
-                           pace=args.pace_can)
-    bench = EmulatedBench(exp, devices, args.clock, args.watchdog_ms, seq_bits=16)
+        bench = make_bench(exp, args, args.clock, seq_bits=8)
+        return SlcanServer(bench, pace=args.pace_can, **common)
     spec = args.serial
     if spec == "pty":
-        return SerialServer(bench, "pty", latency=args.latency, baud=args.baud,
-                            exit_after_idle=args.exit_after_idle)
-    if spec.startswith("tcp:"):
+        mode, port = "pty", 0
+    elif spec.startswith("tcp:"):
         try:
             port = int(spec[4:])
         except ValueError:
             raise ValueError(f"--serial tcp:PORT: bad port {spec[4:]!r}") from None
         if not 0 <= port <= 65535:
             raise ValueError(f"--serial tcp:PORT: port out of range: {port}")
-        return SerialServer(bench, "tcp", port, latency=args.latency, baud=args.baud,
-                            exit_after_idle=args.exit_after_idle)
-    raise ValueError(f"--serial: expected 'pty' or 'tcp:PORT', got {spec!r}")
+        mode = "tcp"
+    else:
+        raise ValueError(f"--serial: expected 'pty' or 'tcp:PORT', got {spec!r}")
+    bench = make_bench(exp, args, args.clock, seq_bits=16)
+    return SerialServer(bench, mode, port, baud=args.baud, **common)
 
 
 def main(argv: list[str] | None = None) -> int:

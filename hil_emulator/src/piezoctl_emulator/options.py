@@ -8,7 +8,6 @@ inproc`` so that both build the same bench from the same command line.
 from __future__ import annotations
 
 import argparse
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,8 @@ BENCH_OPTIONS = ("bench", "seed", "watchdog_ms", "link_timeout")
 WATCHDOG_MS = 20.0
 
 
-def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "") -> None:
+def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "", *,
+                        bench: bool = True) -> None:
     """Add the bench options to ``parser`` (an ArgumentParser or an argument group).
 
     Parameters
@@ -34,9 +34,12 @@ def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "") -
         Where the options go; their defaults are None (see :func:`make_bench`).
     note : str
         Appended to every help text (e.g. which transport they apply to).
+    bench : bool, keyword-only
+        Also add ``--bench`` (False when the caller defines its own).
     """
-    parser.add_argument("--bench", default=None, metavar="ideal|realistic|FILE.toml",
-                        help="device models (default ideal)" + note)
+    if bench:
+        parser.add_argument("--bench", default=None, metavar="ideal|realistic|FILE.toml",
+                            help="device models (default ideal)" + note)
     parser.add_argument("--seed", type=int, default=None,
                         help="override the device noise seed" + note)
     parser.add_argument("--watchdog-ms", type=float, default=None, metavar="MS",
@@ -68,15 +71,14 @@ def device_config(spec: str | None, seed: int | None = None) -> DeviceConfig:
         cfg = DeviceConfig.ideal()
     elif spec == "realistic":
         cfg = DeviceConfig.realistic()
-    elif not spec.endswith(".toml"):
-        raise ValueError(f"--bench: expected ideal, realistic or a FILE.toml, got {spec!r}")
     else:
         path = Path(spec)
-        try:
-            with path.open("rb") as f:
-                data = tomllib.load(f)
-        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"--bench {spec}: {exc}") from None
+        if not path.is_file():
+            raise ValueError(f"--bench: {spec!r} is not 'ideal', 'realistic' or an existing "
+                             "FILE.toml with a [bench] table")
+        from piezoctl_core.config import load_toml
+
+        data = load_toml(path)  # UTF-8, syntax, nesting, NaN/float32: errors name the file
         if "bench" not in data:
             raise ValueError(f"--bench {spec}: no [bench] table")
         try:

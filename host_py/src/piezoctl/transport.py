@@ -14,6 +14,7 @@ All speak the protocol of ``config/protocol/piezoctl_protocol.toml`` through
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -114,21 +115,60 @@ class _Base:
 
 
 class SerialTransport(_Base):
-    """Framed (COBS + CRC-16) messages over anything pyserial's ``serial_for_url`` opens."""
+    """Framed (COBS + CRC-16) messages over anything pyserial's ``serial_for_url`` opens.
+
+    A device path (a tty, a pty) is opened with an exclusive lock (``flock``, released
+    when the process ends, even by kill -9): a second host on the same bench fails at
+    open with a :class:`LinkError` that says the link is in use. A bench that refuses
+    the connection (the emulator's ``Fault BUSY``: another client controls it) raises a
+    :class:`LinkError` saying so.
+    """
 
     def __init__(self, url: str, baudrate: int = 921_600) -> None:
         import serial
 
         super().__init__(name=f"serial:{url}", bitrate=None if url.startswith("socket://")
                          else float(baudrate))
+        device = "://" not in url
         try:
             self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0,
-                                              write_timeout=1.0)
+                                              write_timeout=1.0,
+                                              **({"exclusive": True} if device else {}))
         except (serial.SerialException, OSError, ValueError) as exc:
+            if device and _is_lock_error(exc):
+                raise LinkError(f"serial link {url} is in use by another host (exclusive "
+                                "lock held); one host drives a bench at a time") from exc
             raise LinkError(f"cannot open serial link {url!r}: {exc}") from exc
         self._dec = FrameDecoder()
         self._pending: list[Measurement] = []
         self._serial_exc = serial.SerialException
+        self._busy = next(e.code for e in load_protocol().errors if e.name == "BUSY")
+
+    def _refused(self) -> LinkError:
+        return LinkError(f"{self.name}: the bench refused this connection (BUSY: another "
+                         "client controls it)")
+
+    def _check_refused(self, wait: float = 0.0) -> None:  # after a failed read or write
+        """Raise the BUSY LinkError if the peer's pending bytes hold a Fault BUSY."""
+        data = bytearray()
+        try:
+            self._ser.timeout = wait
+            # byte by byte: pyserial's socket read drops what it read when EOF follows
+            while len(data) < 256 and (b := self._ser.read(1)):
+                data += b
+                self._ser.timeout = 0
+        except Exception:  # noqa: BLE001 - a dead link: only its last words matter
+            pass
+        self._feed_frames(bytes(data))
+
+    def _feed_frames(self, data: bytes) -> None:
+        for frame in self._dec.feed(data):
+            msg, fields = decode_message(frame)
+            if msg.name == "Fault" and int(fields["code"]) == self._busy:
+                raise self._refused()
+            m = self._on_message(msg.name, frame.seq, fields)
+            if m is not None:
+                self._pending.append(m)
 
     def fileno(self) -> int:
         """The link's file descriptor (device, pty or socket), for the C loop."""
@@ -138,6 +178,7 @@ class SerialTransport(_Base):
         try:
             self._ser.write(data)
         except (self._serial_exc, OSError) as exc:
+            self._check_refused()
             raise LinkError(f"{self.name}: write failed: {exc}") from exc
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
@@ -159,17 +200,16 @@ class SerialTransport(_Base):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
+            first = b""
             try:
                 self._ser.timeout = remaining
                 first = self._ser.read(1)
                 rest = self._ser.read(self._ser.in_waiting) if first else b""
             except (self._serial_exc, OSError) as exc:
+                self._feed_frames(first)  # the peer's last words may say why
+                self._check_refused()
                 raise LinkError(f"{self.name}: read failed: {exc}") from exc
-            for frame in self._dec.feed(first + rest):
-                msg, fields = decode_message(frame)
-                m = self._on_message(msg.name, frame.seq, fields)
-                if m is not None:
-                    self._pending.append(m)
+            self._feed_frames(first + rest)
             c = self._dec.counters
             self.counters.dropped = c.bad_crc + c.bad_length + c.overlong + c.garbage + \
                 c.unknown_msg
@@ -222,6 +262,34 @@ class CanSeqUnwrapper:
         return full & 0xFFFF
 
 
+def _is_lock_error(exc: BaseException) -> bool:
+    """True when opening failed because another process holds the port."""
+    import errno
+
+    return getattr(exc, "errno", None) in (errno.EBUSY, errno.EAGAIN, errno.EWOULDBLOCK) \
+        or "exclusively lock" in str(exc)
+
+
+def _lock_device(path: str) -> int:
+    """An exclusive ``flock`` on a serial device (released by close or process exit)."""
+    import fcntl
+
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError as exc:
+        if _is_lock_error(exc):
+            raise LinkError(f"{path} is in use by another host; one host drives a bench "
+                            "at a time") from exc
+        raise LinkError(f"cannot open {path}: {exc}") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        raise LinkError(f"{path} is in use by another host (exclusive lock held); one host "
+                        "drives a bench at a time") from exc
+    return fd
+
+
 class CanTransport(_Base):
     """The protocol's CAN mapping (DBC) over any python-can bus."""
 
@@ -236,6 +304,10 @@ class CanTransport(_Base):
             bitrate = cfg.get("bitrate", bitrate)
         super().__init__(name=f"can:{interface}:{channel}",
                          bitrate=float(bitrate) if bitrate else None)
+        self._lock_fd = -1
+        if interface == "slcan" and str(channel).startswith("/dev/"):
+            # one host per adapter: the serial device is locked as SerialTransport does
+            self._lock_fd = _lock_device(str(channel))
         if interface == "slcan" and str(channel).startswith("/dev/pts/"):
             # python-can waits 2 s for a USB adapter to boot; an emulated one on a pty is ready
             bus_kwargs.setdefault("sleep_after_open", 0)
@@ -243,6 +315,7 @@ class CanTransport(_Base):
             self._bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate,
                                 **bus_kwargs)
         except (can.CanError, OSError, ValueError, NotImplementedError) as exc:
+            self._unlock()
             raise LinkError(f"cannot open CAN bus {interface}:{channel}: {exc}") from exc
         self._codec = CanCodec()
         self._asm = CanAssembler(self._codec)
@@ -298,11 +371,17 @@ class CanTransport(_Base):
             if m is not None:
                 return m
 
+    def _unlock(self) -> None:
+        if self._lock_fd >= 0:
+            os.close(self._lock_fd)
+            self._lock_fd = -1
+
     def close(self) -> None:
         try:
             self._bus.shutdown()
         except Exception:  # noqa: BLE001
             pass
+        self._unlock()
 
 
 class InprocTransport(_Base):

@@ -136,17 +136,33 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"piezoctl: error: {exp.rate_hz:g} Hz does not fit on {args.transport}: {why}",
                   file=sys.stderr)
             return EXIT_CONFIG
+    # inproc builds its bench from the emulator's own options (piezoctl-emulator's)
+    from piezoctl_emulator.options import bench_options_given, make_bench
+
+    given = [o for o in bench_options_given(args) if o != "--bench"]
+    if given and kind != "inproc":
+        raise ConfigError(given[0], None, f"{', '.join(given)} apply to --transport inproc "
+                          "only (the emulator process takes the same options)")
+    inproc_bench = None
+    if kind == "inproc":
+        try:
+            inproc_bench = make_bench(exp, args, args.clock)
+        except ConfigError:
+            raise
+        except ValueError as exc:
+            text = str(exc)
+            opt = next((o for k, o in (("watchdog_ms", "--watchdog-ms"),
+                                       ("link_timeout_s", "--link-timeout"),
+                                       ("--seed", "--seed")) if text.startswith(k)), "--bench")
+            raise ConfigError(opt, None, text.split(": ", 1)[-1] if text.startswith(
+                (opt, "watchdog_ms", "link_timeout_s")) else text) from None
     out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
 
     from piezoctl.runner import run_experiment
     from piezoctl.transport import LinkError, open_transport
 
     def bench():
-        from piezoctl_emulator.bench import EmulatedBench
-        from piezoctl_emulator.devices import DeviceConfig
-
-        cfg = DeviceConfig.realistic() if args.bench == "realistic" else DeviceConfig.ideal()
-        return EmulatedBench(exp, cfg, clock=args.clock)
+        return inproc_bench
 
     # the viewer starts (imports, opens its figure) before the link is opened: a bench
     # that gives up after an idle time never waits for it
@@ -250,9 +266,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "firmware:socket://127.0.0.1:4321 (the firmware in QEMU) or "
                    "firmware:/dev/ttyACM0")
     u.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>_run)")
-    u.add_argument("--bench", metavar="ideal|realistic|LABEL",
-                   help="inproc: the emulated devices (ideal, default, or realistic); other "
-                   "transports: a label for the bench, recorded in the title and log.meta.json")
+    u.add_argument("--bench", metavar="ideal|realistic|FILE.toml|LABEL",
+                   help="inproc: the emulated devices (ideal, default, realistic or a [bench] "
+                   "FILE.toml, as piezoctl-emulator --bench); other transports: a label for "
+                   "the bench, recorded in the title and log.meta.json")
+    from piezoctl_emulator.options import add_bench_arguments
+
+    add_bench_arguments(u, note="; --transport inproc only (as piezoctl-emulator)",
+                        bench=False)
     u.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
                    help="live view of tip, reference and voltage (a window with a display, "
                    "else a status line with loop rate, misses, latest error); the loop never "
