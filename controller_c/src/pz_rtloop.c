@@ -129,7 +129,18 @@ static void pz_rt_push(pz_rtloop_t *L, const pz_rtloop_sample_t *s)
 {
     uint32_t head = L->ring_head; /* only this thread writes it */
     uint32_t tail = __atomic_load_n(&L->ring_tail, __ATOMIC_ACQUIRE);
-    if (head - tail > L->ring_mask) { /* full: never wait for the consumer */
+    if (head - tail > L->ring_mask && L->cfg.clock == PZ_RTLOOP_LOCKSTEP) {
+        /* lockstep: nothing is due on the wall clock, so a full ring waits for the
+         * consumer instead of losing log rows on a loaded machine (bounded: 10 s or a
+         * stop request) */
+        const double give_up = pz_rt_now() + 10.0;
+        while (head - tail > L->ring_mask && pz_rt_now() < give_up &&
+               __atomic_load_n(&L->stop_code, __ATOMIC_ACQUIRE) == 0) {
+            pz_rt_sleep_until(pz_rt_now() + 1e-4);
+            tail = __atomic_load_n(&L->ring_tail, __ATOMIC_ACQUIRE);
+        }
+    }
+    if (head - tail > L->ring_mask) { /* full: real time never waits for the consumer */
         __atomic_fetch_add(&L->ring_overruns, 1u, __ATOMIC_RELAXED);
         return;
     }

@@ -423,13 +423,17 @@ def test_second_host_on_tcp_is_refused(tmp_path):
         try:
             first.request_sample()
             assert first.read_measurement(5.0).seq == 0
-            r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport",
-                                f"serial:socket://127.0.0.1:{line[4]}", "--out",
-                                str(tmp_path / "b"), "--quiet"],
-                               capture_output=True, text=True, timeout=120)
-            assert r.returncode == EXIT_LINK, r.stdout + r.stderr
-            assert "refused this connection (BUSY: another client controls it)" in r.stdout
-            assert "Traceback" not in r.stderr + r.stdout
+            for loop in ("python", "c"):
+                r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport",
+                                    f"serial:socket://127.0.0.1:{line[4]}", "--out",
+                                    str(tmp_path / loop), "--quiet", "--loop", loop],
+                                   capture_output=True, text=True, timeout=120)
+                assert r.returncode == EXIT_LINK, r.stdout + r.stderr
+                assert "Traceback" not in r.stderr + r.stdout
+                assert "0 samples" in r.stdout
+            # the Python loop names the reason (the C loop reports a link timeout)
+            r_py = (tmp_path / "python" / "run.log").read_text()
+            assert "refused this connection (BUSY: another client controls it)" in r_py
             first.write_command(0, 1.0)  # the first host is unaffected
             assert first.read_measurement(5.0).seq == 1
         finally:
