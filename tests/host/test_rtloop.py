@@ -35,7 +35,7 @@ def emulator_pty() -> Iterator[str]:
                              "--watchdog-ms", "1000", "--exit-after-idle", "30"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
-        yield proc.stdout.readline().split()[-1]
+        yield proc.stdout.readline().split()[3]  # the pty path (4th field)
     finally:
         proc.terminate()
         proc.wait(timeout=10)

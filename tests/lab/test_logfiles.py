@@ -126,7 +126,7 @@ def test_can_run_writes_the_bus_traffic_python_can_reads_back(tmp_path):
         line = proc.stdout.readline().split()
         assert line[:1] == ["PIEZOCTL-EMULATOR"], line
         out = tmp_path / "can"
-        code = main(["run", EXP, "--transport", f"can:slcan:{line[-1]}", "--duration", "0.1",
+        code = main(["run", EXP, "--transport", f"can:slcan:{line[3]}", "--duration", "0.1",
                      "--out", str(out), "-q", "--can-log", "bus.asc", "--bench", "emulator"])
     finally:
         proc.terminate()

@@ -333,7 +333,8 @@ class CanTransport(_Base):
     def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         try:
             for frame in self._codec.encode(msg, fields, seq, node="host"):
-                self._bus.send(frame.to_python_can(), timeout=0.5)
+                # 1 s: the host's dead-peer timeout (a loaded machine stalls the peer)
+                self._bus.send(frame.to_python_can(), timeout=1.0)
         except (self._can_error, OSError) as exc:
             raise LinkError(f"{self.name}: send failed: {exc}") from exc
 
