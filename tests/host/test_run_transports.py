@@ -454,7 +454,7 @@ def test_inproc_takes_the_emulator_bench_options(tmp_path):
             outs.append(r.stdout.split("samples")[0].split()[-1])
     assert outs[0] == outs[1]  # stopped at the same sample
     r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", "serial:/dev/null",
-                        "--bench", "realistic", "--out", str(tmp_path / "x")],
+                        "--seed", "3", "--out", str(tmp_path / "x")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--transport inproc only" in r.stderr
     r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", "inproc",

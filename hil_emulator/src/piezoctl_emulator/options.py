@@ -25,7 +25,7 @@ WATCHDOG_MS = 20.0
 
 
 def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "", *,
-                        bench: bool = True) -> None:
+                        bench: bool = True, link_timeout: bool = True) -> None:
     """Add the bench options to ``parser`` (an ArgumentParser or an argument group).
 
     Parameters
@@ -34,8 +34,9 @@ def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "", *
         Where the options go; their defaults are None (see :func:`make_bench`).
     note : str
         Appended to every help text (e.g. which transport they apply to).
-    bench : bool, keyword-only
-        Also add ``--bench`` (False when the caller defines its own).
+    bench, link_timeout : bool, keyword-only
+        Also add ``--bench`` / ``--link-timeout`` (False when the caller defines its own
+        option of that name; the bench then keeps its default).
     """
     if bench:
         parser.add_argument("--bench", default=None, metavar="ideal|realistic|FILE.toml",
@@ -45,15 +46,17 @@ def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "", *
     parser.add_argument("--watchdog-ms", type=float, default=None, metavar="MS",
                         help=f"amplifier watchdog in ms, 1..1000 (default {WATCHDOG_MS:g}): "
                              "wall clock in realtime, bench time in lockstep" + note)
-    parser.add_argument("--link-timeout", type=float, default=None, metavar="S",
-                        help="lockstep: the peer is dead (LINK_LOST, 0 V) after S seconds of "
-                             f"wall clock without a command, 0.05..3600 (default "
-                             f"{LINK_TIMEOUT_S:g})" + note)
+    if link_timeout:
+        parser.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                            help="lockstep: the peer is dead (LINK_LOST, 0 V) after S seconds "
+                                 "of wall clock without a command, 0.05..3600 (default "
+                                 f"{LINK_TIMEOUT_S:g})" + note)
 
 
-def bench_options_given(args: argparse.Namespace) -> list[str]:
-    """The bench options set on the command line, spelled as options."""
-    return ["--" + k.replace("_", "-") for k in BENCH_OPTIONS
+def bench_options_given(args: argparse.Namespace,
+                        options: tuple[str, ...] = BENCH_OPTIONS) -> list[str]:
+    """The bench options (of ``options``) set on the command line, spelled as options."""
+    return ["--" + k.replace("_", "-") for k in options
             if getattr(args, k, None) is not None]
 
 
@@ -94,8 +97,9 @@ def device_config(spec: str | None, seed: int | None = None) -> DeviceConfig:
 
 
 def make_bench(experiment: Any, args: argparse.Namespace, clock: str,
-               seq_bits: int = 16) -> EmulatedBench:
-    """The bench for ``experiment`` and the parsed bench options.
+               seq_bits: int = 16, *, link_timeout: bool = True) -> EmulatedBench:
+    """The bench for ``experiment`` and the parsed bench options (``link_timeout``
+    False: ``args.link_timeout`` is someone else's option, the bench keeps its default).
 
     Raises
     ------
@@ -104,7 +108,7 @@ def make_bench(experiment: Any, args: argparse.Namespace, clock: str,
     """
     devices = device_config(getattr(args, "bench", None), getattr(args, "seed", None))
     wd = getattr(args, "watchdog_ms", None)
-    lt = getattr(args, "link_timeout", None)
+    lt = getattr(args, "link_timeout", None) if link_timeout else None
     return EmulatedBench(experiment, devices, clock,
                          WATCHDOG_MS if wd is None else wd, seq_bits=seq_bits,
                          link_timeout_s=LINK_TIMEOUT_S if lt is None else lt)

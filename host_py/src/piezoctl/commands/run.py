@@ -116,9 +116,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     warn_design_rate(exp)
     bitrate = check_transport_spec(args.transport)
     bench_opt = getattr(args, "bench", None)
-    if args.transport == "inproc" and bench_opt not in (None, "ideal", "realistic"):
+    if args.transport == "inproc" and bench_opt not in (None, "ideal", "realistic") and \
+            not (str(bench_opt).endswith(".toml") and Path(bench_opt).is_file()):
         raise ConfigError("--bench", None, f"{bench_opt!r} is not one of ideal, realistic "
-                          "(the emulated devices of an inproc bench)")
+                          "or an existing FILE.toml with a [bench] table (the emulated "
+                          "devices of an inproc bench)")
     if args.remote and not args.remote.startswith("firmware:"):
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
@@ -139,23 +141,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     # inproc builds its bench from the emulator's own options (piezoctl-emulator's)
     from piezoctl_emulator.options import bench_options_given, make_bench
 
-    given = [o for o in bench_options_given(args) if o != "--bench"]
+    given = bench_options_given(args, ("seed", "watchdog_ms"))
     if given and kind != "inproc":
         raise ConfigError(given[0], None, f"{', '.join(given)} apply to --transport inproc "
                           "only (the emulator process takes the same options)")
     inproc_bench = None
     if kind == "inproc":
         try:
-            inproc_bench = make_bench(exp, args, args.clock)
+            inproc_bench = make_bench(exp, args, args.clock, link_timeout=False)
         except ConfigError:
             raise
         except ValueError as exc:
             text = str(exc)
-            opt = next((o for k, o in (("watchdog_ms", "--watchdog-ms"),
-                                       ("link_timeout_s", "--link-timeout"),
-                                       ("--seed", "--seed")) if text.startswith(k)), "--bench")
+            opt = next((o for k, o in (("watchdog_ms", "--watchdog-ms"), ("--seed", "--seed"))
+                        if text.startswith(k)), "--bench")
             raise ConfigError(opt, None, text.split(": ", 1)[-1] if text.startswith(
-                (opt, "watchdog_ms", "link_timeout_s")) else text) from None
+                (opt, "watchdog_ms")) else text) from None
     out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
 
     from piezoctl.runner import run_experiment
@@ -273,7 +274,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     from piezoctl_emulator.options import add_bench_arguments
 
     add_bench_arguments(u, note="; --transport inproc only (as piezoctl-emulator)",
-                        bench=False)
+                        bench=False, link_timeout=False)
     u.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
                    help="live view of tip, reference and voltage (a window with a display, "
                    "else a status line with loop rate, misses, latest error); the loop never "
