@@ -114,7 +114,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--out", required=True, metavar="PLANT.toml", help="plant file written")
     p.add_argument("--report", metavar="DIR", help="write plots and identify.json here")
     p.add_argument("--validate", metavar="RUN_DIR",
-                   help="held-out run for the validation fit % (default: the first run)")
+                   help="held-out run for the validation fit %% (default: the first run)")
     p.add_argument("--geometry", default="euler_bernoulli", metavar="PLANT",
                    help="plant preset giving m, phi(l) and the patch (default "
                    "euler_bernoulli)")
