@@ -107,3 +107,27 @@ def test_bad_options_exit_2(argv, field, capsys):
     rc, _ = _run(["design", *argv])
     assert rc == 2
     assert field in capsys.readouterr().err
+
+
+def test_auto_on_mk30_passes_every_corner(tmp_path):
+    """Issue 15 goal: --auto on the plant with m and k +30 % gives a design that passes
+    every corner of the +-10 % box at 10 kHz, with no hand-chosen pole."""
+    plant = _mk30(tmp_path)
+    out = tmp_path / "auto.toml"
+    rc, text = _run(["design", "--auto", "--plant", str(plant), "--out", str(out)])
+    assert rc == 0, text
+    assert "trade-off" in text and "<- chosen" in text
+    assert ": ok (256/256 corners" in text
+    rec = tomllib.loads(out.read_text())
+    assert rec["checked"]["verdict"] == "ok" and "seed 0" in rec["checked"]["auto"]
+    assert rec["checked"]["worst_spectral_radius"] <= 1 - 1e-4
+    assert (tmp_path / "auto_tradeoff.png").stat().st_size > 10_000
+
+
+def test_auto_is_deterministic_for_a_seed():
+    from piezoctl.design.auto import auto_design
+
+    a, b = (auto_design("paper", maxiter=1, popsize=2, seed=3) for _ in range(2))
+    assert a.candidates == b.candidates and a.best == b.best
+    c = auto_design("paper", maxiter=1, popsize=2, seed=4)
+    assert c.candidates != a.candidates

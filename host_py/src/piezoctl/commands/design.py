@@ -9,6 +9,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Sequence
@@ -98,7 +99,6 @@ def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys
 
 def cmd_design(args: argparse.Namespace) -> int:
     """Run ``piezoctl design``; returns the exit status."""
-    import math
 
     from piezoctl.preflight import check_plant
 
@@ -133,9 +133,23 @@ def cmd_design(args: argparse.Namespace) -> int:
                 print("note: --out is ignored for --kind csmc (no CSMC controller preset yet)",
                       file=sys.stderr)
             return 0
+        lam, delta, delta_d = args.lam, args.delta, args.delta_d
+        auto = None
+        if args.auto:
+            if poles:
+                raise ConfigError("--poles", None, "--auto chooses the poles; give one or "
+                                  "the other")
+            auto = run_auto(args, rate_hz, box, unc, out)
+            if auto.best is None:
+                print("piezoctl design: --auto found no design that meets the margin and the "
+                      "voltage limit: widen the rate, shrink the box or lower --margin",
+                      file=sys.stderr)
+                return 1
+            poles, lam, delta, delta_d = (list(auto.best.poles), auto.best.lam,
+                                          auto.best.delta, auto.best.delta)
         poles = poles or list(_d.PAPER_ICSMC_POLES)
         design = _d.design_icsmc(
-            plant, poles, lam=args.lam, delta=args.delta, delta_d=args.delta_d,
+            plant, poles, lam=lam, delta=delta, delta_d=delta_d,
             uncertainty=unc, c4=args.c4, F_m_max=args.fm_max,
             name=args.name or (Path(args.out).stem if args.out else "icsmc_design"),
         )
@@ -148,6 +162,11 @@ def cmd_design(args: argparse.Namespace) -> int:
         check = run_check(design, args, rate_hz, box, out)
         design["checked"] = check.record()
         design["checked"]["plant"] = str(args.plant)
+        if auto is not None:
+            design["checked"]["auto"] = (
+                f"seed {args.seed}, margin {auto.eps:g}, peak |u| <= {auto.u_max_V:g} V on a "
+                f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine "
+                f"({auto.best.peak_u_V:.1f} V, peak error {auto.best.peak_err_rel:.2%})")
         if not check.ok and not args.force:
             if args.out:
                 print(f"piezoctl design: not writing {args.out}: the design fails its check "
@@ -161,6 +180,35 @@ def cmd_design(args: argparse.Namespace) -> int:
         print(f"piezoctl design: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO):
+    """``--auto``: :func:`piezoctl.design.auto.auto_design`, its trade-off table and plot."""
+    from piezoctl_core.experiment import Reference
+
+    from piezoctl.design.auto import auto_design, plot_tradeoff
+
+    for opt, v in (("--ref-amplitude", args.ref_amplitude), ("--ref-frequency", args.ref_frequency)):
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(opt, None, f"must be a finite number > 0, got {v!r}")
+    if not 1 <= args.budget <= 200:
+        raise ConfigError("--budget", None, f"must be in 1..200, got {args.budget!r}")
+    eps = args.margin if args.margin > 0 else 1e-4
+    ref = Reference("sine", args.ref_amplitude, 0.0, args.ref_frequency)
+    res = auto_design(_plant_ref(args.plant, absolute=True), rate_hz, box, eps=eps,
+                      reference=ref, duration=max(2.0, 2.0 / args.ref_frequency),
+                      seed=args.seed, maxiter=args.budget,
+                      design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4})
+    feas = sum(res.feasible(c) for c in res.candidates)
+    print(f"--auto: {len(res.candidates)} candidates evaluated, {feas} feasible (every corner "
+          f"spectral radius <= {1 - eps:.6g}, peak |u| <= {res.u_max_V:g} V, no rail on the "
+          f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine); trade-off:", file=out)
+    print(res.table(), file=out)
+    plot = Path(args.plot) if args.plot else (
+        Path(args.out).with_name(Path(args.out).stem + "_tradeoff.png") if args.out else None)
+    if plot is not None:
+        print(f"trade-off plot: {plot_tradeoff(res, plot)}", file=out)
+    return res
 
 
 def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, float]]:
@@ -284,7 +332,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="uncertainty box of the check: REL for every parameter (default 0.1 "
                    "= +-10 %%) or per parameter, e.g. m=0.3,k=0.3 (others nominal)")
     p.add_argument("--margin", type=float, default=0.0, metavar="EPS",
-                   help="a corner passes when its spectral radius is <= 1 - EPS (default 0)")
+                   help="a corner passes when its spectral radius is <= 1 - EPS (default 0; "
+                   "--auto: 1e-4)")
+    p.add_argument("--auto", action="store_true",
+                   help="choose the poles, lambda and delta by optimisation: the largest "
+                   "bandwidth with every corner within the margin and the peak voltage on "
+                   "the reference sine within 95 %% of the limit")
+    p.add_argument("--seed", type=int, default=0, help="--auto: search seed (default 0)")
+    p.add_argument("--budget", type=int, default=8, metavar="N",
+                   help="--auto: differential-evolution generations (default 8)")
+    p.add_argument("--ref-amplitude", dest="ref_amplitude", type=float, default=1e-5,
+                   metavar="M", help="--auto: reference sine amplitude in m (default 1e-5)")
+    p.add_argument("--ref-frequency", dest="ref_frequency", type=float, default=1.0,
+                   metavar="HZ", help="--auto: reference sine frequency (default 1)")
+    p.add_argument("--plot", metavar="PNG",
+                   help="--auto: trade-off plot (default: next to --out, <stem>_tradeoff.png)")
     from piezoctl.cli_lab import add_output_options
 
     add_output_options(p)
