@@ -148,8 +148,8 @@ def test_run_gets_the_same_verdict(tmp_path, capsys, monkeypatch):
 
     orig = bench.EmulatedBench.__init__
 
-    def init(self, *a, watchdog_ms=20.0, **k):
-        orig(self, *a, watchdog_ms=1000.0, **k)
+    def init(self, experiment, devices=None, clock="lockstep", watchdog_ms=20.0, **k):
+        orig(self, experiment, devices, clock, 1000.0, **k)
 
     monkeypatch.setattr(bench.EmulatedBench, "__init__", init)
     exp = _exp_file(tmp_path, 1000.0)
