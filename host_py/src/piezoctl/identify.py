@@ -36,7 +36,9 @@ from scipy import optimize, signal
 __all__ = ["IdentResult", "fit_runs", "fit_percent", "load_run", "play", "stop"]
 
 #: Slip widths of the MRC grid as fractions of the largest |D| recorded.
-GRID_FRACTIONS = np.geomspace(0.002, 0.5, 8)
+GRID_FRACTIONS = np.geomspace(0.002, 0.5, 24)
+#: Largest number of MRC elements written (piezoctl_emulator.hysteresis.MAX_ELEMENTS).
+MAX_ELEMENTS = 8
 
 
 def load_run(run_dir: str | Path) -> dict[str, np.ndarray]:
@@ -180,9 +182,10 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         cols = [Qdd, Qd[sl], Q[sl], y[sl]]
         D = run["Q"] / area
         if hysteresis:
-            cols += [_filtered(h_p * stop(D, w), Ts, cutoff)[sl] for w in widths]
-            pi_X.append(np.column_stack([_filtered(h_p * play(D, w), Ts, cutoff)[sl]
-                                         for w in widths]))
+            stops = [h_p * stop(D, w) for w in widths]
+            cols += [_filtered(s, Ts, cutoff)[sl] for s in stops]
+            pi_X.append(np.column_stack([_filtered(h_p * D - s, Ts, cutoff)[sl]
+                                         for s in stops]))
         el_X.append(np.column_stack(cols))
         el_b.append(v[sl])
     Xm, bm = np.vstack(mech_X), np.concatenate(mech_b)
@@ -201,6 +204,16 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         # an element whose slip voltage h_p e_rc is below 0.1 % of the peak command is noise
         vpeak = max(float(np.max(np.abs(r["u"]))) for r in runs)
         keep = h_p * beta * widths > 1e-3 * vpeak
+        if np.count_nonzero(keep) > MAX_ELEMENTS:  # refit on the 8 strongest widths
+            idx = np.sort(np.argsort(h_p * beta * widths * keep)[-MAX_ELEMENTS:])
+            th_e, se_e, rms_e = _ls(Xe[:, np.r_[0:4, 4 + idx]], be, lb[:4 + MAX_ELEMENTS])
+            beta, widths = np.zeros_like(beta), widths.copy()
+            beta[idx] = th_e[4:]
+            keep = np.zeros_like(keep)
+            keep[idx] = beta[idx] > 0
+            res.combos.update({"L": (th_e[0], se_e[0]), "R": (th_e[1], se_e[1]),
+                               "k2": (th_e[2], se_e[2]), "k3/phi": (th_e[3], se_e[3])})
+            res.rms["elec"] = rms_e
         res.beta = [float(b) for b in beta[keep]]
         res.e_rc = [float(b * w) for b, w in zip(beta[keep], widths[keep])]
         # PI comparison: f = k2' Q + h_p sum w_j play_j(D), w_j >= 0 (same linear part)

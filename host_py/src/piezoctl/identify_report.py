@@ -47,6 +47,7 @@ def validate(plant_toml: Path, run: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def _frf(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+
     from scipy import signal
 
     nper = min(u.size, int(round(2.0 / Ts)))
@@ -65,7 +66,6 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
     import matplotlib.pyplot as plt
     from piezoctl_core.plant import linear_model
     from piezoctl_emulator.presets import load_plant
-    from scipy import signal
 
     out.mkdir(parents=True, exist_ok=True)
     params, hyst = load_plant(str(Path(plant_toml).resolve()))
@@ -76,7 +76,8 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
     A, B, _ = linear_model(params, k2_extra=k2x)
     C = np.array([[params.phi_l, 0, 0, 0]])
     sel = (f > 0.5) & (f < 0.4 / Ts)
-    _, Hm = signal.freqresp(signal.StateSpace(A, B, C, np.zeros((1, 1))), 2 * np.pi * f[sel])
+    Hm = np.array([(C @ np.linalg.solve(2j * np.pi * fk * np.eye(4) - A, B))[0, 0]
+                   for fk in f[sel]])
     fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     ax[0].loglog(f[sel], np.abs(H[sel]), label="measured (Welch)")
     ax[0].loglog(f[sel], np.abs(Hm), "--", label="identified model")

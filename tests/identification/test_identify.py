@@ -1,0 +1,94 @@
+"""piezoctl identify on emulated runs of a plant it has not seen (euler_bernoulli,
+noise-free): the identifiable combinations of eq. (8), the held-out fit, the plant file
+accepted by sim/design/robust (docs/identification.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from piezoctl.cli import main
+from piezoctl.identify import play, stop
+from piezoctl_core.plant import load_plant_params
+from piezoctl_emulator.presets import load_plant
+
+DRIVES = {
+    # 4 s log chirp 2 -> 200 Hz at 5 V (the fitting run)
+    "fit": ('kind = "chirp"\nsweep = "log"\namplitude = 5.0\nf0 = 2.0\nf1 = 200.0\n'
+            'sweep_time = 4.0\n', 4.0),
+    # held out: a Schroeder multisine 1-150 Hz, never seen by the fit
+    "held": ('kind = "multisine"\namplitude = 5.0\nf_min = 1.0\nf_max = 150.0\n'
+             'period = 1.0\n', 2.0),
+}
+
+
+def _run(tmp: Path, name: str, plant: str) -> Path:
+    drive, dur = DRIVES[name]
+    (tmp / f"{name}_drive.toml").write_text(
+        '[controller]\nkind = "open_loop"\n[controller.drive]\n' + drive)
+    exp = tmp / f"{name}.toml"
+    exp.write_text(f'[experiment]\nname = "{name}"\nplant = "{plant}"\n'
+                   f'controller = "{name}_drive.toml"\nduration = {dur}\nrate_hz = 10000.0\n'
+                   '[reference]\nkind = "zero"\n[disturbance]\nkind = "none"\n')
+    out = tmp / f"run_{name}"
+    assert main(["sim", str(exp), "--out", str(out), "-q"]) == 0
+    return out
+
+
+def _truth(plant: str) -> dict[str, float]:
+    p, h = load_plant(plant)
+    slope = h.slope_at_origin() if h is not None else 0.0
+    return {"g/m": p.g / p.m, "k/m": p.k / p.m, "phi*k1/m": p.phi_l * p.k1 / p.m,
+            "L": p.L, "R": p.R, "k2": p.k2 + slope, "k3/phi": p.k3 / p.phi_l}
+
+
+def test_stop_and_play_operators():
+    D = np.array([0.0, 1.0, 3.0, 2.0, 0.0, -3.0, 0.0])
+    np.testing.assert_allclose(stop(D, 1.0), [0, 1, 1, 0, -1, -1, 1])
+    np.testing.assert_allclose(play(D, 1.0), D - stop(D, 1.0))
+
+
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory) -> tuple[Path, dict]:
+    tmp = tmp_path_factory.mktemp("ident")
+    fit, held = _run(tmp, "fit", "euler_bernoulli"), _run(tmp, "held", "euler_bernoulli")
+    out = tmp / "eb_id.toml"
+    rc = main(["identify", str(fit), "--validate", str(held), "--out", str(out),
+               "--report", str(tmp / "rep"), "--geometry", "euler_bernoulli"])
+    assert rc == 0
+    return out, json.loads((tmp / "rep" / "identify.json").read_text())
+
+
+def test_identifiable_combinations_within_1_percent_noise_free(identified):
+    _, summary = identified
+    truth = _truth("euler_bernoulli")
+    for k, want in truth.items():
+        got = summary["combinations"][k]["value"]
+        assert got == pytest.approx(want, rel=0.01), k
+
+
+def test_held_out_fit_above_95_percent(identified):
+    _, summary = identified
+    assert summary["validation"]["fit_y"] >= 95.0
+    assert summary["validation"]["fit_Q"] >= 95.0
+
+
+def test_plant_file_is_accepted_and_full_set_matches_with_stated_inputs(identified):
+    out, _ = identified
+    p = load_plant_params(out)  # the one validating loader sim/design/robust use
+    true = load_plant_params("euler_bernoulli")
+    for k in ("m", "g", "k", "k1", "k3", "L", "R"):
+        assert getattr(p, k) == pytest.approx(getattr(true, k), rel=0.01), k
+    assert math.isfinite(p.natural_frequency_hz)
+
+
+def test_bad_run_dir_is_one_line_exit_2(tmp_path: Path, capsys):
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "log.csv").write_text("t,u,y\n0,0,0\n")
+    rc = main(["identify", str(tmp_path / "r"), "--out", str(tmp_path / "p.toml")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "missing" in err
+    assert not (tmp_path / "p.toml").exists()
