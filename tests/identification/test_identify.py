@@ -92,3 +92,30 @@ def test_bad_run_dir_is_one_line_exit_2(tmp_path: Path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "missing" in err
     assert not (tmp_path / "p.toml").exists()
+
+
+def test_design_on_identified_plant_tracks_on_the_true_plant(identified, tmp_path: Path):
+    """design on the identified plant (its own 256-corner check must pass), then the paper's
+    step on the TRUE euler_bernoulli plant: peak and rms error within 10 % of the design
+    made from the true plant, |u| <= 80 V."""
+    from dataclasses import replace
+
+    from piezoctl.sim import simulate
+    from piezoctl_core.experiment import Experiment
+
+    out, _ = identified
+    ctrl = tmp_path / "ctrl_id.toml"
+    rc = main(["design", "--plant", str(out), "--poles", "-40,-200,-1500,-2000",
+               "--out", str(ctrl), "-q"])
+    assert rc == 0
+    base = Experiment.load("paper_step_disturbance")
+    errs = {}
+    for name, c in (("identified", str(ctrl)), ("true", "icsmc_euler_bernoulli")):
+        exp = replace(base, plant="euler_bernoulli", controller=c, duration=2.0,
+                      disturbance={"kind": "none"})
+        res = simulate(exp)
+        e = res.log["r"] - res.log["y"]
+        assert np.max(np.abs(res.log["u"])) <= 80.0
+        errs[name] = (np.max(np.abs(e[5000:])), np.sqrt(np.mean(e**2)))
+    assert errs["identified"][1] == pytest.approx(errs["true"][1], rel=0.10)
+    assert errs["identified"][0] <= 1.10 * errs["true"][0] + 1e-9

@@ -52,6 +52,20 @@ def cmd_identify(args: argparse.Namespace) -> int:
                      "and are y, Q, Qdot recorded?)")
     out = Path(args.out)
     hyst_path = out.with_name(out.stem + "_hysteresis.toml") if res.beta else None
+    hyst_ref = hyst_path.name if hyst_path else "none"
+    stated_hyst = None
+    if hyst_path is None and geom.hysteresis_preset not in (None, "none"):
+        # nothing slipped: the elements' slope is in the fitted k2 and cannot be split
+        # from it, so take the geometry's hysteresis as a stated input and subtract its
+        # small-signal slope (k2 + slope = the fitted value either way)
+        from piezoctl_emulator.presets import load_plant
+
+        _, h = load_plant(args.geometry)
+        if h is not None:
+            stated_hyst = geom.hysteresis_preset
+            hyst_ref = str(Path(geom.source).parent / stated_hyst) if (
+                "/" in stated_hyst or stated_hyst.endswith(".toml")) else stated_hyst
+            vals["k2"] = vals["k2"] - h.slope_at_origin()
     import tomli_w
 
     plant_doc = {
@@ -59,7 +73,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                   f"{', '.join(str(r) for r in args.runs)}",
                   **{k: float(vals[k]) for k in _ORDER}, "phi_l": float(phi)},
         "patch": {"h_p": geom.h_p, "w_p": geom.w_p, "l_p": geom.l_p},
-        "hysteresis": {"preset": hyst_path.name if hyst_path else "none"},
+        "hysteresis": {"preset": hyst_ref},
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     if hyst_path is not None:
@@ -73,7 +87,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         tomli_w.dump(plant_doc, fh)
     summary = {"combinations": {k: {"value": v, "stderr": s}
                                 for k, (v, s) in res.combos.items()},
-               "stated": {"m": m, "phi_l": phi}, "plant": vals,
+               "stated": {"m": m, "phi_l": phi, "hysteresis": stated_hyst}, "plant": vals,
                "mrc": {"beta": res.beta, "e_rc": res.e_rc},
                "pi": {"widths": res.pi_widths, "weights": res.pi_weights, "k2": res.pi_k2},
                "residual_rms": res.rms}
@@ -89,6 +103,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if "validation" in summary:
         print(f"fit y {summary['validation']['fit_y']:.2f} %  "
               f"Q {summary['validation']['fit_Q']:.2f} %")
+    if stated_hyst:
+        print(f"no MRC element slipped: hysteresis '{stated_hyst}' of --geometry taken as "
+              f"stated, its slope subtracted from k2 (k2 = {vals['k2']:.6g} V/C)")
     print(f"identify: {out}")
     if args.report:
         Path(args.report).mkdir(parents=True, exist_ok=True)
