@@ -41,3 +41,16 @@ def test_step_disturbance_rejected():
     log = simulate(exp).log
     after = log["t"] >= 2.5
     assert float(np.max(np.abs((log["y"] - log["r"])[after]))) <= 0.1e-6
+
+
+def test_report_tracking_section():
+    from piezoctl.tracking import CONTROLLERS, tracking_markdown, tracking_rows
+
+    rows = tracking_rows()
+    assert len(rows) == 6
+    by = {(r.frequency_hz, r.controller): r for r in rows}
+    for f in (1.0, 5.0):  # the auto design tracks better than both at both frequencies
+        assert all(by[f, "icsmc_auto_strong"].peak_error_rel < by[f, c].peak_error_rel
+                   for c in CONTROLLERS[1:])
+    md = "\n".join(tracking_markdown(rows))
+    assert "Tracking beyond the paper" in md and md.count("| track_sine_") == 6

@@ -157,8 +157,10 @@ def hysteresis_table(o: CaseOutcome) -> str:
     return "\n".join(lines)
 
 
-def write_report(outcomes: Sequence[CaseOutcome], out: Path) -> Path:
-    """Write ``report.md`` for the outcomes into ``out``."""
+def write_report(outcomes: Sequence[CaseOutcome], out: Path,
+                 extra: Sequence[str] = ()) -> Path:
+    """Write ``report.md`` for the outcomes into ``out`` (``extra``: markdown lines of
+    further sections, e.g. :func:`piezoctl.tracking.tracking_markdown`)."""
     from piezoctl import __version__
 
     md = [f"# piezoctl {__version__}: reproduction of the paper's Section 4",
@@ -195,6 +197,7 @@ def write_report(outcomes: Sequence[CaseOutcome], out: Path) -> Path:
                           f"{m['time_at_limit_s']:.4f} |")
             md.append("")
         md += [f"_wall time {o.wall_s:.1f} s_", ""]
+    md += list(extra)
     path = out / "report.md"
     path.write_text("\n".join(md), encoding="utf-8")
     claims = [{"case": cl.case, "figure": cl.figure, "quote": cl.quote, "measured": cl.measured,
@@ -220,4 +223,9 @@ def run_report(out: str | Path, only: Sequence[str] | None = None, progress: boo
             outcomes.append(run_case(c, out / "figures", bar))
     finally:
         bar.close()
-    return write_report(outcomes, out), outcomes
+    extra: list[str] = []
+    if not only:  # the whole report: also the tracking section (issue 15.3)
+        from piezoctl.tracking import tracking_markdown, tracking_rows
+
+        extra = tracking_markdown(tracking_rows())
+    return write_report(outcomes, out, extra), outcomes
