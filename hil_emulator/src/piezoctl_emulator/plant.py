@@ -21,6 +21,7 @@ from collections.abc import Iterable
 import numpy as np
 from piezoctl_core.plant import PlantParams, check_param
 
+from .bouc_wen import BoucWenModel
 from .hysteresis import MRCModel
 
 __all__ = ["Plant", "PlantSettings"]
@@ -76,8 +77,9 @@ class Plant(PlantSettings):
                  substeps: int = 4) -> None:
         if not isinstance(params, PlantParams):
             raise TypeError(f"params must be PlantParams, got {type(params).__name__}")
-        if hysteresis is not None and not isinstance(hysteresis, MRCModel):
-            raise TypeError(f"hysteresis must be MRCModel or None, got {type(hysteresis).__name__}")
+        if hysteresis is not None and not isinstance(hysteresis, (MRCModel, BoucWenModel)):
+            raise TypeError(f"hysteresis must be MRCModel, BoucWenModel or None, "
+                            f"got {type(hysteresis).__name__}")
         self._Ts = check_param("Ts", Ts, "pos")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
             raise ValueError(f"substeps: must be an integer >= 1, got {substeps!r}")

@@ -16,6 +16,7 @@ import os
 from piezoctl_core.config import preset_path
 from piezoctl_core.plant import PlantParams, display_path, read_preset
 
+from .bouc_wen import BoucWenModel
 from .hysteresis import MRCModel
 
 __all__ = ["load_hysteresis", "load_plant"]
@@ -44,7 +45,14 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
         raise ValueError(f"{shown}: missing table [hysteresis]")
     if not isinstance(t, dict):
         raise ValueError(f"{shown}: field hysteresis: must be a table, got {t!r}")  # noqa: TRY004
-    allowed = ("name", "description", "beta", "e_rc", "gamma")
+    if isinstance(patch, PlantParams):
+        patch = {"h_p": patch.h_p, "w_p": patch.w_p, "l_p": patch.l_p}
+    if t.get("kind", "mrc") == "bouc_wen":
+        return _bouc_wen(t, patch, shown)
+    if t.get("kind", "mrc") != "mrc":
+        raise ValueError(f"{shown}: field hysteresis.kind: must be 'mrc' or 'bouc_wen', "
+                         f"got {t.get('kind')!r}")
+    allowed = ("name", "description", "kind", "beta", "e_rc", "gamma")
     for key in t:
         if key not in allowed:
             raise ValueError(f"{shown}: field hysteresis.{key}: unknown field "
@@ -61,10 +69,27 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 idx = f"[{i}]" if isinstance(vals, list) else ""
                 raise ValueError(f"{shown}: field hysteresis.{key}{idx}: must be a number, got {v!r}")  # noqa: TRY004
-    if isinstance(patch, PlantParams):
-        patch = {"h_p": patch.h_p, "w_p": patch.w_p, "l_p": patch.l_p}
     try:
         return MRCModel.from_preset(t, patch)
+    except ValueError as exc:
+        raise ValueError(f"{shown}: field hysteresis.{exc}") from None
+
+
+def _bouc_wen(t: dict, patch: dict, shown: str) -> BoucWenModel:
+    """A ``kind = "bouc_wen"`` hysteresis table (fields k_bw, A, beta, gamma, n)."""
+    allowed = ("name", "description", "kind", "k_bw", "A", "beta", "gamma", "n")
+    for key in t:
+        if key not in allowed:
+            raise ValueError(f"{shown}: field hysteresis.{key}: unknown field "
+                             f"(allowed: {', '.join(allowed)})")
+    for key in ("k_bw", "A", "beta", "gamma", "n"):
+        v = t.get(key, 1.0 if key == "n" else None)
+        if v is None:
+            raise ValueError(f"{shown}: field hysteresis.{key}: missing")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"{shown}: field hysteresis.{key}: must be a number, got {v!r}")  # noqa: TRY004
+    try:
+        return BoucWenModel.from_preset(t, patch)
     except ValueError as exc:
         raise ValueError(f"{shown}: field hysteresis.{exc}") from None
 

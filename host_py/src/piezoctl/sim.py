@@ -153,6 +153,10 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
             log.info("sim %s: %s is not a controller_c kind; Python engine", exp.name,
                      type(ctrl).__name__)
             engine = "python"
+        elif hysteresis is not None and getattr(hysteresis, "kind", "mrc") != "mrc":
+            log.info("sim %s: the C plant kernel has only the MRC hysteresis, %s runs on "
+                     "the Python engine", exp.name, type(hysteresis).__name__)
+            engine = "python"
 
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
