@@ -116,6 +116,7 @@ class FirmwareStepper:
         self.timeout = float(timeout)
         self._proto = load_protocol()
         self._dec = FrameDecoder()
+        self._pending: list[Any] = []  # frames read after an awaited reply, not yet seen
         self._serial_exc = serial.SerialException
         self.faults: list[dict[str, Any]] = []
         self.watchdog_reports: list[tuple[int, int]] = []  # (seq, tick) of 0 V reports
@@ -144,26 +145,49 @@ class FirmwareStepper:
             raise LinkError(f"{self.name}: write failed: {exc}") from exc
 
     def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
-        """Wait for message ``want`` (with ``seq`` if given); Faults are recorded."""
+        """Wait for message ``want`` (with ``seq`` if given); other frames go to :meth:`_keep`.
+
+        Frames that arrived after the wanted one in the same read are kept for the next
+        call: a read can hold many frames (the firmware streams under load).
+        """
         deadline = time.monotonic() + self.timeout
         while True:
-            for frame in self._frames(deadline):
+            frames = self._pending or self._frames(deadline)
+            self._pending = []
+            for i, frame in enumerate(frames):
                 msg, fields = decode_message(frame, self._proto)
-                if msg.name == "Fault":
-                    self.faults.append({"seq": frame.seq, **fields})
-                    continue
-                if msg.name == "ControlOutput" and fields["status"] & STATUS_WATCHDOG:
-                    self.watchdog_reports.append((frame.seq, int(fields["tick"])))
-                    if self._running:
-                        raise LinkError(f"{self.name}: firmware watchdog tripped after seq "
-                                        f"{frame.seq} (no request in time); it is at 0 V")
-                    continue
+                try:
+                    if self._keep(msg.name, fields, frame):
+                        continue
+                except LinkError:
+                    self._pending = list(frames[i + 1:])
+                    raise
                 if msg.name == want and (seq is None or frame.seq == (seq & 0xFFFF)):
+                    self._pending = list(frames[i + 1:])
                     fields["_seq"] = frame.seq
                     return fields
             if time.monotonic() >= deadline:
                 raise LinkError(f"{self.name}: no {what} within {self.timeout:g} s "
                                 "(target dead or not running the piezoctl firmware?)")
+
+    def _keep(self, msg: str, fields: dict[str, Any], frame: Any) -> bool:
+        """Record a Fault or a watchdog report; True if the frame was one.
+
+        Raises
+        ------
+        LinkError
+            A watchdog report while stepping (the firmware is at 0 V).
+        """
+        if msg == "Fault":
+            self.faults.append({"seq": frame.seq, **fields})
+            return True
+        if msg == "ControlOutput" and fields["status"] & STATUS_WATCHDOG:
+            self.watchdog_reports.append((frame.seq, int(fields["tick"])))
+            if self._running:
+                raise LinkError(f"{self.name}: firmware watchdog tripped after seq "
+                                f"{frame.seq} (no request in time); it is at 0 V")
+            return True
+        return False
 
     def _frames(self, deadline: float):
         assert self._ser is not None

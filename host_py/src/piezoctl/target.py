@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from piezoctl_core.protocol import decode_message
 
 from piezoctl.errors import PiezoctlError
 from piezoctl.remote import FirmwareStepper, RemoteError
@@ -114,30 +115,10 @@ class Target(FirmwareStepper):
         self.records: list[tuple[int, tuple[float, ...]]] = []
         self._pids = {p.name: p.id for p in self._proto.params}
         self._seq_wave = 0
-        self._pending: list[Any] = []
 
     def pid(self, name: str) -> int:
         """Parameter id of a protocol parameter name."""
         return self._pids[name]
-
-    def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
-        # frames that arrived after the wanted one in the same read are kept for the next
-        # call (the recorder streams continuously: a read holds many frames)
-        deadline = time.monotonic() + self.timeout
-        while True:
-            frames = self._pending or self._frames(deadline)
-            self._pending = []
-            for i, frame in enumerate(frames):
-                msg, fields = self._decode(frame)
-                if self._keep(msg, fields, frame):
-                    continue
-                if msg == want and (seq is None or frame.seq == (seq & 0xFFFF)):
-                    self._pending = list(frames[i + 1:])
-                    fields["_seq"] = frame.seq
-                    return fields
-            if time.monotonic() >= deadline:
-                raise LinkError(f"{self.name}: no {what} within {self.timeout:g} s "
-                                "(target dead or not running the piezoctl firmware?)")
 
     def _keep(self, msg: str, fields: dict[str, Any], frame: Any) -> bool:
         """Store a record or a fault; True if the frame was one."""
@@ -148,12 +129,6 @@ class Target(FirmwareStepper):
             self.faults.append({"seq": frame.seq, **fields})
             return True
         return False
-
-    def _decode(self, frame: Any) -> tuple[str, dict[str, Any]]:
-        from piezoctl_core.protocol import decode_message
-
-        msg, fields = decode_message(frame, self._proto)
-        return msg.name, fields
 
     def poll(self, seconds: float) -> None:
         """Receive (records, faults) for ``seconds`` of wall time.
@@ -172,8 +147,8 @@ class Target(FirmwareStepper):
                 raise LinkError(f"{self.name}: read failed: {exc}") from exc
             frames, self._pending = self._pending + (self._dec.feed(data) if data else []), []
             for frame in frames:
-                msg, fields = self._decode(frame)
-                self._keep(msg, fields, frame)
+                msg, fields = decode_message(frame, self._proto)
+                self._keep(msg.name, fields, frame)
             if time.monotonic() >= deadline:
                 return
             if not data:
