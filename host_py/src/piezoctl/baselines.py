@@ -15,7 +15,7 @@ See ``docs/decisions/005-baselines.md``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ import numpy as np
 from piezoctl.controller import (
     U_ABS_MAX,
     CController,
+    LawParams,
     MrcParams,
     apply_overrides,
     load_preset,
@@ -32,7 +33,6 @@ from piezoctl.controller import (
     preset_mrc,
     sliding_mode_fields,
 )
-from piezoctl.cstruct import pack
 
 __all__ = [
     "Csmc",
@@ -52,7 +52,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class CsmcParams:
+class CsmcParams(LawParams):
     """Parameters of the CSMC law (eqs. B.4-B.19, B.17 corrected), SI units.
 
     Attributes mirror ``pz_csmc_params_t``; ``cb_bar = c4 / Lbar``; ``r_rate_max`` [m/s]
@@ -82,6 +82,8 @@ class CsmcParams:
     name: str = "csmc"
     source: str = field(default="", compare=False)
 
+    _c_type = "pz_csmc_params_t"
+
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> CsmcParams:
         """Load a CSMC preset (``config/controllers/csmc_*.toml``) for sample time ``Ts``."""
@@ -99,14 +101,6 @@ class CsmcParams:
             name=head.string("name", Path(path).stem),
             source=str(path),
         )
-
-    def with_(self, **changes: Any) -> CsmcParams:
-        """A copy with some fields changed."""
-        return replace(self, **changes)
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_csmc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, "pz_csmc_params_t", self, use_fhat=self.mrc is not None)
 
 
 class Csmc(CController):
@@ -144,7 +138,7 @@ def ivsc_equivalent_gains(plant, c: Sequence[float]) -> tuple[float, float, floa
 
 
 @dataclass(frozen=True)
-class IvscParams:
+class IvscParams(LawParams):
     """Parameters of the IVSC law (eqs. 12, C.2-C.5, C.1 corrected), SI units.
 
     Attributes mirror ``pz_ivsc_params_t``; ``alpha_eq`` is computed from the nominal
@@ -164,6 +158,8 @@ class IvscParams:
     mrc: MrcParams | None = None
     name: str = "ivsc"
     source: str = field(default="", compare=False)
+
+    _c_type = "pz_ivsc_params_t"
 
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> IvscParams:
@@ -187,14 +183,6 @@ class IvscParams:
             source=str(path),
         )
 
-    def with_(self, **changes: Any) -> IvscParams:
-        """A copy with some fields changed."""
-        return replace(self, **changes)
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_ivsc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, "pz_ivsc_params_t", self, use_fhat=self.mrc is not None)
-
 
 class Ivsc(CController):
     """The C IVSC controller. ``precision`` is ``"f64"`` or ``"f32"``."""
@@ -206,7 +194,7 @@ class Ivsc(CController):
 
 
 @dataclass(frozen=True)
-class LqrParams:
+class LqrParams(LawParams):
     """Parameters of the LQR with integral action, ``u = -K [x; z] (+ fhat)``."""
 
     Ts: float
@@ -219,6 +207,8 @@ class LqrParams:
     r: float = 0.0
     name: str = "lqr"
     source: str = field(default="", compare=False)
+
+    _c_type = "pz_lqr_params_t"
 
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float,
@@ -247,14 +237,6 @@ class LqrParams:
             name=head.string("name", Path(path).stem),
             source=str(path),
         )
-
-    def with_(self, **changes: Any) -> LqrParams:
-        """A copy with some fields changed."""
-        return replace(self, **changes)
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_lqr_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, "pz_lqr_params_t", self, use_fhat=self.mrc is not None)
 
 
 class Lqr(CController):

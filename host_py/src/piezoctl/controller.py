@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol, Self
 
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
 from piezoctl_core.plant import PlantParams
@@ -214,8 +214,26 @@ def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
                                  area=nominal.area)
 
 
+class LawParams:
+    """What the parameter dataclasses of the control laws share: ``with_`` and ``to_c``.
+
+    A subclass names its C struct in ``_c_type``; its ``mrc`` field (None: no fhat) sets
+    the struct's ``use_fhat``.
+    """
+
+    _c_type = ""
+
+    def with_(self, **changes: Any) -> Self:
+        """A copy with some fields changed (e.g. ``with_(mrc=None)`` for no fhat)."""
+        return replace(self, **changes)  # type: ignore[type-var]
+
+    def to_c(self, ffi) -> Any:
+        """The ``pz_<kind>_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, self._c_type, self, use_fhat=self.mrc is not None)  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
-class IcsmcParams:
+class IcsmcParams(LawParams):
     """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
 
     Attributes mirror ``pz_icsmc_params_t``; ``cb_bar`` is ``C^T Bbar = c4 / Lbar``.
@@ -241,6 +259,8 @@ class IcsmcParams:
     name: str = "icsmc"
     source: str = field(default="", compare=False)
 
+    _c_type = "pz_icsmc_params_t"
+
     @classmethod
     def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcParams:
         """Load a controller preset (``config/controllers/*.toml``) for sample time ``Ts``."""
@@ -252,13 +272,6 @@ class IcsmcParams:
                    **output_fields(root, antiwindup=True),
                    name=head.string("name", Path(path).stem), source=str(path))
 
-    def with_(self, **changes: Any) -> IcsmcParams:
-        """A copy with some fields changed (e.g. ``with_(mrc=None)`` for no fhat)."""
-        return replace(self, **changes)
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_icsmc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, "pz_icsmc_params_t", self, use_fhat=self.mrc is not None)
 
 
 class StepOutput(NamedTuple):

@@ -49,3 +49,24 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, **kwargs) -> 
     """
     return subparsers.add_parser(name, epilog=epilog(),
                                  formatter_class=HelpFormatter, **kwargs)
+
+
+def add_lab_options(p: argparse.ArgumentParser, live_help: str) -> None:
+    """The options of the commands that run an experiment and record it (sim, run, target).
+
+    ``--live`` (help ``live_help``), then the experiment, log and output groups of
+    :mod:`piezoctl.cli_lab`.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    live_help : str
+        What ``--live`` shows for this command.
+    """
+    from piezoctl import cli_lab
+
+    p.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
+                   help=live_help)
+    cli_lab.add_experiment_options(p)
+    cli_lab.add_log_options(p)
+    cli_lab.add_output_options(p)

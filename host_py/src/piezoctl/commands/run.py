@@ -8,7 +8,7 @@ from pathlib import Path
 
 from piezoctl_core.config import ConfigError
 
-from piezoctl.commands._common import add_command, setup_logging
+from piezoctl.commands._common import add_command, add_lab_options, setup_logging
 
 TRANSPORT_FORMS = ("serial:PATH|URL[@BAUD], can (python-can's own configuration), "
                    "can:INTERFACE:CHANNEL[@BITRATE], inproc")
@@ -275,17 +275,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
     add_bench_arguments(u, note="; --transport inproc only (as piezoctl-emulator)",
                         bench=False, link_timeout=False)
-    u.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
-                   help="live view of tip, reference and voltage (a window with a display, "
-                   "else a status line with loop rate, misses, latest error); the loop never "
-                   "waits for it")
     u.add_argument("--can-log", metavar="FILE.asc|FILE.blf",
                    help="CAN transports: also write every frame on the bus to DIR/FILE in a "
                    "python-can log format (read back with can.LogReader)")
-    from piezoctl import cli_lab
-
-    cli_lab.add_experiment_options(u)
-    cli_lab.add_log_options(u)
-    cli_lab.add_output_options(u)
+    add_lab_options(u, "live view of tip, reference and voltage (a window with a display, "
+                    "else a status line with loop rate, misses, latest error); the loop never "
+                    "waits for it")
     u.set_defaults(func=cmd_run)
     return u

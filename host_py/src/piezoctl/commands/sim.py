@@ -7,7 +7,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from piezoctl.commands._common import add_command, setup_logging
+from piezoctl.commands._common import add_command, add_lab_options, setup_logging
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -101,13 +101,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     s.add_argument("--json", action="store_true", help="also print metrics as JSON")
     s.add_argument("--engine", choices=["c", "python"], default="c",
                    help="c: the whole loop in C (default); python: the Python reference loop")
-    s.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
-                   help="live view while it runs (default: a window with a display, else a "
-                   "status line)")
-    from piezoctl import cli_lab
-
-    cli_lab.add_experiment_options(s)
-    cli_lab.add_log_options(s)
-    cli_lab.add_output_options(s)
+    add_lab_options(s, "live view while it runs (default: a window with a display, else a "
+                    "status line)")
     s.set_defaults(func=cmd_sim)
     return s

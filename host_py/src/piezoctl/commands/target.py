@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from piezoctl.commands._common import add_command
+from piezoctl.commands._common import add_command, add_lab_options
 from piezoctl.exitcodes import EXIT_CONFIG, EXIT_DEVICE, EXIT_INTERRUPT, EXIT_LINK, EXIT_OK
 
 
@@ -149,13 +149,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     t.add_argument("--timeout", type=float, default=2.0, help="seconds per answer")
     t.add_argument("--connect-timeout", type=float, default=0.0,
                    help="keep retrying to open the port this long")
-    from piezoctl import cli_lab
-
-    t.add_argument("--live", nargs="?", const="auto", metavar="window|status|FILE.png",
-                   help="run: live view of the records as they arrive (a window with a "
-                   "display, else a status line)")
-    cli_lab.add_experiment_options(t)
-    cli_lab.add_log_options(t)
-    cli_lab.add_output_options(t)
+    add_lab_options(t, "run: live view of the records as they arrive (a window with a "
+                    "display, else a status line)")
     t.set_defaults(func=cmd_target)
     return t
