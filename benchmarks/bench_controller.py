@@ -7,24 +7,15 @@ machine. Not a test: run with `make bench`.
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _timing import best_of  # noqa: E402
 from piezoctl.controller import Icsmc, IcsmcParams  # noqa: E402
 
 from tests.reference.icsmc_reference import ReferenceICSMC  # noqa: E402
-
-
-def best_of(fn, repeat: int = 5) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(n: int = 20_000) -> None:
@@ -41,13 +32,13 @@ def main(n: int = 20_000) -> None:
         for i in range(n):
             ins[i].x[0:4] = list(x[i])
             ins[i].r = r[i]
-        t_c = best_of(lambda: lib.pz_bench_icsmc_run(c._inst, ins, outs, n)) / n
+        t_c = best_of(lambda: lib.pz_bench_icsmc_run(c._inst, ins, outs, n), 5) / n
         rows.append((f"C loop ({prec})", t_c))
         xl = x.tolist()
-        t_py = best_of(lambda: [c.step(xi, 1e-5) for xi in xl]) / n
+        t_py = best_of(lambda: [c.step(xi, 1e-5) for xi in xl], 5) / n
         rows.append((f"cffi Icsmc.step from Python ({prec})", t_py))
         inst, i1, o1 = c._inst, ffi.new("pz_icsmc_input_t *"), ffi.new("pz_icsmc_output_t *")
-        t_raw = best_of(lambda: [lib.pz_icsmc_step(inst, i1, o1) for _ in range(n)]) / n
+        t_raw = best_of(lambda: [lib.pz_icsmc_step(inst, i1, o1) for _ in range(n)], 5) / n
         rows.append((f"raw cffi call, no marshalling ({prec})", t_raw))
 
     ref = ReferenceICSMC.from_params(params)

@@ -17,6 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of
 from piezoctl.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.cplant import CPlant
@@ -25,16 +26,6 @@ from piezoctl_emulator.presets import load_plant
 from scipy.integrate import solve_ivp
 
 IVP_PERIODS = 5000  # 0.5 s of the paper run for solve_ivp
-
-
-def best_of(fn, repeat: int = 3) -> float:
-    """The shortest of ``repeat`` wall times of ``fn()`` (s)."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def paper_run(repeat: int) -> dict[str, float]:

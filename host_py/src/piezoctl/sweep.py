@@ -626,14 +626,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
     try:
         if todo and workers == 0 and client is None and scheduler is None:
             for chunk in _chunks(todo, chunk_size or 16):
-                rows = evaluate_points(spec, chunk)
-                _save_part(rows, spec, parts)
-                for r in rows:
-                    done[r["point_id"]] = r
-                if bar:
-                    bar.update(len(rows))
-                if on_chunk:
-                    on_chunk(len(done), len(pts))
+                _chunk_done(evaluate_points(spec, chunk), spec, parts, done, bar, on_chunk,
+                            len(pts))
         elif todo:
             dashboard = _run_dask(spec, todo, parts, done, bar, scheduler, workers, chunk_size,
                                   client, on_chunk, len(pts), say)
@@ -657,6 +651,18 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
 def _save_part(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, parts: Path) -> None:
     key = hashlib.sha256("".join(r["point_id"] for r in rows).encode()).hexdigest()[:20]
     _write_parquet(rows, spec, parts / f"part-{key}.parquet")
+
+
+def _chunk_done(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, parts: Path,
+                done: dict[str, Any], bar: Any, on_chunk: Any, total: int) -> None:
+    """Save a computed chunk as a part file, count it done, show the progress."""
+    _save_part(rows, spec, parts)
+    for r in rows:
+        done[r["point_id"]] = r
+    if bar:
+        bar.update(len(rows))
+    if on_chunk:
+        on_chunk(len(done), total)
 
 
 def _run_dask(spec: SweepSpec, todo: Sequence[Mapping[str, Any]], parts: Path,
@@ -685,14 +691,7 @@ def _run_dask(spec: SweepSpec, todo: Sequence[Mapping[str, Any]], parts: Path,
         futures = [client.submit(evaluate_points, spec_f, chunk, pure=False, retries=3)
                    for chunk in _chunks(list(todo), size)]
         for fut in as_completed(futures):
-            rows = fut.result()
-            _save_part(rows, spec, parts)
-            for r in rows:
-                done[r["point_id"]] = r
-            if bar:
-                bar.update(len(rows))
-            if on_chunk:
-                on_chunk(len(done), total)
+            _chunk_done(fut.result(), spec, parts, done, bar, on_chunk, total)
         return dashboard
     finally:
         if own:
