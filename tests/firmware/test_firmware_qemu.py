@@ -47,10 +47,8 @@ if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    assert not _missing, f"PIEZOCTL_REQUIRE_ARM is set but {_missing} are missing"
-    out = tmp_path_factory.mktemp("fw")
-    log = fwrun.make(out, f"RATE_HZ={RATE_HZ}")
+def build(firmware_build):
+    out, log = firmware_build(f"RATE_HZ={RATE_HZ}")
     assert "Size report" in log
     return out
 

@@ -65,11 +65,8 @@ if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    assert not _missing, f"PIEZOCTL_REQUIRE_ARM is set but {_missing} are missing"
-    out = tmp_path_factory.mktemp("fw_hil")
-    fwrun.make(out, "RATE_HZ=10000")
-    return out / "piezoctl_fw.elf"
+def build(firmware_build):
+    return firmware_build("RATE_HZ=10000")[0] / "piezoctl_fw.elf"
 
 
 @pytest.fixture(scope="module")

@@ -46,11 +46,8 @@ ERR_WATCHDOG, ERR_SENSOR_RANGE, ERR_LINK_LOST = 5, 6, 7
 
 
 @pytest.fixture(scope="module")
-def elf(tmp_path_factory):
-    assert not _missing, f"PIEZOCTL_REQUIRE_ARM is set but {_missing} are missing"
-    out = tmp_path_factory.mktemp("fw_servo")
-    fwrun.make(out, "RATE_HZ=10000")
-    return out / "piezoctl_fw.elf"
+def elf(firmware_build):
+    return firmware_build("RATE_HZ=10000")[0] / "piezoctl_fw.elf"
 
 
 def experiment_file(tmp_path: Path, duration: float, reference: str | None = None) -> Path:

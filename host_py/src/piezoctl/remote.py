@@ -106,6 +106,9 @@ class FirmwareStepper:
         Keep retrying to open a ``socket://`` URL for this long (QEMU still starting).
     """
 
+    _role = "the firmware"  # in messages
+    _config_error: type[Exception] = ValueError  # an experiment it cannot run
+
     def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 1.0,
                  connect_timeout: float = 0.0) -> None:
         import serial
@@ -260,6 +263,38 @@ class FirmwareStepper:
         ffi = backend("f32").ffi
         self._upload(FW_PARAM_OBS_COMMIT, named_values("pz_observer_params_t", design.to_c(ffi)))
 
+    def upload_experiment(self, exp: Any, observer: str) -> Any:
+        """Load the controller of ``exp`` (its overrides, float32, at ``exp.Ts``) and the
+        observer preset ``observer`` designed for ``exp.Ts``.
+
+        Parameters
+        ----------
+        exp : piezoctl_core.experiment.Experiment
+        observer : str
+            Observer preset name or file.
+
+        Returns
+        -------
+        piezoctl.controller.IcsmcParams
+            The controller's parameters (float64, as loaded).
+
+        Raises
+        ------
+        ValueError
+            (``_config_error``) The experiment's controller is not an ICSMC, the only law
+            the firmware runs.
+        """
+        from piezoctl.controller import load_controller
+        from piezoctl.observer import load_observer_design
+
+        ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+        params = getattr(ctrl, "params", None)
+        if params is None or type(params).__name__ != "IcsmcParams":
+            raise self._config_error(f"{self._role} runs the ICSMC; {exp.controller!r} is not one")
+        self.upload_controller(params)
+        self.upload_observer(load_observer_design(observer, exp.Ts))
+        return params
+
     # ------------------------------------------------------------------ RemoteStepper
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
         """One ControlRequest for sample ``k`` and its ControlOutput."""
@@ -306,15 +341,7 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
         if watchdog_ms is not None:
             fw.set_param(0x0001, float(watchdog_ms))
         if upload:
-            from piezoctl.controller import load_controller
-            from piezoctl.observer import load_observer_design
-
-            ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
-            params = getattr(ctrl, "params", None)
-            if params is None or type(params).__name__ != "IcsmcParams":
-                raise ValueError(f"the firmware runs the ICSMC; {exp.controller!r} is not one")
-            fw.upload_controller(params)
-            fw.upload_observer(load_observer_design(observer, exp.Ts))
+            fw.upload_experiment(exp, observer)
         else:
             fw.u_limit = fw.get_param(0x0002)  # VOLTAGE_LIMIT
     except RemoteError as exc:

@@ -108,6 +108,9 @@ class Target(FirmwareStepper):
     in :attr:`records` / :attr:`faults`; nothing is dropped.
     """
 
+    _role = "the target"
+    _config_error = TargetError
+
     def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 2.0,
                  connect_timeout: float = 0.0) -> None:
         super().__init__(url, baudrate, timeout, connect_timeout)
@@ -320,9 +323,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     stops the target with the ramp to 0 V and re-raises. ``log_options``
     (:class:`piezoctl.logfiles.LogOptions`): the log's formats, channels, decimation.
     """
-    from piezoctl.controller import load_controller
     from piezoctl.metrics import compute_metrics
-    from piezoctl.observer import load_observer_design
     from piezoctl.recorder import COLUMNS
 
     rate = target.get("SAMPLE_RATE")
@@ -331,12 +332,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                           f"{exp.rate_hz:g} Hz: rebuild the firmware with RATE_HZ={exp.rate_hz:g}")
     if target.state() == "fault":
         target.command(CMD_CLEAR)
-    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
-    params = getattr(ctrl, "params", None)
-    if params is None or type(params).__name__ != "IcsmcParams":
-        raise TargetError(f"the target runs the ICSMC; {exp.controller!r} is not one")
-    target.upload_controller(params)
-    target.upload_observer(load_observer_design(observer, exp.Ts))
+    params = target.upload_experiment(exp, observer)
     wave, _ = wave_config(exp)
     if table is not None:
         wave, _ = table_wave(table)
