@@ -9,13 +9,10 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from piezoctl.baselines import (
     Csmc,
     CsmcParams,
     Ivsc,
-    IvscParams,
     Lqr,
     LqrParams,
     ivsc_equivalent_gains,
@@ -46,21 +43,6 @@ SCALE = np.array([2e-4, 2e-2, 4e-6, 2e-4])
 @pytest.fixture(scope="module")
 def plant():
     return PlantParams.from_preset("paper")
-
-
-@pytest.fixture(scope="module")
-def csmc_params():
-    return CsmcParams.from_toml("csmc_paper", Ts=TS)
-
-
-@pytest.fixture(scope="module")
-def ivsc_params():
-    return IvscParams.from_toml("ivsc_paper", Ts=TS)
-
-
-@pytest.fixture(scope="module")
-def lqr_params():
-    return LqrParams.from_toml("lqr_paper", Ts=TS)
 
 
 def _mrc_model(params):
@@ -269,35 +251,8 @@ def test_lqr_design_rejects_bad_weights(plant):
 
 # ------------------------------------------------------------------ safety properties
 
-ADVERSARIAL = [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-45, 1e-30, 1e30, -1e30, 3.4e38, -3.4e38,
-               1e300, -1e300, 1.7976931348623157e308, math.nan, math.inf, -math.inf]
-any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                      st.sampled_from(ADVERSARIAL))
-
-
-@pytest.fixture(scope="module", params=["f64", "f32"])
-def baselines(request, csmc_params, ivsc_params, lqr_params):
-    prec = request.param
-    return [
-        Csmc(csmc_params, prec),
-        Csmc(csmc_params.with_(r_rate_max=0.0, mrc=None, u_limit=10.0), prec),
-        Ivsc(ivsc_params, prec),
-        Ivsc(ivsc_params.with_(antiwindup=False, mrc=None, u_limit=10.0), prec),
-        Lqr(lqr_params, prec),
-        Lqr(LqrParams.from_toml("lqr_paper", TS, use_fhat=True).with_(antiwindup=False,
-                                                                       u_limit=10.0), prec),
-    ]
-
-
-@settings(max_examples=3000, deadline=None)
-@given(x=st.lists(any_float, min_size=4, max_size=4), r=any_float)
-def test_output_always_finite_and_saturated(baselines, x, r):
-    for c in baselines:
-        out = c.step(x, r)
-        assert math.isfinite(out.u)
-        assert abs(out.u) <= c.params.u_limit <= 80.0
-        if not all(math.isfinite(v) for v in (*x, r)):
-            assert out.u == 0.0 and out.status & STATUS_BITS["FAULT_INPUT"]
+# the finite-and-saturated property of the baselines (fixture ``baselines``, conftest.py) is
+# in test_saturation_property.py, with the ICSMC's
 
 
 @pytest.mark.parametrize("prec", ["f64", "f32"])

@@ -15,17 +15,18 @@ ADVERSARIAL = [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-45, 1e-30, 1e30, -1e30, 3.
 any_float = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled_from(ADVERSARIAL))
 
 
-@pytest.fixture(scope="module", params=["f64", "f32"])
-def controllers(request, paper_params):
-    prec = request.param
+@pytest.fixture(scope="module")
+def controllers(precision, paper_params):
+    prec = precision
     return [Icsmc(paper_params, prec), Icsmc(paper_params.with_(antiwindup=False), prec),
             Icsmc(paper_params.with_(mrc=None, u_limit=10.0), prec)]
 
 
 @settings(max_examples=3000, deadline=None)
 @given(x=st.lists(any_float, min_size=4, max_size=4), r=any_float)
-def test_output_always_finite_and_saturated(controllers, x, r):
-    for c in controllers:
+def test_output_always_finite_and_saturated(controllers, baselines, x, r):
+    """The ICSMC and the baselines (CSMC, IVSC, LQR; conftest.py), both builds."""
+    for c in controllers + baselines:
         out = c.step(x, r)
         assert math.isfinite(out.u)
         assert abs(out.u) <= c.params.u_limit <= 80.0
