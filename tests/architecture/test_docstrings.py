@@ -10,19 +10,8 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = (ROOT / "core_py/src/piezoctl_core", ROOT / "hil_emulator/src/piezoctl_emulator",
             ROOT / "host_py/src/piezoctl")
 
-#: Modules being rewritten in another lane right now (the servers.py split, the transport's
-#: pty lock); their items are listed so the check still fails on anything new anywhere.
-PENDING = {
-    "piezoctl_emulator/servers.py": {
-        "SerialServer.listen_line", "SerialServer.summary", "SerialServer.close",
-        "SlcanServer.listen_line", "SlcanServer.summary", "SlcanServer.close"},
-    "piezoctl/transport.py": {
-        "FaultReport", "LinkCounters", "Transport", *(
-            f"{c}.{m}" for c in ("Transport", "SerialTransport", "CanTransport",
-                                 "InprocTransport")
-            for m in ("send", "request_sample", "write_command", "read_measurement",
-                      "close"))},
-}
+#: Items allowed to stay undocumented (none today).
+PENDING: dict[str, set[str]] = {}
 
 
 def _undocumented(path: Path) -> set[str]:

@@ -47,7 +47,7 @@ stale or a non-finite command.
     after the last valid command (only non-finite commands advance the bench without
     feeding it) → ``Fault WATCHDOG`` (detail = ms of bench time). Link loss, checked in
     ``tick`` only (a message arriving proves the peer alive): no valid command for
-    ``link_timeout_s`` of the wall clock (default 2 s, twice the host's 1 s lockstep read
+    ``link_timeout_s`` of the wall clock (default 10 s, twice the host's 5 s lockstep read
     timeout, so a host paused by a loaded machine is not taken for a dead one) →
     ``Fault LINK_LOST`` (detail = ms). A loaded machine therefore changes nothing
     in a lockstep run unless the host stalls for longer than ``link_timeout_s``.
@@ -93,8 +93,8 @@ from .presets import load_plant
 __all__ = ["CLOCKS", "LINK_TIMEOUT_S", "EmulatedBench"]
 
 CLOCKS = ("lockstep", "realtime")
-#: Lockstep dead-peer timeout (wall clock): twice the host's 1 s lockstep read timeout.
-LINK_TIMEOUT_S = 2.0
+#: Lockstep dead-peer timeout (wall clock): twice the host's 5 s lockstep read timeout.
+LINK_TIMEOUT_S = 10.0
 
 Reply = tuple[str, dict[str, Any], int]
 

@@ -116,6 +116,7 @@ class SerialServer(PtySessions, ServerLoop):
             self.port = s.getsockname()[1]
 
     def listen_line(self) -> str:
+        """The listening line: prefix, kind, the path or port to connect to, the client policy."""
         if self.mode == "pty":
             return f"{LINE_PREFIX} serial pty {self.path} {self.policy()}"
         return f"{LINE_PREFIX} serial tcp 127.0.0.1 {self.port} {self.policy()}"
@@ -327,6 +328,7 @@ class SerialServer(PtySessions, ServerLoop):
         self._flush(now)
 
     def summary(self) -> dict[str, Any]:
+        """Session and frame counters for the exit summary (adds the frame decoder's counters)."""
         out = super().summary()
         c = self.decoder.counters
         out.update(frames_ok=c.frames_ok, bad_crc=c.bad_crc, bad_length=c.bad_length,
@@ -334,6 +336,7 @@ class SerialServer(PtySessions, ServerLoop):
         return out
 
     def close(self) -> None:
+        """Close the pty or the listening and client sockets; idempotent."""
         if self._pty is not None:
             self._pty.close()
         for s in (self._client, self._lsock, *self._closing):

@@ -83,6 +83,7 @@ class SlcanServer(PtySessions, ServerLoop):
                           ignored_frames=0, dropped_closed=0)
 
     def listen_line(self) -> str:
+        """The line printed when listening: prefix, ``can slcan``, the pty path and the client policy."""
         return f"{LINE_PREFIX} can slcan {self.path} {self.policy()}"
 
     def _rfds(self) -> list[Any]:
@@ -262,11 +263,13 @@ class SlcanServer(PtySessions, ServerLoop):
         return []
 
     def summary(self) -> dict[str, Any]:
+        """Session counters plus the CAN assembler's error and incomplete-message counts."""
         out = super().summary()
         out.update(can_errors=self.assembler.errors, can_incomplete=self.assembler.incomplete)
         return out
 
     def close(self) -> None:
+        """Close the pty of the emulated adapter."""
         self._pty.close()
 
 

@@ -109,7 +109,7 @@ class FirmwareStepper:
     _role = "the firmware"  # in messages
     _config_error: type[Exception] = ValueError  # an experiment it cannot run
 
-    def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 1.0,
+    def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 5.0,
                  connect_timeout: float = 0.0) -> None:
         import serial
 
@@ -316,7 +316,7 @@ class FirmwareStepper:
 
 
 def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
-                watchdog_ms: float | None = None, timeout: float = 1.0,
+                watchdog_ms: float | None = None, timeout: float = 5.0,
                 connect_timeout: float = 0.0, upload: bool = True) -> FirmwareStepper:
     """``firmware:URL[@BAUD]`` -> a connected, configured :class:`FirmwareStepper`.
 

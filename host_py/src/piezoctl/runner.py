@@ -39,6 +39,11 @@ CHARGE_RANGE_C = 1e-4
 CURRENT_RANGE_A = 1.6e-2
 DEVICE_FAULT_BITS = 0x1000 | 0x8000  # PZ_STATUS_WATCHDOG, PZ_STATUS_SENSOR_RANGE
 
+#: Lockstep dead-peer timeout [s] (wall clock, the only one in lockstep): long enough that a
+#: host or bench paused by a loaded machine (stalls of 1-2 s were seen on a shared 2-core VM)
+#: is not taken for a dead peer, short enough that a dead one stops the run promptly.
+LOCKSTEP_LINK_TIMEOUT_S = 5.0
+
 
 class Stop(Exception):
     """Ends the loop: ``code`` is the exit code, ``reason`` says why."""
@@ -134,7 +139,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
             if loop == "c":
                 raise ValueError(f"--loop c: {exc}") from None
     if read_timeout is None:
-        read_timeout = 1.0 if clock == "lockstep" else max(10 * Ts, 0.02)
+        read_timeout = LOCKSTEP_LINK_TIMEOUT_S if clock == "lockstep" else max(10 * Ts, 0.02)
     if clock == "realtime" and hasattr(transport, "set_sample_period"):
         transport.set_sample_period(Ts)  # CAN: gaps measured from the arrival times
     out = Path(out_dir)

@@ -43,6 +43,8 @@ class Measurement:
 
 @dataclass
 class FaultReport:
+    """A Fault frame from the bench: code and name, status word, detail, host receive time [s]."""
+
     code: int
     name: str
     status: int
@@ -52,6 +54,8 @@ class FaultReport:
 
 @dataclass
 class LinkCounters:
+    """Frames seen on the link, by kind (commands sent, measurements, faults, rejected, other)."""
+
     commands: int = 0
     measurements: int = 0
     faults: int = 0
@@ -60,21 +64,28 @@ class LinkCounters:
 
 
 class Transport(Protocol):
+    """The one transport interface the host loops use: serial/pty/TCP, CAN, inproc."""
+
     name: str
     bitrate: float | None  # bit/s (or baud) when the link has one, None otherwise
     counters: LinkCounters
     faults: list[FaultReport]
     replies: list[tuple[str, int, dict[str, Any]]]
 
-    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None: ...
+    def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        """Send message ``msg`` with ``fields`` and sequence number ``seq``."""
 
-    def request_sample(self) -> None: ...
+    def request_sample(self) -> None:
+        """Ask the bench for the next sample (lockstep only; a no-op where the bench streams)."""
 
-    def write_command(self, seq: int, voltage: float) -> None: ...
+    def write_command(self, seq: int, voltage: float) -> None:
+        """Write the amplifier command ``voltage`` [V] for sample ``seq``."""
 
-    def read_measurement(self, timeout: float) -> Measurement | None: ...
+    def read_measurement(self, timeout: float) -> Measurement | None:
+        """The next measurement, or None when none arrived within ``timeout`` seconds."""
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the link (device, socket or bus); idempotent."""
 
 
 def _measurement(seq: int, f: dict[str, Any]) -> Measurement:
@@ -182,17 +193,21 @@ class SerialTransport(_Base):
             raise LinkError(f"{self.name}: write failed: {exc}") from exc
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        """See :meth:`Transport.send`."""
         self._send(encode_message(msg, fields, seq & 0xFFFF))
 
     def request_sample(self) -> None:
+        """See :meth:`Transport.request_sample`."""
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
         self._send(encode_message("Heartbeat", self._heartbeat_fields(), self._hb_seq))
 
     def write_command(self, seq: int, voltage: float) -> None:
+        """See :meth:`Transport.write_command`."""
         self._send(encode_message("VoltageCommand", {"voltage": voltage}, seq & 0xFFFF))
         self.counters.commands += 1
 
     def read_measurement(self, timeout: float) -> Measurement | None:
+        """See :meth:`Transport.read_measurement`."""
         deadline = time.monotonic() + timeout
         while True:
             if self._pending:
@@ -215,6 +230,7 @@ class SerialTransport(_Base):
                 c.unknown_msg
 
     def close(self) -> None:
+        """See :meth:`Transport.close`."""
         try:
             self._ser.close()
         except Exception:  # noqa: BLE001 - closing a dead link must not raise
@@ -328,21 +344,24 @@ class CanTransport(_Base):
         self._seq.period = float(Ts)
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        """See :meth:`Transport.send`."""
         self._send(msg, fields, seq)
 
     def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         try:
             for frame in self._codec.encode(msg, fields, seq, node="host"):
-                # 1 s: the host's dead-peer timeout (a loaded machine stalls the peer)
-                self._bus.send(frame.to_python_can(), timeout=1.0)
+                # 5 s: the host's lockstep dead-peer timeout (a loaded machine stalls the peer)
+                self._bus.send(frame.to_python_can(), timeout=5.0)
         except (self._can_error, OSError) as exc:
             raise LinkError(f"{self.name}: send failed: {exc}") from exc
 
     def request_sample(self) -> None:
+        """See :meth:`Transport.request_sample`."""
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
         self._send("Heartbeat", self._heartbeat_fields(), self._hb_seq)
 
     def write_command(self, seq: int, voltage: float) -> None:
+        """See :meth:`Transport.write_command`."""
         # CAN signals are scaled integers: a non-finite command is sent as 0 V (the
         # controller never produces one; this is the last line of defence).
         v = voltage if math.isfinite(voltage) else 0.0
@@ -350,6 +369,7 @@ class CanTransport(_Base):
         self.counters.commands += 1
 
     def read_measurement(self, timeout: float) -> Measurement | None:
+        """See :meth:`Transport.read_measurement`."""
         deadline = time.monotonic() + timeout
         while True:
             remaining = deadline - time.monotonic()
@@ -378,6 +398,7 @@ class CanTransport(_Base):
             self._lock_fd = -1
 
     def close(self) -> None:
+        """See :meth:`Transport.close`."""
         try:
             self._bus.shutdown()
         except Exception:  # noqa: BLE001
@@ -398,17 +419,21 @@ class InprocTransport(_Base):
         self._queue.extend(self._bench.handle(msg, fields, seq, time.monotonic() - self._t0))
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
+        """See :meth:`Transport.send`."""
         self._deliver(msg, fields, seq)
 
     def request_sample(self) -> None:
+        """See :meth:`Transport.request_sample`."""
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
         self._deliver("Heartbeat", self._heartbeat_fields(), self._hb_seq)
 
     def write_command(self, seq: int, voltage: float) -> None:
+        """See :meth:`Transport.write_command`."""
         self._deliver("VoltageCommand", {"voltage": voltage}, seq)
         self.counters.commands += 1
 
     def read_measurement(self, timeout: float) -> Measurement | None:
+        """See :meth:`Transport.read_measurement`."""
         deadline = time.monotonic() + timeout
         while True:
             if not self._queue:
@@ -423,6 +448,7 @@ class InprocTransport(_Base):
             time.sleep(min(1e-4, max(0.0, deadline - time.monotonic())))  # real-time bench
 
     def close(self) -> None:
+        """See :meth:`Transport.close`."""
         pass
 
 

@@ -257,7 +257,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "loop on CAN, inproc and with --remote; c: the C loop or an error; python: "
                    "the reference Python loop")
     u.add_argument("--link-timeout", type=float, default=None, metavar="S",
-                   help="stop (exit 3) when no measurement arrives for S seconds (default 1 s "
+                   help="stop (exit 3) when no measurement arrives for S seconds (default 5 s "
                    "in lockstep, max(10 periods, 20 ms) in real time; sample 0 gets at least "
                    "1 s)")
     u.add_argument("--observer", help="observer preset (default: the experiment's, else "
