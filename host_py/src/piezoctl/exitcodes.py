@@ -4,7 +4,8 @@ from __future__ import annotations
 
 #: Completed; the closed loop is stable and settled (or the command has no verdict).
 EXIT_OK = 0
-#: An internal error: an uncaught exception (a bug; please report it with the traceback).
+#: An internal error: an uncaught exception (a bug; please report it with the traceback);
+#: for ``design`` (issue 15 fixes it at 1): the design fails its rate/box check, not written.
 EXIT_INTERNAL = 1
 #: Usage or configuration error: one line naming the file and the field, nothing written.
 EXIT_CONFIG = 2
@@ -27,7 +28,8 @@ EXIT_INTERRUPT = 130
 
 TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_OK, "ok: completed, the loop stable and settled"),
-    (EXIT_INTERNAL, "internal error (a bug: please report the traceback)"),
+    (EXIT_INTERNAL, "internal error (a bug: please report the traceback); design: the design "
+                    "fails its check and is not written"),
     (EXIT_CONFIG, "usage or config error: one line naming file and field, nothing written"),
     (EXIT_LINK, "link error (run)"),
     (EXIT_SENSOR, "sensor fault (run)"),
