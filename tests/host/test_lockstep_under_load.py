@@ -22,6 +22,7 @@ BIN = Path(sys.executable).parent
 EXP = "config/experiments/paper_step_disturbance.toml"
 WALL_COLUMNS = ("t_wall", "latency")
 RUN_TIMEOUT = 400.0
+BUSY_LOOP = "import time\nend = time.monotonic() + 300\nwhile time.monotonic() < end: pass"
 
 
 def _emulator(*link: str) -> tuple[subprocess.Popen, list[str]]:
@@ -81,8 +82,9 @@ def _columns(log: Path) -> tuple[list[str], list[tuple[str, ...]]]:
 
 def test_lockstep_identical_under_overload(tmp_path):
     ref = _phase(tmp_path / "pty+slcan+inproc")
-    busy = [subprocess.Popen(["timeout", "300", sys.executable, "-c", "while True: pass"])
-            for _ in range(4)]
+    # Bounded by the loop itself (300 s), and killed directly: a `timeout` wrapper killed
+    # with SIGKILL cannot pass the signal on and leaves its busy child running.
+    busy = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(4)]
     try:
         time.sleep(0.5)  # the busy loops are running before the hosts start
         loaded = _phase(tmp_path / "pty+tcp+slcan+inproc")
