@@ -120,6 +120,7 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
     pz_frame_decoder_init(&loop->dec);
     loop->res.exit_code = PZ_RTLOOP_EXIT_OK;
     loop->res.reason = PZ_RTLOOP_R_COMPLETED;
+    loop->ring_wait_s = 10.0;
     return PZ_OK;
 }
 
@@ -129,16 +130,18 @@ static void pz_rt_push(pz_rtloop_t *L, const pz_rtloop_sample_t *s)
 {
     uint32_t head = L->ring_head; /* only this thread writes it */
     uint32_t tail = __atomic_load_n(&L->ring_tail, __ATOMIC_ACQUIRE);
-    if (head - tail > L->ring_mask && L->cfg.clock == PZ_RTLOOP_LOCKSTEP) {
+    if (head - tail > L->ring_mask && L->cfg.clock == PZ_RTLOOP_LOCKSTEP &&
+        L->ring_wait_s > 0.0) {
         /* lockstep: nothing is due on the wall clock, so a full ring waits for the
-         * consumer instead of losing log rows on a loaded machine (bounded: 10 s or a
-         * stop request) */
-        const double give_up = pz_rt_now() + 10.0;
+         * consumer instead of losing log rows on a loaded machine (bounded: 10 s for the
+         * whole run, or a stop request; a consumer that never drains costs 10 s once) */
+        const double t0 = pz_rt_now(), give_up = t0 + L->ring_wait_s;
         while (head - tail > L->ring_mask && pz_rt_now() < give_up &&
                __atomic_load_n(&L->stop_code, __ATOMIC_ACQUIRE) == 0) {
             pz_rt_sleep_until(pz_rt_now() + 1e-4);
             tail = __atomic_load_n(&L->ring_tail, __ATOMIC_ACQUIRE);
         }
+        L->ring_wait_s -= pz_rt_now() - t0;
     }
     if (head - tail > L->ring_mask) { /* full: real time never waits for the consumer */
         __atomic_fetch_add(&L->ring_overruns, 1u, __ATOMIC_RELAXED);

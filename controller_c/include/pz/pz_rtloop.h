@@ -186,6 +186,7 @@ typedef struct {
     uint32_t ring_head;     /**< written by the loop only (atomic access) */
     uint32_t ring_tail;     /**< written by the drainer only */
     uint32_t ring_overruns; /**< samples not stored: the ring was full */
+    double ring_wait_s;     /**< lockstep: wall time left, for the whole run, to wait on a full ring */
     int stop_code;           /**< != 0: stop requested with this exit code */
     uint32_t progress;          /**< samples processed so far */
     /* link state */
