@@ -62,9 +62,10 @@ def _print_rows(rows: list[tuple[str, ...]], out: TextIO) -> None:
             print("  " + "  ".join("-" * w for w in widths), file=out)
 
 
-def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
-    """The coefficients and the Table 5 style bounds of an ICSMC design."""
-    print(f"ICSMC design on plant {plant.name!r}, poles "
+def _print_sliding_design(kind: str, plant: PlantParams, poles, c, b,
+                          extra: list[tuple[str, str, str, str]], out: TextIO) -> None:
+    """Coefficients and the alpha/beta/gamma bounds (plus ``extra`` rows) of a design."""
+    print(f"{kind} design on plant {plant.name!r}, poles "
           f"{{{', '.join(_d.fmt_pole(w) for w in poles)}}} rad/s", file=out)
     _print_rows([("coefficient", "value")] +
                 [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
@@ -75,25 +76,19 @@ def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = s
                      _fmt(b.alpha_inf[i])))
     rows.append(("beta", _fmt(b.beta_bar), _fmt(b.beta_sup), _fmt(b.beta_inf)))
     rows.append(("gamma", _fmt(b.gamma_bar), _fmt(b.gamma_sup), _fmt(b.gamma_inf)))
-    _print_rows(rows, out)
+    _print_rows(rows + extra, out)
+
+
+def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
+    """The coefficients and the Table 5 style bounds of an ICSMC design."""
+    _print_sliding_design("ICSMC", plant, poles, c, b, [], out)
     print("  (alpha bar = nominal; beta bar = (sup+inf)/2 with F_m in [0, F_m_max])", file=out)
 
 
 def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
     """The coefficients and the Table 3 style bounds of a CSMC design."""
-    print(f"CSMC design on plant {plant.name!r}, poles "
-          f"{{{', '.join(_d.fmt_pole(w) for w in poles)}}} rad/s", file=out)
-    _print_rows([("coefficient", "value")] +
-                [(f"c{i + 1}", _fmt(v)) for i, v in enumerate(c)], out)
-    print(file=out)
-    rows = [("bound", "bar", "sup", "inf")]
-    for i in range(4):
-        rows.append((f"alpha{i + 1}", _fmt(b.alpha_bar[i]), _fmt(b.alpha_sup[i]),
-                     _fmt(b.alpha_inf[i])))
-    rows.append(("beta", _fmt(b.beta_bar), _fmt(b.beta_sup), _fmt(b.beta_inf)))
-    rows.append(("gamma", _fmt(b.gamma_bar), _fmt(b.gamma_sup), _fmt(b.gamma_inf)))
-    rows.append(("tau", _fmt(b.tau_bar), _fmt(b.tau_sup), _fmt(b.tau_inf)))
-    _print_rows(rows, out)
+    _print_sliding_design("CSMC", plant, poles, c, b,
+                          [("tau", _fmt(b.tau_bar), _fmt(b.tau_sup), _fmt(b.tau_inf))], out)
     print("  (alpha bar = nominal; beta, gamma, tau bar = (sup+inf)/2)", file=out)
 
 
