@@ -207,9 +207,11 @@ def test_pty_unread_output_does_not_block(exp):
                 except TimeoutError:
                     continue
             assert seq == 9 and fields["value"] == exp.rate_hz
+            # read while the session is open: when the client leaves, the bench resets to 0
+            served = server.bench.counters["measurements"]
         finally:
             port.close()
-    assert server.stats["tx_overflow"] > 0 and server.bench.k > 5000
+    assert server.stats["tx_overflow"] > 0 and served > server.stats["tx_overflow"]
 
 
 # ----------------------------------------------------------------------- serial tcp
