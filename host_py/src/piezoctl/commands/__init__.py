@@ -13,7 +13,7 @@ MODULES: dict[str, str] = {
     "robust": "piezoctl.commands.robust",
     "design": "piezoctl.commands.design",
     "report": "piezoctl.commands.report",
-    "sweep": "piezoctl.sweep_cli",
+    "sweep": "piezoctl.commands.sweep",
     "target": "piezoctl.commands.target",
     "identify": "piezoctl.commands.identify",
 }

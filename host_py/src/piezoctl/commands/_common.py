@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from piezoctl.exitcodes import epilog
 
@@ -33,22 +35,29 @@ class HelpFormatter(argparse.HelpFormatter):
         return super()._fill_text(text, width, indent)
 
 
-def add_command(subparsers: argparse._SubParsersAction, name: str, **kwargs) -> argparse.ArgumentParser:
-    """A subparser whose ``--help`` ends with the exit-code table.
+def add_command(subparsers: argparse._SubParsersAction, name: str,
+                func: Callable[[argparse.Namespace], int], **kwargs: Any) -> argparse.ArgumentParser:
+    """A subparser for ``name`` that runs ``func`` and whose ``--help`` ends with the
+    exit-code table.
 
     Parameters
     ----------
     subparsers : argparse._SubParsersAction
     name : str
+        The subcommand.
+    func : callable
+        ``func(args) -> exit code``, stored as the ``func`` default.
     **kwargs
-        ``help``, ``description``, ... as for ``add_parser``.
+        ``help`` (its line in ``piezoctl --help``), ``description`` (of
+        ``piezoctl NAME --help``), ... as for ``add_parser``.
 
     Returns
     -------
     argparse.ArgumentParser
     """
-    return subparsers.add_parser(name, epilog=epilog(),
-                                 formatter_class=HelpFormatter, **kwargs)
+    p = subparsers.add_parser(name, epilog=epilog(), formatter_class=HelpFormatter, **kwargs)
+    p.set_defaults(func=func)
+    return p
 
 
 def add_lab_options(p: argparse.ArgumentParser, live_help: str) -> None:

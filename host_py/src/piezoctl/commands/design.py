@@ -2,8 +2,6 @@
 
     piezoctl design --plant paper --poles -4,-80,-1500,-2000 --lambda 1e-5 \\
         --out config/controllers/my.toml [--kind icsmc|csmc]
-
-:mod:`piezoctl.cli` registers it with :func:`add_parser`.
 """
 
 from __future__ import annotations
@@ -21,6 +19,15 @@ from piezoctl_core.plant import PlantParams
 
 from piezoctl import design as _d
 from piezoctl.commands._common import add_command
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl design --help``.
+HELP = "design a sliding manifold and its bounds (Tables 3/5), write a controller TOML"
+DESCRIPTION = (
+    "Place the sliding-mode poles (eq. 31 = eq. 32 for ICSMC, Appendix B for "
+    "CSMC), compute alpha/beta/gamma(/tau) over the +-REL parameter box by term-by-term "
+    "interval arithmetic, print them, and for ICSMC write a controller preset in the "
+    "schema of config/controllers/icsmc_paper.toml."
+)
 
 #: Lets ``--poles -4,-80,-1500,-2000`` (a value that starts with '-') parse as a value.
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.eE+\-,j ]*$")
@@ -287,14 +294,7 @@ def _plant_ref(plant: str, absolute: bool = False) -> str:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``design`` subcommand (``func`` default: :func:`cmd_design`)."""
-    p = add_command(
-        subparsers, "design",
-        help="design a sliding manifold and its bounds (Tables 3/5), write a controller TOML",
-        description="Place the sliding-mode poles (eq. 31 = eq. 32 for ICSMC, Appendix B for "
-        "CSMC), compute alpha/beta/gamma(/tau) over the +-REL parameter box by term-by-term "
-        "interval arithmetic, print them, and for ICSMC write a controller preset in the "
-        "schema of config/controllers/icsmc_paper.toml.",
-    )
+    p = add_command(subparsers, "design", cmd_design, help=HELP, description=DESCRIPTION)
     # a value such as "-4,-80,-1500,-2000" must not be taken for an option
     p._negative_number_matcher = _NEGATIVE_VALUE
     p.add_argument("--kind", choices=["icsmc", "csmc"], default="icsmc",
@@ -345,5 +345,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     from piezoctl.cli_lab import add_output_options
 
     add_output_options(p)
-    p.set_defaults(func=cmd_design)
     return p

@@ -1,7 +1,5 @@
 """``piezoctl identify RUN_DIR [RUN_DIR...] --out PLANT.toml [--report DIR]``: fit eq. (8)
 to recorded runs and write a plant preset (docs/identification.md).
-
-:mod:`piezoctl.cli` registers it with :func:`add_parser`.
 """
 
 from __future__ import annotations
@@ -12,6 +10,19 @@ import sys
 from pathlib import Path
 
 from piezoctl.commands._common import add_command
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl identify --help``.
+HELP = "fit eq. (8) to recorded runs and write a plant TOML"
+DESCRIPTION = (
+    "Read RUN_DIR/log.csv of each run (sim, run or a target's recorder: "
+    "columns t, u, y, Q, Qdot), fit the identifiable combinations of eq. (8) (g/m, "
+    "k/m, phi*k1/m, L, R, k2, k3/phi) by least squares with standard errors and the "
+    "MRC hysteresis elements (non-negative, ordered slip widths), and write a plant "
+    "preset that sim, design and robust accept. The modal mass and phi(l) are not "
+    "identifiable from V, y, Q, dQ/dt: they come from --geometry (a plant preset, "
+    "default euler_bernoulli: the Table 2 beam) or --mass/--phi-l. See "
+    "docs/identification.md."
+)
 
 #: Plant values fitted, in the order of the written file.
 _ORDER = ("m", "g", "k", "k1", "k2", "k3", "L", "R")
@@ -115,18 +126,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``identify`` subcommand."""
-    p = add_command(
-        subparsers, "identify",
-        help="fit eq. (8) to recorded runs and write a plant TOML",
-        description="Read RUN_DIR/log.csv of each run (sim, run or a target's recorder: "
-        "columns t, u, y, Q, Qdot), fit the identifiable combinations of eq. (8) (g/m, "
-        "k/m, phi*k1/m, L, R, k2, k3/phi) by least squares with standard errors and the "
-        "MRC hysteresis elements (non-negative, ordered slip widths), and write a plant "
-        "preset that sim, design and robust accept. The modal mass and phi(l) are not "
-        "identifiable from V, y, Q, dQ/dt: they come from --geometry (a plant preset, "
-        "default euler_bernoulli: the Table 2 beam) or --mass/--phi-l. See "
-        "docs/identification.md.",
-    )
+    p = add_command(subparsers, "identify", cmd_identify, help=HELP, description=DESCRIPTION)
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders with log.csv")
     p.add_argument("--out", required=True, metavar="PLANT.toml", help="plant file written")
     p.add_argument("--report", metavar="DIR", help="write plots and identify.json here")
@@ -141,5 +141,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="zero-phase low-pass on every signal [Hz] (0: none; default 1000)")
     p.add_argument("--no-hysteresis", action="store_true",
                    help="fit only the linear electrical equation")
-    p.set_defaults(func=cmd_identify)
     return p

@@ -1,6 +1,4 @@
 """``piezoctl report [--out DIR] [--only NAME...]``: the paper's case studies, claims table.
-
-:mod:`piezoctl.cli` registers it with :func:`add_parser`.
 """
 
 from __future__ import annotations
@@ -10,6 +8,17 @@ import sys
 from pathlib import Path
 
 from piezoctl.commands._common import add_command
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl report --help``.
+HELP = "run the paper's case studies and write report.md with a claims table"
+DESCRIPTION = (
+    "Run every case study of piezoctl.casestudies (Figs. 5, 7-15, the "
+    "hysteresis-compensation and robustness claims) in process, draw one PNG per case "
+    "and write DIR/report.md: each claim quoted from the paper, the measured values, a "
+    "verdict (reproduced / not reproduced / reproduced only under stated conditions) "
+    "and why. Also DIR/claims.json. Names for --only: see piezoctl.casestudies.CASES "
+    "(an unknown name lists them)."
+)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -39,16 +48,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``report`` subcommand (imports nothing heavy: the case list is loaded
     when the command runs)."""
-    p = add_command(
-        subparsers, "report",
-        help="run the paper's case studies and write report.md with a claims table",
-        description="Run every case study of piezoctl.casestudies (Figs. 5, 7-15, the "
-        "hysteresis-compensation and robustness claims) in process, draw one PNG per case "
-        "and write DIR/report.md: each claim quoted from the paper, the measured values, a "
-        "verdict (reproduced / not reproduced / reproduced only under stated conditions) "
-        "and why. Also DIR/claims.json. Names for --only: see piezoctl.casestudies.CASES "
-        "(an unknown name lists them).",
-    )
+    p = add_command(subparsers, "report", cmd_report, help=HELP, description=DESCRIPTION)
     p.add_argument("--out", metavar="DIR", default="runs/report",
                    help="output directory (default runs/report)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these case studies")
@@ -57,5 +57,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     add_output_options(p)
     p.add_argument("--engine", choices=["c", "python"], default="c",
                    help="simulations: c (default, the whole loop in C) or the Python reference")
-    p.set_defaults(func=cmd_report)
     return p

@@ -11,6 +11,19 @@ from piezoctl_core.config import ConfigError
 
 from piezoctl.commands._common import add_command, setup_logging
 
+#: The line of ``piezoctl --help`` and the text of ``piezoctl robust --help``.
+HELP = "stability at every corner of the parameter uncertainty box"
+DESCRIPTION = (
+    "Closed-loop stability of CONTROLLER at all 2^8 corners of the box "
+    "(m, g, k, k1, L, R, k2, k3 each at 1 +- REL): eigenvalues of the linearized "
+    "discrete loop (the C controller's own Jacobian) and a nonlinear 10 um step run per "
+    "corner. Each corner gets a verdict: unstable (a pole outside the unit circle), "
+    "saturated (linearly stable, but the run ends at the voltage limit), not settled "
+    "(stable, but the error is above --settle-tol at the end of the run: too slow for "
+    "--duration) or ok. Writes corners.txt and robust.png; the exit code is the worst "
+    "verdict present."
+)
+
 #: The rate the analysis runs at [Hz] (the paper's).
 RATE_HZ = 1e4
 
@@ -79,18 +92,7 @@ def cmd_robust(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``robust``."""
-    r = add_command(
-        subparsers, "robust",
-        help="stability at every corner of the parameter uncertainty box",
-        description="Closed-loop stability of CONTROLLER at all 2^8 corners of the box "
-        "(m, g, k, k1, L, R, k2, k3 each at 1 +- REL): eigenvalues of the linearized "
-        "discrete loop (the C controller's own Jacobian) and a nonlinear 10 um step run per "
-        "corner. Each corner gets a verdict: unstable (a pole outside the unit circle), "
-        "saturated (linearly stable, but the run ends at the voltage limit), not settled "
-        "(stable, but the error is above --settle-tol at the end of the run: too slow for "
-        "--duration) or ok. Writes corners.txt and robust.png; the exit code is the worst "
-        "verdict present.",
-    )
+    r = add_command(subparsers, "robust", cmd_robust, help=HELP, description=DESCRIPTION)
     r.add_argument("controller", help="controller preset name or TOML file")
     r.add_argument("--plant", default="paper", help="plant preset (default paper)")
     r.add_argument("--rel", type=float, default=0.10, help="relative box size (default 0.10)")
@@ -106,5 +108,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
     cli_lab.add_experiment_options(r, duration=False)
     cli_lab.add_output_options(r)
-    r.set_defaults(func=cmd_robust)
     return r

@@ -8,7 +8,23 @@ from pathlib import Path
 
 from piezoctl_core.config import ConfigError
 
+from piezoctl import cli_lab
 from piezoctl.commands._common import add_command, add_lab_options, setup_logging
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl run --help``.
+HELP = "run an experiment through a transport (bench, emulator process or inproc)"
+DESCRIPTION = (
+    "The host loop: read a measurement (tip, charge, current), estimate the "
+    "state with the C observer, step the C controller, send the command, at the "
+    "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
+    "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
+    "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
+    "inproc (the emulated bench in this process). On Ctrl-C, a "
+    "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
+    "exit code says why. A completed run gets the verdict of `piezoctl sim` (ok, "
+    "unstable, saturated) from its log. A rate the link cannot carry in real time is "
+    "refused (exit 2)."
+)
 
 TRANSPORT_FORMS = ("serial:PATH|URL[@BAUD], can (python-can's own configuration), "
                    "can:INTERFACE:CHANNEL[@BITRATE], inproc")
@@ -92,22 +108,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from piezoctl_core.protocol import link_capacity
 
-    from piezoctl.cli_lab import (
-        live_feed,
-        load_experiment,
-        log_files,
-        log_options,
-        record_overrides,
-        with_live,
-    )
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
     from piezoctl.preflight import check_experiment, warn_design_rate
 
-    exp, overrides = load_experiment(args.experiment, args)
+    exp, overrides = cli_lab.load_experiment(args.experiment, args)
     observer = args.observer or exp.observer or "paper_kalman"
     bench_name = args.bench or ("ideal (inproc emulator)" if args.transport == "inproc"
                                 else "not named (--bench LABEL)")
-    lopts = log_options(args, {"overrides": overrides, "transport": args.transport,
+    lopts = cli_lab.log_options(args, {"overrides": overrides, "transport": args.transport,
                                "clock": args.clock, "bench": bench_name,
                                "observer_used": observer, "remote": args.remote})
     if args.can_log and not args.transport.startswith("can"):
@@ -167,7 +175,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     # the viewer starts (imports, opens its figure) before the link is opened: a bench
     # that gives up after an idle time never waits for it
-    live = live_feed(args, exp)
+    live = cli_lab.live_feed(args, exp)
     try:
         transport = open_transport(args.transport, bench_factory=bench)
     except (LinkError, ValueError, OSError) as exc:
@@ -195,7 +203,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
                              progress=not args.quiet and live is None, remote=remote,
-                             loop=args.loop, log_options=with_live(lopts, live),
+                             loop=args.loop, log_options=cli_lab.with_live(lopts, live),
                              read_timeout=args.link_timeout)
     except ValueError as exc:  # --loop c with a controller that has no C step
         transport.close()
@@ -204,7 +212,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.close()
-    record_overrides(out / "metrics.json", overrides)
+    cli_lab.record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     print(f"{exp.name} via {transport.name} ({args.clock}, {m.get('loop', 'python')} loop): "
           f"{res.steps} samples, exit {res.exit_code}: {res.reason}")
@@ -225,27 +233,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         _record_verdict(out / "metrics.json", verdict)
         print(f"  {verdict.line()}")
         code = verdict.exit_code
-    print(f"  log: {', '.join(str(out / f) for f in log_files(lopts))}\n"
+    print(f"  log: {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}\n"
           f"  metrics: {out / 'metrics.json'}\n  plot: {out / 'plot.png'}")
     return code
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``run``."""
-    u = add_command(
-        subparsers, "run",
-        help="run an experiment through a transport (bench, emulator process or inproc)",
-        description="The host loop: read a measurement (tip, charge, current), estimate the "
-        "state with the C observer, step the C controller, send the command, at the "
-        "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
-        "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
-        "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
-        "inproc (the emulated bench in this process). On Ctrl-C, a "
-        "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
-        "exit code says why. A completed run gets the verdict of `piezoctl sim` (ok, "
-        "unstable, saturated) from its log. A rate the link cannot carry in real time is "
-        "refused (exit 2).",
-    )
+    u = add_command(subparsers, "run", cmd_run, help=HELP, description=DESCRIPTION)
     u.add_argument("experiment", help="experiment TOML file or preset name")
     u.add_argument("--transport", required=True, metavar="SPEC",
                    help="serial:PATH|URL[@BAUD] | can[:IFACE:CHANNEL[@BITRATE]] | inproc")
@@ -281,5 +276,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     add_lab_options(u, "live view of tip, reference and voltage (a window with a display, "
                     "else a status line with loop rate, misses, latest error); the loop never "
                     "waits for it")
-    u.set_defaults(func=cmd_run)
     return u

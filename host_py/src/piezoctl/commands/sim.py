@@ -7,7 +7,20 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from piezoctl import cli_lab
 from piezoctl.commands._common import add_command, add_lab_options, setup_logging
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl sim --help``.
+HELP = "run an experiment in process against the built-in emulator"
+DESCRIPTION = (
+    "Run EXPERIMENT (a TOML file, or the name of one in config/experiments) "
+    "with the C controller in the loop and the emulated plant (full state feedback). "
+    "Writes log.csv (t,r,y,u,... in SI units), metrics.json and plot.png to DIR, and "
+    "prints a verdict: ok, unstable (diverged: non-finite, or the tip beyond the "
+    "±1 mm sensor range) or saturated (the command at the voltage limit more than half "
+    "of the last 10 % of the run); the exit code says which. Every file the experiment "
+    "names is validated before DIR is created."
+)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
@@ -15,18 +28,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     Every file is validated before the output folder is created.
     """
-    from piezoctl.cli_lab import (
-        live_feed,
-        load_experiment,
-        log_files,
-        log_options,
-        record_overrides,
-        with_live,
-    )
     from piezoctl.preflight import check_experiment, warn_design_rate
 
-    exp, overrides = load_experiment(args.experiment, args)
-    lopts = log_options(args, {"overrides": overrides})
+    exp, overrides = cli_lab.load_experiment(args.experiment, args)
+    lopts = cli_lab.log_options(args, {"overrides": overrides})
     if args.precision:
         exp = replace(exp, precision=args.precision)
     check_experiment(exp)
@@ -40,14 +45,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from piezoctl.sim import simulate
     from piezoctl.verdict import sim_verdict
 
-    live = live_feed(args, exp)
+    live = cli_lab.live_feed(args, exp)
     try:
         res = simulate(exp, out, progress=not args.quiet and live is None, engine=args.engine,
-                       log_options=with_live(lopts, live))
+                       log_options=cli_lab.with_live(lopts, live))
     finally:
         if live is not None:
             live.close()
-    record_overrides(out / "metrics.json", overrides)
+    cli_lab.record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     u_limit = _u_limit(exp)
     verdict = sim_verdict(res.log, u_limit)
@@ -58,7 +63,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     print(f"  error: rms {m['rms_error_m'] * 1e6:.4f} um, peak {m['peak_abs_error_m'] * 1e6:.4f} um"
           f", final {m['final_error_m'] * 1e9:.3f} nm")
     print(f"  {verdict.line()}")
-    print(f"  log:     {', '.join(str(out / f) for f in log_files(lopts))}")
+    print(f"  log:     {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}")
     print(f"  metrics: {out / 'metrics.json'}")
     print(f"  plot:    {out / 'plot.png'}")
     if args.json:
@@ -82,17 +87,7 @@ def _record_verdict(path: Path, verdict) -> None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``sim``."""
-    s = add_command(
-        subparsers, "sim",
-        help="run an experiment in process against the built-in emulator",
-        description="Run EXPERIMENT (a TOML file, or the name of one in config/experiments) "
-        "with the C controller in the loop and the emulated plant (full state feedback). "
-        "Writes log.csv (t,r,y,u,... in SI units), metrics.json and plot.png to DIR, and "
-        "prints a verdict: ok, unstable (diverged: non-finite, or the tip beyond the "
-        "±1 mm sensor range) or saturated (the command at the voltage limit more than half "
-        "of the last 10 % of the run); the exit code says which. Every file the experiment "
-        "names is validated before DIR is created.",
-    )
+    s = add_command(subparsers, "sim", cmd_sim, help=HELP, description=DESCRIPTION)
     s.add_argument("experiment", help="experiment TOML file or preset name, e.g. "
                    "config/experiments/paper_step_disturbance.toml")
     s.add_argument("--out", metavar="DIR", help="output directory (default runs/<name>)")
@@ -103,5 +98,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="c: the whole loop in C (default); python: the Python reference loop")
     add_lab_options(s, "live view while it runs (default: a window with a display, else a "
                     "status line)")
-    s.set_defaults(func=cmd_sim)
     return s

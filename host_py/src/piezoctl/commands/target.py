@@ -7,8 +7,7 @@
     piezoctl target run EXPERIMENT --port SPEC --out DIR
 
 SPEC is a pyserial URL with an optional ``@BAUD``: ``/dev/ttyACM0`` (2.625 Mbaud default),
-``/dev/pts/N`` (QEMU's host UART), ``socket://127.0.0.1:PORT``. :mod:`piezoctl.cli`
-registers it with :func:`add_parser`.
+``/dev/pts/N`` (QEMU's host UART), ``socket://127.0.0.1:PORT``.
 """
 
 from __future__ import annotations
@@ -20,6 +19,16 @@ from pathlib import Path
 
 from piezoctl.commands._common import add_command, add_lab_options
 from piezoctl.exitcodes import EXIT_CONFIG, EXIT_DEVICE, EXIT_INTERRUPT, EXIT_LINK, EXIT_OK
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl target --help``.
+HELP = "the firmware as a servo: show, configure, start, stop, run an experiment"
+DESCRIPTION = (
+    "The loop runs on the target, paced by its analog front end (the "
+    "STM32F407's ADC, or the emulator bridge under QEMU); the host only configures "
+    "(every value read back) and records (the recorder's stream, gap-free by its "
+    "sequence numbers). 'run' writes log.csv, metrics.json and plot.png like sim. "
+    "Ctrl-C stops the target with the ramp to 0 V."
+)
 
 
 def _open(args: argparse.Namespace):
@@ -128,15 +137,7 @@ def cmd_target(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``target``."""
-    t = add_command(
-        subparsers, "target",
-        help="the firmware as a servo: show, configure, start, stop, run an experiment",
-        description="The loop runs on the target, paced by its analog front end (the "
-        "STM32F407's ADC, or the emulator bridge under QEMU); the host only configures "
-        "(every value read back) and records (the recorder's stream, gap-free by its "
-        "sequence numbers). 'run' writes log.csv, metrics.json and plot.png like sim. "
-        "Ctrl-C stops the target with the ramp to 0 V.",
-    )
+    t = add_command(subparsers, "target", cmd_target, help=HELP, description=DESCRIPTION)
     t.add_argument("action", choices=["info", "upload", "start", "stop", "run"])
     t.add_argument("experiment", nargs="?", help="experiment TOML (upload, run)")
     t.add_argument("--port", required=True, metavar="SPEC",
@@ -151,5 +152,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="keep retrying to open the port this long")
     add_lab_options(t, "run: live view of the records as they arrive (a window with a "
                     "display, else a status line)")
-    t.set_defaults(func=cmd_target)
     return t

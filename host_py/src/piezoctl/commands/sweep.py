@@ -5,6 +5,21 @@ from __future__ import annotations
 import argparse
 import sys
 
+from piezoctl.commands._common import add_command
+
+#: The line of ``piezoctl --help`` and the text of ``piezoctl sweep --help``.
+HELP = "Monte Carlo / grid sweep over plant parameters on Dask"
+DESCRIPTION = (
+    "Run every point of SWEEP (a TOML file or a name in config/sweeps): the "
+    "nonlinear closed loop of its experiment in C and the linearised stability check. "
+    "Writes DIR/results.parquet (one row per point, units in the schema metadata), "
+    "DIR/summary.json (n, fraction_unstable with a 95 %% interval, "
+    "fraction_not_settled, the worst points) and histograms.png / unstable.png. "
+    "Resumable: a rerun into the same DIR skips the points already done. Runs on a "
+    "Dask LocalCluster (one worker process per core) unless --scheduler names a "
+    "cluster."
+)
+
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run ``piezoctl sweep``; returns the exit status."""
@@ -57,18 +72,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``sweep`` subcommand."""
-    p = subparsers.add_parser(
-        "sweep",
-        help="Monte Carlo / grid sweep over plant parameters on Dask",
-        description="Run every point of SWEEP (a TOML file or a name in config/sweeps): the "
-        "nonlinear closed loop of its experiment in C and the linearised stability check. "
-        "Writes DIR/results.parquet (one row per point, units in the schema metadata), "
-        "DIR/summary.json (n, fraction_unstable with a 95 %% interval, "
-        "fraction_not_settled, the worst points) and histograms.png / unstable.png. "
-        "Resumable: a rerun into the same DIR skips the points already done. Runs on a "
-        "Dask LocalCluster (one worker process per core) unless --scheduler names a "
-        "cluster.",
-    )
+    p = add_command(subparsers, "sweep", cmd_sweep, help=HELP, description=DESCRIPTION)
     p.add_argument("sweep", help="sweep TOML file or preset name, e.g. paper_box_montecarlo")
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/sweep_<name>)")
     p.add_argument("--n", type=int, metavar="N", help="random draws (default: the file's n)")
@@ -84,5 +88,4 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     from piezoctl.cli_lab import add_output_options
 
     add_output_options(p)
-    p.set_defaults(func=cmd_sweep)
     return p
