@@ -217,13 +217,16 @@ def make_plant(params: PlantParams, hysteresis: MRCModel | None, Ts: float,
     params, hysteresis, Ts, substeps
         As :class:`~piezoctl_emulator.plant.Plant`.
     engine : {"c", "python"}
-        Which implementation.
+        Which implementation.  The C kernel has only the MRC hysteresis: with another
+        kind (Bouc-Wen, Prandtl-Ishlinskii) ``"c"`` gives the Python plant.
 
     Returns
     -------
     CPlant or Plant
     """
     if engine == "c":
+        if hysteresis is not None and not isinstance(hysteresis, MRCModel):
+            return Plant(params, hysteresis, Ts, substeps)
         return CPlant(params, hysteresis, Ts, substeps)
     if engine == "python":
         return Plant(params, hysteresis, Ts, substeps)

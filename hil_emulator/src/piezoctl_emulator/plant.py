@@ -23,6 +23,7 @@ from piezoctl_core.plant import PlantParams, check_param
 
 from .bouc_wen import BoucWenModel
 from .hysteresis import MRCModel
+from .prandtl_ishlinskii import PIModel
 
 __all__ = ["Plant", "PlantSettings"]
 
@@ -77,8 +78,9 @@ class Plant(PlantSettings):
                  substeps: int = 4) -> None:
         if not isinstance(params, PlantParams):
             raise TypeError(f"params must be PlantParams, got {type(params).__name__}")
-        if hysteresis is not None and not isinstance(hysteresis, (MRCModel, BoucWenModel)):
-            raise TypeError(f"hysteresis must be MRCModel, BoucWenModel or None, "
+        if hysteresis is not None and not isinstance(hysteresis,
+                                                        (MRCModel, BoucWenModel, PIModel)):
+            raise TypeError(f"hysteresis must be MRCModel, BoucWenModel, PIModel or None, "
                             f"got {type(hysteresis).__name__}")
         self._Ts = check_param("Ts", Ts, "pos")
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:

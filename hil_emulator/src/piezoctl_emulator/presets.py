@@ -18,8 +18,17 @@ from piezoctl_core.plant import PlantParams, display_path, read_preset
 
 from .bouc_wen import BoucWenModel
 from .hysteresis import MRCModel
+from .prandtl_ishlinskii import PIModel
 
-__all__ = ["load_hysteresis", "load_plant"]
+__all__ = ["HYSTERESIS_KINDS", "load_hysteresis", "load_plant"]
+
+#: ``kind`` of a hysteresis preset -> (model class, its fields: numbers or lists of numbers,
+#: None for a required field). MRC's own validation stays in :func:`load_hysteresis`.
+HYSTERESIS_KINDS: dict[str, tuple[type, dict[str, object]]] = {
+    "bouc_wen": (BoucWenModel, {"k_bw": None, "A": None, "beta": None, "gamma": None,
+                                "n": 1.0}),
+    "prandtl_ishlinskii": (PIModel, {"w0": 0.0, "r": [], "w": []}),
+}
 
 
 def load_hysteresis(name_or_path: str | os.PathLike[str],
@@ -47,11 +56,12 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
         raise ValueError(f"{shown}: field hysteresis: must be a table, got {t!r}")  # noqa: TRY004
     if isinstance(patch, PlantParams):
         patch = {"h_p": patch.h_p, "w_p": patch.w_p, "l_p": patch.l_p}
-    if t.get("kind", "mrc") == "bouc_wen":
-        return _bouc_wen(t, patch, shown)
-    if t.get("kind", "mrc") != "mrc":
-        raise ValueError(f"{shown}: field hysteresis.kind: must be 'mrc' or 'bouc_wen', "
-                         f"got {t.get('kind')!r}")
+    kind = t.get("kind", "mrc")
+    if kind in HYSTERESIS_KINDS:
+        return _other_kind(kind, t, patch, shown)
+    if kind != "mrc":
+        raise ValueError(f"{shown}: field hysteresis.kind: must be one of "
+                         f"{', '.join(['mrc', *HYSTERESIS_KINDS])}, got {kind!r}")
     allowed = ("name", "description", "kind", "beta", "e_rc", "gamma")
     for key in t:
         if key not in allowed:
@@ -75,21 +85,28 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
         raise ValueError(f"{shown}: field hysteresis.{exc}") from None
 
 
-def _bouc_wen(t: dict, patch: dict, shown: str) -> BoucWenModel:
-    """A ``kind = "bouc_wen"`` hysteresis table (fields k_bw, A, beta, gamma, n)."""
-    allowed = ("name", "description", "kind", "k_bw", "A", "beta", "gamma", "n")
+def _other_kind(kind: str, t: dict, patch: dict, shown: str) -> BoucWenModel | PIModel:
+    """A non-MRC hysteresis table (``kind`` in :data:`HYSTERESIS_KINDS`)."""
+    cls, fields = HYSTERESIS_KINDS[kind]
+    allowed = ("name", "description", "kind", *fields)
     for key in t:
         if key not in allowed:
             raise ValueError(f"{shown}: field hysteresis.{key}: unknown field "
                              f"(allowed: {', '.join(allowed)})")
-    for key in ("k_bw", "A", "beta", "gamma", "n"):
-        v = t.get(key, 1.0 if key == "n" else None)
-        if v is None:
+    for key, default in fields.items():
+        v = t.get(key, default)
+        if v is None or (isinstance(default, list) and key not in t):
             raise ValueError(f"{shown}: field hysteresis.{key}: missing")
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ValueError(f"{shown}: field hysteresis.{key}: must be a number, got {v!r}")  # noqa: TRY004
+        if isinstance(default, list) and not isinstance(v, list):
+            raise ValueError(f"{shown}: field hysteresis.{key}: must be a list of numbers, "  # noqa: TRY004
+                             f"got {v!r}")
+        for i, x in enumerate(v if isinstance(default, list) else [v]):
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                idx = f"[{i}]" if isinstance(default, list) else ""
+                raise ValueError(f"{shown}: field hysteresis.{key}{idx}: must be a number, "  # noqa: TRY004
+                                 f"got {x!r}")
     try:
-        return BoucWenModel.from_preset(t, patch)
+        return cls.from_preset(t, patch)
     except ValueError as exc:
         raise ValueError(f"{shown}: field hysteresis.{exc}") from None
 
