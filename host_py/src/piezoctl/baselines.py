@@ -26,6 +26,7 @@ from piezoctl.controller import (
     CController,
     LawParams,
     MrcParams,
+    SlidingModeParams,
     apply_overrides,
     load_preset,
     manifold_c,
@@ -52,25 +53,14 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class CsmcParams(LawParams):
+class CsmcParams(SlidingModeParams):
     """Parameters of the CSMC law (eqs. B.4-B.19, B.17 corrected), SI units.
 
-    Attributes mirror ``pz_csmc_params_t``; ``cb_bar = c4 / Lbar``; ``r_rate_max`` [m/s]
-    is the slope limit of the internal reference (0: no limiter, rdot_d = 0).
+    Attributes mirror ``pz_csmc_params_t``: the :class:`SlidingModeParams` fields (``c``
+    has 4 entries), then these; ``r_rate_max`` [m/s] is the slope limit of the internal
+    reference (0: no limiter, rdot_d = 0).
     """
 
-    Ts: float
-    phi_l: float
-    c: tuple[float, float, float, float]
-    cb_bar: float
-    alpha_bar: tuple[float, float, float, float]
-    alpha_sup: tuple[float, float, float, float]
-    delta: tuple[float, float, float, float]
-    beta_bar: float
-    beta_sup: float
-    gamma_bar: float
-    gamma_sup: float
-    gamma_inf: float
     tau_bar: float
     tau_sup: float
     tau_inf: float

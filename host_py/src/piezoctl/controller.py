@@ -233,15 +233,33 @@ class LawParams:
 
 
 @dataclass(frozen=True)
-class IcsmcParams(LawParams):
-    """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
+class SlidingModeParams(LawParams):
+    """The leading fields the ICSMC and the CSMC structs share (what
+    :func:`sliding_mode_fields` reads, but ``delta_d`` and ``lam``), in SI units.
 
-    Attributes mirror ``pz_icsmc_params_t``; ``cb_bar`` is ``C^T Bbar = c4 / Lbar``.
+    Attributes
+    ----------
+    Ts : float
+        Sample time [s].
+    phi_l : float
+        Tip mode-shape value of the nominal plant.
+    c : tuple of float
+        Manifold coefficients (5 for ICSMC, 4 for CSMC).
+    cb_bar : float
+        ``C^T Bbar = c4 / Lbar``.
+    alpha_bar, alpha_sup : tuple of 4 float
+        Nominal and sup bounds of alpha.
+    delta : tuple of 4 float
+        Gains delta_1..4.
+    beta_bar, beta_sup : float
+        Bounds of beta.
+    gamma_bar, gamma_sup, gamma_inf : float
+        Bounds of gamma.
     """
 
     Ts: float
     phi_l: float
-    c: tuple[float, float, float, float, float]
+    c: tuple[float, ...]
     cb_bar: float
     alpha_bar: tuple[float, float, float, float]
     alpha_sup: tuple[float, float, float, float]
@@ -251,6 +269,16 @@ class IcsmcParams(LawParams):
     gamma_bar: float
     gamma_sup: float
     gamma_inf: float
+
+
+@dataclass(frozen=True)
+class IcsmcParams(SlidingModeParams):
+    """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
+
+    Attributes mirror ``pz_icsmc_params_t``: the :class:`SlidingModeParams` fields
+    (``c`` has 5 entries), then these.
+    """
+
     delta_d: float
     lam: float
     u_limit: float = U_ABS_MAX

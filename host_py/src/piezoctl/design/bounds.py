@@ -19,7 +19,33 @@ def _tuple4(xs) -> tuple[float, float, float, float]:
 
 
 @dataclass(frozen=True)
-class IcsmcBounds:
+class SlidingBounds:
+    """The alpha, beta and gamma bounds both sliding-mode designs compute (ICSMC's
+    Table 5 and CSMC's Table 3 share the names; what ``*_bar`` is differs: see
+    :class:`IcsmcBounds`, :class:`CsmcBounds`).
+
+    Attributes
+    ----------
+    alpha_bar, alpha_sup, alpha_inf, alpha_mid : tuple of 4 float
+    beta_bar, beta_sup, beta_inf, beta_nominal : float
+    gamma_bar, gamma_sup, gamma_inf : float
+    """
+
+    alpha_bar: tuple[float, float, float, float]
+    alpha_sup: tuple[float, float, float, float]
+    alpha_inf: tuple[float, float, float, float]
+    alpha_mid: tuple[float, float, float, float]
+    beta_bar: float
+    beta_sup: float
+    beta_inf: float
+    beta_nominal: float
+    gamma_bar: float
+    gamma_sup: float
+    gamma_inf: float
+
+
+@dataclass(frozen=True)
+class IcsmcBounds(SlidingBounds):
     """Bounds of eqs. (16a-c) over the uncertainty box (the entries of Table 5).
 
     Attributes
@@ -40,21 +66,9 @@ class IcsmcBounds:
         ``gamma = L / c4``: nominal, sup, inf.
     """
 
-    alpha_bar: tuple[float, float, float, float]
-    alpha_sup: tuple[float, float, float, float]
-    alpha_inf: tuple[float, float, float, float]
-    alpha_mid: tuple[float, float, float, float]
-    beta_bar: float
-    beta_sup: float
-    beta_inf: float
-    beta_nominal: float
-    gamma_bar: float
-    gamma_sup: float
-    gamma_inf: float
-
 
 @dataclass(frozen=True)
-class CsmcBounds:
+class CsmcBounds(SlidingBounds):
     """Bounds of eqs. (B.9-B.12) over the uncertainty box (the entries of Table 3).
 
     ``alpha_bar`` is nominal, ``beta_bar`` the one-sided-disturbance midpoint,
@@ -62,17 +76,6 @@ class CsmcBounds:
     the nominal values).
     """
 
-    alpha_bar: tuple[float, float, float, float]
-    alpha_sup: tuple[float, float, float, float]
-    alpha_inf: tuple[float, float, float, float]
-    alpha_mid: tuple[float, float, float, float]
-    beta_bar: float
-    beta_sup: float
-    beta_inf: float
-    beta_nominal: float
-    gamma_bar: float
-    gamma_sup: float
-    gamma_inf: float
     gamma_nominal: float
     tau_bar: float
     tau_sup: float
