@@ -79,6 +79,7 @@ from typing import Any
 
 from piezoctl_core.protocol import load_protocol
 
+from .bench_params import Reply, answer_param, valid_link_timeout, valid_watchdog
 from .cplant import make_plant
 from .devices import (
     Amplifier,
@@ -95,8 +96,6 @@ __all__ = ["CLOCKS", "LINK_TIMEOUT_S", "EmulatedBench"]
 CLOCKS = ("lockstep", "realtime")
 #: Lockstep dead-peer timeout (wall clock): twice the host's 5 s lockstep read timeout.
 LINK_TIMEOUT_S = 10.0
-
-Reply = tuple[str, dict[str, Any], int]
 
 #: CAN node that sends each reply (the bench emulates the amplifier and the DAQ).
 _SENDER = {"Measurement": "daq", "Heartbeat": "amplifier", "ParamValue": "amplifier",
@@ -138,9 +137,9 @@ class EmulatedBench:
                         "plant_engine": plant_engine, "link_timeout_s": link_timeout_s}
         if clock not in CLOCKS:
             raise ValueError(f"clock: must be one of {', '.join(CLOCKS)}, got {clock!r}")
-        if not _valid_watchdog(watchdog_ms):
+        if not valid_watchdog(watchdog_ms):
             raise ValueError(f"watchdog_ms: must be a number in 1..1000, got {watchdog_ms!r}")
-        if not _valid_link_timeout(link_timeout_s):
+        if not valid_link_timeout(link_timeout_s):
             raise ValueError("link_timeout_s: must be a number in 0.05..3600, got "
                              f"{link_timeout_s!r}")
         if seq_bits not in (8, 16):
@@ -149,9 +148,6 @@ class EmulatedBench:
         p = self._proto
         self._status_bit = {b.name: b.value for b in p.status_bits}
         self._err = {e.name: e.code for e in p.errors}
-        self._params = {q.name: q for q in p.params}
-        self._param_by_id = {q.id: q for q in p.params}
-        self._nodes = p.nodes
         self.clock = clock
         self.experiment = experiment
         self._devices = devices if devices is not None else DeviceConfig.ideal()
@@ -456,57 +452,11 @@ class EmulatedBench:
         return out
 
     def _on_param(self, msg_name: str, fields: dict[str, Any], seq: int) -> list[Reply]:
-        target = int(fields["target"])
-        ours = (self._nodes["amplifier"], self._nodes["daq"], self._nodes["broadcast"])
-        if target not in ours:
-            self._counters["other_target"] += 1
-            return []
-        self._counters["param_requests"] += 1
-        pid = int(fields["param"])
-        param = self._param_by_id.get(pid)
-        ok, bad, ro = self._err["OK"], self._err["BAD_PARAM"], self._err["READ_ONLY"]
-        result = ok
-        if param is None:
-            self._counters["param_errors"] += 1
-            return [("ParamValue", {"param": pid, "value": 0.0, "result": bad}, seq)]
-        name = param.name
-        if msg_name == "ParamSet":
-            value = float(fields["value"])
-            if name == "WATCHDOG_MS":
-                if _valid_watchdog(value):
-                    self.watchdog_ms = value
-                else:
-                    result = bad
-            elif name == "VOLTAGE_LIMIT":
-                if not self.amplifier.set_voltage_limit(value):
-                    result = bad
-            else:  # SAMPLE_RATE (fixed by the experiment), PROTOCOL_VERSION, NODE_ID
-                result = ro
-            if result != ok:
-                self._counters["param_errors"] += 1
-        current = {
-            "WATCHDOG_MS": self.watchdog_ms,
-            "VOLTAGE_LIMIT": self.amplifier.voltage_limit,
-            "SAMPLE_RATE": self.rate_hz,
-            "PROTOCOL_VERSION": float(self._proto.version),
-            "NODE_ID": float(target if target == self._nodes["daq"]
-                             else self._nodes["amplifier"]),
-        }.get(name, 0.0)
-        return [("ParamValue", {"param": pid, "value": float(current), "result": result}, seq)]
+        return answer_param(self, self._proto, self._counters, msg_name, fields, seq)
 
     def __repr__(self) -> str:
         return (f"EmulatedBench(plant={self.experiment.plant!r}, rate_hz={self.rate_hz!r}, "
                 f"clock={self.clock!r}, k={self._k}, watchdog_ms={self.watchdog_ms!r})")
-
-
-def _valid_watchdog(v: Any) -> bool:
-    return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            and 1.0 <= v <= 1000.0)
-
-
-def _valid_link_timeout(v: Any) -> bool:
-    return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            and 0.05 <= v <= 3600.0)
 
 
 def _known(proto: Any, name: str) -> bool:
