@@ -20,6 +20,18 @@ static uint32_t pz_batch_control(const pz_batch_t *b, const pz_icsmc_input_t *in
                                  pz_icsmc_output_t *out)
 {
     switch (b->kind) {
+    case PZ_BATCH_ICSMC_FF: {
+        pz_icsmc_ff_input_t fin;
+        for (int i = 0; i < 4; ++i) fin.x[i] = in->x[i];
+        fin.r = in->r;
+        for (int i = 0; i < 4; ++i) fin.rd[i] = 0;
+        if (b->rd != NULL) {
+            const double *rf = b->rd + 5u * (size_t)b->k;
+            fin.r = (pz_real)rf[0];
+            for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)rf[1 + i];
+        }
+        return pz_icsmc_ff_step((pz_icsmc_ff_t *)b->ctrl, &fin, out);
+    }
     case PZ_BATCH_ICSMC: return pz_icsmc_step((pz_icsmc_t *)b->ctrl, in, out);
     case PZ_BATCH_CSMC: return pz_csmc_step((pz_csmc_t *)b->ctrl, in, out);
     case PZ_BATCH_IVSC: return pz_ivsc_step((pz_ivsc_t *)b->ctrl, in, out);
@@ -38,7 +50,7 @@ static uint32_t pz_batch_control(const pz_batch_t *b, const pz_icsmc_input_t *in
 uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
 {
     if (b == NULL || b->plant == NULL || b->r == NULL || b->f_m == NULL || b->rec == NULL ||
-        (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_LQR ||
+        (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_ICSMC_FF ||
         (b->obs != NULL && b->x_true == NULL)) {
         return 0u;
     }

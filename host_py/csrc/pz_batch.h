@@ -8,7 +8,8 @@
  * Per step k (the order of piezoctl.sim's Python loop, which stays the reference):
  *   x = plant state; t = k Ts
  *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
- *   out = controller step(xc, r[k]); with an observer: predict(out.u)
+ *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]); with an observer:
+ *   predict(out.u)
  *   record row k; plant step(out.u, f_m[k])
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
@@ -37,6 +38,7 @@ extern "C" {
 #define PZ_BATCH_CSMC 2u           /**< ctrl is a pz_csmc_t */
 #define PZ_BATCH_IVSC 3u           /**< ctrl is a pz_ivsc_t */
 #define PZ_BATCH_LQR 4u            /**< ctrl is a pz_lqr_t */
+#define PZ_BATCH_ICSMC_FF 5u       /**< ctrl is a pz_icsmc_ff_t (feedforward ICSMC) */
 
 /** One experiment: what to step, the inputs, the record (all caller-owned). */
 typedef struct {
@@ -47,6 +49,9 @@ typedef struct {
     const double *r;          /**< n references [m] */
     const double *f_m;        /**< n disturbance forces [N] */
     const double *perturb;    /**< n x 3 added to the observer's measurements, or NULL */
+    const double *rd;         /**< ICSMC_FF: n x 5 feedforward reference r_f and its
+                                   derivatives 1..4 (the controller's r is r_f; the record
+                                   keeps r), or NULL (r, derivatives 0: static inverse) */
     double *rec;              /**< n x PZ_BATCH_NCOL record rows */
     double *x_true;           /**< n x 4 true states (with an observer), or NULL */
     double Ts;                /**< control period [s] */

@@ -11,6 +11,21 @@
  * Discretisation (docs/decisions/003-discretisation-and-safety.md): z is advanced by forward
  * rectangle z_k = z_{k-1} + Ts e_k before s_k is formed, and held in a compensated
  * (Kahan) sum so that float32 keeps nm-level increments.
+ *
+ * Reference feedforward (issue 15, pz_icsmc_ff_*): the plant inverse of the nominal model
+ * (8) along the reference. With q_d = r / phi_l and the caller's derivatives
+ * rd = [r', r'', r''', r''''] (the C does not differentiate: deterministic, exact for an
+ * analytic reference; docs/design.md):
+ *   Q_d   = -(m q_d'' + g q_d' + k q_d) / k1                   (8a with F_m = 0)
+ *   u_lin = L Q_d'' + R Q_d' + k2 Q_d + k3 q_d                 (8b without f)
+ *   x_d   = [q_d, q_d', Q_d, Q_d']
+ * and the ICSMC acts on the error e = x - x_d (z is unchanged: r - phi_l x1 = -phi_l e1):
+ *   s = c . e + c5 z,  u = u_lin + fhat(x3) - abar . e - bbar - w(e) s,
+ *   w(e) = sum kg_i e_i^2 + kbg + g_r r
+ * i.e. u = u_ff + u_fb with u_ff = u_lin + fhat(Q_d) (the inverse, the MRC estimate for
+ * the hysteresis part) and the feedback's own fhat(x3) - fhat(Q_d). At rd = 0 and a
+ * constant r, u_lin + abar . x_d = -gbar c5 r: the static part of (23). Saturation,
+ * anti-windup and the NaN rules are those of the ICSMC; a non-finite rd is an input fault.
  */
 #ifndef PZ_ICSMC_H
 #define PZ_ICSMC_H
@@ -64,9 +79,42 @@ typedef struct {
     pz_real g_rneg;        /**< g_r for r < 0 */
     pz_real gbar_c5;       /**< gamma_bar c5 */
     pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
+    uint32_t has_ff;       /**< 1 after pz_icsmc_ff_init: the reference feedforward is on */
+    pz_real ff_x[4][5];    /**< x_d = ff_x . [r, r', r'', r''', r''''] */
+    pz_real ff_u[5];       /**< u_lin = ff_u . [r, r', r'', r''', r''''] */
+    pz_real xd[4];         /**< x_d of the last step (diagnostic; 0 without feedforward) */
+    pz_real u_ff;          /**< u_lin of the last step [V] (diagnostic) */
     uint32_t status;       /**< latched faults (PARAM, STATE) */
     uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
 } pz_icsmc_t;
+
+/** Nominal model of eq. (8) for the reference feedforward, SI units. */
+typedef struct {
+    pz_real m;             /**< equivalent mass, > 0 */
+    pz_real g;             /**< damping */
+    pz_real k;             /**< stiffness */
+    pz_real k1;            /**< coupling of Q into (8a), != 0 */
+    pz_real k2;            /**< inverse capacitance */
+    pz_real k3;            /**< coupling of q into (8b) */
+    pz_real L;             /**< shunt inductance, > 0 */
+    pz_real R;             /**< shunt resistance */
+} pz_ff_model_t;
+
+/** Parameters of the ICSMC with reference feedforward. */
+typedef struct {
+    pz_icsmc_params_t icsmc; /**< the feedback law */
+    pz_ff_model_t model;     /**< nominal model the inverse is taken of */
+} pz_icsmc_ff_params_t;
+
+/** Input of the feedforward ICSMC: the neutral input and the reference's derivatives. */
+typedef struct {
+    pz_real x[4];          /**< [q, dq/dt, Q, dQ/dt] in SI units */
+    pz_real r;             /**< tip reference [m] */
+    pz_real rd[4];         /**< r', r'', r''', r'''' [m/s^j] */
+} pz_icsmc_ff_input_t;
+
+typedef pz_icsmc_t pz_icsmc_ff_t;            /**< the same instance, has_ff = 1 */
+typedef pz_ctrl_output_t pz_icsmc_ff_output_t; /**< the neutral output */
 
 /**
  * @brief Validate and copy the parameters, precompute the step's coefficients, reset.
@@ -111,6 +159,47 @@ uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_ou
  */
 uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
                             pz_icsmc_output_t *out);
+
+/**
+ * @brief Initialise an ICSMC with the reference feedforward (pz_icsmc_init of
+ *        params->icsmc, then the inverse's coefficients from params->model).
+ * @param inst   instance (caller-owned)
+ * @param params parameters; copied
+ * @return PZ_OK; PZ_FAULT_PARAM (latched) for invalid ICSMC or model parameters (m, L > 0,
+ *         k1 != 0, all finite, coefficients representable); PZ_FAULT_UNINIT for NULL inst.
+ */
+uint32_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params);
+
+/**
+ * @brief As pz_icsmc_reset (the feedforward has no memory).
+ * @param inst initialised instance
+ * @return as pz_icsmc_reset
+ */
+uint32_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst);
+
+/**
+ * @brief One control period with the reference feedforward (the law in the file header).
+ *
+ * On an instance without feedforward (pz_icsmc_init) rd is ignored: pz_icsmc_step.
+ * @param inst initialised instance
+ * @param in   state estimate, reference and its derivatives
+ * @param out  as pz_icsmc_step
+ * @return as pz_icsmc_step; a non-finite in->rd is PZ_FAULT_INPUT (0 V, nothing committed)
+ */
+uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                          pz_icsmc_ff_output_t *out);
+
+/**
+ * @brief pz_icsmc_ff_step with the hysteresis estimate supplied by the caller (as
+ *        pz_icsmc_step_fhat).
+ * @param inst initialised instance
+ * @param in   state estimate, reference and its derivatives
+ * @param fhat hysteresis estimate [V]; non-finite -> PZ_FAULT_INPUT
+ * @param out  as pz_icsmc_step
+ * @return as pz_icsmc_ff_step
+ */
+uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                               pz_real fhat, pz_icsmc_ff_output_t *out);
 
 /**
  * @brief Check ICSMC parameters without an instance.

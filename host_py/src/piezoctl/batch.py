@@ -29,7 +29,7 @@ __all__ = ["ENGINES", "BatchRun", "disturbance_series", "reference_series", "run
 ENGINES = ("c", "python")
 
 _KINDS = {"icsmc": "PZ_BATCH_ICSMC", "csmc": "PZ_BATCH_CSMC", "ivsc": "PZ_BATCH_IVSC",
-          "lqr": "PZ_BATCH_LQR"}
+          "lqr": "PZ_BATCH_LQR", "icsmc_ff": "PZ_BATCH_ICSMC_FF"}
 
 #: Steps per C call: a chunk is a few ms of C, so the log can be written as the run goes.
 CHUNK_STEPS = 5000
@@ -180,6 +180,12 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     if x_true is not None:
         keep.append(ffi.from_buffer("double[]", x_true))
         b.x_true = keep[-1]
+    if kind == "PZ_BATCH_ICSMC_FF":
+        # the feedforward reference the Python loop's IcsmcFf.step takes, k = 0..n-1
+        rf = ctrl.feedforward_series(n)
+        if rf is not None:
+            keep.append(ffi.from_buffer("double[]", np.ascontiguousarray(rf, dtype=np.float64)))
+            b.rd = keep[-1]
     b.Ts, b.n, b.k, b.timing = Ts, n, 0, int(bool(timing))
     while b.k < n:
         k0 = b.k

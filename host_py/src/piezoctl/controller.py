@@ -419,6 +419,7 @@ ControllerFactory = Callable[[Path, float, str, Mapping[str, Any]], Controller]
 #: of that kind is loaded (no module registers anything by being imported).
 CONTROLLER_KINDS: dict[str, str] = {
     "icsmc": "piezoctl.controller:_icsmc_factory",
+    "icsmc_ff": "piezoctl.controller_ff:_icsmc_ff_factory",
     "csmc": "piezoctl.baselines:_csmc_factory",
     "ivsc": "piezoctl.baselines:_ivsc_factory",
     "lqr": "piezoctl.baselines:_lqr_factory",

@@ -137,6 +137,8 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     t_wall = time.monotonic()
     params, hysteresis = plant if plant is not None else load_plant(exp.plant)
     ctrl = controller_factory(exp)
+    if hasattr(ctrl, "set_reference"):  # a reference feedforward (icsmc_ff) needs r', r'', ...
+        ctrl.set_reference(exp.reference)
     obs = None
     if exp.observer is not None:
         from piezoctl.observer import load_observer

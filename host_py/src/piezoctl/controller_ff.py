@@ -1,0 +1,210 @@
+"""The ICSMC with reference feedforward (issue 15.3): kind ``icsmc_ff``.
+
+The C law (``pz_icsmc_ff_*`` in ``controller_c/include/pz/pz_icsmc.h``) adds to the ICSMC
+feedback the inverse of the nominal model (8) along the reference: the state ``x_d`` and
+the voltage ``u_lin`` that make the nominal linear model follow ``r`` exactly, the MRC
+estimate for the hysteresis part, and the ICSMC acting on ``x - x_d``. It needs the
+reference's first four derivatives; the C does not differentiate. They come from the
+reference's description (:func:`piezoctl.design.ffref.feedforward_reference`: analytic
+for a sine, jumps and the start of a sine smoothed over ``[feedforward] smooth_s``),
+evaluated at ``k Ts`` for the k-th step since reset: the same numbers on the Python and
+the C batch engine (``docs/design.md``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from piezoctl_core.plant import PlantParams
+
+from piezoctl.controller import (
+    CController,
+    IcsmcParams,
+    StepOutput,
+    apply_overrides,
+    load_preset,
+    output_fields,
+    preset_mrc,
+    sliding_mode_fields,
+)
+from piezoctl.cstruct import pack
+from piezoctl.design.ffref import SMOOTH_S, feedforward_reference, feedforward_series
+
+__all__ = ["FfModel", "IcsmcFf", "IcsmcFfParams"]
+
+_ZERO = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class FfModel:
+    """The nominal model of eq. (8) the inverse is taken of (``pz_ff_model_t``), SI units."""
+
+    m: float
+    g: float
+    k: float
+    k1: float
+    k2: float
+    k3: float
+    L: float
+    R: float
+
+    @classmethod
+    def from_plant(cls, p: PlantParams) -> FfModel:
+        """The model fields of a :class:`piezoctl_core.plant.PlantParams`."""
+        return cls(p.m, p.g, p.k, p.k1, p.k2, p.k3, p.L, p.R)
+
+    def to_c(self, ffi: Any) -> Any:
+        """The ``pz_ff_model_t *`` for ``ffi``."""
+        return pack(ffi, "pz_ff_model_t", self)
+
+
+@dataclass(frozen=True)
+class IcsmcFfParams(IcsmcParams):
+    """ICSMC parameters (:class:`piezoctl.controller.IcsmcParams`), the nominal model of
+    the feedforward (``pz_icsmc_ff_params_t``) and the smoothing time of its reference."""
+
+    model: FfModel = field(kw_only=True)
+    smooth_s: float = field(default=SMOOTH_S, kw_only=True)
+
+    _c_type = "pz_icsmc_ff_params_t"
+
+    @classmethod
+    def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcFfParams:
+        """Load an ``icsmc_ff`` preset: the tables of an ICSMC preset and ``[feedforward]``
+        with ``model`` = the plant preset the inverse is taken of (default: the
+        ``nominal_plant``) and ``smooth_s`` [s] (default 0.02,
+        :func:`piezoctl.design.ffref.feedforward_reference`)."""
+        path, root, head, nominal = load_preset(
+            name_or_path, "icsmc_ff",
+            ["manifold", "bounds", "gains", "hysteresis_estimate", "output", "feedforward"])
+        ff = root.sub("feedforward", required=False)
+        ff.reject_unknown(["model", "smooth_s"])
+        model = (PlantParams.from_preset(ff.preset("model", "plants")) if ff.has("model")
+                 else nominal)
+        return cls(Ts=Ts, **sliding_mode_fields(root, nominal, 5),
+                   mrc=preset_mrc(root, nominal, True),
+                   **output_fields(root, antiwindup=True),
+                   name=head.string("name", Path(path).stem), source=str(path),
+                   model=FfModel.from_plant(model),
+                   smooth_s=ff.number("smooth_s", SMOOTH_S, nonnegative=True))
+
+    def feedback(self) -> IcsmcParams:
+        """The ICSMC parameters alone (the feedback law without the feedforward)."""
+        kw = {f: getattr(self, f) for f in IcsmcParams.__dataclass_fields__}
+        return IcsmcParams(**kw)
+
+    def to_c(self, ffi: Any) -> Any:
+        """The ``pz_icsmc_ff_params_t *`` for ``ffi``."""
+        p = ffi.new("pz_icsmc_ff_params_t *")
+        p.icsmc = self.feedback().to_c(ffi)[0]
+        p.model = self.model.to_c(ffi)[0]
+        return p
+
+
+class IcsmcFf(CController):
+    """The C ICSMC with reference feedforward.
+
+    :meth:`step` follows the feedforward reference of the reference given to
+    :meth:`set_reference` at ``k Ts`` for the k-th step since :meth:`reset` (without one:
+    ``r`` with derivatives 0, the static inverse); :meth:`step_ff` takes them explicitly.
+
+    Parameters
+    ----------
+    params : IcsmcFfParams
+    precision : {"f64", "f32"}
+
+    Raises
+    ------
+    ValueError
+        When the C side rejects the parameters (``PZ_FAULT_PARAM``).
+    """
+
+    _kind = "icsmc_ff"
+
+    def __init__(self, params: IcsmcFfParams, precision: str = "f64") -> None:
+        super().__init__(params, precision)
+        self._ref: Any = None
+        self._k = 0
+        self._step_fn: Callable[..., Any] = self.lib.pz_icsmc_ff_step
+
+    def set_reference(self, ref: Any) -> None:
+        """The reference :meth:`step` follows (None: the ``r`` it is given).
+
+        Parameters
+        ----------
+        ref : Reference or None
+            The experiment's reference; the step counter restarts at 0.
+        """
+        self._ref, self._k = ref, 0
+
+    def reset(self) -> None:
+        """Integral and hysteresis memory back to the start, step counter to 0."""
+        super().reset()
+        self._k = 0
+
+    def step(self, x: Sequence[float], r: float) -> StepOutput:
+        """One control period for state ``x``. With a bound reference the controller
+        follows its ``r_f`` and derivatives at ``k Ts`` (``r_f = r`` except just after a
+        jump or the start of a sine); without, ``r`` and derivatives 0."""
+        rd: Sequence[float] = _ZERO
+        if self._ref is not None:
+            rf = feedforward_reference(self._ref, self._k * self.params.Ts,
+                                       self.params.smooth_s)
+            r, rd = rf[0], rf[1:]
+        self._k += 1
+        return self.step_ff(x, r, rd)
+
+    def feedforward_series(self, n: int) -> np.ndarray:
+        """The feedforward reference (r_f and 4 derivatives) :meth:`step` uses for steps
+        0..n-1, for the C batch engine; r_f = NaN rows mean none is bound.
+
+        Parameters
+        ----------
+        n : int
+            Steps.
+
+        Returns
+        -------
+        ndarray, shape (n, 5) or None
+            None when no reference is bound.
+        """
+        if self._ref is None:
+            return None  # type: ignore[return-value]
+        return feedforward_series(self._ref, n, self.params.Ts, self.params.smooth_s)
+
+    def step_ff(self, x: Sequence[float], r: float, rd: Sequence[float]) -> StepOutput:
+        """One control period with the reference's derivatives ``rd`` (1st to 4th) given.
+
+        Parameters
+        ----------
+        x : sequence of 4 float
+            State ``[q, dq/dt, Q, dQ/dt]``.
+        r : float
+            Reference [m].
+        rd : sequence of 4 float
+            Its first four derivatives [m/s^j].
+
+        Returns
+        -------
+        StepOutput
+        """
+        i, o = self._in, self._out
+        i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
+        i.r = r
+        i.rd[0], i.rd[1], i.rd[2], i.rd[3] = rd[0], rd[1], rd[2], rd[3]
+        self._step_fn(self._inst, i, o)
+        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
+
+    @property
+    def feedforward_state(self) -> tuple[list[float], float]:
+        """``(x_d, u_lin)`` of the last step (the model inverse's state and voltage)."""
+        return [float(v) for v in self._inst.xd], float(self._inst.u_ff)
+
+
+def _icsmc_ff_factory(path: Path, Ts: float, precision: str,
+                      ov: Mapping[str, Any]) -> IcsmcFf:
+    return IcsmcFf(apply_overrides(IcsmcFfParams.from_toml(path, Ts=Ts), ov, True), precision)
