@@ -63,3 +63,17 @@ def test_step_disturbance_rejected_and_the_step_smoothed():
     assert float(np.max(np.abs((log["y"] - log["r"])[after]))) <= 0.1e-6
     # the 20 ms smoothed step asks for far less than the rail (feedback only: 80 V)
     assert float(np.max(np.abs(log["u"]))) < 40.0
+
+
+def test_equal_voltage_comparison():
+    """The report's comparison: the LQR's gain bisected to the feedforward design's peak
+    |u| (within 1 %), and the feedforward design tracks better than both baselines."""
+    from piezoctl.tracking import BASELINES, equal_voltage_markdown, equal_voltage_rows
+
+    rows = equal_voltage_rows()
+    by = {(r.frequency_hz, r.controller): r for r in rows}
+    for f in (1.0, 5.0):
+        ff = by[f, FF]
+        assert abs(by[f, "lqr_paper"].peak_abs_u_V - ff.peak_abs_u_V) <= 0.01 * ff.peak_abs_u_V
+        assert all(ff.peak_error_rel < by[f, b].peak_error_rel for b in BASELINES)
+    assert "| lqr_paper |" in "\n".join(equal_voltage_markdown(rows))

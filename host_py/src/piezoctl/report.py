@@ -225,7 +225,17 @@ def run_report(out: str | Path, only: Sequence[str] | None = None, progress: boo
         bar.close()
     extra: list[str] = []
     if not only:  # the whole report: also the tracking section (issue 15.3)
-        from piezoctl.tracking import tracking_markdown, tracking_rows
+        from piezoctl.tracking import (
+            equal_voltage_markdown,
+            equal_voltage_rows,
+            plot_equal_voltage,
+            tracking_markdown,
+            tracking_rows,
+        )
 
-        extra = tracking_markdown(tracking_rows())
+        eq = equal_voltage_rows()
+        (out / "figures").mkdir(parents=True, exist_ok=True)
+        plot_equal_voltage(eq, out / "figures" / "tracking_equal_voltage.png")
+        extra = tracking_markdown(tracking_rows()) + equal_voltage_markdown(
+            eq, "figures/tracking_equal_voltage.png")
     return write_report(outcomes, out, extra), outcomes
