@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.cli import main
+from piezoctl.exitcodes import EXIT_BROKEN_PIPE
 from piezoctl.recorder import read_log
 
 SHORT = """
@@ -83,3 +85,18 @@ def test_help_explains(tmp_path):
     out = subprocess.run([sys.executable, "-m", "piezoctl.cli", "sim", "--help"],
                          capture_output=True, text=True, check=True).stdout
     assert "log.csv" in out and "--out" in out and "--precision" in out
+
+
+def test_output_into_a_closed_pipe_exits_quietly(tmp_path):
+    # the reader has gone before the first byte is written (``piezoctl design ... | head``):
+    # no traceback, exit 141 (argparse itself swallows the error for --help)
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "piezoctl.cli", "design", "--plant", "paper",
+                               "--force", "--out", str(tmp_path / "c.toml")], stdout=w,
+                              stderr=subprocess.PIPE, text=True, timeout=300)
+    finally:
+        os.close(w)
+    assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
+    assert proc.returncode == EXIT_BROKEN_PIPE

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import NoReturn
 
@@ -24,7 +25,7 @@ from piezoctl_core.config import ConfigError
 from piezoctl import __version__
 from piezoctl.commands import MODULES
 from piezoctl.commands._common import HelpFormatter
-from piezoctl.exitcodes import EXIT_CONFIG, EXIT_INTERRUPT, epilog
+from piezoctl.exitcodes import EXIT_BROKEN_PIPE, EXIT_CONFIG, EXIT_INTERRUPT, epilog
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,11 +71,25 @@ def main(argv: list[str] | None = None) -> int:
         See :mod:`piezoctl.exitcodes`.
     """
     try:
+        return _dispatch(argv)
+    except BrokenPipeError:
+        # the reader left (``piezoctl --help | head``): no traceback, and no second error
+        # when the interpreter flushes stdout at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+def _dispatch(argv: list[str] | None) -> int:
+    try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors
+        sys.stdout.flush()  # a broken pipe surfaces here, not at interpreter exit
         return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_CONFIG
     try:
-        return args.func(args)
+        code = args.func(args)
+        sys.stdout.flush()
+        return code
     except (ConfigError, FileNotFoundError) as exc:
         print(f"piezoctl: error: {' '.join(str(exc).splitlines())}", file=sys.stderr)
         return EXIT_CONFIG

@@ -25,6 +25,9 @@ EXIT_SATURATED = 7
 EXIT_NOT_SETTLED = 8
 #: Interrupted (Ctrl-C); the output was ramped to 0 V first.
 EXIT_INTERRUPT = 130
+#: The reader of standard output went away (e.g. ``piezoctl --help | head``): 128 + SIGPIPE,
+#: what a shell reports for a command killed by a broken pipe; nothing else is printed.
+EXIT_BROKEN_PIPE = 141
 
 TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_OK, "ok: completed, the loop stable and settled"),
@@ -38,6 +41,7 @@ TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_SATURATED, "saturated: the command sits at the voltage limit at the end"),
     (EXIT_NOT_SETTLED, "not settled: stable, but not settled within the run (robust)"),
     (EXIT_INTERRUPT, "interrupted (Ctrl-C), output ramped to 0 V"),
+    (EXIT_BROKEN_PIPE, "the reader of stdout went away (e.g. output piped into head)"),
 )
 
 
