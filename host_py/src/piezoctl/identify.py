@@ -109,6 +109,7 @@ class IdentResult:
     pi_widths: list[float] = field(default_factory=list)
     pi_k2: float = 0.0
     rms: dict[str, float] = field(default_factory=dict)
+    amp_bandwidth: float = math.inf
 
     def plant_values(self) -> dict[str, float]:
         """m, g, k, k1, k2, k3, L, R from the combinations and the stated m and phi(l)."""
@@ -141,8 +142,111 @@ def _ls(X: np.ndarray, b: np.ndarray, lb: np.ndarray) -> tuple[np.ndarray, np.nd
     return theta, se, math.sqrt(s2)
 
 
+def _voltage(u: np.ndarray, Ts: float, cutoff: float | None, amp_a: float) -> np.ndarray:
+    """V at the samples: the amplifier lag (pole amp_a, 0: none) on the commands, then the
+    mean of the held values either side (what a central difference integrates over),
+    low-passed like every other column."""
+    if amp_a > 0.0:  # first-order lag per period, as the bench applies it
+        u = signal.lfilter([1.0 - amp_a], [1.0, -amp_a], u)
+    v = np.empty_like(u)
+    v[1:] = 0.5 * (u[1:] + u[:-1])
+    v[0] = u[0]
+    return _filtered(v, Ts, cutoff)
+
+
+def _columns(sig: dict[str, np.ndarray], Ts: float, cutoff: float | None,
+             widths: np.ndarray, h_p: float, area: float, hysteresis: bool,
+             amp_a: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Regression columns of one run (signals u, y, Q, Qdot): mechanical X, b; electrical
+    X (L, R, k2, k3/phi, then one stop column per width), b; the PI play columns.
+    ``amp_a``: pole of the amplifier lag V_k = a V_k-1 + (1 - a) u_k (0: V = u)."""
+    v = _voltage(sig["u"], Ts, cutoff, amp_a)
+    y, Q, Qd = (_filtered(sig[c], Ts, cutoff) for c in ("y", "Q", "Qdot"))
+    sl = slice(1, -1)
+    ydd = (y[2:] - 2 * y[1:-1] + y[:-2]) / Ts**2
+    yd = (y[2:] - y[:-2]) / (2 * Ts)
+    Qdd = (Qd[2:] - Qd[:-2]) / (2 * Ts)
+    cols = [Qdd, Qd[sl], Q[sl], y[sl]]
+    pi = None
+    if hysteresis:
+        D = sig["Q"] / area
+        stops = [h_p * stop(D, w) for w in widths]
+        cols += [_filtered(st, Ts, cutoff)[sl] for st in stops]
+        pi = np.column_stack([_filtered(h_p * D - st, Ts, cutoff)[sl] for st in stops])
+    return (np.column_stack([yd, y[sl], Q[sl]]), -ydd[:], np.column_stack(cols), v[sl], pi)
+
+
+def _fit_amplifier(runs: Sequence[dict[str, np.ndarray]], Ts: float, cutoff: float | None,
+                   widths: np.ndarray, h_p: float, area: float, hysteresis: bool) -> float:
+    """Amplifier bandwidth [Hz] minimising the electrical least-squares residual (1-D,
+    bounded, in log f over 100 Hz ... 1 MHz); inf when the upper bound wins (V = u)."""
+    cols = [_columns(run, Ts, cutoff, widths, h_p, area, hysteresis) for run in runs]
+    X = np.vstack([c[2] for c in cols])
+    scale = np.linalg.norm(X, axis=0)
+    scale[scale == 0] = 1.0
+    q, _ = np.linalg.qr(X / scale)
+
+    def resid(logf: float) -> float:
+        a = math.exp(-2 * math.pi * math.exp(logf) * Ts)
+        b = np.concatenate([_voltage(run["u"], Ts, cutoff, a)[1:-1] for run in runs])
+        r = b - q @ (q.T @ b)
+        return float(r @ r)
+
+    lo, hi = math.log(100.0), math.log(1e6)
+    opt = optimize.minimize_scalar(resid, bounds=(lo, hi), method="bounded",
+                                   options={"xatol": 1e-3})
+    return math.inf if opt.x > hi - 0.05 else float(math.exp(opt.x))
+
+
+def _iv(X: np.ndarray, b: np.ndarray, Z: np.ndarray, lb: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Instrumental-variable estimate: bounded least squares on ``Z^T X theta = Z^T b``;
+    value, standard error (``s^2 (Z^T X)^-1 Z^T Z (X^T Z)^-1``), residual RMS."""
+    scale = np.linalg.norm(X, axis=0)
+    scale[scale == 0] = 1.0
+    Xs = X / scale
+    zs = np.linalg.norm(Z, axis=0)
+    zs[zs == 0] = 1.0
+    Zs = Z / zs
+    A, c = Zs.T @ Xs, Zs.T @ b
+    res = optimize.lsq_linear(A, c, bounds=(lb * scale, np.full(X.shape[1], np.inf)),
+                              method="bvls")
+    theta = res.x / scale
+    r = b - X @ theta
+    s2 = float(r @ r) / max(1, X.shape[0] - X.shape[1])
+    Ai = np.linalg.pinv(A)
+    cov = s2 * Ai @ (Zs.T @ Zs) @ Ai.T
+    return theta, np.sqrt(np.clip(np.diag(cov), 0, None)) / scale, math.sqrt(s2)
+
+
+def _simulate(res: IdentResult, u: np.ndarray, Ts: float, amp_a: float = 0.0
+              ) -> dict[str, np.ndarray] | None:
+    """The fitted model (linear part + MRC elements) driven by u on the emulator's C
+    plant: y, Q, Qdot before each command, as logged; None if it diverges."""
+    from piezoctl_core.plant import PlantParams
+    from piezoctl_emulator.cplant import CPlant
+    from piezoctl_emulator.hysteresis import MRCModel
+
+    vals = res.plant_values()
+    try:
+        params = PlantParams(**vals, phi_l=res.phi_l, h_p=res.h_p, w_p=res.area, l_p=1.0)
+        hyst = (MRCModel(res.beta, res.e_rc, 0.0, res.h_p, res.area) if res.beta
+                else None)
+    except ValueError:
+        return None
+    plant = CPlant(params, hyst, Ts)
+    plant.reset()
+    x = plant.run(signal.lfilter([1.0 - amp_a], [1.0, -amp_a], u) if amp_a > 0 else u)
+    x = np.vstack([np.zeros((1, 4)), x[:-1]])
+    if not np.all(np.isfinite(x)) or np.max(np.abs(x[:, 2])) > 1e3 * max(
+            np.max(np.abs(u)), 1.0):
+        return None
+    return {"u": u, "y": res.phi_l * x[:, 0], "Q": x[:, 2], "Qdot": x[:, 3]}
+
+
 def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h_p: float,
-             area: float, cutoff: float | None = 1000.0, hysteresis: bool = True) -> IdentResult:
+             area: float, cutoff: float | None = 1000.0, hysteresis: bool = True,
+             iv: int = 2, amp_bandwidth: float | None = None) -> IdentResult:
     """Fit eq. (8)'s identifiable combinations (and the MRC / PI hysteresis) to runs.
 
     Parameters
@@ -157,6 +261,16 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         Zero-phase Butterworth low-pass [Hz] applied to every signal (None: none).
     hysteresis : bool, optional
         Fit MRC elements (else only the linear electrical equation).
+    iv : int, optional
+        Instrumental-variable iterations after the least squares (0: plain LS).  Each
+        simulates the current estimate on the recorded commands (noise-free signals) and
+        uses its columns, processed exactly as the measured ones, as instruments: the
+        sensor noise in the regressors no longer biases the estimate.
+    amp_bandwidth : float or None, optional
+        First-order bandwidth [Hz] of the voltage amplifier between the logged command u
+        and the patch (``inf``: none).  None (default): fitted, the bandwidth in
+        100 Hz ... 1 MHz whose V minimises the electrical equation's residual (the other
+        columns do not depend on it); the value is in ``IdentResult.amp_bandwidth``.
 
     Returns
     -------
@@ -165,40 +279,25 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
     Ts = float(runs[0]["t"][1] - runs[0]["t"][0])
     Dmax = max(float(np.max(np.abs(r["Q"]))) for r in runs) / area
     widths = GRID_FRACTIONS * Dmax
-    mech_X, mech_b, el_X, el_b, pi_X = [], [], [], [], []
-    for run in runs:
-        u = run["u"]
-        v = np.empty_like(u)
-        v[1:] = 0.5 * (u[1:] + u[:-1])
-        v[0] = u[0]
-        y, Q, Qd = (_filtered(run[c], Ts, cutoff) for c in ("y", "Q", "Qdot"))
-        v = _filtered(v, Ts, cutoff)
-        sl = slice(1, -1)
-        ydd = (y[2:] - 2 * y[1:-1] + y[:-2]) / Ts**2
-        yd = (y[2:] - y[:-2]) / (2 * Ts)
-        mech_X.append(np.column_stack([yd, y[sl], Q[sl]]))
-        mech_b.append(-ydd)
-        Qdd = (Qd[2:] - Qd[:-2]) / (2 * Ts)
-        cols = [Qdd, Qd[sl], Q[sl], y[sl]]
-        D = run["Q"] / area
-        if hysteresis:
-            stops = [h_p * stop(D, w) for w in widths]
-            cols += [_filtered(s, Ts, cutoff)[sl] for s in stops]
-            pi_X.append(np.column_stack([_filtered(h_p * D - s, Ts, cutoff)[sl]
-                                         for s in stops]))
-        el_X.append(np.column_stack(cols))
-        el_b.append(v[sl])
+    if amp_bandwidth is None:
+        amp_bandwidth = _fit_amplifier(runs, Ts, cutoff, widths, h_p, area, hysteresis)
+    amp_a = math.exp(-2 * math.pi * amp_bandwidth * Ts) if math.isfinite(amp_bandwidth) \
+        else 0.0
+    cols = [_columns(run, Ts, cutoff, widths, h_p, area, hysteresis, amp_a) for run in runs]
+    mech_X, mech_b, el_X, el_b, pi_X = (list(c) for c in zip(*cols))
     Xm, bm = np.vstack(mech_X), np.concatenate(mech_b)
     th_m, se_m, rms_m = _ls(Xm, bm, np.full(3, -np.inf))
     Xe, be = np.vstack(el_X), np.concatenate(el_b)
     nh = Xe.shape[1] - 4
+    sel = np.arange(Xe.shape[1])
     lb = np.concatenate([np.full(4, -np.inf), np.zeros(nh)])
     th_e, se_e, rms_e = _ls(Xe, be, lb)
     combos = {"g/m": (th_m[0], se_m[0]), "k/m": (th_m[1], se_m[1]),
               "phi*k1/m": (th_m[2], se_m[2]), "L": (th_e[0], se_e[0]),
               "R": (th_e[1], se_e[1]), "k2": (th_e[2], se_e[2]),
               "k3/phi": (th_e[3], se_e[3])}
-    res = IdentResult(combos, m, phi_l, h_p, area, rms={"mech": rms_m, "elec": rms_e})
+    res = IdentResult(combos, m, phi_l, h_p, area, rms={"mech": rms_m, "elec": rms_e},
+                      amp_bandwidth=float(amp_bandwidth))
     if hysteresis:
         beta = th_e[4:]
         # an element whose slip voltage h_p e_rc is below 0.1 % of the peak command is noise
@@ -206,7 +305,8 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         keep = h_p * beta * widths > 1e-3 * vpeak
         if np.count_nonzero(keep) > MAX_ELEMENTS:  # refit on the 8 strongest widths
             idx = np.sort(np.argsort(h_p * beta * widths * keep)[-MAX_ELEMENTS:])
-            th_e, se_e, rms_e = _ls(Xe[:, np.r_[0:4, 4 + idx]], be, lb[:4 + MAX_ELEMENTS])
+            sel = np.r_[0:4, 4 + idx]
+            th_e, se_e, rms_e = _ls(Xe[:, sel], be, lb[:4 + MAX_ELEMENTS])
             beta, widths = np.zeros_like(beta), widths.copy()
             beta[idx] = th_e[4:]
             keep = np.zeros_like(keep)
@@ -223,4 +323,38 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         res.pi_widths = [float(w) for w in widths]
         res.pi_k2 = float(th_p[2])
         res.rms["elec_pi"] = rms_p
+    for _ in range(iv):
+        if not _iv_step(res, runs, Ts, cutoff, widths, hysteresis, (Xm, bm), (Xe, be),
+                        sel, lb, amp_a):
+            break
     return res
+
+
+def _iv_step(res: IdentResult, runs: Sequence[dict[str, np.ndarray]], Ts: float,
+             cutoff: float | None, widths: np.ndarray, hysteresis: bool,
+             mech: tuple[np.ndarray, np.ndarray], elec: tuple[np.ndarray, np.ndarray],
+             sel: np.ndarray, lb: np.ndarray, amp_a: float) -> bool:
+    """One instrumental-variable update of ``res`` in place; False if the current
+    estimate cannot be simulated (then ``res`` keeps the previous values)."""
+    sims = [_simulate(res, run["u"], Ts, amp_a) for run in runs]
+    if any(sm is None for sm in sims):
+        return False
+    zc = [_columns(sm, Ts, cutoff, widths, res.h_p, res.area, hysteresis, amp_a)
+          for sm in sims]
+    Zm = np.vstack([c[0] for c in zc])
+    Ze = np.vstack([c[2] for c in zc])[:, sel]
+    th_m, se_m, rms_m = _iv(*mech, Zm, np.full(3, -np.inf))
+    th_e, se_e, rms_e = _iv(elec[0][:, sel], elec[1], Ze, lb[:sel.size])
+    res.combos.update({"g/m": (th_m[0], se_m[0]), "k/m": (th_m[1], se_m[1]),
+                       "phi*k1/m": (th_m[2], se_m[2]), "L": (th_e[0], se_e[0]),
+                       "R": (th_e[1], se_e[1]), "k2": (th_e[2], se_e[2]),
+                       "k3/phi": (th_e[3], se_e[3])})
+    res.rms.update({"mech": rms_m, "elec": rms_e})
+    if hysteresis:
+        beta = np.zeros(widths.size)
+        beta[sel[4:] - 4] = th_e[4:]
+        vpeak = max(float(np.max(np.abs(r["u"]))) for r in runs)
+        keep = res.h_p * beta * widths > 1e-3 * vpeak
+        res.beta = [float(b) for b in beta[keep]]
+        res.e_rc = [float(b * w) for b, w in zip(beta[keep], widths[keep])]
+    return True

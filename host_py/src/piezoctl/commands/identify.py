@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -48,6 +49,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     for name, v in (("--mass", m), ("--phi-l", phi)):
         if not (v > 0 and v < float("inf")):
             return _fail(f"{name}: must be a positive finite number, got {v!r}")
+    if not 0 <= args.iv <= 20:
+        return _fail(f"--iv: must be an integer in 0..20, got {args.iv!r}")
+    if args.amp_bandwidth is not None and not math.isfinite(args.amp_bandwidth):
+        return _fail(f"--amp-bandwidth: must be a finite number (0: none), got "
+                     f"{args.amp_bandwidth!r}")
     try:
         runs = [load_run(d) for d in args.runs]
         held = load_run(args.validate) if args.validate else None
@@ -55,7 +61,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     res = fit_runs(runs, m=m, phi_l=phi, h_p=geom.h_p, area=geom.area,
                    cutoff=None if args.cutoff <= 0 else args.cutoff,
-                   hysteresis=not args.no_hysteresis)
+                   hysteresis=not args.no_hysteresis, iv=args.iv,
+                   amp_bandwidth=None if args.amp_bandwidth is None else
+                   (math.inf if args.amp_bandwidth <= 0 else args.amp_bandwidth))
     vals = res.plant_values()
     bad = [k for k in ("m", "k", "L", "R", "k2") if not vals[k] > 0]
     if bad:
@@ -101,7 +109,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
                "stated": {"m": m, "phi_l": phi, "hysteresis": stated_hyst}, "plant": vals,
                "mrc": {"beta": res.beta, "e_rc": res.e_rc},
                "pi": {"widths": res.pi_widths, "weights": res.pi_weights, "k2": res.pi_k2},
-               "residual_rms": res.rms}
+               "residual_rms": res.rms,
+               "amplifier_bandwidth_hz": (res.amp_bandwidth
+                                          if math.isfinite(res.amp_bandwidth) else None)}
     if held is not None or args.report:
         from piezoctl.identify_report import validate, write_report
 
@@ -111,6 +121,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
             write_report(Path(args.report), res, runs, held, out, summary)
     for k, (val, se) in res.combos.items():
         print(f"{k:<10s} {val: .6g} ± {se:.2g}")
+    print(f"amplifier bandwidth {res.amp_bandwidth:.4g} Hz"
+          f"{' (fitted)' if args.amp_bandwidth is None else ''}")
     if "validation" in summary:
         print(f"fit y {summary['validation']['fit_y']:.2f} %  "
               f"Q {summary['validation']['fit_Q']:.2f} %")
@@ -139,6 +151,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--phi-l", type=float, help="tip mode-shape value (overrides --geometry)")
     p.add_argument("--cutoff", type=float, default=1000.0,
                    help="zero-phase low-pass on every signal [Hz] (0: none; default 1000)")
+    p.add_argument("--iv", type=int, default=2, metavar="N",
+                   help="instrumental-variable iterations after the least squares "
+                   "(instruments: the fitted model simulated on the recorded commands; "
+                   "removes the bias of sensor noise in the regressors; 0: plain LS; "
+                   "default 2)")
+    p.add_argument("--amp-bandwidth", type=float, metavar="HZ",
+                   help="first-order bandwidth of the voltage amplifier between the logged "
+                   "command and the patch (0: none, V = u; default: fitted)")
     p.add_argument("--no-hysteresis", action="store_true",
                    help="fit only the linear electrical equation")
     return p
