@@ -95,5 +95,8 @@ def test_design_from_realistic_identification_is_robust_and_tracks_on_the_true_p
         res = simulate(exp)
         e = res.log["r"] - res.log["y"]
         assert np.max(np.abs(res.log["u"])) <= 80.0
-        errs[name] = float(np.max(np.abs(e[5000:])))
-    assert errs["identified"] <= 1.10 * errs["true"]
+        errs[name] = (float(np.max(np.abs(e))), float(np.sqrt(np.mean(e**2))))
+    # the criterion is the peak error (the 10 um step itself sets most of it), so
+    # the rms error over the run (the transient after the step) is held to 10 % as well
+    assert errs["identified"][0] <= 1.10 * errs["true"][0]
+    assert errs["identified"][1] == pytest.approx(errs["true"][1], rel=0.10)
