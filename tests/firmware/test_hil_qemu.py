@@ -247,7 +247,7 @@ def test_services_watchdog_and_bad_frames(build, experiment):
                 "tip_displacement": 0.0, "charge": 0.0, "current": 0.0, "reference": 0.0},
                 22))
             bad[3] ^= 0x55
-            fw._ser.write(bytes(bad))
+            fw.link.write(bytes(bad))
             o = fw.step(23, 0.0, 0.0, 0.0, 0.0)
             assert o.status & STATUS_LINK_ERR
             o = fw.step(24, 0.0, 0.0, 0.0, 0.0)

@@ -22,7 +22,7 @@ def fw():
 
 def _firmware_sends(fw: FirmwareStepper, *frames: tuple[str, dict, int]) -> None:
     proto = load_protocol()
-    fw._ser.write(b"".join(encode_message(m, v, seq, proto) for m, v, seq in frames))
+    fw.link.write(b"".join(encode_message(m, v, seq, proto) for m, v, seq in frames))
 
 
 def test_a_reply_behind_the_awaited_one_is_not_lost(fw):

@@ -26,11 +26,11 @@ import struct
 import time
 from typing import Any
 
-from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
+from piezoctl_core.protocol import decode_message, encode_message, load_protocol
 
 from piezoctl.controller import StepOutput
 from piezoctl.errors import PiezoctlError
-from piezoctl.transport import LinkError
+from piezoctl.transport import LinkError, SerialTransport
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
            "FW_PARAM_OBS_WORD", "FirmwareStepper", "RemoteError", "firmware_params",
@@ -94,6 +94,10 @@ def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
 class FirmwareStepper:
     """The firmware as a :class:`piezoctl.runner.RemoteStepper` over a serial URL.
 
+    The link is a :class:`piezoctl.transport.SerialTransport` (:attr:`link`: opening,
+    framing, read/write errors); this class adds the firmware's request/reply services
+    and keeps the frames that arrive behind an awaited reply for the next wait.
+
     Parameters
     ----------
     url : str
@@ -107,45 +111,36 @@ class FirmwareStepper:
     """
 
     _role = "the firmware"  # in messages
+    _scheme = "firmware"  # the link's name is SCHEME:URL
     _config_error: type[Exception] = ValueError  # an experiment it cannot run
 
     def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 5.0,
                  connect_timeout: float = 0.0) -> None:
-        import serial
-
         self.url = url
-        self.name = f"firmware:{url}"
+        self.name = f"{self._scheme}:{url}"
         self.u_limit = 80.0
         self.timeout = float(timeout)
         self._proto = load_protocol()
-        self._dec = FrameDecoder()
         self._pending: list[Any] = []  # frames read after an awaited reply, not yet seen
-        self._serial_exc = serial.SerialException
         self.faults: list[dict[str, Any]] = []
         self.watchdog_reports: list[tuple[int, int]] = []  # (seq, tick) of 0 V reports
-        self.link_errors = 0
         self._seq_hb = self._seq_param = 0
-        self._ser = None
-        deadline = time.monotonic() + max(0.0, connect_timeout)
-        while True:
-            try:
-                self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0.05,
-                                                  write_timeout=self.timeout)
-                break
-            except (serial.SerialException, OSError, ValueError) as exc:
-                if time.monotonic() >= deadline:
-                    raise LinkError(f"cannot open firmware link {url!r}: {exc}") from exc
-                time.sleep(0.05)
+        #: The serial link (:class:`piezoctl.transport.SerialTransport`; None once closed).
+        self.link: SerialTransport | None = SerialTransport(
+            url, baudrate, name=self.name, write_timeout=self.timeout,
+            connect_timeout=connect_timeout)
         self._running = False
+
+    @property
+    def link_errors(self) -> int:
+        """Frames dropped on the link (bad CRC, length, garbage): the decoder's count."""
+        return self.link.frames_dropped if self.link is not None else 0
 
     # ------------------------------------------------------------------ wire
     def _send(self, message: str, values: dict[str, Any], seq: int) -> None:
-        if self._ser is None:
+        if self.link is None:
             raise LinkError(f"{self.name}: link closed")
-        try:
-            self._ser.write(encode_message(message, values, seq & 0xFFFF, self._proto))
-        except (self._serial_exc, OSError) as exc:
-            raise LinkError(f"{self.name}: write failed: {exc}") from exc
+        self.link.write(encode_message(message, values, seq & 0xFFFF, self._proto))
 
     def _recv(self, want: str, seq: int | None, what: str) -> dict[str, Any]:
         """Wait for message ``want`` (with ``seq`` if given); other frames go to :meth:`_keep`.
@@ -192,18 +187,11 @@ class FirmwareStepper:
             return True
         return False
 
-    def _frames(self, deadline: float):
-        assert self._ser is not None
-        try:
-            self._ser.timeout = max(0.0, min(0.05, deadline - time.monotonic()))
-            n = self._ser.in_waiting
-            data = self._ser.read(n if n else 1)
-        except (self._serial_exc, OSError) as exc:
-            raise LinkError(f"{self.name}: read failed: {exc}") from exc
-        before = self._dec.counters.dropped
-        frames = self._dec.feed(data) if data else []
-        self.link_errors += self._dec.counters.dropped - before
-        return frames
+    def _frames(self, deadline: float, wait: float = 0.05) -> list[Any]:
+        """What has arrived, else what arrives within ``wait`` s (bounded by ``deadline``)."""
+        if self.link is None:
+            raise LinkError(f"{self.name}: link closed")
+        return self.link.read_frames(max(0.0, min(wait, deadline - time.monotonic())))
 
     # ------------------------------------------------------------------ services
     def heartbeat(self) -> dict[str, Any]:
@@ -307,12 +295,9 @@ class FirmwareStepper:
 
     def close(self) -> None:
         """Close the link (idempotent)."""
-        if self._ser is not None:
-            try:
-                self._ser.close()
-            except Exception:  # noqa: BLE001 - closing a dead link
-                pass
-            self._ser = None
+        if self.link is not None:
+            self.link.close()
+            self.link = None
 
 
 def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",

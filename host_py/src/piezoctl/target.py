@@ -26,7 +26,6 @@ from piezoctl_core.protocol import decode_message
 
 from piezoctl.errors import PiezoctlError
 from piezoctl.remote import FirmwareStepper, RemoteError
-from piezoctl.transport import LinkError
 
 __all__ = ["CHANNELS", "SERVO_STATES", "Target", "TargetError", "TargetRun", "open_target",
            "recorder_config", "run_on_target", "wave_config"]
@@ -109,12 +108,12 @@ class Target(FirmwareStepper):
     """
 
     _role = "the target"
+    _scheme = "target"
     _config_error = TargetError
 
     def __init__(self, url: str, baudrate: int = 2_625_000, timeout: float = 2.0,
                  connect_timeout: float = 0.0) -> None:
         super().__init__(url, baudrate, timeout, connect_timeout)
-        self.name = f"target:{url}"
         self.records: list[tuple[int, tuple[float, ...]]] = []
         self._pids = {p.name: p.id for p in self._proto.params}
         self._seq_wave = 0
@@ -140,21 +139,16 @@ class Target(FirmwareStepper):
         throughput, not latency, and a reader woken per byte competes with the target
         (QEMU) for the CPU.
         """
-        assert self._ser is not None
         deadline = time.monotonic() + seconds
         while True:
-            try:
-                n = self._ser.in_waiting
-                data = self._ser.read(n) if n else b""
-            except (self._serial_exc, OSError) as exc:
-                raise LinkError(f"{self.name}: read failed: {exc}") from exc
-            frames, self._pending = self._pending + (self._dec.feed(data) if data else []), []
+            fresh = self._frames(deadline, wait=0.0)
+            frames, self._pending = self._pending + fresh, []
             for frame in frames:
                 msg, fields = decode_message(frame, self._proto)
                 self._keep(msg.name, fields, frame)
             if time.monotonic() >= deadline:
                 return
-            if not data:
+            if not fresh:
                 time.sleep(0.005)
 
     # ------------------------------------------------------------------ parameters

@@ -133,23 +133,42 @@ class SerialTransport(_Base):
     open with a :class:`LinkError` that says the link is in use. A bench that refuses
     the connection (the emulator's ``Fault BUSY``: another client controls it) raises a
     :class:`LinkError` saying so.
+
+    Parameters
+    ----------
+    url : str
+        Anything ``serial.serial_for_url`` opens.
+    baudrate : int
+        Ignored for ``socket://``.
+    name : str, optional
+        The link's name in messages (default ``serial:URL``).
+    write_timeout : float
+        Seconds a write may block.
+    connect_timeout : float
+        Keep retrying to open the URL for this long (a peer still starting).
     """
 
-    def __init__(self, url: str, baudrate: int = 921_600) -> None:
+    def __init__(self, url: str, baudrate: int = 921_600, *, name: str | None = None,
+                 write_timeout: float = 1.0, connect_timeout: float = 0.0) -> None:
         import serial
 
-        super().__init__(name=f"serial:{url}", bitrate=None if url.startswith("socket://")
-                         else float(baudrate))
+        super().__init__(name=name or f"serial:{url}",
+                         bitrate=None if url.startswith("socket://") else float(baudrate))
         device = "://" not in url
-        try:
-            self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0,
-                                              write_timeout=1.0,
-                                              **({"exclusive": True} if device else {}))
-        except (serial.SerialException, OSError, ValueError) as exc:
-            if device and _is_lock_error(exc):
-                raise LinkError(f"serial link {url} is in use by another host (exclusive "
-                                "lock held); one host drives a bench at a time") from exc
-            raise LinkError(f"cannot open serial link {url!r}: {exc}") from exc
+        deadline = time.monotonic() + max(0.0, connect_timeout)
+        while True:
+            try:
+                self._ser = serial.serial_for_url(url, baudrate=baudrate, timeout=0,
+                                                  write_timeout=write_timeout,
+                                                  **({"exclusive": True} if device else {}))
+                break
+            except (serial.SerialException, OSError, ValueError) as exc:
+                if device and _is_lock_error(exc):
+                    raise LinkError(f"serial link {url} is in use by another host (exclusive "
+                                    "lock held); one host drives a bench at a time") from exc
+                if time.monotonic() >= deadline:
+                    raise LinkError(f"cannot open serial link {url!r}: {exc}") from exc
+                time.sleep(0.05)  # e.g. QEMU or the emulator still starting
         self._dec = FrameDecoder()
         self._pending: list[Measurement] = []
         self._serial_exc = serial.SerialException
@@ -185,7 +204,8 @@ class SerialTransport(_Base):
         """The link's file descriptor (device, pty or socket), for the C loop."""
         return int(self._ser.fileno())
 
-    def _send(self, data: bytes) -> None:
+    def write(self, data: bytes) -> None:
+        """Write encoded frames as they are (:class:`LinkError` when the link fails)."""
         try:
             self._ser.write(data)
         except (self._serial_exc, OSError) as exc:
@@ -194,16 +214,16 @@ class SerialTransport(_Base):
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         """See :meth:`Transport.send`."""
-        self._send(encode_message(msg, fields, seq & 0xFFFF))
+        self.write(encode_message(msg, fields, seq & 0xFFFF))
 
     def request_sample(self) -> None:
         """See :meth:`Transport.request_sample`."""
         self._hb_seq = (self._hb_seq + 1) & 0xFFFF
-        self._send(encode_message("Heartbeat", self._heartbeat_fields(), self._hb_seq))
+        self.write(encode_message("Heartbeat", self._heartbeat_fields(), self._hb_seq))
 
     def write_command(self, seq: int, voltage: float) -> None:
         """See :meth:`Transport.write_command`."""
-        self._send(encode_message("VoltageCommand", {"voltage": voltage}, seq & 0xFFFF))
+        self.write(encode_message("VoltageCommand", {"voltage": voltage}, seq & 0xFFFF))
         self.counters.commands += 1
 
     def read_measurement(self, timeout: float) -> Measurement | None:
@@ -228,6 +248,35 @@ class SerialTransport(_Base):
             c = self._dec.counters
             self.counters.dropped = c.bad_crc + c.bad_length + c.overlong + c.garbage + \
                 c.unknown_msg
+
+    def read_frames(self, wait: float) -> list[Any]:
+        """The frames that have arrived, decoded but not interpreted (for a peer that is
+        not a bench, e.g. the firmware, whose messages the caller sorts out itself).
+
+        Parameters
+        ----------
+        wait : float
+            When nothing has arrived: seconds to wait for a first byte (0: do not wait).
+
+        Returns
+        -------
+        list of piezoctl_core.protocol.Frame
+        """
+        try:
+            n = self._ser.in_waiting
+            if n or wait <= 0:
+                data = self._ser.read(n) if n else b""
+            else:
+                self._ser.timeout = wait
+                data = self._ser.read(1)
+        except (self._serial_exc, OSError) as exc:
+            raise LinkError(f"{self.name}: read failed: {exc}") from exc
+        return self._dec.feed(data) if data else []
+
+    @property
+    def frames_dropped(self) -> int:
+        """Frames the decoder dropped on this link so far (bad CRC, length, garbage, ...)."""
+        return int(self._dec.counters.dropped)
 
     def close(self) -> None:
         """See :meth:`Transport.close`."""
