@@ -22,7 +22,6 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
         !(p->r_rate_max >= 0)) {
         return PZ_FAULT_PARAM;
     }
-    if (!(p->u_limit > 0) || p->u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
     for (int i = 0; i < 4; ++i) {
         if (!(p->delta[i] > 0)) return PZ_FAULT_PARAM;
     }
@@ -31,25 +30,18 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
         !pz_isfinite(p->r_rate_max * p->Ts)) {
         return PZ_FAULT_PARAM;
     }
-    if (p->use_fhat > 1) return PZ_FAULT_PARAM;
-    if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
-    return PZ_OK;
+    return pz_ctrl_check_common(p->u_limit, p->use_fhat, 0, &p->mrc); /* no anti-windup */
 }
 
 uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
 {
     if (inst == 0) return PZ_FAULT_UNINIT;
-    inst->magic = PZ_INIT_MAGIC;
-    inst->status = pz_csmc_check_params(params);
-    if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
+    if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_csmc_check_params(params))) {
+        return inst->status;
+    }
     inst->p = *params;
     const pz_csmc_params_t *p = &inst->p;
-    if (p->use_fhat) {
-        (void)pz_mrc_init(&inst->mrc, &p->mrc);
-    } else {
-        inst->mrc.p.n_elements = 0;
-        inst->mrc.magic = 0;
-    }
+    inst->u_max = pz_ctrl_init_common(&inst->mrc, p->use_fhat, &p->mrc, p->u_limit);
     inst->gain_s = p->cb_bar / p->lambda;
     for (int i = 0; i < 4; ++i) {
         inst->k_cubic[i] = p->alpha_sup[i] - p->alpha_bar[i] + p->delta[i];
@@ -57,9 +49,7 @@ uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
     inst->k_beta = p->beta_sup - p->beta_bar + p->delta_d;
     inst->r_step_max = p->r_rate_max * p->Ts;
     inst->inv_Ts = (pz_real)1 / p->Ts;
-    inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
-    (void)pz_csmc_reset(inst);
-    return PZ_OK;
+    return pz_csmc_reset(inst); /* PZ_OK: nothing is latched */
 }
 
 uint32_t pz_csmc_reset(pz_csmc_t *inst)
@@ -68,17 +58,13 @@ uint32_t pz_csmc_reset(pz_csmc_t *inst)
     inst->r_d = 0;
     inst->rdot_d = 0;
     inst->r_started = 0;
-    if (inst->p.use_fhat) (void)pz_mrc_reset(&inst->mrc);
-    inst->status &= ~(uint32_t)PZ_FAULT_STATE;
-    return inst->status;
+    return pz_ctrl_reset_common(inst->p.use_fhat ? &inst->mrc : 0, &inst->status);
 }
 
 uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
-    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
+    const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
+    if (refused != PZ_OK) return refused;
     if (!pz_isfinite(inst->r_d) || inst->r_started > 1) {
         inst->status |= PZ_FAULT_STATE; /* latched until reset */
         return pz_step_safe_output(out, inst->status, 0);

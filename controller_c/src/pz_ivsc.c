@@ -17,41 +17,28 @@ uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
     if (!(p->Ts > 0) || p->cb_bar == 0 || !(p->eta > 0) || !(p->xi0 > 0) || !(p->xi1 >= 0)) {
         return PZ_FAULT_PARAM;
     }
-    if (!pz_isfinite(p->c[4] / p->cb_bar)) return PZ_FAULT_PARAM;
-    if (!(p->u_limit > 0) || p->u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
-    if (p->use_fhat > 1 || p->antiwindup > 1) return PZ_FAULT_PARAM;
-    if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
-    return PZ_OK;
+    if (pz_ctrl_check_common(p->u_limit, p->use_fhat, p->antiwindup, &p->mrc) != PZ_OK) {
+        return PZ_FAULT_PARAM;
+    }
+    return pz_isfinite(p->c[4] / p->cb_bar) ? PZ_OK : PZ_FAULT_PARAM; /* k_ref of init */
 }
 
 uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
 {
     if (inst == 0) return PZ_FAULT_UNINIT;
-    inst->magic = PZ_INIT_MAGIC;
-    inst->status = pz_ivsc_check_params(params);
-    if (inst->status != PZ_OK) return inst->status; /* latched: step outputs 0 V */
-    inst->p = *params;
-    const pz_ivsc_params_t *p = &inst->p;
-    if (p->use_fhat) {
-        (void)pz_mrc_init(&inst->mrc, &p->mrc);
-    } else {
-        inst->mrc.p.n_elements = 0;
-        inst->mrc.magic = 0;
+    if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_ivsc_check_params(params))) {
+        return inst->status;
     }
-    inst->k_ref = p->c[4] / p->cb_bar;
-    inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
-    (void)pz_ivsc_reset(inst);
-    return PZ_OK;
+    inst->p = *params;
+    inst->k_ref = params->c[4] / params->cb_bar;
+    inst->u_max = pz_ctrl_init_common(&inst->mrc, params->use_fhat, &params->mrc, params->u_limit);
+    return pz_ivsc_reset(inst); /* PZ_OK: nothing is latched */
 }
 
 uint32_t pz_ivsc_reset(pz_ivsc_t *inst)
 {
     if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
-    inst->z_hi = 0;
-    inst->z_lo = 0;
-    if (inst->p.use_fhat) (void)pz_mrc_reset(&inst->mrc);
-    inst->status &= ~(uint32_t)PZ_FAULT_STATE;
-    return inst->status;
+    return pz_istep_reset(&inst->status, &inst->z_hi, &inst->z_lo, inst->p.use_fhat, &inst->mrc);
 }
 
 /* u = u_eq + u_s, (C.2)-(C.5), for a given integral z; s is returned through *s_out. */
@@ -72,17 +59,14 @@ static pz_real ivsc_law(const pz_ivsc_t *inst, const pz_real x[4], pz_real r, pz
 
 uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
-    if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
-    const pz_ivsc_params_t *p = &inst->p;
-    pz_mrc_t *mrc = p->use_fhat ? &inst->mrc : 0;
+    const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
+    if (refused != PZ_OK) return refused;
+    pz_mrc_t *mrc = inst->p.use_fhat ? &inst->mrc : 0;
     pz_istep_t st;
-    pz_istep_begin(&st, inst->z_hi, inst->z_lo, p->Ts, p->phi_l, mrc, 0, in);
-    pz_real s, s_old;
+    pz_istep_begin(&st, inst->z_hi, inst->z_lo, inst->p.Ts, inst->p.phi_l, mrc, 0, in);
+    pz_real s, s_old; /* the law at the candidate and at the old integral */
     const pz_real u = ivsc_law(inst, in->x, in->r, st.z, st.fhat, &s);
     const pz_real u_old = ivsc_law(inst, in->x, in->r, st.z_old, st.fhat, &s_old);
-    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc, p->antiwindup,
-                           inst->u_max, in, u, s, u_old, s_old, out);
+    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc,
+                           inst->p.antiwindup, inst->u_max, in, u, s, u_old, s_old, out);
 }

@@ -45,6 +45,68 @@ static inline int pz_input_finite(const pz_ctrl_input_t *in)
     return pz_all_finite(in->x, 4) && pz_isfinite(in->r);
 }
 
+/* ---- what every law's check, init and reset share ------------------------------------
+ * (pz_csmc.c, pz_ivsc.c, pz_lqr.c; pz_icsmc.c still spells these out.) */
+
+/* The checks every law ends with: the output limit, the 0/1 flags (a law without
+ * anti-windup passes 0), the estimator's parameters when the law adds fhat. */
+static inline uint32_t pz_ctrl_check_common(pz_real u_limit, uint32_t use_fhat,
+                                            uint32_t antiwindup, const pz_mrc_params_t *mrc)
+{
+    if (!(u_limit > 0) || u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
+    if (use_fhat > 1 || antiwindup > 1) return PZ_FAULT_PARAM;
+    if (use_fhat && pz_mrc_check_params(mrc) != PZ_OK) return PZ_FAULT_PARAM;
+    return PZ_OK;
+}
+
+/* Init's verdict: stamps the magic (also on failure, pz/pz_control.h) and latches the
+ * check's result; the caller copies the parameters only when this returns PZ_OK. */
+static inline uint32_t pz_ctrl_init_verdict(uint32_t *magic, uint32_t *latched,
+                                            uint32_t check)
+{
+    *magic = PZ_INIT_MAGIC;
+    *latched = check; /* a fault here is latched: every step outputs 0 V */
+    return check;
+}
+
+/* The law's own estimator, initialised when it adds fhat, else marked unused. Returns
+ * min(u_limit, PZ_U_ABS_MAX), the clip of the output. */
+static inline pz_real pz_ctrl_init_common(pz_mrc_t *mrc, uint32_t use_fhat,
+                                          const pz_mrc_params_t *mrc_params, pz_real u_limit)
+{
+    if (use_fhat) {
+        (void)pz_mrc_init(mrc, mrc_params);
+    } else {
+        mrc->p.n_elements = 0;
+        mrc->magic = 0;
+    }
+    return u_limit < (pz_real)PZ_U_ABS_MAX ? u_limit : (pz_real)PZ_U_ABS_MAX;
+}
+
+/* Reset's common tail: the estimator's memory (when used) and a latched state fault
+ * cleared; returns the latched status that remains (e.g. PZ_FAULT_PARAM). */
+static inline uint32_t pz_ctrl_reset_common(pz_mrc_t *mrc_or_null, uint32_t *latched)
+{
+    if (mrc_or_null != 0) (void)pz_mrc_reset(mrc_or_null);
+    *latched &= ~(uint32_t)PZ_FAULT_STATE;
+    return *latched;
+}
+
+/* The guard every step starts with. latched: the instance's latched status, NULL when
+ * there is no initialised instance (NULL, or init never ran). PZ_OK when the step may run,
+ * else the refusal's status with the safe output written (out may be NULL): PZ_FAULT_UNINIT
+ * for a NULL argument or no instance, or the latched fault. */
+static inline uint32_t pz_step_guard(const uint32_t *latched, const pz_ctrl_input_t *in,
+                                     pz_ctrl_output_t *out)
+{
+    if (latched == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (*latched & PZ_FAULT_MASK) return pz_step_safe_output(out, *latched, 0);
+    return PZ_OK;
+}
+
+/* The instance's latched status for pz_step_guard: NULL unless init ran on it. */
+#define PZ_STEP_LATCHED(inst) ((inst) != 0 && (inst)->magic == PZ_INIT_MAGIC ? &(inst)->status : 0)
+
 /* ---- the integral controllers' step ----------------------------------------------------
  *
  *   guard  (in the .c): NULL / never initialised -> PZ_FAULT_UNINIT; latched fault -> 0 V
@@ -132,6 +194,16 @@ static inline uint32_t pz_istep_finish(pz_istep_t *st, uint32_t *latched, pz_rea
     *z_lo = lo;
     if (mrc != 0) pz_mrc_commit(mrc, st->d_b);
     return pz_step_output(out, u, u_max, s, z, st->fhat, status);
+}
+
+/* An integral law's reset: integral and estimator memory (when use_fhat) to zero, a
+ * latched state fault cleared; returns the latched status that remains. */
+static inline uint32_t pz_istep_reset(uint32_t *latched, pz_real *z_hi, pz_real *z_lo,
+                                      uint32_t use_fhat, pz_mrc_t *mrc)
+{
+    *z_hi = 0;
+    *z_lo = 0;
+    return pz_ctrl_reset_common(use_fhat ? mrc : 0, latched);
 }
 
 #endif /* PZ_STEP_COMMON_H */

@@ -77,44 +77,38 @@ uint32_t pz_emu_plant_init(pz_emu_plant_t *inst, const pz_emu_plant_params_t *pa
     return PZ_EMU_OK;
 }
 
-double pz_emu_mrc_voltage(const pz_emu_plant_t *inst, double Q)
+/* The elements' sum of the MRC voltage at charge Q (before h_p). d_b_commit: NULL to only
+ * evaluate, or inst->d_b: a slipping element's d_b is then dragged along at the slip value. */
+static double pz_emu_mrc_sum(const pz_emu_plant_t *inst, double Q, double *d_b_commit)
 {
     const uint32_t n = inst->p.n_elements;
-    if (n == 0u) return 0.0;
     const double D = Q * inst->inv_area;
     double s = 0.0;
     for (uint32_t i = 0; i < n; ++i) {
         const double d = D - inst->d_b[i];
         if (d >= inst->slip_pos[i]) {
+            if (d_b_commit != NULL) d_b_commit[i] = D - inst->slip_pos[i];
             s += inst->p.e_rc[i];
         } else if (d <= inst->slip_neg[i]) {
+            if (d_b_commit != NULL) d_b_commit[i] = D - inst->slip_neg[i];
             s += -inst->p.e_rc[i];
         } else {
             s += d * (inst->p.beta[i] + inst->beta_gamma[i] * d);
         }
     }
-    return inst->p.h_p * s;
+    return s;
+}
+
+double pz_emu_mrc_voltage(const pz_emu_plant_t *inst, double Q)
+{
+    if (inst->p.n_elements == 0u) return 0.0;
+    return inst->p.h_p * pz_emu_mrc_sum(inst, Q, NULL);
 }
 
 double pz_emu_mrc_update(pz_emu_plant_t *inst, double Q)
 {
-    const uint32_t n = inst->p.n_elements;
-    if (n == 0u) return 0.0;
-    const double D = Q * inst->inv_area;
-    double s = 0.0;
-    for (uint32_t i = 0; i < n; ++i) {
-        const double d = D - inst->d_b[i];
-        if (d >= inst->slip_pos[i]) {
-            inst->d_b[i] = D - inst->slip_pos[i]; /* dragged along at the slip value */
-            s += inst->p.e_rc[i];
-        } else if (d <= inst->slip_neg[i]) {
-            inst->d_b[i] = D - inst->slip_neg[i];
-            s += -inst->p.e_rc[i];
-        } else {
-            s += d * (inst->p.beta[i] + inst->beta_gamma[i] * d);
-        }
-    }
-    return inst->p.h_p * s;
+    if (inst->p.n_elements == 0u) return 0.0;
+    return inst->p.h_p * pz_emu_mrc_sum(inst, Q, inst->d_b);
 }
 
 void pz_emu_plant_reset(pz_emu_plant_t *inst, const double *x0)
@@ -124,6 +118,17 @@ void pz_emu_plant_reset(pz_emu_plant_t *inst, const double *x0)
     inst->steps = 0u;
     inst->nonfinite_inputs = 0u;
     (void)pz_emu_mrc_update(inst, inst->x[2]);
+}
+
+/* One RK4 stage at the state (q, v, Q, I): the accelerations ab = (dv/dt, dI/dt) of eq. (8)
+ * (dq/dt = v and dQ/dt = I need no work); fa = F_m/m, fb = V/L. */
+static void pz_emu_stage(const pz_emu_plant_t *inst, double fa, double fb, double q, double v,
+                         double Q, double I, double ab[2])
+{
+    const double *c = inst->coef; /* -k/m, -g/m, -k1/m, -k3/L, -k2/L, -R/L */
+    const double fq = pz_emu_mrc_voltage(inst, Q); /* 0 without hysteresis */
+    ab[0] = c[0] * q + c[1] * v + c[2] * Q + fa;
+    ab[1] = c[3] * q + c[4] * Q + c[5] * I + fb - fq * inst->inv_L;
 }
 
 void pz_emu_plant_step(pz_emu_plant_t *inst, double V, double F_m)
@@ -136,36 +141,26 @@ void pz_emu_plant_step(pz_emu_plant_t *inst, double V, double F_m)
         F_m = 0.0;
         inst->nonfinite_inputs++;
     }
-    const double aq = inst->coef[0], av = inst->coef[1], aQ = inst->coef[2];
-    const double cq = inst->coef[3], cQ = inst->coef[4], cI = inst->coef[5];
     const double fa = F_m * inst->inv_m;
     const double fb = V * inst->inv_L;
-    const double iL = inst->inv_L;
     const double h = inst->h;
     const double hh = 0.5 * h;
     const double h6 = h / 6.0;
     const int hyst = inst->p.n_elements > 0u;
     double q = inst->x[0], v = inst->x[1], Q = inst->x[2], I = inst->x[3];
     for (uint32_t sub = 0; sub < inst->p.substeps; ++sub) {
-        double fq = hyst ? pz_emu_mrc_voltage(inst, Q) : 0.0;
-        const double a1 = aq * q + av * v + aQ * Q + fa;
-        const double b1 = cq * q + cQ * Q + cI * I + fb - fq * iL;
-        const double q2 = q + hh * v, v2 = v + hh * a1, Q2 = Q + hh * I, I2 = I + hh * b1;
-        fq = hyst ? pz_emu_mrc_voltage(inst, Q2) : 0.0;
-        const double a2 = aq * q2 + av * v2 + aQ * Q2 + fa;
-        const double b2 = cq * q2 + cQ * Q2 + cI * I2 + fb - fq * iL;
-        const double q3 = q + hh * v2, v3 = v + hh * a2, Q3 = Q + hh * I2, I3 = I + hh * b2;
-        fq = hyst ? pz_emu_mrc_voltage(inst, Q3) : 0.0;
-        const double a3 = aq * q3 + av * v3 + aQ * Q3 + fa;
-        const double b3 = cq * q3 + cQ * Q3 + cI * I3 + fb - fq * iL;
-        const double q4 = q + h * v3, v4 = v + h * a3, Q4 = Q + h * I3, I4 = I + h * b3;
-        fq = hyst ? pz_emu_mrc_voltage(inst, Q4) : 0.0;
-        const double a4 = aq * q4 + av * v4 + aQ * Q4 + fa;
-        const double b4 = cq * q4 + cQ * Q4 + cI * I4 + fb - fq * iL;
+        double k1[2], k2[2], k3[2], k4[2];
+        pz_emu_stage(inst, fa, fb, q, v, Q, I, k1);
+        const double q2 = q + hh * v, v2 = v + hh * k1[0], Q2 = Q + hh * I, I2 = I + hh * k1[1];
+        pz_emu_stage(inst, fa, fb, q2, v2, Q2, I2, k2);
+        const double q3 = q + hh * v2, v3 = v + hh * k2[0], Q3 = Q + hh * I2, I3 = I + hh * k2[1];
+        pz_emu_stage(inst, fa, fb, q3, v3, Q3, I3, k3);
+        const double q4 = q + h * v3, v4 = v + h * k3[0], Q4 = Q + h * I3, I4 = I + h * k3[1];
+        pz_emu_stage(inst, fa, fb, q4, v4, Q4, I4, k4);
         q += h6 * (v + 2.0 * (v2 + v3) + v4);
-        v += h6 * (a1 + 2.0 * (a2 + a3) + a4);
+        v += h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]);
         Q += h6 * (I + 2.0 * (I2 + I3) + I4);
-        I += h6 * (b1 + 2.0 * (b2 + b3) + b4);
+        I += h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]);
         if (hyst) (void)pz_emu_mrc_update(inst, Q); /* commit once per sub-step */
     }
     inst->x[0] = q;
