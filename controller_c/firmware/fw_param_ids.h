@@ -3,275 +3,51 @@
 #ifndef PZ_FW_PARAM_IDS_H
 #define PZ_FW_PARAM_IDS_H
 
-#include <stddef.h>
-#include <stdint.h>
+/* The uploadable parameter structs and their members in header order, as one X-macro
+ * list (expanded in fw_params.h):
+ *   S(T, type, word, words, commit)  a struct: tag T, C type, the id of its first word,
+ *                                    its words, its commit id
+ *   X(T, NAME, member, id, is_int)   a member: FW_<T>_<NAME> = id is the id of its first
+ *                                    word (an array's words follow, row-major)
+ * A nested pz_mrc_params_t m is the rows of FW_MRC_MEMBERS: names prefixed with P, ids
+ * from base. */
+#define FW_MRC_MEMBERS(X, T, m, P, base) \
+    X(T, P##_N_ELEMENTS, m.n_elements, (base) + 0u, 1) \
+    X(T, P##_BETA, m.beta, (base) + 1u, 0) \
+    X(T, P##_E_RC, m.e_rc, (base) + 9u, 0) \
+    X(T, P##_GAMMA, m.gamma, (base) + 17u, 0) \
+    X(T, P##_H_P, m.h_p, (base) + 18u, 0) \
+    X(T, P##_AREA, m.area, (base) + 19u, 0)
 
-#include "pz/pz_icsmc.h"
-#include "pz/pz_observer.h"
-
-/** One named member: its id, byte offset in the struct, integer or float. */
-typedef struct {
-    uint16_t id;
-    uint16_t offset;
-    uint8_t is_int;
-} fw_param_entry_t;
-
-#define FW_PARAM_CTRL_WORD 0x1000u
-#define FW_PARAM_CTRL_COMMIT 0x10FFu
-#define FW_CTRL_N 50u
-#define FW_CTRL_TS 0x1000u
-#define FW_CTRL_PHI_L 0x1001u
-#define FW_CTRL_C_0 0x1002u
-#define FW_CTRL_C_1 0x1003u
-#define FW_CTRL_C_2 0x1004u
-#define FW_CTRL_C_3 0x1005u
-#define FW_CTRL_C_4 0x1006u
-#define FW_CTRL_CB_BAR 0x1007u
-#define FW_CTRL_ALPHA_BAR_0 0x1008u
-#define FW_CTRL_ALPHA_BAR_1 0x1009u
-#define FW_CTRL_ALPHA_BAR_2 0x100Au
-#define FW_CTRL_ALPHA_BAR_3 0x100Bu
-#define FW_CTRL_ALPHA_SUP_0 0x100Cu
-#define FW_CTRL_ALPHA_SUP_1 0x100Du
-#define FW_CTRL_ALPHA_SUP_2 0x100Eu
-#define FW_CTRL_ALPHA_SUP_3 0x100Fu
-#define FW_CTRL_DELTA_0 0x1010u
-#define FW_CTRL_DELTA_1 0x1011u
-#define FW_CTRL_DELTA_2 0x1012u
-#define FW_CTRL_DELTA_3 0x1013u
-#define FW_CTRL_BETA_BAR 0x1014u
-#define FW_CTRL_BETA_SUP 0x1015u
-#define FW_CTRL_GAMMA_BAR 0x1016u
-#define FW_CTRL_GAMMA_SUP 0x1017u
-#define FW_CTRL_GAMMA_INF 0x1018u
-#define FW_CTRL_DELTA_D 0x1019u
-#define FW_CTRL_LAMBDA 0x101Au
-#define FW_CTRL_U_LIMIT 0x101Bu
-#define FW_CTRL_USE_FHAT 0x101Cu
-#define FW_CTRL_ANTIWINDUP 0x101Du
-#define FW_CTRL_MRC_N_ELEMENTS 0x101Eu
-#define FW_CTRL_MRC_BETA_0 0x101Fu
-#define FW_CTRL_MRC_BETA_1 0x1020u
-#define FW_CTRL_MRC_BETA_2 0x1021u
-#define FW_CTRL_MRC_BETA_3 0x1022u
-#define FW_CTRL_MRC_BETA_4 0x1023u
-#define FW_CTRL_MRC_BETA_5 0x1024u
-#define FW_CTRL_MRC_BETA_6 0x1025u
-#define FW_CTRL_MRC_BETA_7 0x1026u
-#define FW_CTRL_MRC_E_RC_0 0x1027u
-#define FW_CTRL_MRC_E_RC_1 0x1028u
-#define FW_CTRL_MRC_E_RC_2 0x1029u
-#define FW_CTRL_MRC_E_RC_3 0x102Au
-#define FW_CTRL_MRC_E_RC_4 0x102Bu
-#define FW_CTRL_MRC_E_RC_5 0x102Cu
-#define FW_CTRL_MRC_E_RC_6 0x102Du
-#define FW_CTRL_MRC_E_RC_7 0x102Eu
-#define FW_CTRL_MRC_GAMMA 0x102Fu
-#define FW_CTRL_MRC_H_P 0x1030u
-#define FW_CTRL_MRC_AREA 0x1031u
-static const fw_param_entry_t fw_ctrl_params[FW_CTRL_N] = {
-    {FW_CTRL_TS, (uint16_t)offsetof(pz_icsmc_params_t, Ts), 0u},
-    {FW_CTRL_PHI_L, (uint16_t)offsetof(pz_icsmc_params_t, phi_l), 0u},
-    {FW_CTRL_C_0, (uint16_t)offsetof(pz_icsmc_params_t, c[0]), 0u},
-    {FW_CTRL_C_1, (uint16_t)offsetof(pz_icsmc_params_t, c[1]), 0u},
-    {FW_CTRL_C_2, (uint16_t)offsetof(pz_icsmc_params_t, c[2]), 0u},
-    {FW_CTRL_C_3, (uint16_t)offsetof(pz_icsmc_params_t, c[3]), 0u},
-    {FW_CTRL_C_4, (uint16_t)offsetof(pz_icsmc_params_t, c[4]), 0u},
-    {FW_CTRL_CB_BAR, (uint16_t)offsetof(pz_icsmc_params_t, cb_bar), 0u},
-    {FW_CTRL_ALPHA_BAR_0, (uint16_t)offsetof(pz_icsmc_params_t, alpha_bar[0]), 0u},
-    {FW_CTRL_ALPHA_BAR_1, (uint16_t)offsetof(pz_icsmc_params_t, alpha_bar[1]), 0u},
-    {FW_CTRL_ALPHA_BAR_2, (uint16_t)offsetof(pz_icsmc_params_t, alpha_bar[2]), 0u},
-    {FW_CTRL_ALPHA_BAR_3, (uint16_t)offsetof(pz_icsmc_params_t, alpha_bar[3]), 0u},
-    {FW_CTRL_ALPHA_SUP_0, (uint16_t)offsetof(pz_icsmc_params_t, alpha_sup[0]), 0u},
-    {FW_CTRL_ALPHA_SUP_1, (uint16_t)offsetof(pz_icsmc_params_t, alpha_sup[1]), 0u},
-    {FW_CTRL_ALPHA_SUP_2, (uint16_t)offsetof(pz_icsmc_params_t, alpha_sup[2]), 0u},
-    {FW_CTRL_ALPHA_SUP_3, (uint16_t)offsetof(pz_icsmc_params_t, alpha_sup[3]), 0u},
-    {FW_CTRL_DELTA_0, (uint16_t)offsetof(pz_icsmc_params_t, delta[0]), 0u},
-    {FW_CTRL_DELTA_1, (uint16_t)offsetof(pz_icsmc_params_t, delta[1]), 0u},
-    {FW_CTRL_DELTA_2, (uint16_t)offsetof(pz_icsmc_params_t, delta[2]), 0u},
-    {FW_CTRL_DELTA_3, (uint16_t)offsetof(pz_icsmc_params_t, delta[3]), 0u},
-    {FW_CTRL_BETA_BAR, (uint16_t)offsetof(pz_icsmc_params_t, beta_bar), 0u},
-    {FW_CTRL_BETA_SUP, (uint16_t)offsetof(pz_icsmc_params_t, beta_sup), 0u},
-    {FW_CTRL_GAMMA_BAR, (uint16_t)offsetof(pz_icsmc_params_t, gamma_bar), 0u},
-    {FW_CTRL_GAMMA_SUP, (uint16_t)offsetof(pz_icsmc_params_t, gamma_sup), 0u},
-    {FW_CTRL_GAMMA_INF, (uint16_t)offsetof(pz_icsmc_params_t, gamma_inf), 0u},
-    {FW_CTRL_DELTA_D, (uint16_t)offsetof(pz_icsmc_params_t, delta_d), 0u},
-    {FW_CTRL_LAMBDA, (uint16_t)offsetof(pz_icsmc_params_t, lambda), 0u},
-    {FW_CTRL_U_LIMIT, (uint16_t)offsetof(pz_icsmc_params_t, u_limit), 0u},
-    {FW_CTRL_USE_FHAT, (uint16_t)offsetof(pz_icsmc_params_t, use_fhat), 1u},
-    {FW_CTRL_ANTIWINDUP, (uint16_t)offsetof(pz_icsmc_params_t, antiwindup), 1u},
-    {FW_CTRL_MRC_N_ELEMENTS, (uint16_t)offsetof(pz_icsmc_params_t, mrc.n_elements), 1u},
-    {FW_CTRL_MRC_BETA_0, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[0]), 0u},
-    {FW_CTRL_MRC_BETA_1, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[1]), 0u},
-    {FW_CTRL_MRC_BETA_2, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[2]), 0u},
-    {FW_CTRL_MRC_BETA_3, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[3]), 0u},
-    {FW_CTRL_MRC_BETA_4, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[4]), 0u},
-    {FW_CTRL_MRC_BETA_5, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[5]), 0u},
-    {FW_CTRL_MRC_BETA_6, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[6]), 0u},
-    {FW_CTRL_MRC_BETA_7, (uint16_t)offsetof(pz_icsmc_params_t, mrc.beta[7]), 0u},
-    {FW_CTRL_MRC_E_RC_0, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[0]), 0u},
-    {FW_CTRL_MRC_E_RC_1, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[1]), 0u},
-    {FW_CTRL_MRC_E_RC_2, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[2]), 0u},
-    {FW_CTRL_MRC_E_RC_3, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[3]), 0u},
-    {FW_CTRL_MRC_E_RC_4, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[4]), 0u},
-    {FW_CTRL_MRC_E_RC_5, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[5]), 0u},
-    {FW_CTRL_MRC_E_RC_6, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[6]), 0u},
-    {FW_CTRL_MRC_E_RC_7, (uint16_t)offsetof(pz_icsmc_params_t, mrc.e_rc[7]), 0u},
-    {FW_CTRL_MRC_GAMMA, (uint16_t)offsetof(pz_icsmc_params_t, mrc.gamma), 0u},
-    {FW_CTRL_MRC_H_P, (uint16_t)offsetof(pz_icsmc_params_t, mrc.h_p), 0u},
-    {FW_CTRL_MRC_AREA, (uint16_t)offsetof(pz_icsmc_params_t, mrc.area), 0u},
-};
-
-#define FW_PARAM_OBS_WORD 0x1100u
-#define FW_PARAM_OBS_COMMIT 0x11FFu
-#define FW_OBS_N 73u
-#define FW_OBS_X_SCALE_0 0x1100u
-#define FW_OBS_X_SCALE_1 0x1101u
-#define FW_OBS_X_SCALE_2 0x1102u
-#define FW_OBS_X_SCALE_3 0x1103u
-#define FW_OBS_Y_SCALE_0 0x1104u
-#define FW_OBS_Y_SCALE_1 0x1105u
-#define FW_OBS_Y_SCALE_2 0x1106u
-#define FW_OBS_AD_DELTA_0_0 0x1107u
-#define FW_OBS_AD_DELTA_0_1 0x1108u
-#define FW_OBS_AD_DELTA_0_2 0x1109u
-#define FW_OBS_AD_DELTA_0_3 0x110Au
-#define FW_OBS_AD_DELTA_1_0 0x110Bu
-#define FW_OBS_AD_DELTA_1_1 0x110Cu
-#define FW_OBS_AD_DELTA_1_2 0x110Du
-#define FW_OBS_AD_DELTA_1_3 0x110Eu
-#define FW_OBS_AD_DELTA_2_0 0x110Fu
-#define FW_OBS_AD_DELTA_2_1 0x1110u
-#define FW_OBS_AD_DELTA_2_2 0x1111u
-#define FW_OBS_AD_DELTA_2_3 0x1112u
-#define FW_OBS_AD_DELTA_3_0 0x1113u
-#define FW_OBS_AD_DELTA_3_1 0x1114u
-#define FW_OBS_AD_DELTA_3_2 0x1115u
-#define FW_OBS_AD_DELTA_3_3 0x1116u
-#define FW_OBS_BD_0 0x1117u
-#define FW_OBS_BD_1 0x1118u
-#define FW_OBS_BD_2 0x1119u
-#define FW_OBS_BD_3 0x111Au
-#define FW_OBS_C_0_0 0x111Bu
-#define FW_OBS_C_0_1 0x111Cu
-#define FW_OBS_C_0_2 0x111Du
-#define FW_OBS_C_0_3 0x111Eu
-#define FW_OBS_C_1_0 0x111Fu
-#define FW_OBS_C_1_1 0x1120u
-#define FW_OBS_C_1_2 0x1121u
-#define FW_OBS_C_1_3 0x1122u
-#define FW_OBS_C_2_0 0x1123u
-#define FW_OBS_C_2_1 0x1124u
-#define FW_OBS_C_2_2 0x1125u
-#define FW_OBS_C_2_3 0x1126u
-#define FW_OBS_L_0_0 0x1127u
-#define FW_OBS_L_0_1 0x1128u
-#define FW_OBS_L_0_2 0x1129u
-#define FW_OBS_L_1_0 0x112Au
-#define FW_OBS_L_1_1 0x112Bu
-#define FW_OBS_L_1_2 0x112Cu
-#define FW_OBS_L_2_0 0x112Du
-#define FW_OBS_L_2_1 0x112Eu
-#define FW_OBS_L_2_2 0x112Fu
-#define FW_OBS_L_3_0 0x1130u
-#define FW_OBS_L_3_1 0x1131u
-#define FW_OBS_L_3_2 0x1132u
-#define FW_OBS_CHANNEL_MASK 0x1133u
-#define FW_OBS_USE_MRC 0x1134u
-#define FW_OBS_MRC_N_ELEMENTS 0x1135u
-#define FW_OBS_MRC_BETA_0 0x1136u
-#define FW_OBS_MRC_BETA_1 0x1137u
-#define FW_OBS_MRC_BETA_2 0x1138u
-#define FW_OBS_MRC_BETA_3 0x1139u
-#define FW_OBS_MRC_BETA_4 0x113Au
-#define FW_OBS_MRC_BETA_5 0x113Bu
-#define FW_OBS_MRC_BETA_6 0x113Cu
-#define FW_OBS_MRC_BETA_7 0x113Du
-#define FW_OBS_MRC_E_RC_0 0x113Eu
-#define FW_OBS_MRC_E_RC_1 0x113Fu
-#define FW_OBS_MRC_E_RC_2 0x1140u
-#define FW_OBS_MRC_E_RC_3 0x1141u
-#define FW_OBS_MRC_E_RC_4 0x1142u
-#define FW_OBS_MRC_E_RC_5 0x1143u
-#define FW_OBS_MRC_E_RC_6 0x1144u
-#define FW_OBS_MRC_E_RC_7 0x1145u
-#define FW_OBS_MRC_GAMMA 0x1146u
-#define FW_OBS_MRC_H_P 0x1147u
-#define FW_OBS_MRC_AREA 0x1148u
-static const fw_param_entry_t fw_obs_params[FW_OBS_N] = {
-    {FW_OBS_X_SCALE_0, (uint16_t)offsetof(pz_observer_params_t, x_scale[0]), 0u},
-    {FW_OBS_X_SCALE_1, (uint16_t)offsetof(pz_observer_params_t, x_scale[1]), 0u},
-    {FW_OBS_X_SCALE_2, (uint16_t)offsetof(pz_observer_params_t, x_scale[2]), 0u},
-    {FW_OBS_X_SCALE_3, (uint16_t)offsetof(pz_observer_params_t, x_scale[3]), 0u},
-    {FW_OBS_Y_SCALE_0, (uint16_t)offsetof(pz_observer_params_t, y_scale[0]), 0u},
-    {FW_OBS_Y_SCALE_1, (uint16_t)offsetof(pz_observer_params_t, y_scale[1]), 0u},
-    {FW_OBS_Y_SCALE_2, (uint16_t)offsetof(pz_observer_params_t, y_scale[2]), 0u},
-    {FW_OBS_AD_DELTA_0_0, (uint16_t)offsetof(pz_observer_params_t, ad_delta[0][0]), 0u},
-    {FW_OBS_AD_DELTA_0_1, (uint16_t)offsetof(pz_observer_params_t, ad_delta[0][1]), 0u},
-    {FW_OBS_AD_DELTA_0_2, (uint16_t)offsetof(pz_observer_params_t, ad_delta[0][2]), 0u},
-    {FW_OBS_AD_DELTA_0_3, (uint16_t)offsetof(pz_observer_params_t, ad_delta[0][3]), 0u},
-    {FW_OBS_AD_DELTA_1_0, (uint16_t)offsetof(pz_observer_params_t, ad_delta[1][0]), 0u},
-    {FW_OBS_AD_DELTA_1_1, (uint16_t)offsetof(pz_observer_params_t, ad_delta[1][1]), 0u},
-    {FW_OBS_AD_DELTA_1_2, (uint16_t)offsetof(pz_observer_params_t, ad_delta[1][2]), 0u},
-    {FW_OBS_AD_DELTA_1_3, (uint16_t)offsetof(pz_observer_params_t, ad_delta[1][3]), 0u},
-    {FW_OBS_AD_DELTA_2_0, (uint16_t)offsetof(pz_observer_params_t, ad_delta[2][0]), 0u},
-    {FW_OBS_AD_DELTA_2_1, (uint16_t)offsetof(pz_observer_params_t, ad_delta[2][1]), 0u},
-    {FW_OBS_AD_DELTA_2_2, (uint16_t)offsetof(pz_observer_params_t, ad_delta[2][2]), 0u},
-    {FW_OBS_AD_DELTA_2_3, (uint16_t)offsetof(pz_observer_params_t, ad_delta[2][3]), 0u},
-    {FW_OBS_AD_DELTA_3_0, (uint16_t)offsetof(pz_observer_params_t, ad_delta[3][0]), 0u},
-    {FW_OBS_AD_DELTA_3_1, (uint16_t)offsetof(pz_observer_params_t, ad_delta[3][1]), 0u},
-    {FW_OBS_AD_DELTA_3_2, (uint16_t)offsetof(pz_observer_params_t, ad_delta[3][2]), 0u},
-    {FW_OBS_AD_DELTA_3_3, (uint16_t)offsetof(pz_observer_params_t, ad_delta[3][3]), 0u},
-    {FW_OBS_BD_0, (uint16_t)offsetof(pz_observer_params_t, bd[0]), 0u},
-    {FW_OBS_BD_1, (uint16_t)offsetof(pz_observer_params_t, bd[1]), 0u},
-    {FW_OBS_BD_2, (uint16_t)offsetof(pz_observer_params_t, bd[2]), 0u},
-    {FW_OBS_BD_3, (uint16_t)offsetof(pz_observer_params_t, bd[3]), 0u},
-    {FW_OBS_C_0_0, (uint16_t)offsetof(pz_observer_params_t, c[0][0]), 0u},
-    {FW_OBS_C_0_1, (uint16_t)offsetof(pz_observer_params_t, c[0][1]), 0u},
-    {FW_OBS_C_0_2, (uint16_t)offsetof(pz_observer_params_t, c[0][2]), 0u},
-    {FW_OBS_C_0_3, (uint16_t)offsetof(pz_observer_params_t, c[0][3]), 0u},
-    {FW_OBS_C_1_0, (uint16_t)offsetof(pz_observer_params_t, c[1][0]), 0u},
-    {FW_OBS_C_1_1, (uint16_t)offsetof(pz_observer_params_t, c[1][1]), 0u},
-    {FW_OBS_C_1_2, (uint16_t)offsetof(pz_observer_params_t, c[1][2]), 0u},
-    {FW_OBS_C_1_3, (uint16_t)offsetof(pz_observer_params_t, c[1][3]), 0u},
-    {FW_OBS_C_2_0, (uint16_t)offsetof(pz_observer_params_t, c[2][0]), 0u},
-    {FW_OBS_C_2_1, (uint16_t)offsetof(pz_observer_params_t, c[2][1]), 0u},
-    {FW_OBS_C_2_2, (uint16_t)offsetof(pz_observer_params_t, c[2][2]), 0u},
-    {FW_OBS_C_2_3, (uint16_t)offsetof(pz_observer_params_t, c[2][3]), 0u},
-    {FW_OBS_L_0_0, (uint16_t)offsetof(pz_observer_params_t, l[0][0]), 0u},
-    {FW_OBS_L_0_1, (uint16_t)offsetof(pz_observer_params_t, l[0][1]), 0u},
-    {FW_OBS_L_0_2, (uint16_t)offsetof(pz_observer_params_t, l[0][2]), 0u},
-    {FW_OBS_L_1_0, (uint16_t)offsetof(pz_observer_params_t, l[1][0]), 0u},
-    {FW_OBS_L_1_1, (uint16_t)offsetof(pz_observer_params_t, l[1][1]), 0u},
-    {FW_OBS_L_1_2, (uint16_t)offsetof(pz_observer_params_t, l[1][2]), 0u},
-    {FW_OBS_L_2_0, (uint16_t)offsetof(pz_observer_params_t, l[2][0]), 0u},
-    {FW_OBS_L_2_1, (uint16_t)offsetof(pz_observer_params_t, l[2][1]), 0u},
-    {FW_OBS_L_2_2, (uint16_t)offsetof(pz_observer_params_t, l[2][2]), 0u},
-    {FW_OBS_L_3_0, (uint16_t)offsetof(pz_observer_params_t, l[3][0]), 0u},
-    {FW_OBS_L_3_1, (uint16_t)offsetof(pz_observer_params_t, l[3][1]), 0u},
-    {FW_OBS_L_3_2, (uint16_t)offsetof(pz_observer_params_t, l[3][2]), 0u},
-    {FW_OBS_CHANNEL_MASK, (uint16_t)offsetof(pz_observer_params_t, channel_mask), 1u},
-    {FW_OBS_USE_MRC, (uint16_t)offsetof(pz_observer_params_t, use_mrc), 1u},
-    {FW_OBS_MRC_N_ELEMENTS, (uint16_t)offsetof(pz_observer_params_t, mrc.n_elements), 1u},
-    {FW_OBS_MRC_BETA_0, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[0]), 0u},
-    {FW_OBS_MRC_BETA_1, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[1]), 0u},
-    {FW_OBS_MRC_BETA_2, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[2]), 0u},
-    {FW_OBS_MRC_BETA_3, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[3]), 0u},
-    {FW_OBS_MRC_BETA_4, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[4]), 0u},
-    {FW_OBS_MRC_BETA_5, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[5]), 0u},
-    {FW_OBS_MRC_BETA_6, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[6]), 0u},
-    {FW_OBS_MRC_BETA_7, (uint16_t)offsetof(pz_observer_params_t, mrc.beta[7]), 0u},
-    {FW_OBS_MRC_E_RC_0, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[0]), 0u},
-    {FW_OBS_MRC_E_RC_1, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[1]), 0u},
-    {FW_OBS_MRC_E_RC_2, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[2]), 0u},
-    {FW_OBS_MRC_E_RC_3, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[3]), 0u},
-    {FW_OBS_MRC_E_RC_4, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[4]), 0u},
-    {FW_OBS_MRC_E_RC_5, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[5]), 0u},
-    {FW_OBS_MRC_E_RC_6, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[6]), 0u},
-    {FW_OBS_MRC_E_RC_7, (uint16_t)offsetof(pz_observer_params_t, mrc.e_rc[7]), 0u},
-    {FW_OBS_MRC_GAMMA, (uint16_t)offsetof(pz_observer_params_t, mrc.gamma), 0u},
-    {FW_OBS_MRC_H_P, (uint16_t)offsetof(pz_observer_params_t, mrc.h_p), 0u},
-    {FW_OBS_MRC_AREA, (uint16_t)offsetof(pz_observer_params_t, mrc.area), 0u},
-};
+#define FW_PARAM_LIST(S, X) \
+    S(CTRL, pz_icsmc_params_t, 0x1000u, 50u, 0x10FFu) \
+    S(OBS, pz_observer_params_t, 0x1100u, 73u, 0x11FFu) \
+    X(CTRL, TS, Ts, 0x1000u, 0) \
+    X(CTRL, PHI_L, phi_l, 0x1001u, 0) \
+    X(CTRL, C, c, 0x1002u, 0) \
+    X(CTRL, CB_BAR, cb_bar, 0x1007u, 0) \
+    X(CTRL, ALPHA_BAR, alpha_bar, 0x1008u, 0) \
+    X(CTRL, ALPHA_SUP, alpha_sup, 0x100Cu, 0) \
+    X(CTRL, DELTA, delta, 0x1010u, 0) \
+    X(CTRL, BETA_BAR, beta_bar, 0x1014u, 0) \
+    X(CTRL, BETA_SUP, beta_sup, 0x1015u, 0) \
+    X(CTRL, GAMMA_BAR, gamma_bar, 0x1016u, 0) \
+    X(CTRL, GAMMA_SUP, gamma_sup, 0x1017u, 0) \
+    X(CTRL, GAMMA_INF, gamma_inf, 0x1018u, 0) \
+    X(CTRL, DELTA_D, delta_d, 0x1019u, 0) \
+    X(CTRL, LAMBDA, lambda, 0x101Au, 0) \
+    X(CTRL, U_LIMIT, u_limit, 0x101Bu, 0) \
+    X(CTRL, USE_FHAT, use_fhat, 0x101Cu, 1) \
+    X(CTRL, ANTIWINDUP, antiwindup, 0x101Du, 1) \
+    FW_MRC_MEMBERS(X, CTRL, mrc, MRC, 0x101Eu) \
+    X(OBS, X_SCALE, x_scale, 0x1100u, 0) \
+    X(OBS, Y_SCALE, y_scale, 0x1104u, 0) \
+    X(OBS, AD_DELTA, ad_delta, 0x1107u, 0) \
+    X(OBS, BD, bd, 0x1117u, 0) \
+    X(OBS, C, c, 0x111Bu, 0) \
+    X(OBS, L, l, 0x1127u, 0) \
+    X(OBS, CHANNEL_MASK, channel_mask, 0x1133u, 1) \
+    X(OBS, USE_MRC, use_mrc, 0x1134u, 1) \
+    FW_MRC_MEMBERS(X, OBS, mrc, MRC, 0x1135u)
 
 #endif /* PZ_FW_PARAM_IDS_H */

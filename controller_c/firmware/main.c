@@ -155,12 +155,18 @@ static void send_fault_main(uint8_t code, uint32_t detail)
     (void)link_send_main(PZ_MSG_FAULT, svc_fault_seq, pl, sizeof pl);
 }
 
-/* A named member of a staged struct (fw_param_ids.h, generated from the headers: the
- * member is found by its offsetof, never as "word i"): get (set == 0) or set.
- * Returns PZ_ERR_*. */
-static int member_access(void *base, const fw_param_entry_t *e, int set, float *value)
+/* A word of a named member of the staged struct at base (fw_params.h, generated from the
+ * headers: the member is found by its id range and offsetof, never as "word i of the
+ * struct"): get (set == 0) or set. Returns PZ_ERR_*. */
+static int member_access(void *base, uint16_t id, int set, float *value)
 {
-    uint8_t *p = (uint8_t *)base + e->offset;
+    const fw_param_entry_t *e = 0;
+    for (uint32_t i = 0; i < FW_PARAM_MEMBERS_N && e == 0; ++i) {
+        const fw_param_entry_t *m = &fw_param_members[i];
+        if ((uint16_t)(id - m->id) < m->words) e = m;
+    }
+    if (e == 0) return PZ_ERR_BAD_PARAM; /* not reached: the ids of a struct are contiguous */
+    uint8_t *p = (uint8_t *)base + e->offset + 4u * (uint16_t)(id - e->id);
     if (!set) {
         if (e->is_int) {
             uint32_t w;
@@ -181,7 +187,6 @@ static int member_access(void *base, const fw_param_entry_t *e, int set, float *
     }
     return PZ_ERR_OK;
 }
-
 /* Apply the staged parameters: output 0 V and trip, so the next request resets both. */
 static int commit(int which, int set, float *value)
 {
@@ -253,9 +258,9 @@ static int param(uint16_t id, int set, float *value)
         break;
     }
     if (id >= FW_PARAM_CTRL_WORD && id < FW_PARAM_CTRL_WORD + FW_CTRL_N)
-        return member_access(&staged_ctl, &fw_ctrl_params[id - FW_PARAM_CTRL_WORD], set, value);
+        return member_access(&staged_ctl, id, set, value);
     if (id >= FW_PARAM_OBS_WORD && id < FW_PARAM_OBS_WORD + FW_OBS_N)
-        return member_access(&staged_obs, &fw_obs_params[id - FW_PARAM_OBS_WORD], set, value);
+        return member_access(&staged_obs, id, set, value);
     *value = 0.0f;
     return PZ_ERR_BAD_PARAM;
 }
