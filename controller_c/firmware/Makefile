@@ -107,8 +107,8 @@ CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c $(CTRL)/src/pz_observer
              $(CTRL)/src/pz_frame.c $(CTRL)/src/pz_protocol.c
 COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
 FW_SRCS := main.c link.c servo.c wave.c recorder.c $(FE_SRC)
-ST_SRCS := selftest.c semihosting.c
-SB_SRCS := servobench.c servo.c wave.c recorder.c link.c semihosting.c
+ST_SRCS := selftest.c semihosting.c benchio.c
+SB_SRCS := servobench.c servo.c wave.c recorder.c link.c semihosting.c benchio.c
 
 obj = $(patsubst %.c,$(BUILD)/obj/%.o,$(subst ../,ctrl/,$(1)))
 CTRL_OBJS := $(call obj,$(CTRL_SRCS))

@@ -26,6 +26,7 @@
  * Noise is drawn once per component in the order x0, x1, x2, x3. */
 #include <stdint.h>
 
+#include "benchio.h"
 #include "board/board.h"
 #include "params_gen.h"
 #include "pz/pz_frame.h"
@@ -43,30 +44,6 @@
 
 enum { EXIT_OK = 0, EXIT_PARAMS = 1, EXIT_FPU = 2, EXIT_COUNTER = 3 };
 
-/* ---- output over the UART (blocking only in this image) ---------------------------- */
-static void put(char c)
-{
-    while (!board_uart_putc((uint8_t)c)) {
-    }
-}
-static void puts_(const char *s)
-{
-    while (*s) put(*s++);
-}
-static void put_hex(uint32_t v)
-{
-    for (int i = 28; i >= 0; i -= 4) put("0123456789abcdef"[(v >> i) & 0xFu]);
-}
-static void put_dec(uint32_t v)
-{
-    char b[11];
-    int n = 0;
-    do {
-        b[n++] = (char)('0' + v % 10u);
-        v /= 10u;
-    } while (v);
-    while (n) put(b[--n]);
-}
 static uint32_t bits(float f)
 {
     union {
@@ -166,19 +143,8 @@ static void bench_case(const char *name, const pz_icsmc_params_t *p, uint32_t ph
     const uint32_t k0 = phase * PZ_BENCH_N;
     const uint32_t t_step = bench_loop(&c, pz_icsmc_step, k0, &mx_step);
     const uint32_t t_base = bench_loop(&c, empty_step, k0, &mx_base);
-    puts_("BENCH ");
-    puts_(name);
-    put(' ');
-    put_dec(PZ_BENCH_N);
-    put(' ');
-    put_dec(t_step);
-    put(' ');
-    put_dec(t_base);
-    put(' ');
-    put_dec(mx_step);
-    put(' ');
-    put_dec(mx_base);
-    put('\n');
+    const uint32_t v[5] = {PZ_BENCH_N, t_step, t_base, mx_step, mx_base};
+    pz_bench_line("BENCH", name, v, 5u);
 }
 
 /* ---- the firmware's whole control step (main.c's ISR path + the frame codec) -------- */
@@ -275,46 +241,26 @@ static void bench_full(const char *name, full_fn fn, const pz_icsmc_params_t *p,
     const uint32_t k0 = phase * PZ_BENCH_N;
     const uint32_t t_step = bench_full_loop(&c, &o, fn, k0, &mx_step, &bad);
     const uint32_t t_base = bench_full_loop(&c, &o, empty_full, k0, &mx_base, &bad);
-    puts_("BENCH ");
-    puts_(name);
-    put(' ');
-    put_dec(PZ_BENCH_N);
-    put(' ');
-    put_dec(t_step);
-    put(' ');
-    put_dec(t_base);
-    put(' ');
-    put_dec(mx_step);
-    put(' ');
-    put_dec(mx_base);
-    put(' ');
-    put_dec(bad); /* frames the decoder did not return: must be 0 */
-    put('\n');
-}
-
-/* 2 instructions per iteration (subs + bne), n iterations: counter ticks. */
-static uint32_t calibrate(uint32_t n)
-{
-    const uint32_t t0 = board_counter_read();
-    __asm volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n)::"cc");
-    return board_counter_read() - t0;
+    /* the last value: frames the decoder did not return, must be 0 */
+    const uint32_t v[6] = {PZ_BENCH_N, t_step, t_base, mx_step, mx_base, bad};
+    pz_bench_line("BENCH", name, v, 6u);
 }
 
 int main(void)
 {
     board_init();
-    puts_("PZFW selftest board=");
-    puts_(board_name);
-    puts_(" controller=" PZ_GEN_CONTROLLER_NAME " rate_hz=");
-    put_dec((uint32_t)PZ_GEN_RATE_HZ);
-    put('\n');
+    pz_bench_puts("PZFW selftest board=");
+    pz_bench_puts(board_name);
+    pz_bench_puts(" controller=" PZ_GEN_CONTROLLER_NAME " rate_hz=");
+    pz_bench_put_dec((uint32_t)PZ_GEN_RATE_HZ);
+    pz_bench_putc('\n');
     if (!fpu_ok()) {
-        puts_("FAIL fpu\n");
+        pz_bench_puts("FAIL fpu\n");
         sh_exit(EXIT_FPU);
     }
     static pz_icsmc_t ctl;
     if (pz_icsmc_init(&ctl, &pz_default_params) != PZ_OK) {
-        puts_("FAIL params\n");
+        pz_bench_puts("FAIL params\n");
         sh_exit(EXIT_PARAMS);
     }
     gen_t g = {12345u, PZ_SELFTEST_N};
@@ -326,32 +272,23 @@ int main(void)
         (void)pz_icsmc_step(&ctl, &in, &out);
         const uint32_t w[6] = {bits(out.u), bits(out.u_unsat), bits(out.s), bits(out.z),
                                bits(out.fhat), out.status};
-        puts_("S ");
-        put_dec(k);
+        pz_bench_puts("S ");
+        pz_bench_put_dec(k);
         for (int i = 0; i < 6; ++i) {
-            put(' ');
-            put_hex(w[i]);
+            pz_bench_putc(' ');
+            pz_bench_put_hex(w[i]);
             h = fnv1a(h, w[i]);
         }
-        put('\n');
+        pz_bench_putc('\n');
     }
-    puts_("CHK ");
-    put_hex(h);
-    put('\n');
+    pz_bench_puts("CHK ");
+    pz_bench_put_hex(h);
+    pz_bench_putc('\n');
 
-    const uint32_t cal_n = 100000u;
-    const uint32_t cal = calibrate(cal_n);
-    if (cal == 0) {
-        puts_("FAIL counter\n");
+    if (pz_bench_calibrate(100000u) == 0) { /* else it printed the CAL line */
+        pz_bench_puts("FAIL counter\n");
         sh_exit(EXIT_COUNTER);
     }
-    puts_("CAL ");
-    put_dec(2u * cal_n);
-    put(' ');
-    put_dec(cal);
-    put(' ');
-    put_dec(board_counter_hz());
-    put('\n');
 
     bench_case("paper4_small", &pz_default_params, 0);
     bench_case("paper4_sat", &pz_default_params, 1);
@@ -370,6 +307,6 @@ int main(void)
     o5 = pz_default_observer_params;
     o5.mrc = p5.mrc; /* the observer's MRC with the same 5 slipping elements */
     bench_full("full_mrc5_worst", full_step, &p5, &o5, 2);
-    puts_("END 0\n");
+    pz_bench_puts("END 0\n");
     sh_exit(EXIT_OK);
 }

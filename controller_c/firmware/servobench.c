@@ -16,6 +16,7 @@
  *   base       the loop with an empty call (subtracted by the script) */
 #include <stdint.h>
 
+#include "benchio.h"
 #include "board/board.h"
 #include "board/frontend.h"
 #include "params_gen.h"
@@ -42,26 +43,6 @@ void board_fe_write(float volts, uint32_t status)
     const uint32_t code = fe_volts_to_dac(volts);
     board_fe_volts = (float)((int32_t)code - FE_DAC_MID) * FE_DAC_LSB;
     dac_sink = code ^ status;
-}
-
-static void put(char c)
-{
-    while (!board_uart_putc((uint8_t)c)) {
-    }
-}
-static void puts_(const char *s)
-{
-    while (*s) put(*s++);
-}
-static void put_dec(uint32_t v)
-{
-    char b[11];
-    int n = 0;
-    do {
-        b[n++] = (char)('0' + v % 10u);
-        v /= 10u;
-    } while (v);
-    while (n) put(b[--n]);
 }
 
 /* A sample k of a plausible closed-loop trajectory: tip ~ 10 um step with ringing,
@@ -127,26 +108,11 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
     }
 }
 
-static uint32_t calibrate(uint32_t n)
-{
-    const uint32_t t0 = board_counter_read();
-    __asm volatile("1: subs %0, %0, #1\n\tbne 1b" : "+r"(n)::"cc");
-    return board_counter_read() - t0;
-}
-
 int main(void)
 {
     board_init();
     for (uint32_t k = 0; k < PZ_BENCH_N; ++k) seq[k] = sample(k);
-    const uint32_t cal_n = 100000u;
-    const uint32_t cal = calibrate(cal_n);
-    puts_("CAL ");
-    put_dec(2u * cal_n);
-    put(' ');
-    put_dec(cal);
-    put(' ');
-    put_dec(board_counter_hz());
-    put('\n');
+    (void)pz_bench_calibrate(100000u); /* the CAL line */
     for (uint32_t p = 0; p < P_N; ++p) {
         (void)pz_icsmc_init(&fw_ctl, &pz_default_params);
         (void)pz_observer_init(&fw_obs, &pz_default_observer_params);
@@ -165,16 +131,9 @@ int main(void)
             part(p, &seq[k], k);
             total += board_counter_read() - t0;
         }
-        puts_("PART ");
-        puts_(names[p]);
-        put(' ');
-        put_dec(PZ_BENCH_N);
-        put(' ');
-        put_dec(total);
-        put(' ');
-        put_dec(servo_state());
-        put('\n');
+        const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
+        pz_bench_line("PART", names[p], rep, 3u);
     }
-    puts_("END 0\n");
+    pz_bench_puts("END 0\n");
     sh_exit(0);
 }
