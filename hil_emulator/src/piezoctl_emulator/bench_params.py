@@ -13,34 +13,19 @@ __all__ = ["Reply", "answer_param", "valid_link_timeout", "valid_watchdog"]
 Reply = tuple[str, dict[str, Any], int]
 
 
-def valid_watchdog(v: Any) -> bool:
-    """Whether ``v`` is a watchdog time the bench takes: a number in 1..1000 ms.
-
-    Parameters
-    ----------
-    v : object
-
-    Returns
-    -------
-    bool
-    """
+def _number_in(v: Any, lo: float, hi: float) -> bool:
     return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            and 1.0 <= v <= 1000.0)
+            and lo <= v <= hi)
+
+
+def valid_watchdog(v: Any) -> bool:
+    """Whether ``v`` is a watchdog time the bench takes: a number in 1..1000 ms."""
+    return _number_in(v, 1.0, 1000.0)
 
 
 def valid_link_timeout(v: Any) -> bool:
-    """Whether ``v`` is a lockstep dead-peer timeout the bench takes: 0.05..3600 s.
-
-    Parameters
-    ----------
-    v : object
-
-    Returns
-    -------
-    bool
-    """
-    return (not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            and 0.05 <= v <= 3600.0)
+    """Whether ``v`` is a lockstep dead-peer timeout the bench takes: 0.05..3600 s."""
+    return _number_in(v, 0.05, 3600.0)
 
 
 def answer_param(bench: Any, proto: Any, counters: dict[str, int], msg_name: str,

@@ -100,14 +100,11 @@ class FirmwareStepper:
 
     Parameters
     ----------
-    url : str
-        Anything ``serial.serial_for_url`` opens.
-    baudrate : int
-        Ignored for ``socket://``.
+    url, baudrate, connect_timeout
+        As for :class:`~piezoctl.transport.SerialTransport` (``connect_timeout``: QEMU
+        still starting).
     timeout : float
         Seconds to wait for any single answer (ControlOutput, ParamValue, Heartbeat).
-    connect_timeout : float
-        Keep retrying to open a ``socket://`` URL for this long (QEMU still starting).
     """
 
     _role = "the firmware"  # in messages
