@@ -119,15 +119,7 @@ void SysTick_Handler(void)
         }
         pz_icsmc_output_t out;
         const uint32_t st = pz_icsmc_step(&fw_ctl, &in, &out);
-        float u = (float)out.u;
-        const float lim = fw_u_lim;
-        if (u > lim) {
-            u = lim;
-            fw |= PZ_STATUS_SATURATED;
-        } else if (u < -lim) {
-            u = -lim;
-            fw |= PZ_STATUS_SATURATED;
-        }
+        const float u = servo_clamp_output((float)out.u, fw_u_lim, &fw);
         board_output_set(u);
         if (req.kind == LINK_REQ_CONTROL) st_obs |= pz_observer_predict(&fw_obs, (pz_real)u);
         if (link_take_error_flag()) fw |= PZ_STATUS_LINK_ERR;

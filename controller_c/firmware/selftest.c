@@ -151,15 +151,32 @@ static void bench_case(const char *name, const pz_icsmc_params_t *p, uint32_t ph
 static pz_frame_decoder_t bdec;
 static pz_frame_t bframe;
 
+/* The two halves of the codec, inlined into both measured steps below (so each step's
+ * code is what it was when they were written out). */
+__attribute__((always_inline)) static inline int rx_request(const uint8_t *wire, uint32_t n,
+                                                            pz_msg_control_request_t *m)
+{
+    int r = PZ_FRAME_NONE;
+    for (uint32_t i = 0; i < n; ++i) r = pz_frame_decoder_feed(&bdec, wire[i], &bframe);
+    return r == PZ_FRAME_READY &&
+           pz_msg_control_request_decode(m, bframe.payload, bframe.len) == PZ_ERR_OK;
+}
+
+__attribute__((always_inline)) static inline uint32_t tx_output(
+    const pz_msg_control_output_t *co, uint8_t *tx)
+{
+    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
+    (void)pz_msg_control_output_encode(co, pl, sizeof pl);
+    return (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_OUTPUT, bframe.seq, pl, sizeof pl, tx,
+                                     PZ_FRAME_WIRE_MAX);
+}
+
 __attribute__((noinline)) static uint32_t full_step(pz_icsmc_t *c, pz_observer_t *o,
                                                     const uint8_t *wire, uint32_t n,
                                                     uint8_t *tx)
 {
-    int r = PZ_FRAME_NONE;
-    for (uint32_t i = 0; i < n; ++i) r = pz_frame_decoder_feed(&bdec, wire[i], &bframe);
-    if (r != PZ_FRAME_READY) return 0u;
     pz_msg_control_request_t m;
-    if (pz_msg_control_request_decode(&m, bframe.payload, bframe.len) != PZ_ERR_OK) return 0u;
+    if (!rx_request(wire, n, &m)) return 0u;
     const pz_observer_meas_t meas = {{m.tip_displacement, m.charge, m.current}};
     pz_observer_output_t est;
     uint32_t st = pz_observer_correct(o, &meas, &est);
@@ -168,10 +185,7 @@ __attribute__((noinline)) static uint32_t full_step(pz_icsmc_t *c, pz_observer_t
     st |= pz_icsmc_step(c, &in, &out);
     st |= pz_observer_predict(o, out.u);
     const pz_msg_control_output_t co = {out.u, (uint16_t)(st & 0x0FFFu), bframe.seq};
-    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
-    (void)pz_msg_control_output_encode(&co, pl, sizeof pl);
-    return (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_OUTPUT, bframe.seq, pl, sizeof pl, tx,
-                                     PZ_FRAME_WIRE_MAX);
+    return tx_output(&co, tx);
 }
 
 /* The frame codec alone: the same decode + encode, no observer, no controller. */
@@ -181,16 +195,10 @@ __attribute__((noinline)) static uint32_t codec_step(pz_icsmc_t *c, pz_observer_
 {
     (void)c;
     (void)o;
-    int r = PZ_FRAME_NONE;
-    for (uint32_t i = 0; i < n; ++i) r = pz_frame_decoder_feed(&bdec, wire[i], &bframe);
-    if (r != PZ_FRAME_READY) return 0u;
     pz_msg_control_request_t m;
-    if (pz_msg_control_request_decode(&m, bframe.payload, bframe.len) != PZ_ERR_OK) return 0u;
+    if (!rx_request(wire, n, &m)) return 0u;
     const pz_msg_control_output_t co = {m.reference, 0u, bframe.seq};
-    uint8_t pl[PZ_MSG_CONTROL_OUTPUT_LEN];
-    (void)pz_msg_control_output_encode(&co, pl, sizeof pl);
-    return (uint32_t)pz_frame_encode(PZ_MSG_CONTROL_OUTPUT, bframe.seq, pl, sizeof pl, tx,
-                                     PZ_FRAME_WIRE_MAX);
+    return tx_output(&co, tx);
 }
 
 __attribute__((noinline)) static uint32_t empty_full(pz_icsmc_t *c, pz_observer_t *o,

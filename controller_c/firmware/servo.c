@@ -176,15 +176,8 @@ void servo_fe_complete(const fe_sample_t *s)
     const uint32_t st_ctl = fw_obs.p.use_mrc ? pz_icsmc_step_fhat(&fw_ctl, &in, ob.fhat, &out)
                                              : pz_icsmc_step(&fw_ctl, &in, &out);
     status = (st_ctl | st_obs) & 0x0FFFu;
-    float u = (float)out.u;
     const float lim = fw_u_lim;
-    if (u > lim) {
-        u = lim;
-        status |= PZ_STATUS_SATURATED;
-    } else if (u < -lim) {
-        u = -lim;
-        status |= PZ_STATUS_SATURATED;
-    }
+    const float u = servo_clamp_output((float)out.u, lim, &status);
     board_fe_write(dac_safe(u, lim), status);
     const uint32_t st2 = pz_observer_predict(&fw_obs, (pz_real)u);
     status |= st2 & 0x0FFFu;

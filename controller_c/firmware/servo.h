@@ -52,4 +52,25 @@ int servo_poll(void);
 /** Cost per part, for the self-test benchmark: one sample through each part alone. */
 float servo_bench_frontend(const fe_sample_t *s);
 
+/**
+ * @brief The firmware's output clamp after the controller (the VOLTAGE_LIMIT parameter),
+ *        shared by the host-loop ISR (main.c) and the servo ISR.
+ * @param u      the controller's command [V]
+ * @param lim    the limit [V], > 0
+ * @param status PZ_STATUS_SATURATED is or-ed in when u was clipped
+ * @return u clipped to [-lim, lim]
+ */
+static inline float servo_clamp_output(float u, float lim, uint32_t *status)
+{
+    if (u > lim) {
+        *status |= PZ_STATUS_SATURATED;
+        return lim;
+    }
+    if (u < -lim) {
+        *status |= PZ_STATUS_SATURATED;
+        return -lim;
+    }
+    return u;
+}
+
 #endif /* PZ_SERVO_H */
