@@ -106,7 +106,7 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
     if (cfg->fd < 0 || (cfg->clock != PZ_RTLOOP_LOCKSTEP && cfg->clock != PZ_RTLOOP_REALTIME) ||
         !pz_rt_positive(cfg->Ts) || cfg->n_steps == 0u || cfg->ref == NULL ||
         cfg->obs == NULL || cfg->ctrl_kind < PZ_RTLOOP_CTRL_NONE ||
-        cfg->ctrl_kind > PZ_RTLOOP_CTRL_LQR ||
+        cfg->ctrl_kind > PZ_RTLOOP_CTRL_ICSMC_FF ||
         (cfg->ctrl_kind != PZ_RTLOOP_CTRL_NONE && cfg->ctrl == NULL) ||
         !pz_rt_positive(cfg->read_timeout) || !pz_rt_positive(cfg->first_read_timeout) ||
         !pz_rt_positive(cfg->write_timeout) ||
@@ -465,12 +465,25 @@ static int pz_rt_check(pz_rtloop_t *L, const pz_rtloop_meas_t *m, uint32_t k)
     return 0;
 }
 
-static uint32_t pz_rt_ctrl_step(const pz_rtloop_config_t *c, const pz_icsmc_input_t *in,
-                                pz_icsmc_output_t *out)
+/* The controller step for sample k (ICSMC_FF: r_f and its derivatives from row k of rd). */
+static uint32_t pz_rt_ctrl_step(const pz_rtloop_config_t *c, uint32_t k,
+                                const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
     switch (c->ctrl_kind) {
     case PZ_RTLOOP_CTRL_ICSMC:
         return pz_icsmc_step((pz_icsmc_t *)c->ctrl, in, out);
+    case PZ_RTLOOP_CTRL_ICSMC_FF: {
+        pz_icsmc_ff_input_t fin;
+        for (int i = 0; i < 4; ++i) fin.x[i] = in->x[i];
+        fin.r = in->r;
+        for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)0;
+        if (c->rd != NULL) {
+            const double *row = c->rd + 5u * (size_t)k;
+            fin.r = (pz_real)row[0];
+            for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)row[1 + i];
+        }
+        return pz_icsmc_ff_step((pz_icsmc_ff_t *)c->ctrl, &fin, out);
+    }
     case PZ_RTLOOP_CTRL_CSMC:
         return pz_csmc_step((pz_csmc_t *)c->ctrl, in, out);
     case PZ_RTLOOP_CTRL_IVSC:
@@ -629,7 +642,7 @@ int pz_rtloop_run(pz_rtloop_t *loop)
         (void)pz_observer_correct(c->obs, &om, &est);
         for (int i = 0; i < 4; ++i) in.x[i] = est.x[i];
         in.r = (pz_real)r;
-        (void)pz_rt_ctrl_step(c, &in, &out);
+        (void)pz_rt_ctrl_step(c, k, &in, &out);
         if ((out.status & c->ctrl_fault_mask) != 0u) {
             L->res.status = out.status;
             pz_rt_stop(L, PZ_RTLOOP_EXIT_DEVICE, PZ_RTLOOP_R_CTRL_FAULT, k);

@@ -36,6 +36,12 @@
  * estimate is for the actual elapsed time); the controller is stepped once, on the newest
  * sample, with the reference at its time (its integral and hysteresis memory hold over the
  * gap). piezoctl.runner's Python loop applies the same rule.
+ *
+ * Reference feedforward (PZ_RTLOOP_CTRL_ICSMC_FF): the C does not differentiate. The host
+ * precomputes r_f and its first four derivatives for every sample (piezoctl.design.ffref:
+ * the numbers `piezoctl sim` gives the controller) and hands the loop the table cfg.rd;
+ * sample k (also the newest one after a real-time gap) reads row k. No allocation, no
+ * Python, bounded time.
  */
 #ifndef PZ_RTLOOP_H
 #define PZ_RTLOOP_H
@@ -61,6 +67,8 @@ extern "C" {
 #define PZ_RTLOOP_CTRL_CSMC 2  /**< ctrl is a pz_csmc_t * */
 #define PZ_RTLOOP_CTRL_IVSC 3  /**< ctrl is a pz_ivsc_t * */
 #define PZ_RTLOOP_CTRL_LQR 4   /**< ctrl is a pz_lqr_t * */
+#define PZ_RTLOOP_CTRL_ICSMC_FF 5 /**< ctrl is a pz_icsmc_ff_t *, fed the feedforward
+                                       reference of pz_rtloop_config_t.rd */
 
 /* Exit codes (the same as piezoctl.runner's) */
 #define PZ_RTLOOP_EXIT_OK 0
@@ -113,7 +121,11 @@ typedef struct {
     int clock;                 /**< PZ_RTLOOP_LOCKSTEP or PZ_RTLOOP_REALTIME */
     double Ts;                 /**< period [s], > 0 */
     uint32_t n_steps;          /**< samples to run, >= 1 */
-    const double *ref;         /**< reference per sample, n_steps values [m] */
+    const double *ref;         /**< reference per sample, n_steps values [m] (logged) */
+    const double *rd;          /**< ICSMC_FF: n_steps x 5 values, row k = r_f and its
+                                    derivatives 1..4 at k Ts [m/s^j] (the controller's r is
+                                    r_f; the log keeps ref[k]), or NULL (ref[k], derivatives
+                                    0: the static inverse); ignored by the other kinds */
     int ctrl_kind;             /**< PZ_RTLOOP_CTRL_* */
     void *ctrl;                /**< initialised controller instance (NULL for NONE) */
     pz_observer_t *obs;        /**< initialised and reset observer */
@@ -202,7 +214,8 @@ typedef struct {
 } pz_rtloop_t;
 
 /** Defaults of piezoctl.runner: limits, 20-step ramp, stale_max 100, 1 s lockstep timeout.
- *  @param cfg the configuration to fill (fd = -1, ref = NULL, obs = NULL: set them). */
+ *  @param cfg the configuration to fill (fd = -1, ref = NULL, rd = NULL, obs = NULL: set
+ *             them). */
 void pz_rtloop_config_default(pz_rtloop_config_t *cfg);
 
 /**

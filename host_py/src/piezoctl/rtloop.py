@@ -1,7 +1,8 @@
 """The C real-time host loop (``controller_c/src/pz_rtloop.c``) started from Python.
 
 :func:`run_c_loop` hands the link's file descriptor, the C observer and the C controller
-instances, and the reference precomputed per sample to ``pz_rtloop_run``, which runs in
+instances, and the reference precomputed per sample (for the feedforward ICSMC also its
+feedforward reference, r_f and four derivatives per sample) to ``pz_rtloop_run``, which runs in
 its own thread (cffi releases the GIL for the call). Per period nothing is allocated and
 no Python runs: read + decode the Measurement, check it, observer, controller, encode +
 write the VoltageCommand, append the sample to a lock-free single-producer /
@@ -39,7 +40,8 @@ _SAMPLE_DTYPE = np.dtype([
 #: Link timeout for sample 0 (a bench starting up; nothing has been commanded yet) [s].
 FIRST_SAMPLE_TIMEOUT = 1.0
 
-_CTRL_KINDS = {"icsmc": "ICSMC", "csmc": "CSMC", "ivsc": "IVSC", "lqr": "LQR"}
+_CTRL_KINDS = {"icsmc": "ICSMC", "icsmc_ff": "ICSMC_FF", "csmc": "CSMC", "ivsc": "IVSC",
+               "lqr": "LQR"}
 _CHANNELS = ("tip_displacement", "charge", "current")
 _SCHED = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
 
@@ -142,7 +144,8 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
                on_progress: Callable[[int], None] | None = None, *, rt_priority: int = 0,
                lock_memory: bool = False, ring_capacity: int | None = None,
                drain_period: float = 0.01,
-               consumer_delay: Callable[[], None] | None = None) -> LoopOutcome:
+               consumer_delay: Callable[[], None] | None = None,
+               feedforward: np.ndarray | None = None) -> LoopOutcome:
     """Run the C loop to the end of ``ref`` or to a stop (see the module docstring).
 
     Parameters
@@ -161,6 +164,10 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         Ring size in samples (a power of two; default: 1 s of samples, at least 4096).
     consumer_delay
         Test hook: called between drains (a slow consumer).
+    feedforward : numpy.ndarray, shape (len(ref), 5), optional
+        The feedforward ICSMC (``icsmc_ff``): r_f and its derivatives 1..4 per sample
+        (:meth:`piezoctl.controller_ff.IcsmcFf.feedforward_series`); None: r and
+        derivatives 0 (the static inverse). Not allowed for the other kinds.
     """
     fd = transport_fd(transport)
     lib, ffi = obs.lib, obs.ffi
@@ -184,6 +191,15 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     cfg = ffi.new("pz_rtloop_config_t *")
     lib.pz_rtloop_config_default(cfg)
     cfg.fd, cfg.Ts, cfg.n_steps, cfg.ref = fd, Ts, n, ref_c
+    rd_c = None  # kept alive (cffi owns it) until the loop has returned
+    if feedforward is not None:
+        ff = np.ascontiguousarray(feedforward, dtype=np.float64)
+        if kind != lib.PZ_RTLOOP_CTRL_ICSMC_FF or ff.shape != (n, 5):
+            raise ValueError(f"feedforward: a ({n}, 5) table for an icsmc_ff controller, "
+                             f"got shape {ff.shape} for {type(ctrl).__name__}")
+        rd_c = ffi.new("double[]", 5 * n)
+        ffi.memmove(rd_c, ff.tobytes(), 8 * 5 * n)
+        cfg.rd = rd_c
     cfg.clock = lib.PZ_RTLOOP_REALTIME if clock == "realtime" else lib.PZ_RTLOOP_LOCKSTEP
     cfg.ctrl_kind = kind
     cfg.ctrl = ffi.NULL if inst is None else ffi.cast("void *", inst)

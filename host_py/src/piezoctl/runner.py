@@ -125,6 +125,11 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     check_overrides(exp, OVERRIDES)
     Ts, n = exp.Ts, exp.n_steps
     ctrl = load_controller(exp.controller, Ts, exp.precision, exp.controller_overrides)
+    ff = feedforward_table(ctrl, exp)
+    if ff is not None and remote is not None:
+        raise ValueError(f"{exp.controller!r} is kind icsmc_ff (reference feedforward): a "
+                         "remote stepper runs the feedback law only; run it on the host "
+                         "(no --remote)")
     obs = load_observer(observer, Ts, exp.precision)
     obs.reset()
     use_c = False
@@ -162,10 +167,10 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                              rt_priority=(80 if realtime else 0) if rt_priority is None
                              else rt_priority,
                              lock_memory=realtime if lock_memory is None else lock_memory,
-                             **c_loop_options)
+                             feedforward=ff, **c_loop_options)
         else:
             res = _python_loop(exp, transport, ctrl, obs, rec, bar, clock, read_timeout,
-                               ramp_steps, remote)
+                               ramp_steps, remote, ff)
         if res.code == EXIT_OK:
             bar.update(n)
         else:
@@ -206,11 +211,40 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     return RunResult(code, reason, int(data["t"].size), metrics, out, data)
 
 
+def feedforward_table(ctrl: Any, exp: Experiment) -> np.ndarray | None:
+    """The feedforward reference of a feedforward ICSMC (kind ``icsmc_ff``) for the run.
+
+    Binds ``exp.reference`` to ``ctrl`` and returns r_f and its derivatives 1..4 at
+    ``k Ts`` for every sample (:func:`piezoctl.design.ffref.feedforward_series`: the numbers
+    ``piezoctl sim`` gives the controller), so both loops read row k for sample k, also
+    the newest sample after a real-time gap.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The loaded controller.
+    exp : Experiment
+        The experiment (reference, ``n_steps``).
+
+    Returns
+    -------
+    ndarray, shape (n_steps, 5) or None
+        None for a controller without a reference feedforward.
+    """
+    series = getattr(ctrl, "feedforward_series", None)
+    if series is None:
+        return None
+    ctrl.set_reference(exp.reference)
+    return series(exp.n_steps)
+
+
 def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,
                  bar: Progress, clock: str, read_timeout: float, ramp_steps: int,
-                 remote: RemoteStepper | None) -> LoopOutcome:
-    """The reference loop: every per-sample step in Python, calling the C law (cffi)."""
+                 remote: RemoteStepper | None, ff: np.ndarray | None = None) -> LoopOutcome:
+    """The reference loop: every per-sample step in Python, calling the C law (cffi).
+    ``ff``: the feedforward table of :func:`feedforward_table` (row k for sample k)."""
     Ts, n = exp.Ts, exp.n_steps
+    ff_rows = ff.tolist() if ff is not None else None
     nan4 = (math.nan,) * 4
     ref = exp.reference
     seen_faults = 0
@@ -274,7 +308,11 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
             r = ref(t)
             if remote is None:
                 est = obs.correct((m.tip, m.charge, m.current))
-                o = ctrl.step(est.x, r)
+                if ff_rows is None:
+                    o = ctrl.step(est.x, r)
+                else:  # the feedforward ICSMC: r_f and its derivatives at sample k
+                    row = ff_rows[k]
+                    o = ctrl.step_ff(est.x, row[0], row[1:])
                 x = est.x
             else:
                 o = remote.step(k, m.tip, m.charge, m.current, r)

@@ -28,7 +28,7 @@ from piezoctl.errors import PiezoctlError
 from piezoctl.remote import FirmwareStepper, RemoteError
 
 __all__ = ["CHANNELS", "SERVO_STATES", "Target", "TargetError", "TargetRun", "open_target",
-           "recorder_config", "run_on_target", "wave_config"]
+           "recorder_config", "refuse_feedforward", "run_on_target", "wave_config"]
 
 #: Recorder channels, bit i of REC_CHANNELS (controller_c/firmware/recorder.h).
 CHANNELS = ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat", "status",
@@ -43,6 +43,37 @@ DEFAULT_CHANNELS = CHANNELS[:12]
 
 class TargetError(PiezoctlError, RuntimeError):
     """The target refused a configuration, faulted, or lost records."""
+
+
+def refuse_feedforward(exp: Any, what: str) -> None:
+    """Refuse, before any port is opened, an experiment whose controller is the
+    feedforward ICSMC (kind ``icsmc_ff``): the firmware servo runs the feedback law alone
+    (it has no table of r_f and its derivatives per sample).
+
+    Parameters
+    ----------
+    exp : piezoctl_core.experiment.Experiment
+        The experiment to run or upload.
+    what : str
+        The command, for the message (e.g. ``"target run"``).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the controller, its kind and what to use instead (exit 2).
+    """
+    from piezoctl_core.config import ConfigError
+
+    from piezoctl.controller import controller_kind
+
+    path, kind = controller_kind(exp.controller)
+    if kind == "icsmc_ff":
+        raise ConfigError(path, "controller.kind",
+                          f"{what}: controller {exp.controller!r} is kind icsmc_ff (reference "
+                          "feedforward), which the firmware servo does not run (feedback "
+                          "only): use a kind icsmc design on the target (e.g. "
+                          "icsmc_auto_strong, the same feedback), or the host loop "
+                          "`piezoctl run` / `piezoctl sim` for icsmc_ff")
 
 
 def _f32(x: float) -> float:

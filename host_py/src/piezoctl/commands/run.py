@@ -132,6 +132,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.remote and not args.remote.startswith("firmware:"):
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
+    if args.remote:
+        from piezoctl.target import refuse_feedforward
+
+        refuse_feedforward(exp, "run --remote")
     kind = args.transport.split(":", 1)[0]
     if args.loop == "c" and (kind != "serial" or args.remote):
         raise ConfigError("--loop", None, "c: the C loop needs a serial:PATH|URL transport "

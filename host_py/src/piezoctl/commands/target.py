@@ -38,13 +38,9 @@ def _open(args: argparse.Namespace):
 
 
 def _upload(tg, exp, observer: str) -> None:
-    from piezoctl.controller import load_controller
-    from piezoctl.observer import load_observer_design
     from piezoctl.target import recorder_config, wave_config
 
-    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
-    tg.upload_controller(ctrl.params)
-    tg.upload_observer(load_observer_design(observer, exp.Ts))
+    tg.upload_experiment(exp, observer)  # the ICSMC (checked) and the observer, read back
     wave, _ = wave_config(exp)
     tg.configure({**wave, **recorder_config()})
 
@@ -65,6 +61,9 @@ def cmd_target(args: argparse.Namespace) -> int:
 
         exp, overrides = load_experiment(args.experiment, args)
         from piezoctl.preflight import warn_design_rate
+        from piezoctl.target import refuse_feedforward
+
+        refuse_feedforward(exp, f"target {args.action}")  # exit 2 before the port is opened
 
         warn_design_rate(exp)
         lopts = log_options(args, {"overrides": overrides, "transport": args.port,
