@@ -2,6 +2,7 @@
 
     piezoctl design --plant paper --poles -4,-80,-1500,-2000 --lambda 1e-5 \\
         --out config/controllers/my.toml [--kind icsmc|csmc]
+    piezoctl design --auto --plant paper_strong --feedforward --out my_ff.toml
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from piezoctl_core.plant import PlantParams
 
 from piezoctl import design as _d
 from piezoctl.commands._common import add_command
+from piezoctl.design.ffref import SMOOTH_S
 
 #: The line of ``piezoctl --help`` and the text of ``piezoctl design --help``.
 HELP = "design a sliding manifold and its bounds (Tables 3/5), write a controller TOML"
@@ -26,7 +28,8 @@ DESCRIPTION = (
     "Place the sliding-mode poles (eq. 31 = eq. 32 for ICSMC, Appendix B for "
     "CSMC), compute alpha/beta/gamma(/tau) over the +-REL parameter box by term-by-term "
     "interval arithmetic, print them, and for ICSMC write a controller preset in the "
-    "schema of config/controllers/icsmc_paper.toml."
+    "schema of config/controllers/icsmc_paper.toml (with --feedforward: the feedforward "
+    "ICSMC, kind icsmc_ff, as config/controllers/icsmc_auto_strong_ff.toml)."
 )
 
 #: Lets ``--poles -4,-80,-1500,-2000`` (a value that starts with '-') parse as a value.
@@ -116,6 +119,12 @@ def cmd_design(args: argparse.Namespace) -> int:
             if not math.isfinite(v) or (lo is not None and not v > lo):
                 raise ConfigError(opt, None, f"must be a finite number{' > 0' if lo is not None else ''}"
                                   f", got {v!r}")
+        if not (math.isfinite(args.ff_smooth) and args.ff_smooth >= 0):
+            raise ConfigError("--ff-smooth", None, f"must be a finite number >= 0 s, got "
+                              f"{args.ff_smooth!r}")
+        if args.feedforward and args.kind != "icsmc":
+            raise ConfigError("--feedforward", None, f"is for --kind icsmc (the feedforward "
+                              f"ICSMC, kind icsmc_ff), got --kind {args.kind}")
         if not 0 <= args.rel_uncertainty < 1:
             raise ConfigError("--rel-uncertainty", None,
                               f"must be in [0, 1), got {args.rel_uncertainty!r}")
@@ -174,6 +183,8 @@ def cmd_design(args: argparse.Namespace) -> int:
                 print(f"piezoctl design: not writing {args.out}: the design fails its check "
                       "(--force writes it anyway)", file=sys.stderr)
             return 1
+        if args.feedforward:
+            design = with_feedforward(design, args.ff_smooth)
         if args.out:
             path = _d.write_controller_toml(args.out, design, overwrite=args.force)
             print(f"wrote {path}", file=out)
@@ -182,6 +193,33 @@ def cmd_design(args: argparse.Namespace) -> int:
         print(f"piezoctl design: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def with_feedforward(design: dict, smooth_s: float) -> dict:
+    """The ICSMC ``design`` (checked as it is: the feedforward does not enter the loop's
+    linearization) as the feedforward ICSMC, kind ``icsmc_ff``: the same tables and a
+    ``[feedforward]`` table with the inverse's model (the design's nominal plant) and the
+    smoothing time of the reference (:mod:`piezoctl.controller_ff`).
+
+    Parameters
+    ----------
+    design : dict
+        The tables of :func:`piezoctl.design.design_icsmc`, plant references resolved.
+    smooth_s : float
+        ``[feedforward] smooth_s`` [s], >= 0.
+
+    Returns
+    -------
+    dict
+        A new design; ``design`` is not changed.
+    """
+    ff = {k: dict(v) for k, v in design.items()}
+    head = ff["controller"]
+    head["kind"] = "icsmc_ff"
+    head["description"] = (f"{head.get('description', 'ICSMC')}, with the reference "
+                           "feedforward (the inverse of the nominal model along the reference)")
+    ff["feedforward"] = {"model": head["nominal_plant"], "smooth_s": float(smooth_s)}
+    return ff
 
 
 def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO):
@@ -333,6 +371,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="choose the poles, lambda and delta by optimisation: the largest "
                    "bandwidth with every corner within the margin and the peak voltage on "
                    "the reference sine within 95 %% of the limit")
+    p.add_argument("--feedforward", action="store_true",
+                   help="write the feedforward ICSMC (kind icsmc_ff, with a [feedforward] "
+                   "table: the inverse of the nominal plant along the reference, "
+                   "docs/design.md) around the designed feedback; the check (--rate, --box) "
+                   "is the feedback's, which the feedforward does not change. With or "
+                   "without --auto")
+    p.add_argument("--ff-smooth", dest="ff_smooth", type=float, default=SMOOTH_S,
+                   metavar="S", help="--feedforward: time over which a reference jump or a "
+                   f"sine start is smoothed (default {SMOOTH_S:g} s; 0: none)")
     p.add_argument("--seed", type=int, default=0, help="--auto: search seed (default 0)")
     p.add_argument("--budget", type=int, default=8, metavar="N",
                    help="--auto: differential-evolution generations (default 8)")

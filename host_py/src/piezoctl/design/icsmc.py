@@ -177,7 +177,7 @@ def write_controller_toml(path: str | Path, design: dict[str, dict[str, Any]],
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True / --force to replace it)")
     order = ["controller", "manifold", "bounds", "gains", "hysteresis_estimate", "output",
-             "checked"]
+             "feedforward", "checked"]
     unknown = set(design) - set(order)
     if unknown:
         raise ValueError(f"unknown controller tables: {sorted(unknown)}")
