@@ -101,7 +101,8 @@ def test_tcp_hostile_session_then_paper_run(tmp_path, sim_metrics):
         _paper_run(f"serial:socket://{addr[0]}:{addr[1]}", tmp_path / "run", sim_metrics)
     finally:
         err = _stop(p)
-    assert "rejected_clients=50" in err and "idle_drops=1" in err
+    stats = dict(kv.split("=", 1) for kv in err.split() if "=" in kv)
+    assert (stats.get("rejected_clients"), stats.get("idle_drops")) == ("50", "1"), stats
 
 
 def test_pty_hostile_session_then_paper_run(tmp_path, sim_metrics):

@@ -181,10 +181,12 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 log.warning("could not ramp to 0 V (%s); relying on the amplifier watchdog",
                             res.ramp_error)
     finally:
-        rec.close()
+        # the bench first: a server drops a client that stays silent while a long log is
+        # flushed on a loaded machine, and the next client should not wait for the disk
         transport.close()
         if remote is not None:
             remote.close()
+        rec.close()
     code, reason = res.code, res.reason
 
     data = rec.array()
