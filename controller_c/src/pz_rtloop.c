@@ -308,8 +308,9 @@ static int pz_rt_read_some(pz_rtloop_t *L)
         return 1;
     }
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)) return 0;
-    if (n == 0) {
-        /* a tty with VMIN = VTIME = 0 also returns 0 when empty: only a hang-up is an end */
+    if (n == 0 && !L->is_socket) {
+        /* a tty with VMIN = VTIME = 0 also returns 0 when empty: only a hang-up is an end
+         * (on a socket, 0 bytes from a readable fd is always the peer's end of file) */
         struct pollfd p = {L->cfg.fd, POLLIN, 0};
         struct timespec zero = {0, 0};
         if (ppoll(&p, 1, &zero, NULL) >= 0 && !(p.revents & (POLLHUP | POLLERR | POLLNVAL))) {
@@ -330,13 +331,15 @@ static int pz_rt_pop(pz_rtloop_t *L, pz_rtloop_meas_t *m)
 }
 
 /* Wait for a measurement until now + timeout. 1: got one; 0: timeout; -1: link error
- * (res.err_no); -2: stop requested (only when honour_stop). */
+ * (res.err_no); -2: stop requested (only when honour_stop); -3: the bench refused the
+ * connection (a Fault BUSY frame: another client controls it). */
 static int pz_rt_wait_meas(pz_rtloop_t *L, double timeout, pz_rtloop_meas_t *m,
                            int honour_stop)
 {
     double deadline = pz_rt_now() + timeout;
     for (;;) {
         if (pz_rt_pop(L, m)) return 1;
+        if (L->fault_pending && L->fault.code == PZ_ERR_BUSY) return -3;
         if (honour_stop && __atomic_load_n(&L->stop_code, __ATOMIC_ACQUIRE) != 0) return -2;
         double rem = deadline - pz_rt_now();
         if (rem <= 0.0) return 0;
@@ -372,6 +375,12 @@ static void pz_rt_link_stop(pz_rtloop_t *L, int rc, uint32_t expect)
 {
     if (rc == 0) {
         pz_rt_stop(L, PZ_RTLOOP_EXIT_LINK, PZ_RTLOOP_R_TIMEOUT, expect);
+    } else if (rc == -3) { /* refused: a link error, as the Python loop reports it */
+        L->fault_pending = 0;
+        L->res.fault_code = L->fault.code;
+        L->res.status = L->fault.status;
+        L->res.detail = L->fault.detail;
+        pz_rt_stop(L, PZ_RTLOOP_EXIT_LINK, PZ_RTLOOP_R_FAULT_FRAME, expect);
     } else if (rc == -2) {
         pz_rt_stop(L, __atomic_load_n(&L->stop_code, __ATOMIC_ACQUIRE), PZ_RTLOOP_R_STOP,
                    expect);

@@ -431,9 +431,9 @@ def test_second_host_on_tcp_is_refused(tmp_path):
                 assert r.returncode == EXIT_LINK, r.stdout + r.stderr
                 assert "Traceback" not in r.stderr + r.stdout
                 assert "0 samples" in r.stdout
-            # the Python loop names the reason (the C loop reports a link timeout)
-            r_py = (tmp_path / "python" / "run.log").read_text()
-            assert "refused this connection (BUSY: another client controls it)" in r_py
+            for loop in ("python", "c"):  # both loops name the reason
+                log_text = (tmp_path / loop / "run.log").read_text()
+                assert "refused this connection (BUSY: another client controls it)" in log_text
             first.write_command(0, 1.0)  # the first host is unaffected
             assert first.read_measurement(5.0).seq == 1
         finally:

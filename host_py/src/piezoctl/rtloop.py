@@ -130,6 +130,8 @@ def _reason(res: Any, lib: Any, name: str, read_timeout: float) -> str:
 
         code = int(res.fault_code)
         fname = next((e.name for e in load_protocol().errors if e.code == code), f"code {code}")
+        if fname == "BUSY":  # worded as SerialTransport words the refusal
+            return f"{name}: the bench refused this connection (BUSY: another client controls it)"
         return (f"fault frame from the bench at sample {k}: {fname} (status 0x{res.status:04x}, "
                 f"detail {res.detail})")
     if r == lib.PZ_RTLOOP_R_CTRL_FAULT:
