@@ -8,32 +8,22 @@ here are design-time: the IVSC equivalent-control gains from the nominal plant
 (a Riccati equation solved by SciPy) and are written into ``config/controllers/lqr_*.toml``.
 
 The kinds ``csmc``, ``ivsc`` and ``lqr`` are listed in
-:data:`piezoctl.controller.CONTROLLER_KINDS` (the factories at the end of this module).
+:data:`piezoctl.controller.CONTROLLER_KINDS` (their factories: ``Csmc.from_preset`` etc.).
 See ``docs/decisions/005-baselines.md``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from piezoctl_core.config import Table
+from piezoctl_core.plant import PlantParams, linear_model
 
-from piezoctl.controller import (
-    U_ABS_MAX,
-    CController,
-    LawParams,
-    MrcParams,
-    SlidingModeParams,
-    apply_overrides,
-    load_preset,
-    manifold_c,
-    output_fields,
-    preset_mrc,
-    sliding_mode_fields,
-)
+from piezoctl.controller import CController
+from piezoctl.controller_presets import LawParams, SlidingModeParams, manifold_c
 
 __all__ = [
     "Csmc",
@@ -44,9 +34,6 @@ __all__ = [
     "LqrParams",
     "ivsc_equivalent_gains",
 ]
-
-
-# ----------------------------------------------------------------------- helpers
 
 
 # -------------------------------------------------------------------------- CSMC
@@ -67,36 +54,26 @@ class CsmcParams(SlidingModeParams):
     delta_d: float
     lam: float
     r_rate_max: float
-    u_limit: float = U_ABS_MAX
-    mrc: MrcParams | None = None
-    name: str = "csmc"
-    source: str = field(default="", compare=False)
 
+    _kind = "csmc"
     _c_type = "pz_csmc_params_t"
+    _tables = (*SlidingModeParams._tables, "reference")
+    _n_c = 4
 
     @classmethod
-    def from_toml(cls, name_or_path: str | Path, Ts: float) -> CsmcParams:
-        """Load a CSMC preset (``config/controllers/csmc_*.toml``) for sample time ``Ts``."""
-        path, root, head, nominal = load_preset(
-            name_or_path, "csmc",
-            ["manifold", "bounds", "gains", "reference", "hysteresis_estimate", "output"])
+    def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
         b = root.sub("bounds")
-        return cls(
-            Ts=Ts, **sliding_mode_fields(root, nominal, 4),
-            tau_bar=b.number("tau_bar"), tau_sup=b.number("tau_sup"),
-            tau_inf=b.number("tau_inf"),
-            r_rate_max=root.sub("reference").number("rate_max", nonnegative=True),
-            **output_fields(root, antiwindup=False),
-            mrc=preset_mrc(root, nominal, True),
-            name=head.string("name", Path(path).stem),
-            source=str(path),
-        )
+        return dict(super()._law_fields(root, nominal),
+                    tau_bar=b.number("tau_bar"), tau_sup=b.number("tau_sup"),
+                    tau_inf=b.number("tau_inf"),
+                    r_rate_max=root.sub("reference").number("rate_max", nonnegative=True))
 
 
 class Csmc(CController):
     """The C CSMC controller (no integral action). ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "csmc"
+    _params_cls = CsmcParams
 
     @property
     def reference_state(self) -> tuple[float, float]:
@@ -115,12 +92,7 @@ def ivsc_equivalent_gains(plant, c: Sequence[float]) -> tuple[float, float, floa
     """
     c1, c2, c3, c4, c5 = (float(v) for v in c)
     p = plant
-    A = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [-p.k / p.m, -p.g / p.m, -p.k1 / p.m, 0.0],
-        [0.0, 0.0, 0.0, 1.0],
-        [-p.k3 / p.L, 0.0, -p.k2 / p.L, -p.R / p.L],
-    ])
+    A = linear_model(p)[0]
     C = np.array([c1, c2, c3, c4])
     a_phi = np.array([c5 * p.phi_l, 0.0, 0.0, 0.0])
     cb = c4 / p.L
@@ -143,41 +115,27 @@ class IvscParams(LawParams):
     eta: float
     xi0: float
     xi1: float
-    u_limit: float = U_ABS_MAX
     antiwindup: bool = True
-    mrc: MrcParams | None = None
-    name: str = "ivsc"
-    source: str = field(default="", compare=False)
 
+    _kind = "ivsc"
     _c_type = "pz_ivsc_params_t"
+    _tables = ("manifold", "switching")
 
     @classmethod
-    def from_toml(cls, name_or_path: str | Path, Ts: float) -> IvscParams:
-        """Load an IVSC preset (``config/controllers/ivsc_*.toml``) for sample time ``Ts``."""
-        path, root, head, nominal = load_preset(
-            name_or_path, "ivsc", ["manifold", "switching", "hysteresis_estimate", "output"])
+    def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
         c = manifold_c(root, 5)
         sw = root.sub("switching")
-        return cls(
-            Ts=Ts,
-            phi_l=nominal.phi_l,
-            c=tuple(c),
-            cb_bar=c[3] / nominal.L,
-            alpha_eq=ivsc_equivalent_gains(nominal, c),
-            eta=sw.number("eta", positive=True),
-            xi0=sw.number("xi0", positive=True),
-            xi1=sw.number("xi1", nonnegative=True),
-            **output_fields(root, antiwindup=True),
-            mrc=preset_mrc(root, nominal, True),
-            name=head.string("name", Path(path).stem),
-            source=str(path),
-        )
+        return dict(phi_l=nominal.phi_l, c=tuple(c), cb_bar=c[3] / nominal.L,
+                    alpha_eq=ivsc_equivalent_gains(nominal, c),
+                    eta=sw.number("eta", positive=True), xi0=sw.number("xi0", positive=True),
+                    xi1=sw.number("xi1", nonnegative=True))
 
 
 class Ivsc(CController):
     """The C IVSC controller. ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "ivsc"
+    _params_cls = IvscParams
 
 
 # --------------------------------------------------------------------------- LQR
@@ -190,65 +148,30 @@ class LqrParams(LawParams):
     Ts: float
     phi_l: float
     k: tuple[float, float, float, float, float]
-    u_limit: float = U_ABS_MAX
     antiwindup: bool = True
-    mrc: MrcParams | None = None
     q: tuple[float, ...] = ()
     r: float = 0.0
-    name: str = "lqr"
-    source: str = field(default="", compare=False)
 
+    _kind = "lqr"
     _c_type = "pz_lqr_params_t"
+    _tables = ("design", "gains")
+    #: The paper's LQR treats the hysteresis as a disturbance (``use_fhat`` overrides).
+    _fhat_default = False
 
     @classmethod
-    def from_toml(cls, name_or_path: str | Path, Ts: float,
-                  use_fhat: bool | None = None) -> LqrParams:
-        """Load an LQR preset (``config/controllers/lqr_*.toml``) for sample time ``Ts``.
-
-        ``use_fhat`` overrides ``[hysteresis_estimate] enabled`` (default false: the
-        paper's LQR treats the hysteresis as a disturbance). The gains are read from
-        ``[gains] k`` as written by :func:`piezoctl.design.lqr_design`; the weights in
-        ``[design]`` are
-        carried for the record (and checked by the tests).
-        """
-        path, root, head, nominal = load_preset(
-            name_or_path, "lqr", ["design", "gains", "hysteresis_estimate", "output"])
+    def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
+        # [gains] k as written by piezoctl.design.lqr_design; the [design] weights are
+        # carried for the record (and checked by the tests).
         des = root.sub("design", required=False)
         des.reject_unknown(["method", "q", "r"])
         des.choice("method", ["continuous"], "continuous")
-        return cls(
-            Ts=Ts,
-            phi_l=nominal.phi_l,
-            k=tuple(root.sub("gains").numbers("k", 5)),
-            **output_fields(root, antiwindup=True),
-            mrc=preset_mrc(root, nominal, False, use_fhat),
-            q=tuple(des.numbers("q", 5, nonnegative=True)) if des.has("q") else (),
-            r=des.number("r", 0.0, nonnegative=True),
-            name=head.string("name", Path(path).stem),
-            source=str(path),
-        )
+        return dict(phi_l=nominal.phi_l, k=tuple(root.sub("gains").numbers("k", 5)),
+                    q=tuple(des.numbers("q", 5, nonnegative=True)) if des.has("q") else (),
+                    r=des.number("r", 0.0, nonnegative=True))
 
 
 class Lqr(CController):
     """The C LQR with integral action. ``precision`` is ``"f64"`` or ``"f32"``."""
 
     _kind = "lqr"
-
-
-# --------------------------------------------------- factories (CONTROLLER_KINDS)
-
-
-def _csmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Csmc:
-    return Csmc(apply_overrides(CsmcParams.from_toml(path, Ts), ov, False), precision)
-
-
-def _ivsc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Ivsc:
-    return Ivsc(apply_overrides(IvscParams.from_toml(path, Ts), ov, True), precision)
-
-
-def _lqr_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Lqr:
-    use_fhat = ov.get("use_fhat")
-    params = LqrParams.from_toml(path, Ts, None if use_fhat is None else bool(use_fhat))
-    return Lqr(apply_overrides(params, ov, True), precision)
-
-
+    _params_cls = LqrParams

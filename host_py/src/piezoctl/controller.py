@@ -9,19 +9,38 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol, Self
 
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
-from piezoctl_core.plant import PlantParams
 
 from piezoctl import _pz_f32, _pz_f64
-from piezoctl.cstruct import pack
+from piezoctl.controller_presets import (
+    DESIGN_FIELDS,
+    MRC_MAX_ELEMENTS,
+    U_ABS_MAX,
+    LawParams,
+    MrcParams,
+    SlidingModeParams,
+    design_record,
+    load_preset,
+    manifold_c,
+    output_fields,
+    preset_mrc,
+    sliding_mode_fields,
+)
+
+__all__ = [
+    "CONTROLLER_KINDS", "DESIGN_FIELDS", "FAULT_MASK", "MRC_MAX_ELEMENTS", "STATUS_BITS",
+    "U_ABS_MAX", "CController", "Controller", "ControllerFactory", "Icsmc", "IcsmcParams",
+    "LawParams", "MrcEstimator", "MrcParams", "SlidingModeParams", "StepOutput",
+    "apply_overrides", "backend", "c_rejection", "controller_factory", "controller_kind",
+    "describe_status", "design_record", "finite_or_raise", "load_controller", "load_preset",
+    "manifold_c", "output_fields", "preset_mrc", "register_controller", "sliding_mode_fields",
+]
 
 _BACKENDS = {"f64": _pz_f64, "f32": _pz_f32}
-U_ABS_MAX = 80.0
-MRC_MAX_ELEMENTS = int(_pz_f64.lib.PZ_MRC_MAX_ELEMENTS)
 
 #: Status bits of the C controllers, shared with C through cffi (one definition).
 STATUS_BITS: dict[str, int] = {
@@ -53,253 +72,21 @@ def backend(precision: str):
 
 
 @dataclass(frozen=True)
-class MrcParams:
-    """MRC hysteresis model, eq. (3): ``f(Q) = h_p * sum E_i``, ``D = Q / area``."""
-
-    beta: tuple[float, ...]
-    e_rc: tuple[float, ...]
-    gamma: float
-    h_p: float
-    area: float
-
-    def __post_init__(self) -> None:
-        if len(self.beta) != len(self.e_rc) or len(self.beta) > MRC_MAX_ELEMENTS:
-            raise ValueError(
-                f"MRC: beta and e_rc need the same length <= {MRC_MAX_ELEMENTS}, "
-                f"got {len(self.beta)} and {len(self.e_rc)}"
-            )
-
-    @classmethod
-    def from_preset(cls, name_or_path: str | Path, h_p: float, area: float) -> MrcParams:
-        """Read ``config/hysteresis/<name>.toml`` for a patch of thickness ``h_p`` and area ``area``."""
-        path = resolve_preset("hysteresis", name_or_path)
-        t = Table(load_toml(path), path).sub("hysteresis")
-        beta = t.numbers("beta", range(0, MRC_MAX_ELEMENTS + 1), positive=True)
-        e_rc = t.numbers("e_rc", len(beta), positive=True, allow_inf=True)
-        return cls(tuple(beta), tuple(e_rc), t.number("gamma", 0.0), h_p, area)
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_mrc_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, "pz_mrc_params_t", self, n_elements=len(self.beta))
-
-
-def load_preset(name_or_path: str | Path, kind: str,
-                tables: Sequence[str]) -> tuple[Path, Table, Table, PlantParams]:
-    """Open a controller preset of ``kind``: its file, root table, ``[controller]`` table and
-    the nominal plant it names.
-
-    Parameters
-    ----------
-    name_or_path : str or Path
-        Preset name or path.
-    kind : str
-        The ``[controller] kind`` it must have.
-    tables : sequence of str
-        The tables it may have besides ``[controller]``.
-
-    Returns
-    -------
-    path, root, head, nominal
-    """
-    path = resolve_preset("controllers", name_or_path)
-    root = Table(load_toml(path), path)
-    root.reject_unknown(["controller", "checked", *tables])
-    _check_design_table(root)
-    head = root.sub("controller")
-    head.reject_unknown(["kind", "name", "description", "nominal_plant"])
-    head.choice("kind", [kind])
-    nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
-    return path, root, head, nominal
-
-
-def manifold_c(root: Table, n: int) -> list[float]:
-    """``[manifold] c``: ``n`` coefficients with ``c4 != 0`` (``C^T B = c4 / L``).
-
-    Parameters
-    ----------
-    root : Table
-        The preset's root table.
-    n : int
-        4 (CSMC) or 5 (ICSMC, IVSC).
-
-    Returns
-    -------
-    list of float
-    """
-    man = root.sub("manifold")
-    c = man.numbers("c", n)
-    if c[3] == 0:
-        raise man.error("c", "c4 must be non-zero (C^T B = c4 / L)")
-    return c
-
-
-def sliding_mode_fields(root: Table, nominal: PlantParams, n_c: int) -> dict[str, Any]:
-    """The parameters the ICSMC and the CSMC share: manifold, ``cb_bar``, the bounds of
-    alpha, beta, gamma and the gains (``[manifold]``, ``[bounds]``, ``[gains]``).
-
-    Parameters
-    ----------
-    root : Table
-        The preset's root table.
-    nominal : PlantParams
-        Its nominal plant (``phi_l``, ``L``).
-    n_c : int
-        Number of manifold coefficients.
-
-    Returns
-    -------
-    dict
-        Keyword arguments of the parameter class.
-    """
-    c = manifold_c(root, n_c)
-    b, g = root.sub("bounds"), root.sub("gains")
-    return dict(
-        phi_l=nominal.phi_l, c=tuple(c), cb_bar=c[3] / nominal.L,
-        alpha_bar=tuple(b.numbers("alpha_bar", 4)), alpha_sup=tuple(b.numbers("alpha_sup", 4)),
-        delta=tuple(g.numbers("delta", 4, positive=True)),
-        beta_bar=b.number("beta_bar"), beta_sup=b.number("beta_sup"),
-        gamma_bar=b.number("gamma_bar"), gamma_sup=b.number("gamma_sup"),
-        gamma_inf=b.number("gamma_inf"),
-        delta_d=g.number("delta_d", positive=True), lam=g.number("lambda", positive=True),
-    )
-
-
-def output_fields(root: Table, antiwindup: bool) -> dict[str, Any]:
-    """``[output]``: ``u_limit`` in (0, 80] V (default 80) and, for a controller with an
-    integral, ``antiwindup`` (default true).
-
-    Parameters
-    ----------
-    root : Table
-        The preset's root table.
-    antiwindup : bool
-        Whether the kind has the anti-windup switch.
-
-    Returns
-    -------
-    dict
-    """
-    out = root.sub("output", required=False)
-    fields_ = {"u_limit": out.number("u_limit", U_ABS_MAX, positive=True, maximum=U_ABS_MAX)}
-    if antiwindup:
-        fields_["antiwindup"] = out.boolean("antiwindup", True)
-    return fields_
-
-
-def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
-               enabled: bool | None = None) -> MrcParams | None:
-    """The hysteresis estimator of ``[hysteresis_estimate]`` (None when disabled).
-
-    Parameters
-    ----------
-    root : Table
-        The preset's root table.
-    nominal : PlantParams
-        Its nominal plant (patch geometry).
-    default_enabled : bool
-        ``enabled`` when the file does not say.
-    enabled : bool, optional
-        Overrides the file.
-
-    Returns
-    -------
-    MrcParams or None
-    """
-    hyst = root.sub("hysteresis_estimate", required=False)
-    hyst.reject_unknown(["enabled", "preset"])
-    on = hyst.boolean("enabled", default_enabled)
-    if not (on if enabled is None else enabled):
-        return None
-    return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
-                                 area=nominal.area)
-
-
-class LawParams:
-    """What the parameter dataclasses of the control laws share: ``with_`` and ``to_c``.
-
-    A subclass names its C struct in ``_c_type``; its ``mrc`` field (None: no fhat) sets
-    the struct's ``use_fhat``.
-    """
-
-    _c_type = ""
-
-    def with_(self, **changes: Any) -> Self:
-        """A copy with some fields changed (e.g. ``with_(mrc=None)`` for no fhat)."""
-        return replace(self, **changes)  # type: ignore[type-var]
-
-    def to_c(self, ffi) -> Any:
-        """The ``pz_<kind>_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
-        return pack(ffi, self._c_type, self, use_fhat=self.mrc is not None)  # type: ignore[attr-defined]
-
-
-@dataclass(frozen=True)
-class SlidingModeParams(LawParams):
-    """The leading fields the ICSMC and the CSMC structs share (what
-    :func:`sliding_mode_fields` reads, but ``delta_d`` and ``lam``), in SI units.
-
-    Attributes
-    ----------
-    Ts : float
-        Sample time [s].
-    phi_l : float
-        Tip mode-shape value of the nominal plant.
-    c : tuple of float
-        Manifold coefficients (5 for ICSMC, 4 for CSMC).
-    cb_bar : float
-        ``C^T Bbar = c4 / Lbar``.
-    alpha_bar, alpha_sup : tuple of 4 float
-        Nominal and sup bounds of alpha.
-    delta : tuple of 4 float
-        Gains delta_1..4.
-    beta_bar, beta_sup : float
-        Bounds of beta.
-    gamma_bar, gamma_sup, gamma_inf : float
-        Bounds of gamma.
-    """
-
-    Ts: float
-    phi_l: float
-    c: tuple[float, ...]
-    cb_bar: float
-    alpha_bar: tuple[float, float, float, float]
-    alpha_sup: tuple[float, float, float, float]
-    delta: tuple[float, float, float, float]
-    beta_bar: float
-    beta_sup: float
-    gamma_bar: float
-    gamma_sup: float
-    gamma_inf: float
-
-
-@dataclass(frozen=True)
 class IcsmcParams(SlidingModeParams):
     """Parameters of the ICSMC law (eqs. 11-13, 22-24), in SI units.
 
     Attributes mirror ``pz_icsmc_params_t``: the :class:`SlidingModeParams` fields
-    (``c`` has 5 entries), then these.
+    (``c`` has 5 entries), ``delta_d``, ``lam``, ``antiwindup`` and the
+    :class:`LawParams` fields. :meth:`~LawParams.from_toml` loads a preset
+    (``config/controllers/*.toml``).
     """
 
     delta_d: float
     lam: float
-    u_limit: float = U_ABS_MAX
     antiwindup: bool = True
-    mrc: MrcParams | None = None
-    name: str = "icsmc"
-    source: str = field(default="", compare=False)
 
+    _kind = "icsmc"
     _c_type = "pz_icsmc_params_t"
-
-    @classmethod
-    def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcParams:
-        """Load a controller preset (``config/controllers/*.toml``) for sample time ``Ts``."""
-        path, root, head, nominal = load_preset(
-            name_or_path, "icsmc",
-            ["manifold", "bounds", "gains", "hysteresis_estimate", "output"])
-        return cls(Ts=Ts, **sliding_mode_fields(root, nominal, 5),
-                   mrc=preset_mrc(root, nominal, True),
-                   **output_fields(root, antiwindup=True),
-                   name=head.string("name", Path(path).stem), source=str(path))
-
 
 
 class StepOutput(NamedTuple):
@@ -314,10 +101,52 @@ class StepOutput(NamedTuple):
 
 
 class CController:
-    """Common shell of every C controller (``pz_<kind>_init/_reset/_step``): init raises
-    ValueError on PZ_FAULT_PARAM; all kinds share the ICSMC input/output structs."""
+    """Common shell of every C controller (``pz_<kind>_init/_reset/_step``); all kinds
+    share the ICSMC input/output structs.
+
+    A subclass names the kind in ``_kind`` and its parameter class in ``_params_cls``;
+    :meth:`from_preset` is then its factory in :data:`CONTROLLER_KINDS`.
+
+    Parameters
+    ----------
+    params : LawParams
+        The kind's parameters.
+    precision : {"f64", "f32"}
+        Which build of ``controller_c`` to call.
+
+    Raises
+    ------
+    ConfigError
+        (a ValueError) When the C side rejects the parameters (``PZ_FAULT_PARAM``).
+    """
 
     _kind = ""
+    _params_cls: type[LawParams] = LawParams
+
+    @classmethod
+    def from_preset(cls, path: Path, Ts: float, precision: str,
+                    ov: Mapping[str, Any]) -> Self:
+        """The controller of a preset file with an experiment's ``controller_overrides``.
+
+        Parameters
+        ----------
+        path : Path
+            The preset (``config/controllers/*.toml``).
+        Ts : float
+            Sample time [s].
+        precision : {"f64", "f32"}
+            Which build of ``controller_c`` to call.
+        ov : mapping
+            ``use_fhat``, ``antiwindup``, ``u_limit`` (:func:`apply_overrides`).
+
+        Returns
+        -------
+        CController
+            An instance of the class it is called on.
+        """
+        use_fhat = ov.get("use_fhat")
+        params = cls._params_cls.from_toml(path, Ts, None if use_fhat is None else bool(use_fhat))
+        return cls(apply_overrides(params, ov), precision)
 
     def __init__(self, params: Any, precision: str = "f64") -> None:
         mod = backend(precision)
@@ -349,21 +178,11 @@ class CController:
 
 
 class Icsmc(CController):
-    """The C ICSMC controller.
-
-    Parameters
-    ----------
-    params : IcsmcParams
-    precision : {"f64", "f32"}
-        Which build of ``controller_c`` to call.
-
-    Raises
-    ------
-    ValueError
-        When the C side rejects the parameters (``PZ_FAULT_PARAM``).
-    """
+    """The C ICSMC controller (``params``: :class:`IcsmcParams`; ``precision`` and the
+    error on rejected parameters as :class:`CController`)."""
 
     _kind = "icsmc"
+    _params_cls = IcsmcParams
 
 
 class MrcEstimator:
@@ -415,14 +234,15 @@ class Controller(Protocol):
 #: kind -> factory(path, Ts, precision, overrides) -> Controller
 ControllerFactory = Callable[[Path, float, str, Mapping[str, Any]], Controller]
 
-#: The controller kinds: ``[controller] kind`` -> ``"module:factory"``, imported when a preset
-#: of that kind is loaded (no module registers anything by being imported).
+#: The controller kinds: ``[controller] kind`` -> ``"module:factory"`` (``factory`` may be
+#: dotted, ``Class.from_preset``), imported when a preset of that kind is loaded (no module
+#: registers anything by being imported).
 CONTROLLER_KINDS: dict[str, str] = {
-    "icsmc": "piezoctl.controller:_icsmc_factory",
-    "icsmc_ff": "piezoctl.controller_ff:_icsmc_ff_factory",
-    "csmc": "piezoctl.baselines:_csmc_factory",
-    "ivsc": "piezoctl.baselines:_ivsc_factory",
-    "lqr": "piezoctl.baselines:_lqr_factory",
+    "icsmc": "piezoctl.controller:Icsmc.from_preset",
+    "icsmc_ff": "piezoctl.controller_ff:IcsmcFf.from_preset",
+    "csmc": "piezoctl.baselines:Csmc.from_preset",
+    "ivsc": "piezoctl.baselines:Ivsc.from_preset",
+    "lqr": "piezoctl.baselines:Lqr.from_preset",
     "open_loop": "piezoctl.open_loop:factory",
 }
 _EXTRA_KINDS: dict[str, ControllerFactory] = {}
@@ -459,11 +279,30 @@ def controller_factory(kind: str) -> ControllerFactory:
     import importlib
 
     module, name = CONTROLLER_KINDS[kind].split(":")
-    return getattr(importlib.import_module(module), name)
+    factory: Any = importlib.import_module(module)
+    for part in name.split("."):
+        factory = getattr(factory, part)
+    return factory
 
 
-def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool) -> Any:
-    """An experiment's ``controller_overrides`` (use_fhat, antiwindup, u_limit)."""
+def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool | None = None) -> Any:
+    """An experiment's ``controller_overrides`` (use_fhat, antiwindup, u_limit).
+
+    Parameters
+    ----------
+    params : LawParams
+        The preset's parameters.
+    ov : mapping
+        The overrides; ``antiwindup`` applies where the kind has an integral.
+    has_integral : bool, optional
+        Whether it has (default: whether ``params`` has an ``antiwindup`` field).
+
+    Returns
+    -------
+    LawParams
+    """
+    if has_integral is None:
+        has_integral = hasattr(params, "antiwindup")
     if ov.get("use_fhat") is False:
         params = params.with_(mrc=None)
     if has_integral and "antiwindup" in ov:
@@ -471,11 +310,6 @@ def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool) -> A
     if "u_limit" in ov:
         params = params.with_(u_limit=float(ov["u_limit"]))
     return params
-
-
-def _icsmc_factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Icsmc:
-    return Icsmc(apply_overrides(IcsmcParams.from_toml(path, Ts=Ts), ov, True), precision)
-
 
 
 def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
@@ -486,38 +320,6 @@ def controller_kind(name_or_path: str | Path) -> tuple[Path, str]:
 
 
 #: Fields of a controller's optional ``[checked]`` table (written by ``piezoctl design``).
-DESIGN_FIELDS = ("rate_hz", "box", "box_rel", "plant", "worst_spectral_radius", "verdict",
-                 "auto")
-
-
-def _check_design_table(root: Table) -> Table:
-    d = root.sub("checked", required=False)
-    d.reject_unknown(DESIGN_FIELDS)
-    if d.has("rate_hz"):
-        d.number("rate_hz", positive=True)
-    if d.has("worst_spectral_radius"):
-        d.number("worst_spectral_radius", nonnegative=True)
-    return d
-
-
-def design_record(name_or_path: str | Path) -> dict[str, Any]:
-    """The ``[checked]`` table of a controller preset: the rate [Hz] and the uncertainty box
-    it was designed and checked for by ``piezoctl design`` (empty when it has none).
-
-    Parameters
-    ----------
-    name_or_path : str or Path
-        Controller preset name or TOML file.
-
-    Returns
-    -------
-    dict
-        E.g. ``{"rate_hz": 10000.0, "box_rel": 0.1, "plant": "paper", ...}``.
-    """
-    path = resolve_preset("controllers", name_or_path)
-    root = Table(load_toml(path), path)
-    _check_design_table(root)
-    return dict(root.data.get("checked", {}))
 
 
 def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",

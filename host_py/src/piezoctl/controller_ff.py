@@ -13,96 +13,59 @@ the C batch engine (``docs/design.md``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
+from piezoctl_core.config import Table
 from piezoctl_core.plant import PlantParams
 
-from piezoctl.controller import (
-    CController,
-    IcsmcParams,
-    StepOutput,
-    apply_overrides,
-    load_preset,
-    output_fields,
-    preset_mrc,
-    sliding_mode_fields,
-)
+from piezoctl.controller import CController, IcsmcParams, StepOutput
 from piezoctl.cstruct import pack
 from piezoctl.design.ffref import SMOOTH_S, feedforward_reference, feedforward_series
 
-__all__ = ["FfModel", "IcsmcFf", "IcsmcFfParams"]
+__all__ = ["IcsmcFf", "IcsmcFfParams"]
 
 _ZERO = (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
-class FfModel:
-    """The nominal model of eq. (8) the inverse is taken of (``pz_ff_model_t``), SI units."""
-
-    m: float
-    g: float
-    k: float
-    k1: float
-    k2: float
-    k3: float
-    L: float
-    R: float
-
-    @classmethod
-    def from_plant(cls, p: PlantParams) -> FfModel:
-        """The model fields of a :class:`piezoctl_core.plant.PlantParams`."""
-        return cls(p.m, p.g, p.k, p.k1, p.k2, p.k3, p.L, p.R)
-
-    def to_c(self, ffi: Any) -> Any:
-        """The ``pz_ff_model_t *`` for ``ffi``."""
-        return pack(ffi, "pz_ff_model_t", self)
-
-
-@dataclass(frozen=True)
 class IcsmcFfParams(IcsmcParams):
     """ICSMC parameters (:class:`piezoctl.controller.IcsmcParams`), the nominal model of
-    the feedforward (``pz_icsmc_ff_params_t``) and the smoothing time of its reference."""
+    the feedforward (``pz_icsmc_ff_params_t``: ``model`` fills its ``pz_ff_model_t`` by
+    field name, m..R) and the smoothing time of its reference.
 
-    model: FfModel = field(kw_only=True)
+    A preset of kind ``icsmc_ff`` has the tables of an ICSMC preset and ``[feedforward]``
+    with ``model`` = the plant preset the inverse is taken of (default: the
+    ``nominal_plant``) and ``smooth_s`` [s] (default 0.02,
+    :func:`piezoctl.design.ffref.feedforward_reference`).
+    """
+
+    model: PlantParams = field(kw_only=True)
     smooth_s: float = field(default=SMOOTH_S, kw_only=True)
 
+    _kind = "icsmc_ff"
     _c_type = "pz_icsmc_ff_params_t"
+    _tables = (*IcsmcParams._tables, "feedforward")
 
     @classmethod
-    def from_toml(cls, name_or_path: str | Path, Ts: float) -> IcsmcFfParams:
-        """Load an ``icsmc_ff`` preset: the tables of an ICSMC preset and ``[feedforward]``
-        with ``model`` = the plant preset the inverse is taken of (default: the
-        ``nominal_plant``) and ``smooth_s`` [s] (default 0.02,
-        :func:`piezoctl.design.ffref.feedforward_reference`)."""
-        path, root, head, nominal = load_preset(
-            name_or_path, "icsmc_ff",
-            ["manifold", "bounds", "gains", "hysteresis_estimate", "output", "feedforward"])
+    def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
         ff = root.sub("feedforward", required=False)
         ff.reject_unknown(["model", "smooth_s"])
         model = (PlantParams.from_preset(ff.preset("model", "plants")) if ff.has("model")
                  else nominal)
-        return cls(Ts=Ts, **sliding_mode_fields(root, nominal, 5),
-                   mrc=preset_mrc(root, nominal, True),
-                   **output_fields(root, antiwindup=True),
-                   name=head.string("name", Path(path).stem), source=str(path),
-                   model=FfModel.from_plant(model),
-                   smooth_s=ff.number("smooth_s", SMOOTH_S, nonnegative=True))
+        return dict(super()._law_fields(root, nominal), model=model,
+                    smooth_s=ff.number("smooth_s", SMOOTH_S, nonnegative=True))
 
     def feedback(self) -> IcsmcParams:
         """The ICSMC parameters alone (the feedback law without the feedforward)."""
-        kw = {f: getattr(self, f) for f in IcsmcParams.__dataclass_fields__}
+        kw = {f.name: getattr(self, f.name) for f in fields(IcsmcParams)}
         return IcsmcParams(**kw)
 
     def to_c(self, ffi: Any) -> Any:
-        """The ``pz_icsmc_ff_params_t *`` for ``ffi``."""
-        p = ffi.new("pz_icsmc_ff_params_t *")
-        p.icsmc = self.feedback().to_c(ffi)[0]
-        p.model = self.model.to_c(ffi)[0]
-        return p
+        """The ``pz_icsmc_ff_params_t *`` for ``ffi`` (:func:`piezoctl.cstruct.pack`)."""
+        return pack(ffi, self._c_type, self, icsmc=self.feedback())
 
 
 class IcsmcFf(CController):
@@ -111,19 +74,12 @@ class IcsmcFf(CController):
     :meth:`step` follows the feedforward reference of the reference given to
     :meth:`set_reference` at ``k Ts`` for the k-th step since :meth:`reset` (without one:
     ``r`` with derivatives 0, the static inverse); :meth:`step_ff` takes them explicitly.
-
-    Parameters
-    ----------
-    params : IcsmcFfParams
-    precision : {"f64", "f32"}
-
-    Raises
-    ------
-    ValueError
-        When the C side rejects the parameters (``PZ_FAULT_PARAM``).
+    ``params`` is an :class:`IcsmcFfParams`; ``precision`` and the error on rejected
+    parameters as :class:`piezoctl.controller.CController`.
     """
 
     _kind = "icsmc_ff"
+    _params_cls = IcsmcFfParams
 
     def __init__(self, params: IcsmcFfParams, precision: str = "f64") -> None:
         super().__init__(params, precision)
@@ -204,7 +160,3 @@ class IcsmcFf(CController):
         """``(x_d, u_lin)`` of the last step (the model inverse's state and voltage)."""
         return [float(v) for v in self._inst.xd], float(self._inst.u_ff)
 
-
-def _icsmc_ff_factory(path: Path, Ts: float, precision: str,
-                      ov: Mapping[str, Any]) -> IcsmcFf:
-    return IcsmcFf(apply_overrides(IcsmcFfParams.from_toml(path, Ts=Ts), ov, True), precision)

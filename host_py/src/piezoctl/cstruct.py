@@ -31,7 +31,8 @@ def pack(ffi: Any, ctype: str, source: Any, **computed: Any) -> Any:
     source : object
         Provides each field as the attribute of the same name (``lambda`` as ``lam``):
         a number, a bool (stored as 0/1), a sequence (nested for 2-D arrays) or, for a
-        struct field, an object with ``to_c(ffi)``, a cdata pointer or None (left zero).
+        struct field, an object with ``to_c(ffi)``, a cdata pointer, None (left zero) or
+        any object that has the nested struct's fields as attributes (filled by name).
     **computed
         Values that are not attributes of ``source`` (``use_fhat=1``), by C field name.
 
@@ -69,7 +70,12 @@ def _fill(ffi: Any, target: Any, ctype: Any, source: Any, computed: Mapping[str,
                 continue
             if hasattr(value, "to_c"):
                 value = value.to_c(ffi)
-            setattr(target, name, value[0] if isinstance(value, ffi.CData) else value)
+            if isinstance(value, ffi.CData):
+                setattr(target, name, value[0])
+            elif isinstance(value, (Mapping, list, tuple)):
+                setattr(target, name, value)  # a cffi initializer
+            else:  # an object with the nested struct's fields as attributes
+                _fill(ffi, getattr(target, name), fld.type, value, {}, f"{where}.{name}")
         elif t.kind == "array":
             _fill_array(getattr(target, name), t, value, f"{where}.{name}")
         else:
