@@ -33,7 +33,7 @@ from pathlib import Path
 FW = Path(__file__).resolve().parents[1]
 REPO = FW.parents[1]
 INC = REPO / "controller_c" / "include" / "pz"
-HEADERS = ("pz_types.h", "pz_mrc.h", "pz_icsmc.h", "pz_observer.h")
+HEADERS = ("pz_types.h", "pz_control.h", "pz_mrc.h", "pz_icsmc.h", "pz_observer.h")
 OUT_H = FW / "fw_param_ids.h"
 OUT_JSON = REPO / "config" / "protocol" / "firmware_params.json"
 STRUCTS = {"pz_icsmc_params_t": ("CTRL", 0x1000, 0x10FF),
@@ -46,8 +46,18 @@ def _defines(text: str) -> dict[str, int]:
             re.finditer(r"(?m)^#define\s+(\w+)\s+(\d+)\b", text)}
 
 
+def _expand_member_groups(text: str) -> str:
+    """Expand the object-like multi-line macros of member groups (``PZ_CTRL_PARAMS_HEAD``
+    and the like, pz_control.h) where a struct names one on a line of its own."""
+    groups = {m.group(1): re.sub(r"\\\n", "\n", m.group(2)) for m in
+              re.finditer(r"(?m)^#define\s+(\w+)[ \t]*\\\n((?:.*\\\n)*.*)$", text)}
+    return re.sub(r"(?m)^\s*(\w+)\s*(?:/\*.*?\*/)?\s*$",
+                  lambda m: groups.get(m.group(1), m.group(0)), text)
+
+
 def _structs(text: str) -> dict[str, list[tuple[str, str, list[str]]]]:
     out = {}
+    text = _expand_member_groups(text)
     for m in re.finditer(r"typedef struct \{(.*?)\}\s*(\w+)\s*;", text, re.S):
         members = []
         for line in m.group(1).splitlines():

@@ -32,23 +32,11 @@
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
-#ifdef __cplusplus
-extern "C" {
-#endif
-
 typedef struct {
-    pz_real Ts;            /**< sample time [s], > 0 */
-    pz_real phi_l;         /**< tip mode-shape value, y = phi_l x1 */
+    PZ_CTRL_PARAMS_HEAD    /* Ts, phi_l */
     pz_real c[4];          /**< sliding manifold c1..c4 of (B.4) */
     pz_real cb_bar;        /**< C^T Bbar = c4 / Lbar [1/H], != 0 */
-    pz_real alpha_bar[4];
-    pz_real alpha_sup[4];
-    pz_real delta[4];      /**< > 0 */
-    pz_real beta_bar;
-    pz_real beta_sup;
-    pz_real gamma_bar;
-    pz_real gamma_sup;
-    pz_real gamma_inf;
+    PZ_CTRL_SMC_BOUNDS     /* alpha_bar[4], alpha_sup[4], delta[4], beta_*, gamma_* */
     pz_real tau_bar;
     pz_real tau_sup;
     pz_real tau_inf;
@@ -59,9 +47,6 @@ typedef struct {
     uint32_t use_fhat;     /**< 1: add the MRC estimate fhat(x3); 0: omit it */
     pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
 } pz_csmc_params_t;
-
-typedef pz_ctrl_input_t pz_csmc_input_t;   /**< the neutral input (pz_control.h) */
-typedef pz_ctrl_output_t pz_csmc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_csmc_params_t p;
@@ -74,47 +59,11 @@ typedef struct {
     pz_real k_beta;        /**< bsup - bbar + delta_d */
     pz_real r_step_max;    /**< r_rate_max Ts */
     pz_real inv_Ts;
-    pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE) */
-    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
+    PZ_CTRL_INSTANCE_TAIL  /* u_max, status, magic */
 } pz_csmc_t;
 
-/**
- * @brief Validate and copy the parameters, precompute, reset.
- * @param inst   instance (caller-owned)
- * @param params parameters; copied
- * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
- *         PZ_FAULT_UNINIT for a NULL inst.
- */
-uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params);
+/** pz_csmc_init, pz_csmc_reset (reference limiter and hysteresis memory), pz_csmc_step,
+ *  pz_csmc_check_params (the contract: PZ_CTRL_API in pz/pz_control.h). */
+PZ_CTRL_API(csmc)
 
-/**
- * @brief Reference limiter and hysteresis memory back to the start; clears a latched state fault.
- * @param inst initialised instance
- * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
- *         PZ_FAULT_UNINIT (NULL or never initialised).
- */
-uint32_t pz_csmc_reset(pz_csmc_t *inst);
-
-/**
- * @brief One control period.
- * @param inst initialised instance
- * @param in   state estimate and reference
- * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
- * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT,
- *         PZ_FAULT_NUMERIC, a latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT
- *         (NULL or never initialised).
- */
-uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out);
-
-/**
- * @brief Check CSMC parameters without an instance.
- * @param params parameters (NULL is invalid)
- * @return PZ_OK or PZ_FAULT_PARAM.
- */
-uint32_t pz_csmc_check_params(const pz_csmc_params_t *params);
-
-#ifdef __cplusplus
-}
-#endif
 #endif /* PZ_CSMC_H */

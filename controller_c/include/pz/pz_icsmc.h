@@ -34,39 +34,19 @@
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
-#ifdef __cplusplus
-extern "C" {
-#endif
-
 typedef struct {
-    pz_real Ts;            /**< sample time [s], > 0 */
-    pz_real phi_l;         /**< tip mode-shape value, y = phi_l x1 */
+    PZ_CTRL_PARAMS_HEAD    /* Ts, phi_l */
     pz_real c[5];          /**< sliding manifold c1..c5 */
     pz_real cb_bar;        /**< C^T Bbar = c4 / Lbar [1/H] */
-    pz_real alpha_bar[4];
-    pz_real alpha_sup[4];
-    pz_real delta[4];      /**< > 0 */
-    pz_real beta_bar;
-    pz_real beta_sup;
-    pz_real gamma_bar;
-    pz_real gamma_sup;
-    pz_real gamma_inf;
+    PZ_CTRL_SMC_BOUNDS     /* alpha_bar[4], alpha_sup[4], delta[4], beta_*, gamma_* */
     pz_real delta_d;       /**< > 0 */
     pz_real lambda;        /**< boundary layer thickness, > 0 */
-    pz_real u_limit;       /**< output limit [V], 0 < u_limit <= PZ_U_ABS_MAX */
-    uint32_t use_fhat;     /**< 1: add the MRC estimate fhat(x3); 0: omit it */
-    uint32_t antiwindup;   /**< 1: hold z while integrating deepens saturation */
-    pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
+    PZ_CTRL_IPARAMS_TAIL   /* u_limit, use_fhat, antiwindup, mrc */
 } pz_icsmc_params_t;
-
-typedef pz_ctrl_input_t pz_icsmc_input_t;   /**< the neutral input (pz_control.h) */
-typedef pz_ctrl_output_t pz_icsmc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_icsmc_params_t p;
-    pz_mrc_t mrc;
-    pz_real z_hi;          /**< compensated integral: z = z_hi + z_lo */
-    pz_real z_lo;
+    PZ_CTRL_ISTATE         /* mrc, z_hi, z_lo */
     /* Precomputed at init (the step is then 4 + 8 + 4 multiply-adds and a few scalars):
      *   u = u0 - w_gain s,  s = c . x + c5 z,
      *   u0     = -abar . x + fhat - bbar - (gbar c5) r,
@@ -78,15 +58,17 @@ typedef struct {
     pz_real g_rpos;        /**< g_r for r > 0 */
     pz_real g_rneg;        /**< g_r for r < 0 */
     pz_real gbar_c5;       /**< gamma_bar c5 */
-    pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
     uint32_t has_ff;       /**< 1 after pz_icsmc_ff_init: the reference feedforward is on */
     pz_real ff_x[4][5];    /**< x_d = ff_x . [r, r', r'', r''', r''''] */
     pz_real ff_u[5];       /**< u_lin = ff_u . [r, r', r'', r''', r''''] */
     pz_real xd[4];         /**< x_d of the last step (diagnostic; 0 without feedforward) */
     pz_real u_ff;          /**< u_lin of the last step [V] (diagnostic) */
-    uint32_t status;       /**< latched faults (PARAM, STATE) */
-    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
+    PZ_CTRL_INSTANCE_TAIL  /* u_max, status, magic */
 } pz_icsmc_t;
+
+/** pz_icsmc_init, pz_icsmc_reset, pz_icsmc_step (with the controller's own MRC estimate
+ *  fhat(x3)), pz_icsmc_check_params (the contract: PZ_CTRL_API in pz/pz_control.h). */
+PZ_CTRL_API(icsmc)
 
 /** Nominal model of eq. (8) for the reference feedforward, SI units. */
 typedef struct {
@@ -116,33 +98,7 @@ typedef struct {
 typedef pz_icsmc_t pz_icsmc_ff_t;            /**< the same instance, has_ff = 1 */
 typedef pz_ctrl_output_t pz_icsmc_ff_output_t; /**< the neutral output */
 
-/**
- * @brief Validate and copy the parameters, precompute the step's coefficients, reset.
- * @param inst   instance (caller-owned)
- * @param params parameters; copied
- * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
- *         PZ_FAULT_UNINIT for a NULL inst.
- */
-uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params);
-
-/**
- * @brief Integral and hysteresis memory to zero; clears a latched state fault.
- * @param inst initialised instance
- * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
- *         PZ_FAULT_UNINIT (NULL or never initialised).
- */
-uint32_t pz_icsmc_reset(pz_icsmc_t *inst);
-
-/**
- * @brief One control period, with the controller's own MRC estimate fhat(x3).
- * @param inst initialised instance
- * @param in   state estimate and reference
- * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
- * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT
- *         (non-finite input), PZ_FAULT_NUMERIC (overflow for finite inputs), a latched
- *         PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT (NULL or never initialised).
- */
-uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out);
+PZ_EXTERN_C_BEGIN
 
 /**
  * @brief One control period with the hysteresis estimate supplied by the caller.
@@ -201,14 +157,6 @@ uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
 uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
                                pz_real fhat, pz_icsmc_ff_output_t *out);
 
-/**
- * @brief Check ICSMC parameters without an instance.
- * @param params parameters (NULL is invalid)
- * @return PZ_OK or PZ_FAULT_PARAM.
- */
-uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *params);
+PZ_EXTERN_C_END
 
-#ifdef __cplusplus
-}
-#endif
 #endif /* PZ_ICSMC_H */

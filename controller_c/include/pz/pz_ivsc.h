@@ -23,75 +23,26 @@
 #include "pz/pz_mrc.h"
 #include "pz/pz_types.h"
 
-#ifdef __cplusplus
-extern "C" {
-#endif
-
 typedef struct {
-    pz_real Ts;            /**< sample time [s], > 0 */
-    pz_real phi_l;         /**< tip mode-shape value, y = phi_l x1 */
+    PZ_CTRL_PARAMS_HEAD    /* Ts, phi_l */
     pz_real c[5];          /**< sliding manifold c1..c5 of (12) */
     pz_real cb_bar;        /**< C^T Bbar = c4 / Lbar [1/H], != 0 */
     pz_real alpha_eq[4];   /**< (C^T Bbar)^-1 (C^T Abar - A_phi), nominal plant */
     pz_real eta;           /**< switching gain [V], > 0 */
     pz_real xi0;           /**< > 0 */
     pz_real xi1;           /**< >= 0 [1/m] */
-    pz_real u_limit;       /**< output limit [V], 0 < u_limit <= PZ_U_ABS_MAX */
-    uint32_t use_fhat;     /**< 1: add the MRC estimate fhat(x3); 0: omit it */
-    uint32_t antiwindup;   /**< 1: hold z while integrating deepens saturation */
-    pz_mrc_params_t mrc;   /**< hysteresis estimator (used when use_fhat) */
+    PZ_CTRL_IPARAMS_TAIL   /* u_limit, use_fhat, antiwindup, mrc */
 } pz_ivsc_params_t;
-
-typedef pz_ctrl_input_t pz_ivsc_input_t;   /**< the neutral input (pz_control.h) */
-typedef pz_ctrl_output_t pz_ivsc_output_t; /**< the neutral output (pz_control.h) */
 
 typedef struct {
     pz_ivsc_params_t p;
-    pz_mrc_t mrc;
-    pz_real z_hi;          /**< compensated integral: z = z_hi + z_lo */
-    pz_real z_lo;
+    PZ_CTRL_ISTATE         /* mrc, z_hi, z_lo */
     pz_real k_ref;         /**< c5 / CB */
-    pz_real u_max;         /**< min(u_limit, PZ_U_ABS_MAX) */
-    uint32_t status;       /**< latched faults (PARAM, STATE) */
-    uint32_t magic;        /**< PZ_INIT_MAGIC once init ran */
+    PZ_CTRL_INSTANCE_TAIL  /* u_max, status, magic */
 } pz_ivsc_t;
 
-/**
- * @brief Validate and copy the parameters, precompute, reset.
- * @param inst   instance (caller-owned)
- * @param params parameters; copied
- * @return PZ_OK; PZ_FAULT_PARAM (latched: every step outputs 0 V until a valid init);
- *         PZ_FAULT_UNINIT for a NULL inst.
- */
-uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params);
+/** pz_ivsc_init, pz_ivsc_reset, pz_ivsc_step, pz_ivsc_check_params (the contract:
+ *  PZ_CTRL_API in pz/pz_control.h). */
+PZ_CTRL_API(ivsc)
 
-/**
- * @brief Integral and hysteresis memory to zero; clears a latched state fault.
- * @param inst initialised instance
- * @return the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or
- *         PZ_FAULT_UNINIT (NULL or never initialised).
- */
-uint32_t pz_ivsc_reset(pz_ivsc_t *inst);
-
-/**
- * @brief One control period.
- * @param inst initialised instance
- * @param in   state estimate and reference
- * @param out  command and diagnostics; out->u is always finite and |u| <= u_limit
- * @return out->status: PZ_OK or informative bits, or a fault (0 V out): PZ_FAULT_INPUT,
- *         PZ_FAULT_NUMERIC, a latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT
- *         (NULL or never initialised).
- */
-uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out);
-
-/**
- * @brief Check IVSC parameters without an instance.
- * @param params parameters (NULL is invalid)
- * @return PZ_OK or PZ_FAULT_PARAM.
- */
-uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *params);
-
-#ifdef __cplusplus
-}
-#endif
 #endif /* PZ_IVSC_H */
