@@ -156,26 +156,20 @@ class Plant(PlantSettings):
         hyst = self._hyst
         fv = hyst.voltage if hyst is not None else None
         q, v, Q, I = self._q, self._v, self._Q, self._I
-        for _ in range(self._substeps):
-            # k1
+
+        def deriv(q: float, v: float, Q: float, I: float) -> tuple[float, float]:
+            # (q'', Q'') of eq. (8); q' is v and Q' is I: no separate dq/dQ stage values
             fq = fv(Q) if fv is not None else 0.0
-            a1 = aq * q + av * v + aQ * Q + fa
-            b1 = cq * q + cQ * Q + cI * I + fb - fq * iL
-            # k2 (derivative of q is v, of Q is I: no separate dq/dQ stage values)
-            q2 = q + hh * v; v2 = v + hh * a1; Q2 = Q + hh * I; I2 = I + hh * b1
-            fq = fv(Q2) if fv is not None else 0.0
-            a2 = aq * q2 + av * v2 + aQ * Q2 + fa
-            b2 = cq * q2 + cQ * Q2 + cI * I2 + fb - fq * iL
-            # k3
-            q3 = q + hh * v2; v3 = v + hh * a2; Q3 = Q + hh * I2; I3 = I + hh * b2
-            fq = fv(Q3) if fv is not None else 0.0
-            a3 = aq * q3 + av * v3 + aQ * Q3 + fa
-            b3 = cq * q3 + cQ * Q3 + cI * I3 + fb - fq * iL
-            # k4
-            q4 = q + h * v3; v4 = v + h * a3; Q4 = Q + h * I3; I4 = I + h * b3
-            fq = fv(Q4) if fv is not None else 0.0
-            a4 = aq * q4 + av * v4 + aQ * Q4 + fa
-            b4 = cq * q4 + cQ * Q4 + cI * I4 + fb - fq * iL
+            return aq * q + av * v + aQ * Q + fa, cq * q + cQ * Q + cI * I + fb - fq * iL
+
+        for _ in range(self._substeps):
+            a1, b1 = deriv(q, v, Q, I)
+            v2 = v + hh * a1; I2 = I + hh * b1
+            a2, b2 = deriv(q + hh * v, v2, Q + hh * I, I2)
+            v3 = v + hh * a2; I3 = I + hh * b2
+            a3, b3 = deriv(q + hh * v2, v3, Q + hh * I2, I3)
+            v4 = v + h * a3; I4 = I + h * b3
+            a4, b4 = deriv(q + h * v3, v4, Q + h * I3, I4)
             q += h6 * (v + 2.0 * (v2 + v3) + v4)
             v += h6 * (a1 + 2.0 * (a2 + a3) + a4)
             Q += h6 * (I + 2.0 * (I2 + I3) + I4)

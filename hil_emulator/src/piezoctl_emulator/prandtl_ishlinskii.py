@@ -117,31 +117,13 @@ class PIModel:
         return self._h_p * s
 
     def voltage(self, Q: float) -> float:
-        """f(Q) [V] from the committed play states, without committing.
-
-        Parameters
-        ----------
-        Q : float
-            Patch charge [C].
-
-        Returns
-        -------
-        float
-        """
+        """f(Q) [V] for the patch charge ``Q`` [C] from the committed play states, without
+        committing."""
         return self._sum(Q * self._inv_area, False)
 
     def update(self, Q: float) -> float:
-        """f(Q) [V] and commit the play states (a NaN leaves them untouched).
-
-        Parameters
-        ----------
-        Q : float
-            Patch charge [C].
-
-        Returns
-        -------
-        float
-        """
+        """f(Q) [V] for the patch charge ``Q`` [C], committing the play states (a NaN leaves
+        them untouched and gives NaN)."""
         D = Q * self._inv_area
         if not math.isfinite(D):
             return math.nan

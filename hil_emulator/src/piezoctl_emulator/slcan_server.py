@@ -16,20 +16,13 @@ from typing import Any
 
 from piezoctl_core.protocol import CanAssembler, CanCodec, can_classic_frame_bits
 
+from . import server_loop as loop
 from .bench import EmulatedBench
-from .server_loop import (
-    CLIENT_TIMEOUT_S,
-    LINE_PREFIX,
-    MAX_SLEEP,
-    PtyEndpoint,
-    PtySessions,
-    ServerLoop,
-)
 
 __all__ = ["SlcanServer"]
 
 
-class SlcanServer(PtySessions, ServerLoop):
+class SlcanServer(loop.PtySessions, loop.ServerLoop):
     """A Lawicel/slcan CAN adapter on a pty, the bench on its CAN bus.
 
     Commands (``\\r``-terminated; ``\\r`` = OK, ``\\a`` = error, as the Lawicel spec):
@@ -56,7 +49,7 @@ class SlcanServer(PtySessions, ServerLoop):
 
     def __init__(self, bench: EmulatedBench, *, latency: float = 0.0,
                  exit_after_idle: float | None = None,
-                 client_timeout: float | None = CLIENT_TIMEOUT_S, pace: bool = False) -> None:
+                 client_timeout: float | None = loop.CLIENT_TIMEOUT_S, pace: bool = False) -> None:
         if bench.seq_bits != 8:
             raise ValueError("SlcanServer needs a bench with seq_bits=8 (CAN seq is mod 256)")
         super().__init__(bench, latency=latency, exit_after_idle=exit_after_idle,
@@ -64,7 +57,7 @@ class SlcanServer(PtySessions, ServerLoop):
         self.codec = CanCodec()
         self.assembler = CanAssembler(self.codec)
         self._host = self.codec.protocol.nodes["host"]
-        self._pty = PtyEndpoint()
+        self._pty = loop.PtyEndpoint()
         self.path = self._pty.path
         self._line = bytearray()
         self._overlong = False
@@ -84,7 +77,7 @@ class SlcanServer(PtySessions, ServerLoop):
 
     def listen_line(self) -> str:
         """The line printed when listening: prefix, ``can slcan``, the pty path and the client policy."""
-        return f"{LINE_PREFIX} can slcan {self.path} {self.policy()}"
+        return f"{loop.LINE_PREFIX} can slcan {self.path} {self.policy()}"
 
     def _rfds(self) -> list[Any]:
         return self._pty_rfds()
@@ -150,7 +143,7 @@ class SlcanServer(PtySessions, ServerLoop):
             return
         except OSError:
             self.stats["rx_errors"] += 1
-            time.sleep(MAX_SLEEP)  # the holder went away: housekeeping ends the session
+            time.sleep(loop.MAX_SLEEP)  # the holder went away: housekeeping ends the session
             return
         if not data:
             return

@@ -120,6 +120,16 @@ def _check_c(c: Sequence[float], n: int) -> list[float]:
     return cc
 
 
+def _alpha_beta(nom: Sequence[float], ivs: Sequence[Interval],
+                beta: tuple[float, float, float, float]) -> dict[str, Any]:
+    """The alpha and beta fields of :class:`SlidingBounds`: nominal alpha, its interval
+    bounds and midpoints, and ``beta`` as :func:`_beta_bounds` returns it."""
+    b_bar, b_sup, b_inf, b_nom = beta
+    return dict(alpha_bar=_tuple4(nom), alpha_sup=_tuple4(v.hi for v in ivs),
+                alpha_inf=_tuple4(v.lo for v in ivs), alpha_mid=_tuple4(v.mid for v in ivs),
+                beta_bar=b_bar, beta_sup=b_sup, beta_inf=b_inf, beta_nominal=b_nom)
+
+
 def _beta_bounds(plant: PlantParams, box: _Box, c2: float, c4: float, F_m_max: float,
                  delta_f_max: float) -> tuple[float, float, float, float]:
     if not (F_m_max >= 0 and math.isfinite(F_m_max)):
@@ -159,14 +169,9 @@ def icsmc_bounds(plant: PlantParams, c: Sequence[float],
     box = _Box(plant, unc)
     nom = _icsmc_alpha(plant, cc)
     ivs = _icsmc_alpha(box, cc)
-    b_bar, b_sup, b_inf, b_nom = _beta_bounds(plant, box, cc[1], cc[3], F_m_max, delta_f_max)
     g_iv = box.L / cc[3]
     return IcsmcBounds(
-        alpha_bar=_tuple4(nom),
-        alpha_sup=_tuple4(v.hi for v in ivs),
-        alpha_inf=_tuple4(v.lo for v in ivs),
-        alpha_mid=_tuple4(v.mid for v in ivs),
-        beta_bar=b_bar, beta_sup=b_sup, beta_inf=b_inf, beta_nominal=b_nom,
+        **_alpha_beta(nom, ivs, _beta_bounds(plant, box, cc[1], cc[3], F_m_max, delta_f_max)),
         gamma_bar=plant.L / cc[3], gamma_sup=g_iv.hi, gamma_inf=g_iv.lo,
     )
 
@@ -186,7 +191,7 @@ def csmc_bounds(plant: PlantParams, c: Sequence[float],
     c1, c2, _c3, c4 = cc
     nom = _csmc_alpha(plant, cc)
     ivs = _csmc_alpha(box, cc)
-    b_bar, b_sup, b_inf, b_nom = _beta_bounds(plant, box, c2, c4, F_m_max, delta_f_max)
+    beta = _beta_bounds(plant, box, c2, c4, F_m_max, delta_f_max)
 
     def gamma(p):
         return -(c2 / (c4 * p.phi_l)) * p.L * p.k / p.m - p.k3 / p.phi_l
@@ -196,11 +201,7 @@ def csmc_bounds(plant: PlantParams, c: Sequence[float],
 
     g_iv, t_iv = gamma(box), tau(box)
     return CsmcBounds(
-        alpha_bar=_tuple4(nom),
-        alpha_sup=_tuple4(v.hi for v in ivs),
-        alpha_inf=_tuple4(v.lo for v in ivs),
-        alpha_mid=_tuple4(v.mid for v in ivs),
-        beta_bar=b_bar, beta_sup=b_sup, beta_inf=b_inf, beta_nominal=b_nom,
+        **_alpha_beta(nom, ivs, beta),
         gamma_bar=g_iv.mid, gamma_sup=g_iv.hi, gamma_inf=g_iv.lo,
         gamma_nominal=float(gamma(plant)),
         tau_bar=t_iv.mid, tau_sup=t_iv.hi, tau_inf=t_iv.lo, tau_nominal=float(tau(plant)),
