@@ -51,7 +51,7 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
 {
     if (b == NULL || b->plant == NULL || b->r == NULL || b->f_m == NULL || b->rec == NULL ||
         (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_ICSMC_FF ||
-        (b->obs != NULL && b->x_true == NULL)) {
+        (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX) {
         return 0u;
     }
     if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
@@ -106,7 +106,13 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         row[13] = (double)out.status;
         row[14] = t0 - b->t_start;
         row[15] = b->timing ? pz_batch_clock() - t0 : (double)NAN;
-        pz_emu_plant_step(plant, (double)out.u, b->f_m[k]);
+        double u_a = (double)out.u;
+        if (b->delay > 0u) {
+            double *slot = &b->u_queue[k % b->delay];
+            u_a = *slot;
+            *slot = (double)out.u;
+        }
+        pz_emu_plant_step(plant, u_a, b->f_m[k]);
         b->k = k + 1u;
         ++done;
     }

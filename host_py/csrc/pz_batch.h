@@ -10,7 +10,9 @@
  *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
  *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]); with an observer:
  *   predict(out.u)
- *   record row k; plant step(out.u, f_m[k])
+ *   record row k; plant step(u_a, f_m[k]) with u_a = out.u, or with a command delay
+ *   d >= 1 the command of step k - d (0 V for k < d): a bench that applies command k from
+ *   a later period boundary (piezoctl_core Experiment.command_delay)
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
  * (t_wall and latency are wall-clock diagnostics, NaN unless timing is set; nothing
@@ -39,6 +41,7 @@ extern "C" {
 #define PZ_BATCH_IVSC 3u           /**< ctrl is a pz_ivsc_t */
 #define PZ_BATCH_LQR 4u            /**< ctrl is a pz_lqr_t */
 #define PZ_BATCH_ICSMC_FF 5u       /**< ctrl is a pz_icsmc_ff_t (feedforward ICSMC) */
+#define PZ_BATCH_DELAY_MAX 16u     /**< most periods of command delay (queue length) */
 
 /** One experiment: what to step, the inputs, the record (all caller-owned). */
 typedef struct {
@@ -59,6 +62,9 @@ typedef struct {
     uint32_t k;               /**< next step (0 at the start) */
     uint32_t timing;          /**< 1: t_wall and latency from the wall clock; 0: NaN */
     double t_start;           /**< wall clock of step 0 [s] (set by the first run) */
+    uint32_t delay;           /**< periods of command delay, 0..PZ_BATCH_DELAY_MAX */
+    double u_queue[PZ_BATCH_DELAY_MAX]; /**< the last `delay` commands, slot k % delay
+                                             (zero at the start: 0 V before the first) */
 } pz_batch_t;
 
 /**

@@ -29,6 +29,9 @@ TIP_RANGE_M = 1e-3
 DISTURBANCE_MAX = 1.0
 #: RK4 substeps per control period.
 SUBSTEPS_MAX = 64
+#: Most whole periods of command delay ``[emulator] command_delay`` models (the C batch
+#: engine's fixed queue, PZ_BATCH_DELAY_MAX in host_py/csrc/pz_batch.h).
+COMMAND_DELAY_MAX = 16
 #: Points of a Bode analysis.
 BODE_POINTS_MAX = 100_000
 
@@ -119,6 +122,10 @@ class Experiment:
     disturbance: dict[str, Any]
     x0: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     substeps: int = 4
+    #: Whole periods between the command computed at t_k and the period it is applied in
+    #: (``[emulator] command_delay``; 1 = a real-time bench that applies command k from the
+    #: next period boundary). 0: applied over [t_k, t_k+1), as the paper assumes.
+    command_delay: int = 0
     precision: str = "f64"
     controller_overrides: dict[str, Any] = field(default_factory=dict)
     observer: str | None = None
@@ -194,7 +201,7 @@ class Experiment:
         init.reject_unknown(["x0"])
         x0 = tuple(init.numbers("x0", 4, default=[0.0] * 4))
         emu = root.sub("emulator", required=False)
-        emu.reject_unknown(["substeps"])
+        emu.reject_unknown(["substeps", "command_delay"])
         analysis = None
         if root.has("analysis"):  # an analysis instead of a simulation (cli: piezoctl sim)
             a = root.sub("analysis")
@@ -213,6 +220,10 @@ class Experiment:
         substeps = emu.integer("substeps", 4, minimum=1)
         if substeps > SUBSTEPS_MAX:
             raise emu.error("substeps", f"must be <= {SUBSTEPS_MAX}, got {substeps}")
+        command_delay = emu.integer("command_delay", 0, minimum=0)
+        if command_delay > COMMAND_DELAY_MAX:
+            raise emu.error("command_delay",
+                            f"must be <= {COMMAND_DELAY_MAX} periods, got {command_delay}")
         reference = Reference.from_table(root.sub("reference"))
         if reference.kind in ("sine", "square") and reference.frequency > rate / 2:
             raise ConfigError(path, "reference.frequency",
@@ -232,6 +243,7 @@ class Experiment:
             disturbance=dist,
             x0=x0,  # type: ignore[arg-type]
             substeps=substeps,
+            command_delay=command_delay,
             precision=e.choice("precision", ["f64", "f32"], "f64"),
             controller_overrides=overrides,
             observer=refs.get("observer"),

@@ -15,7 +15,10 @@ Clocks
     amplifier over ``[t_k, t_k+1)`` with the disturbance ``F_m(t_k)``, the plant advances
     one period, ``k += 1`` and the reply is the ``Measurement`` with seq ``k`` (the state
     at ``t_k+1``). A command with any other seq is answered with ``Fault STALE_SEQ``
-    (detail = ``expected << 16 | received``, both mod 2^16) and ignored.
+    (detail = ``expected << 16 | received``, both mod 2^16) and ignored. With the
+    experiment's ``[emulator] command_delay = d`` the amplifier gets the command of
+    sample ``k - d`` instead (0 V before the first): what the realtime bench does with
+    d = 1, deterministically.
 ``realtime``
     The plant runs on the wall clock ``now`` (seconds, from the first message the bench
     receives: the bench "powers up" when the host first talks to it) with the last
@@ -169,6 +172,8 @@ class EmulatedBench:
         self.link_timeout_s = float(link_timeout_s)
         self._k = 0
         self._applied = 0.0           # amplifier output over the last period
+        # lockstep: the commands in flight of [emulator] command_delay (slot k % delay)
+        self._cmd_queue = [0.0] * int(getattr(experiment, "command_delay", 0))
         self._voltage_cmd = 0.0       # realtime: last commanded voltage
         self._t0: float | None = None  # realtime: wall time of sample 0
         self._last_cmd_seq: int | None = None
@@ -292,6 +297,9 @@ class EmulatedBench:
         """One period with ``command`` through the amplifier; the new sample's replies."""
         out: list[Reply] = self._check_watchdog_bench_time() if self.clock == "lockstep" \
             else []
+        if self._cmd_queue and self.clock == "lockstep":
+            i = self._k % len(self._cmd_queue)
+            command, self._cmd_queue[i] = self._cmd_queue[i], command
         if self._tripped or self._version_mismatch:
             v = self.amplifier.force_zero()
         else:

@@ -104,7 +104,8 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
               n: int, substeps: int, x0: Any, r: np.ndarray, f_m: np.ndarray,
               precision: str = "f64", perturb: np.ndarray | None = None,
               on_chunk: Callable[[np.ndarray, int, int], None] | None = None,
-              chunk_steps: int = CHUNK_STEPS, timing: bool = True) -> BatchRun:
+              chunk_steps: int = CHUNK_STEPS, timing: bool = True,
+              command_delay: int = 0) -> BatchRun:
     """Run ``n`` steps of the closed loop in C.
 
     Parameters
@@ -130,6 +131,9 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     timing : bool
         Fill ``t_wall`` and ``latency`` from the wall clock (two clock reads per step);
         False leaves them NaN (sweeps).
+    command_delay : int
+        Periods between computing a command and applying it (0 V before the first),
+        0..``PZ_BATCH_DELAY_MAX``; the record's ``u`` is the computed command.
 
     Returns
     -------
@@ -186,6 +190,10 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         if rf is not None:
             keep.append(ffi.from_buffer("double[]", np.ascontiguousarray(rf, dtype=np.float64)))
             b.rd = keep[-1]
+    if not 0 <= int(command_delay) <= int(lib.PZ_BATCH_DELAY_MAX):
+        raise ValueError(f"command_delay: must be 0..{int(lib.PZ_BATCH_DELAY_MAX)} periods, "
+                         f"got {command_delay!r}")
+    b.delay = int(command_delay)
     b.Ts, b.n, b.k, b.timing = Ts, n, 0, int(bool(timing))
     while b.k < n:
         k0 = b.k

@@ -204,8 +204,8 @@ def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
 
 
 
-DESIGN_FIELDS = ("rate_hz", "box", "box_rel", "plant", "worst_spectral_radius", "verdict",
-                 "auto")
+DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
+                 "worst_spectral_radius", "verdict", "auto")
 
 
 def _check_design_table(root: Table) -> Table:
@@ -215,6 +215,8 @@ def _check_design_table(root: Table) -> Table:
         d.number("rate_hz", positive=True)
     if d.has("worst_spectral_radius"):
         d.number("worst_spectral_radius", nonnegative=True)
+    if d.has("command_delay"):
+        d.integer("command_delay", minimum=0)
     return d
 
 

@@ -200,8 +200,9 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
 
 def design_rate_warning(exp: Experiment) -> str | None:
     """The warning for an experiment whose rate is not the one its controller was designed
-    and checked for (the controller's ``[checked] rate_hz``, written by ``piezoctl design``);
-    None when they agree or the controller records no rate.
+    and checked for (the controller's ``[checked] rate_hz``, written by ``piezoctl design``),
+    or whose ``[emulator] command_delay`` is not the checked one (``[checked]
+    command_delay``, absent = 0); None when they agree or the controller records no rate.
 
     Parameters
     ----------
@@ -218,11 +219,18 @@ def design_rate_warning(exp: Experiment) -> str | None:
     except (ConfigError, OSError):
         return None  # the controller's own check reports it
     rate = rec.get("rate_hz")
-    if rate is None or abs(float(rate) - exp.rate_hz) <= 1e-9 * exp.rate_hz:
+    if rate is None:
         return None
-    return (f"warning: controller {exp.controller!r} was designed and checked for "
-            f"{float(rate):g} Hz, this experiment runs at {exp.rate_hz:g} Hz (check it with "
-            f"`piezoctl design ... --rate {exp.rate_hz:g}` or `piezoctl robust`)")
+    if abs(float(rate) - exp.rate_hz) > 1e-9 * exp.rate_hz:
+        return (f"warning: controller {exp.controller!r} was designed and checked for "
+                f"{float(rate):g} Hz, this experiment runs at {exp.rate_hz:g} Hz (check it "
+                f"with `piezoctl design ... --rate {exp.rate_hz:g}` or `piezoctl robust`)")
+    delay = int(rec.get("command_delay", 0))
+    if delay != exp.command_delay:
+        return (f"warning: controller {exp.controller!r} was checked with a command delay of "
+                f"{delay} period(s), this experiment models {exp.command_delay} (check it "
+                f"with `piezoctl robust ... --delay {exp.command_delay}`)")
+    return None
 
 
 def warn_design_rate(exp: Experiment) -> None:

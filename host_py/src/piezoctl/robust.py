@@ -6,7 +6,9 @@ For every corner of the box:
   linearization (eq. 10, hysteresis slope folded in) discretised with a zero-order hold;
   the controller's Jacobian is taken by central differences of the *C controller itself*
   (so no control law is re-implemented here). State [x_k, z_{k-1}]; stable iff the spectral
-  radius is < 1.
+  radius is < 1. With a command delay of d periods (a bench that applies command k from
+  a later period boundary) the state grows by the d commands in flight,
+  [x_k, z_{k-1}, u_{k-1}, ..., u_{k-d}], and the plant is driven by u_{k-d}.
 * **nonlinear**: an experiment (the CLI uses the paper's 10 um step, no disturbance) run
   on the perturbed plant; it counts as stable when, over the last 10 % of the run, the
   error stays below ``settle_tol`` times the reference amplitude and the voltage never
@@ -20,6 +22,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from piezoctl_core.experiment import Experiment
@@ -45,6 +48,8 @@ class Corner:
     peak_abs_u_V: float = math.nan
     time_at_limit_end_s: float = math.nan
     nonlinear_stable: bool | None = None
+    #: The reference level [m] whose operating point gave ``spectral_radius`` (0: origin).
+    worst_level_m: float = 0.0
 
     @property
     def stable(self) -> bool:
@@ -67,6 +72,8 @@ class RobustResult:
     corners: list[Corner] = field(default_factory=list)
     #: Length of the nonlinear runs [s] (None: linear analysis only).
     duration_s: float | None = None
+    #: Whole periods of command delay in the loop (0: the command acts in its period).
+    delay: int = 0
 
     def verdict(self, c: Corner) -> Verdict:
         """Unstable, saturated, not settled or ok (:func:`piezoctl.verdict.corner_verdict`)."""
@@ -93,8 +100,9 @@ class RobustResult:
 
     def table(self) -> str:
         """A text table of the corners and their verdicts."""
-        lines = [f"robustness of {self.controller} on plant {self.plant}: ±{self.rel:.0%} box, "
-                 f"{self.summary()}",
+        dly = f", {self.delay}-period command delay" if self.delay else ""
+        lines = [f"robustness of {self.controller} on plant {self.plant}: ±{self.rel:.0%} box"
+                 f"{dly}, {self.summary()}",
                  f"{'#':>3s}  {'corner':40s} {'rho':>9s} {'slow pole':>10s} {'lin':>4s} "
                  f"{'final err':>10s} {'peak|u|':>8s} {'nonlin':>6s} verdict"]
         for c in self.corners:
@@ -106,43 +114,87 @@ class RobustResult:
         return "\n".join(lines)
 
 
-def controller_jacobian(ctrl_factory: Callable[[], Controller], eps: Sequence[float] | None = None
+def controller_jacobian(ctrl_factory: Callable[[], Controller], eps: Sequence[float] | None = None,
+                        x_op: Sequence[float] | None = None, r_op: float = 0.0
                         ) -> tuple[np.ndarray, float]:
-    """d u / d x (including the integral update inside the step) and d u / d z_prev at the
-    origin with r = 0, by central differences of the controller's first step."""
+    """d u / d x (including the integral update inside the step) and d u / d z_prev, by
+    central differences of the controller's first step: at the origin with r = 0, or at the
+    operating point ``x_op`` with the reference ``r_op`` (the integral there: on the
+    manifold, s = 0, for a controller with 5 manifold coefficients ``params.c``; else 0).
+
+    The ICSMC's switching gain grows with the state and the reference (eqs. 22-24:
+    ``k_i x_i^2 + ... + g_r r``), so its loop gain at a tracking operating point is higher
+    than at the origin."""
     eps = eps or (1e-9, 1e-7, 1e-12, 1e-10)
+    x_op = [0.0] * 4 if x_op is None else [float(v) for v in x_op]
+    z_op = 0.0
+    if any(x_op) or r_op:
+        c = getattr(ctrl_factory().params, "c", None)
+        if c is not None and len(c) == 5 and c[4] != 0:
+            z_op = -sum(float(c[i]) * x_op[i] for i in range(4)) / float(c[4])
+
+    def u_at(x: list[float], z: float) -> float:
+        ctrl = ctrl_factory()
+        ctrl._inst.z_hi = z  # the integral is caller-visible state in the C instance
+        return ctrl.step(x, r_op).u_unsat
+
     Jx = np.zeros(4)
     for i, h in enumerate(eps):
-        x = [0.0] * 4
-        up, um = ctrl_factory(), ctrl_factory()
-        x[i] = h
-        u_p = up.step(x, 0.0).u_unsat
-        x[i] = -h
-        u_m = um.step(x, 0.0).u_unsat
-        Jx[i] = (u_p - u_m) / (2 * h)
+        xp, xm = list(x_op), list(x_op)
+        xp[i] += h
+        xm[i] -= h
+        Jx[i] = (u_at(xp, z_op) - u_at(xm, z_op)) / (2 * h)
     hz = 1e-12
-    vals = []
-    for sgn in (1, -1):
-        c = ctrl_factory()
-        c._inst.z_hi = sgn * hz  # the integral is caller-visible state in the C instance
-        vals.append(c.step([0.0] * 4, 0.0).u_unsat)
-    Jz = (vals[0] - vals[1]) / (2 * hz)
+    Jz = (u_at(x_op, z_op + hz) - u_at(x_op, z_op - hz)) / (2 * hz)
     return Jx, Jz
 
 
+def equilibrium_state(params: Any, r: float) -> list[float]:
+    """The plant's rest state with the tip at ``r`` (eq. 8a at rest, hysteresis left out):
+    ``q = r / phi_l``, ``Q = -k q / k1``, no velocity, no current."""
+    q = r / params.phi_l
+    return [q, 0.0, -params.k * q / params.k1, 0.0]
+
+
+def operating_jacobians(ctrl_factory: Callable[[], Controller], params: Any,
+                        levels: Sequence[float] = ()) -> list[tuple[float, np.ndarray, float]]:
+    """``(r, Jx, Jz)`` at the origin and at the rest state of each reference level in
+    ``levels`` (:func:`equilibrium_state` of ``params``, the nominal plant)."""
+    out = [(0.0, *controller_jacobian(ctrl_factory))]
+    for r in levels:
+        if r:
+            out.append((float(r), *controller_jacobian(
+                ctrl_factory, x_op=equilibrium_state(params, float(r)), r_op=float(r))))
+    return out
+
+
 def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
-                       Jx: np.ndarray, Jz: float) -> np.ndarray:
-    """5x5 discrete closed loop in [x_k, z_{k-1}] with ZOH on u."""
+                       Jx: np.ndarray, Jz: float, delay: int = 0) -> np.ndarray:
+    """Discrete closed loop with ZOH on u: 5x5 in [x_k, z_{k-1}] when the command acts in
+    its own period (``delay`` 0); with a command delay of ``delay`` whole periods,
+    (5 + delay) square in [x_k, z_{k-1}, u_{k-1}, ..., u_{k-delay}], the plant driven by
+    u_{k-delay} and u_k = Jx x_k + Jz z_{k-1} entering the queue."""
     n = A.shape[0]
+    d = int(delay)
+    if d < 0:
+        raise ValueError(f"delay: must be >= 0 periods, got {delay!r}")
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[:n, n:] = A, B
     E = expm(M * Ts)
     Ad, Bd = E[:n, :n], E[:n, n:]
-    cl = np.zeros((n + 1, n + 1))
-    cl[:n, :n] = Ad + Bd @ Jx[None, :]
-    cl[:n, n] = (Bd * Jz)[:, 0]
+    cl = np.zeros((n + 1 + d, n + 1 + d))
     cl[n, 0] = -Ts * phi_l
     cl[n, n] = 1.0
+    if d == 0:
+        cl[:n, :n] = Ad + Bd @ Jx[None, :]
+        cl[:n, n] = (Bd * Jz)[:, 0]
+        return cl
+    cl[:n, :n] = Ad
+    cl[:n, n + d] = Bd[:, 0]          # the plant gets u_{k-d}
+    cl[n + 1, :n] = Jx                # u_k enters the queue
+    cl[n + 1, n] = Jz
+    for i in range(1, d):             # u_{k-i} -> u_{k-i-1}
+        cl[n + 1 + i, n + i] = 1.0
     return cl
 
 
@@ -167,12 +219,17 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
             rate_hz: float = 1e4,
             experiment: Experiment | None = None, nonlinear: bool = True,
             settle_tol: float = 0.02, progress: Callable[[int, int], None] | None = None,
-            engine: str | None = None) -> RobustResult:
+            engine: str | None = None, delay: int = 0,
+            levels: Sequence[float] = ()) -> RobustResult:
     """Linearized and (optionally) nonlinear stability at every corner of the ±rel box.
 
     ``engine`` is that of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its
     default, the C loop). ``rel`` is one relative range for every parameter or one per
-    parameter (:func:`box_corners`)."""
+    parameter (:func:`box_corners`). ``delay``: whole periods of command delay, in the
+    linearized loop (:func:`closed_loop_matrix`) and in the nonlinear runs (the
+    experiment's ``command_delay``). ``levels``: reference levels [m] at whose rest state
+    (of the nominal plant) the controller is linearized too, besides the origin
+    (:func:`operating_jacobians`); a corner's spectral radius is the largest over them."""
     from piezoctl_emulator.presets import load_plant
 
     from piezoctl.sim import build_controller, simulate
@@ -187,20 +244,21 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
 
     Ts = 1.0 / rate_hz
     nominal, hyst = load_plant(plant_preset)
-    Jx, Jz = controller_jacobian(lambda: load_controller(controller, Ts))
+    jacs = operating_jacobians(lambda: load_controller(controller, Ts), nominal, levels)
     res = RobustResult(str(controller), str(plant_preset),
-                       max(rel.values(), default=0.0) if isinstance(rel, Mapping) else rel)
+                       max(rel.values(), default=0.0) if isinstance(rel, Mapping) else rel,
+                       delay=int(delay))
     corners = box_corners(rel)
     for idx, factors in enumerate(corners):
         params = replace(nominal, **{p: getattr(nominal, p) * f for p, f in factors.items()})
         A, B, _ = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
-        cl = closed_loop_matrix(A, B, Ts, params.phi_l, Jx, Jz)
-        eig = np.linalg.eigvals(cl)
-        rho = float(np.max(np.abs(eig)))
+        rho, r_worst = max((float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(
+            A, B, Ts, params.phi_l, Jx, Jz, delay))))), r) for r, Jx, Jz in jacs)
         slow = float(-np.log(rho) / Ts) if rho > 0 else math.inf
-        corner = Corner(idx, factors, rho, slow, rho < 1.0)
+        corner = Corner(idx, factors, rho, slow, rho < 1.0, worst_level_m=r_worst)
         if nonlinear and experiment is not None:
-            sim = simulate(replace(experiment, controller=str(controller), rate_hz=rate_hz),
+            sim = simulate(replace(experiment, controller=str(controller), rate_hz=rate_hz,
+                                   command_delay=int(delay)),
                            plant=(params, hyst.copy() if hyst else None), engine=engine,
                            controller_factory=reused)
             log, m = sim.log, sim.metrics

@@ -2,7 +2,10 @@
 
 Full state feedback as in the paper: at t_k the controller reads x(t_k) and r(t_k), its
 command u_k is held over [t_k, t_k + Ts) (zero-order hold), and the plant advances one
-period with fixed-step RK4.
+period with fixed-step RK4. With ``[emulator] command_delay = d`` (``Experiment.command_delay``)
+the plant gets u_{k-d} over that period instead (0 V for k < d): what a real-time bench
+that applies command k from the next period boundary does (d = 1), without the wall clock.
+The log's ``u`` is the command computed at t_k.
 
 Two engines run the same loop: ``"c"`` (default) runs the whole experiment in C
 (:mod:`piezoctl.batch`: controller_c against the emulator's C plant, record in arrays,
@@ -177,6 +180,8 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
+    delay = int(exp.command_delay)
+    queue = [0.0] * delay  # slot k % delay: the command of step k - delay
     try:
         x = plant.x
         for k in range(n):
@@ -199,7 +204,10 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
             f_m = dist.value(t)
             rec.append((t, r, phi_l * x[0], out.u, out.u_unsat, xc[0], xc[1], xc[2], xc[3],
                         out.s, out.z, out.fhat, f_m, out.status, t0 - t_start, clock() - t0))
-            x = plant.step(out.u, f_m)
+            u_a = out.u
+            if delay:
+                u_a, queue[k % delay] = queue[k % delay], out.u
+            x = plant.step(u_a, f_m)
             if k % 2000 == 0:
                 bar.update(k)
         bar.update(n)
@@ -230,7 +238,7 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
                         n=n, substeps=exp.substeps, x0=exp.x0,
                         r=reference_series(exp.reference, n, Ts),
                         f_m=disturbance_series(dist, n, Ts), precision=exp.precision,
-                        perturb=pert, on_chunk=on_chunk)
+                        perturb=pert, on_chunk=on_chunk, command_delay=exp.command_delay)
     finally:
         rec.close()
     return run.log(), run.x_true

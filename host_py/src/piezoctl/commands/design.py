@@ -134,6 +134,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         check_plant(args.plant)
         plant = PlantParams.from_preset(args.plant)
         rate_hz, box = _rate_and_box(args)
+        _check_delay(args)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
         if args.kind == "csmc":
             poles = poles or list(_d.PAPER_CSMC_POLES)
@@ -238,9 +239,11 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO):
     res = auto_design(_plant_ref(args.plant, absolute=True), rate_hz, box, eps=eps,
                       reference=ref, duration=max(2.0, 2.0 / args.ref_frequency),
                       seed=args.seed, maxiter=args.budget,
-                      design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4})
+                      design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4},
+                      delay=args.delay)
     feas = sum(res.feasible(c) for c in res.candidates)
-    print(f"--auto: {len(res.candidates)} candidates evaluated, {feas} feasible (every corner "
+    dly = f" with a {args.delay}-period command delay" if args.delay else ""
+    print(f"--auto{dly}: {len(res.candidates)} candidates evaluated, {feas} feasible (every corner "
           f"spectral radius <= {1 - eps:.6g}, peak |u| <= {res.u_max_V:g} V, no rail on the "
           f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine); trade-off:", file=out)
     print(res.table(), file=out)
@@ -274,6 +277,15 @@ def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, fl
     return rate, box
 
 
+def _check_delay(args: argparse.Namespace) -> None:
+    """``--delay`` is a whole number of periods in 0..COMMAND_DELAY_MAX."""
+    from piezoctl_core.experiment import COMMAND_DELAY_MAX
+
+    if not 0 <= args.delay <= COMMAND_DELAY_MAX:
+        raise ConfigError("--delay", None, f"must be 0..{COMMAND_DELAY_MAX} periods, got "
+                          f"{args.delay!r}")
+
+
 def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
               box: float | dict[str, float], out: TextIO):
     """Write ``design`` to a temporary file, check it (:mod:`piezoctl.design.check`), print
@@ -288,7 +300,7 @@ def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
         _file_refs(tmp_design, args.plant, None)
         path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
         check = check_controller_design(path, _plant_ref(args.plant, absolute=True), rate_hz,
-                                        box, eps=args.margin)
+                                        box, eps=args.margin, delay=args.delay)
     print(check.verdict_line(), file=out)
     bad = check.failing()
     for corner in bad[:10]:
@@ -364,6 +376,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--box", default="0.1", metavar="REL",
                    help="uncertainty box of the check: REL for every parameter (default 0.1 "
                    "= +-10 %%) or per parameter, e.g. m=0.3,k=0.3 (others nominal)")
+    p.add_argument("--delay", type=int, default=0, metavar="N",
+                   help="whole periods between sampling and the command taking effect, in "
+                   "the check and in --auto (default 0: the command acts in its own period, "
+                   "as in sim and on the target, whose servo ISR writes the DAC microseconds "
+                   "after sampling). Use 1 for a host-in-the-loop real-time bench over a wire "
+                   "(piezoctl run --clock realtime), which applies command k from the next "
+                   "period boundary; the file records it ([checked] command_delay), sim "
+                   "models it with [emulator] command_delay")
     p.add_argument("--margin", type=float, default=0.0, metavar="EPS",
                    help="a corner passes when its spectral radius is <= 1 - EPS (default 0; "
                    "--auto: 1e-4)")

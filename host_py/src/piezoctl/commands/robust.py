@@ -38,6 +38,11 @@ def _check_args(args: argparse.Namespace) -> None:
                           f"got {args.duration!r}")
     if not (math.isfinite(args.settle_tol) and args.settle_tol > 0):
         raise ConfigError("--settle-tol", None, f"must be > 0, got {args.settle_tol!r}")
+    from piezoctl_core.experiment import COMMAND_DELAY_MAX
+
+    if args.delay is not None and not 0 <= args.delay <= COMMAND_DELAY_MAX:
+        raise ConfigError("--delay", None, f"must be 0..{COMMAND_DELAY_MAX} periods, got "
+                          f"{args.delay!r}")
 
 
 def cmd_robust(args: argparse.Namespace) -> int:
@@ -68,17 +73,21 @@ def cmd_robust(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
     setup_logging(out, args.verbose)
     bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
+    delay = base.command_delay if args.delay is None else args.delay
+    amp = abs(float(base.reference.amplitude))
+    # with a delay, each corner is also linearized at the rest states of +-the step
     res = analyse(args.controller, args.plant, rel=args.rel, rate_hz=rate_hz, experiment=exp,
                   nonlinear=exp is not None, settle_tol=args.settle_tol,
-                  progress=lambda done, total: bar.update(done), engine=args.engine)
+                  progress=lambda done, total: bar.update(done), engine=args.engine,
+                  delay=delay, levels=(amp, -amp) if delay and amp else ())
     res.duration_s = exp.duration if exp is not None else None
     table = res.table()
     (out / "corners.txt").write_text(table + "\n")
     plot_robust(res, out / "robust.png")
     (out / "robust.json").write_text(json.dumps({
         "controller": str(args.controller), "plant": args.plant, "rel": args.rel,
-        "rate_hz": rate_hz, "summary": res.summary(), "overrides": overrides}, indent=2,
-        default=str) + "\n")
+        "rate_hz": rate_hz, "command_delay": res.delay, "summary": res.summary(),
+        "overrides": overrides}, indent=2, default=str) + "\n")
     print("\n".join(table.splitlines()[:2]))
     verdicts = [res.verdict(c) for c in res.corners]
     for c, v in zip(res.corners, verdicts, strict=True):
@@ -100,6 +109,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="nonlinear run length in s (default 2.0)")
     r.add_argument("--settle-tol", type=float, default=0.02,
                    help="max |error| over the last 10%% of a run, as a fraction of the step")
+    r.add_argument("--delay", type=int, default=None, metavar="N",
+                   help="whole periods of command delay, in the linearized loop and the "
+                   "nonlinear runs (default: the experiment's [emulator] command_delay, 0). "
+                   "1 = a host-in-the-loop real-time bench (command k from the next period "
+                   "boundary); see piezoctl design --help")
     r.add_argument("--linear-only", action="store_true", help="skip the nonlinear runs")
     r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
     r.add_argument("--engine", choices=["c", "python"], default="c",

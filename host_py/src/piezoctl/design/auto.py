@@ -12,6 +12,12 @@ such that
   without riding the rails (a fast design can be linearly stable at every corner and
   still lose the loop once a large step saturates the amplifier).
 
+With ``delay`` (whole periods of command delay, a real-time bench over a wire) both the
+corner loops (:func:`piezoctl.robust.closed_loop_matrix`) and the nonlinear runs
+(``Experiment.command_delay``) have the delay in the loop, and each corner is also
+linearized at the rest states of ± the reference amplitude
+(:func:`piezoctl.robust.operating_jacobians`: the switching gain grows with the state).
+
 The search is :func:`scipy.optimize.differential_evolution` over
 ``log10 w1, log10(w2/w1), log10 w3, log10 lambda, log10 delta`` (``w4 = 1.4 w3``),
 with a fixed seed (deterministic), on a penalised objective. Every evaluated candidate
@@ -116,7 +122,7 @@ class _Evaluator:
 
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
                  reference: Any, duration: float, design_kw: Mapping[str, Any],
-                 tmp: Path, u_max_V: float = 76.0) -> None:
+                 tmp: Path, u_max_V: float = 76.0, delay: int = 0) -> None:
         from piezoctl_emulator.presets import load_plant
 
         from piezoctl.robust import box_corners
@@ -124,6 +130,11 @@ class _Evaluator:
         self.plant, self.rate_hz, self.Ts = plant, rate_hz, 1.0 / rate_hz
         self.reference, self.duration = reference, duration
         self.design_kw, self.tmp, self.u_max_V = dict(design_kw), tmp, u_max_V
+        self.delay = int(delay)
+        # with a delay the loop is also linearized at the rest states of +-the reference
+        # amplitude, where the ICSMC's state-dependent switching gain is higher
+        amp = abs(float(getattr(reference, "amplitude", 0.0)))
+        self.levels = (amp, -amp) if self.delay and amp else ()
         nominal, self.hyst = load_plant(plant)
         slope = self.hyst.slope_at_origin() if self.hyst is not None else 0.0
         self.models = []
@@ -151,18 +162,20 @@ class _Evaluator:
         from piezoctl_core.experiment import Experiment
 
         from piezoctl.controller import load_controller
-        from piezoctl.robust import closed_loop_matrix, controller_jacobian
+        from piezoctl.robust import closed_loop_matrix, operating_jacobians
         from piezoctl.sim import simulate
 
         from .icsmc import write_controller_toml
 
         path = write_controller_toml(self.tmp / f"cand{next(self.count)}.toml",
                                      self.design(poles, lam, delta))
-        Jx, Jz = controller_jacobian(lambda: load_controller(path, self.Ts))
+        jacs = operating_jacobians(lambda: load_controller(path, self.Ts), self.plant_params,
+                                   self.levels)
         worst = 0.0
         for A, B, phi_l in self.models:
-            rho = float(np.max(np.abs(np.linalg.eigvals(
-                closed_loop_matrix(A, B, self.Ts, phi_l, Jx, Jz)))))
+            rho = max(float(np.max(np.abs(np.linalg.eigvals(
+                closed_loop_matrix(A, B, self.Ts, phi_l, Jx, Jz, self.delay)))))
+                for _, Jx, Jz in jacs)
             worst = max(worst, rho)
             if rho >= 1.0 and not full:
                 break  # unstable: no need for the other corners
@@ -170,7 +183,8 @@ class _Evaluator:
         if worst < 1.0 or full:
             exp = Experiment(name="auto", plant=self.plant, controller=str(path),
                              duration=self.duration, rate_hz=self.rate_hz,
-                             reference=self.reference, disturbance={"kind": "none"})
+                             reference=self.reference, disturbance={"kind": "none"},
+                             command_delay=self.delay)
             log = simulate(exp).log
             u = np.asarray(log["u"])
             if np.all(np.isfinite(u)) and np.all(np.isfinite(log["y"])):
@@ -200,7 +214,8 @@ class _Evaluator:
                          duration=STEP_DURATION_S, rate_hz=self.rate_hz,
                          reference=Reference("step", STEP_AMPLITUDE_M, 0.1),
                          disturbance={"kind": "none"})
-        res = analyse(path, self.plant, rel={}, rate_hz=self.rate_hz, experiment=exp)
+        res = analyse(path, self.plant, rel={}, rate_hz=self.rate_hz, experiment=exp,
+                      delay=self.delay)
         res.duration_s = STEP_DURATION_S
         return res.verdict(res.corners[0]).kind == "ok"
 
@@ -209,7 +224,7 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                 *, eps: float = 1e-4, u_frac: float = 0.95, u_limit: float = 80.0,
                 reference: Any = None, duration: float = 2.0, seed: int = 0,
                 maxiter: int = 8, popsize: int = 5,
-                design_kw: Mapping[str, Any] | None = None) -> AutoResult:
+                design_kw: Mapping[str, Any] | None = None, delay: int = 0) -> AutoResult:
     """Search the poles, lambda and delta (see the module docstring).
 
     Parameters
@@ -236,6 +251,8 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
         Differential-evolution budget.
     design_kw : mapping, optional
         Extra arguments of :func:`piezoctl.design.design_icsmc` (uncertainty, F_m_max...).
+    delay : int
+        Whole periods of command delay in the loop (corners, reference run and step).
 
     Returns
     -------
@@ -249,7 +266,8 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     res = AutoResult(None, eps=eps, u_max_V=u_frac * u_limit)
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=1):
         ev = _Evaluator(plant, rate_hz, box, reference, duration,
-                        {"u_limit": u_limit, **(design_kw or {})}, Path(tmp), res.u_max_V)
+                        {"u_limit": u_limit, **(design_kw or {})}, Path(tmp), res.u_max_V,
+                        delay)
 
         def score(x: np.ndarray) -> float:
             c = ev.evaluate(_poles(x), 10 ** x[3], 10 ** x[4])

@@ -36,6 +36,9 @@ class DesignCheck:
         The nominal plant, linearized and with the nonlinear step run.
     eps : float
         Required margin: spectral radius <= 1 - eps at every corner.
+    delay : int
+        Whole periods of command delay in the checked loop (0: the command acts in its
+        own period; 1: a host-in-the-loop real-time bench).
     """
 
     rate_hz: float
@@ -43,6 +46,7 @@ class DesignCheck:
     corners: RobustResult
     nominal: RobustResult
     eps: float = 0.0
+    delay: int = 0
 
     @property
     def worst(self) -> Corner:
@@ -71,17 +75,24 @@ class DesignCheck:
         bad = len(self.failing())
         w = self.worst
         state = "ok" if self.ok else "FAILED"
-        return (f"check at {self.rate_hz:g} Hz, {box_text(self.box)} box: {state} "
+        dly = f", {self.delay}-period command delay" if self.delay else ""
+        at_r = f" (at r = {w.worst_level_m * 1e6:+g} um)" if w.worst_level_m else ""
+        return (f"check at {self.rate_hz:g} Hz{dly}, {box_text(self.box)} box: {state} "
                 f"({n - bad}/{n} corners with spectral radius <= {1 - self.eps:.6g}; worst "
                 f"{w.spectral_radius:.6f} = slowest pole {w.slowest_pole_rad_s:.3g} rad/s at "
-                f"{w.label()}; nominal 10 um step: {self.nominal_verdict})")
+                f"{w.label()}{at_r}; nominal 10 um step: {self.nominal_verdict})")
 
     def advice(self) -> list[str]:
         """What to change when the check failed (one line each)."""
         tips: list[str] = []
         w = self.worst
         if self.failing():
-            if w.spectral_radius >= 1.0:
+            if w.spectral_radius >= 1.0 and self.delay:
+                tips.append(f"a corner is unstable with the {self.delay}-period command "
+                            "delay: the delay's phase lag (w * delay * Ts at w rad/s) "
+                            "limits the bandwidth; slow the sliding poles, raise lambda, "
+                            "or raise the rate")
+            elif w.spectral_radius >= 1.0:
                 tips.append("a corner is unstable at this rate: slow the fast sliding poles "
                             "(they must stay well below the rate, |p| * Ts << 1), or raise "
                             "lambda (a thicker boundary layer lowers the switching gain)")
@@ -102,7 +113,8 @@ class DesignCheck:
 
     def record(self) -> dict[str, object]:
         """The ``[checked]`` table written into the controller."""
-        out: dict[str, object] = {"rate_hz": float(self.rate_hz)}
+        out: dict[str, object] = {"rate_hz": float(self.rate_hz),
+                                  "command_delay": int(self.delay)}
         if isinstance(self.box, Mapping):
             out["box"] = {p: float(v) for p, v in self.box.items()}
         else:
@@ -153,7 +165,7 @@ def parse_box(text: str) -> float | dict[str, float]:
 
 def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: float,
                             box: float | Mapping[str, float] = 0.10, eps: float = 0.0,
-                            nonlinear_nominal: bool = True) -> DesignCheck:
+                            nonlinear_nominal: bool = True, delay: int = 0) -> DesignCheck:
     """Check a controller file at ``rate_hz`` on ``plant`` over ``box``.
 
     Parameters
@@ -170,6 +182,10 @@ def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: 
         Margin: a corner passes when its spectral radius is <= 1 - eps.
     nonlinear_nominal : bool
         Also run the nominal plant's 10 um step (catches a loop riding the rails).
+    delay : int
+        Whole periods of command delay, in the linearized corners and the nominal step
+        (:func:`piezoctl.robust.closed_loop_matrix`, ``Experiment.command_delay``); with a
+        delay every corner is also linearized at the rest states of ± the 10 um step.
 
     Returns
     -------
@@ -179,8 +195,11 @@ def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: 
 
     from piezoctl.robust import analyse
 
+    # with a delay, also at the rest states of the +-10 um step, where the ICSMC's
+    # state-dependent switching gain is higher (piezoctl.robust.operating_jacobians)
+    levels = (STEP_AMPLITUDE_M, -STEP_AMPLITUDE_M) if delay else ()
     corners = analyse(controller, str(plant), rel=dict(box) if isinstance(box, Mapping) else box,
-                      rate_hz=rate_hz, nonlinear=False)
+                      rate_hz=rate_hz, nonlinear=False, delay=delay, levels=levels)
     exp = None
     if nonlinear_nominal:
         exp = Experiment(name="design_check_step", plant=str(plant), controller=str(controller),
@@ -188,7 +207,7 @@ def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: 
                          reference=Reference("step", STEP_AMPLITUDE_M, 0.1),
                          disturbance={"kind": "none"})
     nominal = analyse(controller, str(plant), rel={}, rate_hz=rate_hz, experiment=exp,
-                      nonlinear=exp is not None)
+                      nonlinear=exp is not None, delay=delay, levels=levels)
     nominal.duration_s = STEP_DURATION_S if exp is not None else None
     return DesignCheck(rate_hz, dict(box) if isinstance(box, Mapping) else float(box),
-                       corners, nominal, eps)
+                       corners, nominal, eps, int(delay))

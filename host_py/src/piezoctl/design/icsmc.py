@@ -126,9 +126,10 @@ def fmt_pole(w: complex) -> str:
 
 
 def _toml_ready(v: Any) -> Any:
-    """Numbers as 10-significant-figure floats (a TOML float, never NaN/inf), lists and
-    tuples element-wise; what :mod:`tomli_w` then writes."""
-    if isinstance(v, bool) or isinstance(v, str):
+    """Numbers as 10-significant-figure floats (a TOML float, never NaN/inf), a Python
+    ``int`` (a count such as ``[checked] command_delay``) as a TOML integer, lists, tuples
+    and tables element-wise; what :mod:`tomli_w` then writes."""
+    if isinstance(v, (bool, str, int)):
         return v
     if isinstance(v, (int, float, np.floating, np.integer)):
         x = float(v)
@@ -137,6 +138,8 @@ def _toml_ready(v: Any) -> Any:
         return float(f"{x:.10g}")
     if isinstance(v, (list, tuple)):
         return [_toml_ready(x) for x in v]
+    if isinstance(v, dict):  # e.g. [checked] box = {m = 0.3, k = 0.3} (--box m=0.3,k=0.3)
+        return {str(k): _toml_ready(x) for k, x in v.items()}
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
