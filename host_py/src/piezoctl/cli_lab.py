@@ -149,9 +149,10 @@ def log_files(lopts: Any) -> list[str]:
     return ["log" + SUFFIX[f] for f in lopts.formats] + [META_NAME]
 
 
-def live_feed(args: argparse.Namespace, exp: Any) -> Any:
+def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> Any:
     """The ``--live`` viewer (:class:`piezoctl.live.LiveFeed`), None without ``--live``;
-    ConfigError for a bad value. Start it after every input is validated."""
+    ConfigError for a bad value. Start it after every input is validated. The window
+    mode writes its statistics to ``out/live.json`` (when ``out`` is given)."""
     spec = getattr(args, "live", None)
     if spec is None:
         return None
@@ -162,7 +163,9 @@ def live_feed(args: argparse.Namespace, exp: Any) -> Any:
         mode = resolve_mode(spec)
     except ValueError as exc:
         raise ConfigError("--live", None, str(exc)) from None
-    return LiveFeed(mode, exp.Ts, run_title(exp))
+    stats = Path(out) / "live.json" if out is not None and mode == "window" else None
+    return LiveFeed(mode, exp.Ts, run_title(exp), stats=stats,
+                    quiet=bool(getattr(args, "quiet", False)))
 
 
 def with_live(lopts: Any, live: Any) -> Any:

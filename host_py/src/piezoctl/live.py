@@ -5,16 +5,20 @@ rows (every 50 ms of wall time): it keeps only t, r, y, u (thinned to at most
 :data:`MAX_POINTS` rows per message), counts samples and deadline misses (cumulative),
 and hands that to a ``multiprocessing`` queue with ``put_nowait`` -- when the viewer is
 behind, the points wait and go with the next block; the loop never waits. The viewer
-is its own process:
-
-It runs at a lower scheduling priority (``nice`` +10) than the loop.
+is its own process, at a lower scheduling priority (``nice`` +10) than the loop:
 
 * ``window``: a matplotlib window (tip and reference, voltage), redrawn at up to 20 Hz;
 * ``status``: one terminal status line on stderr (loop rate, deadline misses, latest
   error), rewritten at up to 10 Hz -- what ``--live`` does when there is no display;
 * ``FILE.png``: the window's figure rendered with Agg into FILE.png at every update (no
-  display needed); ``FILE.png.json`` then says how many frames were drawn, the last
-  sample time seen and the update rate achieved.
+  display needed), at up to 20 Hz.
+
+A frame redraws only the traces (blitting, axis limits with hysteresis, at most
+:data:`~piezoctl.live_view.DISPLAY_POINTS` points per trace: :mod:`piezoctl.live_view`).
+At the end the window and FILE.png modes write their statistics (frames drawn, of them
+full redraws, samples, the last sample time seen, the update rate achieved) as JSON to
+``stats`` (FILE.png: ``FILE.png.json``; ``sim`` / ``run``: ``live.json`` in the output
+directory for the window) and, unless quiet, one summary line to stderr.
 """
 
 from __future__ import annotations
@@ -33,8 +37,10 @@ import numpy as np
 
 #: At most this many (t, r, y, u) rows go to the viewer per block.
 MAX_POINTS = 400
-#: The viewer keeps this many points per trace.
-KEEP_POINTS = 20_000
+#: The viewer keeps this many points per trace (drawn decimated).
+KEEP_POINTS = 50_000
+#: Frames are drawn at most this often [s] (20 Hz).
+FRAME_PERIOD = 0.05
 
 
 def has_display() -> bool:
@@ -62,10 +68,13 @@ class LiveFeed:
     title : window title
     u_limit : output limit [V] (drawn when the voltage comes near it)
     ready_timeout : how long to wait, before the run, for the viewer to be ready [s]
+    stats : where the window mode writes its statistics (JSON; FILE.png: FILE.png.json)
+    quiet : no summary line on stderr at the end
     """
 
     def __init__(self, mode: str, Ts: float, title: str = "", u_limit: float = 80.0,
-                 ready_timeout: float = 20.0) -> None:
+                 ready_timeout: float = 20.0, stats: str | Path | None = None,
+                 quiet: bool = False) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # no fork of a process with threads and open links
@@ -73,7 +82,8 @@ class LiveFeed:
         self._q: Any = ctx.Queue(maxsize=16)
         ready = ctx.Event()
         self._proc = ctx.Process(target=viewer_main,
-                                 args=(self._q, mode, Ts, title, u_limit, ready),
+                                 args=(self._q, mode, Ts, title, u_limit, ready,
+                                       None if stats is None else str(stats), quiet),
                                  name="piezoctl-live", daemon=True)
         self._proc.start()
         # before the loop starts (never during it): let the viewer import and open its figure
@@ -135,67 +145,21 @@ def _thin(rows: np.ndarray, m: int) -> np.ndarray:
     return np.ascontiguousarray(rows[idx])
 
 
-class _View:
-    """The figure of the window and FILE.png modes."""
-
-    def __init__(self, mode: str, title: str, u_limit: float) -> None:
-        import matplotlib
-
-        self.file = Path(mode) if mode.endswith(".png") else None
-        if self.file is None:
-            try:
-                matplotlib.use("TkAgg")
-                import matplotlib.pyplot as plt
-
-                plt.ion()
-            except Exception:  # noqa: BLE001 - no GUI toolkit: the status line instead
-                raise RuntimeError("no GUI backend") from None
-        else:
-            matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        self.plt = plt
-        self.fig, (self.ay, self.au) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-        (self.lr,) = self.ay.plot([], [], "k-", lw=1, label="reference r")
-        (self.ly,) = self.ay.plot([], [], "C0-", lw=1, label="tip y")
-        (self.lu,) = self.au.plot([], [], "C1-", lw=1, label="u")
-        self.ay.set_ylabel("displacement [µm]")
-        self.au.set_ylabel("voltage u [V]")
-        self.au.set_xlabel("time [s]")
-        self.ay.legend(loc="upper right", fontsize=8)
-        for a in (self.ay, self.au):
-            a.grid(True, alpha=0.3)
-        self.u_limit = u_limit
-        self.title = title
-        self.fig.suptitle(title)
-        self.fig.tight_layout()
-        if self.file is None:
-            plt.show(block=False)
-
-    def draw(self, pts: np.ndarray, status: str) -> None:
-        t, r, y, u = pts[:, 0], pts[:, 1] * 1e6, pts[:, 2] * 1e6, pts[:, 3]
-        self.lr.set_data(t, r)
-        self.ly.set_data(t, y)
-        self.lu.set_data(t, u)
-        for a in (self.ay, self.au):
-            a.relim()
-            a.autoscale_view()
-        peak = float(np.max(np.abs(u))) if u.size else 0.0
-        if peak >= 0.5 * self.u_limit:
-            self.au.set_ylim(min(-self.u_limit, np.min(u)) * 1.05, max(self.u_limit, np.max(u)) * 1.05)
-        self.fig.suptitle(f"{self.title}\n{status}", fontsize=10)
-        if self.file is not None:
-            tmp = self.file.with_name(self.file.name + ".tmp.png")
-            self.fig.savefig(tmp, dpi=60)
-            os.replace(tmp, self.file)
-        else:
-            self.fig.canvas.draw_idle()
-            self.fig.canvas.flush_events()
-
-
 def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
-                ready: Any = None) -> None:
-    """The viewer process: read blocks from ``q`` until None, draw or print the status."""
+                ready: Any = None, stats: str | None = None, quiet: bool = False) -> None:
+    """The viewer process: read blocks from ``q`` until None, draw or print the status.
+
+    Parameters
+    ----------
+    q : the queue fed by :class:`LiveFeed` (None: the run ended)
+    mode : ``window``, ``status`` or a ``.png`` path
+    Ts : control period [s]
+    title : figure title
+    u_limit : output limit [V]
+    ready : event set once the figure is open
+    stats : JSON statistics path of the window mode (FILE.png: FILE.png.json)
+    quiet : no summary line on stderr
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's (ramp to 0 V)
     try:
         os.nice(10)  # the loop has the CPU first; the view takes what is left
@@ -204,18 +168,20 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
     view = None
     if mode != "status":
         try:
-            view = _View(mode, title, u_limit)
-        except Exception:  # noqa: BLE001
+            from piezoctl.live_view import LiveView
+
+            view = LiveView(mode, title, u_limit)
+        except Exception:  # noqa: BLE001 - no GUI: the status line instead
             mode = "status"
     if ready is not None:
         ready.set()
-    period = 0.05 if view is not None and view.file is None else 0.1
+    period = FRAME_PERIOD if view is not None else 0.1
     pts = np.zeros((0, 4))
     samples = misses = frames = 0
     rate = math.nan
+    draw_cpu = 0.0  # CPU time spent drawing [s]
     t_first_draw = t_last_draw = 0.0
     dirty = False
-    last_line = 0.0
     tty = sys.stderr.isatty()
     done = False
     while not done:
@@ -226,27 +192,36 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
                 msgs.append(q.get_nowait())
         except queue.Empty:
             pass
+        blocks = [pts]
         for msg in msgs:
             if msg is None:
                 done = True
                 continue
             block, samples, misses, tw0, tw1 = msg
-            pts = np.vstack([pts, block])[-KEEP_POINTS:]
+            blocks.append(block)
             if samples > 1 and tw1 > tw0:
                 rate = (samples - 1) / (tw1 - tw0)
             dirty = True
+        if len(blocks) > 1:
+            pts = np.vstack(blocks)[-KEEP_POINTS:]
         now = time.monotonic()
         if not dirty or (now - t_last_draw < period and not done):
+            if view is not None and view.file is None and not view.closed:
+                view.fig.canvas.flush_events()  # keep the window responsive
             continue
         err = (pts[-1, 1] - pts[-1, 2]) * 1e6 if pts.size else math.nan
         status = (f"t {pts[-1, 0]:.2f} s · loop {rate:,.0f} Hz · deadline misses {misses} · "
                   f"error {err:+.4f} µm" if pts.size else "waiting for samples")
-        if view is not None:
-            view.draw(pts, status)
-        elif now - last_line >= 0.1 or done:
+        if view is not None and not view.closed:
+            c0 = time.process_time()
+            try:
+                view.draw(pts, status)
+            except Exception:  # noqa: BLE001 - the window went away: keep draining the queue
+                view.closed = True
+            draw_cpu += time.process_time() - c0
+        elif view is None:
             sys.stderr.write(("\r" if tty else "") + "live: " + status + ("" if tty else "\n"))
             sys.stderr.flush()
-            last_line = now
         frames += 1
         if frames == 1:
             t_first_draw = now
@@ -254,9 +229,36 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
         dirty = False
     if view is None and tty:
         sys.stderr.write("\n")
-    if view is not None and view.file is not None:
-        span = t_last_draw - t_first_draw
-        info = {"frames": frames, "samples": samples, "deadline_misses": misses,
-                "last_t": float(pts[-1, 0]) if pts.size else None,
-                "update_rate_hz": (frames - 1) / span if frames > 1 and span > 0 else None}
-        Path(str(view.file) + ".json").write_text(json.dumps(info, indent=2) + "\n")
+    if view is not None:
+        _finish(view, stats, quiet, frames, t_last_draw - t_first_draw, samples, misses, pts,
+                draw_cpu)
+
+
+def _finish(view: Any, stats: str | None, quiet: bool, frames: int, span: float,
+            samples: int, misses: int, pts: np.ndarray, draw_cpu: float) -> None:
+    """Write the window / FILE.png statistics and the summary line; close the figure.
+
+    ``update_rate_hz`` is what the viewer achieved; ``draw_cpu_ms`` the CPU time a frame
+    took, so ``1000 / draw_cpu_ms`` is the rate a viewer with a whole core would reach (on
+    a loaded machine the viewer, at nice +10, gets a small share of one)."""
+    info = {"mode": "file" if view.file is not None else "window",
+            "frames": frames, "frames_drawn": view.frames, "full_redraws": view.static_draws,
+            "blit": view.blit, "samples": samples, "deadline_misses": misses,
+            "last_t": float(pts[-1, 0]) if pts.size else None,
+            "update_rate_hz": (frames - 1) / span if frames > 1 and span > 0 else None,
+            "draw_cpu_ms": 1e3 * draw_cpu / view.frames if view.frames else None,
+            "viewer_cpu_s": time.process_time(),
+            "window_closed": bool(view.closed)}
+    path = str(view.file) + ".json" if view.file is not None else stats
+    if path:
+        try:
+            Path(path).write_text(json.dumps(info, indent=2) + "\n")
+        except OSError as exc:  # e.g. a run that stopped before its directory was made
+            sys.stderr.write(f"live: cannot write {path}: {exc}\n")
+    if not quiet:
+        hz = info["update_rate_hz"]
+        sys.stderr.write(f"live: {info['mode']}: {frames} frames"
+                         f"{f' at {hz:.1f} Hz' if hz else ''} ({view.static_draws} full "
+                         f"redraws, {info['draw_cpu_ms'] or 0:.0f} ms CPU a frame), last "
+                         f"sample t {info['last_t']} s of {samples} samples\n")
+    view.close()

@@ -179,7 +179,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     # the viewer starts (imports, opens its figure) before the link is opened: a bench
     # that gives up after an idle time never waits for it
-    live = cli_lab.live_feed(args, exp)
+    live = cli_lab.live_feed(args, exp, out)
     try:
         transport = open_transport(args.transport, bench_factory=bench)
     except (LinkError, ValueError, OSError) as exc:

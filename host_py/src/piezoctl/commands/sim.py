@@ -45,7 +45,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from piezoctl.sim import simulate
     from piezoctl.verdict import sim_verdict
 
-    live = cli_lab.live_feed(args, exp)
+    live = cli_lab.live_feed(args, exp, out)
     try:
         res = simulate(exp, out, progress=not args.quiet and live is None, engine=args.engine,
                        log_options=cli_lab.with_live(lopts, live))

@@ -76,7 +76,8 @@ def cmd_target(args: argparse.Namespace) -> int:
 
         from piezoctl.cli_lab import live_feed
 
-        live = live_feed(args, exp)  # started before the port is opened
+        live = live_feed(args, exp, Path(args.out) if args.out  # before the port is opened
+                         else Path("runs") / f"{exp.name}_target")
         lopts = replace(lopts, live=live)
     try:
         tg = _open(args)
