@@ -23,6 +23,7 @@ import json
 import re
 import struct
 import sys
+from collections.abc import Callable
 from decimal import Decimal
 from pathlib import Path
 
@@ -288,62 +289,53 @@ def gen_source(p: Protocol) -> str:
         a("    return PZ_ERR_OK;")
         a("}")
         a("")
-    a("int pz_msg_payload_len(uint8_t msg_id)")
-    a("{")
-    a("    switch (msg_id) {")
-    for m in p.messages:
-        a(f"    case PZ_MSG_{macro(m.name)}: return (int)PZ_MSG_{macro(m.name)}_LEN;")
-    a("    default: return -PZ_ERR_UNKNOWN_MSG;")
-    a("    }")
-    a("}")
-    a("")
-    a("int pz_msg_field_count(uint8_t msg_id)")
-    a("{")
-    a("    switch (msg_id) {")
-    for m in p.messages:
-        a(f"    case PZ_MSG_{macro(m.name)}: return {len(m.fields)};")
-    a("    default: return -PZ_ERR_UNKNOWN_MSG;")
-    a("    }")
-    a("}")
-    a("")
-    a("size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, uint8_t *buf,")
-    a("                           size_t cap)")
-    a("{")
-    a("    if (w == NULL) return 0u;")
-    a("    switch (msg_id) {")
-    for m in p.messages:
-        M, s = macro(m.name), snake(m.name)
-        a(f"    case PZ_MSG_{M}: {{")
-        a(f"        pz_msg_{s}_t m;")
-        a(f"        if (n_words < {len(m.fields)}u) return 0u;")
-        for i, f in enumerate(m.fields):
-            a(f"        m.{f.name} = {_FROM_WORD[f.type].format(i=i)};")
-        a(f"        return pz_msg_{s}_encode(&m, buf, cap);")
+    def msg_switch(signature: list[str], guard: str | None, case: Callable[[Message], list[str]],
+                   default: str) -> None:
+        # a C function of msg_id: the signature, an optional guard, one case a message
+        L.extend(signature)
+        a("{")
+        if guard is not None:
+            a(f"    {guard}")
+        a("    switch (msg_id) {")
+        for m in p.messages:
+            L.extend(case(m))
+        a(f"    default: {default}")
         a("    }")
-    a("    default: return 0u;")
-    a("    }")
-    a("}")
-    a("")
-    a("int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,")
-    a("                        size_t n_words)")
-    a("{")
-    a("    if (w == NULL) return -PZ_ERR_BAD_LENGTH;")
-    a("    switch (msg_id) {")
-    for m in p.messages:
+        a("}")
+
+    def encode_case(m: Message) -> list[str]:
         M, s = macro(m.name), snake(m.name)
-        a(f"    case PZ_MSG_{M}: {{")
-        a(f"        pz_msg_{s}_t m;")
-        a("        int rc;")
-        a(f"        if (n_words < {len(m.fields)}u) return -PZ_ERR_BAD_LENGTH;")
-        a(f"        rc = pz_msg_{s}_decode(&m, buf, len);")
-        a("        if (rc != PZ_ERR_OK) return rc;")
-        for i, f in enumerate(m.fields):
-            a(f"        w[{i}] = {_TO_WORD[f.type].format(n=f.name)};")
-        a("        return PZ_ERR_OK;")
-        a("    }")
-    a("    default: return -PZ_ERR_UNKNOWN_MSG;")
-    a("    }")
-    a("}")
+        return [f"    case PZ_MSG_{M}: {{", f"        pz_msg_{s}_t m;",
+                f"        if (n_words < {len(m.fields)}u) return 0u;",
+                *(f"        m.{f.name} = {_FROM_WORD[f.type].format(i=i)};"
+                  for i, f in enumerate(m.fields)),
+                f"        return pz_msg_{s}_encode(&m, buf, cap);", "    }"]
+
+    def decode_case(m: Message) -> list[str]:
+        M, s = macro(m.name), snake(m.name)
+        return [f"    case PZ_MSG_{M}: {{", f"        pz_msg_{s}_t m;", "        int rc;",
+                f"        if (n_words < {len(m.fields)}u) return -PZ_ERR_BAD_LENGTH;",
+                f"        rc = pz_msg_{s}_decode(&m, buf, len);",
+                "        if (rc != PZ_ERR_OK) return rc;",
+                *(f"        w[{i}] = {_TO_WORD[f.type].format(n=f.name)};"
+                  for i, f in enumerate(m.fields)),
+                "        return PZ_ERR_OK;", "    }"]
+
+    msg_switch(["int pz_msg_payload_len(uint8_t msg_id)"], None,
+               lambda m: [f"    case PZ_MSG_{macro(m.name)}: return (int)PZ_MSG_{macro(m.name)}_LEN;"],
+               "return -PZ_ERR_UNKNOWN_MSG;")
+    a("")
+    msg_switch(["int pz_msg_field_count(uint8_t msg_id)"], None,
+               lambda m: [f"    case PZ_MSG_{macro(m.name)}: return {len(m.fields)};"],
+               "return -PZ_ERR_UNKNOWN_MSG;")
+    a("")
+    msg_switch(["size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, "
+                "uint8_t *buf,", "                           size_t cap)"],
+               "if (w == NULL) return 0u;", encode_case, "return 0u;")
+    a("")
+    msg_switch(["int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, "
+                "uint32_t *w,", "                        size_t n_words)"],
+               "if (w == NULL) return -PZ_ERR_BAD_LENGTH;", decode_case, "return -PZ_ERR_UNKNOWN_MSG;")
     return "\n".join(L) + "\n"
 
 

@@ -25,8 +25,8 @@ from piezoctl.design import (
     lqr_design,
 )
 from piezoctl_core.plant import PlantParams
-from piezoctl_emulator.hysteresis import MRCModel
 
+from tests.controller.laws import python_mrc
 from tests.reference.baselines_reference import (
     ReferenceCSMC,
     ReferenceIVSC,
@@ -45,11 +45,6 @@ def plant():
     return PlantParams.from_preset("paper")
 
 
-def _mrc_model(params):
-    m = params.mrc
-    return None if m is None else MRCModel(m.beta, m.e_rc, m.gamma, m.h_p, m.area)
-
-
 def _random_inputs(rng, n, scale, block=1):
     """States ~ N(0, scale); references piecewise constant over ``block`` steps, a mix of
     0, +-10 um steps and small offsets (the CSMC limiter then reaches them: rdot = 0)."""
@@ -61,7 +56,7 @@ def _random_inputs(rng, n, scale, block=1):
 
 
 def _run_both(ctrl, ref, params, x, r):
-    mrc = _mrc_model(params)
+    mrc = python_mrc(params)
     rows = []
     for xi, ri in zip(x, r):
         out = ctrl.step(xi, ri)

@@ -15,8 +15,8 @@ from piezoctl.controller import FAULT_MASK, STATUS_BITS
 from piezoctl.controller_ff import IcsmcFf, IcsmcFfParams
 from piezoctl.design.ffref import feedforward_reference
 from piezoctl_core.experiment import Experiment, Reference
-from piezoctl_emulator.hysteresis import MRCModel
 
+from tests.controller.laws import EVERY_VARIANT, python_mrc, variant
 from tests.controller.test_saturation_property import any_float
 from tests.reference.icsmc_ff_reference import ReferenceICSMCFF
 
@@ -50,10 +50,7 @@ def _inputs(rng, n, params, scale=1.0):
 def _run_both(params, x, r, rd, precision="f64"):
     c = IcsmcFf(params, precision)
     ref = ReferenceICSMCFF.from_params(params)
-    mrc = None
-    if params.mrc is not None:
-        m = params.mrc
-        mrc = MRCModel(m.beta, m.e_rc, m.gamma, m.h_p, m.area)
+    mrc = python_mrc(params)
     rows = []
     for xi, ri, di in zip(x, r, rd, strict=True):
         out = c.step_ff(xi, ri, di)
@@ -62,12 +59,9 @@ def _run_both(params, x, r, rd, precision="f64"):
     return rows
 
 
-@pytest.mark.parametrize("antiwindup", [True, False])
-@pytest.mark.parametrize("use_fhat", [True, False])
+@EVERY_VARIANT
 def test_same_output_as_reference_f64(ff_params, antiwindup, use_fhat):
-    params = ff_params.with_(antiwindup=antiwindup)
-    if not use_fhat:
-        params = params.with_(mrc=None)
+    params = variant(ff_params, antiwindup, use_fhat)
     rng = np.random.default_rng(3)
     x, r, rd = _inputs(rng, 3000, params)
     rows = _run_both(params, x, r, rd)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from piezoctl.controller import Icsmc
-from piezoctl_emulator.hysteresis import MRCModel
 
+from tests.controller.laws import EVERY_VARIANT, python_mrc, variant
 from tests.reference.icsmc_reference import ReferenceICSMC
 
 # Typical magnitudes at the paper's operating point (10 um tip step): q ~ 1e-4 m,
@@ -23,10 +23,7 @@ def random_inputs(rng, n, scale=SCALE):
 def run_both(params, x, r, precision="f64"):
     c = Icsmc(params, precision)
     ref = ReferenceICSMC.from_params(params)
-    mrc = None
-    if params.mrc is not None:
-        m = params.mrc
-        mrc = MRCModel(m.beta, m.e_rc, m.gamma, m.h_p, m.area)
+    mrc = python_mrc(params)
     rows = []
     for xi, ri in zip(x, r):
         out = c.step(xi, ri)
@@ -36,12 +33,9 @@ def run_both(params, x, r, precision="f64"):
     return rows
 
 
-@pytest.mark.parametrize("antiwindup", [True, False])
-@pytest.mark.parametrize("use_fhat", [True, False])
+@EVERY_VARIANT
 def test_same_output_on_random_states(paper_params, antiwindup, use_fhat):
-    params = paper_params.with_(antiwindup=antiwindup)
-    if not use_fhat:
-        params = params.with_(mrc=None)
+    params = variant(paper_params, antiwindup, use_fhat)
     rng = np.random.default_rng(11)
     x, r = random_inputs(rng, 4000)
     rows = run_both(params, x, r)

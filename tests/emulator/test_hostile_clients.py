@@ -17,7 +17,9 @@ import time
 from pathlib import Path
 
 import pytest
-from piezoctl_core.protocol import FrameDecoder, decode_message, load_protocol
+from piezoctl_core.protocol import load_protocol
+
+from tests.emulator.wire import frames_until_eof
 
 BIN = Path(sys.executable).parent
 EXP = "config/experiments/paper_step_disturbance.toml"
@@ -52,12 +54,7 @@ def _hostile_bytes() -> list[bytes]:
 
 def _frames(sock: socket.socket) -> list[tuple[str, dict]]:
     """Everything until EOF, decoded."""
-    sock.settimeout(TIMEOUT)
-    data = b""
-    while chunk := sock.recv(4096):
-        data += chunk
-    return [(decode_message(f, PROTO)[0].name, decode_message(f, PROTO)[1])
-            for f in FrameDecoder(PROTO).feed(data)]
+    return frames_until_eof(sock, TIMEOUT)
 
 
 def _paper_run(spec: str, out: Path, sim_metrics: dict) -> None:

@@ -30,6 +30,8 @@ from piezoctl_emulator.bench import EmulatedBench
 from piezoctl_emulator.devices import DeviceConfig
 from piezoctl_emulator.servers import SerialServer, SlcanServer
 
+from tests.emulator.wire import frames_until_eof
+
 serial = pytest.importorskip("serial")
 
 PROTO = load_protocol()
@@ -94,6 +96,18 @@ def serial_client(path: str):
     return port, Reader(read)
 
 
+@contextlib.contextmanager
+def pty_session(server):
+    """Serve ``server`` (a pty) in a thread and open its port: yields ``(port, reader)``;
+    the port is closed, then the server stopped."""
+    with running(server):
+        port, rd = serial_client(server.path)
+        try:
+            yield port, rd
+        finally:
+            port.close()
+
+
 def command(k: int, v: float) -> bytes:
     return encode_message("VoltageCommand", {"voltage": v}, k, PROTO)
 
@@ -117,42 +131,34 @@ def test_pty_lockstep_matches_inprocess_bench(exp):
     server = SerialServer(EmulatedBench(exp, DeviceConfig.realistic(seed=2)), "pty",
                           exit_after_idle=30)
     ref = EmulatedBench(exp, DeviceConfig.realistic(seed=2))
-    with running(server):
-        port, rd = serial_client(server.path)
-        try:
-            port.write(encode_message("Heartbeat", HB, 1, PROTO))
-            assert rd.next("Heartbeat")[1]["protocol_version"] == PROTO.version
-            m, fields, seq = rd.next("Measurement")
-            assert seq == 0
-            for k in range(200):
-                v = 50.0 if k % 40 < 20 else -30.0
-                port.write(command(k, v))
-                _, fields, seq = rd.next("Measurement")
-                (want,) = ref.handle("VoltageCommand", {"voltage": f32(v)}, k, 0.0)
-                assert seq == k + 1 == want[2]
-                assert fields == {n: (f32(x) if n != "status" else x)
-                                  for n, x in want[1].items()}
-        finally:
-            port.close()
+    with pty_session(server) as (port, rd):
+        port.write(encode_message("Heartbeat", HB, 1, PROTO))
+        assert rd.next("Heartbeat")[1]["protocol_version"] == PROTO.version
+        m, fields, seq = rd.next("Measurement")
+        assert seq == 0
+        for k in range(200):
+            v = 50.0 if k % 40 < 20 else -30.0
+            port.write(command(k, v))
+            _, fields, seq = rd.next("Measurement")
+            (want,) = ref.handle("VoltageCommand", {"voltage": f32(v)}, k, 0.0)
+            assert seq == k + 1 == want[2]
+            assert fields == {n: (f32(x) if n != "status" else x)
+                              for n, x in want[1].items()}
     assert server.bench.k == 200 and server.decoder.counters.dropped == 0
 
 
 def test_pty_garbage_is_counted_dropped_and_serving_continues(exp):
     server = SerialServer(EmulatedBench(exp), "pty", exit_after_idle=30)
     rng = random.Random(1)
-    with running(server):
-        port, rd = serial_client(server.path)
-        try:
-            for k in range(3):
-                port.write(corrupted_stream(rng))
-                port.write(command(k, 10.0))
-                _, fields, seq = rd.next("Measurement")
-                assert seq == k + 1 and fields["amp_voltage"] == 10.0
-                assert fields["status"] & BIT["STATUS_LINK_ERR"]
-            port.write(command(3, 10.0))
-            assert rd.next("Measurement")[1]["status"] == 0  # reported once, then cleared
-        finally:
-            port.close()
+    with pty_session(server) as (port, rd):
+        for k in range(3):
+            port.write(corrupted_stream(rng))
+            port.write(command(k, 10.0))
+            _, fields, seq = rd.next("Measurement")
+            assert seq == k + 1 and fields["amp_voltage"] == 10.0
+            assert fields["status"] & BIT["STATUS_LINK_ERR"]
+        port.write(command(3, 10.0))
+        assert rd.next("Measurement")[1]["status"] == 0  # reported once, then cleared
     c = server.decoder.counters
     assert c.garbage >= 3 and c.bad_crc >= 3 and c.overlong == 3 and c.frames_ok >= 4
     assert server.bench.k == 4
@@ -160,57 +166,45 @@ def test_pty_garbage_is_counted_dropped_and_serving_continues(exp):
 
 def test_pty_reply_latency(exp):
     server = SerialServer(EmulatedBench(exp), "pty", latency=0.03, exit_after_idle=30)
-    with running(server):
-        port, rd = serial_client(server.path)
-        try:
-            t0 = time.monotonic()
-            port.write(command(0, 1.0))
-            rd.next("Measurement")
-            assert time.monotonic() - t0 >= 0.029
-        finally:
-            port.close()
+    with pty_session(server) as (port, rd):
+        t0 = time.monotonic()
+        port.write(command(0, 1.0))
+        rd.next("Measurement")
+        assert time.monotonic() - t0 >= 0.029
 
 
 def test_baud_pacing(exp):
     # 26-byte Measurement at 2600 baud = 0.1 s on the wire
     server = SerialServer(EmulatedBench(exp), "pty", baud=2600, exit_after_idle=30)
-    with running(server):
-        port, rd = serial_client(server.path)
-        try:
-            t0 = time.monotonic()
-            for k in range(3):
-                port.write(command(k, 1.0))
-            for k in range(3):
-                assert rd.next("Measurement")[2] == k + 1
-            assert time.monotonic() - t0 >= 0.29
-        finally:
-            port.close()
+    with pty_session(server) as (port, rd):
+        t0 = time.monotonic()
+        for k in range(3):
+            port.write(command(k, 1.0))
+        for k in range(3):
+            assert rd.next("Measurement")[2] == k + 1
+        assert time.monotonic() - t0 >= 0.29
 
 
 def test_pty_unread_output_does_not_block(exp):
     server = SerialServer(EmulatedBench(exp, clock="realtime"), "pty", exit_after_idle=30)
-    with running(server):
-        port, rd = serial_client(server.path)
-        try:
-            port.write(encode_message("Heartbeat", HB, 1, PROTO))
-            time.sleep(1.0)  # 10 kHz of Measurements nobody reads: the TX buffer overflows
-            port.reset_input_buffer()
-            # the server still serves; replies queued while the buffer was full are
-            # dropped, so ask until the answer comes through
-            deadline = time.monotonic() + 10.0
-            while True:
-                assert time.monotonic() < deadline, "no ParamValue"
-                port.write(encode_message("ParamGet", {"target": 1, "param": 3}, 9, PROTO))
-                try:
-                    _, fields, seq = rd.next("ParamValue", timeout=0.3)
-                    break
-                except TimeoutError:
-                    continue
-            assert seq == 9 and fields["value"] == exp.rate_hz
-            # read while the session is open: when the client leaves, the bench resets to 0
-            served = server.bench.counters["measurements"]
-        finally:
-            port.close()
+    with pty_session(server) as (port, rd):
+        port.write(encode_message("Heartbeat", HB, 1, PROTO))
+        time.sleep(1.0)  # 10 kHz of Measurements nobody reads: the TX buffer overflows
+        port.reset_input_buffer()
+        # the server still serves; replies queued while the buffer was full are
+        # dropped, so ask until the answer comes through
+        deadline = time.monotonic() + 10.0
+        while True:
+            assert time.monotonic() < deadline, "no ParamValue"
+            port.write(encode_message("ParamGet", {"target": 1, "param": 3}, 9, PROTO))
+            try:
+                _, fields, seq = rd.next("ParamValue", timeout=0.3)
+                break
+            except TimeoutError:
+                continue
+        assert seq == 9 and fields["value"] == exp.rate_hz
+        # read while the session is open: when the client leaves, the bench resets to 0
+        served = server.bench.counters["measurements"]
     assert server.stats["tx_overflow"] > 0 and served > server.stats["tx_overflow"]
 
 
@@ -223,14 +217,9 @@ def _tcp_reader(s: socket.socket) -> Reader:
     return Reader(read)
 
 
-def _fault_then_eof(sock: socket.socket) -> list[tuple]:
+def _fault_then_eof(sock: socket.socket) -> list[tuple[str, dict]]:
     """Everything a refused/dropped connection receives until EOF, decoded."""
-    sock.settimeout(TIMEOUT)
-    data = b""
-    while chunk := sock.recv(4096):
-        data += chunk
-    return [(decode_message(f, PROTO)[0].name, decode_message(f, PROTO)[1])
-            for f in FrameDecoder(PROTO).feed(data)]
+    return frames_until_eof(sock, TIMEOUT)
 
 
 def test_tcp_garbage_second_client_refused_and_server_outlives_client(exp):

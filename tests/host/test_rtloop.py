@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -22,6 +21,8 @@ from piezoctl.recorder import read_log
 from piezoctl.runner import EXIT_OK, run_experiment
 from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
+
+from tests.host.links import served
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
@@ -39,21 +40,6 @@ def emulator_pty() -> Iterator[str]:
     finally:
         proc.terminate()
         proc.wait(timeout=10)
-
-
-@contextmanager
-def served(bench) -> Iterator[SerialTransport]:
-    """`bench` behind a pty served from a thread of this process."""
-    from piezoctl_emulator.servers import SerialServer
-
-    server = SerialServer(bench, "pty", exit_after_idle=30.0)
-    th = threading.Thread(target=server.serve_forever, daemon=True)
-    th.start()
-    try:
-        yield SerialTransport(server.path)
-    finally:
-        server.stop()
-        th.join(10)
 
 
 def assert_same_log(a: dict, b: dict) -> None:

@@ -26,6 +26,8 @@ from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_core.protocol import encode_message
 
+from tests.host.links import served
+
 BIN = Path(sys.executable).parent
 EXP = "config/experiments/paper_step_disturbance.toml"
 
@@ -169,12 +171,20 @@ def _host(out: Path, line: list[str], loop: str = "auto") -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@contextmanager
+def host_running(out: Path, loop: str, rows: int) -> Iterator[tuple[subprocess.Popen, subprocess.Popen]]:
+    """The emulator (serial pty, 1 s watchdog) and `piezoctl run` through it into `out`;
+    yields (emulator, host) once the host's log has `rows` rows."""
+    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (proc, line):
+        host = _host(out, line, loop)
+        _wait_for_rows(out / "log.csv", rows)
+        yield proc, host
+
+
 @pytest.mark.parametrize("loop", LOOPS)
 def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path, loop):
     out = tmp_path / "run"
-    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (proc, line):
-        host = _host(out, line, loop)
-        _wait_for_rows(out / "log.csv", 200)
+    with host_running(out, loop, 200) as (proc, host):
         proc.kill()  # the far end dies mid-run
         t0 = time.monotonic()
         stdout, _ = host.communicate(timeout=30)
@@ -187,9 +197,7 @@ def test_link_loss_stops_with_exit_code_and_keeps_the_log(tmp_path, loop):
 @pytest.mark.parametrize("loop", LOOPS)
 def test_kill_9_leaves_a_readable_log(tmp_path, loop):
     out = tmp_path / "run"
-    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = _host(out, line, loop)
-        _wait_for_rows(out / "log.csv", 600)
+    with host_running(out, loop, 600) as (_, host):
         os.kill(host.pid, signal.SIGKILL)
         host.wait(timeout=10)
     log = read_log(out / "log.csv")  # tolerates a torn last line
@@ -214,18 +222,8 @@ def bench_link(bench, loop: str) -> Iterator:
     if loop == "python":
         yield InprocTransport(bench)
         return
-    import threading
-
-    from piezoctl_emulator.servers import SerialServer
-
-    server = SerialServer(bench, "pty", exit_after_idle=30.0)
-    th = threading.Thread(target=server.serve_forever, daemon=True)
-    th.start()
-    try:
-        yield SerialTransport(server.path)
-    finally:
-        server.stop()
-        th.join(10)
+    with served(bench) as tr:
+        yield tr
 
 
 class _NanAt(_Wrapped):
@@ -362,9 +360,7 @@ def test_fault_frame_stops_the_run_through_either_loop(tmp_path, paper_exp, loop
 @pytest.mark.parametrize("loop", LOOPS)
 def test_ctrl_c_ramps_and_exits_130(tmp_path, loop):
     out = tmp_path / "run"
-    with emulator("--serial", "pty", "--watchdog-ms", "1000") as (_, line):
-        host = _host(out, line, loop)
-        _wait_for_rows(out / "log.csv", 200)
+    with host_running(out, loop, 200) as (_, host):
         host.send_signal(signal.SIGINT)
         stdout, _ = host.communicate(timeout=20)
     assert host.returncode == 130

@@ -13,7 +13,8 @@ import pytest
 from piezoctl.cli import main
 from piezoctl.identify import play, stop
 from piezoctl_core.plant import load_plant_params
-from piezoctl_emulator.presets import load_plant
+
+from tests.identification.drives import drive_experiment, true_combinations
 
 DRIVES = {
     # 4 s log chirp 2 -> 200 Hz at 5 V (the fitting run)
@@ -26,23 +27,10 @@ DRIVES = {
 
 
 def _run(tmp: Path, name: str, plant: str) -> Path:
-    drive, dur = DRIVES[name]
-    (tmp / f"{name}_drive.toml").write_text(
-        '[controller]\nkind = "open_loop"\n[controller.drive]\n' + drive)
-    exp = tmp / f"{name}.toml"
-    exp.write_text(f'[experiment]\nname = "{name}"\nplant = "{plant}"\n'
-                   f'controller = "{name}_drive.toml"\nduration = {dur}\nrate_hz = 10000.0\n'
-                   '[reference]\nkind = "zero"\n[disturbance]\nkind = "none"\n')
+    exp = drive_experiment(tmp, name, plant, *DRIVES[name])
     out = tmp / f"run_{name}"
     assert main(["sim", str(exp), "--out", str(out), "-q"]) == 0
     return out
-
-
-def _truth(plant: str) -> dict[str, float]:
-    p, h = load_plant(plant)
-    slope = h.slope_at_origin() if h is not None else 0.0
-    return {"g/m": p.g / p.m, "k/m": p.k / p.m, "phi*k1/m": p.phi_l * p.k1 / p.m,
-            "L": p.L, "R": p.R, "k2": p.k2 + slope, "k3/phi": p.k3 / p.phi_l}
 
 
 def test_stop_and_play_operators():
@@ -64,7 +52,7 @@ def identified(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_identifiable_combinations_within_1_percent_noise_free(identified):
     _, summary = identified
-    truth = _truth("euler_bernoulli")
+    truth = true_combinations("euler_bernoulli")
     for k, want in truth.items():
         got = summary["combinations"][k]["value"]
         assert got == pytest.approx(want, rel=0.01), k

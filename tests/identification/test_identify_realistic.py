@@ -27,7 +27,8 @@ import pytest
 from piezoctl.cli import main
 from piezoctl.sim import simulate
 from piezoctl_core.experiment import Experiment
-from piezoctl_emulator.presets import load_plant
+
+from tests.identification.drives import drive_experiment, true_combinations
 
 DRIVES = {
     # 4 s log chirp 2 -> 200 Hz at 2 V (5 V saturates the 0.5 mm sensor at 29 Hz)
@@ -39,13 +40,7 @@ DRIVES = {
 
 
 def _bench_run(tmp: Path, name: str) -> Path:
-    drive, dur = DRIVES[name]
-    (tmp / f"{name}_drive.toml").write_text(
-        '[controller]\nkind = "open_loop"\n[controller.drive]\n' + drive)
-    exp = tmp / f"{name}.toml"
-    exp.write_text(f'[experiment]\nname = "{name}"\nplant = "euler_bernoulli"\n'
-                   f'controller = "{name}_drive.toml"\nduration = {dur}\nrate_hz = 10000.0\n'
-                   '[reference]\nkind = "zero"\n[disturbance]\nkind = "none"\n')
+    exp = drive_experiment(tmp, name, "euler_bernoulli", *DRIVES[name])
     out = tmp / f"run_{name}"
     assert main(["run", str(exp), "--transport", "inproc", "--bench", "realistic",
                  "--out", str(out), "-q"]) == 0
@@ -64,9 +59,7 @@ def identified(tmp_path_factory) -> tuple[Path, dict, Path]:
 
 def test_combinations_within_5_percent_on_the_realistic_bench(identified):
     _, summary, _ = identified
-    p, h = load_plant("euler_bernoulli")
-    truth = {"g/m": p.g / p.m, "k/m": p.k / p.m, "phi*k1/m": p.phi_l * p.k1 / p.m,
-             "L": p.L, "R": p.R, "k2": p.k2 + h.slope_at_origin(), "k3/phi": p.k3 / p.phi_l}
+    truth = true_combinations("euler_bernoulli")
     for k, want in truth.items():
         got = summary["combinations"][k]["value"]
         assert got == pytest.approx(want, rel=0.05), k

@@ -62,6 +62,21 @@ class _ParamClient:
         return self._request("ParamSet", name, value)
 
 
+class _NodeParam:
+    """An attribute that is a parameter of the device's node: reading it is a ParamGet,
+    assigning it a ParamSet (through the owner's ``params`` client)."""
+
+    def __init__(self, name: str, doc: str) -> None:
+        self.name = name
+        self.__doc__ = doc
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        return self if obj is None else obj.params.get(self.name)
+
+    def __set__(self, obj: Any, value: float) -> None:
+        obj.params.set(self.name, value)
+
+
 class HvAmplifier:
     """The HV amplifier: output voltage (±80 V rails), its watchdog and voltage limit."""
 
@@ -73,25 +88,10 @@ class HvAmplifier:
         """Output ``voltage`` [V] for sample ``seq`` (feeds the watchdog)."""
         self.transport.write_command(seq, voltage)
 
-    @property
-    def watchdog_ms(self) -> float:
-        """The amplifier's watchdog time [ms] (0 V when no command arrives in time)."""
-        return self.params.get("WATCHDOG_MS")
-
-    @watchdog_ms.setter
-    def watchdog_ms(self, ms: float) -> None:
-        """The amplifier's watchdog time [ms] (0 V when no command arrives in time)."""
-        self.params.set("WATCHDOG_MS", ms)
-
-    @property
-    def voltage_limit(self) -> float:
-        """The amplifier's output limit [V]."""
-        return self.params.get("VOLTAGE_LIMIT")
-
-    @voltage_limit.setter
-    def voltage_limit(self, volts: float) -> None:
-        """Lower the output limit; above 80 V the amplifier refuses (DeviceError)."""
-        self.params.set("VOLTAGE_LIMIT", volts)
+    watchdog_ms = _NodeParam(
+        "WATCHDOG_MS", "The amplifier's watchdog time [ms] (0 V when no command arrives in time).")
+    voltage_limit = _NodeParam(
+        "VOLTAGE_LIMIT", "The amplifier's output limit [V]; above 80 V it refuses (DeviceError).")
 
     @staticmethod
     def monitor(m: Measurement) -> float:

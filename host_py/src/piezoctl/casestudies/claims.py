@@ -30,6 +30,25 @@ class ClaimResult:
     why: str
     values: dict[str, float] = field(default_factory=dict)
 
+    @classmethod
+    def checked(cls, case: str, figure: str, quote: str, measured: str, ok: bool, why: str,
+                values: dict[str, float]) -> list[ClaimResult]:
+        """The one claim of a check that reproduces it or not (``ok``), as a list.
+
+        Parameters
+        ----------
+        case, figure, quote, measured, why, values
+            As the fields.
+        ok : bool
+            REPRODUCED if true, else NOT_REPRODUCED.
+
+        Returns
+        -------
+        list of ClaimResult
+        """
+        return [cls(case, figure, quote, measured, REPRODUCED if ok else NOT_REPRODUCED, why,
+                    values)]
+
 
 @dataclass(frozen=True)
 class Run:

@@ -8,19 +8,9 @@ from typing import Any
 
 import numpy as np
 
+from . import signals as sig
 from .bode import bode_data, bode_metrics
 from .claims import CONDITIONAL, NOT_REPRODUCED, REPRODUCED, ClaimResult, _nm, _um
-from .signals import (
-    du_metrics,
-    du_sign_changes,
-    hysteresis_voltage,
-    loop_width_at_zero,
-    oscillation,
-    overshoot,
-    rail_switches,
-    settling,
-    window,
-)
 
 Q_FIG5 = ("The piezoelectric hysteresis effect f(Q) in Eq. (8) ... is demonstrated in Fig. 5, "
           "where an initial velocity is imposed on the tip of the beam with both external "
@@ -39,9 +29,9 @@ def _eval_fig05(res: dict[str, Any]) -> list[ClaimResult]:
         r = res[key]
         log, plant = r.log, r.experiment.plant
         Q = log["Q"]
-        f = hysteresis_voltage(plant, Q)
-        osc = oscillation(log["t"], log["y"])
-        w = loop_width_at_zero(Q, f)
+        f = sig.hysteresis_voltage(plant, Q)
+        osc = sig.oscillation(log["t"], log["y"])
+        w = sig.loop_width_at_zero(Q, f)
         fmax = float(np.max(np.abs(f)))
         vals.update({f"{key}_loop_width_V": w, f"{key}_f_max_V": fmax,
                      f"{key}_width_pct": 100 * w / fmax if fmax > 0 else 0.0,
@@ -189,7 +179,7 @@ Q_FIG10 = ("Under the assumption that the saturation voltage is ±80 V ... Obvio
 
 
 def _mean_err(log, t0, t1) -> float:
-    sel = window(log, t0, t1)
+    sel = sig.window(log, t0, t1)
     return float(np.mean((log["r"] - log["y"])[sel]))
 
 
@@ -206,17 +196,16 @@ def _eval_fig09(res: dict[str, Any]) -> list[ClaimResult]:
     why = ("CSMC has no integral action: the constant F_m leaves a constant offset (the tip "
            "ends past the reference), while the ICSMC's integral removes it. Table 3 with the "
            "sup γ erratum fixed, rate-limited reference (1e-4 m/s).")
-    return [ClaimResult("fig09_csmc_step_disturbance", "Fig. 9", Q_FIG9, measured,
-                        REPRODUCED if ok else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig09_csmc_step_disturbance", "Fig. 9", Q_FIG9, measured, ok, why, vals)
 
 
 def _eval_fig10(res: dict[str, Any]) -> list[ClaimResult]:
     log, m = res["csmc_step"].log, res["csmc_step"].metrics
     lim = res["csmc_step"].experiment.controller_overrides.get("u_limit", 80.0)
-    late = window(log, 0.2, 5.0)
+    late = sig.window(log, 0.2, 5.0)
     vals = {"time_at_limit_s": m["time_at_limit_s"],
-            "rail_switches": float(rail_switches(log["u"], lim)),
-            "du_sign_changes_after_0p2s": float(du_sign_changes(log["u"][late])),
+            "rail_switches": float(sig.rail_switches(log["u"], lim)),
+            "du_sign_changes_after_0p2s": float(sig.du_sign_changes(log["u"][late])),
             "max_abs_du_after_0p2s_V": float(np.max(np.abs(np.diff(log["u"][late])))),
             "max_abs_du_V": m["max_abs_du_V"],
             "mean_err_before_m": _mean_err(log, 2.3, 2.5),
@@ -225,7 +214,7 @@ def _eval_fig10(res: dict[str, Any]) -> list[ClaimResult]:
     rl = res["csmc_rate"].log
     vals["rate_limited_time_at_limit_s"] = res["csmc_rate"].metrics["time_at_limit_s"]
     vals["rate_limited_max_abs_du_after_0p2s_V"] = float(
-        np.max(np.abs(np.diff(rl["u"][window(rl, 0.2, 5.0)]))))
+        np.max(np.abs(np.diff(rl["u"][sig.window(rl, 0.2, 5.0)]))))
     measured = (f"paper-literal step: {vals['time_at_limit_s'] * 1e3:.1f} ms at ±{lim:g} V, "
                 f"{int(vals['rail_switches'])} rail-to-rail switches, max |Δu| "
                 f"{vals['max_abs_du_V']:.1f} V at the step, {vals['max_abs_du_after_0p2s_V']:.3f}"
@@ -238,8 +227,7 @@ def _eval_fig10(res: dict[str, Any]) -> list[ClaimResult]:
            "briefly at the 80 V rail and the loop then tracks (only Fig. 9's disturbance "
            "offset remains); no chattering and no bad tracking. Criterion for chattering: "
            "≥ 10 rail-to-rail switches or > 50 ms at the limit. docs/decisions/005.")
-    return [ClaimResult("fig10_csmc_saturated", "Fig. 10", Q_FIG10, measured,
-                        REPRODUCED if chatter else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig10_csmc_saturated", "Fig. 10", Q_FIG10, measured, chatter, why, vals)
 
 
 Q_FIG11 = ("IVSC exhibits control voltage sudden change at 0.1 s when the command signal has a "
@@ -252,7 +240,7 @@ def _eval_fig11(res: dict[str, Any]) -> list[ClaimResult]:
     vals: dict[str, float] = {}
     for key in ("ivsc", "icsmc"):
         log = res[key].log
-        d, tv = du_metrics(log, 0.09, 0.2)
+        d, tv = sig.du_metrics(log, 0.09, 0.2)
         vals[f"{key}_max_du_V"], vals[f"{key}_tv_V"] = d, tv
         vals[f"{key}_mean_err_after_m"] = _mean_err(log, 4.5, 5.0)
         vals[f"{key}_peak_u_V"] = res[key].metrics["peak_abs_u_V"]
@@ -268,8 +256,7 @@ def _eval_fig11(res: dict[str, Any]) -> list[ClaimResult]:
            "switching is linear and both laws jump by ≈ γ̄ c5 r = 3.0 V at the step; the "
            "traces are nearly identical. Criterion: IVSC's max |Δu| ≥ 2× the ICSMC's. "
            "docs/decisions/005.")
-    return [ClaimResult("fig11_12_ivsc_vs_icsmc", "Figs. 11-12", Q_FIG11, measured,
-                        REPRODUCED if ok else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig11_12_ivsc_vs_icsmc", "Figs. 11-12", Q_FIG11, measured, ok, why, vals)
 
 
 Q_FIG13 = ("Close inspection of the beam tip displacement shows that ICSMC has better control "
@@ -305,8 +292,7 @@ def _eval_fig13(res: dict[str, Any]) -> list[ClaimResult]:
     why = ("±5 µm, 0.5 Hz square, white F_m with std 1e-5 (the paper gives neither). "
            "Criterion: ICSMC's settled RMS error ≥ 5 % below the IVSC's. Same manifold, and "
            "the Table 4 IVSC acts linearly (see Figs. 11-12), so the two respond alike.")
-    return [ClaimResult("fig13_square_gaussian", "Fig. 13", Q_FIG13, measured,
-                        REPRODUCED if ok else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig13_square_gaussian", "Fig. 13", Q_FIG13, measured, ok, why, vals)
 
 
 def _eval_fig14(res: dict[str, Any]) -> list[ClaimResult]:
@@ -317,9 +303,9 @@ def _eval_fig14(res: dict[str, Any]) -> list[ClaimResult]:
     for k in ("ivsc", "icsmc"):
         log = res[k].log
         t_end = res[k].experiment.duration
-        sel = window(log, t_end - 1.0, t_end + 1.0)
+        sel = sig.window(log, t_end - 1.0, t_end + 1.0)
         vals[f"{k}_rms_last_1s_m"] = float(np.sqrt(np.mean((log["r"] - log["y"])[sel] ** 2)))
-        vals[f"{k}_mean_u_first_0p1s_V"] = float(np.mean(log["u"][window(log, 0.0, 0.1)]))
+        vals[f"{k}_mean_u_first_0p1s_V"] = float(np.mean(log["u"][sig.window(log, 0.0, 0.1)]))
     if "icsmc_no_offset" in res:
         vals["icsmc_no_offset_rms_m"] = res["icsmc_no_offset"].metrics["rms_error_m"]
     measured = (f"RMS tip error IVSC {_nm(vals['ivsc_rms_m'])} vs ICSMC "
@@ -341,8 +327,7 @@ def _eval_fig14(res: dict[str, Any]) -> list[ClaimResult]:
            "The cubic terms scale with "
            "s CᵀB̄ x_i/λ, tiny at "
            "nm-level states, so they add no attenuation here.")
-    return [ClaimResult("fig14_zero_gaussian", "Fig. 14", Q_FIG14, measured,
-                        REPRODUCED if ok else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig14_zero_gaussian", "Fig. 14", Q_FIG14, measured, ok, why, vals)
 
 
 Q_FIG15 = "ICSMC has smaller over-shoot and requires less time to reach steady state."
@@ -353,10 +338,10 @@ def _eval_fig15(res: dict[str, Any]) -> list[ClaimResult]:
     vals: dict[str, float] = {"band_m": band}
     for key in ("uncontrolled", "ivsc", "icsmc"):
         log = res[key].log
-        first, over = overshoot(log["y"])
+        first, over = sig.overshoot(log["y"])
         vals[f"{key}_peak_m"], vals[f"{key}_overshoot_m"] = first, over
         vals[f"{key}_overshoot_pct"] = 100 * over / first
-        vals[f"{key}_settling_s"] = settling(log["t"], log["y"], band)
+        vals[f"{key}_settling_s"] = sig.settling(log["t"], log["y"], band)
         vals[f"{key}_rms_m"] = res[key].metrics["rms_error_m"]
     measured = ("band ±2 % of the uncontrolled peak = " + _nm(band) + "; " + "; ".join(
         f"{k}: peak {_um(vals[f'{k}_peak_m'])}, overshoot {_um(vals[f'{k}_overshoot_m'])} "
@@ -369,8 +354,7 @@ def _eval_fig15(res: dict[str, Any]) -> list[ClaimResult]:
            "ICSMC ≥ 5 % smaller in both overshoot and settling time than IVSC. Both controlled "
            "peaks exceed the uncontrolled one (reaching phase from s(0) = c2 q'(0) ≫ λ, plus "
            "the ICSMC's β̄ offset), and the passive shunt alone settles first.")
-    return [ClaimResult("fig15_initial_velocity", "Fig. 15", Q_FIG15, measured,
-                        REPRODUCED if ok else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("fig15_initial_velocity", "Fig. 15", Q_FIG15, measured, ok, why, vals)
 
 
 Q_HYST = ("ICSMC ... leads to a very fast controlled response and much reduced delay, due to "
@@ -441,5 +425,4 @@ def _eval_robust(res: dict[str, Any]) -> list[ClaimResult]:
            "sampled loop with the C controller's own Jacobian at each corner of the ±10 % box "
            "(m, g, k, k1, L, R, k2, k3). Unstable corners of Table 5 include e.g. "
            + (", ".join(single) if single else "none") + ".")
-    return [ClaimResult("robust_table5", "Sec. 4.2", Q_ROBUST, measured,
-                        REPRODUCED if rp.n_unstable == 0 else NOT_REPRODUCED, why, vals)]
+    return ClaimResult.checked("robust_table5", "Sec. 4.2", Q_ROBUST, measured, rp.n_unstable == 0, why, vals)
