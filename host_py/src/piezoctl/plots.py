@@ -116,9 +116,22 @@ def onsets(log: Mapping[str, np.ndarray], exp: Any = None) -> dict[str, float]:
     return ev
 
 
-def _zoom_window(t: np.ndarray, e: np.ndarray, t0: float, t_end: float) -> tuple[float, float]:
-    """A window from just before ``t0`` to where the error has settled (within 5 % of the
-    transient's size around its final value), at least 20 samples, at most to ``t_end``."""
+def zoom_window(t: np.ndarray, e: np.ndarray, t0: float, t_end: float) -> tuple[float, float]:
+    """A zoom window from just before ``t0`` to where the error ``e`` has settled (within
+    5 % of the transient's size around its final value), at least 20 samples, at most to
+    ``t_end``.
+
+    Parameters
+    ----------
+    t, e : time [s] and error of the run
+    t0 : the event (reference step, disturbance onset) [s]
+    t_end : the window ends at the latest here (the next event, or the end of the run)
+
+    Returns
+    -------
+    tuple of float
+        The window's start and end [s].
+    """
     Ts = float(t[1] - t[0]) if t.size > 1 else 1.0
     sel = (t >= t0) & (t < t_end)
     if np.count_nonzero(sel) < 3:
@@ -137,31 +150,60 @@ def _zoom_window(t: np.ndarray, e: np.ndarray, t0: float, t_end: float) -> tuple
     return t0 - 0.1 * w, t0 + w
 
 
+#: The metrics shown in the figures: (label, metrics.json key, scale, unit, format).
+METRIC_ROWS = (("peak |u|", "peak_abs_u_V", 1.0, "V", ".3f"),
+               ("max |Δu|", "max_abs_du_V", 1.0, "V", ".3f"),
+               ("TV(u)", "total_variation_u_V", 1.0, "V", ".1f"),
+               ("at limit", "time_at_limit_s", 1.0, "s", ".4f"),
+               ("RMS error", "rms_error_m", 1e6, "µm", ".4f"),
+               ("peak |error|", "peak_abs_error_m", 1e6, "µm", ".4f"),
+               ("final error", "final_error_m", 1e9, "nm", ".3f"),
+               ("loop rate", "loop_rate_hz", 1.0, "Hz", ".0f"),
+               ("latency p99", "latency_p99_s", 1e6, "µs", ".0f"),
+               ("deadline misses", "deadline_misses", 1, "", "d"),
+               ("missed samples", "missed_samples", 1, "", "d"),
+               ("exit", "exit_code", 1, "", "d"))
+
+
+def metric_value(m: Mapping[str, Any], key: str) -> str | None:
+    """The metric ``key`` of ``m`` formatted as in the figures (scaled to the unit of
+    :data:`METRIC_ROWS`, without the unit), or None when absent or not finite."""
+    for _label, k, scale, _unit, fmt in METRIC_ROWS:
+        if k == key:
+            v = m.get(key)
+            if v is None or (isinstance(v, float) and not math.isfinite(v)):
+                return None
+            return format(int(v) if fmt == "d" else v * scale, fmt)
+    raise KeyError(f"no figure metric {key!r}")
+
+
 def _metrics_text(m: Mapping[str, Any]) -> str:
-    rows = [("peak |u|", "peak_abs_u_V", 1.0, "V", ".3f"),
-            ("max |Δu|", "max_abs_du_V", 1.0, "V", ".3f"),
-            ("TV(u)", "total_variation_u_V", 1.0, "V", ".1f"),
-            ("at limit", "time_at_limit_s", 1.0, "s", ".4f"),
-            ("RMS error", "rms_error_m", 1e6, "µm", ".4f"),
-            ("peak |error|", "peak_abs_error_m", 1e6, "µm", ".4f"),
-            ("final error", "final_error_m", 1e9, "nm", ".3f"),
-            ("loop rate", "loop_rate_hz", 1.0, "Hz", ".0f"),
-            ("latency p99", "latency_p99_s", 1e6, "µs", ".0f"),
-            ("deadline misses", "deadline_misses", 1, "", "d"),
-            ("missed samples", "missed_samples", 1, "", "d"),
-            ("exit", "exit_code", 1, "", "d")]
     lines = []
-    for label, key, scale, unit, fmt in rows:
-        v = m.get(key)
-        if v is None or (isinstance(v, float) and not math.isfinite(v)):
-            continue
-        val = format(int(v) if fmt == "d" else v * scale, fmt)
-        lines.append(f"{label:<16s}{val:>12s} {unit}")
+    for label, key, _scale, unit, _fmt in METRIC_ROWS:
+        val = metric_value(m, key)
+        if val is not None:
+            lines.append(f"{label:<16s}{val:>12s} {unit}")
     if m.get("reason") and m.get("reason") != "completed":
         import textwrap
 
         lines += textwrap.wrap(f"stop: {m['reason']}", 34)[:3]
     return "\n".join(lines)
+
+
+def mark_onsets(axes: Sequence[Axes], ev: Mapping[str, float], label_ax: Axes | None) -> None:
+    """Mark the events ``ev`` (:func:`onsets`) on every axes of ``axes`` with a dotted
+    line (the disturbance's ``gid="onset"``, the reference's ``gid="reference_onset"``)
+    and name them, with their time, above ``label_ax`` (None: no names)."""
+    for name, t_on in ev.items():
+        for a in axes:
+            a.axvline(t_on, color="C4" if name == "disturbance" else "0.5", ls=":", lw=1,
+                      gid="onset" if name == "disturbance" else "reference_onset")
+        if label_ax is None:
+            continue
+        label_ax.annotate(f"{name} at {t_on:g} s", xy=(t_on, 1.0),
+                          xycoords=("data", "axes fraction"), xytext=(3, 2),
+                          textcoords="offset points", fontsize=7,
+                          color="C4" if name == "disturbance" else "0.35")
 
 
 def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | None = None,
@@ -219,13 +261,7 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
                       ha="center", va="center", transform=ax_f.transAxes, fontsize=8)
         ax_f.set_ylabel("disturbance F_m [N]")
     left[-1].set_xlabel("time [s]")
-    for name, t_on in ev.items():
-        for a in left:
-            a.axvline(t_on, color="C4" if name == "disturbance" else "0.5", ls=":", lw=1,
-                      gid="onset" if name == "disturbance" else "reference_onset")
-        ax_y.annotate(f"{name} at {t_on:g} s", xy=(t_on, 1.0), xycoords=("data", "axes fraction"),
-                      xytext=(3, 2), textcoords="offset points", fontsize=7,
-                      color="C4" if name == "disturbance" else "0.35")
+    mark_onsets(left, ev, ax_y)
     for a in left:
         a.grid(True, alpha=0.3)
 
@@ -243,7 +279,7 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
         rows = slice(j * per, (j + 1) * per) if len(zooms) == 2 else slice(0, n_zoom_rows)
         az = fig.add_subplot(gs[rows, 2])
         az.set_gid(f"zoom_{kind}")
-        a, b = _zoom_window(t, e, t_on, t_stop)
+        a, b = zoom_window(t, e, t_on, t_stop)
         sel = (t >= a) & (t <= b)
         if kind == "step":
             az.plot(t[sel], r[sel] * 1e6, "k-", lw=1, label="r")
