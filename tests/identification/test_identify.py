@@ -14,7 +14,11 @@ from piezoctl.cli import main
 from piezoctl.identify import play, stop
 from piezoctl_core.plant import load_plant_params
 
-from tests.identification.drives import drive_experiment, true_combinations
+from tests.identification.drives import (
+    drive_experiment,
+    step_errors_on_the_true_plant,
+    true_combinations,
+)
 
 DRIVES = {
     # 4 s log chirp 2 -> 200 Hz at 5 V (the fitting run)
@@ -86,24 +90,12 @@ def test_design_on_identified_plant_tracks_on_the_true_plant(identified, tmp_pat
     """design on the identified plant (its own 256-corner check must pass), then the paper's
     step on the TRUE euler_bernoulli plant: peak and rms error within 10 % of the design
     made from the true plant, |u| <= 80 V."""
-    from dataclasses import replace
-
-    from piezoctl.sim import simulate
-    from piezoctl_core.experiment import Experiment
 
     out, _ = identified
     ctrl = tmp_path / "ctrl_id.toml"
     rc = main(["design", "--plant", str(out), "--poles", "-40,-200,-1500,-2000",
                "--out", str(ctrl), "-q"])
     assert rc == 0
-    base = Experiment.load("paper_step_disturbance")
-    errs = {}
-    for name, c in (("identified", str(ctrl)), ("true", "icsmc_euler_bernoulli")):
-        exp = replace(base, plant="euler_bernoulli", controller=c, duration=2.0,
-                      disturbance={"kind": "none"})
-        res = simulate(exp)
-        e = res.log["r"] - res.log["y"]
-        assert np.max(np.abs(res.log["u"])) <= 80.0
-        errs[name] = (np.max(np.abs(e[5000:])), np.sqrt(np.mean(e**2)))
+    errs = step_errors_on_the_true_plant(ctrl, skip=5000)
     assert errs["identified"][1] == pytest.approx(errs["true"][1], rel=0.10)
     assert errs["identified"][0] <= 1.10 * errs["true"][0] + 1e-9

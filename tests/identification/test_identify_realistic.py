@@ -19,16 +19,16 @@ Tolerances:
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.sim import simulate
-from piezoctl_core.experiment import Experiment
 
-from tests.identification.drives import drive_experiment, true_combinations
+from tests.identification.drives import (
+    drive_experiment,
+    step_errors_on_the_true_plant,
+    true_combinations,
+)
 
 DRIVES = {
     # 4 s log chirp 2 -> 200 Hz at 2 V (5 V saturates the 0.5 mm sensor at 29 Hz)
@@ -80,15 +80,7 @@ def test_design_from_realistic_identification_is_robust_and_tracks_on_the_true_p
     # every corner of the +-10 % box around the identified plant: exit 0 = all ok
     assert main(["robust", str(ctrl), "--plant", str(out), "--out", str(tmp / "rob"),
                  "-q"]) == 0
-    base = Experiment.load("paper_step_disturbance")
-    errs = {}
-    for name, c in (("identified", str(ctrl)), ("true", "icsmc_euler_bernoulli")):
-        exp = replace(base, plant="euler_bernoulli", controller=c, duration=2.0,
-                      disturbance={"kind": "none"})
-        res = simulate(exp)
-        e = res.log["r"] - res.log["y"]
-        assert np.max(np.abs(res.log["u"])) <= 80.0
-        errs[name] = (float(np.max(np.abs(e))), float(np.sqrt(np.mean(e**2))))
+    errs = step_errors_on_the_true_plant(ctrl)
     # the criterion is the peak error (the 10 um step itself sets most of it), so
     # the rms error over the run (the transient after the step) is held to 10 % as well
     assert errs["identified"][0] <= 1.10 * errs["true"][0]

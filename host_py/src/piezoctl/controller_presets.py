@@ -203,7 +203,7 @@ def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
                                  area=nominal.area)
 
 
-
+#: Fields of a controller's optional ``[checked]`` table (written by ``piezoctl design``).
 DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
                  "worst_spectral_radius", "verdict", "auto")
 
