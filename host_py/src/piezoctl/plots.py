@@ -206,6 +206,34 @@ def mark_onsets(axes: Sequence[Axes], ev: Mapping[str, float], label_ax: Axes | 
                           color="C4" if name == "disturbance" else "0.35")
 
 
+def run_layout(n_left: int) -> tuple[Figure, Any, list[Axes]]:
+    """The layout of a run figure: ``n_left`` stacked time axes sharing x in the left two
+    thirds (displacement, voltage, error and, for 4, the disturbance; tick labels on the
+    last only) and a third column for zooms and metrics.
+
+    Parameters
+    ----------
+    n_left : int
+        3 or 4.
+
+    Returns
+    -------
+    fig : Figure
+    gs : GridSpec
+        ``n_left`` rows by 3 columns (the right column is ``gs[:, 2]``).
+    left : list of Axes
+        The time axes, top to bottom.
+    """
+    fig = plt.figure(figsize=(13, 2.0 * n_left + 1.2))
+    gs = fig.add_gridspec(n_left, 3, width_ratios=(2.2, 2.2, 1.6),
+                          height_ratios=(1, 1, 1, 0.7)[:n_left])
+    ax0 = fig.add_subplot(gs[0, :2])
+    left = [ax0] + [fig.add_subplot(gs[i, :2], sharex=ax0) for i in range(1, n_left)]
+    for a in left[:-1]:
+        a.tick_params(labelbottom=False)
+    return fig, gs, left
+
+
 def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | None = None,
                *, exp: Any = None, subtitle: str = "",
                metrics: Mapping[str, Any] | None = None) -> Figure:
@@ -234,13 +262,7 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
     has_fm = (fm is not None and fm.size and np.all(np.isfinite(fm))
               and float(np.max(np.abs(fm))) > 0.0)
     n_left = 4 if (has_fm or "disturbance" in ev) else 3
-    fig = plt.figure(figsize=(13, 2.0 * n_left + 1.2))
-    gs = fig.add_gridspec(n_left, 3, width_ratios=(2.2, 2.2, 1.6),
-                          height_ratios=(1, 1, 1, 0.7)[:n_left])
-    ax0 = fig.add_subplot(gs[0, :2])
-    left = [ax0] + [fig.add_subplot(gs[i, :2], sharex=ax0) for i in range(1, n_left)]
-    for a in left[:-1]:
-        a.tick_params(labelbottom=False)
+    fig, gs, left = run_layout(n_left)
     ax_y, ax_u, ax_e = left[:3]
     ax_y.plot(t, r * 1e6, "k-", lw=1, label="reference r")
     ax_y.plot(t, y * 1e6, "C0--", lw=1.2, label="tip y")

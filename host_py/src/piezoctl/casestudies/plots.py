@@ -132,9 +132,8 @@ def runs_figure(res: dict[str, Any], title: str, xlim: tuple[float, float] | Non
     matplotlib.figure.Figure
         The figure (the caller saves and closes it).
     """
-    from piezoctl.plots import mark_onsets, onsets, voltage_axis, zoom_window
+    from piezoctl.plots import mark_onsets, onsets, run_layout, voltage_axis, zoom_window
 
-    plt = _plt()
     runs = {k: v for k, v in res.items() if hasattr(v, "log")}
     first = next(iter(runs.values()))
     exp, t0 = first.experiment, first.log["t"]
@@ -145,13 +144,7 @@ def runs_figure(res: dict[str, Any], title: str, xlim: tuple[float, float] | Non
     has_fm = any(f is not None and f.size and np.all(np.isfinite(f)) and np.max(np.abs(f)) > 0
                  for f in fms)
     n_left = 4 if (has_fm or "disturbance" in ev) else 3
-    fig = plt.figure(figsize=(13, 2.0 * n_left + 1.2))
-    gs = fig.add_gridspec(n_left, 3, width_ratios=(2.2, 2.2, 1.6),
-                          height_ratios=(1, 1, 1, 0.7)[:n_left])
-    ax0 = fig.add_subplot(gs[0, :2])
-    left = [ax0] + [fig.add_subplot(gs[i, :2], sharex=ax0) for i in range(1, n_left)]
-    for a in left[:-1]:
-        a.tick_params(labelbottom=False)
+    fig, gs, left = run_layout(n_left)
     ax_y, ax_u, ax_e = left[:3]
     ax_y.plot(t0, first.log["r"] * 1e6, "k-", lw=1, label="reference")
     for (k, r), st in zip(runs.items(), STYLES, strict=False):
