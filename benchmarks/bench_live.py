@@ -112,7 +112,7 @@ def compare(mode: str, frames: list[np.ndarray]) -> dict[str, float]:
     out["old"], out["old_cpu_ms"] = frame_rate(OldView(mode), frames)
     out["new_full"], out["new_full_cpu_ms"] = frame_rate(LiveView(mode, "bench", blit=False),
                                                          frames)
-    v = LiveView(mode, "bench")
+    v = LiveView(mode, "bench", t_span=5.0)  # as sim / run: the duration is known
     out["new_blit"], out["new_blit_cpu_ms"] = frame_rate(v, frames)
     out["new_blit_full_redraws"] = v.static_draws
     return out

@@ -74,6 +74,14 @@ def test_a_run_redraws_the_static_parts_rarely_and_the_png_follows(tmp_path):
     assert view.frames == 100 and view.static_draws <= 8
     assert len(sizes) > 50  # the file changes with the traces
     view.close()
+    # the run's duration known (sim / run pass it): the time axis is laid out once, so
+    # the two time-axis changes (at t = 1 s and 2 s, after the step's) are not redrawn
+    known = LiveView(str(png), "test", t_span=5.0)
+    for i, pts in enumerate(frames):
+        known.draw(pts, f"frame {i}")
+    assert known.lims["t"] == (0.0, 5.0)
+    assert known.static_draws == view.static_draws - 2
+    known.close()
 
 
 def test_a_blitted_frame_is_the_full_redraw_but_for_the_spines(tmp_path):

@@ -165,7 +165,8 @@ def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> An
         raise ConfigError("--live", None, str(exc)) from None
     stats = Path(out) / "live.json" if out is not None and mode == "window" else None
     return LiveFeed(mode, exp.Ts, run_title(exp), stats=stats,
-                    quiet=bool(getattr(args, "quiet", False)))
+                    quiet=bool(getattr(args, "quiet", False)),
+                    duration=getattr(exp, "duration", None))
 
 
 def with_live(lopts: Any, live: Any) -> Any:

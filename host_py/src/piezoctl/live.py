@@ -70,11 +70,12 @@ class LiveFeed:
     ready_timeout : how long to wait, before the run, for the viewer to be ready [s]
     stats : where the window mode writes its statistics (JSON; FILE.png: FILE.png.json)
     quiet : no summary line on stderr at the end
+    duration : the run's duration [s], when known (the time axis is laid out for it)
     """
 
     def __init__(self, mode: str, Ts: float, title: str = "", u_limit: float = 80.0,
                  ready_timeout: float = 20.0, stats: str | Path | None = None,
-                 quiet: bool = False) -> None:
+                 quiet: bool = False, duration: float | None = None) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # no fork of a process with threads and open links
@@ -83,7 +84,8 @@ class LiveFeed:
         ready = ctx.Event()
         self._proc = ctx.Process(target=viewer_main,
                                  args=(self._q, mode, Ts, title, u_limit, ready,
-                                       None if stats is None else str(stats), quiet),
+                                       None if stats is None else str(stats), quiet,
+                                       duration),
                                  name="piezoctl-live", daemon=True)
         self._proc.start()
         # before the loop starts (never during it): let the viewer import and open its figure
@@ -146,7 +148,8 @@ def _thin(rows: np.ndarray, m: int) -> np.ndarray:
 
 
 def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
-                ready: Any = None, stats: str | None = None, quiet: bool = False) -> None:
+                ready: Any = None, stats: str | None = None, quiet: bool = False,
+                duration: float | None = None) -> None:
     """The viewer process: read blocks from ``q`` until None, draw or print the status.
 
     Parameters
@@ -159,6 +162,7 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
     ready : event set once the figure is open
     stats : JSON statistics path of the window mode (FILE.png: FILE.png.json)
     quiet : no summary line on stderr
+    duration : the run's duration [s], when known
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's (ramp to 0 V)
     try:
@@ -170,7 +174,7 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
         try:
             from piezoctl.live_view import LiveView
 
-            view = LiveView(mode, title, u_limit)
+            view = LiveView(mode, title, u_limit, t_span=duration)
         except Exception:  # noqa: BLE001 - no GUI: the status line instead
             mode = "status"
     if ready is not None:

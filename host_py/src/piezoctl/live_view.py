@@ -154,10 +154,13 @@ class LiveView:
         :data:`~piezoctl.plots.LIMIT_NEAR` of it
     blit : redraw only the traces (True) or the whole figure (False) at every frame
     display_points : at most this many points per trace (None: all)
+    t_span : the run's duration [s], when known: the time axis starts as [0, t_span]
+        (no redraw of the static parts for the time axis during a run that fits)
     """
 
     def __init__(self, mode: str, title: str, u_limit: float = 80.0, *, blit: bool = True,
-                 display_points: int | None = DISPLAY_POINTS) -> None:
+                 display_points: int | None = DISPLAY_POINTS,
+                 t_span: float | None = None) -> None:
         import matplotlib
 
         self.file = Path(mode) if mode.endswith(".png") else None
@@ -196,6 +199,9 @@ class LiveView:
                                     fontsize=9, family="monospace", **anim)
         self.fig.tight_layout(rect=(0, 0, 1, 0.92))
         self.lims: dict[str, tuple[float, float] | None] = {"t": None, "y": None, "u": None}
+        if t_span is not None and t_span > 0:
+            self.lims["t"] = (0.0, float(t_span))
+            self.au.set_xlim(0.0, float(t_span))
         self.limit_shown = False
         self.blit = blit and bool(getattr(self.fig.canvas, "supports_blit", False))
         self.background: Any = None
