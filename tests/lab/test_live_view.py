@@ -107,3 +107,19 @@ def test_a_blitted_frame_is_the_full_redraw_but_for_the_spines(tmp_path):
     # and the frame has the traces: the tip's colour (C0) and the voltage's (C1)
     for colour in ((31, 119, 180), (255, 127, 14)):
         assert np.any(np.all(np.abs(img[True].astype(int) - colour) < 40, axis=-1))
+
+
+def test_the_feed_thins_blocks_keeping_spikes_of_tip_and_voltage():
+    from piezoctl.live import MAX_POINTS, _thin
+
+    rng = np.random.default_rng(0)
+    for n in (MAX_POINTS + 1, 500, 5000, 123_457):  # one 50 ms block at 10 kHz; backlogs
+        rows = np.column_stack([np.arange(n) * 1e-4, np.zeros(n), rng.normal(size=n),
+                                rng.normal(size=n)])
+        rows[n // 3, 3], rows[n // 2, 2] = 80.0, -50.0
+        out = _thin(rows, MAX_POINTS)
+        assert out.shape[0] <= MAX_POINTS and np.all(np.diff(out[:, 0]) > 0)
+        assert out[:, 3].max() == 80.0 and out[:, 2].min() == -50.0
+        assert out[0, 0] == rows[0, 0] and out[-1, 0] == rows[-1, 0]
+        # every kept row is a row of the block, unchanged
+        np.testing.assert_array_equal(out, rows[np.rint(out[:, 0] / 1e-4).astype(int)])

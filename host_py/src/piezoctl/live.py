@@ -139,12 +139,24 @@ class LiveFeed:
 
 
 def _thin(rows: np.ndarray, m: int) -> np.ndarray:
-    """At most ``m`` of ``rows``, evenly spaced, always with the last one."""
+    """At most ``m`` of the (t, r, y, u) ``rows``, always with the first and the last: the
+    rows are split into ``m // 4`` bins and each bin gives the rows of its smallest and
+    largest tip y and voltage u, so a one-sample spike of either is kept."""
     n = rows.shape[0]
     if n <= m:
         return np.ascontiguousarray(rows)
-    idx = np.unique(np.append(np.linspace(0, n - 1, m - 1).astype(int), n - 1))
-    return np.ascontiguousarray(rows[idx])
+    nb = max(1, (m - 2) // 4)
+    k = -(-n // nb)  # rows per bin (the last bin may be short: padded with its last row)
+    pad = nb * k - n
+    idx = np.arange(nb * k).reshape(nb, k)
+    idx = np.minimum(idx, n - 1) if pad else idx
+    base = idx[:, 0]
+    pick = [0, n - 1]
+    for col in (2, 3):
+        x = rows[idx, col]
+        pick += [base + np.argmin(x, axis=1), base + np.argmax(x, axis=1)]
+    sel = np.unique(np.concatenate([np.atleast_1d(p) for p in pick]))
+    return np.ascontiguousarray(rows[np.minimum(sel, n - 1)])
 
 
 def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
