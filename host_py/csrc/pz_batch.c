@@ -51,7 +51,8 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
 {
     if (b == NULL || b->plant == NULL || b->r == NULL || b->f_m == NULL || b->rec == NULL ||
         (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_ICSMC_FF ||
-        (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX) {
+        (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX ||
+        (b->drive != NULL && (b->kind != PZ_BATCH_OPEN_LOOP || !(b->u_limit > 0.0)))) {
         return 0u;
     }
     if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
@@ -88,13 +89,22 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         }
         in.r = (pz_real)b->r[k];
         (void)pz_batch_control(b, &in, &out);
-        if (b->obs != NULL) (void)pz_observer_predict(b->obs, out.u);
+        double u = (double)out.u;
+        double u_unsat = (double)out.u_unsat;
+        if (b->drive != NULL) {
+            /* piezoctl.open_loop.OpenLoop.step: min(max(w, -lim), lim), in double */
+            u_unsat = b->drive[k];
+            u = u_unsat;
+            if (-b->u_limit > u) u = -b->u_limit;
+            if (b->u_limit < u) u = b->u_limit;
+        }
+        if (b->obs != NULL) (void)pz_observer_predict(b->obs, (pz_real)u);
         double *row = b->rec + (size_t)PZ_BATCH_NCOL * k;
         row[0] = t;
         row[1] = b->r[k];
         row[2] = phi_l * x[0];
-        row[3] = (double)out.u;
-        row[4] = (double)out.u_unsat;
+        row[3] = u;
+        row[4] = u_unsat;
         row[5] = xc[0];
         row[6] = xc[1];
         row[7] = xc[2];
@@ -106,11 +116,11 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         row[13] = (double)out.status;
         row[14] = t0 - b->t_start;
         row[15] = b->timing ? pz_batch_clock() - t0 : (double)NAN;
-        double u_a = (double)out.u;
+        double u_a = u;
         if (b->delay > 0u) {
             double *slot = &b->u_queue[k % b->delay];
             u_a = *slot;
-            *slot = (double)out.u;
+            *slot = u;
         }
         pz_emu_plant_step(plant, u_a, b->f_m[k]);
         b->k = k + 1u;

@@ -8,9 +8,10 @@
  * Per step k (the order of piezoctl.sim's Python loop, which stays the reference):
  *   x = plant state; t = k Ts
  *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
- *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]); with an observer:
- *   predict(out.u)
- *   record row k; plant step(u_a, f_m[k]) with u_a = out.u, or with a command delay
+ *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]; OPEN_LOOP: u_unsat =
+ *   drive[k] or 0, u = u_unsat clipped to +-u_limit, in double); with an observer:
+ *   predict(u)
+ *   record row k; plant step(u_a, f_m[k]) with u_a = u, or with a command delay
  *   d >= 1 the command of step k - d (0 V for k < d): a bench that applies command k from
  *   a later period boundary (piezoctl_core Experiment.command_delay)
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
@@ -35,7 +36,7 @@ extern "C" {
 #endif
 
 #define PZ_BATCH_NCOL 16u          /**< columns of a record row */
-#define PZ_BATCH_OPEN_LOOP 0u      /**< u = 0 V (uncontrolled beam) */
+#define PZ_BATCH_OPEN_LOOP 0u      /**< u = 0 V (uncontrolled beam), or the drive[] waveform */
 #define PZ_BATCH_ICSMC 1u          /**< ctrl is a pz_icsmc_t */
 #define PZ_BATCH_CSMC 2u           /**< ctrl is a pz_csmc_t */
 #define PZ_BATCH_IVSC 3u           /**< ctrl is a pz_ivsc_t */
@@ -55,6 +56,10 @@ typedef struct {
     const double *rd;         /**< ICSMC_FF: n x 5 feedforward reference r_f and its
                                    derivatives 1..4 (the controller's r is r_f; the record
                                    keeps r), or NULL (r, derivatives 0: static inverse) */
+    const double *drive;      /**< OPEN_LOOP: n open-loop drive values w(k Ts) [V] (the
+                                   record's u_unsat; u is w clipped to +-u_limit), or NULL
+                                   (u = 0 V) */
+    double u_limit;           /**< OPEN_LOOP with a drive: voltage limit [V], > 0 */
     double *rec;              /**< n x PZ_BATCH_NCOL record rows */
     double *x_true;           /**< n x 4 true states (with an observer), or NULL */
     double Ts;                /**< control period [s] */

@@ -22,8 +22,8 @@ from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
 from piezoctl.controller import backend
 from piezoctl.recorder import COLUMNS
 
-__all__ = ["ENGINES", "BatchRun", "disturbance_series", "reference_series", "run_batch",
-           "supported"]
+__all__ = ["ENGINES", "BatchRun", "disturbance_series", "drive_series", "reference_series",
+           "run_batch", "supported"]
 
 #: ``engine`` values of :func:`piezoctl.sim.simulate` and the CLI.
 ENGINES = ("c", "python")
@@ -39,8 +39,8 @@ def _batch_kind(ctrl: Any) -> str | None:
     kind = getattr(ctrl, "_kind", None)
     if kind in _KINDS:
         return _KINDS[kind]
-    if type(ctrl).__name__ == "OpenLoop" and not getattr(ctrl, "driven", False):
-        # u = 0 V, no C instance (a driven open loop runs on the Python engine)
+    if type(ctrl).__name__ == "OpenLoop":
+        # u = 0 V or the drive waveform (precomputed, :func:`drive_series`); no C instance
         return "PZ_BATCH_OPEN_LOOP"
     return None
 
@@ -74,6 +74,17 @@ def reference_series(ref: Callable[[float], float], n: int, Ts: float) -> np.nda
         val = ref.offset + np.where(frac < 0.5, ref.amplitude, -ref.amplitude)
         return np.where(t < ref.t0, ref.offset, val)
     return np.fromiter((ref(k * Ts) for k in range(n)), dtype=np.float64, count=n)
+
+
+def drive_series(ctrl: Any, n: int) -> np.ndarray | None:
+    """The open-loop drive ``w(k Ts)`` for k = 0..n-1 of an ``OpenLoop`` controller (None
+    without a drive), evaluated exactly as :meth:`piezoctl.open_loop.OpenLoop.step` does
+    (same call, same ``k * Ts`` product): the C loop clips it to ``±u_limit`` itself."""
+    w = ctrl.params.drive
+    if w is None:
+        return None
+    Ts = ctrl.params.Ts
+    return np.fromiter((w(k * Ts) for k in range(n)), dtype=np.float64, count=n)
 
 
 def disturbance_series(dist: Any, n: int, Ts: float) -> np.ndarray:
@@ -184,6 +195,11 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     if x_true is not None:
         keep.append(ffi.from_buffer("double[]", x_true))
         b.x_true = keep[-1]
+    if kind == "PZ_BATCH_OPEN_LOOP":
+        drive = drive_series(ctrl, n)
+        if drive is not None:
+            keep.append(ffi.from_buffer("double[]", drive))
+            b.drive, b.u_limit = keep[-1], float(ctrl.params.u_limit)
     if kind == "PZ_BATCH_ICSMC_FF":
         # the feedforward reference the Python loop's IcsmcFf.step takes, k = 0..n-1
         rf = ctrl.feedforward_series(n)

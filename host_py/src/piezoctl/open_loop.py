@@ -2,8 +2,8 @@
 uncontrolled cases (Fig. 5, Fig. 15), or, with a ``[controller.drive]`` table, an open-loop
 voltage drive u(k Ts) = w(k Ts) (an excitation :class:`piezoctl_core.waveform.Waveform`:
 chirp, multisine, prbs, triangle, csv; its peak must fit the ±80 V limit) for
-identification.  A driven open loop runs on the Python engine (the C batch loop only has
-the u = 0 open loop)."""
+identification.  Both engines run it: the C batch loop takes the waveform precomputed
+(:func:`piezoctl.batch.drive_series`) and clips it as :meth:`OpenLoop.step` does."""
 
 from __future__ import annotations
 
