@@ -16,15 +16,18 @@ signals (the same filter on every column, so the linear equations still hold exa
 by :func:`scipy.optimize.lsq_linear` (bounded: MRC stiffnesses >= 0), standard errors from
 the residual variance and the (unconstrained) normal matrix.
 
-The hysteresis is a sum of elasto-slide (stop) operators on a fixed, ordered grid of slip
-widths r_j = e_rc,j / beta_j in D = Q / (w_p l_p): ``f = h_p sum_j beta_j s_{r_j}(D)``,
-linear in beta >= 0; the elements with beta_j > 0 are the MRC elements (ordered
-thresholds by construction).  A Prandtl-Ishlinskii model (play operators, weights >= 0,
-NNLS) is fitted on the same data for comparison.
+The hysteresis is a sum of elasto-slide (stop) operators of slip widths
+r_j = e_rc,j / beta_j in D = Q / (w_p l_p): ``f = h_p sum_j beta_j s_{r_j}(D)``.  First on a
+fixed, ordered grid of widths (linear in beta >= 0); the strongest (at most 8) are then
+refined, widths and beta jointly, by bounded nonlinear least squares (ordered widths,
+beta >= 0; :func:`piezoctl.identify_hysteresis.refine_mrc`).  A Prandtl-Ishlinskii model
+(play operators on a denser grid, signed weights with every partial sum >= 0, bounded
+least squares in the partial sums) is fitted on the same data for comparison.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -33,10 +36,17 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, signal
 
-__all__ = ["IdentResult", "fit_runs", "fit_percent", "load_run", "play", "stop"]
+from piezoctl.identify_hysteresis import pi_columns, pi_weights, refine_mrc, stops
 
+__all__ = ["IdentResult", "fit_percent", "fit_runs", "load_run", "measured_loop", "play",
+           "stop"]
+
+#: Play widths of the Prandtl-Ishlinskii comparison fit as fractions of the largest |D|
+#: recorded (47: every other one is the MRC grid; the denser grid halves the PI model's
+#: discretisation error on paper_pi, docs/identification.md).
+PI_GRID_FRACTIONS = np.geomspace(0.002, 0.5, 47)
 #: Slip widths of the MRC grid as fractions of the largest |D| recorded.
-GRID_FRACTIONS = np.geomspace(0.002, 0.5, 24)
+GRID_FRACTIONS = PI_GRID_FRACTIONS[::2]
 #: Largest number of MRC elements written (piezoctl_emulator.hysteresis.MAX_ELEMENTS).
 MAX_ELEMENTS = 8
 
@@ -89,6 +99,26 @@ def play(D: np.ndarray, r: float) -> np.ndarray:
     return D - stop(D, r)
 
 
+def measured_loop(res: IdentResult, run: dict[str, np.ndarray]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The hysteresis element's voltage as the data give it: ``k2 Q + f(Q) = V - L Q'' -
+    R Q' - (k3/phi) y`` with the fitted L, R, k3/phi, every signal processed as the fit
+    processes it (amplifier lag, low-pass, central differences).
+
+    Returns
+    -------
+    Q, v : ndarray
+        Charge [C] and that voltage [V] at the samples 1..n-2 of the run.
+    """
+    Ts = float(run["t"][1] - run["t"][0])
+    amp_a = (math.exp(-2 * math.pi * res.amp_bandwidth * Ts)
+             if math.isfinite(res.amp_bandwidth) else 0.0)
+    _, _, X, b, _ = _columns(run, Ts, res.cutoff, np.empty(0), res.h_p, res.area, False,
+                             amp_a)
+    c = {k: v for k, (v, _) in res.combos.items()}
+    return X[:, 2], b - X[:, 0] * c["L"] - X[:, 1] * c["R"] - X[:, 3] * c["k3/phi"]
+
+
 def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
     """``100 (1 - ||y - yhat|| / ||y - mean(y)||)``."""
     return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / np.linalg.norm(y - np.mean(y))))
@@ -110,6 +140,8 @@ class IdentResult:
     pi_k2: float = 0.0
     rms: dict[str, float] = field(default_factory=dict)
     amp_bandwidth: float = math.inf
+    refine_nfev: int = 0
+    cutoff: float | None = None
 
     def plant_values(self) -> dict[str, float]:
         """m, g, k, k1, k2, k3, L, R from the combinations and the stated m and phi(l)."""
@@ -119,11 +151,16 @@ class IdentResult:
                 "k3": c["k3/phi"] * self.phi_l, "L": c["L"], "R": c["R"]}
 
 
+@functools.lru_cache(maxsize=8)
+def _butter(wn: float) -> np.ndarray:
+    return signal.butter(4, wn, output="sos")
+
+
 def _filtered(x: np.ndarray, Ts: float, cutoff: float | None) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass of x along its first axis."""
     if cutoff is None:
         return x
-    sos = signal.butter(4, cutoff * 2 * Ts, output="sos")
-    return signal.sosfiltfilt(sos, x)
+    return signal.sosfiltfilt(_butter(cutoff * 2 * Ts), x, axis=0)
 
 
 def _ls(X: np.ndarray, b: np.ndarray, lb: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -156,10 +193,14 @@ def _voltage(u: np.ndarray, Ts: float, cutoff: float | None, amp_a: float) -> np
 
 def _columns(sig: dict[str, np.ndarray], Ts: float, cutoff: float | None,
              widths: np.ndarray, h_p: float, area: float, hysteresis: bool,
-             amp_a: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+             amp_a: float = 0.0, pi_widths: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Regression columns of one run (signals u, y, Q, Qdot): mechanical X, b; electrical
-    X (L, R, k2, k3/phi, then one stop column per width), b; the PI play columns.
-    ``amp_a``: pole of the amplifier lag V_k = a V_k-1 + (1 - a) u_k (0: V = u)."""
+    X (L, R, k2, k3/phi, then one stop column per width), b; the PI columns of the partial
+    sums c_0..c_n (:func:`piezoctl.identify_hysteresis.pi_columns`; c_0 replaces k2).
+    ``amp_a``: pole of the amplifier lag V_k = a V_k-1 + (1 - a) u_k (0: V = u).
+    ``pi_widths``: the PI grid (``widths`` is then every other one of them); None: no PI
+    columns."""
     v = _voltage(sig["u"], Ts, cutoff, amp_a)
     y, Q, Qd = (_filtered(sig[c], Ts, cutoff) for c in ("y", "Q", "Qdot"))
     sl = slice(1, -1)
@@ -170,9 +211,13 @@ def _columns(sig: dict[str, np.ndarray], Ts: float, cutoff: float | None,
     pi = None
     if hysteresis:
         D = sig["Q"] / area
-        stops = [h_p * stop(D, w) for w in widths]
-        cols += [_filtered(st, Ts, cutoff)[sl] for st in stops]
-        pi = np.column_stack([_filtered(h_p * D - st, Ts, cutoff)[sl] for st in stops])
+        if pi_widths is None:
+            S, _ = stops(D, widths)
+        else:  # the MRC widths are every other PI width (GRID_FRACTIONS)
+            S_pi, _ = stops(D, pi_widths)
+            S = S_pi[:, ::2]
+            pi = _filtered(pi_columns(D, S_pi, h_p), Ts, cutoff)[sl]
+        cols += list(_filtered(h_p * S, Ts, cutoff)[sl].T)
     return (np.column_stack([yd, y[sl], Q[sl]]), -ydd[:], np.column_stack(cols), v[sl], pi)
 
 
@@ -246,7 +291,8 @@ def _simulate(res: IdentResult, u: np.ndarray, Ts: float, amp_a: float = 0.0
 
 def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h_p: float,
              area: float, cutoff: float | None = 1000.0, hysteresis: bool = True,
-             iv: int = 2, amp_bandwidth: float | None = None) -> IdentResult:
+             iv: int = 2, amp_bandwidth: float | None = None,
+             refine: bool = True) -> IdentResult:
     """Fit eq. (8)'s identifiable combinations (and the MRC / PI hysteresis) to runs.
 
     Parameters
@@ -271,6 +317,10 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         and the patch (``inf``: none).  None (default): fitted, the bandwidth in
         100 Hz ... 1 MHz whose V minimises the electrical equation's residual (the other
         columns do not depend on it); the value is in ``IdentResult.amp_bandwidth``.
+    refine : bool, optional
+        Refine the MRC slip widths and beta of the grid fit by bounded nonlinear least
+        squares (:func:`piezoctl.identify_hysteresis.refine_mrc`; default).  False: the
+        elements stay on the grid.
 
     Returns
     -------
@@ -279,11 +329,13 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
     Ts = float(runs[0]["t"][1] - runs[0]["t"][0])
     Dmax = max(float(np.max(np.abs(r["Q"]))) for r in runs) / area
     widths = GRID_FRACTIONS * Dmax
+    pi_widths = PI_GRID_FRACTIONS * Dmax
     if amp_bandwidth is None:
         amp_bandwidth = _fit_amplifier(runs, Ts, cutoff, widths, h_p, area, hysteresis)
     amp_a = math.exp(-2 * math.pi * amp_bandwidth * Ts) if math.isfinite(amp_bandwidth) \
         else 0.0
-    cols = [_columns(run, Ts, cutoff, widths, h_p, area, hysteresis, amp_a) for run in runs]
+    cols = [_columns(run, Ts, cutoff, widths, h_p, area, hysteresis, amp_a, pi_widths)
+            for run in runs]
     mech_X, mech_b, el_X, el_b, pi_X = (list(c) for c in zip(*cols))
     Xm, bm = np.vstack(mech_X), np.concatenate(mech_b)
     th_m, se_m, rms_m = _ls(Xm, bm, np.full(3, -np.inf))
@@ -297,37 +349,79 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
               "R": (th_e[1], se_e[1]), "k2": (th_e[2], se_e[2]),
               "k3/phi": (th_e[3], se_e[3])}
     res = IdentResult(combos, m, phi_l, h_p, area, rms={"mech": rms_m, "elec": rms_e},
-                      amp_bandwidth=float(amp_bandwidth))
+                      amp_bandwidth=float(amp_bandwidth), cutoff=cutoff)
     if hysteresis:
+        _fit_pi(res, Xe, be, pi_X, pi_widths)
         beta = th_e[4:]
         # an element whose slip voltage h_p e_rc is below 0.1 % of the peak command is noise
         vpeak = max(float(np.max(np.abs(r["u"]))) for r in runs)
         keep = h_p * beta * widths > 1e-3 * vpeak
-        if np.count_nonzero(keep) > MAX_ELEMENTS:  # refit on the 8 strongest widths
-            idx = np.sort(np.argsort(h_p * beta * widths * keep)[-MAX_ELEMENTS:])
-            sel = np.r_[0:4, 4 + idx]
-            th_e, se_e, rms_e = _ls(Xe[:, sel], be, lb[:4 + MAX_ELEMENTS])
-            beta, widths = np.zeros_like(beta), widths.copy()
-            beta[idx] = th_e[4:]
-            keep = np.zeros_like(keep)
-            keep[idx] = beta[idx] > 0
-            res.combos.update({"L": (th_e[0], se_e[0]), "R": (th_e[1], se_e[1]),
-                               "k2": (th_e[2], se_e[2]), "k3/phi": (th_e[3], se_e[3])})
-            res.rms["elec"] = rms_e
-        res.beta = [float(b) for b in beta[keep]]
-        res.e_rc = [float(b * w) for b, w in zip(beta[keep], widths[keep])]
-        # PI comparison: f = k2' Q + h_p sum w_j play_j(D), w_j >= 0 (same linear part)
-        Xp = np.column_stack([Xe[:, :4], np.vstack(pi_X)])
-        th_p, _, rms_p = _ls(Xp, be, lb)
-        res.pi_weights = [float(w) for w in th_p[4:]]
-        res.pi_widths = [float(w) for w in widths]
-        res.pi_k2 = float(th_p[2])
-        res.rms["elec_pi"] = rms_p
+        if np.count_nonzero(keep) > MAX_ELEMENTS:  # the 8 strongest widths
+            keep[np.argsort(h_p * beta * widths * keep)[:-MAX_ELEMENTS]] = False
+        widths, Xe = _refine_elements(res, runs, Ts, cutoff, Xe[:, :4], be, widths[keep],
+                                      refine, vpeak)
+        sel = np.arange(Xe.shape[1])
+        lb = np.concatenate([np.full(4, -np.inf), np.zeros(widths.size)])
     for _ in range(iv):
         if not _iv_step(res, runs, Ts, cutoff, widths, hysteresis, (Xm, bm), (Xe, be),
                         sel, lb, amp_a):
             break
     return res
+
+
+def _fit_pi(res: IdentResult, Xe: np.ndarray, be: np.ndarray, pi_X: list[np.ndarray],
+            widths: np.ndarray) -> None:
+    """The Prandtl-Ishlinskii comparison fit (same L, R, k3/phi columns; the partial sums
+    c_k >= 0 replace k2 and the stop columns): weights, widths, small-signal slope, RMS."""
+    Xp = np.column_stack([Xe[:, [0, 1, 3]], np.vstack(pi_X)])
+    lb = np.concatenate([np.full(3, -np.inf), np.zeros(Xp.shape[1] - 3)])
+    th, _, rms = _ls(Xp, be, lb)
+    w0, w = pi_weights(th[3:])
+    res.pi_k2 = res.h_p * w0 / res.area  # k2 plus the PI's own small-signal slope [V/C]
+    res.pi_weights = [float(x) for x in w]
+    res.pi_widths = [float(x) for x in widths]
+    res.rms["elec_pi"] = rms
+
+
+def _refine_elements(res: IdentResult, runs: Sequence[dict[str, np.ndarray]], Ts: float,
+                     cutoff: float | None, X_lin: np.ndarray, be: np.ndarray,
+                     widths: np.ndarray, refine: bool, vpeak: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The MRC elements on the kept grid widths: linear refit, then (``refine``) the
+    nonlinear refinement of widths and beta; updates ``res`` (beta, e_rc, L, R, k2, k3/phi
+    with standard errors at the final widths, rms) and returns the widths and the
+    electrical regression matrix at them."""
+    sl = slice(1, -1)
+    D_runs = [run["Q"] / res.area for run in runs]
+
+    def process(cols: np.ndarray) -> np.ndarray:
+        return _filtered(cols, Ts, cutoff)[sl]
+
+    def matrix(w: np.ndarray) -> np.ndarray:
+        parts = [process(res.h_p * stops(D, w)[0]) for D in D_runs]
+        return np.column_stack([X_lin, np.vstack(parts)])
+
+    def solve(w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        X = matrix(w)
+        th, se, rms = _ls(X, be, np.concatenate([np.full(4, -np.inf), np.zeros(w.size)]))
+        return X, th, se, rms
+
+    X, th, se, rms = solve(widths)
+    if refine and widths.size:
+        ref = refine_mrc(X_lin, be, D_runs, process, res.h_p, th[:4], th[4:], widths)
+        res.rms["elec_grid"] = rms
+        res.refine_nfev = ref.nfev
+        keep = res.h_p * ref.beta * ref.widths > 1e-3 * vpeak
+        widths = ref.widths[keep]
+        X, th, se, rms = solve(widths)
+    res.combos.update({"L": (th[0], se[0]), "R": (th[1], se[1]), "k2": (th[2], se[2]),
+                       "k3/phi": (th[3], se[3])})
+    res.rms["elec"] = rms
+    beta = th[4:]
+    keep = res.h_p * beta * widths > 1e-3 * vpeak
+    res.beta = [float(b) for b in beta[keep]]
+    res.e_rc = [float(b * w) for b, w in zip(beta[keep], widths[keep])]
+    return widths, X
 
 
 def _iv_step(res: IdentResult, runs: Sequence[dict[str, np.ndarray]], Ts: float,

@@ -9,9 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.identify import IdentResult, fit_percent
+from piezoctl.identify import IdentResult, fit_percent, measured_loop
+from piezoctl.identify_hysteresis import mrc_loop, pi_loop
 
-__all__ = ["simulate_log", "validate", "write_report"]
+__all__ = ["loop_curves", "simulate_log", "validate", "write_report"]
 
 
 def simulate_log(plant_toml: str | Path, u: np.ndarray, Ts: float,
@@ -56,10 +57,58 @@ def _frf(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarra
     return f, Puy / np.where(Puu > 0, Puu, np.inf)
 
 
+def loop_curves(res: IdentResult, run: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Hysteresis loops along one run: ``Q``, the ``measured`` element voltage
+    (:func:`piezoctl.identify.measured_loop`) and each fitted model class's ``k2 Q + f(Q)``
+    on the measured Q (``MRC``; ``PI`` when it was fitted), from the virgin state."""
+    Q, v = measured_loop(res, run)
+    k2 = res.combos["k2"][0]
+    Qr = run["Q"]
+    out = {"Q": Q, "measured": v,
+           "MRC": mrc_loop(Qr, res.area, res.h_p, k2, res.beta, res.e_rc)[1:-1]}
+    if res.pi_widths:
+        out["PI"] = pi_loop(Qr, res.area, res.h_p, res.pi_k2, res.pi_widths,
+                            res.pi_weights)[1:-1]
+    return out
+
+
+def _loops_png(path: Path, res: IdentResult, runs: list) -> list[str]:
+    """Measured vs model loops on the run with the largest charge; the report's lines."""
+    import matplotlib.pyplot as plt
+
+    run = max(runs, key=lambda r: float(np.max(np.abs(r["Q"]))))
+    c = loop_curves(res, run)
+    Q, models = c["Q"], [k for k in ("MRC", "PI") if k in c]
+    # the hysteretic part is a few % of the voltage: also plot it less the measured
+    # loop's least-squares line through the origin
+    slope = float(Q @ c["measured"] / (Q @ Q)) if np.any(Q) else 0.0
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    for a, sub in ((ax[0], 0.0), (ax[1], slope)):
+        a.plot(1e6 * Q, c["measured"] - sub * Q, lw=2.5, color="0.6", label="measured")
+        for k, style in zip(models, ("--", ":")):
+            a.plot(1e6 * Q, c[k] - sub * Q, style, label=f"{k} fit")
+        a.set_xlabel("Q [uC]")
+    ax[0].set_ylabel("k2 Q + f(Q) [V]")
+    ax[1].set_ylabel(f"less {slope:.4g} V/C x Q [V]")
+    ax[0].legend()
+    ax[0].set_title("hysteresis element: V - L Q'' - R Q' - (k3/phi) y")
+    ax[1].set_title("the hysteretic part")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    lines = ["", f"hysteresis loops: `{path.name}` (run `{run['source']}`; measured = "
+             "V - L Q'' - R Q' - (k3/phi) y with the fitted values)", "",
+             "| model | max abs(model - measured) [V] | rms [V] |", "|---|---|---|"]
+    for k in models:
+        e = c[k] - c["measured"]
+        lines.append(f"| {k} | {np.max(np.abs(e)):.4g} | {np.sqrt(np.mean(e**2)):.4g} |")
+    return lines
+
+
 def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml: Path,
                  summary: dict[str, Any]) -> None:
     """``out/frf.png`` (measured vs model u -> y), ``out/validation.png``,
-    ``out/loops.png`` (f(Q) vs Q from the data vs the fitted MRC), ``out/identify.md``."""
+    ``out/loops.png`` (measured vs MRC and PI loops), ``out/identify.md``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,4 +157,8 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
                   f"Q {v['fit_Q']:.2f} %, Qdot {v['fit_Qdot']:.2f} %"]
     lines += ["", "MRC elements (beta V m/C, e_rc V/m): "
               + json.dumps(list(zip(res.beta, res.e_rc)))]
+    if res.pi_widths:
+        lines += ["", f"Prandtl-Ishlinskii comparison: {len(res.pi_widths)} plays, small-signal "
+                  f"slope {res.pi_k2:.6g} V/C (k2 included), weights in identify.json"]
+    lines += _loops_png(out / "loops.png", res, runs)
     (out / "identify.md").write_text("\n".join(lines) + "\n")

@@ -18,7 +18,9 @@ DESCRIPTION = (
     "Read RUN_DIR/log.csv of each run (sim, run or a target's recorder: "
     "columns t, u, y, Q, Qdot), fit the identifiable combinations of eq. (8) (g/m, "
     "k/m, phi*k1/m, L, R, k2, k3/phi) by least squares with standard errors and the "
-    "MRC hysteresis elements (non-negative, ordered slip widths), and write a plant "
+    "MRC hysteresis elements (non-negative, ordered slip widths: a grid fit refined by "
+    "bounded nonlinear least squares), a Prandtl-Ishlinskii comparison (signed weights, "
+    "monotone loading curve), and write a plant "
     "preset that sim, design and robust accept. The modal mass and phi(l) are not "
     "identifiable from V, y, Q, dQ/dt: they come from --geometry (a plant preset, "
     "default euler_bernoulli: the Table 2 beam) or --mass/--phi-l. See "
@@ -63,7 +65,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
                    cutoff=None if args.cutoff <= 0 else args.cutoff,
                    hysteresis=not args.no_hysteresis, iv=args.iv,
                    amp_bandwidth=None if args.amp_bandwidth is None else
-                   (math.inf if args.amp_bandwidth <= 0 else args.amp_bandwidth))
+                   (math.inf if args.amp_bandwidth <= 0 else args.amp_bandwidth),
+                   refine=not args.no_refine)
     vals = res.plant_values()
     bad = [k for k in ("m", "k", "L", "R", "k2") if not vals[k] > 0]
     if bad:
@@ -109,7 +112,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                "stated": {"m": m, "phi_l": phi, "hysteresis": stated_hyst}, "plant": vals,
                "mrc": {"beta": res.beta, "e_rc": res.e_rc},
                "pi": {"widths": res.pi_widths, "weights": res.pi_weights, "k2": res.pi_k2},
-               "residual_rms": res.rms,
+               "residual_rms": res.rms, "refine_evaluations": res.refine_nfev,
                "amplifier_bandwidth_hz": (res.amp_bandwidth
                                           if math.isfinite(res.amp_bandwidth) else None)}
     if held is not None or args.report:
@@ -161,4 +164,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "command and the patch (0: none, V = u; default: fitted)")
     p.add_argument("--no-hysteresis", action="store_true",
                    help="fit only the linear electrical equation")
+    p.add_argument("--no-refine", action="store_true",
+                   help="keep the MRC elements on the grid of slip widths (default: refine "
+                   "widths and beta by bounded nonlinear least squares)")
     return p
