@@ -19,6 +19,8 @@ from piezoctl_emulator.prandtl_ishlinskii import PIModel
 from piezoctl_emulator.presets import load_plant
 from scipy import optimize
 
+from tests.identification.drives import drive_experiment
+
 DRIVES = {
     # 4 s log chirp 2 -> 200 Hz at 2 V (linear part) and 8 s of 1 Hz triangles growing to
     # 20 V (every element of the three actuators slips: they slip below 1.6 uC, 20 V
@@ -31,14 +33,9 @@ DRIVES = {
 
 def _run(tmp: Path, name: str, plant: str) -> Path:
     drive, dur = DRIVES[name]
-    (tmp / f"{name}_drive.toml").write_text(
-        '[controller]\nkind = "open_loop"\n[controller.drive]\n' + drive)
-    exp = tmp / f"{name}.toml"
-    exp.write_text(f'[experiment]\nname = "{name}"\nplant = "{plant}"\n'
-                   f'controller = "{name}_drive.toml"\nduration = {dur}\nrate_hz = 10000.0\n'
-                   '[reference]\nkind = "zero"\n[disturbance]\nkind = "none"\n')
     out = tmp / f"run_{name}"
-    assert main(["sim", str(exp), "--out", str(out), "-q"]) == 0
+    assert main(["sim", str(drive_experiment(tmp, name, plant, drive, dur)), "--out",
+                 str(out), "-q"]) == 0
     return out
 
 
