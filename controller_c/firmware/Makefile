@@ -61,26 +61,23 @@ QEMU ?= qemu-system-arm
 QEMU_PORT ?= 4321
 FLASHER ?= pyocd
 
-ifeq ($(BOARD),mps2-an386)
-  BOARD_SRC := board/board_mps2.c
-  FE_SRC := board/frontend_mps2.c
-  LDSCRIPT := mps2_an386.ld
-  NUM_IRQ := 32
-  REC_WORDS ?= 524288
-  FE_BITS ?= 16
-  PYOCD_TARGET :=
-else ifeq ($(BOARD),stm32f407)
-  BOARD_SRC := board/board_stm32f4.c
-  FE_SRC := board/frontend_stm32f4.c
-  LDSCRIPT := stm32f407.ld
-  NUM_IRQ := 82
-  REC_WORDS ?= 24576
-  FE_BITS ?= 12
-  PYOCD_TARGET := stm32f407vg
-  OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
-else
+# One row per board: board/board_<src>.c and board/frontend_<src>.c, the linker script, the
+# vector table's IRQ count, the recorder ring [32-bit words], the front end's ADC bits.
+BOARD_ROW_mps2-an386 := mps2 mps2_an386 32 524288 16
+BOARD_ROW_stm32f407 := stm32f4 stm32f407 82 24576 12
+BOARD_ROW := $(BOARD_ROW_$(BOARD))
+ifeq ($(BOARD_ROW),)
   $(error BOARD must be mps2-an386 or stm32f407, got '$(BOARD)')
 endif
+BOARD_SRC := board/board_$(word 1,$(BOARD_ROW)).c
+FE_SRC := board/frontend_$(word 1,$(BOARD_ROW)).c
+LDSCRIPT := $(word 2,$(BOARD_ROW)).ld
+NUM_IRQ := $(word 3,$(BOARD_ROW))
+REC_WORDS ?= $(word 4,$(BOARD_ROW))
+FE_BITS ?= $(word 5,$(BOARD_ROW))
+# make flash (stm32f407 only)
+PYOCD_TARGET := stm32f407vg
+OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
 
 ifneq ($(V),1)
   Q := @
@@ -147,14 +144,11 @@ $(BUILD)/obj/%.o: %.c $(HDRS) $(PARAMS)
 	@printf "  CC      %s\n" $<
 	$(Q)$(CC) $(CFLAGS) -c $< -o $@
 
-$(FW_ELF): $(COMMON_OBJS) $(FW_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
-	@printf "  LD      %s\n" $@
-	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
-$(ST_ELF): $(COMMON_OBJS) $(ST_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
-	@printf "  LD      %s\n" $@
-	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
-
-$(SB_ELF): $(COMMON_OBJS) $(SB_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+# the three images: startup and board, their own objects, the controller (one link rule)
+$(FW_ELF): $(COMMON_OBJS) $(FW_OBJS) $(CTRL_OBJS)
+$(ST_ELF): $(COMMON_OBJS) $(ST_OBJS) $(CTRL_OBJS)
+$(SB_ELF): $(COMMON_OBJS) $(SB_OBJS) $(CTRL_OBJS)
+$(FW_ELF) $(ST_ELF) $(SB_ELF): $(LDSCRIPT) sections_cm4.ld
 	@printf "  LD      %s\n" $@
 	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
 
