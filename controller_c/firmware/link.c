@@ -41,25 +41,19 @@ static void publish(const pz_frame_t *f)
     const uint32_t w = mbox_pub ^ 1u;
     link_request_t *r = &mbox[w];
     r->seq = f->seq;
+    float v[5] = {0}; /* the request's values in link_request_t.v order */
     if (f->msg_id == PZ_MSG_CONTROL_REQUEST) {
         pz_msg_control_request_t m;
         if (pz_msg_control_request_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
         r->kind = LINK_REQ_CONTROL;
-        r->v[0] = (pz_real)m.tip_displacement;
-        r->v[1] = (pz_real)m.charge;
-        r->v[2] = (pz_real)m.current;
-        r->v[3] = (pz_real)m.reference;
-        r->v[4] = 0;
+        v[0] = m.tip_displacement; v[1] = m.charge; v[2] = m.current; v[3] = m.reference;
     } else {
         pz_msg_state_command_t m;
         if (pz_msg_state_command_decode(&m, f->payload, f->len) != PZ_ERR_OK) return;
         r->kind = LINK_REQ_STATE;
-        r->v[0] = (pz_real)m.q;
-        r->v[1] = (pz_real)m.dq;
-        r->v[2] = (pz_real)m.charge;
-        r->v[3] = (pz_real)m.dcharge;
-        r->v[4] = (pz_real)m.reference;
+        v[0] = m.q; v[1] = m.dq; v[2] = m.charge; v[3] = m.dcharge; v[4] = m.reference;
     }
+    for (int i = 0; i < 5; ++i) r->v[i] = (pz_real)v[i];
     mbox_pub = w;
     mbox_seq = mbox_seq + 1u;
 }

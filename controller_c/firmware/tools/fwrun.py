@@ -137,6 +137,23 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def stop_process(proc: subprocess.Popen) -> None:
+    """End a QEMU process if it still runs: SIGTERM, then SIGKILL after 5 s.
+
+    Parameters
+    ----------
+    proc : subprocess.Popen
+        The process (this module started it).
+    """
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class QemuFirmware:
     """QEMU running piezoctl_fw.elf (under `timeout`) with UART0 on tcp 127.0.0.1:port.
 
@@ -158,13 +175,7 @@ class QemuFirmware:
 
     def close(self) -> str:
         """Stop QEMU (SIGTERM, then SIGKILL); returns its stderr for diagnostics."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""
         for f in (self.proc.stdout, self.proc.stderr):
             if f:
@@ -260,13 +271,7 @@ class QemuServo:
         if self.bridge is not None and self.bridge.poll() is None:
             self.bridge.kill()
             self.bridge.communicate()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc)
         return self._err.decode(errors="replace")
 
     def __enter__(self) -> QemuServo:
