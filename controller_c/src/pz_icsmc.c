@@ -18,7 +18,6 @@ uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
     if (!(p->Ts > 0) || !(p->lambda > 0) || p->cb_bar == 0 || !(p->delta_d > 0)) {
         return PZ_FAULT_PARAM;
     }
-    if (!(p->u_limit > 0) || p->u_limit > (pz_real)PZ_U_ABS_MAX) return PZ_FAULT_PARAM;
     for (int i = 0; i < 4; ++i) {
         if (!(p->delta[i] > 0)) return PZ_FAULT_PARAM;
     }
@@ -34,9 +33,7 @@ uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
         !pz_isfinite((p->alpha_sup[3] - p->alpha_bar[3] + p->delta[3]) * g)) {
         return PZ_FAULT_PARAM;
     }
-    if (p->use_fhat > 1 || p->antiwindup > 1) return PZ_FAULT_PARAM;
-    if (p->use_fhat && pz_mrc_check_params(&p->mrc) != PZ_OK) return PZ_FAULT_PARAM;
-    return PZ_OK;
+    return pz_ctrl_check_common(p->u_limit, p->use_fhat, p->antiwindup, &p->mrc);
 }
 
 /* No feedforward: zero coefficients and diagnostics. */
@@ -54,20 +51,13 @@ static void icsmc_clear_ff(pz_icsmc_t *inst)
 uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
 {
     if (inst == 0) return PZ_FAULT_UNINIT;
-    inst->magic = PZ_INIT_MAGIC;
-    inst->status = pz_icsmc_check_params(params);
-    if (inst->status != PZ_OK) { /* latched: step outputs 0 V */
-        icsmc_clear_ff(inst);
+    icsmc_clear_ff(inst);
+    if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_icsmc_check_params(params))) {
         return inst->status;
     }
     inst->p = *params;
     const pz_icsmc_params_t *p = &inst->p;
-    if (p->use_fhat) {
-        (void)pz_mrc_init(&inst->mrc, &p->mrc);
-    } else {
-        inst->mrc.p.n_elements = 0;
-        inst->mrc.magic = 0;
-    }
+    inst->u_max = pz_ctrl_init_common(&inst->mrc, p->use_fhat, &p->mrc, p->u_limit);
     /* Everything the step can precompute, so the step is a fixed short sequence. */
     const pz_real g = p->cb_bar / p->lambda;
     for (int i = 0; i < 4; ++i) {
@@ -83,10 +73,7 @@ uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
     inst->g_rneg = c5_pos ? g_inf : g_sup;
     if (p->c[4] == 0) inst->g_rpos = inst->g_rneg = 0;
     inst->gbar_c5 = p->gamma_bar * p->c[4];
-    inst->u_max = p->u_limit < (pz_real)PZ_U_ABS_MAX ? p->u_limit : (pz_real)PZ_U_ABS_MAX;
-    icsmc_clear_ff(inst);
-    (void)pz_icsmc_reset(inst);
-    return PZ_OK;
+    return pz_icsmc_reset(inst); /* PZ_OK: nothing is latched */
 }
 
 /* The inverse of (8) along v = [r, r', r'', r''', r''''] (pz_icsmc.h): with ip = 1/phi_l and
@@ -149,18 +136,15 @@ uint32_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst)
 
 uint32_t pz_icsmc_reset(pz_icsmc_t *inst)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
-    inst->z_hi = 0;
-    inst->z_lo = 0;
-    if (inst->p.use_fhat) (void)pz_mrc_reset(&inst->mrc);
-    inst->status &= ~(uint32_t)PZ_FAULT_STATE;
-    return inst->status;
+    return PZ_ISTEP_RESET(inst);
 }
 
 /* The law (13), affine in the integral once x, r and fhat are fixed (see pz_icsmc_t):
  *   u(z) = u0 - w_gain (s_x + c5 z).
  * With the feedforward (has_ff; rd = the reference's derivatives, NULL = zeros) the same
- * on e = x - x_d, with u_lin in place of -gbar c5 r (pz_icsmc.h). */
+ * on e = x - x_d, with u_lin in place of -gbar c5 r (pz_icsmc.h). The entry points refuse
+ * NULL and uninitialised instances; a latched fault is refused here (pz_step_guard's
+ * order, once for the four of them). */
 static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
                                  const pz_real *rd, const pz_real *fhat_ext,
                                  pz_icsmc_output_t *out)
@@ -177,10 +161,8 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
         return pz_step_safe_output(out, PZ_FAULT_INPUT, inst->z_hi + inst->z_lo);
     }
     pz_istep_t st;
-    pz_mrc_t *mrc = p->use_fhat && fhat_ext == 0 ? &inst->mrc : 0;
+    PZ_ISTEP_BEGIN(&st, inst, fhat_ext, in);
     const pz_real zero = 0;
-    pz_istep_begin(&st, inst->z_hi, inst->z_lo, p->Ts, p->phi_l, mrc,
-                   p->use_fhat ? fhat_ext : &zero, in);
 
     const pz_real *x = in->x;
     const pz_real r = in->r;
@@ -215,25 +197,19 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
     const pz_real c5 = p->c[4];
     const pz_real s = s_x + c5 * st.z;
     const pz_real s_old = s_x + c5 * st.z_old;
-    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc, p->antiwindup,
-                           inst->u_max, in, u0 - w_gain * s, s, u0 - w_gain * s_old, s_old,
-                           out);
+    return PZ_ISTEP_FINISH(&st, inst, in, u0 - w_gain * s, s, u0 - w_gain * s_old, s_old, out);
 }
 
 uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
+    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, 0, out);
 }
 
 uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
                             pz_icsmc_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
+    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, &fhat, out);
 }
 
@@ -247,9 +223,7 @@ static inline void icsmc_ff_in(const pz_icsmc_ff_input_t *in, pz_icsmc_input_t *
 uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
                           pz_icsmc_ff_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
+    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
     pz_icsmc_input_t base;
     icsmc_ff_in(in, &base);
     return icsmc_run(inst, &base, in->rd, 0, out);
@@ -258,9 +232,7 @@ uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
 uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
                                pz_real fhat, pz_icsmc_ff_output_t *out)
 {
-    if (inst == 0 || in == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        return pz_step_uninit(out);
-    }
+    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
     pz_icsmc_input_t base;
     icsmc_ff_in(in, &base);
     return icsmc_run(inst, &base, in->rd, &fhat, out);

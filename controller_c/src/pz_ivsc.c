@@ -37,8 +37,7 @@ uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
 
 uint32_t pz_ivsc_reset(pz_ivsc_t *inst)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
-    return pz_istep_reset(&inst->status, &inst->z_hi, &inst->z_lo, inst->p.use_fhat, &inst->mrc);
+    return PZ_ISTEP_RESET(inst);
 }
 
 /* u = u_eq + u_s, (C.2)-(C.5), for a given integral z; s is returned through *s_out. */
@@ -61,12 +60,10 @@ uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output
 {
     const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
     if (refused != PZ_OK) return refused;
-    pz_mrc_t *mrc = inst->p.use_fhat ? &inst->mrc : 0;
     pz_istep_t st;
-    pz_istep_begin(&st, inst->z_hi, inst->z_lo, inst->p.Ts, inst->p.phi_l, mrc, 0, in);
+    PZ_ISTEP_BEGIN(&st, inst, 0, in);
     pz_real s, s_old; /* the law at the candidate and at the old integral */
     const pz_real u = ivsc_law(inst, in->x, in->r, st.z, st.fhat, &s);
     const pz_real u_old = ivsc_law(inst, in->x, in->r, st.z_old, st.fhat, &s_old);
-    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc,
-                           inst->p.antiwindup, inst->u_max, in, u, s, u_old, s_old, out);
+    return PZ_ISTEP_FINISH(&st, inst, in, u, s, u_old, s_old, out);
 }

@@ -30,23 +30,20 @@ uint32_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params)
 
 uint32_t pz_lqr_reset(pz_lqr_t *inst)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
-    return pz_istep_reset(&inst->status, &inst->z_hi, &inst->z_lo, inst->p.use_fhat, &inst->mrc);
+    return PZ_ISTEP_RESET(inst);
 }
 
 uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *out)
 {
     const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
     if (refused != PZ_OK) return refused;
-    pz_mrc_t *mrc = inst->p.use_fhat ? &inst->mrc : 0;
     pz_istep_t st;
-    pz_istep_begin(&st, inst->z_hi, inst->z_lo, inst->p.Ts, inst->p.phi_l, mrc, 0, in);
+    PZ_ISTEP_BEGIN(&st, inst, 0, in);
     /* u = -K [x; z] + fhat, affine in z */
     const pz_real *k = inst->p.k;
     const pz_real *x = in->x;
     const pz_real kx = k[0] * x[0] + k[1] * x[1] + k[2] * x[2] + k[3] * x[3];
     const pz_real u = -(kx + k[4] * st.z) + st.fhat;
     const pz_real u_old = -(kx + k[4] * st.z_old) + st.fhat;
-    return pz_istep_finish(&st, &inst->status, &inst->z_hi, &inst->z_lo, mrc,
-                           inst->p.antiwindup, inst->u_max, in, u, 0, u_old, 0, out);
+    return PZ_ISTEP_FINISH(&st, inst, in, u, 0, u_old, 0, out);
 }

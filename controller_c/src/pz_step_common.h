@@ -45,8 +45,7 @@ static inline int pz_input_finite(const pz_ctrl_input_t *in)
     return pz_all_finite(in->x, 4) && pz_isfinite(in->r);
 }
 
-/* ---- what every law's check, init and reset share ------------------------------------
- * (pz_csmc.c, pz_ivsc.c, pz_lqr.c; pz_icsmc.c still spells these out.) */
+/* ---- what every law's check, init and reset share ------------------------------------ */
 
 /* The checks every law ends with: the output limit, the 0/1 flags (a law without
  * anti-windup passes 0), the estimator's parameters when the law adds fhat. */
@@ -95,8 +94,9 @@ static inline uint32_t pz_ctrl_reset_common(pz_mrc_t *mrc_or_null, uint32_t *lat
 /* The guard every step starts with. latched: the instance's latched status, NULL when
  * there is no initialised instance (NULL, or init never ran). PZ_OK when the step may run,
  * else the refusal's status with the safe output written (out may be NULL): PZ_FAULT_UNINIT
- * for a NULL argument or no instance, or the latched fault. */
-static inline uint32_t pz_step_guard(const uint32_t *latched, const pz_ctrl_input_t *in,
+ * for a NULL argument or no instance, or the latched fault. in is only tested for NULL (the
+ * neutral input, or a law's own input such as pz_icsmc_ff_input_t). */
+static inline uint32_t pz_step_guard(const uint32_t *latched, const void *in,
                                      pz_ctrl_output_t *out)
 {
     if (latched == 0 || in == 0 || out == 0) return pz_step_uninit(out);
@@ -127,11 +127,14 @@ typedef struct {
     pz_real z_hi, z_lo;     /* candidate compensated integral */
     pz_real z, z_old;
     pz_real fhat;
-    pz_real d_b[PZ_MRC_MAX_ELEMENTS]; /* MRC sliders to commit */
+    pz_mrc_t *mrc;          /* the estimator to commit (evaluated here), or NULL */
+    pz_real d_b[PZ_MRC_MAX_ELEMENTS]; /* its sliders to commit */
 } pz_istep_t;
 
+/* mrc: the law's own estimator (NULL when the law has no fhat); fhat_ext: the caller's
+ * estimate instead (NULL: evaluate mrc). */
 static inline void pz_istep_begin(pz_istep_t *st, pz_real z_hi, pz_real z_lo, pz_real Ts,
-                                  pz_real phi_l, const pz_mrc_t *mrc, const pz_real *fhat_ext,
+                                  pz_real phi_l, pz_mrc_t *mrc, const pz_real *fhat_ext,
                                   const pz_ctrl_input_t *in)
 {
     st->z_old = z_hi + z_lo;
@@ -139,14 +142,22 @@ static inline void pz_istep_begin(pz_istep_t *st, pz_real z_hi, pz_real z_lo, pz
     st->z_hi = z_hi;
     st->z_lo = z_lo;
     st->z = z_hi + z_lo;
-    if (fhat_ext != 0) {
-        st->fhat = *fhat_ext;
-    } else if (mrc != 0) {
-        st->fhat = pz_mrc_evaluate(mrc, in->x[2], st->d_b);
-    } else {
+    st->mrc = 0;
+    if (mrc == 0) {
         st->fhat = 0;
+    } else if (fhat_ext != 0) {
+        st->fhat = *fhat_ext;
+    } else {
+        st->mrc = mrc;
+        st->fhat = pz_mrc_evaluate(mrc, in->x[2], st->d_b);
     }
 }
+
+/* pz_istep_begin on an integral law's instance (the PZ_CTRL_ISTATE members, pz_control.h):
+ * its own estimator when use_fhat, the caller's estimate fhat_ext (or NULL) instead. */
+#define PZ_ISTEP_BEGIN(st, inst, fhat_ext, in)                                              \
+    pz_istep_begin(st, (inst)->z_hi, (inst)->z_lo, (inst)->p.Ts, (inst)->p.phi_l,           \
+                   (inst)->p.use_fhat ? &(inst)->mrc : 0, fhat_ext, in)
 
 /* The fault found on the slow path (nothing committed). */
 static inline uint32_t pz_istep_fault(uint32_t *latched, pz_real z_hi, pz_real z_lo,
@@ -164,9 +175,9 @@ static inline uint32_t pz_istep_fault(uint32_t *latched, pz_real z_hi, pz_real z
 }
 
 /* u, s at the candidate integral; u_old, s_old at the old one. Commits z (and the MRC
- * sliders when mrc != NULL) only for a finite result. */
+ * sliders when st->mrc != NULL) only for a finite result. */
 static inline uint32_t pz_istep_finish(pz_istep_t *st, uint32_t *latched, pz_real *z_hi,
-                                       pz_real *z_lo, pz_mrc_t *mrc, uint32_t antiwindup,
+                                       pz_real *z_lo, uint32_t antiwindup,
                                        pz_real u_max, const pz_ctrl_input_t *in, pz_real u,
                                        pz_real s, pz_real u_old, pz_real s_old,
                                        pz_ctrl_output_t *out)
@@ -192,9 +203,14 @@ static inline uint32_t pz_istep_finish(pz_istep_t *st, uint32_t *latched, pz_rea
     }
     *z_hi = hi;
     *z_lo = lo;
-    if (mrc != 0) pz_mrc_commit(mrc, st->d_b);
+    if (st->mrc != 0) pz_mrc_commit(st->mrc, st->d_b);
     return pz_step_output(out, u, u_max, s, z, st->fhat, status);
 }
+
+/* pz_istep_finish on an integral law's instance. */
+#define PZ_ISTEP_FINISH(st, inst, in, u, s, u_old, s_old, out)                              \
+    pz_istep_finish(st, &(inst)->status, &(inst)->z_hi, &(inst)->z_lo, (inst)->p.antiwindup, \
+                    (inst)->u_max, in, u, s, u_old, s_old, out)
 
 /* An integral law's reset: integral and estimator memory (when use_fhat) to zero, a
  * latched state fault cleared; returns the latched status that remains. */
@@ -205,5 +221,12 @@ static inline uint32_t pz_istep_reset(uint32_t *latched, pz_real *z_hi, pz_real 
     *z_lo = 0;
     return pz_ctrl_reset_common(use_fhat ? mrc : 0, latched);
 }
+
+/* The reset of an integral law's instance: PZ_FAULT_UNINIT unless init ran on it. */
+#define PZ_ISTEP_RESET(inst)                                                                \
+    ((inst) == 0 || (inst)->magic != PZ_INIT_MAGIC                                         \
+         ? (uint32_t)PZ_FAULT_UNINIT                                                        \
+         : pz_istep_reset(&(inst)->status, &(inst)->z_hi, &(inst)->z_lo, (inst)->p.use_fhat, \
+                          &(inst)->mrc))
 
 #endif /* PZ_STEP_COMMON_H */
