@@ -23,7 +23,6 @@ import json
 import re
 import struct
 import sys
-from collections.abc import Callable
 from decimal import Decimal
 from pathlib import Path
 
@@ -145,39 +144,49 @@ def gen_header(p: Protocol) -> str:
     nfmax = max(len(m.fields) for m in p.messages)
     a(f"#define PZ_MSG_FIELDS_MAX {nfmax}u")
     a("")
+    a("/* Every message below has, besides its id PZ_MSG_<M> and payload size PZ_MSG_<M>_LEN:")
+    a(" *  - PZ_MSG_<M>_FIELDS(X): its fields in wire order, X(wire type, member, byte offset)")
+    a(" *    (wire types u8 u16 u32 i16 i32 f32, little-endian);")
+    a(" *  - PZ_CAN_<M>_FRAMES(X): its CAN frames, X(frame index, can_id, DLC), and")
+    a(" *    PZ_CAN_<M>_SIGNALS(X): X(member, frame index, start bit, bits, signed, float32,")
+    a(" *    scale, offset): raw = (value - offset) / scale, or the IEEE-754 float32 bits when")
+    a(" *    float32 is 1 (scale 1, offset 0);")
+    a(" *  - the struct pz_msg_<m>_t and its codec, declared by PZ_MSG_CODEC_DECL(m). */")
+    a("")
+    a("/**")
+    a(" * @brief Declares a message's payload codec:")
+    a(" * - `size_t pz_msg_<m>_encode(const pz_msg_<m>_t *m, uint8_t *buf, size_t cap)`: the")
+    a(" *   payload of *m into buf. Returns PZ_MSG_<M>_LEN, or 0 if cap is too small or NULL.")
+    a(" * - `int pz_msg_<m>_decode(pz_msg_<m>_t *m, const uint8_t *buf, size_t len)`: buf -> *m.")
+    a(" *   Returns PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_<M>_LEN or NULL.")
+    a(" * @param s the message's snake_case name")
+    a(" */")
+    a("#define PZ_MSG_CODEC_DECL(s)                                                            \\")
+    a("    size_t pz_msg_##s##_encode(const pz_msg_##s##_t *m, uint8_t *buf, size_t cap);     \\")
+    a("    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len);")
+    a("")
     for m in p.messages:
         M, s = macro(m.name), snake(m.name)
         a(f"/* ---- {m.name} (0x{m.id:02X}): {m.doc} */")
         a(f"#define PZ_MSG_{M} 0x{m.id:02X}u")
         a(f"#define PZ_MSG_{M}_LEN {m.payload_size}u")
-        for f in m.fields:
-            a(f"#define PZ_MSG_{M}_OFF_{f.name.upper()} {f.offset}u")
-        for fr in m.can_frames:
-            tag = f"{M}_F{fr.index}"
-            a(f"#define PZ_CAN_{tag}_ID 0x{fr.can_id:02X}u")
-            a(f"#define PZ_CAN_{tag}_DLC {fr.dlc}u")
-        for sig in m.can_signals():
-            t = f"PZ_CAN_{M}_{sig.name.upper()}"
-            a(f"#define {t}_FRAME {sig.frame}u")
-            a(f"#define {t}_START {sig.start}u")
-            a(f"#define {t}_BITS {sig.bits}u")
-            a(f"#define {t}_SIGNED {1 if sig.signed else 0}")
-            if sig.is_float:
-                a(f"#define {t}_FLOAT 1 /* IEEE-754 float32 */")
-            else:
-                a(f"#define {t}_SCALE {c_float(sig.scale)}")
-                a(f"#define {t}_OFFSET {c_float(sig.offset)}")
+        a(f"#define PZ_MSG_{M}_FIELDS(X) " + " ".join(
+            f"X({f.type}, {f.name}, {f.offset}u)" for f in m.fields))
+        if m.can_frames:
+            a(f"#define PZ_CAN_{M}_FRAMES(X) " + " ".join(
+                f"X({fr.index}u, 0x{fr.can_id:02X}u, {fr.dlc}u)" for fr in m.can_frames))
+            a(f"#define PZ_CAN_{M}_SIGNALS(X) " + " ".join(
+                f"X({sig.name}, {sig.frame}u, {sig.start}u, {sig.bits}u, {int(sig.signed)}, "
+                f"{int(sig.is_float)}, "
+                f"{c_float(1.0) if sig.is_float else c_float(sig.scale)}, "
+                f"{c_float(0.0) if sig.is_float else c_float(sig.offset)})"
+                for sig in m.can_signals()))
         a("typedef struct {")
         for f in m.fields:
             unit = f" [{f.unit}]" if f.unit else ""
             a(f"    {C_TYPES[f.type]} {f.name}; /**< {f.doc}{unit} */")
         a(f"}} pz_msg_{s}_t;")
-        a(f"/** @brief Payload of {m.name} into buf. @param m the fields @param buf output")
-        a(f" *  @param cap its size @return PZ_MSG_{M}_LEN, or 0 if cap is too small or NULL. */")
-        a(f"size_t pz_msg_{s}_encode(const pz_msg_{s}_t *m, uint8_t *buf, size_t cap);")
-        a("/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length")
-        a(f" *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_{M}_LEN or NULL. */")
-        a(f"int pz_msg_{s}_decode(pz_msg_{s}_t *m, const uint8_t *buf, size_t len);")
+        a(f"PZ_MSG_CODEC_DECL({s})")
         a("")
     a("/** @brief Payload size of a message. @param msg_id message id")
     a(" *  @return the size, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */")
@@ -206,24 +215,159 @@ def gen_header(p: Protocol) -> str:
 
 
 # ---------------------------------------------------------------------------------- C source
-_PUT = {"u8": "pz_proto_put_u8(&buf[{o}], m->{n});",
-        "u16": "pz_proto_put_u16(&buf[{o}], m->{n});",
-        "u32": "pz_proto_put_u32(&buf[{o}], m->{n});",
-        "i16": "pz_proto_put_u16(&buf[{o}], (uint16_t)m->{n});",
-        "i32": "pz_proto_put_u32(&buf[{o}], (uint32_t)m->{n});",
-        "f32": "pz_proto_put_f32(&buf[{o}], m->{n});"}
-_GET = {"u8": "m->{n} = buf[{o}];",
-        "u16": "m->{n} = pz_proto_get_u16(&buf[{o}]);",
-        "u32": "m->{n} = pz_proto_get_u32(&buf[{o}]);",
-        "i16": "m->{n} = (int16_t)pz_proto_get_u16(&buf[{o}]);",
-        "i32": "m->{n} = (int32_t)pz_proto_get_u32(&buf[{o}]);",
-        "f32": "m->{n} = pz_proto_get_f32(&buf[{o}]);"}
-_FROM_WORD = {"u8": "(uint8_t)w[{i}]", "u16": "(uint16_t)w[{i}]", "u32": "w[{i}]",
-              "i16": "(int16_t)(uint16_t)w[{i}]", "i32": "(int32_t)w[{i}]",
-              "f32": "pz_proto_f32_from_bits(w[{i}])"}
-_TO_WORD = {"u8": "(uint32_t)m.{n}", "u16": "(uint32_t)m.{n}", "u32": "m.{n}",
-            "i16": "(uint32_t)(uint16_t)m.{n}", "i32": "(uint32_t)m.{n}",
-            "f32": "pz_proto_f32_to_bits(m.{n})"}
+# One inline helper per wire type and direction (pz_proto_put_<t>, pz_proto_get_<t>, and the
+# 32-bit word conversions pz_proto_<t>_to_word / pz_proto_word_to_<t>): every message's
+# codec is the same code over its field list (an X-macro, one line per message), unrolled
+# by the compiler as the per-message functions were -- no table walk on the codec path.
+_HELPERS = """\
+typedef union { float f; uint32_t u; } pz_proto_f32_bits_t;
+
+static inline uint32_t pz_proto_f32_to_bits(float v)
+{
+    pz_proto_f32_bits_t c;
+    c.f = v;
+    return c.u;
+}
+static inline float pz_proto_f32_from_bits(uint32_t u)
+{
+    pz_proto_f32_bits_t c;
+    c.u = u;
+    return c.f;
+}
+static inline void pz_proto_put_u8(uint8_t *p, uint8_t v) { p[0] = v; }
+static inline void pz_proto_put_u16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)(v >> 8);
+}
+static inline void pz_proto_put_u32(uint8_t *p, uint32_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)((v >> 8) & 0xFFu);
+    p[2] = (uint8_t)((v >> 16) & 0xFFu);
+    p[3] = (uint8_t)(v >> 24);
+}
+static inline void pz_proto_put_i16(uint8_t *p, int16_t v) { pz_proto_put_u16(p, (uint16_t)v); }
+static inline void pz_proto_put_i32(uint8_t *p, int32_t v) { pz_proto_put_u32(p, (uint32_t)v); }
+static inline void pz_proto_put_f32(uint8_t *p, float v) { pz_proto_put_u32(p, pz_proto_f32_to_bits(v)); }
+static inline uint8_t pz_proto_get_u8(const uint8_t *p) { return p[0]; }
+static inline uint16_t pz_proto_get_u16(const uint8_t *p)
+{
+    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
+}
+static inline uint32_t pz_proto_get_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+static inline int16_t pz_proto_get_i16(const uint8_t *p) { return (int16_t)pz_proto_get_u16(p); }
+static inline int32_t pz_proto_get_i32(const uint8_t *p) { return (int32_t)pz_proto_get_u32(p); }
+static inline float pz_proto_get_f32(const uint8_t *p) { return pz_proto_f32_from_bits(pz_proto_get_u32(p)); }
+
+/* A field as one 32-bit word (pz_msg_encode_words / pz_msg_decode_words): unsigned values
+ * zero-extended, signed ones as their two's-complement bits of the wire width, f32 as its
+ * bits. */
+static inline uint32_t pz_proto_u8_to_word(uint8_t v) { return (uint32_t)v; }
+static inline uint8_t pz_proto_word_to_u8(uint32_t w) { return (uint8_t)w; }
+static inline uint32_t pz_proto_u16_to_word(uint16_t v) { return (uint32_t)v; }
+static inline uint16_t pz_proto_word_to_u16(uint32_t w) { return (uint16_t)w; }
+static inline uint32_t pz_proto_u32_to_word(uint32_t v) { return v; }
+static inline uint32_t pz_proto_word_to_u32(uint32_t w) { return w; }
+static inline uint32_t pz_proto_i16_to_word(int16_t v) { return (uint32_t)(uint16_t)v; }
+static inline int16_t pz_proto_word_to_i16(uint32_t w) { return (int16_t)(uint16_t)w; }
+static inline uint32_t pz_proto_i32_to_word(int32_t v) { return (uint32_t)v; }
+static inline int32_t pz_proto_word_to_i32(uint32_t w) { return (int32_t)w; }
+static inline uint32_t pz_proto_f32_to_word(float v) { return pz_proto_f32_to_bits(v); }
+static inline float pz_proto_word_to_f32(uint32_t w) { return pz_proto_f32_from_bits(w); }
+"""
+
+# a one-line helper of one wire type: left out when no field has that type (an unused
+# static function is a warning, -Werror, for clang)
+_TYPED_HELPER = re.compile(
+    r"^static inline .*?\bpz_proto_(?:put_|get_|word_to_)?(u8|u16|u32|i16|i32|f32)(?:_to_word)?\(")
+
+_CODEC = r"""
+/* One field (X(wire type, member, offset)) in each direction. */
+#define PZ_PROTO_PUT(t, n, o) pz_proto_put_##t(&buf[o], m->n);
+#define PZ_PROTO_GET(t, n, o) m->n = pz_proto_get_##t(&buf[o]);
+#define PZ_PROTO_FROM_WORD(t, n, o) m.n = pz_proto_word_to_##t(w[k++]);
+#define PZ_PROTO_TO_WORD(t, n, o) w[k++] = pz_proto_##t##_to_word(m.n);
+
+/* A message's encode and decode (pz/pz_protocol.h) from its field list PZ_MSG_<M>_FIELDS. */
+#define PZ_PROTO_CODEC(s, M, n_fields)                                                      \
+    size_t pz_msg_##s##_encode(const pz_msg_##s##_t *m, uint8_t *buf, size_t cap)          \
+    {                                                                                       \
+        if (m == NULL || buf == NULL || cap < PZ_MSG_##M##_LEN) return 0u;                  \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_PUT)                                                  \
+        return PZ_MSG_##M##_LEN;                                                            \
+    }                                                                                       \
+    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len)             \
+    {                                                                                       \
+        if (m == NULL || buf == NULL || len != PZ_MSG_##M##_LEN) return -PZ_ERR_BAD_LENGTH; \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_GET)                                                  \
+        return PZ_ERR_OK;                                                                   \
+    }
+PZ_MESSAGES(PZ_PROTO_CODEC)
+
+int pz_msg_payload_len(uint8_t msg_id)
+{
+#define PZ_PROTO_CASE_LEN(s, M, n_fields) case PZ_MSG_##M: return (int)PZ_MSG_##M##_LEN;
+    switch (msg_id) {
+    PZ_MESSAGES(PZ_PROTO_CASE_LEN)
+    default: return -PZ_ERR_UNKNOWN_MSG;
+    }
+}
+
+int pz_msg_field_count(uint8_t msg_id)
+{
+#define PZ_PROTO_CASE_COUNT(s, M, n_fields) case PZ_MSG_##M: return n_fields;
+    switch (msg_id) {
+    PZ_MESSAGES(PZ_PROTO_CASE_COUNT)
+    default: return -PZ_ERR_UNKNOWN_MSG;
+    }
+}
+
+/* The start of a message's case in the word codecs: its struct m, the word index k, and
+ * `short_words` returned when the caller's n_words cannot hold its fields. */
+#define PZ_PROTO_WORDS_CASE(s, M, n_fields, short_words)                                    \
+    case PZ_MSG_##M:                                                                        \
+        if (n_words < n_fields##u) return short_words;                                      \
+        {                                                                                   \
+            pz_msg_##s##_t m;                                                               \
+            size_t k = 0;                                                                   \
+            (void)k;
+
+size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, uint8_t *buf,
+                           size_t cap)
+{
+#define PZ_PROTO_CASE_ENCODE_WORDS(s, M, n_fields)                                          \
+    PZ_PROTO_WORDS_CASE(s, M, n_fields, 0u)                                                 \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_FROM_WORD)                                            \
+        return pz_msg_##s##_encode(&m, buf, cap);                                           \
+    }
+    if (w == NULL) return 0u;
+    switch (msg_id) {
+    PZ_MESSAGES(PZ_PROTO_CASE_ENCODE_WORDS)
+    default: return 0u;
+    }
+}
+
+int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
+                        size_t n_words)
+{
+#define PZ_PROTO_CASE_DECODE_WORDS(s, M, n_fields)                                          \
+    PZ_PROTO_WORDS_CASE(s, M, n_fields, -PZ_ERR_BAD_LENGTH)                                 \
+        const int rc = pz_msg_##s##_decode(&m, buf, len);                                   \
+        if (rc != PZ_ERR_OK) return rc;                                                     \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_TO_WORD)                                              \
+        return PZ_ERR_OK;                                                                   \
+    }
+    if (w == NULL) return -PZ_ERR_BAD_LENGTH;
+    switch (msg_id) {
+    PZ_MESSAGES(PZ_PROTO_CASE_DECODE_WORDS)
+    default: return -PZ_ERR_UNKNOWN_MSG;
+    }
+}
+"""
 
 
 def gen_source(p: Protocol) -> str:
@@ -233,109 +377,14 @@ def gen_source(p: Protocol) -> str:
     a("/* Payload codecs: little-endian, packed, no heap, no recursion, O(payload). */")
     a('#include "pz/pz_protocol.h"')
     a("")
-    a("typedef union { float f; uint32_t u; } pz_proto_f32_bits_t;")
+    used = {f.type for m in p.messages for f in m.fields}
+    L += [ln for ln in _HELPERS.splitlines()
+          if not ((h := _TYPED_HELPER.match(ln)) and h.group(1) not in used)]
     a("")
-    a("static inline uint32_t pz_proto_f32_to_bits(float v)")
-    a("{")
-    a("    pz_proto_f32_bits_t c;")
-    a("    c.f = v;")
-    a("    return c.u;")
-    a("}")
-    a("static inline float pz_proto_f32_from_bits(uint32_t u)")
-    a("{")
-    a("    pz_proto_f32_bits_t c;")
-    a("    c.u = u;")
-    a("    return c.f;")
-    a("}")
-    a("static inline void pz_proto_put_u8(uint8_t *p, uint8_t v) { p[0] = v; }")
-    a("static inline void pz_proto_put_u16(uint8_t *p, uint16_t v)")
-    a("{")
-    a("    p[0] = (uint8_t)(v & 0xFFu);")
-    a("    p[1] = (uint8_t)(v >> 8);")
-    a("}")
-    a("static inline void pz_proto_put_u32(uint8_t *p, uint32_t v)")
-    a("{")
-    a("    p[0] = (uint8_t)(v & 0xFFu);")
-    a("    p[1] = (uint8_t)((v >> 8) & 0xFFu);")
-    a("    p[2] = (uint8_t)((v >> 16) & 0xFFu);")
-    a("    p[3] = (uint8_t)(v >> 24);")
-    a("}")
-    a("static inline void pz_proto_put_f32(uint8_t *p, float v) { pz_proto_put_u32(p, pz_proto_f32_to_bits(v)); }")
-    a("static inline uint16_t pz_proto_get_u16(const uint8_t *p)")
-    a("{")
-    a("    return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));")
-    a("}")
-    a("static inline uint32_t pz_proto_get_u32(const uint8_t *p)")
-    a("{")
-    a("    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);")
-    a("}")
-    a("static inline float pz_proto_get_f32(const uint8_t *p) { return pz_proto_f32_from_bits(pz_proto_get_u32(p)); }")
-    a("")
-    for m in p.messages:
-        M, s = macro(m.name), snake(m.name)
-        a(f"size_t pz_msg_{s}_encode(const pz_msg_{s}_t *m, uint8_t *buf, size_t cap)")
-        a("{")
-        a(f"    if (m == NULL || buf == NULL || cap < PZ_MSG_{M}_LEN) return 0u;")
-        for f in m.fields:
-            a("    " + _PUT[f.type].format(o=f"PZ_MSG_{M}_OFF_{f.name.upper()}", n=f.name))
-        a(f"    return PZ_MSG_{M}_LEN;")
-        a("}")
-        a("")
-        a(f"int pz_msg_{s}_decode(pz_msg_{s}_t *m, const uint8_t *buf, size_t len)")
-        a("{")
-        a(f"    if (m == NULL || buf == NULL || len != PZ_MSG_{M}_LEN) return -PZ_ERR_BAD_LENGTH;")
-        for f in m.fields:
-            a("    " + _GET[f.type].format(o=f"PZ_MSG_{M}_OFF_{f.name.upper()}", n=f.name))
-        a("    return PZ_ERR_OK;")
-        a("}")
-        a("")
-    def msg_switch(signature: list[str], guard: str | None, case: Callable[[Message], list[str]],
-                   default: str) -> None:
-        # a C function of msg_id: the signature, an optional guard, one case a message
-        L.extend(signature)
-        a("{")
-        if guard is not None:
-            a(f"    {guard}")
-        a("    switch (msg_id) {")
-        for m in p.messages:
-            L.extend(case(m))
-        a(f"    default: {default}")
-        a("    }")
-        a("}")
-
-    def encode_case(m: Message) -> list[str]:
-        M, s = macro(m.name), snake(m.name)
-        return [f"    case PZ_MSG_{M}: {{", f"        pz_msg_{s}_t m;",
-                f"        if (n_words < {len(m.fields)}u) return 0u;",
-                *(f"        m.{f.name} = {_FROM_WORD[f.type].format(i=i)};"
-                  for i, f in enumerate(m.fields)),
-                f"        return pz_msg_{s}_encode(&m, buf, cap);", "    }"]
-
-    def decode_case(m: Message) -> list[str]:
-        M, s = macro(m.name), snake(m.name)
-        return [f"    case PZ_MSG_{M}: {{", f"        pz_msg_{s}_t m;", "        int rc;",
-                f"        if (n_words < {len(m.fields)}u) return -PZ_ERR_BAD_LENGTH;",
-                f"        rc = pz_msg_{s}_decode(&m, buf, len);",
-                "        if (rc != PZ_ERR_OK) return rc;",
-                *(f"        w[{i}] = {_TO_WORD[f.type].format(n=f.name)};"
-                  for i, f in enumerate(m.fields)),
-                "        return PZ_ERR_OK;", "    }"]
-
-    msg_switch(["int pz_msg_payload_len(uint8_t msg_id)"], None,
-               lambda m: [f"    case PZ_MSG_{macro(m.name)}: return (int)PZ_MSG_{macro(m.name)}_LEN;"],
-               "return -PZ_ERR_UNKNOWN_MSG;")
-    a("")
-    msg_switch(["int pz_msg_field_count(uint8_t msg_id)"], None,
-               lambda m: [f"    case PZ_MSG_{macro(m.name)}: return {len(m.fields)};"],
-               "return -PZ_ERR_UNKNOWN_MSG;")
-    a("")
-    msg_switch(["size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, "
-                "uint8_t *buf,", "                           size_t cap)"],
-               "if (w == NULL) return 0u;", encode_case, "return 0u;")
-    a("")
-    msg_switch(["int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, "
-                "uint32_t *w,", "                        size_t n_words)"],
-               "if (w == NULL) return -PZ_ERR_BAD_LENGTH;", decode_case, "return -PZ_ERR_UNKNOWN_MSG;")
+    a("/* Every message: X(name, NAME, field count); its fields are PZ_MSG_<NAME>_FIELDS. */")
+    a("#define PZ_MESSAGES(X) " + " ".join(
+        f"X({snake(m.name)}, {macro(m.name)}, {len(m.fields)})" for m in p.messages))
+    L += _CODEC.splitlines()
     return "\n".join(L) + "\n"
 
 

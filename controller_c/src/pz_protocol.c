@@ -30,6 +30,7 @@ static inline void pz_proto_put_u32(uint8_t *p, uint32_t v)
     p[3] = (uint8_t)(v >> 24);
 }
 static inline void pz_proto_put_f32(uint8_t *p, float v) { pz_proto_put_u32(p, pz_proto_f32_to_bits(v)); }
+static inline uint8_t pz_proto_get_u8(const uint8_t *p) { return p[0]; }
 static inline uint16_t pz_proto_get_u16(const uint8_t *p)
 {
     return (uint16_t)((uint16_t)p[0] | (uint16_t)((uint16_t)p[1] << 8));
@@ -40,542 +41,82 @@ static inline uint32_t pz_proto_get_u32(const uint8_t *p)
 }
 static inline float pz_proto_get_f32(const uint8_t *p) { return pz_proto_f32_from_bits(pz_proto_get_u32(p)); }
 
-size_t pz_msg_fault_encode(const pz_msg_fault_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_FAULT_LEN) return 0u;
-    pz_proto_put_u8(&buf[PZ_MSG_FAULT_OFF_CODE], m->code);
-    pz_proto_put_u16(&buf[PZ_MSG_FAULT_OFF_STATUS], m->status);
-    pz_proto_put_u32(&buf[PZ_MSG_FAULT_OFF_DETAIL], m->detail);
-    return PZ_MSG_FAULT_LEN;
-}
+/* A field as one 32-bit word (pz_msg_encode_words / pz_msg_decode_words): unsigned values
+ * zero-extended, signed ones as their two's-complement bits of the wire width, f32 as its
+ * bits. */
+static inline uint32_t pz_proto_u8_to_word(uint8_t v) { return (uint32_t)v; }
+static inline uint8_t pz_proto_word_to_u8(uint32_t w) { return (uint8_t)w; }
+static inline uint32_t pz_proto_u16_to_word(uint16_t v) { return (uint32_t)v; }
+static inline uint16_t pz_proto_word_to_u16(uint32_t w) { return (uint16_t)w; }
+static inline uint32_t pz_proto_u32_to_word(uint32_t v) { return v; }
+static inline uint32_t pz_proto_word_to_u32(uint32_t w) { return w; }
+static inline uint32_t pz_proto_f32_to_word(float v) { return pz_proto_f32_to_bits(v); }
+static inline float pz_proto_word_to_f32(uint32_t w) { return pz_proto_f32_from_bits(w); }
 
-int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_FAULT_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->code = buf[PZ_MSG_FAULT_OFF_CODE];
-    m->status = pz_proto_get_u16(&buf[PZ_MSG_FAULT_OFF_STATUS]);
-    m->detail = pz_proto_get_u32(&buf[PZ_MSG_FAULT_OFF_DETAIL]);
-    return PZ_ERR_OK;
-}
+/* Every message: X(name, NAME, field count); its fields are PZ_MSG_<NAME>_FIELDS. */
+#define PZ_MESSAGES(X) X(fault, FAULT, 3) X(voltage_command, VOLTAGE_COMMAND, 1) X(measurement, MEASUREMENT, 5) X(state_command, STATE_COMMAND, 5) X(control_output, CONTROL_OUTPUT, 3) X(control_request, CONTROL_REQUEST, 4) X(heartbeat, HEARTBEAT, 3) X(param_get, PARAM_GET, 2) X(param_set, PARAM_SET, 3) X(param_value, PARAM_VALUE, 3) X(frontend_sample, FRONTEND_SAMPLE, 4) X(frontend_command, FRONTEND_COMMAND, 2) X(frontend_control, FRONTEND_CONTROL, 2) X(wave_table, WAVE_TABLE, 14) X(wave_table_read, WAVE_TABLE_READ, 2) X(recorder_record, RECORDER_RECORD, 15)
 
-size_t pz_msg_voltage_command_encode(const pz_msg_voltage_command_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_VOLTAGE_COMMAND_LEN) return 0u;
-    pz_proto_put_f32(&buf[PZ_MSG_VOLTAGE_COMMAND_OFF_VOLTAGE], m->voltage);
-    return PZ_MSG_VOLTAGE_COMMAND_LEN;
-}
+/* One field (X(wire type, member, offset)) in each direction. */
+#define PZ_PROTO_PUT(t, n, o) pz_proto_put_##t(&buf[o], m->n);
+#define PZ_PROTO_GET(t, n, o) m->n = pz_proto_get_##t(&buf[o]);
+#define PZ_PROTO_FROM_WORD(t, n, o) m.n = pz_proto_word_to_##t(w[k++]);
+#define PZ_PROTO_TO_WORD(t, n, o) w[k++] = pz_proto_##t##_to_word(m.n);
 
-int pz_msg_voltage_command_decode(pz_msg_voltage_command_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_VOLTAGE_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->voltage = pz_proto_get_f32(&buf[PZ_MSG_VOLTAGE_COMMAND_OFF_VOLTAGE]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_measurement_encode(const pz_msg_measurement_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_MEASUREMENT_LEN) return 0u;
-    pz_proto_put_f32(&buf[PZ_MSG_MEASUREMENT_OFF_TIP_DISPLACEMENT], m->tip_displacement);
-    pz_proto_put_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CHARGE], m->charge);
-    pz_proto_put_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CURRENT], m->current);
-    pz_proto_put_f32(&buf[PZ_MSG_MEASUREMENT_OFF_AMP_VOLTAGE], m->amp_voltage);
-    pz_proto_put_u16(&buf[PZ_MSG_MEASUREMENT_OFF_STATUS], m->status);
-    return PZ_MSG_MEASUREMENT_LEN;
-}
-
-int pz_msg_measurement_decode(pz_msg_measurement_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_MEASUREMENT_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->tip_displacement = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_TIP_DISPLACEMENT]);
-    m->charge = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CHARGE]);
-    m->current = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_CURRENT]);
-    m->amp_voltage = pz_proto_get_f32(&buf[PZ_MSG_MEASUREMENT_OFF_AMP_VOLTAGE]);
-    m->status = pz_proto_get_u16(&buf[PZ_MSG_MEASUREMENT_OFF_STATUS]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_STATE_COMMAND_LEN) return 0u;
-    pz_proto_put_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_Q], m->q);
-    pz_proto_put_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_DQ], m->dq);
-    pz_proto_put_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_CHARGE], m->charge);
-    pz_proto_put_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_DCHARGE], m->dcharge);
-    pz_proto_put_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_REFERENCE], m->reference);
-    return PZ_MSG_STATE_COMMAND_LEN;
-}
-
-int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_STATE_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->q = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_Q]);
-    m->dq = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_DQ]);
-    m->charge = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_CHARGE]);
-    m->dcharge = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_DCHARGE]);
-    m->reference = pz_proto_get_f32(&buf[PZ_MSG_STATE_COMMAND_OFF_REFERENCE]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_CONTROL_OUTPUT_LEN) return 0u;
-    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_U], m->u);
-    pz_proto_put_u16(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_STATUS], m->status);
-    pz_proto_put_u32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_TICK], m->tick);
-    return PZ_MSG_CONTROL_OUTPUT_LEN;
-}
-
-int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_OUTPUT_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->u = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_U]);
-    m->status = pz_proto_get_u16(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_STATUS]);
-    m->tick = pz_proto_get_u32(&buf[PZ_MSG_CONTROL_OUTPUT_OFF_TICK]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_CONTROL_REQUEST_LEN) return 0u;
-    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT], m->tip_displacement);
-    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CHARGE], m->charge);
-    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CURRENT], m->current);
-    pz_proto_put_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE], m->reference);
-    return PZ_MSG_CONTROL_REQUEST_LEN;
-}
-
-int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_CONTROL_REQUEST_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->tip_displacement = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT]);
-    m->charge = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CHARGE]);
-    m->current = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_CURRENT]);
-    m->reference = pz_proto_get_f32(&buf[PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_HEARTBEAT_LEN) return 0u;
-    pz_proto_put_u32(&buf[PZ_MSG_HEARTBEAT_OFF_UPTIME], m->uptime);
-    pz_proto_put_u8(&buf[PZ_MSG_HEARTBEAT_OFF_PROTOCOL_VERSION], m->protocol_version);
-    pz_proto_put_u8(&buf[PZ_MSG_HEARTBEAT_OFF_STATE], m->state);
-    return PZ_MSG_HEARTBEAT_LEN;
-}
-
-int pz_msg_heartbeat_decode(pz_msg_heartbeat_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_HEARTBEAT_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->uptime = pz_proto_get_u32(&buf[PZ_MSG_HEARTBEAT_OFF_UPTIME]);
-    m->protocol_version = buf[PZ_MSG_HEARTBEAT_OFF_PROTOCOL_VERSION];
-    m->state = buf[PZ_MSG_HEARTBEAT_OFF_STATE];
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_param_get_encode(const pz_msg_param_get_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_PARAM_GET_LEN) return 0u;
-    pz_proto_put_u8(&buf[PZ_MSG_PARAM_GET_OFF_TARGET], m->target);
-    pz_proto_put_u16(&buf[PZ_MSG_PARAM_GET_OFF_PARAM], m->param);
-    return PZ_MSG_PARAM_GET_LEN;
-}
-
-int pz_msg_param_get_decode(pz_msg_param_get_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_GET_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->target = buf[PZ_MSG_PARAM_GET_OFF_TARGET];
-    m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_GET_OFF_PARAM]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_param_set_encode(const pz_msg_param_set_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_PARAM_SET_LEN) return 0u;
-    pz_proto_put_u8(&buf[PZ_MSG_PARAM_SET_OFF_TARGET], m->target);
-    pz_proto_put_u16(&buf[PZ_MSG_PARAM_SET_OFF_PARAM], m->param);
-    pz_proto_put_f32(&buf[PZ_MSG_PARAM_SET_OFF_VALUE], m->value);
-    return PZ_MSG_PARAM_SET_LEN;
-}
-
-int pz_msg_param_set_decode(pz_msg_param_set_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_SET_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->target = buf[PZ_MSG_PARAM_SET_OFF_TARGET];
-    m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_SET_OFF_PARAM]);
-    m->value = pz_proto_get_f32(&buf[PZ_MSG_PARAM_SET_OFF_VALUE]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_PARAM_VALUE_LEN) return 0u;
-    pz_proto_put_u16(&buf[PZ_MSG_PARAM_VALUE_OFF_PARAM], m->param);
-    pz_proto_put_f32(&buf[PZ_MSG_PARAM_VALUE_OFF_VALUE], m->value);
-    pz_proto_put_u8(&buf[PZ_MSG_PARAM_VALUE_OFF_RESULT], m->result);
-    return PZ_MSG_PARAM_VALUE_LEN;
-}
-
-int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_PARAM_VALUE_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->param = pz_proto_get_u16(&buf[PZ_MSG_PARAM_VALUE_OFF_PARAM]);
-    m->value = pz_proto_get_f32(&buf[PZ_MSG_PARAM_VALUE_OFF_VALUE]);
-    m->result = buf[PZ_MSG_PARAM_VALUE_OFF_RESULT];
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_frontend_sample_encode(const pz_msg_frontend_sample_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_SAMPLE_LEN) return 0u;
-    pz_proto_put_u8(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS], m->flags);
-    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_TIP], m->tip);
-    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE], m->charge);
-    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT], m->current);
-    return PZ_MSG_FRONTEND_SAMPLE_LEN;
-}
-
-int pz_msg_frontend_sample_decode(pz_msg_frontend_sample_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_SAMPLE_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->flags = buf[PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS];
-    m->tip = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_TIP]);
-    m->charge = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE]);
-    m->current = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_frontend_command_encode(const pz_msg_frontend_command_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_COMMAND_LEN) return 0u;
-    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_DAC], m->dac);
-    pz_proto_put_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_STATUS], m->status);
-    return PZ_MSG_FRONTEND_COMMAND_LEN;
-}
-
-int pz_msg_frontend_command_decode(pz_msg_frontend_command_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_COMMAND_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->dac = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_DAC]);
-    m->status = pz_proto_get_u16(&buf[PZ_MSG_FRONTEND_COMMAND_OFF_STATUS]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_frontend_control_encode(const pz_msg_frontend_control_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_FRONTEND_CONTROL_LEN) return 0u;
-    pz_proto_put_u8(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND], m->command);
-    pz_proto_put_u32(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ], m->rate_hz);
-    return PZ_MSG_FRONTEND_CONTROL_LEN;
-}
-
-int pz_msg_frontend_control_decode(pz_msg_frontend_control_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_FRONTEND_CONTROL_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->command = buf[PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND];
-    m->rate_hz = pz_proto_get_u32(&buf[PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_wave_table_encode(const pz_msg_wave_table_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_WAVE_TABLE_LEN) return 0u;
-    pz_proto_put_u16(&buf[PZ_MSG_WAVE_TABLE_OFF_INDEX], m->index);
-    pz_proto_put_u8(&buf[PZ_MSG_WAVE_TABLE_OFF_COUNT], m->count);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V0], m->v0);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V1], m->v1);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V2], m->v2);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V3], m->v3);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V4], m->v4);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V5], m->v5);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V6], m->v6);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V7], m->v7);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V8], m->v8);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V9], m->v9);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V10], m->v10);
-    pz_proto_put_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V11], m->v11);
-    return PZ_MSG_WAVE_TABLE_LEN;
-}
-
-int pz_msg_wave_table_decode(pz_msg_wave_table_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_WAVE_TABLE_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->index = pz_proto_get_u16(&buf[PZ_MSG_WAVE_TABLE_OFF_INDEX]);
-    m->count = buf[PZ_MSG_WAVE_TABLE_OFF_COUNT];
-    m->v0 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V0]);
-    m->v1 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V1]);
-    m->v2 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V2]);
-    m->v3 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V3]);
-    m->v4 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V4]);
-    m->v5 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V5]);
-    m->v6 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V6]);
-    m->v7 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V7]);
-    m->v8 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V8]);
-    m->v9 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V9]);
-    m->v10 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V10]);
-    m->v11 = pz_proto_get_f32(&buf[PZ_MSG_WAVE_TABLE_OFF_V11]);
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_wave_table_read_encode(const pz_msg_wave_table_read_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_WAVE_TABLE_READ_LEN) return 0u;
-    pz_proto_put_u16(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_INDEX], m->index);
-    pz_proto_put_u8(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_COUNT], m->count);
-    return PZ_MSG_WAVE_TABLE_READ_LEN;
-}
-
-int pz_msg_wave_table_read_decode(pz_msg_wave_table_read_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_WAVE_TABLE_READ_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->index = pz_proto_get_u16(&buf[PZ_MSG_WAVE_TABLE_READ_OFF_INDEX]);
-    m->count = buf[PZ_MSG_WAVE_TABLE_READ_OFF_COUNT];
-    return PZ_ERR_OK;
-}
-
-size_t pz_msg_recorder_record_encode(const pz_msg_recorder_record_t *m, uint8_t *buf, size_t cap)
-{
-    if (m == NULL || buf == NULL || cap < PZ_MSG_RECORDER_RECORD_LEN) return 0u;
-    pz_proto_put_u32(&buf[PZ_MSG_RECORDER_RECORD_OFF_INDEX], m->index);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V0], m->v0);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V1], m->v1);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V2], m->v2);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V3], m->v3);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V4], m->v4);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V5], m->v5);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V6], m->v6);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V7], m->v7);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V8], m->v8);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V9], m->v9);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V10], m->v10);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V11], m->v11);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V12], m->v12);
-    pz_proto_put_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V13], m->v13);
-    return PZ_MSG_RECORDER_RECORD_LEN;
-}
-
-int pz_msg_recorder_record_decode(pz_msg_recorder_record_t *m, const uint8_t *buf, size_t len)
-{
-    if (m == NULL || buf == NULL || len != PZ_MSG_RECORDER_RECORD_LEN) return -PZ_ERR_BAD_LENGTH;
-    m->index = pz_proto_get_u32(&buf[PZ_MSG_RECORDER_RECORD_OFF_INDEX]);
-    m->v0 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V0]);
-    m->v1 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V1]);
-    m->v2 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V2]);
-    m->v3 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V3]);
-    m->v4 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V4]);
-    m->v5 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V5]);
-    m->v6 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V6]);
-    m->v7 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V7]);
-    m->v8 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V8]);
-    m->v9 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V9]);
-    m->v10 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V10]);
-    m->v11 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V11]);
-    m->v12 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V12]);
-    m->v13 = pz_proto_get_f32(&buf[PZ_MSG_RECORDER_RECORD_OFF_V13]);
-    return PZ_ERR_OK;
-}
+/* A message's encode and decode (pz/pz_protocol.h) from its field list PZ_MSG_<M>_FIELDS. */
+#define PZ_PROTO_CODEC(s, M, n_fields)                                                      \
+    size_t pz_msg_##s##_encode(const pz_msg_##s##_t *m, uint8_t *buf, size_t cap)          \
+    {                                                                                       \
+        if (m == NULL || buf == NULL || cap < PZ_MSG_##M##_LEN) return 0u;                  \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_PUT)                                                  \
+        return PZ_MSG_##M##_LEN;                                                            \
+    }                                                                                       \
+    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len)             \
+    {                                                                                       \
+        if (m == NULL || buf == NULL || len != PZ_MSG_##M##_LEN) return -PZ_ERR_BAD_LENGTH; \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_GET)                                                  \
+        return PZ_ERR_OK;                                                                   \
+    }
+PZ_MESSAGES(PZ_PROTO_CODEC)
 
 int pz_msg_payload_len(uint8_t msg_id)
 {
+#define PZ_PROTO_CASE_LEN(s, M, n_fields) case PZ_MSG_##M: return (int)PZ_MSG_##M##_LEN;
     switch (msg_id) {
-    case PZ_MSG_FAULT: return (int)PZ_MSG_FAULT_LEN;
-    case PZ_MSG_VOLTAGE_COMMAND: return (int)PZ_MSG_VOLTAGE_COMMAND_LEN;
-    case PZ_MSG_MEASUREMENT: return (int)PZ_MSG_MEASUREMENT_LEN;
-    case PZ_MSG_STATE_COMMAND: return (int)PZ_MSG_STATE_COMMAND_LEN;
-    case PZ_MSG_CONTROL_OUTPUT: return (int)PZ_MSG_CONTROL_OUTPUT_LEN;
-    case PZ_MSG_CONTROL_REQUEST: return (int)PZ_MSG_CONTROL_REQUEST_LEN;
-    case PZ_MSG_HEARTBEAT: return (int)PZ_MSG_HEARTBEAT_LEN;
-    case PZ_MSG_PARAM_GET: return (int)PZ_MSG_PARAM_GET_LEN;
-    case PZ_MSG_PARAM_SET: return (int)PZ_MSG_PARAM_SET_LEN;
-    case PZ_MSG_PARAM_VALUE: return (int)PZ_MSG_PARAM_VALUE_LEN;
-    case PZ_MSG_FRONTEND_SAMPLE: return (int)PZ_MSG_FRONTEND_SAMPLE_LEN;
-    case PZ_MSG_FRONTEND_COMMAND: return (int)PZ_MSG_FRONTEND_COMMAND_LEN;
-    case PZ_MSG_FRONTEND_CONTROL: return (int)PZ_MSG_FRONTEND_CONTROL_LEN;
-    case PZ_MSG_WAVE_TABLE: return (int)PZ_MSG_WAVE_TABLE_LEN;
-    case PZ_MSG_WAVE_TABLE_READ: return (int)PZ_MSG_WAVE_TABLE_READ_LEN;
-    case PZ_MSG_RECORDER_RECORD: return (int)PZ_MSG_RECORDER_RECORD_LEN;
+    PZ_MESSAGES(PZ_PROTO_CASE_LEN)
     default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
 
 int pz_msg_field_count(uint8_t msg_id)
 {
+#define PZ_PROTO_CASE_COUNT(s, M, n_fields) case PZ_MSG_##M: return n_fields;
     switch (msg_id) {
-    case PZ_MSG_FAULT: return 3;
-    case PZ_MSG_VOLTAGE_COMMAND: return 1;
-    case PZ_MSG_MEASUREMENT: return 5;
-    case PZ_MSG_STATE_COMMAND: return 5;
-    case PZ_MSG_CONTROL_OUTPUT: return 3;
-    case PZ_MSG_CONTROL_REQUEST: return 4;
-    case PZ_MSG_HEARTBEAT: return 3;
-    case PZ_MSG_PARAM_GET: return 2;
-    case PZ_MSG_PARAM_SET: return 3;
-    case PZ_MSG_PARAM_VALUE: return 3;
-    case PZ_MSG_FRONTEND_SAMPLE: return 4;
-    case PZ_MSG_FRONTEND_COMMAND: return 2;
-    case PZ_MSG_FRONTEND_CONTROL: return 2;
-    case PZ_MSG_WAVE_TABLE: return 14;
-    case PZ_MSG_WAVE_TABLE_READ: return 2;
-    case PZ_MSG_RECORDER_RECORD: return 15;
+    PZ_MESSAGES(PZ_PROTO_CASE_COUNT)
     default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }
 
+/* The start of a message's case in the word codecs: its struct m, the word index k, and
+ * `short_words` returned when the caller's n_words cannot hold its fields. */
+#define PZ_PROTO_WORDS_CASE(s, M, n_fields, short_words)                                    \
+    case PZ_MSG_##M:                                                                        \
+        if (n_words < n_fields##u) return short_words;                                      \
+        {                                                                                   \
+            pz_msg_##s##_t m;                                                               \
+            size_t k = 0;                                                                   \
+            (void)k;
+
 size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, uint8_t *buf,
                            size_t cap)
 {
+#define PZ_PROTO_CASE_ENCODE_WORDS(s, M, n_fields)                                          \
+    PZ_PROTO_WORDS_CASE(s, M, n_fields, 0u)                                                 \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_FROM_WORD)                                            \
+        return pz_msg_##s##_encode(&m, buf, cap);                                           \
+    }
     if (w == NULL) return 0u;
     switch (msg_id) {
-    case PZ_MSG_FAULT: {
-        pz_msg_fault_t m;
-        if (n_words < 3u) return 0u;
-        m.code = (uint8_t)w[0];
-        m.status = (uint16_t)w[1];
-        m.detail = w[2];
-        return pz_msg_fault_encode(&m, buf, cap);
-    }
-    case PZ_MSG_VOLTAGE_COMMAND: {
-        pz_msg_voltage_command_t m;
-        if (n_words < 1u) return 0u;
-        m.voltage = pz_proto_f32_from_bits(w[0]);
-        return pz_msg_voltage_command_encode(&m, buf, cap);
-    }
-    case PZ_MSG_MEASUREMENT: {
-        pz_msg_measurement_t m;
-        if (n_words < 5u) return 0u;
-        m.tip_displacement = pz_proto_f32_from_bits(w[0]);
-        m.charge = pz_proto_f32_from_bits(w[1]);
-        m.current = pz_proto_f32_from_bits(w[2]);
-        m.amp_voltage = pz_proto_f32_from_bits(w[3]);
-        m.status = (uint16_t)w[4];
-        return pz_msg_measurement_encode(&m, buf, cap);
-    }
-    case PZ_MSG_STATE_COMMAND: {
-        pz_msg_state_command_t m;
-        if (n_words < 5u) return 0u;
-        m.q = pz_proto_f32_from_bits(w[0]);
-        m.dq = pz_proto_f32_from_bits(w[1]);
-        m.charge = pz_proto_f32_from_bits(w[2]);
-        m.dcharge = pz_proto_f32_from_bits(w[3]);
-        m.reference = pz_proto_f32_from_bits(w[4]);
-        return pz_msg_state_command_encode(&m, buf, cap);
-    }
-    case PZ_MSG_CONTROL_OUTPUT: {
-        pz_msg_control_output_t m;
-        if (n_words < 3u) return 0u;
-        m.u = pz_proto_f32_from_bits(w[0]);
-        m.status = (uint16_t)w[1];
-        m.tick = w[2];
-        return pz_msg_control_output_encode(&m, buf, cap);
-    }
-    case PZ_MSG_CONTROL_REQUEST: {
-        pz_msg_control_request_t m;
-        if (n_words < 4u) return 0u;
-        m.tip_displacement = pz_proto_f32_from_bits(w[0]);
-        m.charge = pz_proto_f32_from_bits(w[1]);
-        m.current = pz_proto_f32_from_bits(w[2]);
-        m.reference = pz_proto_f32_from_bits(w[3]);
-        return pz_msg_control_request_encode(&m, buf, cap);
-    }
-    case PZ_MSG_HEARTBEAT: {
-        pz_msg_heartbeat_t m;
-        if (n_words < 3u) return 0u;
-        m.uptime = w[0];
-        m.protocol_version = (uint8_t)w[1];
-        m.state = (uint8_t)w[2];
-        return pz_msg_heartbeat_encode(&m, buf, cap);
-    }
-    case PZ_MSG_PARAM_GET: {
-        pz_msg_param_get_t m;
-        if (n_words < 2u) return 0u;
-        m.target = (uint8_t)w[0];
-        m.param = (uint16_t)w[1];
-        return pz_msg_param_get_encode(&m, buf, cap);
-    }
-    case PZ_MSG_PARAM_SET: {
-        pz_msg_param_set_t m;
-        if (n_words < 3u) return 0u;
-        m.target = (uint8_t)w[0];
-        m.param = (uint16_t)w[1];
-        m.value = pz_proto_f32_from_bits(w[2]);
-        return pz_msg_param_set_encode(&m, buf, cap);
-    }
-    case PZ_MSG_PARAM_VALUE: {
-        pz_msg_param_value_t m;
-        if (n_words < 3u) return 0u;
-        m.param = (uint16_t)w[0];
-        m.value = pz_proto_f32_from_bits(w[1]);
-        m.result = (uint8_t)w[2];
-        return pz_msg_param_value_encode(&m, buf, cap);
-    }
-    case PZ_MSG_FRONTEND_SAMPLE: {
-        pz_msg_frontend_sample_t m;
-        if (n_words < 4u) return 0u;
-        m.flags = (uint8_t)w[0];
-        m.tip = (uint16_t)w[1];
-        m.charge = (uint16_t)w[2];
-        m.current = (uint16_t)w[3];
-        return pz_msg_frontend_sample_encode(&m, buf, cap);
-    }
-    case PZ_MSG_FRONTEND_COMMAND: {
-        pz_msg_frontend_command_t m;
-        if (n_words < 2u) return 0u;
-        m.dac = (uint16_t)w[0];
-        m.status = (uint16_t)w[1];
-        return pz_msg_frontend_command_encode(&m, buf, cap);
-    }
-    case PZ_MSG_FRONTEND_CONTROL: {
-        pz_msg_frontend_control_t m;
-        if (n_words < 2u) return 0u;
-        m.command = (uint8_t)w[0];
-        m.rate_hz = w[1];
-        return pz_msg_frontend_control_encode(&m, buf, cap);
-    }
-    case PZ_MSG_WAVE_TABLE: {
-        pz_msg_wave_table_t m;
-        if (n_words < 14u) return 0u;
-        m.index = (uint16_t)w[0];
-        m.count = (uint8_t)w[1];
-        m.v0 = pz_proto_f32_from_bits(w[2]);
-        m.v1 = pz_proto_f32_from_bits(w[3]);
-        m.v2 = pz_proto_f32_from_bits(w[4]);
-        m.v3 = pz_proto_f32_from_bits(w[5]);
-        m.v4 = pz_proto_f32_from_bits(w[6]);
-        m.v5 = pz_proto_f32_from_bits(w[7]);
-        m.v6 = pz_proto_f32_from_bits(w[8]);
-        m.v7 = pz_proto_f32_from_bits(w[9]);
-        m.v8 = pz_proto_f32_from_bits(w[10]);
-        m.v9 = pz_proto_f32_from_bits(w[11]);
-        m.v10 = pz_proto_f32_from_bits(w[12]);
-        m.v11 = pz_proto_f32_from_bits(w[13]);
-        return pz_msg_wave_table_encode(&m, buf, cap);
-    }
-    case PZ_MSG_WAVE_TABLE_READ: {
-        pz_msg_wave_table_read_t m;
-        if (n_words < 2u) return 0u;
-        m.index = (uint16_t)w[0];
-        m.count = (uint8_t)w[1];
-        return pz_msg_wave_table_read_encode(&m, buf, cap);
-    }
-    case PZ_MSG_RECORDER_RECORD: {
-        pz_msg_recorder_record_t m;
-        if (n_words < 15u) return 0u;
-        m.index = w[0];
-        m.v0 = pz_proto_f32_from_bits(w[1]);
-        m.v1 = pz_proto_f32_from_bits(w[2]);
-        m.v2 = pz_proto_f32_from_bits(w[3]);
-        m.v3 = pz_proto_f32_from_bits(w[4]);
-        m.v4 = pz_proto_f32_from_bits(w[5]);
-        m.v5 = pz_proto_f32_from_bits(w[6]);
-        m.v6 = pz_proto_f32_from_bits(w[7]);
-        m.v7 = pz_proto_f32_from_bits(w[8]);
-        m.v8 = pz_proto_f32_from_bits(w[9]);
-        m.v9 = pz_proto_f32_from_bits(w[10]);
-        m.v10 = pz_proto_f32_from_bits(w[11]);
-        m.v11 = pz_proto_f32_from_bits(w[12]);
-        m.v12 = pz_proto_f32_from_bits(w[13]);
-        m.v13 = pz_proto_f32_from_bits(w[14]);
-        return pz_msg_recorder_record_encode(&m, buf, cap);
-    }
+    PZ_MESSAGES(PZ_PROTO_CASE_ENCODE_WORDS)
     default: return 0u;
     }
 }
@@ -583,207 +124,16 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
 int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
                         size_t n_words)
 {
+#define PZ_PROTO_CASE_DECODE_WORDS(s, M, n_fields)                                          \
+    PZ_PROTO_WORDS_CASE(s, M, n_fields, -PZ_ERR_BAD_LENGTH)                                 \
+        const int rc = pz_msg_##s##_decode(&m, buf, len);                                   \
+        if (rc != PZ_ERR_OK) return rc;                                                     \
+        PZ_MSG_##M##_FIELDS(PZ_PROTO_TO_WORD)                                              \
+        return PZ_ERR_OK;                                                                   \
+    }
     if (w == NULL) return -PZ_ERR_BAD_LENGTH;
     switch (msg_id) {
-    case PZ_MSG_FAULT: {
-        pz_msg_fault_t m;
-        int rc;
-        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_fault_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.code;
-        w[1] = (uint32_t)m.status;
-        w[2] = m.detail;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_VOLTAGE_COMMAND: {
-        pz_msg_voltage_command_t m;
-        int rc;
-        if (n_words < 1u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_voltage_command_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = pz_proto_f32_to_bits(m.voltage);
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_MEASUREMENT: {
-        pz_msg_measurement_t m;
-        int rc;
-        if (n_words < 5u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_measurement_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = pz_proto_f32_to_bits(m.tip_displacement);
-        w[1] = pz_proto_f32_to_bits(m.charge);
-        w[2] = pz_proto_f32_to_bits(m.current);
-        w[3] = pz_proto_f32_to_bits(m.amp_voltage);
-        w[4] = (uint32_t)m.status;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_STATE_COMMAND: {
-        pz_msg_state_command_t m;
-        int rc;
-        if (n_words < 5u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_state_command_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = pz_proto_f32_to_bits(m.q);
-        w[1] = pz_proto_f32_to_bits(m.dq);
-        w[2] = pz_proto_f32_to_bits(m.charge);
-        w[3] = pz_proto_f32_to_bits(m.dcharge);
-        w[4] = pz_proto_f32_to_bits(m.reference);
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_CONTROL_OUTPUT: {
-        pz_msg_control_output_t m;
-        int rc;
-        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_control_output_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = pz_proto_f32_to_bits(m.u);
-        w[1] = (uint32_t)m.status;
-        w[2] = m.tick;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_CONTROL_REQUEST: {
-        pz_msg_control_request_t m;
-        int rc;
-        if (n_words < 4u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_control_request_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = pz_proto_f32_to_bits(m.tip_displacement);
-        w[1] = pz_proto_f32_to_bits(m.charge);
-        w[2] = pz_proto_f32_to_bits(m.current);
-        w[3] = pz_proto_f32_to_bits(m.reference);
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_HEARTBEAT: {
-        pz_msg_heartbeat_t m;
-        int rc;
-        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_heartbeat_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = m.uptime;
-        w[1] = (uint32_t)m.protocol_version;
-        w[2] = (uint32_t)m.state;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_PARAM_GET: {
-        pz_msg_param_get_t m;
-        int rc;
-        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_param_get_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.target;
-        w[1] = (uint32_t)m.param;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_PARAM_SET: {
-        pz_msg_param_set_t m;
-        int rc;
-        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_param_set_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.target;
-        w[1] = (uint32_t)m.param;
-        w[2] = pz_proto_f32_to_bits(m.value);
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_PARAM_VALUE: {
-        pz_msg_param_value_t m;
-        int rc;
-        if (n_words < 3u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_param_value_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.param;
-        w[1] = pz_proto_f32_to_bits(m.value);
-        w[2] = (uint32_t)m.result;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_FRONTEND_SAMPLE: {
-        pz_msg_frontend_sample_t m;
-        int rc;
-        if (n_words < 4u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_frontend_sample_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.flags;
-        w[1] = (uint32_t)m.tip;
-        w[2] = (uint32_t)m.charge;
-        w[3] = (uint32_t)m.current;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_FRONTEND_COMMAND: {
-        pz_msg_frontend_command_t m;
-        int rc;
-        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_frontend_command_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.dac;
-        w[1] = (uint32_t)m.status;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_FRONTEND_CONTROL: {
-        pz_msg_frontend_control_t m;
-        int rc;
-        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_frontend_control_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.command;
-        w[1] = m.rate_hz;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_WAVE_TABLE: {
-        pz_msg_wave_table_t m;
-        int rc;
-        if (n_words < 14u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_wave_table_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.index;
-        w[1] = (uint32_t)m.count;
-        w[2] = pz_proto_f32_to_bits(m.v0);
-        w[3] = pz_proto_f32_to_bits(m.v1);
-        w[4] = pz_proto_f32_to_bits(m.v2);
-        w[5] = pz_proto_f32_to_bits(m.v3);
-        w[6] = pz_proto_f32_to_bits(m.v4);
-        w[7] = pz_proto_f32_to_bits(m.v5);
-        w[8] = pz_proto_f32_to_bits(m.v6);
-        w[9] = pz_proto_f32_to_bits(m.v7);
-        w[10] = pz_proto_f32_to_bits(m.v8);
-        w[11] = pz_proto_f32_to_bits(m.v9);
-        w[12] = pz_proto_f32_to_bits(m.v10);
-        w[13] = pz_proto_f32_to_bits(m.v11);
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_WAVE_TABLE_READ: {
-        pz_msg_wave_table_read_t m;
-        int rc;
-        if (n_words < 2u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_wave_table_read_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = (uint32_t)m.index;
-        w[1] = (uint32_t)m.count;
-        return PZ_ERR_OK;
-    }
-    case PZ_MSG_RECORDER_RECORD: {
-        pz_msg_recorder_record_t m;
-        int rc;
-        if (n_words < 15u) return -PZ_ERR_BAD_LENGTH;
-        rc = pz_msg_recorder_record_decode(&m, buf, len);
-        if (rc != PZ_ERR_OK) return rc;
-        w[0] = m.index;
-        w[1] = pz_proto_f32_to_bits(m.v0);
-        w[2] = pz_proto_f32_to_bits(m.v1);
-        w[3] = pz_proto_f32_to_bits(m.v2);
-        w[4] = pz_proto_f32_to_bits(m.v3);
-        w[5] = pz_proto_f32_to_bits(m.v4);
-        w[6] = pz_proto_f32_to_bits(m.v5);
-        w[7] = pz_proto_f32_to_bits(m.v6);
-        w[8] = pz_proto_f32_to_bits(m.v7);
-        w[9] = pz_proto_f32_to_bits(m.v8);
-        w[10] = pz_proto_f32_to_bits(m.v9);
-        w[11] = pz_proto_f32_to_bits(m.v10);
-        w[12] = pz_proto_f32_to_bits(m.v11);
-        w[13] = pz_proto_f32_to_bits(m.v12);
-        w[14] = pz_proto_f32_to_bits(m.v13);
-        return PZ_ERR_OK;
-    }
+    PZ_MESSAGES(PZ_PROTO_CASE_DECODE_WORDS)
     default: return -PZ_ERR_UNKNOWN_MSG;
     }
 }

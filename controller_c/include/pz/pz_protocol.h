@@ -119,108 +119,57 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 
 #define PZ_MSG_FIELDS_MAX 15u
 
+/* Every message below has, besides its id PZ_MSG_<M> and payload size PZ_MSG_<M>_LEN:
+ *  - PZ_MSG_<M>_FIELDS(X): its fields in wire order, X(wire type, member, byte offset)
+ *    (wire types u8 u16 u32 i16 i32 f32, little-endian);
+ *  - PZ_CAN_<M>_FRAMES(X): its CAN frames, X(frame index, can_id, DLC), and
+ *    PZ_CAN_<M>_SIGNALS(X): X(member, frame index, start bit, bits, signed, float32,
+ *    scale, offset): raw = (value - offset) / scale, or the IEEE-754 float32 bits when
+ *    float32 is 1 (scale 1, offset 0);
+ *  - the struct pz_msg_<m>_t and its codec, declared by PZ_MSG_CODEC_DECL(m). */
+
+/**
+ * @brief Declares a message's payload codec:
+ * - `size_t pz_msg_<m>_encode(const pz_msg_<m>_t *m, uint8_t *buf, size_t cap)`: the
+ *   payload of *m into buf. Returns PZ_MSG_<M>_LEN, or 0 if cap is too small or NULL.
+ * - `int pz_msg_<m>_decode(pz_msg_<m>_t *m, const uint8_t *buf, size_t len)`: buf -> *m.
+ *   Returns PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_<M>_LEN or NULL.
+ * @param s the message's snake_case name
+ */
+#define PZ_MSG_CODEC_DECL(s)                                                            \
+    size_t pz_msg_##s##_encode(const pz_msg_##s##_t *m, uint8_t *buf, size_t cap);     \
+    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len);
+
 /* ---- Fault (0x01): A node reports an error or fault (also used as an unsolicited status report). */
 #define PZ_MSG_FAULT 0x01u
 #define PZ_MSG_FAULT_LEN 7u
-#define PZ_MSG_FAULT_OFF_CODE 0u
-#define PZ_MSG_FAULT_OFF_STATUS 1u
-#define PZ_MSG_FAULT_OFF_DETAIL 3u
-#define PZ_CAN_FAULT_F0_ID 0x01u
-#define PZ_CAN_FAULT_F0_DLC 8u
-#define PZ_CAN_FAULT_CODE_FRAME 0u
-#define PZ_CAN_FAULT_CODE_START 8u
-#define PZ_CAN_FAULT_CODE_BITS 8u
-#define PZ_CAN_FAULT_CODE_SIGNED 0
-#define PZ_CAN_FAULT_CODE_SCALE 1.0f
-#define PZ_CAN_FAULT_CODE_OFFSET 0.0f
-#define PZ_CAN_FAULT_STATUS_FRAME 0u
-#define PZ_CAN_FAULT_STATUS_START 16u
-#define PZ_CAN_FAULT_STATUS_BITS 16u
-#define PZ_CAN_FAULT_STATUS_SIGNED 0
-#define PZ_CAN_FAULT_STATUS_SCALE 1.0f
-#define PZ_CAN_FAULT_STATUS_OFFSET 0.0f
-#define PZ_CAN_FAULT_DETAIL_FRAME 0u
-#define PZ_CAN_FAULT_DETAIL_START 32u
-#define PZ_CAN_FAULT_DETAIL_BITS 32u
-#define PZ_CAN_FAULT_DETAIL_SIGNED 0
-#define PZ_CAN_FAULT_DETAIL_SCALE 1.0f
-#define PZ_CAN_FAULT_DETAIL_OFFSET 0.0f
+#define PZ_MSG_FAULT_FIELDS(X) X(u8, code, 0u) X(u16, status, 1u) X(u32, detail, 3u)
+#define PZ_CAN_FAULT_FRAMES(X) X(0u, 0x01u, 8u)
+#define PZ_CAN_FAULT_SIGNALS(X) X(code, 0u, 8u, 8u, 0, 0, 1.0f, 0.0f) X(status, 0u, 16u, 16u, 0, 0, 1.0f, 0.0f) X(detail, 0u, 32u, 32u, 0, 0, 1.0f, 0.0f)
 typedef struct {
     uint8_t code; /**< error code (errors table) */
     uint16_t status; /**< sender's status word (status_bits) */
     uint32_t detail; /**< code-specific detail (e.g. the offending msg id, counter value) */
 } pz_msg_fault_t;
-/** @brief Payload of Fault into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_FAULT_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_fault_encode(const pz_msg_fault_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FAULT_LEN or NULL. */
-int pz_msg_fault_decode(pz_msg_fault_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(fault)
 
 /* ---- VoltageCommand (0x02): Host -> amplifier: the output voltage for this period. Feeds the watchdog. */
 #define PZ_MSG_VOLTAGE_COMMAND 0x02u
 #define PZ_MSG_VOLTAGE_COMMAND_LEN 4u
-#define PZ_MSG_VOLTAGE_COMMAND_OFF_VOLTAGE 0u
-#define PZ_CAN_VOLTAGE_COMMAND_F0_ID 0x02u
-#define PZ_CAN_VOLTAGE_COMMAND_F0_DLC 4u
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_FRAME 0u
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_START 8u
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_BITS 21u
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_SIGNED 1
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_SCALE 0.0001f
-#define PZ_CAN_VOLTAGE_COMMAND_VOLTAGE_OFFSET 0.0f
+#define PZ_MSG_VOLTAGE_COMMAND_FIELDS(X) X(f32, voltage, 0u)
+#define PZ_CAN_VOLTAGE_COMMAND_FRAMES(X) X(0u, 0x02u, 4u)
+#define PZ_CAN_VOLTAGE_COMMAND_SIGNALS(X) X(voltage, 0u, 8u, 21u, 1, 0, 0.0001f, 0.0f)
 typedef struct {
     float voltage; /**< commanded amplifier output [V] */
 } pz_msg_voltage_command_t;
-/** @brief Payload of VoltageCommand into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_VOLTAGE_COMMAND_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_voltage_command_encode(const pz_msg_voltage_command_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_VOLTAGE_COMMAND_LEN or NULL. */
-int pz_msg_voltage_command_decode(pz_msg_voltage_command_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(voltage_command)
 
 /* ---- Measurement (0x03): DAQ -> host: one sample of the sensors and the amplifier monitors. */
 #define PZ_MSG_MEASUREMENT 0x03u
 #define PZ_MSG_MEASUREMENT_LEN 18u
-#define PZ_MSG_MEASUREMENT_OFF_TIP_DISPLACEMENT 0u
-#define PZ_MSG_MEASUREMENT_OFF_CHARGE 4u
-#define PZ_MSG_MEASUREMENT_OFF_CURRENT 8u
-#define PZ_MSG_MEASUREMENT_OFF_AMP_VOLTAGE 12u
-#define PZ_MSG_MEASUREMENT_OFF_STATUS 16u
-#define PZ_CAN_MEASUREMENT_F0_ID 0x03u
-#define PZ_CAN_MEASUREMENT_F0_DLC 7u
-#define PZ_CAN_MEASUREMENT_F1_ID 0x04u
-#define PZ_CAN_MEASUREMENT_F1_DLC 8u
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_FRAME 0u
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_START 8u
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_BITS 21u
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_SIGNED 1
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_SCALE 1e-09f
-#define PZ_CAN_MEASUREMENT_TIP_DISPLACEMENT_OFFSET 0.0f
-#define PZ_CAN_MEASUREMENT_CHARGE_FRAME 0u
-#define PZ_CAN_MEASUREMENT_CHARGE_START 29u
-#define PZ_CAN_MEASUREMENT_CHARGE_BITS 21u
-#define PZ_CAN_MEASUREMENT_CHARGE_SIGNED 1
-#define PZ_CAN_MEASUREMENT_CHARGE_SCALE 1e-10f
-#define PZ_CAN_MEASUREMENT_CHARGE_OFFSET 0.0f
-#define PZ_CAN_MEASUREMENT_CURRENT_FRAME 1u
-#define PZ_CAN_MEASUREMENT_CURRENT_START 8u
-#define PZ_CAN_MEASUREMENT_CURRENT_BITS 15u
-#define PZ_CAN_MEASUREMENT_CURRENT_SIGNED 1
-#define PZ_CAN_MEASUREMENT_CURRENT_SCALE 1e-06f
-#define PZ_CAN_MEASUREMENT_CURRENT_OFFSET 0.0f
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_FRAME 1u
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_START 23u
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_BITS 18u
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_SIGNED 1
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_SCALE 0.001f
-#define PZ_CAN_MEASUREMENT_AMP_VOLTAGE_OFFSET 0.0f
-#define PZ_CAN_MEASUREMENT_STATUS_FRAME 1u
-#define PZ_CAN_MEASUREMENT_STATUS_START 41u
-#define PZ_CAN_MEASUREMENT_STATUS_BITS 16u
-#define PZ_CAN_MEASUREMENT_STATUS_SIGNED 0
-#define PZ_CAN_MEASUREMENT_STATUS_SCALE 1.0f
-#define PZ_CAN_MEASUREMENT_STATUS_OFFSET 0.0f
+#define PZ_MSG_MEASUREMENT_FIELDS(X) X(f32, tip_displacement, 0u) X(f32, charge, 4u) X(f32, current, 8u) X(f32, amp_voltage, 12u) X(u16, status, 16u)
+#define PZ_CAN_MEASUREMENT_FRAMES(X) X(0u, 0x03u, 7u) X(1u, 0x04u, 8u)
+#define PZ_CAN_MEASUREMENT_SIGNALS(X) X(tip_displacement, 0u, 8u, 21u, 1, 0, 1e-09f, 0.0f) X(charge, 0u, 29u, 21u, 1, 0, 1e-10f, 0.0f) X(current, 1u, 8u, 15u, 1, 0, 1e-06f, 0.0f) X(amp_voltage, 1u, 23u, 18u, 1, 0, 0.001f, 0.0f) X(status, 1u, 41u, 16u, 0, 0, 1.0f, 0.0f)
 typedef struct {
     float tip_displacement; /**< beam tip displacement (displacement sensor) [m] */
     float charge; /**< patch charge (charge amplifier) [C] */
@@ -228,21 +177,12 @@ typedef struct {
     float amp_voltage; /**< amplifier output voltage monitor [V] */
     uint16_t status; /**< sender's status word (status_bits) */
 } pz_msg_measurement_t;
-/** @brief Payload of Measurement into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_MEASUREMENT_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_measurement_encode(const pz_msg_measurement_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_MEASUREMENT_LEN or NULL. */
-int pz_msg_measurement_decode(pz_msg_measurement_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(measurement)
 
 /* ---- StateCommand (0x08): Host -> firmware: observer state and reference for one controller step (serial only). */
 #define PZ_MSG_STATE_COMMAND 0x08u
 #define PZ_MSG_STATE_COMMAND_LEN 20u
-#define PZ_MSG_STATE_COMMAND_OFF_Q 0u
-#define PZ_MSG_STATE_COMMAND_OFF_DQ 4u
-#define PZ_MSG_STATE_COMMAND_OFF_CHARGE 8u
-#define PZ_MSG_STATE_COMMAND_OFF_DCHARGE 12u
-#define PZ_MSG_STATE_COMMAND_OFF_REFERENCE 16u
+#define PZ_MSG_STATE_COMMAND_FIELDS(X) X(f32, q, 0u) X(f32, dq, 4u) X(f32, charge, 8u) X(f32, dcharge, 12u) X(f32, reference, 16u)
 typedef struct {
     float q; /**< x[0]: tip displacement [m] */
     float dq; /**< x[1]: tip velocity [m/s] */
@@ -250,262 +190,118 @@ typedef struct {
     float dcharge; /**< x[3]: charge rate [A] */
     float reference; /**< r: displacement reference [m] */
 } pz_msg_state_command_t;
-/** @brief Payload of StateCommand into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_STATE_COMMAND_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_state_command_encode(const pz_msg_state_command_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_STATE_COMMAND_LEN or NULL. */
-int pz_msg_state_command_decode(pz_msg_state_command_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(state_command)
 
 /* ---- ControlOutput (0x09): Firmware -> host: the controller's output for the StateCommand / ControlRequest with the same seq (serial only). */
 #define PZ_MSG_CONTROL_OUTPUT 0x09u
 #define PZ_MSG_CONTROL_OUTPUT_LEN 10u
-#define PZ_MSG_CONTROL_OUTPUT_OFF_U 0u
-#define PZ_MSG_CONTROL_OUTPUT_OFF_STATUS 4u
-#define PZ_MSG_CONTROL_OUTPUT_OFF_TICK 6u
+#define PZ_MSG_CONTROL_OUTPUT_FIELDS(X) X(f32, u, 0u) X(u16, status, 4u) X(u32, tick, 6u)
 typedef struct {
     float u; /**< controller output voltage [V] */
     uint16_t status; /**< status word (status_bits) */
     uint32_t tick; /**< firmware control tick of this step [tick] */
 } pz_msg_control_output_t;
-/** @brief Payload of ControlOutput into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_CONTROL_OUTPUT_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_control_output_encode(const pz_msg_control_output_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_OUTPUT_LEN or NULL. */
-int pz_msg_control_output_decode(pz_msg_control_output_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(control_output)
 
 /* ---- ControlRequest (0x0A): Host -> firmware: one sample of the sensors and the reference; the firmware runs observer + controller and answers ControlOutput with the same seq (serial only). */
 #define PZ_MSG_CONTROL_REQUEST 0x0Au
 #define PZ_MSG_CONTROL_REQUEST_LEN 16u
-#define PZ_MSG_CONTROL_REQUEST_OFF_TIP_DISPLACEMENT 0u
-#define PZ_MSG_CONTROL_REQUEST_OFF_CHARGE 4u
-#define PZ_MSG_CONTROL_REQUEST_OFF_CURRENT 8u
-#define PZ_MSG_CONTROL_REQUEST_OFF_REFERENCE 12u
+#define PZ_MSG_CONTROL_REQUEST_FIELDS(X) X(f32, tip_displacement, 0u) X(f32, charge, 4u) X(f32, current, 8u) X(f32, reference, 12u)
 typedef struct {
     float tip_displacement; /**< y[0]: measured beam tip displacement [m] */
     float charge; /**< y[1]: measured patch charge [C] */
     float current; /**< y[2]: measured charge rate (amplifier current) [A] */
     float reference; /**< r: displacement reference [m] */
 } pz_msg_control_request_t;
-/** @brief Payload of ControlRequest into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_CONTROL_REQUEST_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_control_request_encode(const pz_msg_control_request_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_CONTROL_REQUEST_LEN or NULL. */
-int pz_msg_control_request_decode(pz_msg_control_request_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(control_request)
 
 /* ---- Heartbeat (0x10): Every node, both ways, every 100 ms (at least 5 per LINK_LOST timeout). */
 #define PZ_MSG_HEARTBEAT 0x10u
 #define PZ_MSG_HEARTBEAT_LEN 6u
-#define PZ_MSG_HEARTBEAT_OFF_UPTIME 0u
-#define PZ_MSG_HEARTBEAT_OFF_PROTOCOL_VERSION 4u
-#define PZ_MSG_HEARTBEAT_OFF_STATE 5u
-#define PZ_CAN_HEARTBEAT_F0_ID 0x10u
-#define PZ_CAN_HEARTBEAT_F0_DLC 7u
-#define PZ_CAN_HEARTBEAT_UPTIME_FRAME 0u
-#define PZ_CAN_HEARTBEAT_UPTIME_START 8u
-#define PZ_CAN_HEARTBEAT_UPTIME_BITS 32u
-#define PZ_CAN_HEARTBEAT_UPTIME_SIGNED 0
-#define PZ_CAN_HEARTBEAT_UPTIME_SCALE 1.0f
-#define PZ_CAN_HEARTBEAT_UPTIME_OFFSET 0.0f
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_FRAME 0u
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_START 40u
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_BITS 8u
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_SIGNED 0
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_SCALE 1.0f
-#define PZ_CAN_HEARTBEAT_PROTOCOL_VERSION_OFFSET 0.0f
-#define PZ_CAN_HEARTBEAT_STATE_FRAME 0u
-#define PZ_CAN_HEARTBEAT_STATE_START 48u
-#define PZ_CAN_HEARTBEAT_STATE_BITS 8u
-#define PZ_CAN_HEARTBEAT_STATE_SIGNED 0
-#define PZ_CAN_HEARTBEAT_STATE_SCALE 1.0f
-#define PZ_CAN_HEARTBEAT_STATE_OFFSET 0.0f
+#define PZ_MSG_HEARTBEAT_FIELDS(X) X(u32, uptime, 0u) X(u8, protocol_version, 4u) X(u8, state, 5u)
+#define PZ_CAN_HEARTBEAT_FRAMES(X) X(0u, 0x10u, 7u)
+#define PZ_CAN_HEARTBEAT_SIGNALS(X) X(uptime, 0u, 8u, 32u, 0, 0, 1.0f, 0.0f) X(protocol_version, 0u, 40u, 8u, 0, 0, 1.0f, 0.0f) X(state, 0u, 48u, 8u, 0, 0, 1.0f, 0.0f)
 typedef struct {
     uint32_t uptime; /**< sender's uptime (wraps after 49.7 days) [ms] */
     uint8_t protocol_version; /**< the sender's [protocol].version */
     uint8_t state; /**< node state: 0 init, 1 idle (0 V), 2 running, 3 faulted */
 } pz_msg_heartbeat_t;
-/** @brief Payload of Heartbeat into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_HEARTBEAT_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_heartbeat_encode(const pz_msg_heartbeat_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_HEARTBEAT_LEN or NULL. */
-int pz_msg_heartbeat_decode(pz_msg_heartbeat_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(heartbeat)
 
 /* ---- ParamGet (0x20): Host -> node: read a parameter; the node answers with ParamValue. */
 #define PZ_MSG_PARAM_GET 0x20u
 #define PZ_MSG_PARAM_GET_LEN 3u
-#define PZ_MSG_PARAM_GET_OFF_TARGET 0u
-#define PZ_MSG_PARAM_GET_OFF_PARAM 1u
-#define PZ_CAN_PARAM_GET_F0_ID 0x20u
-#define PZ_CAN_PARAM_GET_F0_DLC 4u
-#define PZ_CAN_PARAM_GET_TARGET_FRAME 0u
-#define PZ_CAN_PARAM_GET_TARGET_START 8u
-#define PZ_CAN_PARAM_GET_TARGET_BITS 8u
-#define PZ_CAN_PARAM_GET_TARGET_SIGNED 0
-#define PZ_CAN_PARAM_GET_TARGET_SCALE 1.0f
-#define PZ_CAN_PARAM_GET_TARGET_OFFSET 0.0f
-#define PZ_CAN_PARAM_GET_PARAM_FRAME 0u
-#define PZ_CAN_PARAM_GET_PARAM_START 16u
-#define PZ_CAN_PARAM_GET_PARAM_BITS 16u
-#define PZ_CAN_PARAM_GET_PARAM_SIGNED 0
-#define PZ_CAN_PARAM_GET_PARAM_SCALE 1.0f
-#define PZ_CAN_PARAM_GET_PARAM_OFFSET 0.0f
+#define PZ_MSG_PARAM_GET_FIELDS(X) X(u8, target, 0u) X(u16, param, 1u)
+#define PZ_CAN_PARAM_GET_FRAMES(X) X(0u, 0x20u, 4u)
+#define PZ_CAN_PARAM_GET_SIGNALS(X) X(target, 0u, 8u, 8u, 0, 0, 1.0f, 0.0f) X(param, 0u, 16u, 16u, 0, 0, 1.0f, 0.0f)
 typedef struct {
     uint8_t target; /**< addressed node id */
     uint16_t param; /**< parameter id (params table) */
 } pz_msg_param_get_t;
-/** @brief Payload of ParamGet into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_PARAM_GET_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_param_get_encode(const pz_msg_param_get_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_GET_LEN or NULL. */
-int pz_msg_param_get_decode(pz_msg_param_get_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(param_get)
 
 /* ---- ParamSet (0x21): Host -> node: write a parameter; the node answers with ParamValue (the value now in effect). */
 #define PZ_MSG_PARAM_SET 0x21u
 #define PZ_MSG_PARAM_SET_LEN 7u
-#define PZ_MSG_PARAM_SET_OFF_TARGET 0u
-#define PZ_MSG_PARAM_SET_OFF_PARAM 1u
-#define PZ_MSG_PARAM_SET_OFF_VALUE 3u
-#define PZ_CAN_PARAM_SET_F0_ID 0x21u
-#define PZ_CAN_PARAM_SET_F0_DLC 8u
-#define PZ_CAN_PARAM_SET_TARGET_FRAME 0u
-#define PZ_CAN_PARAM_SET_TARGET_START 8u
-#define PZ_CAN_PARAM_SET_TARGET_BITS 8u
-#define PZ_CAN_PARAM_SET_TARGET_SIGNED 0
-#define PZ_CAN_PARAM_SET_TARGET_SCALE 1.0f
-#define PZ_CAN_PARAM_SET_TARGET_OFFSET 0.0f
-#define PZ_CAN_PARAM_SET_PARAM_FRAME 0u
-#define PZ_CAN_PARAM_SET_PARAM_START 16u
-#define PZ_CAN_PARAM_SET_PARAM_BITS 16u
-#define PZ_CAN_PARAM_SET_PARAM_SIGNED 0
-#define PZ_CAN_PARAM_SET_PARAM_SCALE 1.0f
-#define PZ_CAN_PARAM_SET_PARAM_OFFSET 0.0f
-#define PZ_CAN_PARAM_SET_VALUE_FRAME 0u
-#define PZ_CAN_PARAM_SET_VALUE_START 32u
-#define PZ_CAN_PARAM_SET_VALUE_BITS 32u
-#define PZ_CAN_PARAM_SET_VALUE_SIGNED 1
-#define PZ_CAN_PARAM_SET_VALUE_FLOAT 1 /* IEEE-754 float32 */
+#define PZ_MSG_PARAM_SET_FIELDS(X) X(u8, target, 0u) X(u16, param, 1u) X(f32, value, 3u)
+#define PZ_CAN_PARAM_SET_FRAMES(X) X(0u, 0x21u, 8u)
+#define PZ_CAN_PARAM_SET_SIGNALS(X) X(target, 0u, 8u, 8u, 0, 0, 1.0f, 0.0f) X(param, 0u, 16u, 16u, 0, 0, 1.0f, 0.0f) X(value, 0u, 32u, 32u, 1, 1, 1.0f, 0.0f)
 typedef struct {
     uint8_t target; /**< addressed node id */
     uint16_t param; /**< parameter id (params table) */
     float value; /**< new value (unit of the parameter) */
 } pz_msg_param_set_t;
-/** @brief Payload of ParamSet into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_PARAM_SET_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_param_set_encode(const pz_msg_param_set_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_SET_LEN or NULL. */
-int pz_msg_param_set_decode(pz_msg_param_set_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(param_set)
 
 /* ---- ParamValue (0x22): Node -> host: a parameter's value, answer to ParamGet / ParamSet. */
 #define PZ_MSG_PARAM_VALUE 0x22u
 #define PZ_MSG_PARAM_VALUE_LEN 7u
-#define PZ_MSG_PARAM_VALUE_OFF_PARAM 0u
-#define PZ_MSG_PARAM_VALUE_OFF_VALUE 2u
-#define PZ_MSG_PARAM_VALUE_OFF_RESULT 6u
-#define PZ_CAN_PARAM_VALUE_F0_ID 0x22u
-#define PZ_CAN_PARAM_VALUE_F0_DLC 8u
-#define PZ_CAN_PARAM_VALUE_PARAM_FRAME 0u
-#define PZ_CAN_PARAM_VALUE_PARAM_START 8u
-#define PZ_CAN_PARAM_VALUE_PARAM_BITS 16u
-#define PZ_CAN_PARAM_VALUE_PARAM_SIGNED 0
-#define PZ_CAN_PARAM_VALUE_PARAM_SCALE 1.0f
-#define PZ_CAN_PARAM_VALUE_PARAM_OFFSET 0.0f
-#define PZ_CAN_PARAM_VALUE_VALUE_FRAME 0u
-#define PZ_CAN_PARAM_VALUE_VALUE_START 24u
-#define PZ_CAN_PARAM_VALUE_VALUE_BITS 32u
-#define PZ_CAN_PARAM_VALUE_VALUE_SIGNED 1
-#define PZ_CAN_PARAM_VALUE_VALUE_FLOAT 1 /* IEEE-754 float32 */
-#define PZ_CAN_PARAM_VALUE_RESULT_FRAME 0u
-#define PZ_CAN_PARAM_VALUE_RESULT_START 56u
-#define PZ_CAN_PARAM_VALUE_RESULT_BITS 8u
-#define PZ_CAN_PARAM_VALUE_RESULT_SIGNED 0
-#define PZ_CAN_PARAM_VALUE_RESULT_SCALE 1.0f
-#define PZ_CAN_PARAM_VALUE_RESULT_OFFSET 0.0f
+#define PZ_MSG_PARAM_VALUE_FIELDS(X) X(u16, param, 0u) X(f32, value, 2u) X(u8, result, 6u)
+#define PZ_CAN_PARAM_VALUE_FRAMES(X) X(0u, 0x22u, 8u)
+#define PZ_CAN_PARAM_VALUE_SIGNALS(X) X(param, 0u, 8u, 16u, 0, 0, 1.0f, 0.0f) X(value, 0u, 24u, 32u, 1, 1, 1.0f, 0.0f) X(result, 0u, 56u, 8u, 0, 0, 1.0f, 0.0f)
 typedef struct {
     uint16_t param; /**< parameter id (params table) */
     float value; /**< current value (unit of the parameter) */
     uint8_t result; /**< error code: OK, BAD_PARAM or READ_ONLY */
 } pz_msg_param_value_t;
-/** @brief Payload of ParamValue into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_PARAM_VALUE_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_param_value_encode(const pz_msg_param_value_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_PARAM_VALUE_LEN or NULL. */
-int pz_msg_param_value_decode(pz_msg_param_value_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(param_value)
 
 /* ---- FrontendSample (0x30): Front end -> firmware (QEMU bridge): one tick of the sample clock with its ADC conversion; seq = sample index mod 2^16 (serial only). */
 #define PZ_MSG_FRONTEND_SAMPLE 0x30u
 #define PZ_MSG_FRONTEND_SAMPLE_LEN 7u
-#define PZ_MSG_FRONTEND_SAMPLE_OFF_FLAGS 0u
-#define PZ_MSG_FRONTEND_SAMPLE_OFF_TIP 1u
-#define PZ_MSG_FRONTEND_SAMPLE_OFF_CHARGE 3u
-#define PZ_MSG_FRONTEND_SAMPLE_OFF_CURRENT 5u
+#define PZ_MSG_FRONTEND_SAMPLE_FIELDS(X) X(u8, flags, 0u) X(u16, tip, 1u) X(u16, charge, 3u) X(u16, current, 5u)
 typedef struct {
     uint8_t flags; /**< bit0: the conversion completed (else the tick only feeds the front-end watchdog); bit 1+i: channel i (tip, charge, current) invalid */
     uint16_t tip; /**< tip ADC code (0..2^FE_ADC_BITS-1, mid-scale = 0) [code] */
     uint16_t charge; /**< charge ADC code [code] */
     uint16_t current; /**< current ADC code [code] */
 } pz_msg_frontend_sample_t;
-/** @brief Payload of FrontendSample into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_FRONTEND_SAMPLE_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_frontend_sample_encode(const pz_msg_frontend_sample_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_SAMPLE_LEN or NULL. */
-int pz_msg_frontend_sample_decode(pz_msg_frontend_sample_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(frontend_sample)
 
 /* ---- FrontendCommand (0x31): Firmware -> front end (QEMU bridge): the amplifier-input DAC code for the sample with the same seq (serial only). */
 #define PZ_MSG_FRONTEND_COMMAND 0x31u
 #define PZ_MSG_FRONTEND_COMMAND_LEN 4u
-#define PZ_MSG_FRONTEND_COMMAND_OFF_DAC 0u
-#define PZ_MSG_FRONTEND_COMMAND_OFF_STATUS 2u
+#define PZ_MSG_FRONTEND_COMMAND_FIELDS(X) X(u16, dac, 0u) X(u16, status, 2u)
 typedef struct {
     uint16_t dac; /**< DAC code (0..2^bits-1, mid-scale = 0 V) [code] */
     uint16_t status; /**< servo status word of this sample (status_bits) */
 } pz_msg_frontend_command_t;
-/** @brief Payload of FrontendCommand into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_FRONTEND_COMMAND_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_frontend_command_encode(const pz_msg_frontend_command_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_COMMAND_LEN or NULL. */
-int pz_msg_frontend_command_decode(pz_msg_frontend_command_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(frontend_command)
 
 /* ---- FrontendControl (0x32): Firmware -> front end (QEMU bridge): start (1) or stop (0) the sample clock (serial only). */
 #define PZ_MSG_FRONTEND_CONTROL 0x32u
 #define PZ_MSG_FRONTEND_CONTROL_LEN 5u
-#define PZ_MSG_FRONTEND_CONTROL_OFF_COMMAND 0u
-#define PZ_MSG_FRONTEND_CONTROL_OFF_RATE_HZ 1u
+#define PZ_MSG_FRONTEND_CONTROL_FIELDS(X) X(u8, command, 0u) X(u32, rate_hz, 1u)
 typedef struct {
     uint8_t command; /**< 1 start sampling at rate_hz, 0 stop */
     uint32_t rate_hz; /**< sample rate [Hz] */
 } pz_msg_frontend_control_t;
-/** @brief Payload of FrontendControl into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_FRONTEND_CONTROL_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_frontend_control_encode(const pz_msg_frontend_control_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_FRONTEND_CONTROL_LEN or NULL. */
-int pz_msg_frontend_control_decode(pz_msg_frontend_control_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(frontend_control)
 
 /* ---- WaveTable (0x40): Host <-> firmware: points index .. index+count-1 of the wave table (host -> firmware: write; firmware -> host: the answer to WaveTableRead or the write's read-back) (serial only). */
 #define PZ_MSG_WAVE_TABLE 0x40u
 #define PZ_MSG_WAVE_TABLE_LEN 51u
-#define PZ_MSG_WAVE_TABLE_OFF_INDEX 0u
-#define PZ_MSG_WAVE_TABLE_OFF_COUNT 2u
-#define PZ_MSG_WAVE_TABLE_OFF_V0 3u
-#define PZ_MSG_WAVE_TABLE_OFF_V1 7u
-#define PZ_MSG_WAVE_TABLE_OFF_V2 11u
-#define PZ_MSG_WAVE_TABLE_OFF_V3 15u
-#define PZ_MSG_WAVE_TABLE_OFF_V4 19u
-#define PZ_MSG_WAVE_TABLE_OFF_V5 23u
-#define PZ_MSG_WAVE_TABLE_OFF_V6 27u
-#define PZ_MSG_WAVE_TABLE_OFF_V7 31u
-#define PZ_MSG_WAVE_TABLE_OFF_V8 35u
-#define PZ_MSG_WAVE_TABLE_OFF_V9 39u
-#define PZ_MSG_WAVE_TABLE_OFF_V10 43u
-#define PZ_MSG_WAVE_TABLE_OFF_V11 47u
+#define PZ_MSG_WAVE_TABLE_FIELDS(X) X(u16, index, 0u) X(u8, count, 2u) X(f32, v0, 3u) X(f32, v1, 7u) X(f32, v2, 11u) X(f32, v3, 15u) X(f32, v4, 19u) X(f32, v5, 23u) X(f32, v6, 27u) X(f32, v7, 31u) X(f32, v8, 35u) X(f32, v9, 39u) X(f32, v10, 43u) X(f32, v11, 47u)
 typedef struct {
     uint16_t index; /**< first point */
     uint8_t count; /**< points in this frame (1..12) */
@@ -522,47 +318,22 @@ typedef struct {
     float v10; /**< point index+10 [m] */
     float v11; /**< point index+11 [m] */
 } pz_msg_wave_table_t;
-/** @brief Payload of WaveTable into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_WAVE_TABLE_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_wave_table_encode(const pz_msg_wave_table_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_WAVE_TABLE_LEN or NULL. */
-int pz_msg_wave_table_decode(pz_msg_wave_table_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(wave_table)
 
 /* ---- WaveTableRead (0x41): Host -> firmware: read count points of the wave table from index (answered with WaveTable) (serial only). */
 #define PZ_MSG_WAVE_TABLE_READ 0x41u
 #define PZ_MSG_WAVE_TABLE_READ_LEN 3u
-#define PZ_MSG_WAVE_TABLE_READ_OFF_INDEX 0u
-#define PZ_MSG_WAVE_TABLE_READ_OFF_COUNT 2u
+#define PZ_MSG_WAVE_TABLE_READ_FIELDS(X) X(u16, index, 0u) X(u8, count, 2u)
 typedef struct {
     uint16_t index; /**< first point */
     uint8_t count; /**< points (1..12) */
 } pz_msg_wave_table_read_t;
-/** @brief Payload of WaveTableRead into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_WAVE_TABLE_READ_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_wave_table_read_encode(const pz_msg_wave_table_read_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_WAVE_TABLE_READ_LEN or NULL. */
-int pz_msg_wave_table_read_decode(pz_msg_wave_table_read_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(wave_table_read)
 
 /* ---- RecorderRecord (0x42): Firmware -> host: one record of the data recorder; seq = low 16 bits of index (serial only). */
 #define PZ_MSG_RECORDER_RECORD 0x42u
 #define PZ_MSG_RECORDER_RECORD_LEN 60u
-#define PZ_MSG_RECORDER_RECORD_OFF_INDEX 0u
-#define PZ_MSG_RECORDER_RECORD_OFF_V0 4u
-#define PZ_MSG_RECORDER_RECORD_OFF_V1 8u
-#define PZ_MSG_RECORDER_RECORD_OFF_V2 12u
-#define PZ_MSG_RECORDER_RECORD_OFF_V3 16u
-#define PZ_MSG_RECORDER_RECORD_OFF_V4 20u
-#define PZ_MSG_RECORDER_RECORD_OFF_V5 24u
-#define PZ_MSG_RECORDER_RECORD_OFF_V6 28u
-#define PZ_MSG_RECORDER_RECORD_OFF_V7 32u
-#define PZ_MSG_RECORDER_RECORD_OFF_V8 36u
-#define PZ_MSG_RECORDER_RECORD_OFF_V9 40u
-#define PZ_MSG_RECORDER_RECORD_OFF_V10 44u
-#define PZ_MSG_RECORDER_RECORD_OFF_V11 48u
-#define PZ_MSG_RECORDER_RECORD_OFF_V12 52u
-#define PZ_MSG_RECORDER_RECORD_OFF_V13 56u
+#define PZ_MSG_RECORDER_RECORD_FIELDS(X) X(u32, index, 0u) X(f32, v0, 4u) X(f32, v1, 8u) X(f32, v2, 12u) X(f32, v3, 16u) X(f32, v4, 20u) X(f32, v5, 24u) X(f32, v6, 28u) X(f32, v7, 32u) X(f32, v8, 36u) X(f32, v9, 40u) X(f32, v10, 44u) X(f32, v11, 48u) X(f32, v12, 52u) X(f32, v13, 56u)
 typedef struct {
     uint32_t index; /**< record number since the trigger (gap-free unless REC_DROPPED > 0) */
     float v0; /**< the 0-th selected channel (REC_CHANNELS order), 0 if unused */
@@ -580,12 +351,7 @@ typedef struct {
     float v12; /**< the 12-th selected channel (REC_CHANNELS order), 0 if unused */
     float v13; /**< the 13-th selected channel (REC_CHANNELS order), 0 if unused */
 } pz_msg_recorder_record_t;
-/** @brief Payload of RecorderRecord into buf. @param m the fields @param buf output
- *  @param cap its size @return PZ_MSG_RECORDER_RECORD_LEN, or 0 if cap is too small or NULL. */
-size_t pz_msg_recorder_record_encode(const pz_msg_recorder_record_t *m, uint8_t *buf, size_t cap);
-/** @brief buf -> *m. @param m out: the fields @param buf payload @param len its length
- *  @return PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_RECORDER_RECORD_LEN or NULL. */
-int pz_msg_recorder_record_decode(pz_msg_recorder_record_t *m, const uint8_t *buf, size_t len);
+PZ_MSG_CODEC_DECL(recorder_record)
 
 /** @brief Payload size of a message. @param msg_id message id
  *  @return the size, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */
