@@ -77,6 +77,34 @@ def c_float(x: float) -> str:
 
 
 # --------------------------------------------------------------------------------- C header
+def _indexed_groups(fields: list) -> list[list]:
+    """Consecutive fields v0, v1, ... of one type and unit whose docs differ only in the
+    index (the first standalone 0 of v0's doc) as one group; every other field alone.
+
+    Parameters
+    ----------
+    fields : list
+        A message's fields in wire order.
+
+    Returns
+    -------
+    list of list
+        The fields, grouped, in wire order (a group is one C declaration line).
+    """
+    out: list[list] = []
+    for f in fields:
+        prev = out[-1] if out else None
+        if prev is not None and prev[0].name.endswith("0"):
+            first, i = prev[0], len(prev)
+            stem = first.name[:-1]
+            if (f.name == f"{stem}{i}" and f.type == first.type and f.unit == first.unit
+                    and f.doc == re.sub(r"\b0\b", str(i), first.doc, count=1)):
+                prev.append(f)
+                continue
+        out.append([f])
+    return out
+
+
 def gen_header(p: Protocol) -> str:
     L: list[str] = []
     a = L.append
@@ -182,9 +210,15 @@ def gen_header(p: Protocol) -> str:
                 f"{c_float(0.0) if sig.is_float else c_float(sig.offset)})"
                 for sig in m.can_signals()))
         a("typedef struct {")
-        for f in m.fields:
+        for group in _indexed_groups(m.fields):
+            f = group[0]
             unit = f" [{f.unit}]" if f.unit else ""
-            a(f"    {C_TYPES[f.type]} {f.name}; /**< {f.doc}{unit} */")
+            if len(group) == 1:
+                a(f"    {C_TYPES[f.type]} {f.name}; /**< {f.doc}{unit} */")
+            else:
+                doc = re.sub(r"\b0\b", "i", f.doc, count=1)
+                a(f"    {C_TYPES[f.type]} {', '.join(g.name for g in group)}; "
+                  f"/**< {f.name[:-1]}i: {doc}, i = 0..{len(group) - 1}{unit} */")
         a(f"}} pz_msg_{s}_t;")
         a(f"PZ_MSG_CODEC_DECL({s})")
         a("")

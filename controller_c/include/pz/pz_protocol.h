@@ -305,18 +305,7 @@ PZ_MSG_CODEC_DECL(frontend_control)
 typedef struct {
     uint16_t index; /**< first point */
     uint8_t count; /**< points in this frame (1..12) */
-    float v0; /**< point index+0 [m] */
-    float v1; /**< point index+1 [m] */
-    float v2; /**< point index+2 [m] */
-    float v3; /**< point index+3 [m] */
-    float v4; /**< point index+4 [m] */
-    float v5; /**< point index+5 [m] */
-    float v6; /**< point index+6 [m] */
-    float v7; /**< point index+7 [m] */
-    float v8; /**< point index+8 [m] */
-    float v9; /**< point index+9 [m] */
-    float v10; /**< point index+10 [m] */
-    float v11; /**< point index+11 [m] */
+    float v0, v1, v2, v3, v4, v5, v6, v7, v8, v9, v10, v11; /**< vi: point index+i, i = 0..11 [m] */
 } pz_msg_wave_table_t;
 PZ_MSG_CODEC_DECL(wave_table)
 
@@ -336,20 +325,7 @@ PZ_MSG_CODEC_DECL(wave_table_read)
 #define PZ_MSG_RECORDER_RECORD_FIELDS(X) X(u32, index, 0u) X(f32, v0, 4u) X(f32, v1, 8u) X(f32, v2, 12u) X(f32, v3, 16u) X(f32, v4, 20u) X(f32, v5, 24u) X(f32, v6, 28u) X(f32, v7, 32u) X(f32, v8, 36u) X(f32, v9, 40u) X(f32, v10, 44u) X(f32, v11, 48u) X(f32, v12, 52u) X(f32, v13, 56u)
 typedef struct {
     uint32_t index; /**< record number since the trigger (gap-free unless REC_DROPPED > 0) */
-    float v0; /**< the 0-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v1; /**< the 1-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v2; /**< the 2-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v3; /**< the 3-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v4; /**< the 4-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v5; /**< the 5-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v6; /**< the 6-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v7; /**< the 7-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v8; /**< the 8-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v9; /**< the 9-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v10; /**< the 10-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v11; /**< the 11-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v12; /**< the 12-th selected channel (REC_CHANNELS order), 0 if unused */
-    float v13; /**< the 13-th selected channel (REC_CHANNELS order), 0 if unused */
+    float v0, v1, v2, v3, v4, v5, v6, v7, v8, v9, v10, v11, v12, v13; /**< vi: the i-th selected channel (REC_CHANNELS order), 0 if unused, i = 0..13 */
 } pz_msg_recorder_record_t;
 PZ_MSG_CODEC_DECL(recorder_record)
 
