@@ -225,3 +225,46 @@ def test_crc16_equals_the_bitwise_definition_and_chains():
         assert crc16(data) == _crc16_bitwise(data)
         k = n // 3
         assert crc16(data[k:], crc16(data[:k])) == crc16(data)
+
+
+def _cobs_bytewise(data: bytes) -> bytes:
+    """COBS by its definition, one byte at a time (independent of both encoder paths)."""
+    out, block = bytearray(), bytearray()
+    for b in data:
+        if b:
+            block.append(b)
+        if not b or len(block) == 254:
+            out += bytes([len(block) + 1 if b == 0 else 0xFF]) + block
+            block.clear()
+    return bytes(out + bytes([len(block) + 1]) + block)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.sampled_from([b"\x00", b"\x01", b"\xff", b"\x07" * 60, b"\x00\x00",
+                                 b"\x05" * 253, b"\x05" * 254]),
+                max_size=8).map(b"".join))
+def test_cobs_encode_fast_path_equals_the_bytewise_definition(data):
+    """Below 254 bytes cobs_encode splits at zeros; at and above, the byte loop. Both must
+    give the definition's bytes (runs of 253 and 254 non-zero bytes; inputs on both sides
+    of the 254-byte switch)."""
+    assert cobs_encode(data) == _cobs_bytewise(data)
+    assert cobs_decode(cobs_encode(data)) == data
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.just(GOOD), st.just(GOOD2), st.binary(max_size=40),
+                          st.just(b"\x07" * 300)), max_size=8).map(b"".join),
+       st.integers(1, 64))
+def test_feed_delimited_equals_feeding_byte_by_byte(stream, chunk):
+    """The chunked decoder gives, per delimiter, the frame feed_byte gives at that byte,
+    with the same counters and the same partial frame left over, however the stream is
+    cut into reads."""
+    ref, fast = FrameDecoder(P), FrameDecoder(P)
+    want = [ref.feed_byte(b) for b in stream]
+    want = [f for b, f in zip(stream, want, strict=True) if b == 0]
+    got = []
+    for i in range(0, len(stream), chunk):
+        got += fast.feed_delimited(stream[i:i + chunk])
+    assert got == want
+    assert fast.counters == ref.counters
+    assert (bytes(fast._buf), fast._overflow) == (bytes(ref._buf), ref._overflow)

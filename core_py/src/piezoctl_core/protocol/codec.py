@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from functools import cached_property
 from typing import Any
 
 from ..errors import PiezoctlError
@@ -90,6 +91,38 @@ class MessageCodec:
     """Field values <-> serial payload of one message."""
 
     def _check(self, values: Mapping[str, Any]) -> list[int | float]:
+        names = self.field_names
+        if len(values) != len(names) or any(n not in values for n in names):
+            self._check_names(values)
+        out: list[int | float] = []
+        for name, typ, limits in self._field_spec:
+            v = values[name]
+            if limits is None:
+                try:
+                    fv = float(v)
+                except (TypeError, ValueError) as exc:
+                    raise ProtocolError(f"{self.name}.{name}: not a number: {v!r}") from exc
+                if math.isfinite(fv) and abs(fv) > 3.4028234663852886e38:
+                    raise ProtocolError(f"{self.name}.{name}: {fv!r} overflows float32")
+                out.append(fv)
+            else:
+                if isinstance(v, bool) or not isinstance(v, int):
+                    if isinstance(v, float) and v.is_integer():
+                        v = int(v)
+                    else:
+                        raise ProtocolError(f"{self.name}.{name}: expected an integer, got {v!r}")
+                lo, hi = limits
+                if not lo <= v <= hi:
+                    raise ProtocolError(f"{self.name}.{name}: {v} outside {typ} [{lo}, {hi}]")
+                out.append(int(v))
+        return out
+
+    @cached_property
+    def _field_spec(self) -> tuple[tuple[str, str, tuple[int, int] | None], ...]:
+        """``(name, type, limits)`` per field, in wire order (limits None for ``f32``)."""
+        return tuple((f.name, f.type, None if f.is_float else f.limits) for f in self.fields)
+
+    def _check_names(self, values: Mapping[str, Any]) -> None:
         missing = [n for n in self.field_names if n not in values]
         extra = [n for n in values if n not in self.field_names]
         if missing or extra:
@@ -100,28 +133,6 @@ class MessageCodec:
                 if missing
                 else f"{self.name}: unknown fields {extra}"
             )
-        out: list[int | float] = []
-        for f in self.fields:
-            v = values[f.name]
-            if f.is_float:
-                try:
-                    fv = float(v)
-                except (TypeError, ValueError) as exc:
-                    raise ProtocolError(f"{self.name}.{f.name}: not a number: {v!r}") from exc
-                if math.isfinite(fv) and abs(fv) > 3.4028234663852886e38:
-                    raise ProtocolError(f"{self.name}.{f.name}: {fv!r} overflows float32")
-                out.append(fv)
-            else:
-                if isinstance(v, bool) or not isinstance(v, int):
-                    if isinstance(v, float) and v.is_integer():
-                        v = int(v)
-                    else:
-                        raise ProtocolError(f"{self.name}.{f.name}: expected an integer, got {v!r}")
-                lo, hi = f.limits  # type: ignore[misc]
-                if not lo <= v <= hi:
-                    raise ProtocolError(f"{self.name}.{f.name}: {v} outside {f.type} [{lo}, {hi}]")
-                out.append(int(v))
-        return out
 
     def encode(self, values: Mapping[str, Any]) -> bytes:
         """Field values -> serial payload.

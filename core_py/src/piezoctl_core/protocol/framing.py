@@ -12,6 +12,7 @@ same counters, so tests/protocol compares both on the same corrupted stream.
 from __future__ import annotations
 
 import binascii
+import struct
 from dataclasses import dataclass, field, fields
 
 from .codec import FRAME_OVERHEAD, ProtocolError
@@ -62,6 +63,18 @@ def cobs_encode(data: bytes) -> bytes:
     bytes
         ``len(data) + len(data) // 254 + 1`` bytes at most.
     """
+    if len(data) < 254:
+        # no block can reach 254 bytes: each zero-delimited run is one (length + 1, run)
+        # block, which is what the byte loop below produces
+        return b"".join(_COBS_CODE[len(run)] + run for run in bytes(data).split(b"\x00"))
+    return _cobs_encode_loop(data)
+
+
+_COBS_CODE = [bytes([n + 1]) for n in range(254)]
+
+
+def _cobs_encode_loop(data: bytes) -> bytes:
+    """The byte-by-byte COBS encoder (any length; the reference of :func:`cobs_encode`)."""
     out = bytearray()
     block = bytearray()
     for b in data:
@@ -151,11 +164,12 @@ def encode_frame(msg_id: int, seq: int, payload: bytes, max_payload: int = 253) 
         raise ProtocolError(f"msg_id {msg_id} does not fit u8")
     if len(payload) > max_payload:
         raise ProtocolError(f"payload of {len(payload)} B exceeds {max_payload} B")
-    seq &= 0xFFFF
-    raw = bytes([msg_id, seq & 0xFF, seq >> 8, len(payload)]) + bytes(payload)
-    c = crc16(raw)
-    raw += bytes([c & 0xFF, c >> 8])
-    return cobs_encode(raw) + b"\x00"
+    raw = _HEADER.pack(msg_id, seq & 0xFFFF, len(payload)) + bytes(payload)
+    return cobs_encode(raw + _CRC.pack(binascii.crc_hqx(raw, 0xFFFF))) + b"\x00"
+
+
+_HEADER = struct.Struct("<BHB")
+_CRC = struct.Struct("<H")
 
 
 @dataclass
@@ -191,8 +205,8 @@ class DecoderCounters:
 
     @property
     def dropped(self) -> int:
-        """All rejected frames."""
-        return sum(self.as_tuple()) - self.frames_ok
+        """All rejected frames (every counter but ``frames_ok``)."""
+        return self.bad_crc + self.bad_length + self.overlong + self.garbage + self.unknown_msg
 
 
 @dataclass
@@ -237,20 +251,40 @@ class FrameDecoder:
             else:
                 self._overflow = True
             return None
+        return self._delimiter()
+
+    def _extend(self, run: bytes) -> None:
+        room = self._max - len(self._buf)
+        if len(run) <= room:
+            self._buf += run
+        else:
+            self._buf += run[:room]
+            self._overflow = True
+
+    def _delimiter(self) -> Frame | None:
         buf, overflow = bytes(self._buf), self._overflow
         self.reset()
         if not buf and not overflow:
             return None
         return self._finish(buf, overflow)
 
+    def feed_delimited(self, data: bytes) -> list[Frame | None]:
+        """Feed many bytes; one entry per 0x00 delimiter in ``data``, in order: the
+        :class:`Frame` it completed, or None (an empty or rejected frame: the counters
+        tell which). Byte for byte the same as :meth:`feed_byte` on each byte."""
+        runs = bytes(data).split(b"\x00")
+        out: list[Frame | None] = []
+        for run in runs[:-1]:
+            if run:
+                self._extend(run)
+            out.append(self._delimiter())
+        if runs[-1]:
+            self._extend(runs[-1])
+        return out
+
     def feed(self, data: bytes) -> list[Frame]:
         """Feed many bytes; the valid frames they completed, in order."""
-        out = []
-        for b in data:
-            f = self.feed_byte(b)
-            if f is not None:
-                out.append(f)
-        return out
+        return [f for f in self.feed_delimited(data) if f is not None]
 
     def _drop(self, name: str) -> None:
         setattr(self.counters, name, getattr(self.counters, name) + 1)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from .codec import FIELD_TYPES, FRAME_OVERHEAD, MessageCodec, SignalCodec
@@ -184,7 +185,7 @@ class Message(MessageCodec):
         """Serial payload size in bytes."""
         return self._struct.size
 
-    @property
+    @cached_property
     def field_names(self) -> tuple[str, ...]:
         """Field names in wire order."""
         return tuple(f.name for f in self.fields)
@@ -283,10 +284,22 @@ class Protocol:
         KeyError
             Unknown name or id.
         """
+        by_name, by_id = self._index
+        m = by_name.get(key) if isinstance(key, str) else \
+            by_id.get(key) if isinstance(key, int) else None
+        if m is None:
+            raise KeyError(f"no message {key!r} in protocol v{self.version}")
+        return m
+
+    @cached_property
+    def _index(self) -> tuple[dict[str, Message], dict[int, Message]]:
+        """Messages by name and by id (the first of each, as a scan of ``messages``)."""
+        by_name: dict[str, Message] = {}
+        by_id: dict[int, Message] = {}
         for m in self.messages:
-            if m.name == key or (isinstance(key, int) and m.id == key):
-                return m
-        raise KeyError(f"no message {key!r} in protocol v{self.version}")
+            by_name.setdefault(m.name, m)
+            by_id.setdefault(m.id, m)
+        return by_name, by_id
 
     def has_message_id(self, msg_id: int) -> bool:
         """True if ``msg_id`` is a message of this protocol."""
@@ -294,10 +307,10 @@ class Protocol:
 
     def payload_size(self, msg_id: int) -> int | None:
         """Payload size of message ``msg_id``, None if unknown."""
-        for m in self.messages:
-            if m.id == msg_id:
-                return m.payload_size
-        return None
+        m = self._index[1].get(msg_id) if isinstance(msg_id, int) else None
+        if m is None and not isinstance(msg_id, int):
+            m = next((m for m in self.messages if m.id == msg_id), None)
+        return None if m is None else m.payload_size
 
     def error(self, name: str) -> int:
         """Error code value by name (``"BAD_CRC"``)."""
