@@ -273,8 +273,10 @@ class EmulatedBench:
                 self._link_err = False
         return s
 
-    def _measure(self) -> tuple[dict[str, float], bool]:
-        q, _v, Q, I = self.plant.x.tolist()
+    def _measure(self, x: tuple[float, float, float, float] | None = None
+                 ) -> tuple[dict[str, float], bool]:
+        """The sample of the plant state ``x`` (default: read it from the plant)."""
+        q, _v, Q, I = self.plant.x.tolist() if x is None else x
         tip, ok = self.sensor.read(self._phi_l * q)
         return ({"tip_displacement": tip,
                  "charge": self.charge_amp.read(Q, self._k * self.Ts),
@@ -305,10 +307,10 @@ class EmulatedBench:
         else:
             v = self.amplifier.apply(command)
         f_m = self.disturbance.value(self._k * self.Ts)
-        self.plant.step(v, f_m)
+        x = self.plant.step(v, f_m)
         self._applied = v
         self._k += 1
-        self._sample = self._measure()
+        self._sample = self._measure(x)
         ok = self._sample[1]
         if not ok:
             self._counters["sensor_range"] += 1

@@ -303,14 +303,12 @@ class SerialServer(PtySessions, ServerLoop):
         self._feed(data, now)
 
     def _feed(self, data: bytes, now: float) -> None:
-        replies = []
-        dec, counters = self.decoder, self.decoder.counters
-        for b in data:
-            frame = dec.feed_byte(b)
-            if b != 0:
-                continue
-            # at each delimiter: a dropped frame is reported (LINK_ERR) in the very next
-            # Measurement, even when a good frame follows in the same read
+        replies: list = []
+        counters = self.decoder.counters
+        proto = self.protocol
+        # one entry per delimiter: a dropped frame is reported (LINK_ERR) in the very next
+        # Measurement, even when a good frame follows in the same read
+        for frame in self.decoder.feed_delimited(data):
             dropped = counters.dropped
             if dropped != self._dropped:
                 self._dropped = dropped
@@ -318,13 +316,14 @@ class SerialServer(PtySessions, ServerLoop):
             if frame is None:
                 continue
             try:
-                m, fields = decode_message(frame, self.protocol)
+                m, fields = decode_message(frame, proto)
             except (ProtocolError, KeyError, ValueError):
                 self.stats["rx_errors"] += 1
                 continue
             self.stats["frames_rx"] += 1
             replies += self.bench.handle(m.name, fields, frame.seq, now)
-        self._queue(replies, now)
+        if replies:
+            self._queue(replies, now)
         self._flush(now)
 
     def summary(self) -> dict[str, Any]:

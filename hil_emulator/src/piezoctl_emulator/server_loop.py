@@ -224,7 +224,7 @@ class ServerLoop:
         """
         now = self.now()
         self._housekeeping(now)
-        if self.in_session:
+        if self.in_session and (self._pending or self._wbuf):
             self._flush(now)
         t = self._timeout(now) if timeout is None else timeout
         rfds = self._rfds()
@@ -281,6 +281,11 @@ class ServerLoop:
     def _received(self, n: int, now: float) -> None:
         self.stats["bytes_rx"] += n
         self._last_rx = now
+        self._fresh_rx = True
+
+    #: Bytes were read since the last :meth:`_housekeeping` (their sender still held the
+    #: link when it wrote them; a hang-up after that is seen by the next select()).
+    _fresh_rx = False
 
     def summary(self) -> dict[str, Any]:
         """Server stats and bench counters (all sessions) in one dict."""
@@ -338,8 +343,15 @@ class PtySessions:
     """Mixin for the pty servers: session start/end from the slave being held."""
 
     _pty: PtyEndpoint
+    _fresh_rx: bool
 
     def _housekeeping(self, now: float) -> None:
+        if self._fresh_rx and self._holder:
+            # the holder just talked: skip the hang-up poll (one syscall per lockstep step);
+            # if it has left since, select() reports the hang-up, the read fails (no bytes,
+            # so _fresh_rx stays False) and the next iteration polls
+            self._fresh_rx = False
+            return
         up = self._pty.connected()
         if up and not self._holder:
             self._holder = True
