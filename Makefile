@@ -76,6 +76,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/firmware_budget.py
 	$(PY) benchmarks/bench_sim.py
 	$(PY) benchmarks/bench_realtime.py
+	$(PY) benchmarks/bench_emulator.py
 	$(PY) benchmarks/bench_live.py
 
 FUZZ_RUNS ?= 10000000
