@@ -152,6 +152,31 @@ def live_run(mode: str, duration: float, d: Path) -> dict:
                        else out / "live.json").read_text())
 
 
+def fed_viewer(mode: str, d: Path, seconds: float = 5.0) -> dict:
+    """The viewer process fed as the recorder feeds it (a block every 50 ms: the paper run
+    at real speed) by a feeder that sleeps in between -- as a loop that leaves the CPU
+    (the C loop on a lab PC sleeps between periods): its own statistics."""
+    from piezoctl.live import LiveFeed
+
+    log = simulate(Experiment.load("paper_step_disturbance"), engine="c").log
+    n = log["t"].size
+    full = np.zeros((n, 16))
+    for i, c in enumerate(("t", "r", "y", "u")):
+        full[:, i] = log[c]
+    full[:, 14] = log["t"]  # wall time = run time (real speed)
+    png = d / "fed.png"
+    stats = d / "fed.json"
+    feed = LiveFeed(str(png) if mode == "file" else "window", 1e-4, "bench", stats=stats,
+                    quiet=True, duration=seconds)
+    per = 500
+    t0 = time.monotonic()
+    for k in range(0, min(n, int(seconds * 1e4)), per):
+        feed(full[k:k + per])
+        time.sleep(max(0.0, t0 + (k + per) * 1e-4 - time.monotonic()))
+    feed.close()
+    return json.loads((Path(str(png) + ".json") if mode == "file" else stats).read_text())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer frames, a shorter run")
@@ -176,6 +201,12 @@ def main() -> None:
                       f"{r['new_blit'] / r['old']:.1f}x frames/s, "
                       f"{r['old_cpu_ms'] / r['new_blit_cpu_ms']:.1f}x less CPU")
             dur = 2.0 if a.quick else 5.0
+            for mode in ("file", "window") if disp is not None else ("file",):
+                s = fed_viewer(mode, d, dur)
+                print(f"viewer fed at real speed ({mode}, {dur:g} s, load "
+                      f"{os.getloadavg()[0]:.2f}): {s['frames']} frames at "
+                      f"{s['update_rate_hz'] or 0:.1f} Hz, {s['full_redraws']} full redraws, "
+                      f"last t {s['last_t']} s, {s['draw_cpu_ms']:.0f} ms CPU a frame")
             for mode in ("file", "window") if disp is not None else ("file",):
                 s = live_run(mode, dur, d)
                 print(f"run --live {mode} ({dur:g} s run, load {os.getloadavg()[0]:.2f}): "

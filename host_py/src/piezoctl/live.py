@@ -39,7 +39,7 @@ import numpy as np
 MAX_POINTS = 400
 #: The viewer keeps this many points per trace (drawn decimated).
 KEEP_POINTS = 50_000
-#: Frames are drawn at most this often [s] (20 Hz).
+#: Frames are drawn about this often at most [s] (20 Hz; the gap may be 0.8 of it).
 FRAME_PERIOD = 0.05
 
 
@@ -221,7 +221,10 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
         if len(blocks) > 1:
             pts = np.vstack(blocks)[-KEEP_POINTS:]
         now = time.monotonic()
-        if not dirty or (now - t_last_draw < period and not done):
+        # a frame when something new came and at least 0.8 period after the last one: the
+        # recorder's 50 ms blocks arrive with jitter, and a strict 50 ms gap would skip
+        # every block that comes a little early (13 Hz instead of 20 Hz, measured)
+        if not dirty or (now - t_last_draw < 0.8 * period and not done):
             if view is not None and view.file is None and not view.closed:
                 view.fig.canvas.flush_events()  # keep the window responsive
             continue
