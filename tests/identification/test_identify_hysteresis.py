@@ -130,15 +130,16 @@ def test_partial_sum_columns_reproduce_the_emulated_pi_actuator():
     np.testing.assert_allclose(pi_weights(c)[1], w, rtol=1e-12)
 
 
+@pytest.mark.parametrize("fitted", ["paper_strong"], indirect=True)
 def test_mrc_fit_reproduces_the_emulated_mrc_loop_within_3_percent(fitted):
     """The issue's goal on paper_strong (strong_pzt: four elements, slip widths off the
     grid): max |fitted - true| of k2 Q + f(Q) along the triangle run <= 3 % of the loop
     height 2 h_p sum e_rc (measured 0.002 %: the refinement recovers the four widths)."""
-    if fitted["plant"] != "paper_strong":
-        pytest.skip("the MRC goal is on the MRC actuator")
+    assert fitted["plant"] == "paper_strong"
     assert fitted["err"]["MRC"] <= 0.03
 
 
+@pytest.mark.parametrize("fitted", ["paper_pi"], indirect=True)
 def test_pi_fit_of_the_pi_actuator_is_exact_up_to_its_grid(fitted):
     """The PI comparison on the emulated PI actuator (noise-free): the only model-class
     error left is the grid (the 16 true thresholds are not among the 47 fitted widths).
@@ -147,8 +148,7 @@ def test_pi_fit_of_the_pi_actuator_is_exact_up_to_its_grid(fitted):
     may differ from it by its linear terms' error: noise-free they are within 0.01 %
     (test_identify), which moves the loop by at most 1e-4 k2 max|Q|. So assert
     loop error <= floor + 1e-4 k2_total max|Q| / H (measured 0.265 % = floor 0.266 %)."""
-    if fitted["plant"] != "paper_pi":
-        pytest.skip("exact only on the PI actuator")
+    assert fitted["plant"] == "paper_pi"
     p, h, s = fitted["p"], fitted["h"], fitted["summary"]
     area = p.w_p * p.l_p
     widths = np.array(s["pi"]["widths"])
