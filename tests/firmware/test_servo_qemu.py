@@ -184,6 +184,22 @@ def test_wave_equals_sim_reference(elf, tmp_path, reference):
     np.testing.assert_array_equal(r, want)
 
 
+def test_excitation_reference_is_played_from_the_wave_table(elf, tmp_path):
+    """An excitation kind (here a Schroeder multisine) is sampled into the wave table by
+    run_on_target and played once: the recorded reference is the host's, in float32."""
+    from piezoctl_core.experiment import Experiment
+
+    n = 600
+    f = experiment_file(tmp_path, n * 1e-4, '[reference]\nkind = "multisine"\n'
+                        'amplitude = 1.0e-6\nf_min = 50.0\nf_max = 500.0\nperiod = 0.02')
+    exp = Experiment.load(f)
+    s = session(elf, tmp_path, f, n, upload=True, log_dir=tmp_path / "run")
+    r = _r_of(s)
+    want = np.array([np.float32(exp.reference(k * exp.Ts)) for k in range(n)], dtype=np.float64)
+    assert len(r) == n and np.ptp(want) > 1e-6
+    np.testing.assert_array_equal(r, want)
+
+
 def test_wave_sine_and_chirp_within_float32(elf, tmp_path):
     from piezoctl_core.experiment import Experiment
 

@@ -36,6 +36,10 @@ CHANNELS = ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat"
 #: SERVO_STATE values.
 SERVO_STATES = ("idle", "armed", "running", "ramp", "fault")
 WAVE_KINDS = {"zero": 0, "step": 1, "square": 2, "sine": 3, "chirp": 4, "table": 5}
+#: Reference kinds the wave generator computes itself; the others go through the table.
+GENERATED_KINDS = ("zero", "step", "square", "sine")
+#: Points of the firmware's wave table (``WAVE_TABLE_MAX`` in firmware/wave.h).
+WAVE_TABLE_POINTS = 4096
 CMD_ARM, CMD_STOP, CMD_TRIGGER, CMD_CLEAR = 1.0, 2.0, 3.0, 4.0
 #: Default channels: everything log.csv has (r .. status).
 DEFAULT_CHANNELS = CHANNELS[:12]
@@ -85,12 +89,22 @@ def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
 
     Step: a delay of ``k0`` samples (the first ``k`` with ``k Ts >= t0``, as ``sim``).
     Square: period ``rate / frequency`` samples (must be an integer, even). Sine: period
-    ``rate / frequency`` samples and the phase. Zero: kind 0. Returns ``(params, table)``
-    (``table`` is None: these kinds are generated on the target).
+    ``rate / frequency`` samples and the phase. Zero: kind 0. The excitation kinds
+    (chirp, multisine, PRBS, triangle, CSV) are sampled at the control rate into the wave
+    table, played once from the first sample. Returns ``(params, table)``: ``table`` is
+    None for the kinds generated on the target, else the points to upload.
+
+    Raises
+    ------
+    ValueError
+        A square wave of a non-integer or odd number of samples, or an excitation longer
+        than the wave table (:data:`WAVE_TABLE_POINTS` samples).
     """
     ref = exp.reference
     Ts = exp.Ts
-    p: dict[str, float] = {"WAVE_KIND": WAVE_KINDS.get(ref.kind, 0), "WAVE_AMPLITUDE":
+    if ref.kind not in GENERATED_KINDS:
+        return _sampled_wave(exp)
+    p: dict[str, float] = {"WAVE_KIND": WAVE_KINDS[ref.kind], "WAVE_AMPLITUDE":
                            ref.amplitude, "WAVE_OFFSET": ref.offset, "WAVE_RATE_DIV": 1,
                            "WAVE_REPEAT": 0, "WAVE_TRIGGER": 0, "WAVE_PHASE": ref.phase}
     if ref.kind == "zero":
@@ -107,6 +121,18 @@ def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
                              "target plays a square wave of an even whole number of samples")
         p["WAVE_PERIOD"] = round(period) if ref.kind == "square" else period
     return p, None
+
+
+def _sampled_wave(exp: Any) -> tuple[dict[str, float], list[float]]:
+    n = exp.n_steps
+    if n > WAVE_TABLE_POINTS:
+        raise ValueError(
+            f"{exp.name}: a {exp.reference.kind} reference is played from the target's wave "
+            f"table, which holds {WAVE_TABLE_POINTS} samples; this run needs {n} "
+            f"({exp.duration:g} s at {exp.rate_hz:g} Hz): shorten it to "
+            f"{WAVE_TABLE_POINTS / exp.rate_hz:g} s (--duration) or run it with sim / run")
+    values = [float(exp.reference(k * exp.Ts)) for k in range(n)]
+    return table_wave(values)
 
 
 def table_wave(values: list[float], rate_div: int = 1, repeat: int = 1,
@@ -358,9 +384,12 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     if target.state() == "fault":
         target.command(CMD_CLEAR)
     params = target.upload_experiment(exp, observer)
-    wave, _ = wave_config(exp)
-    if table is not None:
+    wave, sampled = wave_config(exp)
+    if table is not None:  # an explicit table replaces the experiment's reference
         wave, _ = table_wave(table)
+    else:
+        table = sampled  # None, or the excitation sampled into the table (wave says so)
+    if table is not None:
         target.upload_table(table)
     n = exp.n_steps
     rec = recorder_config(length=n)  # exactly the experiment's samples, then the stream ends

@@ -41,7 +41,9 @@ def _upload(tg, exp, observer: str) -> None:
     from piezoctl.target import recorder_config, wave_config
 
     tg.upload_experiment(exp, observer)  # the ICSMC (checked) and the observer, read back
-    wave, _ = wave_config(exp)
+    wave, table = wave_config(exp)
+    if table is not None:  # an excitation reference: sampled into the wave table
+        tg.upload_table(table)
     tg.configure({**wave, **recorder_config()})
 
 
@@ -64,6 +66,13 @@ def cmd_target(args: argparse.Namespace) -> int:
         from piezoctl.target import refuse_feedforward
 
         refuse_feedforward(exp, f"target {args.action}")  # exit 2 before the port is opened
+        from piezoctl.target import wave_config
+
+        try:
+            wave_config(exp)  # a reference the wave generator cannot play: exit 2, no port
+        except ValueError as exc:
+            print(f"piezoctl: error: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
 
         warn_design_rate(exp)
         lopts = log_options(args, {"overrides": overrides, "transport": args.port,
