@@ -21,7 +21,6 @@ import dataclasses
 import json
 import math
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -33,12 +32,13 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "controller_c" / "firmware" / "tools"))
 import fwrun  # noqa: E402
 
+from tests.experiments import paper_variant  # noqa: E402
+
 _missing = fwrun.tools_missing()
 if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
     pytest.skip(f"ARM toolchain / QEMU not installed: {_missing}", allow_module_level=True)
 
 BENCH = {"seed": 1, "sensor_noise_m": 1e-9, "charge_noise_c": 1e-10, "current_noise_a": 1e-6}
-PAPER = ROOT / "config" / "experiments" / "paper_step_disturbance.toml"
 DAC_MID, DAC_LSB = 2048, 0.0390625
 SENSOR_RANGE, SATURATED, WATCHDOG = 0x8000, 0x0100, 0x1000
 FLAG_FAULT, FLAG_RAMP, FLAG_HOST_SILENT = 0x01 << 16, 0x02 << 16, 0x04 << 16
@@ -52,12 +52,7 @@ def elf(firmware_build):
 
 def experiment_file(tmp_path: Path, duration: float, reference: str | None = None) -> Path:
     """The paper experiment shortened (and with another [reference] table if given)."""
-    text = re.sub(r"(?m)^duration\s*=.*$", f"duration = {duration!r}", PAPER.read_text())
-    if reference is not None:
-        text = re.sub(r"(?ms)^\[reference\].*?(?=^\[disturbance\])", reference + "\n", text)
-    p = tmp_path / f"exp_{duration}_{abs(hash(reference)) % 10**6}.toml"
-    p.write_text(text)
-    return p
+    return paper_variant(tmp_path, duration, reference)
 
 
 @dataclasses.dataclass

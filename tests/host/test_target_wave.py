@@ -3,7 +3,6 @@ the generated kinds as parameters, the excitations sampled into the wave table."
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,20 +11,15 @@ import pytest
 from piezoctl.target import WAVE_KINDS, WAVE_TABLE_POINTS, wave_config
 from piezoctl_core.experiment import Experiment
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.experiments import PAPER, paper_variant
+
 BIN = Path(sys.executable).parent
-PAPER = ROOT / "config" / "experiments" / "paper_step_disturbance.toml"
 TRIANGLE = ('[reference]\nkind = "triangle"\namplitude = 2.0e-6\nfrequency = 20.0\n'
             'levels = 3')
 
 
 def _experiment(tmp_path: Path, duration: float, reference: str | None = TRIANGLE) -> Path:
-    text = re.sub(r"(?m)^duration\s*=.*$", f"duration = {duration!r}", PAPER.read_text())
-    if reference is not None:
-        text = re.sub(r"(?ms)^\[reference\].*?(?=^\[disturbance\])", reference + "\n", text)
-    p = tmp_path / f"exp_{duration}.toml"
-    p.write_text(text)
-    return p
+    return paper_variant(tmp_path, duration, reference)
 
 
 def test_excitation_is_sampled_into_the_table(tmp_path):
