@@ -23,8 +23,16 @@ EXIT_UNSTABLE = 6
 EXIT_SATURATED = 7
 #: Not settled: stable, but the error has not settled by the end of the run (robust).
 EXIT_NOT_SETTLED = 8
+#: Degraded (run, target run): the loop ran, but it lost more samples than
+#: :data:`piezoctl.verdict.MISSED_FRACTION_LIMIT` allows, or one gap was longer than
+#: :data:`piezoctl.verdict.MISSED_GAP_LIMIT` periods: its data is not a valid record of the law.
+EXIT_DEGRADED = 9
+#: Hang-up (SIGHUP: the terminal went away); handled as Ctrl-C: ramp to 0 V, files written.
+EXIT_HANGUP = 129
 #: Interrupted (Ctrl-C); the output was ramped to 0 V first.
 EXIT_INTERRUPT = 130
+#: Terminated (SIGTERM, e.g. ``kill`` or a job scheduler); handled as Ctrl-C: ramp, files.
+EXIT_TERMINATED = 143
 #: The reader of standard output went away (e.g. ``piezoctl --help | head``): 128 + SIGPIPE,
 #: what a shell reports for a command killed by a broken pipe; nothing else is printed.
 EXIT_BROKEN_PIPE = 141
@@ -40,7 +48,12 @@ TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_UNSTABLE, "unstable: sim diverged / robust: a corner linearly unstable"),
     (EXIT_SATURATED, "saturated: the command sits at the voltage limit at the end"),
     (EXIT_NOT_SETTLED, "not settled: stable, but not settled within the run (robust)"),
+    (EXIT_DEGRADED, "degraded: more than 1 % of the samples missed, or a gap of more than "
+                    "10 periods (run, target run)"),
+    (EXIT_HANGUP, "hang-up (SIGHUP), handled as Ctrl-C: output ramped to 0 V, files written"),
     (EXIT_INTERRUPT, "interrupted (Ctrl-C), output ramped to 0 V"),
+    (EXIT_TERMINATED, "terminated (SIGTERM), handled as Ctrl-C: output ramped to 0 V, files "
+                      "written"),
     (EXIT_BROKEN_PIPE, "the reader of stdout went away (e.g. output piped into head)"),
 )
 
