@@ -111,7 +111,9 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
         !pz_rt_positive(cfg->read_timeout) || !pz_rt_positive(cfg->first_read_timeout) ||
         !pz_rt_positive(cfg->write_timeout) ||
         !pz_rt_positive(cfg->ramp_read_timeout) || !pz_rt_positive(cfg->tip_limit) ||
-        !pz_rt_positive(cfg->charge_limit) || !pz_rt_positive(cfg->current_limit)) {
+        !pz_rt_positive(cfg->charge_limit) || !pz_rt_positive(cfg->current_limit) ||
+        (cfg->drive != NULL &&
+         (cfg->ctrl_kind != PZ_RTLOOP_CTRL_NONE || !pz_rt_positive(cfg->u_limit)))) {
         return PZ_FAULT_PARAM;
     }
     loop->cfg = *cfg;
@@ -657,7 +659,16 @@ int pz_rtloop_run(pz_rtloop_t *loop)
             pz_rt_stop(L, PZ_RTLOOP_EXIT_DEVICE, PZ_RTLOOP_R_CTRL_FAULT, k);
             goto stop;
         }
-        if (pz_rt_send_command(L, k, (double)out.u) != 0) {
+        double u = (double)out.u;
+        double u_unsat = (double)out.u_unsat;
+        if (c->drive != NULL) {
+            /* piezoctl.open_loop.OpenLoop.step: min(max(w, -lim), lim), in double */
+            u_unsat = c->drive[k];
+            u = u_unsat;
+            if (-c->u_limit > u) u = -c->u_limit;
+            if (c->u_limit < u) u = c->u_limit;
+        }
+        if (pz_rt_send_command(L, k, u) != 0) {
             L->res.err_no = errno;
             pz_rt_stop(L, PZ_RTLOOP_EXIT_LINK, PZ_RTLOOP_R_WRITE, k);
             goto stop;
@@ -665,13 +676,13 @@ int pz_rtloop_run(pz_rtloop_t *loop)
         const double t_sent = pz_rt_now();
         /* lockstep: the bench applies command k over [k, k+1); real time: from the next
          * period boundary, so [k, k+1) still had the previous command */
-        (void)pz_observer_predict(c->obs, realtime ? (pz_real)u_last : out.u);
-        u_last = (double)out.u;
+        (void)pz_observer_predict(c->obs, (pz_real)(realtime ? u_last : u));
+        u_last = u;
         s.t = t;
         s.r = r;
         s.y = m.tip;
-        s.u = (double)out.u;
-        s.u_unsat = (double)out.u_unsat;
+        s.u = u;
+        s.u_unsat = u_unsat;
         for (int i = 0; i < 4; ++i) s.x[i] = (double)est.x[i];
         s.s = (double)out.s;
         s.z = (double)out.z;

@@ -37,6 +37,11 @@
  * sample, with the reference at its time (its integral and hysteresis memory hold over the
  * gap). piezoctl.runner's Python loop applies the same rule.
  *
+ * Open-loop drive (PZ_RTLOOP_CTRL_NONE with cfg.drive): the host precomputes the drive
+ * waveform for every sample (the numbers the batch engine of `piezoctl sim` plays) and the
+ * loop sends drive[k] clipped to +-u_limit in double, exactly as piezoctl.open_loop.OpenLoop
+ * clips it, in lockstep and in real time.
+ *
  * Reference feedforward (PZ_RTLOOP_CTRL_ICSMC_FF): the C does not differentiate. The host
  * precomputes r_f and its first four derivatives for every sample (piezoctl.design.ffref:
  * the numbers `piezoctl sim` gives the controller) and hands the loop the table cfg.rd;
@@ -62,7 +67,8 @@ extern "C" {
 #define PZ_RTLOOP_REALTIME 1
 
 /* Controller kinds (all share the ICSMC input/output structs) */
-#define PZ_RTLOOP_CTRL_NONE 0  /**< u = 0 V, every diagnostic 0 (the open loop) */
+#define PZ_RTLOOP_CTRL_NONE 0  /**< the open loop: u = drive[k] clipped to +-u_limit, or
+                                    u = 0 V without a drive; every diagnostic 0 */
 #define PZ_RTLOOP_CTRL_ICSMC 1 /**< ctrl is a pz_icsmc_t * */
 #define PZ_RTLOOP_CTRL_CSMC 2  /**< ctrl is a pz_csmc_t * */
 #define PZ_RTLOOP_CTRL_IVSC 3  /**< ctrl is a pz_ivsc_t * */
@@ -126,6 +132,12 @@ typedef struct {
                                     derivatives 1..4 at k Ts [m/s^j] (the controller's r is
                                     r_f; the log keeps ref[k]), or NULL (ref[k], derivatives
                                     0: the static inverse); ignored by the other kinds */
+    const double *drive;       /**< PZ_RTLOOP_CTRL_NONE: the open-loop drive, n_steps values
+                                    w(k Ts) [V] (piezoctl.batch.drive_series); sample k
+                                    (also the newest one after a real-time gap) sends
+                                    drive[k] clipped to +-u_limit (logged u_unsat =
+                                    drive[k]), or NULL: 0 V; must be NULL for other kinds */
+    double u_limit;            /**< with a drive: voltage limit [V], > 0 */
     int ctrl_kind;             /**< PZ_RTLOOP_CTRL_* */
     void *ctrl;                /**< initialised controller instance (NULL for NONE) */
     pz_observer_t *obs;        /**< initialised and reset observer */
@@ -214,8 +226,8 @@ typedef struct {
 } pz_rtloop_t;
 
 /** Defaults of piezoctl.runner: limits, 20-step ramp, stale_max 100, 1 s lockstep timeout.
- *  @param cfg the configuration to fill (fd = -1, ref = NULL, rd = NULL, obs = NULL: set
- *             them). */
+ *  @param cfg the configuration to fill (fd = -1, ref = NULL, rd = NULL, drive = NULL,
+ *             obs = NULL: set them). */
 void pz_rtloop_config_default(pz_rtloop_config_t *cfg);
 
 /**

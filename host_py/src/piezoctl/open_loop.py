@@ -48,11 +48,19 @@ class OpenLoop:
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
         """The drive at k Ts (0 V without one), status 0, whatever the state and reference."""
+        out = self.at(self._k)
+        self._k += 1
+        return out
+
+    def at(self, k: int) -> StepOutput:
+        """The output for sample ``k`` (the drive at k Ts, clipped; 0 V without a drive).
+
+        The host loop plays sample k with it, also the newest sample after a real-time
+        gap (the drive keeps its time base; :meth:`step` counts calls)."""
         w = self.params.drive
         if w is None:
             return StepOutput(0.0, 0.0, 0.0, 0.0, 0.0, 0)
-        u_unsat = w(self._k * self.params.Ts)
-        self._k += 1
+        u_unsat = w(k * self.params.Ts)
         lim = self.params.u_limit
         return StepOutput(min(max(u_unsat, -lim), lim), u_unsat, 0.0, 0.0, 0.0, 0)
 

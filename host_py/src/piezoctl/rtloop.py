@@ -155,7 +155,9 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     transport
         A framed-serial transport with ``fileno()`` (serial device, pty, TCP socket).
     ctrl, obs
-        The C controller (or the open loop) and the reset C observer, same precision.
+        The C controller (or the open loop, which plays its ``[controller.drive]``
+        waveform: :func:`piezoctl.batch.drive_series`, clipped to ``±u_limit`` in C) and
+        the reset C observer, same precision.
     ref : numpy.ndarray
         Reference per sample [m]; its length is the number of samples.
     on_rows
@@ -202,6 +204,18 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         rd_c = ffi.new("double[]", 5 * n)
         ffi.memmove(rd_c, ff.tobytes(), 8 * 5 * n)
         cfg.rd = rd_c
+    drive_c = None  # the open-loop drive (kept alive like rd_c)
+    if kind == lib.PZ_RTLOOP_CTRL_NONE:
+        from piezoctl.batch import drive_series
+
+        drive = drive_series(ctrl, n)
+        if drive is not None:  # the numbers the batch engine plays, clipped in C alike
+            drive_c = ffi.new("double[]", n)
+            ffi.memmove(drive_c, np.ascontiguousarray(drive, dtype=np.float64).tobytes(), 8 * n)
+            cfg.drive, cfg.u_limit = drive_c, float(ctrl.params.u_limit)
+    if getattr(ctrl, "driven", False) and drive_c is None:  # never 0 V instead of a drive
+        raise CLoopUnavailable(f"controller {type(ctrl).__name__} has a drive the C loop "
+                               "does not play")
     cfg.clock = lib.PZ_RTLOOP_REALTIME if clock == "realtime" else lib.PZ_RTLOOP_LOCKSTEP
     cfg.ctrl_kind = kind
     cfg.ctrl = ffi.NULL if inst is None else ffi.cast("void *", inst)

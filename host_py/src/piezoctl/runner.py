@@ -130,6 +130,10 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         raise ValueError(f"{exp.controller!r} is kind icsmc_ff (reference feedforward): a "
                          "remote stepper runs the feedback law only; run it on the host "
                          "(no --remote)")
+    if remote is not None and getattr(ctrl, "driven", False):
+        raise ValueError(f"{exp.controller!r} is an open-loop drive ([controller.drive]): a "
+                         "remote stepper runs its own feedback law and would not play it; "
+                         "run it on the host (no --remote)")
     obs = load_observer(observer, Ts, exp.precision)
     obs.reset()
     use_c = False
@@ -247,6 +251,7 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
     ``ff``: the feedforward table of :func:`feedforward_table` (row k for sample k)."""
     Ts, n = exp.Ts, exp.n_steps
     ff_rows = ff.tolist() if ff is not None else None
+    play = ctrl.at if getattr(ctrl, "driven", False) else None  # OpenLoop with a drive
     nan4 = (math.nan,) * 4
     ref = exp.reference
     seen_faults = 0
@@ -310,7 +315,9 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
             r = ref(t)
             if remote is None:
                 est = obs.correct((m.tip, m.charge, m.current))
-                if ff_rows is None:
+                if play is not None:  # the open-loop drive: sample k of the waveform
+                    o = play(k)
+                elif ff_rows is None:
                     o = ctrl.step(est.x, r)
                 else:  # the feedforward ICSMC: r_f and its derivatives at sample k
                     row = ff_rows[k]
