@@ -260,14 +260,24 @@ class SerialTransport(_Base):
         Returns
         -------
         list of piezoctl_core.protocol.Frame
+
+        Notes
+        -----
+        Reads everything that has arrived in one non-blocking read: pyserial's
+        ``socket://`` reports ``in_waiting`` as 0 or 1 (a select, not a byte count), so
+        reading ``in_waiting`` bytes took one byte per call there (a firmware stream over
+        QEMU's TCP link arrived at ~3 records/s against ~1000/s over a pty).
         """
         try:
-            n = self._ser.in_waiting
-            if n or wait <= 0:
-                data = self._ser.read(n) if n else b""
-            else:
+            first = b""
+            if wait > 0 and not self._ser.in_waiting:
                 self._ser.timeout = wait
-                data = self._ser.read(1)
+                first = self._ser.read(1)
+                if not first:
+                    return []
+            if self._ser.timeout != 0:
+                self._ser.timeout = 0
+            data = first + self._ser.read(1 << 16)
         except (self._serial_exc, OSError) as exc:
             raise LinkError(f"{self.name}: read failed: {exc}") from exc
         return self._dec.feed(data) if data else []
