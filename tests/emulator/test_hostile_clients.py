@@ -72,7 +72,7 @@ def _stop(p: subprocess.Popen) -> str:
     assert p.poll() is None, "the emulator died"
     p.terminate()
     _, err = p.communicate(timeout=TIMEOUT)
-    assert p.returncode == 0 and "Traceback" not in err, err
+    assert p.returncode == 143 and "Traceback" not in err, err  # SIGTERM: 128 + 15
     return err
 
 

@@ -419,7 +419,7 @@ def test_cli_tcp_serves_client_after_client():
         _, err = p.communicate(timeout=20)
     finally:
         p.kill()
-    assert p.returncode == 0 and "exit=stopped" in err and "sessions=2" in err
+    assert p.returncode == 143 and "exit=stopped" in err and "sessions=2" in err  # SIGTERM
     assert "bench_commands=2" in err
 
 
@@ -435,7 +435,26 @@ def test_cli_slcan_line_and_sigterm(tmp_path):
         _, err = p.communicate(timeout=20)
     finally:
         p.kill()
-    assert p.returncode == 0 and "exit=stopped" in err
+    assert p.returncode == 143 and "exit=stopped" in err  # 128 + SIGTERM, as piezoctl's table
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143),
+                                           (signal.SIGHUP, 129)])
+def test_cli_signal_exit_codes_are_the_readme_table(sig, code):
+    """Ctrl-C, SIGTERM and SIGHUP stop the emulator cleanly (summary line, no traceback)
+    with the codes of the README's table (130, 143, 129; it returned 0 for the first two
+    and died of SIGHUP), also when started with SIGINT ignored, as a background job is."""
+    p = subprocess.Popen(["sh", "-c", 'trap "" INT; exec "$@"', "sh", sys.executable, "-m",
+                          "piezoctl_emulator.cli", "paper_step_disturbance", "--serial", "pty"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _line(p).startswith("PIEZOCTL-EMULATOR serial pty ")
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=20)
+    finally:
+        p.kill()
+    assert p.returncode == code, err
+    assert "exit=stopped" in err and "Traceback" not in err
 
 
 def test_cli_errors(tmp_path):

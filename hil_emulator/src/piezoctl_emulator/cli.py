@@ -9,9 +9,11 @@ the client and idle policy::
 
 The connection target is always the 4th field (pty path) or the 4th and 5th (TCP host
 and port). It serves client after client (one at a time, each from a reset bench) until
-SIGTERM/SIGINT or, with ``--exit-after-idle S``, S seconds after the last client left.
-On exit, one summary line of counters goes to stderr. Exit status 0; 2 for a usage or
-configuration error.
+Ctrl-C (SIGINT), SIGTERM or SIGHUP or, with ``--exit-after-idle S``, S seconds after the
+last client left. On exit, one summary line of counters goes to stderr. Exit status (the
+table of ``piezoctl --help``): 0 after the idle exit; 130 after Ctrl-C, 143 after SIGTERM,
+129 after SIGHUP (128 + the signal: the server stopped cleanly, the summary printed); 2 for
+a usage or configuration error. An ignored SIGHUP (``nohup``) stays ignored.
 """
 
 from __future__ import annotations
@@ -43,6 +45,10 @@ client silent for --client-timeout seconds is dropped (TCP: Fault LINK_LOST, clo
 Every session starts from a reset bench (sample 0). The emulator keeps serving after a
 client leaves; --exit-after-idle S ends it S seconds after the last client left (never
 before the first one connected).
+
+Exit status: 0 after the idle exit; 130 after Ctrl-C, 143 after SIGTERM, 129 after
+SIGHUP (stopped cleanly, summary printed: the table of piezoctl --help); 2 for a usage
+or configuration error.
 
 Watchdog: wall clock in realtime; in lockstep it counts bench time, and only a dead-peer
 check (--link-timeout, default 2 s of wall clock without a command: Fault LINK_LOST)
@@ -139,18 +145,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"piezoctl-emulator: error: {exc}", file=sys.stderr)
         return 2
 
+    stopped_by: list[int] = []
+
     def _stop(signum: int, _frame: Any) -> None:
+        stopped_by.append(signum)
         server.stop()
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        if sig != signal.SIGHUP or signal.getsignal(sig) != signal.SIG_IGN:  # nohup
+            signal.signal(sig, _stop)
     print(server.listen_line(), flush=True)
     reason = server.serve_forever()
     s = server.summary()
     s["exit"] = reason
-    print("piezoctl-emulator: " + " ".join(f"{k}={v}" for k, v in s.items()),
-          file=sys.stderr, flush=True)
-    return 0
+    try:
+        print("piezoctl-emulator: " + " ".join(f"{k}={v}" for k, v in s.items()),
+              file=sys.stderr, flush=True)
+    except OSError:  # a hang-up took the terminal
+        pass
+    # 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP (piezoctl.exitcodes); 0 after the idle exit
+    return 128 + stopped_by[0] if stopped_by and reason == "stopped" else 0
 
 
 if __name__ == "__main__":  # pragma: no cover
