@@ -109,6 +109,10 @@ class Reference:
         )
 
 
+#: Where ``--set controller.X=V`` goes in an experiment file (:meth:`Experiment.load`).
+CONTROLLER_OVERRIDES = "experiment.controller_overrides."
+
+
 @dataclass(frozen=True)
 class Experiment:
     """A closed-loop experiment, as read from an experiment TOML file."""
@@ -148,9 +152,15 @@ class Experiment:
         """Read and validate an experiment file; errors name the file and the field.
 
         ``overrides`` (``{"experiment.rate_hz": 5000.0, ...}``, from ``--set``) change the
-        file's fields before validation (:mod:`piezoctl_core.overrides`)."""
+        file's fields before validation (:mod:`piezoctl_core.overrides`). A key
+        ``controller.X`` is ``experiment.controller_overrides.X`` (e.g.
+        ``controller.drive.amplitude``: the drive table of an ``open_loop`` controller,
+        validated by the controller's loader as its own file's fields)."""
         from piezoctl_core.overrides import apply_overrides
 
+        overrides = {(CONTROLLER_OVERRIDES + k[len("controller."):]
+                      if k.startswith("controller.") else k): v
+                     for k, v in (overrides or {}).items()}
         path = resolve_preset("experiments", path_or_name)
         root = Table(apply_overrides(load_toml(path), overrides, path), path)
         if not isinstance(root.data, dict):  # pragma: no cover - tomllib returns a dict
@@ -267,14 +277,15 @@ def check_overrides(exp: Experiment, allowed: dict[str, type]) -> None:
         Unknown name, wrong type, or ``u_limit`` outside (0, 80] V; names the experiment
         file and ``experiment.controller_overrides.<name>``.
     """
-    from piezoctl_core.config import F32_MAX
+    from piezoctl_core.config import F32_MAX, check_keys
 
+    check_keys(dict.fromkeys(exp.controller_overrides), exp.source, dict.fromkeys(allowed),
+               "experiment.controller_overrides.")
     for key, value in exp.controller_overrides.items():
         field_ = f"experiment.controller_overrides.{key}"
-        if key not in allowed:
-            raise ConfigError(exp.source, field_,
-                              f"unknown override (allowed: {', '.join(sorted(allowed))})")
         want = allowed[key]
+        if want is dict and not isinstance(value, dict):
+            raise ConfigError(exp.source, field_, f"must be a table, got {value!r}")
         ok = isinstance(value, want) and not (want is not bool and isinstance(value, bool))
         if want is float and isinstance(value, int) and not isinstance(value, bool):
             ok = True

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .config import ConfigError, config_dir, is_path, load_toml, preset_path
+from .config import ConfigError, check_keys, is_path, load_toml, preset_path, shown_path
 
 if TYPE_CHECKING:  # numpy is imported where the matrices are built (the loader needs none)
     import numpy as np
@@ -245,7 +245,8 @@ def linear_model(p: Any, k2_extra: float = 0.0) -> tuple[np.ndarray, np.ndarray,
 
 
 def display_path(path: str | os.PathLike[str]) -> str:
-    """A path as error messages show it: relative to the repository when inside it.
+    """A path as error messages show it (:func:`piezoctl_core.config.shown_path`): as the
+    user gave it, a preset inside the working directory relative to it.
 
     Parameters
     ----------
@@ -255,11 +256,7 @@ def display_path(path: str | os.PathLike[str]) -> str:
     -------
     str
     """
-    try:
-        root = config_dir().parent
-        return str(Path(path).resolve().relative_to(root))
-    except (FileNotFoundError, ValueError):
-        return str(path)
+    return shown_path(path)
 
 
 def read_preset(path: Path) -> dict[str, Any]:
@@ -301,10 +298,7 @@ def _sub(data: dict[str, Any], name: str, shown: str, allowed: tuple[str, ...],
         return None
     if not isinstance(t, dict):
         raise ConfigError(shown, name, f"must be a table, got {t!r}")
-    for key in t:
-        if key not in allowed:
-            raise ConfigError(shown, f"{name}.{key}",
-                              f"unknown field (allowed: {', '.join(allowed)})")
+    check_keys(t, shown, dict.fromkeys(allowed), f"{name}.")
     return t
 
 
@@ -352,9 +346,7 @@ def load_plant_params(name_or_path: str | os.PathLike[str]) -> PlantParams:
     path = preset_path("plants", name_or_path)
     shown = display_path(path)
     data = read_preset(path)
-    for key in data:
-        if key not in ("plant", "patch", "hysteresis"):
-            raise ConfigError(shown, key, "unknown table (allowed: plant, patch, hysteresis)")
+    check_keys(dict.fromkeys(data), shown, dict.fromkeys(("plant", "patch", "hysteresis")))
     plant_t = _sub(data, "plant", shown, ("name", "description", *PLANT_FIELDS))
     patch_t = _sub(data, "patch", shown, PATCH_FIELDS)
     vals = _numbers(plant_t, "plant", PLANT_FIELDS, shown)

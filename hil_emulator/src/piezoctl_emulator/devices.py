@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
+from piezoctl_core.config import check_keys
 
 __all__ = [
     "RAIL_V",
@@ -164,11 +165,17 @@ class DeviceConfig:
                    sensor_noise_m=2e-9, sensor_resolution_m=1e-9, sensor_range_m=5e-4)
 
     @classmethod
-    def from_dict(cls, table: Mapping[str, Any]) -> DeviceConfig:
+    def from_dict(cls, table: Mapping[str, Any], path: str = "--bench") -> DeviceConfig:
         """Build from a ``[bench]`` table.
 
         ``preset = "ideal" | "realistic"`` (default ``"ideal"``) gives the base values;
         every other key overrides one field (names as in this class).
+
+        Parameters
+        ----------
+        table : mapping
+        path : str
+            The file it was read from, for an unknown key's message.
 
         Raises
         ------
@@ -182,11 +189,8 @@ class DeviceConfig:
         preset = data.pop("preset", "ideal")
         if preset not in ("ideal", "realistic"):
             raise ValueError(f"bench.preset: must be 'ideal' or 'realistic', got {preset!r}")
-        allowed = [f.name for f in fields(cls)]
-        for key in data:
-            if key not in allowed:
-                raise ValueError(f"bench.{key}: unknown field; allowed: preset, "
-                                 f"{', '.join(allowed)}")
+        check_keys(dict(table), path, dict.fromkeys(["preset", *(f.name for f in fields(cls))]),
+                   "bench.")
         base = cls.ideal() if preset == "ideal" else cls.realistic()
         return replace(base, **data)
 

@@ -79,13 +79,16 @@ def device_config(spec: str | None, seed: int | None = None) -> DeviceConfig:
         if not path.is_file():
             raise ValueError(f"--bench: {spec!r} is not 'ideal', 'realistic' or an existing "
                              "FILE.toml with a [bench] table")
-        from piezoctl_core.config import load_toml
+        from piezoctl_core.config import ConfigError, check_keys, load_toml
 
         data = load_toml(path)  # UTF-8, syntax, nesting, NaN/float32: errors name the file
         if "bench" not in data:
             raise ValueError(f"--bench {spec}: no [bench] table")
+        check_keys(dict.fromkeys(data), spec, {"bench": None})
         try:
-            cfg = DeviceConfig.from_dict(data["bench"])
+            cfg = DeviceConfig.from_dict(data["bench"], spec)
+        except ConfigError:
+            raise
         except (ValueError, TypeError) as exc:
             raise ValueError(f"{spec}: {exc}") from None
     if seed is not None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 
-from piezoctl_core.config import preset_path
+from piezoctl_core.config import ConfigError, check_keys, preset_path
 from piezoctl_core.plant import PlantParams, display_path, read_preset
 
 from .bouc_wen import BoucWenModel
@@ -51,9 +51,10 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
     data = read_preset(path)
     t = data.get("hysteresis")
     if t is None:
-        raise ValueError(f"{shown}: missing table [hysteresis]")
+        raise ConfigError(shown, "hysteresis", "missing table")
     if not isinstance(t, dict):
-        raise ValueError(f"{shown}: field hysteresis: must be a table, got {t!r}")  # noqa: TRY004
+        raise ConfigError(shown, "hysteresis", f"must be a table, got {t!r}")
+    check_keys(dict.fromkeys(data), shown, {"hysteresis": None})
     if isinstance(patch, PlantParams):
         patch = {"h_p": patch.h_p, "w_p": patch.w_p, "l_p": patch.l_p}
     kind = t.get("kind", "mrc")
@@ -62,11 +63,8 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
     if kind != "mrc":
         raise ValueError(f"{shown}: field hysteresis.kind: must be one of "
                          f"{', '.join(['mrc', *HYSTERESIS_KINDS])}, got {kind!r}")
-    allowed = ("name", "description", "kind", "beta", "e_rc", "gamma")
-    for key in t:
-        if key not in allowed:
-            raise ValueError(f"{shown}: field hysteresis.{key}: unknown field "
-                             f"(allowed: {', '.join(allowed)})")
+    check_keys(t, shown, dict.fromkeys(("name", "description", "kind", "beta", "e_rc", "gamma")),
+               "hysteresis.")
     for key in ("beta", "e_rc"):
         if key not in t:
             raise ValueError(f"{shown}: field hysteresis.{key}: missing")
@@ -88,11 +86,7 @@ def load_hysteresis(name_or_path: str | os.PathLike[str],
 def _other_kind(kind: str, t: dict, patch: dict, shown: str) -> BoucWenModel | PIModel:
     """A non-MRC hysteresis table (``kind`` in :data:`HYSTERESIS_KINDS`)."""
     cls, fields = HYSTERESIS_KINDS[kind]
-    allowed = ("name", "description", "kind", *fields)
-    for key in t:
-        if key not in allowed:
-            raise ValueError(f"{shown}: field hysteresis.{key}: unknown field "
-                             f"(allowed: {', '.join(allowed)})")
+    check_keys(t, shown, dict.fromkeys(("name", "description", "kind", *fields)), "hysteresis.")
     for key, default in fields.items():
         v = t.get(key, default)
         if v is None or (isinstance(default, list) and key not in t):

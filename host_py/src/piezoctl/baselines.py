@@ -57,7 +57,10 @@ class CsmcParams(SlidingModeParams):
 
     _kind = "csmc"
     _c_type = "pz_csmc_params_t"
-    _tables = (*SlidingModeParams._tables, "reference")
+    _tables = {**SlidingModeParams._tables,
+               "bounds": {**SlidingModeParams._tables["bounds"],
+                          **dict.fromkeys(("tau_bar", "tau_sup", "tau_inf"))},
+               "reference": {"rate_max": None}}
     _n_c = 4
 
     @classmethod
@@ -119,7 +122,7 @@ class IvscParams(LawParams):
 
     _kind = "ivsc"
     _c_type = "pz_ivsc_params_t"
-    _tables = ("manifold", "switching")
+    _tables = {"manifold": {"c": None}, "switching": dict.fromkeys(("eta", "xi0", "xi1"))}
 
     @classmethod
     def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
@@ -154,7 +157,7 @@ class LqrParams(LawParams):
 
     _kind = "lqr"
     _c_type = "pz_lqr_params_t"
-    _tables = ("design", "gains")
+    _tables = {"design": dict.fromkeys(("method", "q", "r")), "gains": {"k": None}}
     #: The paper's LQR treats the hysteresis as a disturbance (``use_fhat`` overrides).
     _fhat_default = False
 
@@ -163,7 +166,6 @@ class LqrParams(LawParams):
         # [gains] k as written by piezoctl.design.lqr_design; the [design] weights are
         # carried for the record (and checked by the tests).
         des = root.sub("design", required=False)
-        des.reject_unknown(["method", "q", "r"])
         des.choice("method", ["continuous"], "continuous")
         return dict(phi_l=nominal.phi_l, k=tuple(root.sub("gains").numbers("k", 5)),
                     q=tuple(des.numbers("q", 5, nonnegative=True)) if des.has("q") else (),

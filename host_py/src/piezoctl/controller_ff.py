@@ -47,12 +47,11 @@ class IcsmcFfParams(IcsmcParams):
 
     _kind = "icsmc_ff"
     _c_type = "pz_icsmc_ff_params_t"
-    _tables = (*IcsmcParams._tables, "feedforward")
+    _tables = {**IcsmcParams._tables, "feedforward": dict.fromkeys(("model", "smooth_s"))}
 
     @classmethod
     def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
         ff = root.sub("feedforward", required=False)
-        ff.reject_unknown(["model", "smooth_s"])
         model = (PlantParams.from_preset(ff.preset("model", "plants")) if ff.has("model")
                  else nominal)
         return dict(super()._law_fields(root, nominal), model=model,

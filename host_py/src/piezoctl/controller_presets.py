@@ -10,12 +10,12 @@ The TOML side of :mod:`piezoctl.controller`: the helpers every kind's ``from_tom
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, ClassVar, Self
 
-from piezoctl_core.config import Table, load_toml, resolve_preset
+from piezoctl_core.config import Table, check_keys, load_toml, resolve_preset
 from piezoctl_core.plant import PlantParams
 
 from piezoctl import _pz_f64
@@ -23,6 +23,8 @@ from piezoctl.cstruct import pack
 
 __all__ = [
     "DESIGN_FIELDS",
+    "HEAD_SCHEMA",
+    "HYSTERESIS_SCHEMA",
     "MRC_MAX_ELEMENTS",
     "U_ABS_MAX",
     "LawParams",
@@ -61,7 +63,10 @@ class MrcParams:
     def from_preset(cls, name_or_path: str | Path, h_p: float, area: float) -> MrcParams:
         """Read ``config/hysteresis/<name>.toml`` for a patch of thickness ``h_p`` and area ``area``."""
         path = resolve_preset("hysteresis", name_or_path)
-        t = Table(load_toml(path), path).sub("hysteresis")
+        root = Table(load_toml(path), path)
+        t = root.sub("hysteresis")
+        t.choice("kind", ["mrc"], "mrc")  # the C estimator is an MRC model
+        root.check({"hysteresis": HYSTERESIS_SCHEMA})
         beta = t.numbers("beta", range(0, MRC_MAX_ELEMENTS + 1), positive=True)
         e_rc = t.numbers("e_rc", len(beta), positive=True, allow_inf=True)
         return cls(tuple(beta), tuple(e_rc), t.number("gamma", 0.0), h_p, area)
@@ -72,10 +77,19 @@ class MrcParams:
 
 
 
+#: ``[hysteresis]`` of an MRC hysteresis preset as the C estimator reads it (the
+#: emulator's other kinds: :data:`piezoctl_emulator.presets.HYSTERESIS_KINDS`).
+HYSTERESIS_SCHEMA: dict[str, Any] = dict.fromkeys(
+    ("name", "description", "kind", "beta", "e_rc", "gamma"))
+#: ``[controller]`` of a closed-loop preset.
+HEAD_SCHEMA: dict[str, Any] = dict.fromkeys(("kind", "name", "description", "nominal_plant"))
+
+
 def load_preset(name_or_path: str | Path, kind: str,
-                tables: Sequence[str]) -> tuple[Path, Table, Table, PlantParams]:
+                tables: Mapping[str, Any]) -> tuple[Path, Table, Table, PlantParams]:
     """Open a controller preset of ``kind``: its file, root table, ``[controller]`` table and
-    the nominal plant it names.
+    the nominal plant it names. Every key of every table is checked against ``tables``
+    first (:func:`piezoctl_core.config.check_keys`): a typo is refused, never ignored.
 
     Parameters
     ----------
@@ -83,8 +97,9 @@ def load_preset(name_or_path: str | Path, kind: str,
         Preset name or path.
     kind : str
         The ``[controller] kind`` it must have.
-    tables : sequence of str
-        The tables it may have besides ``[controller]``.
+    tables : mapping
+        The schema of the tables it may have besides ``[controller]`` and ``[checked]``:
+        table name -> its keys (``{"output": {"u_limit": None}}``).
 
     Returns
     -------
@@ -92,11 +107,10 @@ def load_preset(name_or_path: str | Path, kind: str,
     """
     path = resolve_preset("controllers", name_or_path)
     root = Table(load_toml(path), path)
-    root.reject_unknown(["controller", "checked", *tables])
-    _check_design_table(root)
     head = root.sub("controller")
-    head.reject_unknown(["kind", "name", "description", "nominal_plant"])
     head.choice("kind", [kind])
+    root.check({"controller": HEAD_SCHEMA, "checked": dict.fromkeys(DESIGN_FIELDS), **tables})
+    _check_design_table(root)
     nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
     return path, root, head, nominal
 
@@ -195,13 +209,18 @@ def preset_mrc(root: Table, nominal: PlantParams, default_enabled: bool,
     MrcParams or None
     """
     hyst = root.sub("hysteresis_estimate", required=False)
-    hyst.reject_unknown(["enabled", "preset"])
+    hyst.reject_unknown(ESTIMATE_KEYS)
     on = hyst.boolean("enabled", default_enabled)
     if not (on if enabled is None else enabled):
         return None
     return MrcParams.from_preset(hyst.preset("preset", "hysteresis"), h_p=nominal.h_p,
                                  area=nominal.area)
 
+
+#: Keys of ``[hysteresis_estimate]`` (controllers and observers).
+ESTIMATE_KEYS = ("enabled", "preset")
+#: Keys of ``[output]`` (``antiwindup`` only for a kind with an integral).
+OUTPUT_KEYS = ("u_limit", "antiwindup")
 
 #: Fields of a controller's optional ``[checked]`` table (written by ``piezoctl design``).
 DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
@@ -210,7 +229,7 @@ DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
 
 def _check_design_table(root: Table) -> Table:
     d = root.sub("checked", required=False)
-    d.reject_unknown(DESIGN_FIELDS)
+    check_keys(d.data, d.path, dict.fromkeys(DESIGN_FIELDS), d.prefix)
     if d.has("rate_hz"):
         d.number("rate_hz", positive=True)
     if d.has("worst_spectral_radius"):
@@ -246,8 +265,9 @@ class LawParams:
     preset reader (:meth:`from_toml`), ``with_`` and ``to_c``.
 
     A subclass names its ``[controller] kind`` in ``_kind``, its C struct in ``_c_type``,
-    the preset tables it reads besides ``[controller]``, ``[hysteresis_estimate]`` and
-    ``[output]`` in ``_tables``, and reads them in :meth:`_law_fields`. Its ``mrc`` field
+    the schema of the preset tables it reads besides ``[controller]``,
+    ``[hysteresis_estimate]`` and ``[output]`` in ``_tables`` (table -> its keys: any
+    other table or key in the file is refused), and reads them in :meth:`_law_fields`. Its ``mrc`` field
     (None: no fhat) sets the struct's ``use_fhat``; a subclass with an ``antiwindup``
     field reads it from ``[output]``.
 
@@ -270,7 +290,7 @@ class LawParams:
 
     _kind: ClassVar[str] = ""
     _c_type: ClassVar[str] = ""
-    _tables: ClassVar[tuple[str, ...]] = ()
+    _tables: ClassVar[dict[str, Any]] = {}
     #: ``[hysteresis_estimate] enabled`` when the file does not say.
     _fhat_default: ClassVar[bool] = True
 
@@ -293,8 +313,10 @@ class LawParams:
         LawParams
             An instance of the class it is called on.
         """
+        output = OUTPUT_KEYS if hasattr(cls, "antiwindup") else OUTPUT_KEYS[:1]
         path, root, head, nominal = load_preset(
-            name_or_path, cls._kind, [*cls._tables, "hysteresis_estimate", "output"])
+            name_or_path, cls._kind, {**cls._tables, "hysteresis_estimate": dict.fromkeys(
+                ESTIMATE_KEYS), "output": dict.fromkeys(output)})
         return cls(Ts=Ts, **cls._law_fields(root, nominal),  # type: ignore[call-arg]
                    **output_fields(root, antiwindup=hasattr(cls, "antiwindup")),
                    mrc=preset_mrc(root, nominal, cls._fhat_default, use_fhat),
@@ -354,7 +376,12 @@ class SlidingModeParams(LawParams):
     gamma_sup: float
     gamma_inf: float
 
-    _tables: ClassVar[tuple[str, ...]] = ("manifold", "bounds", "gains")
+    _tables: ClassVar[dict[str, Any]] = {
+        "manifold": {"c": None},
+        "bounds": dict.fromkeys(("alpha_bar", "alpha_sup", "beta_bar", "beta_sup", "gamma_bar",
+                                 "gamma_sup", "gamma_inf")),
+        "gains": dict.fromkeys(("lambda", "delta", "delta_d")),
+    }
     _n_c: ClassVar[int] = 5
 
     @classmethod

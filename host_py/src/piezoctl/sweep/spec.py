@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
+from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset, unknown_key
 from piezoctl_core.experiment import STEPS_MAX, STEPS_MIN, Experiment
 
 #: Plant parameters that can be drawn or put on a grid (relative factors).
@@ -137,7 +137,7 @@ def load_sweep(path_or_name: str | Path, overrides: dict[str, Any] | None = None
     rt = root.sub("random", required=False)
     for name in rt.data:
         if name not in PARAMETERS:
-            raise rt.error(name, f"not a plant parameter; allowed: {', '.join(PARAMETERS)}")
+            raise unknown_key(path, f"random.{name}", PARAMETERS)  # not a plant parameter
         one = rt.sub(name)
         dist = one.choice("dist", list(DISTRIBUTIONS))
         if dist == "uniform":
