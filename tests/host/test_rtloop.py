@@ -21,6 +21,7 @@ from piezoctl.recorder import read_log
 from piezoctl.runner import EXIT_OK, run_experiment
 from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
+from piezoctl_core.protocol import load_protocol
 
 from tests.host.links import served
 
@@ -96,6 +97,9 @@ class _EmulatedTime:
         return self.bench.tick(self.bench.t)
 
 
+_CLOCK_MODE = next(p.id for p in load_protocol().params if p.name == "CLOCK_MODE")
+
+
 class _Lossy:
     """A lockstep bench with a real-time amplifier that loses samples: command k acts from
     the next period boundary; after command k in `skip` the plant advances `skip[k]` more
@@ -120,6 +124,9 @@ class _Lossy:
 
     def handle(self, msg, fields, seq, now):
         now = self.bench.t  # emulated time: the watchdog never trips on a loaded machine
+        if msg == "ParamGet" and int(fields["param"]) == _CLOCK_MODE:
+            # a real-time bench (on bench time): says so at connect
+            return [("ParamValue", {"param": _CLOCK_MODE, "value": 1.0, "result": 0}, seq)]
         if msg != "VoltageCommand":
             return self._note(self.bench.handle(msg, fields, seq, now))
         # as a real-time amplifier: command k acts from the next period boundary, so the

@@ -426,10 +426,11 @@ def test_second_host_on_tcp_is_refused(tmp_path):
                                    capture_output=True, text=True, timeout=120)
                 assert r.returncode == EXIT_LINK, r.stdout + r.stderr
                 assert "Traceback" not in r.stderr + r.stdout
-                assert "0 samples" in r.stdout
-            for loop in ("python", "c"):  # both loops name the reason
-                log_text = (tmp_path / loop / "run.log").read_text()
-                assert "refused this connection (BUSY: another client controls it)" in log_text
+                # refused at connect (the bench check before sample 0): one line, nothing
+                # written
+                assert r.stderr.count("\n") == 1, r.stderr
+                assert "refused this connection (BUSY: another client controls it)" in r.stderr
+                assert not (tmp_path / loop).exists()
             first.write_command(0, 1.0)  # the first host is unaffected
             assert first.read_measurement(5.0).seq == 1
         finally:

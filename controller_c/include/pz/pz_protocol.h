@@ -69,6 +69,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_WATCHDOG_MS 0x0001u /**< watchdog time (1..1000) [ms] */
 #define PZ_PARAM_VOLTAGE_LIMIT 0x0002u /**< output voltage limit (never above PZ_U_ABS_MAX = 80 V) [V] */
 #define PZ_PARAM_SAMPLE_RATE 0x0003u /**< measurement / control rate [Hz] */
+#define PZ_PARAM_CLOCK_MODE 0x0004u /**< the bench's clock: 0 lockstep (one period per command), 1 real time (streams on its own clock); a host checks it at connect (read-only) [] */
 #define PZ_PARAM_PROTOCOL_VERSION 0x0100u /**< protocol version of the node (read-only) [] */
 #define PZ_PARAM_NODE_ID 0x0101u /**< node id of the node (read-only) [] */
 #define PZ_PARAM_SERVO_COMMAND 0x0200u /**< servo command (write): 1 arm (start on the trigger), 2 stop (ramp to 0 V), 3 recorder trigger, 4 clear a latched fault; read: last command [] */

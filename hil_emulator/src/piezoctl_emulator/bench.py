@@ -21,7 +21,9 @@ Clocks
     d = 1, deterministically.
 ``realtime``
     The plant runs on the wall clock ``now`` (seconds, from the first message the bench
-    receives: the bench "powers up" when the host first talks to it) with the last
+    receives other than a ``ParamGet`` / ``ParamSet``: the bench "powers up" when the host
+    first talks to it; the parameter check a host makes at connect does not start the
+    stream) with the last
     commanded voltage; one ``Measurement`` per period (seq ``k`` after the step).
     A command must be newer than the last accepted one (modular, half range), else
     ``STALE_SEQ``; it takes effect from the next period boundary.
@@ -66,7 +68,8 @@ Other messages
 * ``ParamGet`` / ``ParamSet`` addressed to the amplifier, the DAQ or broadcast →
   ``ParamValue`` with the request's seq: WATCHDOG_MS (rw, 1..1000), VOLTAGE_LIMIT (rw,
   0..80 V, above → BAD_PARAM, unchanged), SAMPLE_RATE (read-only here: the rate is the
-  experiment's → READ_ONLY), PROTOCOL_VERSION, NODE_ID (ro). Unknown param → BAD_PARAM,
+  experiment's → READ_ONLY), CLOCK_MODE (ro: 0 lockstep, 1 realtime), PROTOCOL_VERSION,
+  NODE_ID (ro). Unknown param → BAD_PARAM,
   value 0. Requests addressed to another node are ignored (counted).
 * Messages a bench does not take (StateCommand, Measurement, ...) → ``Fault UNKNOWN_MSG``
   (detail = msg id). A Fault from the host is counted, not answered.
@@ -378,8 +381,9 @@ class EmulatedBench:
                now: float) -> list[Reply]:
         """One decoded message from the host -> the replies. Never raises on bad input."""
         self._counters["messages"] += 1
-        if self.clock == "realtime" and self._t0 is None:
-            self._t0 = now
+        if self.clock == "realtime" and self._t0 is None and \
+                msg_name not in ("ParamGet", "ParamSet"):
+            self._t0 = now  # a host's parameter check at connect does not start the stream
         out = self._run_realtime(now)
         if self.clock == "realtime":
             # lockstep: a message arriving proves the peer alive; the dead-peer check is

@@ -76,7 +76,7 @@ def answer_param(bench: Any, proto: Any, counters: dict[str, int], msg_name: str
         elif name == "VOLTAGE_LIMIT":
             if not bench.amplifier.set_voltage_limit(value):
                 result = bad
-        else:  # SAMPLE_RATE (fixed by the experiment), PROTOCOL_VERSION, NODE_ID
+        else:  # SAMPLE_RATE (fixed by the experiment), CLOCK_MODE, PROTOCOL_VERSION, NODE_ID
             result = ro
         if result != ok:
             counters["param_errors"] += 1
@@ -84,6 +84,7 @@ def answer_param(bench: Any, proto: Any, counters: dict[str, int], msg_name: str
         "WATCHDOG_MS": bench.watchdog_ms,
         "VOLTAGE_LIMIT": bench.amplifier.voltage_limit,
         "SAMPLE_RATE": bench.rate_hz,
+        "CLOCK_MODE": 1.0 if bench.clock == "realtime" else 0.0,
         "PROTOCOL_VERSION": float(proto.version),
         "NODE_ID": float(target if target == nodes["daq"] else nodes["amplifier"]),
     }.get(name, 0.0)

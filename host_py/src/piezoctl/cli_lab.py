@@ -166,7 +166,8 @@ def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> An
     stats = Path(out) / "live.json" if out is not None and mode == "window" else None
     return LiveFeed(mode, exp.Ts, run_title(exp), stats=stats,
                     quiet=bool(getattr(args, "quiet", False)),
-                    duration=getattr(exp, "duration", None))
+                    duration=getattr(exp, "duration", None),
+                    clock=str(getattr(args, "clock", None) or "lockstep"))
 
 
 def with_live(lopts: Any, live: Any) -> Any:

@@ -2,7 +2,8 @@
 
 The loop side (:class:`LiveFeed`) is called by the recorder with each flushed block of
 rows (every 50 ms of wall time): it keeps only t, r, y, u (thinned to at most
-:data:`MAX_POINTS` rows per message), counts samples and deadline misses (cumulative),
+:data:`MAX_POINTS` rows per message), counts samples and deadline misses (cumulative; the one definition,
+:func:`piezoctl.verdict.deadline_misses`: none in lockstep),
 and hands that to a ``multiprocessing`` queue with ``put_nowait`` -- when the viewer is
 behind, the points wait and go with the next block; the loop never waits. The viewer
 is its own process, at a lower scheduling priority (``nice`` +10) than the loop:
@@ -35,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from piezoctl.verdict import deadline_misses
+
 #: At most this many (t, r, y, u) rows go to the viewer per block.
 MAX_POINTS = 400
 #: The viewer keeps this many points per trace (drawn decimated).
@@ -64,22 +67,25 @@ class LiveFeed:
     Parameters
     ----------
     mode : ``window``, ``status`` or a ``.png`` path (:func:`resolve_mode`)
-    Ts : control period [s] (a deadline miss: latency > Ts)
+    Ts : control period [s] (a deadline miss: latency > Ts in real time)
     title : window title
     u_limit : output limit [V] (drawn when the voltage comes near it)
     ready_timeout : how long to wait, before the run, for the viewer to be ready [s]
     stats : where the window mode writes its statistics (JSON; FILE.png: FILE.png.json)
     quiet : no summary line on stderr at the end
     duration : the run's duration [s], when known (the time axis is laid out for it)
+    clock : ``realtime`` (deadlines: :func:`piezoctl.verdict.deadline_misses`) or anything
+        else (lockstep, sim: no deadlines, 0 misses)
     """
 
     def __init__(self, mode: str, Ts: float, title: str = "", u_limit: float = 80.0,
                  ready_timeout: float = 20.0, stats: str | Path | None = None,
-                 quiet: bool = False, duration: float | None = None) -> None:
+                 quiet: bool = False, duration: float | None = None,
+                 clock: str = "lockstep") -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # no fork of a process with threads and open links
-        self.mode, self.Ts = mode, Ts
+        self.mode, self.Ts, self.clock = mode, Ts, clock
         self._q: Any = ctx.Queue(maxsize=16)
         ready = ctx.Event()
         self._proc = ctx.Process(target=viewer_main,
@@ -105,7 +111,7 @@ class LiveFeed:
             return
         n = block.shape[0]
         self.samples += n
-        self.misses += int(np.count_nonzero(block[:, 15] > self.Ts))
+        self.misses += deadline_misses(block[:, 15], self.Ts, self.clock)
         if math.isnan(self._tw0):
             self._tw0 = float(block[0, 14])
         self._pending.append(_thin(block[:, :4], MAX_POINTS))

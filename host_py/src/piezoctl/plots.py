@@ -7,6 +7,8 @@ Layout of :func:`run_figure` (every artist that a test or a reader looks for has
   experiment has one) the disturbance F_m with its onset marked (``gid="onset"``);
 * right: a zoom on the reference step (or the initial transient) and a zoom on the
   disturbance response, each with the voltage on a second axis, and the key metrics;
+* samples a host-loop run missed (no row in its log) are shaded on the time axes
+  (``gid="gap"``, the longest :data:`MAX_GAP_MARKS`) and counted above them;
 * the voltage axis is scaled to the signal; the ±limit lines (``gid="u_limit"``) are drawn
   and labelled only when the signal comes within :data:`LIMIT_NEAR` of the limit, and the
   peak of |u| is marked (``gid="u_peak"``) so that a one-sample spike is visible.
@@ -33,6 +35,8 @@ from matplotlib.figure import Figure  # noqa: E402
 LIMIT_NEAR = 0.5
 #: The amplifier's output limit [V] (the controllers' default ``u_limit``).
 U_LIMIT = 80.0
+#: At most this many gaps (missed samples) are shaded in a run figure (the longest).
+MAX_GAP_MARKS = 200
 
 
 def voltage_axis(ax: Axes, t: np.ndarray | Sequence[np.ndarray],
@@ -206,6 +210,25 @@ def mark_onsets(axes: Sequence[Axes], ev: Mapping[str, float], label_ax: Axes | 
                           color="C4" if name == "disturbance" else "0.35")
 
 
+def mark_gaps(axes: Sequence[Axes], gaps: Sequence[tuple[int, int]], Ts: float,
+              label_ax: Axes | None) -> None:
+    """Shade the missed samples ``gaps`` ((first sample, length), the longest
+    :data:`MAX_GAP_MARKS`) on every axes of ``axes`` (``gid="gap"``) and count them above
+    ``label_ax``."""
+    shown = sorted(gaps, key=lambda g: -g[1])[:MAX_GAP_MARKS]
+    for k0, length in shown:
+        for a in axes:
+            # at least a pixel-wide band: a one-sample gap in a long run stays visible
+            a.axvspan((k0 - 0.5) * Ts, (k0 + length - 0.5) * Ts, color="C3", alpha=0.25,
+                      lw=0.8, gid="gap")
+    if label_ax is not None:
+        missed = sum(g for _, g in gaps)
+        label_ax.annotate(f"{missed} samples missed in {len(gaps)} gaps (shaded)",
+                          xy=(1.0, 1.0), xycoords="axes fraction", xytext=(-3, 2),
+                          textcoords="offset points", ha="right", fontsize=7, color="C3",
+                          gid="gap_label")
+
+
 def run_layout(n_left: int) -> tuple[Figure, Any, list[Axes]]:
     """The layout of a run figure: ``n_left`` stacked time axes sharing x in the left two
     thirds (displacement, voltage, error and, for 4, the disturbance; tick labels on the
@@ -236,7 +259,8 @@ def run_layout(n_left: int) -> tuple[Figure, Any, list[Axes]]:
 
 def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | None = None,
                *, exp: Any = None, subtitle: str = "",
-               metrics: Mapping[str, Any] | None = None) -> Figure:
+               metrics: Mapping[str, Any] | None = None, show_disturbance: bool = True,
+               gaps: Sequence[tuple[int, int]] = (), Ts: float | None = None) -> Figure:
     """The ``plot.png`` figure of one run (see the module docstring for its layout).
 
     Parameters
@@ -247,6 +271,10 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
     exp : the :class:`~piezoctl.experiment.Experiment` (onsets, and F_m on a bench)
     subtitle : second title line (wire runs: transport, bench, observer, clock)
     metrics : the run's metrics (shown in the figure)
+    show_disturbance : False: the experiment's disturbance is not marked (a run over a
+        wire: the bench applies its own, which the host does not know)
+    gaps : missed samples as (first sample, length) (:func:`piezoctl.verdict.sample_loss`)
+    Ts : the control period [s] (needed with ``gaps``)
 
     Returns
     -------
@@ -258,6 +286,8 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
     t_last = float(t[-1]) if t.size else 0.0
     # events after the last sample (a run that stopped early) are not drawn
     ev = {k: v for k, v in onsets(log, exp).items() if v <= t_last}
+    if not show_disturbance:
+        ev.pop("disturbance", None)
     fm = log.get("F_m")
     has_fm = (fm is not None and fm.size and np.all(np.isfinite(fm))
               and float(np.max(np.abs(fm))) > 0.0)
@@ -284,6 +314,8 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
         ax_f.set_ylabel("disturbance F_m [N]")
     left[-1].set_xlabel("time [s]")
     mark_onsets(left, ev, ax_y)
+    if gaps and Ts:
+        mark_gaps(left, gaps, Ts, ax_y)
     for a in left:
         a.grid(True, alpha=0.3)
 
@@ -334,9 +366,11 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
 
 def plot_run(log: Mapping[str, np.ndarray], path: str | Path, title: str = "",
              u_limit: float | None = None, *, exp: Any = None, subtitle: str = "",
-             metrics: Mapping[str, Any] | None = None) -> Path:
+             metrics: Mapping[str, Any] | None = None, show_disturbance: bool = True,
+             gaps: Sequence[tuple[int, int]] = (), Ts: float | None = None) -> Path:
     """Draw :func:`run_figure` to ``path`` (PNG) and close it."""
-    fig = run_figure(log, title, u_limit, exp=exp, subtitle=subtitle, metrics=metrics)
+    fig = run_figure(log, title, u_limit, exp=exp, subtitle=subtitle, metrics=metrics,
+                     show_disturbance=show_disturbance, gaps=gaps, Ts=Ts)
     path = Path(path)
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -98,6 +98,9 @@ class RemoteStepper(Protocol):
 
 
 LOOPS = ("auto", "c", "python")
+#: The log columns a remote stepper does not give (the state estimate and the law's
+#: internals stay on the target): NaN by construction, not judged by the verdict.
+NOT_LOGGED_REMOTE = ("u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat")
 
 
 def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
@@ -105,7 +108,8 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                    ramp_steps: int = 20, progress: bool = True,
                    remote: RemoteStepper | None = None, loop: str = "auto",
                    rt_priority: int | None = None, lock_memory: bool | None = None,
-                   log_options: Any = None, **c_loop_options: Any) -> RunResult:
+                   log_options: Any = None, bench_info: Any = None,
+                   **c_loop_options: Any) -> RunResult:
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
     With ``remote`` the control step (observer + controller) runs on the remote stepper
@@ -116,7 +120,14 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     ``"python"`` the reference loop below; ``"auto"`` (default) C where it can run, else
     Python (CAN, inproc, a remote stepper). ``rt_priority`` / ``lock_memory`` (C loop):
     SCHED_FIFO priority and mlockall; default 80 / True in real time, off in lockstep.
+
+    ``bench_info``: what the bench said at connect (:func:`piezoctl.bench_check.query_bench`);
+    None: asked here. Before sample 0 and before anything is written, the bench's rate,
+    clock mode and protocol version are checked against the run
+    (:func:`piezoctl.bench_check.check_bench` raises
+    :class:`~piezoctl.bench_check.BenchMismatch`, exit 2 or 3).
     """
+    from piezoctl.bench_check import bench_summary, check_bench, query_bench
     from piezoctl.observer import load_observer
     from piezoctl.rtloop import CLoopUnavailable, controller_binding, transport_fd
 
@@ -149,6 +160,10 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                 raise ValueError(f"--loop c: {exc}") from None
     if read_timeout is None:
         read_timeout = LOCKSTEP_LINK_TIMEOUT_S if clock == "lockstep" else max(10 * Ts, 0.02)
+    if bench_info is None:
+        bench_info = query_bench(transport, max(read_timeout, FIRST_SAMPLE_TIMEOUT))
+    check_bench(bench_info, exp.rate_hz, clock, transport.name, exp.name)
+    inproc = transport.name == "inproc"
     if clock == "realtime" and hasattr(transport, "set_sample_period"):
         transport.set_sample_period(Ts)  # CAN: gaps measured from the arrival times
     out = Path(out_dir)
@@ -198,11 +213,22 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     if data["t"].size:
         metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
         metrics.update(loop_timing(data, Ts, clock))
+    from piezoctl.verdict import sample_loss
+
+    # missed samples: samples of the run without a row in the log (a completed run: of all
+    # n; a stopped one: up to its last row), the definition the verdict and the plot use
+    loss = sample_loss(data["t"], Ts, n if code == EXIT_OK else None)
     c = transport.counters
     counters = {"dropped": c.dropped, "faults": c.faults, "commands": c.commands,
                 **res.counters}
     metrics.update({"exit_code": code, "reason": reason, "transport": transport.name,
-                    "clock": clock, "stale_samples": res.stale, "missed_samples": res.missed,
+                    "clock": clock, "stale_samples": res.stale, "missed_samples": loss.missed,
+                    "missed_fraction": loss.fraction, "longest_gap_periods": loss.longest_gap,
+                    "sample_gaps": len(loss.gaps), "loop_missed_count": res.missed,
+                    "measurement_queue_overflow": 0, "ring_overruns": 0,
+                    "bench": bench_summary(bench_info, inproc),
+                    "columns_not_logged": list(NOT_LOGGED_REMOTE) if remote is not None
+                    else [],
                     "frames_dropped": counters["dropped"], "fault_frames": counters["faults"],
                     "commands_sent": counters["commands"], "loop": "python", **res.extra})
     (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
@@ -211,9 +237,13 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         from piezoctl.plots import plot_run, run_title, wire_subtitle
 
         bench = getattr(log_options, "info", {}).get("bench")
-        plot_run(data, out / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
+        # over a wire the plant, disturbance and x0 are the bench's: the experiment file's
+        # disturbance is not marked, the title does not name its plant
+        title = run_title(exp) if inproc else f"{exp.name}: {exp.controller} on the bench's plant"
+        plot_run(data, out / "plot.png", title, ctrl.params.u_limit, exp=exp,
                  metrics=metrics, subtitle=wire_subtitle(transport.name, bench, observer, clock,
-                                                         getattr(remote, "name", None)))
+                                                         getattr(remote, "name", None)),
+                 show_disturbance=inproc, gaps=loss.gaps, Ts=Ts)
     return RunResult(code, reason, int(data["t"].size), metrics, out, data)
 
 
@@ -394,8 +424,11 @@ def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str,
         "latency_p99_s": float(np.percentile(lat, 99)),
         "latency_max_s": float(np.max(lat)),
     }
-    # a deadline miss: the command left more than one period after the measurement arrived
-    res["deadline_misses"] = int(np.count_nonzero(lat > Ts)) if clock == "realtime" else 0
+    from piezoctl.verdict import deadline_misses
+
+    # a deadline miss (the one definition, also the live view's): the command left more
+    # than one period after the measurement arrived, in real time; none in lockstep
+    res["deadline_misses"] = deadline_misses(lat, Ts, clock)
     if clock == "realtime":
         # a deadline overrun: the command for sample k left after the end of its period on
         # the schedule anchored at the first sample (T0 + (k+1) Ts); the C loop counts the same

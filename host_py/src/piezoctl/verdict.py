@@ -1,4 +1,5 @@
-"""Honest verdicts on a closed-loop run: ok, diverged (unstable), saturated, not settled.
+"""Honest verdicts on a closed-loop run: ok, diverged (unstable), saturated, not settled,
+degraded (a host-loop run that lost samples).
 
 Kept apart from the simulation engines (``sim``, ``robust``): a verdict is a judgment on a
 finished log, whatever produced it.
@@ -7,22 +8,37 @@ finished log, whatever produced it.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from piezoctl_core.experiment import TIP_RANGE_M
 
-from piezoctl.exitcodes import EXIT_NOT_SETTLED, EXIT_OK, EXIT_SATURATED, EXIT_UNSTABLE
+from piezoctl.exitcodes import (
+    EXIT_DEGRADED,
+    EXIT_NOT_SETTLED,
+    EXIT_OK,
+    EXIT_SATURATED,
+    EXIT_UNSTABLE,
+)
 
 #: The part of a run the verdict looks at: its last 10 %.
 TAIL_FRACTION = 0.10
 #: A run is saturated when the command is at the limit for more than this fraction of the tail.
 SATURATED_FRACTION = 0.5
 
+#: A host-loop run is degraded when it missed more than this fraction of its samples ...
+MISSED_FRACTION_LIMIT = 0.01
+#: ... or when one gap (consecutive samples without a row in the log) is longer than this
+#: many periods.
+MISSED_GAP_LIMIT = 10
+
 OK, UNSTABLE, SATURATED, NOT_SETTLED = "ok", "unstable", "saturated", "not settled"
+DEGRADED = "degraded"
 EXIT_CODES = {OK: EXIT_OK, UNSTABLE: EXIT_UNSTABLE, SATURATED: EXIT_SATURATED,
-              NOT_SETTLED: EXIT_NOT_SETTLED}
+              NOT_SETTLED: EXIT_NOT_SETTLED, DEGRADED: EXIT_DEGRADED}
+#: The state columns a closed-loop verdict reads (when the engine logs them).
+STATE_COLUMNS = ("q", "qdot", "Q", "Qdot")
 
 
 @dataclass(frozen=True)
@@ -50,11 +66,13 @@ class Verdict:
         return f"verdict: {self.kind} ({self.reason})"
 
 
-def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float) -> Verdict:
+def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float,
+                not_logged: Collection[str] = ()) -> Verdict:
     """Judge a simulated run from its log.
 
     * unstable: a non-finite tip, state or command, or the tip beyond the sensor range
-      ±``TIP_RANGE_M`` (the loop diverged);
+      ±``TIP_RANGE_M`` (the loop diverged); a NaN in a logged column is divergence, a
+      column in ``not_logged`` is not read at all;
     * saturated: over the last 10 % of the run the command is at ±``u_limit`` more than
       half of the time (a rail-to-rail limit cycle, or pinned at one rail);
     * ok otherwise.
@@ -65,6 +83,9 @@ def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float) -> Verdict:
         Columns ``y``, ``u``, ``q``, ``qdot``, ``Q``, ``Qdot`` as :mod:`piezoctl.recorder`.
     u_limit : float
         The controller's voltage limit [V].
+    not_logged : collection of str, optional
+        State columns the engine does not log (NaN by construction, e.g. the state estimate
+        of ``run --remote firmware:...``, which stays on the target): not judged.
 
     Returns
     -------
@@ -74,7 +95,9 @@ def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float) -> Verdict:
     n = len(y)
     if n == 0:
         return Verdict(OK, "no samples")
-    states = np.column_stack([np.asarray(log[c], float) for c in ("q", "qdot", "Q", "Qdot")])
+    judged = [c for c in STATE_COLUMNS if c not in not_logged]
+    states = np.column_stack([np.asarray(log[c], float) for c in judged]) if judged \
+        else np.zeros((n, 0))
     if not (np.all(np.isfinite(y)) and np.all(np.isfinite(u)) and np.all(np.isfinite(states))):
         k = int(np.argmax(~(np.isfinite(y) & np.isfinite(u) & np.all(np.isfinite(states), 1))))
         return Verdict(UNSTABLE, f"non-finite state or command at sample {k}")
@@ -92,6 +115,141 @@ def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float) -> Verdict:
                                   f"last {TAIL_FRACTION:.0%} of the run, {how}")
     return Verdict(OK, f"peak |tip| {peak:.3g} m, at the limit {at_limit:.0%} of the last "
                        f"{TAIL_FRACTION:.0%}")
+
+
+@dataclass(frozen=True)
+class SampleLoss:
+    """The samples of a host-loop run that have no row in its log.
+
+    Attributes
+    ----------
+    expected : int
+        Samples the run covered: ``n_expected`` (a completed run: all of them), else up to
+        the last logged one.
+    missed : int
+        Samples without a row (never acted on: lost on the link, skipped as older than a
+        newer one, or dropped from a full ring).
+    gaps : tuple of (int, int)
+        Each run of consecutive missed samples as (first sample index, length).
+    """
+
+    expected: int
+    missed: int
+    gaps: tuple[tuple[int, int], ...]
+
+    @property
+    def fraction(self) -> float:
+        """``missed / expected`` (0 for no samples)."""
+        return self.missed / self.expected if self.expected else 0.0
+
+    @property
+    def longest_gap(self) -> int:
+        """The longest gap in periods (0: none)."""
+        return max((g for _, g in self.gaps), default=0)
+
+
+def sample_loss(t: np.ndarray, Ts: float, n_expected: int | None = None) -> SampleLoss:
+    """The missed samples of a log from its time column (``t = k Ts`` of each row).
+
+    Parameters
+    ----------
+    t : ndarray
+        The log's ``t`` column [s].
+    Ts : float
+        The control period [s].
+    n_expected : int, optional
+        Samples the run was to cover (a completed run: the experiment's ``n_steps``, so a
+        tail that never came counts); None: up to the last logged sample.
+
+    Returns
+    -------
+    SampleLoss
+    """
+    k = np.rint(np.asarray(t, float) / Ts).astype(np.int64)
+    if k.size == 0:
+        return SampleLoss(int(n_expected or 0), int(n_expected or 0),
+                          ((0, int(n_expected)),) if n_expected else ())
+    end = int(k[-1]) + 1 if n_expected is None else max(int(n_expected), int(k[-1]) + 1)
+    edges = np.concatenate(([-1], k, [end]))
+    lengths = np.diff(edges) - 1
+    at = np.flatnonzero(lengths > 0)
+    gaps = tuple((int(edges[i] + 1), int(lengths[i])) for i in at)
+    return SampleLoss(end, int(np.sum(lengths[at])), gaps)
+
+
+def loss_verdict(loss: SampleLoss) -> Verdict | None:
+    """``degraded`` when more than :data:`MISSED_FRACTION_LIMIT` of the samples were missed
+    or one gap is longer than :data:`MISSED_GAP_LIMIT` periods; None otherwise.
+
+    Parameters
+    ----------
+    loss : SampleLoss
+
+    Returns
+    -------
+    Verdict or None
+    """
+    frac_over = loss.missed > MISSED_FRACTION_LIMIT * loss.expected
+    gap_over = loss.longest_gap > MISSED_GAP_LIMIT
+    if not (frac_over or gap_over):
+        return None
+    return Verdict(DEGRADED, f"{loss.missed} of {loss.expected} samples missed "
+                             f"({loss.fraction:.2%}, limit {MISSED_FRACTION_LIMIT:.0%}), longest "
+                             f"gap {loss.longest_gap} periods (limit {MISSED_GAP_LIMIT}): the log "
+                             "is not a valid record of the law")
+
+
+def run_verdict(log: Mapping[str, np.ndarray], u_limit: float, Ts: float,
+                n_expected: int | None = None, not_logged: Collection[str] = ()) -> Verdict:
+    """Judge a completed host-loop run: :func:`loss_verdict` first (a run that lost samples
+    is ``degraded``, whatever its log would say), then :func:`sim_verdict`.
+
+    Parameters
+    ----------
+    log : mapping
+        The run's columns (``t`` among them).
+    u_limit : float
+        The controller's voltage limit [V].
+    Ts : float
+        The control period [s].
+    n_expected : int, optional
+        The experiment's samples (see :func:`sample_loss`).
+    not_logged : collection of str, optional
+        As for :func:`sim_verdict`.
+
+    Returns
+    -------
+    Verdict
+    """
+    law = sim_verdict(log, u_limit, not_logged)
+    lost = loss_verdict(sample_loss(log["t"], Ts, n_expected))
+    if lost is None:
+        return law
+    return Verdict(DEGRADED, f"{lost.reason}; the law's own verdict would be {law.kind}")
+
+
+def deadline_misses(latency: np.ndarray, Ts: float, clock: str) -> int:
+    """Deadline misses: samples whose command left more than one period after their
+    measurement arrived (``latency > Ts``), in real time; 0 in lockstep (the bench waits
+    for each command: there is no deadline). The one definition for the live view, the
+    run summary and ``metrics.json``.
+
+    Parameters
+    ----------
+    latency : ndarray
+        Measurement arrival to command written, per sample [s].
+    Ts : float
+        The control period [s].
+    clock : str
+        ``"realtime"`` or ``"lockstep"`` (anything but real time has no deadlines).
+
+    Returns
+    -------
+    int
+    """
+    if clock != "realtime":
+        return 0
+    return int(np.count_nonzero(np.asarray(latency, float) > Ts))
 
 
 def corner_verdict(linear_stable: bool, spectral_radius: float, slowest_pole_rad_s: float,

@@ -100,6 +100,12 @@ def check_transport_spec(spec: str) -> float | None:
                       f"{TRANSPORT_FORMS})")
 
 
+def _not_logged_remote() -> list[str]:
+    from piezoctl.runner import NOT_LOGGED_REMOTE
+
+    return list(NOT_LOGGED_REMOTE)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Run ``piezoctl run``; returns the exit code (:mod:`piezoctl.exitcodes`).
 
@@ -117,7 +123,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                                 else "not named (--bench LABEL)")
     lopts = cli_lab.log_options(args, {"overrides": overrides, "transport": args.transport,
                                "clock": args.clock, "bench": bench_name,
-                               "observer_used": observer, "remote": args.remote})
+                               "observer_used": observer, "remote": args.remote,
+                               **({"columns_not_logged": _not_logged_remote()}
+                                  if args.remote else {})})
     if args.can_log and not args.transport.startswith("can"):
         raise ConfigError("--can-log", None, f"needs a CAN transport, got {args.transport!r}")
     check_experiment(exp, observer=observer)
@@ -187,6 +195,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             live.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_LINK
+    from piezoctl.bench_check import BenchMismatch, check_bench, query_bench
+
+    try:  # what is at the other end, before anything is written
+        lt0 = args.link_timeout or (5.0 if args.clock == "lockstep" else 1.0)
+        bench_info = query_bench(transport, max(lt0, 1.0))
+        check_bench(bench_info, exp.rate_hz, args.clock, transport.name, exp.name)
+    except (BenchMismatch, LinkError) as exc:
+        transport.close()
+        if live is not None:
+            live.close()
+        print(f"piezoctl: error: {exc}", file=sys.stderr)
+        return getattr(exc, "exit_code", EXIT_LINK)
     remote = None
     if args.remote:
         from piezoctl.remote import open_remote
@@ -208,7 +228,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
                              progress=not args.quiet and live is None, remote=remote,
                              loop=args.loop, log_options=cli_lab.with_live(lopts, live),
-                             read_timeout=args.link_timeout)
+                             read_timeout=args.link_timeout, bench_info=bench_info)
     except ValueError as exc:  # --loop c with a controller that has no C step
         transport.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
@@ -228,12 +248,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  loop {m['loop_rate_hz']:.0f} Hz, latency p50 {m['latency_p50_s'] * 1e6:.0f} us"
               f" p99 {m['latency_p99_s'] * 1e6:.0f} us, deadline misses {m['deadline_misses']},"
               f" frames dropped {m['frames_dropped']}")
+    print(f"  missed samples {m['missed_samples']} ({m['missed_fraction']:.2%}, longest gap "
+          f"{m['longest_gap_periods']} periods), queue overflows "
+          f"{m['measurement_queue_overflow']}, ring overruns {m['ring_overruns']}")
+    b = m["bench"]
+    print(f"  bench (read at connect): {b['sample_rate_hz']:g} Hz, {b['clock']}, protocol "
+          f"{b['protocol_version']}; plant, disturbance, x0: {b['plant_disturbance_x0']}")
     code = res.exit_code
     if code == 0 and res.log is not None:  # completed: what did the loop do?
         from piezoctl.commands.sim import _record_verdict, _u_limit
-        from piezoctl.verdict import sim_verdict
+        from piezoctl.verdict import run_verdict
 
-        verdict = sim_verdict(res.log, _u_limit(exp))
+        verdict = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps,
+                              m.get("columns_not_logged", ()))
         _record_verdict(out / "metrics.json", verdict)
         print(f"  {verdict.line()}")
         code = verdict.exit_code
