@@ -155,12 +155,26 @@ class Experiment:
         file's fields before validation (:mod:`piezoctl_core.overrides`). A key
         ``controller.X`` is ``experiment.controller_overrides.X`` (e.g.
         ``controller.drive.amplitude``: the drive table of an ``open_loop`` controller,
-        validated by the controller's loader as its own file's fields)."""
-        from piezoctl_core.overrides import apply_overrides
+        validated by the controller's loader as its own file's fields). An invalid value or
+        key an override set is ``--set``'s error, not the file's."""
+        from piezoctl_core.overrides import blame_overrides
 
         overrides = {(CONTROLLER_OVERRIDES + k[len("controller."):]
                       if k.startswith("controller.") else k): v
                      for k, v in (overrides or {}).items()}
+        try:
+            return cls._load(path_or_name, overrides)
+        except ConfigError as exc:
+            raise blame_overrides(exc, overrides) from None
+
+    @classmethod
+    def _load(cls, path_or_name: str | Path, overrides: Mapping[str, Any]) -> Experiment:
+        from piezoctl_core.overrides import apply_overrides
+
+        # an onset --set beyond the run's end is refused; --duration 1 is a deliberate short
+        # look (onsets not checked); a file's own onsets are not (yet) checked: see the README
+        onsets = {k for k in ("reference.t0", "disturbance.t0") if k in overrides}
+        short_look = "experiment.duration" in overrides or not onsets
         path = resolve_preset("experiments", path_or_name)
         root = Table(apply_overrides(load_toml(path), overrides, path), path)
         if not isinstance(root.data, dict):  # pragma: no cover - tomllib returns a dict
@@ -243,6 +257,8 @@ class Experiment:
             raise ConfigError(path, "reference",
                               f"{reference.wave.max_frequency:g} Hz is above the Nyquist "
                               f"frequency {rate / 2:g} Hz of rate_hz")
+        if not short_look:
+            check_onsets(path, duration, reference.t0, dist.get("t0"))
         return cls(
             name=e.string("name", Path(path).stem),
             plant=refs["plant"],
@@ -260,6 +276,33 @@ class Experiment:
             analysis=analysis,
             source=str(path),
         )
+
+
+def check_onsets(path: str | Path, duration: float, reference_t0: float,
+                 disturbance_t0: float | None) -> None:
+    """A reference or disturbance that starts at or after the end of the run is an error
+    (``--set reference.t0=10`` in a 5 s run would run 5 s of nothing). Not checked when
+    ``--duration`` / ``--set experiment.duration`` shortens a run on purpose; only an
+    onset that ``--set`` gives is checked (:meth:`Experiment.load`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The experiment file, for the message.
+    duration : float
+        The run's duration [s].
+    reference_t0, disturbance_t0 : float or None
+        Their onsets [s] (None: no disturbance).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``reference.t0`` or ``disturbance.t0``, the value and the duration.
+    """
+    for field_, t0 in (("reference.t0", reference_t0), ("disturbance.t0", disturbance_t0)):
+        if t0 is not None and t0 > 0 and t0 >= duration:
+            raise ConfigError(path, field_, f"{t0:g} s is not before the end of the run "
+                              f"(experiment.duration = {duration:g} s)")
 
 
 def check_overrides(exp: Experiment, allowed: dict[str, type]) -> None:

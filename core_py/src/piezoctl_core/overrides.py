@@ -50,6 +50,37 @@ def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
+def blame_overrides(exc: ConfigError, overrides: Mapping[str, Any] | None) -> ConfigError:
+    """The error of a field an override set (or went through), blamed on ``--set``.
+
+    A typo on the command line is not the file's: ``--set experiment.rat_hz=5000`` is
+    refused as ``--set: field experiment.rat_hz: unknown field (allowed: ...)``, not as an
+    error of the experiment file.
+
+    Parameters
+    ----------
+    exc : ConfigError
+        The loader's error.
+    overrides : mapping or None
+        The overrides it applied (dotted key -> value).
+
+    Returns
+    -------
+    ConfigError
+        ``exc`` itself when its field is not one an override set.
+    """
+    f = exc.field
+    if not overrides or not f or exc.path == SOURCE:
+        return exc
+    for key in overrides:
+        if f == key or key.startswith(f + ".") or f.startswith((key + ".", key + "[")):
+            text = str(exc)
+            head = f"field {f}: "
+            err = ConfigError(SOURCE, f, text.split(head, 1)[1] if head in text else text)
+            return err
+    return exc
+
+
 def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any] | None,
                     path: str | Path = SOURCE) -> dict[str, Any]:
     """A copy of ``data`` with every ``dotted.key: value`` set (creating tables as needed;

@@ -236,6 +236,8 @@ def _check_design_table(root: Table) -> Table:
         d.number("worst_spectral_radius", nonnegative=True)
     if d.has("command_delay"):
         d.integer("command_delay", minimum=0)
+    if d.has("plant"):
+        d.string("plant")
     return d
 
 
@@ -251,12 +253,20 @@ def design_record(name_or_path: str | Path) -> dict[str, Any]:
     Returns
     -------
     dict
-        E.g. ``{"rate_hz": 10000.0, "box_rel": 0.1, "plant": "paper", ...}``.
+        E.g. ``{"rate_hz": 10000.0, "box_rel": 0.1, "plant": "paper", ...}``; a ``plant``
+        file is relative to the controller file's folder (as ``nominal_plant``), returned
+        as that path.
     """
+    from piezoctl_core.config import is_path
+
     path = resolve_preset("controllers", name_or_path)
     root = Table(load_toml(path), path)
     _check_design_table(root)
-    return dict(root.data.get("checked", {}))
+    rec = dict(root.data.get("checked", {}))
+    plant = rec.get("plant")
+    if isinstance(plant, str) and is_path(plant) and not Path(plant).is_absolute():
+        rec["plant"] = str(Path(path).parent / plant)
+    return rec
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -173,7 +173,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         print_icsmc(plant, poles, c, b, out)
         check = run_check(design, args, rate_hz, box, out)
         design["checked"] = check.record()
-        design["checked"]["plant"] = str(args.plant)
+        # as nominal_plant: a preset name, or a file relative to the written file's folder
+        design["checked"]["plant"] = design["controller"]["nominal_plant"]
         if auto is not None:
             design["checked"]["auto"] = (
                 f"seed {args.seed}, margin {auto.eps:g}, peak |u| <= {auto.u_max_V:g} V on a "
@@ -265,9 +266,12 @@ def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, fl
         from piezoctl_core.experiment import Experiment
 
         rate = Experiment.load(args.experiment).rate_hz
+    from piezoctl_core.experiment import RATE_MAX_HZ, RATE_MIN_HZ
+
     rate = 1e4 if rate is None else rate
-    if not (math.isfinite(rate) and 10.0 <= rate <= 1e6):
-        raise ConfigError("--rate", None, f"must be in 10..1e6 Hz, got {rate!r}")
+    if not (math.isfinite(rate) and RATE_MIN_HZ <= rate <= RATE_MAX_HZ):  # as experiments
+        raise ConfigError("--rate", None, f"{rate:g} Hz is outside {RATE_MIN_HZ:g}.."
+                          f"{RATE_MAX_HZ:g} Hz (the limits of an experiment's rate_hz)")
     try:
         box = parse_box(args.box)
     except ValueError as exc:
@@ -369,8 +373,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--force", action="store_true",
                    help="overwrite FILE if it exists, and write it even when the check fails")
     p.add_argument("--rate", type=float, metavar="HZ",
-                   help="control rate the design is checked at (default: --experiment's, "
-                   "else 10000)")
+                   help="control rate the design is checked at, 100..100000 as an "
+                   "experiment's rate_hz (default: --experiment's, else 10000)")
     p.add_argument("--experiment", metavar="EXP",
                    help="experiment whose rate_hz is the default --rate")
     p.add_argument("--box", default="0.1", metavar="REL",

@@ -13,7 +13,7 @@ import numpy as np
 from piezoctl_core.plant import PlantParams
 
 from .bounds import icsmc_bounds
-from .manifold import PAPER_ICSMC_POLES, manifold_coefficients
+from .manifold import PAPER_ICSMC_POLES, fmt_pole, manifold_coefficients
 from .uncertainty import Uncertainty
 
 
@@ -117,12 +117,6 @@ def design_icsmc(
         },
         "output": {"u_limit": float(u_limit), "antiwindup": bool(antiwindup)},
     }
-
-
-def fmt_pole(w: complex) -> str:
-    """A pole as written in messages and file descriptions: ``-4`` or ``-3+4j``."""
-    w = complex(w)
-    return f"{w.real:g}" if w.imag == 0 else f"{w.real:g}{w.imag:+g}j"
 
 
 def _toml_ready(v: Any) -> Any:

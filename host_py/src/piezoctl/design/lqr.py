@@ -46,7 +46,7 @@ def lqr_design(plant: PlantParams, q: Sequence[float], r: float, Ts: float | Non
 
     qd = np.asarray(q, dtype=float).ravel()
     if qd.size != 5 or not np.all(np.isfinite(qd)) or np.any(qd < 0):
-        raise ValueError(f"q must be 5 finite weights >= 0, got {list(qd)}")
+        raise ValueError(f"q must be 5 finite weights >= 0, got {[float(x) for x in qd]}")
     if not (np.isfinite(r) and r > 0):
         raise ValueError(f"r must be finite and > 0, got {r!r}")
     A, B = augmented_plant(plant)

@@ -17,17 +17,28 @@ PAPER_ICSMC_POLES: tuple[float, ...] = (-4.0, -80.0, -1500.0, -2000.0)
 PAPER_CSMC_POLES: tuple[float, ...] = (-1000.0, -1000.0, -1500.0)
 
 
+def fmt_pole(w: complex) -> str:
+    """A pole as written in messages and file descriptions: ``-4`` or ``-3+4j`` (plain
+    numbers, never a NumPy scalar's repr)."""
+    w = complex(w)
+    return f"{w.real:g}" if w.imag == 0 else f"{w.real:g}{w.imag:+g}j"
+
+
+def _fmt_poles(w: np.ndarray) -> str:
+    return "{" + ", ".join(fmt_pole(x) for x in w) + "} rad/s"
+
+
 def _poly_from_poles(poles: Sequence[complex], n: int) -> np.ndarray:
     """sigma_1..sigma_n of prod (s - w_i) = s^n + sigma_1 s^(n-1) + ... (eq. 32)."""
     w = np.asarray(poles, dtype=complex).ravel()
     if w.size != n:
         raise ValueError(f"need {n} poles, got {w.size}")
     if not np.all(np.isfinite(w)):
-        raise ValueError(f"poles must be finite, got {list(w)}")
+        raise ValueError(f"poles must be finite, got {_fmt_poles(w)}")
     if np.any(w.real >= 0):
-        raise ValueError(f"poles must have negative real parts, got {list(w)}")
+        raise ValueError(f"poles must have negative real parts, got {_fmt_poles(w)}")
     if not np.allclose(np.sort_complex(w), np.sort_complex(w.conj()), rtol=1e-12, atol=0):
-        raise ValueError(f"complex poles must come in conjugate pairs, got {list(w)}")
+        raise ValueError(f"complex poles must come in conjugate pairs, got {_fmt_poles(w)}")
     return np.real(np.poly(w))[1:]
 
 

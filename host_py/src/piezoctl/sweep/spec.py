@@ -106,6 +106,15 @@ def load_sweep(path_or_name: str | Path, overrides: dict[str, Any] | None = None
     FileNotFoundError
         No such file or preset.
     """
+    from piezoctl_core.overrides import blame_overrides
+
+    try:
+        return _load_sweep(path_or_name, overrides)
+    except ConfigError as exc:
+        raise blame_overrides(exc, overrides) from None
+
+
+def _load_sweep(path_or_name: str | Path, overrides: dict[str, Any] | None) -> SweepSpec:
     from piezoctl_core.overrides import apply_overrides
 
     path = resolve_preset("sweeps", path_or_name)
