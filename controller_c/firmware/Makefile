@@ -180,11 +180,13 @@ hil-qemu:
 
 # Fails loudly (exit 1) on a missed sample, a recorder gap, a log outside the derived bound
 # or a run over HIL_SERVO_LIMIT seconds of wall time.
+# Killing make (SIGTERM, Ctrl-C) ends the run, QEMU and the bridge (no QEMU left behind).
 HIL_SERVO_LIMIT ?= 900
+HIL_SERVO_OUT ?= $(abspath ../../runs/hil_servo)
 hil-servo:
 	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py \
 	    $(abspath ../../config/experiments/paper_step_disturbance.toml) \
-	    --out $(abspath ../../runs/hil_servo) --time-limit $(HIL_SERVO_LIMIT)
+	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT)
 
 flash: $(FW_ELF)
 ifeq ($(BOARD),mps2-an386)

@@ -12,6 +12,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import socket
 import struct
 import subprocess
@@ -71,6 +72,49 @@ def elf_size(elf: Path) -> dict[str, int]:
     return {"text": text, "data": data, "bss": bss, "flash": text + data, "ram": data + bss}
 
 
+_PR_SET_PDEATHSIG = 1
+_prctl = None
+
+
+def die_with_parent(parent: int | None = None) -> None:
+    """Ask the kernel to send this process SIGTERM when its parent ends (Linux
+    ``PR_SET_PDEATHSIG``), for whatever reason, SIGKILL included; end at once if the parent
+    is already gone. As a ``preexec_fn`` (see :func:`popen_kwargs`) it makes a QEMU's
+    ``timeout`` wrapper or a bridge die with the Python process that started it:
+    ``timeout`` passes the SIGTERM on to QEMU (no orphan QEMU waiting on its port after
+    ``make hil-servo`` is killed). A no-op where prctl is not available.
+
+    Parameters
+    ----------
+    parent : int, optional
+        The pid the caller expects as its parent (default: the current parent).
+    """
+    if _prctl is None:
+        return
+    _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    if parent is not None and os.getppid() != parent:
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _load_prctl() -> None:
+    global _prctl
+    if _prctl is None and sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            _prctl = ctypes.CDLL(None, use_errno=True).prctl
+        except (OSError, AttributeError):
+            _prctl = None
+
+
+def popen_kwargs() -> dict:
+    """``subprocess`` keyword arguments for a child that must not outlive this process
+    (prctl is resolved here, in the parent: the forked child only calls it)."""
+    _load_prctl()
+    me = os.getpid()
+    return {"preexec_fn": lambda: die_with_parent(me)}
+
+
 def qemu_cmd(elf: Path, *extra: str) -> list[str]:
     return ["timeout", str(QEMU_TIMEOUT_S), QEMU, "-M", "mps2-an386", "-nographic",
             "-monitor", "none", "-icount", "shift=0", *extra, "-kernel", str(elf)]
@@ -95,7 +139,7 @@ class SelfTest:
 def run_selftest(elf: Path) -> SelfTest:
     res = subprocess.run(
         qemu_cmd(elf, "-semihosting-config", "enable=on,target=native", "-serial", "stdio"),
-        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30)
+        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30, **popen_kwargs())
     st = SelfTest(res.returncode, raw=res.stdout + res.stderr)
     for line in res.stdout.splitlines():
         f = line.split()
@@ -168,7 +212,8 @@ class QemuFirmware:
         cmd = qemu_cmd(elf, "-serial",
                        f"tcp:127.0.0.1:{self.port},server=on,wait=on,nodelay=on")
         cmd[1] = str(int(timeout_s))  # timeout's duration
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     **popen_kwargs())
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -213,7 +258,8 @@ class QemuServo:
         if not icount:  # the bridge is the clock: virtual time plays no part in the result
             i = cmd.index("-icount")
             del cmd[i:i + 2]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     **popen_kwargs())
         self.bridge: subprocess.Popen | None = None
         self._err = b""
         self._pty = threading.Event()
@@ -254,7 +300,7 @@ class QemuServo:
         if max_samples is not None:
             cmd += ["--max-samples", str(max_samples)]
         self.bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                       text=True)
+                                       text=True, **popen_kwargs())
 
     def bridge_result(self, timeout: float = 60.0) -> tuple[int, str, str]:
         """Wait for the bridge to end: (exit code, stdout, stderr)."""
@@ -285,7 +331,7 @@ def run_servobench(elf: Path) -> dict[str, tuple[int, int]]:
     """Boot piezoctl_servobench.elf; ``{part: (n, ticks)}`` plus ``"_cal": (instr, ticks)``."""
     res = subprocess.run(
         qemu_cmd(elf, "-semihosting-config", "enable=on,target=native", "-serial", "stdio"),
-        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30)
+        capture_output=True, text=True, timeout=QEMU_TIMEOUT_S + 30, **popen_kwargs())
     out: dict[str, tuple[int, int]] = {}
     for line in res.stdout.splitlines():
         f = line.split()

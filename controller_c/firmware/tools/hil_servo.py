@@ -21,6 +21,7 @@ import argparse
 import dataclasses
 import json
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -123,5 +124,41 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+class Stopped(KeyboardInterrupt):
+    """SIGTERM / SIGHUP / SIGINT arrived: unwinds like Ctrl-C (the target is stopped with
+    the ramp by run_on_target, QEMU and the bridge are ended by QemuServo's exit)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _on_signal(signum: int, _frame) -> None:
+    for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):  # one unwind; cleanup is bounded
+        signal.signal(s, signal.SIG_IGN)
+    raise Stopped(signum)
+
+
+def script(argv: list[str] | None = None) -> int:
+    """``main`` as ``make hil-servo`` runs it: SIGTERM, SIGHUP and SIGINT (also when started
+    with SIGINT ignored, as a background job) stop the run like Ctrl-C, and this process
+    gets SIGTERM when its parent (make's shell) ends, so killing make ends the run, QEMU
+    and the bridge. Exit 143 / 129 / 130."""
+    from piezoctl.exitcodes import EXIT_HANGUP, EXIT_INTERRUPT, EXIT_TERMINATED
+
+    fwrun.popen_kwargs()  # resolves prctl
+    fwrun.die_with_parent()
+    for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
+        signal.signal(s, _on_signal)
+    try:
+        return main(argv)
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"hil-servo: stopped by {signal.Signals(signum).name}: target ramped to 0 V, "
+              "QEMU and the bridge ended", file=sys.stderr)
+        return {signal.SIGTERM: EXIT_TERMINATED, signal.SIGHUP: EXIT_HANGUP}.get(
+            signum, EXIT_INTERRUPT)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(script())
