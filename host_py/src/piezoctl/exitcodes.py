@@ -27,6 +27,12 @@ EXIT_NOT_SETTLED = 8
 #: :data:`piezoctl.verdict.MISSED_FRACTION_LIMIT` allows, or one gap was longer than
 #: :data:`piezoctl.verdict.MISSED_GAP_LIMIT` periods: its data is not a valid record of the law.
 EXIT_DEGRADED = 9
+#: Noisy (sim, run, robust): the sensor noise through the loop drives the command's noise
+#: above :data:`piezoctl.verdict.U_NOISE_LIMIT_V` (a design that amplifies the bench's noise).
+EXIT_NOISY = 10
+#: Out of range (sim, run, robust): the command's slew exceeded the amplifier's slew rate, or
+#: a measured channel (tip, charge, current) left the front end's range.
+EXIT_OUT_OF_RANGE = 11
 #: Hang-up (SIGHUP: the terminal went away); handled as Ctrl-C: ramp to 0 V, files written.
 EXIT_HANGUP = 129
 #: Interrupted (Ctrl-C); the output was ramped to 0 V first.
@@ -50,6 +56,10 @@ TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_NOT_SETTLED, "not settled: stable, but not settled within the run (robust)"),
     (EXIT_DEGRADED, "degraded: more than 1 % of the samples missed, or a gap of more than "
                     "10 periods (run, target run)"),
+    (EXIT_NOISY, "noisy: the command's noise from the sensors exceeds the stated limit "
+                 "(sim, run, robust)"),
+    (EXIT_OUT_OF_RANGE, "out of range: the slew rate or a front-end range exceeded "
+                        "(sim, run, robust)"),
     (EXIT_HANGUP, "hang-up (SIGHUP), handled as Ctrl-C: output ramped to 0 V, files written"),
     (EXIT_INTERRUPT, "interrupted (Ctrl-C), output ramped to 0 V"),
     (EXIT_TERMINATED, "terminated (SIGTERM), handled as Ctrl-C: output ramped to 0 V, files "
