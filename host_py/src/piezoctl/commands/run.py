@@ -96,8 +96,9 @@ def check_transport_spec(spec: str) -> float | None:
         return _rate(spec, rate, "bit rate") if rate else 1e6
     if spec == "inproc":
         return None
-    raise ConfigError("--transport", None, f"unknown transport {spec!r} (allowed forms: "
-                      f"{TRANSPORT_FORMS})")
+    hint = f"; a TCP link is serial:{spec}" if spec.startswith("socket://") else ""
+    raise ConfigError("--transport", None, f"unknown transport {spec!r}{hint} (allowed "
+                      f"forms: {TRANSPORT_FORMS})")
 
 
 def _not_logged_remote() -> list[str]:
