@@ -25,7 +25,7 @@ from piezoctl_core.config import ConfigError
 from piezoctl import __version__
 from piezoctl.commands import MODULES
 from piezoctl.commands._common import HelpFormatter
-from piezoctl.exitcodes import EXIT_BROKEN_PIPE, EXIT_CONFIG, EXIT_INTERRUPT, epilog
+from piezoctl.exitcodes import EXIT_BROKEN_PIPE, EXIT_CONFIG, epilog
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,14 +70,23 @@ def main(argv: list[str] | None = None) -> int:
     int
         See :mod:`piezoctl.exitcodes`.
     """
+    from piezoctl import signals
+
     try:
-        return _dispatch(argv)
+        with signals.handled():  # SIGTERM / SIGHUP stop as Ctrl-C does (own exit codes)
+            return _dispatch(argv)
     except BrokenPipeError:
         # the reader left (``piezoctl --help | head``): no traceback, and no second error
         # when the interpreter flushes stdout at exit
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (piezoctl.signals)
+        try:
+            print(f"piezoctl: {signals.reason(exc)}", file=sys.stderr)
+        except OSError:  # the terminal went away with the hang-up
+            pass
+        return signals.exit_code(exc)
 
 
 def _dispatch(argv: list[str] | None) -> int:
@@ -93,9 +102,6 @@ def _dispatch(argv: list[str] | None) -> int:
     except (ConfigError, FileNotFoundError) as exc:
         print(f"piezoctl: error: {' '.join(str(exc).splitlines())}", file=sys.stderr)
         return EXIT_CONFIG
-    except KeyboardInterrupt:
-        print("piezoctl: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPT
 
 
 if __name__ == "__main__":

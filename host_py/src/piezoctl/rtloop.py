@@ -7,7 +7,8 @@ its own thread (cffi releases the GIL for the call). Per period nothing is alloc
 no Python runs: read + decode the Measurement, check it, observer, controller, encode +
 write the VoltageCommand, append the sample to a lock-free single-producer /
 single-consumer ring. The calling thread drains the ring into the :class:`Recorder`
-and turns Ctrl-C into a stop request (the loop ramps to 0 V and exits 130).
+and turns Ctrl-C, SIGTERM or SIGHUP (:mod:`piezoctl.signals`) into a stop request (the loop
+ramps to 0 V and exits 130, 143 or 129).
 
 The safety rules, the exit codes and the stop messages are those of the Python loop in
 :mod:`piezoctl.runner` (docs/decisions/007-host-loop-safety.md), which stays the
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from piezoctl import signals
 from piezoctl.errors import PiezoctlError
 
 log = logging.getLogger("piezoctl.run")
@@ -136,8 +138,8 @@ def _reason(res: Any, lib: Any, name: str, read_timeout: float) -> str:
                 f"detail {res.detail})")
     if r == lib.PZ_RTLOOP_R_CTRL_FAULT:
         return f"controller fault at sample {k}: status 0x{res.status:04x}"
-    if r == lib.PZ_RTLOOP_R_STOP:
-        return "interrupted (Ctrl-C)"
+    if r == lib.PZ_RTLOOP_R_STOP:  # the stop request's exit code: 130, 143 or 129
+        return signals.reason(int(res.exit_code))
     return "invalid C loop configuration"
 
 
@@ -263,12 +265,13 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         while not done.wait(drain_period):
             if consumer_delay is not None:
                 consumer_delay()
-            while drain() == batch_n:
-                pass
+            with signals.deferred():  # a batch taken from the ring is logged whole
+                while drain() == batch_n:
+                    pass
             if on_progress is not None:
                 on_progress(int(lib.pz_rtloop_progress(loop)))
-    except KeyboardInterrupt:
-        lib.pz_rtloop_request_stop(loop, lib.PZ_RTLOOP_EXIT_INTERRUPT)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the loop exits with its code
+        lib.pz_rtloop_request_stop(loop, signals.exit_code(exc))
         while True:
             try:
                 if done.wait(0.05):

@@ -1,10 +1,11 @@
 """The host loop: measurement -> observer -> C controller -> command, at a fixed rate,
 over any :mod:`piezoctl.transport`.
 
-Safety (docs/decisions/007-host-loop-safety.md): on Ctrl-C, a link error, a sensor fault
-(non-finite, out of range, stale or missing sequence number) or a Fault frame, the loop
-ramps the command to 0 V, stops and returns a non-zero exit code with the reason. The log
-is flushed at least every 0.1 s, so a killed process leaves a readable log.
+Safety (docs/decisions/007-host-loop-safety.md): on Ctrl-C, SIGTERM or SIGHUP
+(:mod:`piezoctl.signals`), a link error, a sensor fault (non-finite, out of range, stale or
+missing sequence number) or a Fault frame, the loop ramps the command to 0 V, stops and
+returns a non-zero exit code with the reason. The log is flushed at least every 0.1 s, so
+a killed process leaves a readable log.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 from piezoctl_core.experiment import Experiment, check_overrides
 
+from piezoctl import signals
 from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.logfiles import open_recorder
 from piezoctl.metrics import compute_metrics
@@ -358,14 +360,15 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
                 x = nan4  # the state estimate lives on the target
             if o.status & FAULT_MASK:
                 raise Stop(EXIT_DEVICE, f"controller fault at sample {k}: status 0x{o.status:04x}")
-            transport.write_command(k, o.u)
-            if remote is None:  # real time: command k acts from the next period boundary
-                obs.predict(u_last if clock == "realtime" else o.u)
-            u_last = o.u
-            now = time.monotonic()
-            rec.append((t, r, m.tip, o.u, o.u_unsat, x[0], x[1], x[2], x[3], o.s, o.z, o.fhat,
-                        math.nan, o.status, m.t_rx - t_start, now - m.t_rx))
-            k += 1
+            with signals.deferred():  # a command sent is a sample logged, whatever stops us
+                transport.write_command(k, o.u)
+                if remote is None:  # real time: command k acts from the next period boundary
+                    obs.predict(u_last if clock == "realtime" else o.u)
+                u_last = o.u
+                now = time.monotonic()
+                rec.append((t, r, m.tip, o.u, o.u_unsat, x[0], x[1], x[2], x[3], o.s, o.z,
+                            o.fhat, math.nan, o.status, m.t_rx - t_start, now - m.t_rx))
+                k += 1
             if k % 1000 == 0:
                 bar.update(k)
             if k < n:
@@ -374,8 +377,8 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
         code, reason = exc.code, exc.reason
     except LinkError as exc:
         code, reason = EXIT_LINK, f"link error: {exc}"
-    except KeyboardInterrupt:
-        code, reason = EXIT_INTERRUPT, "interrupted (Ctrl-C)"
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the code says which
+        code, reason = signals.exit_code(exc), signals.reason(exc)
     cpu = time.thread_time() - cpu0
     ramp_error = ""
     if code != EXIT_OK:

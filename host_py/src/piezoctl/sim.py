@@ -69,6 +69,9 @@ class SimResult:
     metrics: dict[str, float]
     out_dir: Path | None
     wall_time_s: float
+    #: A run stopped by Ctrl-C, SIGTERM or SIGHUP (``stop_on_interrupt``): its exit code
+    #: (130, 143, 129; :mod:`piezoctl.signals`), and the log holds the samples done; else 0.
+    stopped: int = 0
 
 
 class Progress:
@@ -115,7 +118,8 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
              controller_factory: Callable[[Experiment], Controller] = build_controller,
              plant: tuple[Any, Any] | None = None,
              perturb: Callable[[int], tuple[float, float, float]] | None = None,
-             engine: str | None = None, log_options: Any = None) -> SimResult:
+             engine: str | None = None, log_options: Any = None,
+             stop_on_interrupt: bool = False) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
@@ -131,6 +135,12 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
 
     ``log_options``: a :class:`piezoctl.logfiles.LogOptions` (formats, channels,
     decimation, live feed) for the files in ``out_dir``.
+
+    ``stop_on_interrupt``: a KeyboardInterrupt (Ctrl-C, or SIGTERM / SIGHUP under
+    :func:`piezoctl.signals.handled`) ends the run as its end would: the samples done are
+    the log, metrics.json (with ``exit_code``, ``reason``, ``samples_planned``) and the plot
+    are written, and the result's ``stopped`` is the signal's exit code. False (default):
+    the log is closed with the samples done and the interrupt propagates.
     """
     from piezoctl.batch import ENGINES
 
@@ -176,12 +186,15 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     t_start = clock()
     true_states: list = []  # with an observer: the true x, to report its estimation error
     if engine == "c":
-        data, true_x = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar, perturb)
-        return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall)
+        data, true_x, stop = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar,
+                                    perturb, stop_on_interrupt)
+        return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall,
+                       stop)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
     delay = int(exp.command_delay)
     queue = [0.0] * delay  # slot k % delay: the command of step k - delay
+    stop: BaseException | None = None
     try:
         x = plant.x
         for k in range(n):
@@ -211,16 +224,24 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
             if k % 2000 == 0:
                 bar.update(k)
         bar.update(n)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: keep the samples done
+        if not stop_on_interrupt:
+            raise
+        stop = exc
     finally:
         rec.close()
-    return _finish(exp, rec.array(), true_states, ctrl, out_path, t_wall)
+    data = rec.array()
+    return _finish(exp, data, true_states[:len(data["t"])], ctrl, out_path, t_wall, stop)
 
 
 def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis: Any,
            dist: Any, rec: Any, bar: Progress,
-           perturb: Callable[[int], tuple[float, float, float]] | None
-           ) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
-    """The experiment in C (:func:`piezoctl.batch.run_batch`); the log chunk by chunk."""
+           perturb: Callable[[int], tuple[float, float, float]] | None,
+           stop_on_interrupt: bool = False
+           ) -> tuple[dict[str, np.ndarray], np.ndarray | None, BaseException | None]:
+    """The experiment in C (:func:`piezoctl.batch.run_batch`); the log chunk by chunk.
+    With ``stop_on_interrupt`` a KeyboardInterrupt returns the chunks done (no true
+    states) and the interrupt instead of raising it."""
     from piezoctl.batch import disturbance_series, reference_series, run_batch
 
     Ts, n = exp.Ts, exp.n_steps
@@ -228,9 +249,15 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
     if perturb is not None and obs is not None:
         pert = np.array([perturb(k) for k in range(n)], dtype=float).reshape(n, 3)
 
+    done: list[Any] = [None, 0]  # the record so far and the steps in it
+
     def on_chunk(block: np.ndarray, k0: int, k1: int) -> None:
-        if not isinstance(rec, _MemoryRecorder):
-            rec.append_block(block[k0:k1])
+        from piezoctl import signals
+
+        with signals.deferred():  # the chunk in log.csv is the chunk counted done
+            if not isinstance(rec, _MemoryRecorder):
+                rec.append_block(block[k0:k1])
+            done[:] = block, k1
         bar.update(k1)
 
     try:
@@ -239,16 +266,34 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
                         r=reference_series(exp.reference, n, Ts),
                         f_m=disturbance_series(dist, n, Ts), precision=exp.precision,
                         perturb=pert, on_chunk=on_chunk, command_delay=exp.command_delay)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the chunks done
+        if not stop_on_interrupt:
+            raise
+        block, k = done
+        rows = block[:k] if block is not None else np.zeros((0, len(COLUMNS)))
+        return {c: rows[:, i] for i, c in enumerate(COLUMNS)}, None, exc
     finally:
         rec.close()
-    return run.log(), run.x_true
+    return run.log(), run.x_true, None
 
 
 def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl: Controller,
-            out_path: Path | None, t_wall: float) -> SimResult:
-    """Metrics, metrics.json and the plots from a finished run's log."""
+            out_path: Path | None, t_wall: float, stop: BaseException | None = None
+            ) -> SimResult:
+    """Metrics, metrics.json and the plots from a finished (or stopped: ``stop``) run's
+    log."""
     Ts = exp.Ts
-    metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
+    metrics = compute_metrics(data, ctrl.params.u_limit, Ts) if data["t"].size else \
+        {"n_samples": 0}
+    stopped = 0
+    if stop is not None:
+        from piezoctl import signals
+
+        stopped = signals.exit_code(stop)
+        metrics.update(exit_code=stopped, reason=signals.reason(stopped),
+                       samples_planned=exp.n_steps)
+        log.warning("sim %s: %s at sample %d of %d; the samples done are written",
+                    exp.name, signals.reason(stopped), metrics["n_samples"], exp.n_steps)
     if len(true_states):
         err = np.column_stack([data[c] for c in ("q", "qdot", "Q", "Qdot")]) - np.array(true_states)
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
@@ -261,14 +306,15 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
                 "precision": exp.precision,
                 "rate_hz": exp.rate_hz, "duration_s": exp.duration}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
-        plot_run(data, out_path / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
-                 metrics=metrics)
+        if data["t"].size:
+            plot_run(data, out_path / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
+                     metrics=metrics)
         if len(true_states):
             from piezoctl.plotting import plot_observer
 
             plot_observer(data, np.array(true_states), out_path / "observer.png",
                           title=f"{exp.name}: observer {exp.observer}")
-    return SimResult(exp, data, metrics, out_path, time.monotonic() - t_wall)
+    return SimResult(exp, data, metrics, out_path, time.monotonic() - t_wall, stopped)
 
 
 class _MemoryRecorder:

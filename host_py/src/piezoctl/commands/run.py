@@ -19,9 +19,10 @@ DESCRIPTION = (
     "experiment's rate. Transports: serial:PATH|URL[@BAUD] (a /dev/tty*, a pty path or "
     "socket://127.0.0.1:PORT), can:INTERFACE:CHANNEL[@BITRATE] (python-can, e.g. "
     "can:slcan:/dev/pts/7; plain 'can' uses python-can's own configuration), "
-    "inproc (the emulated bench in this process). On Ctrl-C, a "
-    "link error, a sensor fault or a fault frame the output is ramped to 0 V and the "
-    "exit code says why. A completed run gets the verdict of `piezoctl sim` (ok, "
+    "inproc (the emulated bench in this process). On Ctrl-C, SIGTERM or SIGHUP, a "
+    "link error, a sensor fault or a fault frame the output is ramped to 0 V, the log, "
+    "metrics and plot are written and the exit code says why (130, 143, 129 for the "
+    "signals). A completed run gets the verdict of `piezoctl sim` (ok, "
     "unstable, saturated) from its log. A rate the link cannot carry in real time is "
     "refused (exit 2)."
 )

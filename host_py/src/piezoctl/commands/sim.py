@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from piezoctl import cli_lab
@@ -19,7 +19,9 @@ DESCRIPTION = (
     "prints a verdict: ok, unstable (diverged: non-finite, or the tip beyond the "
     "±1 mm sensor range) or saturated (the command at the voltage limit more than half "
     "of the last 10 % of the run); the exit code says which. Every file the experiment "
-    "names is validated before DIR is created."
+    "names is validated before DIR is created. Stopped by Ctrl-C, SIGTERM or SIGHUP, it "
+    "writes the files of the samples done with the verdict interrupted (exit 130, 143, "
+    "129)."
 )
 
 
@@ -48,16 +50,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
     live = cli_lab.live_feed(args, exp, out)
     try:
         res = simulate(exp, out, progress=not args.quiet and live is None, engine=args.engine,
-                       log_options=cli_lab.with_live(lopts, live))
+                       log_options=cli_lab.with_live(lopts, live), stop_on_interrupt=True)
     finally:
         if live is not None:
             live.close()
     cli_lab.record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     u_limit = _u_limit(exp)
-    verdict = sim_verdict(res.log, u_limit)
+    verdict = sim_verdict(res.log, u_limit) if not res.stopped else Interrupted(
+        f"{m['reason']} at sample {m['n_samples']} of {exp.n_steps}", res.stopped)
     _record_verdict(out / "metrics.json", verdict)
     print(f"{exp.name}: {m['n_samples']} steps in {res.wall_time_s:.1f} s wall")
+    if not m["n_samples"]:
+        print(f"  {verdict.line()}")
+        return verdict.exit_code
     print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, max |du| = {m['max_abs_du_V']:.3f} V, "
           f"TV(u) = {m['total_variation_u_V']:.1f} V, at limit {m['time_at_limit_s']:.4f} s")
     print(f"  error: rms {m['rms_error_m'] * 1e6:.4f} um, peak {m['peak_abs_error_m'] * 1e6:.4f} um"
@@ -70,6 +76,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(json.dumps({**m, "verdict": verdict.kind, "verdict_reason": verdict.reason},
                          indent=2))
     return verdict.exit_code
+
+
+@dataclass(frozen=True)
+class Interrupted:
+    """The verdict of a run stopped by Ctrl-C, SIGTERM or SIGHUP (:mod:`piezoctl.signals`):
+    its log, metrics and plot hold the samples done."""
+
+    reason: str
+    exit_code: int
+    kind: str = "interrupted"
+
+    def line(self) -> str:
+        """``verdict: interrupted (terminated (SIGTERM) at sample k of n)``."""
+        return f"verdict: {self.kind} ({self.reason})"
 
 
 def _u_limit(exp) -> float:

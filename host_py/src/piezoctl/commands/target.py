@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from piezoctl.commands._common import add_command, add_lab_options
-from piezoctl.exitcodes import EXIT_CONFIG, EXIT_DEVICE, EXIT_INTERRUPT, EXIT_LINK, EXIT_OK
+from piezoctl.exitcodes import EXIT_CONFIG, EXIT_DEVICE, EXIT_LINK, EXIT_OK
 
 #: The line of ``piezoctl --help`` and the text of ``piezoctl target --help``.
 HELP = "the firmware as a servo: show, configure, start, stop, run an experiment"
@@ -117,9 +117,12 @@ def cmd_target(args: argparse.Namespace) -> int:
                 setup_logging(out, args.verbose)
                 res = run_on_target(exp, tg, out, observer=observer, progress=not args.quiet,
                                     log_options=lopts)
-            except KeyboardInterrupt:
-                print("piezoctl: interrupted: target stopped (ramp to 0 V)", file=sys.stderr)
-                return EXIT_INTERRUPT
+            except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (piezoctl.signals)
+                from piezoctl import signals
+
+                print(f"piezoctl: {signals.reason(exc)}: target stopped (ramp to 0 V)",
+                      file=sys.stderr)
+                return signals.exit_code(exc)
             m = res.metrics
             print(f"{exp.name} on target: {m['records']} samples, recorder gap-free, "
                   f"dropped {m['recorder_dropped']}")
