@@ -41,13 +41,23 @@ void servo_init(uint32_t rate_hz)
 
 uint32_t servo_state(void) { return state; }
 
+/* A Fault the TX ring had no room for (the recorder stream fills it): kept here and sent
+ * by the main loop before any further record, so the host always hears of the fault. */
+static uint8_t fault_pl[PZ_MSG_FAULT_LEN];
+static uint16_t fault_pl_seq;
+static volatile uint32_t fault_pending;
+
 static void send_fault(uint8_t code, uint32_t status, uint32_t detail)
 {
     pz_msg_fault_t f = {code, (uint16_t)status, detail};
     uint8_t pl[PZ_MSG_FAULT_LEN];
     (void)pz_msg_fault_encode(&f, pl, sizeof pl);
     fault_seq = (uint16_t)(fault_seq + 1u);
-    (void)link_send_isr(PZ_MSG_FAULT, fault_seq, pl, sizeof pl);
+    if (!link_send_isr(PZ_MSG_FAULT, fault_seq, pl, sizeof pl) && !fault_pending) {
+        for (uint32_t i = 0; i < sizeof pl; ++i) fault_pl[i] = pl[i];
+        fault_pl_seq = fault_seq;
+        fault_pending = 1u;
+    }
 }
 
 /* A fault: 0 V (the caller writes it), latched until SERVO_COMMAND 4; the sample clock is
@@ -145,9 +155,14 @@ void servo_fe_complete(const fe_sample_t *s)
     uint32_t status = 0u;
     if (!in_range(s->tip, lim_tip) || !in_range(s->charge, lim_charge) ||
         !in_range(s->current, lim_current)) {
+        /* detail: bits 0..2 the channels out of range (tip, charge, current), bits 3..5
+         * those of them that were NaN (an invalid conversion) */
         const uint32_t which = (uint32_t)!in_range(s->tip, lim_tip) |
                                ((uint32_t)!in_range(s->charge, lim_charge) << 1) |
-                               ((uint32_t)!in_range(s->current, lim_current) << 2);
+                               ((uint32_t)!in_range(s->current, lim_current) << 2) |
+                               ((uint32_t)(s->tip != s->tip) << 3) |
+                               ((uint32_t)(s->charge != s->charge) << 4) |
+                               ((uint32_t)(s->current != s->current) << 5);
         status = PZ_STATUS_SENSOR_RANGE;
         board_fe_write(0.0f, status);
         latch((uint8_t)PZ_ERR_SENSOR_RANGE, status, which);
@@ -208,7 +223,15 @@ void servo_fe_tick_missed(void)
     record(r, &none, &zero_out, zero_x, u, 0u, flags);
 }
 
-int servo_poll(void) { return recorder_poll(); }
+int servo_poll(void)
+{
+    if (fault_pending) { /* the fault first: no record before it is out */
+        if (link_send_main_if_room(PZ_MSG_FAULT, fault_pl_seq, fault_pl, sizeof fault_pl))
+            fault_pending = 0u;
+        return 1;
+    }
+    return recorder_poll();
+}
 
 /* ---- parameters (main loop) --------------------------------------------------------- */
 static int is_count(float v, float lo, float hi)

@@ -269,7 +269,7 @@ def _status(s: Session) -> np.ndarray:
 
 
 @pytest.mark.parametrize(("kind", "inject", "detail"), [
-    ("nan", {"invalid": {"60": 1}}, 2),
+    ("nan", {"invalid": {"60": 1}}, 2 | 16),  # charge out of range, because NaN (bit 3 + 1)
     ("range", {"rail": {"60": 0}}, 1),
 ])
 def test_safety_bad_channel_latches_zero_volts(elf, tmp_path, kind, inject, detail):

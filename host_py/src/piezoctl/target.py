@@ -27,8 +27,9 @@ from piezoctl_core.protocol import decode_message
 from piezoctl.errors import PiezoctlError
 from piezoctl.remote import FirmwareStepper, RemoteError
 
-__all__ = ["CHANNELS", "SERVO_STATES", "Target", "TargetError", "TargetRun", "open_target",
-           "recorder_config", "refuse_feedforward", "run_on_target", "wave_config"]
+__all__ = ["CHANNELS", "SERVO_STATES", "Target", "TargetError", "TargetFault", "TargetRun",
+           "describe_fault", "fault_exit_code", "open_target", "recorder_config",
+           "refuse_feedforward", "run_on_target", "wave_config"]
 
 #: Recorder channels, bit i of REC_CHANNELS (controller_c/firmware/recorder.h).
 CHANNELS = ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat", "status",
@@ -45,8 +46,106 @@ CMD_ARM, CMD_STOP, CMD_TRIGGER, CMD_CLEAR = 1.0, 2.0, 3.0, 4.0
 DEFAULT_CHANNELS = CHANNELS[:12]
 
 
+#: Servo flags in the recorder's status channel (status | flags << 16, recorder.h).
+FLAG_FAULT, FLAG_RAMP = 0x01 << 16, 0x02 << 16
+_STATUS = CHANNELS.index("status")
+#: SENSOR_RANGE detail: bit i channel i out of range, bit 3 + i the same channel NaN.
+_FE_CHANNELS = (("tip", "limit_tip", "m"), ("charge", "limit_charge", "C"),
+                ("current", "limit_current", "A"))
+
+
 class TargetError(PiezoctlError, RuntimeError):
     """The target refused a configuration, faulted, or lost records."""
+
+
+class TargetFault(TargetError):
+    """The target latched a fault during a run (the message says which, in words).
+
+    Attributes
+    ----------
+    exit_code : int
+        :func:`fault_exit_code` of the fault.
+    run : TargetRun or None
+        What was recorded up to the fault (log, metrics; the files are written).
+    """
+
+    def __init__(self, message: str, exit_code: int, run: TargetRun | None = None) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+        self.run = run
+
+
+def _error_names() -> dict[int, tuple[str, str]]:
+    from piezoctl_core.protocol import load_protocol
+
+    return {e.code: (e.name, e.doc) for e in load_protocol().errors}
+
+
+def fault_exit_code(code: int) -> int:
+    """The exit code of a target fault: a sensor channel out of range or NaN and a silent
+    front end (no measurement) are sensor faults (4), the host link lost is a link error
+    (3), every other fault code a device fault (5)."""
+    from piezoctl.exitcodes import EXIT_DEVICE, EXIT_LINK, EXIT_SENSOR
+
+    name = _error_names().get(int(code), ("", ""))[0]
+    return {"SENSOR_RANGE": EXIT_SENSOR, "WATCHDOG": EXIT_SENSOR,
+            "LINK_LOST": EXIT_LINK}.get(name, EXIT_DEVICE)
+
+
+def _micro(v: float, unit: str) -> str:
+    return f"{v * 1e6:.4g} \N{MICRO SIGN}{unit}"
+
+
+def describe_fault(fault: dict[str, Any], info: dict[str, Any] | None = None,
+                   sample: int | None = None) -> str:
+    """One line in words for a target Fault (``{"code", "status", "detail"}``).
+
+    Every code of the protocol's errors table (config/protocol/piezoctl_protocol.toml)
+    has words: its ``doc``, and for the servo's own faults what happened with the
+    numbers of ``info`` (:meth:`Target.info`: the channel's range, the watchdog periods,
+    the host timeout). E.g. ``current channel out of range (±102.4 µA) at sample 1002``.
+
+    Parameters
+    ----------
+    fault : dict
+        The Fault's fields (``detail`` may be None when only SERVO_FAULT is known).
+    info : dict, optional
+        :meth:`Target.info` of the run (the limits in force).
+    sample : int, optional
+        The sample (record index) the fault latched at.
+    """
+    info = info or {}
+    code, detail = int(fault["code"]), fault.get("detail")
+    name, doc = _error_names().get(code, (f"code {code}", "unknown fault code"))
+    if name == "SENSOR_RANGE" and detail:
+        parts = []
+        for i, (ch, lim, unit) in enumerate(_FE_CHANNELS):
+            if detail & (8 << i):
+                parts.append(f"{ch} channel invalid (NaN: a failed conversion)")
+            elif detail & (1 << i):
+                rng = f" (\N{PLUS-MINUS SIGN}{_micro(info[lim], unit)})" if lim in info else ""
+                parts.append(f"{ch} channel out of range{rng}")
+        words = " and ".join(parts)
+    elif name == "SENSOR_RANGE":
+        words = "a sensor channel out of range or invalid"
+    elif name == "WATCHDOG":
+        n = f"{detail:g} " if detail is not None else ""
+        cfg = info.get("fe_watchdog_periods")
+        words = (f"front end silent: no completed conversion for {n}sample periods"
+                 + (f" (FE_WATCHDOG_PERIODS {cfg:g})" if cfg is not None else "")
+                 + ", output at 0 V")
+    elif name == "LINK_LOST":
+        ms = info.get("host_timeout_ms")
+        words = ("host link silent" + (f" for {ms:g} ms" if ms is not None else "")
+                 + " (HOST_POLICY 1): the target ramped to 0 V")
+    elif name == "CONTROLLER_FAULT" and detail is not None:
+        from piezoctl_core.protocol import load_protocol
+
+        bits = [b.name for b in load_protocol().status_bits if int(detail) & b.value]
+        words = f"controller fault, status 0x{int(detail):04x} ({', '.join(bits) or 'none'})"
+    else:
+        words = f"{doc} ({name}" + (f", detail {detail}" if detail is not None else "") + ")"
+    return words + (f" at sample {sample}" if sample is not None else "")
 
 
 def refuse_feedforward(exp: Any, what: str) -> None:
@@ -174,6 +273,7 @@ class Target(FirmwareStepper):
         self.records: list[tuple[int, tuple[float, ...]]] = []
         self._pids = {p.name: p.id for p in self._proto.params}
         self._seq_wave = 0
+        self._fault_record: int | None = None  # index in records of the record flagged fault
 
     def pid(self, name: str) -> int:
         """Parameter id of a protocol parameter name."""
@@ -289,23 +389,66 @@ class Target(FirmwareStepper):
 
     def collect(self, n: int, timeout: float, on_progress: Callable[[int], None] | None = None
                 ) -> list[tuple[int, tuple[float, ...]]]:
-        """Receive records until ``n`` have arrived; fail on a fault or a silent target.
+        """Receive records until ``n`` have arrived, or until the run ends at a fault.
 
-        ``timeout`` bounds the wall time without a new record (a liveness check only).
+        ``timeout`` bounds the wall time without a new record (a liveness check only). A
+        fault ends the wait at once: a Fault frame (nonzero code) or a record flagged
+        fault. The records up to the fault still come (the recorder streams behind the
+        loop): the wait ends with the record flagged fault, or when no record has come
+        for :attr:`timeout` (the answer timeout) after the Fault frame (e.g. the ramp of a
+        ``LINK_LOST``, a recorder past its length). Check :meth:`fault_seen` after.
+
+        Raises
+        ------
+        TargetError
+            No record for ``timeout`` s without a fault: the target missed samples.
         """
         last_n, last_t = len(self.records), time.monotonic()
+        scanned = 0
         while len(self.records) < n:
             self.poll(0.2)
-            if self.faults and any(f["code"] for f in self.faults):
-                raise TargetError(f"target fault during the run: {self.faults[-1]}")
+            for i in range(scanned, len(self.records)):
+                if int(self.records[i][1][_STATUS]) & FLAG_FAULT:
+                    del self.records[i + 1:]  # the recorder stops at the fault sample
+                    self._fault_record = i
+                    break
+            scanned = len(self.records)
             if len(self.records) != last_n:
                 last_n, last_t = len(self.records), time.monotonic()
                 if on_progress:
                     on_progress(last_n)
-            elif time.monotonic() - last_t > timeout:
+            if self._fault_record is not None:
+                break
+            idle = time.monotonic() - last_t
+            if self.fault_frame() is not None and idle > self.timeout:
+                break  # the fault's records are all in (none for `timeout` s after it)
+            if idle > timeout:
+                if self.state() == "fault":  # a fault whose frame did not arrive
+                    break
                 raise TargetError(f"no record for {timeout:g} s after {last_n} of {n} "
                                   f"(state {self.state()}): the target missed samples")
         return self.records[:n]
+
+    def fault_frame(self) -> dict[str, Any] | None:
+        """The first Fault frame with a nonzero code received since :meth:`collect`
+        began (``records``/``faults`` cleared), else None."""
+        return next((f for f in self.faults if f["code"]), None)
+
+    def fault_seen(self) -> tuple[dict[str, Any], int | None] | None:
+        """After :meth:`collect`: ``(fault, sample)`` if the run ended at a fault, else
+        None. ``fault`` is the Fault frame's fields, or ``{"code": SERVO_FAULT, "detail":
+        None}`` when only the record or the state said so; ``sample`` is the index of the
+        record flagged fault (for LINK_LOST: the first of the ramp), None if unknown."""
+        f = self.fault_frame()
+        k = self._fault_record
+        if f is None and k is None and self.state() != "fault":
+            return None
+        if f is None:
+            f = {"code": int(self.get("SERVO_FAULT")), "status": 0, "detail": None}
+        if k is None:
+            k = next((i for i, r in enumerate(self.records)
+                      if int(r[1][_STATUS]) & (FLAG_FAULT | FLAG_RAMP)), None)
+        return f, (int(self.records[k][0]) if k is not None else None)
 
 
 def open_target(spec: str, timeout: float = 2.0, connect_timeout: float = 0.0) -> Target:
@@ -371,7 +514,10 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     sample, triggered at the wave start, ``exp.n_steps`` records) and ``extra`` parameters (safety limits,
     policies); every value is read back. Then arms the servo; the front end (the sampling
     hardware, or the QEMU bridge) paces the loop; the host only receives records. Ctrl-C
-    stops the target with the ramp to 0 V and re-raises. ``log_options``
+    stops the target with the ramp to 0 V and re-raises. A fault on the target ends the
+    run at once: the records up to it are kept and written (log, metrics with
+    ``exit_code`` / ``reason`` / ``fault``, plot), then :class:`TargetFault` is raised
+    (its ``run`` is that result, its message the fault in words). ``log_options``
     (:class:`piezoctl.logfiles.LogOptions`): the log's formats, channels, decimation.
     """
     from piezoctl.metrics import compute_metrics
@@ -397,6 +543,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     info = target.info()
     target.records.clear()
     target.faults.clear()
+    target._fault_record = None
     target.command(CMD_ARM)
     try:
         last = [0.0]
@@ -425,11 +572,30 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
             pass
         raise
     target.stop()
+    seen = target.fault_seen()  # the run ended at a fault: keep what came up to it
     check_gap_free(records)
     log = records_to_log(records, DEFAULT_CHANNELS, exp.Ts)
-    metrics = compute_metrics(log, float(params.u_limit), exp.Ts)
+    metrics: dict[str, Any] = {}
+    if records:
+        metrics = compute_metrics(log, float(params.u_limit), exp.Ts)
     metrics["records"] = len(records)
     metrics["recorder_dropped"] = int(target.get("REC_DROPPED"))
+    fault_exc = None
+    if seen is not None:
+        fault, k = seen
+        words = describe_fault(fault, info, k)
+        code = fault_exit_code(int(fault["code"]))
+        taken = int(target.get("REC_COUNT"))
+        if k is None and taken > len(records) + metrics["recorder_dropped"]:
+            # bounded: the records stopped for the answer timeout, the recorder took more
+            words += (f"; link error: records {len(records)}..{taken - 1} of the recorder did "
+                      f"not arrive within {target.timeout:g} s")
+        metrics.update({"exit_code": code, "reason": f"target fault: {words}",
+                        "fault": {"code": int(fault["code"]), "detail": fault.get("detail"),
+                                  "sample": k, "words": words}})
+        fault_exc = TargetFault(f"target fault: {words}", code)
+    else:
+        metrics.update({"exit_code": 0, "reason": "completed"})
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
         from piezoctl.logfiles import open_recorder
@@ -441,7 +607,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
 
             log_options = replace(log_options, live=None)  # fed as the records came
         with open_recorder(out_path, exp, log_options) as r:
-            for i in range(n):
+            for i in range(len(records)):
                 r.append(tuple(int(log[c][i]) if c == "status" else float(log[c][i])
                                for c in COLUMNS))
         meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
@@ -449,7 +615,14 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                 "rate_hz": exp.rate_hz, "duration_s": exp.duration, "mode": "target",
                 "target": {k: v for k, v in info.items()}}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
-        plot_run(log, out_path / "plot.png", run_title(exp), float(params.u_limit), exp=exp,
-                 metrics=metrics, subtitle=f"on the target via {getattr(target, 'name', '')} · "
-                 f"observer {observer} (f32, loop paced by the front end)")
-    return TargetRun(log, metrics, out_path, info, list(target.faults))
+        if records:
+            plot_run(log, out_path / "plot.png", run_title(exp), float(params.u_limit),
+                     exp=exp, metrics=metrics,
+                     subtitle=f"on the target via {getattr(target, 'name', '')} · observer "
+                     f"{observer} (f32, loop paced by the front end)"
+                     + (f" · {metrics['reason']}" if fault_exc is not None else ""))
+    res = TargetRun(log, metrics, out_path, info, list(target.faults))
+    if fault_exc is not None:
+        fault_exc.run = res
+        raise fault_exc
+    return res

@@ -47,11 +47,24 @@ def _upload(tg, exp, observer: str) -> None:
     tg.configure({**wave, **recorder_config()})
 
 
+def _summary(exp, res, out: Path) -> None:
+    """The run's lines on stdout and ``target_faults.json`` (also for a run that faulted)."""
+    m = res.metrics
+    print(f"{exp.name} on target: {m['records']} samples, recorder gap-free, "
+          f"dropped {m['recorder_dropped']}")
+    if m["records"]:
+        print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
+              f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
+    print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}"
+          + (f"\n  plot: {out / 'plot.png'}" if m["records"] else ""))
+    (out / "target_faults.json").write_text(json.dumps(res.faults) + "\n")
+
+
 def cmd_target(args: argparse.Namespace) -> int:
     """Dispatch ``piezoctl target ACTION``."""
 
     from piezoctl.remote import RemoteError
-    from piezoctl.target import CMD_ARM, TargetError, run_on_target
+    from piezoctl.target import CMD_ARM, TargetError, TargetFault, run_on_target
     from piezoctl.transport import LinkError
 
     exp = None
@@ -123,14 +136,12 @@ def cmd_target(args: argparse.Namespace) -> int:
                 print(f"piezoctl: {signals.reason(exc)}: target stopped (ramp to 0 V)",
                       file=sys.stderr)
                 return signals.exit_code(exc)
-            m = res.metrics
-            print(f"{exp.name} on target: {m['records']} samples, recorder gap-free, "
-                  f"dropped {m['recorder_dropped']}")
-            print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
-                  f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
-            print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}\n"
-                  f"  plot: {out / 'plot.png'}")
-            (out / "target_faults.json").write_text(json.dumps(res.faults) + "\n")
+            except TargetFault as exc:  # the records up to the fault are written
+                if exc.run is not None:
+                    _summary(exp, exc.run, out)
+                print(f"piezoctl: error: {exc}", file=sys.stderr)
+                return exc.exit_code
+            _summary(exp, res, out)
     except (TargetError, RemoteError) as exc:
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_DEVICE
