@@ -12,6 +12,8 @@
 #   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
 #   make hil-servo        the loop ON the target in QEMU, the emulator as its analog front end:
 #                         runs/hil_servo/{log.csv,metrics.json,plot.png,compare.json}
+#   make qemu-servo       the same servo in QEMU for `piezoctl target info/run --port
+#                         socket://127.0.0.1:4321` by hand (prints the port; Ctrl-C ends it)
 #   make bench            benchmarks (ratios against a baseline in the same run)
 #   make lint             ruff over the Python sources
 #   make fuzz             the fuzzers' long budget (FUZZ_RUNS per C build, FUZZ_PY_RUNS Python
@@ -33,7 +35,8 @@ STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
 
-.PHONY: all install run test controller-arm firmware flash hil-qemu hil-servo bench lint clean fuzz
+.PHONY: all install run test controller-arm firmware flash hil-qemu hil-servo qemu-servo bench lint \
+        clean fuzz
 all: test
 
 $(PY):
@@ -69,6 +72,9 @@ hil-qemu: $(STAMP)
 
 hil-servo: $(STAMP)
 	$(MAKE) -C controller_c/firmware hil-servo PYTHON=$(abspath $(PY))
+
+qemu-servo: $(STAMP)
+	$(MAKE) -C controller_c/firmware qemu-servo PYTHON=$(abspath $(PY))
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_controller.py

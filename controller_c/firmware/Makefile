@@ -5,6 +5,10 @@
 #   make BOARD=stm32f407        the same for an STM32F407 @ 168 MHz (USART2, DAC1)
 #   make qemu-selftest          boot the self-test in QEMU (semihosting exit code)
 #   make qemu                   boot the control firmware in QEMU, UART0 on TCP $(QEMU_PORT)
+#                               (the lockstep remote `run --remote firmware:`; no front end)
+#   make qemu-servo             the servo image in QEMU with the emulator bridge as its
+#                               front end (tools/qemu_servo.py): `piezoctl target info/run
+#                               --port socket://127.0.0.1:$(QEMU_PORT)` by hand
 #   make hil-qemu               the HIL test: firmware in QEMU as the controller of the
 #                               emulated plant, vs the host controller (tests/firmware)
 #   make hil-servo              the loop on the target in QEMU, the emulator bridge as its
@@ -34,7 +38,8 @@
 #   PYTHON         interpreter with piezoctl for gen_params.py / hil-qemu
 #                  (default: ../../.venv/bin/python if present, else python3)
 #   QEMU           QEMU binary                                    (default: qemu-system-arm)
-#   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu`          (default: 4321)
+#   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu` / `make qemu-servo` (default: 4321)
+#   SERVO_EXPERIMENT  the plant the qemu-servo bridge emulates (default: the paper experiment)
 #   HIL_DURATION   seconds of the paper experiment in hil-qemu     (default: 3)
 #   FLASHER        pyocd | openocd                                (default: pyocd)
 #   V              1 = print the full commands
@@ -121,7 +126,7 @@ FW_ELF := $(BUILD)/piezoctl_fw.elf
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
 SB_ELF := $(BUILD)/piezoctl_servobench.elf
 
-.PHONY: all size clean qemu qemu-selftest flash hil-qemu hil-servo FORCE
+.PHONY: all size clean qemu qemu-servo qemu-selftest flash hil-qemu hil-servo FORCE
 all: $(FW_ELF) $(ST_ELF) $(SB_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
@@ -170,6 +175,11 @@ qemu: $(FW_ELF)
 	@echo "UART0 on tcp 127.0.0.1:$(QEMU_PORT) (QEMU waits for the connection)"
 	$(QEMU_BASE) -serial tcp:127.0.0.1:$(QEMU_PORT),server=on,wait=on,nodelay=on \
 	    -kernel $(FW_ELF)
+
+# The servo with the emulated front end, for `piezoctl target` by hand: prints the port.
+SERVO_EXPERIMENT ?= $(abspath ../../config/experiments/paper_step_disturbance.toml)
+qemu-servo: $(FW_ELF)
+	$(PYTHON) tools/qemu_servo.py $(FW_ELF) $(SERVO_EXPERIMENT) --port $(QEMU_PORT)
 
 # The HIL test builds its own images (into a temporary BUILD) and boots QEMU itself;
 # PIEZOCTL_REQUIRE_ARM=1 turns a missing toolchain into a failure instead of a skip.

@@ -247,10 +247,15 @@ class QemuServo:
     """
 
     def __init__(self, elf: Path, timeout_s: float = 600.0, icount: bool = False,
-                 host_link: str = "pty") -> None:
-        self.host_port, self.fe_port = free_port(), free_port()
+                 host_link: str = "pty", host_port: int | None = None,
+                 fe_port: int | None = None, host_wait: bool = True) -> None:
+        # host_port / fe_port: fixed TCP ports (default: free ones); host_wait False: QEMU
+        # starts the guest once the bridge is connected, the host may connect any time
+        # later (make qemu-servo); timeout_s 0: no time limit
+        self.host_port, self.fe_port = host_port or free_port(), fe_port or free_port()
         self.url = f"socket://127.0.0.1:{self.host_port}"
-        host = (f"tcp:127.0.0.1:{self.host_port},server=on,wait=on,nodelay=on"
+        wait = "on" if host_wait else "off"
+        host = (f"tcp:127.0.0.1:{self.host_port},server=on,wait={wait},nodelay=on"
                 if host_link == "tcp" else "pty")
         cmd = qemu_cmd(elf, "-serial", host,
                        "-serial", f"tcp:127.0.0.1:{self.fe_port},server=on,wait=on,nodelay=on")
@@ -288,9 +293,12 @@ class QemuServo:
 
     def start_bridge(self, experiment: str, *, bench: str | None = None,
                      inject: str | None = None, trace: Path | None = None,
-                     max_samples: int | None = None, timeout: float = 10.0) -> None:
+                     max_samples: int | None = None, timeout: float = 10.0,
+                     serve: bool = False, capture: bool = True) -> None:
         cmd = [sys.executable, "-m", "piezoctl_emulator.frontend_bridge", experiment,
                "--connect", f"127.0.0.1:{self.fe_port}", "--timeout", str(timeout)]
+        if serve:
+            cmd += ["--serve"]
         if bench:
             cmd += ["--bench", bench]
         if inject:
@@ -299,8 +307,9 @@ class QemuServo:
             cmd += ["--trace", str(trace)]
         if max_samples is not None:
             cmd += ["--max-samples", str(max_samples)]
-        self.bridge = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                       text=True, **popen_kwargs())
+        pipe = subprocess.PIPE if capture else None
+        self.bridge = subprocess.Popen(cmd, stdout=pipe, stderr=pipe, text=True,
+                                       **popen_kwargs())
 
     def bridge_result(self, timeout: float = 60.0) -> tuple[int, str, str]:
         """Wait for the bridge to end: (exit code, stdout, stderr)."""

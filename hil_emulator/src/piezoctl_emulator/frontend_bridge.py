@@ -326,6 +326,10 @@ def main(argv: list[str] | None = None) -> int:
                                                   "volts, F_m, true tip) as CSV")
     ap.add_argument("--timeout", type=float, default=5.0)
     ap.add_argument("--adc-bits", type=int, default=16, help="the firmware's FE_BITS")
+    ap.add_argument("--serve", action="store_true",
+                    help="after the firmware stops the clock, wait for its next start (each "
+                    "run from the experiment's x0 and the same seeded noise) until QEMU "
+                    "closes the UART: the front end of `make qemu-servo`")
     a = ap.parse_args(argv)
     try:
         exp = Experiment.load(a.experiment)
@@ -335,15 +339,25 @@ def main(argv: list[str] | None = None) -> int:
         sock = connect(host or "127.0.0.1", int(port))
         br = FrontendBridge(world, sock, a.timeout, _injection_from_json(a.inject))
         print("PIEZOCTL-FRONTEND connected", flush=True)
-        rate = br.wait_start(timeout=600.0)
-        if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
-            raise BridgeError(f"firmware samples at {rate} Hz, experiment at {exp.rate_hz:g}")
-        n = a.max_samples if a.max_samples is not None else 20 * exp.n_steps + 100000
-        t0 = time.monotonic()
-        why = br.run(n)
-        wall = time.monotonic() - t0
-        print(f"PIEZOCTL-FRONTEND done {world.k} samples ({why}) in {wall:.1f} s wall, "
-              f"{wall / max(world.k, 1) * 1e6:.0f} us per sample", flush=True)
+        while True:
+            try:
+                rate = br.wait_start(timeout=math.inf if a.serve else 600.0)
+            except BridgeError:
+                if a.serve:  # QEMU ended: the end of serving
+                    break
+                raise
+            if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
+                raise BridgeError(f"firmware samples at {rate} Hz, experiment at "
+                                  f"{exp.rate_hz:g}")
+            n = a.max_samples if a.max_samples is not None else 20 * exp.n_steps + 100000
+            t0 = time.monotonic()
+            why = br.run(n)
+            wall = time.monotonic() - t0
+            print(f"PIEZOCTL-FRONTEND done {world.k} samples ({why}) in {wall:.1f} s wall, "
+                  f"{wall / max(world.k, 1) * 1e6:.0f} us per sample", flush=True)
+            if not a.serve:
+                break
+            world = br.world = ServoWorld(exp, devices, FrontEndConfig(bits=a.adc_bits))
         if a.trace:
             with open(a.trace, "w") as f:
                 f.write("k,dac,status,volts,F_m,tip_true\n")
