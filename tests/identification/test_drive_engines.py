@@ -26,7 +26,7 @@ def _assert_same(a, b) -> None:
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])
 @pytest.mark.parametrize(("name", "duration"), [
-    ("identify_chirp", 0.5),        # log chirp from 2 Hz, 5 V
+    ("identify_chirp", 0.5),        # log chirp from 2 Hz, 2 V
     ("identify_hysteresis", 1.3),   # 0.5 Hz triangle: up to 10 V and back through 0
 ])
 def test_driven_open_loop_c_engine_equals_python(name, duration, precision):
@@ -39,7 +39,7 @@ def test_driven_open_loop_c_engine_equals_python(name, duration, precision):
 
 
 def test_drive_clipped_to_the_limit_in_c_like_in_python():
-    """A drive beyond the controller's limit (u_limit 1 V under the 5 V chirp): u is
+    """A drive beyond the controller's limit (u_limit 1 V under the 2 V chirp): u is
     clipped to +-1 V, u_unsat keeps the waveform, both engines bit-identical."""
     exp = replace(Experiment.load("identify_chirp"), duration=0.3)
 
@@ -51,7 +51,7 @@ def test_drive_clipped_to_the_limit_in_c_like_in_python():
     b = simulate(exp, engine="python", controller_factory=factory)
     _assert_same(a, b)
     assert np.max(np.abs(a.log["u"])) == 1.0
-    assert np.max(np.abs(a.log["u_unsat"])) > 4.0
+    assert np.max(np.abs(a.log["u_unsat"])) > 1.9
     w = drive_series(factory(exp), exp.n_steps)
     np.testing.assert_array_equal(a.log["u_unsat"], w)
     np.testing.assert_array_equal(a.log["u"], np.clip(w, -1.0, 1.0))

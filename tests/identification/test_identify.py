@@ -66,6 +66,8 @@ def test_held_out_fit_above_95_percent(identified):
     _, summary = identified
     assert summary["validation"]["fit_y"] >= 95.0
     assert summary["validation"]["fit_Q"] >= 95.0
+    # an open-loop broadband chirp: nothing the data cannot identify (identify_checks)
+    assert summary["warnings"] == []
 
 
 def test_plant_file_is_accepted_and_full_set_matches_with_stated_inputs(identified):

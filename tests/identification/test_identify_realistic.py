@@ -69,6 +69,8 @@ def test_combinations_within_5_percent_on_the_realistic_bench(identified):
     # the fitted value differ): finite and within a factor 2
     assert 1000.0 <= summary["amplifier_bandwidth_hz"] <= 4000.0
     assert summary["validation"]["fit_y"] >= 95.0
+    # noise, quantisation and device errors: the standard errors stay below the 5 % warning
+    assert summary["warnings"] == []
 
 
 def test_design_from_realistic_identification_is_robust_and_tracks_on_the_true_plant(

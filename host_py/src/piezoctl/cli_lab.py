@@ -27,7 +27,10 @@ def add_experiment_options(p: argparse.ArgumentParser, duration: bool = True) ->
                    metavar="SECTION.KEY=VALUE",
                    help="override a field of the experiment file, e.g. --set "
                    "experiment.rate_hz=5000 --set reference.amplitude=5e-6 (repeatable; "
-                   "values are TOML, bare words are strings)")
+                   "values are TOML, bare words are strings); controller.KEY=VALUE is "
+                   "experiment.controller_overrides.KEY (use_fhat, antiwindup, u_limit, "
+                   "drive.FIELD of an open_loop drive, e.g. --set "
+                   "controller.drive.amplitude=1)")
     g.add_argument("--rate", type=float, metavar="HZ", help="= --set experiment.rate_hz=HZ")
     if duration:
         g.add_argument("--duration", type=float, metavar="S",

@@ -330,6 +330,10 @@ def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
     has them.
     """
     path, kind = controller_kind(name_or_path)
+    if kind != "open_loop" and "drive" in (overrides or {}):
+        raise ConfigError(path, "controller.drive",
+                          f"--set controller.drive.* (experiment.controller_overrides.drive): "
+                          f"a kind {kind} controller has no drive (only kind open_loop)")
     return controller_factory(kind)(path, Ts, precision, overrides or {})
 
 

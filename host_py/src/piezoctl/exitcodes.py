@@ -48,9 +48,10 @@ TABLE: tuple[tuple[int, str], ...] = (
     (EXIT_INTERNAL, "internal error (a bug: please report the traceback); design: the design "
                     "fails its check and is not written"),
     (EXIT_CONFIG, "usage or config error: one line naming file and field, nothing written"),
-    (EXIT_LINK, "link error (run)"),
-    (EXIT_SENSOR, "sensor fault (run)"),
-    (EXIT_DEVICE, "device or controller fault (run)"),
+    (EXIT_LINK, "link error (run, target run)"),
+    (EXIT_SENSOR, "sensor fault (run; target run: a channel out of range or NaN, the front "
+                  "end silent)"),
+    (EXIT_DEVICE, "device or controller fault (run, target run)"),
     (EXIT_UNSTABLE, "unstable: sim diverged / robust: a corner linearly unstable"),
     (EXIT_SATURATED, "saturated: the command sits at the voltage limit at the end"),
     (EXIT_NOT_SETTLED, "not settled: stable, but not settled within the run (robust)"),

@@ -153,8 +153,13 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
     lines += [f"| {k} | {v:.6g} | {s:.2g} |" for k, (v, s) in res.combos.items()]
     if "validation" in summary:
         v = summary["validation"]
-        lines += ["", f"validation on `{v['source']}`: fit y {v['fit_y']:.2f} %, "
-                  f"Q {v['fit_Q']:.2f} %, Qdot {v['fit_Qdot']:.2f} %"]
+        lines += ["", f"validation on `{v['source']}`"
+                  f"{'' if v.get('held_out', True) else ' (a fitting run, not held out)'}: "
+                  f"fit y {v['fit_y']:.2f} %, Q {v['fit_Q']:.2f} %, Qdot {v['fit_Qdot']:.2f} %"]
+    warnings = summary.get("warnings") or []
+    lines += ["", "## Warnings: what the data cannot identify", ""]
+    lines += [f"- {w}" for w in warnings] or ["none (standard errors, open loop, excitation "
+                                              "band: docs/identification.md)"]
     lines += ["", "MRC elements (beta V m/C, e_rc V/m): "
               + json.dumps(list(zip(res.beta, res.e_rc)))]
     if res.pi_widths:

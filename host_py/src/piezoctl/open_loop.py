@@ -71,8 +71,18 @@ def factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> Ope
     root.reject_unknown(["controller"])
     head = root.sub("controller")
     head.reject_unknown(["kind", "name", "description", "drive"])
-    drive = (Waveform.from_table(head.sub("drive"), U_ABS_MAX, "V")
-             if head.has("drive") else None)
-    return OpenLoop(OpenLoopParams(Ts=Ts, name=head.string("name", Path(path).stem),
+    drive_ov = ov.get("drive")  # experiment.controller_overrides.drive / --set controller.drive.*
+    if drive_ov is not None and not head.has("drive"):
+        raise head.error("drive", "--set controller.drive.* (experiment.controller_overrides"
+                                  ".drive) changes the drive, but this controller has no "
+                                  "[controller.drive] table")
+    drive = None
+    if head.has("drive"):
+        table = head.sub("drive")
+        if drive_ov:  # the overridden fields are validated as the file's own
+            table = Table({**table.data, **drive_ov}, table.path, table.prefix)
+        drive = Waveform.from_table(table, U_ABS_MAX, "V")
+    return OpenLoop(OpenLoopParams(Ts=Ts, u_limit=float(ov.get("u_limit", U_ABS_MAX)),
+                                   name=head.string("name", Path(path).stem),
                                    source=str(path), drive=drive))
 

@@ -37,7 +37,7 @@ from piezoctl.recorder import COLUMNS
 
 log = logging.getLogger("piezoctl.sim")
 
-OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float}
+OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float, "drive": dict}
 
 #: The engine :func:`simulate` uses when it is not told (``--engine`` of sim/report/robust).
 _default_engine = "c"

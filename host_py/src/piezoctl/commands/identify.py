@@ -24,7 +24,10 @@ DESCRIPTION = (
     "preset that sim, design and robust accept. The modal mass and phi(l) are not "
     "identifiable from V, y, Q, dQ/dt: they come from --geometry (a plant preset, "
     "default euler_bernoulli: the Table 2 beam) or --mass/--phi-l. See "
-    "docs/identification.md."
+    "docs/identification.md. Warns (one line each, also in the report) when the data "
+    "cannot identify: a standard error above 5 %% of its value, a run recorded in closed "
+    "loop, a narrowband excitation; --strict refuses then (exit 2, no plant written). "
+    "Prints the validation fit (the identified plant simulated on a run's recorded u)."
 )
 
 #: Plant values fitted, in the order of the written file.
@@ -41,6 +44,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from piezoctl_core.plant import load_plant_params
 
     from piezoctl.identify import fit_runs, load_run
+    from piezoctl.identify_checks import data_warnings
 
     try:
         geom = load_plant_params(args.geometry)
@@ -72,6 +76,11 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if bad:
         return _fail(f"fit gave non-positive {', '.join(bad)} (is the excitation broadband "
                      "and are y, Q, Qdot recorded?)")
+    warnings = data_warnings(res.combos, runs)
+    if warnings and args.strict:
+        for w in warnings:
+            print(f"piezoctl identify: refused (--strict): {w}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     hyst_path = out.with_name(out.stem + "_hysteresis.toml") if res.beta else None
     hyst_ref = hyst_path.name if hyst_path else "none"
@@ -114,21 +123,25 @@ def cmd_identify(args: argparse.Namespace) -> int:
                "pi": {"widths": res.pi_widths, "weights": res.pi_weights, "k2": res.pi_k2},
                "residual_rms": res.rms, "refine_evaluations": res.refine_nfev,
                "amplifier_bandwidth_hz": (res.amp_bandwidth
-                                          if math.isfinite(res.amp_bandwidth) else None)}
-    if held is not None or args.report:
-        from piezoctl.identify_report import validate, write_report
+                                          if math.isfinite(res.amp_bandwidth) else None),
+               "warnings": warnings}
+    from piezoctl.identify_report import validate, write_report
 
-        v = validate(out, held if held is not None else runs[0])
-        summary["validation"] = v
-        if args.report:
-            write_report(Path(args.report), res, runs, held, out, summary)
+    # the validation fit: the held-out run, else the first fitting run (said so)
+    summary["validation"] = {**validate(out, held if held is not None else runs[0]),
+                             "held_out": held is not None}
+    if args.report:
+        write_report(Path(args.report), res, runs, held, out, summary)
     for k, (val, se) in res.combos.items():
         print(f"{k:<10s} {val: .6g} ± {se:.2g}")
     print(f"amplifier bandwidth {res.amp_bandwidth:.4g} Hz"
           f"{' (fitted)' if args.amp_bandwidth is None else ''}")
-    if "validation" in summary:
-        print(f"fit y {summary['validation']['fit_y']:.2f} %  "
-              f"Q {summary['validation']['fit_Q']:.2f} %")
+    v = summary["validation"]
+    print(f"validation fit y {v['fit_y']:.2f} %  Q {v['fit_Q']:.2f} %  on {v['source']} "
+          + ("(held out)" if v["held_out"] else "(a fitting run, not held out: --validate "
+                                                "RUN_DIR)"))
+    for w in warnings:
+        print(f"warning: {w}")
     if stated_hyst:
         print(f"no MRC element slipped: hysteresis '{stated_hyst}' of --geometry taken as "
               f"stated, its slope subtracted from k2 (k2 = {vals['k2']:.6g} V/C)")
@@ -164,6 +177,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "command and the patch (0: none, V = u; default: fitted)")
     p.add_argument("--no-hysteresis", action="store_true",
                    help="fit only the linear electrical equation")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse (exit 2, no plant file) when the data cannot identify: a "
+                   "standard error above 5 %% of its value, a closed-loop run, or a "
+                   "narrowband excitation (otherwise these are warnings)")
     p.add_argument("--no-refine", action="store_true",
                    help="keep the MRC elements on the grid of slip widths (default: refine "
                    "widths and beta by bounded nonlinear least squares)")

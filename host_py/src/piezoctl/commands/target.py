@@ -7,7 +7,8 @@
     piezoctl target run EXPERIMENT --port SPEC --out DIR
 
 SPEC is a pyserial URL with an optional ``@BAUD``: ``/dev/ttyACM0`` (2.625 Mbaud default),
-``/dev/pts/N`` (QEMU's host UART), ``socket://127.0.0.1:PORT``.
+``/dev/pts/N`` (QEMU's host UART), ``socket://127.0.0.1:PORT`` (``make qemu-servo``: the
+servo in QEMU with the emulator bridge as its front end, on port 4321).
 """
 
 from __future__ import annotations
@@ -27,7 +28,12 @@ DESCRIPTION = (
     "STM32F407's ADC, or the emulator bridge under QEMU); the host only configures "
     "(every value read back) and records (the recorder's stream, gap-free by its "
     "sequence numbers). 'run' writes log.csv, metrics.json and plot.png like sim. "
-    "Ctrl-C stops the target with the ramp to 0 V."
+    "A fault on the target ends the run at once: one line in words (e.g. 'current "
+    "channel out of range (\u00b1102.4 \u00b5A) at sample 1002'), exit 4 (a sensor "
+    "channel, the front end silent), 3 (host link lost) or 5, and the files up to the "
+    "fault. Ctrl-C stops the target with the ramp to 0 V. To try it without a board: "
+    "'make qemu-servo' boots the servo in QEMU with the emulator as its front end and "
+    "prints the port (--port socket://127.0.0.1:4321)."
 )
 
 
@@ -165,7 +171,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     t.add_argument("experiment", nargs="?", help="experiment TOML (upload, run)")
     t.add_argument("--port", required=True, metavar="SPEC",
                    help="the target's serial port: /dev/ttyACM0[@BAUD], /dev/pts/N, "
-                   "socket://127.0.0.1:PORT")
+                   "socket://127.0.0.1:PORT (make qemu-servo prints it)")
     t.add_argument("--out", metavar="DIR", help="run: output directory (default "
                    "runs/<name>_target)")
     t.add_argument("--observer", help="observer preset (default: the experiment's, else "
