@@ -22,9 +22,13 @@ DESCRIPTION = (
     "inproc (the emulated bench in this process). On Ctrl-C, SIGTERM or SIGHUP, a "
     "link error, a sensor fault or a fault frame the output is ramped to 0 V, the log, "
     "metrics and plot are written and the exit code says why (130, 143, 129 for the "
-    "signals). A completed run gets the verdict of `piezoctl sim` (ok, "
-    "unstable, saturated) from its log. A rate the link cannot carry in real time is "
-    "refused (exit 2)."
+    "signals). Before sample 0 the host reads the bench's SAMPLE_RATE, CLOCK_MODE and "
+    "PROTOCOL_VERSION and refuses a mismatch (rate or clock: exit 2; protocol, no "
+    "answer: exit 3); over a wire the plant, disturbance and x0 are the bench's. A "
+    "completed run gets the verdict of `piezoctl sim` (ok, unstable, saturated) from the "
+    "columns its engine logs, and 'degraded' (exit 9) when it missed more than 1 % of "
+    "its samples or one gap was longer than 10 periods. A rate the link cannot carry in "
+    "real time is refused (exit 2)."
 )
 
 TRANSPORT_FORMS = ("serial:PATH|URL[@BAUD], can (python-can's own configuration), "
