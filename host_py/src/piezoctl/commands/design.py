@@ -135,6 +135,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         plant = PlantParams.from_preset(args.plant)
         rate_hz, box = _rate_and_box(args)
         _check_delay(args)
+        chain = _chain(args, rate_hz)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
         if args.kind == "csmc":
             poles = poles or list(_d.PAPER_CSMC_POLES)
@@ -151,7 +152,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             if poles:
                 raise ConfigError("--poles", None, "--auto chooses the poles; give one or "
                                   "the other")
-            auto = run_auto(args, rate_hz, box, unc, out)
+            auto = run_auto(args, rate_hz, box, unc, out, chain)
             if auto.best is None:
                 print("piezoctl design: --auto found no design that meets the margin and the "
                       "voltage limit: widen the rate, shrink the box or lower --margin",
@@ -172,7 +173,17 @@ def cmd_design(args: argparse.Namespace) -> int:
             raise FileExistsError(f"{args.out} exists (pass --force to replace it)")
         print_icsmc(plant, poles, c, b, out)
         check = run_check(design, args, rate_hz, box, out)
+        noise_refused: list[str] = []
+        if chain is not None:
+            noise_refused = run_noise(design, args, rate_hz, chain, out)
+        chain_refused = run_chain_check(design, args, rate_hz, box, chain, out)
         design["checked"] = check.record()
+        if chain is not None:
+            design["checked"].update(_chain_record(chain, args))
+            g = design.pop("_noise")
+            design["checked"]["noise"] = {
+                "u_rms_V": g.u_rms_V, "du_p99_V": g.du_p99_V, "tip_rms_ratio": g.tip_ratio,
+                "current_rms_A": g.current_rms_a, "limit_u_rms_V": chain.u_noise_max}
         # as nominal_plant: a preset name, or a file relative to the written file's folder
         design["checked"]["plant"] = design["controller"]["nominal_plant"]
         if auto is not None:
@@ -180,10 +191,13 @@ def cmd_design(args: argparse.Namespace) -> int:
                 f"seed {args.seed}, margin {auto.eps:g}, peak |u| <= {auto.u_max_V:g} V on a "
                 f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine "
                 f"({auto.best.peak_u_V:.1f} V, peak error {auto.best.peak_err_rel:.2%})")
-        if not check.ok and not args.force:
-            if args.out:
-                print(f"piezoctl design: not writing {args.out}: the design fails its check "
-                      "(--force writes it anyway)", file=sys.stderr)
+        refused = noise_refused + chain_refused
+        if refused and args.force:
+            design["checked"]["verdict"] = "failed (written with --force)"
+        if (not check.ok or refused) and not args.force:
+            why = "its check" if not check.ok else "the bench: " + "; ".join(refused)
+            print(f"piezoctl design: {'not writing ' + args.out if args.out else 'refused'}: "
+                  f"the design fails {why} (--force writes it anyway)", file=sys.stderr)
             return 1
         if args.feedforward:
             design = with_feedforward(design, args.ff_smooth)
@@ -224,7 +238,120 @@ def with_feedforward(design: dict, smooth_s: float) -> dict:
     return ff
 
 
-def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO):
+def _chain(args: argparse.Namespace, rate_hz: float):
+    """The bench and observer of ``--bench`` / ``--loop`` / ``--observer`` as a
+    :class:`~piezoctl.design.auto.ChainSpec` (None: the ideal bench with no observer, the
+    design as before)."""
+    from piezoctl.design.auto import ChainSpec
+    from piezoctl.design.noise import LOOP_DELAY, load_bench, obs_fhat_slope
+    from piezoctl.observer import load_observer_design
+
+    bench_spec = args.bench
+    observer = args.observer
+    if bench_spec in (None, "ideal") and observer is None:
+        if args.loop not in (None, "lockstep") and args.delay == 0:
+            args.delay = LOOP_DELAY.get(args.loop, 0)
+        return None
+    if observer is None:
+        observer = "paper_kalman"
+    loop = args.loop or "lockstep"
+    if loop not in LOOP_DELAY:
+        raise ConfigError("--loop", None, f"must be one of {', '.join(LOOP_DELAY)}, got {loop!r}")
+    delay = args.delay if args.delay else None
+    try:
+        bench = load_bench(bench_spec, loop, delay, rate_hz)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ConfigError("--bench", None, msg.removeprefix("--bench: ")) from None
+    args.delay = bench.delay
+    for opt, v in (("--noise-limit", args.noise_limit), ("--tip-noise-ratio", args.tip_ratio)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(opt, None, f"must be a finite number >= 0, got {v!r}")
+    try:
+        obs = load_observer_design(observer, 1.0 / rate_hz)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError("--observer", None, f"{observer!r}: {exc}") from None
+    args.observer = observer
+    return ChainSpec(bench, obs, obs_fhat_slope(obs), args.noise_limit, args.tip_ratio)
+
+
+def _chain_record(chain, args: argparse.Namespace) -> dict[str, object]:
+    """``[checked]`` entries of the bench: which bench, loop and observer."""
+    return {"bench": str(chain.bench.label), "loop": args.loop or "lockstep",
+            "observer": str(args.observer)}
+
+
+def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
+              out: TextIO) -> list[str]:
+    """Noise gains of ``design`` with the bench and observer of ``chain``
+    (:mod:`piezoctl.design.noise`); prints them, records them in ``design["noise"]`` for
+    ``[checked]``, returns the reasons to refuse (empty: none)."""
+    import tempfile
+
+    from piezoctl.controller import load_controller
+    from piezoctl.design.noise import controller_noise_gains, limits_text
+
+    Ts = 1.0 / rate_hz
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_design = {k: dict(v) for k, v in design.items()}
+        _file_refs(tmp_design, args.plant, None)
+        path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
+        g = controller_noise_gains(lambda: load_controller(path, Ts),
+                                   _plant_ref(args.plant, absolute=True), Ts, chain.observer,
+                                   chain.bench)
+    sn = chain.bench.sensor_rms()
+    fe = chain.bench.front_end
+    print(f"noise on bench {chain.bench.label} ({args.loop or 'lockstep'}, "
+          f"{chain.bench.delay}-period delay) through observer {args.observer}: sensor rms "
+          f"tip {sn['tip'] * 1e9:.3g} nm, charge {sn['charge'] * 1e9:.3g} nC, current "
+          f"{sn['current'] * 1e6:.3g} uA", file=out)
+    per = ", ".join(f"{k} {v['u_rms_V'] * 1e3:.3g}" for k, v in g.per_channel.items())
+    print(f"  u {g.u_rms_V * 1e3:.4g} mV rms (per channel, mV: {per}); |du| p99 "
+          f"{g.du_p99_V:.3g} V (slew {chain.bench.slew_per_sample(Ts):.3g} V/period); tip "
+          f"{g.tip_meas_rms_m * 1e9:.3g} nm rms measured = {g.tip_ratio:.3f}x the sensor "
+          f"(true tip {g.tip_rms_m * 1e9:.3g} nm); current {g.current_rms_a * 1e6:.3g} uA "
+          f"rms of ±{fe.current_a * 1e6:.4g} uA; loop spectral radius "
+          f"{g.spectral_radius:.6f}", file=out)
+    refused = limits_text(g, chain.bench, Ts, chain.u_noise_max)
+    if chain.tip_ratio_max and g.tip_ratio > chain.tip_ratio_max:
+        refused.append(f"tip rms {g.tip_ratio:.3g}x the sensor noise (limit "
+                       f"{chain.tip_ratio_max:g}x, --tip-noise-ratio)")
+    for r in refused:
+        print(f"  refused: {r}", file=out)
+    design["_noise"] = g
+    return refused
+
+
+def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
+                    chain, out: TextIO) -> list[str]:
+    """Hook for the one check through the chain (issue 20 point 3): when
+    :mod:`piezoctl.robust_chain` is there, every corner of ``box`` through the observer and
+    the bench's devices; the reasons to refuse (empty: it passed, or the chain check is not
+    available: then the design is checked by :mod:`piezoctl.robust` as before)."""
+    if chain is None:
+        return []
+    try:
+        from piezoctl import robust_chain  # noqa: F401
+    except ImportError:
+        return []
+    fn = getattr(robust_chain, "design_check", None)
+    if fn is None:
+        return []
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_design = {k: dict(v) for k, v in design.items() if not k.startswith("_")}
+        _file_refs(tmp_design, args.plant, None)
+        path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
+        res = fn(path, _plant_ref(args.plant, absolute=True), rate_hz=rate_hz, box=box,
+                 bench=chain.bench.devices, observer=args.observer, delay=chain.bench.delay)
+    line = getattr(res, "summary", lambda: str(res))()
+    print(f"chain check: {line}", file=out)
+    bad = getattr(res, "refusals", lambda: [])()
+    return list(bad)
+
+
+def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None):
     """``--auto``: :func:`piezoctl.design.auto.auto_design`, its trade-off table and plot."""
     from piezoctl_core.experiment import Reference
 
@@ -235,15 +362,22 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO):
             raise ConfigError(opt, None, f"must be a finite number > 0, got {v!r}")
     if not 1 <= args.budget <= 200:
         raise ConfigError("--budget", None, f"must be in 1..200, got {args.budget!r}")
+    if args.popsize is not None and not 1 <= args.popsize <= 50:
+        raise ConfigError("--popsize", None, f"must be in 1..50, got {args.popsize!r}")
     eps = args.margin if args.margin > 0 else 1e-4
     ref = Reference("sine", args.ref_amplitude, 0.0, args.ref_frequency)
     res = auto_design(_plant_ref(args.plant, absolute=True), rate_hz, box, eps=eps,
                       reference=ref, duration=max(2.0, 2.0 / args.ref_frequency),
                       seed=args.seed, maxiter=args.budget,
                       design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4},
-                      delay=args.delay)
+                      delay=args.delay, chain=chain, popsize_override=args.popsize)
     feas = sum(res.feasible(c) for c in res.candidates)
     dly = f" with a {args.delay}-period command delay" if args.delay else ""
+    if chain is not None:
+        dly += (f" on bench {chain.bench.label} through observer {args.observer} (u noise "
+                f"<= {chain.u_noise_max * 1e3:g} mV rms"
+                + (f", tip <= {chain.tip_ratio_max:g}x the sensor" if chain.tip_ratio_max
+                   else "") + ", 3 sigma of du within the slew, noise within the ranges)")
     print(f"--auto{dly}: {len(res.candidates)} candidates evaluated, {feas} feasible (every corner "
           f"spectral radius <= {1 - eps:.6g}, peak |u| <= {res.u_max_V:g} V, no rail on the "
           f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine); trade-off:", file=out)
@@ -388,6 +522,33 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "(piezoctl run --clock realtime), which applies command k from the next "
                    "period boundary; the file records it ([checked] command_delay), sim "
                    "models it with [emulator] command_delay")
+    p.add_argument("--bench", metavar="ideal|realistic|FILE.toml", default=None,
+                   help="design for this bench (the emulator's and piezoctl run's --bench): "
+                   "the amplifier's bandwidth, slew rate and gain, each channel's sensor noise "
+                   "and quantisation, and the target front end's ranges (tip ±25.6 um, charge "
+                   "±10.24 uC, current ±102.4 uA). The loop is closed through --observer; the "
+                   "noise gains are printed, and a design whose noise alone breaks "
+                   "--noise-limit, the slew rate or a range is refused (exit 1, nothing "
+                   "written, unless --force). Default: ideal, no observer")
+    p.add_argument("--loop", choices=["lockstep", "realtime", "target"], default=None,
+                   help="the loop the design runs in, for its command delay: lockstep 0, "
+                   "realtime 1 period (a host over a wire), target 0 (the servo writes the "
+                   "DAC microseconds after the conversion). Default lockstep; --delay "
+                   "overrides it")
+    p.add_argument("--observer", metavar="PRESET", default=None,
+                   help="observer preset (config/observers) the loop is closed through "
+                   "(default paper_kalman when --bench is given; strong_kalman is matched to "
+                   "paper_strong and the realistic bench's sensor noise)")
+    p.add_argument("--noise-limit", dest="noise_limit", type=float, default=0.05,
+                   metavar="V", help="with --bench: refuse a design whose sensor noise alone "
+                   "drives u above this rms (default 0.05 V)")
+    p.add_argument("--tip-noise-ratio", dest="tip_ratio", type=float, default=0.0,
+                   metavar="X", help="with --bench: also refuse a design whose measured tip "
+                   "rms at zero reference exceeds X times the tip sensor's (default 0: no "
+                   "limit; --auto then treats it as a constraint)")
+    p.add_argument("--popsize", type=int, default=None, metavar="N",
+                   help="--auto: differential-evolution population per parameter (default "
+                   "5; with --budget 1 --popsize 2 a quick search of a few seconds)")
     p.add_argument("--margin", type=float, default=0.0, metavar="EPS",
                    help="a corner passes when its spectral radius is <= 1 - EPS (default 0; "
                    "--auto: 1e-4)")

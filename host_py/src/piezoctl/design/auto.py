@@ -41,6 +41,11 @@ import numpy as np
 BOUNDS = ((0.0, 3.3), (0.05, 1.0), (2.7, 3.9), (-6.0, -3.0), (-2.0, 0.0))
 #: w4 = W4_RATIO * w3 (distinct fast poles).
 W4_RATIO = 1.4
+#: Search box on a bench (``bench`` given): log10 of w1 [rad/s], of the natural frequency
+#: of a complex pole pair [rad/s], its damping ratio, log10 of w4 [rad/s], lambda, delta.
+#: A damped pair for the mechanical mode costs far less gain (and noise) than pulling the
+#: 36.7 Hz mode apart onto the real axis (docs/design.md, "Designing for the bench").
+BENCH_BOUNDS = ((1.0, 2.7), (2.2, 3.0), (0.15, 0.9), (2.3, 3.0), (-6.5, -4.0), (-2.0, 0.0))
 
 
 @dataclass(frozen=True)
@@ -56,11 +61,15 @@ class Candidate:
     saturated: bool
     #: The check's nominal 10 um step settles without riding the rails (None: not run).
     step_ok: bool | None = None
+    #: Noise gains on the bench (:class:`piezoctl.design.noise.NoiseGains`; None: no bench).
+    noise: Any = None
+    #: Why the noise alone is not acceptable on the bench (empty: it is).
+    noise_refusals: tuple[str, ...] = ()
 
     @property
     def bandwidth_rad_s(self) -> float:
-        """The slowest sliding pole's magnitude [rad/s]."""
-        return -max(self.poles)
+        """The slowest sliding pole's magnitude [rad/s] (its real part for a pair)."""
+        return -max(complex(p).real for p in self.poles)
 
     def margin(self) -> float:
         """``1 - worst spectral radius`` (< 0: a corner is unstable)."""
@@ -77,9 +86,9 @@ class AutoResult:
     u_max_V: float = 76.0
 
     def feasible(self, c: Candidate) -> bool:
-        """Within the margin and the voltage limit."""
+        """Within the margin, the voltage limit and (on a bench) the noise limits."""
         return (c.worst_rho <= 1.0 - self.eps and c.peak_u_V <= self.u_max_V
-                and not c.saturated and c.step_ok is not False)
+                and not c.saturated and c.step_ok is not False and not c.noise_refusals)
 
     def tradeoff(self, n: int = 12) -> list[Candidate]:
         """Non-dominated feasible candidates (bandwidth up, margin up, peak |u| down),
@@ -98,15 +107,62 @@ class AutoResult:
 
     def table(self) -> str:
         """The trade-off as text."""
-        rows = [f"{'bandwidth':>10s} {'poles [rad/s]':>32s} {'lambda':>9s} {'delta':>7s} "
-                f"{'worst rho':>10s} {'margin':>9s} {'peak|u|':>8s} {'peak err':>9s}"]
+        bench = any(c.noise is not None for c in self.candidates)
+        rows = [f"{'bandwidth':>10s} {'poles [rad/s]':>40s} {'lambda':>9s} {'delta':>7s} "
+                f"{'worst rho':>10s} {'margin':>9s} {'peak|u|':>8s} {'peak err':>9s}"
+                + (f" {'u noise':>9s} {'du p99':>7s} {'tip/sn':>6s} {'I noise':>8s}"
+                   if bench else "")]
         for c in self.tradeoff():
-            mark = " <- chosen" if c == self.best else ""
-            rows.append(f"{c.bandwidth_rad_s / (2 * math.pi):8.2f}Hz "
-                        f"{','.join(f'{p:.4g}' for p in c.poles):>32s} {c.lam:9.2e} "
-                        f"{c.delta:7.3f} {c.worst_rho:10.6f} {c.margin():9.2e} "
-                        f"{c.peak_u_V:7.1f}V {c.peak_err_rel:8.2%}{mark}")
+            mark = " <- chosen" if self.best is not None and c.poles == self.best.poles \
+                and c.lam == self.best.lam else ""
+            row = (f"{c.bandwidth_rad_s / (2 * math.pi):8.2f}Hz "
+                   f"{','.join(_fmt_pole(p) for p in c.poles):>40s} {c.lam:9.2e} "
+                   f"{c.delta:7.3f} {c.worst_rho:10.6f} {c.margin():9.2e} "
+                   f"{c.peak_u_V:7.1f}V {c.peak_err_rel:8.2%}")
+            if bench and c.noise is not None:
+                g = c.noise
+                row += (f" {g.u_rms_V * 1e3:7.1f}mV {g.du_p99_V:6.3f}V {g.tip_ratio:6.3f} "
+                        f"{g.current_rms_a * 1e6:6.2f}uA")
+            rows.append(row + mark)
         return "\n".join(rows)
+
+
+@dataclass(frozen=True)
+class ChainSpec:
+    """The bench and observer a design is made for (``design --bench``, ``--observer``).
+
+    Attributes
+    ----------
+    bench : DesignBench
+        Devices, front end and command delay (:func:`piezoctl.design.noise.load_bench`).
+    observer : ObserverDesign
+        The observer at the design's rate.
+    obs_slope : float
+        Slope of the observer's fhat at the origin [V/C].
+    u_noise_max : float
+        Refuse a design whose sensor noise alone drives u above this rms [V].
+    tip_ratio_max : float
+        Refuse a design whose measured tip rms exceeds this many times the tip sensor's
+        (0: no limit).
+    """
+
+    bench: Any
+    observer: Any
+    obs_slope: float
+    u_noise_max: float = 0.05
+    tip_ratio_max: float = 0.0
+
+
+def _fmt_pole(p: complex) -> str:
+    p = complex(p)
+    return f"{p.real:.4g}" if p.imag == 0 else f"{p.real:.4g}{p.imag:+.4g}j"
+
+
+def _bench_poles(x: np.ndarray) -> tuple[complex, complex, complex, complex]:
+    """w1, a damped pair (natural frequency, damping ratio) and w4 (see BENCH_BOUNDS)."""
+    w1, wn, zeta, w4 = 10 ** x[0], 10 ** x[1], float(x[2]), 10 ** x[3]
+    pc = complex(-zeta * wn, wn * math.sqrt(max(1 - zeta * zeta, 0.0)))
+    return (-w1, pc, pc.conjugate(), -max(w4, 1.05 * w1))
 
 
 def _poles(x: np.ndarray) -> tuple[float, float, float, float]:
@@ -122,7 +178,8 @@ class _Evaluator:
 
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
                  reference: Any, duration: float, design_kw: Mapping[str, Any],
-                 tmp: Path, u_max_V: float = 76.0, delay: int = 0) -> None:
+                 tmp: Path, u_max_V: float = 76.0, delay: int = 0,
+                 chain: ChainSpec | None = None) -> None:
         from piezoctl_emulator.presets import load_plant
 
         from piezoctl.robust import box_corners
@@ -131,6 +188,7 @@ class _Evaluator:
         self.reference, self.duration = reference, duration
         self.design_kw, self.tmp, self.u_max_V = dict(design_kw), tmp, u_max_V
         self.delay = int(delay)
+        self.chain = chain
         # with a delay the loop is also linearized at the rest states of +-the reference
         # amplitude, where the ICSMC's state-dependent switching gain is higher
         amp = abs(float(getattr(reference, "amplitude", 0.0)))
@@ -142,6 +200,7 @@ class _Evaluator:
             p = replace(nominal, **{k: getattr(nominal, k) * v for k, v in f.items()})
             A, B, _ = p.linear_model(slope)
             self.models.append((A, B, p.phi_l))
+        self.nominal_model = nominal.linear_model(slope)[:2] + (nominal.phi_l,)
         self.models.sort(key=lambda m: -float(np.max(np.abs(np.linalg.eigvals(m[0])))))
         self.seen: dict[tuple[float, ...], Candidate] = {}
         self.count = itertools.count()
@@ -172,10 +231,33 @@ class _Evaluator:
         jacs = operating_jacobians(lambda: load_controller(path, self.Ts), self.plant_params,
                                    self.levels)
         worst = 0.0
+        noise, refusals = None, ()
+        if self.chain is not None:
+            from .noise import limits_text, noise_gains
+
+            ch = self.chain
+            A, B, phi_l = self.nominal_model
+            _, Jx0, Jz0 = jacs[0]
+            noise = noise_gains(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer, ch.obs_slope,
+                                ch.bench)
+            refusals = tuple(limits_text(noise, ch.bench, self.Ts, ch.u_noise_max))
+            if ch.tip_ratio_max and noise.tip_ratio > ch.tip_ratio_max:
+                refusals += (f"tip rms {noise.tip_ratio:.3g}x the sensor noise (limit "
+                             f"{ch.tip_ratio_max:g}x)",)
+
+        def loop_rho(A, B, phi_l, Jx, Jz) -> float:
+            if self.chain is None:
+                M = closed_loop_matrix(A, B, self.Ts, phi_l, Jx, Jz, self.delay)
+            else:
+                from .noise import loop_matrices
+
+                M = loop_matrices(A, B, phi_l, self.Ts, Jx, Jz, self.chain.observer,
+                                  self.chain.obs_slope, self.chain.bench.devices,
+                                  self.delay)[0]
+            return float(np.max(np.abs(np.linalg.eigvals(M))))
+
         for A, B, phi_l in self.models:
-            rho = max(float(np.max(np.abs(np.linalg.eigvals(
-                closed_loop_matrix(A, B, self.Ts, phi_l, Jx, Jz, self.delay)))))
-                for _, Jx, Jz in jacs)
+            rho = max(loop_rho(A, B, phi_l, Jx, Jz) for _, Jx, Jz in jacs)
             worst = max(worst, rho)
             if rho >= 1.0 and not full:
                 break  # unstable: no need for the other corners
@@ -195,11 +277,12 @@ class _Evaluator:
                 err = float(np.max(np.abs((log["r"] - log["y"])[tail]))) / amp
                 sat = bool(np.count_nonzero(np.abs(u[tail]) >= 80 * (1 - 1e-6)) > 0)
         step_ok = None
-        if worst < 1.0 and not sat and peak_u <= self.u_max_V:
+        if worst < 1.0 and not sat and peak_u <= self.u_max_V and not refusals:
             step_ok = self._step_ok(path)
         path.unlink(missing_ok=True)
-        return Candidate(tuple(float(p) for p in poles), float(lam), float(delta), worst,
-                         peak_u, err, sat, step_ok)
+        return Candidate(tuple(complex(p) if complex(p).imag else float(complex(p).real)
+                               for p in poles), float(lam), float(delta), worst,
+                         peak_u, err, sat, step_ok, noise, refusals)
 
     def _step_ok(self, path: Path) -> bool:
         """The nominal 10 um step of :mod:`piezoctl.design.check` passes (the same
@@ -224,7 +307,9 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                 *, eps: float = 1e-4, u_frac: float = 0.95, u_limit: float = 80.0,
                 reference: Any = None, duration: float = 2.0, seed: int = 0,
                 maxiter: int = 8, popsize: int = 5,
-                design_kw: Mapping[str, Any] | None = None, delay: int = 0) -> AutoResult:
+                design_kw: Mapping[str, Any] | None = None, delay: int = 0,
+                chain: ChainSpec | None = None, popsize_override: int | None = None
+                ) -> AutoResult:
     """Search the poles, lambda and delta (see the module docstring).
 
     Parameters
@@ -253,6 +338,13 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
         Extra arguments of :func:`piezoctl.design.design_icsmc` (uncertainty, F_m_max...).
     delay : int
         Whole periods of command delay in the loop (corners, reference run and step).
+    chain : ChainSpec, optional
+        Design for this bench and observer: the corners are the loop with the observer
+        and the amplifier (:func:`piezoctl.design.noise.loop_matrices`), the search space
+        has a damped pole pair (:data:`BENCH_BOUNDS`), and a candidate whose noise gains
+        break the limits is infeasible.
+    popsize_override : int, optional
+        Population size per parameter of the differential evolution (default 5).
 
     Returns
     -------
@@ -267,10 +359,12 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=1):
         ev = _Evaluator(plant, rate_hz, box, reference, duration,
                         {"u_limit": u_limit, **(design_kw or {})}, Path(tmp), res.u_max_V,
-                        delay)
+                        delay, chain)
+        to_poles, bounds = (_poles, BOUNDS) if chain is None else (_bench_poles, BENCH_BOUNDS)
+        n_lam = len(bounds) - 2
 
         def score(x: np.ndarray) -> float:
-            c = ev.evaluate(_poles(x), 10 ** x[3], 10 ** x[4])
+            c = ev.evaluate(to_poles(x), 10 ** x[n_lam], 10 ** x[n_lam + 1])
             res.candidates.append(c)
             pen = 0.0
             if c.worst_rho > 1 - eps:
@@ -280,9 +374,17 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
             else:
                 pen += 10 * max(0.0, c.peak_u_V / res.u_max_V - 1) + (10 if c.saturated else 0)
                 pen += 5 if c.step_ok is False else 0
+            if c.noise is not None and c.noise_refusals:
+                g, lim = c.noise, chain.u_noise_max if chain else 0.05
+                pen += 10 + (math.log10(max(g.u_rms_V / lim, 1.0)) if math.isfinite(
+                    g.u_rms_V) else 10.0)
+                if chain and chain.tip_ratio_max and math.isfinite(g.tip_ratio):
+                    pen += max(0.0, g.tip_ratio - chain.tip_ratio_max)
             return -math.log10(c.bandwidth_rad_s) + pen
 
-        differential_evolution(score, BOUNDS, seed=seed, maxiter=maxiter, popsize=popsize,
+        if popsize_override:
+            popsize = popsize_override
+        differential_evolution(score, bounds, seed=seed, maxiter=maxiter, popsize=popsize,
                                polish=False, tol=0, init="sobol", updating="immediate")
         ok = [c for c in res.candidates if res.feasible(c)]
         if ok:
