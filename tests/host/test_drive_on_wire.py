@@ -132,3 +132,20 @@ def test_c_loop_rejects_a_drive_on_a_feedback_kind():
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
     cfg.u_limit, cfg.ctrl_kind, cfg.ctrl = 80.0, lib.PZ_RTLOOP_CTRL_LQR, ffi.cast("void *", obs)
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
+
+
+@pytest.mark.parametrize("argv", [
+    ["target", "run", "identify_chirp", "--port", "socket://127.0.0.1:1"],
+    ["run", "identify_chirp", "--transport", "inproc", "--remote",
+     "firmware:socket://127.0.0.1:1"],
+])
+def test_firmware_paths_refuse_a_drive_before_the_port(tmp_path, argv):
+    """The firmware servo runs the ICSMC: a drive on it would be 0 V, so `target run` and
+    `run --remote` refuse it in one line with exit 2 before any port is opened (nothing
+    listens on port 1: a connect would be exit 3)."""
+    r = subprocess.run([str(BIN / "piezoctl"), *argv], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "kind open_loop" in err[0] and "drive_chirp.toml" in err[0], err
+    assert not any(tmp_path.iterdir())  # nothing written

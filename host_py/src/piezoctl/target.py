@@ -151,7 +151,8 @@ def describe_fault(fault: dict[str, Any], info: dict[str, Any] | None = None,
 def refuse_feedforward(exp: Any, what: str) -> None:
     """Refuse, before any port is opened, an experiment whose controller is the
     feedforward ICSMC (kind ``icsmc_ff``): the firmware servo runs the feedback law alone
-    (it has no table of r_f and its derivatives per sample).
+    (it has no table of r_f and its derivatives per sample); or an ``open_loop`` (a
+    ``[controller.drive]`` the target would not play).
 
     Parameters
     ----------
@@ -177,6 +178,12 @@ def refuse_feedforward(exp: Any, what: str) -> None:
                           "only): use a kind icsmc design on the target (e.g. "
                           "icsmc_auto_strong, the same feedback), or the host loop "
                           "`piezoctl run` / `piezoctl sim` for icsmc_ff")
+    if kind == "open_loop":  # a drive would not be played: refuse, never 0 V instead
+        raise ConfigError(path, "controller.kind",
+                          f"{what}: controller {exp.controller!r} is kind open_loop (an "
+                          "open-loop drive or 0 V), which the firmware servo does not play "
+                          "(it runs the ICSMC): run the drive with the host loop "
+                          "`piezoctl run` (serial, TCP, inproc) or `piezoctl sim`")
 
 
 def _f32(x: float) -> float:
