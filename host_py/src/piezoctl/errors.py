@@ -9,7 +9,7 @@ derives from.
 :class:`piezoctl.devices.DeviceError`  a device refused or faulted (``RuntimeError``)
 :class:`piezoctl.remote.RemoteError`   the firmware refused a request (``ValueError``)
 :class:`piezoctl.rtloop.CLoopUnavailable`  the C real-time loop cannot run here (``ValueError``)
-:class:`piezoctl.bench_check.BenchMismatch`  the bench's rate, clock or protocol does not fit the run (``ValueError``)
+:class:`piezoctl.bench_check.BenchMismatch`  the bench does not fit the run (``ValueError``)
 =====================================  ==========================================
 
 Example

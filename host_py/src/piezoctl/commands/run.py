@@ -257,9 +257,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  missed samples {m['missed_samples']} ({m['missed_fraction']:.2%}, longest gap "
           f"{m['longest_gap_periods']} periods), queue overflows "
           f"{m['measurement_queue_overflow']}, ring overruns {m['ring_overruns']}")
-    b = m["bench"]
-    print(f"  bench (read at connect): {b['sample_rate_hz']:g} Hz, {b['clock']}, protocol "
-          f"{b['protocol_version']}; plant, disturbance, x0: {b['plant_disturbance_x0']}")
+    b = m.get("bench", {})
+    if "sample_rate_hz" in b:
+        print(f"  bench (read at connect): {b['sample_rate_hz']:g} Hz, {b['clock']}, protocol "
+              f"{b['protocol_version']}; plant, disturbance, x0: {b['plant_disturbance_x0']}")
     code = res.exit_code
     if code == 0 and res.log is not None:  # completed: what did the loop do?
         from piezoctl.commands.sim import _record_verdict, _u_limit
