@@ -47,11 +47,67 @@ static uint32_t pz_batch_control(const pz_batch_t *b, const pz_icsmc_input_t *in
     }
 }
 
+/* piezoctl_emulator.devices.quantise: r * round(v / r), half to even (the default
+ * rounding mode); v itself for r <= 0 or a non-finite v */
+static double pz_batch_quantise(double v, double r)
+{
+    if (!(r > 0.0) || !isfinite(v)) return v;
+    return r * nearbyint(v / r);
+}
+
+/* The sensors' readings of x at sample k (DisplacementSensor, ChargeAmplifier,
+ * CurrentMonitor .read); returns 0 when the tip reading is out of range. */
+static int pz_batch_read(const pz_batch_devices_t *d, const double *x, double phi_l, double t,
+                         uint32_t k, double y[3])
+{
+    const double *w = d->noise + 3u * (size_t)k;
+    int ok = 1;
+    double tip = phi_l * x[0] + w[0];
+    const double r = d->tip_range;
+    if (!isfinite(tip)) {
+        tip = isfinite(r) ? copysign(r, tip) : 0.0;
+        ok = 0;
+    } else if (fabs(tip) > r) {
+        tip = copysign(r, tip);
+        ok = 0;
+    } else {
+        tip = pz_batch_quantise(tip, d->tip_res);
+    }
+    y[0] = tip;
+    y[1] = pz_batch_quantise(d->charge_gain * x[2] + d->charge_offset + d->charge_drift * t +
+                             w[1], d->charge_res);
+    y[2] = pz_batch_quantise(x[3] + w[2], d->current_res);
+    return ok;
+}
+
+/* Amplifier.apply: gain, limit, first-order bandwidth, slew rate, rails */
+static double pz_batch_amplify(pz_batch_devices_t *d, double command)
+{
+    double u = isfinite(command) ? command : 0.0;
+    const double lim = d->amp_limit;
+    double target = d->amp_gain * u;
+    if (-lim > target) target = -lim;
+    if (lim < target) target = lim;
+    const double prev = d->amp_v;
+    double v = d->amp_a != 0.0 ? d->amp_a * prev + (1.0 - d->amp_a) * target : target;
+    const double dv = v - prev;
+    if (dv > d->amp_dv_max) {
+        v = prev + d->amp_dv_max;
+    } else if (dv < -d->amp_dv_max) {
+        v = prev - d->amp_dv_max;
+    }
+    if (-d->amp_rail > v) v = -d->amp_rail;
+    if (d->amp_rail < v) v = d->amp_rail;
+    d->amp_v = v;
+    return v;
+}
+
 uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
 {
     if (b == NULL || b->plant == NULL || b->r == NULL || b->f_m == NULL || b->rec == NULL ||
         (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_ICSMC_FF ||
         (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX ||
+        (b->dev != NULL && (b->obs == NULL || b->dev->noise == NULL || b->dev->meas == NULL)) ||
         (b->drive != NULL && (b->kind != PZ_BATCH_OPEN_LOOP || !(b->u_limit > 0.0)))) {
         return 0u;
     }
@@ -71,10 +127,16 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
             pz_observer_meas_t meas;
             pz_observer_output_t est;
             double y[3] = {phi_l * x[0], x[2], x[3]};
+            if (b->dev != NULL && !pz_batch_read(b->dev, x, phi_l, t, k, y)) {
+                ++b->dev->range_samples;
+            }
             if (b->perturb != NULL) {
                 for (int i = 0; i < 3; ++i) y[i] = y[i] + b->perturb[3u * k + (uint32_t)i];
             }
             for (int i = 0; i < 3; ++i) meas.y[i] = (pz_real)y[i];
+            if (b->dev != NULL) {
+                for (int i = 0; i < 3; ++i) b->dev->meas[4u * (size_t)k + (uint32_t)i] = y[i];
+            }
             (void)pz_observer_correct(b->obs, &meas, &est);
             for (int i = 0; i < 4; ++i) {
                 in.x[i] = est.x[i];
@@ -121,6 +183,10 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
             double *slot = &b->u_queue[k % b->delay];
             u_a = *slot;
             *slot = u;
+        }
+        if (b->dev != NULL) {
+            u_a = pz_batch_amplify(b->dev, u_a);
+            b->dev->meas[4u * (size_t)k + 3u] = u_a;
         }
         pz_emu_plant_step(plant, u_a, b->f_m[k]);
         b->k = k + 1u;

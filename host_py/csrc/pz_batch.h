@@ -14,6 +14,13 @@
  *   record row k; plant step(u_a, f_m[k]) with u_a = u, or with a command delay
  *   d >= 1 the command of step k - d (0 V for k < d): a bench that applies command k from
  *   a later period boundary (piezoctl_core Experiment.command_delay)
+ * With devices (dev != NULL, the emulator's bench, hil_emulator devices.py):
+ *   y = the sensors' readings of x instead of x (tip: phi_l x0 + noise, clipped to
+ *   +-tip_range (counted in dev->range_samples), else quantised; charge: quantise(gain Q +
+ *   offset + drift t + noise); current: quantise(x3 + noise)), noise[k] drawn by the caller
+ *   from the devices' generators; u_a goes through the amplifier (gain, limit, first-order
+ *   bandwidth, slew rate, rails) before the plant; dev->meas[k] = the readings and the
+ *   voltage applied over period k.
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
  * (t_wall and latency are wall-clock diagnostics, NaN unless timing is set; nothing
@@ -44,6 +51,27 @@ extern "C" {
 #define PZ_BATCH_ICSMC_FF 5u       /**< ctrl is a pz_icsmc_ff_t (feedforward ICSMC) */
 #define PZ_BATCH_DELAY_MAX 16u     /**< most periods of command delay (queue length) */
 
+/** The bench's devices in the loop (piezoctl_emulator.devices: Amplifier.apply and the
+ *  sensors' read, the same operations in the same order). */
+typedef struct {
+    double amp_gain;          /**< V out per V commanded */
+    double amp_limit;         /**< output limit [V] (<= amp_rail) */
+    double amp_rail;          /**< hard rails [V] */
+    double amp_a;             /**< first-order pole exp(-2 pi f_bw Ts); 0: no bandwidth limit */
+    double amp_dv_max;        /**< slew per period [V] (INFINITY: none) */
+    double amp_v;             /**< the amplifier's output (state, 0 at the start) */
+    double charge_gain;       /**< 1 + charge gain error */
+    double charge_offset;     /**< [C] */
+    double charge_drift;      /**< [C/s] */
+    double charge_res;        /**< [C] (0: no quantisation) */
+    double tip_res;           /**< [m] (0: none) */
+    double tip_range;         /**< +-[m] (INFINITY: unlimited) */
+    double current_res;       /**< [A] (0: none) */
+    const double *noise;      /**< n x 3 noise of tip, charge, current for sample k */
+    double *meas;             /**< n x 4 out: tip, charge, current read; voltage applied */
+    uint32_t range_samples;   /**< samples whose tip reading was out of range (out) */
+} pz_batch_devices_t;
+
 /** One experiment: what to step, the inputs, the record (all caller-owned). */
 typedef struct {
     uint32_t kind;            /**< PZ_BATCH_* */
@@ -70,6 +98,7 @@ typedef struct {
     uint32_t delay;           /**< periods of command delay, 0..PZ_BATCH_DELAY_MAX */
     double u_queue[PZ_BATCH_DELAY_MAX]; /**< the last `delay` commands, slot k % delay
                                              (zero at the start: 0 V before the first) */
+    pz_batch_devices_t *dev;  /**< the bench's devices (needs obs), or NULL: ideal */
 } pz_batch_t;
 
 /**

@@ -22,8 +22,8 @@ from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
 from piezoctl.controller import backend
 from piezoctl.recorder import COLUMNS
 
-__all__ = ["ENGINES", "BatchRun", "disturbance_series", "drive_series", "reference_series",
-           "run_batch", "supported"]
+__all__ = ["ENGINES", "BatchRun", "device_noise", "disturbance_series", "drive_series",
+           "reference_series", "run_batch", "supported"]
 
 #: ``engine`` values of :func:`piezoctl.sim.simulate` and the CLI.
 ENGINES = ("c", "python")
@@ -100,15 +100,67 @@ def disturbance_series(dist: Any, n: int, Ts: float) -> np.ndarray:
 @dataclass
 class BatchRun:
     """The record of a C run: ``rec`` (n, 16) in the order of ``COLUMNS``, and the true
-    plant states (n, 4) when an observer was in the loop (else None)."""
+    plant states (n, 4) when an observer was in the loop (else None). With the bench's
+    devices in the loop: ``meas`` (n, 4), per sample the readings of tip [m], charge [C],
+    current [A] the observer got and the voltage the amplifier applied over the period
+    [V]; ``range_samples``, the samples whose tip reading was out of the sensor's range."""
 
     rec: np.ndarray
     x_true: np.ndarray | None
     nonfinite_plant_inputs: int
+    meas: np.ndarray | None = None
+    range_samples: int = 0
 
     def log(self) -> dict[str, np.ndarray]:
         """The record by column name (views into ``rec``)."""
         return {c: self.rec[:, i] for i, c in enumerate(COLUMNS)}
+
+
+def device_noise(devices: Any, n: int) -> np.ndarray:
+    """The (n, 3) sensor noise of tip, charge and current for samples 0..n-1 that the
+    emulated bench draws (:class:`piezoctl_emulator.bench.EmulatedBench`: the charge
+    amplifier's generator 0, the displacement sensor's 1, the current monitor's 2 of
+    ``devices.seed``, one draw per sample and none for a channel without noise), so the C
+    loop's readings are the bench's to the last bit.
+
+    Parameters
+    ----------
+    devices : piezoctl_emulator.devices.DeviceConfig
+    n : int
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+    """
+    out = np.zeros((n, 3))
+    for col, (gen, rms) in enumerate(((1, devices.sensor_noise_m), (0, devices.charge_noise_c),
+                                      (2, devices.current_noise_a))):
+        if rms > 0.0:
+            out[:, col] = rms * devices._rng(gen).standard_normal(n)
+    return out
+
+
+def _devices_struct(ffi: Any, devices: Any, Ts: float, noise: np.ndarray,
+                    meas: np.ndarray, keep: list) -> Any:
+    """The ``pz_batch_devices_t`` of a :class:`~piezoctl_emulator.devices.DeviceConfig`
+    (the numbers :class:`~piezoctl_emulator.devices.Amplifier` derives from it)."""
+    from piezoctl_emulator.devices import RAIL_V
+
+    d = ffi.new("pz_batch_devices_t *")
+    rail = min(devices.amp_rail_v, RAIL_V)
+    bw, sl = devices.amp_bandwidth_hz, devices.amp_slew_v_per_s
+    d.amp_gain, d.amp_limit, d.amp_rail = devices.amp_gain, rail, rail
+    d.amp_a = 0.0 if math.isinf(bw) else math.exp(-2.0 * math.pi * bw * Ts)
+    d.amp_dv_max = math.inf if math.isinf(sl) else sl * Ts
+    d.amp_v = 0.0
+    d.charge_gain = 1.0 + devices.charge_gain_error
+    d.charge_offset, d.charge_drift = devices.charge_offset_c, devices.charge_drift_c_per_s
+    d.charge_res, d.tip_res = devices.charge_resolution_c, devices.sensor_resolution_m
+    d.tip_range, d.current_res = devices.sensor_range_m, devices.current_resolution_a
+    keep += [ffi.from_buffer("double[]", noise), ffi.from_buffer("double[]", meas)]
+    d.noise, d.meas = keep[-2], keep[-1]
+    d.range_samples = 0
+    return d
 
 
 def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: float,
@@ -116,7 +168,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
               precision: str = "f64", perturb: np.ndarray | None = None,
               on_chunk: Callable[[np.ndarray, int, int], None] | None = None,
               chunk_steps: int = CHUNK_STEPS, timing: bool = True,
-              command_delay: int = 0) -> BatchRun:
+              command_delay: int = 0, devices: Any = None) -> BatchRun:
     """Run ``n`` steps of the closed loop in C.
 
     Parameters
@@ -145,6 +197,12 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     command_delay : int
         Periods between computing a command and applying it (0 V before the first),
         0..``PZ_BATCH_DELAY_MAX``; the record's ``u`` is the computed command.
+    devices : piezoctl_emulator.devices.DeviceConfig, optional
+        The bench's devices in the loop (needs ``obs``): the observer reads the sensors
+        (noise of :func:`device_noise`, gain error, drift, quantisation, the tip's range)
+        and the plant gets the amplifier's output (gain, bandwidth, slew rate, rails), as
+        ``piezoctl run --transport inproc --bench ...`` in lockstep; None: ideal sensors
+        and amplifier.
 
     Returns
     -------
@@ -210,6 +268,14 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         raise ValueError(f"command_delay: must be 0..{int(lib.PZ_BATCH_DELAY_MAX)} periods, "
                          f"got {command_delay!r}")
     b.delay = int(command_delay)
+    meas = None
+    if devices is not None:
+        if obs is None:
+            raise ValueError("devices: the bench's sensors feed an observer; give obs")
+        meas = np.zeros((n, 4))
+        dev = _devices_struct(ffi, devices, Ts, device_noise(devices, n), meas, keep)
+        keep.append(dev)
+        b.dev = dev
     b.Ts, b.n, b.k, b.timing = Ts, n, 0, int(bool(timing))
     while b.k < n:
         k0 = b.k
@@ -217,4 +283,5 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
             raise RuntimeError("pz_batch_run made no progress")  # pragma: no cover
         if on_chunk is not None:
             on_chunk(rec, k0, b.k)
-    return BatchRun(rec, x_true, int(plant.nonfinite_inputs))
+    return BatchRun(rec, x_true, int(plant.nonfinite_inputs), meas,
+                    int(b.dev.range_samples) if meas is not None else 0)

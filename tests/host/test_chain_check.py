@@ -1,0 +1,173 @@
+"""One check through the chain (issue 20 point 3): the "noisy" and "out of range" verdicts
+on synthetic logs just under and over each limit, the C loop with the bench's devices
+giving the inproc bench's run to the bit, and the corners of a small box through the
+realistic bench and paper_kalman: icsmc_auto_strong noisy (exit 10), lqr_paper ok."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from piezoctl.cli import main
+from piezoctl.exitcodes import EXIT_NOISY, EXIT_OK, EXIT_OUT_OF_RANGE
+from piezoctl.verdict import (
+    EXIT_CODES,
+    NOISY,
+    OUT_OF_RANGE,
+    SATURATED,
+    SLEW_FRACTION_LIMIT,
+    U_NOISE_LIMIT_V,
+    FrontEnd,
+    Verdict,
+    noise_verdict,
+    range_verdict,
+    u_noise_rms,
+    with_flags,
+    worst,
+)
+
+TS = 1e-4
+N = 20_000
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _noisy_sine(rms: float, f: float = 50.0, amp: float = 60.0, seed: int = 1) -> np.ndarray:
+    t = np.arange(N) * TS
+    return amp * np.sin(2 * np.pi * f * t) + rms * np.random.default_rng(seed).standard_normal(N)
+
+
+@pytest.mark.parametrize("scale,flagged", [(0.9, False), (1.1, True)])
+def test_noise_limit_on_a_50hz_sine(scale: float, flagged: bool) -> None:
+    """A 60 V, 50 Hz command (tracking) with white noise at 0.9 / 1.1 x the limit: the
+    sine is not noise (the low-pass follows it), the noise is measured to within 5 %."""
+    u = _noisy_sine(scale * U_NOISE_LIMIT_V)
+    rms = u_noise_rms(u, TS, f_ref=50.0)
+    assert rms == pytest.approx(scale * U_NOISE_LIMIT_V, rel=0.05)
+    v = noise_verdict(u, TS, f_ref=50.0)
+    assert (v is not None) == flagged
+    if flagged:
+        assert v.kind == NOISY and v.exit_code == EXIT_NOISY == 10
+
+
+def test_noise_ignores_a_step_edge_and_counts_zero_reference_noise() -> None:
+    """A 10 V step in u (a step reference) adds nothing; on a zero reference the figure is
+    the rms of u."""
+    rng = np.random.default_rng(2)
+    w = 0.04 * rng.standard_normal(N)
+    u = w + np.where(np.arange(N) >= N // 2, 10.0, 0.0)
+    assert u_noise_rms(u, TS) == pytest.approx(0.04, rel=0.05)
+    assert u_noise_rms(w, TS) == pytest.approx(float(np.sqrt(np.mean(w**2))), rel=0.05)
+    assert noise_verdict(u, TS) is None
+    assert noise_verdict(7.0 * rng.standard_normal(N), TS).kind == NOISY
+
+
+@pytest.mark.parametrize("frac,flagged", [(SLEW_FRACTION_LIMIT / 2, False),
+                                          (SLEW_FRACTION_LIMIT * 2, True)])
+def test_slew_limit(frac: float, flagged: bool) -> None:
+    """Jumps of 30 V per sample (beyond 0.2 V/us x 0.1 ms = 20 V) on 0.5 % / 2 % of the
+    samples: out of range only above 1 %."""
+    u = np.zeros(N)
+    k = np.arange(0, N - 1, int(round(1 / frac)))[: int(frac * (N - 1))]
+    u[k] = 30.0
+    du_over = np.mean(np.abs(np.diff(u)) > 20.0)
+    assert (du_over > SLEW_FRACTION_LIMIT) == flagged
+    v = range_verdict(u, TS, slew_v_per_s=2e5)
+    assert (v is not None) == flagged
+    if flagged:
+        assert v.kind == OUT_OF_RANGE and v.exit_code == EXIT_OUT_OF_RANGE == 11
+    assert range_verdict(u, TS) is None  # an ideal amplifier has no slew rate
+
+
+@pytest.mark.parametrize("channel,limit", [("tip", "tip_m"), ("charge", "charge_c"),
+                                           ("current", "current_a")])
+def test_front_end_ranges(channel: str, limit: str) -> None:
+    """One reading just beyond the target front end's range is out of range; just inside
+    is not."""
+    fe = FrontEnd.target()
+    lim = getattr(fe, limit)
+    assert lim == pytest.approx({"tip_m": 25.6e-6, "charge_c": 10.24e-6,
+                                 "current_a": 102.4e-6}[limit], rel=1e-3)
+    u = np.zeros(N)
+    x = np.zeros(N)
+    x[N // 3] = -0.999 * lim
+    assert range_verdict(u, TS, channels={channel: x}, front_end=fe) is None
+    x[N // 2] = 1.001 * lim
+    v = range_verdict(u, TS, channels={channel: x}, front_end=fe)
+    assert v is not None and v.kind == OUT_OF_RANGE
+    assert f"at sample {N // 2}" in v.reason and channel in v.reason
+
+
+def test_precedence() -> None:
+    """unstable > noisy > out of range > saturated > not settled; the exit code is the
+    first's and the reason names the others."""
+    sat, noisy = Verdict(SATURATED, "rails"), Verdict(NOISY, "7 V rms")
+    oor = Verdict(OUT_OF_RANGE, "current")
+    v = with_flags(sat, noisy, oor)
+    assert v.kind == NOISY and "out of range: current" in v.reason and "saturated" in v.reason
+    assert worst([sat, oor]) == OUT_OF_RANGE
+    assert EXIT_CODES[worst([sat, oor, noisy])] == EXIT_NOISY
+    assert with_flags(Verdict("ok", "fine"), None, None).kind == "ok"
+
+
+def test_c_loop_with_devices_is_the_inproc_bench(tmp_path: Path) -> None:
+    """The C loop with the realistic devices gives `piezoctl run --transport inproc
+    --bench realistic` (lockstep, the README's command) to the bit: the commands, the tip
+    readings and the estimates."""
+    from piezoctl.batch import disturbance_series, reference_series, run_batch
+    from piezoctl.controller import load_controller
+    from piezoctl.observer import load_observer
+    from piezoctl_core.experiment import Experiment
+    from piezoctl_emulator.devices import DeviceConfig
+    from piezoctl_emulator.disturbance import make_disturbance
+    from piezoctl_emulator.presets import load_plant
+
+    out = tmp_path / "run"
+    sets = ["experiment.duration=0.3", "experiment.controller=lqr_paper",
+            "experiment.plant=paper_strong"]
+    code = main(["run", str(ROOT / "config/experiments/paper_step_disturbance_observer.toml"),
+                 "--transport", "inproc", "--bench", "realistic", "--out", str(out), "-q",
+                 *[a for s in sets for a in ("--set", s)]])
+    assert code == EXIT_OK
+    with (out / "log.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    exp = Experiment.load("paper_step_disturbance_observer",
+                          dict(s.split("=") for s in sets) | {"experiment.duration": 0.3})
+    Ts, n = exp.Ts, exp.n_steps
+    params, hyst = load_plant(exp.plant)
+    obs = load_observer("paper_kalman", Ts)
+    obs.reset()
+    run = run_batch(load_controller(exp.controller, Ts), obs, params, hyst.copy(), Ts=Ts, n=n,
+                    substeps=exp.substeps, x0=exp.x0, r=reference_series(exp.reference, n, Ts),
+                    f_m=disturbance_series(make_disturbance(exp.disturbance, Ts), n, Ts),
+                    devices=DeviceConfig.realistic(), timing=False)
+    assert len(rows) == n
+    log = run.log()
+    for col, ours in (("u", log["u"]), ("y", run.meas[:, 0]), ("q", log["q"]),
+                      ("Qdot", log["Qdot"])):
+        theirs = np.array([float(r[col]) for r in rows])
+        assert np.array_equal(theirs, ours), col
+    assert np.max(np.abs(run.meas[:, 0] - log["y"])) > 0  # the readings are noisy
+
+
+def test_chain_flags_the_noisy_design_and_passes_lqr() -> None:
+    """Through realistic + paper_kalman on paper_strong, 4 corners (m, k at ±10 %):
+    icsmc_auto_strong is noisy in every corner (7 V rms and more), lqr_paper ok in all
+    (39 mV rms, under the 50 mV limit)."""
+    from piezoctl.robust_chain import check_chain
+
+    box = {"m": 0.1, "k": 0.1}
+    noisy = check_chain("icsmc_auto_strong", "paper_strong", rel=box, duration_s=0.5)
+    assert [c.verdict.kind for c in noisy.corners] == [NOISY] * 4
+    assert min(c.u_noise_V for c in noisy.corners) > 5.0
+    assert noisy.worst() == NOISY and EXIT_CODES[noisy.worst()] == EXIT_NOISY
+    ok = check_chain("lqr_paper", "paper_strong", rel=box, duration_s=0.5)
+    assert ok.passed, ok.table()
+    assert all(0.03 < c.u_noise_V < U_NOISE_LIMIT_V for c in ok.corners)
+    assert all(c.peak_current_A < FrontEnd.target().current_a for c in ok.corners)
+    assert json.loads(json.dumps(ok.as_dict()))["verdict"] == "ok"
+    assert not math.isnan(ok.wall_time_s)
+
