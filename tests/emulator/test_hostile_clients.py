@@ -1,6 +1,8 @@
 """The emulator outlives hostile clients (issue 8.2): garbage, 70 kB without a
 delimiter, connect-and-close, an idle held connection and 50 concurrent connects, then
-a real paper run (as the README runs it) completes with the metrics of ``sim``.
+a real paper run (as the README runs it) completes with the metrics of ``sim``. Over TCP
+the bench is claimed by a valid frame, not by a connection (issue 18.8): a silent
+connection never locks a real run out.
 
 TCP and pty, each against one ``piezoctl-emulator`` process with a 1 s client timeout.
 """
@@ -17,7 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from piezoctl_core.protocol import load_protocol
+from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
 from tests.emulator.wire import frames_until_eof
 
@@ -86,20 +88,76 @@ def test_tcp_hostile_session_then_paper_run(tmp_path, sim_metrics):
             s.close()
         for _ in range(5):  # connect and close
             socket.create_connection(addr, timeout=TIMEOUT).close()
-        idle = socket.create_connection(addr, timeout=TIMEOUT)  # holds the bench, silent
-        time.sleep(0.2)
+        silent = socket.create_connection(addr, timeout=TIMEOUT)  # holds nothing
+        idle = socket.create_connection(addr, timeout=TIMEOUT)
+        idle.sendall(_heartbeat())  # its valid frame claims the bench; then it is silent
+        assert ("Heartbeat", 1) in [(n, s) for n, s, _ in _replies(idle)]
         crowd = [socket.create_connection(addr, timeout=TIMEOUT) for _ in range(50)]
-        for c in crowd:  # every one refused: one Fault BUSY, then closed
+        for c in [silent, *crowd]:  # every one refused: one Fault BUSY, then closed
             assert [(n, f["code"]) for n, f in _frames(c)] == [("Fault", ERR["BUSY"])]
             c.close()
         got = _frames(idle)  # dropped after the 1 s client timeout, with the reason
-        assert [(n, f["code"]) for n, f in got] == [("Fault", ERR["LINK_LOST"])]
+        assert [(n, f["code"]) for n, f in got if n == "Fault"] == [("Fault", ERR["LINK_LOST"])]
         idle.close()
         _paper_run(f"serial:socket://{addr[0]}:{addr[1]}", tmp_path / "run", sim_metrics)
     finally:
         err = _stop(p)
     stats = dict(kv.split("=", 1) for kv in err.split() if "=" in kv)
-    assert (stats.get("rejected_clients"), stats.get("idle_drops")) == ("50", "1"), stats
+    assert (stats.get("rejected_clients"), stats.get("idle_drops")) == ("51", "1"), stats
+
+
+def _heartbeat() -> bytes:
+    fields = {"uptime": 0, "protocol_version": PROTO.version, "state": 0}
+    return encode_message("Heartbeat", fields, 1, PROTO)
+
+
+def _replies(sock: socket.socket) -> list[tuple[str, int, dict]]:
+    """The frames that arrive on ``sock`` until the Heartbeat reply (at most TIMEOUT s)."""
+    dec, out = FrameDecoder(PROTO), []
+    sock.settimeout(TIMEOUT)
+    while not any(n == "Heartbeat" for n, _, _ in out):
+        chunk = sock.recv(4096)
+        assert chunk, "closed before the Heartbeat reply"
+        out += [(decode_message(f, PROTO)[0].name, f.seq, decode_message(f, PROTO)[1])
+                for f in dec.feed(chunk)]
+    return out
+
+
+def test_a_silent_tcp_connection_does_not_lock_out_a_run(tmp_path):
+    """Issue 18.8, as a user meets it: the emulator on TCP with its default 30 s client
+    timeout, a connection that never sends a byte, then `piezoctl run` over TCP (as the
+    README runs it): the run completes (exit 0) and the silent connection is refused (BUSY)
+    and closed. A run refused because a client that did send a frame holds the bench exits
+    3 and writes nothing. On 6cf3520 the silent connection held the bench: the run got
+    BUSY, exit 3, for 30 s."""
+    p = subprocess.Popen([str(BIN / "piezoctl-emulator"), EXP, "--serial", "tcp:0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline().split()
+        assert line[:1] == ["PIEZOCTL-EMULATOR"] and "after 30 s" in " ".join(line)
+        addr = ("127.0.0.1", int(line[4]))
+        spec = f"serial:socket://{addr[0]}:{addr[1]}"
+        silent = socket.create_connection(addr, timeout=TIMEOUT)
+        r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", spec, "--out",
+                            str(tmp_path / "run"), "--quiet", "--duration", "0.5"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0 and "5000 samples, exit 0: completed" in r.stdout, \
+            r.stdout + r.stderr
+        assert [(n, f["code"]) for n, f in _frames(silent)] == [("Fault", ERR["BUSY"])]
+        silent.close()
+        holder = socket.create_connection(addr, timeout=TIMEOUT)
+        holder.sendall(_heartbeat())
+        _replies(holder)  # the bench is the holder's
+        r = subprocess.run([str(BIN / "piezoctl"), "run", EXP, "--transport", spec, "--out",
+                            str(tmp_path / "refused"), "--quiet", "--duration", "0.5"],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 3 and "BUSY" in r.stderr and "Traceback" not in r.stderr, \
+            r.stdout + r.stderr
+        assert not (tmp_path / "refused").exists()  # no log, no plot, no folder
+        holder.close()
+    finally:
+        err = _stop(p)
+    assert "rejected_clients=2" in err, err
 
 
 def test_pty_hostile_session_then_paper_run(tmp_path, sim_metrics):

@@ -252,6 +252,41 @@ def test_tcp_garbage_second_client_refused_and_server_outlives_client(exp):
     assert server.stats["sessions"] == 2 and server.bench.counters["commands"] == 3
 
 
+def test_tcp_bench_is_claimed_by_a_valid_frame_not_by_a_connect(exp):
+    """Issue 18.8: connections that have sent no valid frame (one silent, one garbage only)
+    hold nothing. A later client's first frame claims the bench (garbage before it on the
+    same connection is not the bench's input: no LINK_ERR); the waiting ones get BUSY and
+    are closed; with the bench free again, a candidate without a valid frame gets LINK_LOST
+    after the client timeout. On 6cf3520 the silent connection held the bench: the client
+    got BUSY."""
+    server = SerialServer(EmulatedBench(exp), "tcp", 0, exit_after_idle=30, client_timeout=2.0)
+    err = {e.name: e.code for e in PROTO.errors}
+    addr = ("127.0.0.1", server.port)
+    with running(server):
+        silent = socket.create_connection(addr, timeout=TIMEOUT)
+        noisy = socket.create_connection(addr, timeout=TIMEOUT)
+        noisy.sendall(corrupted_stream(random.Random(3)))  # garbage: claims nothing
+        s = socket.create_connection(addr, timeout=TIMEOUT)
+        rd = _tcp_reader(s)
+        s.sendall(b"\x17\x42garbage\x00" + command(0, 5.0))
+        _, fields, seq = rd.next("Measurement")
+        assert (seq, fields["status"], fields["amp_voltage"]) == (1, 0, 5.0)
+        for other in (silent, noisy):  # refused once the bench was claimed
+            assert [(n, f["code"]) for n, f in _fault_then_eof(other)] == \
+                [("Fault", err["BUSY"])]
+            other.close()
+        s.sendall(command(1, 4.0))
+        assert rd.next("Measurement")[2] == 2  # the holder is unaffected
+        s.close()
+        late = socket.create_connection(addr, timeout=TIMEOUT)  # the bench is free: waits
+        got = _fault_then_eof(late)  # no valid frame within the 2 s client timeout
+        assert [(n, f["code"]) for n, f in got] == [("Fault", err["LINK_LOST"])]
+        late.close()
+    assert server.stats["sessions"] == 1 and server.stats["rejected_clients"] == 2
+    assert server.stats["unclaimed_drops"] == 1 and server.bench.counters["commands"] == 2
+    assert server.bench.counters["link_errors"] == 0
+
+
 def test_exit_after_idle_waits_for_the_first_client(exp):
     server = SerialServer(EmulatedBench(exp), "pty", exit_after_idle=0.3)
     with running(server):

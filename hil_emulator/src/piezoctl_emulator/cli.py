@@ -39,8 +39,11 @@ The listening line (stdout, one line, flushed), then the policy in words:
   PIEZOCTL-EMULATOR serial tcp HOST PORT policy: ...  host: serial:socket://HOST:PORT
   PIEZOCTL-EMULATOR can slcan PATH policy: ...        host: can:slcan:PATH (python-can)
 
-Clients: one at a time. TCP: a second connection gets a Fault BUSY frame and is closed
-(backlog 64); a pty is locked by the host that opens it (a second host exits 3). A
+Clients: one at a time. TCP: the bench is claimed by a client's first valid frame, not
+by its connection: a connection that has sent none (silent, or garbage only) locks
+nobody out, and is closed with Fault LINK_LOST after --client-timeout seconds; a
+connection while another client holds the bench gets a Fault BUSY frame and is closed
+(backlog 64). A pty is locked by the host that opens it (a second host exits 3). A
 client silent for --client-timeout seconds is dropped (TCP: Fault LINK_LOST, closed).
 Every session starts from a reset bench (sample 0). The emulator keeps serving after a
 client leaves; --exit-after-idle S ends it S seconds after the last client left (never

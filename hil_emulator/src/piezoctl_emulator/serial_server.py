@@ -2,11 +2,19 @@
 ``127.0.0.1:PORT``, around an :class:`~piezoctl_emulator.bench.EmulatedBench`.
 
 Sessions and lifetime as in :mod:`.server_loop`. TCP specifics: the listen backlog is
-:data:`BACKLOG`; a connection made while another client holds the bench gets one
-``Fault BUSY`` frame (when it first talks, or 0.5 s after accept) and is closed once
+:data:`BACKLOG`. The bench is claimed by a valid frame, not by a connection: a
+connection accepted while the bench is free is a candidate, with its own frame decoder,
+until it sends a frame that decodes as a protocol message; the first candidate to do so
+holds the bench from that frame on (its session starts there, the frame and what
+follows it go to the bench), and the other candidates are refused. A connection that
+has not sent a valid frame (silent, or garbage only) therefore never locks out a client
+that has; a candidate without a valid frame for ``client_timeout`` gets ``Fault
+LINK_LOST`` and is closed (at most :data:`CANDIDATES_MAX` wait at once). A connection
+refused while another client holds the bench (at accept, or a candidate outpaced) gets
+one ``Fault BUSY`` frame (when it first talks, or 0.5 s after accept) and is closed once
 the peer closes (drained for at most 30 s, so the Fault is not lost to a reset); a
-silent client gets ``Fault LINK_LOST`` (detail = ms of silence) and is closed. On a
-pty the host takes the lock (``piezoctl.transport``), so a second host cannot open it.
+silent client gets ``Fault LINK_LOST`` (detail = ms of silence) and is closed. On a pty
+the host takes the lock (``piezoctl.transport``), so a second host cannot open it.
 
 Link model: ``latency`` (s) delays every reply; ``baud`` paces the replies at 10
 bit-times per byte (8N1): a frame is written when its last byte would have arrived.
@@ -38,7 +46,7 @@ from .server_loop import (
     ServerLoop,
 )
 
-__all__ = ["BACKLOG", "SerialServer"]
+__all__ = ["BACKLOG", "CANDIDATES_MAX", "SerialServer"]
 
 #: TCP listen backlog.
 BACKLOG = 64
@@ -47,6 +55,18 @@ REFUSE_LINGER_S = 30.0
 REFUSE_MAX = 256
 #: A refused peer that does not talk gets its Fault BUSY this long after accept.
 REFUSE_AFTER_S = 0.5
+#: Connections waiting for their first valid frame (candidates) at most; more are closed.
+CANDIDATES_MAX = 256
+
+
+class _Candidate:
+    """A TCP connection that has not sent a valid frame yet: its own decoder, the bytes
+    since its last delimiter (where a claiming frame may have begun) and when it came."""
+
+    __slots__ = ("accepted", "decoder", "tail")
+
+    def __init__(self, decoder: FrameDecoder, accepted: float) -> None:
+        self.decoder, self.tail, self.accepted = decoder, b"", accepted
 
 
 class SerialServer(PtySessions, ServerLoop):
@@ -95,7 +115,7 @@ class SerialServer(PtySessions, ServerLoop):
         self._dropped = 0
         self._err = {e.name: e.code for e in self.protocol.errors}
         self._refused_seq = 0
-        self.stats.update(frames_rx=0, clients=0, rejected_clients=0)
+        self.stats.update(frames_rx=0, clients=0, rejected_clients=0, unclaimed_drops=0)
         self.path = ""
         self.port = 0
         self._pty: PtyEndpoint | None = None  # type: ignore[assignment]
@@ -103,6 +123,8 @@ class SerialServer(PtySessions, ServerLoop):
         self._client: socket.socket | None = None
         # refused connections: [send BUSY at, close at, BUSY sent] (monotonic clock)
         self._closing: dict[socket.socket, list] = {}
+        # accepted while the bench was free, no valid frame yet (the first one claims it)
+        self._candidates: dict[socket.socket, _Candidate] = {}
         if mode == "pty":
             self._pty = PtyEndpoint()
             self.path = self._pty.path
@@ -146,7 +168,7 @@ class SerialServer(PtySessions, ServerLoop):
             return self._pty_rfds()
         # the client first: a client that left is noticed before a new one is judged
         fds: list[Any] = [] if self._client is None else [self._client]
-        return [*fds, *self._closing, self._lsock]
+        return [*fds, *self._candidates, *self._closing, self._lsock]
 
     def _wfd(self) -> Any:
         return self._pty_wfd() if self.mode == "pty" else self._client
@@ -167,6 +189,22 @@ class SerialServer(PtySessions, ServerLoop):
                 self._close_refused(s)
             elif mono >= send_at:
                 self._send_busy(s)
+        if self.client_timeout is not None:
+            for s, cand in list(self._candidates.items()):
+                if mono - cand.accepted > self.client_timeout:  # never claimed the bench
+                    self.stats["unclaimed_drops"] += 1
+                    self._candidates.pop(s)
+                    try:
+                        s.send(self._fault_frame("LINK_LOST",
+                                                 round((mono - cand.accepted) * 1000.0)))
+                    except OSError:
+                        pass
+                    self._close_quietly(s)
+
+    def has_pending_clients(self) -> bool:
+        """TCP connections waiting for their first valid frame (they keep the idle exit
+        off: a client is connected)."""
+        return bool(self._candidates)
 
     def _reset_link(self) -> None:
         self.decoder.reset()
@@ -190,10 +228,67 @@ class SerialServer(PtySessions, ServerLoop):
             if self._client is not None:
                 self._refuse(conn)
                 continue
+            if len(self._candidates) >= CANDIDATES_MAX:
+                self.stats["rejected_clients"] += 1
+                self._close_quietly(conn)
+                continue
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._client = conn
-            self.stats["clients"] += 1
-            self.start_session(now)
+            # a candidate: the bench is its once it sends a valid frame (_on_candidate)
+            self._candidates[conn] = _Candidate(FrameDecoder(self.protocol), time.monotonic())
+
+    def _on_candidate(self, conn: socket.socket, now: float) -> None:
+        """Bytes from a connection without a valid frame yet: the first valid frame claims
+        a free bench (that frame and what follows go to it), or is refused (BUSY) when
+        another client got there first. Anything before it is dropped; it is no bench's
+        input."""
+        try:
+            data = conn.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        cand = self._candidates[conn]
+        if not data:  # it left without claiming
+            self._candidates.pop(conn)
+            self._close_quietly(conn)
+            return
+        buf = cand.tail + data
+        start = 0  # where the frame ending at the next delimiter began, in buf
+        claim = -1
+        for frame in cand.decoder.feed_delimited(data):
+            end = buf.index(b"\x00", start)
+            if frame is not None:
+                try:
+                    decode_message(frame, self.protocol)
+                except (ProtocolError, KeyError, ValueError):
+                    pass
+                else:
+                    claim = start
+                    break
+            start = end + 1
+        if claim < 0:
+            cand.tail = buf[start:][-(self.protocol.max_encoded_frame + 1):]
+            return
+        self._candidates.pop(conn)
+        if self._client is not None and not self._client_alive(now):
+            self._drop_client(now)
+        if self._client is not None:  # outpaced by another client
+            self._refuse(conn)
+            if conn in self._closing:  # it talks: it is listening now
+                self._send_busy(conn)
+            return
+        self._client = conn
+        self.stats["clients"] += 1
+        self.start_session(now)
+        mono = time.monotonic()
+        for other in list(self._candidates):  # the bench is taken: BUSY for the others
+            acc = self._candidates.pop(other).accepted
+            self._refuse(other)
+            if other in self._closing:
+                self._closing[other][0] = max(mono, acc + REFUSE_AFTER_S)
+        rest = buf[claim:]
+        self._received(len(rest), now)
+        self._feed(rest, now)
 
     def _client_alive(self, now: float) -> bool:
         """False if the current client has closed (its input is read first)."""
@@ -239,6 +334,10 @@ class SerialServer(PtySessions, ServerLoop):
 
     def _close_refused(self, s: socket.socket) -> None:
         self._closing.pop(s, None)
+        self._close_quietly(s)
+
+    @staticmethod
+    def _close_quietly(s: socket.socket) -> None:
         try:
             s.close()
         except OSError:
@@ -268,6 +367,9 @@ class SerialServer(PtySessions, ServerLoop):
     def _on_readable(self, fd: Any, now: float) -> None:
         if fd is self._lsock:
             self._accept(now)
+            return
+        if fd in self._candidates:
+            self._on_candidate(fd, now)
             return
         if fd in self._closing:
             try:
@@ -338,11 +440,12 @@ class SerialServer(PtySessions, ServerLoop):
         """Close the pty or the listening and client sockets; idempotent."""
         if self._pty is not None:
             self._pty.close()
-        for s in (self._client, self._lsock, *self._closing):
+        for s in (self._client, self._lsock, *self._closing, *self._candidates):
             if s is not None:
                 try:
                     s.close()
                 except OSError:
                     pass
         self._closing.clear()
+        self._candidates.clear()
         self._client = self._lsock = None

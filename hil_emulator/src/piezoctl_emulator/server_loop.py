@@ -4,9 +4,10 @@
 
 Sessions
 --------
-One client controls the bench at a time. A session starts when a client connects (TCP:
-accepted; pty: someone opened the slave side) and ends when it leaves (TCP: closed;
-pty: every slave descriptor closed) or is dropped for silence (no byte for
+One client controls the bench at a time. A session starts when a client claims the bench
+(TCP: its first valid frame, so a connection that never sends one locks nobody out;
+pty: someone opened the slave side, which the host locks) and ends when it leaves (TCP:
+closed; pty: every slave descriptor closed) or is dropped for silence (no byte for
 ``client_timeout`` seconds). When a session ends, whatever it left behind is dropped
 (partial frame, queued replies) and the bench is reset (:meth:`EmulatedBench.reset`):
 every session starts from a fresh bench at sample 0. A pty client cannot be
@@ -123,6 +124,11 @@ class ServerLoop:
 
     def _housekeeping(self, now: float) -> None:
         """Called once per loop iteration before waiting (pty hang-up polling...)."""
+
+    def has_pending_clients(self) -> bool:
+        """Connected clients that have not claimed the bench yet (TCP candidates): while
+        there are any, the idle exit waits."""
+        return False
 
     def listen_line(self) -> str:
         """The line the CLI prints once listening (machine-readable start, then policy)."""
@@ -262,7 +268,7 @@ class ServerLoop:
         try:
             while not self._stop and not self.exit_reason:
                 if self.exit_after_idle is not None and not self.in_session and \
-                        self._last_left is not None and \
+                        self._last_left is not None and not self.has_pending_clients() and \
                         self.now() - self._last_left > self.exit_after_idle:
                     self.exit_reason = "idle"
                     break
