@@ -56,6 +56,8 @@ def test_bench_rate_and_clock_are_checked_over_a_pty(tmp_path):
     assert m["bench"]["sample_rate_hz"] == 10000.0 and m["bench"]["clock"] == "lockstep"
     assert m["bench"]["protocol_version"] == load_protocol().version
     assert "not the experiment file's" in m["bench"]["plant_disturbance_x0"]
+    meta = json.loads((tmp_path / "out" / "log.meta.json").read_text())
+    assert meta["plant_disturbance_x0"] == m["bench"]["plant_disturbance_x0"]
 
 
 def test_realtime_bench_refuses_a_lockstep_host(tmp_path):

@@ -120,6 +120,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from piezoctl_core.protocol import link_capacity
 
+    from piezoctl.bench_check import bench_summary
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
     from piezoctl.preflight import check_experiment, warn_design_rate
 
@@ -130,6 +131,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     lopts = cli_lab.log_options(args, {"overrides": overrides, "transport": args.transport,
                                "clock": args.clock, "bench": bench_name,
                                "observer_used": observer, "remote": args.remote,
+                               "plant_disturbance_x0": bench_summary(
+                                   None, args.transport == "inproc")["plant_disturbance_x0"],
                                **({"columns_not_logged": _not_logged_remote()}
                                   if args.remote else {})})
     if args.can_log and not args.transport.startswith("can"):
