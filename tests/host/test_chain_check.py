@@ -171,3 +171,32 @@ def test_chain_flags_the_noisy_design_and_passes_lqr() -> None:
     assert json.loads(json.dumps(ok.as_dict()))["verdict"] == "ok"
     assert not math.isnan(ok.wall_time_s)
 
+
+
+@pytest.mark.parametrize("ctrl,code,kind", [("icsmc_auto_strong", EXIT_NOISY, NOISY),
+                                            ("lqr_paper", EXIT_OK, "ok")])
+def test_robust_cli_through_the_chain(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                      ctrl: str, code: int, kind: str) -> None:
+    """`piezoctl robust CTRL --plant paper_strong --bench realistic --observer paper_kalman`
+    (256 corners, short runs): exit 10 for the noisy design, 0 for lqr_paper; robust.json
+    has every corner with its figures."""
+    out = tmp_path / ctrl
+    rc = main(["robust", ctrl, "--plant", "paper_strong", "--bench", "realistic",
+               "--observer", "paper_kalman", "--duration", "1.0", "--out", str(out), "-q"])
+    assert rc == code
+    text = capsys.readouterr().out
+    assert f"verdict: {kind} (256 corners:" in text
+    data = json.loads((out / "robust.json").read_text())
+    assert data["verdict"] == kind and len(data["corners"]) == 256
+    assert data["bench"] == "realistic" and data["observer"] == "paper_kalman"
+    noise = [c["u_noise_V"] for c in data["corners"]]
+    assert (min(noise) > U_NOISE_LIMIT_V) if kind == NOISY else (max(noise) < U_NOISE_LIMIT_V)
+    assert "through the chain" in (out / "corners.txt").read_text()
+
+
+def test_robust_cli_bad_bench(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """An unknown --bench is one line naming it, exit 2."""
+    rc = main(["robust", "lqr_paper", "--bench", "lab.toml", "--out", str(tmp_path), "-q"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--bench" in err and "lab.toml" in err and "Traceback" not in err

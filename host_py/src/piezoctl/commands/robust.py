@@ -21,7 +21,16 @@ DESCRIPTION = (
     "saturated (linearly stable, but the run ends at the voltage limit), not settled "
     "(stable, but the error is above --settle-tol at the end of the run: too slow for "
     "--duration) or ok. Writes corners.txt and robust.png; the exit code is the worst "
-    "verdict present."
+    "verdict present. With --bench and/or --observer, each corner runs through the chain "
+    "instead (piezoctl.robust_chain): the C loop with the observer reading the bench's "
+    "sensors (seeded noise, gain errors, drift, quantisation, as run --transport inproc "
+    "--bench B) and the amplifier's bandwidth, slew rate and rails before the plant, plus "
+    "the linearized chain (plant, observer, amplifier, command delay) at the origin and at "
+    "+-the step; two more verdicts: noisy (u noise above 50 mV rms, exit 10) and out of "
+    "range (the command slews beyond the amplifier on more than 1 %% of the samples, or a "
+    "reading leaves the --front-end's range, exit 11). Precedence: unstable > noisy > out "
+    "of range > saturated > not settled. Writes corners.txt and robust.json (every corner's "
+    "figures)."
 )
 
 #: The rate the analysis runs at [Hz] (the paper's).
@@ -59,6 +68,8 @@ def cmd_robust(args: argparse.Namespace) -> int:
     from piezoctl.verdict import EXIT_CODES, worst
 
     _check_args(args)
+    if args.bench is not None or args.observer is not None:
+        return _robust_chain(args)
     # the nonlinear run: the paper's 10 um step without disturbance (--set changes it)
     base, overrides = load_experiment("paper_step_disturbance", args, base={
         "experiment.name": "robust_step", "experiment.duration": args.duration,
@@ -99,6 +110,62 @@ def cmd_robust(args: argparse.Namespace) -> int:
     return EXIT_CODES[kind]
 
 
+def _robust_chain(args: argparse.Namespace) -> int:
+    """``robust CTRL --bench B --observer O``: :func:`piezoctl.robust_chain.check_chain`."""
+    import json
+
+    from piezoctl.observer import ObserverConfig
+    from piezoctl.preflight import check_controller, check_plant
+    from piezoctl.robust_chain import check_chain
+    from piezoctl.sim import Progress
+    from piezoctl.verdict import EXIT_CODES, FrontEnd
+
+    if getattr(args, "overrides", None):
+        raise ConfigError("--set", None, "not taken with --bench/--observer (the chain's run "
+                          "is the paper's 10 um step; --rate, --duration, --delay, --rel set it)")
+    rate_hz = float(args.rate) if getattr(args, "rate", None) else RATE_HZ
+    bench = args.bench or "realistic"
+    observer = args.observer or "paper_kalman"
+    from piezoctl_emulator.options import device_config
+
+    try:
+        device_config(bench, args.seed)
+    except ValueError as exc:
+        raise ConfigError("--bench", None, str(exc).removeprefix("--bench: ")) from None
+    try:
+        ObserverConfig.from_toml(observer)
+    except ConfigError:
+        raise
+    except (FileNotFoundError, ValueError) as exc:
+        raise ConfigError("--observer", None, f"{observer!r}: {exc}") from None
+    check_plant(args.plant, 1.0 / rate_hz, 4, margin=((1 + args.rel) / (1 - args.rel)) ** 2)
+    check_controller(args.controller, 1.0 / rate_hz)
+    out = Path(args.out) if args.out else Path("runs") / f"robust_{Path(args.controller).stem}"
+    setup_logging(out, args.verbose)
+    bar = Progress("robust", 2 ** 8, enabled=not args.quiet)
+    fe = FrontEnd.host() if args.front_end == "host" else FrontEnd.target()
+    res = check_chain(args.controller, args.plant, bench=bench, observer=observer,
+                      rel=args.rel, rate_hz=rate_hz, delay=args.delay or 0,
+                      duration_s=args.duration, seed=args.seed, front_end=fe,
+                      settle_tol=args.settle_tol, progress=lambda d, t: bar.update(d))
+    table = res.table()
+    (out / "corners.txt").write_text(table + "\n")
+    (out / "robust.json").write_text(json.dumps(res.as_dict(), indent=2, default=str) + "\n")
+    print("\n".join(table.splitlines()[:2]))
+    shown = 0
+    for c in res.corners:
+        if c.verdict.kind != "ok" and shown < 20:
+            print(f"  {c.verdict.kind}: #{c.index} {c.label()} ({c.verdict.reason})")
+            shown += 1
+    bad = sum(c.verdict.kind != "ok" for c in res.corners)
+    if bad > shown:
+        print(f"  ... and {bad - shown} more (corners.txt)")
+    kind = res.worst()
+    print(f"verdict: {kind} ({res.summary()}; {res.wall_time_s:.1f} s)")
+    print(f"  table: {out / 'corners.txt'}\n  json:  {out / 'robust.json'}")
+    return EXIT_CODES[kind]
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``robust``."""
     r = add_command(subparsers, "robust", cmd_robust, help=HELP, description=DESCRIPTION)
@@ -115,6 +182,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "1 = a host-in-the-loop real-time bench (command k from the next period "
                    "boundary); see piezoctl design --help")
     r.add_argument("--linear-only", action="store_true", help="skip the nonlinear runs")
+    r.add_argument("--bench", metavar="ideal|realistic|FILE.toml", default=None,
+                   help="run every corner through the chain with these emulated devices (as "
+                   "run --transport inproc --bench; default with --observer: realistic)")
+    r.add_argument("--observer", default=None,
+                   help="observer preset or file of the chain (default with --bench: "
+                   "paper_kalman)")
+    r.add_argument("--seed", type=int, default=None,
+                   help="with --bench: the devices' noise seed (default: the bench's, 0)")
+    r.add_argument("--front-end", choices=["target", "host"], default="target",
+                   help="with --bench: the ranges the readings must stay in: target (the "
+                   "board's ADC, +-25.6 um, +-10.24 uC, +-102.4 uA; default) or host (the "
+                   "host run's plausibility ranges)")
     r.add_argument("--out", metavar="DIR", help="output directory (default runs/robust_<name>)")
     r.add_argument("--engine", choices=["c", "python"], default="c",
                    help="nonlinear runs: c (default) or the Python reference loop")
