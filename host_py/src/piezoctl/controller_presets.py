@@ -224,7 +224,10 @@ OUTPUT_KEYS = ("u_limit", "antiwindup")
 
 #: Fields of a controller's optional ``[checked]`` table (written by ``piezoctl design``).
 DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
-                 "worst_spectral_radius", "verdict", "auto")
+                 "worst_spectral_radius", "verdict", "auto",
+                 # design --bench (issue 20): the bench, loop and observer it was made for,
+                 # and its noise gains ([checked.noise])
+                 "bench", "loop", "observer", "noise")
 
 
 def _check_design_table(root: Table) -> Table:
