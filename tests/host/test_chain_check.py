@@ -200,3 +200,63 @@ def test_robust_cli_bad_bench(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     assert rc == 2
     err = capsys.readouterr().err
     assert "--bench" in err and "lab.toml" in err and "Traceback" not in err
+
+
+ZERO_REF = ["experiment.duration=0.3", "experiment.plant=paper_strong",
+            "reference.amplitude=0.0", "disturbance.amplitude=0.0"]
+
+
+@pytest.mark.parametrize("ctrl,code,noisy", [("icsmc_auto_strong", EXIT_NOISY, True),
+                                             ("lqr_paper", EXIT_OK, False)])
+def test_run_reports_the_flags(tmp_path: Path, capsys: pytest.CaptureFixture, ctrl: str,
+                               code: int, noisy: bool) -> None:
+    """`piezoctl run ... --transport inproc --bench realistic` at zero reference through
+    paper_kalman: icsmc_auto_strong commands 7 V rms of noise (noisy, exit 10), lqr_paper
+    40 mV (ok); metrics.json and the summary carry the figures and the flags."""
+    out = tmp_path / ctrl
+    rc = main(["run", str(ROOT / "config/experiments/paper_step_disturbance_observer.toml"),
+               "--transport", "inproc", "--bench", "realistic", "--out", str(out), "-q",
+               *[a for s in [*ZERO_REF, f"experiment.controller={ctrl}"]
+                 for a in ("--set", s)]])
+    assert rc == code
+    text = capsys.readouterr().out
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["noisy"] is noisy and m["out_of_range"] is False
+    assert m["flags"] == (["noisy"] if noisy else [])
+    assert m["verdict"] == ("noisy" if noisy else "ok") and m["verdict_exit_code"] == code
+    assert m["slew_limit_V_per_s"] == 2e5 and m["front_end"]["name"] == "host"
+    if noisy:
+        assert m["u_noise_V"] > 5.0 and "verdict: noisy (u noise" in text
+    else:
+        assert 0.03 < m["u_noise_V"] < U_NOISE_LIMIT_V
+    assert "flags: " + ("noisy" if noisy else "none") in text
+
+
+@pytest.mark.parametrize("front_end,code", [("host", EXIT_OK), ("target", EXIT_OUT_OF_RANGE)])
+def test_sim_reports_the_flags(tmp_path: Path, front_end: str, code: int) -> None:
+    """`piezoctl sim fig09_csmc_step_disturbance`: its CSMC draws 117 uA, within the host's
+    range (exit 0, as before) and beyond the target board's ±102.4 uA (--front-end target:
+    out of range, exit 11)."""
+    out = tmp_path / front_end
+    rc = main(["sim", "fig09_csmc_step_disturbance", "--out", str(out), "-q",
+               "--front-end", front_end])
+    assert rc == code
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["peak_current_A"] == pytest.approx(117e-6, rel=0.01)
+    assert m["out_of_range"] is (front_end == "target") and m["noisy"] is False
+    assert m["u_noise_V"] < 1e-6 and m["flags"] == ([] if front_end == "host" else
+                                                    ["out of range"])
+
+
+def test_noise_is_measured_off_the_rails() -> None:
+    """A rail-to-rail limit cycle after a quiet start is saturated, not noisy; 7 V rms of
+    noise before the rails is noisy."""
+    rng = np.random.default_rng(3)
+    cycle = np.where(np.arange(N) % 2 == 0, 80.0, -80.0)
+    quiet_then_cycle = np.concatenate([0.001 * rng.standard_normal(N // 4), cycle[N // 4:]])
+    assert u_noise_rms(quiet_then_cycle, TS) > 50.0  # every sample counts: the cycle
+    assert u_noise_rms(quiet_then_cycle, TS, u_limit=80.0) < 0.002
+    assert noise_verdict(quiet_then_cycle, TS, u_limit=80.0) is None
+    noisy_then_rails = np.concatenate([7.0 * rng.standard_normal(N // 4), cycle[N // 4:]])
+    v = noise_verdict(noisy_then_rails, TS, u_limit=80.0)
+    assert v is not None and v.kind == NOISY

@@ -84,7 +84,8 @@ class ChainCorner:
     peak_abs_u_V, time_at_limit_end_s : float
         Peak command, time at the limit over the last 10 %.
     u_noise_V : float
-        :func:`piezoctl.verdict.u_noise_rms` of the command [V rms].
+        :func:`piezoctl.verdict.u_noise_rms` of the command [V rms], off the rails (the
+        samples before it first reaches the limit).
     du_p99_V : float
         99th percentile of |u_k - u_{k-1}| [V per sample].
     peak_tip_m, peak_charge_C, peak_current_A : float
@@ -412,12 +413,12 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
         law = corner_verdict(rho < 1.0, rho, slow, settled, at_lim, job.duration_s)
         meas = run.meas
         chans = {"tip": meas[:, 0], "charge": meas[:, 1], "current": meas[:, 2]}
-        flags = (noise_verdict(u, Ts, 0.0, job.u_noise_limit),
+        flags = (noise_verdict(u, Ts, 0.0, job.u_noise_limit, u_limit),
                  range_verdict(u, Ts, dev.amp_slew_v_per_s, chans, job.front_end))
         du = np.abs(np.diff(u))
         out.append(ChainCorner(
             idx, factors, rho, r_worst, final, float(np.max(np.abs(u))), at_lim,
-            u_noise_rms(u, Ts), float(np.percentile(du, 99)) if du.size else 0.0,
+            u_noise_rms(u, Ts, 0.0, u_limit), float(np.percentile(du, 99)) if du.size else 0.0,
             float(np.max(np.abs(meas[:, 0]))), float(np.max(np.abs(meas[:, 1]))),
             float(np.max(np.abs(meas[:, 2]))), with_flags(law, *flags)))
     return out

@@ -10,9 +10,11 @@ settled > ok. A log that lost samples says nothing reliable about the law; a div
 is the worst the law can do; noise comes before the range and the rails because it is
 their cause when they come together (a loop that amplifies the sensors' noise slews the
 amplifier, then rides the rails and drives the front end out of range: fix the noise
-first); out of range means the bench would not run the law as simulated (the front end
-faults or clips, the amplifier does not follow); saturated is a law that runs but rides
-the rails; not settled is merely slow.
+first; the noise is measured off the rails, before the command first reaches its limit,
+so a rail-to-rail limit cycle on its own is saturated, not noisy); out of range means the
+bench would not run the law as simulated (the front end faults or clips, the amplifier
+does not follow); saturated is a law that runs but rides the rails; not settled is merely
+slow.
 
 Kept apart from the simulation engines (``sim``, ``robust``): a verdict is a judgment on a
 finished log, whatever produced it.
@@ -22,7 +24,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from piezoctl_core.experiment import TIP_RANGE_M
@@ -343,8 +346,14 @@ def worst(verdicts: list[Verdict]) -> str:
     return next((k for k in PRECEDENCE if k in kinds), OK)
 
 
-def u_noise_rms(u: np.ndarray, Ts: float, f_ref: float = 0.0) -> float:
+def u_noise_rms(u: np.ndarray, Ts: float, f_ref: float = 0.0,
+                u_limit: float | None = None) -> float:
     """The command's noise [V rms], also on a run with a non-zero reference.
+
+    With ``u_limit``, only the samples before the command first reaches ±``u_limit`` count
+    (off the rails: a rail-to-rail limit cycle is no noise, ``saturated`` names it; a loop
+    whose noise drives it to the rails is noisy before it gets there). Fewer than 64 such
+    samples: 0 (not judged).
 
     Definition: ``u`` minus its zero-phase low-pass (4th-order Butterworth, forward and
     backward, at ``fc = max(U_NOISE_CUTOFF_MIN_HZ, U_NOISE_CUTOFF_FACTOR * f_ref)``), whose
@@ -364,6 +373,8 @@ def u_noise_rms(u: np.ndarray, Ts: float, f_ref: float = 0.0) -> float:
         The period [s].
     f_ref : float, optional
         The reference's frequency [Hz] (a sine's, a square's; 0 for zero or a step).
+    u_limit : float, optional
+        The command's limit [V] (see above); None: every sample counts.
 
     Returns
     -------
@@ -371,6 +382,12 @@ def u_noise_rms(u: np.ndarray, Ts: float, f_ref: float = 0.0) -> float:
         0 for fewer than 3 samples; inf when ``u`` is not finite.
     """
     u = np.asarray(u, float)
+    if u_limit is not None:
+        at = np.flatnonzero(np.abs(u) >= u_limit * (1 - 1e-6))
+        if at.size:
+            u = u[:at[0]]
+            if u.size < 64:
+                return 0.0
     if u.size < 3:
         return 0.0
     if not np.all(np.isfinite(u)):
@@ -387,7 +404,8 @@ def u_noise_rms(u: np.ndarray, Ts: float, f_ref: float = 0.0) -> float:
 
 
 def noise_verdict(u: np.ndarray, Ts: float, f_ref: float = 0.0,
-                  limit: float = U_NOISE_LIMIT_V) -> Verdict | None:
+                  limit: float = U_NOISE_LIMIT_V, u_limit: float | None = None
+                  ) -> Verdict | None:
     """``noisy`` when :func:`u_noise_rms` of the command is above ``limit``; None otherwise.
 
     Parameters
@@ -400,12 +418,14 @@ def noise_verdict(u: np.ndarray, Ts: float, f_ref: float = 0.0,
         The reference's frequency [Hz] (:func:`u_noise_rms`).
     limit : float, optional
         [V rms], default :data:`U_NOISE_LIMIT_V`.
+    u_limit : float, optional
+        The command's limit [V]: noise is measured off the rails (:func:`u_noise_rms`).
 
     Returns
     -------
     Verdict or None
     """
-    rms = u_noise_rms(u, Ts, f_ref)
+    rms = u_noise_rms(u, Ts, f_ref, u_limit)
     if not rms > limit:
         return None
     return Verdict(NOISY, f"u noise {rms * 1e3:.4g} mV rms above the limit "
@@ -535,3 +555,63 @@ def with_flags(law: Verdict, *flags: Verdict | None) -> Verdict:
         return first
     return Verdict(first.kind, first.reason + "; also " +
                    "; ".join(f"{v.kind}: {v.reason}" for v in rest))
+
+
+def log_flags(log: Mapping[str, np.ndarray], Ts: float, *, f_ref: float = 0.0,
+              slew_v_per_s: float = math.inf, front_end: FrontEnd | None = None,
+              judge_noise: bool = True, not_logged: Collection[str] = (),
+              u_limit: float | None = None) -> tuple[dict[str, Any], list[Verdict]]:
+    """The figures and flags (noisy, out of range) of a ``sim`` or ``run`` log, the same
+    judgment as each corner of ``robust --bench`` (:mod:`piezoctl.robust_chain`).
+
+    The channels judged against ``front_end``: the log's tip ``y`` (``sim``: the true tip;
+    ``run``: the sensor's reading) and its ``Q``, ``Qdot`` (the controller's state: the
+    true one in a full-state ``sim``, the observer's estimate otherwise: a host run logs
+    the charge and current readings only through it).
+
+    Parameters
+    ----------
+    log : mapping
+        Columns ``u``, ``y``, ``Q``, ``Qdot``.
+    Ts : float
+        The period [s].
+    f_ref : float, optional
+        The reference's frequency [Hz] (:func:`u_noise_rms`).
+    slew_v_per_s : float, optional
+        The amplifier's slew rate [V/s] (inf: an ideal amplifier).
+    front_end : FrontEnd, optional
+        Default :meth:`FrontEnd.host`.
+    judge_noise : bool, optional
+        False for an open-loop drive (its command is the waveform, not a loop's noise).
+    not_logged : collection of str, optional
+        Columns without data (``run --remote``: the estimate stays on the target).
+    u_limit : float, optional
+        The controller's voltage limit: u noise off the rails (:func:`u_noise_rms`).
+
+    Returns
+    -------
+    (dict, list of Verdict)
+        ``u_noise_V``, ``u_noise_limit_V``, ``du_p99_V``, ``peak_tip_m``,
+        ``peak_charge_C``, ``peak_current_A``, ``front_end``, ``slew_limit_V_per_s``; and
+        the flags raised (empty: none).
+    """
+    fe = FrontEnd.host() if front_end is None else front_end
+    u = np.asarray(log["u"], float)
+    du = np.abs(np.diff(u))
+    chans = {name: np.asarray(log[col], float) for name, col in
+             (("tip", "y"), ("charge", "Q"), ("current", "Qdot")) if col not in not_logged}
+
+    def peak(name: str) -> float | None:
+        v = chans.get(name)
+        return float(np.max(np.abs(v))) if v is not None and v.size else None
+
+    figs: dict[str, Any] = {
+        "u_noise_V": u_noise_rms(u, Ts, f_ref, u_limit) if judge_noise else None,
+        "u_noise_limit_V": U_NOISE_LIMIT_V,
+        "du_p99_V": float(np.percentile(du, 99)) if du.size else 0.0,
+        "peak_tip_m": peak("tip"), "peak_charge_C": peak("charge"),
+        "peak_current_A": peak("current"), "front_end": asdict(fe),
+        "slew_limit_V_per_s": slew_v_per_s if math.isfinite(slew_v_per_s) else None}
+    flags = [noise_verdict(u, Ts, f_ref, u_limit=u_limit) if judge_noise else None,
+             range_verdict(u, Ts, slew_v_per_s, chans, fe)]
+    return figs, [f for f in flags if f is not None]

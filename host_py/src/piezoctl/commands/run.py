@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -266,17 +267,50 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{b['protocol_version']}; plant, disturbance, x0: {b['plant_disturbance_x0']}")
     code = res.exit_code
     if code == 0 and res.log is not None:  # completed: what did the loop do?
-        from piezoctl.commands.sim import _record_verdict, _u_limit
+        from piezoctl.commands.sim import _record_verdict, _u_limit, flags_line, judge_with_flags
         from piezoctl.verdict import run_verdict
 
-        verdict = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps,
-                              m.get("columns_not_logged", ()))
-        _record_verdict(out / "metrics.json", verdict)
+        not_logged = m.get("columns_not_logged", ())
+        law = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps, not_logged)
+        verdict, figs = judge_with_flags(exp, res.log, law, front_end=args.front_end,
+                                         slew_v_per_s=_bench_slew(args),
+                                         not_logged=not_logged)
+        _record_verdict(out / "metrics.json", verdict, figs)
+        print(f"  {flags_line(figs)}")
         print(f"  {verdict.line()}")
         code = verdict.exit_code
+    elif res.log is not None and res.steps > 1:  # stopped: the flags say what led there
+        import json
+
+        from piezoctl.commands.sim import flags_line, judge_with_flags
+        from piezoctl.verdict import Verdict
+
+        _, figs = judge_with_flags(exp, res.log, Verdict("ok", ""), front_end=args.front_end,
+                                   slew_v_per_s=_bench_slew(args),
+                                   not_logged=m.get("columns_not_logged", ()))
+        path = out / "metrics.json"
+        data = json.loads(path.read_text())
+        data.update(figs, noisy="noisy" in figs["flags"],
+                    out_of_range="out of range" in figs["flags"])
+        path.write_text(json.dumps(data, indent=2, default=float) + "\n")
+        print(f"  {flags_line(figs)} (exit {code} stands: the run stopped)")
     print(f"  log: {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}\n"
           f"  metrics: {out / 'metrics.json'}\n  plot: {out / 'plot.png'}")
     return code
+
+
+def _bench_slew(args: argparse.Namespace) -> float:
+    """The amplifier's slew rate [V/s] the out of range flag judges the command against:
+    the inproc bench's devices (--bench); inf for another transport (its amplifier is not
+    known to the host)."""
+    if args.transport != "inproc":
+        return math.inf
+    from piezoctl_emulator.options import device_config
+
+    try:
+        return float(device_config(args.bench).amp_slew_v_per_s)
+    except ValueError:
+        return math.inf
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -296,6 +330,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="stop (exit 3) when no measurement arrives for S seconds (default 5 s "
                    "in lockstep, max(10 periods, 20 ms) in real time; sample 0 gets at least "
                    "1 s)")
+    u.add_argument("--front-end", choices=["host", "target"], default="host",
+                   help="the ranges the out of range flag judges the tip reading and the "
+                   "estimated charge and current against: host (default) or target (as "
+                   "piezoctl sim --front-end)")
     u.add_argument("--observer", help="observer preset (default: the experiment's, else "
                    "paper_kalman)")
     u.add_argument("--remote", metavar="SPEC",
