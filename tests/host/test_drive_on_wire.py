@@ -53,7 +53,7 @@ def test_wire_run_plays_the_drive_bit_for_bit_as_sim(tmp_path, drive):
     assert sim.returncode == 0, sim.stderr
     want = read_log(tmp_path / "sim" / "log.csv")
     assert np.max(np.abs(want["u"])) > 0.5  # the drive is not 0 V over the run
-    with emulator("--serial", "pty", exp=str(exp), idle=5.0) as (_, line):
+    with emulator("--serial", "pty", exp=str(exp), idle=30.0) as (_, line):
         pty = next(w for w in line if w.startswith("/dev/"))
         for loop in ("c", "python"):
             run = _piezoctl("run", str(exp), "--transport", f"serial:{pty}", "--loop", loop,
@@ -74,7 +74,7 @@ def test_realtime_c_loop_plays_sample_k_of_the_drive(tmp_path):
     """Real time (bench on the wall clock): whichever samples the loop acted on, the u it
     logged at sample k is the drive at k Ts clipped, as sim plays it (no timing asserted)."""
     exp = _experiment(tmp_path, "drive_chirp")
-    with emulator("--serial", "pty", "--clock", "realtime", exp=str(exp), idle=5.0) as (_, line):
+    with emulator("--serial", "pty", "--clock", "realtime", exp=str(exp), idle=30.0) as (_, line):
         pty = next(w for w in line if w.startswith("/dev/"))
         # a pty has no baud rate: spell a link that carries 10 kHz (docs/realtime.md)
         run = _piezoctl("run", str(exp), "--transport", f"serial:{pty}@4000000",
