@@ -35,9 +35,11 @@ RAMP_STEPS = 20
 IGNORE_INT = ["sh", "-c", 'trap "" INT; exec "$@"', "sh"]
 
 
-def _cmd(*args: str, ignore_int: bool = False) -> subprocess.Popen:
+def _cmd(*args: str, ignore_int: bool = False, session: bool = False) -> subprocess.Popen:
+    """`piezoctl ARGS` (with ``session``: in a session of its own, whose id is its pid)."""
     return subprocess.Popen([*(IGNORE_INT if ignore_int else []), str(BIN / "piezoctl"),
-                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=session)
 
 
 def _wait_for(cond, what: str, proc: subprocess.Popen, timeout: float = 120.0) -> None:
@@ -148,30 +150,23 @@ def _stat(pid: int) -> list[str] | None:
         return None
 
 
-def _descendants(pid: int) -> set[int]:
-    """Every live process below ``pid``."""
-    parent = {}
+def _session(sid: int) -> set[int]:
+    """The live (not zombie) processes of session ``sid``."""
+    out = set()
     for d in Path("/proc").iterdir():
         if d.name.isdigit() and (st := _stat(int(d.name))) is not None:
-            parent[int(d.name)] = int(st[1])
-    found, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        kids = {c for c, pp in parent.items() if pp == p}
-        todo += list(kids - found)
-        found |= kids
-    return found
+            if int(st[3]) == sid and st[0] != "Z":
+                out.add(int(d.name))
+    return out
 
 
-def _alive(pids: set[int], timeout: float = 20.0) -> set[int]:
-    """Those of ``pids`` still running (not zombies) once ``timeout`` has passed or all
-    have gone."""
+def _left_in_session(sid: int, timeout: float = 20.0) -> set[int]:
+    """The processes of session ``sid`` still running once all have gone or ``timeout``
+    has passed (the Dask workers shut down asynchronously)."""
     deadline = time.monotonic() + timeout
-    while True:
-        left = {p for p in pids if (st := _stat(p)) is not None and st[0] != "Z"}
-        if not left or time.monotonic() > deadline:
-            return left
+    while (left := _session(sid)) and time.monotonic() < deadline:
         time.sleep(0.1)
+    return left
 
 
 def _cpu_s(pid: int) -> float:
@@ -201,34 +196,59 @@ def test_sim_on_sigterm_writes_the_samples_done_as_interrupted(tmp_path):
     assert (out / "plot.png").stat().st_size > 0
 
 
-def test_sweep_on_sighup_keeps_the_points_done_and_stops_its_workers(tmp_path):
-    """`sweep` on a LocalCluster of 2 workers, SIGHUP after the first finished point:
-    exit 129, no traceback, the finished points in results.parquet, and no worker
-    process left behind (on 6cf3520: killed by the signal, -1)."""
-    n = 2000
+def _sweep_file(tmp_path: Path, n: int) -> Path:
     sweep = tmp_path / "sweep.toml"
     sweep.write_text("\n".join(
         ["[sweep]", 'name = "sig"', 'experiment = "paper_step_disturbance"',
          'controller = "icsmc_paper"', 'plant = "paper"', f"n = {n}", "seed = 7",
          "duration = 0.3", "[random]", 'g = { dist = "uniform", rel = 0.10 }']) + "\n")
+    return sweep
+
+
+def test_sweep_on_sighup_keeps_the_points_done_and_stops_its_workers(tmp_path):
+    """`sweep` on a LocalCluster of 2 workers, SIGHUP after the first finished chunk:
+    exit 129, no traceback, the finished points in results.parquet, and no worker
+    process left behind (on 6cf3520: killed by the signal, -1)."""
+    n = 2000
     out = tmp_path / "out"
-    p = _cmd("sweep", str(sweep), "--out", str(out), "--workers", "2", "--quiet")
+    p = _cmd("sweep", str(_sweep_file(tmp_path, n)), "--out", str(out), "--workers", "2",
+             "--quiet", session=True)
     try:
         # a part file: the cluster is up and a chunk of points is done
         _wait_for(lambda: any((out / "parts").glob("*.parquet")), "a finished chunk", p)
-        workers = _descendants(p.pid)
-        assert workers  # the LocalCluster's processes
+        assert len(_session(p.pid)) > 2  # the LocalCluster's processes
         p.send_signal(signal.SIGHUP)
         stdout, stderr = p.communicate(timeout=120)
     finally:
         p.kill()
     assert p.returncode == 129, stdout + stderr
     assert "Traceback" not in stderr and "piezoctl: hang-up (SIGHUP)" in stderr, stderr
-    assert not _alive(workers), "Dask processes left behind"
+    assert not _left_in_session(p.pid), "Dask processes left behind"
     import pyarrow.parquet as pq
 
     assert 0 < pq.read_table(out / "results.parquet").num_rows < n
     assert not any((out / "parts").glob("*.parquet"))  # merged into results.parquet
+
+
+def test_sweep_on_sigterm_while_its_workers_start(tmp_path):
+    """SIGTERM once the sweep's first worker process exists (its LocalCluster starts): exit
+    143, one line, no traceback (a cluster cut half-way used to fail in Dask's exit hook
+    with 'AssertionError: Status.init'), no process left."""
+    out = tmp_path / "out"
+    p = _cmd("sweep", str(_sweep_file(tmp_path, 2000)), "--out", str(out), "--workers", "2",
+             "--quiet", session=True)
+    try:
+        # the folder, then the first worker process: the cluster is starting
+        _wait_for(lambda: (out / "parts").is_dir() and len(_session(p.pid)) > 1,
+                  "the sweep's folder and its first worker process", p)
+        p.send_signal(signal.SIGTERM)
+        stdout, stderr = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 143, stdout + stderr
+    assert "Traceback" not in stderr and stderr.strip().splitlines()[-1] == \
+        "piezoctl: terminated (SIGTERM)", stderr
+    assert not _left_in_session(p.pid), "Dask processes left behind"
 
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])

@@ -137,17 +137,23 @@ def _run_dask(spec: SweepSpec, todo: Sequence[Mapping[str, Any]], parts: Path,
               say: Callable[[str], None]) -> str | None:
     from distributed import Client, LocalCluster, as_completed
 
+    from piezoctl import signals
+
     cluster = None
     own = client is None
-    if client is None:
-        if scheduler is not None:
-            client = Client(scheduler, timeout="20s")
-        else:
-            n_workers = workers or os.cpu_count() or 1
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.CRITICAL)
-            client = Client(cluster)
     try:
+        if client is None:
+            if scheduler is not None:
+                client = Client(scheduler, timeout="20s")
+            else:
+                n_workers = workers or os.cpu_count() or 1
+                # a stop while the workers start is raised once they can be shut down (cut
+                # half-way, the cluster is left to Dask's exit hook, which fails on it)
+                with signals.deferred():
+                    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1,
+                                           processes=True, dashboard_address=":0",
+                                           silence_logs=logging.CRITICAL)
+                    client = Client(cluster)
         dashboard = client.dashboard_link
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         say(f"sweep {spec.name}: {len(todo)} points on {n_workers} Dask worker(s) at "
@@ -160,7 +166,8 @@ def _run_dask(spec: SweepSpec, todo: Sequence[Mapping[str, Any]], parts: Path,
             _chunk_done(fut.result(), spec, parts, done, bar, on_chunk, total)
         return dashboard
     finally:
-        if own:
-            client.close()
+        if own:  # Ctrl-C, SIGTERM, SIGHUP too: the workers are shut down, none is left
+            if client is not None:
+                client.close()
             if cluster is not None:
                 cluster.close()
