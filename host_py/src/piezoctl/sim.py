@@ -119,7 +119,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
              plant: tuple[Any, Any] | None = None,
              perturb: Callable[[int], tuple[float, float, float]] | None = None,
              engine: str | None = None, log_options: Any = None,
-             stop_on_interrupt: bool = False) -> SimResult:
+             stop_on_interrupt: bool = False, devices: Any = None) -> SimResult:
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
@@ -135,6 +135,12 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
 
     ``log_options``: a :class:`piezoctl.logfiles.LogOptions` (formats, channels,
     decimation, live feed) for the files in ``out_dir``.
+
+    ``devices``: a :class:`piezoctl_emulator.devices.DeviceConfig`: the bench's devices in
+    the loop (the observer reads its sensors, the plant gets its amplifier's output; the
+    readings of ``run --transport inproc --bench`` in lockstep, :func:`piezoctl.batch.run_batch`);
+    needs an observer (``exp.observer``) and the C engine. The log's ``y`` stays the true
+    tip.
 
     ``stop_on_interrupt``: a KeyboardInterrupt (Ctrl-C, or SIGTERM / SIGHUP under
     :func:`piezoctl.signals.handled`) ends the run as its end would: the samples done are
@@ -161,9 +167,19 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     dist = make_disturbance(exp.disturbance, exp.Ts)
     ref = exp.reference
     Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
+    if devices is not None and (obs is None or engine != "c"):
+        raise ValueError(f"sim {exp.name}: the bench's devices need an observer and the C "
+                         "engine")
     if engine == "c":
         from piezoctl.batch import supported
 
+        if devices is not None and not supported(ctrl, obs):
+            raise ValueError(f"sim {exp.name}: the bench's devices need a controller the C "
+                             f"loop runs, not {type(ctrl).__name__}")
+        if devices is not None and hysteresis is not None and \
+                getattr(hysteresis, "kind", "mrc") != "mrc":
+            raise ValueError(f"sim {exp.name}: the bench's devices need the C plant (MRC "
+                             "hysteresis)")
         if not supported(ctrl, obs):
             log.info("sim %s: %s is not a controller_c kind; Python engine", exp.name,
                      type(ctrl).__name__)
@@ -187,7 +203,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     true_states: list = []  # with an observer: the true x, to report its estimation error
     if engine == "c":
         data, true_x, stop = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar,
-                                    perturb, stop_on_interrupt)
+                                    perturb, stop_on_interrupt, devices)
         return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall,
                        stop)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
@@ -237,7 +253,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
 def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis: Any,
            dist: Any, rec: Any, bar: Progress,
            perturb: Callable[[int], tuple[float, float, float]] | None,
-           stop_on_interrupt: bool = False
+           stop_on_interrupt: bool = False, devices: Any = None
            ) -> tuple[dict[str, np.ndarray], np.ndarray | None, BaseException | None]:
     """The experiment in C (:func:`piezoctl.batch.run_batch`); the log chunk by chunk.
     With ``stop_on_interrupt`` a KeyboardInterrupt returns the chunks done (no true
@@ -265,7 +281,8 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
                         n=n, substeps=exp.substeps, x0=exp.x0,
                         r=reference_series(exp.reference, n, Ts),
                         f_m=disturbance_series(dist, n, Ts), precision=exp.precision,
-                        perturb=pert, on_chunk=on_chunk, command_delay=exp.command_delay)
+                        perturb=pert, on_chunk=on_chunk, command_delay=exp.command_delay,
+                        devices=devices)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the chunks done
         if not stop_on_interrupt:
             raise

@@ -17,7 +17,13 @@ DESCRIPTION = (
     "and write DIR/report.md: each claim quoted from the paper, the measured values, a "
     "verdict (reproduced / not reproduced / reproduced only under stated conditions) "
     "and why. Also DIR/claims.json. Names for --only: see piezoctl.casestudies.CASES "
-    "(an unknown name lists them)."
+    "(an unknown name lists them). With --bench B --observer O (e.g. --bench realistic "
+    "--observer paper_kalman), every case study also runs through the chain (O estimating "
+    "the state from B's sensors, the plant behind B's amplifier, the C loop) and its "
+    "claims are evaluated on those runs too: report.md and claims.json give both verdicts "
+    "side by side (full state on the ideal bench, then through the chain), each run's own "
+    "verdict with the noisy / out of range flags, and a generated explanation of every "
+    "verdict that changes."
 )
 
 
@@ -36,11 +42,28 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 2
     from piezoctl.cli_lab import setup_logging
 
+    chain = None
+    if args.bench is not None or args.observer is not None:
+        from piezoctl_core.config import ConfigError
+
+        from piezoctl.observer import ObserverConfig
+        from piezoctl.report import ChainSpec
+
+        try:
+            chain = ChainSpec.make(args.bench or "realistic", args.observer or "paper_kalman",
+                                   args.seed)
+        except ValueError as exc:
+            raise ConfigError("--bench", None, str(exc).removeprefix("--bench: ")) from None
+        ObserverConfig.from_toml(chain.observer)  # an unknown observer: one line, exit 2
     setup_logging(Path(args.out), args.verbose)
-    path, outcomes = run_report(args.out, args.only, progress=not args.quiet)
+    path, outcomes = run_report(args.out, args.only, progress=not args.quiet, chain=chain)
     for o in outcomes:
-        for cl in o.claims:
-            print(f"{cl.figure:<18s} {cl.verdict:<40s} {o.case.name}")
+        for k, cl in enumerate(o.claims):
+            through = ""
+            if o.chain is not None:
+                ch = o.chain.claims[k] if o.chain.claims else None
+                through = f" -> {ch.verdict if ch else 'not run'} (chain)"
+            print(f"{cl.figure:<18s} {cl.verdict:<40s} {o.case.name}{through}")
     print(f"report: {path}")
     return 0
 
@@ -52,6 +75,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--out", metavar="DIR", default="runs/report",
                    help="output directory (default runs/report)")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these case studies")
+    p.add_argument("--bench", metavar="ideal|realistic|FILE.toml", default=None,
+                   help="also run every case study through the chain: the observer reading "
+                   "these emulated devices' sensors, the plant behind their amplifier "
+                   "(default with --observer: realistic); report.md and claims.json give "
+                   "both verdicts side by side and explain each that changes")
+    p.add_argument("--observer", default=None,
+                   help="the chain's observer (default with --bench: paper_kalman)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="with --bench: the devices' noise seed (default: the bench's, 0)")
     from piezoctl.cli_lab import add_output_options
 
     add_output_options(p)
