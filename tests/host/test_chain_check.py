@@ -260,3 +260,26 @@ def test_noise_is_measured_off_the_rails() -> None:
     noisy_then_rails = np.concatenate([7.0 * rng.standard_normal(N // 4), cycle[N // 4:]])
     v = noise_verdict(noisy_then_rails, TS, u_limit=80.0)
     assert v is not None and v.kind == NOISY
+
+
+def test_linearized_chain_agrees_with_the_full_state_loop() -> None:
+    """On the ideal bench the linearized chain's spectral radius is the full-state loop's
+    to 5e-5 (the observer's poles are faster than the loop's slowest): lqr_paper 0.99822;
+    with one period of command delay icsmc_auto_strong is unstable in both (chain 1.12,
+    full state 1.29 at -10 um)."""
+    from piezoctl.robust import analyse
+    from piezoctl.robust_chain import check_chain
+
+    box = {"m": 0.1}
+    for ctrl, delay in (("lqr_paper", 0), ("icsmc_auto_strong", 1)):
+        ch = check_chain(ctrl, "paper_strong", rel=box, bench="ideal", duration_s=0.2,
+                         delay=delay)
+        fs = analyse(ctrl, "paper_strong", rel=box, nonlinear=False, delay=delay,
+                     levels=(1e-5, -1e-5))
+        for a, b in zip(ch.corners, fs.corners, strict=True):
+            if delay == 0:
+                assert a.spectral_radius == pytest.approx(b.spectral_radius, abs=5e-5)
+                assert a.spectral_radius < 1
+            else:
+                assert a.spectral_radius > 1.05 and b.spectral_radius > 1.05
+                assert a.verdict.kind == "unstable"
