@@ -283,3 +283,17 @@ def test_linearized_chain_agrees_with_the_full_state_loop() -> None:
             else:
                 assert a.spectral_radius > 1.05 and b.spectral_radius > 1.05
                 assert a.verdict.kind == "unstable"
+
+
+def test_design_check_refuses_the_noisy_design() -> None:
+    """design's hook (robust_chain.design_check): refusals name the kind, the count and a
+    corner with its reason; none for lqr_paper."""
+    from piezoctl.robust_chain import design_check
+    from piezoctl_emulator.devices import DeviceConfig
+
+    kw = {"rate_hz": 1e4, "box": {"k": 0.1}, "bench": DeviceConfig.realistic(),
+          "observer": None, "duration_s": 0.5}
+    bad = design_check("icsmc_auto_strong", "paper_strong", **kw).refusals()
+    assert len(bad) == 1 and bad[0].startswith("2 of 2 corners noisy through the chain")
+    assert "u noise" in bad[0]
+    assert design_check("lqr_paper", "paper_strong", **kw).refusals() == []

@@ -59,8 +59,8 @@ from piezoctl.verdict import (
     worst,
 )
 
-__all__ = ["ChainCorner", "ChainResult", "chain_matrix", "check_chain", "observer_jacobian",
-           "step_experiment"]
+__all__ = ["ChainCorner", "ChainResult", "chain_matrix", "check_chain", "design_check",
+           "observer_jacobian", "step_experiment"]
 
 #: Reference step of the nonlinear runs [m] (the paper's) and its onset [s].
 STEP_M, STEP_T0_S = 1e-5, 0.1
@@ -169,6 +169,20 @@ class ChainResult:
                 "du_p99_V": top("du_p99_V"), "peak_abs_u_V": top("peak_abs_u_V"),
                 "final_error_m": top("final_error_m"), "peak_tip_m": top("peak_tip_m"),
                 "peak_charge_C": top("peak_charge_C"), "peak_current_A": top("peak_current_A")}
+
+    def refusals(self) -> list[str]:
+        """One line per verdict kind other than ok present, worst first: how many corners,
+        the first of them and its reason (empty: every corner ok). What ``design`` prints
+        when it refuses a candidate."""
+        out = []
+        for kind in PRECEDENCE:
+            bad = [c for c in self.corners if c.verdict.kind == kind and kind != OK]
+            if bad:
+                c = bad[0]
+                out.append(f"{len(bad)} of {len(self.corners)} corners {kind} through the chain "
+                           f"(bench {self.bench}, observer {self.observer}), e.g. #{c.index} "
+                           f"{c.label()}: {c.verdict.reason}")
+        return out
 
     def table(self) -> str:
         """A text table of the corners, their figures and verdicts."""
@@ -527,3 +541,35 @@ def check_chain(controller: str | Path, plant: str, *, bench: str | Any = "reali
         res.corners = sorted(done, key=lambda c: c.index)
     res.wall_time_s = time.monotonic() - t0
     return res
+
+
+def design_check(controller: str | Path, plant: str, *, rate_hz: float, box: Any,
+                 bench: Any = "realistic", observer: str | None = None, delay: int = 0,
+                 **kwargs: Any) -> ChainResult:
+    """The check ``piezoctl design`` makes before it writes a file: :func:`check_chain`
+    on the same box, rate, bench, observer and delay (``robust CTRL --bench B --observer O
+    --rel ... --delay N`` makes the same); the design is written only when the result's
+    :meth:`ChainResult.refusals` is empty.
+
+    Parameters
+    ----------
+    controller : str or Path
+        The candidate controller file.
+    plant : str
+        The plant it is designed for.
+    rate_hz : float
+    box : float or mapping
+        As ``rel`` of :func:`check_chain`.
+    bench : str or DeviceConfig, optional
+    observer : str, optional
+        None: ``paper_kalman``.
+    delay : int, optional
+    **kwargs
+        Passed on to :func:`check_chain` (``duration_s``, ``front_end``, ``seed``, ...).
+
+    Returns
+    -------
+    ChainResult
+    """
+    return check_chain(controller, plant, bench=bench, observer=observer or "paper_kalman",
+                       rel=box, rate_hz=rate_hz, delay=delay, **kwargs)
