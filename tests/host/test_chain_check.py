@@ -297,3 +297,13 @@ def test_design_check_refuses_the_noisy_design() -> None:
     assert len(bad) == 1 and bad[0].startswith("2 of 2 corners noisy through the chain")
     assert "u noise" in bad[0]
     assert design_check("lqr_paper", "paper_strong", **kw).refusals() == []
+
+
+@pytest.mark.parametrize("extra,opt", [(["--linear-only"], "--linear-only"),
+                                       (["--engine", "python"], "--engine")])
+def test_robust_chain_refuses_what_it_does_not_take(tmp_path: Path, capsys, extra, opt) -> None:
+    rc = main(["robust", "lqr_paper", "--bench", "realistic", "--out", str(tmp_path), "-q",
+               *extra])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert opt in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -123,6 +123,12 @@ def _robust_chain(args: argparse.Namespace) -> int:
     if getattr(args, "overrides", None):
         raise ConfigError("--set", None, "not taken with --bench/--observer (the chain's run "
                           "is the paper's 10 um step; --rate, --duration, --delay, --rel set it)")
+    if args.linear_only:
+        raise ConfigError("--linear-only", None, "not taken with --bench/--observer (the "
+                          "chain's check is its nonlinear runs and its linearization)")
+    if args.engine != "c":
+        raise ConfigError("--engine", None, f"{args.engine!r}: the chain runs in the C loop "
+                          "only (its devices stage)")
     rate_hz = float(args.rate) if getattr(args, "rate", None) else RATE_HZ
     bench = args.bench or "realistic"
     observer = args.observer or "paper_kalman"
