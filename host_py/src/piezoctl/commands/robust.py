@@ -57,7 +57,8 @@ def _check_args(args: argparse.Namespace) -> None:
 def cmd_robust(args: argparse.Namespace) -> int:
     """Run ``piezoctl robust``; returns the exit code (:mod:`piezoctl.exitcodes`): 0 all ok,
     6 a corner is linearly unstable, 7 a stable corner rides the rails, 8 stable corners do
-    not settle within the run (the worst present wins)."""
+    not settle within the run; through the chain (``--bench``/``--observer``) also 10
+    noisy and 11 out of range (the worst present wins, :data:`piezoctl.verdict.PRECEDENCE`)."""
     import json
     from dataclasses import replace
 
