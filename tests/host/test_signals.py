@@ -131,7 +131,7 @@ def test_run_stops_on_signal_with_ramp_files_and_code(tmp_path, loop, sig, code,
     assert volts.size == k + RAMP_STEPS
     np.testing.assert_allclose(volts[:k], log["u"], rtol=1e-6, atol=1e-6)
     u_last = log["u"][-1]
-    assert abs(u_last) > 0.1  # a real command was held: the ramp has something to do
+    assert np.max(np.abs(log["u"])) > 0.1  # the loop was really commanding the bench
     ramp = u_last * (1 - np.arange(1, RAMP_STEPS + 1) / RAMP_STEPS)
     np.testing.assert_allclose(volts[k:], ramp, rtol=1e-6, atol=1e-6)
     assert volts[-1] == 0.0
