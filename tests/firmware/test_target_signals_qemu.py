@@ -1,6 +1,7 @@
 """``piezoctl target run`` stopped by SIGTERM does what Ctrl-C does (issue 18.7): the
 target is stopped (the firmware ramps its output to 0 V and stops the front end's clock)
-and the command exits 143 with one line, no traceback.
+and the command exits 143 with one line, no traceback, after writing log.csv,
+metrics.json (verdict interrupted) and plot.png of the records up to the stop.
 
 The servo runs in QEMU (UART0 = the host link on a pty, UART1 = the front-end bridge, as
 ``make qemu-servo``); the signal is sent once the command has printed its first progress
@@ -9,6 +10,7 @@ line (the records are coming).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -63,3 +65,23 @@ def test_target_run_sigterm_stops_the_target_and_exits_143(elf, tmp_path):
     assert 0 < k_stop < 20_000
     volts = np.loadtxt(trace, delimiter=",", skiprows=1, usecols=3, ndmin=1)
     assert np.max(np.abs(volts)) > 0.1 and volts[-1] == 0.0
+    # the records up to the stop are written, as run and sim do (on c14103b: no files)
+    out = tmp_path / "out"
+    with open(out / "log.csv") as f:
+        header = f.readline().strip().split(",")
+    log = np.loadtxt(out / "log.csv", delimiter=",", skiprows=1, ndmin=2)
+    t, u = log[:, header.index("t")], log[:, header.index("u")]
+    rows = len(log)
+    assert 0 < rows < 20_000
+    # gap-free from sample 0 at 10 kHz, up to the stop: the ramp's last command is 0 V
+    np.testing.assert_allclose(t, np.arange(rows) * 1e-4, rtol=0, atol=1e-9)
+    assert np.max(np.abs(u)) > 0.1 and u[-1] == 0.0
+    assert rows <= k_stop + 1
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["verdict"] == "interrupted"
+    assert m["exit_code"] == 143 and m["verdict_exit_code"] == 143
+    assert m["reason"] == "terminated (SIGTERM)"
+    assert m["records"] == rows and m["samples_planned"] == 20_000
+    assert m["verdict_reason"] == f"terminated (SIGTERM) at sample {rows} of 20000"
+    assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"verdict: interrupted (terminated (SIGTERM) at sample {rows} of 20000)" in stdout

@@ -303,13 +303,16 @@ class Target(FirmwareStepper):
         throughput, not latency, and a reader woken per byte competes with the target
         (QEMU) for the CPU.
         """
+        from piezoctl.signals import deferred
+
         deadline = time.monotonic() + seconds
         while True:
-            fresh = self._frames(deadline, wait=0.0)
-            frames, self._pending = self._pending + fresh, []
-            for frame in frames:
-                msg, fields = decode_message(frame, self._proto)
-                self._keep(msg.name, fields, frame)
+            with deferred():  # a stop signal never drops frames already read
+                fresh = self._frames(deadline, wait=0.0)
+                frames, self._pending = self._pending + fresh, []
+                for frame in frames:
+                    msg, fields = decode_message(frame, self._proto)
+                    self._keep(msg.name, fields, frame)
             if time.monotonic() >= deadline:
                 return
             if not fresh:
@@ -521,7 +524,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     sample, triggered at the wave start, ``exp.n_steps`` records) and ``extra`` parameters (safety limits,
     policies); every value is read back. Then arms the servo; the front end (the sampling
     hardware, or the QEMU bridge) paces the loop; the host only receives records. Ctrl-C
-    stops the target with the ramp to 0 V and re-raises. A fault on the target ends the
+    (SIGTERM, SIGHUP: :mod:`piezoctl.signals`) stops the target with the ramp to 0 V,
+    receives the records still on the way, writes the records up to the stop (log,
+    metrics with verdict ``interrupted``, ``exit_code`` / ``reason`` /
+    ``samples_planned``, plot) and re-raises the KeyboardInterrupt with that result as
+    its ``run``. A fault on the target ends the
     run at once: the records up to it are kept and written (log, metrics with
     ``exit_code`` / ``reason`` / ``fault``, plot), then :class:`TargetFault` is raised
     (its ``run`` is that result, its message the fault in words). ``log_options``
@@ -552,6 +559,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     target.faults.clear()
     target._fault_record = None
     target.command(CMD_ARM)
+    stop: KeyboardInterrupt | None = None
     try:
         last = [0.0]
         live = getattr(log_options, "live", None)
@@ -569,17 +577,24 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                 print(f"target {exp.name}: {k}/{n} records", flush=True)
 
         records = target.collect(n, record_timeout, show)
-    except KeyboardInterrupt:
-        target.stop()
-        raise
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: stop, keep the records
+        stop = exc
     except BaseException:
         try:
             target.stop()
         except Exception:  # noqa: BLE001 - best effort on an already failing run
             pass
         raise
-    target.stop()
-    seen = target.fault_seen()  # the run ended at a fault: keep what came up to it
+    if stop is not None:
+        from piezoctl import signals
+
+        target.stop()  # the ramp to 0 V (a repeated SIGTERM / SIGHUP is ignored meanwhile)
+        records = _drain(target, n)
+        seen = None
+        stopped = signals.exit_code(stop)
+    else:
+        target.stop()
+        seen = target.fault_seen()  # the run ended at a fault: keep what came up to it
     check_gap_free(records)
     log = records_to_log(records, DEFAULT_CHANNELS, exp.Ts)
     metrics: dict[str, Any] = {}
@@ -601,6 +616,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                         "fault": {"code": int(fault["code"]), "detail": fault.get("detail"),
                                   "sample": k, "words": words}})
         fault_exc = TargetFault(f"target fault: {words}", code)
+    elif stop is not None:
+        why = f"{signals.reason(stopped)} at sample {len(records)} of {n}"
+        metrics.update({"exit_code": stopped, "reason": signals.reason(stopped),
+                        "samples_planned": n, "verdict": "interrupted",
+                        "verdict_reason": why, "verdict_exit_code": stopped})
     else:
         metrics.update({"exit_code": 0, "reason": "completed"})
     out_path = Path(out_dir) if out_dir is not None else None
@@ -627,9 +647,30 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                      exp=exp, metrics=metrics,
                      subtitle=f"on the target via {getattr(target, 'name', '')} · observer "
                      f"{observer} (f32, loop paced by the front end)"
-                     + (f" · {metrics['reason']}" if fault_exc is not None else ""))
+                     + (f" · {metrics['reason']}" if fault_exc is not None else "")
+                     + (f" · {metrics['verdict_reason']}" if stop is not None else ""))
     res = TargetRun(log, metrics, out_path, info, list(target.faults))
     if fault_exc is not None:
         fault_exc.run = res
         raise fault_exc
+    if stop is not None:
+        stop.run = res  # type: ignore[attr-defined]  # the samples done, written
+        raise stop
     return res
+
+
+def _drain(target: Target, n: int) -> list[tuple[int, tuple[float, ...]]]:
+    """After a stop: receive the records the recorder took that are still on the way
+    (it streams behind the loop), until all ``REC_COUNT - REC_DROPPED`` are in or none
+    came for the answer timeout; the gap-free records from index 0 (at most ``n``)."""
+    want = min(n, int(target.get("REC_COUNT")) - int(target.get("REC_DROPPED")))
+    last_n, last_t = len(target.records), time.monotonic()
+    while len(target.records) < want and time.monotonic() - last_t < target.timeout:
+        target.poll(0.05)
+        if len(target.records) != last_n:
+            last_n, last_t = len(target.records), time.monotonic()
+    records = target.records[:n]
+    k = 0
+    while k < len(records) and records[k][0] == k:
+        k += 1
+    return records[:k]

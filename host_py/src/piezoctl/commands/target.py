@@ -31,7 +31,9 @@ DESCRIPTION = (
     "A fault on the target ends the run at once: one line in words (e.g. 'current "
     "channel out of range (\u00b1102.4 \u00b5A) at sample 1002'), exit 4 (a sensor "
     "channel, the front end silent), 3 (host link lost) or 5, and the files up to the "
-    "fault. Ctrl-C stops the target with the ramp to 0 V. To try it without a board: "
+    "fault. Ctrl-C, SIGTERM or SIGHUP stops the target with the ramp to 0 V, writes the "
+    "files of the records up to the stop (verdict interrupted) and exits 130, 143 or "
+    "129. To try it without a board: "
     "'make qemu-servo' boots the servo in QEMU with the emulator as its front end and "
     "prints the port (--port socket://127.0.0.1:4321)."
 )
@@ -139,6 +141,10 @@ def cmd_target(args: argparse.Namespace) -> int:
             except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (piezoctl.signals)
                 from piezoctl import signals
 
+                run = getattr(exc, "run", None)  # the records up to the stop, written
+                if run is not None:
+                    _summary(exp, run, out)
+                    print(f"  verdict: interrupted ({run.metrics['verdict_reason']})")
                 print(f"piezoctl: {signals.reason(exc)}: target stopped (ramp to 0 V)",
                       file=sys.stderr)
                 return signals.exit_code(exc)
