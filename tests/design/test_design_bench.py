@@ -99,20 +99,31 @@ def test_design_bench_option_errors(tmp_path: Path) -> None:
 
 
 def test_design_auto_on_the_realistic_bench_quick(tmp_path: Path) -> None:
-    """A reduced --auto (1 generation, population 2 per parameter, 2 corners): the written
-    design's noise gains are within the limits and its [checked] table names the bench."""
+    """A reduced --auto (1 generation, population 2 per parameter, 2 corners) on the
+    realistic bench. design writes only what the chain check (piezoctl.robust_chain, the
+    check of `robust --bench --observer`) passes: the fast feedback's hard 10 um step peaks
+    the current beyond the target's ±102.4 uA, so it is refused (exit 1, no file); with
+    --force the file is written, its [checked] table names the bench, the observer, the
+    chain's verdicts and noise gains within the limits."""
     out = tmp_path / "quick.toml"
-    r = _pz("design", "--auto", "--plant", "paper_strong", "--bench", "realistic",
+    args = ["design", "--auto", "--plant", "paper_strong", "--bench", "realistic",
             "--observer", "strong_kalman", "--rel-uncertainty", "0", "--budget", "1",
-            "--popsize", "2", "--box", "k=0.1", "--out", str(out))
+            "--popsize", "2", "--box", "k=0.1", "--noise-limit", "0.04", "--out", str(out)]
+    r = _pz(*args)
+    assert "u noise" in r.stdout and "<- chosen" in r.stdout, r.stdout + r.stderr
+    assert "chain check" in r.stdout
+    if r.returncode == 1:
+        assert not out.exists()
+        assert "refused by the chain check" in r.stdout
+        r = _pz(*args, "--force")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "u noise" in r.stdout and "<- chosen" in r.stdout
     import tomllib
 
     chk = tomllib.loads(out.read_text())["checked"]
     assert chk["bench"] == "realistic" and chk["observer"] == "strong_kalman"
-    assert chk["noise"]["u_rms_V"] <= 0.05
-    assert 3 * chk["noise"]["du_p99_V"] / 2.576 <= 20.0
+    assert chk["chain"].startswith("2 corners:")
+    assert chk["noise"]["u_rms_V"] <= 0.04
+    assert chk["noise"]["du_p99_V"] < 20.0 / 3
 
 
 #: Every shipped experiment whose controller is a bench design, with its observer.

@@ -227,7 +227,7 @@ DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
                  "worst_spectral_radius", "verdict", "auto",
                  # design --bench (issue 20): the bench, loop and observer it was made for,
                  # and its noise gains ([checked.noise])
-                 "bench", "loop", "observer", "noise")
+                 "bench", "loop", "observer", "noise", "chain")
 
 
 def _check_design_table(root: Table) -> Table:

@@ -180,6 +180,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         design["checked"] = check.record()
         if chain is not None:
             design["checked"].update(_chain_record(chain, args))
+            if "_chain" in design:
+                design["checked"]["chain"] = design.pop("_chain")
             g = design.pop("_noise")
             design["checked"]["noise"] = {
                 "u_rms_V": g.u_rms_V, "du_p99_V": g.du_p99_V, "tip_rms_ratio": g.tip_ratio,
@@ -344,11 +346,16 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
         _file_refs(tmp_design, args.plant, None)
         path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
         res = fn(path, _plant_ref(args.plant, absolute=True), rate_hz=rate_hz, box=box,
-                 bench=chain.bench.devices, observer=args.observer, delay=chain.bench.delay)
+                 bench=chain.bench.label, observer=args.observer, delay=chain.bench.delay)
     line = getattr(res, "summary", lambda: str(res))()
-    print(f"chain check: {line}", file=out)
-    bad = getattr(res, "refusals", lambda: [])()
-    return list(bad)
+    print(f"chain check (piezoctl robust --bench {chain.bench.label} --observer "
+          f"{args.observer}: every corner's seeded 10 um step through the devices and the "
+          f"observer, and its linearization): {line}", file=out)
+    bad = list(getattr(res, "refusals", lambda: [])())
+    for b in bad:
+        print(f"  refused by the chain check: {b}", file=out)
+    design["_chain"] = line
+    return bad
 
 
 def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None):
@@ -364,7 +371,9 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
         raise ConfigError("--budget", None, f"must be in 1..200, got {args.budget!r}")
     if args.popsize is not None and not 1 <= args.popsize <= 50:
         raise ConfigError("--popsize", None, f"must be in 1..50, got {args.popsize!r}")
-    eps = args.margin if args.margin > 0 else 1e-4
+    # on a bench the default margin is 1e-3 (slowest mode 10 rad/s at 10 kHz): a slower
+    # mode leaves the start transient of the constant beta_bar offset in every run
+    eps = args.margin if args.margin > 0 else (1e-3 if chain is not None else 1e-4)
     ref = Reference("sine", args.ref_amplitude, 0.0, args.ref_frequency)
     res = auto_design(_plant_ref(args.plant, absolute=True), rate_hz, box, eps=eps,
                       reference=ref, duration=max(2.0, 2.0 / args.ref_frequency),

@@ -65,6 +65,11 @@ class Candidate:
     noise: Any = None
     #: Why the noise alone is not acceptable on the bench (empty: it is).
     noise_refusals: tuple[str, ...] = ()
+    #: On a bench: |tip / voltage disturbance| [m/V], geometric mean at the reference
+    #: frequency and a tenth of it: the loop's stiffness against what the model misses
+    #: (hysteresis error, a charge calibration error through the law's charge terms); the
+    #: objective on a bench.
+    rejection_m_per_V: float = math.nan
 
     @property
     def bandwidth_rad_s(self) -> float:
@@ -110,8 +115,8 @@ class AutoResult:
         bench = any(c.noise is not None for c in self.candidates)
         rows = [f"{'bandwidth':>10s} {'poles [rad/s]':>40s} {'lambda':>9s} {'delta':>7s} "
                 f"{'worst rho':>10s} {'margin':>9s} {'peak|u|':>8s} {'peak err':>9s}"
-                + (f" {'u noise':>9s} {'du p99':>7s} {'tip/sn':>6s} {'I noise':>8s}"
-                   if bench else "")]
+                + (f" {'u noise':>9s} {'du p99':>7s} {'tip/sn':>6s} {'I noise':>8s} "
+                   f"{'tip/V':>9s}" if bench else "")]
         for c in self.tradeoff():
             mark = " <- chosen" if self.best is not None and c.poles == self.best.poles \
                 and c.lam == self.best.lam else ""
@@ -122,7 +127,7 @@ class AutoResult:
             if bench and c.noise is not None:
                 g = c.noise
                 row += (f" {g.u_rms_V * 1e3:7.1f}mV {g.du_p99_V:6.3f}V {g.tip_ratio:6.3f} "
-                        f"{g.current_rms_a * 1e6:6.2f}uA")
+                        f"{g.current_rms_a * 1e6:6.2f}uA {c.rejection_m_per_V * 1e9:6.1f}nm")
             rows.append(row + mark)
         return "\n".join(rows)
 
@@ -231,7 +236,7 @@ class _Evaluator:
         jacs = operating_jacobians(lambda: load_controller(path, self.Ts), self.plant_params,
                                    self.levels)
         worst = 0.0
-        noise, refusals = None, ()
+        noise, refusals, rejection = None, (), math.nan
         if self.chain is not None:
             from .noise import limits_text, noise_gains
 
@@ -241,6 +246,15 @@ class _Evaluator:
             noise = noise_gains(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer, ch.obs_slope,
                                 ch.bench)
             refusals = tuple(limits_text(noise, ch.bench, self.Ts, ch.u_noise_max))
+            from .noise import voltage_rejection
+
+            f_ref = float(getattr(self.reference, "frequency", 1.0))
+            # the stiffness over the band: the geometric mean at f_ref and f_ref / 10
+            rejection = math.sqrt(
+                voltage_rejection(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer, ch.obs_slope,
+                                  ch.bench.devices, self.delay, f_ref)
+                * voltage_rejection(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer,
+                                    ch.obs_slope, ch.bench.devices, self.delay, f_ref / 10))
             if ch.tip_ratio_max and noise.tip_ratio > ch.tip_ratio_max:
                 refusals += (f"tip rms {noise.tip_ratio:.3g}x the sensor noise (limit "
                              f"{ch.tip_ratio_max:g}x)",)
@@ -282,7 +296,7 @@ class _Evaluator:
         path.unlink(missing_ok=True)
         return Candidate(tuple(complex(p) if complex(p).imag else float(complex(p).real)
                                for p in poles), float(lam), float(delta), worst,
-                         peak_u, err, sat, step_ok, noise, refusals)
+                         peak_u, err, sat, step_ok, noise, refusals, rejection)
 
     def _step_ok(self, path: Path) -> bool:
         """The nominal 10 um step of :mod:`piezoctl.design.check` passes (the same
@@ -380,6 +394,9 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                     g.u_rms_V) else 10.0)
                 if chain and chain.tip_ratio_max and math.isfinite(g.tip_ratio):
                     pen += max(0.0, g.tip_ratio - chain.tip_ratio_max)
+            if chain is not None:  # on a bench: the stiffest loop at the reference frequency
+                rej = c.rejection_m_per_V
+                return (math.log10(rej) if math.isfinite(rej) and rej > 0 else 3.0) + pen
             return -math.log10(c.bandwidth_rad_s) + pen
 
         if popsize_override:
@@ -388,7 +405,8 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                                polish=False, tol=0, init="sobol", updating="immediate")
         ok = [c for c in res.candidates if res.feasible(c)]
         if ok:
-            best = max(ok, key=lambda c: (c.bandwidth_rad_s, c.margin()))
+            best = (max(ok, key=lambda c: (c.bandwidth_rad_s, c.margin())) if chain is None
+                    else min(ok, key=lambda c: (c.rejection_m_per_V, -c.margin())))
             # the chosen one with every corner evaluated (the search stops at the first
             # unstable corner)
             res.best = ev.evaluate(best.poles, best.lam, best.delta, full=True)

@@ -264,6 +264,26 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     return F, G, outputs
 
 
+def voltage_rejection(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float,
+                      Jx: np.ndarray, Jz: float, obs: Any, obs_slope: float, devices: Any,
+                      delay: int, freq_hz: float) -> float:
+    """|tip / d| [m/V] at ``freq_hz`` for a voltage ``d`` added to the amplifier's output
+    (what the loop leaves of an unmodelled hysteresis, a charge calibration error seen
+    through the law's charge terms, a voltage offset): the lower, the stiffer the loop at
+    that frequency. inf for an unstable loop."""
+    F, _, outs = loop_matrices(A, B, phi_l, Ts, np.asarray(Jx, float), float(Jz), obs,
+                               obs_slope, devices, delay)
+    if float(np.max(np.abs(np.linalg.eigvals(F)))) >= 1.0:
+        return math.inf
+    _, Bd = _zoh(A, B, Ts)
+    Gd = np.zeros(F.shape[0])
+    Gd[:4] = Bd[:, 0]
+    z = np.exp(1j * 2 * math.pi * freq_hz * Ts)
+    Cr = outs["tip"][0]
+    h = Cr @ np.linalg.solve(z * np.eye(F.shape[0]) - F, Gd)
+    return float(abs(h))
+
+
 def _scale_vector(n: int, d: int, obs: Any) -> np.ndarray:
     """Scales of the loop state for a well-conditioned Lyapunov solve."""
     sx = np.asarray(obs.x_scale, float)
