@@ -11,6 +11,7 @@ inverse): 4.7 % peak error over the last period and the 80 V rail, against 0.028
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -209,7 +210,7 @@ def test_remote_and_target_refuse_the_feedforward_kind(tmp_path, capsys):
 
     exp = tmp_path / "ff.toml"
     text = Path(Experiment.load("track_sine_5hz_strong").source).read_text()
-    exp.write_text(text.replace('controller = "icsmc_auto_strong"', f'controller = "{FF}"'))
+    exp.write_text(re.sub(r'(?m)^controller = ".*"$', f'controller = "{FF}"', text))
     for argv in (["target", "run", str(exp), "--port", "/nonexistent/tty", "--out",
                   str(tmp_path / "t")],
                  ["target", "upload", str(exp), "--port", "/nonexistent/tty"],
