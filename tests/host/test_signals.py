@@ -288,6 +288,46 @@ def test_identify_stops_on_sigterm(tmp_path):
     assert stderr.strip().splitlines()[-1] == "piezoctl: terminated (SIGTERM)"
 
 
+def test_identify_stopped_during_validation_leaves_no_plant(tmp_path):
+    """`identify --report` stopped by SIGTERM while it validates the fitted plant (the
+    plant's partial file exists, nothing is in place yet) exits 143 and leaves no plant,
+    no hysteresis, no report and no partial file: the outputs are put in place only when
+    complete (on 6cf3520 the plant file was written before the validation and stayed)."""
+    run = tmp_path / "chirp"
+    r = subprocess.run([str(BIN / "piezoctl"), "sim", "identify_chirp", "--out", str(run),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode in (0, 7), r.stdout + r.stderr
+    out = tmp_path / "ident"
+    p = _cmd("identify", str(run), "--out", str(out / "plant.toml"), "--report",
+             str(out / "report"))
+
+    def validating() -> bool:  # the partial plant (now) or the plant itself (6cf3520)
+        return (out / "plant.toml").exists() or any(out.glob(".plant.partial-*.toml"))
+
+    try:
+        _wait_for(validating, "the fitted plant file", p)
+        p.send_signal(signal.SIGTERM)
+        stdout, stderr = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 143, stdout + stderr
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == "piezoctl: terminated (SIGTERM)"
+    assert sorted(f.name for f in out.iterdir()) == [], stdout + stderr
+    # run to completion, the same command writes the plant, its report and identify.json
+    r = subprocess.run([str(BIN / "piezoctl"), "identify", str(run), "--out",
+                        str(out / "plant.toml"), "--report", str(out / "report")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert sorted(f.name for f in out.iterdir()) == ["plant.toml", "report"]
+    assert {"identify.json", "identify.md"} <= {f.name for f in (out / "report").iterdir()}
+    assert f"plant written: `{out / 'plant.toml'}`" in (out / "report" / "identify.md").read_text()
+    from piezoctl_emulator.presets import load_plant
+
+    params, _ = load_plant(str(out / "plant.toml"))
+    assert params.m > 0
+
+
 def test_handled_restores_the_handlers_and_maps_codes():
     """In process: inside `handled()` SIGTERM raises a KeyboardInterrupt that carries the
     code; a started-ignored SIGINT raises too; outside, the previous handlers are back."""

@@ -106,9 +106,11 @@ def _loops_png(path: Path, res: IdentResult, runs: list) -> list[str]:
 
 
 def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml: Path,
-                 summary: dict[str, Any]) -> None:
+                 summary: dict[str, Any], plant_name: Path | None = None) -> None:
     """``out/frf.png`` (measured vs model u -> y), ``out/validation.png``,
-    ``out/loops.png`` (measured vs MRC and PI loops), ``out/identify.md``."""
+    ``out/loops.png`` (measured vs MRC and PI loops), ``out/identify.md``.
+    ``plant_name``: the plant file the report names (default ``plant_toml``, the file read;
+    ``identify`` reads a partial file that is moved there once complete)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,7 +150,7 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
     ax.legend()
     fig.savefig(out / "validation.png", dpi=100)
     plt.close(fig)
-    lines = ["# piezoctl identify", "", f"plant written: `{plant_toml}`", "",
+    lines = ["# piezoctl identify", "", f"plant written: `{plant_name or plant_toml}`", "",
              "| combination | value | std. error |", "|---|---|---|"]
     lines += [f"| {k} | {v:.6g} | {s:.2g} |" for k, (v, s) in res.combos.items()]
     if "validation" in summary:

@@ -27,7 +27,10 @@ DESCRIPTION = (
     "docs/identification.md. Warns (one line each, also in the report) when the data "
     "cannot identify: a standard error above 5 %% of its value, a run recorded in closed "
     "loop, a narrowband excitation; --strict refuses then (exit 2, no plant written). "
-    "Prints the validation fit (the identified plant simulated on a run's recorded u)."
+    "Prints the validation fit (the identified plant simulated on a run's recorded u). "
+    "The plant, its hysteresis and the report are put in place only when complete: "
+    "stopped by Ctrl-C, SIGTERM or SIGHUP (exit 130, 143, 129), identify leaves none of "
+    "them (nor a partial file)."
 )
 
 #: Plant values fitted, in the order of the written file.
@@ -97,8 +100,6 @@ def cmd_identify(args: argparse.Namespace) -> int:
             hyst_ref = str(Path(geom.source).parent / stated_hyst) if (
                 "/" in stated_hyst or stated_hyst.endswith(".toml")) else stated_hyst
             vals["k2"] = vals["k2"] - h.slope_at_origin()
-    import tomli_w
-
     plant_doc = {
         "plant": {"name": out.stem, "description": f"identified by piezoctl identify from "
                   f"{', '.join(str(r) for r in args.runs)}",
@@ -107,15 +108,80 @@ def cmd_identify(args: argparse.Namespace) -> int:
         "hysteresis": {"preset": hyst_ref},
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    if hyst_path is not None:
-        with open(hyst_path, "wb") as fh:
+    # written only when complete: validation (and --report) read partial files beside the
+    # outputs (so relative preset paths resolve alike), then os.replace puts them in place
+    partial = _Partial(out, hyst_path, Path(args.report) if args.report else None)
+    try:
+        return _validate_and_write(args, partial, plant_doc, hyst_path, res, runs, held,
+                                   vals, m, phi, stated_hyst, warnings)
+    finally:
+        partial.discard()
+
+
+class _Partial:
+    """The partial files of one identify: ``.NAME.partial-PID.toml`` beside the plant (and
+    its hysteresis) and ``.DIR.partial-PID/`` beside the report; :meth:`commit` moves them
+    into place (the plant last), :meth:`discard` removes what was not moved."""
+
+    def __init__(self, out: Path, hyst: Path | None, report: Path | None) -> None:
+        import os
+
+        tag = f"partial-{os.getpid()}"
+        self.out, self.hyst, self.report = out, hyst, report
+        self.plant = out.with_name(f".{out.stem}.{tag}.toml")
+        self.hyst_tmp = hyst.with_name(f".{hyst.stem}.{tag}.toml") if hyst else None
+        self.report_tmp = report.with_name(f".{report.name}.{tag}") if report else None
+
+    def commit(self, plant_doc: dict) -> None:
+        """Everything into place under :func:`piezoctl.signals.deferred` (all or nothing
+        for a stop signal): the report's files, the hysteresis, then the plant."""
+        import os
+
+        import tomli_w
+
+        from piezoctl.signals import deferred
+
+        with deferred():
+            if self.report_tmp is not None and self.report is not None:
+                self.report.mkdir(parents=True, exist_ok=True)
+                for f in sorted(self.report_tmp.iterdir()):
+                    os.replace(f, self.report / f.name)
+            if self.hyst_tmp is not None and self.hyst is not None:
+                os.replace(self.hyst_tmp, self.hyst)
+            with open(self.plant, "wb") as fh:  # naming the hysteresis file in place
+                tomli_w.dump(plant_doc, fh)
+            os.replace(self.plant, self.out)
+
+    def discard(self) -> None:
+        """Remove the partial files left (all of them after a stop or an error)."""
+        import shutil
+
+        for f in (self.plant, self.hyst_tmp):
+            if f is not None:
+                f.unlink(missing_ok=True)
+        if self.report_tmp is not None:
+            shutil.rmtree(self.report_tmp, ignore_errors=True)
+
+
+def _validate_and_write(args, partial: _Partial, plant_doc: dict, hyst_path, res, runs, held,
+                        vals, m, phi, stated_hyst, warnings) -> int:
+    """The validation fit and the report on the partial files, then the files in place and
+    the result printed."""
+    import tomli_w
+
+    out = partial.out
+    if hyst_path is not None and partial.hyst_tmp is not None:
+        with open(partial.hyst_tmp, "wb") as fh:
             tomli_w.dump({"hysteresis": {"name": hyst_path.stem,
                                          "description": "MRC elements fitted by piezoctl "
                                          "identify (non-negative, ordered slip widths)",
                                          "beta": res.beta, "e_rc": res.e_rc,
                                          "gamma": 0.0}}, fh)
-    with open(out, "wb") as fh:
-        tomli_w.dump(plant_doc, fh)
+        staged = {**plant_doc, "hysteresis": {"preset": partial.hyst_tmp.name}}
+    else:
+        staged = plant_doc
+    with open(partial.plant, "wb") as fh:
+        tomli_w.dump(staged, fh)
     summary = {"combinations": {k: {"value": v, "stderr": s}
                                 for k, (v, s) in res.combos.items()},
                "stated": {"m": m, "phi_l": phi, "hysteresis": stated_hyst}, "plant": vals,
@@ -128,10 +194,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from piezoctl.identify_report import validate, write_report
 
     # the validation fit: the held-out run, else the first fitting run (said so)
-    summary["validation"] = {**validate(out, held if held is not None else runs[0]),
+    summary["validation"] = {**validate(partial.plant, held if held is not None else runs[0]),
                              "held_out": held is not None}
-    if args.report:
-        write_report(Path(args.report), res, runs, held, out, summary)
+    if partial.report_tmp is not None:
+        write_report(partial.report_tmp, res, runs, held, partial.plant, summary,
+                     plant_name=out)
+        (partial.report_tmp / "identify.json").write_text(json.dumps(summary, indent=2))
+    partial.commit(plant_doc)
     for k, (val, se) in res.combos.items():
         print(f"{k:<10s} {val: .6g} ± {se:.2g}")
     print(f"amplifier bandwidth {res.amp_bandwidth:.4g} Hz"
@@ -146,9 +215,6 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(f"no MRC element slipped: hysteresis '{stated_hyst}' of --geometry taken as "
               f"stated, its slope subtracted from k2 (k2 = {vals['k2']:.6g} V/C)")
     print(f"identify: {out}")
-    if args.report:
-        Path(args.report).mkdir(parents=True, exist_ok=True)
-        (Path(args.report) / "identify.json").write_text(json.dumps(summary, indent=2))
     return 0
 
 
