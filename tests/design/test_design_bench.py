@@ -141,3 +141,21 @@ def test_shipped_bench_designs_run_on_the_realistic_bench(tmp_path: Path, experi
     d = _log(tmp_path / "o" / "log.csv")
     assert float(np.max(np.abs(d["u"]))) < 80.0
     assert float(np.std(np.diff(d["u"]))) < 0.5
+
+
+#: Shipped experiments naming a design made for the ideal bench (the paper's poles
+#: icsmc_strong, icsmc_robust), labelled so: on the realistic bench they run without a
+#: fault, their verdict is noisy (exit 10: 0.44 V and 1.06 V rms through paper_kalman).
+IDEAL_DESIGNED = ["sine_icsmc_robust", "hysteresis_strong_icsmc",
+                  "hysteresis_strong_icsmc_nofhat"]
+
+
+@pytest.mark.parametrize("experiment", IDEAL_DESIGNED)
+def test_ideal_bench_designs_run_on_the_realistic_bench_without_a_fault(
+        tmp_path: Path, experiment: str) -> None:
+    r = _pz("run", experiment, "--transport", "inproc", "--bench", "realistic", "--observer",
+            "paper_kalman", "--set", "experiment.duration=0.5", "--out", str(tmp_path / "o"))
+    assert r.returncode in (0, 10), r.stdout + r.stderr
+    assert "fault" not in r.stderr.lower()
+    d = _log(tmp_path / "o" / "log.csv")
+    assert len(d["u"]) == 5000 and float(np.max(np.abs(d["u"]))) < 80.0
