@@ -41,6 +41,9 @@ import numpy as np
 BOUNDS = ((0.0, 3.3), (0.05, 1.0), (2.7, 3.9), (-6.0, -3.0), (-2.0, 0.0))
 #: w4 = W4_RATIO * w3 (distinct fast poles).
 W4_RATIO = 1.4
+#: On a bench: the nominal hard 10 um step's peak current within this fraction of the
+#: front end's current range (the chain check's step).
+STEP_CURRENT_FRAC = 0.9
 #: Search box on a bench (``bench`` given): log10 of w1 [rad/s], of the natural frequency
 #: of a complex pole pair [rad/s], its damping ratio, log10 of w4 [rad/s], lambda, delta.
 #: A damped pair for the mechanical mode costs far less gain (and noise) than pulling the
@@ -293,10 +296,34 @@ class _Evaluator:
         step_ok = None
         if worst < 1.0 and not sat and peak_u <= self.u_max_V and not refusals:
             step_ok = self._step_ok(path)
+            if step_ok and self.chain is not None:
+                refusals += self._step_current(path)
         path.unlink(missing_ok=True)
         return Candidate(tuple(complex(p) if complex(p).imag else float(complex(p).real)
                                for p in poles), float(lam), float(delta), worst,
                          peak_u, err, sat, step_ok, noise, refusals, rejection)
+
+    def _step_current(self, path: Path) -> tuple[str, ...]:
+        """On a bench: the nominal hard 10 um step's peak current (the state, full-state
+        run of 0.5 s) must stay within ``STEP_CURRENT_FRAC`` of the front end's current
+        range, as the chain check's step through the devices needs (the firmware faults on
+        the first step otherwise)."""
+        from piezoctl_core.experiment import Experiment, Reference
+
+        from piezoctl.sim import simulate
+
+        from .check import STEP_AMPLITUDE_M
+
+        exp = Experiment(name="auto_step_current", plant=self.plant, controller=str(path),
+                         duration=0.5, rate_hz=self.rate_hz,
+                         reference=Reference("step", STEP_AMPLITUDE_M, 0.1),
+                         disturbance={"kind": "none"}, command_delay=self.delay)
+        peak = float(np.max(np.abs(simulate(exp).log["Qdot"])))
+        lim = STEP_CURRENT_FRAC * self.chain.bench.front_end.current_a
+        if not peak <= lim:
+            return (f"the nominal 10 um step peaks the current at {peak * 1e6:.3g} uA "
+                    f"(limit {lim * 1e6:.3g} uA = {STEP_CURRENT_FRAC:g} x the front end's)",)
+        return ()
 
     def _step_ok(self, path: Path) -> bool:
         """The nominal 10 um step of :mod:`piezoctl.design.check` passes (the same
