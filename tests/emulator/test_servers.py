@@ -353,10 +353,21 @@ def test_slcan_with_python_can(exp):
             assert node == 1 and fields["protocol_version"] == PROTO.version
             (name, node, seq, fields), _ = receive("Measurement")
             assert seq == 300 % 256
+            # every line sent is answered, so counted: the session's figures, read now
+            assert server.stats["cmd_errors"] == 5 and server.stats["messages_rx"] == 301
+            assert server.bench.k == 300 and server.is_open
         finally:
             bus.shutdown()
-    assert server.stats["cmd_errors"] == 5 and not server.is_open
-    assert server.bench.k == 300 and server.stats["messages_rx"] == 301
+        # the adapter's close ("C") and the port's hang-up reach the server thread after
+        # shutdown() returns: wait until it has seen the client leave (stopping it at once
+        # raced them: is_open stayed True on a loaded machine). The session ends: the
+        # adapter is closed and the bench reset for the next client.
+        deadline = time.monotonic() + TIMEOUT
+        while server.in_session and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not server.in_session, "the server did not see python-can close the port"
+    assert not server.is_open and server.bench.k == 0
+    assert server.stats["sessions"] == 1 and server.stats["idle_drops"] == 0
 
 
 def test_slcan_protocol_details(exp):
