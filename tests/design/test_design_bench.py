@@ -159,3 +159,19 @@ def test_ideal_bench_designs_run_on_the_realistic_bench_without_a_fault(
     assert "fault" not in r.stderr.lower()
     d = _log(tmp_path / "o" / "log.csv")
     assert len(d["u"]) == 5000 and float(np.max(np.abs(d["u"]))) < 80.0
+
+
+def test_design_loop_realtime_sets_the_command_delay(tmp_path: Path) -> None:
+    """--loop realtime: one period of command delay in the noise loop, the check and the
+    chain; the file records loop and command_delay (lockstep and target: 0)."""
+    import tomllib
+
+    out = tmp_path / "rt.toml"
+    r = _pz("design", "--plant", "paper_strong",
+            "--poles=-68.7055,-89.6841+200.755j,-89.6841-200.755j,-525.926", "--lambda",
+            "1e-6", "--bench", "realistic", "--loop", "realtime", "--observer",
+            "strong_kalman", "--box", "k=0.1", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "(realtime, 1-period delay)" in r.stdout
+    chk = tomllib.loads(out.read_text())["checked"]
+    assert chk["loop"] == "realtime" and chk["command_delay"] == 1

@@ -310,7 +310,9 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
     per = ", ".join(f"{k} {v['u_rms_V'] * 1e3:.3g}" for k, v in g.per_channel.items())
     print(f"  u {g.u_rms_V * 1e3:.4g} mV rms (per channel, mV: {per}); |du| p99 "
           f"{g.du_p99_V:.3g} V (slew {chain.bench.slew_per_sample(Ts):.3g} V/period); tip "
-          f"{g.tip_meas_rms_m * 1e9:.3g} nm rms measured = {g.tip_ratio:.3f}x the sensor "
+          f"{g.tip_meas_rms_m * 1e9:.3g} nm rms measured"
+          + (f" = {g.tip_ratio:.3f}x the sensor" if math.isfinite(g.tip_ratio) else "") +
+          " "
           f"(true tip {g.tip_rms_m * 1e9:.3g} nm); current {g.current_rms_a * 1e6:.3g} uA "
           f"rms of ±{fe.current_a * 1e6:.4g} uA; loop spectral radius "
           f"{g.spectral_radius:.6f}", file=out)
