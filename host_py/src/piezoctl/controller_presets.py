@@ -230,6 +230,10 @@ DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
                  "bench", "loop", "observer", "noise", "chain")
 
 
+#: Fields of ``[checked.noise]`` (``piezoctl design --bench``).
+NOISE_FIELDS = ("u_rms_V", "du_p99_V", "tip_rms_ratio", "current_rms_A", "limit_u_rms_V")
+
+
 def _check_design_table(root: Table) -> Table:
     d = root.sub("checked", required=False)
     check_keys(d.data, d.path, dict.fromkeys(DESIGN_FIELDS), d.prefix)
@@ -241,6 +245,12 @@ def _check_design_table(root: Table) -> Table:
         d.integer("command_delay", minimum=0)
     if d.has("plant"):
         d.string("plant")
+    if d.has("noise"):  # [checked.noise]: the noise gains design --bench wrote
+        n = d.sub("noise")
+        check_keys(n.data, n.path, dict.fromkeys(NOISE_FIELDS), n.prefix)
+        for k in NOISE_FIELDS:
+            if n.has(k):
+                n.number(k, nonnegative=True)
     return d
 
 
