@@ -357,6 +357,7 @@ def test_load_plant_good_tree_without_hysteresis(tmp_path, monkeypatch):
     (("k = 10.0", "k = 10.0\nkk = 3"), "plant.kk", "unknown"),
 ])
 def test_load_plant_errors_name_file_and_field(tmp_path, monkeypatch, edit, field, value):
+    monkeypatch.chdir(tmp_path)  # a preset is shown relative to the working directory
     text = GOOD_PLANT.replace(*edit)
     monkeypatch.setenv("PIEZOCTL_CONFIG", str(_write_tree(tmp_path, text)))
     with pytest.raises(ValueError) as exc:
@@ -367,6 +368,7 @@ def test_load_plant_errors_name_file_and_field(tmp_path, monkeypatch, edit, fiel
 
 
 def test_load_plant_error_message_format(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a preset is shown relative to the working directory
     monkeypatch.setenv("PIEZOCTL_CONFIG",
                        str(_write_tree(tmp_path, GOOD_PLANT.replace("m = 1.0", "m = -1"))))
     with pytest.raises(ValueError) as exc:
@@ -382,6 +384,7 @@ def test_load_plant_error_message_format(tmp_path, monkeypatch):
     ("[hysteresis]\nbeta = [1e5]\ne_rc = [1e4]\ngamma = 100.0\n", "hysteresis.gamma"),
 ])
 def test_hysteresis_errors_name_file_and_field(tmp_path, monkeypatch, hyst_text, field):
+    monkeypatch.chdir(tmp_path)  # a preset is shown relative to the working directory
     text = GOOD_PLANT + '[hysteresis]\npreset = "h"\n'
     monkeypatch.setenv("PIEZOCTL_CONFIG", str(_write_tree(tmp_path, text, hyst_text)))
     with pytest.raises(ValueError) as exc:
