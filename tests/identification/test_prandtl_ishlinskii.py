@@ -89,7 +89,9 @@ def test_mrc_controller_against_pi_is_safe_and_tracks_like_on_the_mrc_plant():
     closed-loop criterion; measured 0.1999 um on both, docs/identification.md)."""
     errs = {}
     for plant in ("paper_pi", "paper_strong"):
-        exp = replace(Experiment.load("track_sine_1hz_strong"), plant=plant)
+        # the controller the docstring names (track_sine_1hz_strong now runs the bench design)
+        exp = replace(Experiment.load("track_sine_1hz_strong"), plant=plant,
+                      controller="icsmc_auto_strong")
         res = simulate(exp)
         u, e = res.log["u"], res.log["r"] - res.log["y"]
         assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 80.0, plant
