@@ -83,6 +83,7 @@ class IcsmcFf(CController):
     def __init__(self, params: IcsmcFfParams, precision: str = "f64") -> None:
         super().__init__(params, precision)
         self._ref: Any = None
+        self._series: np.ndarray | None = None  # the last feedforward_series (read-only)
         self._k = 0
         self._step_fn: Callable[..., Any] = self.lib.pz_icsmc_ff_step
 
@@ -94,6 +95,8 @@ class IcsmcFf(CController):
         ref : Reference or None
             The experiment's reference; the step counter restarts at 0.
         """
+        if ref is not self._ref:
+            self._series = None
         self._ref, self._k = ref, 0
 
     def reset(self) -> None:
@@ -125,11 +128,16 @@ class IcsmcFf(CController):
         Returns
         -------
         ndarray, shape (n, 5) or None
-            None when no reference is bound.
+            None when no reference is bound. Read-only: the same reference and ``n`` give
+            the same array again (``piezoctl robust`` runs one reference in every corner).
         """
         if self._ref is None:
             return None  # type: ignore[return-value]
-        return feedforward_series(self._ref, n, self.params.Ts, self.params.smooth_s)
+        if self._series is None or self._series.shape[0] != n:
+            s = feedforward_series(self._ref, n, self.params.Ts, self.params.smooth_s)
+            s.flags.writeable = False
+            self._series = s
+        return self._series
 
     def step_ff(self, x: Sequence[float], r: float, rd: Sequence[float]) -> StepOutput:
         """One control period with the reference's derivatives ``rd`` (1st to 4th) given.

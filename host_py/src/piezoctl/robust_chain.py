@@ -16,7 +16,10 @@ For every corner of the ±rel box (:func:`piezoctl.robust.box_corners`) of a pla
   in C (:func:`piezoctl.batch.run_batch` with ``devices``): the observer reads the
   bench's sensors (seeded noise, gain error, drift, quantisation: the same readings as
   ``piezoctl run --transport inproc --bench B`` in lockstep, to the bit) and the plant gets
-  the amplifier's output (bandwidth, slew rate, rails).
+  the amplifier's output (bandwidth, slew rate, rails). A feedforward law (``icsmc_ff``)
+  follows the run's reference as ``sim`` and ``run`` give it: the step smoothed over its
+  ``[feedforward] smooth_s``, with the derivatives and the nominal inverse
+  (:meth:`piezoctl.controller_ff.IcsmcFf.set_reference`).
 
 Each corner gets one verdict (:data:`piezoctl.verdict.PRECEDENCE`): unstable (a pole
 outside the unit circle), noisy (:func:`piezoctl.verdict.noise_verdict`: u noise above
@@ -400,6 +403,9 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     amp_a = 0.0 if math.isinf(bw) else math.exp(-2.0 * math.pi * bw * Ts)
     ctrl, obs = ctrl_factory(), obs_factory()
     u_limit = float(ctrl.params.u_limit)
+    # icsmc_ff: r_f and its derivatives 1..4 along the smoothed step ([feedforward]
+    # smooth_s), the table sim and run give it (piezoctl.design.ffref.feedforward_series)
+    bind_ref = hasattr(ctrl, "set_reference")
     corners = box_corners(job.rel)
     out = []
     for idx in indices:
@@ -412,6 +418,8 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
             A, B, Ts, params.phi_l, Cm_c, Jx, Jz, oj, amp_a, dev.amp_gain, job.delay))))), lv)
             for lv, Jx, Jz, oj in ops)
         ctrl.reset()
+        if bind_ref:  # a feedforward law follows the run's reference as sim and run feed it
+            ctrl.set_reference(exp.reference)
         obs.reset()
         run = run_batch(ctrl, obs, params, hyst.copy() if hyst else None, Ts=Ts, n=n,
                         substeps=exp.substeps, x0=exp.x0, r=r, f_m=f_m, timing=False,

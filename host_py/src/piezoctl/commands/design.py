@@ -176,7 +176,10 @@ def cmd_design(args: argparse.Namespace) -> int:
         noise_refused: list[str] = []
         if chain is not None:
             noise_refused = run_noise(design, args, rate_hz, chain, out)
-        chain_refused = run_chain_check(design, args, rate_hz, box, chain, out)
+        # the chain checks the law written: with --feedforward the icsmc_ff file, its
+        # reference smoothed and differentiated as sim and run give it
+        chain_refused = run_chain_check(design, args, rate_hz, box, chain, out,
+                                        args.ff_smooth if args.feedforward else None)
         design["checked"] = check.record()
         if chain is not None:
             design["checked"].update(_chain_record(chain, args))
@@ -214,10 +217,12 @@ def cmd_design(args: argparse.Namespace) -> int:
 
 
 def with_feedforward(design: dict, smooth_s: float) -> dict:
-    """The ICSMC ``design`` (checked as it is: the feedforward does not enter the loop's
-    linearization) as the feedforward ICSMC, kind ``icsmc_ff``: the same tables and a
+    """The ICSMC ``design`` as the feedforward ICSMC, kind ``icsmc_ff``: the same tables and a
     ``[feedforward]`` table with the inverse's model (the design's nominal plant) and the
-    smoothing time of the reference (:mod:`piezoctl.controller_ff`).
+    smoothing time of the reference (:mod:`piezoctl.controller_ff`). The ideal-bench check
+    and the noise gains are the feedback's (the feedforward adds a function of the reference
+    alone: the loop's linearization is the same); the chain check (:func:`run_chain_check`)
+    runs this law, along the feedforward's smoothed reference.
 
     Parameters
     ----------
@@ -327,11 +332,13 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
 
 
 def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
-                    chain, out: TextIO) -> list[str]:
+                    chain, out: TextIO, ff_smooth: float | None = None) -> list[str]:
     """Hook for the one check through the chain (issue 20 point 3): when
     :mod:`piezoctl.robust_chain` is there, every corner of ``box`` through the observer and
     the bench's devices; the reasons to refuse (empty: it passed, or the chain check is not
-    available: then the design is checked by :mod:`piezoctl.robust` as before)."""
+    available: then the design is checked by :mod:`piezoctl.robust` as before).
+    ``ff_smooth`` (``--feedforward``): the law checked is :func:`with_feedforward` of
+    ``design`` with that smoothing time, the file ``design`` writes."""
     if chain is None:
         return []
     try:
@@ -346,11 +353,15 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
     with tempfile.TemporaryDirectory() as tmp:
         tmp_design = {k: dict(v) for k, v in design.items() if not k.startswith("_")}
         _file_refs(tmp_design, args.plant, None)
+        if ff_smooth is not None:
+            tmp_design = with_feedforward(tmp_design, ff_smooth)
         path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
         res = fn(path, _plant_ref(args.plant, absolute=True), rate_hz=rate_hz, box=box,
                  bench=chain.bench.label, observer=args.observer, delay=chain.bench.delay)
     line = getattr(res, "summary", lambda: str(res))()
-    print(f"chain check (piezoctl robust --bench {chain.bench.label} --observer "
+    law = ("" if ff_smooth is None else f" of the feedforward law (the step smoothed over "
+           f"{ff_smooth:g} s, as sim and run)")
+    print(f"chain check{law} (piezoctl robust --bench {chain.bench.label} --observer "
           f"{args.observer}: every corner's seeded 10 um step through the devices and the "
           f"observer, and its linearization): {line}", file=out)
     bad = list(getattr(res, "refusals", lambda: [])())
@@ -381,7 +392,8 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
                       reference=ref, duration=max(2.0, 2.0 / args.ref_frequency),
                       seed=args.seed, maxiter=args.budget,
                       design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4},
-                      delay=args.delay, chain=chain, popsize_override=args.popsize)
+                      delay=args.delay, chain=chain, popsize_override=args.popsize,
+                      ff_smooth=args.ff_smooth if args.feedforward else None)
     feas = sum(res.feasible(c) for c in res.candidates)
     dly = f" with a {args.delay}-period command delay" if args.delay else ""
     if chain is not None:

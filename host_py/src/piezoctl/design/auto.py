@@ -41,8 +41,9 @@ import numpy as np
 BOUNDS = ((0.0, 3.3), (0.05, 1.0), (2.7, 3.9), (-6.0, -3.0), (-2.0, 0.0))
 #: w4 = W4_RATIO * w3 (distinct fast poles).
 W4_RATIO = 1.4
-#: On a bench: the nominal hard 10 um step's peak current within this fraction of the
-#: front end's current range (the chain check's step).
+#: On a bench: the nominal 10 um step's peak current within this fraction of the front
+#: end's current range (the chain check's step: hard for a feedback law, smoothed over
+#: ``[feedforward] smooth_s`` for the feedforward law ``design --feedforward`` writes).
 STEP_CURRENT_FRAC = 0.9
 #: Search box on a bench (``bench`` given): log10 of w1 [rad/s], of the natural frequency
 #: of a complex pole pair [rad/s], its damping ratio, log10 of w4 [rad/s], lambda, delta.
@@ -187,7 +188,7 @@ class _Evaluator:
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
                  reference: Any, duration: float, design_kw: Mapping[str, Any],
                  tmp: Path, u_max_V: float = 76.0, delay: int = 0,
-                 chain: ChainSpec | None = None) -> None:
+                 chain: ChainSpec | None = None, ff_smooth: float | None = None) -> None:
         from piezoctl_emulator.presets import load_plant
 
         from piezoctl.robust import box_corners
@@ -197,6 +198,8 @@ class _Evaluator:
         self.design_kw, self.tmp, self.u_max_V = dict(design_kw), tmp, u_max_V
         self.delay = int(delay)
         self.chain = chain
+        self.ff_smooth = ff_smooth
+        self._last_design: dict = {}  # the tables of the candidate evaluate() wrote last
         # with a delay the loop is also linearized at the rest states of +-the reference
         # amplitude, where the ICSMC's state-dependent switching gain is higher
         amp = abs(float(getattr(reference, "amplitude", 0.0)))
@@ -234,8 +237,9 @@ class _Evaluator:
 
         from .icsmc import write_controller_toml
 
+        self._last_design = self.design(poles, lam, delta)
         path = write_controller_toml(self.tmp / f"cand{next(self.count)}.toml",
-                                     self.design(poles, lam, delta))
+                                     self._last_design)
         jacs = operating_jacobians(lambda: load_controller(path, self.Ts), self.plant_params,
                                    self.levels)
         worst = 0.0
@@ -304,24 +308,37 @@ class _Evaluator:
                          peak_u, err, sat, step_ok, noise, refusals, rejection)
 
     def _step_current(self, path: Path) -> tuple[str, ...]:
-        """On a bench: the nominal hard 10 um step's peak current (the state, full-state
-        run of 0.5 s) must stay within ``STEP_CURRENT_FRAC`` of the front end's current
-        range, as the chain check's step through the devices needs (the firmware faults on
-        the first step otherwise)."""
+        """On a bench: the nominal 10 um step's peak current (the state, full-state run of
+        0.5 s) must stay within ``STEP_CURRENT_FRAC`` of the front end's current range, as
+        the chain check's step through the devices needs (the firmware faults on the first
+        step otherwise). With ``ff_smooth`` (``design --feedforward``) the law run is the
+        feedforward ICSMC the design writes, its step smoothed over ``ff_smooth`` as sim,
+        run and the chain check give it; else the feedback's hard step."""
         from piezoctl_core.experiment import Experiment, Reference
 
         from piezoctl.sim import simulate
 
         from .check import STEP_AMPLITUDE_M
 
+        if self.ff_smooth is not None:
+            from .icsmc import write_controller_toml
+
+            ff = {k: dict(v) for k, v in self._last_design.items()}
+            ff["controller"]["kind"] = "icsmc_ff"
+            ff["feedforward"] = {"model": self.plant, "smooth_s": float(self.ff_smooth)}
+            path = write_controller_toml(path.with_name(path.stem + "_ff.toml"), ff,
+                                         overwrite=True)
         exp = Experiment(name="auto_step_current", plant=self.plant, controller=str(path),
                          duration=0.5, rate_hz=self.rate_hz,
                          reference=Reference("step", STEP_AMPLITUDE_M, 0.1),
                          disturbance={"kind": "none"}, command_delay=self.delay)
         peak = float(np.max(np.abs(simulate(exp).log["Qdot"])))
+        if self.ff_smooth is not None:
+            path.unlink(missing_ok=True)
         lim = STEP_CURRENT_FRAC * self.chain.bench.front_end.current_a
         if not peak <= lim:
-            return (f"the nominal 10 um step peaks the current at {peak * 1e6:.3g} uA "
+            what = "feedforward's smoothed" if self.ff_smooth is not None else "hard"
+            return (f"the nominal {what} 10 um step peaks the current at {peak * 1e6:.3g} uA "
                     f"(limit {lim * 1e6:.3g} uA = {STEP_CURRENT_FRAC:g} x the front end's)",)
         return ()
 
@@ -349,8 +366,8 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                 reference: Any = None, duration: float = 2.0, seed: int = 0,
                 maxiter: int = 8, popsize: int = 5,
                 design_kw: Mapping[str, Any] | None = None, delay: int = 0,
-                chain: ChainSpec | None = None, popsize_override: int | None = None
-                ) -> AutoResult:
+                chain: ChainSpec | None = None, popsize_override: int | None = None,
+                ff_smooth: float | None = None) -> AutoResult:
     """Search the poles, lambda and delta (see the module docstring).
 
     Parameters
@@ -386,6 +403,10 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
         break the limits is infeasible.
     popsize_override : int, optional
         Population size per parameter of the differential evolution (default 5).
+    ff_smooth : float, optional
+        ``design --feedforward``'s ``--ff-smooth`` [s]: on a bench the step-current limit
+        judges the feedforward law along its smoothed step (what the chain check runs);
+        None: the feedback along the hard step.
 
     Returns
     -------
@@ -400,7 +421,7 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=1):
         ev = _Evaluator(plant, rate_hz, box, reference, duration,
                         {"u_limit": u_limit, **(design_kw or {})}, Path(tmp), res.u_max_V,
-                        delay, chain)
+                        delay, chain, ff_smooth)
         to_poles, bounds = (_poles, BOUNDS) if chain is None else (_bench_poles, BENCH_BOUNDS)
         n_lam = len(bounds) - 2
 
