@@ -76,3 +76,31 @@ def test_design_feedforward_chain_checks_the_law_it_writes(tmp_path: Path) -> No
     fb = tmp_path / "fb.toml"
     rc_fb = main(["design", *CHAIN, *STIFF, "--out", str(fb)])
     assert rc_fb == 1 and not fb.exists()
+
+
+def test_auto_step_current_judges_the_law_written(tmp_path: Path) -> None:
+    """``design --auto --feedforward``'s step-current limit (90 % of the target's
+    ±102.4 uA) runs the feedforward law along its smoothed step, the step the chain check
+    gives it: the stiff design passes with it (61 uA, full state) and is refused as
+    feedback alone (its hard step, 177 uA). On 5bafb77 the limit always ran the hard
+    step."""
+    from types import SimpleNamespace
+
+    from piezoctl.design import Uncertainty
+    from piezoctl.design.auto import _Evaluator
+    from piezoctl.design.icsmc import write_controller_toml
+    from piezoctl.verdict import FrontEnd
+    from piezoctl_core.experiment import Reference
+
+    poles = (-170.713, complex(-38.6479, 225.451), complex(-38.6479, -225.451), -444.446)
+    chain = SimpleNamespace(bench=SimpleNamespace(front_end=FrontEnd.target()))
+    ev = _Evaluator("paper_strong", 1e4, {"k": 0.1}, Reference("sine", 1e-5, 0.0, 10.0), 2.0,
+                    {"u_limit": 80.0, "uncertainty": Uncertainty.uniform(0.0)}, tmp_path,
+                    chain=chain,
+                    ff_smooth=0.08)
+    ev._last_design = ev.design(poles, 3.298016806e-07, 0.6713620111)
+    path = write_controller_toml(tmp_path / "c.toml", ev._last_design)
+    assert ev._step_current(path) == ()
+    ev.ff_smooth = None
+    (why,) = ev._step_current(path)
+    assert "hard 10 um step peaks the current at 1" in why, why
