@@ -5,6 +5,8 @@ the bench is claimed by a valid frame, not by a connection (issue 18.8): a silen
 connection never locks a real run out.
 
 TCP and pty, each against one ``piezoctl-emulator`` process with a 1 s client timeout.
+A silent client is told it lost the bench (``Fault LINK_LOST``, on a pty too): the tests
+wait for that frame, never for a time, before they count the drops.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import select
 import socket
 import subprocess
 import sys
@@ -83,11 +86,9 @@ def test_tcp_hostile_session_then_paper_run(tmp_path, sim_metrics):
     addr = ("127.0.0.1", int(line[4]))
     try:
         for blob in _hostile_bytes():
-            s = socket.create_connection(addr, timeout=TIMEOUT)
-            s.sendall(blob)
-            s.close()
+            _leave(socket.create_connection(addr, timeout=TIMEOUT), blob)
         for _ in range(5):  # connect and close
-            socket.create_connection(addr, timeout=TIMEOUT).close()
+            _leave(socket.create_connection(addr, timeout=TIMEOUT))
         silent = socket.create_connection(addr, timeout=TIMEOUT)  # holds nothing
         idle = socket.create_connection(addr, timeout=TIMEOUT)
         idle.sendall(_heartbeat())  # its valid frame claims the bench; then it is silent
@@ -104,6 +105,19 @@ def test_tcp_hostile_session_then_paper_run(tmp_path, sim_metrics):
         err = _stop(p)
     stats = dict(kv.split("=", 1) for kv in err.split() if "=" in kv)
     assert (stats.get("rejected_clients"), stats.get("idle_drops")) == ("51", "1"), stats
+
+
+def _leave(sock: socket.socket, blob: bytes = b"") -> None:
+    """Send ``blob``, close our side and wait until the server has closed its side (it
+    read up to our end): the connection has left before the next client comes, so the
+    server cannot count it as a candidate refused when a client claims the bench (under
+    load it did: rejected_clients 53 instead of 51)."""
+    sock.sendall(blob)
+    sock.shutdown(socket.SHUT_WR)
+    sock.settimeout(TIMEOUT)
+    while sock.recv(4096):
+        pass
+    sock.close()
 
 
 def _heartbeat() -> bytes:
@@ -173,12 +187,34 @@ def test_pty_hostile_session_then_paper_run(tmp_path, sim_metrics):
             os.close(os.open(path, os.O_RDWR | os.O_NOCTTY))
         idle = os.open(path, os.O_RDWR | os.O_NOCTTY)  # held silent (no lock) during the run
         try:
-            time.sleep(1.5)  # its session ends at the 1 s client timeout
+            # its session ends at the 1 s client timeout: the server says so on the pty
+            assert _pty_link_lost(idle) >= 1000
             _paper_run(f"serial:{path}", tmp_path / "run", sim_metrics)
+            # the idle holder still holds the pty after the host left: the run's session
+            # ends by silence, not by hang-up, and the holder reads why
+            assert _pty_link_lost(idle) >= 1000
         finally:
             os.close(idle)
     finally:
         err = _stop(p)
-    # the idle holder's session, then the run's (the idle holder still holds the pty
-    # after the host left, so that session ends by silence, not by hang-up)
-    assert "idle_drops=2" in err, err
+    # exactly the two sessions dropped for silence that the holder was told of (it waited
+    # for each Fault, not for a time: the count does not depend on when the stop came)
+    stats = dict(kv.split("=", 1) for kv in err.split() if "=" in kv)
+    assert stats.get("idle_drops") == "2", err
+
+
+def _pty_link_lost(fd: int) -> int:
+    """Read the pty as a silent holder until the server's ``Fault LINK_LOST`` (its session
+    was dropped for silence; at most TIMEOUT s); the Fault's detail, the ms of silence.
+    Other frames (replies a client left unread) are skipped."""
+    dec = FrameDecoder(PROTO)
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([fd], [], [], 0.1)
+        if not r:
+            continue
+        for frame in dec.feed(os.read(fd, 4096)):
+            msg, fields = decode_message(frame, PROTO)
+            if msg.name == "Fault" and fields["code"] == ERR["LINK_LOST"]:
+                return int(fields["detail"])
+    pytest.fail(f"no Fault LINK_LOST on the pty within {TIMEOUT} s")

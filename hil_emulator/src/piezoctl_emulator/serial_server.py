@@ -14,7 +14,10 @@ refused while another client holds the bench (at accept, or a candidate outpaced
 one ``Fault BUSY`` frame (when it first talks, or 0.5 s after accept) and is closed once
 the peer closes (drained for at most 30 s, so the Fault is not lost to a reset); a
 silent client gets ``Fault LINK_LOST`` (detail = ms of silence) and is closed. On a pty
-the host takes the lock (``piezoctl.transport``), so a second host cannot open it.
+the host takes the lock (``piezoctl.transport``), so a second host cannot open it; a
+silent holder gets ``Fault LINK_LOST`` too (its session ends, the bench is reset; it
+cannot be closed) and its next bytes start a new session (a LINK_LOST left unread is
+discarded then, so it is never read as the reply to them).
 
 Link model: ``latency`` (s) delays every reply; ``baud`` paces the replies at 10
 bit-times per byte (8N1): a frame is written when its last byte would have arrived.
@@ -360,8 +363,13 @@ class SerialServer(PtySessions, ServerLoop):
             except OSError:
                 pass
             self._drop_client(now)
-        else:
-            self.end_session(now)  # a pty holder cannot be disconnected
+        else:  # a pty holder cannot be disconnected: its session ends and it is told
+            silent_ms = round((now - self._last_rx) * 1000.0)
+            self.end_session(now)
+            try:  # after a delimiter: a reply cut short by the end of the session ends there
+                os.write(self._pty.master, b"\x00" + self._fault_frame("LINK_LOST", silent_ms))
+            except OSError:
+                pass
 
     # -- input
     def _on_readable(self, fd: Any, now: float) -> None:
@@ -400,6 +408,7 @@ class SerialServer(PtySessions, ServerLoop):
                 self._drop_client(now)
             return
         if not self.in_session:  # pty: a holder that lost its session talks again
+            self._pty.flush(incoming=False)  # the LINK_LOST nobody read is not its reply
             self.start_session(now)
         self._received(len(data), now)
         self._feed(data, now)
