@@ -145,7 +145,7 @@ def flags_line(figs: dict[str, Any]) -> str:
         return "-" if v is None else f"{v * 1e6:.4g}"
 
     noise = ("u noise not judged (open-loop drive)" if figs["u_noise_V"] is None else
-             f"u noise {figs['u_noise_V'] * 1e3:.4g} mV rms (limit "
+             f"u noise {figs['u_noise_V'] * 1e3:.3f} mV rms (limit "
              f"{figs['u_noise_limit_V'] * 1e3:.4g} mV)")
     slew = figs["slew_limit_V_per_s"]
     return (f"{noise}, |du| p99 {figs['du_p99_V']:.3g} V per sample"
