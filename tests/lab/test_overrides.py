@@ -82,3 +82,23 @@ def test_sweep_set_is_validated_like_the_file(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1, err
     assert not out.exists()
+
+
+def test_with_overrides_validates_through_load():
+    """``exp.with_overrides`` (docs/api.md's way to change a loaded experiment) re-reads
+    the file through ``Experiment.load``: the earlier overrides kept, later ones win, and an
+    out-of-range value is the one ConfigError naming the field (``dataclasses.replace``
+    would have taken 1e9 Hz silently)."""
+    exp = Experiment.load(EXP, {"experiment.duration": 0.5})
+    fast = exp.with_overrides({"experiment.rate_hz": 5000.0})
+    assert (fast.rate_hz, fast.duration, fast.n_steps) == (5000.0, 0.5, 2500)
+    assert (exp.rate_hz, exp.n_steps) == (10_000.0, 5000)  # unchanged
+    assert fast == Experiment.load(EXP, {"experiment.duration": 0.5,
+                                         "experiment.rate_hz": 5000.0})
+    with pytest.raises(ConfigError) as err:
+        exp.with_overrides({"experiment.rate_hz": 1e9})
+    assert err.value.field == "experiment.rate_hz"
+    assert str(err.value) == ("--set: field experiment.rate_hz: 1e+09 Hz is outside "
+                              "100..100000 Hz")
+    with pytest.raises(ConfigError, match="experiment.rat_hz: unknown field"):
+        exp.with_overrides({"experiment.rat_hz": 5000.0})

@@ -135,6 +135,9 @@ class Experiment:
     observer: str | None = None
     analysis: dict[str, Any] | None = None
     source: str = ""
+    #: The overrides :meth:`load` applied to ``source`` (dotted key -> value), which
+    #: :meth:`with_overrides` applies again before its own.
+    overrides: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def Ts(self) -> float:
@@ -163,9 +166,44 @@ class Experiment:
                       if k.startswith("controller.") else k): v
                      for k, v in (overrides or {}).items()}
         try:
-            return cls._load(path_or_name, overrides)
+            exp = cls._load(path_or_name, overrides)
         except ConfigError as exc:
             raise blame_overrides(exc, overrides) from None
+        object.__setattr__(exp, "overrides", overrides)
+        return exp
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> Experiment:
+        """This experiment's file read again with more overrides, validated as by :meth:`load`.
+
+        The validated way to change a loaded experiment (``dataclasses.replace`` checks
+        nothing): ``exp.with_overrides({"experiment.duration": 0.2})`` is
+        ``Experiment.load(exp.source, {**exp.overrides, "experiment.duration": 0.2})``.
+
+        Parameters
+        ----------
+        overrides : mapping of str to value
+            Dotted field -> value, as :meth:`load`'s ``overrides`` and ``--set``
+            (``"experiment.rate_hz"`` [Hz], ``"experiment.duration"`` [s],
+            ``"reference.amplitude"`` [m], ``"controller.X"``, ...); they win over the
+            overrides this experiment was loaded with.
+
+        Returns
+        -------
+        Experiment
+            A new experiment; ``self`` is unchanged. Changes made with
+            ``dataclasses.replace`` are not carried over (only the file and overrides are).
+
+        Raises
+        ------
+        ConfigError
+            For an invalid value or unknown field, naming it (``--set: field
+            experiment.rate_hz: 1e+09 Hz is outside 100..100000 Hz``), or when this
+            experiment was not read from a file (``source`` empty).
+        """
+        if not self.source:
+            raise ConfigError(self.name or "experiment", None,
+                              "not read from a file: nothing to apply overrides to")
+        return type(self).load(self.source, {**self.overrides, **overrides})
 
     @classmethod
     def _load(cls, path_or_name: str | Path, overrides: Mapping[str, Any]) -> Experiment:

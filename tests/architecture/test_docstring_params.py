@@ -1,0 +1,354 @@
+"""Every public function or method with two or more arguments documents each of them in
+the numpydoc ``Parameters`` section of its docstring (issue 19 point 5).
+
+Public means what ``test_docstrings.py`` walks: the modules of ``piezoctl_core``,
+``piezoctl_emulator`` and ``piezoctl`` whose path has no ``_``-prefixed part, their
+module-level functions and the methods of their classes whose names do not start with ``_``
+(a class's hand-written ``__init__`` counts too; numpydoc lets the class docstring hold its
+``Parameters``). ``self``/``cls`` and ``*args``/``**kwargs`` are not counted. The check is
+static (the source is parsed, nothing is imported), so it costs ~0.1 s.
+
+:data:`PENDING` lists the functions still undocumented; it may only shrink: the test fails
+when a function outside it lacks a parameter, and when one in it is documented (then
+remove it from the list).
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = (ROOT / "core_py/src/piezoctl_core", ROOT / "hil_emulator/src/piezoctl_emulator",
+            ROOT / "host_py/src/piezoctl")
+
+#: ``package/module.py: Qual.name`` of the functions whose Parameters section still lacks
+#: a name; shrink it as they are documented, never grow it.
+PENDING: set[str] = {
+    "piezoctl/baselines.py: ivsc_equivalent_gains",
+    "piezoctl/batch.py: disturbance_series",
+    "piezoctl/batch.py: drive_series",
+    "piezoctl/batch.py: reference_series",
+    "piezoctl/batch.py: run_batch",
+    "piezoctl/batch.py: supported",
+    "piezoctl/bench_check.py: BenchMismatch.__init__",
+    "piezoctl/can_transport.py: CanSeqUnwrapper.unwrap",
+    "piezoctl/can_transport.py: CanTransport.__init__",
+    "piezoctl/can_transport.py: CanTransport.send",
+    "piezoctl/can_transport.py: CanTransport.write_command",
+    "piezoctl/casestudies/bode.py: plot_bode",
+    "piezoctl/casestudies/bode.py: run_analysis",
+    "piezoctl/casestudies/lqr_fit.py: fit_lqr_equal_peak",
+    "piezoctl/casestudies/plots.py: plot_runs",
+    "piezoctl/casestudies/plots.py: report_zooms",
+    "piezoctl/casestudies/signals.py: du_metrics",
+    "piezoctl/casestudies/signals.py: hysteresis_voltage",
+    "piezoctl/casestudies/signals.py: loop_width_at_zero",
+    "piezoctl/casestudies/signals.py: oscillation",
+    "piezoctl/casestudies/signals.py: quasi_static_loop",
+    "piezoctl/casestudies/signals.py: rail_switches",
+    "piezoctl/casestudies/signals.py: settling",
+    "piezoctl/casestudies/signals.py: stroke_charge_voltage",
+    "piezoctl/casestudies/signals.py: window",
+    "piezoctl/cli_lab.py: add_experiment_options",
+    "piezoctl/cli_lab.py: add_log_options",
+    "piezoctl/cli_lab.py: live_feed",
+    "piezoctl/cli_lab.py: load_experiment",
+    "piezoctl/cli_lab.py: log_options",
+    "piezoctl/cli_lab.py: record_overrides",
+    "piezoctl/cli_lab.py: setup_logging",
+    "piezoctl/cli_lab.py: with_live",
+    "piezoctl/commands/design.py: print_csmc",
+    "piezoctl/commands/design.py: print_icsmc",
+    "piezoctl/commands/design.py: run_auto",
+    "piezoctl/commands/design.py: run_chain_check",
+    "piezoctl/commands/design.py: run_check",
+    "piezoctl/commands/design.py: run_noise",
+    "piezoctl/commands/sim.py: judge_with_flags",
+    "piezoctl/controller.py: CController.step",
+    "piezoctl/controller.py: Controller.step",
+    "piezoctl/controller.py: MrcEstimator.__init__",
+    "piezoctl/controller.py: finite_or_raise",
+    "piezoctl/controller.py: load_controller",
+    "piezoctl/controller_ff.py: IcsmcFf.__init__",
+    "piezoctl/controller_ff.py: IcsmcFf.step",
+    "piezoctl/controller_presets.py: MrcParams.from_preset",
+    "piezoctl/design/auto.py: plot_tradeoff",
+    "piezoctl/design/bounds.py: csmc_bounds",
+    "piezoctl/design/manifold.py: csmc_manifold_coefficients",
+    "piezoctl/design/manifold.py: csmc_sliding_matrix",
+    "piezoctl/design/manifold.py: sliding_matrix",
+    "piezoctl/design/noise.py: controller_noise_gains",
+    "piezoctl/design/noise.py: limits_text",
+    "piezoctl/design/noise.py: loop_matrices",
+    "piezoctl/design/noise.py: noise_gains",
+    "piezoctl/design/noise.py: voltage_rejection",
+    "piezoctl/design/uncertainty.py: Interval.around",
+    "piezoctl/design/uncertainty.py: Uncertainty.uniform",
+    "piezoctl/devices.py: HvAmplifier.command",
+    "piezoctl/identify.py: fit_percent",
+    "piezoctl/identify.py: measured_loop",
+    "piezoctl/identify.py: play",
+    "piezoctl/identify.py: stop",
+    "piezoctl/identify_checks.py: excitation_band",
+    "piezoctl/identify_hysteresis.py: mrc_loop",
+    "piezoctl/identify_hysteresis.py: pi_columns",
+    "piezoctl/identify_hysteresis.py: pi_loop",
+    "piezoctl/identify_report.py: loop_curves",
+    "piezoctl/identify_report.py: simulate_log",
+    "piezoctl/identify_report.py: validate",
+    "piezoctl/identify_report.py: write_report",
+    "piezoctl/logfiles.py: LabRecorder.__init__",
+    "piezoctl/logfiles.py: LabRecorder.append_block",
+    "piezoctl/logfiles.py: attach_can_log",
+    "piezoctl/logfiles.py: build_meta",
+    "piezoctl/logfiles.py: open_recorder",
+    "piezoctl/logfiles.py: write_log",
+    "piezoctl/logfiles.py: write_meta",
+    "piezoctl/metrics.py: window_mean_abs_error",
+    "piezoctl/observer.py: Observer.__init__",
+    "piezoctl/observer.py: default_x_scale",
+    "piezoctl/observer.py: design_observer",
+    "piezoctl/observer.py: load_observer",
+    "piezoctl/observer.py: load_observer_design",
+    "piezoctl/open_loop.py: OpenLoop.step",
+    "piezoctl/open_loop.py: factory",
+    "piezoctl/plots.py: corner_verdict",
+    "piezoctl/plots.py: mark_gaps",
+    "piezoctl/plots.py: mark_onsets",
+    "piezoctl/plots.py: metric_value",
+    "piezoctl/plots.py: onsets",
+    "piezoctl/plots.py: parameter_influence",
+    "piezoctl/plots.py: plot_robust",
+    "piezoctl/plots.py: plot_run",
+    "piezoctl/plots.py: robust_figure",
+    "piezoctl/plots.py: wire_subtitle",
+    "piezoctl/plotting.py: plot_observer",
+    "piezoctl/recorder.py: Recorder.__init__",
+    "piezoctl/remote.py: FirmwareStepper.set_param",
+    "piezoctl/remote.py: FirmwareStepper.step",
+    "piezoctl/remote.py: named_values",
+    "piezoctl/remote.py: open_remote",
+    "piezoctl/remote.py: struct_words",
+    "piezoctl/report.py: ChainSpec.make",
+    "piezoctl/report.py: ProgressBar.__init__",
+    "piezoctl/report.py: chain_claims_table",
+    "piezoctl/report.py: explain_change",
+    "piezoctl/report.py: run_case",
+    "piezoctl/report.py: run_case_chain",
+    "piezoctl/report.py: run_report",
+    "piezoctl/report.py: run_verdict_with_flags",
+    "piezoctl/report.py: write_report",
+    "piezoctl/robust.py: analyse",
+    "piezoctl/robust.py: closed_loop_matrix",
+    "piezoctl/robust.py: controller_jacobian",
+    "piezoctl/robust.py: equilibrium_state",
+    "piezoctl/robust.py: operating_jacobians",
+    "piezoctl/robust.py: plot_robust",
+    "piezoctl/robust_chain.py: observer_jacobian",
+    "piezoctl/robust_chain.py: step_experiment",
+    "piezoctl/rtloop.py: controller_binding",
+    "piezoctl/rtloop.py: run_c_loop",
+    "piezoctl/rtloop.py: scheduling_note",
+    "piezoctl/runner.py: RemoteStepper.step",
+    "piezoctl/runner.py: Stop.__init__",
+    "piezoctl/runner.py: check_measurement",
+    "piezoctl/runner.py: loop_timing",
+    "piezoctl/runner.py: run_experiment",
+    "piezoctl/servo_reference.py: dac_code",
+    "piezoctl/servo_reference.py: simulate_servo",
+    "piezoctl/sim.py: simulate",
+    "piezoctl/sweep/plot.py: plot_sweep",
+    "piezoctl/sweep/point.py: evaluate_point",
+    "piezoctl/sweep/point.py: evaluate_points",
+    "piezoctl/sweep/results.py: separating_pair",
+    "piezoctl/sweep/results.py: summarize",
+    "piezoctl/sweep/results.py: wilson_interval",
+    "piezoctl/sweep/spec.py: load_sweep",
+    "piezoctl/target.py: Target.__init__",
+    "piezoctl/target.py: Target.collect",
+    "piezoctl/target.py: Target.set",
+    "piezoctl/target.py: TargetFault.__init__",
+    "piezoctl/target.py: open_target",
+    "piezoctl/target.py: recorder_config",
+    "piezoctl/target.py: records_to_log",
+    "piezoctl/target.py: run_on_target",
+    "piezoctl/target.py: table_wave",
+    "piezoctl/tracking.py: equal_voltage_markdown",
+    "piezoctl/tracking.py: plot_equal_voltage",
+    "piezoctl/transport.py: InprocTransport.send",
+    "piezoctl/transport.py: InprocTransport.write_command",
+    "piezoctl/transport.py: SerialTransport.send",
+    "piezoctl/transport.py: SerialTransport.write_command",
+    "piezoctl/transport.py: Transport.send",
+    "piezoctl/transport.py: Transport.write_command",
+    "piezoctl/transport.py: open_transport",
+    "piezoctl_core/config.py: Table.__init__",
+    "piezoctl_core/config.py: Table.boolean",
+    "piezoctl_core/config.py: Table.choice",
+    "piezoctl_core/config.py: Table.error",
+    "piezoctl_core/config.py: Table.integer",
+    "piezoctl_core/config.py: Table.number",
+    "piezoctl_core/config.py: Table.numbers",
+    "piezoctl_core/config.py: Table.string",
+    "piezoctl_core/config.py: Table.sub",
+    "piezoctl_core/experiment.py: Experiment.load",
+    "piezoctl_core/overrides.py: apply_overrides",
+    "piezoctl_core/protocol/__init__.py: decode_message",
+    "piezoctl_core/protocol/__init__.py: encode_message",
+    "piezoctl_core/protocol/can_codec.py: CanAssembler.feed",
+    "piezoctl_core/protocol/can_codec.py: CanCodec.arbitration_id",
+    "piezoctl_core/protocol/can_codec.py: CanCodec.decode",
+    "piezoctl_core/protocol/framing.py: decode_frame",
+    "piezoctl_emulator/beam.py: mode_shape",
+    "piezoctl_emulator/beam.py: render_toml",
+    "piezoctl_emulator/bench.py: EmulatedBench.handle",
+    "piezoctl_emulator/bouc_wen.py: BoucWenModel.from_preset",
+    "piezoctl_emulator/cplant.py: CPlant.run",
+    "piezoctl_emulator/cplant.py: CPlant.step",
+    "piezoctl_emulator/devices.py: ChargeAmplifier.__init__",
+    "piezoctl_emulator/devices.py: ChargeAmplifier.read",
+    "piezoctl_emulator/devices.py: CurrentMonitor.__init__",
+    "piezoctl_emulator/devices.py: DisplacementSensor.__init__",
+    "piezoctl_emulator/devices.py: quantise",
+    "piezoctl_emulator/frontend_bridge.py: Injection.apply",
+    "piezoctl_emulator/frontend_bridge.py: adc_code",
+    "piezoctl_emulator/frontend_bridge.py: connect",
+    "piezoctl_emulator/options.py: bench_options_given",
+    "piezoctl_emulator/options.py: device_config",
+    "piezoctl_emulator/options.py: make_bench",
+    "piezoctl_emulator/server_loop.py: ServerLoop.end_session",
+    "piezoctl_emulator/slcan_server.py: SlcanServer.__init__",
+}
+
+_HEADER = re.compile(r"^\s*-{3,}\s*$")
+
+
+def parameter_names(doc: str | None) -> set[str]:
+    """The names listed in a numpydoc docstring's ``Parameters`` (and ``Other Parameters``)
+    sections: each entry line at the section's indentation, ``name : type`` or
+    ``a, b : type``; ``*args`` is ``args``."""
+    if not doc:
+        return set()
+    lines = doc.expandtabs().splitlines()
+    names: set[str] = set()
+    i = 0
+    while i < len(lines) - 1:
+        title = lines[i].strip()
+        if title in ("Parameters", "Other Parameters") and _HEADER.match(lines[i + 1]):
+            indent = None
+            j = i + 2
+            while j < len(lines):
+                line = lines[j]
+                if j + 1 < len(lines) and _HEADER.match(lines[j + 1]) and line.strip():
+                    break  # the next section's title
+                if line.strip():
+                    ind = len(line) - len(line.lstrip())
+                    indent = ind if indent is None else indent
+                    if ind <= indent:
+                        head = line.split(" : ", 1)[0].strip().rstrip(":")
+                        names.update(n.strip().lstrip("*") for n in head.split(","))
+                j += 1
+            i = j
+        else:
+            i += 1
+    return names
+
+
+def _arguments(fn: ast.FunctionDef | ast.AsyncFunctionDef, method: bool) -> list[str]:
+    a = fn.args
+    names = [x.arg for x in (*a.posonlyargs, *a.args, *a.kwonlyargs)]
+    is_static = any(isinstance(d, ast.Name) and d.id == "staticmethod"
+                    for d in fn.decorator_list)
+    if method and not is_static and names and names[0] in ("self", "cls"):
+        names = names[1:]
+    return names
+
+
+def _is_property(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+    return any((isinstance(d, ast.Name) and d.id in ("property", "cached_property"))
+               or (isinstance(d, ast.Attribute) and d.attr in ("setter", "deleter"))
+               for d in fn.decorator_list)
+
+
+def public_functions(path: Path) -> Iterator[tuple[str, list[str], set[str]]]:
+    """``(qualified name, arguments, documented names)`` of every public function and
+    method of one module with two or more arguments."""
+
+    def visit(body, prefix: str, cls: ast.ClassDef | None) -> Iterator:
+        for n in body:
+            if isinstance(n, ast.ClassDef) and not n.name.startswith("_"):
+                yield from visit(n.body, f"{prefix}{n.name}.", n)
+            elif isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                if (n.name.startswith("_") and n.name != "__init__") or _is_property(n):
+                    continue
+                if n.name == "__init__" and cls is None:
+                    continue
+                args = _arguments(n, cls is not None)
+                if len(args) < 2:
+                    continue
+                documented = parameter_names(ast.get_docstring(n))
+                if n.name == "__init__" and cls is not None:
+                    documented |= parameter_names(ast.get_docstring(cls))
+                yield prefix + n.name, args, documented
+
+    yield from visit(ast.parse(path.read_text()).body, "", None)
+
+
+def _modules() -> Iterator[tuple[str, Path]]:
+    for pkg in PACKAGES:
+        for f in sorted(pkg.rglob("*.py")):
+            rel = f.relative_to(pkg)
+            if any(p.startswith("_") and p != "__init__.py" for p in rel.parts):
+                continue
+            yield f"{pkg.name}/{rel.as_posix()}", f
+
+
+def undocumented() -> tuple[dict[str, list[str]], int]:
+    """``{"pkg/mod.py: Qual.name": [missing argument, ...]}`` and the number of public
+    functions with two or more arguments."""
+    missing: dict[str, list[str]] = {}
+    total = 0
+    for key, f in _modules():
+        for qual, args, documented in public_functions(f):
+            total += 1
+            lacking = [a for a in args if a not in documented]
+            if lacking:
+                missing[f"{key}: {qual}"] = lacking
+    return missing, total
+
+
+def test_parameter_parser():
+    doc = """Summary.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The run.
+    out_dir, log_dir : str or Path, optional
+        Folders.
+
+        Second paragraph with a colon: not a name.
+    *args
+        Extra.
+
+    Returns
+    -------
+    x : float
+        Not a parameter.
+    """
+    assert parameter_names(doc) == {"exp", "out_dir", "log_dir", "args"}
+    assert parameter_names("No sections.") == set()
+
+
+def test_every_public_function_documents_its_parameters():
+    missing, total = undocumented()
+    new = sorted(set(missing) - PENDING)
+    done = sorted(PENDING - set(missing))
+    assert not new, ("public functions whose numpydoc Parameters section lacks an argument "
+                     f"({len(missing)} of {total}):\n"
+                     + "\n".join(f"{k}: {', '.join(missing[k])}" for k in new))
+    assert not done, ("documented now, remove from PENDING in " + __file__ + ":\n"
+                      + "\n".join(done))
