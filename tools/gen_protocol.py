@@ -7,7 +7,7 @@ Writes (all committed; tests/protocol/test_generated_up_to_date.py re-runs this 
 
   controller_c/include/pz/pz_protocol.h   ids, sizes, offsets, codes, CAN layout, prototypes
   controller_c/src/pz_protocol.c          payload encode / decode per message
-  config/can/piezoctl.dbc                 classic CAN database (cantools, Vector tools)
+  config/can/piezoctl.dbc                 classic CAN database, written by cantools (dbc_database)
   docs/protocol_tables.md                 the tables of docs/protocol.md
 
 ``--vectors`` additionally (re)writes tests/protocol/vectors.json, the test vectors shared
@@ -30,7 +30,6 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "core_py" / "src"))
 
 from piezoctl_core.protocol import (  # noqa: E402
-    CanSignal,
     Message,
     Protocol,
     link_capacity,
@@ -277,57 +276,81 @@ def dbc_message_name(m: Message, frame_index: int, sender: str) -> str:
     return f"{m.name}{part}_{dbc_node(sender)}"
 
 
-def _dbc_sig(s: CanSignal, receivers: str) -> str:
-    sign = "-" if s.signed else "+"
-    if s.is_float:
-        rng = "[0|0]"
-        fac = "(1,0)"
-    else:
-        rng = f"[{num(s.phys_min)}|{num(s.phys_max)}]"
-        fac = f"({num(s.scale)},{num(s.offset)})"
-    return f' SG_ {s.name} : {s.start}|{s.bits}@1{sign} {fac} {rng} "{s.unit}" {receivers}'
+def dbc_database(p: Protocol):
+    """The CAN database of the protocol as a :class:`cantools.database.can.Database`.
 
+    One message per CAN frame and sender (``<Message>[<frame>]_<SENDER>``, arbitration id
+    ``(can_id << node_bits) | node id``), the signals in wire order with their scaling,
+    range, unit, receivers and comment, the error-code value tables, the ``NodeId`` node
+    attribute and the banner as the bus comment.
 
-def gen_dbc(p: Protocol) -> str:
+    Parameters
+    ----------
+    p : Protocol
+        The loaded protocol definition.
+
+    Returns
+    -------
+    cantools.database.can.Database
+        The database :func:`gen_dbc` dumps.
+    """
+    from collections import OrderedDict
+
+    from cantools.database.can import Bus, Database, Node
+    from cantools.database.can import Message as DbcMessage
+    from cantools.database.can import Signal as DbcSignal
+    from cantools.database.can.formats.dbc import DbcSpecifics
+    from cantools.database.can.formats.dbc.dbc_attribute import DbcAttribute
+    from cantools.database.can.formats.dbc.dbc_attribute_definition import DbcAttributeDefinition
+    from cantools.database.conversion import BaseConversion
+
     senders_all = [n for n in p.nodes if n != "broadcast"]
-    L = ['VERSION "piezoctl-protocol-%d"' % p.version, "", "", "NS_ :"]
-    for ns in ("NS_DESC_", "CM_", "BA_DEF_", "BA_", "VAL_", "BA_DEF_DEF_", "SIG_VALTYPE_"):
-        L.append("\t" + ns)
-    L += ["", "BS_:", "", "BU_: " + " ".join(dbc_node(n) for n in senders_all), "", ""]
-    comments = [f'CM_ "{BANNER} Arbitration id = (can_id << {p.can_node_bits}) | sender node id. '
-                f'Every frame starts with seq mod {1 << p.can_seq_bits}.";']
-    for n in senders_all:
-        comments.append(f'CM_ BU_ {dbc_node(n)} "node id {p.nodes[n]}";')
-    valtypes, vals = [], []
+    node_id = DbcAttributeDefinition("NodeId", default_value=0, kind="BU_", type_name="INT",
+                                     minimum=0, maximum=15)
+    nodes = [Node(dbc_node(n), comment=f"node id {p.nodes[n]}",
+                  dbc_specifics=DbcSpecifics(attributes=OrderedDict(
+                      NodeId=DbcAttribute(p.nodes[n], node_id))))
+             for n in senders_all]
+    error_choices = {e.code: e.name for e in p.errors}
+    messages = []
     for m in p.messages:
         if not m.can_frames:
             continue
-        recv = ",".join(dbc_node(r) for r in m.receivers if r != "broadcast") or "Vector__XXX"
+        recv = [dbc_node(r) for r in m.receivers if r != "broadcast"] or None
         for sender in m.senders:
             for fr in m.can_frames:
                 arb = (fr.can_id << p.can_node_bits) | p.nodes[sender]
-                L.append(f"BO_ {arb} {dbc_message_name(m, fr.index, sender)}: {fr.dlc} {dbc_node(sender)}")
-                for s in fr.signals:
-                    L.append(_dbc_sig(s, recv))
-                    if s.is_float:
-                        valtypes.append(f"SIG_VALTYPE_ {arb} {s.name} : 1;")
-                    if s.name in ("code", "result"):
-                        pairs = " ".join(f'{e.code} "{e.name}"' for e in p.errors)
-                        vals.append(f"VAL_ {arb} {s.name} {pairs} ;")
-                L.append("")
+                signals = []
+                for k, s in enumerate(fr.signals):
+                    comment = None
+                    if k:
+                        res = "" if s.is_float else f" Resolution {num(s.scale)} {s.unit}".rstrip()
+                        comment = f"{m.field(s.name).doc}.{res}"
+                    choices = error_choices if s.name in ("code", "result") else None
+                    signals.append(DbcSignal(
+                        s.name, s.start, s.bits, byte_order="little_endian", is_signed=s.signed,
+                        conversion=BaseConversion.factory(
+                            scale=1 if s.is_float else s.scale, offset=0 if s.is_float else s.offset,
+                            choices=choices, is_float=s.is_float),
+                        minimum=None if s.is_float else s.phys_min,
+                        maximum=None if s.is_float else s.phys_max,
+                        unit=s.unit or None, comment=comment, receivers=recv))
                 part = f" (frame {fr.index + 1} of {len(m.can_frames)})" if len(m.can_frames) > 1 else ""
-                comments.append(f'CM_ BO_ {arb} "{m.doc}{part}";')
-                for s in fr.signals[1:]:
-                    f = m.field(s.name)
-                    res = "" if s.is_float else f" Resolution {num(s.scale)} {s.unit}".rstrip()
-                    comments.append(f'CM_ SG_ {arb} {s.name} "{f.doc}.{res}";')
-    L += comments
-    L += ['BA_DEF_ BU_ "NodeId" INT 0 15;', 'BA_DEF_DEF_ "NodeId" 0;']
-    for n in senders_all:
-        L.append(f'BA_ "NodeId" BU_ {dbc_node(n)} {p.nodes[n]};')
-    L += vals
-    L += valtypes
-    return "\n".join(L) + "\n"
+                messages.append(DbcMessage(arb, dbc_message_name(m, fr.index, sender), fr.dlc,
+                                           signals, comment=f"{m.doc}{part}",
+                                           senders=[dbc_node(sender)], sort_signals=None))
+    banner = (f"{BANNER} Arbitration id = (can_id << {p.can_node_bits}) | sender node id. "
+              f"Every frame starts with seq mod {1 << p.can_seq_bits}.")
+    return Database(messages=messages, nodes=nodes, buses=[Bus("", comment=banner)],
+                    version=f"piezoctl-protocol-{p.version}", sort_signals=None,
+                    dbc_specifics=DbcSpecifics(attribute_definitions=OrderedDict(NodeId=node_id)))
+
+
+def gen_dbc(p: Protocol) -> str:
+    """The DBC text of :func:`dbc_database`, written by cantools (LF line ends, signals in
+    wire order)."""
+    text = dbc_database(p).as_dbc_string(sort_signals=None)
+    return text.replace("\r\n", "\n")
 
 
 # -------------------------------------------------------------------------------- Markdown

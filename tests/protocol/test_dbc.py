@@ -153,3 +153,44 @@ def test_recorded_trace_decodes_with_the_dbc():
     parser = cantools.logreader.Parser(open(HERE / "trace.log"))
     done = [r for fr in parser if (r := asm.feed(fr.frame_id, fr.data)) is not None]
     assert sum(1 for r in done if r[0] == "Measurement") == 3 and asm.errors == 0
+
+
+def test_cantools_written_dbc_codes_like_the_hand_written_one():
+    """The DBC written by cantools (tools/gen_protocol.py dbc_database) encodes and decodes
+    every frame as the last hand-written one did (tests/protocol/piezoctl_handwritten.dbc,
+    kept as the reference): same messages, ids, senders, choices; for 64 raw payloads per
+    message the same decoded values, and re-encoding them gives the same bytes."""
+    import random
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import gen_protocol
+    finally:
+        sys.path.remove(str(ROOT / "tools"))
+    assert (ROOT / "config" / "can" / "piezoctl.dbc").read_text() == gen_protocol.gen_dbc(P)
+    new = cantools.database.load_string(gen_protocol.gen_dbc(P), database_format="dbc")
+    old = cantools.database.load_file(str(HERE / "piezoctl_handwritten.dbc"))
+    assert [(m.frame_id, m.name, m.length, m.senders) for m in new.messages] == [
+        (m.frame_id, m.name, m.length, m.senders) for m in old.messages]
+    rng = random.Random(19)
+    n_checked = 0
+    for om in old.messages:
+        nm = new.get_message_by_frame_id(om.frame_id)
+        assert [(s.name, s.start, s.length, s.is_signed, s.is_float, s.scale, s.offset,
+                 s.minimum, s.maximum, s.unit or "", s.receivers, s.comment, s.choices)
+                for s in nm.signals] == [
+            (s.name, s.start, s.length, s.is_signed, s.is_float, s.scale, s.offset,
+             s.minimum, s.maximum, s.unit or "", s.receivers, s.comment, s.choices)
+            for s in om.signals]
+        for _ in range(64):
+            data = bytes(rng.randrange(256) for _ in range(om.length))
+            dv_old = om.decode(data, decode_choices=False)
+            dv_new = nm.decode(data, decode_choices=False)
+            assert {k: repr(v) for k, v in dv_new.items()} == {
+                k: repr(v) for k, v in dv_old.items()}  # repr: NaN == NaN, -0.0 != 0.0
+            if any(isinstance(v, float) and math.isnan(v) for v in dv_old.values()):
+                continue
+            assert nm.encode(dv_new, strict=False) == om.encode(dv_old, strict=False)
+            n_checked += 1
+    assert n_checked > 64 * len(old.messages) // 2
