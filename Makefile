@@ -29,8 +29,9 @@ OUT ?= runs/paper_step_disturbance
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check -q
 
+# controller_c: code that runs on the target; host_py/csrc: host-only C (batch engine, real-time loop)
 C_SOURCES := $(wildcard controller_c/src/*.c controller_c/src/*.h controller_c/include/pz/*.h \
-             hil_emulator/csrc/* host_py/csrc/*)
+             hil_emulator/csrc/* host_py/csrc/*.c host_py/csrc/*.h host_py/cdef/*.cdef)
 STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386

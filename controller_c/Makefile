@@ -1,4 +1,5 @@
-# controller_c — the fixed-rate control code, built two ways:
+# controller_c — the fixed-rate control code that runs on the target (every src/*.c is in SRCS),
+# built two ways:
 #   make host      libpiezoctl_f32.a / libpiezoctl_f64.a for the host (gcc)
 #   make arm       the same sources for a Cortex-M4F (arm-none-eabi-gcc), with a size report
 #
@@ -7,6 +8,8 @@
 #   ARM_PREFIX  cross toolchain prefix             (default: arm-none-eabi-)
 #   ARCH_FLAGS  target CPU/FPU flags               (default: Cortex-M4F, hard float)
 #   BUILD       output directory                   (default: build)
+# Host-only C (the batch engine, the real-time loop) lives in host_py/csrc; its strict-flag
+# build is `make -C host_py/csrc`.
 CC ?= cc
 ARM_PREFIX ?= arm-none-eabi-
 ARCH_FLAGS ?= -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard

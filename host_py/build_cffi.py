@@ -18,6 +18,10 @@ EMU_CSRC = Path(__file__).resolve().parent.parent / "hil_emulator" / "csrc"
 # Compiled as one translation unit per precision (the sources are #included), so the
 # float and double extensions never share object files in setuptools' build directory.
 SOURCES = sorted(p.name for p in (ROOT / "src").glob("*.c"))
+#: Host-only C (POSIX), after the target's sources: the emulator's plant, the batch engine and
+#: the real-time loop. ``make -C host_py/csrc`` compiles the host_py/csrc files alone with the
+#: strict flags (-Werror, both precisions).
+HOST_SOURCES = ["pz_emu_plant.c", "pz_batch.c", "pz_rtloop.c"]
 
 # Declarations for cffi live in host_py/cdef/*.cdef, one file per C header, concatenated in
 # name order; "pz_real" is substituted per precision.
@@ -45,9 +49,9 @@ def _make(real: str, module: str, defines: list[tuple[str, str | None]]) -> FFI:
     ffi.set_source(
         module,
         "".join(f'#include "{name}"\n' for name in SOURCES)
-        + '#include "pz_emu_plant.c"\n#include "pz_batch.c"\n' + BENCH_SRC,
+        + "".join(f'#include "{name}"\n' for name in HOST_SOURCES) + BENCH_SRC,
         include_dirs=[str(ROOT / "include"), str(ROOT / "src"), str(HOST_CSRC), str(EMU_CSRC)],
-        # _GNU_SOURCE before the first system header: pz_rtloop.c (host only) needs ppoll
+        # _GNU_SOURCE before the first system header: host_py/csrc/pz_rtloop.c needs ppoll
         define_macros=[*defines, ("_POSIX_C_SOURCE", "200809L"), ("_GNU_SOURCE", "1")],
         # no fused multiply-add: the plant rounds like its Python reference
         extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-ffp-contract=off"],

@@ -1,4 +1,4 @@
-/* The host's real-time loop (POSIX, host only). See pz/pz_rtloop.h.
+/* The host's real-time loop (POSIX, host only). See pz_rtloop.h (host_py/csrc, beside pz_batch.c).
  *
  * Every static carries a pz_rt_ prefix: build_cffi.py compiles all sources as one unit.
  * No heap, no recursion; per period the work is bounded by the bytes that arrived (one
@@ -8,7 +8,7 @@
 #define _GNU_SOURCE 1 /* clock_nanosleep, ppoll, mlockall, pthread scheduling */
 #endif
 
-#include "pz/pz_rtloop.h"
+#include "pz_rtloop.h"
 
 #include <errno.h>
 #include <fcntl.h>

@@ -3,9 +3,10 @@
  * @brief The host's real-time loop in C: link fd -> decode -> check -> observer ->
  *        controller -> encode -> write, per period, with a lock-free ring to the recorder.
  *
- * HOST ONLY (POSIX: poll, clock_nanosleep, SCHED_FIFO, mlockall). Linked into the host's
- * cffi extension, never into the firmware (controller_c/Makefile and the firmware
- * Makefile list their sources explicitly and do not name pz_rtloop.c).
+ * HOST ONLY (POSIX: poll, clock_nanosleep, SCHED_FIFO, mlockall). Lives in host_py/csrc
+ * beside the batch engine and is linked into the host's cffi extension only, never into
+ * the firmware; controller_c holds only code that runs on the target. Strict-flag check
+ * (-Wall -Wextra -Werror -Wshadow -Wconversion, both precisions): `make -C host_py/csrc`.
  *
  * The Python host (piezoctl.rtloop) fills a pz_rtloop_config_t, allocates the instance and
  * the ring storage, and calls pz_rtloop_run() from its own thread (cffi releases the GIL

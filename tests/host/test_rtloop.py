@@ -1,4 +1,4 @@
-"""The C real-time host loop (controller_c/src/pz_rtloop.c via piezoctl.rtloop) against the
+"""The C real-time host loop (host_py/csrc/pz_rtloop.c via piezoctl.rtloop) against the
 Python loop of piezoctl.runner, which is its reference: the same lockstep log to the last
 bit, the same real-time gap rule, and a ring buffer that never blocks the loop.
 
@@ -240,13 +240,15 @@ def test_ring_slow_consumer_loses_nothing_uncounted(tmp_path):
             assert np.array_equal(log[col], full[col][ks], equal_nan=True), col
 
 
-def test_rtloop_compiles_standalone_with_the_strict_flags(tmp_path):
-    for define in ([], ["-DPZ_REAL_DOUBLE"]):
-        subprocess.run(["cc", "-std=c11", "-Wall", "-Wextra", "-Werror", "-Wshadow",
-                        "-Wconversion", "-Wno-sign-conversion", "-O2",
-                        f"-I{ROOT / 'controller_c' / 'include'}", *define, "-c",
-                        str(ROOT / "controller_c" / "src" / "pz_rtloop.c"), "-o",
-                        str(tmp_path / "rt.o")], check=True)
+def test_host_only_c_compiles_standalone_with_the_strict_flags(tmp_path):
+    """host_py/csrc (pz_rtloop.c, pz_batch.c) alone, -Wall -Wextra -Werror, both precisions."""
+    res = subprocess.run(["make", "-C", str(ROOT / "host_py" / "csrc"), "check",
+                          f"BUILD={tmp_path}"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "-Werror" in res.stdout and "warning:" not in res.stderr.lower()
+    for prec in ("f32", "f64"):
+        for name in ("pz_rtloop.o", "pz_batch.o"):
+            assert (tmp_path / prec / name).exists(), (prec, name)
 
 
 def test_loop_c_where_it_cannot_run_is_refused(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""The C real-time host loop (``controller_c/src/pz_rtloop.c``) started from Python.
+"""The C real-time host loop (``host_py/csrc/pz_rtloop.c``) started from Python.
 
 :func:`run_c_loop` hands the link's file descriptor, the C observer and the C controller
 instances, and the reference precomputed per sample (for the feedforward ICSMC also its
