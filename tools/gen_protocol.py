@@ -155,6 +155,10 @@ def gen_header(p: Protocol) -> str:
     a("/* Error codes (u8 on the wire; the C functions return them negated, see pz/pz_control.h) */")
     for e in p.errors:
         a(f"#define PZ_ERR_{e.name} {e.code} /**< {e.doc} */")
+    a("/** Every error code: X(NAME, code, words); pz_err_str() (src/pz_status.c) expands it. */")
+    a("#define PZ_ERRORS(X) \\")
+    for i, e in enumerate(p.errors):
+        a(f"    X({e.name}, {e.code}, {json.dumps(e.doc)})" + (" \\" if i < len(p.errors) - 1 else ""))
     a("")
     a("/* Parameter ids (ParamGet / ParamSet / ParamValue; values are float) */")
     for q in p.params:

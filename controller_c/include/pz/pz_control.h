@@ -8,7 +8,7 @@
  *    `pz_X_init(&inst, &params)` validates and copies, `pz_X_reset(&inst)` clears the
  *    memory, `pz_X_step(&inst, &in, &out)` runs one period in bounded time.
  *  - Control functions (init, reset, step, correct, predict, update) return a status word
- *    of PZ_* bits (pz/pz_types.h); pz_status_str() names it. A fault bit means the output
+ *    (pz_status_t) of PZ_* bits (pz/pz_types.h); pz_status_str() names it. A fault bit means the output
  *    is the safe one (0 V, or NaN states from the observer, which a controller turns
  *    into 0 V).
  *  - NULL: a NULL instance gives PZ_FAULT_UNINIT from every function (nothing written);
@@ -18,9 +18,9 @@
  *  - An instance that never went through init (static or zeroed memory) is refused:
  *    step and reset return PZ_FAULT_UNINIT. Init stamps PZ_INIT_MAGIC into the instance,
  *    also when it fails (then PZ_FAULT_PARAM is latched until a valid init).
- *  - Codec functions (pz/pz_frame.h, pz/pz_protocol.h) returning int: >= 0 is success
- *    (PZ_ERR_OK, PZ_FRAME_NONE, PZ_FRAME_READY), < 0 is -PZ_ERR_<reason>. Functions
- *    returning a size: 0 is failure.
+ *  - Codec functions (pz/pz_frame.h, pz/pz_protocol.h) returning int (pz_err_t): >= 0 is
+ *    success (PZ_ERR_OK, PZ_FRAME_NONE, PZ_FRAME_READY), < 0 is -PZ_ERR_<reason>;
+ *    pz_err_str() names it. Functions returning a size: 0 is failure.
  */
 #ifndef PZ_CONTROL_H
 #define PZ_CONTROL_H

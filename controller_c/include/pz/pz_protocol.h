@@ -64,6 +64,23 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_ERR_CONTROLLER_FAULT 12 /**< the controller reported a fault; detail = status word */
 #define PZ_ERR_VERSION_MISMATCH 13 /**< peer's Heartbeat announces another protocol version */
 #define PZ_ERR_BUSY 14 /**< another client controls the bench: this connection is refused and closed */
+/** Every error code: X(NAME, code, words); pz_err_str() (src/pz_status.c) expands it. */
+#define PZ_ERRORS(X) \
+    X(OK, 0, "no error") \
+    X(BAD_CRC, 1, "frame CRC-16 mismatch") \
+    X(BAD_LENGTH, 2, "len header disagrees with the frame, or the payload size is wrong for the message") \
+    X(UNKNOWN_MSG, 3, "message id not defined in this protocol version") \
+    X(STALE_SEQ, 4, "sequence number not newer than the last accepted one of that stream") \
+    X(WATCHDOG, 5, "watchdog expired: output forced to 0 V") \
+    X(SENSOR_RANGE, 6, "sensor reading out of range") \
+    X(LINK_LOST, 7, "no Heartbeat from the peer for 5 watchdog periods") \
+    X(OVERLONG, 8, "more bytes than the largest frame before a delimiter") \
+    X(GARBAGE, 9, "invalid COBS or a frame shorter than header + CRC") \
+    X(BAD_PARAM, 10, "unknown parameter id, or value out of range / non-finite") \
+    X(READ_ONLY, 11, "ParamSet on a read-only parameter") \
+    X(CONTROLLER_FAULT, 12, "the controller reported a fault; detail = status word") \
+    X(VERSION_MISMATCH, 13, "peer's Heartbeat announces another protocol version") \
+    X(BUSY, 14, "another client controls the bench: this connection is refused and closed")
 
 /* Parameter ids (ParamGet / ParamSet / ParamValue; values are float) */
 #define PZ_PARAM_WATCHDOG_MS 0x0001u /**< watchdog time (1..1000) [ms] */

@@ -38,6 +38,25 @@ typedef float pz_real;
 #define PZ_STATUS_INT_HELD 0x0200u    /**< anti-windup held the integrator this step */
 #define PZ_FAULT_MASK 0x00FFu
 
+/*
+ * Return conventions: one type per convention (pz/pz_control.h tells which function has which).
+ *  - pz_status_t: the status word of the control functions (init, reset, step, check_params,
+ *    correct, predict, update): PZ_OK, or PZ_* bits above. pz_status_str() names it.
+ *  - pz_err_t: the int result of the codec functions (pz/pz_frame.h, pz/pz_protocol.h):
+ *    >= 0 is success (PZ_ERR_OK, a size or count, PZ_FRAME_NONE / PZ_FRAME_READY), < 0 is
+ *    -PZ_ERR_<reason> (the wire error codes of pz/pz_protocol.h). pz_err_str() names it.
+ *  - size_t: a size written (the encoders), 0 on failure.
+ * NULL checks (every public function of controller_c/src): each pointer argument is tested
+ * first, with `if (p == NULL)` (or `p == NULL ||` joined in one test), before anything is
+ * read or written, and gives the convention's failure: PZ_FAULT_UNINIT for a NULL instance,
+ * input or output, PZ_FAULT_PARAM for NULL parameters, -PZ_ERR_<reason> or a 0 size from a
+ * codec function; a void function returns without effect. Nothing dereferences NULL.
+ */
+/** Status word of a control function: PZ_OK or PZ_* bits. */
+typedef uint32_t pz_status_t;
+/** Result of a codec function: >= 0 success, -PZ_ERR_<reason> on failure. */
+typedef int pz_err_t;
+
 /**
  * @brief A short English name for a status word (like osqp_error_message).
  * @param status PZ_* bits as returned by an init, reset or step.
@@ -45,7 +64,16 @@ typedef float pz_real;
  *         INPUT, in that order), else "saturated" / "integrator held" / "ok";
  *         "unknown fault" for a fault bit this version does not define. Never NULL.
  */
-const char *pz_status_str(uint32_t status);
+const char *pz_status_str(pz_status_t status);
+
+/**
+ * @brief The words of a wire error code (like osqp_error_message): the doc of its row in
+ *        config/protocol/piezoctl_protocol.toml's errors table (PZ_ERRORS, pz/pz_protocol.h).
+ * @param err a PZ_ERR_* code, or a codec function's negative result -PZ_ERR_*.
+ * @return a static string, e.g. "frame CRC-16 mismatch" for PZ_ERR_BAD_CRC; "unknown error
+ *         code" for a code this protocol version does not define. Never NULL.
+ */
+const char *pz_err_str(pz_err_t err);
 
 #ifdef __cplusplus
 }

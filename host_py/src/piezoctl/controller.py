@@ -400,8 +400,10 @@ def c_rejection(params: Any, what: str, precision: str, status: int) -> ConfigEr
     if bad:
         return ConfigError(source, None, f"controller_c ({build}) rejected {what}: "
                            f"the derived value {bad} is out of its range")
+    mod = backend(precision)
+    words = mod.ffi.string(mod.lib.pz_status_str(status)).decode()
     return ConfigError(source, None, f"controller_c ({build}) rejected {what} "
-                       f"(status 0x{status:04x}: {', '.join(describe_status(status))})")
+                       f"(status 0x{status:04x}: {', '.join(describe_status(status))}: {words})")
 
 
 def finite_or_raise(name: str, value: float) -> float:
