@@ -383,7 +383,18 @@ def check_numbers(doc: dict[str, Any], path: str | Path) -> None:
 
 
 class Table:
-    """A TOML table with typed, validated accessors that know their file and prefix."""
+    """A TOML table with typed, validated accessors that know their file and prefix.
+
+    Parameters
+    ----------
+    data : dict
+        The table's content as tomllib gives it.
+    path : str or Path
+        The file it was read from (named in every error).
+    prefix : str, optional
+        The dotted path of this table in the file (``"experiment."``), put before a key in
+        errors.
+    """
 
     def __init__(self, data: dict[str, Any], path: str | Path, prefix: str = "") -> None:
         self.data = data
@@ -394,11 +405,27 @@ class Table:
         return f"{self.prefix}{key}"
 
     def error(self, key: str, message: str) -> ConfigError:
-        """A :class:`ConfigError` for field ``key`` of this table."""
+        """A :class:`ConfigError` for field ``key`` of this table.
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        message : str
+            What is wrong with it (after ``field PREFIX.KEY: ``).
+        """
         return ConfigError(self.path, self._field(key), message)
 
     def sub(self, key: str, required: bool = True) -> Table:
-        """The sub-table ``key`` (an empty one if absent and not ``required``)."""
+        """The sub-table ``key`` (an empty one if absent and not ``required``).
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        required : bool, optional
+            False: an absent sub-table is an empty one instead of an error.
+        """
         v = self.data.get(key)
         if v is None:
             if required:
@@ -422,7 +449,23 @@ class Table:
         allow_inf: bool = False,
         maximum: float | None = None,
     ) -> float:
-        """The number ``key`` (``default`` if absent), checked against the keyword rules."""
+        """The number ``key`` (``default`` if absent), checked against the keyword rules.
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        default : float, optional
+            Value when absent; None: the field is required.
+        positive : bool, optional
+            Refuse values <= 0.
+        nonnegative : bool, optional
+            Refuse values < 0.
+        allow_inf : bool, optional
+            Accept +-inf (NaN never).
+        maximum : float, optional
+            Largest accepted value.
+        """
         if key not in self.data:
             if default is None:
                 raise self.error(key, "missing (a number is required)")
@@ -449,7 +492,17 @@ class Table:
     def numbers(
         self, key: str, length: int | Iterable[int] | None = None, default=None, **checks
     ) -> list[float]:
-        """The list of numbers ``key``, of ``length`` entries, each checked like :meth:`number`."""
+        """The list of numbers ``key``, of ``length`` entries, each checked like :meth:`number`.
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        length : int or iterable of int, optional
+            The accepted number of entries (one or several); None: any.
+        default : list of float, optional
+            Value when absent; None: the field is required.
+        """
         if key not in self.data:
             if default is None:
                 raise self.error(key, "missing (a list of numbers is required)")
@@ -464,7 +517,17 @@ class Table:
         return [self._check_number(f"{key}[{i}]", x, **_defaults(checks)) for i, x in enumerate(v)]
 
     def choice(self, key: str, allowed: Sequence[str], default: str | None = None) -> str:
-        """The string ``key``, one of ``allowed``."""
+        """The string ``key``, one of ``allowed``.
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        allowed : sequence of str
+            The accepted values.
+        default : str, optional
+            Value when absent; None: the field is required.
+        """
         v = self.data.get(key, default)
         if v is None:
             raise self.error(key, f"missing (one of {', '.join(allowed)})")
@@ -473,7 +536,15 @@ class Table:
         return str(v)
 
     def string(self, key: str, default: str | None = None) -> str:
-        """The string ``key`` (``default`` if absent)."""
+        """The string ``key`` (``default`` if absent).
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        default : str, optional
+            Value when absent; None: the field is required.
+        """
         v = self.data.get(key, default)
         if not isinstance(v, str):
             raise self.error(key, f"must be a string, got {v!r}")
@@ -509,14 +580,32 @@ class Table:
         return str(found) if is_path(value) else value
 
     def boolean(self, key: str, default: bool | None = None) -> bool:
-        """The boolean ``key`` (``default`` if absent)."""
+        """The boolean ``key`` (``default`` if absent).
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        default : bool, optional
+            Value when absent; None: the field is required.
+        """
         v = self.data.get(key, default)
         if not isinstance(v, bool):
             raise self.error(key, f"must be true or false, got {v!r}")
         return v
 
     def integer(self, key: str, default: int | None = None, *, minimum: int | None = None) -> int:
-        """The integer ``key`` (``default`` if absent), at least ``minimum``."""
+        """The integer ``key`` (``default`` if absent), at least ``minimum``.
+
+        Parameters
+        ----------
+        key : str
+            Field name in this table.
+        default : int, optional
+            Value when absent; None: the field is required.
+        minimum : int, optional
+            Smallest accepted value.
+        """
         v = self.data.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.error(key, f"must be an integer, got {v!r}")

@@ -159,7 +159,16 @@ class Experiment:
         ``controller.X`` is ``experiment.controller_overrides.X`` (e.g.
         ``controller.drive.amplitude``: the drive table of an ``open_loop`` controller,
         validated by the controller's loader as its own file's fields). An invalid value or
-        key an override set is ``--set``'s error, not the file's."""
+        key an override set is ``--set``'s error, not the file's.
+
+        Parameters
+        ----------
+        path_or_name : str or Path
+            An experiment TOML file, or a name in ``config/experiments``.
+        overrides : mapping of str to value, optional
+            Dotted field -> value (``{"experiment.rate_hz": 5000.0}`` [Hz],
+            ``{"experiment.duration": 0.5}`` [s], ``{"controller.u_limit": 5.0}``), as ``--set``.
+        """
         from piezoctl_core.overrides import blame_overrides
 
         overrides = {(CONTROLLER_OVERRIDES + k[len("controller."):]

@@ -86,6 +86,15 @@ def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any] | None
     """A copy of ``data`` with every ``dotted.key: value`` set (creating tables as needed;
     the validator then refuses keys the file format does not know).
 
+    Parameters
+    ----------
+    data : mapping
+        The file's content (not modified).
+    overrides : mapping or None
+        Dotted key -> value (``{"experiment.rate_hz": 5000.0}``).
+    path : str or Path, optional
+        The name errors give (default ``--set``).
+
     Raises
     ------
     ConfigError

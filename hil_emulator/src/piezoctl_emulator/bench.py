@@ -379,7 +379,20 @@ class EmulatedBench:
 
     def handle(self, msg_name: str, fields: dict[str, Any], seq: int,
                now: float) -> list[Reply]:
-        """One decoded message from the host -> the replies. Never raises on bad input."""
+        """One decoded message from the host -> the replies. Never raises on bad input.
+
+        Parameters
+        ----------
+        msg_name : str
+            Message name (``"VoltageCommand"``, ``"Heartbeat"``, ``"ParamSet"``, ...).
+        fields : dict
+            Its decoded fields (SI units).
+        seq : int
+            Its sequence number.
+        now : float
+            Wall time [s] since the session started (the real-time clock's and the
+            watchdog's time base).
+        """
         self._counters["messages"] += 1
         if self.clock == "realtime" and self._t0 is None and \
                 msg_name not in ("ParamGet", "ParamSet"):

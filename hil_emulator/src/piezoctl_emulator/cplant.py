@@ -134,6 +134,13 @@ class CPlant(PlantSettings):
     def step(self, V: float, F_m: float = 0.0) -> tuple[float, float, float, float]:
         """Advance one control period with ``V`` and ``F_m`` held (NaN/inf -> 0, counted).
 
+        Parameters
+        ----------
+        V : float
+            Amplifier output [V], held over the period.
+        F_m : float, optional
+            Disturbance force [N], held over the period.
+
         Returns
         -------
         tuple of float
@@ -144,7 +151,15 @@ class CPlant(PlantSettings):
         return (x[0], x[1], x[2], x[3])
 
     def run(self, V: np.ndarray, F_m: np.ndarray | None = None) -> np.ndarray:
-        """``len(V)`` periods in one C call; the states after each, shape (n, 4)."""
+        """``len(V)`` periods in one C call; the states after each, shape (n, 4).
+
+        Parameters
+        ----------
+        V : ndarray
+            Amplifier output [V] of each period.
+        F_m : ndarray, optional
+            Disturbance force [N] of each period (default 0).
+        """
         V = np.ascontiguousarray(V, dtype=np.float64)
         n = V.size
         out = np.empty((n, 4))

@@ -92,7 +92,17 @@ class CanTransport(_Base):
         self._seq.period = float(Ts)
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
-        """See :meth:`Transport.send`."""
+        """See :meth:`Transport.send`.
+
+        Parameters
+        ----------
+        msg : str
+            Message name of the protocol (``piezoctl_core.protocol``), e.g. ``"Heartbeat"``.
+        fields : dict
+            Field name -> value, in the message's SI units.
+        seq : int
+            Sequence number (16 bits on a byte link, 8 on CAN).
+        """
         self._send(msg, fields, seq)
 
     def _send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
@@ -109,7 +119,15 @@ class CanTransport(_Base):
         self._send("Heartbeat", self._heartbeat_fields(), self._hb_seq)
 
     def write_command(self, seq: int, voltage: float) -> None:
-        """See :meth:`Transport.write_command`."""
+        """See :meth:`Transport.write_command`.
+
+        Parameters
+        ----------
+        seq : int
+            Sequence number of the sample the command answers.
+        voltage : float
+            Amplifier command [V].
+        """
         # CAN signals are scaled integers: a non-finite command is sent as 0 V (the
         # controller never produces one; this is the last line of defence).
         v = voltage if math.isfinite(voltage) else 0.0

@@ -328,6 +328,18 @@ def load_controller(name_or_path: str | Path, Ts: float, precision: str = "f64",
 
     ``overrides`` (``use_fhat``, ``antiwindup``, ``u_limit``) are applied where the kind
     has them.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        Controller preset name (``config/controllers/``) or TOML file.
+    Ts : float
+        Control period [s] the law is discretized at.
+    precision : {"f64", "f32"}, optional
+        The C library the law runs in.
+    overrides : mapping, optional
+        ``use_fhat``, ``antiwindup``, ``u_limit`` [V], ... (an experiment's
+        ``controller_overrides``), applied where the kind has them.
     """
     path, kind = controller_kind(name_or_path)
     if kind != "open_loop" and "drive" in (overrides or {}):

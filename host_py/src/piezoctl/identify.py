@@ -84,7 +84,15 @@ def load_run(run_dir: str | Path) -> dict[str, np.ndarray]:
 
 
 def stop(D: np.ndarray, r: float) -> np.ndarray:
-    """Stop (elasto-slide) operator of width r on the sequence D, from the virgin state."""
+    """Stop (elasto-slide) operator of width r on the sequence D, from the virgin state.
+
+    Parameters
+    ----------
+    D : ndarray
+        Input sequence (e.g. charge [C]).
+    r : float
+        Operator width, in the unit of ``D``.
+    """
     out = np.empty_like(D)
     s, prev = 0.0, 0.0
     for i, d in enumerate(D):
@@ -95,7 +103,15 @@ def stop(D: np.ndarray, r: float) -> np.ndarray:
 
 
 def play(D: np.ndarray, r: float) -> np.ndarray:
-    """Play (backlash) operator of width r: D minus the stop operator."""
+    """Play (backlash) operator of width r: D minus the stop operator.
+
+    Parameters
+    ----------
+    D : ndarray
+        Input sequence (e.g. charge [C]).
+    r : float
+        Operator width, in the unit of ``D``.
+    """
     return D - stop(D, r)
 
 
@@ -104,6 +120,13 @@ def measured_loop(res: IdentResult, run: dict[str, np.ndarray]
     """The hysteresis element's voltage as the data give it: ``k2 Q + f(Q) = V - L Q'' -
     R Q' - (k3/phi) y`` with the fitted L, R, k3/phi, every signal processed as the fit
     processes it (amplifier lag, low-pass, central differences).
+
+    Parameters
+    ----------
+    res : IdentResult
+        The fit (:func:`fit_runs`).
+    run : dict of str to ndarray
+        A run's columns (:func:`load_run`).
 
     Returns
     -------
@@ -120,7 +143,15 @@ def measured_loop(res: IdentResult, run: dict[str, np.ndarray]
 
 
 def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
-    """``100 (1 - ||y - yhat|| / ||y - mean(y)||)``."""
+    """``100 (1 - ||y - yhat|| / ||y - mean(y)||)``.
+
+    Parameters
+    ----------
+    y : ndarray
+        Measured signal.
+    yhat : ndarray
+        Model output, same shape.
+    """
     return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / np.linalg.norm(y - np.mean(y))))
 
 

@@ -95,6 +95,13 @@ def onsets(log: Mapping[str, np.ndarray], exp: Any = None) -> dict[str, float]:
 
     From the experiment when given (its reference ``t0``, its disturbance ``t0``), else
     from the log (the first sample where ``r`` or a finite ``F_m`` leaves its first value).
+
+    Parameters
+    ----------
+    log : mapping of str to ndarray
+        The log's columns (``t`` [s], ``r`` [m], ``F_m``).
+    exp : Experiment, optional
+        The experiment the log is of.
     """
     ev: dict[str, float] = {}
     if exp is not None:
@@ -171,7 +178,15 @@ METRIC_ROWS = (("peak |u|", "peak_abs_u_V", 1.0, "V", ".3f"),
 
 def metric_value(m: Mapping[str, Any], key: str) -> str | None:
     """The metric ``key`` of ``m`` formatted as in the figures (scaled to the unit of
-    :data:`METRIC_ROWS`, without the unit), or None when absent or not finite."""
+    :data:`METRIC_ROWS`, without the unit), or None when absent or not finite.
+
+    Parameters
+    ----------
+    m : mapping
+        Metrics (``metrics.json``'s numbers).
+    key : str
+        A metric name of :data:`METRIC_ROWS`, e.g. ``"peak_abs_u_V"``.
+    """
     for _label, k, scale, _unit, fmt in METRIC_ROWS:
         if k == key:
             v = m.get(key)
@@ -197,7 +212,17 @@ def _metrics_text(m: Mapping[str, Any]) -> str:
 def mark_onsets(axes: Sequence[Axes], ev: Mapping[str, float], label_ax: Axes | None) -> None:
     """Mark the events ``ev`` (:func:`onsets`) on every axes of ``axes`` with a dotted
     line (the disturbance's ``gid="onset"``, the reference's ``gid="reference_onset"``)
-    and name them, with their time, above ``label_ax`` (None: no names)."""
+    and name them, with their time, above ``label_ax`` (None: no names).
+
+    Parameters
+    ----------
+    axes : sequence of Axes
+        The axes to mark.
+    ev : mapping of str to float
+        Event name -> time [s] (:func:`onsets`).
+    label_ax : Axes or None
+        The axes above which the names are written (None: no names).
+    """
     for name, t_on in ev.items():
         for a in axes:
             a.axvline(t_on, color="C4" if name == "disturbance" else "0.5", ls=":", lw=1,
@@ -214,7 +239,19 @@ def mark_gaps(axes: Sequence[Axes], gaps: Sequence[tuple[int, int]], Ts: float,
               label_ax: Axes | None) -> None:
     """Shade the missed samples ``gaps`` ((first sample, length), the longest
     :data:`MAX_GAP_MARKS`) on every axes of ``axes`` (``gid="gap"``) and count them above
-    ``label_ax``."""
+    ``label_ax``.
+
+    Parameters
+    ----------
+    axes : sequence of Axes
+        The axes to shade.
+    gaps : sequence of (int, int)
+        (first sample, number of samples) of each gap.
+    Ts : float
+        Control period [s] (sample -> time).
+    label_ax : Axes or None
+        The axes above which the count is written (None: not written).
+    """
     shown = sorted(gaps, key=lambda g: -g[1])[:MAX_GAP_MARKS]
     for k0, length in shown:
         for a in axes:
@@ -368,7 +405,33 @@ def plot_run(log: Mapping[str, np.ndarray], path: str | Path, title: str = "",
              u_limit: float | None = None, *, exp: Any = None, subtitle: str = "",
              metrics: Mapping[str, Any] | None = None, show_disturbance: bool = True,
              gaps: Sequence[tuple[int, int]] = (), Ts: float | None = None) -> Path:
-    """Draw :func:`run_figure` to ``path`` (PNG) and close it."""
+    """Draw :func:`run_figure` to ``path`` (PNG) and close it.
+
+    Parameters
+    ----------
+    log : mapping of str to ndarray
+        The log's columns in SI units (``t, r, y, u``, ...; :func:`piezoctl.recorder.read_log`).
+    path : str or Path
+        The PNG to write.
+    title : str, optional
+        First title line (e.g. :func:`run_title`).
+    u_limit : float, optional
+        The controller's output limit [V], drawn on the voltage axis.
+    exp : Experiment, optional
+        The experiment (its onsets are marked, :func:`onsets`; F_m on a bench).
+    subtitle : str, optional
+        Second title line (e.g. :func:`wire_subtitle`).
+    metrics : mapping, optional
+        Metrics to print beside the plots (``metrics.json``'s numbers).
+    show_disturbance : bool, optional
+        False: the experiment's disturbance is not marked (a run over a wire: the bench
+        applies its own, which the host does not know).
+    gaps : sequence of (int, int), optional
+        Missed samples (first sample, length) to shade
+        (:func:`piezoctl.verdict.sample_loss`).
+    Ts : float, optional
+        Control period [s] (needed with ``gaps``).
+    """
     fig = run_figure(log, title, u_limit, exp=exp, subtitle=subtitle, metrics=metrics,
                      show_disturbance=show_disturbance, gaps=gaps, Ts=Ts)
     path = Path(path)
@@ -385,7 +448,21 @@ def run_title(exp: Any) -> str:
 
 def wire_subtitle(transport: str, bench: str | None, observer: str | None, clock: str,
                   remote: str | None = None) -> str:
-    """The second title line of a wire run: transport, bench preset, observer, clock."""
+    """The second title line of a wire run: transport, bench preset, observer, clock.
+
+    Parameters
+    ----------
+    transport : str
+        The transport spec (``inproc``, ``serial:...``, ``can:...``).
+    bench : str or None
+        The bench preset (``--bench``), None when not known.
+    observer : str or None
+        The observer preset.
+    clock : str
+        ``"lockstep"`` or ``"realtime"``.
+    remote : str, optional
+        The remote stepper's spec (``--remote``), when the law ran there.
+    """
     parts = [f"via {transport}", f"bench {bench or 'unknown'}",
              f"observer {observer or 'none'}" if remote is None else f"controller on {remote}",
              f"clock {clock}"]
@@ -406,6 +483,13 @@ def corner_verdict(c: Any, res: Any = None) -> str:
     ``stable``), else the corner's own ``verdict``; else: unstable when the linearized loop
     is or the nonlinear run ends at the rails, not settled when it ends off the rails with
     an error above the tolerance.
+
+    Parameters
+    ----------
+    c : Corner or ChainCorner
+        One corner of a robustness result.
+    res : RobustResult or ChainResult, optional
+        The result the corner belongs to (its ``verdict(c)``, when it has one).
     """
     judge = getattr(res, "verdict", None)
     if callable(judge):
@@ -428,7 +512,15 @@ def corner_verdict(c: Any, res: Any = None) -> str:
 def parameter_influence(corners: Sequence[Any], res: Any = None
                         ) -> dict[str, tuple[float, float]]:
     """Per parameter: (share of unstable corners at its −rel side minus at its +rel side,
-    mean spectral radius at −rel minus at +rel). Large magnitudes: the parameter matters."""
+    mean spectral radius at −rel minus at +rel). Large magnitudes: the parameter matters.
+
+    Parameters
+    ----------
+    corners : sequence of Corner
+        The corners of the ±rel box (each with its ``factors``).
+    res : RobustResult, optional
+        The result the corners belong to (its verdicts, when it has them).
+    """
     unst = np.array([corner_verdict(c, res) == "unstable" for c in corners])
     rho = np.array([c.spectral_radius for c in corners])
     out = {}
@@ -450,6 +542,14 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
     :func:`parameter_influence`), the cells inside them the other six; colour = verdict
     (unstable and not settled told apart). Right: the spectral radius against the first
     parameter's factor, and the share of bad corners at −rel / +rel of each parameter.
+
+    Parameters
+    ----------
+    res : RobustResult or ChainResult
+        The analysis.
+    axes : sequence of str, optional
+        The two parameters of the map (default: the two with the largest
+        :func:`parameter_influence`).
     """
     corners = res.corners
     params = list(corners[0].factors)
@@ -527,7 +627,17 @@ def robust_figure(res: Any, axes: Sequence[str] | None = None) -> Figure:
 
 
 def plot_robust(res: Any, path: str | Path, axes: Sequence[str] | None = None) -> Path:
-    """Draw :func:`robust_figure` to ``path`` and close it."""
+    """Draw :func:`robust_figure` to ``path`` and close it.
+
+    Parameters
+    ----------
+    res : RobustResult or ChainResult
+        The analysis (:func:`piezoctl.robust.analyse`, :func:`piezoctl.robust_chain.check_chain`).
+    path : str or Path
+        The PNG to write.
+    axes : sequence of str, optional
+        The two parameters of the map (default: the two that matter most).
+    """
     fig = robust_figure(res, axes)
     path = Path(path)
     fig.savefig(path, dpi=100)

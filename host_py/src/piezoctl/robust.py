@@ -124,7 +124,20 @@ def controller_jacobian(ctrl_factory: Callable[[], Controller], eps: Sequence[fl
 
     The ICSMC's switching gain grows with the state and the reference (eqs. 22-24:
     ``k_i x_i^2 + ... + g_r r``), so its loop gain at a tracking operating point is higher
-    than at the origin."""
+    than at the origin.
+
+    Parameters
+    ----------
+    ctrl_factory : callable
+        ``ctrl_factory() -> Controller``, a fresh controller per evaluation.
+    eps : sequence of float, optional
+        Central-difference steps of the four states [m, m/s, C, A]; default
+        ``(1e-9, 1e-7, 1e-12, 1e-10)``.
+    x_op : sequence of float, optional
+        Operating state (default the origin).
+    r_op : float, optional
+        Reference at the operating point [m].
+    """
     eps = eps or (1e-9, 1e-7, 1e-12, 1e-10)
     x_op = [0.0] * 4 if x_op is None else [float(v) for v in x_op]
     z_op = 0.0
@@ -151,7 +164,15 @@ def controller_jacobian(ctrl_factory: Callable[[], Controller], eps: Sequence[fl
 
 def equilibrium_state(params: Any, r: float) -> list[float]:
     """The plant's rest state with the tip at ``r`` (eq. 8a at rest, hysteresis left out):
-    ``q = r / phi_l``, ``Q = -k q / k1``, no velocity, no current."""
+    ``q = r / phi_l``, ``Q = -k q / k1``, no velocity, no current.
+
+    Parameters
+    ----------
+    params : PlantParams
+        The plant (``phi_l``, ``k``, ``k1``).
+    r : float
+        Tip position [m].
+    """
     q = r / params.phi_l
     return [q, 0.0, -params.k * q / params.k1, 0.0]
 
@@ -159,7 +180,17 @@ def equilibrium_state(params: Any, r: float) -> list[float]:
 def operating_jacobians(ctrl_factory: Callable[[], Controller], params: Any,
                         levels: Sequence[float] = ()) -> list[tuple[float, np.ndarray, float]]:
     """``(r, Jx, Jz)`` at the origin and at the rest state of each reference level in
-    ``levels`` (:func:`equilibrium_state` of ``params``, the nominal plant)."""
+    ``levels`` (:func:`equilibrium_state` of ``params``, the nominal plant).
+
+    Parameters
+    ----------
+    ctrl_factory : callable
+        ``ctrl_factory() -> Controller``, a fresh controller per evaluation.
+    params : PlantParams
+        The nominal plant of the rest states.
+    levels : sequence of float, optional
+        Reference levels [m] besides the origin.
+    """
     out = [(0.0, *controller_jacobian(ctrl_factory))]
     for r in levels:
         if r:
@@ -173,7 +204,23 @@ def closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float,
     """Discrete closed loop with ZOH on u: 5x5 in [x_k, z_{k-1}] when the command acts in
     its own period (``delay`` 0); with a command delay of ``delay`` whole periods,
     (5 + delay) square in [x_k, z_{k-1}, u_{k-1}, ..., u_{k-delay}], the plant driven by
-    u_{k-delay} and u_k = Jx x_k + Jz z_{k-1} entering the queue."""
+    u_{k-delay} and u_k = Jx x_k + Jz z_{k-1} entering the queue.
+
+    Parameters
+    ----------
+    A, B : ndarray
+        Continuous plant matrices (4x4, 4) of eq. (10) in x = [q, qdot, Q, Qdot].
+    Ts : float
+        Control period [s] (zero-order hold on u).
+    phi_l : float
+        Tip displacement per modal coordinate, y = phi_l q [m/m].
+    Jx : ndarray
+        d u / d x of the controller, shape (4,) [V per state unit].
+    Jz : float
+        d u / d z_prev, the integral state's gain.
+    delay : int, optional
+        Whole periods of command delay.
+    """
     n = A.shape[0]
     d = int(delay)
     if d < 0:
@@ -229,7 +276,39 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
     linearized loop (:func:`closed_loop_matrix`) and in the nonlinear runs (the
     experiment's ``command_delay``). ``levels``: reference levels [m] at whose rest state
     (of the nominal plant) the controller is linearized too, besides the origin
-    (:func:`operating_jacobians`); a corner's spectral radius is the largest over them."""
+    (:func:`operating_jacobians`); a corner's spectral radius is the largest over them.
+
+    Parameters
+    ----------
+    controller : str or Path
+        Controller preset name or TOML file.
+    plant_preset : str
+        Plant preset (or file) whose coefficients span the box.
+    rel : float or mapping of str to float, optional
+        Relative half-width of the box: one for every coefficient (0.10: ±10 %) or one per
+        coefficient name (``{"k": 0.1}``; the others fixed), :func:`box_corners`.
+    rate_hz : float, optional
+        Control rate [Hz] of the linearized loop and the runs.
+    experiment : Experiment, optional
+        The nonlinear run of every corner; default the paper's 10 um step
+        (:func:`piezoctl.robust_chain.step_experiment`).
+    nonlinear : bool, optional
+        Also simulate every corner (stable, saturated, settled); False: the linearized
+        spectral radius only.
+    settle_tol : float, optional
+        Settled: max |r - y| over the last 10 % of the run below this fraction of the step.
+    progress : callable, optional
+        ``progress(done, total)`` after each corner.
+    engine : {"c", "python"}, optional
+        Engine of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its default, C).
+    delay : int, optional
+        Whole periods of command delay, in the linearized loop (:func:`closed_loop_matrix`)
+        and in the nonlinear runs (the experiment's ``command_delay``).
+    levels : sequence of float, optional
+        Reference levels [m] at whose rest state (of the nominal plant) the controller is
+        linearized too, besides the origin (:func:`operating_jacobians`); a corner's
+        spectral radius is the largest over them.
+    """
     from piezoctl_emulator.presets import load_plant
 
     from piezoctl.sim import build_controller, simulate
@@ -277,7 +356,15 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
 
 def plot_robust(res: RobustResult, path: str | Path) -> Path:
     """``robust.png``: the corners against the parameters that matter
-    (:func:`piezoctl.plots.robust_figure`)."""
+    (:func:`piezoctl.plots.robust_figure`).
+
+    Parameters
+    ----------
+    res : RobustResult
+        The analysis (:func:`analyse`).
+    path : str or Path
+        The PNG to write.
+    """
     from piezoctl.plots import plot_robust as _plot
 
     return _plot(res, path)

@@ -218,7 +218,21 @@ class ChainResult:
 def step_experiment(plant: str, rate_hz: float = 1e4, duration_s: float = 1.0,
                     delay: int = 0, observer: str = "paper_kalman") -> Any:
     """The nonlinear run of every corner: the paper's 10 um step at 0.1 s, no disturbance
-    (``paper_step_disturbance`` with the disturbance off, as ``piezoctl robust``)."""
+    (``paper_step_disturbance`` with the disturbance off, as ``piezoctl robust``).
+
+    Parameters
+    ----------
+    plant : str
+        Plant preset (or file) of the run.
+    rate_hz : float, optional
+        Control rate [Hz].
+    duration_s : float, optional
+        Run length [s].
+    delay : int, optional
+        Whole periods of command delay (``[emulator] command_delay``).
+    observer : str, optional
+        Observer preset of the run.
+    """
     from piezoctl_core.experiment import Experiment
 
     return Experiment.load("paper_step_disturbance", {
@@ -234,6 +248,17 @@ def observer_jacobian(obs_factory: Callable[[], Any], x_op: Sequence[float],
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One correct + predict of the C observer, linearized by central differences at the
     prior ``x_op``, the readings ``y_op`` and the command ``u_op``.
+
+    Parameters
+    ----------
+    obs_factory : callable
+        ``obs_factory() -> observer``, a fresh C observer per evaluation.
+    x_op : sequence of float
+        The prior estimate [q, qdot, Q, Qdot] of the operating point.
+    y_op : sequence of float
+        The readings [tip m, charge C, current A].
+    u_op : float
+        The command [V].
 
     Returns
     -------

@@ -48,7 +48,15 @@ LOCKSTEP_LINK_TIMEOUT_S = 5.0
 
 
 class Stop(Exception):
-    """Ends the loop: ``code`` is the exit code, ``reason`` says why."""
+    """Ends the loop: ``code`` is the exit code, ``reason`` says why.
+
+    Parameters
+    ----------
+    code : int
+        Exit code of the run (``EXIT_*``).
+    reason : str
+        Why it stopped, one line.
+    """
 
     def __init__(self, code: int, reason: str) -> None:
         super().__init__(reason)
@@ -68,7 +76,15 @@ class RunResult:
 
 
 def check_measurement(m: Measurement, k: int) -> None:
-    """Raise :class:`Stop` for a sample the controller must not act on."""
+    """Raise :class:`Stop` for a sample the controller must not act on.
+
+    Parameters
+    ----------
+    m : Measurement
+        The sample as received.
+    k : int
+        Its sample index.
+    """
     vals = {"tip_displacement": m.tip, "charge": m.charge, "current": m.current}
     for name, v in vals.items():
         if not math.isfinite(v):
@@ -92,7 +108,21 @@ class RemoteStepper(Protocol):
     u_limit: float
 
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
-        """The command for sample ``k`` from the target's own estimate."""
+        """The command for sample ``k`` from the target's own estimate.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        tip : float
+            Measured tip displacement [m].
+        charge : float
+            Measured charge [C].
+        current : float
+            Measured current [A].
+        r : float
+            Reference [m].
+        """
         ...
 
     def close(self) -> None:
@@ -114,20 +144,55 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                    **c_loop_options: Any) -> RunResult:
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
-    With ``remote`` the control step (observer + controller) runs on the remote stepper
-    (e.g. the firmware); the host still checks every sample, logs and keeps the safety.
+    Before sample 0 and before anything is written, the bench's rate, clock mode and
+    protocol version are checked against the run (:func:`piezoctl.bench_check.check_bench`
+    raises :class:`~piezoctl.bench_check.BenchMismatch`, exit 2 or 3).
 
-    ``loop``: ``"c"`` runs every per-sample operation in the C loop of
-    :mod:`piezoctl.rtloop` (a transport with a file descriptor: serial, pty, TCP);
-    ``"python"`` the reference loop below; ``"auto"`` (default) C where it can run, else
-    Python (CAN, inproc, a remote stepper). ``rt_priority`` / ``lock_memory`` (C loop):
-    SCHED_FIFO priority and mlockall; default 80 / True in real time, off in lockstep.
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment (controller, reference, duration [s], rate [Hz]).
+    transport : Transport
+        The link to the bench (:func:`piezoctl.transport.open_transport`,
+        :class:`~piezoctl.transport.InprocTransport`, ``SerialTransport``, ``CanTransport``).
+    out_dir : str or Path
+        Folder for ``log.csv``, ``metrics.json`` and ``plot.png`` (created).
+    observer : str
+        Observer preset name or TOML file (``config/observers/``), e.g. ``"paper_kalman"``.
+    clock : {"lockstep", "realtime"}, optional
+        Lockstep: the bench advances one period per command; realtime: paced by the wall
+        clock.
+    read_timeout : float, optional
+        Seconds to wait for a measurement before the link is declared lost (default: the
+        clock mode's).
+    ramp_steps : int, optional
+        Control periods of the ramp to 0 V after a fault or a stop.
+    progress : bool, optional
+        A progress bar on stderr.
+    remote : RemoteStepper, optional
+        Runs the control step (observer + controller) remotely, e.g. on the firmware; the
+        host still checks every sample, logs and keeps the safety.
+    loop : {"auto", "c", "python"}, optional
+        ``"c"``: every per-sample operation in the C loop of :mod:`piezoctl.rtloop` (a
+        transport with a file descriptor: serial, pty, TCP); ``"python"``: the reference
+        loop; ``"auto"`` (default): C where it can run, else Python (CAN, inproc, a remote
+        stepper).
+    rt_priority : int, optional
+        SCHED_FIFO priority of the C loop; default 80 in real time, off in lockstep.
+    lock_memory : bool, optional
+        mlockall for the C loop; default True in real time, False in lockstep.
+    log_options : piezoctl.logfiles.LogOptions, optional
+        Formats, channels, decimation and live feed of the files.
+    bench_info : dict, optional
+        What the bench said at connect (:func:`piezoctl.bench_check.query_bench`); None:
+        asked here.
+    **c_loop_options
+        Passed to the C loop (:mod:`piezoctl.rtloop`).
 
-    ``bench_info``: what the bench said at connect (:func:`piezoctl.bench_check.query_bench`);
-    None: asked here. Before sample 0 and before anything is written, the bench's rate,
-    clock mode and protocol version are checked against the run
-    (:func:`piezoctl.bench_check.check_bench` raises
-    :class:`~piezoctl.bench_check.BenchMismatch`, exit 2 or 3).
+    Returns
+    -------
+    RunResult
+        Exit code (the codes of ``piezoctl run``), reason, steps done, metrics, log.
     """
     from piezoctl.bench_check import bench_summary, check_bench, query_bench
     from piezoctl.observer import load_observer
@@ -415,7 +480,17 @@ def _ramp_to_zero(transport: Transport, k: int, u: float, steps: int, Ts: float,
 
 
 def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str, float]:
-    """Period, jitter and latency statistics of a run (wall clock)."""
+    """Period, jitter and latency statistics of a run (wall clock).
+
+    Parameters
+    ----------
+    data : dict of str to ndarray
+        The run's ``t_wall`` [s] and ``latency`` [s] columns.
+    Ts : float
+        Control period [s].
+    clock : str
+        ``"lockstep"`` or ``"realtime"`` (deadline misses are counted in real time).
+    """
     tw, lat = data["t_wall"], data["latency"]
     period = np.diff(tw) if tw.size > 1 else np.array([math.nan])
     res = {

@@ -123,30 +123,49 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
     to ``out_dir`` when given.
 
-    ``plant`` = ``(PlantParams, MRCModel | None)`` replaces the experiment's plant preset
-    (robustness analysis runs the same experiment on perturbed plants). ``perturb(k)``
-    adds to the measurements (tip, Q, dQ/dt) the observer sees at sample k (sensitivity
-    analysis, e.g. the impulse response from a measurement channel).
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment (:meth:`piezoctl_core.experiment.Experiment.load`): plant,
+        controller, reference, duration [s], rate [Hz].
+    out_dir : str or Path, optional
+        Folder for ``log.csv``, ``metrics.json`` and ``plot.png`` (created); None: nothing
+        written, the result holds the log and metrics.
+    progress : bool, optional
+        A progress bar on stderr.
+    controller_factory : callable, optional
+        ``factory(exp) -> Controller``; default :func:`build_controller` (the experiment's
+        preset with its overrides). A controller the C loop does not know (a Python one of
+        another kind) runs on the Python engine.
+    plant : tuple, optional
+        ``(PlantParams, MRCModel | None)`` replacing the experiment's plant preset
+        (robustness analysis runs the same experiment on perturbed plants).
+    perturb : callable, optional
+        ``perturb(k) -> (d_tip [m], d_Q [C], d_Qdot [A])`` added to the measurements the
+        observer sees at sample k (sensitivity analysis, e.g. the impulse response from a
+        measurement channel).
+    engine : {"c", "python"}, optional
+        ``"c"``: the whole loop in C (:mod:`piezoctl.batch`); ``"python"``: the reference
+        loop (the same log); None: the default (``"c"``, see :func:`set_default_engine`).
+    log_options : piezoctl.logfiles.LogOptions, optional
+        Formats, channels, decimation and live feed of the files in ``out_dir``.
+    stop_on_interrupt : bool, optional
+        True: a KeyboardInterrupt (Ctrl-C, or SIGTERM / SIGHUP under
+        :func:`piezoctl.signals.handled`) ends the run as its end would: the samples done
+        are the log, metrics.json (with ``exit_code``, ``reason``, ``samples_planned``) and
+        the plot are written, and the result's ``stopped`` is the signal's exit code.
+        False (default): the log is closed with the samples done and the interrupt
+        propagates.
+    devices : piezoctl_emulator.devices.DeviceConfig, optional
+        The bench's devices in the loop (the observer reads its sensors, the plant gets
+        its amplifier's output: the readings of ``run --transport inproc --bench`` in
+        lockstep, :func:`piezoctl.batch.run_batch`); needs an observer (``exp.observer``)
+        and the C engine. The log's ``y`` stays the true tip.
 
-    ``engine``: ``"c"`` (the whole loop in C, :mod:`piezoctl.batch`) or ``"python"`` (the
-    reference loop); None: the default (``"c"``, see :func:`set_default_engine`). A
-    controller the C loop does not know (a Python ``controller_factory``
-    of another kind) runs on the Python engine.
-
-    ``log_options``: a :class:`piezoctl.logfiles.LogOptions` (formats, channels,
-    decimation, live feed) for the files in ``out_dir``.
-
-    ``devices``: a :class:`piezoctl_emulator.devices.DeviceConfig`: the bench's devices in
-    the loop (the observer reads its sensors, the plant gets its amplifier's output; the
-    readings of ``run --transport inproc --bench`` in lockstep, :func:`piezoctl.batch.run_batch`);
-    needs an observer (``exp.observer``) and the C engine. The log's ``y`` stays the true
-    tip.
-
-    ``stop_on_interrupt``: a KeyboardInterrupt (Ctrl-C, or SIGTERM / SIGHUP under
-    :func:`piezoctl.signals.handled`) ends the run as its end would: the samples done are
-    the log, metrics.json (with ``exit_code``, ``reason``, ``samples_planned``) and the plot
-    are written, and the result's ``stopped`` is the signal's exit code. False (default):
-    the log is closed with the samples done and the interrupt propagates.
+    Returns
+    -------
+    SimResult
+        The log by column (SI units), the metrics, the folder written and the wall time.
     """
     from piezoctl.batch import ENGINES
 

@@ -61,6 +61,15 @@ class TargetError(PiezoctlError, RuntimeError):
 class TargetFault(TargetError):
     """The target latched a fault during a run (the message says which, in words).
 
+    Parameters
+    ----------
+    message : str
+        The fault in words (:func:`describe_fault`).
+    exit_code : int
+        The exit code of the command (:func:`fault_exit_code`).
+    run : TargetRun, optional
+        What was recorded up to the fault.
+
     Attributes
     ----------
     exit_code : int
@@ -243,7 +252,19 @@ def _sampled_wave(exp: Any) -> tuple[dict[str, float], list[float]]:
 
 def table_wave(values: list[float], rate_div: int = 1, repeat: int = 1,
                delay: int = 0) -> tuple[dict[str, float], list[float]]:
-    """Wave parameters for an uploaded table played ``repeat`` times (amplitude 1)."""
+    """Wave parameters for an uploaded table played ``repeat`` times (amplitude 1).
+
+    Parameters
+    ----------
+    values : list of float
+        The table, one point per played sample [m].
+    rate_div : int, optional
+        Samples per table point.
+    repeat : int, optional
+        Times the table is played (0: forever).
+    delay : int, optional
+        Samples before the table starts.
+    """
     return ({"WAVE_KIND": WAVE_KINDS["table"], "WAVE_AMPLITUDE": 1.0, "WAVE_OFFSET": 0.0,
              "WAVE_RATE_DIV": rate_div, "WAVE_REPEAT": repeat, "WAVE_TRIGGER": 0,
              "WAVE_DELAY": delay, "WAVE_TABLE_LEN": len(values)}, list(values))
@@ -252,7 +273,24 @@ def table_wave(values: list[float], rate_div: int = 1, repeat: int = 1,
 def recorder_config(channels: tuple[str, ...] = DEFAULT_CHANNELS, rate_div: int = 1,
                     trigger: str = "wave", length: int = 0, thresh_channel: str = "y",
                     threshold: float = 0.0) -> dict[str, float]:
-    """Recorder parameters (``REC_*`` names)."""
+    """Recorder parameters (``REC_*`` names).
+
+    Parameters
+    ----------
+    channels : tuple of str, optional
+        Recorded channels, names of :data:`CHANNELS` (default: every column of log.csv).
+    rate_div : int, optional
+        Record every ``rate_div``-th sample.
+    trigger : {"wave", "threshold", "host"}, optional
+        Start at the wave's start, when ``thresh_channel`` crosses ``threshold``, or on the
+        host's trigger command.
+    length : int, optional
+        Records to take, then the stream ends; 0: until stopped.
+    thresh_channel : str, optional
+        Channel of the threshold trigger.
+    threshold : float, optional
+        Level of the threshold trigger, in the channel's SI unit.
+    """
     bad = [c for c in channels if c not in CHANNELS]
     if bad or not channels:
         raise ValueError(f"recorder channels {bad or channels!r}: choose from {', '.join(CHANNELS)}")
@@ -268,6 +306,18 @@ class Target(FirmwareStepper):
 
     Records (``RecorderRecord``) and Faults arriving while waiting for an answer are kept
     in :attr:`records` / :attr:`faults`; nothing is dropped.
+
+    Parameters
+    ----------
+    url : str
+        pyserial URL of the firmware's UART: ``socket://127.0.0.1:PORT`` (QEMU),
+        ``/dev/ttyACM0`` (a board).
+    baudrate : int, optional
+        UART rate [bit/s].
+    timeout : float, optional
+        Answer timeout [s] of every request.
+    connect_timeout : float, optional
+        How long [s] to retry opening ``url`` (a QEMU still booting); 0: once.
     """
 
     _role = "the target"
@@ -324,7 +374,15 @@ class Target(FirmwareStepper):
         return self.get_param(self.pid(name))
 
     def set(self, name: str, value: float) -> float:
-        """ParamSet by name; the value read back must be the float32 of ``value``."""
+        """ParamSet by name; the value read back must be the float32 of ``value``.
+
+        Parameters
+        ----------
+        name : str
+            Parameter name (``PARAM_*`` of the firmware without the prefix, e.g. ``"WAVE_KIND"``).
+        value : float
+            The value, in the parameter's SI unit.
+        """
         got = self.set_param(self.pid(name), float(value))
         if got != _f32(value):
             raise TargetError(f"{name}: wrote {value!r}, target holds {got!r}")
@@ -408,6 +466,15 @@ class Target(FirmwareStepper):
         for :attr:`timeout` (the answer timeout) after the Fault frame (e.g. the ramp of a
         ``LINK_LOST``, a recorder past its length). Check :meth:`fault_seen` after.
 
+        Parameters
+        ----------
+        n : int
+            Records expected (the recorder's length).
+        timeout : float
+            Longest wall time [s] without a new record.
+        on_progress : callable, optional
+            ``on_progress(records_so_far)`` after each batch of records.
+
         Raises
         ------
         TargetError
@@ -462,7 +529,18 @@ class Target(FirmwareStepper):
 
 
 def open_target(spec: str, timeout: float = 2.0, connect_timeout: float = 0.0) -> Target:
-    """``URL[@BAUD]`` (or ``firmware:URL[@BAUD]``) -> a :class:`Target` (Heartbeat checked)."""
+    """``URL[@BAUD]`` (or ``firmware:URL[@BAUD]``) -> a :class:`Target` (Heartbeat checked).
+
+    Parameters
+    ----------
+    spec : str
+        ``URL[@BAUD]`` or ``firmware:URL[@BAUD]``: ``socket://127.0.0.1:4321`` (``make
+        qemu-servo``), ``/dev/ttyACM0@2625000``.
+    timeout : float, optional
+        Answer timeout [s] of every request.
+    connect_timeout : float, optional
+        How long [s] to retry the connection (a QEMU still booting); 0: once.
+    """
     rest = spec.split(":", 1)[1] if spec.startswith("firmware:") else spec
     url, _, baud = rest.rpartition("@") if "@" in rest else (rest, "", "")
     t = Target(url, int(float(baud)) if baud else 2_625_000, timeout, connect_timeout)
@@ -497,7 +575,19 @@ class TargetRun:
 
 def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple[str, ...],
                    Ts: float, rate_div: int = 1) -> dict[str, np.ndarray]:
-    """Records -> the columns of log.csv (missing ones NaN; status as the integer)."""
+    """Records -> the columns of log.csv (missing ones NaN; status as the integer).
+
+    Parameters
+    ----------
+    records : list of (int, tuple of float)
+        ``(index, values)`` as received, values in the order of :data:`CHANNELS`.
+    channels : tuple of str
+        The recorded channels.
+    Ts : float
+        Control period [s].
+    rate_div : int, optional
+        The recorder's decimation (one record per ``rate_div`` samples).
+    """
     from piezoctl.recorder import COLUMNS
 
     order = [c for c in CHANNELS if c in channels]

@@ -72,13 +72,31 @@ class Transport(Protocol):
     replies: list[tuple[str, int, dict[str, Any]]]
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
-        """Send message ``msg`` with ``fields`` and sequence number ``seq``."""
+        """Send message ``msg`` with ``fields`` and sequence number ``seq``.
+
+        Parameters
+        ----------
+        msg : str
+            Message name of the protocol (``piezoctl_core.protocol``), e.g. ``"Heartbeat"``.
+        fields : dict
+            Field name -> value, in the message's SI units.
+        seq : int
+            Sequence number (16 bits on a byte link, 8 on CAN).
+        """
 
     def request_sample(self) -> None:
         """Ask the bench for the next sample (lockstep only; a no-op where the bench streams)."""
 
     def write_command(self, seq: int, voltage: float) -> None:
-        """Write the amplifier command ``voltage`` [V] for sample ``seq``."""
+        """Write the amplifier command ``voltage`` [V] for sample ``seq``.
+
+        Parameters
+        ----------
+        seq : int
+            Sequence number of the sample the command answers.
+        voltage : float
+            Amplifier command [V].
+        """
 
     def read_measurement(self, timeout: float) -> Measurement | None:
         """The next measurement, or None when none arrived within ``timeout`` seconds."""
@@ -212,7 +230,17 @@ class SerialTransport(_Base):
             raise LinkError(f"{self.name}: write failed: {exc}") from exc
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
-        """See :meth:`Transport.send`."""
+        """See :meth:`Transport.send`.
+
+        Parameters
+        ----------
+        msg : str
+            Message name of the protocol (``piezoctl_core.protocol``), e.g. ``"Heartbeat"``.
+        fields : dict
+            Field name -> value, in the message's SI units.
+        seq : int
+            Sequence number (16 bits on a byte link, 8 on CAN).
+        """
         self.write(encode_message(msg, fields, seq & 0xFFFF))
 
     def request_sample(self) -> None:
@@ -221,7 +249,15 @@ class SerialTransport(_Base):
         self.write(encode_message("Heartbeat", self._heartbeat_fields(), self._hb_seq))
 
     def write_command(self, seq: int, voltage: float) -> None:
-        """See :meth:`Transport.write_command`."""
+        """See :meth:`Transport.write_command`.
+
+        Parameters
+        ----------
+        seq : int
+            Sequence number of the sample the command answers.
+        voltage : float
+            Amplifier command [V].
+        """
         self.write(encode_message("VoltageCommand", {"voltage": voltage}, seq & 0xFFFF))
         self.counters.commands += 1
 
@@ -336,7 +372,17 @@ class InprocTransport(_Base):
         self._queue.extend(self._bench.handle(msg, fields, seq, time.monotonic() - self._t0))
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
-        """See :meth:`Transport.send`."""
+        """See :meth:`Transport.send`.
+
+        Parameters
+        ----------
+        msg : str
+            Message name of the protocol (``piezoctl_core.protocol``), e.g. ``"Heartbeat"``.
+        fields : dict
+            Field name -> value, in the message's SI units.
+        seq : int
+            Sequence number (16 bits on a byte link, 8 on CAN).
+        """
         self._deliver(msg, fields, seq)
 
     def request_sample(self) -> None:
@@ -345,7 +391,15 @@ class InprocTransport(_Base):
         self._deliver("Heartbeat", self._heartbeat_fields(), self._hb_seq)
 
     def write_command(self, seq: int, voltage: float) -> None:
-        """See :meth:`Transport.write_command`."""
+        """See :meth:`Transport.write_command`.
+
+        Parameters
+        ----------
+        seq : int
+            Sequence number of the sample the command answers.
+        voltage : float
+            Amplifier command [V].
+        """
         self._deliver("VoltageCommand", {"voltage": voltage}, seq)
         self.counters.commands += 1
 
@@ -370,7 +424,16 @@ class InprocTransport(_Base):
 
 
 def open_transport(spec: str, bench_factory: Any = None) -> Transport:
-    """A transport from its command-line spelling (see the module docstring)."""
+    """A transport from its command-line spelling (see the module docstring).
+
+    Parameters
+    ----------
+    spec : str
+        ``serial:PATH|URL[@BAUD]`` (baud default 921600), ``can`` (python-can's configured
+        interface), ``can:INTERFACE:CHANNEL[@BITRATE]`` (bit/s, default 1000000) or ``inproc``.
+    bench_factory : callable, optional
+        ``bench_factory() -> EmulatedBench``, the bench of ``inproc`` (required there).
+    """
     kind, _, rest = spec.partition(":")
     if kind == "serial" and rest:
         url, _, baud = rest.partition("@")

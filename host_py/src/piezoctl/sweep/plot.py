@@ -14,7 +14,17 @@ from piezoctl.sweep.spec import SweepSpec
 
 
 def plot_sweep(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, out: Path) -> list[Path]:
-    """``histograms.png`` (metrics) and ``unstable.png`` (the separating pair)."""
+    """``histograms.png`` (metrics) and ``unstable.png`` (the separating pair).
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        The sweep's rows (one per point, ``results.parquet``).
+    spec : SweepSpec
+        The sweep.
+    out : Path
+        The folder the PNGs are written to.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -46,7 +46,17 @@ def _controller_params(exp: Experiment, changes: Mapping[str, float]) -> tuple[A
 
 
 def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
-    """One row: the point's values, the linearised check and the nonlinear run's figures."""
+    """One row: the point's values, the linearised check and the nonlinear run's figures.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    point : mapping
+        The point (:func:`piezoctl.sweep.spec.points`): ``factors`` (coefficient name ->
+        factor of its nominal value) and ``grid`` (``plant.X`` / ``controller.X`` /
+        reference key -> value).
+    """
     from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
@@ -154,7 +164,15 @@ def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def evaluate_points(spec: SweepSpec, pts: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Rows for a chunk of points (one Dask task)."""
+    """Rows for a chunk of points (one Dask task).
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        The sweep.
+    pts : sequence of mapping
+        The chunk's points (see :func:`evaluate_point`).
+    """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):  # 5x5 matrices: BLAS threads only cost

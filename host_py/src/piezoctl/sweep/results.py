@@ -50,7 +50,17 @@ def _read_rows(paths: Iterable[Path]) -> list[dict[str, Any]]:
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion ``k/n`` (scipy's ``binomtest``)."""
+    """Wilson score interval of a binomial proportion ``k/n`` (scipy's ``binomtest``).
+
+    Parameters
+    ----------
+    k : int
+        Successes.
+    n : int
+        Trials.
+    confidence : float, optional
+        Confidence level of the interval.
+    """
     if n == 0:
         return (0.0, 1.0)
     from scipy.stats import binomtest
@@ -61,7 +71,17 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
 
 def summarize(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, wall_s: float | None
               ) -> dict[str, Any]:
-    """``summary.json``: counts, fractions with 95 % Wilson intervals, the worst points."""
+    """``summary.json``: counts, fractions with 95 % Wilson intervals, the worst points.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        The sweep's rows (one per point).
+    spec : SweepSpec
+        The sweep.
+    wall_s : float or None
+        Wall time of the sweep [s], recorded when given.
+    """
     n = len(rows)
     count = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     varied = [f"factor_{r.name}" for r in spec.random] + [k for k, _ in spec.grid]
@@ -96,7 +116,15 @@ def summarize(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, wall_s: float 
 def separating_pair(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]
                     ) -> tuple[str, str] | None:
     """The two columns whose linear discriminant (least squares on ±1 labels, standardised
-    features) best separates unstable from the other points; None with < 2 columns."""
+    features) best separates unstable from the other points; None with < 2 columns.
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        The sweep's rows (``status`` and the columns).
+    columns : sequence of str
+        Candidate columns (the varied factors).
+    """
     if len(columns) < 2:
         return None
     y = np.array([1.0 if r["status"] == "unstable" else -1.0 for r in rows])

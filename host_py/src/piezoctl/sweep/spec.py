@@ -99,6 +99,13 @@ def load_sweep(path_or_name: str | Path, overrides: dict[str, Any] | None = None
     """Read and check a sweep file (a path, or a name in ``config/sweeps``); ``overrides``
     (``--set sweep.n=200``) change its fields before the check.
 
+    Parameters
+    ----------
+    path_or_name : str or Path
+        A sweep TOML file, or a name in ``config/sweeps``.
+    overrides : dict, optional
+        Dotted field -> value (``{"sweep.n": 200}``), as ``--set``.
+
     Raises
     ------
     ConfigError
