@@ -9,8 +9,10 @@
 
 from __future__ import annotations
 
+import ast
 import re
 import subprocess
+from collections.abc import Collection
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -51,3 +53,115 @@ def test_every_controller_c_source_is_in_the_target_build(tmp_path) -> None:
     assert sources - compiled == set(), f"not in the target build: {sorted(sources - compiled)}"
     assert not any((CTRL / "src").glob("pz_rtloop*"))
     assert (ROOT / "host_py" / "csrc" / "pz_rtloop.c").exists()
+
+
+# --- Python: who imports whom ---------------------------------------------------------------
+
+HOST = ROOT / "host_py" / "src" / "piezoctl"
+TOOLS = sorted([*(ROOT / "controller_c" / "firmware" / "tools").glob("*.py"),
+                *(ROOT / "tools").glob("*.py")])
+
+
+def _imports(path: Path, package: str | None = None,
+             modules: Collection[str] = ()) -> list[tuple[int, str]]:
+    """(line, module) of every import in ``path``, module-level and inside functions alike;
+    a relative import is resolved against ``package`` (the module's package); ``modules``
+    names the submodules ``from PACKAGE import NAME`` may mean."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level and package:
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*parts, *([base] if base else [])])
+            # ``from piezoctl import signals`` imports the submodule piezoctl.signals (an arrow
+            # to it, not to the package); ``from piezoctl.x import f`` an arrow to piezoctl.x
+            out += [(node.lineno, f"{base}.{a.name}" if modules and f"{base}.{a.name}" in modules
+                     else base) for a in node.names]
+    return out
+
+
+def _host_modules() -> dict[str, Path]:
+    mods = {}
+    for f in sorted(HOST.rglob("*.py")):
+        rel = f.relative_to(HOST.parent).with_suffix("")
+        parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+        mods[".".join(parts)] = f
+    return mods
+
+
+def host_import_graph() -> dict[str, set[str]]:
+    """module -> the host modules it imports (an import of a package's name counts as one of
+    the package's ``__init__``, as Python runs it)."""
+    mods = _host_modules()
+    graph: dict[str, set[str]] = {}
+    for name, f in mods.items():
+        pkg = name if f.name == "__init__.py" else name.rpartition(".")[0]
+        graph[name] = {m for _, m in _imports(f, pkg, mods) if m in mods and m != name}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each as a
+    shortest cycle through its first module, so the message shows a path to break."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    out = []
+    for comp in comps:
+        inside, start = set(comp), comp[0]
+        prev: dict[str, str] = {}
+        todo, seen = [start], {start}
+        while todo:  # breadth first, back to start
+            v = todo.pop(0)
+            for w in sorted(graph[v] & inside):
+                if w == start:
+                    path = [v]
+                    while path[-1] != start:
+                        path.append(prev[path[-1]])
+                    out.append([start, *reversed(path[:-1]), start] if v != start
+                               else [start, start])
+                    todo = []
+                    break
+                if w not in seen:
+                    seen.add(w)
+                    prev[w] = v
+                    todo.append(w)
+    return out
+
+
+def test_host_has_no_import_loops() -> None:
+    graph = host_import_graph()
+    assert len(graph) > 50 and "piezoctl.runner" in graph["piezoctl.cli"] | {
+        m for ms in graph.values() for m in ms}
+    loops = _cycles(graph)
+    assert not loops, "import loops:\n" + "\n".join(" -> ".join(c) for c in loops)

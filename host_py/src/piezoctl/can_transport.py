@@ -10,7 +10,7 @@ import os
 import time
 from typing import Any
 
-from piezoctl.transport import LinkError, Measurement, _Base, _lock_device
+from piezoctl.transport_base import LinkError, Measurement, _Base, _lock_device
 
 
 class CanSeqUnwrapper:

@@ -27,6 +27,12 @@ from piezoctl.logfiles import open_recorder
 from piezoctl.metrics import compute_metrics
 from piezoctl.recorder import Recorder
 from piezoctl.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
+from piezoctl.sensor_limits import (  # noqa: F401 - also read as runner.X
+    CHARGE_RANGE_C,
+    CURRENT_RANGE_A,
+    DEVICE_FAULT_BITS,
+    TIP_RANGE_M,
+)
 from piezoctl.sim import OVERRIDES, Progress
 from piezoctl.transport import LinkError, Measurement, Transport
 
@@ -35,11 +41,6 @@ log = logging.getLogger("piezoctl.run")
 # exit codes (documented in `piezoctl run --help`)
 EXIT_OK, EXIT_CONFIG, EXIT_LINK, EXIT_SENSOR, EXIT_DEVICE, EXIT_INTERRUPT = 0, 2, 3, 4, 5, 130
 
-#: Sensor plausibility limits (the CAN signal ranges of the protocol are wider).
-TIP_RANGE_M = 1e-3
-CHARGE_RANGE_C = 1e-4
-CURRENT_RANGE_A = 1.6e-2
-DEVICE_FAULT_BITS = 0x1000 | 0x8000  # PZ_STATUS_WATCHDOG, PZ_STATUS_SENSOR_RANGE
 
 #: Lockstep dead-peer timeout [s] (wall clock, the only one in lockstep): long enough that a
 #: host or bench paused by a loaded machine (stalls of 1-2 s were seen on a shared 2-core VM)

@@ -452,7 +452,7 @@ class FrontEnd:
     def host(cls) -> FrontEnd:
         """The host's own plausibility ranges (:mod:`piezoctl.runner`: a reading beyond
         them stops ``run`` with a sensor fault)."""
-        from piezoctl.runner import CHARGE_RANGE_C, CURRENT_RANGE_A, TIP_RANGE_M
+        from piezoctl.sensor_limits import CHARGE_RANGE_C, CURRENT_RANGE_A, TIP_RANGE_M
 
         return cls("host", TIP_RANGE_M, CHARGE_RANGE_C, CURRENT_RANGE_A)
 
