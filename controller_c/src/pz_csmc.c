@@ -8,7 +8,7 @@
  * every static name here carries the csmc_ prefix. */
 uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
 {
-    if (p == 0) return PZ_FAULT_PARAM;
+    if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
                                p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
                                p->tau_bar,   p->tau_sup,   p->tau_inf,   p->delta_d,
@@ -35,7 +35,7 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
 
 uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_csmc_check_params(params))) {
         return inst->status;
     }
@@ -54,7 +54,7 @@ uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
 
 uint32_t pz_csmc_reset(pz_csmc_t *inst)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     inst->r_d = 0;
     inst->rdot_d = 0;
     inst->r_started = 0;

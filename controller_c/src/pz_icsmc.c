@@ -6,7 +6,7 @@
 
 uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
 {
-    if (p == 0) return PZ_FAULT_PARAM;
+    if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
                                p->beta_sup,  p->gamma_bar, p->gamma_sup, p->gamma_inf,
                                p->delta_d,   p->lambda,    p->u_limit};
@@ -50,7 +50,7 @@ static void icsmc_clear_ff(pz_icsmc_t *inst)
 
 uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     icsmc_clear_ff(inst);
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_icsmc_check_params(params))) {
         return inst->status;
@@ -101,8 +101,8 @@ static void icsmc_ff_coefficients(pz_real fx[4][5], pz_real fu[5], pz_real phi_l
 
 uint32_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
-    if (params == 0) {
+    if (inst == NULL) return PZ_FAULT_UNINIT;
+    if (params == NULL) {
         inst->magic = PZ_INIT_MAGIC;
         inst->status = PZ_FAULT_PARAM;
         return inst->status;
@@ -152,7 +152,7 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
     if (inst->status & PZ_FAULT_MASK) return pz_step_safe_output(out, inst->status, 0);
     const pz_icsmc_params_t *p = &inst->p;
     const int ff = inst->has_ff != 0u;
-    if (ff && rd != 0 && !pz_all_finite(rd, 4)) {
+    if (ff && rd != NULL && !pz_all_finite(rd, 4)) {
         /* the precedence of pz_istep_fault: a corrupted integral first */
         if (!pz_isfinite(inst->z_hi) || !pz_isfinite(inst->z_lo)) {
             inst->status |= PZ_FAULT_STATE;
@@ -202,14 +202,14 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
 
 uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
-    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, 0, out);
 }
 
 uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
                             pz_icsmc_output_t *out)
 {
-    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, &fhat, out);
 }
 
@@ -223,7 +223,7 @@ static inline void icsmc_ff_in(const pz_icsmc_ff_input_t *in, pz_icsmc_input_t *
 uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
                           pz_icsmc_ff_output_t *out)
 {
-    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     pz_icsmc_input_t base;
     icsmc_ff_in(in, &base);
     return icsmc_run(inst, &base, in->rd, 0, out);
@@ -232,7 +232,7 @@ uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
 uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
                                pz_real fhat, pz_icsmc_ff_output_t *out)
 {
-    if (PZ_STEP_LATCHED(inst) == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     pz_icsmc_input_t base;
     icsmc_ff_in(in, &base);
     return icsmc_run(inst, &base, in->rd, &fhat, out);

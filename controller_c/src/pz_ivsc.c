@@ -8,7 +8,7 @@
  * every static name here carries the ivsc_ prefix. */
 uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
 {
-    if (p == 0) return PZ_FAULT_PARAM;
+    if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->cb_bar, p->eta, p->xi0, p->xi1, p->u_limit};
     if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
         !pz_all_finite(p->c, 5) || !pz_all_finite(p->alpha_eq, 4)) {
@@ -25,7 +25,7 @@ uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
 
 uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_ivsc_check_params(params))) {
         return inst->status;
     }

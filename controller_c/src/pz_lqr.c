@@ -8,7 +8,7 @@
  * every static name here carries the lqr_ prefix. */
 uint32_t pz_lqr_check_params(const pz_lqr_params_t *p)
 {
-    if (p == 0) return PZ_FAULT_PARAM;
+    if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->u_limit};
     if (!pz_all_finite(scalars, sizeof scalars / sizeof scalars[0]) ||
         !pz_all_finite(p->k, 5) || !(p->Ts > 0)) {
@@ -19,7 +19,7 @@ uint32_t pz_lqr_check_params(const pz_lqr_params_t *p)
 
 uint32_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_lqr_check_params(params))) {
         return inst->status;
     }

@@ -5,7 +5,7 @@
 
 uint32_t pz_mrc_check_params(const pz_mrc_params_t *params)
 {
-    if (params == 0 || params->n_elements > PZ_MRC_MAX_ELEMENTS) return PZ_FAULT_PARAM;
+    if (params == NULL || params->n_elements > PZ_MRC_MAX_ELEMENTS) return PZ_FAULT_PARAM;
     if (!pz_isfinite(params->gamma) || !pz_isfinite(params->h_p) ||
         !pz_isfinite(params->area) || !(params->h_p > 0) || !(params->area > 0)) {
         return PZ_FAULT_PARAM;
@@ -37,7 +37,7 @@ static pz_real mrc_slip_displacement(pz_real beta, pz_real gamma, pz_real c)
 
 uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     inst->magic = PZ_INIT_MAGIC;
     inst->p.n_elements = 0; /* a failed init leaves an estimator with no elements */
     inst->status = pz_mrc_check_params(params);
@@ -56,7 +56,7 @@ uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
 
 uint32_t pz_mrc_reset(pz_mrc_t *inst)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) inst->d_b[i] = 0;
     return inst->status;
 }
@@ -105,9 +105,9 @@ void pz_mrc_commit(pz_mrc_t *inst, const pz_real *d_b_next)
 static inline uint32_t mrc_checked(const pz_mrc_t *inst, pz_real charge, pz_real *fhat,
                                    pz_real *next)
 {
-    if (fhat == 0) return PZ_FAULT_UNINIT;
+    if (fhat == NULL) return PZ_FAULT_UNINIT;
     *fhat = 0;
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     if (inst->status & PZ_FAULT_MASK) return inst->status;
     if (!pz_isfinite(charge)) return PZ_FAULT_INPUT;
     const pz_real D = charge * inst->inv_area;

@@ -24,7 +24,7 @@ static int obs_scale_ok(const pz_real *v, uint32_t n)
 
 uint32_t pz_observer_check_params(const pz_observer_params_t *p)
 {
-    if (p == 0) return PZ_FAULT_PARAM;
+    if (p == NULL) return PZ_FAULT_PARAM;
     if (!pz_all_finite(&p->ad_delta[0][0], PZ_OBS_NX * PZ_OBS_NX) ||
         !pz_all_finite(p->bd, PZ_OBS_NX) ||
         !pz_all_finite(&p->c[0][0], PZ_OBS_NY * PZ_OBS_NX) ||
@@ -56,7 +56,7 @@ static void obs_form_yhat(pz_observer_t *inst)
 
 uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params)
 {
-    if (inst == 0) return PZ_FAULT_UNINIT;
+    if (inst == NULL) return PZ_FAULT_UNINIT;
     inst->magic = PZ_INIT_MAGIC;
     inst->status = pz_observer_check_params(params);
     if (inst->status != PZ_OK) return inst->status; /* latched: correct outputs NaN */
@@ -93,13 +93,13 @@ static int obs_in_range(const pz_observer_t *inst, const pz_real xs[PZ_OBS_NX])
 
 uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     uint32_t status = PZ_OK;
     for (uint32_t i = 0; i < PZ_OBS_NX; ++i) inst->xs[i] = 0;
     inst->fhat = 0;
     inst->yhat_valid = 0;
     if (inst->status & PZ_FAULT_PARAM) return inst->status; /* no valid parameters */
-    if (x0 != 0) {
+    if (x0 != NULL) {
         pz_real xs[PZ_OBS_NX];
         for (uint32_t i = 0; i < PZ_OBS_NX; ++i) xs[i] = x0[i] * inst->inv_x_scale[i];
         if (pz_all_finite(x0, PZ_OBS_NX) && obs_in_range(inst, xs)) {
@@ -180,8 +180,8 @@ static uint32_t obs_correct_slow(pz_observer_t *inst, const pz_observer_meas_t *
 uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
                              pz_observer_output_t *out)
 {
-    if (inst == 0 || meas == 0 || out == 0 || inst->magic != PZ_INIT_MAGIC) {
-        if (out != 0) (void)obs_fault_output(out, PZ_FAULT_UNINIT);
+    if (inst == NULL || meas == NULL || out == NULL || inst->magic != PZ_INIT_MAGIC) {
+        if (out != NULL) (void)obs_fault_output(out, PZ_FAULT_UNINIT);
         return PZ_FAULT_UNINIT;
     }
     if (inst->status & PZ_FAULT_MASK) return obs_fault_output(out, inst->status);
@@ -232,7 +232,7 @@ uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas
 
 uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u)
 {
-    if (inst == 0 || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     if (inst->status & PZ_FAULT_MASK) return inst->status;
     const pz_observer_params_t *p = &inst->p;
     uint32_t status = PZ_OK;
@@ -264,8 +264,8 @@ uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u)
 
 void pz_observer_get_state(const pz_observer_t *inst, pz_real x[PZ_OBS_NX])
 {
-    if (x == 0) return;
-    const int ok = inst != 0 && inst->magic == PZ_INIT_MAGIC && !(inst->status & PZ_FAULT_MASK);
+    if (x == NULL) return;
+    const int ok = inst != NULL && inst->magic == PZ_INIT_MAGIC && !(inst->status & PZ_FAULT_MASK);
     for (uint32_t i = 0; i < PZ_OBS_NX; ++i) {
         x[i] = ok ? inst->xs[i] * inst->p.x_scale[i] : PZ_OBS_NAN;
     }

@@ -128,12 +128,12 @@ int pz_msg_field_count(uint8_t msg_id)
 size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, uint8_t *buf,
                            size_t cap)
 {
+    if (w == NULL) return 0u;
 #define PZ_PROTO_CASE_ENCODE_WORDS(s, M, n_fields)                                          \
     PZ_PROTO_WORDS_CASE(s, M, n_fields, 0u)                                                 \
         PZ_MSG_##M##_FIELDS(PZ_PROTO_FROM_WORD)                                            \
         return pz_msg_##s##_encode(&m, buf, cap);                                           \
     }
-    if (w == NULL) return 0u;
     switch (msg_id) {
     PZ_MESSAGES(PZ_PROTO_CASE_ENCODE_WORDS)
     default: return 0u;
@@ -143,6 +143,7 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
 int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
                         size_t n_words)
 {
+    if (w == NULL) return -PZ_ERR_BAD_LENGTH;
 #define PZ_PROTO_CASE_DECODE_WORDS(s, M, n_fields)                                          \
     PZ_PROTO_WORDS_CASE(s, M, n_fields, -PZ_ERR_BAD_LENGTH)                                 \
         const int rc = pz_msg_##s##_decode(&m, buf, len);                                   \
@@ -150,7 +151,6 @@ int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t
         PZ_MSG_##M##_FIELDS(PZ_PROTO_TO_WORD)                                              \
         return PZ_ERR_OK;                                                                   \
     }
-    if (w == NULL) return -PZ_ERR_BAD_LENGTH;
     switch (msg_id) {
     PZ_MESSAGES(PZ_PROTO_CASE_DECODE_WORDS)
     default: return -PZ_ERR_UNKNOWN_MSG;

@@ -22,7 +22,7 @@ static inline uint32_t pz_step_safe_output(pz_ctrl_output_t *out, uint32_t statu
 /* A step refused before it started: NULL argument or an instance init never ran on. */
 static inline uint32_t pz_step_uninit(pz_ctrl_output_t *out)
 {
-    if (out != 0) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
+    if (out != NULL) (void)pz_step_safe_output(out, PZ_FAULT_UNINIT, 0);
     return PZ_FAULT_UNINIT;
 }
 
@@ -86,7 +86,7 @@ static inline pz_real pz_ctrl_init_common(pz_mrc_t *mrc, uint32_t use_fhat,
  * cleared; returns the latched status that remains (e.g. PZ_FAULT_PARAM). */
 static inline uint32_t pz_ctrl_reset_common(pz_mrc_t *mrc_or_null, uint32_t *latched)
 {
-    if (mrc_or_null != 0) (void)pz_mrc_reset(mrc_or_null);
+    if (mrc_or_null != NULL) (void)pz_mrc_reset(mrc_or_null);
     *latched &= ~(uint32_t)PZ_FAULT_STATE;
     return *latched;
 }
@@ -99,13 +99,14 @@ static inline uint32_t pz_ctrl_reset_common(pz_mrc_t *mrc_or_null, uint32_t *lat
 static inline uint32_t pz_step_guard(const uint32_t *latched, const void *in,
                                      pz_ctrl_output_t *out)
 {
-    if (latched == 0 || in == 0 || out == 0) return pz_step_uninit(out);
+    if (latched == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     if (*latched & PZ_FAULT_MASK) return pz_step_safe_output(out, *latched, 0);
     return PZ_OK;
 }
 
 /* The instance's latched status for pz_step_guard: NULL unless init ran on it. */
-#define PZ_STEP_LATCHED(inst) ((inst) != 0 && (inst)->magic == PZ_INIT_MAGIC ? &(inst)->status : 0)
+#define PZ_STEP_LATCHED(inst) \
+    ((inst) != NULL && (inst)->magic == PZ_INIT_MAGIC ? &(inst)->status : NULL)
 
 /* ---- the integral controllers' step ----------------------------------------------------
  *
@@ -143,9 +144,9 @@ static inline void pz_istep_begin(pz_istep_t *st, pz_real z_hi, pz_real z_lo, pz
     st->z_lo = z_lo;
     st->z = z_hi + z_lo;
     st->mrc = 0;
-    if (mrc == 0) {
+    if (mrc == NULL) {
         st->fhat = 0;
-    } else if (fhat_ext != 0) {
+    } else if (fhat_ext != NULL) {
         st->fhat = *fhat_ext;
     } else {
         st->mrc = mrc;
@@ -203,7 +204,7 @@ static inline uint32_t pz_istep_finish(pz_istep_t *st, uint32_t *latched, pz_rea
     }
     *z_hi = hi;
     *z_lo = lo;
-    if (st->mrc != 0) pz_mrc_commit(st->mrc, st->d_b);
+    if (st->mrc != NULL) pz_mrc_commit(st->mrc, st->d_b);
     return pz_step_output(out, u, u_max, s, z, st->fhat, status);
 }
 
@@ -219,12 +220,12 @@ static inline uint32_t pz_istep_reset(uint32_t *latched, pz_real *z_hi, pz_real 
 {
     *z_hi = 0;
     *z_lo = 0;
-    return pz_ctrl_reset_common(use_fhat ? mrc : 0, latched);
+    return pz_ctrl_reset_common(use_fhat ? mrc : NULL, latched);
 }
 
 /* The reset of an integral law's instance: PZ_FAULT_UNINIT unless init ran on it. */
 #define PZ_ISTEP_RESET(inst)                                                                \
-    ((inst) == 0 || (inst)->magic != PZ_INIT_MAGIC                                         \
+    ((inst) == NULL || (inst)->magic != PZ_INIT_MAGIC                                      \
          ? (uint32_t)PZ_FAULT_UNINIT                                                        \
          : pz_istep_reset(&(inst)->status, &(inst)->z_hi, &(inst)->z_lo, (inst)->p.use_fhat, \
                           &(inst)->mrc))

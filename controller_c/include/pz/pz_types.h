@@ -8,6 +8,7 @@
 #ifndef PZ_TYPES_H
 #define PZ_TYPES_H
 
+#include <stddef.h> /* NULL: every pointer check is `p == NULL` */
 #include <stdint.h>
 
 #ifdef __cplusplus
@@ -51,6 +52,10 @@ typedef float pz_real;
  * read or written, and gives the convention's failure: PZ_FAULT_UNINIT for a NULL instance,
  * input or output, PZ_FAULT_PARAM for NULL parameters, -PZ_ERR_<reason> or a 0 size from a
  * codec function; a void function returns without effect. Nothing dereferences NULL.
+ * A pointer may instead go straight to a function that tests it the same way (a public
+ * pz_* function, the steps' pz_step_guard). Exceptions, documented in their headers: the
+ * hot-path pz_mrc_evaluate / pz_mrc_commit test nothing. tests/controller/test_null_checks.py
+ * greps controller_c/src for both rules.
  */
 /** Status word of a control function: PZ_OK or PZ_* bits. */
 typedef uint32_t pz_status_t;
