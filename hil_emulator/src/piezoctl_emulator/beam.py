@@ -80,7 +80,15 @@ def cantilever_beta_l() -> float:
 
 def mode_shape(kind: str, l_b: float) -> tuple[Callable[[np.ndarray], np.ndarray],
                                                Callable[[np.ndarray], np.ndarray]]:
-    """Return ``(phi, phi'')`` for ``kind`` in {"euler_bernoulli", "x2"}."""
+    """Return ``(phi, phi'')`` for ``kind`` in {"euler_bernoulli", "x2"}.
+
+    Parameters
+    ----------
+    kind : {"euler_bernoulli", "x2"}
+        Mode shape of the cantilever.
+    l_b : float
+        Beam length [m].
+    """
     if kind == "x2":
         return (lambda x: x * x), (lambda x: 2.0 + 0.0 * x)
     if kind != "euler_bernoulli":
@@ -159,7 +167,15 @@ def beam_coefficients(table: dict[str, float] | None = None, *, mode: str = "eul
 
 
 def render_toml(c: dict[str, float], alt_k: float | None = None) -> str:
-    """Render coefficients from :func:`beam_coefficients` in the ``paper.toml`` schema."""
+    """Render coefficients from :func:`beam_coefficients` in the ``paper.toml`` schema.
+
+    Parameters
+    ----------
+    c : dict of str to float
+        Coefficients from :func:`beam_coefficients`.
+    alt_k : float, optional
+        The stiffness k [N/m] with c11D instead of E_p (eq. A.7), named in a comment.
+    """
     def num(v: float) -> str:
         # 8 significant digits, always a TOML float literal, padded so comments align
         s = f"{v:.8g}"

@@ -62,7 +62,15 @@ class BoucWenModel:
 
     @classmethod
     def from_preset(cls, t: Mapping[str, Any], patch: Mapping[str, float]) -> BoucWenModel:
-        """From a ``[hysteresis]`` table with ``kind = "bouc_wen"`` and the patch."""
+        """From a ``[hysteresis]`` table with ``kind = "bouc_wen"`` and the patch.
+
+        Parameters
+        ----------
+        t : mapping
+            The ``[hysteresis]`` table.
+        patch : mapping of str to float
+            The plant's patch geometry: ``h_p``, ``w_p``, ``l_p`` [m].
+        """
         return cls(float(t["k_bw"]), float(t["A"]), float(t["beta"]), float(t["gamma"]),
                    float(t.get("n", 1.0)), patch["h_p"], patch["w_p"], patch["l_p"])
 

@@ -53,7 +53,15 @@ _INF = math.inf
 
 
 def quantise(value: float, resolution: float) -> float:
-    """``resolution * round(value / resolution)`` (half to even); ``value`` if 0."""
+    """``resolution * round(value / resolution)`` (half to even); ``value`` if 0.
+
+    Parameters
+    ----------
+    value : float
+        The value to round.
+    resolution : float
+        The step, in the unit of ``value`` (0: no rounding).
+    """
     if resolution <= 0.0 or not math.isfinite(value):
         return value
     return resolution * round(value / resolution)
@@ -292,7 +300,15 @@ class Amplifier:
 
 
 class ChargeAmplifier:
-    """Charge amplifier: gain error, offset with linear drift, noise, resolution."""
+    """Charge amplifier: gain error, offset with linear drift, noise, resolution.
+
+    Parameters
+    ----------
+    cfg : DeviceConfig
+        The bench's device parameters.
+    rng : numpy.random.Generator
+        Noise source (seeded by the bench).
+    """
 
     def __init__(self, cfg: DeviceConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
@@ -300,14 +316,30 @@ class ChargeAmplifier:
         self._noise = _Noise(cfg.charge_noise_c, rng)
 
     def read(self, Q: float, t: float) -> float:
-        """Reading for the true charge ``Q`` (C) at bench time ``t`` (s)."""
+        """Reading for the true charge ``Q`` (C) at bench time ``t`` (s).
+
+        Parameters
+        ----------
+        Q : float
+            True charge [C].
+        t : float
+            Bench time [s] (the offset drifts with it).
+        """
         c = self.cfg
         v = self._gain * Q + c.charge_offset_c + c.charge_drift_c_per_s * t + self._noise()
         return quantise(v, c.charge_resolution_c)
 
 
 class DisplacementSensor:
-    """Tip displacement sensor: noise, resolution, range ``±sensor_range_m``."""
+    """Tip displacement sensor: noise, resolution, range ``±sensor_range_m``.
+
+    Parameters
+    ----------
+    cfg : DeviceConfig
+        The bench's device parameters.
+    rng : numpy.random.Generator
+        Noise source (seeded by the bench).
+    """
 
     def __init__(self, cfg: DeviceConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
@@ -330,7 +362,15 @@ class DisplacementSensor:
 
 
 class CurrentMonitor:
-    """Amplifier output-current monitor: noise and resolution."""
+    """Amplifier output-current monitor: noise and resolution.
+
+    Parameters
+    ----------
+    cfg : DeviceConfig
+        The bench's device parameters.
+    rng : numpy.random.Generator
+        Noise source (seeded by the bench).
+    """
 
     def __init__(self, cfg: DeviceConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg

@@ -105,7 +105,17 @@ class FrontEndConfig:
 
 def adc_code(value: float, lsb: float, cfg: FrontEndConfig) -> int:
     """The ADC code of ``value``: ``round(value / lsb) + mid`` clipped to the rails
-    (0 and ``max_code``); a non-finite input gives the rail of its sign (0 for NaN)."""
+    (0 and ``max_code``); a non-finite input gives the rail of its sign (0 for NaN).
+
+    Parameters
+    ----------
+    value : float
+        The analog value, in the channel's SI unit.
+    lsb : float
+        One code step, in the same unit.
+    cfg : FrontEndConfig
+        The front end (its ``max_code``).
+    """
     if not math.isfinite(value):
         return cfg.max_code if value > 0 else 0
     c = round(value / lsb) + cfg.mid
@@ -127,7 +137,17 @@ class Injection:
     missing: tuple[int, int] | None = None
 
     def apply(self, k: int, codes: list[int], max_code: int) -> tuple[int, list[int]]:
-        """``(flags, codes)`` of sample ``k`` after the injected faults."""
+        """``(flags, codes)`` of sample ``k`` after the injected faults.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        codes : list of int
+            The ADC codes of the sample's channels.
+        max_code : int
+            The ADC's full-scale code.
+        """
         codes = list(codes)
         flags = 1
         if k in self.invalid:
@@ -286,7 +306,17 @@ class FrontendBridge:
 
 
 def connect(host: str, port: int, timeout: float = 30.0) -> socket.socket:
-    """Connect to QEMU's front-end UART, retrying while QEMU starts."""
+    """Connect to QEMU's front-end UART, retrying while QEMU starts.
+
+    Parameters
+    ----------
+    host : str
+        Host of QEMU's front-end UART socket.
+    port : int
+        Its TCP port.
+    timeout : float, optional
+        Seconds to keep retrying.
+    """
     deadline = time.monotonic() + timeout
     while True:
         try:

@@ -55,13 +55,28 @@ def add_bench_arguments(parser: argparse.ArgumentParser | Any, note: str = "", *
 
 def bench_options_given(args: argparse.Namespace,
                         options: tuple[str, ...] = BENCH_OPTIONS) -> list[str]:
-    """The bench options (of ``options``) set on the command line, spelled as options."""
+    """The bench options (of ``options``) set on the command line, spelled as options.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+    options : tuple of str, optional
+        The bench option names (attribute spelling) to look at.
+    """
     return ["--" + k.replace("_", "-") for k in options
             if getattr(args, k, None) is not None]
 
 
 def device_config(spec: str | None, seed: int | None = None) -> DeviceConfig:
     """The devices for ``--bench`` (``None``: ideal) and ``--seed``.
+
+    Parameters
+    ----------
+    spec : str or None
+        ``--bench``: ``ideal``, ``realistic`` or a ``[bench]`` FILE.toml.
+    seed : int, optional
+        ``--seed`` of the devices' noise.
 
     Raises
     ------
@@ -103,6 +118,19 @@ def make_bench(experiment: Any, args: argparse.Namespace, clock: str,
                seq_bits: int = 16, *, link_timeout: bool = True) -> EmulatedBench:
     """The bench for ``experiment`` and the parsed bench options (``link_timeout``
     False: ``args.link_timeout`` is someone else's option, the bench keeps its default).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        The experiment served.
+    args : argparse.Namespace
+        The parsed bench options (``--bench``, ``--seed``, ``--watchdog-ms``, ...).
+    clock : {"lockstep", "realtime"}
+        The bench's clock.
+    seq_bits : int, optional
+        Sequence-number width: 16 on a byte link, 8 on CAN.
+    link_timeout : bool, optional
+        Whether ``args.link_timeout`` is this bench's option.
 
     Raises
     ------

@@ -156,7 +156,15 @@ class ServerLoop:
 
     def end_session(self, now: float, reset_link: bool = True) -> None:
         """The client left (or was dropped): drop its leftovers, reset the bench (and,
-        with ``reset_link``, the link state: partial frames, adapter state)."""
+        with ``reset_link``, the link state: partial frames, adapter state).
+
+        Parameters
+        ----------
+        now : float
+            Server time [s] of the end (:meth:`now`).
+        reset_link : bool, optional
+            Also reset the link state.
+        """
         if not self.in_session:
             return
         self.in_session = False

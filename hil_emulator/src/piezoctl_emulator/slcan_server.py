@@ -41,6 +41,19 @@ class SlcanServer(loop.PtySessions, loop.ServerLoop):
     Received standard frames go through :class:`CanAssembler`; complete messages from
     the host node go to the bench (``seq_bits`` must be 8). While the channel is closed
     the bench's replies are discarded (as a real adapter's bus would not deliver them).
+
+    Parameters
+    ----------
+    bench : EmulatedBench
+        The bench on the CAN bus (``seq_bits=8``).
+    latency : float, optional
+        Per-reply delay [s].
+    exit_after_idle : float or None, optional
+        Exit after this many seconds without a connected client (None or 0: never).
+    client_timeout : float or None, optional
+        A connected client silent for this long loses its session (None or 0: never).
+    pace : bool, optional
+        Replies leave at the adapter's bit rate (a bus model) instead of at once.
     """
 
     _BITRATES = {"0": 10_000, "1": 20_000, "2": 50_000, "3": 100_000, "4": 125_000,

@@ -47,7 +47,15 @@ def _batch_kind(ctrl: Any) -> str | None:
 
 def supported(ctrl: Any, obs: Any = None) -> bool:
     """True when the C loop can run this controller (a controller_c kind or the open
-    loop) and observer (the controller's precision build)."""
+    loop) and observer (the controller's precision build).
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller.
+    obs : Observer, optional
+        The observer (None: the controller sees the true state).
+    """
     kind = _batch_kind(ctrl)
     if kind is None:
         return False
@@ -62,6 +70,15 @@ def reference_series(ref: Callable[[float], float], n: int, Ts: float) -> np.nda
     Step, square and zero references (:class:`piezoctl_core.experiment.Reference`) are
     evaluated with numpy by the same expressions; anything else (a sine: ``math.sin``
     and ``np.sin`` may round differently) by calling it.
+
+    Parameters
+    ----------
+    ref : callable
+        ``ref(t) -> r`` [m], e.g. :class:`piezoctl_core.experiment.Reference`.
+    n : int
+        Number of steps.
+    Ts : float
+        Control period [s].
     """
     t = np.arange(n, dtype=np.float64) * Ts
     kind = getattr(ref, "kind", None)
@@ -79,7 +96,15 @@ def reference_series(ref: Callable[[float], float], n: int, Ts: float) -> np.nda
 def drive_series(ctrl: Any, n: int) -> np.ndarray | None:
     """The open-loop drive ``w(k Ts)`` for k = 0..n-1 of an ``OpenLoop`` controller (None
     without a drive), evaluated exactly as :meth:`piezoctl.open_loop.OpenLoop.step` does
-    (same call, same ``k * Ts`` product): the C loop clips it to ``±u_limit`` itself."""
+    (same call, same ``k * Ts`` product): the C loop clips it to ``±u_limit`` itself.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller (an ``OpenLoop`` with a drive, or any other: None).
+    n : int
+        Number of steps.
+    """
     w = ctrl.params.drive
     if w is None:
         return None
@@ -88,7 +113,17 @@ def drive_series(ctrl: Any, n: int) -> np.ndarray | None:
 
 
 def disturbance_series(dist: Any, n: int, Ts: float) -> np.ndarray:
-    """``dist.value(k*Ts)`` for k = 0..n-1 (step and none vectorised, the rest called)."""
+    """``dist.value(k*Ts)`` for k = 0..n-1 (step and none vectorised, the rest called).
+
+    Parameters
+    ----------
+    dist : Disturbance
+        The experiment's disturbance (``value(t)`` -> F_m [N]).
+    n : int
+        Number of steps.
+    Ts : float
+        Control period [s].
+    """
     if isinstance(dist, NoDisturbance):
         return np.zeros(n)
     t = np.arange(n, dtype=np.float64) * Ts
@@ -178,7 +213,9 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     obs : Observer or None
         Observer, reset; None: the controller sees the true state.
     plant_params : PlantParams
-        Plant coefficients; ``hysteresis`` (MRCModel or None) its f(Q) parameters.
+        Plant coefficients.
+    hysteresis : MRCModel or None
+        The plant's hysteresis f(Q) parameters (None: linear).
     Ts, n, substeps, x0
         Period (s), steps, RK4 sub-steps, initial state.
     r, f_m : ndarray, shape (n,)

@@ -64,6 +64,13 @@ def default_x_scale(pp: Any, y_nominal: float = 1e-5) -> np.ndarray:
 
     ``q0 = y_nominal / phi_l``, ``q'0 = w_n q0``, ``Q0 = k q0 / |k1|`` (the static charge
     that holds q0), ``Q'0 = w_n Q0``, with ``w_n = sqrt(k/m)``.
+
+    Parameters
+    ----------
+    pp : PlantParams
+        The plant (``phi_l, k, k1, m``).
+    y_nominal : float, optional
+        Nominal tip amplitude [m].
     """
     wn = math.sqrt(pp.k / pp.m)
     q0 = abs(y_nominal / pp.phi_l)
@@ -240,6 +247,12 @@ def design_observer(
         Hysteresis estimator for fhat (None: linear model, fhat = 0).
     x_scale
         State scales (default :func:`default_x_scale`, power-of-two).
+    y_nominal : float, optional
+        Nominal tip amplitude [m] of :func:`default_x_scale`.
+    name : str, optional
+        Name of the design (shown in logs and errors).
+    source : str, optional
+        The file it came from, if any.
 
     Raises
     ------
@@ -378,12 +391,30 @@ class ObserverConfig:
 
 
 def load_observer_design(name_or_path: str | Path, Ts: float) -> ObserverDesign:
-    """Design the observer an ``config/observers`` preset describes, for sample time Ts."""
+    """Design the observer an ``config/observers`` preset describes, for sample time Ts.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        Observer preset name (``config/observers/``) or TOML file.
+    Ts : float
+        Sample time [s] the observer is designed for.
+    """
     return ObserverConfig.from_toml(name_or_path).design(Ts)
 
 
 def load_observer(name_or_path: str | Path, Ts: float, precision: str = "f64") -> Observer:
-    """The C observer for a preset (e.g. ``"paper_kalman"``)."""
+    """The C observer for a preset (e.g. ``"paper_kalman"``).
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        Observer preset name (``config/observers/``) or TOML file.
+    Ts : float
+        Sample time [s] the observer is designed for.
+    precision : {"f64", "f32"}, optional
+        The C library build.
+    """
     return Observer(load_observer_design(name_or_path, Ts), precision=precision)
 
 
@@ -399,6 +430,13 @@ class ObserverOutput(NamedTuple):
 
 class Observer:
     """The C observer (``pz_observer_*``), f64 or f32 build.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The gains and model (:func:`design_observer`, :func:`load_observer_design`).
+    precision : {"f64", "f32"}, optional
+        The C library build.
 
     Raises
     ------

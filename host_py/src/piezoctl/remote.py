@@ -73,14 +73,32 @@ def _member(cdata: Any, path: str) -> Any:
 def named_values(ctype: str, cdata: Any) -> list[tuple[int, float]]:
     """``[(param id, value)]`` of a float32-build parameter struct, member by member by
     name (the firmware finds each id's member by offsetof): float members as their float32
-    value, integer members as the integer."""
+    value, integer members as the integer.
+
+    Parameters
+    ----------
+    ctype : str
+        The C struct type name (e.g. ``"pz_icsmc_params_t"``).
+    cdata : cffi cdata
+        A pointer to that struct in the float32 build.
+    """
     tab = firmware_params()[ctype]
     return [(f["id"], float(_member(cdata, f["name"]))) for f in tab["fields"]]
 
 
 def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
     """A float32-build parameter struct as the firmware's ParamSet words: float words as
-    their float32 value, the integer words (see fw_params.h) as the integer."""
+    their float32 value, the integer words (see fw_params.h) as the integer.
+
+    Parameters
+    ----------
+    ffi : cffi.FFI
+        The float32 build's ffi.
+    ctype : str
+        The C struct type name.
+    cdata : cffi cdata
+        A pointer to that struct.
+    """
     raw = bytes(ffi.buffer(cdata))
     n = len(raw) // 4
     ints = {ffi.offsetof(ctype, f) // 4 for f in _INT_FIELDS[ctype]}
@@ -220,7 +238,15 @@ class FirmwareStepper:
         return v
 
     def set_param(self, pid: int, value: float) -> float:
-        """ParamSet; returns the value now in effect, raises RemoteError on a refusal."""
+        """ParamSet; returns the value now in effect, raises RemoteError on a refusal.
+
+        Parameters
+        ----------
+        pid : int
+            Parameter id (``PZ_PARAM_*``).
+        value : float
+            The value, in the parameter's SI unit.
+        """
         v, res = self._param("ParamSet", pid, value)
         if res:
             raise RemoteError(f"ParamSet 0x{pid:04x} = {value!r}: result {res}")
@@ -282,7 +308,21 @@ class FirmwareStepper:
 
     # ------------------------------------------------------------------ RemoteStepper
     def step(self, k: int, tip: float, charge: float, current: float, r: float) -> StepOutput:
-        """One ControlRequest for sample ``k`` and its ControlOutput."""
+        """One ControlRequest for sample ``k`` and its ControlOutput.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        tip : float
+            Measured tip displacement [m].
+        charge : float
+            Measured charge [C].
+        current : float
+            Measured current [A].
+        r : float
+            Reference [m].
+        """
         self._running = True
         self._send("ControlRequest", {"tip_displacement": tip, "charge": charge,
                                       "current": current, "reference": r}, k)
@@ -306,6 +346,23 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
     observer preset ``observer`` designed for ``exp.Ts``; sets WATCHDOG_MS if given.
     Raises ValueError for a bad spec or an experiment the firmware cannot run, and
     LinkError when the target does not answer.
+
+    Parameters
+    ----------
+    spec : str
+        ``firmware:URL[@BAUD]`` (``socket://127.0.0.1:PORT`` for QEMU, ``/dev/ttyACM0``).
+    exp : Experiment
+        The experiment whose controller (with its overrides) is uploaded.
+    observer : str, optional
+        Observer preset designed for ``exp.Ts`` and uploaded.
+    watchdog_ms : float, optional
+        The target's WATCHDOG_MS [ms]; None: left as is.
+    timeout : float, optional
+        Seconds to wait for any single answer.
+    connect_timeout : float, optional
+        Seconds to retry the connection (QEMU still starting); 0: once.
+    upload : bool, optional
+        False: connect only (the target already configured).
     """
     kind, _, rest = spec.partition(":")
     if kind != "firmware" or not rest:
