@@ -92,6 +92,13 @@ def ivsc_equivalent_gains(plant, c: Sequence[float]) -> tuple[float, float, floa
 
     ``plant`` is a :class:`piezoctl_core.plant.PlantParams`; ``c = c1..c5``. This is the nominal
     alpha of eq. (16a) (what Table 5 prints as alpha-bar for the same manifold).
+
+    Parameters
+    ----------
+    plant : PlantParams
+        The nominal plant.
+    c : sequence of float
+        The manifold coefficients c1..c5.
     """
     c1, c2, c3, c4, c5 = (float(v) for v in c)
     p = plant

@@ -37,7 +37,15 @@ _SEQ0 = 0xC000
 
 class BenchMismatch(PiezoctlError, ValueError):
     """The bench is not what the run needs; ``exit_code`` is 2 (rate, clock) or 3 (link,
-    protocol), the message one line."""
+    protocol), the message one line.
+
+    Parameters
+    ----------
+    exit_code : int
+        2 (a configuration mismatch) or 3 (a link/protocol one).
+    message : str
+        What differs, one line.
+    """
 
     def __init__(self, exit_code: int, message: str) -> None:
         super().__init__(message)

@@ -37,7 +37,15 @@ class CanSeqUnwrapper:
 
     def unwrap(self, seq8: int, t_rx: float) -> int:
         """Index (mod 2^16, as the serial seq) of a Measurement with ``seq8`` received at
-        ``t_rx`` (seconds, any clock with a fixed origin, e.g. python-can's timestamp)."""
+        ``t_rx`` (seconds, any clock with a fixed origin, e.g. python-can's timestamp).
+
+        Parameters
+        ----------
+        seq8 : int
+            The frame's 8-bit sequence number.
+        t_rx : float
+            Its receive time [s].
+        """
         if self._last is None:
             full = seq8 & 0xFF
         else:
@@ -55,7 +63,20 @@ class CanSeqUnwrapper:
 
 
 class CanTransport(_Base):
-    """The protocol's CAN mapping (DBC) over any python-can bus."""
+    """The protocol's CAN mapping (DBC) over any python-can bus.
+
+    Parameters
+    ----------
+    interface : str or None
+        python-can interface (``"slcan"``, ``"socketcan"``, ...); None: python-can's
+        configuration decides interface and channel.
+    channel : str or None
+        The channel (``/dev/ttyACM0``, ``can0``).
+    bitrate : int or None, optional
+        Bus bit rate [bit/s].
+    **bus_kwargs
+        Passed to ``can.Bus``.
+    """
 
     def __init__(self, interface: str | None, channel: str | None,
                  bitrate: int | None = 1_000_000, **bus_kwargs: Any) -> None:

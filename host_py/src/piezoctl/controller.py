@@ -169,7 +169,15 @@ class CController:
         self._reset(self._inst)
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``."""
+        """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``.
+
+        Parameters
+        ----------
+        x : sequence of float
+            State ``[q, dq/dt, Q, dQ/dt]`` [m, m/s, C, A].
+        r : float
+            Reference [m].
+        """
         i, o = self._in, self._out
         i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
         i.r = r
@@ -186,7 +194,15 @@ class Icsmc(CController):
 
 
 class MrcEstimator:
-    """The C MRC estimator on its own (``pz_mrc_*``)."""
+    """The C MRC estimator on its own (``pz_mrc_*``).
+
+    Parameters
+    ----------
+    params : MrcParams
+        The estimator's parameters (:meth:`MrcParams.from_preset`).
+    precision : {"f64", "f32"}, optional
+        The C library build.
+    """
 
     def __init__(self, params: MrcParams, precision: str = "f64") -> None:
         mod = backend(precision)
@@ -225,7 +241,15 @@ class Controller(Protocol):
     params: Any  # has .u_limit [V] and .Ts [s]
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """One control period: state ``x`` (SI) and reference ``r`` [m] -> command."""
+        """One control period: state ``x`` (SI) and reference ``r`` [m] -> command.
+
+        Parameters
+        ----------
+        x : sequence of float
+            State ``[q, dq/dt, Q, dQ/dt]`` [m, m/s, C, A].
+        r : float
+            Reference [m].
+        """
 
     def reset(self) -> None:
         """Controller memory back to the start."""
@@ -419,7 +443,15 @@ def c_rejection(params: Any, what: str, precision: str, status: int) -> ConfigEr
 
 
 def finite_or_raise(name: str, value: float) -> float:
-    """``value`` if finite, else a :class:`ConfigError` naming the argument."""
+    """``value`` if finite, else a :class:`ConfigError` naming the argument.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name (in the error).
+    value : float
+        Its value.
+    """
     if not math.isfinite(value):
         raise ConfigError("<arguments>", name, f"must be finite, got {value!r}")
     return value

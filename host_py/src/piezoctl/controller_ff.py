@@ -75,6 +75,13 @@ class IcsmcFf(CController):
     ``r`` with derivatives 0, the static inverse); :meth:`step_ff` takes them explicitly.
     ``params`` is an :class:`IcsmcFfParams`; ``precision`` and the error on rejected
     parameters as :class:`piezoctl.controller.CController`.
+
+    Parameters
+    ----------
+    params : IcsmcFfParams
+        The law's parameters (its preset).
+    precision : {"f64", "f32"}, optional
+        The C library build.
     """
 
     _kind = "icsmc_ff"
@@ -107,7 +114,15 @@ class IcsmcFf(CController):
     def step(self, x: Sequence[float], r: float) -> StepOutput:
         """One control period for state ``x``. With a bound reference the controller
         follows its ``r_f`` and derivatives at ``k Ts`` (``r_f = r`` except just after a
-        jump or the start of a sine); without, ``r`` and derivatives 0."""
+        jump or the start of a sine); without, ``r`` and derivatives 0.
+
+        Parameters
+        ----------
+        x : sequence of float
+            State ``[q, dq/dt, Q, dQ/dt]`` [m, m/s, C, A].
+        r : float
+            Reference [m].
+        """
         rd: Sequence[float] = _ZERO
         if self._ref is not None:
             rf = feedforward_reference(self._ref, self._k * self.params.Ts,

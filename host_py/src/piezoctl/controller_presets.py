@@ -61,7 +61,17 @@ class MrcParams:
 
     @classmethod
     def from_preset(cls, name_or_path: str | Path, h_p: float, area: float) -> MrcParams:
-        """Read ``config/hysteresis/<name>.toml`` for a patch of thickness ``h_p`` and area ``area``."""
+        """Read ``config/hysteresis/<name>.toml`` for a patch of thickness ``h_p`` and area ``area``.
+
+        Parameters
+        ----------
+        name_or_path : str or Path
+            Hysteresis preset name (``config/hysteresis/``) or TOML file.
+        h_p : float
+            Patch thickness [m].
+        area : float
+            Patch electrode area [m^2].
+        """
         path = resolve_preset("hysteresis", name_or_path)
         root = Table(load_toml(path), path)
         t = root.sub("hysteresis")

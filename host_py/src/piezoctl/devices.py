@@ -85,7 +85,15 @@ class HvAmplifier:
         self.params = _ParamClient(transport, "amplifier")
 
     def command(self, seq: int, voltage: float) -> None:
-        """Output ``voltage`` [V] for sample ``seq`` (feeds the watchdog)."""
+        """Output ``voltage`` [V] for sample ``seq`` (feeds the watchdog).
+
+        Parameters
+        ----------
+        seq : int
+            Sample the command is for.
+        voltage : float
+            Commanded output [V].
+        """
         self.transport.write_command(seq, voltage)
 
     watchdog_ms = _NodeParam(

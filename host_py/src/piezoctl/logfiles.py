@@ -112,7 +112,17 @@ def parse_channels(text: str) -> tuple[str, ...]:
 
 class LabRecorder:
     """The :class:`~piezoctl.recorder.Recorder` interface with channel selection,
-    decimation, other file formats and a live feed (see the module docstring)."""
+    decimation, other file formats and a live feed (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : Path
+        The run's folder.
+    opts : LogOptions
+        Formats, channels, decimation, live feed.
+    flush_interval : float, optional
+        Seconds of wall time between flushes of the live feed and the files.
+    """
 
     def __init__(self, out_dir: Path, opts: LogOptions, flush_interval: float = 0.05) -> None:
         self.out_dir = Path(out_dir)
@@ -145,7 +155,15 @@ class LabRecorder:
                 self._feed(now)
 
     def append_block(self, block: np.ndarray, int_columns: Sequence[str] = ("status",)) -> None:
-        """Record many rows at once (the C loop's chunks)."""
+        """Record many rows at once (the C loop's chunks).
+
+        Parameters
+        ----------
+        block : ndarray
+            Rows x :data:`~piezoctl.recorder.COLUMNS`.
+        int_columns : sequence of str, optional
+            Columns written as integers.
+        """
         block = np.asarray(block, dtype=float)
         self._blocks.append(block)
         first = (-self._k) % self._dec
@@ -206,7 +224,17 @@ class LabRecorder:
 def open_recorder(out_dir: str | Path, exp: Any = None, opts: LogOptions | None = None
                   ) -> Recorder | LabRecorder:
     """The recorder of a run in ``out_dir``; also writes ``log.meta.json`` (at the start, so
-    a crashed run has it too)."""
+    a crashed run has it too).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The run's folder.
+    exp : Experiment, optional
+        The run's experiment (its name, files and settings are recorded).
+    opts : LogOptions, optional
+        The log options recorded.
+    """
     opts = opts or LogOptions()
     out = Path(out_dir)
     write_meta(out / META_NAME, exp, opts)
@@ -219,7 +247,17 @@ def open_recorder(out_dir: str | Path, exp: Any = None, opts: LogOptions | None 
 
 def write_log(data: Mapping[str, np.ndarray], path: str | Path, fmt: str) -> Path:
     """Write a log (by column) as ``fmt`` (``parquet`` | ``hdf5`` | ``mat`` | ``csv``),
-    each column with its unit."""
+    each column with its unit.
+
+    Parameters
+    ----------
+    data : mapping of str to ndarray
+        The log by column (SI units).
+    path : str or Path
+        The file to write.
+    fmt : {"parquet", "hdf5", "mat", "csv"}
+        Its format.
+    """
     path = Path(path)
     cols = list(data)
     if fmt == "csv":
@@ -293,7 +331,15 @@ def column_table() -> list[dict[str, str]]:
 
 
 def build_meta(exp: Any = None, opts: LogOptions | None = None) -> dict[str, Any]:
-    """The content of ``log.meta.json``."""
+    """The content of ``log.meta.json``.
+
+    Parameters
+    ----------
+    exp : Experiment, optional
+        The run's experiment (its name, files and settings are recorded).
+    opts : LogOptions, optional
+        The log options recorded.
+    """
     opts = opts or LogOptions()
     chans = opts.channels or COLUMNS
     meta: dict[str, Any] = {
@@ -329,7 +375,17 @@ def build_meta(exp: Any = None, opts: LogOptions | None = None) -> dict[str, Any
 
 
 def write_meta(path: str | Path, exp: Any = None, opts: LogOptions | None = None) -> Path:
-    """Write ``log.meta.json`` (:func:`build_meta`) to ``path``."""
+    """Write ``log.meta.json`` (:func:`build_meta`) to ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``log.meta.json`` to write.
+    exp : Experiment, optional
+        The run's experiment (its name, files and settings are recorded).
+    opts : LogOptions, optional
+        The log options recorded.
+    """
     path = Path(path)
     path.write_text(json.dumps(build_meta(exp, opts), indent=2, default=str,
                                ensure_ascii=False) + "\n", encoding="utf-8")
@@ -370,7 +426,15 @@ class _LoggingBus:
 def attach_can_log(transport: Any, path: str | Path) -> Path:
     """Log every CAN frame of ``transport`` (a :class:`~piezoctl.can_transport.CanTransport`)
     to ``path`` in a python-can log format chosen by its suffix (``.asc``, ``.blf``, ...;
-    read it back with ``can.LogReader``). ValueError for a transport that is not CAN."""
+    read it back with ``can.LogReader``). ValueError for a transport that is not CAN.
+
+    Parameters
+    ----------
+    transport : CanTransport
+        The CAN transport whose frames are logged.
+    path : str or Path
+        The log file; its suffix picks the format.
+    """
     import can
 
     bus = getattr(transport, "_bus", None)

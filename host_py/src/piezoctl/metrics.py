@@ -45,7 +45,17 @@ def compute_metrics(log: Mapping[str, np.ndarray], u_limit: float, Ts: float) ->
 
 
 def window_mean_abs_error(log: Mapping[str, np.ndarray], t_start: float, t_end: float) -> float:
-    """Mean |r - y| over ``t_start <= t < t_end``."""
+    """Mean |r - y| over ``t_start <= t < t_end``.
+
+    Parameters
+    ----------
+    log : mapping of str to ndarray
+        The log (``t`` [s], ``r``, ``y`` [m]).
+    t_start : float
+        Window start [s].
+    t_end : float
+        Window end [s] (excluded).
+    """
     t = log["t"]
     sel = (t >= t_start) & (t < t_end)
     if not np.any(sel):

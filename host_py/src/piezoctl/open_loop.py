@@ -47,7 +47,15 @@ class OpenLoop:
         self._k = 0
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
-        """The drive at k Ts (0 V without one), status 0, whatever the state and reference."""
+        """The drive at k Ts (0 V without one), status 0, whatever the state and reference.
+
+        Parameters
+        ----------
+        x : sequence of float
+            State ``[q, dq/dt, Q, dQ/dt]`` [m, m/s, C, A].
+        r : float
+            Reference [m].
+        """
         out = self.at(self._k)
         self._k += 1
         return out
@@ -66,7 +74,19 @@ class OpenLoop:
 
 
 def factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> OpenLoop:
-    """The ``open_loop`` kind of :data:`piezoctl.controller.CONTROLLER_KINDS`."""
+    """The ``open_loop`` kind of :data:`piezoctl.controller.CONTROLLER_KINDS`.
+
+    Parameters
+    ----------
+    path : Path
+        The controller TOML file.
+    Ts : float
+        Control period [s].
+    precision : {"f64", "f32"}
+        The C library build.
+    ov : mapping
+        The experiment's ``controller_overrides`` (``controller.drive.*``, ``u_limit``).
+    """
     root = Table(load_toml(path), path)
     root.reject_unknown(["controller"])
     head = root.sub("controller")

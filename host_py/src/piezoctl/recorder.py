@@ -24,7 +24,17 @@ COLUMNS = (
 
 
 class Recorder:
-    """Append rows of :data:`COLUMNS`; keeps them in memory as well for metrics."""
+    """Append rows of :data:`COLUMNS`; keeps them in memory as well for metrics.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (created).
+    columns : sequence of str, optional
+        Its columns.
+    flush_interval : float, optional
+        Rows are flushed to the OS at least this often [s of wall time].
+    """
 
     def __init__(self, path: str | Path, columns: Sequence[str] = COLUMNS,
                  flush_interval: float = 0.1) -> None:

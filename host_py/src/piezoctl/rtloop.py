@@ -69,7 +69,15 @@ class LoopOutcome:
 
 
 def controller_binding(ctrl: Any, lib: Any) -> tuple[int, Any]:
-    """(PZ_RTLOOP_CTRL_* kind, instance pointer) of a controller, or CLoopUnavailable."""
+    """(PZ_RTLOOP_CTRL_* kind, instance pointer) of a controller, or CLoopUnavailable.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        A C controller or the open loop.
+    lib : cffi library
+        The C build it runs in.
+    """
     kind = getattr(ctrl, "_kind", None)
     if kind in _CTRL_KINDS:
         if getattr(ctrl, "lib", None) is not lib:
@@ -90,7 +98,17 @@ def transport_fd(transport: Any) -> int:
 
 
 def scheduling_note(res: Any, asked_priority: int, asked_lock: bool) -> str:
-    """One line: what scheduling the loop had, and why not SCHED_FIFO / mlockall."""
+    """One line: what scheduling the loop had, and why not SCHED_FIFO / mlockall.
+
+    Parameters
+    ----------
+    res : LoopOutcome
+        The C loop's result (what it got).
+    asked_priority : int
+        The SCHED_FIFO priority asked for (0: none).
+    asked_lock : bool
+        Whether mlockall was asked for.
+    """
     pol = _SCHED.get(int(res.sched_policy), f"policy {res.sched_policy}")
     parts = [f"{pol} priority {res.sched_priority}"]
     if asked_priority > 0 and res.sched_err_no:
@@ -162,12 +180,24 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         the reset C observer, same precision.
     ref : numpy.ndarray
         Reference per sample [m]; its length is the number of samples.
+    Ts : float
+        Control period [s].
+    clock : {"lockstep", "realtime"}
+        The bench's clock (realtime: the loop paces itself and counts deadline misses).
+    read_timeout : float
+        Seconds to wait for a measurement (the first: at least ``FIRST_SAMPLE_TIMEOUT``).
+    ramp_steps : int
+        Periods of the ramp to 0 V after a stop.
     on_rows
         Called from this thread with log rows (tuples in :data:`Recorder` column order).
+    on_progress : callable, optional
+        ``on_progress(samples_done)`` from this thread.
     rt_priority, lock_memory
         Ask for SCHED_FIFO at this priority (0: do not) and mlockall for the run.
     ring_capacity
         Ring size in samples (a power of two; default: 1 s of samples, at least 4096).
+    drain_period : float, optional
+        Seconds between two drains of the ring (rows to ``on_rows``).
     consumer_delay
         Test hook: called between drains (a slow consumer).
     feedforward : numpy.ndarray, shape (len(ref), 5), optional

@@ -623,6 +623,27 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     ``exit_code`` / ``reason`` / ``fault``, plot), then :class:`TargetFault` is raised
     (its ``run`` is that result, its message the fault in words). ``log_options``
     (:class:`piezoctl.logfiles.LogOptions`): the log's formats, channels, decimation.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment; its rate must be the firmware's ``SAMPLE_RATE`` [Hz].
+    target : Target
+        The connected target (:func:`open_target`).
+    out_dir : str or Path or None
+        Folder for ``log.csv``, ``metrics.json`` and ``plot.png``; None: nothing written.
+    observer : str, optional
+        Observer preset designed for ``exp.Ts`` and uploaded.
+    extra : dict of str to float, optional
+        More parameters by name (safety limits, policies), set after the wave and recorder.
+    table : list of float, optional
+        A wave table [m] that replaces the experiment's reference.
+    record_timeout : float, optional
+        Longest wall time [s] without a record before the run is declared broken.
+    progress : bool, optional
+        A progress bar on stderr.
+    log_options : piezoctl.logfiles.LogOptions, optional
+        Formats, channels, decimation of the log.
     """
     from piezoctl.metrics import compute_metrics
     from piezoctl.recorder import COLUMNS

@@ -42,14 +42,34 @@ from .schema import (
 
 def encode_message(message: str | int, values: dict[str, Any], seq: int,
                    protocol: Protocol | None = None) -> bytes:
-    """Payload-encode and frame one message: the serial wire bytes incl. the delimiter."""
+    """Payload-encode and frame one message: the serial wire bytes incl. the delimiter.
+
+    Parameters
+    ----------
+    message : str or int
+        Message name or id.
+    values : dict
+        Field name -> value (SI units).
+    seq : int
+        Sequence number (16 bits).
+    protocol : Protocol, optional
+        The protocol definition (default: the shipped one).
+    """
     proto = protocol or load_protocol()
     m = proto.message(message)
     return encode_frame(m.id, seq, m.encode(values), proto.max_payload)
 
 
 def decode_message(frame: Frame, protocol: Protocol | None = None) -> tuple[Message, dict]:
-    """A validated :class:`Frame` -> ``(message, field values)``."""
+    """A validated :class:`Frame` -> ``(message, field values)``.
+
+    Parameters
+    ----------
+    frame : Frame
+        A validated frame (:func:`decode_frame`).
+    protocol : Protocol, optional
+        The protocol definition (default: the shipped one).
+    """
     proto = protocol or load_protocol()
     try:
         m = proto.message(frame.msg_id)

@@ -101,7 +101,15 @@ class CanCodec:
                            for fr in m.can_frames}
 
     def arbitration_id(self, can_id: int, node: int) -> int:
-        """``(can_id << 4) | node``."""
+        """``(can_id << 4) | node``.
+
+        Parameters
+        ----------
+        can_id : int
+            The message's CAN id (7 bits).
+        node : int
+            The node (4 bits).
+        """
         if not 0 <= node < (1 << self._node_bits):
             raise ProtocolError(f"node id {node} does not fit {self._node_bits} bits")
         return (can_id << self._node_bits) | node
@@ -175,6 +183,13 @@ class CanCodec:
     def decode(self, arbitration_id: int, data: bytes) -> CanDecoded:
         """One CAN frame -> :class:`CanDecoded` (DBC scaling applied by cantools).
 
+        Parameters
+        ----------
+        arbitration_id : int
+            The frame's 11-bit id.
+        data : bytes
+            Its payload.
+
         Raises
         ------
         ProtocolError
@@ -218,6 +233,13 @@ class CanAssembler:
         """Feed one frame; ``(message, node, seq, fields)`` once a message is complete.
 
         Undecodable frames are counted in ``errors`` and dropped (no exception).
+
+        Parameters
+        ----------
+        arbitration_id : int
+            The frame's 11-bit id, ``(can_id << 4) | node``.
+        data : bytes
+            Its payload (0-8 bytes).
         """
         try:
             d = self.codec.decode(arbitration_id, data)

@@ -326,6 +326,13 @@ class FrameDecoder:
 def decode_frame(wire: bytes, protocol: Protocol | None = None) -> Frame:
     """Decode exactly one frame (with or without its trailing delimiter).
 
+    Parameters
+    ----------
+    wire : bytes
+        One COBS frame.
+    protocol : Protocol, optional
+        The protocol definition (default: the shipped one).
+
     Raises
     ------
     ProtocolError
