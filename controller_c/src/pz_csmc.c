@@ -6,7 +6,7 @@
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the csmc_ prefix. */
-uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
+pz_status_t pz_csmc_check_params(const pz_csmc_params_t *p)
 {
     if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
@@ -33,7 +33,7 @@ uint32_t pz_csmc_check_params(const pz_csmc_params_t *p)
     return pz_ctrl_check_common(p->u_limit, p->use_fhat, 0, &p->mrc); /* no anti-windup */
 }
 
-uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
+pz_status_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_csmc_check_params(params))) {
@@ -52,7 +52,7 @@ uint32_t pz_csmc_init(pz_csmc_t *inst, const pz_csmc_params_t *params)
     return pz_csmc_reset(inst); /* PZ_OK: nothing is latched */
 }
 
-uint32_t pz_csmc_reset(pz_csmc_t *inst)
+pz_status_t pz_csmc_reset(pz_csmc_t *inst)
 {
     if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     inst->r_d = 0;
@@ -61,7 +61,7 @@ uint32_t pz_csmc_reset(pz_csmc_t *inst)
     return pz_ctrl_reset_common(inst->p.use_fhat ? &inst->mrc : 0, &inst->status);
 }
 
-uint32_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
+pz_status_t pz_csmc_step(pz_csmc_t *inst, const pz_csmc_input_t *in, pz_csmc_output_t *out)
 {
     const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
     if (refused != PZ_OK) return refused;

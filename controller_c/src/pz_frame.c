@@ -75,7 +75,7 @@ size_t pz_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap)
     return o;
 }
 
-int pz_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len)
+pz_err_t pz_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len)
 {
     if ((in == NULL && n > 0u) || out == NULL || out_len == NULL) return -PZ_ERR_GARBAGE;
     size_t i = 0u, o = 0u;
@@ -168,7 +168,7 @@ static int pz_frame_finish(pz_frame_decoder_t *d, pz_frame_t *out)
     return PZ_FRAME_READY;
 }
 
-int pz_frame_decoder_feed(pz_frame_decoder_t *d, uint8_t byte, pz_frame_t *out)
+pz_err_t pz_frame_decoder_feed(pz_frame_decoder_t *d, uint8_t byte, pz_frame_t *out)
 {
     if (d == NULL || out == NULL) return PZ_FRAME_NONE;
     if (byte != 0u) {

@@ -4,7 +4,7 @@
 #include "pz_numeric.h"
 #include "pz_step_common.h"
 
-uint32_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
+pz_status_t pz_icsmc_check_params(const pz_icsmc_params_t *p)
 {
     if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts,        p->phi_l,     p->cb_bar,    p->beta_bar,
@@ -48,7 +48,7 @@ static void icsmc_clear_ff(pz_icsmc_t *inst)
     inst->u_ff = 0;
 }
 
-uint32_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
+pz_status_t pz_icsmc_init(pz_icsmc_t *inst, const pz_icsmc_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     icsmc_clear_ff(inst);
@@ -99,7 +99,7 @@ static void icsmc_ff_coefficients(pz_real fx[4][5], pz_real fu[5], pz_real phi_l
     fu[4] = md->L * ma;
 }
 
-uint32_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params)
+pz_status_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     if (params == NULL) {
@@ -129,12 +129,12 @@ uint32_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *param
     return PZ_OK;
 }
 
-uint32_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst)
+pz_status_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst)
 {
     return pz_icsmc_reset(inst);
 }
 
-uint32_t pz_icsmc_reset(pz_icsmc_t *inst)
+pz_status_t pz_icsmc_reset(pz_icsmc_t *inst)
 {
     return PZ_ISTEP_RESET(inst);
 }
@@ -200,14 +200,14 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
     return PZ_ISTEP_FINISH(&st, inst, in, u0 - w_gain * s, s, u0 - w_gain * s_old, s_old, out);
 }
 
-uint32_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
+pz_status_t pz_icsmc_step(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
 {
     if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, 0, out);
 }
 
-uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
-                            pz_icsmc_output_t *out)
+pz_status_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
+                               pz_icsmc_output_t *out)
 {
     if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     return icsmc_run(inst, in, 0, &fhat, out);
@@ -220,8 +220,8 @@ static inline void icsmc_ff_in(const pz_icsmc_ff_input_t *in, pz_icsmc_input_t *
     base->r = in->r;
 }
 
-uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
-                          pz_icsmc_ff_output_t *out)
+pz_status_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                             pz_icsmc_ff_output_t *out)
 {
     if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     pz_icsmc_input_t base;
@@ -229,8 +229,8 @@ uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
     return icsmc_run(inst, &base, in->rd, 0, out);
 }
 
-uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
-                               pz_real fhat, pz_icsmc_ff_output_t *out)
+pz_status_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                                  pz_real fhat, pz_icsmc_ff_output_t *out)
 {
     if (PZ_STEP_LATCHED(inst) == NULL || in == NULL || out == NULL) return pz_step_uninit(out);
     pz_icsmc_input_t base;

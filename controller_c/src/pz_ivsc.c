@@ -6,7 +6,7 @@
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the ivsc_ prefix. */
-uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
+pz_status_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
 {
     if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->cb_bar, p->eta, p->xi0, p->xi1, p->u_limit};
@@ -23,7 +23,7 @@ uint32_t pz_ivsc_check_params(const pz_ivsc_params_t *p)
     return pz_isfinite(p->c[4] / p->cb_bar) ? PZ_OK : PZ_FAULT_PARAM; /* k_ref of init */
 }
 
-uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
+pz_status_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_ivsc_check_params(params))) {
@@ -35,7 +35,7 @@ uint32_t pz_ivsc_init(pz_ivsc_t *inst, const pz_ivsc_params_t *params)
     return pz_ivsc_reset(inst); /* PZ_OK: nothing is latched */
 }
 
-uint32_t pz_ivsc_reset(pz_ivsc_t *inst)
+pz_status_t pz_ivsc_reset(pz_ivsc_t *inst)
 {
     return PZ_ISTEP_RESET(inst);
 }
@@ -56,7 +56,7 @@ static pz_real ivsc_law(const pz_ivsc_t *inst, const pz_real x[4], pz_real r, pz
     return u_eq + u_s;
 }
 
-uint32_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out)
+pz_status_t pz_ivsc_step(pz_ivsc_t *inst, const pz_ivsc_input_t *in, pz_ivsc_output_t *out)
 {
     const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
     if (refused != PZ_OK) return refused;

@@ -6,7 +6,7 @@
 
 /* All controller sources may be compiled as one translation unit (host_py/build_cffi.py):
  * every static name here carries the lqr_ prefix. */
-uint32_t pz_lqr_check_params(const pz_lqr_params_t *p)
+pz_status_t pz_lqr_check_params(const pz_lqr_params_t *p)
 {
     if (p == NULL) return PZ_FAULT_PARAM;
     const pz_real scalars[] = {p->Ts, p->phi_l, p->u_limit};
@@ -17,7 +17,7 @@ uint32_t pz_lqr_check_params(const pz_lqr_params_t *p)
     return pz_ctrl_check_common(p->u_limit, p->use_fhat, p->antiwindup, &p->mrc);
 }
 
-uint32_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params)
+pz_status_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     if (pz_ctrl_init_verdict(&inst->magic, &inst->status, pz_lqr_check_params(params))) {
@@ -28,12 +28,12 @@ uint32_t pz_lqr_init(pz_lqr_t *inst, const pz_lqr_params_t *params)
     return pz_lqr_reset(inst); /* PZ_OK: nothing is latched */
 }
 
-uint32_t pz_lqr_reset(pz_lqr_t *inst)
+pz_status_t pz_lqr_reset(pz_lqr_t *inst)
 {
     return PZ_ISTEP_RESET(inst);
 }
 
-uint32_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *out)
+pz_status_t pz_lqr_step(pz_lqr_t *inst, const pz_lqr_input_t *in, pz_lqr_output_t *out)
 {
     const uint32_t refused = pz_step_guard(PZ_STEP_LATCHED(inst), in, out);
     if (refused != PZ_OK) return refused;

@@ -3,7 +3,7 @@
 
 #include "pz_numeric.h"
 
-uint32_t pz_mrc_check_params(const pz_mrc_params_t *params)
+pz_status_t pz_mrc_check_params(const pz_mrc_params_t *params)
 {
     if (params == NULL || params->n_elements > PZ_MRC_MAX_ELEMENTS) return PZ_FAULT_PARAM;
     if (!pz_isfinite(params->gamma) || !pz_isfinite(params->h_p) ||
@@ -35,7 +35,7 @@ static pz_real mrc_slip_displacement(pz_real beta, pz_real gamma, pz_real c)
     return (pz_real)2 * c / (beta + PZ_SQRT(disc));
 }
 
-uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
+pz_status_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     inst->magic = PZ_INIT_MAGIC;
@@ -54,7 +54,7 @@ uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params)
     return PZ_OK;
 }
 
-uint32_t pz_mrc_reset(pz_mrc_t *inst)
+pz_status_t pz_mrc_reset(pz_mrc_t *inst)
 {
     if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     for (uint32_t i = 0; i < PZ_MRC_MAX_ELEMENTS; ++i) inst->d_b[i] = 0;
@@ -119,7 +119,7 @@ static inline uint32_t mrc_checked(const pz_mrc_t *inst, pz_real charge, pz_real
     return PZ_OK;
 }
 
-uint32_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat)
+pz_status_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat)
 {
     pz_real next[PZ_MRC_MAX_ELEMENTS];
     const uint32_t st = mrc_checked(inst, charge, fhat, next);
@@ -129,7 +129,7 @@ uint32_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat)
     return st;
 }
 
-uint32_t pz_mrc_peek(const pz_mrc_t *inst, pz_real charge, pz_real *fhat)
+pz_status_t pz_mrc_peek(const pz_mrc_t *inst, pz_real charge, pz_real *fhat)
 {
     pz_real next[PZ_MRC_MAX_ELEMENTS];
     return mrc_checked(inst, charge, fhat, next);

@@ -22,7 +22,7 @@ static int obs_scale_ok(const pz_real *v, uint32_t n)
     return 1;
 }
 
-uint32_t pz_observer_check_params(const pz_observer_params_t *p)
+pz_status_t pz_observer_check_params(const pz_observer_params_t *p)
 {
     if (p == NULL) return PZ_FAULT_PARAM;
     if (!pz_all_finite(&p->ad_delta[0][0], PZ_OBS_NX * PZ_OBS_NX) ||
@@ -54,7 +54,7 @@ static void obs_form_yhat(pz_observer_t *inst)
     inst->yhat_valid = 1;
 }
 
-uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params)
+pz_status_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
     inst->magic = PZ_INIT_MAGIC;
@@ -91,7 +91,7 @@ static int obs_in_range(const pz_observer_t *inst, const pz_real xs[PZ_OBS_NX])
     return 1;
 }
 
-uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0)
+pz_status_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0)
 {
     if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     uint32_t status = PZ_OK;
@@ -177,8 +177,8 @@ static uint32_t obs_correct_slow(pz_observer_t *inst, const pz_observer_meas_t *
     return status;
 }
 
-uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
-                             pz_observer_output_t *out)
+pz_status_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
+                                pz_observer_output_t *out)
 {
     if (inst == NULL || meas == NULL || out == NULL || inst->magic != PZ_INIT_MAGIC) {
         if (out != NULL) (void)obs_fault_output(out, PZ_FAULT_UNINIT);
@@ -230,7 +230,7 @@ uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas
     return status;
 }
 
-uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u)
+pz_status_t pz_observer_predict(pz_observer_t *inst, pz_real u)
 {
     if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
     if (inst->status & PZ_FAULT_MASK) return inst->status;

@@ -89,7 +89,7 @@ static inline float pz_proto_word_to_f32(uint32_t w) { return pz_proto_f32_from_
         PZ_MSG_##M##_FIELDS(PZ_PROTO_PUT)                                                  \
         return PZ_MSG_##M##_LEN;                                                            \
     }                                                                                       \
-    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len)             \
+    pz_err_t pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len)        \
     {                                                                                       \
         if (m == NULL || buf == NULL || len != PZ_MSG_##M##_LEN) return -PZ_ERR_BAD_LENGTH; \
         PZ_MSG_##M##_FIELDS(PZ_PROTO_GET)                                                  \
@@ -97,7 +97,7 @@ static inline float pz_proto_word_to_f32(uint32_t w) { return pz_proto_f32_from_
     }
 PZ_MESSAGES(PZ_PROTO_CODEC)
 
-int pz_msg_payload_len(uint8_t msg_id)
+pz_err_t pz_msg_payload_len(uint8_t msg_id)
 {
 #define PZ_PROTO_CASE_LEN(s, M, n_fields) case PZ_MSG_##M: return (int)PZ_MSG_##M##_LEN;
     switch (msg_id) {
@@ -106,7 +106,7 @@ int pz_msg_payload_len(uint8_t msg_id)
     }
 }
 
-int pz_msg_field_count(uint8_t msg_id)
+pz_err_t pz_msg_field_count(uint8_t msg_id)
 {
 #define PZ_PROTO_CASE_COUNT(s, M, n_fields) case PZ_MSG_##M: return n_fields;
     switch (msg_id) {
@@ -140,8 +140,8 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *w, size_t n_words, ui
     }
 }
 
-int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
-                        size_t n_words)
+pz_err_t pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *w,
+                             size_t n_words)
 {
     if (w == NULL) return -PZ_ERR_BAD_LENGTH;
 #define PZ_PROTO_CASE_DECODE_WORDS(s, M, n_fields)                                          \

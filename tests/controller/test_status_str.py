@@ -95,3 +95,19 @@ def test_init_rejection_says_what_the_status_means(paper_params, prec):
     msg = str(ei.value)
     assert "rejected" in msg
     assert "(status 0x0002: FAULT_PARAM: invalid parameters)" in msg, msg
+
+
+def test_public_prototypes_use_the_typedefs(repo_root):
+    """No public function of controller_c returns a bare uint32_t status or int result:
+    the control functions return pz_status_t, the codec's int results pz_err_t."""
+    inc = repo_root / "controller_c" / "include" / "pz"
+    bare = []
+    for h in sorted(inc.glob("*.h")):
+        text = h.read_text().replace("\\\n", " ")
+        bare += [f"{h.name}: {m[0].strip()}" for m in
+                 re.finditer(r"^\s*(?:uint32_t|int) pz_[\w#]+\(", text, re.M)]
+    assert not bare, bare
+    ctrl = (inc / "pz_control.h").read_text()
+    assert "pz_status_t pz_##law##_step(" in ctrl
+    assert "pz_err_t pz_frame_decoder_feed(" in (inc / "pz_frame.h").read_text()
+    assert "pz_err_t pz_msg_decode_words(" in (inc / "pz_protocol.h").read_text()

@@ -104,19 +104,19 @@ typedef struct {
  * @brief Declares the API of the law pz_<law>: the input and output types (the neutral
  *        ones above) and four functions with one contract.
  *
- * - `uint32_t pz_<law>_init(pz_<law>_t *inst, const pz_<law>_params_t *params)`: validate
+ * - `pz_status_t pz_<law>_init(pz_<law>_t *inst, const pz_<law>_params_t *params)`: validate
  *   and copy the parameters, precompute, reset. Returns PZ_OK; PZ_FAULT_PARAM (latched:
  *   every step outputs 0 V until a valid init); PZ_FAULT_UNINIT for a NULL inst.
- * - `uint32_t pz_<law>_reset(pz_<law>_t *inst)`: the law's memory (integral or reference
+ * - `pz_status_t pz_<law>_reset(pz_<law>_t *inst)`: the law's memory (integral or reference
  *   limiter, hysteresis memory) back to the start; clears a latched state fault. Returns
  *   the latched status (PZ_OK, or PZ_FAULT_PARAM after a failed init), or PZ_FAULT_UNINIT
  *   (NULL or never initialised).
- * - `uint32_t pz_<law>_step(pz_<law>_t *inst, const pz_<law>_input_t *in,
+ * - `pz_status_t pz_<law>_step(pz_<law>_t *inst, const pz_<law>_input_t *in,
  *   pz_<law>_output_t *out)`: one control period; out->u is always finite and
  *   |u| <= u_limit. Returns out->status: PZ_OK or informative bits, or a fault (0 V out):
  *   PZ_FAULT_INPUT (non-finite input), PZ_FAULT_NUMERIC (overflow for finite inputs), a
  *   latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT (NULL or never initialised).
- * - `uint32_t pz_<law>_check_params(const pz_<law>_params_t *params)`: check the
+ * - `pz_status_t pz_<law>_check_params(const pz_<law>_params_t *params)`: check the
  *   parameters without an instance (NULL is invalid). Returns PZ_OK or PZ_FAULT_PARAM.
  * @param law the law's name: icsmc, csmc, ivsc, lqr
  */
@@ -124,11 +124,11 @@ typedef struct {
     typedef pz_ctrl_input_t pz_##law##_input_t;                                             \
     typedef pz_ctrl_output_t pz_##law##_output_t;                                           \
     PZ_EXTERN_C_BEGIN                                                                       \
-    uint32_t pz_##law##_init(pz_##law##_t *inst, const pz_##law##_params_t *params);        \
-    uint32_t pz_##law##_reset(pz_##law##_t *inst);                                          \
-    uint32_t pz_##law##_step(pz_##law##_t *inst, const pz_##law##_input_t *in,              \
-                             pz_##law##_output_t *out);                                     \
-    uint32_t pz_##law##_check_params(const pz_##law##_params_t *params);                    \
+    pz_status_t pz_##law##_init(pz_##law##_t *inst, const pz_##law##_params_t *params);     \
+    pz_status_t pz_##law##_reset(pz_##law##_t *inst);                                       \
+    pz_status_t pz_##law##_step(pz_##law##_t *inst, const pz_##law##_input_t *in,           \
+                                pz_##law##_output_t *out);                                  \
+    pz_status_t pz_##law##_check_params(const pz_##law##_params_t *params);                 \
     PZ_EXTERN_C_END
 
 #ifdef __cplusplus

@@ -69,7 +69,7 @@ size_t pz_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
  * @return PZ_ERR_OK, or -PZ_ERR_GARBAGE (a 0x00, a code past the end, cap too small or
  *         a NULL pointer).
  */
-int pz_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len);
+pz_err_t pz_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_len);
 
 /**
  * @brief Build one frame (with its trailing 0x00) into out.
@@ -140,7 +140,7 @@ void pz_frame_decoder_reset(pz_frame_decoder_t *d);
  * @return PZ_FRAME_READY (frame in *out), PZ_FRAME_NONE (also for a NULL pointer), or
  *         -PZ_ERR_<reason> when a frame was dropped (and counted).
  */
-int pz_frame_decoder_feed(pz_frame_decoder_t *d, uint8_t byte, pz_frame_t *out);
+pz_err_t pz_frame_decoder_feed(pz_frame_decoder_t *d, uint8_t byte, pz_frame_t *out);
 
 #ifdef __cplusplus
 }

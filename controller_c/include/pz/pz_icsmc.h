@@ -113,8 +113,8 @@ PZ_EXTERN_C_BEGIN
  * @param out  as pz_icsmc_step
  * @return as pz_icsmc_step
  */
-uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
-                            pz_icsmc_output_t *out);
+pz_status_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_real fhat,
+                               pz_icsmc_output_t *out);
 
 /**
  * @brief Initialise an ICSMC with the reference feedforward (pz_icsmc_init of
@@ -124,14 +124,14 @@ uint32_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_rea
  * @return PZ_OK; PZ_FAULT_PARAM (latched) for invalid ICSMC or model parameters (m, L > 0,
  *         k1 != 0, all finite, coefficients representable); PZ_FAULT_UNINIT for NULL inst.
  */
-uint32_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params);
+pz_status_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params);
 
 /**
  * @brief As pz_icsmc_reset (the feedforward has no memory).
  * @param inst initialised instance
  * @return as pz_icsmc_reset
  */
-uint32_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst);
+pz_status_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst);
 
 /**
  * @brief One control period with the reference feedforward (the law in the file header).
@@ -142,8 +142,8 @@ uint32_t pz_icsmc_ff_reset(pz_icsmc_ff_t *inst);
  * @param out  as pz_icsmc_step
  * @return as pz_icsmc_step; a non-finite in->rd is PZ_FAULT_INPUT (0 V, nothing committed)
  */
-uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
-                          pz_icsmc_ff_output_t *out);
+pz_status_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                             pz_icsmc_ff_output_t *out);
 
 /**
  * @brief pz_icsmc_ff_step with the hysteresis estimate supplied by the caller (as
@@ -154,8 +154,8 @@ uint32_t pz_icsmc_ff_step(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
  * @param out  as pz_icsmc_step
  * @return as pz_icsmc_ff_step
  */
-uint32_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
-                               pz_real fhat, pz_icsmc_ff_output_t *out);
+pz_status_t pz_icsmc_ff_step_fhat(pz_icsmc_ff_t *inst, const pz_icsmc_ff_input_t *in,
+                                  pz_real fhat, pz_icsmc_ff_output_t *out);
 
 PZ_EXTERN_C_END
 

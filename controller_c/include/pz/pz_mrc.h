@@ -43,14 +43,14 @@ typedef struct {
  * @return PZ_OK, PZ_FAULT_PARAM (latched: the estimator then refuses to run) or
  *         PZ_FAULT_UNINIT for a NULL inst.
  */
-uint32_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params);
+pz_status_t pz_mrc_init(pz_mrc_t *inst, const pz_mrc_params_t *params);
 
 /**
  * @brief Sliders back to 0 (virgin state).
  * @param inst initialised instance
  * @return PZ_OK, or PZ_FAULT_UNINIT (NULL or never initialised).
  */
-uint32_t pz_mrc_reset(pz_mrc_t *inst);
+pz_status_t pz_mrc_reset(pz_mrc_t *inst);
 
 /**
  * @brief Estimate f(Q) for a charge and advance the slider memory.
@@ -61,7 +61,7 @@ uint32_t pz_mrc_reset(pz_mrc_t *inst);
  *         with the memory untouched; PZ_FAULT_PARAM after a failed init; PZ_FAULT_UNINIT
  *         (NULL argument or never initialised).
  */
-uint32_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat);
+pz_status_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat);
 
 /**
  * @brief As pz_mrc_update, without changing the memory.
@@ -70,7 +70,7 @@ uint32_t pz_mrc_update(pz_mrc_t *inst, pz_real charge, pz_real *fhat);
  * @param fhat   out: f(Q) [V]; 0 on any fault
  * @return as pz_mrc_update.
  */
-uint32_t pz_mrc_peek(const pz_mrc_t *inst, pz_real charge, pz_real *fhat);
+pz_status_t pz_mrc_peek(const pz_mrc_t *inst, pz_real charge, pz_real *fhat);
 
 /**
  * @brief Low-level evaluation for the controllers' hot path: no checks at all.
@@ -99,7 +99,7 @@ void pz_mrc_commit(pz_mrc_t *inst, const pz_real *d_b_next);
  * @return PZ_OK if valid (finite, h_p > 0, 0 < area with a finite 1/area, beta > 0,
  *         e_rc > 0 or +inf, slip fields reachable), else PZ_FAULT_PARAM.
  */
-uint32_t pz_mrc_check_params(const pz_mrc_params_t *params);
+pz_status_t pz_mrc_check_params(const pz_mrc_params_t *params);
 
 #ifdef __cplusplus
 }

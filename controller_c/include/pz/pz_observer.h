@@ -110,7 +110,7 @@ typedef struct {
  * @return PZ_OK; PZ_FAULT_PARAM (latched: correct writes NaN states until a valid init);
  *         PZ_FAULT_UNINIT for a NULL inst.
  */
-uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params);
+pz_status_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *params);
 
 /**
  * @brief Estimate to x0 and the MRC memory committed at x0[2] (as the emulator's
@@ -121,7 +121,7 @@ uint32_t pz_observer_init(pz_observer_t *inst, const pz_observer_params_t *param
  * @return PZ_OK, PZ_FAULT_INPUT, the latched PZ_FAULT_PARAM, or PZ_FAULT_UNINIT (NULL or
  *         never initialised).
  */
-uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0);
+pz_status_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0);
 
 /**
  * @brief Measurement update at sample k (see the timing convention).
@@ -132,8 +132,8 @@ uint32_t pz_observer_reset(pz_observer_t *inst, const pz_real *x0);
  *         PZ_FAULT_NUMERIC (finite inputs overflowed: the prior is kept); a latched
  *         PZ_FAULT_PARAM / PZ_FAULT_STATE; PZ_FAULT_UNINIT (NULL or never initialised).
  */
-uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
-                             pz_observer_output_t *out);
+pz_status_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas,
+                                pz_observer_output_t *out);
 
 /**
  * @brief Time update with the command u_k [V] held over the period (ZOH).
@@ -143,7 +143,7 @@ uint32_t pz_observer_correct(pz_observer_t *inst, const pz_observer_meas_t *meas
  * @return PZ_OK; PZ_FAULT_INPUT (non-finite u); PZ_FAULT_NUMERIC (overflow: not
  *         committed); a latched fault; PZ_FAULT_UNINIT (NULL or never initialised).
  */
-uint32_t pz_observer_predict(pz_observer_t *inst, pz_real u);
+pz_status_t pz_observer_predict(pz_observer_t *inst, pz_real u);
 
 /**
  * @brief Current estimate in SI units (x+ after correct, x- after predict).
@@ -157,7 +157,7 @@ void pz_observer_get_state(const pz_observer_t *inst, pz_real x[PZ_OBS_NX]);
  * @param params parameters (NULL is invalid)
  * @return PZ_OK or PZ_FAULT_PARAM.
  */
-uint32_t pz_observer_check_params(const pz_observer_params_t *params);
+pz_status_t pz_observer_check_params(const pz_observer_params_t *params);
 
 #ifdef __cplusplus
 }

@@ -150,13 +150,13 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
  * @brief Declares a message's payload codec:
  * - `size_t pz_msg_<m>_encode(const pz_msg_<m>_t *m, uint8_t *buf, size_t cap)`: the
  *   payload of *m into buf. Returns PZ_MSG_<M>_LEN, or 0 if cap is too small or NULL.
- * - `int pz_msg_<m>_decode(pz_msg_<m>_t *m, const uint8_t *buf, size_t len)`: buf -> *m.
+ * - `pz_err_t pz_msg_<m>_decode(pz_msg_<m>_t *m, const uint8_t *buf, size_t len)`: buf -> *m.
  *   Returns PZ_ERR_OK, or -PZ_ERR_BAD_LENGTH if len != PZ_MSG_<M>_LEN or NULL.
  * @param s the message's snake_case name
  */
 #define PZ_MSG_CODEC_DECL(s)                                                            \
     size_t pz_msg_##s##_encode(const pz_msg_##s##_t *m, uint8_t *buf, size_t cap);     \
-    int pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len);
+    pz_err_t pz_msg_##s##_decode(pz_msg_##s##_t *m, const uint8_t *buf, size_t len);
 
 /* ---- Fault (0x01): A node reports an error or fault (also used as an unsolicited status report). */
 #define PZ_MSG_FAULT 0x01u
@@ -349,10 +349,10 @@ PZ_MSG_CODEC_DECL(recorder_record)
 
 /** @brief Payload size of a message. @param msg_id message id
  *  @return the size, or -PZ_ERR_UNKNOWN_MSG if the id is unknown. */
-int pz_msg_payload_len(uint8_t msg_id);
+pz_err_t pz_msg_payload_len(uint8_t msg_id);
 /** @brief Number of fields of a message. @param msg_id message id
  *  @return the count, or -PZ_ERR_UNKNOWN_MSG if unknown. */
-int pz_msg_field_count(uint8_t msg_id);
+pz_err_t pz_msg_field_count(uint8_t msg_id);
 /** @brief Generic encode from raw 32-bit words, one per field in wire order (integers
  *  zero-extended from their width, f32 as IEEE bits). @param msg_id message id
  *  @param words the fields @param n_words how many @param buf output @param cap its size
@@ -363,8 +363,8 @@ size_t pz_msg_encode_words(uint8_t msg_id, const uint32_t *words, size_t n_words
  *  @param buf payload @param len its length @param words out: the fields
  *  @param n_words room in words @return PZ_ERR_OK, -PZ_ERR_UNKNOWN_MSG or
  *  -PZ_ERR_BAD_LENGTH. */
-int pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len, uint32_t *words,
-                        size_t n_words);
+pz_err_t pz_msg_decode_words(uint8_t msg_id, const uint8_t *buf, size_t len,
+                             uint32_t *words, size_t n_words);
 
 #ifdef __cplusplus
 }
