@@ -65,7 +65,15 @@ def closed_loop_kind(run: dict[str, Any]) -> tuple[str, str] | None:
 def excitation_band(u: np.ndarray, Ts: float) -> tuple[float, float] | None:
     """(lowest, highest) frequency [Hz] > 0 where the Welch power spectrum of ``u`` (mean
     removed, Hann segments of 1 s or the whole run) is within :data:`BAND_DB` of its peak;
-    None when u does not vary."""
+    None when u does not vary.
+
+    Parameters
+    ----------
+    u : numpy.ndarray
+        The command [V] per sample.
+    Ts : float
+        Sample period [s].
+    """
     from scipy import signal
 
     x = np.asarray(u, dtype=float) - float(np.mean(u))

@@ -123,7 +123,17 @@ def stops(D: np.ndarray, widths: Sequence[float], derivative: bool = False
 
 def pi_columns(D: np.ndarray, S: np.ndarray, h_p: float) -> np.ndarray:
     """Columns of the partial sums c_0..c_n: ``h_p (s_{k+1} - s_k)`` with ``s_0 = 0``,
-    ``s_{n+1} = D`` (``S`` from :func:`stops` on increasing widths)."""
+    ``s_{n+1} = D`` (``S`` from :func:`stops` on increasing widths).
+
+    Parameters
+    ----------
+    D : numpy.ndarray
+        Electric displacement [C/m^2] per sample.
+    S : numpy.ndarray
+        The stop operators of ``D`` (:func:`stops`), one column per width.
+    h_p : float
+        Patch thickness [m].
+    """
     full = np.column_stack([np.zeros(D.size), S, D])
     return h_p * np.diff(full, axis=1)
 
@@ -136,7 +146,23 @@ def pi_weights(c: np.ndarray) -> tuple[float, np.ndarray]:
 
 def pi_loop(Q: np.ndarray, area: float, h_p: float, k2: float, widths: Sequence[float],
             weights: Sequence[float]) -> np.ndarray:
-    """``k2 Q + h_p sum_j w_j play_{r_j}(D)`` along Q, from the virgin state [V]."""
+    """``k2 Q + h_p sum_j w_j play_{r_j}(D)`` along Q, from the virgin state [V].
+
+    Parameters
+    ----------
+    Q : numpy.ndarray
+        Charge [C] per sample.
+    area : float
+        Patch electrode area [m^2] (D = Q / area).
+    h_p : float
+        Patch thickness [m].
+    k2 : float
+        The linear slope [V/C].
+    widths : sequence of float
+        The play operators' widths [C/m^2].
+    weights : sequence of float
+        Their weights.
+    """
     D = np.asarray(Q, dtype=float) / area
     S, _ = stops(D, widths)
     return k2 * Q + h_p * ((D[:, None] - S) @ np.asarray(weights, dtype=float))
@@ -144,7 +170,23 @@ def pi_loop(Q: np.ndarray, area: float, h_p: float, k2: float, widths: Sequence[
 
 def mrc_loop(Q: np.ndarray, area: float, h_p: float, k2: float, beta: Sequence[float],
              e_rc: Sequence[float]) -> np.ndarray:
-    """``k2 Q + h_p sum_j beta_j s_{e_rc,j / beta_j}(D)`` along Q, from the virgin state [V]."""
+    """``k2 Q + h_p sum_j beta_j s_{e_rc,j / beta_j}(D)`` along Q, from the virgin state [V].
+
+    Parameters
+    ----------
+    Q : numpy.ndarray
+        Charge [C] per sample.
+    area : float
+        Patch electrode area [m^2] (D = Q / area).
+    h_p : float
+        Patch thickness [m].
+    k2 : float
+        The linear slope [V/C].
+    beta : sequence of float
+        The MRC elements' weights.
+    e_rc : sequence of float
+        Their coercive fields [V/m].
+    """
     b = np.asarray(beta, dtype=float)
     if b.size == 0:
         return k2 * np.asarray(Q, dtype=float)

@@ -19,6 +19,17 @@ def simulate_log(plant_toml: str | Path, u: np.ndarray, Ts: float,
                  substeps: int = 4) -> np.ndarray:
     """Run the emulator's plant (with its hysteresis) on the recorded command sequence.
 
+    Parameters
+    ----------
+    plant_toml : str or Path
+        The identified plant file.
+    u : numpy.ndarray
+        The recorded command [V] per sample.
+    Ts : float
+        Sample period [s].
+    substeps : int, optional
+        RK4 substeps per period.
+
     Returns
     -------
     numpy.ndarray, shape (n, 3)
@@ -39,7 +50,15 @@ def simulate_log(plant_toml: str | Path, u: np.ndarray, Ts: float,
 
 
 def validate(plant_toml: Path, run: dict[str, np.ndarray]) -> dict[str, float]:
-    """Fit % of y, Q, Qdot of the identified plant driven by a run's recorded u."""
+    """Fit % of y, Q, Qdot of the identified plant driven by a run's recorded u.
+
+    Parameters
+    ----------
+    plant_toml : Path
+        The identified plant file.
+    run : dict of str to numpy.ndarray
+        A run's columns (``t, u, y, Q, Qdot``).
+    """
     Ts = float(run["t"][1] - run["t"][0])
     sim = simulate_log(plant_toml, run["u"], Ts)
     return {"fit_y": fit_percent(run["y"], sim[:, 0]), "fit_Q": fit_percent(run["Q"], sim[:, 1]),
@@ -60,7 +79,15 @@ def _frf(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarra
 def loop_curves(res: IdentResult, run: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Hysteresis loops along one run: ``Q``, the ``measured`` element voltage
     (:func:`piezoctl.identify.measured_loop`) and each fitted model class's ``k2 Q + f(Q)``
-    on the measured Q (``MRC``; ``PI`` when it was fitted), from the virgin state."""
+    on the measured Q (``MRC``; ``PI`` when it was fitted), from the virgin state.
+
+    Parameters
+    ----------
+    res : IdentResult
+        The fit.
+    run : dict of str to numpy.ndarray
+        A run's columns (:func:`piezoctl.identify.load_run`).
+    """
     Q, v = measured_loop(res, run)
     k2 = res.combos["k2"][0]
     Qr = run["Q"]
@@ -110,7 +137,26 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
     """``out/frf.png`` (measured vs model u -> y), ``out/validation.png``,
     ``out/loops.png`` (measured vs MRC and PI loops), ``out/identify.md``.
     ``plant_name``: the plant file the report names (default ``plant_toml``, the file read;
-    ``identify`` reads a partial file that is moved there once complete)."""
+    ``identify`` reads a partial file that is moved there once complete).
+
+    Parameters
+    ----------
+    out : Path
+        The report folder.
+    res : IdentResult
+        The fit.
+    runs : list of dict
+        The runs fitted (their columns).
+    held : dict or None
+        The held-out validation run, if any.
+    plant_toml : Path
+        The plant file read for the simulations.
+    summary : dict
+        The figures of ``identify.json`` (combinations, fit %, warnings).
+    plant_name : Path, optional
+        The plant file the report names (default ``plant_toml``, the file read; ``identify``
+        reads a partial file that is moved there once complete).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

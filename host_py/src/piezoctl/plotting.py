@@ -16,7 +16,19 @@ from piezoctl.plots import plot_run  # noqa: E402,F401  (plot.png: see piezoctl.
 
 def plot_observer(log: Mapping[str, np.ndarray], x_true: np.ndarray, path: str | Path,
                   title: str = "") -> Path:
-    """Estimated vs true state and the estimation error, per state."""
+    """Estimated vs true state and the estimation error, per state.
+
+    Parameters
+    ----------
+    log : mapping of str to numpy.ndarray
+        The run's log (``t`` [s] and the estimates ``q, qdot, Q, Qdot``).
+    x_true : numpy.ndarray
+        The true state per sample, shape (n, 4).
+    path : str or Path
+        The PNG to write.
+    title : str, optional
+        Figure title.
+    """
     t = log["t"]
     names = (("q", "q [m]"), ("qdot", "dq/dt [m/s]"), ("Q", "Q [C]"), ("Qdot", "dQ/dt [A]"))
     fig, ax = plt.subplots(4, 2, figsize=(11, 9), sharex=True)

@@ -20,13 +20,23 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["dac_code", "simulate_servo"]
+__all__ = ["dac_code", "simulate_servo", "twin_deviation"]
 
 F32 = np.float32
 
 
 def dac_code(volts: float, dac_lsb: float, bits: int = 12) -> int:
-    """``fe_volts_to_dac`` of board/frontend.h, in float32 arithmetic."""
+    """``fe_volts_to_dac`` of board/frontend.h, in float32 arithmetic.
+
+    Parameters
+    ----------
+    volts : float
+        Commanded voltage [V].
+    dac_lsb : float
+        One DAC step [V].
+    bits : int, optional
+        DAC resolution.
+    """
     mid = 1 << (bits - 1)
     top = (1 << bits) - 1
     v = F32(volts)
@@ -48,6 +58,21 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
 
     Returns ``r, y, u, u_unsat, q, qdot, Q, Qdot, s, z, fhat, status, dac, y_true`` per
     sample (``y`` is the measured tip, as on the target).
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment.
+    devices : DeviceConfig, optional
+        The bench's devices (default ideal).
+    observer : str, optional
+        Observer preset.
+    u_limit : float, optional
+        The servo's output limit [V].
+    n : int, optional
+        Samples to run (default ``exp.n_steps``).
+    frontend : FrontEndConfig, optional
+        The target's ADC/DAC front end (default the board's).
     """
     from piezoctl_emulator.frontend_bridge import ServoWorld
 

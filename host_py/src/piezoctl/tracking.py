@@ -144,7 +144,15 @@ def equal_voltage_rows(iterations: int = 18) -> list[EqualVoltageRow]:
 
 def equal_voltage_markdown(rows: list[EqualVoltageRow], figure: str | None = None
                            ) -> list[str]:
-    """The equal-peak-voltage table (and the figure's link) as markdown lines."""
+    """The equal-peak-voltage table (and the figure's link) as markdown lines.
+
+    Parameters
+    ----------
+    rows : list of EqualVoltageRow
+        The table's rows.
+    figure : str, optional
+        Relative path of the figure to link.
+    """
     md = ["### At equal peak voltage, with the reference feedforward", "",
           f"`{FF_CONTROLLER}` is the `--auto` feedback with the plant inverse of the nominal "
           "model along the (20 ms smoothed) reference and the MRC estimate (kind `icsmc_ff`, "
@@ -163,7 +171,15 @@ def equal_voltage_markdown(rows: list[EqualVoltageRow], figure: str | None = Non
 
 
 def plot_equal_voltage(rows: list[EqualVoltageRow], path) -> None:
-    """Bar chart of the peak error per controller at each frequency (log scale)."""
+    """Bar chart of the peak error per controller at each frequency (log scale).
+
+    Parameters
+    ----------
+    rows : list of EqualVoltageRow
+        The rows drawn.
+    path : str or Path
+        The PNG to write.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

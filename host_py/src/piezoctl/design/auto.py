@@ -462,7 +462,15 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
 
 
 def plot_tradeoff(res: AutoResult, path: str | Path) -> Path:
-    """Bandwidth against worst-corner margin, coloured by the peak voltage."""
+    """Bandwidth against worst-corner margin, coloured by the peak voltage.
+
+    Parameters
+    ----------
+    res : AutoResult
+        The search (:func:`auto_design`).
+    path : str or Path
+        The PNG to write.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

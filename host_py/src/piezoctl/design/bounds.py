@@ -184,6 +184,20 @@ def csmc_bounds(plant: PlantParams, c: Sequence[float],
     ``gamma = -(C^T B)^-1 C^T E = -(L c2 k) / (c4 m phi) - k3 / phi`` (identical to
     alpha_1), ``tau = -(C^T B)^-1 c1 = -L c1 / c4``. Parameters as in
     :func:`icsmc_bounds`, with ``c = c1..c4``.
+
+    Parameters
+    ----------
+    plant : PlantParams
+        Nominal plant.
+    c : sequence of 4 float
+        Manifold c1..c4.
+    uncertainty : Uncertainty, optional
+        The box; default Section 4.2 (+-10 %).
+    F_m_max : float, optional
+        Bound of the generalized disturbance force, ``F_m in [0, F_m_max]`` (1e-5
+        reproduces the tables).
+    delta_f_max : float, optional
+        Bound on the hysteresis estimation error ``|Delta f|`` [V] added to beta.
     """
     cc = _check_c(c, 4)
     unc = uncertainty if uncertainty is not None else Uncertainty()

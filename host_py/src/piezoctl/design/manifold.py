@@ -100,6 +100,15 @@ def csmc_manifold_coefficients(plant: PlantParams, poles: Sequence[complex],
     ``theta = (c1, c2, c3) / c4``. Note that c1 multiplies ``phi(l) x1`` (the tip
     displacement), not x1.
 
+    Parameters
+    ----------
+    plant : PlantParams
+        Nominal plant.
+    poles : sequence of complex
+        The three sliding-mode poles [rad/s].
+    c4 : float, optional
+        The scale of the manifold (c4, the Qdot coefficient).
+
     Returns
     -------
     numpy.ndarray
@@ -121,7 +130,15 @@ def csmc_manifold_coefficients(plant: PlantParams, poles: Sequence[complex],
 
 
 def sliding_matrix(plant: PlantParams, c: Sequence[float]) -> np.ndarray:
-    """A_sm of eq. (29): the dynamics of ``[x1, x2, x3, z]`` on ``s = 0`` (c = c1..c5)."""
+    """A_sm of eq. (29): the dynamics of ``[x1, x2, x3, z]`` on ``s = 0`` (c = c1..c5).
+
+    Parameters
+    ----------
+    plant : PlantParams
+        Nominal plant.
+    c : sequence of float
+        Manifold c1..c5.
+    """
     c1, c2, c3, c4, c5 = (float(v) for v in c)
     m = plant.m
     return np.array([
@@ -133,7 +150,15 @@ def sliding_matrix(plant: PlantParams, c: Sequence[float]) -> np.ndarray:
 
 
 def csmc_sliding_matrix(plant: PlantParams, c: Sequence[float]) -> np.ndarray:
-    """Dynamics of ``[phi x1, x2, x3]`` on the CSMC manifold ``s = 0`` (r_d = 0)."""
+    """Dynamics of ``[phi x1, x2, x3]`` on the CSMC manifold ``s = 0`` (r_d = 0).
+
+    Parameters
+    ----------
+    plant : PlantParams
+        Nominal plant.
+    c : sequence of float
+        Manifold c1..c4.
+    """
     c1, c2, c3, c4 = (float(v) for v in c)
     m, phi = plant.m, plant.phi_l
     return np.array([

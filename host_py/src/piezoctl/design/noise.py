@@ -190,6 +190,27 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     plant's continuous linear model (hysteresis slope folded in), ``obs`` an
     :class:`~piezoctl.observer.ObserverDesign`, ``obs_slope`` the slope of its fhat [V/C].
 
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        The plant's continuous linear model (4x4, 4), hysteresis slope folded in.
+    phi_l : float
+        Tip displacement per modal coordinate [m/m].
+    Ts : float
+        Control period [s].
+    Jx : numpy.ndarray
+        The controller's d u / d x, shape (4,).
+    Jz : float
+        The controller's d u / d z_prev (integral state).
+    obs : ObserverDesign
+        The observer.
+    obs_slope : float
+        Slope of the observer's fhat [V/C].
+    devices : DeviceConfig
+        The bench's devices (amplifier bandwidth, sensor noise).
+    delay : int, optional
+        Whole periods of command delay.
+
     Returns
     -------
     F, G : numpy.ndarray
@@ -270,7 +291,31 @@ def voltage_rejection(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float,
     """|tip / d| [m/V] at ``freq_hz`` for a voltage ``d`` added to the amplifier's output
     (what the loop leaves of an unmodelled hysteresis, a charge calibration error seen
     through the law's charge terms, a voltage offset): the lower, the stiffer the loop at
-    that frequency. inf for an unstable loop."""
+    that frequency. inf for an unstable loop.
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        The plant's continuous linear model (4x4, 4), hysteresis slope folded in.
+    phi_l : float
+        Tip displacement per modal coordinate [m/m].
+    Ts : float
+        Control period [s].
+    Jx : numpy.ndarray
+        The controller's d u / d x, shape (4,).
+    Jz : float
+        The controller's d u / d z_prev (integral state).
+    obs : ObserverDesign
+        The observer.
+    obs_slope : float
+        Slope of the observer's fhat [V/C].
+    devices : DeviceConfig
+        The bench's devices.
+    delay : int
+        Whole periods of command delay.
+    freq_hz : float
+        Frequency [Hz] of the voltage disturbance.
+    """
     F, _, outs = loop_matrices(A, B, phi_l, Ts, np.asarray(Jx, float), float(Jz), obs,
                                obs_slope, devices, delay)
     if float(np.max(np.abs(np.linalg.eigvals(F)))) >= 1.0:
@@ -295,6 +340,25 @@ def noise_gains(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.nd
     """The rms figures of :class:`NoiseGains` for the bench's sensor noise.
 
     An unstable loop gives infinite figures (and ``spectral_radius >= 1``).
+
+    Parameters
+    ----------
+    A, B : numpy.ndarray
+        The plant's continuous linear model (4x4, 4), hysteresis slope folded in.
+    phi_l : float
+        Tip displacement per modal coordinate [m/m].
+    Ts : float
+        Control period [s].
+    Jx : numpy.ndarray
+        The controller's d u / d x, shape (4,).
+    Jz : float
+        The controller's d u / d z_prev (integral state).
+    obs : ObserverDesign
+        The observer.
+    obs_slope : float
+        Slope of the observer's fhat [V/C].
+    bench : DesignBench
+        The bench (devices, front end, delay).
     """
     F, G, outs = loop_matrices(A, B, phi_l, Ts, np.asarray(Jx, float), float(Jz), obs,
                                obs_slope, bench.devices, bench.delay)
@@ -341,7 +405,23 @@ def controller_noise_gains(ctrl_factory: Callable[[], Any], plant: str, Ts: floa
                            factors: Mapping[str, float] | None = None) -> NoiseGains:
     """:func:`noise_gains` for a controller (factory of the C controller), a plant preset
     or file (optionally a corner: ``factors`` per parameter), an observer preset (or an
-    :class:`~piezoctl.observer.ObserverDesign`) and a bench."""
+    :class:`~piezoctl.observer.ObserverDesign`) and a bench.
+
+    Parameters
+    ----------
+    ctrl_factory : callable
+        ``ctrl_factory() -> controller``, a fresh C controller per evaluation.
+    plant : str
+        Plant preset or file.
+    Ts : float
+        Control period [s].
+    observer : str or ObserverDesign
+        Observer preset, or a design.
+    bench : DesignBench
+        The bench (devices, front end, delay).
+    factors : mapping of str to float, optional
+        A corner: factor of each nominal coefficient (``{"k": 1.1}``).
+    """
     from dataclasses import replace
 
     from piezoctl_emulator.presets import load_plant
@@ -363,7 +443,19 @@ def limits_text(g: NoiseGains, bench: DesignBench, Ts: float, u_noise_max: float
 
     Refused: u rms above ``u_noise_max``; 3x the rms of the per-sample change above the
     slew rate's change per period; 3x the rms of the current (or the charge) above the
-    front end's range (noise alone would then trip it within seconds)."""
+    front end's range (noise alone would then trip it within seconds).
+
+    Parameters
+    ----------
+    g : NoiseGains
+        The design's noise figures (:func:`noise_gains`).
+    bench : DesignBench
+        The bench (slew rate, front-end ranges).
+    Ts : float
+        Control period [s].
+    u_noise_max : float
+        Largest accepted u rms [V].
+    """
     out: list[str] = []
     if not math.isfinite(g.u_rms_V):
         return [f"the loop with the observer is unstable (spectral radius {g.spectral_radius:.6f})"]

@@ -40,7 +40,15 @@ class Uncertainty:
 
     @classmethod
     def uniform(cls, rel: float, hysteresis: float = 0.20) -> Uncertainty:
-        """The same relative bound on all eight plant parameters."""
+        """The same relative bound on all eight plant parameters.
+
+        Parameters
+        ----------
+        rel : float
+            Relative bound of the eight plant coefficients (0.1: +-10 %).
+        hysteresis : float, optional
+            Relative bound of the hysteresis parameters.
+        """
         return cls(**{name: rel for name in _UNCERTAIN}, hysteresis=hysteresis)
 
 
@@ -57,7 +65,15 @@ class Interval:
 
     @staticmethod
     def around(nominal: float, rel: float) -> Interval:
-        """``nominal * (1 -+ rel)`` as an interval (ordered for negative values)."""
+        """``nominal * (1 -+ rel)`` as an interval (ordered for negative values).
+
+        Parameters
+        ----------
+        nominal : float
+            The nominal value.
+        rel : float
+            Relative half-width (0.1: +-10 %).
+        """
         a, b = nominal * (1.0 - rel), nominal * (1.0 + rel)
         return Interval(min(a, b), max(a, b))
 
