@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["dac_code", "simulate_servo", "twin_deviation"]
+__all__ = ["dac_code", "simulate_servo"]
 
 F32 = np.float32
 
