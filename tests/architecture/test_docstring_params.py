@@ -26,46 +26,7 @@ PACKAGES = (ROOT / "core_py/src/piezoctl_core", ROOT / "hil_emulator/src/piezoct
 
 #: ``package/module.py: Qual.name`` of the functions whose Parameters section still lacks
 #: a name; shrink it as they are documented, never grow it.
-PENDING: set[str] = {
-    "piezoctl/casestudies/bode.py: plot_bode",
-    "piezoctl/casestudies/bode.py: run_analysis",
-    "piezoctl/casestudies/lqr_fit.py: fit_lqr_equal_peak",
-    "piezoctl/casestudies/plots.py: plot_runs",
-    "piezoctl/casestudies/plots.py: report_zooms",
-    "piezoctl/casestudies/signals.py: du_metrics",
-    "piezoctl/casestudies/signals.py: hysteresis_voltage",
-    "piezoctl/casestudies/signals.py: loop_width_at_zero",
-    "piezoctl/casestudies/signals.py: oscillation",
-    "piezoctl/casestudies/signals.py: quasi_static_loop",
-    "piezoctl/casestudies/signals.py: rail_switches",
-    "piezoctl/casestudies/signals.py: settling",
-    "piezoctl/casestudies/signals.py: stroke_charge_voltage",
-    "piezoctl/casestudies/signals.py: window",
-    "piezoctl/cli_lab.py: add_experiment_options",
-    "piezoctl/cli_lab.py: add_log_options",
-    "piezoctl/cli_lab.py: live_feed",
-    "piezoctl/cli_lab.py: load_experiment",
-    "piezoctl/cli_lab.py: log_options",
-    "piezoctl/cli_lab.py: record_overrides",
-    "piezoctl/cli_lab.py: setup_logging",
-    "piezoctl/cli_lab.py: with_live",
-    "piezoctl/commands/design.py: print_csmc",
-    "piezoctl/commands/design.py: print_icsmc",
-    "piezoctl/commands/design.py: run_auto",
-    "piezoctl/commands/design.py: run_chain_check",
-    "piezoctl/commands/design.py: run_check",
-    "piezoctl/commands/design.py: run_noise",
-    "piezoctl/commands/sim.py: judge_with_flags",
-    "piezoctl/report.py: ChainSpec.make",
-    "piezoctl/report.py: ProgressBar.__init__",
-    "piezoctl/report.py: chain_claims_table",
-    "piezoctl/report.py: explain_change",
-    "piezoctl/report.py: run_case",
-    "piezoctl/report.py: run_case_chain",
-    "piezoctl/report.py: run_report",
-    "piezoctl/report.py: run_verdict_with_flags",
-    "piezoctl/report.py: write_report",
-}
+PENDING: set[str] = set()
 
 _HEADER = re.compile(r"^\s*-{3,}\s*$")
 

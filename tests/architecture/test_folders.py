@@ -165,3 +165,77 @@ def test_host_has_no_import_loops() -> None:
         m for ms in graph.values() for m in ms}
     loops = _cycles(graph)
     assert not loops, "import loops:\n" + "\n".join(" -> ".join(c) for c in loops)
+
+
+#: Imports of the host still made by a tool, as (file, module): make hil-servo drives the run
+#: in process (run_on_target ramps the target on a signal) and compares with the twin. May
+#: only shrink (the next step: the run moves into the host, which then calls fwrun).
+PENDING_TOOL_IMPORTS = {
+    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.target"),
+    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.servo_reference"),
+}
+
+
+def test_tools_import_piezoctl_core_only() -> None:
+    """controller_c/firmware/tools/*.py and tools/*.py import neither the host (piezoctl)
+    nor the emulator (piezoctl_emulator), at module level or in a function. A subprocess
+    (fwrun's ``python -m piezoctl_emulator.frontend_bridge``, the Makefile's ``python -m
+    piezoctl.firmware_params``) is a process boundary, not an import."""
+    assert len(TOOLS) >= 6
+    seen, bad = set(), []
+    for f in TOOLS:
+        rel = f.relative_to(ROOT).as_posix()
+        for line, mod in _imports(f):
+            if mod.split(".")[0] not in ("piezoctl", "piezoctl_emulator"):
+                continue
+            seen.add((rel, mod))
+            if (rel, mod) not in PENDING_TOOL_IMPORTS:
+                bad.append(f"{rel}:{line} imports {mod}")
+    assert not bad, "\n".join(bad)
+    assert PENDING_TOOL_IMPORTS <= seen, f"no longer imported, remove: {PENDING_TOOL_IMPORTS - seen}"
+
+
+def test_firmware_params_from_the_host_render_the_same_header(tmp_path) -> None:
+    """The host hands the firmware's generator its parameters as data (python -m
+    piezoctl.firmware_params): the header gen_params.py renders has the host's exact
+    doubles, the observer included, and gen_params.py refuses parameters for another rate."""
+    import sys
+
+    gen = ROOT / "controller_c" / "firmware" / "tools" / "gen_params.py"
+    js, hdr = tmp_path / "params.json", tmp_path / "params_gen.h"
+    subprocess.run([sys.executable, "-m", "piezoctl.firmware_params", "--rate-hz", "5000",
+                    "-o", str(js)], check=True)
+    subprocess.run([sys.executable, str(gen), "--params", str(js), "--rate-hz", "5000",
+                    "-o", str(hdr)], check=True)
+    from piezoctl.controller import IcsmcParams
+    from piezoctl.observer import load_observer_design
+
+    text = hdr.read_text()
+    p = IcsmcParams.from_toml("icsmc_paper", Ts=1 / 5000)
+    d = load_observer_design("paper_kalman", 1 / 5000)
+    assert "controller: icsmc_paper (piezoctl.controller.IcsmcParams)" in text
+    assert f".Ts = (pz_real){p.Ts!r}," in text and f".lambda = (pz_real){p.lam!r}," in text
+    assert "#define PZ_GEN_HAVE_OBSERVER 1" in text
+    assert f"(pz_real){float(d.scaled()['l'][0][0])!r}" in text
+    res = subprocess.run([sys.executable, str(gen), "--params", str(js), "--rate-hz", "10000",
+                          "-o", str(tmp_path / "other.h")], capture_output=True, text=True)
+    assert res.returncode == 1 and "5000.0 Hz, not --rate-hz 10000.0" in res.stderr
+    assert not (tmp_path / "other.h").exists()
+
+
+def test_twin_deviation_is_the_tools_comparison() -> None:
+    """make hil-servo's comparison with the float32 twin, now in the host
+    (piezoctl.servo_reference.twin_deviation: the tool no longer imports the emulator):
+    the twin's own log is 0 away, a 0.5 V change of one sample's u is 0.5 V away."""
+    from piezoctl.servo_reference import simulate_servo, twin_deviation
+    from piezoctl_core.experiment import Experiment
+    from piezoctl_emulator.devices import DeviceConfig
+
+    bench = {"seed": 1, "sensor_noise_m": 1e-9, "charge_noise_c": 1e-10, "current_noise_a": 1e-6}
+    exp = Experiment.load(ROOT / "config/experiments/paper_step_disturbance.toml")
+    exp = exp.with_overrides({"experiment.duration": 0.01})
+    log = simulate_servo(exp, DeviceConfig.from_dict(bench))
+    assert len(log["u"]) == 100
+    assert twin_deviation(exp, bench, log) == {"max_abs_du_V": 0.0, "max_abs_dy_m": 0.0}
+    log["u"][7] += 0.5
+    assert twin_deviation(exp, bench, log) == {"max_abs_du_V": 0.5, "max_abs_dy_m": 0.0}

@@ -3,26 +3,25 @@
 
 ``pz_default_params`` (``pz_icsmc_params_t``) comes from a controller preset;
 ``pz_default_observer_params`` (``pz_observer_params_t``) from an observer preset
-(default ``config/observers/paper_kalman.toml``) designed for Ts = 1 / rate by
-``piezoctl.observer.load_observer_design`` -- the same design, scaled matrices
-(``ObserverDesign.scaled()``) and MRC parameters the host's ``Observer`` passes to cffi
-(``ObserverDesign.to_c``). The observer design needs numpy + scipy, i.e. the piezoctl
-package; ``--no-observer`` (or a firmware-only checkout without it) omits it and the
-header then defines ``PZ_GEN_HAVE_OBSERVER 0``.
+(default ``config/observers/paper_kalman.toml``) designed for Ts = 1 / rate.
 
-Reads a controller preset (default ``config/controllers/icsmc_paper.toml``), the nominal
-plant it names (``config/plants/<nominal_plant>.toml``) and the hysteresis preset it names
-(``config/hysteresis/<preset>.toml``), with exactly the meaning of
-``piezoctl.controller.IcsmcParams.from_toml``. When the ``piezoctl`` package is importable
-it is used directly (one loader, no drift); otherwise (a firmware-only checkout, or
-``--standalone``) a small tomllib reader below applies the same rules.
+This tool imports ``piezoctl_core`` only. The host computes what needs its code and hands
+it over as data: ``python -m piezoctl.firmware_params --controller C --observer O
+--rate-hz R -o params.json`` (the one controller loader, ``IcsmcParams.from_toml``, and the
+observer design, numpy + scipy: the same scaled matrices and MRC parameters the host's
+``Observer`` passes to cffi), then ``gen_params.py --params params.json`` renders it; the
+firmware Makefile runs both. Without ``--params`` (a firmware-only checkout, or
+``--standalone``) a small tomllib reader below reads the controller preset, the nominal plant
+it names (``config/plants/<nominal_plant>.toml``, through ``piezoctl_core.plant``) and the
+hysteresis preset it names with the same rules, and the header has no observer
+(``--no-observer``: ``PZ_GEN_HAVE_OBSERVER 0``).
 
 Every number is written as the exact double the host would pass to cffi, cast to
 ``pz_real``: the compiler then performs the same double -> float rounding as the host's
 float32 build, so target and host start from bit-identical parameters.
 
-Usage: gen_params.py --rate-hz 10000 [--controller PATH] [--observer NAME|PATH]
-                     [--standalone] [--no-observer] -o build/params_gen.h
+Usage: gen_params.py --rate-hz 10000 --params build/params.json -o build/params_gen.h
+       gen_params.py --rate-hz 10000 [--controller PATH] --no-observer -o build/params_gen.h
 The output file is rewritten only if its content changes (make does not rebuild needlessly).
 """
 
@@ -108,42 +107,19 @@ def load_standalone(controller: str, Ts: float) -> dict:
     )
 
 
-def load_piezoctl(controller: str, Ts: float) -> dict:
-    from piezoctl.controller import IcsmcParams
+def load_params(path: str, rate_hz: float) -> tuple[dict, str, dict | None]:
+    """The host's parameters (``python -m piezoctl.firmware_params``): controller, its
+    source, observer (None when the host left it out)."""
+    import json
 
-    p = IcsmcParams.from_toml(controller, Ts=Ts)
-    mrc = None
-    if p.mrc is not None:
-        mrc = dict(beta=list(p.mrc.beta), e_rc=list(p.mrc.e_rc), gamma=p.mrc.gamma,
-                   h_p=p.mrc.h_p, area=p.mrc.area)
-    return dict(Ts=p.Ts, phi_l=p.phi_l, c=list(p.c), cb_bar=p.cb_bar,
-                alpha_bar=list(p.alpha_bar), alpha_sup=list(p.alpha_sup),
-                delta=list(p.delta), beta_bar=p.beta_bar, beta_sup=p.beta_sup,
-                gamma_bar=p.gamma_bar, gamma_sup=p.gamma_sup, gamma_inf=p.gamma_inf,
-                delta_d=p.delta_d, lam=p.lam, u_limit=p.u_limit,
-                antiwindup=p.antiwindup, mrc=mrc, name=p.name)
-
-
-def load_observer(observer: str, Ts: float) -> dict:
-    """The observer design as the C code takes it (piezoctl.observer; numpy + scipy)."""
-    from piezoctl.observer import load_observer_design
-
-    d = load_observer_design(observer, Ts)
-    m = d.scaled()
-    mrc = None
-    if d.mrc is not None:
-        mrc = dict(beta=list(d.mrc.beta), e_rc=list(d.mrc.e_rc), gamma=d.mrc.gamma,
-                   h_p=d.mrc.h_p, area=d.mrc.area)
-    return dict(
-        name=d.name, kind=d.kind, x_scale=[float(v) for v in d.x_scale],
-        y_scale=[float(v) for v in d.y_scale],
-        ad_delta=[[float(v) for v in row] for row in m["ad_delta"]],
-        bd=[float(v) for v in m["bd"]],
-        c=[[float(v) for v in row] for row in m["c"]],
-        l=[[float(v) for v in row] for row in m["l"]],
-        channel_mask=int(d.channel_mask), mrc=mrc,
-        poles=float(max(abs(complex(e)) for e in d.eigenvalues)),
-    )
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"gen_params: --params {path}: {exc}") from None
+    if doc.get("rate_hz") != rate_hz:
+        raise SystemExit(f"gen_params: --params {path} is for {doc.get('rate_hz')!r} Hz, "
+                         f"not --rate-hz {rate_hz!r}")
+    return doc["controller"], doc["controller_source"], doc["observer"]
 
 
 def _num(v: float) -> str:
@@ -243,8 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default="icsmc_paper",
                     help="preset name in config/controllers or a .toml path")
     ap.add_argument("--rate-hz", type=float, default=10000.0)
+    ap.add_argument("--params", default=None,
+                    help="the host's parameters (python -m piezoctl.firmware_params -o FILE)")
     ap.add_argument("--standalone", action="store_true",
-                    help="do not import piezoctl; use the tomllib reader")
+                    help="the tomllib reader for the controller (the default without --params)")
     ap.add_argument("--observer", default="paper_kalman",
                     help="preset name in config/observers or a .toml path")
     ap.add_argument("--no-observer", action="store_true",
@@ -254,24 +232,17 @@ def main(argv: list[str] | None = None) -> int:
     if not a.rate_hz > 0:
         raise SystemExit("gen_params: --rate-hz must be > 0")
     Ts = 1.0 / a.rate_hz
-    p, source = None, "tomllib reader"
-    if not a.standalone:
-        try:
-            p, source = load_piezoctl(a.controller, Ts), "piezoctl.controller.IcsmcParams"
-        except ImportError:
-            pass
-    if p is None:
-        p = load_standalone(a.controller, Ts)
     obs = None
-    if not a.no_observer:
-        if a.standalone:
-            raise SystemExit("gen_params: the observer design needs piezoctl (numpy + scipy); "
-                             "use --no-observer with --standalone")
-        try:
-            obs = load_observer(a.observer, Ts)
-        except ImportError as exc:
-            raise SystemExit(f"gen_params: the observer design needs piezoctl ({exc}); "
-                             "install host_py or pass --no-observer") from exc
+    if a.params is not None and not a.standalone:
+        p, source, obs = load_params(a.params, a.rate_hz)
+    else:
+        p, source = load_standalone(a.controller, Ts), "tomllib reader"
+    if a.no_observer:
+        obs = None
+    elif obs is None:
+        raise SystemExit("gen_params: the observer design comes from the host (numpy + scipy): "
+                         "pass --params FILE from `python -m piezoctl.firmware_params`, "
+                         "or --no-observer")
     text = render(p, a.rate_hz, source, obs)
     out = Path(a.output)
     if not out.exists() or out.read_text() != text:

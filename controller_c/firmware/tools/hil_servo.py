@@ -101,13 +101,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, TV(u) = {m['total_variation_u_V']:.1f} V, "
           f"error rms {m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.2f} nm")
     if not a.no_compare:
-        import numpy as np
-        from piezoctl.servo_reference import simulate_servo
-        from piezoctl_emulator.devices import DeviceConfig
+        from piezoctl.servo_reference import twin_deviation
 
-        ref = simulate_servo(exp, DeviceConfig.from_dict(BENCH))
-        du = float(np.max(np.abs(res.log["u"] - ref["u"])))
-        dy = float(np.max(np.abs(res.log["y"] - ref["y"])))
+        dev = twin_deviation(exp, BENCH, res.log)
+        du, dy = dev["max_abs_du_V"], dev["max_abs_dy_m"]
         b = bound()
         cmp = {"max_abs_du_V": du, "max_abs_dy_m": dy, "bound": b, "samples": exp.n_steps,
                "wall_s": wall}
@@ -144,7 +141,10 @@ def script(argv: list[str] | None = None) -> int:
     with SIGINT ignored, as a background job) stop the run like Ctrl-C, and this process
     gets SIGTERM when its parent (make's shell) ends, so killing make ends the run, QEMU
     and the bridge. Exit 143 / 129 / 130."""
-    from piezoctl.exitcodes import EXIT_HANGUP, EXIT_INTERRUPT, EXIT_TERMINATED
+    # 128 + the signal's number: piezoctl's EXIT_TERMINATED / EXIT_HANGUP / EXIT_INTERRUPT
+    # (143 / 129 / 130, README), without importing the host
+    EXIT_TERMINATED, EXIT_HANGUP, EXIT_INTERRUPT = (128 + int(s) for s in (
+        signal.SIGTERM, signal.SIGHUP, signal.SIGINT))
 
     fwrun.popen_kwargs()  # resolves prctl
     fwrun.die_with_parent()

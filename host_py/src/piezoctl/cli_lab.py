@@ -21,7 +21,15 @@ from piezoctl_core.config import ConfigError
 
 def add_experiment_options(p: argparse.ArgumentParser, duration: bool = True) -> None:
     """``--set SECTION.KEY=VALUE`` (repeatable), ``--rate HZ``, ``--duration S`` (unless the
-    command has its own ``--duration``)."""
+    command has its own ``--duration``).
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The subcommand's parser.
+    duration : bool, optional
+        False: the command has its own ``--duration``.
+    """
     g = p.add_argument_group("overrides (validated like the file; recorded in metrics.json)")
     g.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="SECTION.KEY=VALUE",
@@ -53,7 +61,17 @@ def overrides_from(args: argparse.Namespace) -> dict[str, Any]:
 def load_experiment(name: str | Path, args: argparse.Namespace,
                     base: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
     """The experiment ``name`` with ``base`` then the command line's overrides applied;
-    returns ``(experiment, the command line's overrides)``."""
+    returns ``(experiment, the command line's overrides)``.
+
+    Parameters
+    ----------
+    name : str or Path
+        Experiment preset name or TOML file.
+    args : argparse.Namespace
+        The parsed command line (``--set``, ``--rate``, ``--duration``).
+    base : dict, optional
+        Overrides applied before the command line's.
+    """
     from piezoctl_core.experiment import Experiment
 
     ov = overrides_from(args)
@@ -61,7 +79,15 @@ def load_experiment(name: str | Path, args: argparse.Namespace,
 
 
 def record_overrides(metrics_json: Path, overrides: dict[str, Any]) -> None:
-    """Add ``"overrides"`` (what ``--set`` changed) to a written ``metrics.json``."""
+    """Add ``"overrides"`` (what ``--set`` changed) to a written ``metrics.json``.
+
+    Parameters
+    ----------
+    metrics_json : Path
+        The written ``metrics.json``.
+    overrides : dict
+        Dotted key -> value, as ``--set`` gave them.
+    """
     if not metrics_json.exists():
         return
     m = json.loads(metrics_json.read_text())
@@ -70,7 +96,15 @@ def record_overrides(metrics_json: Path, overrides: dict[str, Any]) -> None:
 
 
 def add_log_options(p: argparse.ArgumentParser, host_log: bool = True) -> None:
-    """``--format``, and for the host log ``--channels`` and ``--decimate``."""
+    """``--format``, and for the host log ``--channels`` and ``--decimate``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The subcommand's parser.
+    host_log : bool, optional
+        Also ``--channels`` and ``--decimate`` (a host log).
+    """
     g = p.add_argument_group("log files (columns and units: docs/log-format.md)")
     g.add_argument("--format", default="csv", metavar="FMT[,FMT...]",
                    help="log file format(s): csv (default, written as the run goes), "
@@ -85,7 +119,17 @@ def add_log_options(p: argparse.ArgumentParser, host_log: bool = True) -> None:
 def log_options(args: argparse.Namespace, info: dict[str, Any] | None = None,
                 live: Any = None) -> Any:
     """The :class:`~piezoctl.logfiles.LogOptions` of the command line (ConfigError with
-    the option named when one is invalid)."""
+    the option named when one is invalid).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--format``, ``--channels``, ``--decimate``).
+    info : dict, optional
+        What the run records in ``log.meta.json`` besides.
+    live : LiveFeed, optional
+        The ``--live`` viewer to feed.
+    """
     from piezoctl.logfiles import LogOptions, parse_channels, parse_formats
 
     try:
@@ -127,7 +171,15 @@ class _OwnDebug(logging.Filter):
 def setup_logging(out_dir: Path | None, verbose: bool = False) -> None:
     """stderr: warnings (``-v``: piezoctl's debug too); ``out_dir/run.log``: piezoctl's
     debug and everyone's warnings (no third-party debug noise, e.g. matplotlib's font
-    search)."""
+    search).
+
+    Parameters
+    ----------
+    out_dir : Path or None
+        The run's folder (``run.log``); None: stderr only.
+    verbose : bool, optional
+        ``-v``: piezoctl's debug messages on stderr too.
+    """
     own = _OwnDebug()
     err = logging.StreamHandler(sys.stderr)
     err.setLevel(logging.DEBUG if verbose else logging.WARNING)
@@ -155,7 +207,17 @@ def log_files(lopts: Any) -> list[str]:
 def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> Any:
     """The ``--live`` viewer (:class:`piezoctl.live.LiveFeed`), None without ``--live``;
     ConfigError for a bad value. Start it after every input is validated. The window
-    mode writes its statistics to ``out/live.json`` (when ``out`` is given)."""
+    mode writes its statistics to ``out/live.json`` (when ``out`` is given).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (``--live``).
+    exp : Experiment
+        The run's experiment.
+    out : Path, optional
+        The run's folder (``live.json``).
+    """
     spec = getattr(args, "live", None)
     if spec is None:
         return None
@@ -174,7 +236,15 @@ def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> An
 
 
 def with_live(lopts: Any, live: Any) -> Any:
-    """``lopts`` feeding ``live`` (unchanged when ``live`` is None)."""
+    """``lopts`` feeding ``live`` (unchanged when ``live`` is None).
+
+    Parameters
+    ----------
+    lopts : LogOptions
+        The log options.
+    live : LiveFeed or None
+        The viewer.
+    """
     from dataclasses import replace
 
     return lopts if live is None else replace(lopts, live=live)

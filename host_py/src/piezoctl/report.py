@@ -36,7 +36,17 @@ class ChainSpec:
     def make(cls, bench: str = "realistic", observer: str = "paper_kalman",
              seed: int | None = None) -> ChainSpec:
         """From the ``--bench``, ``--observer`` and ``--seed`` spellings (the target board's
-        front end, as ``robust --bench``)."""
+        front end, as ``robust --bench``).
+
+        Parameters
+        ----------
+        bench : str, optional
+            ``--bench``: ``ideal``, ``realistic`` or a ``[bench]`` FILE.toml.
+        observer : str, optional
+            ``--observer`` preset.
+        seed : int, optional
+            ``--seed`` of the devices' noise.
+        """
         from piezoctl_emulator.options import device_config
 
         from piezoctl.verdict import FrontEnd
@@ -74,7 +84,15 @@ class CaseOutcome:
 
 
 class ProgressBar:
-    """The report's progress over its runs (tqdm on stderr), the current run as its label."""
+    """The report's progress over its runs (tqdm on stderr), the current run as its label.
+
+    Parameters
+    ----------
+    total : int
+        Number of steps.
+    enabled : bool, optional
+        False: print nothing.
+    """
 
     def __init__(self, total: int, enabled: bool = True) -> None:
         self.total, self.enabled = max(total, 1), enabled
@@ -128,7 +146,17 @@ def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
     """A run's verdict (:func:`piezoctl.verdict.sim_verdict`) with the flags of
     :func:`piezoctl.verdict.log_flags` against ``chain``'s front end (and, for a run
     through the chain, its amplifier's slew rate), as ``sim`` and ``run`` give it; and the
-    flags' figures."""
+    flags' figures.
+
+    Parameters
+    ----------
+    res : SimResult
+        The run.
+    chain : ChainSpec
+        The front end (and bench) judged against.
+    through : bool, optional
+        The run went through the chain (its amplifier's slew rate applies).
+    """
     import math as _m
 
     from piezoctl.commands.sim import _driven
@@ -162,7 +190,19 @@ class _ChainAsRobust:
 def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
                    bar: ProgressBar | None = None) -> ChainOutcome:
     """The case study's runs again through ``chain`` (:func:`piezoctl.sim.simulate` with
-    the bench's devices and the observer), its claims evaluated on them."""
+    the bench's devices and the observer), its claims evaluated on them.
+
+    Parameters
+    ----------
+    c : CaseStudy
+        The case study.
+    chain : ChainSpec
+        The bench and observer of the second verdict.
+    ideal : dict
+        Its runs on the ideal bench (name -> result).
+    bar : ProgressBar, optional
+        Progress over the runs.
+    """
     from dataclasses import replace as _replace
 
     from piezoctl.sim import simulate
@@ -217,7 +257,19 @@ def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
 def run_case(c: CaseStudy, fig_dir: Path, bar: ProgressBar | None = None,
              chain: ChainSpec | None = None) -> CaseOutcome:
     """Run a case study's simulations (and analysis), evaluate its claims, draw its figure;
-    with ``chain``, also the same through the chain (:func:`run_case_chain`)."""
+    with ``chain``, also the same through the chain (:func:`run_case_chain`).
+
+    Parameters
+    ----------
+    c : CaseStudy
+        The case study.
+    fig_dir : Path
+        Where its figure is written.
+    bar : ProgressBar, optional
+        Progress over the runs.
+    chain : ChainSpec, optional
+        Also run it through this chain.
+    """
     from piezoctl.sim import simulate
 
     t0 = time.monotonic()
@@ -281,7 +333,15 @@ def claims_table(outcomes: Sequence[CaseOutcome]) -> str:
 
 def chain_claims_table(outcomes: Sequence[CaseOutcome], chain: ChainSpec) -> str:
     """The Markdown table of every claim with both verdicts: full state on the ideal bench,
-    then through ``chain``; a changed verdict is explained (:func:`explain_change`)."""
+    then through ``chain``; a changed verdict is explained (:func:`explain_change`).
+
+    Parameters
+    ----------
+    outcomes : sequence of CaseOutcome
+        The case studies run.
+    chain : ChainSpec
+        The bench and observer of the second verdict.
+    """
     lines = ["| # | Figure | Claim (quoted from the paper) | Measured: full state, ideal bench "
              "| Verdict | Measured: through the chain | Verdict through the chain | Changed |",
              "|---|---|---|---|---|---|---|---|"]
@@ -312,7 +372,17 @@ def explain_change(o: CaseOutcome, k: int, chain: ChainSpec) -> str:
     """Why claim ``k`` of a case has another verdict through the chain, in words built from
     the figures: the claim's values that moved by more than 10 %, the runs whose own
     verdict is not ok through the chain (with its reason), and per run the peak command,
-    the u noise and the RMS error in both columns. "" when the verdict is the same."""
+    the u noise and the RMS error in both columns. "" when the verdict is the same.
+
+    Parameters
+    ----------
+    o : CaseOutcome
+        The case study.
+    k : int
+        Index of its claim.
+    chain : ChainSpec
+        The bench and observer of the second verdict.
+    """
     cl, ch = o.claims[k], _chain_claim(o, k)
     if ch is None or ch.verdict == cl.verdict:
         return ""
@@ -374,7 +444,19 @@ def write_report(outcomes: Sequence[CaseOutcome], out: Path,
                  extra: Sequence[str] = (), chain: ChainSpec | None = None) -> Path:
     """Write ``report.md`` for the outcomes into ``out`` (``extra``: markdown lines of
     further sections, e.g. :func:`piezoctl.tracking.tracking_markdown`); with ``chain``,
-    both verdicts side by side and every change explained (:func:`explain_change`)."""
+    both verdicts side by side and every change explained (:func:`explain_change`).
+
+    Parameters
+    ----------
+    outcomes : sequence of CaseOutcome
+        The case studies run.
+    out : Path
+        The report's folder.
+    extra : sequence of str, optional
+        Markdown lines of further sections.
+    chain : ChainSpec, optional
+        Both verdicts side by side.
+    """
     from piezoctl import __version__
 
     md = [f"# piezoctl {__version__}: reproduction of the paper's Section 4",
@@ -497,7 +579,19 @@ def write_report(outcomes: Sequence[CaseOutcome], out: Path,
 def run_report(out: str | Path, only: Sequence[str] | None = None, progress: bool = True,
                chain: ChainSpec | None = None) -> tuple[Path, list[CaseOutcome]]:
     """Run the case studies (all, or those named in ``only``) and write ``out/report.md``;
-    with ``chain``, every case study also through it (:func:`run_case_chain`)."""
+    with ``chain``, every case study also through it (:func:`run_case_chain`).
+
+    Parameters
+    ----------
+    out : str or Path
+        The report's folder.
+    only : sequence of str, optional
+        Names of the case studies to run (default all).
+    progress : bool, optional
+        A progress bar on stderr.
+    chain : ChainSpec, optional
+        Also run every case study through this chain.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = [case(n) for n in only] if only else list(CASES)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["dac_code", "simulate_servo"]
+__all__ = ["dac_code", "simulate_servo", "twin_deviation"]
 
 F32 = np.float32
 
@@ -115,3 +115,31 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
             cols[name][k] = v
         world.advance(code)
     return cols
+
+
+def twin_deviation(exp: Any, bench: dict[str, Any], log: Any) -> dict[str, float]:
+    """How far a target's log is from the twin with the same devices.
+
+    For ``make hil-servo`` (``controller_c/firmware/tools/hil_servo.py``), so that the
+    firmware's tool does not need the emulator's device classes.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment the target ran.
+    bench : dict
+        The emulated devices as a ``[bench]`` table
+        (:meth:`piezoctl_emulator.devices.DeviceConfig.from_dict`).
+    log : mapping
+        The target's log columns ``u`` [V] and ``y`` [m], one value per sample.
+
+    Returns
+    -------
+    dict
+        ``max_abs_du_V`` and ``max_abs_dy_m``: the largest |difference| in u and in y.
+    """
+    from piezoctl_emulator.devices import DeviceConfig
+
+    ref = simulate_servo(exp, DeviceConfig.from_dict(bench))
+    return {"max_abs_du_V": float(np.max(np.abs(np.asarray(log["u"]) - ref["u"]))),
+            "max_abs_dy_m": float(np.max(np.abs(np.asarray(log["y"]) - ref["y"])))}

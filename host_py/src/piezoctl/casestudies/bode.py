@@ -85,7 +85,18 @@ def _first_above(f: np.ndarray, ratio: np.ndarray, level: float = 1.0) -> float:
 
 
 def plot_bode(b: Mapping[str, np.ndarray], path: str | Path, title: str = "") -> Path:
-    """Magnitude and phase of the signal and disturbance responses, written to ``path``."""
+    """Magnitude and phase of the signal and disturbance responses, written to ``path``.
+
+    Parameters
+    ----------
+    b : mapping of str to numpy.ndarray
+        The responses: ``f_hz`` [Hz] and the complex ``H_r`` (r -> y), ``H_F`` and
+        ``H_F_open`` (F_m -> y closed and open loop [m/N]).
+    path : str or Path
+        The PNG to write.
+    title : str, optional
+        Figure title.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,7 +128,15 @@ def plot_bode(b: Mapping[str, np.ndarray], path: str | Path, title: str = "") ->
 
 
 def run_analysis(exp, out: str | Path) -> int:
-    """``piezoctl sim`` of an ``[analysis]`` experiment: write bode.png/.csv, metrics.json."""
+    """``piezoctl sim`` of an ``[analysis]`` experiment: write bode.png/.csv, metrics.json.
+
+    Parameters
+    ----------
+    exp : Experiment
+        An experiment with an ``[analysis]`` table (``kind = "bode"``).
+    out : str or Path
+        The folder written.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     b = bode_data(exp)

@@ -21,6 +21,15 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
     Each evaluation designs K = lqr_design(nominal plant, q, r) (continuous Riccati) and
     simulates the ICSMC experiment with the LQR in its place; ``scipy.optimize.brentq``
     finds the root of peak|u|_LQR(log10 r) - peak|u|_ICSMC.
+
+    Parameters
+    ----------
+    icsmc_experiment : str, optional
+        The ICSMC experiment whose sinusoid and peak |u| are matched.
+    base_preset : str, optional
+        LQR preset whose state weights q are kept.
+    xtol : float, optional
+        Tolerance of ``brentq`` on log10 r.
     """
     from piezoctl_core.experiment import Experiment
     from scipy.optimize import brentq

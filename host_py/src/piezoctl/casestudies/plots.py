@@ -78,7 +78,17 @@ REPORT_METRICS = (("peak|u| V", "peak_abs_u_V"), ("RMS e µm", "rms_error_m"),
 
 def report_zooms(exp: Any, ev: dict[str, float], t_end: float) -> list[tuple[str, float, float]]:
     """The zooms a report figure has: on the reference step (a step or the first edge of a
-    square wave) and on the response to a step disturbance, as (kind, onset, latest end)."""
+    square wave) and on the response to a step disturbance, as (kind, onset, latest end).
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment drawn.
+    ev : dict of str to float
+        Its onsets [s] (:func:`piezoctl.plots.onsets`).
+    t_end : float
+        End of the run [s].
+    """
     ref, dist = exp.reference, exp.disturbance
     zooms = []
     t_dist = ev.get("disturbance") if dist.get("kind") == "step" else None
@@ -107,7 +117,19 @@ def _metrics_table(runs: dict[str, Any]) -> str:
 
 def plot_runs(res: dict[str, Any], path: Path, title: str, xlim: tuple[float, float] | None = None
               ) -> Path:
-    """Draw :func:`runs_figure` to ``path`` (PNG) and close it."""
+    """Draw :func:`runs_figure` to ``path`` (PNG) and close it.
+
+    Parameters
+    ----------
+    res : dict
+        The case study's runs (name -> result).
+    path : Path
+        The PNG to write.
+    title : str
+        Figure title.
+    xlim : tuple of float, optional
+        Time axis limits [s].
+    """
     return _save(runs_figure(res, title, xlim), path)
 
 

@@ -12,20 +12,48 @@ from piezoctl_core.plant import PlantParams
 
 
 def window(log: Mapping[str, np.ndarray], t0: float, t1: float) -> np.ndarray:
-    """Boolean mask of the samples with ``t0 <= t < t1``."""
+    """Boolean mask of the samples with ``t0 <= t < t1``.
+
+    Parameters
+    ----------
+    log : mapping of str to numpy.ndarray
+        The run's log (``t`` [s]).
+    t0 : float
+        Window start [s].
+    t1 : float
+        Window end [s] (excluded).
+    """
     t = log["t"]
     return (t >= t0 - 1e-9) & (t < t1 - 1e-9)
 
 
 def du_metrics(log: Mapping[str, np.ndarray], t0: float, t1: float) -> tuple[float, float]:
-    """max |Delta u| and total variation of u over samples in [t0, t1)."""
+    """max |Delta u| and total variation of u over samples in [t0, t1).
+
+    Parameters
+    ----------
+    log : mapping of str to numpy.ndarray
+        The run's log (``t`` [s], ``u`` [V]).
+    t0 : float
+        Window start [s].
+    t1 : float
+        Window end [s] (excluded).
+    """
     u = log["u"][window(log, t0, t1)]
     d = np.abs(np.diff(u))
     return float(d.max()), float(d.sum())
 
 
 def hysteresis_voltage(plant: str, charge: np.ndarray) -> np.ndarray:
-    """The plant's f(Q) [V] along a logged charge trajectory (fresh slider memory)."""
+    """The plant's f(Q) [V] along a logged charge trajectory (fresh slider memory).
+
+    Parameters
+    ----------
+    plant : str
+        Plant preset (its hysteresis preset is used).
+    charge : numpy.ndarray
+        Charge [C] per sample.
+    """
     from piezoctl_emulator.presets import load_plant
 
     _, hyst = load_plant(plant)
@@ -38,7 +66,15 @@ def hysteresis_voltage(plant: str, charge: np.ndarray) -> np.ndarray:
 
 def loop_width_at_zero(Q: np.ndarray, f: np.ndarray) -> float:
     """Largest opening of the f(Q) loop at Q = 0: |f(up-crossing) - f(next down-crossing)|
-    over the trajectory (linear interpolation at the sign changes of Q)."""
+    over the trajectory (linear interpolation at the sign changes of Q).
+
+    Parameters
+    ----------
+    Q : numpy.ndarray
+        Charge [C] per sample.
+    f : numpy.ndarray
+        f(Q) [V] per sample.
+    """
     s = np.sign(Q)
     idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
     if idx.size < 2:
@@ -51,6 +87,15 @@ def quasi_static_loop(plant: str, amplitude_C: float, n: int = 2001) -> dict[str
     """f(Q) on a quasi-static cycle 0 -> A -> 0 (second cycle), plant's MRC preset.
 
     Returns the largest vertical width between the branches [V], and A, V for the stroke.
+
+    Parameters
+    ----------
+    plant : str
+        Plant preset.
+    amplitude_C : float
+        Charge amplitude A [C] of the cycle.
+    n : int, optional
+        Points per cycle.
     """
     from piezoctl_emulator.presets import load_plant
 
@@ -67,7 +112,15 @@ def quasi_static_loop(plant: str, amplitude_C: float, n: int = 2001) -> dict[str
 
 
 def stroke_charge_voltage(plant: str, tip_m: float = 1e-5) -> tuple[float, float]:
-    """Static charge [C] and voltage [V] (linear part) for a tip stroke ``tip_m``."""
+    """Static charge [C] and voltage [V] (linear part) for a tip stroke ``tip_m``.
+
+    Parameters
+    ----------
+    plant : str
+        Plant preset.
+    tip_m : float, optional
+        Tip stroke [m].
+    """
     p = PlantParams.from_preset(plant)
     q = tip_m / p.phi_l
     Q = -p.k * q / p.k1
@@ -75,7 +128,17 @@ def stroke_charge_voltage(plant: str, tip_m: float = 1e-5) -> tuple[float, float
 
 
 def oscillation(t: np.ndarray, y: np.ndarray, t_max: float | None = None) -> dict[str, float]:
-    """Frequency from zero crossings and decay rate from successive |peaks| of y(t)."""
+    """Frequency from zero crossings and decay rate from successive |peaks| of y(t).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time [s].
+    y : numpy.ndarray
+        The signal (e.g. the tip [m]).
+    t_max : float, optional
+        Only the samples before this time [s].
+    """
     sel = np.ones_like(t, bool) if t_max is None else t < t_max
     t, y = t[sel], y[sel]
     s = np.sign(y)
@@ -96,7 +159,17 @@ def oscillation(t: np.ndarray, y: np.ndarray, t_max: float | None = None) -> dic
 
 
 def settling(t: np.ndarray, y: np.ndarray, band: float) -> float:
-    """Last time |y| > band (s from the start); inf if still outside at the end."""
+    """Last time |y| > band (s from the start); inf if still outside at the end.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Time [s].
+    y : numpy.ndarray
+        The signal (e.g. the tip error [m]).
+    band : float
+        Half-width of the band, in the unit of ``y``.
+    """
     out = np.nonzero(np.abs(y) > band)[0]
     if out.size == 0:
         return 0.0
@@ -115,7 +188,15 @@ def overshoot(y: np.ndarray) -> tuple[float, float]:
 
 
 def rail_switches(u: np.ndarray, lim: float) -> int:
-    """Number of transitions between the +lim and -lim rails (chattering at the rails)."""
+    """Number of transitions between the +lim and -lim rails (chattering at the rails).
+
+    Parameters
+    ----------
+    u : numpy.ndarray
+        Command [V] per sample.
+    lim : float
+        The rail [V].
+    """
     state, n = 0, 0
     for v in u:
         s = 1 if v >= lim * (1 - 1e-6) else (-1 if v <= -lim * (1 - 1e-6) else 0)

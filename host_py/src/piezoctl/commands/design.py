@@ -90,13 +90,41 @@ def _print_sliding_design(kind: str, plant: PlantParams, poles, c, b,
 
 
 def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = sys.stdout) -> None:
-    """The coefficients and the Table 5 style bounds of an ICSMC design."""
+    """The coefficients and the Table 5 style bounds of an ICSMC design.
+
+    Parameters
+    ----------
+    plant : PlantParams
+        The nominal plant.
+    poles : sequence of complex
+        The sliding-mode poles [rad/s].
+    c : sequence of float
+        The manifold coefficients.
+    b : IcsmcBounds
+        The bounds (:func:`piezoctl.design.bounds.icsmc_bounds`).
+    out : TextIO, optional
+        Where to print.
+    """
     _print_sliding_design("ICSMC", plant, poles, c, b, [], out)
     print("  (alpha bar = nominal; beta bar = (sup+inf)/2 with F_m in [0, F_m_max])", file=out)
 
 
 def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys.stdout) -> None:
-    """The coefficients and the Table 3 style bounds of a CSMC design."""
+    """The coefficients and the Table 3 style bounds of a CSMC design.
+
+    Parameters
+    ----------
+    plant : PlantParams
+        The nominal plant.
+    poles : sequence of complex
+        The sliding-mode poles [rad/s].
+    c : sequence of float
+        The manifold coefficients.
+    b : CsmcBounds
+        The bounds (:func:`piezoctl.design.bounds.csmc_bounds`).
+    out : TextIO, optional
+        Where to print.
+    """
     _print_sliding_design("CSMC", plant, poles, c, b,
                           [("tau", _fmt(b.tau_bar), _fmt(b.tau_sup), _fmt(b.tau_inf))], out)
     print("  (alpha bar = nominal; beta, gamma, tau bar = (sup+inf)/2)", file=out)
@@ -292,7 +320,21 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
               out: TextIO) -> list[str]:
     """Noise gains of ``design`` with the bench and observer of ``chain``
     (:mod:`piezoctl.design.noise`); prints them, records them in ``design["noise"]`` for
-    ``[checked]``, returns the reasons to refuse (empty: none)."""
+    ``[checked]``, returns the reasons to refuse (empty: none).
+
+    Parameters
+    ----------
+    design : dict
+        The design.
+    args : argparse.Namespace
+        The parsed ``piezoctl design`` command line.
+    rate_hz : float
+        Control rate [Hz].
+    chain : ChainSpec
+        The bench and observer.
+    out : TextIO
+        Where to print.
+    """
     import tempfile
 
     from piezoctl.controller import load_controller
@@ -338,7 +380,25 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
     the bench's devices; the reasons to refuse (empty: it passed, or the chain check is not
     available: then the design is checked by :mod:`piezoctl.robust` as before).
     ``ff_smooth`` (``--feedforward``): the law checked is :func:`with_feedforward` of
-    ``design`` with that smoothing time, the file ``design`` writes."""
+    ``design`` with that smoothing time, the file ``design`` writes.
+
+    Parameters
+    ----------
+    design : dict
+        The design (:func:`piezoctl.design.icsmc.design_icsmc`).
+    args : argparse.Namespace
+        The parsed ``piezoctl design`` command line.
+    rate_hz : float
+        Control rate [Hz].
+    box : float or dict of str to float
+        The uncertainty box.
+    chain : ChainSpec
+        The bench and observer.
+    out : TextIO
+        Where to print.
+    ff_smooth : float, optional
+        ``--feedforward``'s smoothing time [s].
+    """
     if chain is None:
         return []
     try:
@@ -372,7 +432,23 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
 
 
 def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None):
-    """``--auto``: :func:`piezoctl.design.auto.auto_design`, its trade-off table and plot."""
+    """``--auto``: :func:`piezoctl.design.auto.auto_design`, its trade-off table and plot.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed ``piezoctl design`` command line.
+    rate_hz : float
+        Control rate [Hz].
+    box : float or dict of str to float
+        The uncertainty box (``--rel-uncertainty``).
+    unc : Uncertainty
+        The same box for the bounds.
+    out : TextIO
+        Where to print.
+    chain : ChainSpec, optional
+        The bench and observer of ``--bench`` (None: the ideal bench).
+    """
     from piezoctl_core.experiment import Reference
 
     from piezoctl.design.auto import auto_design, plot_tradeoff
@@ -451,7 +527,21 @@ def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
               box: float | dict[str, float], out: TextIO):
     """Write ``design`` to a temporary file, check it (:mod:`piezoctl.design.check`), print
     the verdict, the failing corners and what to change; returns the
-    :class:`~piezoctl.design.check.DesignCheck`."""
+    :class:`~piezoctl.design.check.DesignCheck`.
+
+    Parameters
+    ----------
+    design : dict
+        The design.
+    args : argparse.Namespace
+        The parsed ``piezoctl design`` command line.
+    rate_hz : float
+        Control rate [Hz].
+    box : float or dict of str to float
+        The uncertainty box.
+    out : TextIO
+        Where to print.
+    """
     import tempfile
 
     from piezoctl.design.check import check_controller_design

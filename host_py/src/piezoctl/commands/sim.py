@@ -117,7 +117,23 @@ def judge_with_flags(exp, log, law, *, front_end: str = "host", slew_v_per_s: fl
     """The verdict of a finished ``sim`` / ``run``: the law's own (``law``) with the flags
     of :func:`piezoctl.verdict.log_flags` (noisy, out of range; the precedence of
     :data:`piezoctl.verdict.PRECEDENCE`), and the figures for metrics.json (with
-    ``flags``: the kinds raised)."""
+    ``flags``: the kinds raised).
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment run.
+    log : mapping of str to numpy.ndarray
+        The run's log.
+    law : Verdict
+        The law's own verdict.
+    front_end : {"host", "target"}, optional
+        The front end whose ranges flag ``out of range`` (``--front-end``).
+    slew_v_per_s : float, optional
+        The amplifier's slew rate [V/s] (inf: none).
+    not_logged : sequence of str, optional
+        Columns the run does not log (NaN by construction, not judged).
+    """
     from piezoctl.verdict import FrontEnd, log_flags, with_flags
 
     f_ref = float(getattr(exp.reference, "frequency", 0.0) or 0.0)
