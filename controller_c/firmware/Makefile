@@ -35,7 +35,7 @@
 #   HOT_FILES      objects compiled with HOT_OPT                  (default: pz_observer.o)
 #   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
 #   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
-#   PYTHON         interpreter with piezoctl (python -m piezoctl.firmware_params, hil-qemu)
+#   PYTHON         interpreter with piezoctl (python -m piezoctl.firmware_defaults, hil-qemu)
 #                  (default: ../../.venv/bin/python if present, else python3)
 #   QEMU           QEMU binary                                    (default: qemu-system-arm)
 #   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu` / `make qemu-servo` (default: 4321)
@@ -133,7 +133,7 @@ all: $(FW_ELF) $(ST_ELF) $(SB_ELF) size
 # new RATE_HZ or an edited TOML always reaches the image.
 $(PARAMS): FORCE
 	@mkdir -p $(dir $@)
-	$(Q)$(PYTHON) -m piezoctl.firmware_params --controller $(CONTROLLER) \
+	$(Q)$(PYTHON) -m piezoctl.firmware_defaults --controller $(CONTROLLER) \
 	    --observer $(OBSERVER) --rate-hz $(RATE_HZ) -o $(BUILD)/params.json
 	$(Q)$(PYTHON) tools/gen_params.py --params $(BUILD)/params.json --rate-hz $(RATE_HZ) -o $@
 

@@ -180,7 +180,7 @@ def test_tools_import_piezoctl_core_only() -> None:
     """controller_c/firmware/tools/*.py and tools/*.py import neither the host (piezoctl)
     nor the emulator (piezoctl_emulator), at module level or in a function. A subprocess
     (fwrun's ``python -m piezoctl_emulator.frontend_bridge``, the Makefile's ``python -m
-    piezoctl.firmware_params``) is a process boundary, not an import."""
+    piezoctl.firmware_defaults``) is a process boundary, not an import."""
     assert len(TOOLS) >= 6
     seen, bad = set(), []
     for f in TOOLS:
@@ -195,15 +195,15 @@ def test_tools_import_piezoctl_core_only() -> None:
     assert PENDING_TOOL_IMPORTS <= seen, f"no longer imported, remove: {PENDING_TOOL_IMPORTS - seen}"
 
 
-def test_firmware_params_from_the_host_render_the_same_header(tmp_path) -> None:
+def test_firmware_defaults_from_the_host_render_the_same_header(tmp_path) -> None:
     """The host hands the firmware's generator its parameters as data (python -m
-    piezoctl.firmware_params): the header gen_params.py renders has the host's exact
+    piezoctl.firmware_defaults): the header gen_params.py renders has the host's exact
     doubles, the observer included, and gen_params.py refuses parameters for another rate."""
     import sys
 
     gen = ROOT / "controller_c" / "firmware" / "tools" / "gen_params.py"
     js, hdr = tmp_path / "params.json", tmp_path / "params_gen.h"
-    subprocess.run([sys.executable, "-m", "piezoctl.firmware_params", "--rate-hz", "5000",
+    subprocess.run([sys.executable, "-m", "piezoctl.firmware_defaults", "--rate-hz", "5000",
                     "-o", str(js)], check=True)
     subprocess.run([sys.executable, str(gen), "--params", str(js), "--rate-hz", "5000",
                     "-o", str(hdr)], check=True)

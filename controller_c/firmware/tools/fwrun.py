@@ -3,7 +3,7 @@
 Shared by tests/firmware/test_firmware_qemu.py and benchmarks/firmware_budget.py.
 Standard library only (the protocol client is piezoctl.remote; the host comparison lives in
 the tests). ``make`` is run with PYTHON = this interpreter, which must import piezoctl
-(the Makefile's `python -m piezoctl.firmware_params` designs the observer with it).
+(the Makefile's `python -m piezoctl.firmware_defaults` designs the observer with it).
 """
 
 from __future__ import annotations

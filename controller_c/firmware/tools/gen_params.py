@@ -6,7 +6,7 @@
 (default ``config/observers/paper_kalman.toml``) designed for Ts = 1 / rate.
 
 This tool imports ``piezoctl_core`` only. The host computes what needs its code and hands
-it over as data: ``python -m piezoctl.firmware_params --controller C --observer O
+it over as data: ``python -m piezoctl.firmware_defaults --controller C --observer O
 --rate-hz R -o params.json`` (the one controller loader, ``IcsmcParams.from_toml``, and the
 observer design, numpy + scipy: the same scaled matrices and MRC parameters the host's
 ``Observer`` passes to cffi), then ``gen_params.py --params params.json`` renders it; the
@@ -108,7 +108,7 @@ def load_standalone(controller: str, Ts: float) -> dict:
 
 
 def load_params(path: str, rate_hz: float) -> tuple[dict, str, dict | None]:
-    """The host's parameters (``python -m piezoctl.firmware_params``): controller, its
+    """The host's parameters (``python -m piezoctl.firmware_defaults``): controller, its
     source, observer (None when the host left it out)."""
     import json
 
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="preset name in config/controllers or a .toml path")
     ap.add_argument("--rate-hz", type=float, default=10000.0)
     ap.add_argument("--params", default=None,
-                    help="the host's parameters (python -m piezoctl.firmware_params -o FILE)")
+                    help="the host's parameters (python -m piezoctl.firmware_defaults -o FILE)")
     ap.add_argument("--standalone", action="store_true",
                     help="the tomllib reader for the controller (the default without --params)")
     ap.add_argument("--observer", default="paper_kalman",
@@ -241,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
         obs = None
     elif obs is None:
         raise SystemExit("gen_params: the observer design comes from the host (numpy + scipy): "
-                         "pass --params FILE from `python -m piezoctl.firmware_params`, "
+                         "pass --params FILE from `python -m piezoctl.firmware_defaults`, "
                          "or --no-observer")
     text = render(p, a.rate_hz, source, obs)
     out = Path(a.output)

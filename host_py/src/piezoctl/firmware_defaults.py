@@ -1,5 +1,5 @@
 """The firmware's default parameters as the host computes them, for the firmware's
-generator: ``python -m piezoctl.firmware_params ... -o params.json``, then
+generator: ``python -m piezoctl.firmware_defaults ... -o params.json``, then
 ``controller_c/firmware/tools/gen_params.py --params params.json`` renders ``params_gen.h``.
 
 The host calls into the firmware's build this way round (the firmware's tools import
@@ -79,14 +79,14 @@ def observer_params(observer: str, Ts: float) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m piezoctl.firmware_params --controller C --observer O --rate-hz R -o F``.
+    """``python -m piezoctl.firmware_defaults --controller C --observer O --rate-hz R -o F``.
 
     Parameters
     ----------
     argv : list of str, optional
         The arguments (default: ``sys.argv[1:]``).
     """
-    ap = argparse.ArgumentParser(prog="python -m piezoctl.firmware_params",
+    ap = argparse.ArgumentParser(prog="python -m piezoctl.firmware_defaults",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="icsmc_paper",
                     help="preset name in config/controllers or a .toml path")
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-o", "--output", required=True, help="the JSON file for gen_params.py")
     a = ap.parse_args(argv)
     if not a.rate_hz > 0:
-        print(f"firmware_params: --rate-hz must be > 0, got {a.rate_hz!r}", file=sys.stderr)
+        print(f"firmware_defaults: --rate-hz must be > 0, got {a.rate_hz!r}", file=sys.stderr)
         return 2
     Ts = 1.0 / a.rate_hz
     try:
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                "controller": controller_params(a.controller, Ts),
                "observer": None if a.no_observer else observer_params(a.observer, Ts)}
     except (OSError, ValueError) as exc:
-        print(f"firmware_params: {exc}", file=sys.stderr)
+        print(f"firmware_defaults: {exc}", file=sys.stderr)
         return 2
     text = json.dumps(doc, indent=1) + "\n"
     out = Path(a.output)
