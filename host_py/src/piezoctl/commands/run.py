@@ -151,7 +151,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
     if args.remote:
-        from piezoctl.target import refuse_feedforward
+        from piezoctl.target_config import refuse_feedforward
 
         refuse_feedforward(exp, "run --remote")
     kind = args.transport.split(":", 1)[0]

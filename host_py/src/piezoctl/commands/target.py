@@ -40,13 +40,13 @@ DESCRIPTION = (
 
 
 def _open(args: argparse.Namespace):
-    from piezoctl.target import open_target
+    from piezoctl.target_link import open_target
 
     return open_target(args.port, timeout=args.timeout, connect_timeout=args.connect_timeout)
 
 
 def _upload(tg, exp, observer: str) -> None:
-    from piezoctl.target import recorder_config, wave_config
+    from piezoctl.target_config import recorder_config, wave_config
 
     tg.upload_experiment(exp, observer)  # the ICSMC (checked) and the observer, read back
     wave, table = wave_config(exp)
@@ -84,10 +84,10 @@ def cmd_target(args: argparse.Namespace) -> int:
 
         exp, overrides = load_experiment(args.experiment, args)
         from piezoctl.preflight import warn_design_rate
-        from piezoctl.target import refuse_feedforward
+        from piezoctl.target_config import refuse_feedforward
 
         refuse_feedforward(exp, f"target {args.action}")  # exit 2 before the port is opened
-        from piezoctl.target import wave_config
+        from piezoctl.target_config import wave_config
 
         try:
             wave_config(exp)  # a reference the wave generator cannot play: exit 2, no port
