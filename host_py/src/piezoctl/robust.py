@@ -365,6 +365,6 @@ def plot_robust(res: RobustResult, path: str | Path) -> Path:
     path : str or Path
         The PNG to write.
     """
-    from piezoctl.plots import plot_robust as _plot
+    from piezoctl.robust_plot import plot_robust as _plot
 
     return _plot(res, path)
