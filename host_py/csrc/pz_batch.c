@@ -4,6 +4,7 @@
  *        (see pz_batch.h).
  */
 #include "pz_batch.h"
+#include "pz_drive.h"
 
 #include <math.h>
 #include <stddef.h>
@@ -154,11 +155,8 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         double u = (double)out.u;
         double u_unsat = (double)out.u_unsat;
         if (b->drive != NULL) {
-            /* piezoctl.open_loop.OpenLoop.step: min(max(w, -lim), lim), in double */
             u_unsat = b->drive[k];
-            u = u_unsat;
-            if (-b->u_limit > u) u = -b->u_limit;
-            if (b->u_limit < u) u = b->u_limit;
+            u = pz_drive_command(u_unsat, b->u_limit);
         }
         if (b->obs != NULL) (void)pz_observer_predict(b->obs, (pz_real)u);
         double *row = b->rec + (size_t)PZ_BATCH_NCOL * k;

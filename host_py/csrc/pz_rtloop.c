@@ -9,6 +9,7 @@
 #endif
 
 #include "pz_rtloop.h"
+#include "pz_drive.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -662,11 +663,8 @@ int pz_rtloop_run(pz_rtloop_t *loop)
         double u = (double)out.u;
         double u_unsat = (double)out.u_unsat;
         if (c->drive != NULL) {
-            /* piezoctl.open_loop.OpenLoop.step: min(max(w, -lim), lim), in double */
             u_unsat = c->drive[k];
-            u = u_unsat;
-            if (-c->u_limit > u) u = -c->u_limit;
-            if (c->u_limit < u) u = c->u_limit;
+            u = pz_drive_command(u_unsat, c->u_limit);
         }
         if (pz_rt_send_command(L, k, u) != 0) {
             L->res.err_no = errno;
