@@ -3,7 +3,7 @@
 * floor -- ``benchmarks/floor/pz_floor.c`` unpaced (lockstep's pattern: 12 bytes out, 26
   back, back to back, two C processes on a raw pty): exchanges per second.
 * serial / slcan -- ``piezoctl-emulator --clock lockstep`` (``--serial pty`` or
-  ``--can slcan-pty``) and ``piezoctl.runner.run_experiment`` on the paper's experiment
+  ``--can slcan-pty``) and ``piezoctl.engines.runner.run_experiment`` on the paper's experiment
   (ICSMC + Kalman; the C host loop on serial, the Python loop with python-can on slcan):
   steps per second from the log's wall-clock stamps, as a fraction of the floor, and the
   emulator's CPU per step (user + system, /proc, counted from its listening line to the
@@ -37,8 +37,8 @@ from io import BytesIO
 from pathlib import Path
 
 from bench_realtime import build_floor, floor, proc_cpu
-from piezoctl.recorder import COLUMNS, read_log
-from piezoctl.runner import run_experiment
+from piezoctl.engines.runner import run_experiment
+from piezoctl.logs.recorder import COLUMNS, read_log
 from piezoctl.transport import CanTransport, SerialTransport
 from piezoctl_core.experiment import Experiment
 

@@ -1,5 +1,5 @@
 """The ``--live`` viewer's frame rate: the redraw of before (the whole figure, every kept
-point, autoscaled, ``savefig``) against the blitted redraw (piezoctl.live_view) on the
+point, autoscaled, ``savefig``) against the blitted redraw (piezoctl.logs.live_view) on the
 same data, in one run, for FILE.png (Agg) and the window (TkAgg, under Xvfb when there is
 no display): frames per second and CPU time per frame. Then what the viewer process
 achieves during ``piezoctl run --transport inproc --live ...`` (its FILE.png.json /
@@ -20,15 +20,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-from piezoctl.live import KEEP_POINTS, MAX_POINTS, _thin
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
+from piezoctl.logs.live import KEEP_POINTS, MAX_POINTS, _thin
 from piezoctl_core.experiment import Experiment
 
 
 def frames_of_a_run(n_frames: int) -> list[np.ndarray]:
     """What the viewer holds at each of ``n_frames`` frames of the 5 s paper run: the
     run in 50 ms blocks (the recorder's), each thinned to MAX_POINTS rows, the last
-    KEEP_POINTS rows kept -- as in piezoctl.live."""
+    KEEP_POINTS rows kept -- as in piezoctl.logs.live."""
     log = simulate(Experiment.load("paper_step_disturbance"), engine="c").log
     rows = np.column_stack([log["t"], log["r"], log["y"], log["u"]])
     per = int(round(0.05 / float(log["t"][1] - log["t"][0])))
@@ -42,7 +42,7 @@ def frames_of_a_run(n_frames: int) -> list[np.ndarray]:
 
 
 class OldView:
-    """The viewer's figure as it was before blitting (piezoctl.live._View at ca7d39c):
+    """The viewer's figure as it was before blitting (piezoctl.logs.live._View at ca7d39c):
     every frame sets every kept point, autoscales both axes and draws the whole figure
     (window: ``draw_idle`` + ``flush_events``; FILE.png: ``savefig`` at 60 dpi)."""
 
@@ -106,7 +106,7 @@ def frame_rate(view, frames: list[np.ndarray]) -> tuple[float, float]:
 
 def compare(mode: str, frames: list[np.ndarray]) -> dict[str, float]:
     """Old full redraw vs blitted redraw (and the full redraw of the new view) in ``mode``."""
-    from piezoctl.live_view import LiveView
+    from piezoctl.logs.live_view import LiveView
 
     out: dict[str, float] = {}
     out["old"], out["old_cpu_ms"] = frame_rate(OldView(mode), frames)
@@ -156,7 +156,7 @@ def fed_viewer(mode: str, d: Path, seconds: float = 5.0) -> dict:
     """The viewer process fed as the recorder feeds it (a block every 50 ms: the paper run
     at real speed) by a feeder that sleeps in between -- as a loop that leaves the CPU
     (the C loop on a lab PC sleeps between periods): its own statistics."""
-    from piezoctl.live import LiveFeed
+    from piezoctl.logs.live import LiveFeed
 
     log = simulate(Experiment.load("paper_step_disturbance"), engine="c").log
     n = log["t"].size

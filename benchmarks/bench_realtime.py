@@ -8,7 +8,7 @@ exchange; the paper's experiment in real time at 10 kHz against its lockstep run
   next deadline; latency = the host's turnaround (arrival -> answer written) and the round
   trip seen by the DAQ.
 * C loop / Python loop -- ``piezoctl-emulator --clock realtime --serial pty`` streams one
-  Measurement per period; ``piezoctl.runner.run_experiment(loop="c"|"python")`` answers
+  Measurement per period; ``piezoctl.engines.runner.run_experiment(loop="c"|"python")`` answers
   with the C observer and the open-loop controller (a lost sample cannot destabilise the
   beam and stop the table's run). Achieved = samples acted on per second; missed = samples
   never acted on; overruns = commands sent after the end of their sample's period;
@@ -34,8 +34,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from piezoctl.recorder import read_log
-from piezoctl.runner import run_experiment
+from piezoctl.engines.runner import run_experiment
+from piezoctl.logs.recorder import read_log
 from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 from _timing import best_of
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.cplant import CPlant
 from piezoctl_emulator.plant import Plant

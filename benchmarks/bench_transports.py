@@ -1,7 +1,7 @@
 """Sustained loop rate and p50/p99 loop latency per transport, in real time.
 
 For each transport the emulator runs on the wall clock (`--clock realtime`) and streams one
-Measurement per period; the host loop (the real `piezoctl.runner`, with the C observer and
+Measurement per period; the host loop (the real `piezoctl.engines.runner`, with the C observer and
 the `open_loop` controller so that a lost sample cannot destabilise the beam and stop the
 run) answers each with a command. Reported: achieved loop rate, latency from measurement
 arrival to command sent (p50/p99), missed samples and deadline misses. CAN frames carry the
@@ -23,7 +23,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from piezoctl.runner import run_experiment
+from piezoctl.engines.runner import run_experiment
 from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl_core.experiment import Experiment
 

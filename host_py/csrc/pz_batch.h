@@ -5,7 +5,7 @@
  *        record kept in caller-owned arrays. Host-side only (simulation, sweeps); it is
  *        not part of the firmware.
  *
- * Per step k (the order of piezoctl.sim's Python loop, which stays the reference):
+ * Per step k (the order of piezoctl.engines.sim's Python loop, which stays the reference):
  *   x = plant state; t = k Ts
  *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
  *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]; OPEN_LOOP: u_unsat =
@@ -21,7 +21,7 @@
  *   from the devices' generators; u_a goes through the amplifier (gain, limit, first-order
  *   bandwidth, slew rate, rails) before the plant; dev->meas[k] = the readings and the
  *   voltage applied over period k.
- * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.recorder.COLUMNS:
+ * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.logs.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
  * (t_wall and latency are wall-clock diagnostics, NaN unless timing is set; nothing
  * else depends on them).

@@ -392,7 +392,7 @@ static void pz_rt_link_stop(pz_rtloop_t *L, int rc, uint32_t expect)
     }
 }
 
-/* The measurement for sample `expect` (piezoctl.runner's next_measurement). 0, or -1 with
+/* The measurement for sample `expect` (piezoctl.engines.runner's next_measurement). 0, or -1 with
  * res set to the stop. */
 static int pz_rt_next(pz_rtloop_t *L, uint32_t expect, pz_rtloop_meas_t *m)
 {

@@ -8,13 +8,13 @@
  * the firmware; controller_c holds only code that runs on the target. Strict-flag check
  * (-Wall -Wextra -Werror -Wshadow -Wconversion, both precisions): `make -C host_py/csrc`.
  *
- * The Python host (piezoctl.rtloop) fills a pz_rtloop_config_t, allocates the instance and
+ * The Python host (piezoctl.engines.rtloop) fills a pz_rtloop_config_t, allocates the instance and
  * the ring storage, and calls pz_rtloop_run() from its own thread (cffi releases the GIL
  * around the call); another Python thread drains the ring with pz_rtloop_drain() into the
  * recorder and may call pz_rtloop_request_stop() (Ctrl-C). Nothing is allocated and no
  * Python runs per period.
  *
- * Per sample k, the order of piezoctl.runner's Python loop (docs/decisions/007):
+ * Per sample k, the order of piezoctl.engines.runner's Python loop (docs/decisions/007):
  * pending Fault frame -> stop; check the sample (finite, in range, device status); observer
  * correct; controller step; controller fault -> stop; VoltageCommand k; observer predict;
  * sample into the ring; wait for sample k+1.
@@ -36,7 +36,7 @@
  * predicted g more times with that u before it is corrected with sample k + g (the state
  * estimate is for the actual elapsed time); the controller is stepped once, on the newest
  * sample, with the reference at its time (its integral and hysteresis memory hold over the
- * gap). piezoctl.runner's Python loop applies the same rule.
+ * gap). piezoctl.engines.runner's Python loop applies the same rule.
  *
  * Open-loop drive (PZ_RTLOOP_CTRL_NONE with cfg.drive): the host precomputes the drive
  * waveform for every sample (the numbers the batch engine of `piezoctl sim` plays) and the
@@ -77,7 +77,7 @@ extern "C" {
 #define PZ_RTLOOP_CTRL_ICSMC_FF 5 /**< ctrl is a pz_icsmc_ff_t *, fed the feedforward
                                        reference of pz_rtloop_config_t.rd */
 
-/* Exit codes (the same as piezoctl.runner's) */
+/* Exit codes (the same as piezoctl.engines.runner's) */
 #define PZ_RTLOOP_EXIT_OK 0
 #define PZ_RTLOOP_EXIT_CONFIG 2
 #define PZ_RTLOOP_EXIT_LINK 3
@@ -134,7 +134,7 @@ typedef struct {
                                     r_f; the log keeps ref[k]), or NULL (ref[k], derivatives
                                     0: the static inverse); ignored by the other kinds */
     const double *drive;       /**< PZ_RTLOOP_CTRL_NONE: the open-loop drive, n_steps values
-                                    w(k Ts) [V] (piezoctl.batch.drive_series); sample k
+                                    w(k Ts) [V] (piezoctl.engines.batch.drive_series); sample k
                                     (also the newest one after a real-time gap) sends
                                     drive[k] clipped to +-u_limit (logged u_unsat =
                                     drive[k]), or NULL: 0 V; must be NULL for other kinds */
@@ -226,7 +226,7 @@ typedef struct {
     uint8_t rx[1024];
 } pz_rtloop_t;
 
-/** Defaults of piezoctl.runner: limits, 20-step ramp, stale_max 100, 1 s lockstep timeout.
+/** Defaults of piezoctl.engines.runner: limits, 20-step ramp, stale_max 100, 1 s lockstep timeout.
  *  @param cfg the configuration to fill (fd = -1, ref = NULL, rd = NULL, drive = NULL,
  *             obs = NULL: set them). */
 void pz_rtloop_config_default(pz_rtloop_config_t *cfg);

@@ -161,7 +161,7 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_host_has_no_import_loops() -> None:
     graph = host_import_graph()
-    assert len(graph) > 50 and "piezoctl.runner" in graph["piezoctl.cli"] | {
+    assert len(graph) > 50 and "piezoctl.engines.runner" in graph["piezoctl.cli"] | {
         m for ms in graph.values() for m in ms}
     loops = _cycles(graph)
     assert not loops, "import loops:\n" + "\n".join(" -> ".join(c) for c in loops)
@@ -171,8 +171,8 @@ def test_host_has_no_import_loops() -> None:
 #: in process (run_on_target ramps the target on a signal) and compares with the twin. May
 #: only shrink (the next step: the run moves into the host, which then calls fwrun).
 PENDING_TOOL_IMPORTS = {
-    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.target"),
-    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.servo_reference"),
+    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.engines.target"),
+    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.engines.servo_reference"),
 }
 
 
@@ -225,9 +225,9 @@ def test_firmware_defaults_from_the_host_render_the_same_header(tmp_path) -> Non
 
 def test_twin_deviation_is_the_tools_comparison() -> None:
     """make hil-servo's comparison with the float32 twin, now in the host
-    (piezoctl.servo_reference.twin_deviation: the tool no longer imports the emulator):
+    (piezoctl.engines.servo_reference.twin_deviation: the tool no longer imports the emulator):
     the twin's own log is 0 away, a 0.5 V change of one sample's u is 0.5 V away."""
-    from piezoctl.servo_reference import simulate_servo, twin_deviation
+    from piezoctl.engines.servo_reference import simulate_servo, twin_deviation
     from piezoctl_core.experiment import Experiment
     from piezoctl_emulator.devices import DeviceConfig
 

@@ -379,7 +379,7 @@ substeps = 4
 
 
 def _simulate(tmp_path, controller, precision="f64", duration=5.0):
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
     from piezoctl_core.experiment import Experiment
 
     path = tmp_path / f"{controller}_{precision}.toml"

@@ -204,7 +204,7 @@ def test_feedforward_reference_is_consistent_and_ends_at_the_reference(ref):
 
 def test_engines_identical_with_the_feedforward():
     """The C batch engine and the Python loop give the same log to the last bit."""
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     for prec in ("f64", "f32"):
         exp = replace(Experiment.load("track_sine_5hz_strong"),

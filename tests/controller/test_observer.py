@@ -374,7 +374,7 @@ def _observer_loop(exp, noise_scale, precision="f64", seed=7):
 @pytest.fixture(scope="module")
 def observer_loops():
     exp = Experiment.load("paper_step_disturbance")
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     full = simulate(exp).log
     return exp, full, _observer_loop(exp, 0.0), _observer_loop(exp, 1.0)

@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from piezoctl.engines.sim import simulate
 from piezoctl.robust import analyse
-from piezoctl.sim import simulate
 from piezoctl_core.experiment import Experiment
 
 

@@ -17,9 +17,9 @@ import pytest
 from piezoctl.cli import build_parser, main
 from piezoctl.controller import controller_kind, load_controller
 from piezoctl.design.check import check_controller_design
+from piezoctl.engines.sim import simulate
+from piezoctl.logs.verdict import sim_verdict
 from piezoctl.robust import closed_loop_matrix, controller_jacobian, equilibrium_state
-from piezoctl.sim import simulate
-from piezoctl.verdict import sim_verdict
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.bench import EmulatedBench
 from piezoctl_emulator.plant import Plant

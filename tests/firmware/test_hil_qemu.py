@@ -1,11 +1,11 @@
 """HIL in QEMU: the firmware (mps2-an386, Cortex-M4F, float32) is the controller of the
 emulated plant, against the same run with the host's float64 observer + controller.
 
-Both runs go through ``piezoctl.runner.run_experiment`` in lockstep on a fresh emulated
+Both runs go through ``piezoctl.engines.runner.run_experiment`` in lockstep on a fresh emulated
 bench with ideal devices (same plant, same measurements for the same commands); the only
 difference is ``remote=``: the firmware (ControlRequest -> observer correct -> ICSMC ->
 observer predict -> ControlOutput, in QEMU ``-icount shift=0``, UART on TCP) or the host.
-``piezoctl.remote.open_remote`` uploads the experiment's controller and the paper_kalman
+``piezoctl.engines.remote.open_remote`` uploads the experiment's controller and the paper_kalman
 observer at Ts into the firmware, so both sides use the same parameters (the target's are
 the float32 roundings of the host's).
 
@@ -141,14 +141,14 @@ def _log(out: Path) -> dict[str, np.ndarray]:
 
 
 def _open(url: str, exp, **kw):
-    from piezoctl.remote import open_remote
+    from piezoctl.engines.remote import open_remote
 
     return open_remote("firmware:" + url, exp, watchdog_ms=1000.0, timeout=5.0,
                        connect_timeout=10.0, **kw)
 
 
 def test_hil_firmware_vs_host(build, experiment, tmp_path):
-    from piezoctl.runner import EXIT_OK, run_experiment
+    from piezoctl.engines.runner import EXIT_OK, run_experiment
 
     exp = experiment
     host = run_experiment(exp, _bench_transport(exp), tmp_path / "host", "paper_kalman",
@@ -187,7 +187,7 @@ def test_hil_firmware_vs_host(build, experiment, tmp_path):
 
 
 def test_services_watchdog_and_bad_frames(build, experiment):
-    from piezoctl.remote import FW_PARAM_CTRL_COMMIT, FW_PARAM_CTRL_WORD, RemoteError
+    from piezoctl.engines.remote import FW_PARAM_CTRL_COMMIT, FW_PARAM_CTRL_WORD, RemoteError
     from piezoctl.transport import LinkError
     from piezoctl_core.protocol import encode_message
 
@@ -258,7 +258,7 @@ def test_services_watchdog_and_bad_frames(build, experiment):
 
 def test_dead_target_raises_link_error():
     """A listener that never answers: LinkError after the timeout, not a hang."""
-    from piezoctl.remote import open_remote
+    from piezoctl.engines.remote import open_remote
     from piezoctl.transport import LinkError
     from piezoctl_core.experiment import Experiment
 

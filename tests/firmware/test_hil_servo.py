@@ -35,7 +35,7 @@ if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
 
 def test_hil_servo_paper_run(tmp_path):
     import hil_servo
-    from piezoctl.recorder import read_log
+    from piezoctl.logs.recorder import read_log
 
     args = ["--out", str(tmp_path / "hil_servo"), "--time-limit", "900"]
     duration = os.environ.get("PIEZOCTL_HIL_SERVO_DURATION")

@@ -32,7 +32,7 @@ def test_generated_param_ids_up_to_date():
 
 def test_table_names_are_the_cffi_members():
     from piezoctl.controller import backend
-    from piezoctl.remote import _member, firmware_params
+    from piezoctl.engines.remote import _member, firmware_params
 
     ffi = backend("f32").ffi
     for ctype, tab in firmware_params().items():
@@ -52,8 +52,8 @@ _missing = fwrun.tools_missing()
                     reason=f"ARM toolchain / QEMU missing: {_missing}")
 def test_firmware_defaults_by_name_equal_host(tmp_path):
     from piezoctl.controller import IcsmcParams, backend
+    from piezoctl.engines.remote import FirmwareStepper, named_values
     from piezoctl.observer import load_observer_design
-    from piezoctl.remote import FirmwareStepper, named_values
 
     assert not _missing
     fwrun.make(tmp_path, "RATE_HZ=10000")  # icsmc_paper + paper_kalman at 1e-4 s

@@ -6,7 +6,7 @@ front-end bridge (``piezoctl_emulator.frontend_bridge``, its own process: plant,
 number here is independent of the wall clock and of the machine's load.
 
 Tested: the log against the in-process float32 twin with the same device models
-(``piezoctl.servo_reference``; derived bound 0, see docs/firmware.md "Servo: accuracy"),
+(``piezoctl.engines.servo_reference``; derived bound 0, see docs/firmware.md "Servo: accuracy"),
 the same run twice bit-identical, the recorder's sequence gap-free, the wave generator
 (step, square, sine, chirp, an uploaded 4096-point table read back equal and played
 sample for sample), the front-end constants host == firmware, and every safety path: NaN
@@ -69,7 +69,7 @@ class Session:
 def session(elf: Path, tmp_path: Path, exp_file: Path, n: int, *, params=None, inject=None,
             table=None, upload: bool = False, log_dir: Path | None = None) -> Session:
     """Boot, configure, arm; the bridge plays ``n`` samples; collect everything."""
-    from piezoctl.target import CMD_ARM, open_target, recorder_config, run_on_target, wave_config
+    from piezoctl.engines.target import CMD_ARM, open_target, recorder_config, run_on_target, wave_config
     from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load(exp_file)
@@ -110,8 +110,8 @@ def volts(dac) -> np.ndarray:
 
 # ------------------------------------------------------------------ closed loop
 def test_servo_log_equals_float32_twin_and_repeats_bit_identically(elf, tmp_path):
-    from piezoctl.recorder import read_log
-    from piezoctl.servo_reference import simulate_servo
+    from piezoctl.engines.servo_reference import simulate_servo
+    from piezoctl.logs.recorder import read_log
     from piezoctl_core.experiment import Experiment
     from piezoctl_emulator.devices import DeviceConfig
 
@@ -223,7 +223,7 @@ def test_wave_sine_and_chirp_within_float32(elf, tmp_path):
 
 
 def test_wave_table_uploaded_read_back_and_played(elf, tmp_path):
-    from piezoctl.target import open_target, table_wave
+    from piezoctl.engines.target import open_target, table_wave
     from piezoctl_core.experiment import Experiment
 
     # the host's reference: sim's sequence of a sine experiment, 4096 points
@@ -250,7 +250,7 @@ def test_wave_table_uploaded_read_back_and_played(elf, tmp_path):
 
 # ------------------------------------------------------------------ recorder
 def test_recorder_rate_divider_threshold_trigger_length(elf, tmp_path):
-    from piezoctl.target import CHANNELS
+    from piezoctl.engines.target import CHANNELS
 
     f = experiment_file(tmp_path, 0.05, '[reference]\nkind = "step"\namplitude = 1.0e-6\n'
                         't0 = 0.002')
@@ -337,7 +337,7 @@ def test_safety_voltage_limit(elf, tmp_path):
 
 def test_cli_target_info_and_run(elf, tmp_path, capsys):
     from piezoctl.cli import main
-    from piezoctl.recorder import read_log
+    from piezoctl.logs.recorder import read_log
 
     f = experiment_file(tmp_path, 0.03)
     with fwrun.QemuServo(elf, timeout_s=300) as q:

@@ -50,7 +50,7 @@ def elf(firmware_build):
 ], ids=["range-pty", "range-tcp", "nan", "frontend-silent"])
 def test_target_run_fault_in_words_with_the_data_up_to_it(elf, tmp_path, link, inject, k,
                                                           words):
-    from piezoctl.recorder import read_log
+    from piezoctl.logs.recorder import read_log
 
     exp = paper_variant(tmp_path, 0.15)  # 1500 samples
     out = tmp_path / "out"

@@ -13,7 +13,7 @@ import pytest
 from piezoctl import casestudies as cs
 from piezoctl.casestudies import evaluate as cs_eval
 from piezoctl.cli import main
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.config import config_dir
 from piezoctl_core.experiment import Experiment
 

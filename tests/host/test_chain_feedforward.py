@@ -89,7 +89,7 @@ def test_auto_step_current_judges_the_law_written(tmp_path: Path) -> None:
     from piezoctl.design import Uncertainty
     from piezoctl.design.auto import _Evaluator
     from piezoctl.design.icsmc import write_controller_toml
-    from piezoctl.verdict import FrontEnd
+    from piezoctl.logs.verdict import FrontEnd
     from piezoctl_core.experiment import Reference
 
     poles = (-170.713, complex(-38.6479, 225.451), complex(-38.6479, -225.451), -444.446)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from piezoctl.cli import main
 from piezoctl.exitcodes import EXIT_BROKEN_PIPE
-from piezoctl.recorder import read_log
+from piezoctl.logs.recorder import read_log
 
 SHORT = """
 [experiment]

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.presets import load_plant
 
@@ -41,7 +41,7 @@ def test_step_tracked_and_disturbance_rejected(paper_run):
     A controller without integral action (CSMC) leaves a constant offset instead."""
     exp, res = paper_run
     log = res.log
-    from piezoctl.sim import build_controller
+    from piezoctl.engines.sim import build_controller
 
     a = dominant_sliding_pole(exp, build_controller(exp).params)
     assert a == pytest.approx(4.0, rel=0.02)

@@ -49,7 +49,7 @@ CASES = [(p, t) for p in PRESETS for t in _tables(tomllib.loads(p.read_text()))]
 def _load(kind: str, path: Path) -> None:
     """Every loader of a file of ``kind``, as the commands call them."""
     if kind == "experiments":
-        from piezoctl.sim import OVERRIDES
+        from piezoctl.engines.sim import OVERRIDES
         from piezoctl_core.experiment import Experiment, check_overrides
 
         check_overrides(Experiment.load(path), OVERRIDES)

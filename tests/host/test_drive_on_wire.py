@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.batch import drive_series
-from piezoctl.recorder import read_log
-from piezoctl.sim import build_controller
+from piezoctl.engines.batch import drive_series
+from piezoctl.engines.sim import build_controller
+from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
 from tests.host.test_run_transports import emulator
@@ -92,7 +92,7 @@ def test_realtime_c_loop_plays_sample_k_of_the_drive(tmp_path):
 def test_remote_stepper_with_a_drive_is_refused_up_front(tmp_path):
     """A remote stepper runs its own law: a drive would not be played, so the run is
     refused before the link is used (exit 2 in the CLI)."""
-    from piezoctl.runner import run_experiment
+    from piezoctl.engines.runner import run_experiment
 
     class Stepper:
         name, u_limit = "fake", 80.0

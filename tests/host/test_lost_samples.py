@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from piezoctl.cli import main
 from piezoctl.exitcodes import EXIT_DEGRADED, EXIT_OK
-from piezoctl.verdict import (
+from piezoctl.logs.verdict import (
     MISSED_FRACTION_LIMIT,
     MISSED_GAP_LIMIT,
     deadline_misses,
@@ -81,7 +81,7 @@ def test_one_deadline_miss_definition():
 def test_live_view_counts_misses_as_the_summary():
     """The live view's count is :func:`deadline_misses` (it counted latency > Ts in
     lockstep too: 46-100 misses where the summary said 0)."""
-    from piezoctl.live import LiveFeed
+    from piezoctl.logs.live import LiveFeed
 
     block = np.zeros((4, 16))
     block[:, 15] = np.array([0.5, 1.5, 2.0, 0.9]) * TS
@@ -165,7 +165,7 @@ def test_one_long_gap_is_degraded_a_few_short_ones_are_not(tmp_path, capsys):
 
 
 def test_plot_shades_gaps_and_not_an_unapplied_disturbance():
-    from piezoctl.plots import run_figure
+    from piezoctl.logs.plots import run_figure
 
     base = Experiment.load("paper_step_disturbance")
     exp = replace(base, disturbance={**base.disturbance, "t0": 0.5})  # inside the 1 s log

@@ -7,7 +7,7 @@ firmware's frames into it, so one read holds a ParamValue and the ControlOutput 
 from __future__ import annotations
 
 import pytest
-from piezoctl.remote import FirmwareStepper
+from piezoctl.engines.remote import FirmwareStepper
 from piezoctl.transport import LinkError
 from piezoctl_core.protocol import encode_message, load_protocol
 

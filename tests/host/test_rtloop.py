@@ -1,5 +1,5 @@
-"""The C real-time host loop (host_py/csrc/pz_rtloop.c via piezoctl.rtloop) against the
-Python loop of piezoctl.runner, which is its reference: the same lockstep log to the last
+"""The C real-time host loop (host_py/csrc/pz_rtloop.c via piezoctl.engines.rtloop) against the
+Python loop of piezoctl.engines.runner, which is its reference: the same lockstep log to the last
 bit, the same real-time gap rule, and a ring buffer that never blocks the loop.
 
 The safety paths (link loss, kill -9, NaN sensor, Fault frame, Ctrl-C) run through both
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.recorder import read_log
-from piezoctl.runner import EXIT_OK, run_experiment
+from piezoctl.engines.runner import EXIT_OK, run_experiment
+from piezoctl.logs.recorder import read_log
 from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
 from piezoctl_core.protocol import load_protocol
@@ -190,7 +190,7 @@ def test_realtime_gap_rule_same_in_both_loops_and_as_stated(tmp_path):
     # against the loss-free closed loop: the 3-sample gaps barely show (< 1 % of the 10 um
     # step before the long gap at 0.15 s); the 30 ms hold mid-transient is a real
     # perturbation, and after it the deviation decays (no divergence)
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     dev = np.abs(log["y"] - simulate(exp).log["y"][ks])
     t = log["t"]

@@ -1,6 +1,6 @@
 """`piezoctl run` with the feedforward ICSMC (kind icsmc_ff): both host loops feed the
 controller the feedforward reference `sim` gives it (r_f and its first four derivatives,
-precomputed per sample: piezoctl.runner.feedforward_table, the C loop's cfg.rd table).
+precomputed per sample: piezoctl.engines.runner.feedforward_table, the C loop's cfg.rd table).
 
 Over a pty in lockstep (the emulated bench served from this process, on its own sample
 time, so a loaded machine cannot trip its watchdog) the C loop and the Python loop give
@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.recorder import read_log
-from piezoctl.runner import EXIT_OK, run_experiment
-from piezoctl.sim import simulate
+from piezoctl.engines.runner import EXIT_OK, run_experiment
+from piezoctl.engines.sim import simulate
+from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
 from tests.host.test_rtloop import _EmulatedTime, assert_same_log, served
@@ -190,7 +190,7 @@ def test_feedforward_table_is_sims(ff_runs):
     """The table both loops read is the one `sim` steps the controller with."""
     from piezoctl.controller import load_controller
     from piezoctl.design.ffref import feedforward_reference
-    from piezoctl.runner import feedforward_table
+    from piezoctl.engines.runner import feedforward_table
 
     exp = _exp(0.4)
     ctrl = load_controller(exp.controller, exp.Ts, exp.precision)

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.recorder import read_log
-from piezoctl.runner import EXIT_LINK, EXIT_OK, EXIT_SENSOR, run_experiment
-from piezoctl.sim import simulate
+from piezoctl.engines.runner import EXIT_LINK, EXIT_OK, EXIT_SENSOR, run_experiment
+from piezoctl.engines.sim import simulate
+from piezoctl.logs.recorder import read_log
 from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_core.protocol import encode_message
@@ -343,7 +343,7 @@ class _CorruptAt(_Wrapped):
 def test_fault_frame_stops_the_run_through_either_loop(tmp_path, paper_exp, loop):
     """A Fault from the bench (BAD_PARAM: command 2000 arrived as NaN) ends the run with
     exit code 5 and a ramp to 0 V, through both loops."""
-    from piezoctl.runner import EXIT_DEVICE
+    from piezoctl.engines.runner import EXIT_DEVICE
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
 

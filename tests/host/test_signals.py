@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.recorder import read_log
+from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
 BIN = Path(sys.executable).parent

@@ -5,8 +5,8 @@ from the target's limits, and map to the exit codes of the README's table."""
 from __future__ import annotations
 
 import pytest
+from piezoctl.engines.target import describe_fault, fault_exit_code
 from piezoctl.exitcodes import EXIT_DEVICE, EXIT_LINK, EXIT_SENSOR
-from piezoctl.target import describe_fault, fault_exit_code
 from piezoctl_core.protocol import load_protocol
 
 MID = 32768  # 16-bit front end: the default limits are (mid - 1.5) LSB

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from piezoctl.target import WAVE_KINDS, WAVE_TABLE_POINTS, wave_config
+from piezoctl.engines.target import WAVE_KINDS, WAVE_TABLE_POINTS, wave_config
 from piezoctl_core.experiment import Experiment
 
 from tests.experiments import PAPER, paper_variant

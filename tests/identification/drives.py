@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.presets import load_plant
 

@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.bouc_wen import BoucWenModel
 from piezoctl_emulator.presets import load_plant

@@ -1,5 +1,5 @@
 """The open-loop drive (``[controller.drive]``) on the C batch engine: the waveform is
-precomputed (:func:`piezoctl.batch.drive_series`) and clipped in C exactly as
+precomputed (:func:`piezoctl.engines.batch.drive_series`) and clipped in C exactly as
 ``OpenLoop.step`` clips it, so the log equals the Python engine's to the last bit."""
 
 from __future__ import annotations
@@ -8,10 +8,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from piezoctl.batch import drive_series, supported
+from piezoctl.engines.batch import drive_series, supported
+from piezoctl.engines.sim import build_controller, simulate
+from piezoctl.logs.recorder import COLUMNS
 from piezoctl.open_loop import OpenLoop, OpenLoopParams
-from piezoctl.recorder import COLUMNS
-from piezoctl.sim import build_controller, simulate
 from piezoctl_core.experiment import Experiment
 
 WALL = ("t_wall", "latency")

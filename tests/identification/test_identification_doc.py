@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.recorder import read_log
-from piezoctl.runner import CHARGE_RANGE_C, CURRENT_RANGE_A
+from piezoctl.engines.runner import CHARGE_RANGE_C, CURRENT_RANGE_A
+from piezoctl.logs.recorder import read_log
 from piezoctl_emulator.devices import DeviceConfig
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from piezoctl.cli import main
 from piezoctl.identify_checks import BAND_DB, REL_SE_MAX, data_warnings, excitation_band
-from piezoctl.recorder import read_log
+from piezoctl.logs.recorder import read_log
 
 from tests.identification.drives import drive_experiment
 

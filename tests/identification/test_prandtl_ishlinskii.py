@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.cplant import make_plant
 from piezoctl_emulator.plant import Plant

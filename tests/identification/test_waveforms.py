@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
 from piezoctl_core.config import ConfigError, Table
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_core.waveform import Waveform

@@ -9,10 +9,10 @@ from dataclasses import replace
 
 import numpy as np
 from piezoctl.cli import main
-from piezoctl.live import LiveFeed
-from piezoctl.logfiles import LogOptions
-from piezoctl.recorder import read_log
-from piezoctl.runner import EXIT_OK, run_experiment
+from piezoctl.engines.runner import EXIT_OK, run_experiment
+from piezoctl.logs.live import LiveFeed
+from piezoctl.logs.logfiles import LogOptions
+from piezoctl.logs.recorder import read_log
 from piezoctl.transport import InprocTransport
 from piezoctl_core.experiment import Experiment
 

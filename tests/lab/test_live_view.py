@@ -1,4 +1,4 @@
-"""The live figure's cheap redraw (piezoctl.live_view), headless with Agg: the display
+"""The live figure's cheap redraw (piezoctl.logs.live_view), headless with Agg: the display
 decimation keeps what a reader must see, the axis limits change rarely, a blitted frame
 shows the same traces as a full redraw."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from piezoctl.live_view import LiveView, axis_limits, minmax_decimate, nice_ceil, time_limits
+from piezoctl.logs.live_view import LiveView, axis_limits, minmax_decimate, nice_ceil, time_limits
 
 
 def test_minmax_decimate_keeps_a_one_sample_spike_and_the_ends():
@@ -110,7 +110,7 @@ def test_a_blitted_frame_is_the_full_redraw_but_for_the_spines(tmp_path):
 
 
 def test_the_feed_thins_blocks_keeping_spikes_of_tip_and_voltage():
-    from piezoctl.live import MAX_POINTS, _thin
+    from piezoctl.logs.live import MAX_POINTS, _thin
 
     rng = np.random.default_rng(0)
     for n in (MAX_POINTS + 1, 500, 5000, 123_457):  # one 50 ms block at 10 kHz; backlogs

@@ -16,7 +16,7 @@ import subprocess
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.recorder import read_log
+from piezoctl.logs.recorder import read_log
 
 _missing = shutil.which("Xvfb") is None
 if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.cli import main
-from piezoctl.logfiles import COLUMN_DOCS
-from piezoctl.recorder import COLUMNS, read_log
+from piezoctl.logs.logfiles import COLUMN_DOCS
+from piezoctl.logs.recorder import COLUMNS, read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 EXP = "paper_step_disturbance"

@@ -8,7 +8,7 @@ import json
 
 import pytest
 from piezoctl.cli import main
-from piezoctl.recorder import read_log
+from piezoctl.logs.recorder import read_log
 from piezoctl_core.config import ConfigError
 from piezoctl_core.experiment import Experiment
 from piezoctl_core.overrides import apply_overrides, parse_override

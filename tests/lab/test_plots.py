@@ -7,7 +7,7 @@ import math
 import matplotlib
 import numpy as np
 import pytest
-from piezoctl.plots import corner_verdict, robust_figure, run_figure
+from piezoctl.logs.plots import corner_verdict, robust_figure, run_figure
 from piezoctl.robust import PARAMETERS, Corner, RobustResult
 
 
@@ -121,7 +121,7 @@ def test_robust_map_uses_the_results_own_verdicts():
 
 
 def test_wire_run_title_names_transport_bench_observer_clock():
-    from piezoctl.plots import wire_subtitle
+    from piezoctl.logs.plots import wire_subtitle
 
     sub = wire_subtitle("serial:/dev/pts/7", "emulator realistic", "paper_kalman", "lockstep")
     fig = run_figure(synthetic_log(8.0, with_fm=False), "exp: icsmc_paper on plant paper",

@@ -1,7 +1,7 @@
 """The report's run figures (casestudies.plots.runs_figure) have what plot.png has, where
 the case has it: the F_m panel with the disturbance onset marked, zooms on the reference
 step and on the response to a step disturbance, the ±limit only when a run comes near it,
-and each run's key metrics in the figure (as piezoctl.plots formats them)."""
+and each run's key metrics in the figure (as piezoctl.logs.plots formats them)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import matplotlib.pyplot as plt
 import numpy as np
 from piezoctl.casestudies.plots import runs_figure
-from piezoctl.plots import metric_value
+from piezoctl.logs.plots import metric_value
 from piezoctl_core.experiment import Experiment
 
 

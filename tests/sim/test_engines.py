@@ -1,4 +1,4 @@
-"""The C engine (piezoctl.batch: the whole loop in C) against the Python reference loop.
+"""The C engine (piezoctl.engines.batch: the whole loop in C) against the Python reference loop.
 
 The C loop keeps the Python loop's order of operations and its double -> pz_real
 conversions, and the C plant rounds like the Python plant (tests/emulator/test_cplant.py),
@@ -11,8 +11,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from piezoctl.recorder import COLUMNS, read_log
-from piezoctl.sim import simulate
+from piezoctl.engines.sim import simulate
+from piezoctl.logs.recorder import COLUMNS, read_log
 from piezoctl_core.experiment import Experiment, Reference
 
 WALL = ("t_wall", "latency")
@@ -80,7 +80,7 @@ def test_log_files_equal_and_written_in_chunks(tmp_path, monkeypatch):
     assert read_log(tmp_path / "c" / "log.csv")["t"].size == exp.n_steps
 
     # a run that dies mid-way keeps the chunks it finished in log.csv
-    import piezoctl.sim as sim
+    import piezoctl.engines.sim as sim
 
     def boom(self, done):
         if done > 0:

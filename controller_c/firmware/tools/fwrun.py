@@ -1,7 +1,7 @@
 """Build and boot the piezoctl firmware in QEMU; parse the self-test output.
 
 Shared by tests/firmware/test_firmware_qemu.py and benchmarks/firmware_budget.py.
-Standard library only (the protocol client is piezoctl.remote; the host comparison lives in
+Standard library only (the protocol client is piezoctl.engines.remote; the host comparison lives in
 the tests). ``make`` is run with PYTHON = this interpreter, which must import piezoctl
 (the Makefile's `python -m piezoctl.firmware_defaults` designs the observer with it).
 """
@@ -202,8 +202,8 @@ class QemuFirmware:
     """QEMU running piezoctl_fw.elf (under `timeout`) with UART0 on tcp 127.0.0.1:port.
 
     QEMU waits (wait=on) for the first connection before it starts the guest; connect with
-    ``piezoctl.remote.FirmwareStepper(self.url, connect_timeout=10)`` (it retries while QEMU
-    is still starting). The protocol itself lives in piezoctl.remote, not here.
+    ``piezoctl.engines.remote.FirmwareStepper(self.url, connect_timeout=10)`` (it retries while QEMU
+    is still starting). The protocol itself lives in piezoctl.engines.remote, not here.
     """
 
     def __init__(self, elf: Path, timeout_s: float = QEMU_TIMEOUT_S) -> None:

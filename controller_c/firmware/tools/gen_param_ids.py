@@ -12,7 +12,7 @@ i in header order). Both ends are generated from that list:
                                            enum) and a table {first id, offsetof(type,
                                            member), words, is_int}: the firmware addresses
                                            a member by its name, never as "word i"
-  config/protocol/firmware_params.json     the same table for the host (piezoctl.remote
+  config/protocol/firmware_params.json     the same table for the host (piezoctl.engines.remote
                                            packs the cffi struct by member name)
 
 so reordering or inserting a field changes ids consistently on both sides (re-run this;

@@ -4,9 +4,9 @@
 Builds the firmware (mps2-an386, RATE_HZ = the experiment's), boots QEMU with UART0 = host
 link and UART1 = the emulated analog front end (``piezoctl_emulator.frontend_bridge``, its
 own process: plant + devices + ADC/DAC, the sample clock), and runs the experiment with
-``piezoctl.target.run_on_target``: the host only configures (read back) and records. Writes
+``piezoctl.engines.target.run_on_target``: the host only configures (read back) and records. Writes
 ``OUT/{log.csv,metrics.json,plot.png}`` plus ``OUT/compare.json``: the log against the
-in-process float32 twin with the same device models (``piezoctl.servo_reference``).
+in-process float32 twin with the same device models (``piezoctl.engines.servo_reference``).
 
 Fails (exit 1, one line on stderr) if the target misses a sample (the bridge times out on
 a sample's command), the recorder sequence has a gap, the whole run exceeds ``--time-limit``
@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     t_start = time.monotonic()
 
+    from piezoctl.engines.target import TargetError, open_target, run_on_target
     from piezoctl_core.experiment import Experiment
-    from piezoctl.target import TargetError, open_target, run_on_target
 
     exp = Experiment.load(a.experiment)
     exp_file = Path(exp.source)
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, TV(u) = {m['total_variation_u_V']:.1f} V, "
           f"error rms {m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.2f} nm")
     if not a.no_compare:
-        from piezoctl.servo_reference import twin_deviation
+        from piezoctl.engines.servo_reference import twin_deviation
 
         dev = twin_deviation(exp, BENCH, res.log)
         du, dy = dev["max_abs_du_V"], dev["max_abs_dy_m"]

@@ -118,7 +118,7 @@ def add_log_options(p: argparse.ArgumentParser, host_log: bool = True) -> None:
 
 def log_options(args: argparse.Namespace, info: dict[str, Any] | None = None,
                 live: Any = None) -> Any:
-    """The :class:`~piezoctl.logfiles.LogOptions` of the command line (ConfigError with
+    """The :class:`~piezoctl.logs.logfiles.LogOptions` of the command line (ConfigError with
     the option named when one is invalid).
 
     Parameters
@@ -130,7 +130,7 @@ def log_options(args: argparse.Namespace, info: dict[str, Any] | None = None,
     live : LiveFeed, optional
         The ``--live`` viewer to feed.
     """
-    from piezoctl.logfiles import LogOptions, parse_channels, parse_formats
+    from piezoctl.logs.logfiles import LogOptions, parse_channels, parse_formats
 
     try:
         formats = parse_formats(getattr(args, "format", "csv") or "csv")
@@ -198,14 +198,14 @@ def setup_logging(out_dir: Path | None, verbose: bool = False) -> None:
 
 
 def log_files(lopts: Any) -> list[str]:
-    """The log file names a :class:`~piezoctl.logfiles.LogOptions` writes (+ the sidecar)."""
-    from piezoctl.logfiles import META_NAME, SUFFIX
+    """The log file names a :class:`~piezoctl.logs.logfiles.LogOptions` writes (+ the sidecar)."""
+    from piezoctl.logs.logfiles import META_NAME, SUFFIX
 
     return ["log" + SUFFIX[f] for f in lopts.formats] + [META_NAME]
 
 
 def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> Any:
-    """The ``--live`` viewer (:class:`piezoctl.live.LiveFeed`), None without ``--live``;
+    """The ``--live`` viewer (:class:`piezoctl.logs.live.LiveFeed`), None without ``--live``;
     ConfigError for a bad value. Start it after every input is validated. The window
     mode writes its statistics to ``out/live.json`` (when ``out`` is given).
 
@@ -221,8 +221,8 @@ def live_feed(args: argparse.Namespace, exp: Any, out: Path | None = None) -> An
     spec = getattr(args, "live", None)
     if spec is None:
         return None
-    from piezoctl.live import LiveFeed, resolve_mode
-    from piezoctl.plots import run_title
+    from piezoctl.logs.live import LiveFeed, resolve_mode
+    from piezoctl.logs.plots import run_title
 
     try:
         mode = resolve_mode(spec)

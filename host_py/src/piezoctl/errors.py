@@ -7,8 +7,8 @@ derives from.
 :class:`~piezoctl_core.protocol.ProtocolError`  a protocol definition or payload error (``ValueError``)
 :class:`piezoctl.transport.LinkError`  a dead, silent or broken link (``RuntimeError``)
 :class:`piezoctl.devices.DeviceError`  a device refused or faulted (``RuntimeError``)
-:class:`piezoctl.remote.RemoteError`   the firmware refused a request (``ValueError``)
-:class:`piezoctl.rtloop.CLoopUnavailable`  the C real-time loop cannot run here (``ValueError``)
+:class:`piezoctl.engines.remote.RemoteError`   the firmware refused a request (``ValueError``)
+:class:`piezoctl.engines.rtloop.CLoopUnavailable`  the C real-time loop cannot run here (``ValueError``)
 :class:`piezoctl.bench_check.BenchMismatch`  the bench does not fit the run (``ValueError``)
 =====================================  ==========================================
 

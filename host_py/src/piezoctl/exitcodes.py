@@ -24,11 +24,11 @@ EXIT_SATURATED = 7
 #: Not settled: stable, but the error has not settled by the end of the run (robust).
 EXIT_NOT_SETTLED = 8
 #: Degraded (run, target run): the loop ran, but it lost more samples than
-#: :data:`piezoctl.verdict.MISSED_FRACTION_LIMIT` allows, or one gap was longer than
-#: :data:`piezoctl.verdict.MISSED_GAP_LIMIT` periods: its data is not a valid record of the law.
+#: :data:`piezoctl.logs.verdict.MISSED_FRACTION_LIMIT` allows, or one gap was longer than
+#: :data:`piezoctl.logs.verdict.MISSED_GAP_LIMIT` periods: its data is not a valid record of the law.
 EXIT_DEGRADED = 9
 #: Noisy (sim, run, robust): the sensor noise through the loop drives the command's noise
-#: above :data:`piezoctl.verdict.U_NOISE_LIMIT_V` (a design that amplifies the bench's noise).
+#: above :data:`piezoctl.logs.verdict.U_NOISE_LIMIT_V` (a design that amplifies the bench's noise).
 EXIT_NOISY = 10
 #: Out of range (sim, run, robust): the command's slew exceeded the amplifier's slew rate, or
 #: a measured channel (tip, charge, current) left the front end's range.

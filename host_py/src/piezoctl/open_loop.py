@@ -3,7 +3,7 @@ uncontrolled cases (Fig. 5, Fig. 15), or, with a ``[controller.drive]`` table, a
 voltage drive u(k Ts) = w(k Ts) (an excitation :class:`piezoctl_core.waveform.Waveform`:
 chirp, multisine, prbs, triangle, csv; its peak must fit the ±80 V limit) for
 identification.  Both engines run it: the C batch loop takes the waveform precomputed
-(:func:`piezoctl.batch.drive_series`) and clips it as :meth:`OpenLoop.step` does."""
+(:func:`piezoctl.engines.batch.drive_series`) and clips it as :meth:`OpenLoop.step` does."""
 
 from __future__ import annotations
 

@@ -184,7 +184,7 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
     from piezoctl_core.experiment import check_overrides
     from piezoctl_emulator.disturbance import make_disturbance
 
-    from piezoctl.sim import OVERRIDES
+    from piezoctl.engines.sim import OVERRIDES
 
     check_overrides(exp, OVERRIDES)
     check_plant(exp.plant, exp.Ts, exp.substeps)

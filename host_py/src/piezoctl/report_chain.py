@@ -49,7 +49,7 @@ class ChainSpec:
         """
         from piezoctl_emulator.options import device_config
 
-        from piezoctl.verdict import FrontEnd
+        from piezoctl.logs.verdict import FrontEnd
 
         return cls(bench, device_config(bench, seed), observer, FrontEnd.target())
 
@@ -85,8 +85,8 @@ class CaseOutcome:
 
 def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
                            ) -> tuple[Any, dict[str, Any]]:
-    """A run's verdict (:func:`piezoctl.verdict.sim_verdict`) with the flags of
-    :func:`piezoctl.verdict.log_flags` against ``chain``'s front end (and, for a run
+    """A run's verdict (:func:`piezoctl.logs.verdict.sim_verdict`) with the flags of
+    :func:`piezoctl.logs.verdict.log_flags` against ``chain``'s front end (and, for a run
     through the chain, its amplifier's slew rate), as ``sim`` and ``run`` give it; and the
     flags' figures.
 
@@ -102,8 +102,8 @@ def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
     import math as _m
 
     from piezoctl.commands.sim import _driven
-    from piezoctl.sim import build_controller
-    from piezoctl.verdict import log_flags, sim_verdict, with_flags
+    from piezoctl.engines.sim import build_controller
+    from piezoctl.logs.verdict import log_flags, sim_verdict, with_flags
 
     exp = res.experiment
     u_limit = float(build_controller(exp).params.u_limit)
@@ -131,7 +131,7 @@ class _ChainAsRobust:
 
 def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
                    bar: ProgressBar | None = None) -> ChainOutcome:
-    """The case study's runs again through ``chain`` (:func:`piezoctl.sim.simulate` with
+    """The case study's runs again through ``chain`` (:func:`piezoctl.engines.sim.simulate` with
     the bench's devices and the observer), its claims evaluated on them.
 
     Parameters
@@ -147,7 +147,7 @@ def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
     """
     from dataclasses import replace as _replace
 
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     results: dict[str, Any] = {k: v for k, v in ideal.items() if k.startswith("_")}
     out = ChainOutcome(None)

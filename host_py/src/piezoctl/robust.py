@@ -30,7 +30,7 @@ from scipy.linalg import expm
 from threadpoolctl import threadpool_limits
 
 from piezoctl.controller import Controller, load_controller
-from piezoctl.verdict import NOT_SETTLED, OK, SATURATED, UNSTABLE, Verdict, corner_verdict
+from piezoctl.logs.verdict import NOT_SETTLED, OK, SATURATED, UNSTABLE, Verdict, corner_verdict
 
 PARAMETERS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")
 
@@ -76,7 +76,7 @@ class RobustResult:
     delay: int = 0
 
     def verdict(self, c: Corner) -> Verdict:
-        """Unstable, saturated, not settled or ok (:func:`piezoctl.verdict.corner_verdict`)."""
+        """Unstable, saturated, not settled or ok (:func:`piezoctl.logs.verdict.corner_verdict`)."""
         return corner_verdict(c.linear_stable, c.spectral_radius, c.slowest_pole_rad_s,
                               c.nonlinear_stable, c.time_at_limit_end_s, self.duration_s)
 
@@ -270,7 +270,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
             levels: Sequence[float] = ()) -> RobustResult:
     """Linearized and (optionally) nonlinear stability at every corner of the ±rel box.
 
-    ``engine`` is that of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its
+    ``engine`` is that of the nonlinear runs (:func:`piezoctl.engines.sim.simulate`; None: its
     default, the C loop). ``rel`` is one relative range for every parameter or one per
     parameter (:func:`box_corners`). ``delay``: whole periods of command delay, in the
     linearized loop (:func:`closed_loop_matrix`) and in the nonlinear runs (the
@@ -300,7 +300,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
     progress : callable, optional
         ``progress(done, total)`` after each corner.
     engine : {"c", "python"}, optional
-        Engine of the nonlinear runs (:func:`piezoctl.sim.simulate`; None: its default, C).
+        Engine of the nonlinear runs (:func:`piezoctl.engines.sim.simulate`; None: its default, C).
     delay : int, optional
         Whole periods of command delay, in the linearized loop (:func:`closed_loop_matrix`)
         and in the nonlinear runs (the experiment's ``command_delay``).
@@ -311,7 +311,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
     """
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.sim import build_controller, simulate
+    from piezoctl.engines.sim import build_controller, simulate
 
     ctrl_cache: list[Controller] = []
 
@@ -356,7 +356,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
 
 def plot_robust(res: RobustResult, path: str | Path) -> Path:
     """``robust.png``: the corners against the parameters that matter
-    (:func:`piezoctl.plots.robust_figure`).
+    (:func:`piezoctl.logs.plots.robust_figure`).
 
     Parameters
     ----------
@@ -365,6 +365,6 @@ def plot_robust(res: RobustResult, path: str | Path) -> Path:
     path : str or Path
         The PNG to write.
     """
-    from piezoctl.robust_plot import plot_robust as _plot
+    from piezoctl.logs.robust_plot import plot_robust as _plot
 
     return _plot(res, path)

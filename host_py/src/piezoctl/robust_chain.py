@@ -13,7 +13,7 @@ For every corner of the ±rel box (:func:`piezoctl.robust.box_corners`) of a pla
   correct + predict), the amplifier its first-order bandwidth and gain (the slew rate is
   not linear: the nonlinear runs judge it). Stable iff the spectral radius is < 1.
 * **nonlinear**: the step experiment (the CLI's: the paper's 10 um step, no disturbance)
-  in C (:func:`piezoctl.batch.run_batch` with ``devices``): the observer reads the
+  in C (:func:`piezoctl.engines.batch.run_batch` with ``devices``): the observer reads the
   bench's sensors (seeded noise, gain error, drift, quantisation: the same readings as
   ``piezoctl run --transport inproc --bench B`` in lockstep, to the bit) and the plant gets
   the amplifier's output (bandwidth, slew rate, rails). A feedforward law (``icsmc_ff``)
@@ -21,10 +21,10 @@ For every corner of the ±rel box (:func:`piezoctl.robust.box_corners`) of a pla
   ``[feedforward] smooth_s``, with the derivatives and the nominal inverse
   (:meth:`piezoctl.controller_ff.IcsmcFf.set_reference`).
 
-Each corner gets one verdict (:data:`piezoctl.verdict.PRECEDENCE`): unstable (a pole
-outside the unit circle), noisy (:func:`piezoctl.verdict.noise_verdict`: u noise above
-:data:`~piezoctl.verdict.U_NOISE_LIMIT_V`), out of range
-(:func:`piezoctl.verdict.range_verdict`: the command slews beyond the amplifier, or the
+Each corner gets one verdict (:data:`piezoctl.logs.verdict.PRECEDENCE`): unstable (a pole
+outside the unit circle), noisy (:func:`piezoctl.logs.verdict.noise_verdict`: u noise above
+:data:`~piezoctl.logs.verdict.U_NOISE_LIMIT_V`), out of range
+(:func:`piezoctl.logs.verdict.range_verdict`: the command slews beyond the amplifier, or the
 tip, charge or current read beyond ``front_end``'s ranges), saturated, not settled, ok.
 
 Entry point: :func:`check_chain` (``piezoctl robust CTRL --bench B --observer O``; the
@@ -44,7 +44,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from piezoctl.chain_linear import _operating_points, chain_matrix, observer_jacobian
-from piezoctl.verdict import (
+from piezoctl.logs.verdict import (
     NOISY,
     NOT_SETTLED,
     OK,
@@ -87,7 +87,7 @@ class ChainCorner:
     peak_abs_u_V, time_at_limit_end_s : float
         Peak command, time at the limit over the last 10 %.
     u_noise_V : float
-        :func:`piezoctl.verdict.u_noise_rms` of the command [V rms], off the rails (the
+        :func:`piezoctl.logs.verdict.u_noise_rms` of the command [V rms], off the rails (the
         samples before it first reaches the limit).
     du_p99_V : float
         99th percentile of |u_k - u_{k-1}| [V per sample].
@@ -147,7 +147,7 @@ class ChainResult:
         return out
 
     def worst(self) -> str:
-        """The worst verdict present (:func:`piezoctl.verdict.worst`)."""
+        """The worst verdict present (:func:`piezoctl.logs.verdict.worst`)."""
         return worst([c.verdict for c in self.corners])
 
     @property
@@ -269,8 +269,8 @@ def _run_corners(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
 def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.batch import disturbance_series, reference_series, run_batch
     from piezoctl.controller import load_controller
+    from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
     from piezoctl.observer import load_observer
     from piezoctl.robust import box_corners
 
@@ -381,7 +381,7 @@ def check_chain(controller: str | Path, plant: str, *, bench: str | Any = "reali
     settle_tol : float, optional
         Max |error| over the last 10 % of a run, as a fraction of the step.
     u_noise_limit : float, optional
-        [V rms]; default :data:`piezoctl.verdict.U_NOISE_LIMIT_V`.
+        [V rms]; default :data:`piezoctl.logs.verdict.U_NOISE_LIMIT_V`.
     workers : int, optional
         Processes (fork) the corners are spread over; None: 1 (256 corners of 2 s runs take
         4 s in one process here; two workers were slower on the shared 2-core machine).
@@ -401,8 +401,8 @@ def check_chain(controller: str | Path, plant: str, *, bench: str | Any = "reali
     from piezoctl_emulator.devices import DeviceConfig
     from piezoctl_emulator.options import device_config
 
+    from piezoctl.logs.verdict import U_NOISE_LIMIT_V
     from piezoctl.robust import box_corners
-    from piezoctl.verdict import U_NOISE_LIMIT_V
 
     t0 = time.monotonic()
     if isinstance(bench, DeviceConfig):

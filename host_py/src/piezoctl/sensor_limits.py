@@ -1,6 +1,6 @@
 """The host loops' sensor plausibility limits and device-fault bits, one place for both
-loops: the Python loop (:mod:`piezoctl.runner`) checks each measurement against them, the C
-loop (:mod:`piezoctl.rtloop`) is configured with them, and the verdict reads them. The CAN
+loops: the Python loop (:mod:`piezoctl.engines.runner`) checks each measurement against them, the C
+loop (:mod:`piezoctl.engines.rtloop`) is configured with them, and the verdict reads them. The CAN
 signal ranges of the protocol are wider.
 """
 

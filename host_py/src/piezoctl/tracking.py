@@ -37,7 +37,7 @@ def tracking_rows() -> list[TrackingRow]:
     :data:`CONTROLLERS` (C batch loop) and measure the tracking."""
     from piezoctl_core.experiment import Experiment
 
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     rows = []
     for name, f in EXPERIMENTS:
@@ -84,7 +84,7 @@ class EqualVoltageRow:
 
 
 def _measure(exp, factory) -> tuple[float, float, float]:
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     log = simulate(exp, controller_factory=factory).log
     e = np.asarray(log["r"]) - np.asarray(log["y"])
@@ -118,7 +118,7 @@ def equal_voltage_rows(iterations: int = 18) -> list[EqualVoltageRow]:
     """
     from piezoctl_core.experiment import Experiment
 
-    from piezoctl.sim import build_controller
+    from piezoctl.engines.sim import build_controller
 
     rows = []
     for name, f in EXPERIMENTS:

@@ -36,7 +36,7 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
 
     from piezoctl.baselines import Lqr, LqrParams
     from piezoctl.design import lqr_design
-    from piezoctl.sim import simulate
+    from piezoctl.engines.sim import simulate
 
     exp = Experiment.load(icsmc_experiment)
     target = simulate(exp).metrics["peak_abs_u_V"]

@@ -85,7 +85,7 @@ def report_zooms(exp: Any, ev: dict[str, float], t_end: float) -> list[tuple[str
     exp : Experiment
         The experiment drawn.
     ev : dict of str to float
-        Its onsets [s] (:func:`piezoctl.plots.onsets`).
+        Its onsets [s] (:func:`piezoctl.logs.plots.onsets`).
     t_end : float
         End of the run [s].
     """
@@ -105,7 +105,7 @@ def report_zooms(exp: Any, ev: dict[str, float], t_end: float) -> list[tuple[str
 
 
 def _metrics_table(runs: dict[str, Any]) -> str:
-    from piezoctl.plots import metric_value
+    from piezoctl.logs.plots import metric_value
 
     w = max(len(k) for k in runs)
     head = f"{'run':<{w}s}" + "".join(f"{h:>12s}" for h, _ in REPORT_METRICS)
@@ -135,7 +135,7 @@ def plot_runs(res: dict[str, Any], path: Path, title: str, xlim: tuple[float, fl
 
 def runs_figure(res: dict[str, Any], title: str, xlim: tuple[float, float] | None = None) -> Any:
     """Every run of a case, one style per run: the layout of ``plot.png``
-    (:func:`piezoctl.plots.run_figure`) for several runs.
+    (:func:`piezoctl.logs.plots.run_figure`) for several runs.
 
     Left, over the run (or ``xlim``): reference and tip, voltage (scaled to the signals,
     the ±limit only when near), error and, with a disturbance, F_m; the reference and
@@ -154,7 +154,7 @@ def runs_figure(res: dict[str, Any], title: str, xlim: tuple[float, float] | Non
     matplotlib.figure.Figure
         The figure (the caller saves and closes it).
     """
-    from piezoctl.plots import mark_onsets, onsets, run_layout, voltage_axis, zoom_window
+    from piezoctl.logs.plots import mark_onsets, onsets, run_layout, voltage_axis, zoom_window
 
     runs = {k: v for k, v in res.items() if hasattr(v, "log")}
     first = next(iter(runs.values()))
@@ -240,7 +240,7 @@ def runs_figure(res: dict[str, Any], title: str, xlim: tuple[float, float] | Non
 
 
 def _plot_fig11(res: dict[str, Any], path: Path) -> Path:
-    from piezoctl.plots import mark_onsets, onsets, voltage_axis
+    from piezoctl.logs.plots import mark_onsets, onsets, voltage_axis
 
     plt = _plt()
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.6))

@@ -30,8 +30,8 @@ DESCRIPTION = (
 def cmd_report(args: argparse.Namespace) -> int:
     """Run ``piezoctl report``; returns the exit status."""
     from piezoctl.casestudies import CASES
+    from piezoctl.engines.sim import set_default_engine
     from piezoctl.report import run_report
-    from piezoctl.sim import set_default_engine
 
     set_default_engine(args.engine)
     names = [c.name for c in CASES]

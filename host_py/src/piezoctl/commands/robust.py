@@ -58,15 +58,15 @@ def cmd_robust(args: argparse.Namespace) -> int:
     """Run ``piezoctl robust``; returns the exit code (:mod:`piezoctl.exitcodes`): 0 all ok,
     6 a corner is linearly unstable, 7 a stable corner rides the rails, 8 stable corners do
     not settle within the run; through the chain (``--bench``/``--observer``) also 10
-    noisy and 11 out of range (the worst present wins, :data:`piezoctl.verdict.PRECEDENCE`)."""
+    noisy and 11 out of range (the worst present wins, :data:`piezoctl.logs.verdict.PRECEDENCE`)."""
     import json
     from dataclasses import replace
 
     from piezoctl.cli_lab import load_experiment
+    from piezoctl.engines.sim import Progress
+    from piezoctl.logs.verdict import EXIT_CODES, worst
     from piezoctl.preflight import check_controller, check_plant
     from piezoctl.robust import analyse, plot_robust
-    from piezoctl.sim import Progress
-    from piezoctl.verdict import EXIT_CODES, worst
 
     _check_args(args)
     if args.bench is not None or args.observer is not None:
@@ -115,11 +115,11 @@ def _robust_chain(args: argparse.Namespace) -> int:
     """``robust CTRL --bench B --observer O``: :func:`piezoctl.robust_chain.check_chain`."""
     import json
 
+    from piezoctl.engines.sim import Progress
+    from piezoctl.logs.verdict import EXIT_CODES, FrontEnd
     from piezoctl.observer import ObserverConfig
     from piezoctl.preflight import check_controller, check_plant
     from piezoctl.robust_chain import check_chain
-    from piezoctl.sim import Progress
-    from piezoctl.verdict import EXIT_CODES, FrontEnd
 
     if getattr(args, "overrides", None):
         raise ConfigError("--set", None, "not taken with --bench/--observer (the chain's run "

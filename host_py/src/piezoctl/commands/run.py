@@ -108,7 +108,7 @@ def check_transport_spec(spec: str) -> float | None:
 
 
 def _not_logged_remote() -> list[str]:
-    from piezoctl.runner import NOT_LOGGED_REMOTE
+    from piezoctl.engines.runner import NOT_LOGGED_REMOTE
 
     return list(NOT_LOGGED_REMOTE)
 
@@ -151,7 +151,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
     if args.remote:
-        from piezoctl.target_config import refuse_feedforward
+        from piezoctl.engines.target_config import refuse_feedforward
 
         refuse_feedforward(exp, "run --remote")
     kind = args.transport.split(":", 1)[0]
@@ -189,7 +189,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 (opt, "watchdog_ms")) else text) from None
     out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
 
-    from piezoctl.runner import run_experiment
+    from piezoctl.engines.runner import run_experiment
     from piezoctl.transport import LinkError, open_transport
 
     def bench():
@@ -219,7 +219,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return getattr(exc, "exit_code", EXIT_LINK)
     remote = None
     if args.remote:
-        from piezoctl.remote import open_remote
+        from piezoctl.engines.remote import open_remote
 
         try:
             remote = open_remote(args.remote, exp)
@@ -231,7 +231,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             return EXIT_LINK
     setup_logging(out, args.verbose)
     if args.can_log:
-        from piezoctl.logfiles import attach_can_log
+        from piezoctl.logs.logfiles import attach_can_log
 
         attach_can_log(transport, out / args.can_log)
     try:
@@ -268,7 +268,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     code = res.exit_code
     if code == 0 and res.log is not None:  # completed: what did the loop do?
         from piezoctl.commands.sim import _record_verdict, _u_limit, flags_line, judge_with_flags
-        from piezoctl.verdict import run_verdict
+        from piezoctl.logs.verdict import run_verdict
 
         not_logged = m.get("columns_not_logged", ())
         law = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps, not_logged)
@@ -283,7 +283,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         import json
 
         from piezoctl.commands.sim import flags_line, judge_with_flags
-        from piezoctl.verdict import Verdict
+        from piezoctl.logs.verdict import Verdict
 
         _, figs = judge_with_flags(exp, res.log, Verdict("ok", ""), front_end=args.front_end,
                                    slew_v_per_s=_bench_slew(args),

@@ -51,8 +51,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from piezoctl.casestudies import run_analysis
 
         return run_analysis(exp, out)
-    from piezoctl.sim import simulate
-    from piezoctl.verdict import sim_verdict
+    from piezoctl.engines.sim import simulate
+    from piezoctl.logs.verdict import sim_verdict
 
     live = cli_lab.live_feed(args, exp, out)
     try:
@@ -107,7 +107,7 @@ class Interrupted:
 
 
 def _u_limit(exp) -> float:
-    from piezoctl.sim import build_controller
+    from piezoctl.engines.sim import build_controller
 
     return float(build_controller(exp).params.u_limit)
 
@@ -115,8 +115,8 @@ def _u_limit(exp) -> float:
 def judge_with_flags(exp, log, law, *, front_end: str = "host", slew_v_per_s: float = math.inf,
                      not_logged=()) -> tuple[Any, dict[str, Any]]:
     """The verdict of a finished ``sim`` / ``run``: the law's own (``law``) with the flags
-    of :func:`piezoctl.verdict.log_flags` (noisy, out of range; the precedence of
-    :data:`piezoctl.verdict.PRECEDENCE`), and the figures for metrics.json (with
+    of :func:`piezoctl.logs.verdict.log_flags` (noisy, out of range; the precedence of
+    :data:`piezoctl.logs.verdict.PRECEDENCE`), and the figures for metrics.json (with
     ``flags``: the kinds raised).
 
     Parameters
@@ -134,7 +134,7 @@ def judge_with_flags(exp, log, law, *, front_end: str = "host", slew_v_per_s: fl
     not_logged : sequence of str, optional
         Columns the run does not log (NaN by construction, not judged).
     """
-    from piezoctl.verdict import FrontEnd, log_flags, with_flags
+    from piezoctl.logs.verdict import FrontEnd, log_flags, with_flags
 
     f_ref = float(getattr(exp.reference, "frequency", 0.0) or 0.0)
     driven = _driven(exp)
@@ -147,7 +147,7 @@ def judge_with_flags(exp, log, law, *, front_end: str = "host", slew_v_per_s: fl
 
 
 def _driven(exp) -> bool:
-    from piezoctl.sim import build_controller
+    from piezoctl.engines.sim import build_controller
 
     return bool(getattr(build_controller(exp), "driven", False))
 

@@ -40,13 +40,13 @@ DESCRIPTION = (
 
 
 def _open(args: argparse.Namespace):
-    from piezoctl.target_link import open_target
+    from piezoctl.engines.target_link import open_target
 
     return open_target(args.port, timeout=args.timeout, connect_timeout=args.connect_timeout)
 
 
 def _upload(tg, exp, observer: str) -> None:
-    from piezoctl.target_config import recorder_config, wave_config
+    from piezoctl.engines.target_config import recorder_config, wave_config
 
     tg.upload_experiment(exp, observer)  # the ICSMC (checked) and the observer, read back
     wave, table = wave_config(exp)
@@ -71,8 +71,8 @@ def _summary(exp, res, out: Path) -> None:
 def cmd_target(args: argparse.Namespace) -> int:
     """Dispatch ``piezoctl target ACTION``."""
 
-    from piezoctl.remote import RemoteError
-    from piezoctl.target import CMD_ARM, TargetError, TargetFault, run_on_target
+    from piezoctl.engines.remote import RemoteError
+    from piezoctl.engines.target import CMD_ARM, TargetError, TargetFault, run_on_target
     from piezoctl.transport import LinkError
 
     exp = None
@@ -83,11 +83,11 @@ def cmd_target(args: argparse.Namespace) -> int:
         from piezoctl.cli_lab import load_experiment, log_options
 
         exp, overrides = load_experiment(args.experiment, args)
+        from piezoctl.engines.target_config import refuse_feedforward
         from piezoctl.preflight import warn_design_rate
-        from piezoctl.target_config import refuse_feedforward
 
         refuse_feedforward(exp, f"target {args.action}")  # exit 2 before the port is opened
-        from piezoctl.target_config import wave_config
+        from piezoctl.engines.target_config import wave_config
 
         try:
             wave_config(exp)  # a reference the wave generator cannot play: exit 2, no port

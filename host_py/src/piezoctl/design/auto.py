@@ -183,7 +183,7 @@ def _poles(x: np.ndarray) -> tuple[float, float, float, float]:
 
 class _Evaluator:
     """Scores candidates; reuses :mod:`piezoctl.robust` for the corners and
-    :func:`piezoctl.sim.simulate` for the reference run."""
+    :func:`piezoctl.engines.sim.simulate` for the reference run."""
 
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
                  reference: Any, duration: float, design_kw: Mapping[str, Any],
@@ -232,8 +232,8 @@ class _Evaluator:
         from piezoctl_core.experiment import Experiment
 
         from piezoctl.controller import load_controller
+        from piezoctl.engines.sim import simulate
         from piezoctl.robust import closed_loop_matrix, operating_jacobians
-        from piezoctl.sim import simulate
 
         from .icsmc import write_controller_toml
 
@@ -316,7 +316,7 @@ class _Evaluator:
         run and the chain check give it; else the feedback's hard step."""
         from piezoctl_core.experiment import Experiment, Reference
 
-        from piezoctl.sim import simulate
+        from piezoctl.engines.sim import simulate
 
         from .check import STEP_AMPLITUDE_M
 

@@ -2,7 +2,7 @@
 command, its per-sample change and the tip (issue 20 point 2).
 
 The loop is linearized at the origin and sampled at ``Ts`` exactly as the bench runs it
-(lockstep host loop, :func:`piezoctl.runner.run_experiment`)::
+(lockstep host loop, :func:`piezoctl.engines.runner.run_experiment`)::
 
     y_k    = Cm x_k + n_k                      tip, charge (gain error), current; n white
     x+_k   = x-_k + L (y_k - C x-_k)           the observer's correction (ObserverDesign.L)

@@ -24,7 +24,7 @@ varies: a grid and/or seeded random draws per plant parameter::
     "reference.amplitude" = [5e-6, 1e-5]   # m
     "experiment.rate_hz" = [5000.0, 10000.0]
 
-Every point runs the nonlinear closed loop of the experiment in C (:mod:`piezoctl.batch`)
+Every point runs the nonlinear closed loop of the experiment in C (:mod:`piezoctl.engines.batch`)
 and the linearised stability check of :mod:`piezoctl.robust` (the discrete closed loop
 with the C controller's own Jacobian), and gives one row:
 

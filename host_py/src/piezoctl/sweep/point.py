@@ -27,7 +27,7 @@ def _cached(key: Any, make: Callable[[], Any]) -> Any:
 
 def _controller_params(exp: Experiment, changes: Mapping[str, float]) -> tuple[Any, Any]:
     """(controller factory, key) for the experiment's controller with grid changes."""
-    from piezoctl.sim import build_controller
+    from piezoctl.engines.sim import build_controller
 
     def factory() -> Any:
         ctrl = build_controller(exp)
@@ -60,8 +60,8 @@ def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
     from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.batch import disturbance_series, reference_series, run_batch
     from piezoctl.controller import FAULT_MASK
+    from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
     from piezoctl.robust import closed_loop_matrix, controller_jacobian
 
     exp = spec.experiment

@@ -3,7 +3,7 @@
 The loop side (:class:`LiveFeed`) is called by the recorder with each flushed block of
 rows (every 50 ms of wall time): it keeps only t, r, y, u (thinned to at most
 :data:`MAX_POINTS` rows per message), counts samples and deadline misses (cumulative; the one definition,
-:func:`piezoctl.verdict.deadline_misses`: none in lockstep),
+:func:`piezoctl.logs.verdict.deadline_misses`: none in lockstep),
 and hands that to a ``multiprocessing`` queue with ``put_nowait`` -- when the viewer is
 behind, the points wait and go with the next block; the loop never waits. The viewer
 is its own process, at a lower scheduling priority (``nice`` +10) than the loop:
@@ -15,7 +15,7 @@ is its own process, at a lower scheduling priority (``nice`` +10) than the loop:
   display needed), at up to 20 Hz.
 
 A frame redraws only the traces (blitting, axis limits with hysteresis, at most
-:data:`~piezoctl.live_view.DISPLAY_POINTS` points per trace: :mod:`piezoctl.live_view`).
+:data:`~piezoctl.logs.live_view.DISPLAY_POINTS` points per trace: :mod:`piezoctl.logs.live_view`).
 At the end the window and FILE.png modes write their statistics (frames drawn, of them
 full redraws, samples, the last sample time seen, the update rate achieved) as JSON to
 ``stats`` (FILE.png: ``FILE.png.json``; ``sim`` / ``run``: ``live.json`` in the output
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.verdict import deadline_misses
+from piezoctl.logs.verdict import deadline_misses
 
 #: At most this many (t, r, y, u) rows go to the viewer per block.
 MAX_POINTS = 400
@@ -74,7 +74,7 @@ class LiveFeed:
     stats : where the window mode writes its statistics (JSON; FILE.png: FILE.png.json)
     quiet : no summary line on stderr at the end
     duration : the run's duration [s], when known (the time axis is laid out for it)
-    clock : ``realtime`` (deadlines: :func:`piezoctl.verdict.deadline_misses`) or anything
+    clock : ``realtime`` (deadlines: :func:`piezoctl.logs.verdict.deadline_misses`) or anything
         else (lockstep, sim: no deadlines, 0 misses)
     """
 
@@ -190,7 +190,7 @@ def viewer_main(q: Any, mode: str, Ts: float, title: str, u_limit: float,
     view = None
     if mode != "status":
         try:
-            from piezoctl.live_view import LiveView
+            from piezoctl.logs.live_view import LiveView
 
             view = LiveView(mode, title, u_limit, t_span=duration)
         except Exception:  # noqa: BLE001 - no GUI: the status line instead

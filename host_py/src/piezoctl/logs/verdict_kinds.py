@@ -1,6 +1,6 @@
 """A verdict's kinds, exit codes and precedence (:class:`Verdict`, :data:`PRECEDENCE`):
-the vocabulary :mod:`piezoctl.verdict` (the loop's own verdicts) and
-:mod:`piezoctl.chain_verdict` (the chain's: noisy, out of range) share.
+the vocabulary :mod:`piezoctl.logs.verdict` (the loop's own verdicts) and
+:mod:`piezoctl.logs.chain_verdict` (the chain's: noisy, out of range) share.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 observer) against the emulator's C plant with no Python per step, and writes the record
 into numpy arrays.
 
-:func:`piezoctl.sim.simulate` uses it by default (``engine="c"``); its Python loop over
+:func:`piezoctl.engines.sim.simulate` uses it by default (``engine="c"``); its Python loop over
 :class:`piezoctl_emulator.plant.Plant` stays the reference (``engine="python"``). The C
 loop keeps the Python loop's order of operations and its conversions to ``pz_real``, so
 the two give the same log to the last bit (except the wall-clock columns).
@@ -20,12 +20,12 @@ from piezoctl_emulator.cplant import c_params
 from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
 
 from piezoctl.controller import backend
-from piezoctl.recorder import COLUMNS
+from piezoctl.logs.recorder import COLUMNS
 
 __all__ = ["ENGINES", "BatchRun", "device_noise", "disturbance_series", "drive_series",
            "reference_series", "run_batch", "supported"]
 
-#: ``engine`` values of :func:`piezoctl.sim.simulate` and the CLI.
+#: ``engine`` values of :func:`piezoctl.engines.sim.simulate` and the CLI.
 ENGINES = ("c", "python")
 
 _KINDS = {"icsmc": "PZ_BATCH_ICSMC", "csmc": "PZ_BATCH_CSMC", "ivsc": "PZ_BATCH_IVSC",

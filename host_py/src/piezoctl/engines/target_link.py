@@ -10,9 +10,9 @@ from typing import Any
 
 from piezoctl_core.protocol import decode_message
 
-from piezoctl.remote import FirmwareStepper, RemoteError
-from piezoctl.target_config import _STATUS, CMD_STOP, FLAG_FAULT, FLAG_RAMP, SERVO_STATES, _f32
-from piezoctl.target_faults import TargetError
+from piezoctl.engines.remote import FirmwareStepper, RemoteError
+from piezoctl.engines.target_config import _STATUS, CMD_STOP, FLAG_FAULT, FLAG_RAMP, SERVO_STATES, _f32
+from piezoctl.engines.target_faults import TargetError
 
 __all__ = ["Target", "open_target"]
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from piezoctl_core.experiment import TIP_RANGE_M
 
-from piezoctl.chain_verdict import (
+from piezoctl.logs.chain_verdict import (
     SLEW_FRACTION_LIMIT,
     U_NOISE_CUTOFF_FACTOR,
     U_NOISE_CUTOFF_MIN_HZ,
@@ -40,7 +40,7 @@ from piezoctl.chain_verdict import (
     range_verdict,
     u_noise_rms,
 )
-from piezoctl.verdict_kinds import (
+from piezoctl.logs.verdict_kinds import (
     DEGRADED,
     EXIT_CODES,
     NOISY,
@@ -94,7 +94,7 @@ def sim_verdict(log: Mapping[str, np.ndarray], u_limit: float,
     Parameters
     ----------
     log : mapping
-        Columns ``y``, ``u``, ``q``, ``qdot``, ``Q``, ``Qdot`` as :mod:`piezoctl.recorder`.
+        Columns ``y``, ``u``, ``q``, ``qdot``, ``Q``, ``Qdot`` as :mod:`piezoctl.logs.recorder`.
     u_limit : float
         The controller's voltage limit [V].
     not_logged : collection of str, optional

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.target_config import (
+from piezoctl.engines.target_config import (
     CHANNELS,
     CMD_ARM,
     CMD_CLEAR,
@@ -40,8 +40,8 @@ from piezoctl.target_config import (
     table_wave,
     wave_config,
 )
-from piezoctl.target_faults import TargetError, describe_fault, fault_exit_code
-from piezoctl.target_link import Target, open_target
+from piezoctl.engines.target_faults import TargetError, describe_fault, fault_exit_code
+from piezoctl.engines.target_link import Target, open_target
 
 __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAULT_CHANNELS",
            "FLAG_FAULT", "FLAG_RAMP", "GENERATED_KINDS", "SERVO_STATES", "WAVE_KINDS",
@@ -114,7 +114,7 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
     rate_div : int, optional
         The recorder's decimation (one record per ``rate_div`` samples).
     """
-    from piezoctl.recorder import COLUMNS
+    from piezoctl.logs.recorder import COLUMNS
 
     order = [c for c in CHANNELS if c in channels]
     n = len(records)
@@ -148,7 +148,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     run at once: the records up to it are kept and written (log, metrics with
     ``exit_code`` / ``reason`` / ``fault``, plot), then :class:`TargetFault` is raised
     (its ``run`` is that result, its message the fault in words). ``log_options``
-    (:class:`piezoctl.logfiles.LogOptions`): the log's formats, channels, decimation.
+    (:class:`piezoctl.logs.logfiles.LogOptions`): the log's formats, channels, decimation.
 
     Parameters
     ----------
@@ -168,11 +168,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         Longest wall time [s] without a record before the run is declared broken.
     progress : bool, optional
         A progress bar on stderr.
-    log_options : piezoctl.logfiles.LogOptions, optional
+    log_options : piezoctl.logs.logfiles.LogOptions, optional
         Formats, channels, decimation of the log.
     """
-    from piezoctl.metrics import compute_metrics
-    from piezoctl.recorder import COLUMNS
+    from piezoctl.logs.metrics import compute_metrics
+    from piezoctl.logs.recorder import COLUMNS
 
     rate = target.get("SAMPLE_RATE")
     if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
@@ -262,8 +262,8 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         metrics.update({"exit_code": 0, "reason": "completed"})
     out_path = Path(out_dir) if out_dir is not None else None
     if out_path is not None:
-        from piezoctl.logfiles import open_recorder
-        from piezoctl.plots import plot_run, run_title
+        from piezoctl.logs.logfiles import open_recorder
+        from piezoctl.logs.plots import plot_run, run_title
 
         out_path.mkdir(parents=True, exist_ok=True)
         if log_options is not None and log_options.live is not None:

@@ -11,7 +11,7 @@ and turns Ctrl-C, SIGTERM or SIGHUP (:mod:`piezoctl.signals`) into a stop reques
 ramps to 0 V and exits 130, 143 or 129).
 
 The safety rules, the exit codes and the stop messages are those of the Python loop in
-:mod:`piezoctl.runner` (docs/decisions/007-host-loop-safety.md), which stays the
+:mod:`piezoctl.engines.runner` (docs/decisions/007-host-loop-safety.md), which stays the
 reference: in lockstep both give the same log to the last bit.
 """
 
@@ -55,7 +55,7 @@ class CLoopUnavailable(PiezoctlError, ValueError):
 
 @dataclass
 class LoopOutcome:
-    """What a loop (C or Python) hands back to :func:`piezoctl.runner.run_experiment`."""
+    """What a loop (C or Python) hands back to :func:`piezoctl.engines.runner.run_experiment`."""
 
     code: int
     reason: str
@@ -176,7 +176,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         A framed-serial transport with ``fileno()`` (serial device, pty, TCP socket).
     ctrl, obs
         The C controller (or the open loop, which plays its ``[controller.drive]``
-        waveform: :func:`piezoctl.batch.drive_series`, clipped to ``±u_limit`` in C) and
+        waveform: :func:`piezoctl.engines.batch.drive_series`, clipped to ``±u_limit`` in C) and
         the reset C observer, same precision.
     ref : numpy.ndarray
         Reference per sample [m]; its length is the number of samples.
@@ -238,7 +238,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         cfg.rd = rd_c
     drive_c = None  # the open-loop drive (kept alive like rd_c)
     if kind == lib.PZ_RTLOOP_CTRL_NONE:
-        from piezoctl.batch import drive_series
+        from piezoctl.engines.batch import drive_series
 
         drive = drive_series(ctrl, n)
         if drive is not None:  # the numbers the batch engine plays, clipped in C alike

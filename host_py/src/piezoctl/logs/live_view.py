@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.plots import LIMIT_NEAR
+from piezoctl.logs.plots import LIMIT_NEAR
 
 #: At most this many points per trace are drawn (min and max of DISPLAY_POINTS/2 bins).
 DISPLAY_POINTS = 1200
@@ -151,7 +151,7 @@ class LiveView:
     mode : ``window`` (TkAgg) or a ``.png`` path (Agg)
     title : the figure title
     u_limit : the output limit [V]: drawn when the voltage comes within
-        :data:`~piezoctl.plots.LIMIT_NEAR` of it
+        :data:`~piezoctl.logs.plots.LIMIT_NEAR` of it
     blit : redraw only the traces (True) or the whole figure (False) at every frame
     display_points : at most this many points per trace (None: all)
     t_span : the run's duration [s], when known: the time axis starts as [0, t_span]

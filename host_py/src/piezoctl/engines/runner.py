@@ -23,17 +23,17 @@ from piezoctl_core.experiment import Experiment, check_overrides
 
 from piezoctl import signals
 from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
-from piezoctl.logfiles import open_recorder
-from piezoctl.metrics import compute_metrics
-from piezoctl.recorder import Recorder
-from piezoctl.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
+from piezoctl.engines.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
+from piezoctl.engines.sim import OVERRIDES, Progress
+from piezoctl.logs.logfiles import open_recorder
+from piezoctl.logs.metrics import compute_metrics
+from piezoctl.logs.recorder import Recorder
 from piezoctl.sensor_limits import (  # noqa: F401 - also read as runner.X
     CHARGE_RANGE_C,
     CURRENT_RANGE_A,
     DEVICE_FAULT_BITS,
     TIP_RANGE_M,
 )
-from piezoctl.sim import OVERRIDES, Progress
 from piezoctl.transport import LinkError, Measurement, Transport
 
 log = logging.getLogger("piezoctl.run")
@@ -174,7 +174,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         Runs the control step (observer + controller) remotely, e.g. on the firmware; the
         host still checks every sample, logs and keeps the safety.
     loop : {"auto", "c", "python"}, optional
-        ``"c"``: every per-sample operation in the C loop of :mod:`piezoctl.rtloop` (a
+        ``"c"``: every per-sample operation in the C loop of :mod:`piezoctl.engines.rtloop` (a
         transport with a file descriptor: serial, pty, TCP); ``"python"``: the reference
         loop; ``"auto"`` (default): C where it can run, else Python (CAN, inproc, a remote
         stepper).
@@ -182,13 +182,13 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         SCHED_FIFO priority of the C loop; default 80 in real time, off in lockstep.
     lock_memory : bool, optional
         mlockall for the C loop; default True in real time, False in lockstep.
-    log_options : piezoctl.logfiles.LogOptions, optional
+    log_options : piezoctl.logs.logfiles.LogOptions, optional
         Formats, channels, decimation and live feed of the files.
     bench_info : dict, optional
         What the bench said at connect (:func:`piezoctl.bench_check.query_bench`); None:
         asked here.
     **c_loop_options
-        Passed to the C loop (:mod:`piezoctl.rtloop`).
+        Passed to the C loop (:mod:`piezoctl.engines.rtloop`).
 
     Returns
     -------
@@ -196,8 +196,8 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         Exit code (the codes of ``piezoctl run``), reason, steps done, metrics, log.
     """
     from piezoctl.bench_check import bench_summary, check_bench, query_bench
+    from piezoctl.engines.rtloop import CLoopUnavailable, controller_binding, transport_fd
     from piezoctl.observer import load_observer
-    from piezoctl.rtloop import CLoopUnavailable, controller_binding, transport_fd
 
     if loop not in LOOPS:
         raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
@@ -240,7 +240,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     bar = Progress(f"run {exp.name} [{transport.name}]", n, enabled=progress)
     try:
         if use_c:
-            from piezoctl.rtloop import run_c_loop
+            from piezoctl.engines.rtloop import run_c_loop
 
             realtime = clock == "realtime"
             ref = np.array([exp.reference(k * Ts) for k in range(n)], dtype=float)
@@ -281,7 +281,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     if data["t"].size:
         metrics = compute_metrics(data, ctrl.params.u_limit, Ts)
         metrics.update(loop_timing(data, Ts, clock))
-    from piezoctl.verdict import sample_loss
+    from piezoctl.logs.verdict import sample_loss
 
     # missed samples: samples of the run without a row in the log (a completed run: of all
     # n; a stopped one: up to its last row), the definition the verdict and the plot use
@@ -302,7 +302,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
                                                  indent=2, default=float) + "\n")
     if data["t"].size:
-        from piezoctl.plots import plot_run, run_title, wire_subtitle
+        from piezoctl.logs.plots import plot_run, run_title, wire_subtitle
 
         bench = getattr(log_options, "info", {}).get("bench")
         # over a wire the plant, disturbance and x0 are the bench's: the experiment file's
@@ -503,7 +503,7 @@ def loop_timing(data: dict[str, np.ndarray], Ts: float, clock: str) -> dict[str,
         "latency_p99_s": float(np.percentile(lat, 99)),
         "latency_max_s": float(np.max(lat)),
     }
-    from piezoctl.verdict import deadline_misses
+    from piezoctl.logs.verdict import deadline_misses
 
     # a deadline miss (the one definition, also the live view's): the command left more
     # than one period after the measurement arrived, in real time; none in lockstep

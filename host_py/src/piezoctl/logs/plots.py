@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from piezoctl.robust_plot import (  # noqa: E402  (robust.png: see piezoctl.robust_plot)
+from piezoctl.logs.robust_plot import (  # noqa: E402  (robust.png: see piezoctl.logs.robust_plot)
     VERDICT_COLOURS,
     corner_verdict,
     parameter_influence,
@@ -323,7 +323,7 @@ def run_figure(log: Mapping[str, np.ndarray], title: str = "", u_limit: float | 
     metrics : the run's metrics (shown in the figure)
     show_disturbance : False: the experiment's disturbance is not marked (a run over a
         wire: the bench applies its own, which the host does not know)
-    gaps : missed samples as (first sample, length) (:func:`piezoctl.verdict.sample_loss`)
+    gaps : missed samples as (first sample, length) (:func:`piezoctl.logs.verdict.sample_loss`)
     Ts : the control period [s] (needed with ``gaps``)
 
     Returns
@@ -423,7 +423,7 @@ def plot_run(log: Mapping[str, np.ndarray], path: str | Path, title: str = "",
     Parameters
     ----------
     log : mapping of str to ndarray
-        The log's columns in SI units (``t, r, y, u``, ...; :func:`piezoctl.recorder.read_log`).
+        The log's columns in SI units (``t, r, y, u``, ...; :func:`piezoctl.logs.recorder.read_log`).
     path : str or Path
         The PNG to write.
     title : str, optional
@@ -441,7 +441,7 @@ def plot_run(log: Mapping[str, np.ndarray], path: str | Path, title: str = "",
         applies its own, which the host does not know).
     gaps : sequence of (int, int), optional
         Missed samples (first sample, length) to shade
-        (:func:`piezoctl.verdict.sample_loss`).
+        (:func:`piezoctl.logs.verdict.sample_loss`).
     Ts : float, optional
         Control period [s] (needed with ``gaps``).
     """

@@ -2,7 +2,7 @@
 the command beyond :data:`U_NOISE_LIMIT_V`, :func:`u_noise_rms`) and out of range (the
 command slews faster than the amplifier, or a measured channel leaves the
 :class:`FrontEnd`'s range); :func:`log_flags` gives both with their figures. The
-precedence with the loop's own verdicts: :mod:`piezoctl.verdict`.
+precedence with the loop's own verdicts: :mod:`piezoctl.logs.verdict`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.verdict_kinds import NOISY, OUT_OF_RANGE, Verdict
+from piezoctl.logs.verdict_kinds import NOISY, OUT_OF_RANGE, Verdict
 
 __all__ = ["SLEW_FRACTION_LIMIT", "U_NOISE_CUTOFF_FACTOR", "U_NOISE_CUTOFF_MIN_HZ",
            "U_NOISE_LIMIT_V", "FrontEnd", "log_flags", "noise_verdict", "range_verdict",
@@ -141,7 +141,7 @@ class FrontEnd:
 
     @classmethod
     def host(cls) -> FrontEnd:
-        """The host's own plausibility ranges (:mod:`piezoctl.runner`: a reading beyond
+        """The host's own plausibility ranges (:mod:`piezoctl.engines.runner`: a reading beyond
         them stops ``run`` with a sensor fault)."""
         from piezoctl.sensor_limits import CHARGE_RANGE_C, CURRENT_RANGE_A, TIP_RANGE_M
 

@@ -8,7 +8,7 @@ that applies command k from the next period boundary does (d = 1), without the w
 The log's ``u`` is the command computed at t_k.
 
 Two engines run the same loop: ``"c"`` (default) runs the whole experiment in C
-(:mod:`piezoctl.batch`: controller_c against the emulator's C plant, record in arrays,
+(:mod:`piezoctl.engines.batch`: controller_c against the emulator's C plant, record in arrays,
 the log written chunk by chunk as the run goes); ``"python"`` steps the C controller from
 Python against the Python plant, the reference the C engine is tested against.
 """
@@ -31,9 +31,9 @@ from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 
 from piezoctl.controller import Controller, load_controller
-from piezoctl.logfiles import open_recorder
-from piezoctl.metrics import compute_metrics
-from piezoctl.recorder import COLUMNS
+from piezoctl.logs.logfiles import open_recorder
+from piezoctl.logs.metrics import compute_metrics
+from piezoctl.logs.recorder import COLUMNS
 
 log = logging.getLogger("piezoctl.sim")
 
@@ -46,7 +46,7 @@ _default_engine = "c"
 def set_default_engine(engine: str) -> None:
     """Make ``engine`` (``"c"`` or ``"python"``) the default of :func:`simulate`, e.g. for
     every run of ``piezoctl report --engine python``."""
-    from piezoctl.batch import ENGINES
+    from piezoctl.engines.batch import ENGINES
 
     global _default_engine
     if engine not in ENGINES:
@@ -145,9 +145,9 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         observer sees at sample k (sensitivity analysis, e.g. the impulse response from a
         measurement channel).
     engine : {"c", "python"}, optional
-        ``"c"``: the whole loop in C (:mod:`piezoctl.batch`); ``"python"``: the reference
+        ``"c"``: the whole loop in C (:mod:`piezoctl.engines.batch`); ``"python"``: the reference
         loop (the same log); None: the default (``"c"``, see :func:`set_default_engine`).
-    log_options : piezoctl.logfiles.LogOptions, optional
+    log_options : piezoctl.logs.logfiles.LogOptions, optional
         Formats, channels, decimation and live feed of the files in ``out_dir``.
     stop_on_interrupt : bool, optional
         True: a KeyboardInterrupt (Ctrl-C, or SIGTERM / SIGHUP under
@@ -159,7 +159,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     devices : piezoctl_emulator.devices.DeviceConfig, optional
         The bench's devices in the loop (the observer reads its sensors, the plant gets
         its amplifier's output: the readings of ``run --transport inproc --bench`` in
-        lockstep, :func:`piezoctl.batch.run_batch`); needs an observer (``exp.observer``)
+        lockstep, :func:`piezoctl.engines.batch.run_batch`); needs an observer (``exp.observer``)
         and the C engine. The log's ``y`` stays the true tip.
 
     Returns
@@ -167,7 +167,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     SimResult
         The log by column (SI units), the metrics, the folder written and the wall time.
     """
-    from piezoctl.batch import ENGINES
+    from piezoctl.engines.batch import ENGINES
 
     engine = _default_engine if engine is None else engine
     if engine not in ENGINES:
@@ -190,7 +190,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         raise ValueError(f"sim {exp.name}: the bench's devices need an observer and the C "
                          "engine")
     if engine == "c":
-        from piezoctl.batch import supported
+        from piezoctl.engines.batch import supported
 
         if devices is not None and not supported(ctrl, obs):
             raise ValueError(f"sim {exp.name}: the bench's devices need a controller the C "
@@ -274,10 +274,10 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
            perturb: Callable[[int], tuple[float, float, float]] | None,
            stop_on_interrupt: bool = False, devices: Any = None
            ) -> tuple[dict[str, np.ndarray], np.ndarray | None, BaseException | None]:
-    """The experiment in C (:func:`piezoctl.batch.run_batch`); the log chunk by chunk.
+    """The experiment in C (:func:`piezoctl.engines.batch.run_batch`); the log chunk by chunk.
     With ``stop_on_interrupt`` a KeyboardInterrupt returns the chunks done (no true
     states) and the interrupt instead of raising it."""
-    from piezoctl.batch import disturbance_series, reference_series, run_batch
+    from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
 
     Ts, n = exp.Ts, exp.n_steps
     pert = None
@@ -335,7 +335,7 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
             metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
     if out_path is not None:
-        from piezoctl.plots import plot_run, run_title
+        from piezoctl.logs.plots import plot_run, run_title
 
         meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
                 "controller": exp.controller, "observer": exp.observer,
@@ -346,7 +346,7 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
             plot_run(data, out_path / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
                      metrics=metrics)
         if len(true_states):
-            from piezoctl.plotting import plot_observer
+            from piezoctl.logs.plotting import plot_observer
 
             plot_observer(data, np.array(true_states), out_path / "observer.png",
                           title=f"{exp.name}: observer {exp.observer}")

@@ -11,7 +11,7 @@ matplotlib.use("Agg")  # headless: benches, CI
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from piezoctl.plots import plot_run  # noqa: E402,F401  (plot.png: see piezoctl.plots)
+from piezoctl.logs.plots import plot_run  # noqa: E402,F401  (plot.png: see piezoctl.logs.plots)
 
 
 def plot_observer(log: Mapping[str, np.ndarray], x_true: np.ndarray, path: str | Path,

@@ -4,7 +4,7 @@ in a python-can log format.
 
 ``sim`` and ``run`` open their recorder with :func:`open_recorder`; with the default
 :class:`LogOptions` (CSV, every column, every sample) that is exactly the plain
-:class:`~piezoctl.recorder.Recorder` on ``log.csv``. Otherwise a :class:`LabRecorder`
+:class:`~piezoctl.logs.recorder.Recorder` on ``log.csv``. Otherwise a :class:`LabRecorder`
 keeps every sample in memory (the metrics use all of them) and writes the selected
 columns of every ``decimate``-th sample:
 
@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.recorder import COLUMNS, Recorder
+from piezoctl.logs.recorder import COLUMNS, Recorder
 
 log = logging.getLogger("piezoctl.logfiles")
 
-#: column -> (unit, description). The order is that of :data:`piezoctl.recorder.COLUMNS`.
+#: column -> (unit, description). The order is that of :data:`piezoctl.logs.recorder.COLUMNS`.
 COLUMN_DOCS: dict[str, tuple[str, str]] = {
     "t": ("s", "sample time k·Ts from the start of the experiment"),
     "r": ("m", "tip reference r_d(t)"),
@@ -111,7 +111,7 @@ def parse_channels(text: str) -> tuple[str, ...]:
 
 
 class LabRecorder:
-    """The :class:`~piezoctl.recorder.Recorder` interface with channel selection,
+    """The :class:`~piezoctl.logs.recorder.Recorder` interface with channel selection,
     decimation, other file formats and a live feed (see the module docstring).
 
     Parameters
@@ -160,7 +160,7 @@ class LabRecorder:
         Parameters
         ----------
         block : ndarray
-            Rows x :data:`~piezoctl.recorder.COLUMNS`.
+            Rows x :data:`~piezoctl.logs.recorder.COLUMNS`.
         int_columns : sequence of str, optional
             Columns written as integers.
         """
