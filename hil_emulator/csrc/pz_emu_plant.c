@@ -27,6 +27,16 @@ uint32_t pz_emu_plant_check(const pz_emu_plant_params_t *p)
     if (!(pz_emu_finite(p->Ts) && p->Ts > 0.0)) return PZ_EMU_BAD_PARAM;
     if (p->substeps < 1u || p->substeps > PZ_EMU_SUBSTEPS_MAX) return PZ_EMU_BAD_PARAM;
     if (p->n_elements > PZ_EMU_MRC_MAX) return PZ_EMU_BAD_PARAM;
+    if (p->n_higher > PZ_EMU_MODES_MAX - 1u) return PZ_EMU_BAD_PARAM;
+    for (uint32_t i = 0; i < p->n_higher; ++i) {
+        if (!(pz_emu_finite(p->mode_m[i]) && p->mode_m[i] > 0.0)) return PZ_EMU_BAD_PARAM;
+        if (!(pz_emu_finite(p->mode_g[i]) && p->mode_g[i] >= 0.0)) return PZ_EMU_BAD_PARAM;
+        if (!(pz_emu_finite(p->mode_k[i]) && p->mode_k[i] > 0.0)) return PZ_EMU_BAD_PARAM;
+        if (!pz_emu_finite(p->mode_k1[i]) || !pz_emu_finite(p->mode_k3[i]) ||
+            !pz_emu_finite(p->mode_phi_l[i])) {
+            return PZ_EMU_BAD_PARAM;
+        }
+    }
     if (p->n_elements > 0u) {
         if (!(pz_emu_finite(p->h_p) && p->h_p > 0.0)) return PZ_EMU_BAD_PARAM;
         if (!(pz_emu_finite(p->area) && p->area > 0.0)) return PZ_EMU_BAD_PARAM;
@@ -58,6 +68,22 @@ uint32_t pz_emu_plant_init(pz_emu_plant_t *inst, const pz_emu_plant_params_t *pa
     inst->coef[4] = -p->k2 / p->L;
     inst->coef[5] = -p->R / p->L;
     inst->h = p->Ts / (double)p->substeps;
+    inst->n_modes = 1u + p->n_higher;
+    inst->mcoef[0][0] = inst->coef[0];
+    inst->mcoef[0][1] = inst->coef[1];
+    inst->mcoef[0][2] = inst->coef[2];
+    inst->mfd[0] = inst->inv_m;
+    inst->mcq[0] = inst->coef[3];
+    inst->mphi[0] = p->phi_l;
+    for (uint32_t i = 0; i < p->n_higher; ++i) {
+        const double m = p->mode_m[i];
+        inst->mcoef[i + 1u][0] = -p->mode_k[i] / m;
+        inst->mcoef[i + 1u][1] = -p->mode_g[i] / m;
+        inst->mcoef[i + 1u][2] = -p->mode_k1[i] / m;
+        inst->mfd[i + 1u] = (p->mode_phi_l[i] / p->phi_l) * (1.0 / m);
+        inst->mcq[i + 1u] = -p->mode_k3[i] / p->L;
+        inst->mphi[i + 1u] = p->mode_phi_l[i];
+    }
     inst->inv_area = p->n_elements > 0u ? 1.0 / p->area : 0.0;
     for (uint32_t i = 0; i < p->n_elements; ++i) {
         const double b = p->beta[i], e = p->e_rc[i], g = p->gamma;
@@ -111,9 +137,31 @@ double pz_emu_mrc_update(pz_emu_plant_t *inst, double Q)
     return inst->p.h_p * pz_emu_mrc_sum(inst, Q, inst->d_b);
 }
 
+/* The sensors' view of a multi-mode beam: x[0] = tip / phi_1, x[1] = tip' / phi_1. */
+static void pz_emu_modes_output(pz_emu_plant_t *inst)
+{
+    double s = inst->mphi[0] * inst->mq[0];
+    double sv = inst->mphi[0] * inst->mv[0];
+    for (uint32_t i = 1; i < inst->n_modes; ++i) {
+        s = s + inst->mphi[i] * inst->mq[i];
+        sv = sv + inst->mphi[i] * inst->mv[i];
+    }
+    inst->x[0] = s / inst->mphi[0];
+    inst->x[1] = sv / inst->mphi[0];
+}
+
 void pz_emu_plant_reset(pz_emu_plant_t *inst, const double *x0)
 {
     for (int i = 0; i < 4; ++i) inst->x[i] = x0 != NULL ? x0[i] : 0.0;
+    for (uint32_t i = 0; i < PZ_EMU_MODES_MAX; ++i) {
+        inst->mq[i] = 0.0;
+        inst->mv[i] = 0.0;
+    }
+    if (inst->p.n_higher > 0u) { /* x0 is mode 1's [q, q'] (the others at rest) */
+        inst->mq[0] = inst->x[0];
+        inst->mv[0] = inst->x[1];
+        pz_emu_modes_output(inst);
+    }
     for (uint32_t i = 0; i < PZ_EMU_MRC_MAX; ++i) inst->d_b[i] = 0.0;
     inst->steps = 0u;
     inst->nonfinite_inputs = 0u;
@@ -131,6 +179,73 @@ static void pz_emu_stage(const pz_emu_plant_t *inst, double fa, double fb, doubl
     ab[1] = c[3] * q + c[4] * Q + c[5] * I + fb - fq * inst->inv_L;
 }
 
+/* One RK4 stage of the multi-mode beam: a[i] = q_i'' of each mode, *b = Q''; fa[i] is
+ * mode i's F_i / m_i, fb = V/L. Same order of operations as plant.py (_deriv_modes). */
+static void pz_emu_stage_modes(const pz_emu_plant_t *inst, const double *fa, double fb,
+                               const double *q, const double *v, double Q, double I,
+                               double *a, double *b)
+{
+    const double *c = inst->coef; /* c[4] = -k2/L, c[5] = -R/L */
+    const double fq = pz_emu_mrc_voltage(inst, Q);
+    double s = 0.0;
+    for (uint32_t i = 0; i < inst->n_modes; ++i) {
+        const double *mc = inst->mcoef[i];
+        a[i] = mc[0] * q[i] + mc[1] * v[i] + mc[2] * Q + fa[i];
+        s = s + inst->mcq[i] * q[i];
+    }
+    *b = s + c[4] * Q + c[5] * I + fb - fq * inst->inv_L;
+}
+
+static void pz_emu_step_modes(pz_emu_plant_t *inst, double V, double F_m)
+{
+    const uint32_t n = inst->n_modes;
+    const double fb = V * inst->inv_L;
+    const double h = inst->h;
+    const double hh = 0.5 * h;
+    const double h6 = h / 6.0;
+    const int hyst = inst->p.n_elements > 0u;
+    double fa[PZ_EMU_MODES_MAX];
+    double a1[PZ_EMU_MODES_MAX], a2[PZ_EMU_MODES_MAX], a3[PZ_EMU_MODES_MAX], a4[PZ_EMU_MODES_MAX];
+    double q2[PZ_EMU_MODES_MAX], q3[PZ_EMU_MODES_MAX], q4[PZ_EMU_MODES_MAX];
+    double v2[PZ_EMU_MODES_MAX], v3[PZ_EMU_MODES_MAX], v4[PZ_EMU_MODES_MAX];
+    double *q = inst->mq, *v = inst->mv;
+    double Q = inst->x[2], I = inst->x[3];
+    for (uint32_t i = 0; i < n; ++i) fa[i] = F_m * inst->mfd[i];
+    for (uint32_t sub = 0; sub < inst->p.substeps; ++sub) {
+        double b1, b2, b3, b4;
+        pz_emu_stage_modes(inst, fa, fb, q, v, Q, I, a1, &b1);
+        for (uint32_t i = 0; i < n; ++i) {
+            q2[i] = q[i] + hh * v[i];
+            v2[i] = v[i] + hh * a1[i];
+        }
+        const double Q2 = Q + hh * I, I2 = I + hh * b1;
+        pz_emu_stage_modes(inst, fa, fb, q2, v2, Q2, I2, a2, &b2);
+        for (uint32_t i = 0; i < n; ++i) {
+            q3[i] = q[i] + hh * v2[i];
+            v3[i] = v[i] + hh * a2[i];
+        }
+        const double Q3 = Q + hh * I2, I3 = I + hh * b2;
+        pz_emu_stage_modes(inst, fa, fb, q3, v3, Q3, I3, a3, &b3);
+        for (uint32_t i = 0; i < n; ++i) {
+            q4[i] = q[i] + h * v3[i];
+            v4[i] = v[i] + h * a3[i];
+        }
+        const double Q4 = Q + h * I3, I4 = I + h * b3;
+        pz_emu_stage_modes(inst, fa, fb, q4, v4, Q4, I4, a4, &b4);
+        for (uint32_t i = 0; i < n; ++i) {
+            q[i] += h6 * (v[i] + 2.0 * (v2[i] + v3[i]) + v4[i]);
+            v[i] += h6 * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]);
+        }
+        Q += h6 * (I + 2.0 * (I2 + I3) + I4);
+        I += h6 * (b1 + 2.0 * (b2 + b3) + b4);
+        if (hyst) (void)pz_emu_mrc_update(inst, Q); /* commit once per sub-step */
+    }
+    inst->x[2] = Q;
+    inst->x[3] = I;
+    pz_emu_modes_output(inst);
+    inst->steps++;
+}
+
 void pz_emu_plant_step(pz_emu_plant_t *inst, double V, double F_m)
 {
     if (!pz_emu_finite(V)) {
@@ -140,6 +255,10 @@ void pz_emu_plant_step(pz_emu_plant_t *inst, double V, double F_m)
     if (!pz_emu_finite(F_m)) {
         F_m = 0.0;
         inst->nonfinite_inputs++;
+    }
+    if (inst->p.n_higher > 0u) {
+        pz_emu_step_modes(inst, V, F_m);
+        return;
     }
     const double fa = F_m * inst->inv_m;
     const double fb = V * inst->inv_L;

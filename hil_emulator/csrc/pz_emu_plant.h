@@ -14,7 +14,14 @@
  * State x = [q, q', Q, Q']. One pz_emu_plant_step advances one control period Ts with V
  * and F_m held, in `substeps` classic RK4 sub-steps; inside a sub-step f(Q) is evaluated
  * with the slider memory frozen, and the memory is committed at the end of the sub-step.
- * No heap, no recursion, bounded time (substeps x 4 stages x n_elements).
+ * No heap, no recursion, bounded time (substeps x 4 stages x (n_elements + modes)).
+ *
+ * A multi-mode beam (n_higher > 0): mode 1 is (m, g, k, k1, k3, phi_l), modes 2.. are the
+ * mode_* arrays; each mode i has its own (8a) m_i q_i'' + g_i q_i' + k_i q_i + k1_i Q = F_i
+ * with F_i = F_m phi_i / phi_1 (a tip force), and (8b) has sum_i k3_i q_i. The state x[4]
+ * is then what the sensors see of the beam: x[0] = tip / phi_1 (tip = sum_i phi_i q_i),
+ * x[1] = tip' / phi_1, x[2] = Q, x[3] = Q' (phi_l x[0] is the tip, as for one mode); the
+ * modal states are mq[], mv[]. With n_higher == 0 the single-mode code runs unchanged.
  */
 #ifndef PZ_EMU_PLANT_H
 #define PZ_EMU_PLANT_H
@@ -28,6 +35,8 @@ extern "C" {
 
 /** Most elasto-slide elements of the hysteresis model. */
 #define PZ_EMU_MRC_MAX 8
+/** Most bending modes in all (mode 1 + PZ_EMU_MODES_MAX - 1 higher modes). */
+#define PZ_EMU_MODES_MAX 8
 /** Most RK4 sub-steps per control period. */
 #define PZ_EMU_SUBSTEPS_MAX 64
 
@@ -55,6 +64,13 @@ typedef struct {
     double gamma;  /**< reversible nonlinearity [m^2 / C] */
     double h_p;    /**< patch thickness [m], > 0 (if n_elements > 0) */
     double area;   /**< electrode area w_p l_p [m^2], > 0 (if n_elements > 0) */
+    uint32_t n_higher;  /**< higher bending modes, 0 (single mode) .. PZ_EMU_MODES_MAX - 1 */
+    double mode_m[PZ_EMU_MODES_MAX - 1];     /**< modal mass of mode 2.. [kg], > 0 */
+    double mode_g[PZ_EMU_MODES_MAX - 1];     /**< modal damping [N s / m], >= 0 */
+    double mode_k[PZ_EMU_MODES_MAX - 1];     /**< modal stiffness [N / m], > 0 */
+    double mode_k1[PZ_EMU_MODES_MAX - 1];    /**< charge coupling into its (8a) [N / C] */
+    double mode_k3[PZ_EMU_MODES_MAX - 1];    /**< its coupling into (8b) [V / m] */
+    double mode_phi_l[PZ_EMU_MODES_MAX - 1]; /**< its shape at the tip, finite */
 } pz_emu_plant_params_t;
 
 /** Plant instance (caller-owned). */
@@ -70,6 +86,13 @@ typedef struct {
     double inv_m;                 /**< 1 / m */
     double inv_L;                 /**< 1 / L */
     double h;                     /**< Ts / substeps */
+    uint32_t n_modes;             /**< 1 + n_higher */
+    double mq[PZ_EMU_MODES_MAX];  /**< modal displacements q_i (multi-mode) */
+    double mv[PZ_EMU_MODES_MAX];  /**< modal velocities q_i' (multi-mode) */
+    double mcoef[PZ_EMU_MODES_MAX][3]; /**< -k_i/m_i, -g_i/m_i, -k1_i/m_i */
+    double mfd[PZ_EMU_MODES_MAX];  /**< F_i / F_m / m_i: 1/m_1, (phi_i/phi_1)(1/m_i) */
+    double mcq[PZ_EMU_MODES_MAX];  /**< -k3_i/L */
+    double mphi[PZ_EMU_MODES_MAX]; /**< phi_i at the tip */
     uint64_t steps;               /**< pz_emu_plant_step calls since the last reset */
     uint32_t nonfinite_inputs;    /**< V or F_m that were NaN/inf and replaced by 0 */
 } pz_emu_plant_t;

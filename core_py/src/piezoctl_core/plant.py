@@ -17,25 +17,33 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .config import ConfigError, check_keys, is_path, load_toml, preset_path, shown_path
+from .schema import PLANT_FILE_SCHEMA
 
 if TYPE_CHECKING:  # numpy is imported where the matrices are built (the loader needs none)
     import numpy as np
 
 __all__ = [
+    "MODE_FIELDS",
     "PARAM_RULES",
     "PATCH_FIELDS",
     "PLANT_FIELDS",
+    "Mode",
     "PlantParams",
     "check_param",
     "display_path",
     "linear_model",
     "load_plant_params",
+    "modal_linear_model",
     "read_preset",
 ]
 
 #: ``[plant]`` coefficients of eq. (8) and ``[patch]`` geometry, in file order.
 PLANT_FIELDS: tuple[str, ...] = ("m", "g", "k", "k1", "k2", "k3", "L", "R", "phi_l")
 PATCH_FIELDS: tuple[str, ...] = ("h_p", "w_p", "l_p")
+#: ``[modes]`` lists of a multi-mode plant (one entry per higher bending mode, mode 2 first).
+MODE_FIELDS: tuple[str, ...] = ("m", "g", "k", "k1", "k3", "phi_l")
+#: Most bending modes a plant may have in all ([plant] is mode 1): PZ_EMU_MODES_MAX of the C plant.
+MODES_MAX = 8
 
 # Allowed ranges of each parameter: "pos" > 0, "nonneg" >= 0, "nonzero" != 0,
 # "finite" any finite value.  Used by every loader so file errors match.
@@ -44,6 +52,10 @@ PARAM_RULES: dict[str, str] = {
     "k3": "finite", "L": "pos", "R": "nonneg", "phi_l": "nonzero",
     "h_p": "pos", "w_p": "pos", "l_p": "pos",
 }
+
+#: The rules of a higher mode's coefficients (a mode may have a node at the tip: phi_l = 0).
+MODE_RULES: dict[str, str] = {"m": "pos", "g": "nonneg", "k": "pos", "k1": "finite",
+                              "k3": "finite", "phi_l": "finite"}
 
 _RULE_TEXT = {
     "pos": "must be a positive finite number",
@@ -90,6 +102,39 @@ def _checked(value: Any, rule: str) -> float | None:
 
 
 @dataclass(frozen=True)
+class Mode:
+    """A higher bending mode i >= 2 of a multi-mode beam (SI units): its own eq. (8a)
+    ``m_i q_i'' + g_i q_i' + k_i q_i + k1_i Q = F_i`` and its term ``k3_i q_i`` in eq. (8b);
+    the tip is ``sum_i phi_l_i q_i``.
+
+    Parameters
+    ----------
+    m, g, k : float
+        Modal mass (kg), damping (N*s/m) and stiffness (N/m) of the mode.
+    k1, k3 : float
+        Its couplings with the charge (N/C, V/m): the patch's curvature integral of the mode.
+    phi_l : float
+        The mode shape at the tip.
+    """
+
+    m: float
+    g: float
+    k: float
+    k1: float
+    k3: float
+    phi_l: float
+
+    def __post_init__(self) -> None:
+        for name, rule in MODE_RULES.items():
+            object.__setattr__(self, name, check_param(name, getattr(self, name), rule))
+
+    @property
+    def natural_frequency_hz(self) -> float:
+        """Uncoupled natural frequency ``sqrt(k/m)/(2*pi)`` in Hz."""
+        return math.sqrt(self.k / self.m) / (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
 class PlantParams:
     """Coefficients of eq. (8) plus the patch geometry (SI units): the one plant class of
     the design tools, the controllers, the observer, the robustness analysis and the
@@ -117,6 +162,10 @@ class PlantParams:
         The file's ``[hysteresis] preset``.
     source : str, optional
         The file it was read from.
+    modes : tuple of Mode, optional
+        The higher bending modes (``[modes]`` of the file; empty: the single-mode plant).
+        The emulator integrates them; :meth:`linear_model`, the design model, is mode 1
+        only (:func:`modal_linear_model` is the whole beam).
     """
 
     m: float
@@ -138,10 +187,23 @@ class PlantParams:
     hysteresis_preset: str | None = field(default=None, compare=False)
     #: The file it was read from ("" if built in code).
     source: str = field(default="", compare=False)
+    #: The higher bending modes (mode 2, 3, ...); () for the single-mode plant.
+    modes: tuple[Mode, ...] = ()
 
     def __post_init__(self) -> None:
         for name in PARAM_RULES:
             object.__setattr__(self, name, check_param(name, getattr(self, name), PARAM_RULES[name]))
+        modes = tuple(self.modes)
+        if not all(isinstance(md, Mode) for md in modes):
+            raise TypeError("modes: must be Mode instances")
+        if len(modes) + 1 > MODES_MAX:
+            raise ValueError(f"modes: at most {MODES_MAX - 1} higher modes, got {len(modes)}")
+        object.__setattr__(self, "modes", modes)
+
+    @property
+    def n_modes(self) -> int:
+        """Bending modes in all (1 + the higher modes)."""
+        return 1 + len(self.modes)
 
     @classmethod
     def from_preset(cls, name_or_path: str | os.PathLike[str]) -> PlantParams:
@@ -239,6 +301,58 @@ def linear_model(p: Any, k2_extra: float = 0.0) -> tuple[np.ndarray, np.ndarray,
     B = np.array([[0.0], [0.0], [0.0], [1.0 / p.L]])
     D = np.array([[0.0], [1.0 / p.m], [0.0], [0.0]])
     return A, B, D
+
+
+def modal_linear_model(p: Any, k2_extra: float = 0.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The linear part of the multi-mode beam (every mode of ``p.modes``), SI units.
+
+    State ``[q_1, q_1', ..., q_N, q_N', Q, Q']`` (mode 1 is ``[plant]``), ``x' = A x + B V +
+    D F_m``, outputs ``[tip, Q] = C x`` with ``tip = sum_i phi_l_i q_i``. The disturbance
+    ``F_m`` is mode 1's generalized force, a force at the tip: mode i gets
+    ``F_m * phi_l_i / phi_l_1``. For a single-mode plant ``A, B, D`` are those of
+    :func:`linear_model`.
+
+    Parameters
+    ----------
+    p : PlantParams
+        The plant (its ``modes`` may be empty).
+    k2_extra : float, optional
+        Added to ``k2`` (a hysteresis slope), as in :func:`linear_model`.
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (2N+2, 2N+2)
+    B : numpy.ndarray, shape (2N+2, 1)
+    D : numpy.ndarray, shape (2N+2, 1)
+    C : numpy.ndarray, shape (2, 2N+2)
+        Rows: tip displacement [m], charge [C].
+    """
+    import numpy as np
+
+    modes = [(p.m, p.g, p.k, p.k1, p.k3, p.phi_l), *((md.m, md.g, md.k, md.k1, md.k3, md.phi_l)
+                                                      for md in getattr(p, "modes", ()))]
+    n = len(modes)
+    iq, ii = 2 * n, 2 * n + 1
+    A = np.zeros((2 * n + 2, 2 * n + 2))
+    D = np.zeros((2 * n + 2, 1))
+    C = np.zeros((2, 2 * n + 2))
+    phi1 = p.phi_l
+    for i, (m, g, k, k1, k3, phi) in enumerate(modes):
+        A[2 * i, 2 * i + 1] = 1.0
+        A[2 * i + 1, 2 * i] = -k / m
+        A[2 * i + 1, 2 * i + 1] = -g / m
+        A[2 * i + 1, iq] = -k1 / m
+        A[ii, 2 * i] = -k3 / p.L
+        D[2 * i + 1, 0] = (phi / phi1) / m if i else 1.0 / m
+        C[0, 2 * i] = phi
+    A[iq, ii] = 1.0
+    A[ii, iq] = -(p.k2 + k2_extra) / p.L
+    A[ii, ii] = -p.R / p.L
+    B = np.zeros((2 * n + 2, 1))
+    B[ii, 0] = 1.0 / p.L
+    C[1, iq] = 1.0
+    return A, B, D, C
 
 
 # ------------------------------------------------------------------------ loading
@@ -346,11 +460,12 @@ def load_plant_params(name_or_path: str | os.PathLike[str]) -> PlantParams:
     path = preset_path("plants", name_or_path)
     shown = display_path(path)
     data = read_preset(path)
-    check_keys(dict.fromkeys(data), shown, dict.fromkeys(("plant", "patch", "hysteresis")))
+    check_keys(data, shown, PLANT_FILE_SCHEMA)
     plant_t = _sub(data, "plant", shown, ("name", "description", *PLANT_FIELDS))
     patch_t = _sub(data, "patch", shown, PATCH_FIELDS)
     vals = _numbers(plant_t, "plant", PLANT_FIELDS, shown)
     vals.update(_numbers(patch_t, "patch", PATCH_FIELDS, shown))
+    modes = _modes(data.get("modes"), shown)
     hyst_t = _sub(data, "hysteresis", shown, ("preset",), required=False)
     preset = None
     if hyst_t is not None:
@@ -360,4 +475,33 @@ def load_plant_params(name_or_path: str | os.PathLike[str]) -> PlantParams:
                               f"must be a preset name or 'none', got {preset!r}")
     # a preset given by name is written back by name; a path stays a (resolved) path
     name = str(path.resolve()) if is_path(name_or_path) else os.fspath(name_or_path)
-    return PlantParams(**vals, name=name, hysteresis_preset=preset, source=str(path))
+    return PlantParams(**vals, name=name, hysteresis_preset=preset, source=str(path),
+                       modes=modes)
+
+
+def _modes(t: Any, shown: str) -> tuple[Mode, ...]:
+    """The ``[modes]`` table (lists of :data:`MODE_FIELDS`, one entry per higher mode)."""
+    if t is None:
+        return ()
+    if not isinstance(t, dict):
+        raise ConfigError(shown, "modes", f"must be a table, got {t!r}")
+    n = None
+    for f in MODE_FIELDS:
+        v = t.get(f)
+        if v is None:
+            raise ConfigError(shown, f"modes.{f}", "missing")
+        if not isinstance(v, list) or not v:
+            raise ConfigError(shown, f"modes.{f}", f"must be a non-empty list of numbers "
+                              f"(one per higher mode), got {v!r}")
+        if n is not None and len(v) != n:
+            raise ConfigError(shown, f"modes.{f}", f"must have {n} entries like modes.m, "
+                              f"got {len(v)}")
+        n = len(v)
+        for i, x in enumerate(v):
+            if _checked(x, MODE_RULES[f]) is None:
+                raise ConfigError(shown, f"modes.{f}[{i}]",
+                                  f"{_RULE_TEXT[MODE_RULES[f]]}, got {x!r}")
+    assert n is not None
+    if n + 1 > MODES_MAX:
+        raise ConfigError(shown, "modes.m", f"at most {MODES_MAX - 1} higher modes, got {n}")
+    return tuple(Mode(**{f: float(t[f][i]) for f in MODE_FIELDS}) for i in range(n))

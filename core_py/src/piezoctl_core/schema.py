@@ -12,7 +12,8 @@ from typing import Any
 
 from .errors import PiezoctlError
 
-__all__ = ["ByKind", "ConfigError", "check_keys", "shown_path", "unknown_key"]
+__all__ = ["LEARNING_SCHEMA", "PLANT_FILE_SCHEMA", "ByKind", "ConfigError", "check_keys", "shown_path",
+           "unknown_key"]
 
 
 class ConfigError(PiezoctlError, ValueError):
@@ -174,3 +175,26 @@ def check_keys(data: Any, path: str | Path, schema: Any, prefix: str = "") -> No
         sub = schema[key]
         if sub is not None:
             check_keys(value, path, sub, f"{prefix}{key}.")
+
+
+#: A plant file's tables (``config/plants/*.toml``, :func:`piezoctl_core.plant.load_plant_params`):
+#: ``[plant]`` and ``[patch]`` are checked by the loader against ``PLANT_FIELDS`` /
+#: ``PATCH_FIELDS``; ``[modes]`` holds the higher bending modes of a multi-mode beam, one
+#: list entry per mode (``MODE_FIELDS``).
+PLANT_FILE_SCHEMA: dict[str, Any] = {
+    "plant": None,
+    "patch": None,
+    "hysteresis": None,
+    "modes": dict.fromkeys(("description", "m", "g", "k", "k1", "k3", "phi_l")),
+}
+
+
+#: An experiment's ``[learning]`` table (issue 21, docs/learning.md): ``kind = "none"`` (the
+#: default) takes no other key; ``kind = "ilc"`` the learning gain, phase lead [samples],
+#: Q-filter bandwidth [Hz], learning periods, growth ratio that freezes, table limit [m] and a
+#: saved table to start from.
+LEARNING_SCHEMA = ByKind("kind", {
+    "none": {"kind": None},
+    "ilc": dict.fromkeys(("kind", "gain", "lead", "filter", "periods", "freeze", "limit",
+                          "table")),
+}, default="none")

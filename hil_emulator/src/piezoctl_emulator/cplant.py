@@ -60,6 +60,11 @@ def c_params(params: PlantParams, hysteresis: MRCModel | None, Ts: float,
             p.beta[i] = b
             p.e_rc[i] = e
         p.gamma, p.h_p, p.area = hysteresis.gamma, hysteresis.h_p, hysteresis.area
+    modes = getattr(params, "modes", ())
+    p.n_higher = len(modes)
+    for i, md in enumerate(modes):  # the higher bending modes of a multi-mode beam
+        p.mode_m[i], p.mode_g[i], p.mode_k[i] = md.m, md.g, md.k
+        p.mode_k1[i], p.mode_k3[i], p.mode_phi_l[i] = md.k1, md.k3, md.phi_l
     return p
 
 
@@ -171,6 +176,14 @@ class CPlant(PlantSettings):
                              ffi.from_buffer("double[]", F_m) if F_m is not None else ffi.NULL,
                              n, ffi.from_buffer("double[]", out))
         return out
+
+    @property
+    def modal_state(self) -> np.ndarray:
+        """The modes' ``[q_1, q_1', ..., q_N, q_N']``, as :attr:`Plant.modal_state`."""
+        n = int(self._inst.n_modes)
+        if n == 1:
+            return np.array([self._xs[0], self._xs[1]])
+        return np.array([a for i in range(n) for a in (self._inst.mq[i], self._inst.mv[i])])
 
     @property
     def nonfinite_inputs(self) -> int:

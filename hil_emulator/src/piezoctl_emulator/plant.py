@@ -11,6 +11,13 @@ hold), by fixed-step classic RK4 with ``substeps`` sub-steps.  Inside a sub-step
 hysteresis ``f(Q)`` is evaluated with its slider memory frozen; the memory is committed
 at the end of each sub-step.  The integrator works on plain Python floats because a
 numpy array of length 4 costs more per operation than it saves.
+
+A multi-mode beam (``params.modes``, e.g. ``euler_bernoulli_3modes``): each mode i has
+its own (8a) ``m_i q_i'' + g_i q_i' + k_i q_i + k1_i Q = F_m phi_i/phi_1`` and (8b) has
+``sum_i k3_i q_i``. The state :attr:`Plant.x` is then what the sensors see:
+``[tip/phi_1, tip'/phi_1, Q, Q']`` with ``tip = sum_i phi_i q_i`` (so ``phi_l * x[0]`` is
+the tip, as for one mode); :attr:`Plant.modal_state` has the modes. The single-mode plant
+runs the code it always ran.
 """
 
 from __future__ import annotations
@@ -96,6 +103,14 @@ class Plant(PlantSettings):
         self._coef = (-p.k / p.m, -p.g / p.m, -p.k1 / p.m,
                       -p.k3 / p.L, -p.k2 / p.L, -p.R / p.L)
         self.nonfinite_inputs = 0
+        # multi-mode beam: per mode (-k/m, -g/m, -k1/m), F_i/(F_m m_i), -k3/L, phi at the tip
+        self._n_modes = params.n_modes
+        if self._n_modes > 1:
+            self._mcoef = [self._coef[:3]] + [(-md.k / md.m, -md.g / md.m, -md.k1 / md.m)
+                                              for md in params.modes]
+            self._mfd = [self._im] + [(md.phi_l / p.phi_l) * (1.0 / md.m) for md in params.modes]
+            self._mcq = [self._coef[3]] + [-md.k3 / p.L for md in params.modes]
+            self._mphi = [p.phi_l] + [md.phi_l for md in params.modes]
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -117,6 +132,10 @@ class Plant(PlantSettings):
                 raise ValueError(f"x0: must be 4 finite numbers [q, dq, Q, dQ], got {x0!r}")
             q, v, Q, I = vals
         self._q, self._v, self._Q, self._I = q, v, Q, I
+        if self._n_modes > 1:  # x0 is mode 1's [q, q'] (the others at rest)
+            self._mq = [q] + [0.0] * (self._n_modes - 1)
+            self._mv = [v] + [0.0] * (self._n_modes - 1)
+            self._modes_output()
         self._n = 0
         self.nonfinite_inputs = 0
         if self._hyst is not None:
@@ -146,6 +165,8 @@ class Plant(PlantSettings):
         if not math.isfinite(F_m):
             F_m = 0.0
             self.nonfinite_inputs += 1
+        if self._n_modes > 1:
+            return self._step_modes(V, F_m)
         aq, av, aQ, cq, cQ, cI = self._coef
         fa = F_m * self._im  # constant forcing terms over the hold interval
         fb = V * self._iL
@@ -179,6 +200,79 @@ class Plant(PlantSettings):
         self._q, self._v, self._Q, self._I = q, v, Q, I
         self._n += 1
         return (q, v, Q, I)
+
+    def _modes_output(self) -> None:
+        """The sensors' view of the modes: ``q = tip/phi_1``, ``q' = tip'/phi_1``."""
+        phi, mq, mv = self._mphi, self._mq, self._mv
+        s = phi[0] * mq[0]
+        sv = phi[0] * mv[0]
+        for i in range(1, self._n_modes):
+            s = s + phi[i] * mq[i]
+            sv = sv + phi[i] * mv[i]
+        self._q = s / phi[0]
+        self._v = sv / phi[0]
+
+    def _step_modes(self, V: float, F_m: float) -> tuple[float, float, float, float]:
+        """One period of the multi-mode beam (the C plant's pz_emu_step_modes, the same
+        order of operations)."""
+        n = self._n_modes
+        cQ, cI = self._coef[4], self._coef[5]
+        mcoef, mcq = self._mcoef, self._mcq
+        fa = [F_m * d for d in self._mfd]
+        fb = V * self._iL
+        iL = self._iL
+        h = self._h
+        hh = 0.5 * h
+        h6 = h / 6.0
+        hyst = self._hyst
+        fv = hyst.voltage if hyst is not None else None
+        q, v = self._mq, self._mv
+        Q, I = self._Q, self._I
+        rng = range(n)
+
+        def deriv(q: list[float], v: list[float], Q: float, I: float
+                  ) -> tuple[list[float], float]:
+            fq = fv(Q) if fv is not None else 0.0
+            a = [0.0] * n
+            s = 0.0
+            for i in rng:
+                c = mcoef[i]
+                a[i] = c[0] * q[i] + c[1] * v[i] + c[2] * Q + fa[i]
+                s = s + mcq[i] * q[i]
+            return a, s + cQ * Q + cI * I + fb - fq * iL
+
+        for _ in range(self._substeps):
+            a1, b1 = deriv(q, v, Q, I)
+            q2 = [q[i] + hh * v[i] for i in rng]
+            v2 = [v[i] + hh * a1[i] for i in rng]
+            Q2 = Q + hh * I; I2 = I + hh * b1
+            a2, b2 = deriv(q2, v2, Q2, I2)
+            q3 = [q[i] + hh * v2[i] for i in rng]
+            v3 = [v[i] + hh * a2[i] for i in rng]
+            Q3 = Q + hh * I2; I3 = I + hh * b2
+            a3, b3 = deriv(q3, v3, Q3, I3)
+            q4 = [q[i] + h * v3[i] for i in rng]
+            v4 = [v[i] + h * a3[i] for i in rng]
+            Q4 = Q + h * I3; I4 = I + h * b3
+            a4, b4 = deriv(q4, v4, Q4, I4)
+            q = [q[i] + h6 * (v[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in rng]
+            v = [v[i] + h6 * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in rng]
+            Q += h6 * (I + 2.0 * (I2 + I3) + I4)
+            I += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            if hyst is not None:
+                hyst.update(Q)  # commit slider memory once per sub-step
+        self._mq, self._mv = q, v
+        self._Q, self._I = Q, I
+        self._modes_output()
+        self._n += 1
+        return (self._q, self._v, Q, I)
+
+    @property
+    def modal_state(self) -> np.ndarray:
+        """The modes' ``[q_1, q_1', ..., q_N, q_N']`` (for one mode ``[q, q']``)."""
+        if self._n_modes == 1:
+            return np.array([self._q, self._v])
+        return np.array([a for pair in zip(self._mq, self._mv, strict=True) for a in pair])
 
     # ------------------------------------------------------------------ outputs
     @property
