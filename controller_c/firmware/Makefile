@@ -20,6 +20,10 @@
 #   piezoctl_fw.elf        the control loop: observer + ICSMC in the SysTick ISR at RATE_HZ,
 #                          protocol v1 (COBS + CRC-16 frames) on the UART
 #   piezoctl_selftest.elf  self-test + step benchmark, exits through semihosting
+#   piezoctl_daq.elf       the DAQ role (daq.c): the MCU as the host loop's bench (Measurement
+#                          per sample, VoltageCommand to the DAC, watchdog), with the servo
+#                          and co-processor roles in the same image (docs/firmware.md "DAQ")
+#   piezoctl_daqbench.elf  the DAQ sample ISR's instruction count (semihosting)
 #
 # Variables (override on the command line):
 #   BOARD          mps2-an386 | stm32f407                         (default: mps2-an386)
@@ -41,6 +45,12 @@
 #   QEMU_PORT      TCP port on 127.0.0.1 for `make qemu` / `make qemu-servo` (default: 4321)
 #   SERVO_EXPERIMENT  the plant the qemu-servo bridge emulates (default: the paper experiment)
 #   HIL_DURATION   seconds of the paper experiment in hil-qemu     (default: 3)
+#   FRONTEND       stm32f407 front end: internal (its 12-bit ADC + DAC1) or spi (AD7606-class
+#                  16-bit ADC + AD5781-class 18-bit DAC on SPI + DMA, docs/board.md)
+#                                                                 (default: internal)
+#   DAQ_DAC_BITS   DAC bits of the DAQ image (default: 16 on mps2-an386, the bridge's wire
+#                  limit; 18 with FRONTEND=spi)
+#   DAQ_WAIT_MS    DAQ image on mps2-an386: dead-peer bound per command (default 10000)
 #   FLASHER        pyocd | openocd                                (default: pyocd)
 #   V              1 = print the full commands
 #
@@ -70,12 +80,16 @@ FLASHER ?= pyocd
 # vector table's IRQ count, the recorder ring [32-bit words], the front end's ADC bits.
 BOARD_ROW_mps2-an386 := mps2 mps2_an386 32 524288 16
 BOARD_ROW_stm32f407 := stm32f4 stm32f407 82 24576 12
+FRONTEND ?= internal
+ifeq ($(BOARD)-$(FRONTEND),stm32f407-spi)
+  BOARD_ROW_stm32f407 := stm32f4 stm32f407 82 24576 16
+endif
 BOARD_ROW := $(BOARD_ROW_$(BOARD))
 ifeq ($(BOARD_ROW),)
   $(error BOARD must be mps2-an386 or stm32f407, got '$(BOARD)')
 endif
 BOARD_SRC := board/board_$(word 1,$(BOARD_ROW)).c
-FE_SRC := board/frontend_$(word 1,$(BOARD_ROW)).c
+FE_SRC := board/frontend_$(word 1,$(BOARD_ROW))$(if $(filter spi,$(FRONTEND)),_spi).c
 LDSCRIPT := $(word 2,$(BOARD_ROW)).ld
 NUM_IRQ := $(word 3,$(BOARD_ROW))
 REC_WORDS ?= $(word 4,$(BOARD_ROW))
@@ -123,11 +137,26 @@ HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcar
 FW_OBJS_DIRS := $(BUILD)/obj/board
 
 FW_ELF := $(BUILD)/piezoctl_fw.elf
+DAQ_ELF := $(BUILD)/piezoctl_daq.elf
+DAQB_ELF := $(BUILD)/piezoctl_daqbench.elf
+# The DAQ image: the firmware's sources + daq.c, compiled apart (its own DAC width and
+# DAQ_FE_WAITS: the QEMU bridge waits for each DAC write), the front-end callbacks wrapped.
+DAQ_FE_WAITS_mps2-an386 := 1
+DAQ_FE_WAITS_stm32f407 := 0
+DAQ_DAC_BITS ?= $(if $(filter stm32f407-spi,$(BOARD)-$(FRONTEND)),18,$(if $(filter mps2-an386,$(BOARD)),16,12))
+DAQ_WAIT_MS ?= 10000
+DAQ_DEFS := -DPZ_ROLE_DAQ=1 -DDAQ_FE_WAITS=$(DAQ_FE_WAITS_$(BOARD))u -DFE_DAC_BITS=$(DAQ_DAC_BITS)u \
+            -DDAQ_WAIT_MS=$(DAQ_WAIT_MS)u
+DAQ_SRCS := main.c daq.c link.c servo.c wave.c recorder.c $(FE_SRC)
+DAQ_OBJS := $(patsubst %.c,$(BUILD)/daq/%.o,$(DAQ_SRCS) $(COMMON_SRCS))
+DAQB_OBJS := $(patsubst %.c,$(BUILD)/daq/%.o,daqbench.c daq.c link.c semihosting.c benchio.c \
+             $(COMMON_SRCS))
+DAQ_WRAP := -Wl,--wrap=servo_fe_complete,--wrap=servo_fe_tick_missed
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
 SB_ELF := $(BUILD)/piezoctl_servobench.elf
 
 .PHONY: all size clean qemu qemu-servo qemu-selftest flash hil-qemu hil-servo FORCE
-all: $(FW_ELF) $(ST_ELF) $(SB_ELF) size
+all: $(FW_ELF) $(ST_ELF) $(SB_ELF) $(DAQ_ELF) $(DAQB_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
 # new RATE_HZ or an edited TOML always reaches the image.
@@ -150,6 +179,17 @@ $(BUILD)/obj/%.o: %.c $(HDRS) $(PARAMS)
 	@printf "  CC      %s\n" $<
 	$(Q)$(CC) $(CFLAGS) -c $< -o $@
 
+$(BUILD)/daq/%.o: %.c $(HDRS) $(PARAMS)
+	@mkdir -p $(dir $@)
+	@printf "  CC      %s (daq)\n" $<
+	$(Q)$(CC) $(CFLAGS) $(DAQ_DEFS) -c $< -o $@
+$(DAQ_ELF): $(DAQ_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+	@printf "  LD      %s\n" $@
+	$(Q)$(CC) $(LDFLAGS) $(DAQ_WRAP) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
+$(DAQB_ELF): $(DAQB_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
+	@printf "  LD      %s\n" $@
+	$(Q)$(CC) $(LDFLAGS) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
+
 # the three images: startup and board, their own objects, the controller (one link rule)
 $(FW_ELF): $(COMMON_OBJS) $(FW_OBJS) $(CTRL_OBJS)
 $(ST_ELF): $(COMMON_OBJS) $(ST_OBJS) $(CTRL_OBJS)
@@ -160,9 +200,9 @@ $(FW_ELF) $(ST_ELF) $(SB_ELF): $(LDSCRIPT) sections_cm4.ld
 
 # flash = text + data (the .data initialisers live in flash); RAM = data + bss, where
 # bss includes the STACK_SIZE reserved stack.
-size: $(FW_ELF) $(ST_ELF)
+size: $(FW_ELF) $(ST_ELF) $(DAQ_ELF)
 	@echo "Size report ($(BOARD), RATE_HZ=$(RATE_HZ), stack $(STACK_SIZE) B):"
-	@$(SIZE) $(FW_ELF) $(ST_ELF) | awk 'NR==1{printf "  %-44s %7s %7s\n","image","flash","RAM"} \
+	@$(SIZE) $(FW_ELF) $(ST_ELF) $(DAQ_ELF) | awk 'NR==1{printf "  %-44s %7s %7s\n","image","flash","RAM"} \
 	    NR>1{printf "  %-44s %7d %7d\n",$$6,$$1+$$2,$$2+$$3}'
 	@printf "  deepest stack frame (-fstack-usage, per function): "
 	@cat $(BUILD)/obj/*.su $(BUILD)/obj/*/*.su $(BUILD)/obj/ctrl/src/*.su 2>/dev/null | \

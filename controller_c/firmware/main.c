@@ -29,6 +29,9 @@
 #include <string.h>
 
 #include "board/board.h"
+#ifdef PZ_ROLE_DAQ
+#include "daq.h"
+#endif
 #include "fw_params.h"
 #include "link.h"
 #include "params_gen.h"
@@ -207,6 +210,10 @@ static int commit(int which, int set, float *value)
 static int param(uint16_t id, int set, float *value)
 {
     float v = set ? *value : 0.0f;
+#ifdef PZ_ROLE_DAQ
+    const int daq_res = daq_param(id, set, value); /* the DAQ role's WATCHDOG_MS, CLOCK_MODE */
+    if (daq_res >= 0) return daq_res;
+#endif
     int res = servo_param(id, set, value);
     if (res >= 0) return res;
     res = PZ_ERR_OK;
@@ -294,6 +301,9 @@ static void wave_table_msg(const pz_frame_t *f)
 
 static void service(const pz_frame_t *f)
 {
+#ifdef PZ_ROLE_DAQ
+    if (daq_service(f)) return; /* VoltageCommand */
+#endif
     switch (f->msg_id) {
     case PZ_MSG_HEARTBEAT: {
         pz_msg_heartbeat_t hb;
@@ -303,15 +313,22 @@ static void service(const pz_frame_t *f)
             return;
         }
         const uint32_t sv = servo_state();
+#ifdef PZ_ROLE_DAQ
+        const uint8_t node_state = (uint8_t)(sv == SERVO_IDLE ? daq_node_state() : 2u);
+#else
         const uint8_t node_state =
             (uint8_t)(latched_fault || sv == SERVO_FAULT
                           ? 3u
                           : ((sv == SERVO_RUNNING || sv == SERVO_RAMP || !tripped) ? 2u : 1u));
+#endif
         const pz_msg_heartbeat_t me = {uptime_ms, (uint8_t)PZ_PROTOCOL_VERSION, node_state};
         uint8_t pl[PZ_MSG_HEARTBEAT_LEN];
         (void)pz_msg_heartbeat_encode(&me, pl, sizeof pl);
         hb_seq = (uint16_t)(hb_seq + 1u);
         (void)link_send_main(PZ_MSG_HEARTBEAT, hb_seq, pl, sizeof pl);
+#ifdef PZ_ROLE_DAQ
+        daq_heartbeat(); /* the first one starts the sample clock: Measurement 0 follows */
+#endif
         return;
     }
     case PZ_MSG_PARAM_GET:
@@ -332,7 +349,11 @@ static void service(const pz_frame_t *f)
             target = m.target;
             id = m.param;
         }
+#ifdef PZ_ROLE_DAQ
+        if (!daq_takes_target(target)) return;
+#else
         if (target != PZ_NODE_FIRMWARE && target != PZ_NODE_BROADCAST) return;
+#endif
         const int res = param(id, set, &value);
         const pz_msg_param_value_t pv = {id, value, (uint8_t)res};
         uint8_t pl[PZ_MSG_PARAM_VALUE_LEN];
@@ -357,6 +378,9 @@ int main(void)
     board_init(); /* output at 0 V */
     link_init(service);
     servo_init(PZ_RATE_HZ);
+#ifdef PZ_ROLE_DAQ
+    daq_init(PZ_RATE_HZ);
+#endif
     staged_ctl = pz_default_params;
     staged_obs = pz_default_observer_params;
     if (pz_icsmc_init(&fw_ctl, &pz_default_params) != PZ_OK) latched_fault |= 1u;
@@ -369,7 +393,12 @@ int main(void)
     }
     uint32_t idle = 0;
     for (;;) {
-        if (link_poll() | servo_poll()) {
+#ifdef PZ_ROLE_DAQ
+        const int busy = link_poll() | servo_poll() | daq_poll();
+#else
+        const int busy = link_poll() | servo_poll();
+#endif
+        if (busy) {
             idle = 0;
         } else if (++idle >= PZ_IDLE_SPINS) {
             board_idle();

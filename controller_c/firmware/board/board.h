@@ -55,8 +55,13 @@ void board_output_set(float volts);
 extern volatile float board_output_volts;
 
 /** Interrupt mask helpers. */
+#if defined(__arm__)
 static inline void board_irq_disable(void) { __asm volatile("cpsid i" ::: "memory"); }
 static inline void board_irq_enable(void) { __asm volatile("cpsie i" ::: "memory"); }
+#else /* the host build of the DAQ and SPI drivers' tests (tests/firmware/test_daq_host.py) */
+void board_irq_disable(void);
+void board_irq_enable(void);
+#endif
 
 #ifdef __cplusplus
 }

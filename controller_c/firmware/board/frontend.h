@@ -35,9 +35,13 @@ extern "C" {
 #define FE_TIP_LSB (FE_TIP_FS / (float)FE_ADC_MID)         /**< m per code */
 #define FE_CHARGE_LSB (FE_CHARGE_FS / (float)FE_ADC_MID)   /**< C per code */
 #define FE_CURRENT_LSB (FE_CURRENT_FS / (float)FE_ADC_MID) /**< A per code */
-#define FE_DAC_MAX 4095u        /**< 12-bit DAC (STM32F407 DAC1) */
-#define FE_DAC_MID 2048
-#define FE_DAC_LSB 0.0390625f   /**< V (amplifier output) per DAC code: 80 V / 2048 */
+#ifndef FE_DAC_BITS
+#define FE_DAC_BITS 12u /**< 12: STM32F407 DAC1; 16 (QEMU DAQ image), 18 (AD5781 board kit) */
+#endif
+#define FE_DAC_MAX ((1u << FE_DAC_BITS) - 1u)
+#define FE_DAC_MID ((int32_t)(1u << (FE_DAC_BITS - 1u)))
+/** V (amplifier output) per DAC code: 80 V / FE_DAC_MID (12 bit: 0.0390625 V, exact) */
+#define FE_DAC_LSB (80.0f / (float)FE_DAC_MID)
 
 /** One completed conversion in SI units (NaN: invalid conversion of that channel). */
 typedef struct {

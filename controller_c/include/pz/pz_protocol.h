@@ -127,6 +127,8 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_REC_CAPACITY 0x0236u /**< ring buffer capacity in records at the current channel count (read-only) (read-only) [] */
 #define PZ_PARAM_REC_COUNT 0x0237u /**< records taken since the trigger (read-only) (read-only) [] */
 #define PZ_PARAM_REC_DROPPED 0x0238u /**< records overwritten before they were sent (read-only) (read-only) [] */
+#define PZ_PARAM_DAQ_LATE_COMMANDS 0x0240u /**< DAQ: VoltageCommands not applied (late: after the next sample, or stale) plus periods without one (output held), mod 2^24 (read-only) (read-only) [] */
+#define PZ_PARAM_DAQ_SAMPLES 0x0241u /**< DAQ: samples streamed since the sample clock started, mod 2^24 (read-only) (read-only) [] */
 
 /* CAN: 11-bit id = (can_id << PZ_CAN_NODE_BITS) | sender node; seq mod 256 at bit 0. */
 #define PZ_CAN_BITRATE 1000000u

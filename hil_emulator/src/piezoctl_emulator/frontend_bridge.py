@@ -356,6 +356,9 @@ def main(argv: list[str] | None = None) -> int:
                                                   "volts, F_m, true tip) as CSV")
     ap.add_argument("--timeout", type=float, default=5.0)
     ap.add_argument("--adc-bits", type=int, default=16, help="the firmware's FE_BITS")
+    ap.add_argument("--dac-bits", type=int, default=12,
+                    help="the firmware's FE_DAC_BITS (12; the DAQ image: 16), +-80 V full "
+                    "scale: LSB 80 V / 2^(bits-1)")
     ap.add_argument("--serve", action="store_true",
                     help="after the firmware stops the clock, wait for its next start (each "
                     "run from the experiment's x0 and the same seeded noise) until QEMU "
@@ -365,7 +368,12 @@ def main(argv: list[str] | None = None) -> int:
         exp = Experiment.load(a.experiment)
         devices = DeviceConfig.from_dict(json.loads(a.bench)) if a.bench else None
         host, _, port = a.connect.rpartition(":")
-        world = ServoWorld(exp, devices, FrontEndConfig(bits=a.adc_bits))
+        if not 8 <= a.dac_bits <= 16:
+            raise ValueError(f"--dac-bits: {a.dac_bits} is not in 8..16 (the FrontendCommand "
+                             "code is 16 bits)")
+        fe_cfg = FrontEndConfig(bits=a.adc_bits, dac_bits=a.dac_bits,
+                                dac_lsb=80.0 / (1 << (a.dac_bits - 1)))
+        world = ServoWorld(exp, devices, fe_cfg)
         sock = connect(host or "127.0.0.1", int(port))
         br = FrontendBridge(world, sock, a.timeout, _injection_from_json(a.inject))
         print("PIEZOCTL-FRONTEND connected", flush=True)
@@ -387,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{wall / max(world.k, 1) * 1e6:.0f} us per sample", flush=True)
             if not a.serve:
                 break
-            world = br.world = ServoWorld(exp, devices, FrontEndConfig(bits=a.adc_bits))
+            world = br.world = ServoWorld(exp, devices, fe_cfg)
         if a.trace:
             with open(a.trace, "w") as f:
                 f.write("k,dac,status,volts,F_m,tip_true\n")
