@@ -1,14 +1,16 @@
-"""An independent Python implementation of the period-wise learning update stated in
-controller_c/include/pz/pz_ilc.h (written from the formula and the freeze rules there, not
+"""An independent Python implementation of the learning stated in
+controller_c/include/pz/pz_ilc.h (written from the formulas and the freeze rules there, not
 from the C code): the oracle for tests/controller/test_ilc.py.
 
-The C spreads the update over the samples of the next period; this reference does it the
-batch way, once per period, with whole-array circular shifts (``np.roll``)::
+The C sums the error's Fourier series sample by sample; this reference takes the whole
+period's error through ``numpy.fft.rfft`` once per period and keeps the table as complex
+harmonics C_h = a_h - j b_h::
 
-    v       = c_j + gain * roll(e_j, -lead)              (e_j(k + lead))
-    c_{j+1} = clip(sum_t q_|t| roll(v, -t), limit),  t = -m..m
+    E_h = 2 X_h / n (h >= 1), X_0 / n,      X = rfft(e)
+    C_h <- Q_h (C_h + L_h E_h)              (real and imaginary parts clipped to the limit)
+    c(k) = clip(Re sum_h C_h e^{j 2 pi h k / n}, limit)
 
-Plain float64, the same summation order as the formula (t from -m to m).
+Plain float64.
 """
 
 from __future__ import annotations
@@ -20,35 +22,18 @@ import numpy as np
 FROZEN_DONE, FROZEN_GROWTH, FROZEN_CALLER = 1, 2, 4
 
 
-def q_weights(m: int) -> np.ndarray:
-    """The triangle q_0..q_m = (m + 1 - i) / (m + 1)^2."""
-    return np.array([(m + 1 - i) / float((m + 1) * (m + 1)) for i in range(m + 1)])
-
-
-def period_update(c: np.ndarray, e: np.ndarray, gain: float, lead: int, m: int,
-                  limit: float) -> np.ndarray:
-    """c_{j+1} from the table c_j and the error e_j of one whole period."""
-    q = q_weights(m)
-    v = c + gain * np.roll(e, -lead)
-    acc = np.zeros_like(c)
-    for t in range(-m, m + 1):
-        acc = acc + q[abs(t)] * np.roll(v, -t)
-    return np.clip(acc, -limit, limit)
-
-
 @dataclass
 class ReferenceIlc:
-    """Sample-by-sample driver of :func:`period_update` with the freeze rules of the
-    header: ``step(e, hold)`` returns this sample's correction."""
+    """Sample-by-sample driver of the period update: ``step(e, hold)`` returns this
+    sample's correction."""
 
     n: int
-    gain: float
-    lead: int
-    half: int
+    L: np.ndarray
+    Q: np.ndarray
     limit: float
     grow: float = 0.0
     periods: int = 0
-    table: np.ndarray = field(init=False)
+    C: np.ndarray = field(init=False)
     k: int = 0
     frozen: int = 0
     updates: int = 0
@@ -56,13 +41,22 @@ class ReferenceIlc:
     last_peak: float = 0.0
 
     def __post_init__(self) -> None:
-        self.table = np.zeros(self.n)  # the table this period applies
+        self.L = np.asarray(self.L, dtype=complex)
+        self.Q = np.asarray(self.Q, dtype=float)
+        self.C = np.zeros(len(self.L), dtype=complex)
         self._e = np.zeros(self.n)
         self._peak = 0.0
-        self._learning = False  # period 0 replays
+
+    def value(self, k: int) -> float:
+        h = np.arange(len(self.C))
+        v = float(np.real(np.sum(self.C * np.exp(1j * 2 * np.pi * h * k / self.n))))
+        return float(np.clip(v, -self.limit, self.limit))
+
+    def table(self) -> np.ndarray:
+        return np.array([self.value(k) for k in range(self.n)])
 
     def step(self, e: float, hold: bool = False) -> float:
-        c = float(self.table[self.k])
+        c = self.value(self.k)
         if np.isfinite(e):
             self._peak = max(self._peak, abs(e))
         self._e[self.k] = 0.0 if (hold or not np.isfinite(e)) else e
@@ -72,19 +66,22 @@ class ReferenceIlc:
         return c
 
     def _end_period(self) -> None:
-        if self._learning:
+        if self.grow > 0 and self.best > 0 and self.updates > 0 \
+                and self._peak > self.grow * self.best:
+            self.frozen |= FROZEN_GROWTH
+        if self.frozen == 0:
+            X = np.fft.rfft(self._e)[:len(self.C)]
+            E = 2 * X / self.n
+            E[0] = X[0] / self.n
+            C = self.Q * (self.C + self.L * E)
+            self.C = (np.clip(C.real, -self.limit, self.limit)
+                      + 1j * np.clip(C.imag, -self.limit, self.limit))
             self.updates += 1
             if self.periods and self.updates >= self.periods:
                 self.frozen |= FROZEN_DONE
-        if self.grow > 0 and self.best > 0 and self._learning \
-                and self._peak > self.grow * self.best:
-            self.frozen |= FROZEN_GROWTH
         if self.best == 0 or self._peak < self.best:
             self.best = self._peak
         self.last_peak = self._peak
-        self._learning = self.frozen == 0
-        if self._learning:
-            self.table = period_update(self.table, self._e, self.gain, self.lead, self.half,
-                                       self.limit)
+        self._e[:] = 0.0
         self._peak = 0.0
         self.k = 0

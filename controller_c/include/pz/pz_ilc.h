@@ -3,32 +3,32 @@
  * @brief Iterative learning control (ILC) over one period of a periodic reference
  *        (issue 21): the learning feedforward, docs/learning.md.
  *
- * A correction table c has one value per sample of the period (n samples). It is added
- * to the reference the control law sees (serial ILC: r_law = r + c), so the plant the
- * learning sees is the closed loop T from r_law to the tip, with T(1) = 1 thanks to the
- * law's integral action; the voltage stays the law's own, inside its u_limit clip and the
- * servo's VOLTAGE_LIMIT clamp, whatever the table holds. After period j the table of
- * period j + 1 is, circularly over the period (indices mod n):
+ * Serial ILC: a correction c(k), one value per sample k = 0..n-1 of the period, is added
+ * to the reference the control law sees (r_law = r + c). The loop the learning sees is the
+ * closed loop P from r_law to the tip; the voltage stays the law's own, inside its u_limit
+ * clip and the servo's VOLTAGE_LIMIT clamp, whatever the table holds.
  *
- *   c_{j+1}(k) = clip( sum_{i=-m..m} q_|i| [ c_j(k+i) + gain e_j(k+i+lead) ], limit )
+ * The table is held by its harmonics h = 0..H of the period (w_h = 2 pi h / n):
+ *   c(k) = clip( a_0 + sum_{h=1..H} (a_h cos(w_h k) + b_h sin(w_h k)), limit )
+ * and the update after period j, per harmonic, in complex form C_h = a_h - j b_h and
+ * E_h the error's harmonic (e(k) = r(k) - y(k) = sum Re(E_h e^{j w_h k}) + rest):
+ *   C_h <- Q_h (C_h + L_h E_h)
+ * L_h the learning filter (the host computes it: gain x e^{j w_h lead} x, with the model,
+ * 1 / P^(w_h): learning gain, phase lead, model inverse), Q_h in [0, 1] the robustness
+ * filter (real: zero phase over the period; harmonics above H are not learned, Q = 0).
+ * Monotone convergence: |Q_h (1 - L_h P(w_h))| < 1 for every h (docs/learning.md).
  *
- * e_j(k) = r(k) - y(k) the tip error measured at sample k of period j, gain the learning
- * gain (dimensionless), lead the phase lead in samples, q the zero-phase Q-filter: a
- * triangle of half-width m, q_i = (m + 1 - i) / (m + 1)^2 (two moving averages of m + 1
- * samples, one forward, one backward: real, non-negative, Q(1) = 1).
+ * Bounded time: each sample costs H + 1 harmonics (the output and the error's Fourier
+ * sums, 4 multiply-adds each); the end of a period adds the update (H + 1 harmonics).
+ * No heap, no libm: the caller owns the cos / sin table of the period (PZ_ILC_TABLE(n)
+ * reals: cos(2 pi k / n), then sin(2 pi k / n), k = 0..n-1, e.g. from the host).
  *
- * Bounded time per sample: the update is spread over the period. Sample k of period j + 1
- * computes c_{j+1}(k) from the stored c_j and e_j (2 m + 1 taps), so the per-sample cost
- * is fixed by m <= PZ_ILC_HALF_MAX and nothing waits for the end of a period. No heap:
- * the caller owns the four tables (c_j, c_{j+1}, e_j, e_{j+1}), PZ_ILC_STORAGE(n) reals.
- *
- * Freeze rules (pz_ilc_t.frozen, the PZ_ILC_FROZEN_* reasons): a frozen table is replayed
- * unchanged (c_{j+1} = c_j). Learning freezes after `periods` updates (0: never), when a
- * period's peak |e| exceeds `grow` times the best period so far (0: never), and when the
- * caller freezes it (pz_ilc_freeze: a fault, a wave change). pz_ilc_restart re-phases the
- * table to sample 0 (a reference jump or re-trigger), pz_ilc_reset clears it.
- * A sample with hold != 0 (the output saturated, the sample missed) or a non-finite e
- * contributes e = 0: nothing is learned from it.
+ * Freeze rules (pz_ilc_t.frozen, PZ_ILC_FROZEN_* reasons): a frozen table is replayed
+ * unchanged. Learning freezes after `periods` updates (0: never), when a period's peak
+ * |e| exceeds `grow` x the best period so far (0: never), and when the caller freezes it
+ * (pz_ilc_freeze: a fault, a wave change). pz_ilc_restart re-phases to sample 0 and drops
+ * the partial period's error (a reference jump), pz_ilc_reset clears the table.
+ * A sample with hold != 0 (the output saturated) or a non-finite e teaches e = 0.
  */
 #ifndef PZ_ILC_H
 #define PZ_ILC_H
@@ -36,10 +36,10 @@
 #include "pz/pz_control.h"
 #include "pz/pz_types.h"
 
-/** Largest Q-filter half-width m (2 m + 1 taps): the bound on the per-sample time. */
-#define PZ_ILC_HALF_MAX 32u
-/** Reals of caller storage for a period of n samples (four tables). */
-#define PZ_ILC_STORAGE(n) (4u * (uint32_t)(n))
+/** Largest number of learned harmonics H (the bound on the per-sample time). */
+#define PZ_ILC_HARM_MAX 64u
+/** Reals of the caller's cos / sin table for a period of n samples. */
+#define PZ_ILC_TABLE(n) (2u * (uint32_t)(n))
 
 /* Reasons in pz_ilc_t.frozen (bits). */
 #define PZ_ILC_FROZEN_DONE 0x1u   /**< `periods` updates done */
@@ -47,30 +47,30 @@
 #define PZ_ILC_FROZEN_CALLER 0x4u /**< pz_ilc_freeze (fault, wave change, config) */
 
 typedef struct {
-    pz_real gain;     /**< learning gain, 0 < gain <= 2 */
-    pz_real limit;    /**< |c| <= limit [m], > 0 */
+    pz_real l_re[PZ_ILC_HARM_MAX + 1u]; /**< learning filter L_h, real part, h = 0..H */
+    pz_real l_im[PZ_ILC_HARM_MAX + 1u]; /**< imaginary part (l_im[0] must be 0) */
+    pz_real q[PZ_ILC_HARM_MAX + 1u];    /**< Q_h in [0, 1] */
+    pz_real limit;    /**< |c(k)| <= limit [m], > 0 */
     pz_real grow;     /**< freeze when a period's peak |e| > grow x best; 0 never, else >= 1 */
-    uint32_t n;       /**< samples per period, 2 <= n <= the storage's capacity */
-    uint32_t lead;    /**< phase lead [samples], < n */
-    uint32_t half;    /**< Q-filter half-width m, <= PZ_ILC_HALF_MAX, 2 m + 1 <= n */
+    uint32_t n;       /**< samples per period, >= 2 H + 2 */
+    uint32_t harmonics; /**< H, 0..PZ_ILC_HARM_MAX */
     uint32_t periods; /**< updates before freezing; 0: learn forever */
 } pz_ilc_params_t;
 
 typedef struct {
     pz_ilc_params_t p;
-    pz_real q[PZ_ILC_HALF_MAX + 1u]; /**< q_0..q_m */
-    pz_real *c[2];     /**< the two correction tables (caller storage) */
-    pz_real *e[2];     /**< the two error records (caller storage) */
-    uint32_t cur;      /**< index of this period's tables (c[cur] being written) */
+    const pz_real *cs; /**< caller's table: cos at cs[k], sin at cs[n + k] */
+    pz_real a[PZ_ILC_HARM_MAX + 1u]; /**< the table's cosine coefficients a_0..a_H [m] */
+    pz_real b[PZ_ILC_HARM_MAX + 1u]; /**< sine coefficients (b_0 = 0) [m] */
+    pz_real ea[PZ_ILC_HARM_MAX + 1u]; /**< this period's error sums, cosine */
+    pz_real eb[PZ_ILC_HARM_MAX + 1u]; /**< sine */
     uint32_t k;        /**< sample of the period, 0..n-1 */
-    uint32_t has_e;    /**< 1 when e[1 - cur] holds a whole period's error */
-    uint32_t learning; /**< 1: this period's table is learned, 0: replayed */
-    uint32_t updates;  /**< periods whose table was learned (not replayed) */
+    uint32_t updates;  /**< periods whose error updated the table */
     uint32_t periods_done; /**< whole periods run since reset / restart */
     uint32_t frozen;   /**< PZ_ILC_FROZEN_* bits; 0 while learning */
     pz_real peak;      /**< peak |e| of this period so far */
     pz_real last_peak; /**< peak |e| of the last whole period */
-    pz_real best;      /**< smallest period peak since reset (0: none yet) */
+    pz_real best;      /**< smallest period peak since reset / unfreeze (0: none yet) */
     uint32_t status;   /**< PZ_FAULT_PARAM / PZ_FAULT_UNINIT latched at init */
     uint32_t magic;
 } pz_ilc_t;
@@ -85,28 +85,26 @@ PZ_EXTERN_C_BEGIN
 pz_status_t pz_ilc_check_params(const pz_ilc_params_t *p);
 
 /**
- * @brief Initialise: tables zero, learning armed, sample 0.
- * @param inst    instance (caller-owned)
- * @param p       parameters; copied
- * @param storage PZ_ILC_STORAGE(cap) reals, caller-owned, outliving the instance
- * @param cap     the storage's period capacity, >= p->n
- * @return PZ_OK; PZ_FAULT_PARAM (latched) for invalid parameters, NULL storage or
- *         cap < n; PZ_FAULT_UNINIT for a NULL instance
+ * @brief Initialise: table zero, learning armed, sample 0.
+ * @param inst initialised on return (caller-owned)
+ * @param p    parameters; copied
+ * @param cs   PZ_ILC_TABLE(p->n) reals: cos(2 pi k / n) for k = 0..n-1, then
+ *             sin(2 pi k / n); caller-owned, read (never written), outliving the instance
+ * @return PZ_OK; PZ_FAULT_PARAM (latched) for invalid parameters or a NULL table;
+ *         PZ_FAULT_UNINIT for a NULL instance
  */
-pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, pz_real *storage,
-                        uint32_t cap);
+pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, const pz_real *cs);
 
 /**
- * @brief Table to zero, sample 0, freezes cleared, learning armed again (pz_ilc_init's
- *        state with the same parameters). O(n): not for the sample ISR's hot path.
+ * @brief Table to zero, sample 0, freezes cleared, learning armed again. O(H).
  * @param inst initialised instance
  * @return PZ_OK, or the latched init fault / PZ_FAULT_UNINIT
  */
 pz_status_t pz_ilc_reset(pz_ilc_t *inst);
 
 /**
- * @brief Re-phase to sample 0 keeping the last whole period's table (a reference jump,
- *        a re-trigger): the next period replays it, then learning resumes. O(1).
+ * @brief Re-phase to sample 0, keep the table, drop this partial period's error (a
+ *        reference jump, a re-trigger): the next whole period learns as usual. O(H).
  * @param inst initialised instance
  * @return as pz_ilc_reset
  */
@@ -114,7 +112,7 @@ pz_status_t pz_ilc_restart(pz_ilc_t *inst);
 
 /**
  * @brief Freeze (reasons != 0: or-ed into frozen) or unfreeze (0: every reason cleared,
- *        the growth reference restarts) the learning. O(1).
+ *        the update count and the growth reference restart) the learning. O(1).
  * @param inst    initialised instance
  * @param reasons PZ_ILC_FROZEN_* bits, or 0
  * @return as pz_ilc_reset
@@ -122,7 +120,8 @@ pz_status_t pz_ilc_restart(pz_ilc_t *inst);
 pz_status_t pz_ilc_freeze(pz_ilc_t *inst, uint32_t reasons);
 
 /**
- * @brief Load a table (a saved run's) as the one period 0 replays; sample 0. O(n).
+ * @brief Load a table (a saved run's): its harmonics 0..H become the correction;
+ *        re-phases to sample 0 like pz_ilc_restart. O(n H): not for the sample ISR.
  * @param inst  initialised instance
  * @param table n values [m], each finite and |c| <= limit
  * @param n     must equal the parameters' n
@@ -133,9 +132,8 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n);
 /**
  * @brief One sample: the correction for this sample, and the error measured in it.
  *
- * Returns c(k) of this period (computed now from the last period's table and error, or
- * replayed when frozen / in the first period), records e(k), advances k; at the end of
- * a period the freeze rules run and the tables swap. Bounded: 2 m + 1 taps.
+ * Returns c(k), adds e(k) into the period's error harmonics, advances k; after the
+ * period's last sample the update (unless frozen) and the freeze rules run.
  * @param inst initialised instance
  * @param e    the tip error r - y of this sample [m]; non-finite: learned as 0
  * @param hold != 0: learn nothing from this sample (e taken as 0)
@@ -145,9 +143,8 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n);
 pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c);
 
 /**
- * @brief Read back the learned table: the correction the next whole period applies
- *        (at a period boundary) or this period's (mid-period: the values already applied
- *        and those still to come). O(n (2 m + 1)): main loop, not the ISR.
+ * @brief Read back the table: c(k) for k = 0..n-1 from the current harmonics (what the
+ *        rest of this period and the next period apply). O(n H): main loop.
  * @param inst initialised instance
  * @param out  n values [m]
  * @param n    the capacity of out, >= the parameters' n

@@ -21,8 +21,8 @@ import numpy as np
 
 from piezoctl.errors import PiezoctlError
 
-__all__ = ["TABLE_FILE", "Ilc", "IlcParams", "LearningError", "convergence",
-           "filter_half_width", "load_table", "q_response", "save_table"]
+__all__ = ["TABLE_FILE", "Ilc", "IlcParams", "LearningError", "convergence", "harmonics_for",
+           "learning_filter", "load_table", "save_table"]
 
 #: The learned table's file name in a run folder.
 TABLE_FILE = "learning_table.csv"
@@ -34,104 +34,81 @@ class LearningError(PiezoctlError, ValueError):
     """A learning table file or parameter that cannot be used (one line, naming it)."""
 
 
-def filter_half_width(filter_hz: float, rate_hz: float, half_max: int = 32) -> int:
-    """The Q-filter half-width m whose -3 dB bandwidth is closest to ``filter_hz``.
-
-    The Q-filter is the triangle of half-width m (two moving averages of m + 1 samples),
-    :func:`q_response`; m = 0 is no filter (Q = 1).
+def harmonics_for(filter_hz: float, period_s: float, n: int, harm_max: int = 64) -> int:
+    """The harmonics H the learning keeps for a Q-filter bandwidth: those at or below
+    ``filter_hz`` (Q_h = 1 for h <= H, 0 above: a zero-phase filter over the period).
 
     Parameters
     ----------
     filter_hz : float
-        The wanted -3 dB bandwidth [Hz].
-    rate_hz : float
-        The sample rate [Hz].
-    half_max : int, optional
-        The C's PZ_ILC_HALF_MAX.
-
-    Returns
-    -------
-    int
-        m in 0..half_max.
+        The Q-filter bandwidth [Hz].
+    period_s : float
+        The reference's period [s].
+    n : int
+        Samples per period (H <= (n - 2) / 2).
+    harm_max : int, optional
+        The C's PZ_ILC_HARM_MAX.
     """
-    if filter_hz >= rate_hz / 2:
-        return 0
-    best, best_err = 0, math.inf
-    f = np.linspace(0.0, rate_hz / 2, 20001)
-    for m in range(half_max + 1):
-        mag = np.abs(q_response(m, 2 * np.pi * f / rate_hz))
-        below = f[mag < 1 / math.sqrt(2)]
-        bw = below[0] if below.size else rate_hz / 2
-        err = abs(math.log(bw / filter_hz))
-        if err < best_err:
-            best, best_err = m, err
-    return best
+    return int(max(0, min(harm_max, (n - 2) // 2, math.floor(filter_hz * period_s + 1e-9))))
 
 
-def q_response(m: int, w: np.ndarray) -> np.ndarray:
-    """Q(e^{jw}) of the triangle of half-width m (real, zero phase, Q(1) = 1).
+def learning_filter(P_model: np.ndarray | None, gain: float, lead: int, n: int,
+                    harmonics: int) -> np.ndarray:
+    """L_h = gain e^{j w_h lead} / P^(w_h), h = 0..H (without a model: gain e^{j w_h lead}).
 
     Parameters
     ----------
-    m : int
-        Half-width.
-    w : ndarray
-        Normalised angular frequency [rad/sample].
-    """
-    w = np.asarray(w, dtype=float)
-    q = np.array([(m + 1 - i) / float((m + 1) ** 2) for i in range(m + 1)])
-    out = np.full(w.shape, q[0])
-    for i in range(1, m + 1):
-        out = out + 2 * q[i] * np.cos(i * w)
-    return out
-
-
-def convergence(P: np.ndarray, gain: float, lead: int, half: int, n: int) -> np.ndarray:
-    """|Q(e^{jw})(1 - gain e^{jw lead} P(e^{jw}))| at the harmonics w_h = 2 pi h / n.
-
-    The monotone-convergence condition of the learning (in the 2-norm over a period, for a
-    linear loop): every value < 1 over the band.
-
-    Parameters
-    ----------
-    P : ndarray, complex
-        The loop the learning sees, from the correction added to the reference to the tip,
-        at harmonics h = 0 .. len(P) - 1 of the period.
+    P_model : ndarray, complex, or None
+        The model's loop (correction -> tip) at the harmonics 0..H (:func:`loop_response`).
     gain : float
         The learning gain.
     lead : int
         The phase lead [samples].
-    half : int
-        The Q-filter half-width.
     n : int
         Samples per period.
-
-    Returns
-    -------
-    ndarray
-        One value per harmonic.
+    harmonics : int
+        H.
     """
-    h = np.arange(len(P))
-    w = 2 * np.pi * h / n
-    return np.abs(q_response(half, w) * (1 - gain * np.exp(1j * w * lead) * P))
+    h = np.arange(harmonics + 1)
+    L = gain * np.exp(1j * 2 * np.pi * h * lead / n)
+    if P_model is not None:
+        L = L / np.asarray(P_model[:harmonics + 1])
+    L[0] = L[0].real
+    return L
+
+
+def convergence(P: np.ndarray, L: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """|Q_h (1 - L_h P_h)| per harmonic: the monotone-convergence condition of the learning
+    (in the 2-norm over a period, for a linear loop) is every value < 1.
+
+    Parameters
+    ----------
+    P : ndarray, complex
+        The loop the learning acts on (correction -> tip) at the harmonics 0..H: the design
+        model's, or a mismatched plant's to check robustness.
+    L : ndarray, complex
+        The learning filter (:func:`learning_filter`).
+    Q : ndarray
+        The Q-filter, real in [0, 1].
+    """
+    H = len(L)
+    return np.abs(np.asarray(Q[:H]) * (1 - np.asarray(L) * np.asarray(P[:H])))
 
 
 @dataclass(frozen=True)
 class IlcParams:
-    """The C's ``pz_ilc_params_t``, from an experiment's ``[learning]`` table.
+    """The C's ``pz_ilc_params_t`` and the numbers it was made from.
 
     Attributes
     ----------
     n : int
         Samples per period.
-    gain : float
-        Learning gain, (0, 2].
-    lead : int
-        Phase lead [samples].
-    half : int
-        Q-filter half-width (:func:`filter_half_width` of ``[learning] filter``).
+    L : tuple of complex
+        The learning filter L_h, h = 0..H (:func:`learning_filter`).
+    Q : tuple of float
+        The Q-filter Q_h in [0, 1].
     limit : float
-        |table| limit [m].
+        |c(k)| limit [m].
     grow : float
         Freeze when a period's peak |e| exceeds ``grow`` x the best period (0: never).
     periods : int
@@ -141,38 +118,49 @@ class IlcParams:
     """
 
     n: int
-    gain: float = 0.5
-    lead: int = 0
-    half: int = 0
+    L: tuple[complex, ...] = (0.5,)
+    Q: tuple[float, ...] = (1.0,)
     limit: float = 1e-5
     grow: float = 2.0
     periods: int = 20
     table: str | None = None
 
+    @property
+    def harmonics(self) -> int:
+        """H, the highest learned harmonic."""
+        return len(self.L) - 1
+
     @classmethod
-    def from_experiment(cls, exp: Any) -> IlcParams | None:
+    def from_experiment(cls, exp: Any, P_model: np.ndarray | None = None) -> IlcParams | None:
         """The learning of ``exp`` (``exp.learning``, validated by the loader), or None.
 
         Parameters
         ----------
         exp : Experiment
             The experiment.
+        P_model : ndarray, complex, optional
+            The model's loop at the harmonics (:func:`loop_response`), needed when
+            ``[learning] inverse = true``; None: L = gain e^{j w lead}.
         """
         lr = getattr(exp, "learning", None)
         if not lr:
             return None
-        return cls(n=lr["n"], gain=lr["gain"], lead=lr["lead"],
-                   half=filter_half_width(lr["filter"], exp.rate_hz), limit=lr["limit"],
-                   grow=lr["freeze"], periods=lr["periods"], table=lr["table"])
+        n = lr["n"]
+        H = harmonics_for(lr["filter"], n / exp.rate_hz, n)
+        L = learning_filter(P_model if lr.get("inverse", True) else None, lr["gain"],
+                            lr["lead"], n, H)
+        return cls(n=n, L=tuple(complex(v) for v in L), Q=(1.0,) * (H + 1),
+                   limit=lr["limit"], grow=lr["freeze"], periods=lr["periods"],
+                   table=lr["table"])
 
 
 class Ilc:
-    """The C learning (``pz_ilc_*``) with its tables in a numpy-owned buffer.
+    """The C learning (``pz_ilc_*``), its cos / sin table in a cffi-owned buffer.
 
     Parameters
     ----------
     params : IlcParams
-        The parameters; ``params.table`` (a file) is loaded as the first period's table.
+        The parameters; ``params.table`` (a file) is loaded as the starting table.
     precision : {"f32", "f64"}, optional
         The C build (f32: what the target runs).
 
@@ -188,19 +176,27 @@ class Ilc:
         self.params = params
         mod = backend(precision)
         self.ffi, self.lib = mod.ffi, mod.lib
-        self._p = self.ffi.new("pz_ilc_params_t *", {
-            "gain": params.gain, "limit": params.limit, "grow": params.grow, "n": params.n,
-            "lead": params.lead, "half": params.half, "periods": params.periods})
+        H, n = params.harmonics, params.n
+        self._p = self.ffi.new("pz_ilc_params_t *")
+        if H > int(self.lib.PZ_ILC_HARM_MAX):
+            raise LearningError(f"learning: {H} harmonics, at most {int(self.lib.PZ_ILC_HARM_MAX)}")
+        for h in range(H + 1):
+            self._p.l_re[h] = params.L[h].real
+            self._p.l_im[h] = params.L[h].imag
+            self._p.q[h] = params.Q[h]
+        self._p.limit, self._p.grow, self._p.n = params.limit, params.grow, n
+        self._p.harmonics, self._p.periods = H, params.periods
+        w = 2 * np.pi * np.arange(n) / n
+        self._cs = self.ffi.new("pz_real[]", [*np.cos(w).tolist(), *np.sin(w).tolist()])
         self._inst = self.ffi.new("pz_ilc_t *")
-        self._store = self.ffi.new("pz_real[]", 4 * params.n)
         self._c = self.ffi.new("pz_real *")
-        st = self.lib.pz_ilc_init(self._inst, self._p, self._store, params.n)
+        st = self.lib.pz_ilc_init(self._inst, self._p, self._cs)
         if st:
             raise LearningError(f"learning parameters refused by the C (status {st:#x}): "
-                                f"gain {params.gain:g}, lead {params.lead}, half-width "
-                                f"{params.half}, n {params.n}, limit {params.limit:g} m")
+                                f"n {n}, {H} harmonics, limit {params.limit:g} m, "
+                                f"grow {params.grow:g}")
         if params.table:
-            self.load(load_table(params.table, params.n, params.limit))
+            self.load(load_table(params.table, n, params.limit))
 
     def step(self, e: float, hold: bool = False) -> float:
         """One sample: the correction [m] to add to this sample's reference.
@@ -216,14 +212,14 @@ class Ilc:
         return float(self._c[0])
 
     def table(self) -> np.ndarray:
-        """The learned table (``pz_ilc_table``: what the next period applies) [m]."""
+        """The learned table c(k), k = 0..n-1 (``pz_ilc_table``) [m]."""
         n = self.params.n
         out = self.ffi.new("pz_real[]", n)
         self.lib.pz_ilc_table(self._inst, out, n)
         return np.array(list(out), dtype=float)
 
     def load(self, table: np.ndarray) -> None:
-        """Start from ``table`` (period 0 replays it).
+        """Start from ``table``: its harmonics 0..H become the correction, sample 0.
 
         Parameters
         ----------
@@ -246,7 +242,7 @@ class Ilc:
         self.lib.pz_ilc_freeze(self._inst, reasons)
 
     def restart(self) -> None:
-        """Re-phase to sample 0 keeping the last whole period's table (a reference jump)."""
+        """Re-phase to sample 0 keeping the table, dropping this partial period's error."""
         self.lib.pz_ilc_restart(self._inst)
 
     def reset(self) -> None:
