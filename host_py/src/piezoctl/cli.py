@@ -7,6 +7,7 @@
     piezoctl report [--out DIR]                 the paper's case studies, claims table
     piezoctl sweep SWEEP.toml                   Monte Carlo / grid over the plant box (Dask)
     piezoctl identify RUN_DIR --out PLANT.toml  fit eq. (8) to recorded runs
+    piezoctl serve EXPERIMENT --transport SPEC  a bench server: browser scope, Python client
 
 Each subcommand lives in its own module with an ``add_parser(subparsers)`` hook. Exit
 codes: :mod:`piezoctl.exitcodes` (also at the end of every ``--help``).

@@ -16,5 +16,7 @@ MODULES: dict[str, str] = {
     "sweep": "piezoctl.commands.sweep",
     "target": "piezoctl.commands.target",
     "identify": "piezoctl.commands.identify",
+    "frf": "piezoctl.commands.frf",
+    "serve": "piezoctl.commands.serve",
 }
 COMMANDS: tuple[str, ...] = tuple(MODULES)
