@@ -15,7 +15,7 @@ def test_api_doc_examples_run(capsys, tmp_path, monkeypatch):
     monkeypatch.delenv("PIEZOCTL_TARGET", raising=False)  # the target part needs one
     text = (ROOT / "docs" / "api.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)
-    assert len(blocks) == 10
+    assert len(blocks) == 11
     ns: dict = {}
     for block in blocks:
         exec(compile(block, "docs/api.md", "exec"), ns)  # noqa: S102 - the doc's own code
@@ -51,3 +51,6 @@ def test_api_doc_examples_run(capsys, tmp_path, monkeypatch):
     # 10. plots
     assert (tmp_path / "run.png").stat().st_size > 10_000
     assert (tmp_path / "robust.png").stat().st_size > 10_000
+    # 11. served: the change read back, the refusal, a completed run's record downloaded
+    assert "idle\n3e-06\ninvalid\n" in out and "completed 3000 0" in out
+    assert len(ns["frames"]) == 2 and (tmp_path / "served.parquet").stat().st_size > 10_000

@@ -486,16 +486,25 @@ def _metrics_summary(m: dict[str, Any]) -> dict[str, Any]:
 
 
 def _verdict(exp: Any, res: Any, out: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """The verdict ``run`` gives a completed run (recorded in metrics.json as ``run``)."""
-    from piezoctl.commands.run import _bench_slew
-    from piezoctl.commands.sim import _record_verdict, _u_limit, judge_with_flags
-    from piezoctl.logs.verdict import run_verdict
+    """The verdict ``run`` gives a completed run: the engine's own (``res.verdict``, also in
+    metrics.json), else judged here as ``run`` did before the engine judged."""
+    verdict = getattr(res, "verdict", None)
+    if verdict is None and not hasattr(res, "verdict"):
+        from piezoctl.commands.run import _bench_slew
+        from piezoctl.commands.sim import (  # type: ignore[attr-defined]
+            _record_verdict,
+            _u_limit,
+            judge_with_flags,
+        )
+        from piezoctl.logs.verdict import run_verdict
 
-    not_logged = res.metrics.get("columns_not_logged", ())
-    law = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps, not_logged)
-    verdict, figs = judge_with_flags(exp, res.log, law,
-                                     front_end=getattr(args, "front_end", "host") or "host",
-                                     slew_v_per_s=_bench_slew(args), not_logged=not_logged)
-    _record_verdict(out / "metrics.json", verdict, figs)
+        not_logged = res.metrics.get("columns_not_logged", ())
+        law = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps, not_logged)
+        verdict, figs = judge_with_flags(exp, res.log, law, front_end=getattr(
+            args, "front_end", "host") or "host", slew_v_per_s=_bench_slew(args),
+            not_logged=not_logged)
+        _record_verdict(out / "metrics.json", verdict, figs)
+    if verdict is None:
+        return {}
     return {"verdict": verdict.kind, "verdict_line": verdict.line(),
             "verdict_exit_code": verdict.exit_code}
