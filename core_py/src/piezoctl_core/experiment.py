@@ -134,6 +134,8 @@ class Experiment:
     controller_overrides: dict[str, Any] = field(default_factory=dict)
     observer: str | None = None
     analysis: dict[str, Any] | None = None
+    #: the ``[learning]`` table (:func:`read_learning`), None without one or with kind "none"
+    learning: dict[str, Any] | None = None
     source: str = ""
     #: The overrides :meth:`load` applied to ``source`` (dotted key -> value), which
     #: :meth:`with_overrides` applies again before its own.
@@ -227,7 +229,7 @@ class Experiment:
         if not isinstance(root.data, dict):  # pragma: no cover - tomllib returns a dict
             raise ConfigError(path, None, "not a TOML table")
         root.reject_unknown(["experiment", "reference", "disturbance", "initial", "emulator",
-                             "analysis"])
+                             "analysis", "learning"])
         e = root.sub("experiment")
         e.reject_unknown(
             ["name", "description", "plant", "controller", "observer", "duration", "rate_hz",
@@ -306,6 +308,7 @@ class Experiment:
                               f"frequency {rate / 2:g} Hz of rate_hz")
         if not short_look:
             check_onsets(path, duration, reference.t0, dist.get("t0"))
+        learning = read_learning(root, path, reference, rate)
         return cls(
             name=e.string("name", Path(path).stem),
             plant=refs["plant"],
@@ -321,8 +324,82 @@ class Experiment:
             controller_overrides=overrides,
             observer=refs.get("observer"),
             analysis=analysis,
+            learning=learning,
             source=str(path),
         )
+
+
+#: The reference kinds a learning table can follow (periodic ones) and the largest period.
+LEARNING_REFERENCES = ("sine", "square", "triangle", "multisine")
+LEARNING_PERIOD_MAX = 1 << 20
+
+
+def read_learning(root: Table, path: str | Path, reference: Reference,
+                  rate: float) -> dict[str, Any] | None:
+    """The experiment's ``[learning]`` table, validated (docs/learning.md).
+
+    Parameters
+    ----------
+    root : Table
+        The experiment document.
+    path : str or Path
+        Its file, for the messages.
+    reference : Reference
+        The experiment's reference: learning needs a periodic one whose period is a whole
+        number of samples.
+    rate : float
+        The sample rate [Hz].
+
+    Returns
+    -------
+    dict or None
+        None without a table or with ``kind = "none"``; else ``kind, gain, lead, filter
+        [Hz], inverse, periods, freeze, limit [m], table (a path or None), n`` (samples per
+        period).
+
+    Raises
+    ------
+    ConfigError
+        An unknown key (:data:`piezoctl_core.schema.LEARNING_SCHEMA`), a value out of its
+        range or a reference that is not periodic, naming ``learning.<key>``.
+    """
+    from piezoctl_core.schema import LEARNING_SCHEMA
+
+    if not root.has("learning"):
+        return None
+    t = root.sub("learning").check(LEARNING_SCHEMA)
+    kind = t.choice("kind", ["none", "ilc"], "none")
+    if kind == "none":
+        return None
+    if reference.kind not in LEARNING_REFERENCES:
+        raise ConfigError(path, "learning.kind", f"learning needs a periodic reference "
+                          f"({', '.join(LEARNING_REFERENCES)}), got reference.kind = "
+                          f"{reference.kind!r}")
+    period = (reference.wave.period if reference.kind == "multisine" else
+              1.0 / (reference.wave.frequency if reference.wave is not None
+                     else reference.frequency))
+    n = round(period * rate)
+    if not (2 <= n <= LEARNING_PERIOD_MAX and abs(n - period * rate) <= 1e-6 * n):
+        raise ConfigError(path, "learning.kind", f"the reference's period {period:g} s is "
+                          f"{period * rate:.6g} samples at {rate:g} Hz: learning needs a whole "
+                          f"number of samples, 2..{LEARNING_PERIOD_MAX}")
+    gain = t.number("gain", 0.5, positive=True, maximum=2.0)
+    lead = t.integer("lead", 0, minimum=0)
+    if lead >= n:
+        raise t.error("lead", f"must be < the period's {n} samples, got {lead}")
+    filt = t.number("filter", rate / 20.0, positive=True, maximum=rate / 2.0)
+    inverse = t.boolean("inverse", True)
+    periods = t.integer("periods", 20, minimum=0)
+    freeze = t.number("freeze", 2.0, nonnegative=True)
+    if 0.0 < freeze < 1.0:
+        raise t.error("freeze", f"must be 0 (never) or >= 1, got {freeze!r}")
+    limit = t.number("limit", 1e-5, positive=True, maximum=TIP_RANGE_M)
+    table = t.string("table") if t.has("table") else None
+    if table is not None and not Path(table).is_absolute():
+        table = str(Path(path).parent / table) if (Path(path).parent / table).exists() else table
+    return {"kind": kind, "gain": gain, "lead": lead, "filter": filt, "inverse": inverse,
+            "periods": periods,
+            "freeze": freeze, "limit": limit, "table": table, "n": n}
 
 
 def check_onsets(path: str | Path, duration: float, reference_t0: float,
