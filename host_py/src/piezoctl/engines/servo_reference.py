@@ -53,7 +53,8 @@ def dac_code(volts: float, dac_lsb: float, bits: int = 12) -> int:
 
 def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalman",
                    u_limit: float = 80.0, n: int | None = None,
-                   frontend: Any = None) -> dict[str, np.ndarray]:
+                   frontend: Any = None, learning: Any = None,
+                   learn_from: int = 0) -> dict[str, np.ndarray]:
     """Run ``exp`` as the servo would; the log columns the target records, by name.
 
     Returns ``r, y, u, u_unsat, q, qdot, Q, Qdot, s, z, fhat, status, dac, y_true`` per
@@ -73,6 +74,16 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
         Samples to run (default ``exp.n_steps``).
     frontend : FrontEndConfig, optional
         The target's ADC/DAC front end (default the board's).
+    learning : piezoctl.laws.learning.Ilc, optional
+        The learning feedforward (docs/learning.md): per sample its correction c is added
+        to the reference the law sees (r + c, float32), it learns from the measured error
+        r - y; a sample after a saturated one teaches nothing. Column ``c`` holds it. A law
+        with a reference feedforward (``icsmc_ff``) then follows the experiment's
+        feedforward reference and its derivatives
+        (:func:`piezoctl.design.ffref.feedforward_reference`), the correction added to its r.
+    learn_from : int, optional
+        The sample the learning starts at (before it: no correction; a whole number of
+        periods after the reference's start keeps the table in phase).
     """
     from piezoctl_emulator.frontend_bridge import ServoWorld
 
@@ -88,19 +99,33 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     lsb = (F32(fe.tip_lsb), F32(fe.charge_lsb), F32(fe.current_lsb))
     lim = F32(u_limit)
     cols = {c: np.zeros(n) for c in ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s",
-                                     "z", "fhat", "status", "dac", "y_true")}
+                                     "z", "fhat", "status", "dac", "y_true", "c")}
+    step_ff = getattr(ctrl, "step_ff", None) if learning is not None else None
+    if step_ff is not None:
+        from piezoctl.design.ffref import feedforward_reference
+    held = False
     for k in range(n):
         codes = world.codes()
         meas = tuple(float(F32(c - fe.mid) * lsb[i]) for i, c in enumerate(codes))
         r = float(F32(exp.reference(k * exp.Ts)))
         x = obs.correct(meas).x
-        out = ctrl.step(x, r)
+        c_k = 0.0
+        if learning is not None and k >= learn_from:
+            c_k = learning.step(float(F32(F32(r) - F32(meas[0]))), held)
+        if step_ff is not None:
+            rf = feedforward_reference(exp.reference, k * exp.Ts, ctrl.params.smooth_s)
+            out = step_ff(x, float(F32(F32(rf[0]) + F32(c_k))), rf[1:])
+        elif learning is not None:
+            out = ctrl.step(x, float(F32(F32(r) + F32(c_k))))
+        else:
+            out = ctrl.step(x, r)
         u = F32(out.u)
         status = int(out.status) & 0x0FFF
         if u > lim:
             u, status = lim, status | 0x0100
         elif u < -lim:
             u, status = -lim, status | 0x0100
+        held = bool(status & 0x0100)
         code = dac_code(float(u), fe.dac_lsb, fe.dac_bits)
         v_dac = F32(code - fe.dac_mid) * F32(fe.dac_lsb)  # servo.c dac_safe
         if v_dac > lim:
@@ -111,7 +136,7 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
         for name, v in (("r", r), ("y", meas[0]), ("u", float(u)), ("u_unsat", out.u_unsat),
                         ("q", x[0]), ("qdot", x[1]), ("Q", x[2]), ("Qdot", x[3]),
                         ("s", out.s), ("z", out.z), ("fhat", out.fhat), ("status", status),
-                        ("dac", code), ("y_true", world.true_tip())):
+                        ("dac", code), ("y_true", world.true_tip()), ("c", c_k)):
             cols[name][k] = v
         world.advance(code)
     return cols
