@@ -15,8 +15,7 @@ ARM_PREFIX ?= arm-none-eabi-
 ARCH_FLAGS ?= -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 BUILD ?= build
 
-SRCS := src/pz_mrc.c src/pz_icsmc.c src/pz_csmc.c src/pz_ivsc.c src/pz_lqr.c src/pz_observer.c \
-        src/pz_frame.c src/pz_protocol.c src/pz_status.c
+SRCS := $(sort $(wildcard src/*.c))
 HDRS := $(wildcard include/pz/*.h) $(wildcard src/*.h)
 WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
 CSTD := -std=c11

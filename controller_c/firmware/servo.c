@@ -91,7 +91,7 @@ float servo_bench_frontend(const fe_sample_t *s)
     return ok ? s->tip : 0.0f;
 }
 
-static void record(float r, const fe_sample_t *s, const pz_icsmc_output_t *o, const float *x,
+static void record(float r, const fe_sample_t *s, const pz_ctrl_output_t *o, const float *x,
                    float u, uint32_t status, uint32_t flags)
 {
     const float v[REC_NCH] = {r, s->tip, u, o->u_unsat, x[0], x[1], x[2], x[3], o->s, o->z,
@@ -131,13 +131,13 @@ static float ramp_next(void)
 
 void servo_fe_complete(const fe_sample_t *s)
 {
-    static const pz_icsmc_output_t zero_out;
+    static const pz_ctrl_output_t zero_out;
     static const float zero_x[4];
     uint32_t flags = host_check();
     fe_missed = 0u;
     uint32_t st = state;
     if (st == SERVO_ARMED) {
-        pz_icsmc_reset(&fw_ctl);
+        (void)pz_law_reset(FW_LAW, &fw_ctl);
         (void)pz_observer_reset(&fw_obs, NULL);
         samples = 0u;
         state = st = SERVO_RUNNING;
@@ -182,14 +182,16 @@ void servo_fe_complete(const fe_sample_t *s)
     const pz_observer_meas_t m = {{s->tip, s->charge, s->current}};
     pz_observer_output_t ob;
     const uint32_t st_obs = pz_observer_correct(&fw_obs, &m, &ob);
-    pz_icsmc_input_t in;
+    pz_ctrl_input_t in;
     for (int i = 0; i < 4; ++i) in.x[i] = ob.x[i];
     in.r = r;
-    pz_icsmc_output_t out;
-    /* the observer ran the MRC at the corrected charge: share its estimate (one MRC per
-     * period); with the observer's MRC off the controller evaluates its own */
-    const uint32_t st_ctl = fw_obs.p.use_mrc ? pz_icsmc_step_fhat(&fw_ctl, &in, ob.fhat, &out)
-                                             : pz_icsmc_step(&fw_ctl, &in, &out);
+    pz_ctrl_output_t out;
+    /* the law FW_LAW through the table (pz/pz_laws.h). The observer ran the MRC at the
+     * corrected charge: a law that takes an estimate shares it (one MRC per period); with
+     * the observer's MRC off the law evaluates its own */
+    const uint32_t st_ctl = fw_obs.p.use_mrc
+                                ? pz_law_step_fhat(FW_LAW, &fw_ctl, &in, NULL, ob.fhat, &out)
+                                : pz_law_step(FW_LAW, &fw_ctl, &in, NULL, &out);
     status = (st_ctl | st_obs) & 0x0FFFu;
     const float lim = fw_u_lim;
     const float u = servo_clamp_output((float)out.u, lim, &status);
@@ -201,7 +203,7 @@ void servo_fe_complete(const fe_sample_t *s)
 
 void servo_fe_tick_missed(void)
 {
-    static const pz_icsmc_output_t zero_out;
+    static const pz_ctrl_output_t zero_out;
     static const float zero_x[4];
     const uint32_t flags = host_check() | SERVO_FLAG_FE_MISSED;
     const uint32_t st = state;

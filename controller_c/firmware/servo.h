@@ -5,7 +5,7 @@
  * Per sample (servo_fe_complete, interrupt context of the sample completion):
  *   plausibility of tip / charge / current (NaN or |v| > LIMIT_* -> 0 V, latched fault
  *   SENSOR_RANGE, Fault frame) -> wave_next() = r -> pz_observer_correct ->
- *   pz_icsmc_step -> VOLTAGE_LIMIT clamp -> board_fe_write(u) -> pz_observer_predict(u)
+ *   pz_law_step(FW_LAW) -> VOLTAGE_LIMIT clamp -> board_fe_write(u) -> pz_observer_predict(u)
  *   -> recorder_sample. A tick without a completed conversion (servo_fe_tick_missed)
  *   holds the output; FE_WATCHDOG_PERIODS of them in a row -> 0 V, latched fault
  *   WATCHDOG. Host silent for HOST_TIMEOUT_MS (counted in sample periods, so it is
@@ -23,7 +23,14 @@
 
 #include "board/frontend.h"
 #include "pz/pz_icsmc.h"
+#include "pz/pz_laws.h"
 #include "pz/pz_observer.h"
+
+/** The law the servo steps: a PZ_LAW_* id of the table pz/pz_laws.h (reset, step through
+ *  pz_law_reset / pz_law_step[_fhat]); its instance is fw_ctl. */
+#ifndef FW_LAW
+#define FW_LAW PZ_LAW_ICSMC
+#endif
 
 enum { SERVO_IDLE = 0, SERVO_ARMED = 1, SERVO_RUNNING = 2, SERVO_RAMP = 3, SERVO_FAULT = 4 };
 

@@ -99,6 +99,17 @@ static void icsmc_ff_coefficients(pz_real fx[4][5], pz_real fu[5], pz_real phi_l
     fu[4] = md->L * ma;
 }
 
+pz_status_t pz_icsmc_ff_check_params(const pz_icsmc_ff_params_t *params)
+{
+    if (params == NULL || pz_icsmc_check_params(&params->icsmc) != PZ_OK) return PZ_FAULT_PARAM;
+    const pz_ff_model_t *md = &params->model;
+    const pz_real m[] = {md->m, md->g, md->k, md->k1, md->k2, md->k3, md->L, md->R};
+    if (!(pz_all_finite(m, 8) && md->m > 0 && md->L > 0 && md->k1 != 0)) return PZ_FAULT_PARAM;
+    pz_real fx[4][5], fu[5];
+    icsmc_ff_coefficients(fx, fu, params->icsmc.phi_l, md);
+    return pz_all_finite(&fx[0][0], 20) && pz_all_finite(fu, 5) ? PZ_OK : PZ_FAULT_PARAM;
+}
+
 pz_status_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;

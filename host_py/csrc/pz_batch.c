@@ -17,35 +17,18 @@ static double pz_batch_clock(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-static uint32_t pz_batch_control(const pz_batch_t *b, const pz_icsmc_input_t *in,
-                                 pz_icsmc_output_t *out)
+/* The law's step through the table (pz/pz_laws.h); an FF law gets row k of rd. */
+static uint32_t pz_batch_control(const pz_batch_t *b, const pz_ctrl_input_t *in,
+                                 pz_ctrl_output_t *out)
 {
-    switch (b->kind) {
-    case PZ_BATCH_ICSMC_FF: {
-        pz_icsmc_ff_input_t fin;
-        for (int i = 0; i < 4; ++i) fin.x[i] = in->x[i];
-        fin.r = in->r;
-        for (int i = 0; i < 4; ++i) fin.rd[i] = 0;
-        if (b->rd != NULL) {
-            const double *rf = b->rd + 5u * (size_t)b->k;
-            fin.r = (pz_real)rf[0];
-            for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)rf[1 + i];
-        }
-        return pz_icsmc_ff_step((pz_icsmc_ff_t *)b->ctrl, &fin, out);
+    pz_real ff[5];
+    const pz_real *row = NULL;
+    if (b->rd != NULL) {
+        const double *rf = b->rd + 5u * (size_t)b->k;
+        for (int i = 0; i < 5; ++i) ff[i] = (pz_real)rf[i];
+        row = ff;
     }
-    case PZ_BATCH_ICSMC: return pz_icsmc_step((pz_icsmc_t *)b->ctrl, in, out);
-    case PZ_BATCH_CSMC: return pz_csmc_step((pz_csmc_t *)b->ctrl, in, out);
-    case PZ_BATCH_IVSC: return pz_ivsc_step((pz_ivsc_t *)b->ctrl, in, out);
-    case PZ_BATCH_LQR: return pz_lqr_step((pz_lqr_t *)b->ctrl, in, out);
-    default:
-        out->u = 0;
-        out->u_unsat = 0;
-        out->s = 0;
-        out->z = 0;
-        out->fhat = 0;
-        out->status = 0u;
-        return 0u;
-    }
+    return pz_law_step(b->kind, b->ctrl, in, row, out);
 }
 
 /* piezoctl_emulator.devices.quantise: r * round(v / r), half to even (the default
@@ -106,10 +89,10 @@ static double pz_batch_amplify(pz_batch_devices_t *d, double command)
 uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
 {
     if (b == NULL || b->plant == NULL || b->r == NULL || b->f_m == NULL || b->rec == NULL ||
-        (b->kind != PZ_BATCH_OPEN_LOOP && b->ctrl == NULL) || b->kind > PZ_BATCH_ICSMC_FF ||
+        (b->kind != PZ_LAW_NONE && (b->ctrl == NULL || !pz_law_known(b->kind))) ||
         (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX ||
         (b->dev != NULL && (b->obs == NULL || b->dev->noise == NULL || b->dev->meas == NULL)) ||
-        (b->drive != NULL && (b->kind != PZ_BATCH_OPEN_LOOP || !(b->u_limit > 0.0)))) {
+        (b->drive != NULL && (b->kind != PZ_LAW_NONE || !(b->u_limit > 0.0)))) {
         return 0u;
     }
     if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
@@ -121,8 +104,8 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         const double *x = plant->x;
         const double t = (double)k * b->Ts;
         const double t0 = b->timing ? pz_batch_clock() : (double)NAN;
-        pz_icsmc_input_t in;
-        pz_icsmc_output_t out;
+        pz_ctrl_input_t in;
+        pz_ctrl_output_t out;
         double xc[4];
         if (b->obs != NULL) {
             pz_observer_meas_t meas;

@@ -8,7 +8,7 @@
  * Per step k (the order of piezoctl.engines.sim's Python loop, which stays the reference):
  *   x = plant state; t = k Ts
  *   with an observer: y = [phi_l x0, x2, x3] (+ perturb[k]); xc = correct(y); else xc = x
- *   out = controller step(xc, r[k]) (ICSMC_FF: r_f, r_f'.. from rd[k]; OPEN_LOOP: u_unsat =
+ *   out = pz_law_step(kind, xc, r[k]) (an FF law: r_f, r_f'.. from rd[k]; PZ_LAW_NONE: u_unsat =
  *   drive[k] or 0, u = u_unsat clipped to +-u_limit, in double); with an observer:
  *   predict(u)
  *   record row k; plant step(u_a, f_m[k]) with u_a = u, or with a command delay
@@ -31,10 +31,7 @@
 
 #include <stdint.h>
 
-#include "pz/pz_csmc.h"
-#include "pz/pz_icsmc.h"
-#include "pz/pz_ivsc.h"
-#include "pz/pz_lqr.h"
+#include "pz/pz_laws.h"
 #include "pz/pz_observer.h"
 #include "pz_emu_plant.h"
 
@@ -43,12 +40,6 @@ extern "C" {
 #endif
 
 #define PZ_BATCH_NCOL 16u          /**< columns of a record row */
-#define PZ_BATCH_OPEN_LOOP 0u      /**< u = 0 V (uncontrolled beam), or the drive[] waveform */
-#define PZ_BATCH_ICSMC 1u          /**< ctrl is a pz_icsmc_t */
-#define PZ_BATCH_CSMC 2u           /**< ctrl is a pz_csmc_t */
-#define PZ_BATCH_IVSC 3u           /**< ctrl is a pz_ivsc_t */
-#define PZ_BATCH_LQR 4u            /**< ctrl is a pz_lqr_t */
-#define PZ_BATCH_ICSMC_FF 5u       /**< ctrl is a pz_icsmc_ff_t (feedforward ICSMC) */
 #define PZ_BATCH_DELAY_MAX 16u     /**< most periods of command delay (queue length) */
 
 /** The bench's devices in the loop (piezoctl_emulator.devices: Amplifier.apply and the
@@ -74,20 +65,21 @@ typedef struct {
 
 /** One experiment: what to step, the inputs, the record (all caller-owned). */
 typedef struct {
-    uint32_t kind;            /**< PZ_BATCH_* */
-    void *ctrl;               /**< the initialised controller instance of that kind */
+    uint32_t kind;            /**< the law: a PZ_LAW_* id of pz/pz_laws.h; PZ_LAW_NONE: the
+                                   open loop, u = 0 V (uncontrolled beam) or drive[] */
+    void *ctrl;               /**< the initialised instance of that law (NULL for none) */
     pz_observer_t *obs;       /**< initialised and reset observer, or NULL (true state) */
     pz_emu_plant_t *plant;    /**< initialised and reset plant */
     const double *r;          /**< n references [m] */
     const double *f_m;        /**< n disturbance forces [N] */
     const double *perturb;    /**< n x 3 added to the observer's measurements, or NULL */
-    const double *rd;         /**< ICSMC_FF: n x 5 feedforward reference r_f and its
+    const double *rd;         /**< an FF law (pz_laws.h): n x 5 feedforward reference r_f and its
                                    derivatives 1..4 (the controller's r is r_f; the record
                                    keeps r), or NULL (r, derivatives 0: static inverse) */
-    const double *drive;      /**< OPEN_LOOP: n open-loop drive values w(k Ts) [V] (the
+    const double *drive;      /**< PZ_LAW_NONE: n open-loop drive values w(k Ts) [V] (the
                                    record's u_unsat; u is w clipped to +-u_limit), or NULL
                                    (u = 0 V) */
-    double u_limit;           /**< OPEN_LOOP with a drive: voltage limit [V], > 0 */
+    double u_limit;           /**< PZ_LAW_NONE with a drive: voltage limit [V], > 0 */
     double *rec;              /**< n x PZ_BATCH_NCOL record rows */
     double *x_true;           /**< n x 4 true states (with an observer), or NULL */
     double Ts;                /**< control period [s] */

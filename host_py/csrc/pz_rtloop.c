@@ -25,10 +25,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "pz/pz_csmc.h"
-#include "pz/pz_icsmc.h"
-#include "pz/pz_ivsc.h"
-#include "pz/pz_lqr.h"
+#include "pz/pz_laws.h"
 
 #define PZ_RT_WAIT_SLICE 0.01 /* longest single poll: bounds the reaction to a stop request */
 
@@ -76,7 +73,7 @@ void pz_rtloop_config_default(pz_rtloop_config_t *cfg)
     cfg->fd = -1;
     cfg->clock = PZ_RTLOOP_LOCKSTEP;
     cfg->Ts = 1e-4;
-    cfg->ctrl_kind = PZ_RTLOOP_CTRL_NONE;
+    cfg->ctrl_kind = PZ_LAW_NONE;
     cfg->read_timeout = 1.0;
     cfg->first_read_timeout = 1.0;
     cfg->write_timeout = 1.0;
@@ -106,15 +103,15 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
     }
     if (cfg->fd < 0 || (cfg->clock != PZ_RTLOOP_LOCKSTEP && cfg->clock != PZ_RTLOOP_REALTIME) ||
         !pz_rt_positive(cfg->Ts) || cfg->n_steps == 0u || cfg->ref == NULL ||
-        cfg->obs == NULL || cfg->ctrl_kind < PZ_RTLOOP_CTRL_NONE ||
-        cfg->ctrl_kind > PZ_RTLOOP_CTRL_ICSMC_FF ||
-        (cfg->ctrl_kind != PZ_RTLOOP_CTRL_NONE && cfg->ctrl == NULL) ||
+        cfg->obs == NULL || cfg->ctrl_kind < PZ_LAW_NONE ||
+        (cfg->ctrl_kind != PZ_LAW_NONE &&
+         (cfg->ctrl == NULL || !pz_law_known((uint32_t)cfg->ctrl_kind))) ||
         !pz_rt_positive(cfg->read_timeout) || !pz_rt_positive(cfg->first_read_timeout) ||
         !pz_rt_positive(cfg->write_timeout) ||
         !pz_rt_positive(cfg->ramp_read_timeout) || !pz_rt_positive(cfg->tip_limit) ||
         !pz_rt_positive(cfg->charge_limit) || !pz_rt_positive(cfg->current_limit) ||
         (cfg->drive != NULL &&
-         (cfg->ctrl_kind != PZ_RTLOOP_CTRL_NONE || !pz_rt_positive(cfg->u_limit)))) {
+         (cfg->ctrl_kind != PZ_LAW_NONE || !pz_rt_positive(cfg->u_limit)))) {
         return PZ_FAULT_PARAM;
     }
     loop->cfg = *cfg;
@@ -477,35 +474,18 @@ static int pz_rt_check(pz_rtloop_t *L, const pz_rtloop_meas_t *m, uint32_t k)
     return 0;
 }
 
-/* The controller step for sample k (ICSMC_FF: r_f and its derivatives from row k of rd). */
+/* The law's step for sample k through the table (pz/pz_laws.h); an FF law gets row k of rd. */
 static uint32_t pz_rt_ctrl_step(const pz_rtloop_config_t *c, uint32_t k,
-                                const pz_icsmc_input_t *in, pz_icsmc_output_t *out)
+                                const pz_ctrl_input_t *in, pz_ctrl_output_t *out)
 {
-    switch (c->ctrl_kind) {
-    case PZ_RTLOOP_CTRL_ICSMC:
-        return pz_icsmc_step((pz_icsmc_t *)c->ctrl, in, out);
-    case PZ_RTLOOP_CTRL_ICSMC_FF: {
-        pz_icsmc_ff_input_t fin;
-        for (int i = 0; i < 4; ++i) fin.x[i] = in->x[i];
-        fin.r = in->r;
-        for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)0;
-        if (c->rd != NULL) {
-            const double *row = c->rd + 5u * (size_t)k;
-            fin.r = (pz_real)row[0];
-            for (int i = 0; i < 4; ++i) fin.rd[i] = (pz_real)row[1 + i];
-        }
-        return pz_icsmc_ff_step((pz_icsmc_ff_t *)c->ctrl, &fin, out);
+    pz_real ff[5];
+    const pz_real *row = NULL;
+    if (c->rd != NULL) {
+        const double *rf = c->rd + 5u * (size_t)k;
+        for (int i = 0; i < 5; ++i) ff[i] = (pz_real)rf[i];
+        row = ff;
     }
-    case PZ_RTLOOP_CTRL_CSMC:
-        return pz_csmc_step((pz_csmc_t *)c->ctrl, in, out);
-    case PZ_RTLOOP_CTRL_IVSC:
-        return pz_ivsc_step((pz_ivsc_t *)c->ctrl, in, out);
-    case PZ_RTLOOP_CTRL_LQR:
-        return pz_lqr_step((pz_lqr_t *)c->ctrl, in, out);
-    default:
-        memset(out, 0, sizeof *out);
-        return 0u;
-    }
+    return pz_law_step((uint32_t)c->ctrl_kind, c->ctrl, in, row, out);
 }
 
 /* Bring the amplifier to 0 V in ramp_steps periods (runner._ramp_to_zero). */
@@ -605,8 +585,8 @@ int pz_rtloop_run(pz_rtloop_t *loop)
     pz_rtloop_meas_t m;
     pz_observer_meas_t om;
     pz_observer_output_t est;
-    pz_icsmc_input_t in;
-    pz_icsmc_output_t out;
+    pz_ctrl_input_t in;
+    pz_ctrl_output_t out;
     pz_rtloop_sample_t s;
     memset(&s, 0, sizeof s);
 

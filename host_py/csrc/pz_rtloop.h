@@ -38,13 +38,13 @@
  * sample, with the reference at its time (its integral and hysteresis memory hold over the
  * gap). piezoctl.engines.runner's Python loop applies the same rule.
  *
- * Open-loop drive (PZ_RTLOOP_CTRL_NONE with cfg.drive): the host precomputes the drive
+ * Open-loop drive (PZ_LAW_NONE with cfg.drive): the host precomputes the drive
  * waveform for every sample (the numbers the batch engine of `piezoctl sim` plays) and the
  * loop sends drive[k] clipped to +-u_limit in double, exactly as piezoctl.open_loop.OpenLoop
  * clips it, in lockstep and in real time.
  *
- * Reference feedforward (PZ_RTLOOP_CTRL_ICSMC_FF): the C does not differentiate. The host
- * precomputes r_f and its first four derivatives for every sample (piezoctl.design.ffref:
+ * Reference feedforward (an FF law of pz/pz_laws.h, e.g. PZ_LAW_ICSMC_FF): the C does not
+ * differentiate. The host precomputes r_f and its first four derivatives for every sample (piezoctl.design.ffref:
  * the numbers `piezoctl sim` gives the controller) and hands the loop the table cfg.rd;
  * sample k (also the newest one after a real-time gap) reads row k. No allocation, no
  * Python, bounded time.
@@ -67,15 +67,9 @@ extern "C" {
 #define PZ_RTLOOP_LOCKSTEP 0
 #define PZ_RTLOOP_REALTIME 1
 
-/* Controller kinds (all share the ICSMC input/output structs) */
-#define PZ_RTLOOP_CTRL_NONE 0  /**< the open loop: u = drive[k] clipped to +-u_limit, or
-                                    u = 0 V without a drive; every diagnostic 0 */
-#define PZ_RTLOOP_CTRL_ICSMC 1 /**< ctrl is a pz_icsmc_t * */
-#define PZ_RTLOOP_CTRL_CSMC 2  /**< ctrl is a pz_csmc_t * */
-#define PZ_RTLOOP_CTRL_IVSC 3  /**< ctrl is a pz_ivsc_t * */
-#define PZ_RTLOOP_CTRL_LQR 4   /**< ctrl is a pz_lqr_t * */
-#define PZ_RTLOOP_CTRL_ICSMC_FF 5 /**< ctrl is a pz_icsmc_ff_t *, fed the feedforward
-                                       reference of pz_rtloop_config_t.rd */
+/* Controller kinds: cfg.ctrl_kind is a PZ_LAW_* id of the law table (pz/pz_laws.h);
+ * PZ_LAW_NONE (0) is the open loop: u = drive[k] clipped to +-u_limit, or u = 0 V without
+ * a drive; every diagnostic 0. An FF law is fed the feedforward reference of cfg.rd. */
 
 /* Exit codes (the same as piezoctl.engines.runner's) */
 #define PZ_RTLOOP_EXIT_OK 0
@@ -129,17 +123,17 @@ typedef struct {
     double Ts;                 /**< period [s], > 0 */
     uint32_t n_steps;          /**< samples to run, >= 1 */
     const double *ref;         /**< reference per sample, n_steps values [m] (logged) */
-    const double *rd;          /**< ICSMC_FF: n_steps x 5 values, row k = r_f and its
+    const double *rd;          /**< an FF law: n_steps x 5 values, row k = r_f and its
                                     derivatives 1..4 at k Ts [m/s^j] (the controller's r is
                                     r_f; the log keeps ref[k]), or NULL (ref[k], derivatives
                                     0: the static inverse); ignored by the other kinds */
-    const double *drive;       /**< PZ_RTLOOP_CTRL_NONE: the open-loop drive, n_steps values
+    const double *drive;       /**< PZ_LAW_NONE: the open-loop drive, n_steps values
                                     w(k Ts) [V] (piezoctl.engines.batch.drive_series); sample k
                                     (also the newest one after a real-time gap) sends
                                     drive[k] clipped to +-u_limit (logged u_unsat =
                                     drive[k]), or NULL: 0 V; must be NULL for other kinds */
     double u_limit;            /**< with a drive: voltage limit [V], > 0 */
-    int ctrl_kind;             /**< PZ_RTLOOP_CTRL_* */
+    int ctrl_kind;             /**< PZ_LAW_* (pz/pz_laws.h) */
     void *ctrl;                /**< initialised controller instance (NULL for NONE) */
     pz_observer_t *obs;        /**< initialised and reset observer */
     double read_timeout;       /**< link timeout per wait [s], > 0 */

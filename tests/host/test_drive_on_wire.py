@@ -113,7 +113,7 @@ def test_remote_stepper_with_a_drive_is_refused_up_front(tmp_path):
 
 
 def test_c_loop_rejects_a_drive_on_a_feedback_kind():
-    """pz_rtloop_init: a drive is only for PZ_RTLOOP_CTRL_NONE, with u_limit > 0."""
+    """pz_rtloop_init: a drive is only for PZ_LAW_NONE, with u_limit > 0."""
     from piezoctl.controller import backend
 
     b = backend("f64")
@@ -130,7 +130,7 @@ def test_c_loop_rejects_a_drive_on_a_feedback_kind():
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) == lib.PZ_OK
     cfg.u_limit = 0.0
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
-    cfg.u_limit, cfg.ctrl_kind, cfg.ctrl = 80.0, lib.PZ_RTLOOP_CTRL_LQR, ffi.cast("void *", obs)
+    cfg.u_limit, cfg.ctrl_kind, cfg.ctrl = 80.0, lib.pz_law_kind(b"lqr"), ffi.cast("void *", obs)
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
 
 

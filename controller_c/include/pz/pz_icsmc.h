@@ -127,6 +127,13 @@ pz_status_t pz_icsmc_step_fhat(pz_icsmc_t *inst, const pz_icsmc_input_t *in, pz_
 pz_status_t pz_icsmc_ff_init(pz_icsmc_ff_t *inst, const pz_icsmc_ff_params_t *params);
 
 /**
+ * @brief The checks of pz_icsmc_ff_init without an instance (NULL is invalid).
+ * @param params parameters
+ * @return PZ_OK or PZ_FAULT_PARAM
+ */
+pz_status_t pz_icsmc_ff_check_params(const pz_icsmc_ff_params_t *params);
+
+/**
  * @brief As pz_icsmc_reset (the feedforward has no memory).
  * @param inst initialised instance
  * @return as pz_icsmc_reset

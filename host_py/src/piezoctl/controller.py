@@ -30,6 +30,7 @@ from piezoctl.controller_presets import (
     preset_mrc,
     sliding_mode_fields,
 )
+from piezoctl.laws import LAWS, law
 
 __all__ = [
     "CONTROLLER_KINDS", "DESIGN_FIELDS", "FAULT_MASK", "MRC_MAX_ELEMENTS", "STATUS_BITS",
@@ -258,16 +259,13 @@ class Controller(Protocol):
 #: kind -> factory(path, Ts, precision, overrides) -> Controller
 ControllerFactory = Callable[[Path, float, str, Mapping[str, Any]], Controller]
 
-#: The controller kinds: ``[controller] kind`` -> ``"module:factory"`` (``factory`` may be
-#: dotted, ``Class.from_preset``), imported when a preset of that kind is loaded (no module
-#: registers anything by being imported).
+#: The controller kinds: ``[controller] kind`` -> ``"module:factory"``, read from the one
+#: registry :data:`piezoctl.laws.LAWS` (imported when a preset of that kind is loaded; no
+#: module registers anything by being imported).
 CONTROLLER_KINDS: dict[str, str] = {
-    "icsmc": "piezoctl.controller:Icsmc.from_preset",
-    "icsmc_ff": "piezoctl.controller_ff:IcsmcFf.from_preset",
-    "csmc": "piezoctl.baselines:Csmc.from_preset",
-    "ivsc": "piezoctl.baselines:Ivsc.from_preset",
-    "lqr": "piezoctl.baselines:Lqr.from_preset",
-    "open_loop": "piezoctl.open_loop:factory",
+    name: f"{entry.module}:{entry.controller}"
+          + ("" if entry.controller == "factory" else ".from_preset")
+    for name, entry in LAWS.items()
 }
 _EXTRA_KINDS: dict[str, ControllerFactory] = {}
 
@@ -300,13 +298,7 @@ def controller_factory(kind: str) -> ControllerFactory:
     """
     if kind in _EXTRA_KINDS:
         return _EXTRA_KINDS[kind]
-    import importlib
-
-    module, name = CONTROLLER_KINDS[kind].split(":")
-    factory: Any = importlib.import_module(module)
-    for part in name.split("."):
-        factory = getattr(factory, part)
-    return factory
+    return law(kind).factory
 
 
 def apply_overrides(params: Any, ov: Mapping[str, Any], has_integral: bool | None = None) -> Any:

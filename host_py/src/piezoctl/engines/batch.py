@@ -20,6 +20,7 @@ from piezoctl_emulator.cplant import c_params
 from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
 
 from piezoctl.controller import backend
+from piezoctl.laws import c_kind
 from piezoctl.logs.recorder import COLUMNS
 
 __all__ = ["ENGINES", "BatchRun", "device_noise", "disturbance_series", "drive_series",
@@ -28,21 +29,17 @@ __all__ = ["ENGINES", "BatchRun", "device_noise", "disturbance_series", "drive_s
 #: ``engine`` values of :func:`piezoctl.engines.sim.simulate` and the CLI.
 ENGINES = ("c", "python")
 
-_KINDS = {"icsmc": "PZ_BATCH_ICSMC", "csmc": "PZ_BATCH_CSMC", "ivsc": "PZ_BATCH_IVSC",
-          "lqr": "PZ_BATCH_LQR", "icsmc_ff": "PZ_BATCH_ICSMC_FF"}
+
+_OPEN_LOOP = 0  # PZ_LAW_NONE
 
 #: Steps per C call: a chunk is a few ms of C, so the log can be written as the run goes.
 CHUNK_STEPS = 5000
 
 
-def _batch_kind(ctrl: Any) -> str | None:
-    kind = getattr(ctrl, "_kind", None)
-    if kind in _KINDS:
-        return _KINDS[kind]
-    if type(ctrl).__name__ == "OpenLoop":
-        # u = 0 V or the drive waveform (precomputed, :func:`drive_series`); no C instance
-        return "PZ_BATCH_OPEN_LOOP"
-    return None
+def _batch_kind(ctrl: Any) -> int | None:
+    # the law's id in the C table (pz/pz_laws.h); PZ_LAW_NONE (0) for the open loop: u = 0 V
+    # or the drive waveform (precomputed, :func:`drive_series`), no C instance
+    return c_kind(ctrl, backend("f64").lib)
 
 
 def supported(ctrl: Any, obs: Any = None) -> bool:
@@ -59,7 +56,7 @@ def supported(ctrl: Any, obs: Any = None) -> bool:
     kind = _batch_kind(ctrl)
     if kind is None:
         return False
-    if obs is not None and kind != "PZ_BATCH_OPEN_LOOP" and obs.ffi is not ctrl.ffi:
+    if obs is not None and kind != _OPEN_LOOP and obs.ffi is not ctrl.ffi:
         return False
     return True
 
@@ -253,7 +250,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     kind = _batch_kind(ctrl)
     if kind is None or not supported(ctrl, obs):
         raise ValueError(f"the C loop cannot run {type(ctrl).__name__}; use engine='python'")
-    if kind == "PZ_BATCH_OPEN_LOOP":
+    if kind == _OPEN_LOOP:
         ffi, lib = backend(precision).ffi, backend(precision).lib
     else:
         ffi, lib = ctrl.ffi, ctrl.lib
@@ -274,8 +271,8 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     rec = np.zeros((n, int(lib.PZ_BATCH_NCOL)))
     x_true = np.zeros((n, 4)) if obs is not None else None
     b = ffi.new("pz_batch_t *")
-    b.kind = getattr(lib, kind)
-    b.ctrl = ctrl._inst if kind != "PZ_BATCH_OPEN_LOOP" else ffi.NULL
+    b.kind = kind
+    b.ctrl = ctrl._inst if kind != _OPEN_LOOP else ffi.NULL
     b.obs = obs._inst if obs is not None else ffi.NULL
     b.plant = plant
     keep = [ffi.from_buffer("double[]", r), ffi.from_buffer("double[]", f_m),
@@ -290,12 +287,12 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
     if x_true is not None:
         keep.append(ffi.from_buffer("double[]", x_true))
         b.x_true = keep[-1]
-    if kind == "PZ_BATCH_OPEN_LOOP":
+    if kind == _OPEN_LOOP:
         drive = drive_series(ctrl, n)
         if drive is not None:
             keep.append(ffi.from_buffer("double[]", drive))
             b.drive, b.u_limit = keep[-1], float(ctrl.params.u_limit)
-    if kind == "PZ_BATCH_ICSMC_FF":
+    if lib.pz_law_takes_ff(kind):
         # the feedforward reference the Python loop's IcsmcFf.step takes, k = 0..n-1
         rf = ctrl.feedforward_series(n)
         if rf is not None:

@@ -29,6 +29,7 @@ import numpy as np
 
 from piezoctl import signals
 from piezoctl.errors import PiezoctlError
+from piezoctl.laws import c_kind
 
 log = logging.getLogger("piezoctl.run")
 
@@ -42,8 +43,6 @@ _SAMPLE_DTYPE = np.dtype([
 #: Link timeout for sample 0 (a bench starting up; nothing has been commanded yet) [s].
 FIRST_SAMPLE_TIMEOUT = 1.0
 
-_CTRL_KINDS = {"icsmc": "ICSMC", "icsmc_ff": "ICSMC_FF", "csmc": "CSMC", "ivsc": "IVSC",
-               "lqr": "LQR"}
 _CHANNELS = ("tip_displacement", "charge", "current")
 _SCHED = {0: "SCHED_OTHER", 1: "SCHED_FIFO", 2: "SCHED_RR", 3: "SCHED_BATCH", 5: "SCHED_IDLE"}
 
@@ -69,7 +68,8 @@ class LoopOutcome:
 
 
 def controller_binding(ctrl: Any, lib: Any) -> tuple[int, Any]:
-    """(PZ_RTLOOP_CTRL_* kind, instance pointer) of a controller, or CLoopUnavailable.
+    """(PZ_LAW_* id of the C law table, instance pointer) of a controller, or
+    CLoopUnavailable.
 
     Parameters
     ----------
@@ -78,13 +78,13 @@ def controller_binding(ctrl: Any, lib: Any) -> tuple[int, Any]:
     lib : cffi library
         The C build it runs in.
     """
-    kind = getattr(ctrl, "_kind", None)
-    if kind in _CTRL_KINDS:
+    kind = c_kind(ctrl, lib)
+    if kind is not None and kind != lib.PZ_LAW_NONE:
         if getattr(ctrl, "lib", None) is not lib:
             raise CLoopUnavailable("controller and observer precisions differ")
-        return int(getattr(lib, f"PZ_RTLOOP_CTRL_{_CTRL_KINDS[kind]}")), ctrl._inst
-    if type(ctrl).__name__ == "OpenLoop":
-        return int(lib.PZ_RTLOOP_CTRL_NONE), None
+        return kind, ctrl._inst
+    if kind is not None:
+        return int(lib.PZ_LAW_NONE), None
     raise CLoopUnavailable(f"controller {type(ctrl).__name__} has no C step")
 
 
@@ -230,14 +230,14 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     rd_c = None  # kept alive (cffi owns it) until the loop has returned
     if feedforward is not None:
         ff = np.ascontiguousarray(feedforward, dtype=np.float64)
-        if kind != lib.PZ_RTLOOP_CTRL_ICSMC_FF or ff.shape != (n, 5):
+        if not lib.pz_law_takes_ff(kind) or ff.shape != (n, 5):
             raise ValueError(f"feedforward: a ({n}, 5) table for an icsmc_ff controller, "
                              f"got shape {ff.shape} for {type(ctrl).__name__}")
         rd_c = ffi.new("double[]", 5 * n)
         ffi.memmove(rd_c, ff.tobytes(), 8 * 5 * n)
         cfg.rd = rd_c
     drive_c = None  # the open-loop drive (kept alive like rd_c)
-    if kind == lib.PZ_RTLOOP_CTRL_NONE:
+    if kind == lib.PZ_LAW_NONE:
         from piezoctl.engines.batch import drive_series
 
         drive = drive_series(ctrl, n)
