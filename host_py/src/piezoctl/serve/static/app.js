@@ -224,7 +224,9 @@
     $("flags").innerHTML = "";
     for (const f of st.flags || []) { const s = document.createElement("span"); s.textContent = f; $("flags").appendChild(s); }
     const fe = $("fault");
-    if (st.fault) { fe.hidden = false; fe.textContent = "fault: " + st.fault; } else { fe.hidden = true; fe.textContent = ""; }
+    if (st.fault) { fe.hidden = false; fe.textContent = "fault: " + st.fault +
+      (st.ramped_to_0V === true ? " · output ramped to 0 V" : st.ramped_to_0V === false ?
+        " · could not ramp to 0 V: the amplifier's watchdog takes over" : ""); } else { fe.hidden = true; fe.textContent = ""; }
     if (st.state === "faulted" && trig.mode === "fault" && !trig.fired && st.t !== null) fire(st.t, "faulted");
     $("run-id").textContent = st.run ? "#" + st.run : "";
     const rows = [["samples", st.samples + " of " + st.planned], ["t", fmt(st.t) + " s"],
