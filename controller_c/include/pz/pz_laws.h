@@ -31,6 +31,7 @@
 #include "pz/pz_icsmc.h"
 #include "pz/pz_ivsc.h"
 #include "pz/pz_lqr.h"
+#include "pz/pz_pid.h"
 
 /* X(name, NAME, id, feed, fhat) */
 #define PZ_LAWS(X)                                                                          \
@@ -38,7 +39,8 @@
     X(csmc, CSMC, 2, STATE, OWN)                                                            \
     X(ivsc, IVSC, 3, STATE, OWN)                                                            \
     X(lqr, LQR, 4, STATE, OWN)                                                              \
-    X(icsmc_ff, ICSMC_FF, 5, FF, SHARED)
+    X(icsmc_ff, ICSMC_FF, 5, FF, SHARED)                                                    \
+    X(pid, PID, 6, STATE, OWN)
 
 #define PZ_LAW_NONE 0 /**< no law: the open loop (0 V, or the engine's drive) */
 

@@ -89,6 +89,7 @@ LAWS: dict[str, Law] = {
     "csmc": Law("piezoctl.baselines", "Csmc"),
     "ivsc": Law("piezoctl.baselines", "Ivsc"),
     "lqr": Law("piezoctl.baselines", "Lqr"),
+    "pid": Law("piezoctl.laws.pid", "Pid"),
     "open_loop": Law("piezoctl.open_loop", "factory"),
 }
 
