@@ -1,5 +1,5 @@
 /* Internal: what every controller step shares (one input and one output shape,
- * pz/pz_control.h), and the step skeleton of the integral controllers (ICSMC, IVSC, LQR). */
+ * pz/pz_control.h), and the step skeleton of the laws with an integral. */
 #ifndef PZ_STEP_COMMON_H
 #define PZ_STEP_COMMON_H
 

@@ -61,7 +61,7 @@ typedef struct {
     pz_real Ts;            /* sample time [s], > 0 */                                       \
     pz_real phi_l;         /* tip mode-shape value, y = phi_l x1 */
 
-/** Last members of an integral law's parameters (ICSMC, IVSC, LQR; the CSMC has no
+/** Last members of an integral law's parameters (a law without an integral has no
  *  antiwindup). */
 #define PZ_CTRL_IPARAMS_TAIL                                                                \
     pz_real u_limit;       /* output limit [V], 0 < u_limit <= PZ_U_ABS_MAX */              \
@@ -118,7 +118,7 @@ typedef struct {
  *   latched PZ_FAULT_PARAM / PZ_FAULT_STATE, PZ_FAULT_UNINIT (NULL or never initialised).
  * - `pz_status_t pz_<law>_check_params(const pz_<law>_params_t *params)`: check the
  *   parameters without an instance (NULL is invalid). Returns PZ_OK or PZ_FAULT_PARAM.
- * @param law the law's name: icsmc, csmc, ivsc, lqr
+ * @param law the law's name (an entry of PZ_LAWS, pz/pz_laws.h)
  */
 #define PZ_CTRL_API(law)                                                                    \
     typedef pz_ctrl_input_t pz_##law##_input_t;                                             \

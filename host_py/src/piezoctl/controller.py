@@ -237,7 +237,7 @@ class MrcEstimator:
 
 
 class Controller(Protocol):
-    """What the loop runners need of a controller (ICSMC, CSMC, IVSC, LQR, ...)."""
+    """What the loop runners need of a controller (any kind of :data:`piezoctl.laws.LAWS`)."""
 
     params: Any  # has .u_limit [V] and .Ts [s]
 

@@ -201,9 +201,9 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     consumer_delay
         Test hook: called between drains (a slow consumer).
     feedforward : numpy.ndarray, shape (len(ref), 5), optional
-        The feedforward ICSMC (``icsmc_ff``): r_f and its derivatives 1..4 per sample
-        (:meth:`piezoctl.controller_ff.IcsmcFf.feedforward_series`); None: r and
-        derivatives 0 (the static inverse). Not allowed for the other kinds.
+        For an FF law of the table (``pz_law_takes_ff``): r_f and its derivatives 1..4 per
+        sample (the controller's ``feedforward_series``); None: r and derivatives 0 (the
+        static inverse). Not allowed for the other kinds.
     """
     fd = transport_fd(transport)
     lib, ffi = obs.lib, obs.ffi
@@ -231,7 +231,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     if feedforward is not None:
         ff = np.ascontiguousarray(feedforward, dtype=np.float64)
         if not lib.pz_law_takes_ff(kind) or ff.shape != (n, 5):
-            raise ValueError(f"feedforward: a ({n}, 5) table for an icsmc_ff controller, "
+            raise ValueError(f"feedforward: a ({n}, 5) table for a feedforward law, "
                              f"got shape {ff.shape} for {type(ctrl).__name__}")
         rd_c = ffi.new("double[]", 5 * n)
         ffi.memmove(rd_c, ff.tobytes(), 8 * 5 * n)
