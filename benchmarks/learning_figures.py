@@ -16,7 +16,8 @@ import json
 import sys
 import time
 
-from piezoctl.engines.learning_twin import learning_params, mismatched_plant, run_learning
+from piezoctl.engines.learning_twin import loop_response, mismatched_plant, run_learning
+from piezoctl.laws.learning import harmonics_for
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.devices import DeviceConfig
 
@@ -52,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         world = mismatched_plant(exp, mis) if mis else None
         fb = exp.with_overrides({"experiment.controller": FEEDBACK})
         fb_world = mismatched_plant(fb, mis) if mis else None
-        _, P = learning_params(exp, a.observer)  # the design model's loop
+        lr = exp.learning  # the design model's loop, once per case
+        P = loop_response(exp, a.observer, harmonics_for(lr["filter"], lr["n"] / exp.rate_hz,
+                                                          lr["n"]))
         row = {"n": exp.learning["n"]}
         for label, e, w, learn in (("feedback", fb, fb_world, False),
                                    ("feedforward", exp, world, False),

@@ -13,13 +13,19 @@
  *   icsmc_mrc  pz_icsmc_step (ICSMC + its MRC)
  *   wave       wave_next (step)
  *   recorder   recorder_sample (12 of 14 channels, every sample)
- *   base       the loop with an empty call (subtracted by the script) */
+ *   icsmc_ff   pz_icsmc_ff_step (ICSMC + MRC + the reference feedforward, issue 21)
+ *   ilc_h10    pz_ilc_step, 10 harmonics, a 1000-sample period (one period: its update
+ *              included once); ilc_h64 the same with 64 harmonics (PZ_ILC_HARM_MAX)
+ *   base       the loop with an empty call (subtracted by the script)
+ * and "MAX name ticks" for the ilc parts: the dearest sample (the period's end). */
+#include <math.h>
 #include <stdint.h>
 
 #include "benchio.h"
 #include "board/board.h"
 #include "board/frontend.h"
 #include "params_gen.h"
+#include "pz/pz_ilc.h"
 #include "pz/pz_protocol.h"
 #include "recorder.h"
 #include "semihosting.h"
@@ -64,9 +70,45 @@ static fe_sample_t sample(uint32_t k)
 static fe_sample_t seq[PZ_BENCH_N];
 static float recv[REC_NCH];
 
-enum { P_ISR, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_BASE, P_N };
+enum { P_ISR, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64, P_BASE, P_N };
 static const char *const names[P_N] = {"isr", "frontend", "observer", "icsmc_mrc", "wave",
-                                       "recorder", "base"};
+                                       "recorder", "icsmc_ff", "ilc_h10", "ilc_h64", "base"};
+
+/* the learning: a 1000-sample period (10 Hz at 10 kHz), its cos / sin table */
+#define BENCH_ILC_N 1000u
+static float ilc_cs[PZ_ILC_TABLE(BENCH_ILC_N)];
+static pz_ilc_t ilc;
+static pz_icsmc_ff_t ff_ctl;
+
+static void ilc_setup(uint32_t harmonics)
+{
+    static pz_ilc_params_t p;
+    for (uint32_t k = 0; k < BENCH_ILC_N; ++k) {
+        const float w = 6.28318530718f * (float)k / (float)BENCH_ILC_N;
+        ilc_cs[k] = cosf(w);
+        ilc_cs[BENCH_ILC_N + k] = sinf(w);
+    }
+    for (uint32_t h = 0; h <= harmonics; ++h) {
+        p.l_re[h] = 0.5f;
+        p.l_im[h] = h ? 0.1f : 0.0f;
+        p.q[h] = 1.0f;
+    }
+    p.limit = 1e-5f;
+    p.grow = 2.0f;
+    p.n = BENCH_ILC_N;
+    p.harmonics = harmonics;
+    p.periods = 0u;
+    (void)pz_ilc_init(&ilc, &p, ilc_cs);
+}
+
+static void ff_setup(void)
+{
+    /* the paper plant's nominal model (config/plants/paper_strong.toml) */
+    const pz_icsmc_ff_params_t fp = {pz_default_params,
+                                     {4.6056e-4f, 1.0e-3f, 24.52f, -1240.67f, 4.0597e6f,
+                                      -433.04f, 76.092f, 3090.0f}};
+    (void)pz_icsmc_ff_init(&ff_ctl, &fp);
+}
 
 __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s, uint32_t k)
 {
@@ -98,6 +140,21 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
     case P_WAVE:
         recv[0] = wave_next();
         break;
+    case P_FF: {
+        const float rd = 1e-5f * (float)(k & 15u);
+        pz_icsmc_ff_input_t in = {{s->tip * 8.0f, 1e-4f, s->charge, s->current}, 1e-5f,
+                                  {rd, -rd, rd, -rd}};
+        pz_icsmc_ff_output_t out;
+        (void)pz_icsmc_ff_step(&ff_ctl, &in, &out);
+        break;
+    }
+    case P_ILC10:
+    case P_ILC64: {
+        pz_real c;
+        (void)pz_ilc_step(&ilc, s->tip * 1e-3f, 0u, &c);
+        recv[2] = c;
+        break;
+    }
     case P_REC:
         recv[1] = s->tip;
         recorder_sample(recv);
@@ -125,14 +182,19 @@ int main(void)
         (void)servo_param(PZ_PARAM_SERVO_COMMAND, 1, &v); /* arm */
         wave_trigger();
         recorder_trigger();
-        uint32_t total = 0;
+        if (p == P_ILC10 || p == P_ILC64) ilc_setup(p == P_ILC10 ? 10u : PZ_ILC_HARM_MAX);
+        if (p == P_FF) ff_setup();
+        uint32_t total = 0, worst = 0;
         for (uint32_t k = 0; k < PZ_BENCH_N; ++k) {
             const uint32_t t0 = board_counter_read();
             part(p, &seq[k], k);
-            total += board_counter_read() - t0;
+            const uint32_t dt = board_counter_read() - t0;
+            total += dt;
+            if (dt > worst) worst = dt;
         }
         const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
         pz_bench_line("PART", names[p], rep, 3u);
+        if (p == P_ILC10 || p == P_ILC64) pz_bench_line("MAX", names[p], &worst, 1u);
     }
     pz_bench_puts("END 0\n");
     sh_exit(0);

@@ -27,7 +27,7 @@ pz_status_t pz_ilc_check_params(const pz_ilc_params_t *p)
 
 static void pz_ilc_clear_error(pz_ilc_t *inst)
 {
-    for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
+    for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
         inst->ea[h] = (pz_real)0;
         inst->eb[h] = (pz_real)0;
     }
@@ -65,7 +65,12 @@ pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, const pz_real 
         inst->p.l_re[h] = inst->p.l_im[h] = inst->p.q[h] = (pz_real)0;
     }
     inst->cs = cs;
+    inst->inv_n = (pz_real)1 / (pz_real)p->n;
+    inst->two_n = (pz_real)2 / (pz_real)p->n;
     inst->status = PZ_OK;
+    for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
+        inst->ea[h] = inst->eb[h] = (pz_real)0;
+    }
     pz_ilc_clear(inst);
     return PZ_OK;
 }
@@ -152,10 +157,11 @@ static void pz_ilc_period_end(pz_ilc_t *inst)
         peak > p->grow * inst->best)
         inst->frozen |= PZ_ILC_FROZEN_GROWTH;
     if (inst->frozen == 0u) {
-        const pz_real two_n = (pz_real)2 / (pz_real)p->n, lim = p->limit;
-        for (uint32_t h = 0; h <= p->harmonics; ++h) {
-            const pz_real sa = h == 0u ? inst->ea[0] / (pz_real)p->n : inst->ea[h] * two_n;
-            const pz_real sb = h == 0u ? (pz_real)0 : inst->eb[h] * two_n;
+        const pz_real two_n = inst->two_n, lim = p->limit;
+        inst->a[0] = pz_clip(p->q[0] * (inst->a[0] + p->l_re[0] * (inst->ea[0] * inst->inv_n)),
+                             lim);
+        for (uint32_t h = 1u; h <= p->harmonics; ++h) {
+            const pz_real sa = inst->ea[h] * two_n, sb = inst->eb[h] * two_n;
             const pz_real a = p->q[h] * (inst->a[h] + p->l_re[h] * sa + p->l_im[h] * sb);
             const pz_real b = p->q[h] * (inst->b[h] - p->l_im[h] * sa + p->l_re[h] * sb);
             inst->a[h] = pz_clip(a, lim);

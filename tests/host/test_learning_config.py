@@ -20,7 +20,7 @@ def test_the_shipped_scan_experiments_learn_over_a_1000_sample_period():
         assert exp.plant == "paper_strong" and exp.reference.kind == kind
         lr = exp.learning
         assert (lr["kind"], lr["n"], lr["periods"], lr["gain"], lr["lead"]) == \
-            ("ilc", 1000, 20, 0.5, 0)
+            ("ilc", 1000, 20, 0.25, 0)
         assert harmonics_for(lr["filter"], 0.1, lr["n"]) == 10
 
 

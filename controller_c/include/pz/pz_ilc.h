@@ -60,6 +60,7 @@ typedef struct {
 typedef struct {
     pz_ilc_params_t p;
     const pz_real *cs; /**< caller's table: cos at cs[k], sin at cs[n + k] */
+    pz_real inv_n, two_n; /**< 1 / n, 2 / n */
     pz_real a[PZ_ILC_HARM_MAX + 1u]; /**< the table's cosine coefficients a_0..a_H [m] */
     pz_real b[PZ_ILC_HARM_MAX + 1u]; /**< sine coefficients (b_0 = 0) [m] */
     pz_real ea[PZ_ILC_HARM_MAX + 1u]; /**< this period's error sums, cosine */

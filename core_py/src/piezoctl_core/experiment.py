@@ -354,8 +354,8 @@ def read_learning(root: Table, path: str | Path, reference: Reference,
     -------
     dict or None
         None without a table or with ``kind = "none"``; else ``kind, gain, lead, filter
-        [Hz], inverse, periods, freeze, limit [m], table (a path or None), n`` (samples per
-        period).
+        [Hz], inverse, robust, periods, freeze, limit [m], table (a path or None), n``
+        (samples per period).
 
     Raises
     ------
@@ -389,6 +389,7 @@ def read_learning(root: Table, path: str | Path, reference: Reference,
         raise t.error("lead", f"must be < the period's {n} samples, got {lead}")
     filt = t.number("filter", rate / 20.0, positive=True, maximum=rate / 2.0)
     inverse = t.boolean("inverse", True)
+    robust = t.number("robust", 0.1, nonnegative=True, maximum=0.5)
     periods = t.integer("periods", 20, minimum=0)
     freeze = t.number("freeze", 2.0, nonnegative=True)
     if 0.0 < freeze < 1.0:
@@ -398,7 +399,7 @@ def read_learning(root: Table, path: str | Path, reference: Reference,
     if table is not None and not Path(table).is_absolute():
         table = str(Path(path).parent / table) if (Path(path).parent / table).exists() else table
     return {"kind": kind, "gain": gain, "lead": lead, "filter": filt, "inverse": inverse,
-            "periods": periods,
+            "robust": robust, "periods": periods,
             "freeze": freeze, "limit": limit, "table": table, "n": n}
 
 

@@ -191,10 +191,11 @@ PLANT_FILE_SCHEMA: dict[str, Any] = {
 
 #: An experiment's ``[learning]`` table (issue 21, docs/learning.md): ``kind = "none"`` (the
 #: default) takes no other key; ``kind = "ilc"`` the learning gain, phase lead [samples],
-#: Q-filter bandwidth [Hz], whether the learning filter inverts the model, learning periods,
-#: growth ratio that freezes, table limit [m] and a saved table to start from.
+#: Q-filter bandwidth [Hz], whether the learning filter inverts the model, the relative plant
+#: box it must also converge on, learning periods, growth ratio that freezes, table limit [m]
+#: and a saved table to start from.
 LEARNING_SCHEMA = ByKind("kind", {
     "none": {"kind": None},
-    "ilc": dict.fromkeys(("kind", "gain", "lead", "filter", "inverse", "periods", "freeze",
-                          "limit", "table")),
+    "ilc": dict.fromkeys(("kind", "gain", "lead", "filter", "inverse", "robust", "periods",
+                          "freeze", "limit", "table")),
 }, default="none")

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from piezoctl.engines.servo_reference import simulate_servo
-from piezoctl.laws.learning import Ilc, IlcParams, convergence, harmonics_for
+from piezoctl.laws.learning import Ilc, IlcParams, convergence, harmonics_for, robust_filter
 
 __all__ = ["LearningRun", "learning_params", "loop_response", "mismatched_plant",
            "run_learning", "tracking_figures", "warm_periods"]
@@ -103,9 +103,12 @@ def loop_response(exp: Any, observer: str, harmonics: int, *, devices: Any = Non
     return (np.fft.rfft(ys[1] - ys[0]) / applied)[:harmonics + 1]
 
 
-def learning_params(exp: Any, observer: str, P_model: np.ndarray | None = None
+def learning_params(exp: Any, observer: str, P_model: np.ndarray | None = None,
+                    P_corners: list[np.ndarray] | None = None
                     ) -> tuple[IlcParams, np.ndarray | None]:
-    """The experiment's learning with its filter made from the model's loop.
+    """The experiment's learning with its filter made from the model's loop: with
+    ``[learning] robust = r`` > 0 (default 0.1) the filter must also converge on the
+    plants +-r off the model (:func:`piezoctl.laws.learning.robust_filter`).
 
     Parameters
     ----------
@@ -116,6 +119,8 @@ def learning_params(exp: Any, observer: str, P_model: np.ndarray | None = None
     P_model : ndarray, optional
         The model's loop (measured once, e.g. for several runs); None: measured here when
         ``[learning] inverse = true``.
+    P_corners : list of ndarray, optional
+        The corner plants' loops (default measured here when ``robust`` > 0).
 
     Returns
     -------
@@ -124,9 +129,19 @@ def learning_params(exp: Any, observer: str, P_model: np.ndarray | None = None
     """
     lr = exp.learning
     H = harmonics_for(lr["filter"], lr["n"] / exp.rate_hz, lr["n"])
-    if P_model is None and lr.get("inverse", True):
+    if not lr.get("inverse", True):
+        return IlcParams.from_experiment(exp, None), None
+    if P_model is None:
         P_model = loop_response(exp, observer, H)
-    return IlcParams.from_experiment(exp, P_model), P_model
+    rob = lr.get("robust", 0.1)
+    if rob <= 0:
+        return IlcParams.from_experiment(exp, P_model), P_model
+    if P_corners is None:
+        P_corners = [loop_response(mismatched_plant(exp, s), observer, H) for s in (rob, -rob)]
+    L, Q = robust_filter(P_model, P_corners, lr["gain"])
+    base = IlcParams.from_experiment(exp, P_model)
+    return dataclasses.replace(base, L=tuple(complex(v) for v in L),
+                               Q=tuple(float(v) for v in Q)), P_model
 
 
 def mismatched_plant(exp: Any, scale: float) -> Any:

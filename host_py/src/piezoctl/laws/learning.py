@@ -22,7 +22,7 @@ import numpy as np
 from piezoctl.errors import PiezoctlError
 
 __all__ = ["TABLE_FILE", "Ilc", "IlcParams", "LearningError", "convergence", "harmonics_for",
-           "learning_filter", "load_table", "save_table"]
+           "learning_filter", "load_table", "robust_filter", "save_table"]
 
 #: The learned table's file name in a run folder.
 TABLE_FILE = "learning_table.csv"
@@ -75,6 +75,49 @@ def learning_filter(P_model: np.ndarray | None, gain: float, lead: int, n: int,
         L = L / np.asarray(P_model[:harmonics + 1])
     L[0] = L[0].real
     return L
+
+
+def robust_filter(P_model: np.ndarray, P_corners: list[np.ndarray], gain: float,
+                  margin: float = 0.9) -> tuple[np.ndarray, np.ndarray]:
+    """A learning filter that converges on the model and on every corner plant.
+
+    Per harmonic h, L_h = g e^{j phi} / P^_h with g in (0, gain] and phi in [-80, 80] deg
+    chosen to minimise the worst |1 - L_h P_h| over the model and the corners; a harmonic
+    where that worst value is not below ``margin`` is not learned (Q_h = 0).
+
+    Parameters
+    ----------
+    P_model : ndarray, complex
+        The design model's loop at the harmonics 0..H.
+    P_corners : list of ndarray
+        The loops of the plants the learning must also converge on (e.g. +-10 %).
+    gain : float
+        The largest learning gain.
+    margin : float, optional
+        The worst contraction accepted per period.
+
+    Returns
+    -------
+    (L, Q)
+        complex L_h, real Q_h (1 or 0).
+    """
+    P0 = np.asarray(P_model, dtype=complex)
+    allP = np.array([P0, *[np.asarray(c, dtype=complex)[:len(P0)] for c in P_corners]])
+    g = np.linspace(gain / 20, gain, 20)[:, None]
+    phi = np.radians(np.linspace(-80, 80, 33))[None, :]
+    cand = (g * np.exp(1j * phi)).ravel()  # L_h P^_h
+    L = np.zeros(len(P0), dtype=complex)
+    Q = np.zeros(len(P0))
+    for h in range(len(P0)):
+        ratio = allP[:, h] / P0[h]  # P_c / P^
+        worst = np.max(np.abs(1 - cand[:, None] * ratio[None, :]), axis=1)
+        if h == 0:  # DC: real L only
+            worst = np.where(np.abs(cand.imag) > 1e-12, np.inf, worst)
+        i = int(np.argmin(worst))
+        if worst[i] < margin:
+            L[h], Q[h] = cand[i] / P0[h], 1.0
+    L[0] = L[0].real
+    return L, Q
 
 
 def convergence(P: np.ndarray, L: np.ndarray, Q: np.ndarray) -> np.ndarray:
