@@ -12,6 +12,9 @@
 #   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
 #   make hil-servo        the loop ON the target in QEMU, the emulator as its analog front end:
 #                         runs/hil_servo/{log.csv,metrics.json,plot.png,compare.json}
+#   make hil-daq          the host C loop (piezoctl run) <-> the DAQ firmware in QEMU <-> the
+#                         emulator's front-end bridge: runs/hil_daq/{log.csv,metrics.json,
+#                         plot.png,compare.json} (deterministic; vs the in-process run)
 #   make qemu-servo       the same servo in QEMU for `piezoctl target info/run --port
 #                         socket://127.0.0.1:4321` by hand (prints the port; Ctrl-C ends it)
 #   make bench            benchmarks (ratios against a baseline in the same run)
@@ -36,7 +39,8 @@ STAMP := $(VENV)/.stamp-installed
 
 BOARD ?= mps2-an386
 
-.PHONY: all install run test controller-arm firmware flash hil-qemu hil-servo qemu-servo bench lint \
+.PHONY: all install run test controller-arm firmware flash hil-qemu hil-servo hil-daq qemu-servo \
+        bench lint \
         clean fuzz
 all: test
 
@@ -73,6 +77,9 @@ hil-qemu: $(STAMP)
 
 hil-servo: $(STAMP)
 	$(MAKE) -C controller_c/firmware hil-servo PYTHON=$(abspath $(PY))
+
+hil-daq: $(STAMP)
+	$(MAKE) -C controller_c/firmware hil-daq PYTHON=$(abspath $(PY))
 
 qemu-servo: $(STAMP)
 	$(MAKE) -C controller_c/firmware qemu-servo PYTHON=$(abspath $(PY))

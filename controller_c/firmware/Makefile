@@ -13,6 +13,8 @@
 #                               emulated plant, vs the host controller (tests/firmware)
 #   make hil-servo              the loop on the target in QEMU, the emulator bridge as its
 #                               analog front end (tools/hil_servo.py): ../../runs/hil_servo
+#   make hil-daq                the host C loop <-> the DAQ image in QEMU <-> the emulator
+#                               bridge (tools/hil_daq.py): ../../runs/hil_daq
 #   make flash BOARD=stm32f407  program the real board (pyocd, or FLASHER=openocd)
 #   make clean
 #
@@ -51,6 +53,9 @@
 #   DAQ_DAC_BITS   DAC bits of the DAQ image (default: 16 on mps2-an386, the bridge's wire
 #                  limit; 18 with FRONTEND=spi)
 #   DAQ_WAIT_MS    DAQ image on mps2-an386: dead-peer bound per command (default 10000)
+#   PROFILE        FRONTEND=spi: the first power-on profile, checked against the front end
+#                  by tools/board_profile.py (a refused one stops the build) and compiled in
+#                  as the boot limits (default: ../../config/board/first_power_on.toml)
 #   FLASHER        pyocd | openocd                                (default: pyocd)
 #   V              1 = print the full commands
 #
@@ -81,6 +86,12 @@ FLASHER ?= pyocd
 BOARD_ROW_mps2-an386 := mps2 mps2_an386 32 524288 16
 BOARD_ROW_stm32f407 := stm32f4 stm32f407 82 24576 12
 FRONTEND ?= internal
+ifeq ($(filter internal spi,$(FRONTEND)),)
+  $(error FRONTEND must be internal or spi (spi: BOARD=stm32f407 only), got '$(FRONTEND)')
+endif
+ifeq ($(BOARD)-$(FRONTEND),mps2-an386-spi)
+  $(error FRONTEND=spi is the STM32F407 board kit: use BOARD=stm32f407)
+endif
 ifeq ($(BOARD)-$(FRONTEND),stm32f407-spi)
   BOARD_ROW_stm32f407 := stm32f4 stm32f407 82 24576 16
 endif
@@ -105,12 +116,15 @@ endif
 CC := $(PREFIX)gcc
 SIZE := $(PREFIX)size
 OBJDUMP := $(PREFIX)objdump
-BUILD ?= build/$(BOARD)
+BUILD ?= build/$(BOARD)$(if $(filter spi,$(FRONTEND)),-spi)
 CTRL := ..
 
 ARCH_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
 WARN := -Wall -Wextra -Werror -Wshadow -Wconversion -Wno-sign-conversion
+# DAC bits of the servo / co-processor images: 18 with the SPI front end (AD5781-class)
+FE_DAC_BITS ?= $(if $(filter stm32f407-spi,$(BOARD)-$(FRONTEND)),18,12)
 DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) -DREC_WORDS=$(REC_WORDS)u -DFE_ADC_BITS=$(FE_BITS)u \
+        -DFE_DAC_BITS=$(FE_DAC_BITS)u $(if $(PROFILE_H),-DPZ_HAVE_PROFILE=1) \
         $(if $(WATCHDOG_MS),-DPZ_WATCHDOG_MS=$(WATCHDOG_MS)u) \
         $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u)
 CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
@@ -133,6 +147,8 @@ FW_OBJS := $(call obj,$(FW_SRCS))
 ST_OBJS := $(call obj,$(ST_SRCS))
 SB_OBJS := $(call obj,$(SB_SRCS))
 PARAMS := $(BUILD)/params_gen.h
+PROFILE ?= ../../config/board/first_power_on.toml
+PROFILE_H := $(if $(filter spi,$(FRONTEND)),$(BUILD)/profile_gen.h)
 HDRS := $(wildcard $(CTRL)/include/pz/*.h) $(wildcard $(CTRL)/src/*.h) $(wildcard *.h board/*.h)
 FW_OBJS_DIRS := $(BUILD)/obj/board
 
@@ -155,7 +171,7 @@ DAQ_WRAP := -Wl,--wrap=servo_fe_complete,--wrap=servo_fe_tick_missed
 ST_ELF := $(BUILD)/piezoctl_selftest.elf
 SB_ELF := $(BUILD)/piezoctl_servobench.elf
 
-.PHONY: all size clean qemu qemu-servo qemu-selftest flash hil-qemu hil-servo FORCE
+.PHONY: all size clean qemu qemu-servo qemu-selftest flash hil-qemu hil-servo hil-daq FORCE
 all: $(FW_ELF) $(ST_ELF) $(SB_ELF) $(DAQ_ELF) $(DAQB_ELF) size
 
 # Regenerated on every make (tools/gen_params.py rewrites it only when it changes), so a
@@ -166,6 +182,11 @@ $(PARAMS): FORCE
 	    --observer $(OBSERVER) --rate-hz $(RATE_HZ) -o $(BUILD)/params.json
 	$(Q)$(PYTHON) tools/gen_params.py --params $(BUILD)/params.json --rate-hz $(RATE_HZ) -o $@
 
+# FRONTEND=spi: the first power-on profile, checked on every make (rewritten on change)
+$(BUILD)/profile_gen.h: FORCE
+	@mkdir -p $(dir $@)
+	$(Q)$(PYTHON) tools/board_profile.py $(PROFILE) --header $@
+
 # the control-rate code is compiled for speed (HOT_OPT comes after OPT, so it wins)
 HOT_OBJS := $(addprefix $(BUILD)/obj/ctrl/src/,$(HOT_FILES))
 $(HOT_OBJS): CFLAGS += $(HOT_OPT)
@@ -174,15 +195,15 @@ $(BUILD)/obj/ctrl/%.o: $(CTRL)/%.c $(HDRS)
 	@mkdir -p $(dir $@)
 	@printf "  CC      %s\n" $<
 	$(Q)$(CC) $(CFLAGS) -I$(CTRL)/src -c $< -o $@
-$(BUILD)/obj/%.o: %.c $(HDRS) $(PARAMS)
+$(BUILD)/obj/%.o: %.c $(HDRS) $(PARAMS) $(PROFILE_H)
 	@mkdir -p $(dir $@)
 	@printf "  CC      %s\n" $<
 	$(Q)$(CC) $(CFLAGS) -c $< -o $@
 
-$(BUILD)/daq/%.o: %.c $(HDRS) $(PARAMS)
+$(BUILD)/daq/%.o: %.c $(HDRS) $(PARAMS) $(PROFILE_H)
 	@mkdir -p $(dir $@)
 	@printf "  CC      %s (daq)\n" $<
-	$(Q)$(CC) $(CFLAGS) $(DAQ_DEFS) -c $< -o $@
+	$(Q)$(CC) $(filter-out -DFE_DAC_BITS=%,$(CFLAGS)) $(DAQ_DEFS) -c $< -o $@
 $(DAQ_ELF): $(DAQ_OBJS) $(CTRL_OBJS) $(LDSCRIPT) sections_cm4.ld
 	@printf "  LD      %s\n" $@
 	$(Q)$(CC) $(LDFLAGS) $(DAQ_WRAP) -Wl,-Map=$(@:.elf=.map) $(filter %.o,$^) $(LDLIBS) -o $@
@@ -238,6 +259,16 @@ hil-servo:
 	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py \
 	    $(abspath ../../config/experiments/paper_step_disturbance.toml) \
 	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT)
+
+# The host loop against the DAQ role: deterministic (the bridge is the sample clock and
+# waits for each DAC code, the DAQ for each command): a repeat gives the same log.csv.
+# Fails (exit 1) on a missed sample or over HIL_DAQ_LIMIT seconds of wall time.
+HIL_DAQ_LIMIT ?= 1800
+HIL_DAQ_OUT ?= $(abspath ../../runs/hil_daq)
+HIL_DAQ_EXPERIMENT ?= $(abspath ../../config/experiments/paper_step_disturbance.toml)
+hil-daq:
+	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_daq.py $(HIL_DAQ_EXPERIMENT) \
+	    --out $(HIL_DAQ_OUT) --time-limit $(HIL_DAQ_LIMIT)
 
 flash: $(FW_ELF)
 ifeq ($(BOARD),mps2-an386)

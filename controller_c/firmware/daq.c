@@ -23,6 +23,8 @@ static float applied_prev;           /* volts over the period that ended at this
 static uint16_t fault_seq;
 static uint32_t sensor_bad;
 static daq_counters_t cnt;
+static float slew_step = 3.0e38f;   /* |du| per period at most (daq_set_limits) */
+static float current_limit = 3.0e38f; /* |current| above it: 0 V, Fault SENSOR_RANGE */
 
 /* Samples from the ISR to the main loop, which encodes and frames them (CRC-16 + COBS:
  * ~760 instructions, two thirds of the per-sample work, kept out of the interrupt). One
@@ -83,13 +85,23 @@ static void write_dac(float volts, uint32_t status)
     written = 1u;
 }
 
-static void trip(uint32_t ms) /* interrupt context or masked */
+static void trip_code(uint32_t code, uint32_t detail) /* interrupt context or masked */
 {
     tripped = 1u;
     cnt.trips = cnt.trips + 1u;
-    fault_code_p = (uint32_t)PZ_ERR_WATCHDOG;
-    fault_detail_p = ms;
+    fault_code_p = code;
+    fault_detail_p = detail;
     fault_pending = 1u;
+}
+
+static void trip(uint32_t ms) { trip_code((uint32_t)PZ_ERR_WATCHDOG, ms); }
+
+void daq_set_limits(float slew_v_per_s, float current_a)
+{
+    board_irq_disable();
+    slew_step = slew_v_per_s > 0.0f ? slew_v_per_s / (float)rate : 3.0e38f;
+    current_limit = current_a > 0.0f ? current_a : 3.0e38f;
+    board_irq_enable();
 }
 
 /* A new tick: close the previous period, open this one. Interrupt context. */
@@ -134,6 +146,10 @@ void daq_fe_complete(const fe_sample_t *s)
     cnt.samples = cnt.samples + 1u;
     sensor_bad = !(in_fs(s->tip, FE_TIP_FS) && in_fs(s->charge, FE_CHARGE_FS) &&
                    in_fs(s->current, FE_CURRENT_FS));
+    if (!in_fs(s->current, current_limit)) { /* the current limit: 0 V at once */
+        if (!tripped) trip_code((uint32_t)PZ_ERR_SENSOR_RANGE, 4u);
+        if (!written) write_dac(0.0f, PZ_STATUS_SENSOR_RANGE);
+    }
     send_measurement(s->tip, s->charge, s->current);
 }
 
@@ -150,7 +166,9 @@ void daq_fe_tick_missed(void)
 static float limited(float v, float lim)
 {
     uint32_t st = 0u;
-    const float u = servo_clamp_output(v, lim, &st);
+    float u = servo_clamp_output(v, lim, &st);
+    if (u > held + slew_step) u = held + slew_step; /* the slew limit (first power-on) */
+    if (u < held - slew_step) u = held - slew_step;
     const float d = (float)((int32_t)fe_volts_to_dac(u) - FE_DAC_MID) * FE_DAC_LSB;
     if (d > lim) return u - FE_DAC_LSB;
     if (d < -lim) return u + FE_DAC_LSB;

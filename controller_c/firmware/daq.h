@@ -11,7 +11,8 @@
  *     queued; the main loop (daq_poll) encodes and frames it (the codec stays out of the
  *     interrupt);
  *   - VoltageCommand seq k (main loop): clamped to VOLTAGE_LIMIT (the DAC's rounding
- *     included), written to the DAC for period k; exactly one DAC write per period;
+ *     included) and to the slew limit, written to the DAC for period k; exactly one DAC
+ *     write per period; a current above the current limit trips to 0 V;
  *   - a command is IN TIME when it arrives before the next tick. A late command (any seq
  *     other than the open period's, or a second one for it) is not applied: counted
  *     (DAQ_LATE_COMMANDS) and answered with Fault STALE_SEQ (detail expected << 16 |
@@ -80,6 +81,10 @@ void daq_heartbeat(void);
 /** @brief Main loop: send the queued Measurements (and a Fault of the ISR), the dead-peer
  *  bound where the front end waits. @return 1 if it did something */
 int daq_poll(void);
+/** @brief First power-on limits (config/board/first_power_on.toml): each command moves the
+ *  DAC by at most slew_v_per_s / rate per period; a current sample above current_a trips
+ *  to 0 V with Fault SENSOR_RANGE (detail 4). 0 = no limit. */
+void daq_set_limits(float slew_v_per_s, float current_a);
 /** @brief Heartbeat state: 1 idle, 2 running, 3 tripped. */
 uint32_t daq_node_state(void);
 /** @brief The counters (read-only view). */

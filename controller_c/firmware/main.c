@@ -38,6 +38,9 @@
 #include "pz/pz_icsmc.h"
 #include "pz/pz_observer.h"
 #include "pz/pz_protocol.h"
+#ifdef PZ_HAVE_PROFILE
+#include "profile_gen.h" /* the board's first power-on limits (tools/board_profile.py) */
+#endif
 #include "servo.h"
 #include "wave.h"
 
@@ -69,7 +72,11 @@ static uint16_t last_seq;
 static uint16_t fault_seq;
 static volatile uint32_t wd_ms = PZ_WATCHDOG_MS;
 static volatile uint32_t wd_periods = (PZ_WATCHDOG_MS * PZ_RATE_HZ + 999u) / 1000u;
+#ifdef PZ_HAVE_PROFILE
+volatile float fw_u_lim = PZ_PROFILE_VOLTAGE_LIMIT;
+#else
 volatile float fw_u_lim = 80.0f;
+#endif
 static volatile uint32_t latched_fault; /* controller or observer rejected params at init */
 
 static void send_fault_isr(uint8_t code, uint16_t status, uint32_t detail)
@@ -380,6 +387,19 @@ int main(void)
     servo_init(PZ_RATE_HZ);
 #ifdef PZ_ROLE_DAQ
     daq_init(PZ_RATE_HZ);
+#endif
+#ifdef PZ_HAVE_PROFILE
+    { /* first power-on: the servo's current plausibility limit and ramp, the watchdog */
+        float v = PZ_PROFILE_CURRENT_LIMIT;
+        (void)servo_param(PZ_PARAM_LIMIT_CURRENT, 1, &v);
+        v = PZ_PROFILE_SLEW_V_PER_S;
+        (void)servo_param(PZ_PARAM_SERVO_RAMP_V_PER_S, 1, &v);
+        v = (float)PZ_PROFILE_WATCHDOG_MS;
+        (void)param(PZ_PARAM_WATCHDOG_MS, 1, &v);
+#ifdef PZ_ROLE_DAQ
+        daq_set_limits(PZ_PROFILE_SLEW_V_PER_S, PZ_PROFILE_CURRENT_LIMIT);
+#endif
+    }
 #endif
     staged_ctl = pz_default_params;
     staged_obs = pz_default_observer_params;

@@ -161,3 +161,15 @@ def test_waiting_front_end_dead_peer_bound(harness) -> None:
     pv = of(out, "PV")
     assert pv[0][1] == "0"  # CLOCK_MODE lockstep
     assert pv[1][1] == "1"
+
+
+def test_first_power_on_slew_and_current_limits(harness) -> None:
+    # 1000 V/s at 10 kHz: 0.1 V per period at most; 20 uA current limit
+    out = harness("limits 1000 20e-6\ntick\ncmd 0 5.0\ntick\ncmd 1 5.0\ntick\ncmd 2 -5.0\n"
+                  "tickc 25e-6\npoll\ntickc 1e-6\ncmd 4 0.05\n")
+    dac = [float(d[0]) for d in of(out, "DAC")]
+    assert dac[:3] == [q(0.1), q(q(0.1) + 0.1), q(q(q(0.1) + 0.1) - 0.1)]
+    assert dac[3] == 0.0 and int(of(out, "DAC")[3][2]) == 0x8000  # over the current limit
+    faults = of(out, "FAULT")
+    assert [(int(f[1]), int(f[3])) for f in faults] == [(6, 4)]  # SENSOR_RANGE, current
+    assert dac[4:] == [0.0]  # tick 4: tripped, 0 V at the tick; its command clears the trip

@@ -4,7 +4,12 @@
 
 #include <stdint.h>
 
+#ifdef PZ_HOST_MOCK /* the host build of a board driver: registers are a test's memory */
+volatile uint32_t *pz_mock_reg(uint32_t addr);
+#define PZ_REG32(addr) (*pz_mock_reg((uint32_t)(addr)))
+#else
 #define PZ_REG32(addr) (*(volatile uint32_t *)(uintptr_t)(addr))
+#endif
 
 #define SYST_CSR PZ_REG32(0xE000E010u)   /* bit0 ENABLE, bit1 TICKINT, bit2 CLKSOURCE */
 #define SYST_RVR PZ_REG32(0xE000E014u)

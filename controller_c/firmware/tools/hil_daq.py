@@ -17,8 +17,9 @@ Writes ``OUT/{log.csv,metrics.json,plot.png}`` (the host's, from ``piezoctl run`
 ``OUT/bridge.csv`` (k, DAC code, status, volts, F_m, true tip per sample) and
 ``OUT/compare.json``: peak |u|, the largest deviation |r - y| after the disturbance and
 the 10-90 % rise time of the reference step, for this run and for the same experiment
-through ``piezoctl run --transport inproc`` (the emulator in-process, no quantisation),
-with their relative differences, and the DAQ's own counters (DAQ_SAMPLES,
+through ``piezoctl run --transport inproc`` (the emulator in-process, ideal devices:
+``inproc``; and with its sensors quantised to this front end's LSBs: ``inproc_adc``),
+with the relative differences, and the DAQ's own counters (DAQ_SAMPLES,
 DAQ_LATE_COMMANDS) read over the link after the run.
 
 Fails (exit 1, one line on stderr) on a missed sample (the bridge's command timeout, a
@@ -50,6 +51,10 @@ import fwrun  # noqa: E402
 #: ADC and DAC of the DAQ image on mps2-an386 (Makefile: FE_BITS 16, DAQ_DAC_BITS 16).
 ADC_BITS = 16
 DAC_BITS = 16
+#: The front end's full scales (board/frontend.h FE_*_FS): its LSBs at ADC_BITS are the
+#: resolutions of the quantised in-process run.
+FULL_SCALES = {"sensor_resolution_m": 25.6e-6, "charge_resolution_c": 10.24e-6,
+               "current_resolution_a": 102.4e-6}
 #: Columns of log.csv that hold wall-clock time (not part of the bit-identical claim).
 WALL_COLUMNS = ("t_wall", "latency")
 #: Exit codes of a completed ``piezoctl run`` (the verdict on the law's log: ok, unstable,
@@ -172,7 +177,8 @@ def experiment_file(src: Path, duration: float | None, tmp: Path) -> Path:
     return dst
 
 
-def run_qemu(elf: Path, exp_file: Path, n: int, out: Path, time_limit: float) -> dict:
+def run_qemu(elf: Path, exp_file: Path, n: int, out: Path, time_limit: float,
+             dac_bits: int = DAC_BITS) -> dict:
     """One hil-daq run; returns what it saw (raises RuntimeError with one line on failure)."""
     out.mkdir(parents=True, exist_ok=True)
     trace = out / "bridge.csv"
@@ -180,7 +186,7 @@ def run_qemu(elf: Path, exp_file: Path, n: int, out: Path, time_limit: float) ->
         bridge = subprocess.Popen(
             [sys.executable, "-m", "piezoctl_emulator.frontend_bridge", str(exp_file),
              "--connect", f"127.0.0.1:{q.fe_port}", "--timeout", "60",
-             "--adc-bits", str(ADC_BITS), "--dac-bits", str(DAC_BITS),
+             "--adc-bits", str(ADC_BITS), "--dac-bits", str(dac_bits),
              "--max-samples", str(n), "--trace", str(trace)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **fwrun.popen_kwargs())
         q.bridge = bridge
@@ -210,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--elf", default=None, help="a built piezoctl_daq.elf (default: build one)")
     ap.add_argument("--time-limit", type=float, default=1800.0)
     ap.add_argument("--no-compare", action="store_true", help="skip the in-process run")
+    ap.add_argument("--dac-bits", type=int, default=DAC_BITS,
+                    help="the DAC bits of --elf (make DAQ_DAC_BITS=, default 16)")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
 
@@ -229,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"hil-daq: {exp.name}, {n} samples at {exp.rate_hz:g} Hz: host C loop <-> "
           f"{elf.name} (QEMU mps2-an386, -icount shift=0) <-> front-end bridge", flush=True)
     try:
-        seen = run_qemu(elf, exp_file, n, out, a.time_limit)
+        seen = run_qemu(elf, exp_file, n, out, a.time_limit, a.dac_bits)
         log = read_log(out / "log.csv")
         rows = len(log["t"])
         ks = [round(t * exp.rate_hz) for t in log["t"]]
@@ -252,23 +260,33 @@ def main(argv: list[str] | None = None) -> int:
         float(dist.get("t0", math.inf)) < exp.duration else None
     cmp: dict = {"samples": n, "rate_hz": exp.rate_hz, "wall_s": wall, "daq": daq,
                  "host_exit": seen["host_exit"],
-                 "adc_bits": ADC_BITS, "dac_bits": DAC_BITS,
+                 "adc_bits": ADC_BITS, "dac_bits": a.dac_bits,
                  "qemu": figures(log, step_t0, step_amp, dist_t0)}
     if not a.no_compare:
-        ip = tmp / "inproc"
-        res = subprocess.run([*piezoctl_cmd(), "run", str(exp_file), "--transport", "inproc",
-                              "--out", str(ip), "--quiet"], capture_output=True, text=True)
-        if res.returncode not in VERDICT_EXITS:
-            print(f"hil-daq: error: in-process run exit {res.returncode}: "
-                  f"{res.stderr.strip()[-300:]}", file=sys.stderr)
-            return 1
-        cmp["inproc_exit"] = res.returncode
-        cmp["inproc"] = figures(read_log(ip / "log.csv"), step_t0, step_amp, dist_t0)
-        cmp["rel_diff"] = {k: abs(cmp["qemu"][k] - v) / abs(v) if v else math.nan
-                           for k, v in cmp["inproc"].items()}
+        # the paper's in-process run (ideal devices), and the same with the sensors quantised
+        # to this front end's LSBs (the ADC's share of the difference, stated)
+        qbench = tmp / "bench_adc.toml"
+        qbench.write_text("[bench]\n" + "".join(
+            f"{k} = {fs / 2 ** (ADC_BITS - 1)!r}\n" for k, fs in FULL_SCALES.items()))
+        for key, extra in (("inproc", []), ("inproc_adc", ["--bench", str(qbench)])):
+            ip = tmp / key
+            res = subprocess.run([*piezoctl_cmd(), "run", str(exp_file), "--transport",
+                                  "inproc", "--out", str(ip), "--quiet", *extra],
+                                 capture_output=True, text=True)
+            if res.returncode not in VERDICT_EXITS:
+                print(f"hil-daq: error: in-process run exit {res.returncode}: "
+                      f"{res.stderr.strip()[-300:]}", file=sys.stderr)
+                return 1
+            cmp[f"{key}_exit"] = res.returncode
+            cmp[key] = figures(read_log(ip / "log.csv"), step_t0, step_amp, dist_t0)
+            cmp[f"rel_diff_{key}" if key != "inproc" else "rel_diff"] = {
+                k: abs(cmp["qemu"][k] - v) / abs(v) if v else math.nan
+                for k, v in cmp[key].items()}
+        cmp["inproc_adc_bench"] = {k: fs / 2 ** (ADC_BITS - 1) for k, fs in FULL_SCALES.items()}
         for k, v in cmp["qemu"].items():
             print(f"  {k}: QEMU {v:.6g}, inproc {cmp['inproc'][k]:.6g} "
-                  f"({cmp['rel_diff'][k]:.3%})")
+                  f"({cmp['rel_diff'][k]:.3%}); inproc with the {ADC_BITS}-bit sensor LSBs "
+                  f"{cmp['inproc_adc'][k]:.6g} ({cmp['rel_diff_inproc_adc'][k]:.3%})")
     (out / "compare.json").write_text(json.dumps(cmp, indent=2) + "\n")
     metrics = json.loads((out / "metrics.json").read_text())
     metrics["hil_daq"] = cmp

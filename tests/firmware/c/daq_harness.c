@@ -2,7 +2,7 @@
  * against a mock board, driven by a script on stdin; every frame the DAQ sends and every
  * DAC write is printed for tests/firmware/test_daq_host.py.
  *
- * Script lines:  tick | missed | cmd SEQ VOLTS | hb | poll | wait MS | set ID VALUE | get ID
+ * Script lines:  tick | tickc AMPS | limits SLEW_V_PER_S CURRENT_A | missed | cmd SEQ VOLTS | hb | poll | wait MS | set ID VALUE | get ID
  *                | lim VOLTS | count
  * Output lines:  DAC volts code status        (board_fe_write)
  *                MEAS seq tip charge current amp status
@@ -84,6 +84,11 @@ int main(void)
         if (!strcmp(op, "tick")) {
             const fe_sample_t s = {1e-6f, 2e-7f, 3e-6f};
             daq_fe_complete(&s);
+        } else if (!strcmp(op, "tickc")) { /* a sample with this current [A] */
+            const fe_sample_t s = {1e-6f, 2e-7f, (float)a};
+            daq_fe_complete(&s);
+        } else if (!strcmp(op, "limits")) {
+            daq_set_limits((float)a, (float)b);
         } else if (!strcmp(op, "missed")) {
             daq_fe_tick_missed();
         } else if (!strcmp(op, "cmd")) {
