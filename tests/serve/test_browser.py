@@ -66,7 +66,9 @@ def _until(cond, timeout: float = 30.0, what: str = ""):
 
 
 def _text(d, el_id: str) -> str:
-    return d.find_element("id", el_id).text
+    """The element's text as shown (one script call: the page may rebuild it meanwhile)."""
+    return d.execute_script("const e = document.getElementById(arguments[0]);"
+                            "return e ? e.innerText.trim() : null", el_id)
 
 
 def test_page_scope_params_start_stop(browser, tmp_path):
@@ -104,8 +106,9 @@ def test_page_scope_params_start_stop(browser, tmp_path):
         _until(lambda: _text(d, "state-word").startswith("stopped"), 30, "stopped")
         assert _text(d, "state-word") == ("stopped: stopped by the controlling client, "
                                           "output ramped to 0 V")
-        rows = {r.find_elements("tag name", "td")[0].text: r.find_elements("tag name", "td")[1].text
-                for r in d.find_elements("css selector", "#metric-table tr")}
+        rows = d.execute_script("const o = {}; for (const r of document.querySelectorAll("
+                                "'#metric-table tr')) o[r.cells[0].innerText] = "
+                                "r.cells[1].innerText; return o")
         assert rows["last command"] == "0 V"
         href = d.find_element("id", "download").get_attribute("href")
         assert href.endswith("/api/runs/1/log.parquet")
@@ -115,9 +118,12 @@ def test_page_scope_params_start_stop(browser, tmp_path):
         r = pq.read_table(run / "log.parquet").column("r").to_numpy()
         assert 2.9e-6 < np.max(np.abs(r)) <= 3e-6  # the loop's reference is the one set
         first_state_ms = d.execute_script("return pz.firstStateMs")
-    (tmp_path / "browser.json").write_text(json.dumps({"latency_s": lat,
+        load_ms = d.execute_script("return performance.getEntriesByType('navigation')[0]"
+                                   ".loadEventEnd")
+    (tmp_path / "browser.json").write_text(json.dumps({"latency_s": lat, "load_ms": load_ms,
                                                        "first_state_ms": first_state_ms}))
-    print(f"page: first state after {first_state_ms:.0f} ms; flush-to-draw latency median "
+    print(f"page: loaded in {load_ms:.0f} ms, first state after {first_state_ms:.0f} ms; "
+          f"flush-to-draw latency median "
           f"{1e3 * float(np.median(lat)):.0f} ms, max {1e3 * max(lat):.0f} ms")
 
 

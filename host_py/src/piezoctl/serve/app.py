@@ -57,7 +57,7 @@ MAX_WS_MESSAGE = 1024
 RATE_PER_S = 20.0
 #: A viewer this many seconds behind is closed.
 STALL_S = 5.0
-#: The stream is pumped this often [s] (the 20 Hz view rate).
+#: The stream is pumped at least this often [s] (and at once when the loop hands a block).
 PUMP_S = 0.05
 #: Frames kept for ``/api/frames`` and a viewer that joins (about 30 s).
 KEEP_FRAMES = 600
@@ -157,10 +157,14 @@ class Server:
         sock = site._server.sockets[0] if site._server else None  # type: ignore[union-attr]
         if sock is not None:
             self.port = int(sock.getsockname()[1])
+        loop = asyncio.get_running_loop()
+        self._pushed = asyncio.Event()
+        self.session.feed.on_push = lambda: loop.call_soon_threadsafe(self._pushed.set)
         self._tasks.append(asyncio.create_task(self._pump()))
 
     async def close(self) -> None:
         """Close every viewer and stop listening."""
+        self.session.feed.on_push = None
         for t in self._tasks:
             t.cancel()
         for ws in list(self.viewers):
@@ -421,7 +425,12 @@ class Server:
     async def _pump(self) -> None:
         last_state_t = 0.0
         while True:
-            await asyncio.sleep(PUMP_S)
+            # a block from the loop wakes the pump at once; the state goes out every 0.25 s
+            try:
+                await asyncio.wait_for(self._pushed.wait(), PUMP_S)
+            except TimeoutError:
+                pass
+            self._pushed.clear()
             try:
                 frames = self.session.feed.pump()
             except Exception:  # noqa: BLE001 - the view must not die with one bad block

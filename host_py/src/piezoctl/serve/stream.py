@@ -125,6 +125,9 @@ class ScopeFeed:
         self._t_prev = math.nan
         self._sat_bit = 0
         self._lock = threading.Lock()  # pump vs reset only: push never takes it
+        #: called (loop thread) after a block is queued: wakes the server's pump; it must
+        #: not block (the server sets ``loop.call_soon_threadsafe(event.set)``)
+        self.on_push: Any = None
         try:
             from piezoctl.controller import STATUS_BITS
 
@@ -147,6 +150,12 @@ class ScopeFeed:
         # deque.append is atomic; maxlen drops the oldest (from the view, not the record)
         self._blocks.append((time.time(), block))
         self.pushed += 1
+        wake = self.on_push
+        if wake is not None:
+            try:
+                wake()
+            except RuntimeError:  # the server's event loop is closed: nobody to wake
+                self.on_push = None
 
     @property
     def missed(self) -> int:

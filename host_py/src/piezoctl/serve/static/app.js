@@ -104,7 +104,23 @@
   }
   function setView(v) {
     paused = true; showPause(); view = v;
-    for (const p of plots) p.setScale("x", {min: v[0], max: v[1]});
+    draw(v[0], v[1]);
+  }
+  function lowerBound(a, x) {      // first index with a[i] >= x (a sorted)
+    let lo = 0, hi = a.length;
+    while (lo < hi) { const mid = (lo + hi) >> 1; if (a[mid] < x) lo = mid + 1; else hi = mid; }
+    return lo;
+  }
+  // hand uPlot the points of [lo - w, hi + w] only (w = hi - lo): a frame costs what the
+  // window shows, not what the page keeps
+  function draw(lo, hi) {
+    if (hi <= lo) hi = lo + 1e-3;
+    const w = hi - lo, i0 = Math.max(0, lowerBound(data.t, lo - w) - 1),
+      i1 = Math.min(data.t.length, lowerBound(data.t, hi + w) + 1);
+    const sl = (a) => a.slice(i0, i1);
+    pos.setData([sl(data.t), sl(data.r), sl(data.y), sl(data.e)], false);
+    drive.setData([sl(data.t), sl(data.u), sl(data.Q), sl(data.Qdot)], false);
+    for (const p of plots) p.setScale("x", {min: lo, max: hi});
   }
   function showPause() { $("pause").textContent = paused ? "Resume" : "Pause"; }
   function follow() { paused = false; view = null; showPause(); dirty = true; }
@@ -120,7 +136,7 @@
     const c = (v[0] + v[1]) / 2, h = (v[1] - v[0]) / 4; setView([c - h, c + h]); };
   $("zoom-out").onclick = () => { const v = view || [pos.scales.x.min, pos.scales.x.max];
     const c = (v[0] + v[1]) / 2, h = (v[1] - v[0]); setView([c - h, c + h]); };
-  $("window").onchange = () => { dirty = true; };
+  $("window").onchange = () => { dirty = true; schedule(); };
 
   // --- trigger -------------------------------------------------------------------------
   function armTrigger() {
@@ -168,6 +184,15 @@
     pz.lastFlushed = f.flushed_at;
     checkTrigger(f);
     dirty = true;
+    schedule();
+  }
+  // a frame is drawn at the next animation frame after it came, at most every RENDER_MS
+  let scheduled = false, lastDraw = 0;
+  function schedule() {
+    if (scheduled) return;
+    scheduled = true;
+    const wait = Math.max(0, RENDER_MS * 0.8 - (performance.now() - lastDraw));
+    setTimeout(() => requestAnimationFrame(() => { scheduled = false; lastDraw = performance.now(); render(); }), wait);
   }
   function render() {
     if (!dirty || data.t.length === 0) return;
@@ -184,16 +209,14 @@
       const w = parseFloat($("window").value);
       lo = w > 0 ? tmax - w : data.t[0]; hi = tmax;
     }
-    pos.setData([data.t, data.r, data.y, data.e], false);
-    drive.setData([data.t, data.u, data.Q, data.Qdot], false);
-    for (const p of plots) p.setScale("x", {min: lo, max: hi === lo ? lo + 1e-3 : hi});
+    draw(lo, hi);
     pz.draws++;
     if (pz.lastFlushed) {          // sample handed over by the loop's recorder -> drawn
       pz.latency.push(Date.now() / 1000 - pz.lastFlushed);
       if (pz.latency.length > 400) pz.latency.shift();
     }
   }
-  setInterval(() => requestAnimationFrame(render), RENDER_MS);
+  setInterval(() => { if (dirty) schedule(); }, 250);   // a window or pause change
 
   let ws = null;
   function connectStream() {
