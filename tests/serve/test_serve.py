@@ -300,3 +300,30 @@ def test_api_doc_mentions_the_client():
     text = (ROOT / "docs" / "api.md").read_text()
     assert "piezoctl.client" in text and "serve_in_thread" in text
     assert sys.modules.get("piezoctl.client") is not None
+
+
+def test_saturated_is_the_loops_own_flag(tmp_path):
+    with serve_in_thread(EXP, tmp_path, overrides=["experiment.duration=0.3",
+                                                   "controller.u_limit=0.5"]) as srv:
+        c = connect(srv.url, srv.token)
+        c.start()
+        st = c.wait()
+        assert st["state"] == "completed" and "saturated" in st["flags"]
+        log = _log(tmp_path / "run001")
+        sat = int(np.count_nonzero(log["status"].astype(np.int64) & 0x100))
+        assert sat > 0 and st["saturated_samples"] == sat
+
+
+def test_missed_samples_and_gaps_are_counted_from_the_rows():
+    from piezoctl.serve.stream import ScopeFeed
+
+    feed = ScopeFeed(1e-3)
+    rows = np.zeros((100, len(COLUMNS)))
+    k = np.r_[0:40, 52:100]  # 12 samples without a row: one gap of 12 periods
+    rows = rows[:k.size]
+    rows[:, 0] = k * 1e-3
+    feed.push(rows[:50])
+    feed.push(rows[50:])
+    frames = feed.pump()
+    assert feed.missed == 12 and feed.longest_gap == 12 and feed.rows == 88
+    assert frames[-1]["samples"] == 88 and frames[-1]["missed"] == 12
