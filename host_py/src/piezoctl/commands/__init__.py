@@ -17,6 +17,7 @@ MODULES: dict[str, str] = {
     "target": "piezoctl.commands.target",
     "identify": "piezoctl.commands.identify",
     "frf": "piezoctl.commands.frf",
+    "learn": "piezoctl.commands.learn",
     "serve": "piezoctl.commands.serve",
 }
 COMMANDS: tuple[str, ...] = tuple(MODULES)
