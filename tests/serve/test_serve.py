@@ -247,6 +247,11 @@ def test_clients_that_disconnect_stall_or_flood_change_nothing_in_the_loop(tmp_p
                     b.set_params({"reference.amplitude": 1e-6})
                 except (ServerRefused, OSError):
                     pass
+            for _ in range(60):  # and of reads
+                try:
+                    b.state()
+                except (ServerRefused, OSError):
+                    pass
             time.sleep(0.05)
         for s in stalled:
             s.close()

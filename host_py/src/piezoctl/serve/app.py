@@ -16,10 +16,11 @@ Every request body is a small JSON object with known keys (at most
 :data:`MAX_BODY` bytes); every viewer message a small JSON object (``{"type": "ping"}``, at
 most :data:`MAX_WS_MESSAGE` bytes). Anything else is refused with a reason and logged (the
 server's ``run.log``), and so is a request without the token, a flood (more than
-:data:`RATE_PER_S` requests or viewer messages a second from one client: 429, or the
-WebSocket closed) and a viewer that stops reading (closed after :data:`STALL_S` seconds
-behind). None of this reaches the loop: it runs in its own thread and only appends its
-blocks to the stream (:mod:`piezoctl.serve.stream`).
+:data:`RATE_PER_S` requests, :data:`READ_RATE_PER_S` reads or :data:`RATE_PER_S` viewer
+messages a second from one client: 429, or the WebSocket closed) and a viewer that
+stops reading (closed after :data:`STALL_S` seconds behind). None of this reaches the
+loop: it runs in its own thread and only appends its blocks to the stream
+(:mod:`piezoctl.serve.stream`).
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ from piezoctl_core.config import ConfigError
 from piezoctl.errors import PiezoctlError
 from piezoctl.serve.session import BenchSession, Busy
 
-__all__ = ["LEASE_S", "MAX_BODY", "MAX_WS_MESSAGE", "RATE_PER_S", "STALL_S", "Server"]
+__all__ = ["LEASE_S", "MAX_BODY", "MAX_WS_MESSAGE", "RATE_PER_S", "READ_RATE_PER_S", "STALL_S",
+           "Server"]
 
 log = logging.getLogger("piezoctl.serve")
 
@@ -55,6 +57,8 @@ MAX_BODY = 4096
 MAX_WS_MESSAGE = 1024
 #: Requests (or viewer messages) a second one client may send.
 RATE_PER_S = 20.0
+#: Reads (``GET /api/...``) a second one client may send.
+READ_RATE_PER_S = 50.0
 #: A viewer this many seconds behind is closed.
 STALL_S = 5.0
 #: The stream is pumped at least this often [s] (and at once when the loop hands a block).
@@ -186,11 +190,13 @@ class Server:
             if self.public and request.path.startswith("/api/") and \
                     request.path != "/api/stream":
                 self._check_token(request)
-            if request.method == "POST":
-                b = self._bucket(request)
-                if not b.take():
-                    raise self._refuse(request, 429, f"more than {RATE_PER_S:g} requests a "
-                                       "second: slow down", "flood")
+            if request.path.startswith("/api/"):
+                post = request.method == "POST"
+                if not self._bucket(request, post).take():
+                    rate = RATE_PER_S if post else READ_RATE_PER_S
+                    raise self._refuse(request, 429, f"more than {rate:g} "
+                                       f"{'requests' if post else 'reads'} a second: slow "
+                                       "down", "flood")
             return await handler(request)
         except _Refused as exc:
             return web.json_response({"error": exc.reason, "code": exc.code},
@@ -202,7 +208,7 @@ class Server:
             return web.json_response({"error": f"body larger than {MAX_BODY} bytes",
                                       "code": "oversized"}, status=413)
 
-    def _bucket(self, request: web.Request) -> _Bucket:
+    def _bucket(self, request: web.Request, post: bool = True) -> _Bucket:
         """The rate bucket of a request: the lease holder's own, else one per address and
         kind (with or without a valid token), so a flood from the same machine does not
         slow the controlling client down."""
@@ -215,9 +221,10 @@ class Server:
             ok = auth.startswith("Bearer ") and hmac.compare_digest(auth[7:].encode(),
                                                                     self.token.encode())
             key = f"{'token' if ok else 'anon'}:{request.remote}"
+        key += ":post" if post else ":get"
         if key not in self._buckets and len(self._buckets) > 1000:
             self._buckets.clear()  # many addresses: start over rather than grow
-        return self._buckets.setdefault(key, _Bucket(RATE_PER_S))
+        return self._buckets.setdefault(key, _Bucket(RATE_PER_S if post else READ_RATE_PER_S))
 
     def _check_token(self, request: web.Request, given: str | None = None) -> None:
         if given is None:
@@ -437,10 +444,14 @@ class Server:
                 log.exception("stream pump")
                 continue
             rid = self.session.run_id
+            first_new = self.seq + 1
+            new: list[str] = []
             for f in frames:
                 self.seq += 1
                 f.update(type="frame", seq=self.seq, run=rid)
-                self.frames.append((self.seq, json.dumps(f, separators=(",", ":"))))
+                text = json.dumps(f, separators=(",", ":"))  # encoded once for every viewer
+                self.frames.append((self.seq, text))
+                new.append(text)
                 self.stats["frames"] += 1
             now = time.monotonic()
             state = None
@@ -456,8 +467,10 @@ class Server:
                 self._new.set()
             for ws in list(self.viewers):
                 q = ws._pz_queue
-                for _, text in [x for x in self.frames if x[0] > ws._pz_cursor]:
-                    q.append(text)
+                if ws._pz_cursor >= first_new - 1:  # up to date: this tick's frames
+                    q.extend(new)
+                else:  # joined: the history it has not seen, once
+                    q.extend(t for sq, t in self.frames if sq > ws._pz_cursor)
                 ws._pz_cursor = self.seq
                 if state is not None:
                     q.append(state)
