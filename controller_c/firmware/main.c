@@ -23,7 +23,9 @@
  *     FW_CTRL_<MEMBER>: a named member of a staged pz_icsmc_params_t, FW_PARAM_CTRL_COMMIT;
  *     FW_OBS_<MEMBER>: the same for pz_observer_params_t, FW_PARAM_OBS_COMMIT
  *     (fw_param_ids.h, generated from the headers; docs/firmware.md "Parameters").
- *   any other valid message -> Fault UNKNOWN_MSG (detail = msg id); a Fault is ignored. */
+ *   any other valid message -> Fault UNKNOWN_MSG (detail = msg id); a Fault is ignored.
+ * Built with PZ_ROLE_DAQ (piezoctl_daq.elf) the image is also the host loop's bench: daq.c
+ * takes VoltageCommand, the DAQ's parameters and the front end's samples (daq.h). */
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
