@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from _timing import best_of  # noqa: E402
-from piezoctl.controller import Icsmc, IcsmcParams  # noqa: E402
+from piezoctl.laws.controller import Icsmc, IcsmcParams  # noqa: E402
 
 from tests.reference.icsmc_reference import ReferenceICSMC  # noqa: E402
 

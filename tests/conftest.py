@@ -20,6 +20,6 @@ def repo_root() -> Path:
 
 @pytest.fixture(scope="session")
 def paper_params():
-    from piezoctl.controller import IcsmcParams
+    from piezoctl.laws.controller import IcsmcParams
 
     return IcsmcParams.from_toml("icsmc_paper", Ts=1e-4)

@@ -207,13 +207,13 @@ def test_firmware_defaults_from_the_host_render_the_same_header(tmp_path) -> Non
                     "-o", str(js)], check=True)
     subprocess.run([sys.executable, str(gen), "--params", str(js), "--rate-hz", "5000",
                     "-o", str(hdr)], check=True)
-    from piezoctl.controller import IcsmcParams
+    from piezoctl.laws.controller import IcsmcParams
     from piezoctl.observer import load_observer_design
 
     text = hdr.read_text()
     p = IcsmcParams.from_toml("icsmc_paper", Ts=1 / 5000)
     d = load_observer_design("paper_kalman", 1 / 5000)
-    assert "controller: icsmc_paper (piezoctl.controller.IcsmcParams)" in text
+    assert "controller: icsmc_paper (piezoctl.laws.controller.IcsmcParams)" in text
     assert f".Ts = (pz_real){p.Ts!r}," in text and f".lambda = (pz_real){p.lam!r}," in text
     assert "#define PZ_GEN_HAVE_OBSERVER 1" in text
     assert f"(pz_real){float(d.scaled()['l'][0][0])!r}" in text

@@ -7,7 +7,7 @@ import pkgutil
 
 import piezoctl
 import pytest
-from piezoctl import controller as ctl
+from piezoctl.laws import controller as ctl
 from piezoctl_core.config import config_dir
 
 

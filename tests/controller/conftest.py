@@ -4,7 +4,7 @@ the variants the safety properties run over."""
 from __future__ import annotations
 
 import pytest
-from piezoctl.baselines import Csmc, CsmcParams, Ivsc, IvscParams, Lqr, LqrParams
+from piezoctl.laws.baselines import Csmc, CsmcParams, Ivsc, IvscParams, Lqr, LqrParams
 
 TS = 1e-4
 

@@ -9,7 +9,13 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.baselines import (
+from piezoctl.design import (
+    PAPER_CSMC_POLES,
+    csmc_bounds,
+    csmc_manifold_coefficients,
+    lqr_design,
+)
+from piezoctl.laws.baselines import (
     Csmc,
     CsmcParams,
     Ivsc,
@@ -17,13 +23,7 @@ from piezoctl.baselines import (
     LqrParams,
     ivsc_equivalent_gains,
 )
-from piezoctl.controller import FAULT_MASK, STATUS_BITS, backend, load_controller
-from piezoctl.design import (
-    PAPER_CSMC_POLES,
-    csmc_bounds,
-    csmc_manifold_coefficients,
-    lqr_design,
-)
+from piezoctl.laws.controller import FAULT_MASK, STATUS_BITS, backend, load_controller
 from piezoctl_core.plant import PlantParams
 
 from tests.controller.laws import python_mrc

@@ -5,9 +5,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
-from piezoctl.baselines import LqrParams
-from piezoctl.controller import IcsmcParams, backend
 from piezoctl.cstruct import pack
+from piezoctl.laws.baselines import LqrParams
+from piezoctl.laws.controller import IcsmcParams, backend
 from piezoctl.observer import load_observer_design
 
 

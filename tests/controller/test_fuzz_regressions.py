@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 
 import pytest
-from piezoctl.baselines import CsmcParams, IvscParams, LqrParams
-from piezoctl.controller import IcsmcParams, MrcParams, backend
+from piezoctl.laws.baselines import CsmcParams, IvscParams, LqrParams
+from piezoctl.laws.controller import IcsmcParams, MrcParams, backend
 from piezoctl.observer import load_observer_design
 from piezoctl_core.protocol import Frame, ProtocolError, decode_message
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from piezoctl.controller import FAULT_MASK, STATUS_BITS
-from piezoctl.controller_ff import IcsmcFf, IcsmcFfParams
 from piezoctl.design.ffref import feedforward_reference
+from piezoctl.laws.controller import FAULT_MASK, STATUS_BITS
+from piezoctl.laws.icsmc_ff import IcsmcFf, IcsmcFfParams
 from piezoctl_core.experiment import Experiment, Reference
 
 from tests.controller.laws import EVERY_VARIANT, python_mrc, variant

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.controller import IcsmcParams, backend
+from piezoctl.laws.controller import IcsmcParams, backend
 
 TS = 1e-4
 SCALE = np.array([2e-4, 2e-2, 4e-6, 2e-4])  # closed-loop magnitudes (saturation, slips)

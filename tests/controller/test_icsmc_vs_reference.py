@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from piezoctl.controller import Icsmc
+from piezoctl.laws.controller import Icsmc
 
 from tests.controller.laws import EVERY_VARIANT, python_mrc, variant
 from tests.reference.icsmc_reference import ReferenceICSMC

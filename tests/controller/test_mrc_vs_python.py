@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.controller import MrcEstimator, MrcParams
+from piezoctl.laws.controller import MrcEstimator, MrcParams
 from piezoctl_emulator.hysteresis import MRCModel
 
 F32_EPS = 2.0**-24  # unit roundoff of IEEE single

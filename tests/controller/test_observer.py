@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from piezoctl.controller import backend, load_controller
+from piezoctl.laws.controller import backend, load_controller
 from piezoctl.observer import (
     Observer,
     ObserverConfig,

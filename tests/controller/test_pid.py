@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from piezoctl.controller import FAULT_MASK, STATUS_BITS, load_controller
 from piezoctl.laws import LAWS
+from piezoctl.laws.controller import FAULT_MASK, STATUS_BITS, load_controller
 from piezoctl.laws.pid import Pid, PidParams
 from piezoctl_core.config import ConfigError
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from piezoctl.controller import FAULT_MASK, STATUS_BITS, Icsmc, backend
+from piezoctl.laws.controller import FAULT_MASK, STATUS_BITS, Icsmc, backend
 
 ADVERSARIAL = [0.0, -0.0, 1e-300, -1e-300, 5e-324, 1e-45, 1e-30, 1e30, -1e30, 3.4e38, -3.4e38,
                1e300, -1e300, 1.7976931348623157e308, math.nan, math.inf, -math.inf]

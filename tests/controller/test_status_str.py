@@ -10,7 +10,7 @@ import shutil
 import subprocess
 
 import pytest
-from piezoctl.controller import STATUS_BITS, Icsmc, backend
+from piezoctl.laws.controller import STATUS_BITS, Icsmc, backend
 from piezoctl_core.errors import PiezoctlError
 from piezoctl_core.protocol import load_protocol
 

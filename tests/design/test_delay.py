@@ -15,9 +15,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from piezoctl.cli import build_parser, main
-from piezoctl.controller import controller_kind, load_controller
 from piezoctl.design.check import check_controller_design
 from piezoctl.engines.sim import simulate
+from piezoctl.laws.controller import controller_kind, load_controller
 from piezoctl.logs.verdict import sim_verdict
 from piezoctl.robust import closed_loop_matrix, controller_jacobian, equilibrium_state
 from piezoctl_core.experiment import Experiment

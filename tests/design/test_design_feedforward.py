@@ -11,8 +11,8 @@ import tomllib
 
 import pytest
 from piezoctl.cli import build_parser, main
-from piezoctl.controller import controller_kind
-from piezoctl.controller_ff import IcsmcFfParams
+from piezoctl.laws.controller import controller_kind
+from piezoctl.laws.icsmc_ff import IcsmcFfParams
 
 TS = 1e-4
 
@@ -66,7 +66,7 @@ def test_feedforward_wraps_the_same_feedback(tmp_path):
         assert a[table] == b[table], table
     p = IcsmcFfParams.from_toml(ff, TS)
     assert p.smooth_s == 0.005
-    from piezoctl.controller import IcsmcParams
+    from piezoctl.laws.controller import IcsmcParams
 
     assert _law(IcsmcParams.from_toml(fb, TS)) == _law(p.feedback())
 

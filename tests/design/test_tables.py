@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from piezoctl import design as d
 from piezoctl.commands.design import add_parser, parse_poles
-from piezoctl.controller import Icsmc, IcsmcParams
+from piezoctl.laws.controller import Icsmc, IcsmcParams
 from piezoctl_core.config import resolve_preset
 from piezoctl_core.plant import PlantParams
 

@@ -59,7 +59,7 @@ def selftest(build):
 
 
 def host_controller():
-    from piezoctl.controller import Icsmc, IcsmcParams
+    from piezoctl.laws.controller import Icsmc, IcsmcParams
 
     return Icsmc(IcsmcParams.from_toml("icsmc_paper", Ts=1.0 / RATE_HZ), precision="f32")
 

@@ -31,8 +31,8 @@ def test_generated_param_ids_up_to_date():
 
 
 def test_table_names_are_the_cffi_members():
-    from piezoctl.controller import backend
     from piezoctl.engines.remote import _member, firmware_params
+    from piezoctl.laws.controller import backend
 
     ffi = backend("f32").ffi
     for ctype, tab in firmware_params().items():
@@ -51,8 +51,8 @@ _missing = fwrun.tools_missing()
 @pytest.mark.skipif(bool(_missing) and not os.environ.get("PIEZOCTL_REQUIRE_ARM"),
                     reason=f"ARM toolchain / QEMU missing: {_missing}")
 def test_firmware_defaults_by_name_equal_host(tmp_path):
-    from piezoctl.controller import IcsmcParams, backend
     from piezoctl.engines.remote import FirmwareStepper, named_values
+    from piezoctl.laws.controller import IcsmcParams, backend
     from piezoctl.observer import load_observer_design
 
     assert not _missing

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import sys
 
-from piezoctl.baselines import CsmcParams, IvscParams, LqrParams
-from piezoctl.controller import IcsmcParams, backend
+from piezoctl.laws.baselines import CsmcParams, IvscParams, LqrParams
+from piezoctl.laws.controller import IcsmcParams, backend
 from piezoctl.observer import load_observer_design
 
 TS = 1e-4

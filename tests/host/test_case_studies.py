@@ -146,8 +146,8 @@ def test_fhat_on_the_strong_preset():
 
 
 def test_lqr_fig8_has_the_icsmc_peak_voltage():
-    from piezoctl.baselines import LqrParams
     from piezoctl.design import lqr_design
+    from piezoctl.laws.baselines import LqrParams
     from piezoctl_core.plant import PlantParams
 
     p = LqrParams.from_toml("lqr_fig8", 1e-4)

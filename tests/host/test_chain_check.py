@@ -117,8 +117,8 @@ def test_c_loop_with_devices_is_the_inproc_bench(tmp_path: Path) -> None:
     """The C loop with the realistic devices gives `piezoctl run --transport inproc
     --bench realistic` (lockstep, the README's command) to the bit: the commands, the tip
     readings and the estimates."""
-    from piezoctl.controller import load_controller
     from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
+    from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
     from piezoctl_core.experiment import Experiment
     from piezoctl_emulator.devices import DeviceConfig

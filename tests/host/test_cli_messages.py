@@ -85,7 +85,7 @@ def test_an_onset_after_the_end_of_the_run_is_refused(tmp_path, capsys, setting,
 
 
 def test_checked_plant_is_relative_to_the_controller_file(tmp_path, monkeypatch, capsys):
-    from piezoctl.controller import design_record
+    from piezoctl.laws.controller import design_record
 
     (tmp_path / "plants").mkdir()
     shutil.copy(CFG / "plants" / "paper.toml", tmp_path / "plants" / "mine.toml")

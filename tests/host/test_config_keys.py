@@ -54,7 +54,7 @@ def _load(kind: str, path: Path) -> None:
 
         check_overrides(Experiment.load(path), OVERRIDES)
     elif kind == "controllers":
-        from piezoctl.controller import load_controller
+        from piezoctl.laws.controller import load_controller
 
         load_controller(path, 1e-4)
     elif kind == "plants":
@@ -62,7 +62,7 @@ def _load(kind: str, path: Path) -> None:
 
         load_plant(path)
     elif kind == "hysteresis":
-        from piezoctl.controller import MrcParams
+        from piezoctl.laws.controller import MrcParams
         from piezoctl_core.plant import PlantParams
         from piezoctl_emulator.presets import load_hysteresis
 

@@ -114,7 +114,7 @@ def test_remote_stepper_with_a_drive_is_refused_up_front(tmp_path):
 
 def test_c_loop_rejects_a_drive_on_a_feedback_kind():
     """pz_rtloop_init: a drive is only for PZ_LAW_NONE, with u_limit > 0."""
-    from piezoctl.controller import backend
+    from piezoctl.laws.controller import backend
 
     b = backend("f64")
     ffi, lib = b.ffi, b.lib

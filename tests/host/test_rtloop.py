@@ -149,7 +149,7 @@ def test_realtime_gap_rule_same_in_both_loops_and_as_stated(tmp_path):
     on the newest sample. Both loops
     give the same log; an independent replay of the rule gives the logged estimates; the
     closed loop rides through 3-sample gaps every 97 samples and one of 300."""
-    from piezoctl.controller import load_controller
+    from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig

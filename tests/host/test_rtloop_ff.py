@@ -145,8 +145,8 @@ def test_realtime_gap_reads_the_table_at_the_newest_sample(tmp_path, paper_pole_
     the same log, and an independent replay of the rule (the C observer and controller
     through Python, the reference by piezoctl.design.ffref at k Ts) gives the logged
     estimate and command at every sample."""
-    from piezoctl.controller import load_controller
     from piezoctl.design.ffref import feedforward_reference
+    from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
@@ -188,9 +188,9 @@ def test_realtime_gap_reads_the_table_at_the_newest_sample(tmp_path, paper_pole_
 
 def test_feedforward_table_is_sims(ff_runs):
     """The table both loops read is the one `sim` steps the controller with."""
-    from piezoctl.controller import load_controller
     from piezoctl.design.ffref import feedforward_reference
     from piezoctl.engines.runner import feedforward_table
+    from piezoctl.laws.controller import load_controller
 
     exp = _exp(0.4)
     ctrl = load_controller(exp.controller, exp.Ts, exp.precision)

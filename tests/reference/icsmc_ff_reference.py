@@ -33,7 +33,7 @@ class ReferenceICSMCFF:
 
     @classmethod
     def from_params(cls, p) -> ReferenceICSMCFF:
-        """From a piezoctl.controller_ff.IcsmcFfParams (only its numbers are used)."""
+        """From a piezoctl.laws.icsmc_ff.IcsmcFfParams (only its numbers are used)."""
         return cls(ReferenceICSMC.from_params(p), p.model)
 
     def law(self, x, r, rd, z, fhat) -> tuple[float, float, float]:

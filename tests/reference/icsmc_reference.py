@@ -39,7 +39,7 @@ class ReferenceICSMC:
 
     @classmethod
     def from_params(cls, p) -> ReferenceICSMC:
-        """From a piezoctl.controller.IcsmcParams (only its numbers are used)."""
+        """From a piezoctl.laws.controller.IcsmcParams (only its numbers are used)."""
         return cls(
             Ts=p.Ts, phi_l=p.phi_l, C=np.array(p.c[:4]), c5=p.c[4], CB_bar=p.cb_bar,
             alpha_bar=np.array(p.alpha_bar), alpha_sup=np.array(p.alpha_sup),

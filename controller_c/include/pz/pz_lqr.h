@@ -5,7 +5,7 @@
  *   z = integral of (r - phi_l x1) dt                                   (as eq. 11)
  *   u = -(k1 x1 + k2 x2 + k3 x3 + k4 x4 + k5 z) [+ fhat(x3)]
  * The gains come from an LQR design on the nominal linear plant augmented with z (done on
- * the host, piezoctl.baselines.lqr_design); the C side only gets numbers. The hysteresis
+ * the host, piezoctl.laws.baselines.lqr_design); the C side only gets numbers. The hysteresis
  * feedforward fhat is off by default: the paper's LQR treats f(Q) as a disturbance.
  * Discretisation, anti-windup and faults as for the ICSMC (docs/decisions/003-discretisation-and-safety.md).
  * Input/output structs are the neutral ones of pz/pz_control.h; out->s is 0 (no sliding variable).

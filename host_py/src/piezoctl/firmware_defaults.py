@@ -4,7 +4,7 @@ generator: ``python -m piezoctl.firmware_defaults ... -o params.json``, then
 
 The host calls into the firmware's build this way round (the firmware's tools import
 ``piezoctl_core`` only): the controller through the one loader,
-:meth:`piezoctl.controller.IcsmcParams.from_toml`, and the observer designed for
+:meth:`piezoctl.laws.controller.IcsmcParams.from_toml`, and the observer designed for
 Ts = 1 / rate by :func:`piezoctl.observer.load_observer_design` (numpy + scipy) -- the same
 scaled matrices (``ObserverDesign.scaled()``) and MRC parameters the host's ``Observer``
 passes to cffi. Every number is the exact double the host uses (JSON keeps a float's
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 #: What the generator's header names as the controller's source.
-CONTROLLER_SOURCE = "piezoctl.controller.IcsmcParams"
+CONTROLLER_SOURCE = "piezoctl.laws.controller.IcsmcParams"
 
 
 def controller_params(controller: str, Ts: float) -> dict[str, Any]:
@@ -33,7 +33,7 @@ def controller_params(controller: str, Ts: float) -> dict[str, Any]:
     Ts : float
         Sample time [s].
     """
-    from piezoctl.controller import IcsmcParams
+    from piezoctl.laws.controller import IcsmcParams
 
     p = IcsmcParams.from_toml(controller, Ts=Ts)
     mrc = None

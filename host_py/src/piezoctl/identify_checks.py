@@ -53,7 +53,7 @@ def closed_loop_kind(run: dict[str, Any]) -> tuple[str, str] | None:
         return None
     from piezoctl_core.config import ConfigError
 
-    from piezoctl.controller import controller_kind
+    from piezoctl.laws.controller import controller_kind
 
     try:
         _, kind = controller_kind(name)

@@ -37,8 +37,8 @@ import scipy.signal as sig
 from piezoctl_core.config import Table, load_toml, resolve_preset
 from piezoctl_core.plant import PlantParams, linear_model
 
-from piezoctl.controller import MrcParams, backend
 from piezoctl.cstruct import pack
+from piezoctl.laws.controller import MrcParams, backend
 
 #: Measurement channels, in the order of ``pz_observer_meas_t.y`` and the mask bits.
 CHANNELS: tuple[str, str, str] = ("tip", "charge", "current")
@@ -457,7 +457,7 @@ class Observer:
         self._c_params = design.to_c(self.ffi)
         status = self.lib.pz_observer_init(self._inst, self._c_params)
         if status != self.lib.PZ_OK:
-            from piezoctl.controller import c_rejection
+            from piezoctl.laws.controller import c_rejection
 
             raise c_rejection(design, "the observer parameters", precision, status)
 

@@ -15,7 +15,7 @@ from typing import Any
 from piezoctl_core.config import Table, load_toml
 from piezoctl_core.waveform import Waveform
 
-from piezoctl.controller import U_ABS_MAX, StepOutput
+from piezoctl.laws.controller import U_ABS_MAX, StepOutput
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class OpenLoop:
 
 
 def factory(path: Path, Ts: float, precision: str, ov: Mapping[str, Any]) -> OpenLoop:
-    """The ``open_loop`` kind of :data:`piezoctl.controller.CONTROLLER_KINDS`.
+    """The ``open_loop`` kind of :data:`piezoctl.laws.controller.CONTROLLER_KINDS`.
 
     Parameters
     ----------

@@ -114,7 +114,7 @@ def check_controller(name_or_path: str | Path, Ts: float, precision: str = "f64"
         Naming the controller file (or the plant / hysteresis file it names) and the field;
         a C-side rejection names the controller file.
     """
-    from piezoctl.controller import load_controller
+    from piezoctl.laws.controller import load_controller
 
     try:
         path = resolve_preset("controllers", name_or_path)
@@ -212,7 +212,7 @@ def design_rate_warning(exp: Experiment) -> str | None:
     -------
     str or None
     """
-    from piezoctl.controller import design_record
+    from piezoctl.laws.controller import design_record
 
     try:
         rec = design_record(exp.controller)

@@ -29,7 +29,7 @@ from piezoctl_core.experiment import Experiment
 from scipy.linalg import expm
 from threadpoolctl import threadpool_limits
 
-from piezoctl.controller import Controller, load_controller
+from piezoctl.laws.controller import Controller, load_controller
 from piezoctl.logs.verdict import NOT_SETTLED, OK, SATURATED, UNSTABLE, Verdict, corner_verdict
 
 PARAMETERS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")

@@ -19,7 +19,7 @@ For every corner of the ±rel box (:func:`piezoctl.robust.box_corners`) of a pla
   the amplifier's output (bandwidth, slew rate, rails). A feedforward law (``icsmc_ff``)
   follows the run's reference as ``sim`` and ``run`` give it: the step smoothed over its
   ``[feedforward] smooth_s``, with the derivatives and the nominal inverse
-  (:meth:`piezoctl.controller_ff.IcsmcFf.set_reference`).
+  (:meth:`piezoctl.laws.icsmc_ff.IcsmcFf.set_reference`).
 
 Each corner gets one verdict (:data:`piezoctl.logs.verdict.PRECEDENCE`): unstable (a pole
 outside the unit circle), noisy (:func:`piezoctl.logs.verdict.noise_verdict`: u noise above
@@ -269,8 +269,8 @@ def _run_corners(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
 def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.controller import load_controller
     from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
+    from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
     from piezoctl.robust import box_corners
 

@@ -97,8 +97,8 @@ def _measure(exp, factory) -> tuple[float, float, float]:
 def _scaled_factory(name: str, kappa: float, Ts: float):
     """The baseline with its feedback gain times kappa: the LQR's K (all five gains), the
     ICSMC's switching gain by lambda / kappa (w = (...) CB / lambda)."""
-    from piezoctl.baselines import Lqr, LqrParams
-    from piezoctl.controller import Icsmc, IcsmcParams
+    from piezoctl.laws.baselines import Lqr, LqrParams
+    from piezoctl.laws.controller import Icsmc, IcsmcParams
 
     if name.startswith("lqr"):
         p = LqrParams.from_toml(name, Ts)

@@ -2,7 +2,7 @@
 
 One module per concern; importing the package registers nothing (the ``open_loop``
 controller kind of the uncontrolled cases is :mod:`piezoctl.open_loop`, listed in
-:data:`piezoctl.controller.CONTROLLER_KINDS`).
+:data:`piezoctl.laws.controller.CONTROLLER_KINDS`).
 
 * :mod:`.bode` -- :func:`run_analysis`: ``[analysis] kind = "bode"`` experiments (Fig. 7,
   eq. 30), called by ``piezoctl sim``; :func:`bode_data`, :func:`bode_metrics`.

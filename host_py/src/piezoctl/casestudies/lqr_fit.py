@@ -34,9 +34,9 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
     from piezoctl_core.experiment import Experiment
     from scipy.optimize import brentq
 
-    from piezoctl.baselines import Lqr, LqrParams
     from piezoctl.design import lqr_design
     from piezoctl.engines.sim import simulate
+    from piezoctl.laws.baselines import Lqr, LqrParams
 
     exp = Experiment.load(icsmc_experiment)
     target = simulate(exp).metrics["peak_abs_u_V"]

@@ -20,7 +20,7 @@ __all__ = ["run_auto", "run_chain_check", "run_check", "run_noise", "with_feedfo
 def with_feedforward(design: dict, smooth_s: float) -> dict:
     """The ICSMC ``design`` as the feedforward ICSMC, kind ``icsmc_ff``: the same tables and a
     ``[feedforward]`` table with the inverse's model (the design's nominal plant) and the
-    smoothing time of the reference (:mod:`piezoctl.controller_ff`). The ideal-bench check
+    smoothing time of the reference (:mod:`piezoctl.laws.icsmc_ff`). The ideal-bench check
     and the noise gains are the feedback's (the feedforward adds a function of the reference
     alone: the loop's linearization is the same); the chain check (:func:`run_chain_check`)
     runs this law, along the feedforward's smoothed reference.
@@ -110,8 +110,8 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
     """
     import tempfile
 
-    from piezoctl.controller import load_controller
     from piezoctl.design.noise import controller_noise_gains, limits_text
+    from piezoctl.laws.controller import load_controller
 
     Ts = 1.0 / rate_hz
     with tempfile.TemporaryDirectory() as tmp:

@@ -231,8 +231,8 @@ class _Evaluator:
     def evaluate(self, poles, lam, delta, *, full: bool = False) -> Candidate:
         from piezoctl_core.experiment import Experiment
 
-        from piezoctl.controller import load_controller
         from piezoctl.engines.sim import simulate
+        from piezoctl.laws.controller import load_controller
         from piezoctl.robust import closed_loop_matrix, operating_jacobians
 
         from .icsmc import write_controller_toml

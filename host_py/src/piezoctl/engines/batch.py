@@ -19,8 +19,8 @@ import numpy as np
 from piezoctl_emulator.cplant import c_params
 from piezoctl_emulator.disturbance import NoDisturbance, StepDisturbance
 
-from piezoctl.controller import backend
 from piezoctl.laws import c_kind
+from piezoctl.laws.controller import backend
 from piezoctl.logs.recorder import COLUMNS
 
 __all__ = ["ENGINES", "BatchRun", "device_noise", "disturbance_series", "drive_series",

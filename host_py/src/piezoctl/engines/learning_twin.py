@@ -39,7 +39,7 @@ def warm_periods(exp: Any) -> int:
     exp : Experiment
         With ``exp.learning`` (its ``n``).
     """
-    from piezoctl.controller import load_controller
+    from piezoctl.laws.controller import load_controller
 
     n = exp.learning["n"]
     ctrl = load_controller(exp.controller, exp.Ts, "f64", exp.controller_overrides)

@@ -28,8 +28,8 @@ from typing import Any
 
 from piezoctl_core.protocol import decode_message, encode_message, load_protocol
 
-from piezoctl.controller import StepOutput
 from piezoctl.errors import PiezoctlError
+from piezoctl.laws.controller import StepOutput
 from piezoctl.transport import LinkError, SerialTransport
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
@@ -260,8 +260,8 @@ class FirmwareStepper:
         self.set_param(commit, 1.0)
 
     def upload_controller(self, params: Any) -> None:
-        """Load an :class:`piezoctl.controller.IcsmcParams` (as its float32 C struct)."""
-        from piezoctl.controller import backend
+        """Load an :class:`piezoctl.laws.controller.IcsmcParams` (as its float32 C struct)."""
+        from piezoctl.laws.controller import backend
 
         ffi = backend("f32").ffi
         self._upload(FW_PARAM_CTRL_COMMIT, named_values("pz_icsmc_params_t", params.to_c(ffi)))
@@ -269,7 +269,7 @@ class FirmwareStepper:
 
     def upload_observer(self, design: Any) -> None:
         """Load an :class:`piezoctl.observer.ObserverDesign` (``to_c``, float32)."""
-        from piezoctl.controller import backend
+        from piezoctl.laws.controller import backend
 
         ffi = backend("f32").ffi
         self._upload(FW_PARAM_OBS_COMMIT, named_values("pz_observer_params_t", design.to_c(ffi)))
@@ -286,7 +286,7 @@ class FirmwareStepper:
 
         Returns
         -------
-        piezoctl.controller.IcsmcParams
+        piezoctl.laws.controller.IcsmcParams
             The controller's parameters (float64, as loaded).
 
         Raises
@@ -295,7 +295,7 @@ class FirmwareStepper:
             (``_config_error``) The experiment's controller is not an ICSMC, the only law
             the firmware runs.
         """
-        from piezoctl.controller import load_controller
+        from piezoctl.laws.controller import load_controller
         from piezoctl.observer import load_observer_design
 
         ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)

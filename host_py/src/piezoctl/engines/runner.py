@@ -22,9 +22,9 @@ import numpy as np
 from piezoctl_core.experiment import Experiment, check_overrides
 
 from piezoctl import signals
-from piezoctl.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.engines.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
 from piezoctl.engines.sim import OVERRIDES, Progress
+from piezoctl.laws.controller import FAULT_MASK, StepOutput, load_controller
 from piezoctl.logs.logfiles import open_recorder
 from piezoctl.logs.metrics import compute_metrics
 from piezoctl.logs.recorder import Recorder

@@ -87,7 +87,7 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     """
     from piezoctl_emulator.frontend_bridge import ServoWorld
 
-    from piezoctl.controller import load_controller
+    from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
 
     world = ServoWorld(exp, devices, frontend)

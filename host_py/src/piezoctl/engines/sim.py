@@ -30,7 +30,7 @@ from piezoctl_emulator.disturbance import make_disturbance
 from piezoctl_emulator.plant import Plant
 from piezoctl_emulator.presets import load_plant
 
-from piezoctl.controller import Controller, load_controller
+from piezoctl.laws.controller import Controller, load_controller
 from piezoctl.logs.logfiles import open_recorder
 from piezoctl.logs.metrics import compute_metrics
 from piezoctl.logs.recorder import COLUMNS

@@ -52,7 +52,7 @@ def refuse_feedforward(exp: Any, what: str) -> None:
     """
     from piezoctl_core.config import ConfigError
 
-    from piezoctl.controller import controller_kind
+    from piezoctl.laws.controller import controller_kind
 
     path, kind = controller_kind(exp.controller)
     if kind == "icsmc_ff":

@@ -35,7 +35,7 @@ class Law:
     module : str
         The module of its controller class, e.g. ``"piezoctl.laws.pid"``.
     controller : str
-        The controller class (a :class:`piezoctl.controller.CController` names its kind in
+        The controller class (a :class:`piezoctl.laws.controller.CController` names its kind in
         ``_kind`` and its parameter class in ``_params_cls``), or ``"factory"`` for a
         module-level ``factory(path, Ts, precision, overrides)`` (``open_loop``, no C law).
     """
@@ -84,11 +84,11 @@ class Law:
 
 #: ``[controller] kind`` -> its :class:`Law` (the one table of the host's law kinds).
 LAWS: dict[str, Law] = {
-    "icsmc": Law("piezoctl.controller", "Icsmc"),
-    "icsmc_ff": Law("piezoctl.controller_ff", "IcsmcFf"),
-    "csmc": Law("piezoctl.baselines", "Csmc"),
-    "ivsc": Law("piezoctl.baselines", "Ivsc"),
-    "lqr": Law("piezoctl.baselines", "Lqr"),
+    "icsmc": Law("piezoctl.laws.controller", "Icsmc"),
+    "icsmc_ff": Law("piezoctl.laws.icsmc_ff", "IcsmcFf"),
+    "csmc": Law("piezoctl.laws.baselines", "Csmc"),
+    "ivsc": Law("piezoctl.laws.baselines", "Ivsc"),
+    "lqr": Law("piezoctl.laws.baselines", "Lqr"),
     "pid": Law("piezoctl.laws.pid", "Pid"),
     "open_loop": Law("piezoctl.open_loop", "factory"),
 }

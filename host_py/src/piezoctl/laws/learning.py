@@ -214,7 +214,7 @@ class Ilc:
     """
 
     def __init__(self, params: IlcParams, precision: str = "f32") -> None:
-        from piezoctl.controller import backend
+        from piezoctl.laws.controller import backend
 
         self.params = params
         mod = backend(precision)

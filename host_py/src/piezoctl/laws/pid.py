@@ -16,8 +16,8 @@ from typing import Any, ClassVar
 from piezoctl_core.config import Table
 from piezoctl_core.plant import PlantParams
 
-from piezoctl.controller import CController
-from piezoctl.controller_presets import LawParams
+from piezoctl.laws.controller import CController
+from piezoctl.laws.presets import LawParams
 
 __all__ = ["Pid", "PidParams"]
 

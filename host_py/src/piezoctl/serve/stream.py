@@ -129,7 +129,7 @@ class ScopeFeed:
         #: not block (the server sets ``loop.call_soon_threadsafe(event.set)``)
         self.on_push: Any = None
         try:
-            from piezoctl.controller import STATUS_BITS
+            from piezoctl.laws.controller import STATUS_BITS
 
             self._sat_bit = STATUS_BITS["STATUS_SATURATED"]
         except (ImportError, KeyError):  # pragma: no cover - the binding is always built

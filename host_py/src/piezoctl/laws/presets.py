@@ -1,11 +1,11 @@
 """Controller presets (``config/controllers/*.toml``) read into parameter dataclasses.
 
-The TOML side of :mod:`piezoctl.controller`: the helpers every kind's ``from_toml`` uses
+The TOML side of :mod:`piezoctl.laws.controller`: the helpers every kind's ``from_toml`` uses
 (:func:`load_preset`, :func:`manifold_c`, :func:`sliding_mode_fields`,
 :func:`output_fields`, :func:`preset_mrc`), the base of the parameter classes
 (:class:`LawParams`, whose ``from_toml`` is the one preset reader of every kind, and
 :class:`SlidingModeParams`), the MRC estimator's :class:`MrcParams` and a preset's
-``[checked]`` record (:func:`design_record`). :mod:`piezoctl.controller` re-exports them.
+``[checked]`` record (:func:`design_record`). :mod:`piezoctl.laws.controller` re-exports them.
 """
 
 from __future__ import annotations

@@ -21,9 +21,9 @@ import numpy as np
 from piezoctl_core.config import Table
 from piezoctl_core.plant import PlantParams
 
-from piezoctl.controller import CController, IcsmcParams, StepOutput
 from piezoctl.cstruct import pack
 from piezoctl.design.ffref import SMOOTH_S, feedforward_reference, feedforward_series
+from piezoctl.laws.controller import CController, IcsmcParams, StepOutput
 
 __all__ = ["IcsmcFf", "IcsmcFfParams"]
 
@@ -32,7 +32,7 @@ _ZERO = (0.0, 0.0, 0.0, 0.0)
 
 @dataclass(frozen=True)
 class IcsmcFfParams(IcsmcParams):
-    """ICSMC parameters (:class:`piezoctl.controller.IcsmcParams`), the nominal model of
+    """ICSMC parameters (:class:`piezoctl.laws.controller.IcsmcParams`), the nominal model of
     the feedforward (``pz_icsmc_ff_params_t``: ``model`` fills its ``pz_ff_model_t`` by
     field name, m..R) and the smoothing time of its reference.
 
@@ -74,7 +74,7 @@ class IcsmcFf(CController):
     :meth:`set_reference` at ``k Ts`` for the k-th step since :meth:`reset` (without one:
     ``r`` with derivatives 0, the static inverse); :meth:`step_ff` takes them explicitly.
     ``params`` is an :class:`IcsmcFfParams`; ``precision`` and the error on rejected
-    parameters as :class:`piezoctl.controller.CController`.
+    parameters as :class:`piezoctl.laws.controller.CController`.
 
     Parameters
     ----------

@@ -16,7 +16,8 @@ from typing import Any, NamedTuple, Protocol, Self
 from piezoctl_core.config import ConfigError, Table, load_toml, resolve_preset
 
 from piezoctl import _pz_f32, _pz_f64
-from piezoctl.controller_presets import (
+from piezoctl.laws import LAWS, law
+from piezoctl.laws.presets import (
     DESIGN_FIELDS,
     MRC_MAX_ELEMENTS,
     U_ABS_MAX,
@@ -30,7 +31,6 @@ from piezoctl.controller_presets import (
     preset_mrc,
     sliding_mode_fields,
 )
-from piezoctl.laws import LAWS, law
 
 __all__ = [
     "CONTROLLER_KINDS", "DESIGN_FIELDS", "FAULT_MASK", "MRC_MAX_ELEMENTS", "STATUS_BITS",

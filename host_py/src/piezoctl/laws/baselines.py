@@ -1,14 +1,14 @@
 """The paper's baseline controllers: CSMC (Appendix B), IVSC (Appendix C) and an LQR with
 integral action (Section 4.1), as thin classes over the C code in ``controller_c``.
 
-As for the ICSMC (:mod:`piezoctl.controller`), no control law runs in Python: parameters
+As for the ICSMC (:mod:`piezoctl.laws.controller`), no control law runs in Python: parameters
 are validated, packed into the C structs and every step is a C call. The only numerics
 here are design-time: the IVSC equivalent-control gains from the nominal plant
 (:func:`ivsc_equivalent_gains`); the LQR gains come from :func:`piezoctl.design.lqr_design`
 (a Riccati equation solved by SciPy) and are written into ``config/controllers/lqr_*.toml``.
 
 The kinds ``csmc``, ``ivsc`` and ``lqr`` are listed in
-:data:`piezoctl.controller.CONTROLLER_KINDS` (their factories: ``Csmc.from_preset`` etc.).
+:data:`piezoctl.laws.controller.CONTROLLER_KINDS` (their factories: ``Csmc.from_preset`` etc.).
 See ``docs/decisions/005-baselines.md``.
 """
 
@@ -22,8 +22,8 @@ import numpy as np
 from piezoctl_core.config import Table
 from piezoctl_core.plant import PlantParams, linear_model
 
-from piezoctl.controller import CController
-from piezoctl.controller_presets import LawParams, SlidingModeParams, manifold_c
+from piezoctl.laws.controller import CController
+from piezoctl.laws.presets import LawParams, SlidingModeParams, manifold_c
 
 __all__ = [
     "Csmc",
