@@ -23,6 +23,9 @@ def _wrap(exc: Exception, path: str | Path) -> ConfigError:
     return ConfigError.from_text(path, str(exc))
 
 
+#: The experiment's ``controller_overrides`` every engine accepts, with their types.
+OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float, "drive": dict}
+
 #: Largest |lambda| * h of the plant's fastest mode for the emulator's fixed-step RK4
 #: (its stability limit is ~2.8 on the real and imaginary axes): beyond it a simulated
 #: divergence would be the integrator's, not the loop's.
@@ -126,7 +129,8 @@ def check_controller(name_or_path: str | Path, Ts: float, precision: str = "f64"
         raise _wrap(exc, path) from None
 
 
-def check_observer(name_or_path: str | Path, Ts: float, precision: str = "f64") -> Any:
+def check_observer(name_or_path: str | Path, Ts: float, precision: str = "f64",
+                   plant_checked: Path | None = None) -> Any:
     """Design the observer a preset describes and initialise it in C.
 
     Parameters
@@ -136,6 +140,9 @@ def check_observer(name_or_path: str | Path, Ts: float, precision: str = "f64") 
     Ts : float
         Sample time [s].
     precision : {"f64", "f32"}
+    plant_checked : Path, optional
+        A plant file already checked (:func:`check_plant`): the observer's own plant is
+        not loaded again when it is that file.
 
     Returns
     -------
@@ -157,13 +164,30 @@ def check_observer(name_or_path: str | Path, Ts: float, precision: str = "f64") 
     import numpy as np
 
     cfg = ObserverConfig.from_toml(path)
-    check_plant(cfg.plant)
+    if plant_checked is None or resolved_file("plants", cfg.plant) != plant_checked:
+        check_plant(cfg.plant)
     try:
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore")  # a failing design's numeric warnings: not news
             return Observer(cfg.design(Ts), precision=precision)
     except (ValueError, FileNotFoundError, ArithmeticError, np.linalg.LinAlgError) as exc:
         raise _wrap(exc, path) from None
+
+
+def resolved_file(kind: str, name: str | Path) -> Path | None:
+    """The absolute file of a preset, None when there is none (its loader reports it).
+
+    Parameters
+    ----------
+    kind : str
+        The preset folder (``"plants"``, ``"observers"``, ...).
+    name : str or Path
+        Preset name or path.
+    """
+    try:
+        return resolve_preset(kind, name).resolve()
+    except (FileNotFoundError, OSError):
+        return None
 
 
 def check_experiment(exp: Experiment, observer: str | None = None) -> None:
@@ -183,8 +207,6 @@ def check_experiment(exp: Experiment, observer: str | None = None) -> None:
     """
     from piezoctl_core.experiment import check_overrides
     from piezoctl_emulator.disturbance import make_disturbance
-
-    from piezoctl.engines.sim import OVERRIDES
 
     check_overrides(exp, OVERRIDES)
     check_plant(exp.plant, exp.Ts, exp.substeps)

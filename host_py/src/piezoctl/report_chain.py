@@ -92,7 +92,7 @@ def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
 
     Parameters
     ----------
-    res : SimResult
+    res : RunResult
         The run.
     chain : ChainSpec
         The front end (and bench) judged against.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from piezoctl_core.config import ConfigError
@@ -123,7 +124,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from piezoctl.bench_check import bench_summary
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
-    from piezoctl.preflight import check_experiment, warn_design_rate
+    from piezoctl.preflight import warn_design_rate
+    from piezoctl.setup import resolve
 
     exp, overrides = cli_lab.load_experiment(args.experiment, args)
     observer = args.observer or exp.observer or "paper_kalman"
@@ -138,7 +140,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                                   if args.remote else {})})
     if args.can_log and not args.transport.startswith("can"):
         raise ConfigError("--can-log", None, f"needs a CAN transport, got {args.transport!r}")
-    check_experiment(exp, observer=observer)
+    setup = resolve(exp, overrides, observer=observer, loop=args.loop, front_end=args.front_end)
     warn_design_rate(exp)
     bitrate = check_transport_spec(args.transport)
     bench_opt = getattr(args, "bench", None)
@@ -147,6 +149,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError("--bench", None, f"{bench_opt!r} is not one of ideal, realistic "
                           "or an existing FILE.toml with a [bench] table (the emulated "
                           "devices of an inproc bench)")
+    setup.checks = replace(setup.checks, slew_v_per_s=_bench_slew(args))  # --bench is valid
     if args.remote and not args.remote.startswith("firmware:"):
         raise ConfigError("--remote", None, f"{args.remote!r}: expected firmware:SPEC, e.g. "
                           "firmware:socket://127.0.0.1:4321 or firmware:/dev/ttyACM0")
@@ -222,7 +225,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl.engines.remote import open_remote
 
         try:
-            remote = open_remote(args.remote, exp)
+            remote = open_remote(args.remote, setup)
         except (LinkError, ValueError, OSError) as exc:
             transport.close()
             if live is not None:
@@ -235,7 +238,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         attach_can_log(transport, out / args.can_log)
     try:
-        res = run_experiment(exp, transport, out, observer=observer, clock=args.clock,
+        res = run_experiment(setup, transport, out, clock=args.clock,
                              progress=not args.quiet and live is None, remote=remote,
                              loop=args.loop, log_options=cli_lab.with_live(lopts, live),
                              read_timeout=args.link_timeout, bench_info=bench_info)
@@ -246,7 +249,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         if live is not None:
             live.close()
-    cli_lab.record_overrides(out / "metrics.json", overrides)
     m = res.metrics
     print(f"{exp.name} via {transport.name} ({args.clock}, {m.get('loop', 'python')} loop): "
           f"{res.steps} samples, exit {res.exit_code}: {res.reason}")
@@ -266,33 +268,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"  bench (read at connect): {b['sample_rate_hz']:g} Hz, {b['clock']}, protocol "
               f"{b['protocol_version']}; plant, disturbance, x0: {b['plant_disturbance_x0']}")
     code = res.exit_code
-    if code == 0 and res.log is not None:  # completed: what did the loop do?
-        from piezoctl.commands.sim import _record_verdict, _u_limit, flags_line, judge_with_flags
-        from piezoctl.logs.verdict import run_verdict
+    figs = res.meta["verdict_figures"]  # judged by the engine, in metrics.json already
+    if res.verdict is not None:  # completed: what did the loop do?
+        from piezoctl.logs.judge import flags_line
 
-        not_logged = m.get("columns_not_logged", ())
-        law = run_verdict(res.log, _u_limit(exp), exp.Ts, exp.n_steps, not_logged)
-        verdict, figs = judge_with_flags(exp, res.log, law, front_end=args.front_end,
-                                         slew_v_per_s=_bench_slew(args),
-                                         not_logged=not_logged)
-        _record_verdict(out / "metrics.json", verdict, figs)
         print(f"  {flags_line(figs)}")
-        print(f"  {verdict.line()}")
-        code = verdict.exit_code
-    elif res.log is not None and res.steps > 1:  # stopped: the flags say what led there
-        import json
+        print(f"  {res.verdict.line()}")
+        code = res.verdict.exit_code
+    elif figs is not None:  # stopped: the flags say what led there
+        from piezoctl.logs.judge import flags_line
 
-        from piezoctl.commands.sim import flags_line, judge_with_flags
-        from piezoctl.logs.verdict import Verdict
-
-        _, figs = judge_with_flags(exp, res.log, Verdict("ok", ""), front_end=args.front_end,
-                                   slew_v_per_s=_bench_slew(args),
-                                   not_logged=m.get("columns_not_logged", ()))
-        path = out / "metrics.json"
-        data = json.loads(path.read_text())
-        data.update(figs, noisy="noisy" in figs["flags"],
-                    out_of_range="out of range" in figs["flags"])
-        path.write_text(json.dumps(data, indent=2, default=float) + "\n")
         print(f"  {flags_line(figs)} (exit {code} stands: the run stopped)")
     print(f"  log: {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}\n"
           f"  metrics: {out / 'metrics.json'}\n  plot: {out / 'plot.png'}")

@@ -45,11 +45,11 @@ def _open(args: argparse.Namespace):
     return open_target(args.port, timeout=args.timeout, connect_timeout=args.connect_timeout)
 
 
-def _upload(tg, exp, observer: str) -> None:
+def _upload(tg, setup, observer: str) -> None:
     from piezoctl.engines.target_config import recorder_config, wave_config
 
-    tg.upload_experiment(exp, observer)  # the ICSMC (checked) and the observer, read back
-    wave, table = wave_config(exp)
+    tg.upload_experiment(setup, observer)  # the ICSMC (checked) and the observer, read back
+    wave, table = wave_config(setup.experiment)
     if table is not None:  # an excitation reference: sampled into the wave table
         tg.upload_table(table)
     tg.configure({**wave, **recorder_config()})
@@ -100,6 +100,11 @@ def cmd_target(args: argparse.Namespace) -> int:
                                    "bench": "target", "mode": "target"})
     observer = args.observer or (exp.observer if exp is not None and exp.observer else None) \
         or "paper_kalman"
+    setup = None
+    if exp is not None:  # the one resolved setup of the upload / run (the loaders' checks)
+        from piezoctl.setup import resolve
+
+        setup = resolve(exp, overrides, observer=observer, strict=False)
     live = None
     if args.action == "run" and args.live is not None:
         from dataclasses import replace
@@ -122,7 +127,7 @@ def cmd_target(args: argparse.Namespace) -> int:
             for k, v in info.items():
                 print(f"{k:22s} {v:g}" if isinstance(v, float) else f"{k:22s} {v}")
         elif args.action == "upload":
-            _upload(tg, exp, observer)
+            _upload(tg, setup, observer)
             print(f"uploaded {exp.name}: controller {exp.controller}, observer {observer}, "
                   f"wave {exp.reference.kind}, recorder (read back and verified)")
         elif args.action == "start":
@@ -136,7 +141,7 @@ def cmd_target(args: argparse.Namespace) -> int:
                 from piezoctl.cli_lab import setup_logging
 
                 setup_logging(out, args.verbose)
-                res = run_on_target(exp, tg, out, observer=observer, progress=not args.quiet,
+                res = run_on_target(setup, tg, out, observer=observer, progress=not args.quiet,
                                     log_options=lopts)
             except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP (piezoctl.signals)
                 from piezoctl import signals

@@ -280,7 +280,9 @@ class FirmwareStepper:
 
         Parameters
         ----------
-        exp : piezoctl_core.experiment.Experiment
+        exp : piezoctl.setup.Setup or piezoctl_core.experiment.Experiment
+            The resolved setup (its law's parameters are uploaded, no second build) or
+            an experiment (its controller built here).
         observer : str
             Observer preset name or file.
 
@@ -297,8 +299,12 @@ class FirmwareStepper:
         """
         from piezoctl.laws.controller import load_controller
         from piezoctl.observer import load_observer_design
+        from piezoctl.setup import Setup
 
-        ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+        if isinstance(exp, Setup):  # the parameters are the same for either build
+            ctrl, exp = exp.law, exp.experiment
+        else:
+            ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
         params = getattr(ctrl, "params", None)
         if params is None or type(params).__name__ != "IcsmcParams":
             raise self._config_error(f"{self._role} runs the ICSMC; {exp.controller!r} is not one")
@@ -351,8 +357,9 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
     ----------
     spec : str
         ``firmware:URL[@BAUD]`` (``socket://127.0.0.1:PORT`` for QEMU, ``/dev/ttyACM0``).
-    exp : Experiment
-        The experiment whose controller (with its overrides) is uploaded.
+    exp : Setup or Experiment
+        The resolved setup (:func:`piezoctl.setup.resolve`) or the experiment whose
+        controller (with its overrides) is uploaded.
     observer : str, optional
         Observer preset designed for ``exp.Ts`` and uploaded.
     watchdog_ms : float, optional
@@ -364,6 +371,9 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
     upload : bool, optional
         False: connect only (the target already configured).
     """
+    from piezoctl.setup import Setup
+
+    setup, exp = (exp, exp.experiment) if isinstance(exp, Setup) else (None, exp)
     kind, _, rest = spec.partition(":")
     if kind != "firmware" or not rest:
         raise ValueError(f"unknown remote {spec!r}: use firmware:URL[@BAUD] "
@@ -380,7 +390,7 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
         if watchdog_ms is not None:
             fw.set_param(0x0001, float(watchdog_ms))
         if upload:
-            fw.upload_experiment(exp, observer)
+            fw.upload_experiment(setup or exp, observer)
         else:
             fw.u_limit = fw.get_param(0x0002)  # VOLTAGE_LIMIT
     except RemoteError as exc:

@@ -10,21 +10,20 @@ a killed process leaves a readable log.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from piezoctl_core.experiment import Experiment, check_overrides
+from piezoctl_core.experiment import Experiment
 
 from piezoctl import signals
+from piezoctl.engines.result import RunResult
 from piezoctl.engines.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
-from piezoctl.engines.sim import OVERRIDES, Progress
-from piezoctl.laws.controller import FAULT_MASK, StepOutput, load_controller
+from piezoctl.engines.sim import Progress
+from piezoctl.laws.controller import FAULT_MASK, StepOutput
 from piezoctl.logs.logfiles import open_recorder
 from piezoctl.logs.metrics import compute_metrics
 from piezoctl.logs.recorder import Recorder
@@ -34,6 +33,7 @@ from piezoctl.sensor_limits import (  # noqa: F401 - also read as runner.X
     DEVICE_FAULT_BITS,
     TIP_RANGE_M,
 )
+from piezoctl.setup import Setup, feedforward_table, resolve  # noqa: F401 - runner.feedforward_table
 from piezoctl.transport import LinkError, Measurement, Transport
 
 log = logging.getLogger("piezoctl.run")
@@ -62,18 +62,6 @@ class Stop(Exception):
     def __init__(self, code: int, reason: str) -> None:
         super().__init__(reason)
         self.code, self.reason = code, reason
-
-
-@dataclass
-class RunResult:
-    """What a host-loop run produced: exit code, reason, steps, metrics, log."""
-
-    exit_code: int
-    reason: str
-    steps: int
-    metrics: dict[str, float] = field(default_factory=dict)
-    out_dir: Path | None = None
-    log: dict[str, np.ndarray] | None = field(default=None, repr=False)  # every sample
 
 
 def check_measurement(m: Measurement, k: int) -> None:
@@ -136,8 +124,8 @@ LOOPS = ("auto", "c", "python")
 NOT_LOGGED_REMOTE = ("u_unsat", "q", "qdot", "Q", "Qdot", "s", "z", "fhat")
 
 
-def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
-                   observer: str, clock: str = "lockstep", read_timeout: float | None = None,
+def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str | Path,
+                   observer: str | None = None, clock: str = "lockstep", read_timeout: float | None = None,
                    ramp_steps: int = 20, progress: bool = True,
                    remote: RemoteStepper | None = None, loop: str = "auto",
                    rt_priority: int | None = None, lock_memory: bool | None = None,
@@ -151,15 +139,18 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
 
     Parameters
     ----------
-    exp : Experiment
-        The experiment (controller, reference, duration [s], rate [Hz]).
+    setup : Setup or Experiment
+        The resolved setup of the run (:func:`piezoctl.setup.resolve` with its
+        ``observer``: law, observer, feedforward table, checks), or an experiment
+        (controller, reference, duration [s], rate [Hz]) resolved here with ``observer``.
     transport : Transport
         The link to the bench (:func:`piezoctl.transport.open_transport`,
         :class:`~piezoctl.transport.InprocTransport`, ``SerialTransport``, ``CanTransport``).
     out_dir : str or Path
         Folder for ``log.csv``, ``metrics.json`` and ``plot.png`` (created).
-    observer : str
-        Observer preset name or TOML file (``config/observers/``), e.g. ``"paper_kalman"``.
+    observer : str, optional
+        Observer preset name or TOML file (``config/observers/``), e.g. ``"paper_kalman"``;
+        needed with an Experiment without one (a Setup names its observer).
     clock : {"lockstep", "realtime"}, optional
         Lockstep: the bench advances one period per command; realtime: paced by the wall
         clock.
@@ -193,18 +184,28 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
     Returns
     -------
     RunResult
-        Exit code (the codes of ``piezoctl run``), reason, steps done, metrics, log.
+        Exit code (the codes of ``piezoctl run``), reason, steps done, metrics, log, and
+        the verdict of a completed run (:func:`piezoctl.logs.verdict.run_verdict` with the
+        flags; ``meta["verdict_figures"]`` their figures, also of a stopped run).
     """
     from piezoctl.bench_check import bench_summary, check_bench, query_bench
     from piezoctl.engines.rtloop import CLoopUnavailable, controller_binding, transport_fd
-    from piezoctl.observer import load_observer
 
     if loop not in LOOPS:
         raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
-    check_overrides(exp, OVERRIDES)
+    if not isinstance(setup, Setup):
+        if observer is None and setup.observer is None:
+            raise ValueError(f"run {setup.name}: name an observer (the host loop estimates "
+                             "the state from the measurements)")
+        setup = resolve(setup, observer=observer, strict=False)
+    exp = setup.experiment
+    if setup.observer is None:
+        raise ValueError(f"run {exp.name}: the setup names no observer (the host loop "
+                         "estimates the state from the measurements)")
+    observer = setup.observer_name
     Ts, n = exp.Ts, exp.n_steps
-    ctrl = load_controller(exp.controller, Ts, exp.precision, exp.controller_overrides)
-    ff = feedforward_table(ctrl, exp)
+    ctrl = setup.law
+    ff = setup.feedforward
     if ff is not None and remote is not None:
         raise ValueError(f"{exp.controller!r} is kind icsmc_ff (reference feedforward): a "
                          "remote stepper runs the feedback law only; run it on the host "
@@ -213,8 +214,7 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
         raise ValueError(f"{exp.controller!r} is an open-loop drive ([controller.drive]): a "
                          "remote stepper runs its own feedback law and would not play it; "
                          "run it on the host (no --remote)")
-    obs = load_observer(observer, Ts, exp.precision)
-    obs.reset()
+    obs = setup.observer
     use_c = False
     if loop != "python":
         try:
@@ -299,8 +299,11 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                     else [],
                     "frames_dropped": counters["dropped"], "fault_frames": counters["faults"],
                     "commands_sent": counters["commands"], "loop": "python", **res.extra})
-    (out / "metrics.json").write_text(json.dumps({"experiment": exp.name, **metrics},
-                                                 indent=2, default=float) + "\n")
+    verdict, figs = _judge(setup, data, metrics, code)
+    from piezoctl.logs.judge import metrics_record, write_metrics
+
+    write_metrics(out / "metrics.json", metrics_record({"experiment": exp.name, **metrics},
+                                                       setup.overrides, verdict, figs))
     if data["t"].size:
         from piezoctl.logs.plots import plot_run, run_title, wire_subtitle
 
@@ -312,34 +315,34 @@ def run_experiment(exp: Experiment, transport: Transport, out_dir: str | Path,
                  metrics=metrics, subtitle=wire_subtitle(transport.name, bench, observer, clock,
                                                          getattr(remote, "name", None)),
                  show_disturbance=inproc, gaps=loss.gaps, Ts=Ts)
-    return RunResult(code, reason, int(data["t"].size), metrics, out, data)
+    return RunResult(log=data, metrics=metrics, verdict=verdict,
+                     meta={"experiment": exp.name, "engine": f"{metrics['loop']}-loop",
+                           "transport": transport.name, "clock": clock, "observer": observer,
+                           "verdict_figures": figs},
+                     experiment=exp, out_dir=out, exit_code=code, reason=reason)
 
 
-def feedforward_table(ctrl: Any, exp: Experiment) -> np.ndarray | None:
-    """The feedforward reference of a feedforward ICSMC (kind ``icsmc_ff``) for the run.
+def _judge(setup: Setup, data: dict[str, np.ndarray], metrics: dict[str, Any],
+           code: int) -> tuple[Any, dict[str, Any] | None]:
+    """A completed run's verdict (:func:`piezoctl.logs.verdict.run_verdict` with the flags
+    of :func:`piezoctl.logs.judge.judge_with_flags`) and the flags' figures; a stopped run
+    keeps its exit code (no verdict) and has the figures when it logged two samples."""
+    from piezoctl.logs.judge import judge_with_flags
+    from piezoctl.logs.verdict import Verdict, run_verdict
 
-    Binds ``exp.reference`` to ``ctrl`` and returns r_f and its derivatives 1..4 at
-    ``k Ts`` for every sample (:func:`piezoctl.design.ffref.feedforward_series`: the numbers
-    ``piezoctl sim`` gives the controller), so both loops read row k for sample k, also
-    the newest sample after a real-time gap.
-
-    Parameters
-    ----------
-    ctrl : Controller
-        The loaded controller.
-    exp : Experiment
-        The experiment (reference, ``n_steps``).
-
-    Returns
-    -------
-    ndarray, shape (n_steps, 5) or None
-        None for a controller without a reference feedforward.
-    """
-    series = getattr(ctrl, "feedforward_series", None)
-    if series is None:
-        return None
-    ctrl.set_reference(exp.reference)
-    return series(exp.n_steps)
+    exp, c = setup.experiment, setup.checks
+    n = int(data["t"].size)
+    not_logged = metrics.get("columns_not_logged", ())
+    if code == EXIT_OK:
+        law = run_verdict(data, c.u_limit, exp.Ts, exp.n_steps, not_logged)
+    elif n > 1:  # stopped: the flags say what led there
+        law = Verdict("ok", "")
+    else:
+        return None, None
+    verdict, figs = judge_with_flags(exp, data, law, u_limit=c.u_limit, driven=c.driven,
+                                     front_end=c.front_end, slew_v_per_s=c.slew_v_per_s,
+                                     not_logged=not_logged)
+    return (verdict if code == EXIT_OK else None), figs
 
 
 def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,

@@ -62,12 +62,13 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
 
     Parameters
     ----------
-    exp : Experiment
-        The experiment.
+    exp : Setup or Experiment
+        The resolved setup of the twin (:func:`piezoctl.setup.resolve` with
+        ``precision="f32"``: its float32 law and observer), or the experiment, resolved so.
     devices : DeviceConfig, optional
         The bench's devices (default ideal).
     observer : str, optional
-        Observer preset.
+        Observer preset (with an Experiment; a Setup names its observer).
     u_limit : float, optional
         The servo's output limit [V].
     n : int, optional
@@ -87,14 +88,17 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     """
     from piezoctl_emulator.frontend_bridge import ServoWorld
 
-    from piezoctl.laws.controller import load_controller
-    from piezoctl.observer import load_observer
+    from piezoctl.setup import Setup, resolve
 
+    setup = exp if isinstance(exp, Setup) else resolve(exp, observer=observer, precision="f32",
+                                                       strict=False)
+    if setup.experiment.precision != "f32" or setup.observer is None:
+        raise ValueError("simulate_servo: the twin runs the float32 law and observer; "
+                         "resolve(..., observer=..., precision='f32')")
+    exp = exp.experiment if isinstance(exp, Setup) else exp
     world = ServoWorld(exp, devices, frontend)
     fe = world.fe
-    ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
-    obs = load_observer(observer, exp.Ts, "f32")
-    obs.reset()
+    ctrl, obs = setup.law, setup.observer
     n = exp.n_steps if n is None else n
     lsb = (F32(fe.tip_lsb), F32(fe.charge_lsb), F32(fe.current_lsb))
     lim = F32(u_limit)

@@ -15,29 +15,25 @@ Python against the Python plant, the reference the C engine is tested against.
 
 from __future__ import annotations
 
-import json
 import logging
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from piezoctl_core.experiment import Experiment, check_overrides
-from piezoctl_emulator.disturbance import make_disturbance
 from piezoctl_emulator.plant import Plant
-from piezoctl_emulator.presets import load_plant
 
+from piezoctl.engines.result import RunResult
 from piezoctl.laws.controller import Controller, load_controller
 from piezoctl.logs.logfiles import open_recorder
 from piezoctl.logs.metrics import compute_metrics
 from piezoctl.logs.recorder import COLUMNS
+from piezoctl.setup import OVERRIDES, Setup, resolve
 
 log = logging.getLogger("piezoctl.sim")
-
-OVERRIDES = {"use_fhat": bool, "antiwindup": bool, "u_limit": float, "drive": dict}
 
 #: The engine :func:`simulate` uses when it is not told (``--engine`` of sim/report/robust).
 _default_engine = "c"
@@ -58,20 +54,6 @@ def build_controller(exp: Experiment) -> Controller:
     """The controller an experiment names, with its overrides applied."""
     check_overrides(exp, OVERRIDES)
     return load_controller(exp.controller, exp.Ts, exp.precision, exp.controller_overrides)
-
-
-@dataclass
-class SimResult:
-    """What a simulation produced: the log by column, metrics, and the files written."""
-
-    experiment: Experiment
-    log: dict[str, np.ndarray]
-    metrics: dict[str, float]
-    out_dir: Path | None
-    wall_time_s: float
-    #: A run stopped by Ctrl-C, SIGTERM or SIGHUP (``stop_on_interrupt``): its exit code
-    #: (130, 143, 129; :mod:`piezoctl.signals`), and the log holds the samples done; else 0.
-    stopped: int = 0
 
 
 class Progress:
@@ -114,32 +96,37 @@ class Progress:
             self._bar = None
 
 
-def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool = False,
-             controller_factory: Callable[[Experiment], Controller] = build_controller,
+def simulate(setup: Setup | Experiment, out_dir: str | Path | None = None,
+             progress: bool = False,
+             controller_factory: Callable[[Experiment], Controller] | None = None,
              plant: tuple[Any, Any] | None = None,
              perturb: Callable[[int], tuple[float, float, float]] | None = None,
              engine: str | None = None, log_options: Any = None,
-             stop_on_interrupt: bool = False, devices: Any = None) -> SimResult:
-    """Run an experiment in process; write ``log.csv``, ``metrics.json`` and ``plot.png``
-    to ``out_dir`` when given.
+             stop_on_interrupt: bool = False, devices: Any = None) -> RunResult:
+    """Run an experiment in process; write ``log.csv``, ``metrics.json`` (once, with the
+    verdict) and ``plot.png`` to ``out_dir`` when given.
 
     Parameters
     ----------
-    exp : Experiment
-        The experiment (:meth:`piezoctl_core.experiment.Experiment.load`): plant,
-        controller, reference, duration [s], rate [Hz].
+    setup : Setup or Experiment
+        The resolved setup of the run (:func:`piezoctl.setup.resolve`: plant, law,
+        observer, disturbance, bench, checks), or an experiment
+        (:meth:`piezoctl_core.experiment.Experiment.load`) resolved here with
+        ``controller_factory``, ``plant`` and ``devices`` (the loaders' own validation,
+        ``strict=False``).
     out_dir : str or Path, optional
         Folder for ``log.csv``, ``metrics.json`` and ``plot.png`` (created); None: nothing
         written, the result holds the log and metrics.
     progress : bool, optional
         A progress bar on stderr.
     controller_factory : callable, optional
-        ``factory(exp) -> Controller``; default :func:`build_controller` (the experiment's
-        preset with its overrides). A controller the C loop does not know (a Python one of
+        ``factory(exp) -> Controller``; default: the experiment's preset with its
+        overrides. Only with an Experiment. A controller the C loop does not know (a Python one of
         another kind) runs on the Python engine.
     plant : tuple, optional
         ``(PlantParams, MRCModel | None)`` replacing the experiment's plant preset
-        (robustness analysis runs the same experiment on perturbed plants).
+        (robustness analysis runs the same experiment on perturbed plants). Only with an
+        Experiment.
     perturb : callable, optional
         ``perturb(k) -> (d_tip [m], d_Q [C], d_Qdot [A])`` added to the measurements the
         observer sees at sample k (sensitivity analysis, e.g. the impulse response from a
@@ -160,30 +147,34 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
         The bench's devices in the loop (the observer reads its sensors, the plant gets
         its amplifier's output: the readings of ``run --transport inproc --bench`` in
         lockstep, :func:`piezoctl.engines.batch.run_batch`); needs an observer (``exp.observer``)
-        and the C engine. The log's ``y`` stays the true tip.
+        and the C engine. The log's ``y`` stays the true tip. Only with an Experiment
+        (a Setup names its ``bench``).
 
     Returns
     -------
-    SimResult
-        The log by column (SI units), the metrics, the folder written and the wall time.
+    RunResult
+        The log by column (SI units), the metrics, the verdict (the law's with the flags
+        noisy / out of range; ``meta["verdict_figures"]`` their figures), the folder written
+        and the wall time.
     """
     from piezoctl.engines.batch import ENGINES
 
-    engine = _default_engine if engine is None else engine
+    t_wall = time.monotonic()
+    if not isinstance(setup, Setup):
+        setup = resolve(setup, law=controller_factory, plant=plant, bench=devices, strict=False)
+    elif controller_factory is not None or plant is not None or devices is not None:
+        raise ValueError("simulate: a Setup names its law, plant and bench; resolve() takes "
+                         "controller_factory, plant and devices")
+    exp = setup.experiment
+    engine = engine or setup.engine or _default_engine
     if engine not in ENGINES:
         raise ValueError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
-    t_wall = time.monotonic()
-    params, hysteresis = plant if plant is not None else load_plant(exp.plant)
-    ctrl = controller_factory(exp)
+    params, hysteresis, ctrl = setup.plant, setup.hysteresis, setup.law
+    devices = setup.bench
     if hasattr(ctrl, "set_reference"):  # a reference feedforward (icsmc_ff) needs r', r'', ...
         ctrl.set_reference(exp.reference)
-    obs = None
-    if exp.observer is not None:
-        from piezoctl.observer import load_observer
-
-        obs = load_observer(exp.observer, exp.Ts, exp.precision)
-        obs.reset()
-    dist = make_disturbance(exp.disturbance, exp.Ts)
+    obs = setup.observer
+    dist = setup.disturbance
     ref = exp.reference
     Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
     if devices is not None and (obs is None or engine != "c"):
@@ -223,8 +214,8 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     if engine == "c":
         data, true_x, stop = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar,
                                     perturb, stop_on_interrupt, devices)
-        return _finish(exp, data, true_x if true_x is not None else [], ctrl, out_path, t_wall,
-                       stop)
+        return _finish(setup, data, true_x if true_x is not None else [], out_path, t_wall,
+                       stop, engine)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
     delay = int(exp.command_delay)
@@ -266,7 +257,7 @@ def simulate(exp: Experiment, out_dir: str | Path | None = None, progress: bool 
     finally:
         rec.close()
     data = rec.array()
-    return _finish(exp, data, true_states[:len(data["t"])], ctrl, out_path, t_wall, stop)
+    return _finish(setup, data, true_states[:len(data["t"])], out_path, t_wall, stop, engine)
 
 
 def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis: Any,
@@ -313,11 +304,12 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
     return run.log(), run.x_true, None
 
 
-def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl: Controller,
-            out_path: Path | None, t_wall: float, stop: BaseException | None = None
-            ) -> SimResult:
-    """Metrics, metrics.json and the plots from a finished (or stopped: ``stop``) run's
-    log."""
+def _finish(setup: Setup, data: dict[str, np.ndarray], true_states: Any,
+            out_path: Path | None, t_wall: float, stop: BaseException | None = None,
+            engine: str = "c") -> RunResult:
+    """Metrics, the verdict, metrics.json (written once) and the plots from a finished (or
+    stopped: ``stop``) run's log."""
+    exp, ctrl = setup.experiment, setup.law
     Ts = exp.Ts
     metrics = compute_metrics(data, ctrl.params.u_limit, Ts) if data["t"].size else \
         {"n_samples": 0}
@@ -334,14 +326,17 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
         err = np.column_stack([data[c] for c in ("q", "qdot", "Q", "Qdot")]) - np.array(true_states)
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
             metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
+    verdict, figs = _judge(setup, data, metrics, stopped)
+    meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
+            "controller": exp.controller, "observer": exp.observer,
+            "precision": exp.precision,
+            "rate_hz": exp.rate_hz, "duration_s": exp.duration}
     if out_path is not None:
+        from piezoctl.logs.judge import metrics_record, write_metrics
         from piezoctl.logs.plots import plot_run, run_title
 
-        meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
-                "controller": exp.controller, "observer": exp.observer,
-                "precision": exp.precision,
-                "rate_hz": exp.rate_hz, "duration_s": exp.duration}
-        (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
+        write_metrics(out_path / "metrics.json",
+                      metrics_record({**meta, **metrics}, setup.overrides, verdict, figs))
         if data["t"].size:
             plot_run(data, out_path / "plot.png", run_title(exp), ctrl.params.u_limit, exp=exp,
                      metrics=metrics)
@@ -350,7 +345,28 @@ def _finish(exp: Experiment, data: dict[str, np.ndarray], true_states: Any, ctrl
 
             plot_observer(data, np.array(true_states), out_path / "observer.png",
                           title=f"{exp.name}: observer {exp.observer}")
-    return SimResult(exp, data, metrics, out_path, time.monotonic() - t_wall, stopped)
+    return RunResult(log=data, metrics=metrics, verdict=verdict,
+                     meta={**meta, "engine": engine, "verdict_figures": figs}, experiment=exp,
+                     out_dir=out_path, exit_code=stopped,
+                     reason=metrics.get("reason", "completed"),
+                     wall_time_s=time.monotonic() - t_wall)
+
+
+def _judge(setup: Setup, data: dict[str, np.ndarray], metrics: dict[str, Any],
+           stopped: int) -> tuple[Any, dict[str, Any] | None]:
+    """The run's verdict (the law's own, :func:`piezoctl.logs.verdict.sim_verdict`, with
+    the flags of :func:`piezoctl.logs.judge.judge_with_flags`) and the flags' figures;
+    a stopped run's is :class:`~piezoctl.logs.judge.Interrupted`."""
+    from piezoctl.logs.judge import Interrupted, judge_with_flags
+    from piezoctl.logs.verdict import sim_verdict
+
+    exp, c = setup.experiment, setup.checks
+    if stopped:
+        return Interrupted(f"{metrics['reason']} at sample {metrics['n_samples']} of "
+                           f"{exp.n_steps}", stopped), None
+    return judge_with_flags(exp, data, sim_verdict(data, c.u_limit), u_limit=c.u_limit,
+                            driven=c.driven, front_end=c.front_end,
+                            slew_v_per_s=c.slew_v_per_s)
 
 
 class _MemoryRecorder:

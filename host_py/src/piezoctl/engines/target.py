@@ -16,12 +16,12 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from piezoctl.engines.result import RunResult
 from piezoctl.engines.target_config import (
     CHANNELS,
     CMD_ARM,
@@ -45,7 +45,7 @@ from piezoctl.engines.target_link import Target, open_target
 
 __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAULT_CHANNELS",
            "FLAG_FAULT", "FLAG_RAMP", "GENERATED_KINDS", "SERVO_STATES", "WAVE_KINDS",
-           "WAVE_TABLE_POINTS", "Target", "TargetError", "TargetFault", "TargetRun",
+           "WAVE_TABLE_POINTS", "Target", "TargetError", "TargetFault",
            "check_gap_free", "describe_fault", "fault_exit_code", "open_target",
            "recorder_config", "records_to_log", "refuse_feedforward", "run_on_target",
            "table_wave", "wave_config"]
@@ -60,18 +60,18 @@ class TargetFault(TargetError):
         The fault in words (:func:`describe_fault`).
     exit_code : int
         The exit code of the command (:func:`fault_exit_code`).
-    run : TargetRun, optional
+    run : RunResult, optional
         What was recorded up to the fault.
 
     Attributes
     ----------
     exit_code : int
         :func:`fault_exit_code` of the fault.
-    run : TargetRun or None
+    run : RunResult or None
         What was recorded up to the fault (log, metrics; the files are written).
     """
 
-    def __init__(self, message: str, exit_code: int, run: TargetRun | None = None) -> None:
+    def __init__(self, message: str, exit_code: int, run: RunResult | None = None) -> None:
         super().__init__(message)
         self.exit_code = exit_code
         self.run = run
@@ -86,17 +86,6 @@ def check_gap_free(records: list[tuple[int, tuple[float, ...]]]) -> None:
         i = int(bad[0])
         raise TargetError(f"recorder: record {i} has index {int(idx[i])}: "
                           f"{int(idx[i]) - i} sample(s) lost")
-
-
-@dataclass
-class TargetRun:
-    """What :func:`run_on_target` produced."""
-
-    log: dict[str, np.ndarray]
-    metrics: dict[str, float]
-    out_dir: Path | None
-    info: dict[str, Any]
-    faults: list[dict[str, Any]]
 
 
 def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple[str, ...],
@@ -132,7 +121,7 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
 def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                   observer: str = "paper_kalman", extra: dict[str, float] | None = None,
                   table: list[float] | None = None, record_timeout: float = 30.0,
-                  progress: bool = False, log_options: Any = None) -> TargetRun:
+                  progress: bool = False, log_options: Any = None) -> RunResult:
     """Configure the target for ``exp``, run it, record ``exp.n_steps`` samples, stop.
 
     Uploads the experiment's controller (with overrides, at Ts) and the observer design,
@@ -152,8 +141,9 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
 
     Parameters
     ----------
-    exp : Experiment
-        The experiment; its rate must be the firmware's ``SAMPLE_RATE`` [Hz].
+    exp : Setup or Experiment
+        The resolved setup (:func:`piezoctl.setup.resolve`: its law's parameters are
+        uploaded) or the experiment; its rate must be the firmware's ``SAMPLE_RATE`` [Hz].
     target : Target
         The connected target (:func:`open_target`).
     out_dir : str or Path or None
@@ -173,14 +163,16 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     """
     from piezoctl.logs.metrics import compute_metrics
     from piezoctl.logs.recorder import COLUMNS
+    from piezoctl.setup import Setup
 
+    setup, exp = (exp, exp.experiment) if isinstance(exp, Setup) else (None, exp)
     rate = target.get("SAMPLE_RATE")
     if abs(rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
         raise TargetError(f"the target samples at {rate:g} Hz, {exp.name} needs "
                           f"{exp.rate_hz:g} Hz: rebuild the firmware with RATE_HZ={exp.rate_hz:g}")
     if target.state() == "fault":
         target.command(CMD_CLEAR)
-    params = target.upload_experiment(exp, observer)
+    params = target.upload_experiment(setup or exp, observer)
     wave, sampled = wave_config(exp)
     if table is not None:  # an explicit table replaces the experiment's reference
         wave, _ = table_wave(table)
@@ -261,6 +253,10 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     else:
         metrics.update({"exit_code": 0, "reason": "completed"})
     out_path = Path(out_dir) if out_dir is not None else None
+    meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
+            "controller": exp.controller, "observer": observer, "precision": "f32",
+            "rate_hz": exp.rate_hz, "duration_s": exp.duration, "mode": "target",
+            "target": {k: v for k, v in info.items()}}
     if out_path is not None:
         from piezoctl.logs.logfiles import open_recorder
         from piezoctl.logs.plots import plot_run, run_title
@@ -274,10 +270,6 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
             for i in range(len(records)):
                 r.append(tuple(int(log[c][i]) if c == "status" else float(log[c][i])
                                for c in COLUMNS))
-        meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
-                "controller": exp.controller, "observer": observer, "precision": "f32",
-                "rate_hz": exp.rate_hz, "duration_s": exp.duration, "mode": "target",
-                "target": {k: v for k, v in info.items()}}
         (out_path / "metrics.json").write_text(json.dumps({**meta, **metrics}, indent=2) + "\n")
         if records:
             plot_run(log, out_path / "plot.png", run_title(exp), float(params.u_limit),
@@ -286,7 +278,9 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                      f"{observer} (f32, loop paced by the front end)"
                      + (f" · {metrics['reason']}" if fault_exc is not None else "")
                      + (f" · {metrics['verdict_reason']}" if stop is not None else ""))
-    res = TargetRun(log, metrics, out_path, info, list(target.faults))
+    res = RunResult(log=log, metrics=metrics, meta={**meta, "engine": "target"}, experiment=exp,
+                    out_dir=out_path, exit_code=int(metrics["exit_code"]),
+                    reason=str(metrics["reason"]), info=info, faults=list(target.faults))
     if fault_exc is not None:
         fault_exc.run = res
         raise fault_exc
