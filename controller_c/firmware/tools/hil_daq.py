@@ -193,7 +193,9 @@ def run_qemu(elf: Path, exp_file: Path, n: int, out: Path, time_limit: float,
         wait_listening(q.host_port, 30.0)
         host = subprocess.run(
             [*piezoctl_cmd(), "run", str(exp_file), "--transport", f"serial:{q.url}",
-             "--out", str(out), "--quiet", "--link-timeout", "30"],
+             "--out", str(out), "--quiet", "--link-timeout", "30", "--bench",
+             f"DAQ firmware in QEMU mps2-an386, emulator front-end bridge ({ADC_BITS}-bit ADC, "
+             f"{dac_bits}-bit DAC, ideal devices)"],
             capture_output=True, text=True, timeout=time_limit, **fwrun.popen_kwargs())
         code, bout, berr = q.bridge_result(120)
         if host.returncode not in VERDICT_EXITS:
