@@ -28,11 +28,49 @@ pz_status_t pz_ilc_check_params(const pz_ilc_params_t *p)
 static void pz_ilc_clear_error(pz_ilc_t *inst)
 {
     for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
-        inst->ea[h] = (pz_real)0;
-        inst->eb[h] = (pz_real)0;
+        inst->ea[0][h] = inst->ea[1][h] = (pz_real)0;
+        inst->eb[0][h] = inst->eb[1][h] = (pz_real)0;
     }
+    inst->cur = 0u;
+    inst->pend = 0u;
+    inst->pend_learn = 0u;
     inst->k = 0u;
     inst->peak = (pz_real)0;
+}
+
+/* Harmonic h of the last period's update, C_h <- Q_h (C_h + L_h E_h), into *a, *b. */
+static void pz_ilc_updated(const pz_ilc_t *inst, uint32_t h, pz_real *a, pz_real *b)
+{
+    const pz_ilc_params_t *p = &inst->p;
+    const uint32_t old = 1u - inst->cur;
+    const pz_real lim = p->limit;
+    if (h == 0u) {
+        *a = pz_clip(p->q[0] * (inst->a[0] + p->l_re[0] * (inst->ea[old][0] * inst->inv_n)),
+                     lim);
+        *b = (pz_real)0;
+        return;
+    }
+    const pz_real sa = inst->ea[old][h] * inst->two_n, sb = inst->eb[old][h] * inst->two_n;
+    const pz_real na = p->q[h] * (inst->a[h] + p->l_re[h] * sa + p->l_im[h] * sb);
+    const pz_real nb = p->q[h] * (inst->b[h] - p->l_im[h] * sa + p->l_re[h] * sb);
+    *a = pz_clip(na, lim);
+    *b = pz_clip(nb, lim);
+}
+
+/* Apply one pending harmonic of the last period's update (and clear its sums). */
+static void pz_ilc_apply_one(pz_ilc_t *inst)
+{
+    const uint32_t h = inst->p.harmonics + 1u - inst->pend;
+    const uint32_t old = 1u - inst->cur;
+    if (inst->pend_learn) {
+        pz_real a, b;
+        pz_ilc_updated(inst, h, &a, &b);
+        inst->a[h] = a;
+        inst->b[h] = b;
+    }
+    inst->ea[old][h] = (pz_real)0;
+    inst->eb[old][h] = (pz_real)0;
+    inst->pend -= 1u;
 }
 
 static void pz_ilc_clear(pz_ilc_t *inst)
@@ -69,7 +107,7 @@ pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, const pz_real 
     inst->two_n = (pz_real)2 / (pz_real)p->n;
     inst->status = PZ_OK;
     for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
-        inst->ea[h] = inst->eb[h] = (pz_real)0;
+        inst->ea[0][h] = inst->eb[0][h] = inst->ea[1][h] = inst->eb[1][h] = (pz_real)0;
     }
     pz_ilc_clear(inst);
     return PZ_OK;
@@ -87,6 +125,7 @@ pz_status_t pz_ilc_restart(pz_ilc_t *inst)
 {
     const pz_status_t st = pz_ilc_guard(inst);
     if (st != PZ_OK) return st;
+    while (inst->pend != 0u) pz_ilc_apply_one(inst);
     pz_ilc_clear_error(inst);
     return PZ_OK;
 }
@@ -105,17 +144,18 @@ pz_status_t pz_ilc_freeze(pz_ilc_t *inst, uint32_t reasons)
     return PZ_OK;
 }
 
-/* c(k) from the harmonics, clipped. */
-static pz_real pz_ilc_eval(const pz_ilc_t *inst, uint32_t k)
+/* c(k) from the harmonics a, b, clipped. */
+static pz_real pz_ilc_eval(const pz_ilc_t *inst, const pz_real *ca, const pz_real *cb,
+                           uint32_t k)
 {
     const uint32_t n = inst->p.n, nh = inst->p.harmonics;
     const pz_real *cs = inst->cs;
-    pz_real acc = inst->a[0];
+    pz_real acc = ca[0];
     uint32_t idx = 0u; /* h k mod n */
     for (uint32_t h = 1u; h <= nh; ++h) {
         idx += k;
         if (idx >= n) idx -= n;
-        acc += inst->a[h] * cs[idx] + inst->b[h] * cs[n + idx];
+        acc += ca[h] * cs[idx] + cb[h] * cs[n + idx];
     }
     return pz_clip(acc, inst->p.limit);
 }
@@ -146,7 +186,8 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n)
     return PZ_OK;
 }
 
-/* The period's update C_h <- Q_h (C_h + L_h E_h), then the freeze rules. O(H). */
+/* The end of a period: the freeze rules, then the update is scheduled (applied one
+ * harmonic per sample at the start of the next period). O(1). */
 static void pz_ilc_period_end(pz_ilc_t *inst)
 {
     const pz_ilc_params_t *p = &inst->p;
@@ -156,24 +197,19 @@ static void pz_ilc_period_end(pz_ilc_t *inst)
     if (p->grow > (pz_real)0 && inst->best > (pz_real)0 && inst->updates > 0u &&
         peak > p->grow * inst->best)
         inst->frozen |= PZ_ILC_FROZEN_GROWTH;
-    if (inst->frozen == 0u) {
-        const pz_real two_n = inst->two_n, lim = p->limit;
-        inst->a[0] = pz_clip(p->q[0] * (inst->a[0] + p->l_re[0] * (inst->ea[0] * inst->inv_n)),
-                             lim);
-        for (uint32_t h = 1u; h <= p->harmonics; ++h) {
-            const pz_real sa = inst->ea[h] * two_n, sb = inst->eb[h] * two_n;
-            const pz_real a = p->q[h] * (inst->a[h] + p->l_re[h] * sa + p->l_im[h] * sb);
-            const pz_real b = p->q[h] * (inst->b[h] - p->l_im[h] * sa + p->l_re[h] * sb);
-            inst->a[h] = pz_clip(a, lim);
-            inst->b[h] = pz_clip(b, lim);
-        }
+    const uint32_t learn = inst->frozen == 0u;
+    if (learn) {
         inst->updates += 1u;
         if (p->periods != 0u && inst->updates >= p->periods) inst->frozen |= PZ_ILC_FROZEN_DONE;
     }
     if (inst->best == (pz_real)0 || peak < inst->best) inst->best = peak;
     inst->last_peak = peak;
     inst->periods_done += 1u;
-    pz_ilc_clear_error(inst);
+    inst->cur = 1u - inst->cur; /* this period's sums become the last period's */
+    inst->pend = p->harmonics + 1u;
+    inst->pend_learn = learn;
+    inst->k = 0u;
+    inst->peak = (pz_real)0;
 }
 
 pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
@@ -192,19 +228,21 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
         if (m > inst->peak) inst->peak = m;
         if (hold) ek = (pz_real)0;
     }
+    if (inst->pend != 0u) pz_ilc_apply_one(inst);
     /* the output and the error's Fourier sums in one pass over the harmonics */
     const uint32_t n = inst->p.n, nh = inst->p.harmonics, k = inst->k;
     const pz_real *cs = inst->cs;
+    pz_real *ea = inst->ea[inst->cur], *eb = inst->eb[inst->cur];
     pz_real acc = inst->a[0];
-    inst->ea[0] += ek;
+    ea[0] += ek;
     uint32_t idx = 0u;
     for (uint32_t h = 1u; h <= nh; ++h) {
         idx += k;
         if (idx >= n) idx -= n;
         const pz_real co = cs[idx], si = cs[n + idx];
         acc += inst->a[h] * co + inst->b[h] * si;
-        inst->ea[h] += ek * co;
-        inst->eb[h] += ek * si;
+        ea[h] += ek * co;
+        eb[h] += ek * si;
     }
     *c = pz_clip(acc, inst->p.limit);
     if (k + 1u < n) {
@@ -220,6 +258,13 @@ pz_status_t pz_ilc_table(const pz_ilc_t *inst, pz_real *out, uint32_t n)
     const pz_status_t st = pz_ilc_guard(inst);
     if (st != PZ_OK) return st;
     if (out == NULL || n < inst->p.n) return PZ_FAULT_INPUT;
-    for (uint32_t k = 0; k < inst->p.n; ++k) out[k] = pz_ilc_eval(inst, k);
+    pz_real ca[PZ_ILC_HARM_MAX + 1u], cb[PZ_ILC_HARM_MAX + 1u];
+    const uint32_t first = inst->p.harmonics + 1u - inst->pend; /* first pending harmonic */
+    for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
+        ca[h] = inst->a[h];
+        cb[h] = inst->b[h];
+        if (h >= first && inst->pend_learn) pz_ilc_updated(inst, h, &ca[h], &cb[h]);
+    }
+    for (uint32_t k = 0; k < inst->p.n; ++k) out[k] = pz_ilc_eval(inst, ca, cb, k);
     return PZ_OK;
 }

@@ -4,7 +4,8 @@ from the C code): the oracle for tests/controller/test_ilc.py.
 
 The C sums the error's Fourier series sample by sample; this reference takes the whole
 period's error through ``numpy.fft.rfft`` once per period and keeps the table as complex
-harmonics C_h = a_h - j b_h::
+harmonics C_h = a_h - j b_h; the new harmonic h takes effect at sample h of the next
+period (the C spreads the update: sample k <= H runs the new 0..k, the old k+1..H)::
 
     E_h = 2 X_h / n (h >= 1), X_0 / n,      X = rfft(e)
     C_h <- Q_h (C_h + L_h E_h)              (real and imaginary parts clipped to the limit)
@@ -46,16 +47,24 @@ class ReferenceIlc:
         self.C = np.zeros(len(self.L), dtype=complex)
         self._e = np.zeros(self.n)
         self._peak = 0.0
+        self._new: np.ndarray | None = None  # the update being switched in
 
-    def value(self, k: int) -> float:
-        h = np.arange(len(self.C))
-        v = float(np.real(np.sum(self.C * np.exp(1j * 2 * np.pi * h * k / self.n))))
+    def value(self, k: int, C: np.ndarray | None = None) -> float:
+        C = self.C if C is None else C
+        h = np.arange(len(C))
+        v = float(np.real(np.sum(C * np.exp(1j * 2 * np.pi * h * k / self.n))))
         return float(np.clip(v, -self.limit, self.limit))
 
     def table(self) -> np.ndarray:
-        return np.array([self.value(k) for k in range(self.n)])
+        """What the next whole period applies (a pending update included)."""
+        C = self.C if self._new is None else self._new
+        return np.array([self.value(k, C) for k in range(self.n)])
 
     def step(self, e: float, hold: bool = False) -> float:
+        if self._new is not None:
+            self.C[self.k] = self._new[self.k]
+            if self.k == len(self.C) - 1:
+                self._new = None
         c = self.value(self.k)
         if np.isfinite(e):
             self._peak = max(self._peak, abs(e))
@@ -74,8 +83,8 @@ class ReferenceIlc:
             E = 2 * X / self.n
             E[0] = X[0] / self.n
             C = self.Q * (self.C + self.L * E)
-            self.C = (np.clip(C.real, -self.limit, self.limit)
-                      + 1j * np.clip(C.imag, -self.limit, self.limit))
+            self._new = (np.clip(C.real, -self.limit, self.limit)
+                         + 1j * np.clip(C.imag, -self.limit, self.limit))
             self.updates += 1
             if self.periods and self.updates >= self.periods:
                 self.frozen |= FROZEN_DONE

@@ -19,7 +19,10 @@
  * Monotone convergence: |Q_h (1 - L_h P(w_h))| < 1 for every h (docs/learning.md).
  *
  * Bounded time: each sample costs H + 1 harmonics (the output and the error's Fourier
- * sums, 4 multiply-adds each); the end of a period adds the update (H + 1 harmonics).
+ * sums, 4 multiply-adds each). The period's update is spread over the next period: its
+ * sample h (h = 0..H) updates harmonic h before its output, so sample k <= H applies the
+ * new harmonics 0..k and the old k+1..H, every later sample the new table; the sums are
+ * double-buffered. No sample costs more than one harmonic's update.
  * No heap, no libm: the caller owns the cos / sin table of the period (PZ_ILC_TABLE(n)
  * reals: cos(2 pi k / n), then sin(2 pi k / n), k = 0..n-1, e.g. from the host).
  *
@@ -63,8 +66,12 @@ typedef struct {
     pz_real inv_n, two_n; /**< 1 / n, 2 / n */
     pz_real a[PZ_ILC_HARM_MAX + 1u]; /**< the table's cosine coefficients a_0..a_H [m] */
     pz_real b[PZ_ILC_HARM_MAX + 1u]; /**< sine coefficients (b_0 = 0) [m] */
-    pz_real ea[PZ_ILC_HARM_MAX + 1u]; /**< this period's error sums, cosine */
-    pz_real eb[PZ_ILC_HARM_MAX + 1u]; /**< sine */
+    pz_real ea[2][PZ_ILC_HARM_MAX + 1u]; /**< error sums, cosine: [cur] this period's,
+                                          *   [1 - cur] the last period's (being used) */
+    pz_real eb[2][PZ_ILC_HARM_MAX + 1u]; /**< sine */
+    uint32_t cur;      /**< which sums this period accumulates */
+    uint32_t pend;     /**< harmonics of the last period's update still to apply */
+    uint32_t pend_learn; /**< 1: they update the table; 0: their sums are only cleared */
     uint32_t k;        /**< sample of the period, 0..n-1 */
     uint32_t updates;  /**< periods whose error updated the table */
     uint32_t periods_done; /**< whole periods run since reset / restart */
@@ -104,8 +111,9 @@ pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, const pz_real 
 pz_status_t pz_ilc_reset(pz_ilc_t *inst);
 
 /**
- * @brief Re-phase to sample 0, keep the table, drop this partial period's error (a
- *        reference jump, a re-trigger): the next whole period learns as usual. O(H).
+ * @brief Re-phase to sample 0, keep the table (a pending update is applied first), drop
+ *        this partial period's error (a reference jump, a re-trigger): the next whole
+ *        period learns as usual. O(H).
  * @param inst initialised instance
  * @return as pz_ilc_reset
  */
@@ -133,8 +141,9 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n);
 /**
  * @brief One sample: the correction for this sample, and the error measured in it.
  *
- * Returns c(k), adds e(k) into the period's error harmonics, advances k; after the
- * period's last sample the update (unless frozen) and the freeze rules run.
+ * Applies one harmonic of the last period's update while one is pending, returns c(k),
+ * adds e(k) into the period's error harmonics, advances k; after the period's last sample
+ * the freeze rules run and the update (unless frozen) is scheduled.
  * @param inst initialised instance
  * @param e    the tip error r - y of this sample [m]; non-finite: learned as 0
  * @param hold != 0: learn nothing from this sample (e taken as 0)
@@ -144,8 +153,8 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n);
 pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c);
 
 /**
- * @brief Read back the table: c(k) for k = 0..n-1 from the current harmonics (what the
- *        rest of this period and the next period apply). O(n H): main loop.
+ * @brief Read back the table: c(k) for k = 0..n-1 from the harmonics with a pending
+ *        update applied (what the next whole period applies). O(n H): main loop.
  * @param inst initialised instance
  * @param out  n values [m]
  * @param n    the capacity of out, >= the parameters' n
