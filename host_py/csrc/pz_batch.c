@@ -92,7 +92,8 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         (b->kind != PZ_LAW_NONE && (b->ctrl == NULL || !pz_law_known(b->kind))) ||
         (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX ||
         (b->dev != NULL && (b->obs == NULL || b->dev->noise == NULL || b->dev->meas == NULL)) ||
-        (b->drive != NULL && (b->kind != PZ_LAW_NONE || !(b->u_limit > 0.0)))) {
+        (b->drive != NULL && (b->kind != PZ_LAW_NONE || !(b->u_limit > 0.0))) ||
+        (b->filt_u != NULL && (b->kind == PZ_LAW_NONE || !(b->filt_limit > 0.0)))) {
         return 0u;
     }
     if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
@@ -135,6 +136,15 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         }
         in.r = (pz_real)b->r[k];
         (void)pz_batch_control(b, &in, &out);
+        if (b->filt_u != NULL) { /* the law's filter stage on its command */
+            pz_real yf;
+            out.status |= pz_filter_step(b->filt_u, out.u, &yf);
+            double v = (double)yf;
+            if (v > b->filt_limit) v = b->filt_limit;
+            if (v < -b->filt_limit) v = -b->filt_limit;
+            out.u_unsat = yf;
+            out.u = (pz_real)v;
+        }
         double u = (double)out.u;
         double u_unsat = (double)out.u_unsat;
         if (b->drive != NULL) {

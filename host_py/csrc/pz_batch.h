@@ -34,6 +34,7 @@
 #include "pz/pz_laws.h"
 #include "pz/pz_observer.h"
 #include "pz_emu_plant.h"
+#include "pz/pz_filter.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -91,6 +92,11 @@ typedef struct {
     double u_queue[PZ_BATCH_DELAY_MAX]; /**< the last `delay` commands, slot k % delay
                                              (zero at the start: 0 V before the first) */
     pz_batch_devices_t *dev;  /**< the bench's devices (needs obs), or NULL: ideal */
+    pz_filter_t *filt_u;      /**< a law's filter stage (pz/pz_filter.h) on its command, or
+                                   NULL: u = filter(law's u) clipped to +-filt_limit, its
+                                   status bits OR'ed into the law's; observer and plant get
+                                   the filtered u, the record's u_unsat is the filter's output */
+    double filt_limit;        /**< with filt_u: the clip [V], > 0 (the law's u_limit) */
 } pz_batch_t;
 
 /**

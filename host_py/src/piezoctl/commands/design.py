@@ -13,7 +13,7 @@ import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from piezoctl_core.config import ConfigError
 from piezoctl_core.plant import PlantParams
@@ -176,6 +176,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         check_plant(args.plant)
         plant = PlantParams.from_preset(args.plant)
         rate_hz, box = _rate_and_box(args)
+        notches = _notches(args, plant, rate_hz)
         _check_delay(args)
         chain = _chain(args, rate_hz)
         unc = _d.Uncertainty.uniform(args.rel_uncertainty)
@@ -250,12 +251,57 @@ def cmd_design(args: argparse.Namespace) -> int:
             design = with_feedforward(design, args.ff_smooth)
         if args.out:
             path = _d.write_controller_toml(args.out, design, overwrite=args.force)
+            if notches is not None:
+                _write_notches(Path(path), notches, args)
             print(f"wrote {path}", file=out)
+        if notches is not None:
+            print("filter stage on u (--notch-from " + args.notch_from + "): " + (", ".join(
+                f"notch {f:.2f} Hz ({0.2 * f:.1f} Hz wide, {args.notch_depth:g} dB)"
+                for f, _ in notches) or "no resonance above "
+                f"{_notch_above(args, plant):g} Hz"), file=out)
     except (ValueError, FileNotFoundError, FileExistsError, ConfigError,
             argparse.ArgumentTypeError) as exc:
         print(f"piezoctl design: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+def _notch_above(args: argparse.Namespace, plant: PlantParams) -> float:
+    """``--notch-above`` (default: twice the nominal plant's mode, the modelled one)."""
+    return float(args.notch_above) if args.notch_above is not None else \
+        2.0 * plant.natural_frequency_hz
+
+
+def _notches(args: argparse.Namespace, plant: PlantParams, rate_hz: float) -> Any:
+    """The notches ``--notch-from FRF.csv`` places (None without it): one per resonance of
+    the measured tip response above :func:`_notch_above`, 0.2 f wide, ``--notch-depth``."""
+    if getattr(args, "notch_from", None) is None:
+        return None
+    from piezoctl.laws.filters import notches_from_frf
+
+    if not (math.isfinite(args.notch_depth) and args.notch_depth > 0):
+        raise ConfigError("--notch-depth", None, f"must be > 0 dB, got {args.notch_depth!r}")
+    above = _notch_above(args, plant)
+    if not (math.isfinite(above) and above > 0):
+        raise ConfigError("--notch-above", None, f"must be > 0 Hz, got {above!r}")
+    if not Path(args.notch_from).is_file():
+        raise ConfigError("--notch-from", None, f"{args.notch_from}: no such file (an frf.csv "
+                          "of piezoctl frf)")
+    try:
+        return notches_from_frf(args.notch_from, rate_hz, above, depth_db=args.notch_depth)
+    except ValueError as exc:
+        raise ConfigError("--notch-from", None, str(exc)) from None
+
+
+def _write_notches(path: Path, notches: Any, args: argparse.Namespace) -> None:
+    """Append the ``[filter]`` table of the placed notches to the written preset."""
+    from piezoctl.laws.filters import render_filter_table
+
+    text = path.read_text()
+    path.write_text(text.rstrip("\n") + "\n\n# The filter stage on the command, placed by "
+                    "--notch-from on the measured resonances (the checks above ran without it)\n"
+                    + render_filter_table([(f, 0.2 * f) for f, _ in notches], args.notch_depth,
+                                          str(args.notch_from)))
+
 
 def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, float]]:
     """``--rate`` (default: ``--experiment``'s rate, else 10 kHz) and ``--box``."""
@@ -316,6 +362,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="relative bound on m, g, k, k1, k2, k3, L, R (default 0.10)")
     p.add_argument("--name", help="[controller] name (default: the output file's stem)")
     p.add_argument("--out", metavar="FILE", help="controller TOML to write (icsmc only)")
+    p.add_argument("--notch-from", metavar="FRF.csv", help="place a notch on each resonance "
+                   "of a measured frequency response (piezoctl frf's frf.csv) above "
+                   "--notch-above and write them as the preset's [filter] stage on the command "
+                   "(0.2 f wide, --notch-depth deep); the checks run on the law without it")
+    p.add_argument("--notch-above", type=float, default=None, metavar="HZ",
+                   help="--notch-from: only resonances above HZ (default twice the nominal "
+                   "plant's mode)")
+    p.add_argument("--notch-depth", type=float, default=40.0, metavar="DB",
+                   help="--notch-from: depth of each notch (default 40 dB)")
     p.add_argument("--force", action="store_true",
                    help="overwrite FILE if it exists, and write it even when the check fails")
     p.add_argument("--rate", type=float, metavar="HZ",

@@ -298,6 +298,17 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         if rf is not None:
             keep.append(ffi.from_buffer("double[]", np.ascontiguousarray(rf, dtype=np.float64)))
             b.rd = keep[-1]
+    sections = getattr(ctrl, "u_filter", None)
+    if sections and kind != _OPEN_LOOP:  # the law's filter stage on its command
+        fp = ffi.new("pz_filter_params_t *")
+        fp.n_sections = len(sections)
+        for i, sec in enumerate(sections):
+            fp.s[i].b0, fp.s[i].b1, fp.s[i].b2, fp.s[i].a1, fp.s[i].a2 = sec
+        filt = ffi.new("pz_filter_t *")
+        if lib.pz_filter_init(filt, fp) != lib.PZ_OK:
+            raise ValueError("pz_filter_init rejected the controller's [filter] sections")
+        keep += [fp, filt]
+        b.filt_u, b.filt_limit = filt, float(ctrl.params.u_limit)
     if not 0 <= int(command_delay) <= int(lib.PZ_BATCH_DELAY_MAX):
         raise ValueError(f"command_delay: must be 0..{int(lib.PZ_BATCH_DELAY_MAX)} periods, "
                          f"got {command_delay!r}")

@@ -79,6 +79,9 @@ def controller_binding(ctrl: Any, lib: Any) -> tuple[int, Any]:
         The C build it runs in.
     """
     kind = c_kind(ctrl, lib)
+    if getattr(ctrl, "u_filter", None):
+        raise CLoopUnavailable("the controller's [filter] stage runs in the batch engine and "
+                               "the Python loop, not yet in the C real-time loop")
     if kind is not None and kind != lib.PZ_LAW_NONE:
         if getattr(ctrl, "lib", None) is not lib:
             raise CLoopUnavailable("controller and observer precisions differ")

@@ -123,6 +123,9 @@ class CController:
 
     _kind = ""
     _params_cls: type[LawParams] = LawParams
+    #: The filter stage on the command (``[filter]`` of the preset): its sections, or None.
+    u_filter: list | None = None
+    _filt: Any = None
 
     @classmethod
     def from_preset(cls, path: Path, Ts: float, precision: str,
@@ -147,7 +150,15 @@ class CController:
         """
         use_fhat = ov.get("use_fhat")
         params = cls._params_cls.from_toml(path, Ts, None if use_fhat is None else bool(use_fhat))
-        return cls(apply_overrides(params, ov), precision)
+        ctrl = cls(apply_overrides(params, ov), precision)
+        from piezoctl_core.config import Table, load_toml
+
+        from piezoctl.laws.filters import read_filter
+
+        sections = read_filter(Table(load_toml(path), path), Ts)
+        if sections:  # the preset's [filter]: the law's filter stage on its command
+            ctrl.set_u_filter(sections)
+        return ctrl
 
     def __init__(self, params: Any, precision: str = "f64") -> None:
         mod = backend(precision)
@@ -166,8 +177,25 @@ class CController:
             raise c_rejection(params, f"the {k.upper()} parameters", precision, status)
 
     def reset(self) -> None:
-        """Controller memory (integral / reference limiter, hysteresis) back to the start."""
+        """Controller memory (integral / reference limiter, hysteresis, filter) back to the
+        start."""
         self._reset(self._inst)
+        if self._filt is not None:
+            self._filt.reset()
+
+    def set_u_filter(self, sections: Sequence[Any] | None) -> None:
+        """Put a biquad chain (:mod:`piezoctl.laws.filters`) on the law's command: ``u =
+        clip(filter(u_law), u_limit)`` (the C batch engine runs the same stage in C).
+
+        Parameters
+        ----------
+        sections : sequence of Section or None
+            The chain; None or empty: no stage.
+        """
+        from piezoctl.laws.filters import BiquadChain
+
+        self.u_filter = list(sections) if sections else None
+        self._filt = BiquadChain(self.u_filter, self.precision) if self.u_filter else None
 
     def step(self, x: Sequence[float], r: float) -> StepOutput:
         """One control period for state ``x = [q, dq/dt, Q, dQ/dt]`` and reference ``r``.
@@ -183,6 +211,19 @@ class CController:
         i.x[0], i.x[1], i.x[2], i.x[3] = x[0], x[1], x[2], x[3]
         i.r = r
         self._step(self._inst, i, o)
+        return self._output(o)
+
+    def _output(self, o: Any) -> StepOutput:
+        """The step's output, through the filter stage when there is one (as pz_batch.c's
+        stage, in the same precision: u = clip(filter(u_law), u_limit), u_unsat the
+        filter's output, its status bits OR'ed in)."""
+        if self._filt is not None:
+            y, st = self._filt.step(o.u)
+            lim = float(self.params.u_limit)
+            u = min(max(y, -lim), lim)
+            if self.precision == "f32":
+                u = float(self.ffi.cast("pz_real", u))
+            return StepOutput(u, y, o.s, o.z, o.fhat, o.status | st)
         return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
 
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "FILTER_SCHEMA",
     "BiquadChain",
     "Section",
     "chain_response",
@@ -25,6 +26,8 @@ __all__ = [
     "lowpass",
     "notch",
     "notches_from_frf",
+    "read_filter",
+    "render_filter_table",
 ]
 
 #: A normalized section ``(b0, b1, b2, a1, a2)``.
@@ -187,6 +190,88 @@ def notches_from_frf(path: str | Path, fs: float, above_hz: float, *, depth_db: 
         if fp > above_hz and fp < 0.5 * fs:
             out.append((fp, notch(fp, fs, rel_width * fp, depth_db)))
     return out[:MAX_SECTIONS]
+
+
+#: The ``[filter]`` table of a controller preset: the law's filter stage on its command.
+FILTER_SCHEMA: dict[str, Any] = dict.fromkeys((
+    "notch_hz", "notch_width_hz", "notch_depth_db", "lowpass_hz", "lowpass_q",
+    "lead_zero_hz", "lead_pole_hz", "source"))
+
+
+def read_filter(root: Any, Ts: float) -> list[Section] | None:
+    """The sections of a controller preset's ``[filter]`` (None without one): the notches
+    (``notch_hz`` list; ``notch_width_hz`` list, default 0.2 f; ``notch_depth_db`` a number
+    or a list, default 40), then a low-pass (``lowpass_hz``, ``lowpass_q`` default
+    1/sqrt(2)), then a lead-lag (``lead_zero_hz`` and ``lead_pole_hz``), designed at
+    ``1/Ts``.
+
+    Parameters
+    ----------
+    root : piezoctl_core.config.Table
+        The preset's root table (its keys already checked against :data:`FILTER_SCHEMA`).
+    Ts : float
+        The law's sample time [s].
+
+    Raises
+    ------
+    ConfigError
+        A value out of range (above Nyquist, a width <= 0, ...), naming ``filter.<key>``.
+    """
+    if not root.has("filter"):
+        return None
+    t = root.sub("filter")
+    fs = 1.0 / Ts
+    secs: list[Section] = []
+    f0s = t.numbers("notch_hz", default=[], positive=True)
+    n = len(f0s)
+    widths = t.numbers("notch_width_hz", n, default=[0.2 * f for f in f0s], positive=True)
+    depth = t.data.get("notch_depth_db", 40.0)
+    depths = (t.numbers("notch_depth_db", n, positive=True) if isinstance(depth, list)
+              else [t.number("notch_depth_db", 40.0, positive=True)] * n)
+    for i, (f0, w, d) in enumerate(zip(f0s, widths, depths, strict=True)):
+        try:
+            secs.append(notch(f0, fs, w, d))
+        except ValueError as exc:
+            raise t.error(f"notch_hz[{i}]", str(exc).split(": ", 1)[-1]) from None
+    if t.has("lowpass_hz"):
+        try:
+            secs.append(lowpass(t.number("lowpass_hz", positive=True), fs,
+                                t.number("lowpass_q", 1.0 / math.sqrt(2.0), positive=True)))
+        except ValueError as exc:
+            raise t.error("lowpass_hz", str(exc).split(": ", 1)[-1]) from None
+    elif t.has("lowpass_q"):
+        raise t.error("lowpass_q", "needs lowpass_hz")
+    if t.has("lead_zero_hz") or t.has("lead_pole_hz"):
+        try:
+            secs.append(leadlag(t.number("lead_zero_hz", positive=True),
+                                t.number("lead_pole_hz", positive=True), fs))
+        except ValueError as exc:
+            raise t.error("lead_zero_hz", str(exc)) from None
+    if len(secs) > MAX_SECTIONS:
+        raise t.error("notch_hz", f"{len(secs)} sections: at most {MAX_SECTIONS}")
+    return secs
+
+
+def render_filter_table(notches: Sequence[tuple[float, float]], depth_db: float,
+                        source: str = "") -> str:
+    """A ``[filter]`` table of notches ``(f0, width)`` for a controller preset.
+
+    Parameters
+    ----------
+    notches : sequence of (float, float)
+        Centre and -3 dB width of each notch [Hz].
+    depth_db : float
+        Their depth [dB].
+    source : str, optional
+        Where they came from (``source = "..."``).
+    """
+    lines = ["[filter]"]
+    if source:
+        lines.append(f'source = "{source}"')
+    lines.append("notch_hz = [" + ", ".join(f"{f:.6g}" for f, _ in notches) + "]")
+    lines.append("notch_width_hz = [" + ", ".join(f"{w:.6g}" for _, w in notches) + "]")
+    lines.append(f"notch_depth_db = {float(depth_db):g}")
+    return "\n".join(lines) + "\n"
 
 
 class BiquadChain:

@@ -175,7 +175,7 @@ class IcsmcFf(CController):
         i.r = r
         i.rd[0], i.rd[1], i.rd[2], i.rd[3] = rd[0], rd[1], rd[2], rd[3]
         self._step_fn(self._inst, i, o)
-        return StepOutput(o.u, o.u_unsat, o.s, o.z, o.fhat, o.status)
+        return self._output(o)  # through the [filter] stage when the preset has one
 
     @property
     def feedforward_state(self) -> tuple[list[float], float]:

@@ -119,7 +119,10 @@ def load_preset(name_or_path: str | Path, kind: str,
     root = Table(load_toml(path), path)
     head = root.sub("controller")
     head.choice("kind", [kind])
-    root.check({"controller": HEAD_SCHEMA, "checked": dict.fromkeys(DESIGN_FIELDS), **tables})
+    from piezoctl.laws.filters import FILTER_SCHEMA
+
+    root.check({"controller": HEAD_SCHEMA, "checked": dict.fromkeys(DESIGN_FIELDS),
+                "filter": FILTER_SCHEMA, **tables})
     _check_design_table(root)
     nominal = PlantParams.from_preset(head.preset("nominal_plant", "plants"))
     return path, root, head, nominal
