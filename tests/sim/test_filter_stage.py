@@ -105,3 +105,15 @@ def test_c_realtime_loop_is_not_used_for_a_filter_stage():
     ctrl = load_controller("icsmc_bench_strong_ff_notch", 1e-4)
     with pytest.raises(CLoopUnavailable, match="filter"):
         controller_binding(ctrl, ctrl.lib)
+
+
+def test_target_refuses_a_filter_stage_it_would_drop(tmp_path):
+    base = (config_dir() / "controllers" / "icsmc_auto_strong.toml").read_text()
+    base = base.replace('nominal_plant = "paper_strong"',
+                        f'nominal_plant = "{config_dir() / "plants" / "paper_strong.toml"}"')
+    p = tmp_path / "icsmc_notch.toml"
+    p.write_text(base + "\n[filter]\nnotch_hz = [226.5]\n")
+    r = _cli("target", "run", "track_sine_1hz_strong", "--set", f"experiment.controller={p}",
+             "--port", "socket://127.0.0.1:9", "--out", str(tmp_path / "t"), timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "field filter" in r.stderr and "firmware servo does not run" in r.stderr

@@ -68,6 +68,13 @@ def refuse_feedforward(exp: Any, what: str) -> None:
                           "open-loop drive or 0 V), which the firmware servo does not play "
                           "(it runs the ICSMC): run the drive with the host loop "
                           "`piezoctl run` (serial, TCP, inproc) or `piezoctl sim`")
+    from piezoctl_core.config import load_toml
+
+    if "filter" in load_toml(path):  # the firmware has pz_filter.c but no stage wired yet
+        raise ConfigError(path, "filter",
+                          f"{what}: controller {exp.controller!r} has a [filter] stage, which "
+                          "the firmware servo does not run yet (it would be dropped): run it "
+                          "with the host loop `piezoctl run` (Python loop) or `piezoctl sim`")
 
 
 def _f32(x: float) -> float:
