@@ -187,10 +187,12 @@ def served(out: Path, seconds: float, rate_hz: float, clock: str, viewers: int,
            every: float) -> dict[str, Any]:
     """``piezoctl serve`` with ``viewers`` viewers and a misbehaving client every ``every``
     seconds of wall time; the run's metrics, the viewers' figures, the refusals logged."""
+    out.mkdir(parents=True, exist_ok=True)
+    err = (out / "serve.stderr").open("w")  # a pipe nobody reads would stall the server
     p = subprocess.Popen([PZ, "serve", EXP, "--transport", "inproc", "--clock", clock,
                           "--port", "0", "--out", str(out), "-q",
                           *_settings(seconds, rate_hz)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=err, text=True)
     try:
         p.stdout.readline()
         info = json.loads((out / "serve.json").read_text())
@@ -202,12 +204,16 @@ def served(out: Path, seconds: float, rate_hz: float, clock: str, viewers: int,
     finally:
         if p.poll() is None:
             p.kill()
+        err.close()
     got["server_exit"] = p.returncode
     got["server_peak_rss_MB"] = rss / 1024 if rss else None
     got["metrics"] = json.loads((out / "run001" / "metrics.json").read_text())
     logtext = (out / "run.log").read_text()
     got["refusals_logged"] = sum(("refused" in ln or "closed:" in ln)
                                  for ln in logtext.splitlines())
+    got["refusals_counted_not_logged"] = sum(
+        int(ln.split("... and ")[1].split()[0]) for ln in logtext.splitlines()
+        if "more refusals in that second" in ln)
     return got
 
 
@@ -256,6 +262,7 @@ def soak(out: Path, seconds: float, rate_hz: float = 2000.0, clock: str = "locks
         "served_rows": int(a["t"].size), "run_rows": int(b["t"].size),
         "served_wall_s": srv["wall_s"], "misbehaving_clients": srv["bad"],
         "misbehaving_errors": srv["bad_errors"], "refusals_logged": srv["refusals_logged"],
+        "refusals_counted_not_logged": srv["refusals_counted_not_logged"],
         "server_exit": srv["server_exit"], "server_peak_rss_MB": srv["server_peak_rss_MB"],
         "viewer_frames": [v["frames"] for v in srv["viewers"]],
         "viewer_seq_gaps": [v["seq_gaps"] for v in srv["viewers"]],

@@ -332,3 +332,20 @@ def test_missed_samples_and_gaps_are_counted_from_the_rows():
     frames = feed.pump()
     assert feed.missed == 12 and feed.longest_gap == 12 and feed.rows == 88
     assert frames[-1]["samples"] == 88 and frames[-1]["missed"] == 12
+
+
+def test_a_flood_of_refusals_does_not_flood_the_log(tmp_path, caplog):
+    from piezoctl.serve.app import LOG_PER_S
+
+    caplog.set_level(logging.WARNING, "piezoctl.serve")
+    with serve_in_thread(EXP, tmp_path) as srv:
+        s = srv.server
+        s._log_t0 = time.monotonic()
+        for i in range(100):
+            s._log_refusal("refused %d", i)
+        s._log_t0 -= 1.0  # the next second
+        s._log_refusal("refused %d", 100)
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines[:LOG_PER_S] == [f"refused {i}" for i in range(LOG_PER_S)]
+    assert lines[LOG_PER_S:] == [f"... and {100 - LOG_PER_S} more refusals in that second "
+                                 "(not logged one by one)", "refused 100"]

@@ -57,6 +57,8 @@ MAX_BODY = 4096
 MAX_WS_MESSAGE = 1024
 #: Requests (or viewer messages) a second one client may send.
 RATE_PER_S = 20.0
+#: Refusals logged one by one per second (the rest: counted in one line).
+LOG_PER_S = 20
 #: Reads (``GET /api/...``) a second one client may send.
 READ_RATE_PER_S = 50.0
 #: A viewer this many seconds behind is closed.
@@ -127,6 +129,7 @@ class Server:
         self._runner: web.AppRunner | None = None
         self._tasks: list[asyncio.Task] = []
         self._state_text = ""
+        self._log_t0, self._log_n, self._log_dropped = 0.0, 0, 0
         self.stats = {"frames": 0, "viewers_peak": 0, "viewers_closed_stalled": 0,
                       "viewers_closed_flood": 0, "messages_refused": 0}
 
@@ -180,9 +183,25 @@ class Server:
 
     def _refuse(self, request: web.Request, status: int, reason: str, code: str) -> _Refused:
         self.refused[code] += 1
-        log.warning("refused %s %s from %s: %s", request.method, request.path,
-                    request.remote, reason)
+        self._log_refusal("refused %s %s from %s: %s", request.method, request.path,
+                          request.remote, reason)
         return _Refused(status, reason, code)
+
+    def _log_refusal(self, fmt: str, *args: Any) -> None:
+        """Log a refusal: at most :data:`LOG_PER_S` lines a second, then one line with how
+        many more there were (a flood must not flood the log, nor stall the server on a
+        slow stderr)."""
+        now = time.monotonic()
+        if now - self._log_t0 >= 1.0:
+            if self._log_dropped:
+                log.warning("... and %d more refusals in that second (not logged one by one)",
+                            self._log_dropped)
+            self._log_t0, self._log_n, self._log_dropped = now, 0, 0
+        if self._log_n < LOG_PER_S:
+            self._log_n += 1
+            log.warning(fmt, *args)
+        else:
+            self._log_dropped += 1
 
     @web.middleware
     async def _guard(self, request: web.Request, handler: Any) -> web.StreamResponse:
@@ -203,8 +222,8 @@ class Server:
                                      status=exc.status)
         except web.HTTPRequestEntityTooLarge:
             self.refused["oversized"] += 1
-            log.warning("refused %s %s from %s: body larger than %d bytes", request.method,
-                        request.path, request.remote, MAX_BODY)
+            self._log_refusal("refused %s %s from %s: body larger than %d bytes",
+                              request.method, request.path, request.remote, MAX_BODY)
             return web.json_response({"error": f"body larger than {MAX_BODY} bytes",
                                       "code": "oversized"}, status=413)
 
@@ -496,8 +515,8 @@ class Server:
                     if not bucket.take():
                         self.stats["viewers_closed_flood"] += 1
                         self.refused["flood"] += 1
-                        log.warning("viewer %s closed: more than %g messages a second", peer,
-                                    RATE_PER_S)
+                        self._log_refusal("viewer %s closed: more than %g messages a second",
+                                          peer, RATE_PER_S)
                         await ws.close(code=1008, message=b"flood")
                         break
                     try:
@@ -509,8 +528,8 @@ class Server:
                     if not ok:
                         self.stats["messages_refused"] += 1
                         self.refused["malformed"] += 1
-                        log.warning("viewer %s: refused message %r (a viewer sends only "
-                                    '{"type": "ping"})', peer, msg.data[:80])
+                        self._log_refusal("viewer %s: refused message %r (a viewer sends "
+                                          'only {"type": "ping"})', peer, msg.data[:80])
                         await ws.send_str(json.dumps({"type": "error", "error":
                                                       "refused: a viewer sends only "
                                                       '{"type": "ping"}'}))
@@ -518,11 +537,11 @@ class Server:
                     await ws.send_str('{"type":"pong"}')
                 elif msg.type == WSMsgType.ERROR:
                     self.refused["oversized"] += 1
-                    log.warning("viewer %s closed: %s", peer, ws.exception())
+                    self._log_refusal("viewer %s closed: %s", peer, ws.exception())
                     break
                 elif msg.type == WSMsgType.BINARY:
                     self.refused["malformed"] += 1
-                    log.warning("viewer %s: refused a binary message", peer)
+                    self._log_refusal("viewer %s: refused a binary message", peer)
         finally:
             self.viewers.discard(ws)
             sender.cancel()
