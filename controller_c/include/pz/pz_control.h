@@ -69,7 +69,7 @@ typedef struct {
     uint32_t antiwindup;   /* 1: hold z while integrating deepens saturation */             \
     pz_mrc_params_t mrc;   /* hysteresis estimator (used when use_fhat) */
 
-/** The uncertainty bounds of the sliding-mode laws (CSMC, ICSMC): eqs. (16)-(21), (B.9)-(B.15). */
+/** The uncertainty bounds of the sliding-mode laws: eqs. (16)-(21), (B.9)-(B.15). */
 #define PZ_CTRL_SMC_BOUNDS                                                                  \
     pz_real alpha_bar[4];                                                                   \
     pz_real alpha_sup[4];                                                                   \
