@@ -431,7 +431,7 @@ static int pz_rt_next(pz_rtloop_t *L, uint32_t expect, pz_rtloop_meas_t *m)
     }
 }
 
-/* The sample index with low 16 bits seq16 closest to near (runner._unwrap). */
+/* The sample index with low 16 bits seq16 closest to near (host_loop._unwrap). */
 static uint32_t pz_rt_unwrap(uint16_t seq16, uint32_t near)
 {
     int64_t nr = (int64_t)near;
@@ -444,7 +444,7 @@ static uint32_t pz_rt_unwrap(uint16_t seq16, uint32_t near)
     return cand < 0 ? 0u : (uint32_t)cand;
 }
 
-/* 0: the sample may be acted on; else res is set (runner.check_measurement). */
+/* 0: the sample may be acted on; else res is set (host_loop.check_measurement). */
 static int pz_rt_check(pz_rtloop_t *L, const pz_rtloop_meas_t *m, uint32_t k)
 {
     const double v[3] = {m->tip, m->charge, m->current};
@@ -488,7 +488,7 @@ static uint32_t pz_rt_ctrl_step(const pz_rtloop_config_t *c, uint32_t k,
     return pz_law_step((uint32_t)c->ctrl_kind, c->ctrl, in, row, out);
 }
 
-/* Bring the amplifier to 0 V in ramp_steps periods (runner._ramp_to_zero). */
+/* Bring the amplifier to 0 V in ramp_steps periods (host_loop._ramp_to_zero). */
 static void pz_rt_ramp(pz_rtloop_t *L, uint32_t k, double u)
 {
     uint32_t steps = L->cfg.ramp_steps;

@@ -110,7 +110,7 @@ def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
 
 
 class FirmwareStepper:
-    """The firmware as a :class:`piezoctl.engines.runner.RemoteStepper` over a serial URL.
+    """The firmware as a :class:`piezoctl.engines.host_loop.RemoteStepper` over a serial URL.
 
     The link is a :class:`piezoctl.transport.SerialTransport` (:attr:`link`: opening,
     framing, read/write errors); this class adds the firmware's request/reply services
