@@ -224,7 +224,8 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
     """
     from piezoctl_core.experiment import Reference
 
-    from piezoctl.design.auto import auto_design, plot_tradeoff
+    from piezoctl.design.auto import auto_design
+    from piezoctl.design.auto_plot import plot_tradeoff
 
     for opt, v in (("--ref-amplitude", args.ref_amplitude), ("--ref-frequency", args.ref_frequency)):
         if not (math.isfinite(v) and v > 0):
