@@ -46,9 +46,13 @@ def _log(run_dir: Path) -> dict[str, np.ndarray]:
     return {c: t.column(c).to_numpy() for c in t.column_names}
 
 
+#: Extra options of both ``run`` and ``serve`` (``--watchdog-ms``), set by :func:`main`.
+EXTRA: list[str] = []
+
+
 def _settings(seconds: float, rate_hz: float) -> list[str]:
     return ["--set", f"experiment.duration={seconds:g}", "--set",
-            f"experiment.rate_hz={rate_hz:g}"]
+            f"experiment.rate_hz={rate_hz:g}", *EXTRA]
 
 
 def baseline(out: Path, seconds: float, rate_hz: float, clock: str) -> dict[str, Any]:
@@ -289,9 +293,19 @@ def main() -> None:
                     help="a misbehaving client every S seconds of wall time")
     ap.add_argument("--clock", choices=("lockstep", "realtime", "both"), default="both")
     ap.add_argument("--out", default="runs/bench_serve")
+    ap.add_argument("--experiment", default="sine_icsmc_paper",
+                    help="experiment (default sine_icsmc_paper)")
+    ap.add_argument("--watchdog-ms", type=float, default=None,
+                    help="the inproc bench's amplifier watchdog, for both runs (a loaded "
+                    "machine's real-time stalls trip the default 20 ms)")
     a = ap.parse_args()
+    global EXP
+    EXP = a.experiment
+    if a.watchdog_ms is not None:
+        EXTRA.extend(["--watchdog-ms", f"{a.watchdog_ms:g}"])
     clocks = ("lockstep", "realtime") if a.clock == "both" else (a.clock,)
-    report = {"load_average_start": os.getloadavg()}
+    report: dict[str, Any] = {"load_average_start": os.getloadavg(), "experiment": EXP,
+                              "extra": EXTRA}
     for clock in clocks:
         t0 = time.monotonic()
         r = soak(Path(a.out) / clock, a.minutes * 60, a.rate, clock, a.viewers, a.every)

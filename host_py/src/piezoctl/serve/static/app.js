@@ -67,7 +67,9 @@
     scales: {x: {time: false}}, cursor: cursorOpts(), hooks,
     series: [{label: "t [s]"}, {label: "r", stroke: "#888", width: 1},
              {label: "y", stroke: "#1f5fbf", width: 1.2}, {label: "e", stroke: "#c0392b", width: 1}],
-    axes: [{label: "t [s]"}, {label: "µm"}],
+    // an empty right axis as wide as the other plot's two: both time axes line up
+    axes: [{label: "t [s]"}, {label: "µm", size: 60},
+           {side: 1, size: 120, values: () => [], grid: {show: false}, ticks: {show: false}}],
   }, [[], [], [], []], $("plot-pos"));
   const drive = new uPlot({
     title: "command u [V], charge Q [µC], current dQ/dt [µA]", width: width(), height: 220,
@@ -75,9 +77,9 @@
     series: [{label: "t [s]"}, {label: "u [V]", stroke: "#27853b", width: 1.2, scale: "V"},
              {label: "Q [µC]", stroke: "#8e44ad", width: 1, scale: "uC"},
              {label: "dQ/dt [µA]", stroke: "#d68910", width: 1, scale: "uA"}],
-    axes: [{label: "t [s]"}, {scale: "V", label: "V"},
-           {scale: "uC", side: 1, label: "µC", grid: {show: false}},
-           {scale: "uA", side: 1, label: "µA", grid: {show: false}}],
+    axes: [{label: "t [s]"}, {scale: "V", label: "V", size: 60},
+           {scale: "uC", side: 1, label: "µC", size: 60, grid: {show: false}},
+           {scale: "uA", side: 1, label: "µA", size: 60, grid: {show: false}}],
   }, [[], [], [], []], $("plot-drive"));
   plots.push(pos, drive);
   window.addEventListener("resize", () => plots.forEach((p) => p.setSize({width: width(),
