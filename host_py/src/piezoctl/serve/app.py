@@ -174,8 +174,10 @@ class Server:
         self.session.feed.on_push = None
         for t in self._tasks:
             t.cancel()
-        for ws in list(self.viewers):
-            await ws.close(code=1001, message=b"server stopping")
+        # all at once, 2 s at most: a stalled viewer does not answer the close
+        await asyncio.gather(*(asyncio.wait_for(ws.close(code=1001, message=b"server stopping"),
+                                                2.0) for ws in list(self.viewers)),
+                             return_exceptions=True)
         if self._runner is not None:
             await self._runner.cleanup()
 
