@@ -255,9 +255,10 @@ hil-qemu:
 # Killing make (SIGTERM, Ctrl-C) ends the run, QEMU and the bridge (no QEMU left behind).
 HIL_SERVO_LIMIT ?= 900
 HIL_SERVO_OUT ?= $(abspath ../../runs/hil_servo)
+# EXPERIMENT=NAME (a preset of config/experiments) or an absolute path; default the paper's
+HIL_SERVO_EXPERIMENT ?= $(if $(EXPERIMENT),$(EXPERIMENT),$(abspath ../../config/experiments/paper_step_disturbance.toml))
 hil-servo:
-	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py \
-	    $(abspath ../../config/experiments/paper_step_disturbance.toml) \
+	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py $(HIL_SERVO_EXPERIMENT) \
 	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT)
 
 # The host loop against the DAQ role: deterministic (the bridge is the sample clock and

@@ -1,10 +1,12 @@
 /* The servo, see servo.h. */
 #include "servo.h"
 
+#include <math.h>
 #include <string.h>
 
 #include "board/board.h"
 #include "link.h"
+#include "pz/pz_ilc.h"
 #include "pz/pz_protocol.h"
 #include "recorder.h"
 #include "wave.h"
@@ -19,6 +21,14 @@ static uint16_t fault_seq;
 /* configuration (main loop writes while idle; the ISR reads) */
 static volatile uint32_t fe_wd_periods = 2u, host_policy, host_timeout_ms = 100u, host_periods;
 static volatile float lim_tip, lim_charge, lim_current, ramp_rate = 100.0f;
+
+/* The learning feedforward (docs/learning.md): its parameters (main loop, while idle), the
+ * instance (initialised at each arm: a new run learns from zero) and the cos / sin table
+ * of the period (computed at the arm, in double, rounded to float: as the host's twin). */
+static pz_ilc_params_t ilc_p = {.limit = 1e-5f, .grow = 2.0f, .n = 1000u, .periods = 20u};
+static pz_ilc_t fw_ilc;
+static float ilc_cs[PZ_ILC_TABLE(ILC_N_MAX)];
+static uint32_t ilc_enable, ilc_start, ilc_sel, ilc_index, ilc_on, ilc_held;
 
 static void set_host_timeout(uint32_t ms)
 {
@@ -66,6 +76,7 @@ static void latch(uint8_t code, uint32_t status, uint32_t detail)
 {
     if (state == SERVO_FAULT) return;
     state = SERVO_FAULT;
+    if (ilc_on) (void)pz_ilc_freeze(&fw_ilc, PZ_ILC_FROZEN_CALLER);
     fault_code = code;
     send_fault(code, status, detail);
     board_fe_stop();
@@ -184,7 +195,10 @@ void servo_fe_complete(const fe_sample_t *s)
     const uint32_t st_obs = pz_observer_correct(&fw_obs, &m, &ob);
     pz_ctrl_input_t in;
     for (int i = 0; i < 4; ++i) in.x[i] = ob.x[i];
-    in.r = r;
+    /* the learning's correction for this sample, learned from this sample's error */
+    pz_real c = 0.0f;
+    if (ilc_on && samples > ilc_start) (void)pz_ilc_step(&fw_ilc, r - s->tip, ilc_held, &c);
+    in.r = r + c;
     pz_ctrl_output_t out;
     /* the law FW_LAW through the table (pz/pz_laws.h). The observer ran the MRC at the
      * corrected charge: a law that takes an estimate shares it (one MRC per period); with
@@ -195,6 +209,7 @@ void servo_fe_complete(const fe_sample_t *s)
     status = (st_ctl | st_obs) & 0x0FFFu;
     const float lim = fw_u_lim;
     const float u = servo_clamp_output((float)out.u, lim, &status);
+    ilc_held = (status & PZ_STATUS_SATURATED) != 0u;
     board_fe_write(dac_safe(u, lim), status);
     const uint32_t st2 = pz_observer_predict(&fw_obs, (pz_real)u);
     status |= st2 & 0x0FFFu;
@@ -246,15 +261,26 @@ static int cmd(float v)
     if (!is_count(v, 1.0f, 4.0f)) return PZ_ERR_BAD_PARAM;
     const uint32_t c = (uint32_t)v;
     last_cmd = c;
+    if (c == 1u && state == SERVO_IDLE && ilc_enable && ilc_p.n <= ILC_N_MAX) {
+        const uint32_t n = ilc_p.n; /* the period's table, here rather than in the ISR */
+        for (uint32_t k = 0; k < n; ++k) {
+            const double w = 6.283185307179586 * (double)k / (double)n;
+            ilc_cs[k] = (float)cos(w);
+            ilc_cs[n + k] = (float)sin(w);
+        }
+    }
     board_irq_disable();
     int res = PZ_ERR_OK;
     switch (c) {
     case 1: /* arm */
         if (state != SERVO_IDLE || !wave_check(&wave_cfg) || !recorder_check(&rec_cfg) ||
-            (fw_ctl.status & 0x00FFu)) {
+            (fw_ctl.status & 0x00FFu) ||
+            (ilc_enable && (ilc_p.n > ILC_N_MAX || pz_ilc_init(&fw_ilc, &ilc_p, ilc_cs)))) {
             res = PZ_ERR_BAD_PARAM;
             break;
         }
+        ilc_on = ilc_enable;
+        ilc_held = 0u;
         wave_reset();
         recorder_arm();
         fe_missed = host_silent = host_flag = 0u;
@@ -276,7 +302,10 @@ static int cmd(float v)
         break;
     case 3: /* recorder trigger (and the wave with WAVE_TRIGGER 1) */
         recorder_trigger();
-        if (wave_cfg.trigger == 1u && state == SERVO_RUNNING) wave_trigger();
+        if (wave_cfg.trigger == 1u && state == SERVO_RUNNING) {
+            wave_trigger();
+            if (ilc_on) (void)pz_ilc_restart(&fw_ilc); /* the wave restarts: re-phase */
+        }
         break;
     default: /* 4: clear a latched fault */
         if (state == SERVO_FAULT) {
@@ -379,6 +408,22 @@ int servo_param(uint16_t id, int set, float *value)
     case PZ_PARAM_REC_CAPACITY: RO(recorder_capacity());
     case PZ_PARAM_REC_COUNT: RO(recorder_count() & 0xFFFFFFu);
     case PZ_PARAM_REC_DROPPED: RO(recorder_dropped() & 0xFFFFFFu);
+    case PZ_PARAM_ILC_ENABLE: RW_COUNT(ilc_enable, 0, 1);
+    case PZ_PARAM_ILC_N: RW_COUNT(ilc_p.n, 2, ILC_N_MAX);
+    case PZ_PARAM_ILC_HARMONICS: RW_COUNT(ilc_p.harmonics, 0, PZ_ILC_HARM_MAX);
+    case PZ_PARAM_ILC_LIMIT: RW_FLOAT(ilc_p.limit, v > 0.0f && FIN(v));
+    case PZ_PARAM_ILC_GROW: RW_FLOAT(ilc_p.grow, v == 0.0f || (v >= 1.0f && FIN(v)));
+    case PZ_PARAM_ILC_PERIODS: RW_COUNT(ilc_p.periods, 0, 16777216);
+    case PZ_PARAM_ILC_START: RW_COUNT(ilc_start, 0, 16777216);
+    case PZ_PARAM_ILC_SEL: RW_COUNT(ilc_sel, 0, PZ_ILC_HARM_MAX);
+    case PZ_PARAM_ILC_L_RE: RW_FLOAT(ilc_p.l_re[ilc_sel], FIN(v));
+    case PZ_PARAM_ILC_L_IM: RW_FLOAT(ilc_p.l_im[ilc_sel], FIN(v) && (ilc_sel || v == 0.0f));
+    case PZ_PARAM_ILC_Q: RW_FLOAT(ilc_p.q[ilc_sel], v >= 0.0f && v <= 1.0f);
+    case PZ_PARAM_ILC_UPDATES: RO(fw_ilc.updates & 0xFFFFFFu);
+    case PZ_PARAM_ILC_FROZEN: RO(fw_ilc.frozen);
+    case PZ_PARAM_ILC_TABLE_INDEX: RW_COUNT(ilc_index, 0, ILC_N_MAX - 1u);
+    case PZ_PARAM_ILC_TABLE_VALUE: RO(pz_ilc_value(&fw_ilc, ilc_index));
+    case PZ_PARAM_ILC_N_MAX: RO(ILC_N_MAX);
     default:
         return -1;
     }

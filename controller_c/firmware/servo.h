@@ -26,6 +26,12 @@
 #include "pz/pz_laws.h"
 #include "pz/pz_observer.h"
 
+/** Capacity of the learning feedforward's period in samples (its cos / sin table: 8 bytes
+ * a sample). */
+#ifndef ILC_N_MAX
+#define ILC_N_MAX 2048u
+#endif
+
 /** The law the servo steps: a PZ_LAW_* id of the table pz/pz_laws.h (reset, step through
  *  pz_law_reset / pz_law_step[_fhat]); its instance is fw_ctl. */
 #ifndef FW_LAW

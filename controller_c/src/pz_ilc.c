@@ -253,18 +253,32 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
     return res;
 }
 
-pz_status_t pz_ilc_table(const pz_ilc_t *inst, pz_real *out, uint32_t n)
+/* The harmonics the next whole period applies (a pending update included). */
+static void pz_ilc_next(const pz_ilc_t *inst, pz_real *ca, pz_real *cb)
 {
-    const pz_status_t st = pz_ilc_guard(inst);
-    if (st != PZ_OK) return st;
-    if (out == NULL || n < inst->p.n) return PZ_FAULT_INPUT;
-    pz_real ca[PZ_ILC_HARM_MAX + 1u], cb[PZ_ILC_HARM_MAX + 1u];
     const uint32_t first = inst->p.harmonics + 1u - inst->pend; /* first pending harmonic */
     for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
         ca[h] = inst->a[h];
         cb[h] = inst->b[h];
         if (h >= first && inst->pend_learn) pz_ilc_updated(inst, h, &ca[h], &cb[h]);
     }
+}
+
+pz_real pz_ilc_value(const pz_ilc_t *inst, uint32_t k)
+{
+    if (pz_ilc_guard(inst) != PZ_OK || k >= inst->p.n) return (pz_real)0;
+    pz_real ca[PZ_ILC_HARM_MAX + 1u], cb[PZ_ILC_HARM_MAX + 1u];
+    pz_ilc_next(inst, ca, cb);
+    return pz_ilc_eval(inst, ca, cb, k);
+}
+
+pz_status_t pz_ilc_table(const pz_ilc_t *inst, pz_real *out, uint32_t n)
+{
+    const pz_status_t st = pz_ilc_guard(inst);
+    if (st != PZ_OK) return st;
+    if (out == NULL || n < inst->p.n) return PZ_FAULT_INPUT;
+    pz_real ca[PZ_ILC_HARM_MAX + 1u], cb[PZ_ILC_HARM_MAX + 1u];
+    pz_ilc_next(inst, ca, cb);
     for (uint32_t k = 0; k < inst->p.n; ++k) out[k] = pz_ilc_eval(inst, ca, cb, k);
     return PZ_OK;
 }

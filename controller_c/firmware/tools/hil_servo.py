@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load(a.experiment)
+    observer = exp.observer or "paper_kalman"  # [experiment] observer, as sim / run take it
     exp_file = Path(exp.source)
     tmp = Path(tempfile.mkdtemp(prefix="hil_servo_"))
     if a.duration is not None:
@@ -80,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         q.start_bridge(str(exp_file), bench=json.dumps(BENCH), trace=tmp / "bridge.csv")
         try:
             tg = open_target(q.host_url(), timeout=5.0, connect_timeout=30.0)
-            res = run_on_target(exp, tg, out, progress=True,
+            res = run_on_target(exp, tg, out, progress=True, observer=observer,
                                 record_timeout=max(60.0, a.time_limit / 10))
             tg.close()
         except (TargetError, OSError, ValueError) as exc:
@@ -103,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     if not a.no_compare:
         from piezoctl.engines.servo_reference import twin_deviation
 
-        dev = twin_deviation(exp, BENCH, res.log)
+        dev = twin_deviation(exp, BENCH, res.log, observer=observer,
+                             learning=res.metrics.get("learning"))
         du, dy = dev["max_abs_du_V"], dev["max_abs_dy_m"]
         b = bound()
         cmp = {"max_abs_du_V": du, "max_abs_dy_m": dy, "bound": b, "samples": exp.n_steps,

@@ -162,6 +162,14 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c);
  */
 pz_status_t pz_ilc_table(const pz_ilc_t *inst, pz_real *out, uint32_t n);
 
+/**
+ * @brief One value of the read-back table: c(k) as pz_ilc_table gives it. O(H).
+ * @param inst initialised instance (NULL or not initialised: 0)
+ * @param k    sample of the period, < n (else 0)
+ * @return the correction [m]
+ */
+pz_real pz_ilc_value(const pz_ilc_t *inst, uint32_t k);
+
 PZ_EXTERN_C_END
 
 #endif /* PZ_ILC_H */

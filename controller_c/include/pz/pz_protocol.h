@@ -129,6 +129,22 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_REC_DROPPED 0x0238u /**< records overwritten before they were sent (read-only) (read-only) [] */
 #define PZ_PARAM_DAQ_LATE_COMMANDS 0x0240u /**< DAQ: VoltageCommands not applied (late: after the next sample, or stale) plus periods without one (output held), mod 2^24 (read-only) (read-only) [] */
 #define PZ_PARAM_DAQ_SAMPLES 0x0241u /**< DAQ: samples streamed since the sample clock started, mod 2^24 (read-only) (read-only) [] */
+#define PZ_PARAM_ILC_ENABLE 0x0250u /**< learning feedforward (docs/learning.md): 0 off, 1 the servo adds the correction to the law's reference and learns from r - tip (set while idle) [] */
+#define PZ_PARAM_ILC_N 0x0251u /**< learning: samples per period, 2..ILC_N_MAX (the wave's period) [] */
+#define PZ_PARAM_ILC_HARMONICS 0x0252u /**< learning: highest harmonic H learned, 0..64, 2 H + 2 <= ILC_N [] */
+#define PZ_PARAM_ILC_LIMIT 0x0253u /**< learning: limit of the correction magnitude, > 0 [m] */
+#define PZ_PARAM_ILC_GROW 0x0254u /**< learning: freeze when a period's peak error (r - tip) exceeds ILC_GROW x the best period (0 never, else >= 1) [] */
+#define PZ_PARAM_ILC_PERIODS 0x0255u /**< learning: updates before the table freezes (0: forever) [] */
+#define PZ_PARAM_ILC_START 0x0256u /**< learning: samples after the arm before the learning runs (whole periods: the feedforward's smoothed start) [] */
+#define PZ_PARAM_ILC_SEL 0x0257u /**< learning: harmonic h (0..64) that ILC_L_RE, ILC_L_IM and ILC_Q read and write [] */
+#define PZ_PARAM_ILC_L_RE 0x0258u /**< learning filter L_h at harmonic ILC_SEL, real part [] */
+#define PZ_PARAM_ILC_L_IM 0x0259u /**< learning filter L_h at harmonic ILC_SEL, imaginary part (0 at h = 0) [] */
+#define PZ_PARAM_ILC_Q 0x025Au /**< Q-filter Q_h at harmonic ILC_SEL, 0..1 [] */
+#define PZ_PARAM_ILC_UPDATES 0x025Bu /**< learning: periods whose error updated the table since the arm (read-only) (read-only) [] */
+#define PZ_PARAM_ILC_FROZEN 0x025Cu /**< learning: freeze reasons, bits 1 done, 2 error grew, 4 fault / stop (read-only) (read-only) [] */
+#define PZ_PARAM_ILC_TABLE_INDEX 0x025Du /**< learning: sample k (0..ILC_N-1) that ILC_TABLE_VALUE reads [] */
+#define PZ_PARAM_ILC_TABLE_VALUE 0x025Eu /**< learning: the learned correction c(k) at ILC_TABLE_INDEX, as the next period applies it (read-only) (read-only) [m] */
+#define PZ_PARAM_ILC_N_MAX 0x025Fu /**< learning: capacity of the correction period in samples (read-only) (read-only) [] */
 
 /* CAN: 11-bit id = (can_id << PZ_CAN_NODE_BITS) | sender node; seq mod 256 at bit 0. */
 #define PZ_CAN_BITRATE 1000000u

@@ -108,10 +108,14 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     if step_ff is not None:
         from piezoctl.design.ffref import feedforward_reference
     held = False
+    # a periodic table wave with learning plays one period again and again on the target
+    # (engines.target_config): its r is the period's sample k mod n, to the bit
+    wrap = (exp.learning["n"] if learning is not None and exp.reference.wave is not None
+            and exp.reference.t0 == 0 else 0)
     for k in range(n):
         codes = world.codes()
         meas = tuple(float(F32(c - fe.mid) * lsb[i]) for i, c in enumerate(codes))
-        r = float(F32(exp.reference(k * exp.Ts)))
+        r = float(F32(exp.reference((k % wrap if wrap else k) * exp.Ts)))
         x = obs.correct(meas).x
         c_k = 0.0
         if learning is not None and k >= learn_from:
@@ -146,7 +150,9 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     return cols
 
 
-def twin_deviation(exp: Any, bench: dict[str, Any], log: Any) -> dict[str, float]:
+def twin_deviation(exp: Any, bench: dict[str, Any], log: Any,
+                   observer: str = "paper_kalman",
+                   learning: dict[str, Any] | None = None) -> dict[str, float]:
     """How far a target's log is from the twin with the same devices.
 
     For ``make hil-servo`` (``controller_c/firmware/tools/hil_servo.py``), so that the
@@ -161,6 +167,11 @@ def twin_deviation(exp: Any, bench: dict[str, Any], log: Any) -> dict[str, float
         (:meth:`piezoctl_emulator.devices.DeviceConfig.from_dict`).
     log : mapping
         The target's log columns ``u`` [V] and ``y`` [m], one value per sample.
+    observer : str, optional
+        The observer preset the target ran.
+    learning : dict, optional
+        The learning the target ran (``metrics["learning"]`` of its run:
+        :func:`piezoctl.engines.target.read_learning`); the twin runs the same.
 
     Returns
     -------
@@ -169,6 +180,17 @@ def twin_deviation(exp: Any, bench: dict[str, Any], log: Any) -> dict[str, float
     """
     from piezoctl_emulator.devices import DeviceConfig
 
-    ref = simulate_servo(exp, DeviceConfig.from_dict(bench))
+    ilc, learn_from = None, 0
+    if learning is not None:  # the learning as run_on_target uploaded it
+        from piezoctl.laws.learning import Ilc, IlcParams
+
+        params = IlcParams(n=learning["n"], L=tuple(complex(a, b) for a, b in
+                                                    zip(learning["L_re"], learning["L_im"],
+                                                        strict=True)),
+                           Q=tuple(learning["Q"]), limit=learning["limit"],
+                           grow=learning["grow"], periods=learning["periods"])
+        ilc, learn_from = Ilc(params, "f32"), int(learning["start"])
+    ref = simulate_servo(exp, DeviceConfig.from_dict(bench), observer=observer,
+                         learning=ilc, learn_from=learn_from)
     return {"max_abs_du_V": float(np.max(np.abs(np.asarray(log["u"]) - ref["u"]))),
             "max_abs_dy_m": float(np.max(np.abs(np.asarray(log["y"]) - ref["y"])))}

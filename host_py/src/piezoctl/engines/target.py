@@ -48,7 +48,7 @@ __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAU
            "WAVE_TABLE_POINTS", "Target", "TargetError", "TargetFault",
            "check_gap_free", "describe_fault", "fault_exit_code", "open_target",
            "recorder_config", "records_to_log", "refuse_feedforward", "run_on_target",
-           "table_wave", "wave_config"]
+           "read_learning", "table_wave", "upload_learning", "wave_config"]
 
 
 class TargetFault(TargetError):
@@ -118,6 +118,92 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
     return log
 
 
+def upload_learning(target: Target, exp: Any, observer: str) -> Any:
+    """Upload the experiment's learning feedforward (``[learning]``, docs/learning.md):
+    its filter from the model's loop on the twin (:func:`piezoctl.engines.learning_twin.
+    learning_params`), the period, the freeze rules and the start after the warm periods;
+    every value read back. Without ``[learning]`` the learning is switched off.
+
+    Parameters
+    ----------
+    target : Target
+        The connected target.
+    exp : Experiment
+        The experiment.
+    observer : str
+        The observer preset (the model's loop is measured with it).
+
+    Returns
+    -------
+    IlcParams or None
+        What was uploaded.
+    """
+    if getattr(exp, "learning", None) is None:
+        return None  # ILC_ENABLE is 0 unless a learning run is under way (read_learning)
+    from piezoctl.engines.learning_twin import learning_params, warm_periods
+
+    params, _ = learning_params(exp, observer)
+    cap = int(target.get("ILC_N_MAX"))
+    if params.n > cap:
+        raise TargetError(f"{exp.name}: the learning's period of {params.n} samples exceeds "
+                          f"the target's ILC_N_MAX {cap}")
+    target.configure({"ILC_N": params.n, "ILC_HARMONICS": params.harmonics,
+                      "ILC_LIMIT": params.limit, "ILC_GROW": params.grow,
+                      "ILC_PERIODS": params.periods,
+                      "ILC_START": warm_periods(exp) * params.n})
+    for h in range(params.harmonics + 1):
+        target.configure({"ILC_SEL": h, "ILC_L_RE": params.L[h].real,
+                          "ILC_L_IM": params.L[h].imag, "ILC_Q": params.Q[h]})
+    target.set("ILC_ENABLE", 1)
+    return params
+
+
+def read_learning(target: Target, params: Any, exp: Any, out_dir: str | Path | None
+                  ) -> dict[str, Any]:
+    """After a run: the learning's updates and freeze reasons, and its table read back
+    sample by sample (``ILC_TABLE_INDEX`` / ``ILC_TABLE_VALUE``) into
+    ``out_dir/learning_table.csv``.
+
+    Parameters
+    ----------
+    target : Target
+        The connected target (idle).
+    params : IlcParams
+        What :func:`upload_learning` uploaded.
+    exp : Experiment
+        The experiment (its rate for the file).
+    out_dir : str or Path or None
+        The run folder (None: the table is not written).
+
+    Returns
+    -------
+    dict
+        ``updates``, ``frozen`` (words), ``table_file``, and the uploaded parameters
+        (``n, start, limit, grow, periods, L_re, L_im, Q``: what a twin needs to run the
+        same learning). The learning is switched off again (ILC_ENABLE 0).
+    """
+    from piezoctl.laws.learning import FROZEN_REASONS, TABLE_FILE, save_table
+
+    frozen = int(target.get("ILC_FROZEN"))
+    table = []
+    for k in range(params.n):
+        target.set("ILC_TABLE_INDEX", k)
+        table.append(target.get("ILC_TABLE_VALUE"))
+    target.set("ILC_ENABLE", 0)
+    path = None
+    if out_dir is not None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        path = save_table(Path(out_dir) / TABLE_FILE, np.array(table), exp.rate_hz)
+    return {"updates": int(target.get("ILC_UPDATES")),
+            "frozen": ", ".join(w for b, w in FROZEN_REASONS.items() if frozen & b),
+            "table_file": str(path) if path else None,
+            # what was uploaded, so that a twin can run the same learning
+            "n": params.n, "start": int(target.get("ILC_START")), "limit": params.limit,
+            "grow": params.grow, "periods": params.periods,
+            "L_re": [v.real for v in params.L], "L_im": [v.imag for v in params.L],
+            "Q": list(params.Q)}
+
+
 def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                   observer: str = "paper_kalman", extra: dict[str, float] | None = None,
                   table: list[float] | None = None, record_timeout: float = 30.0,
@@ -183,6 +269,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     n = exp.n_steps
     rec = recorder_config(length=n)  # exactly the experiment's samples, then the stream ends
     target.configure({**wave, **rec, **(extra or {})})
+    learning = upload_learning(target, exp, observer)
     info = target.info()
     target.records.clear()
     target.faults.clear()
@@ -231,6 +318,8 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         metrics = compute_metrics(log, float(params.u_limit), exp.Ts)
     metrics["records"] = len(records)
     metrics["recorder_dropped"] = int(target.get("REC_DROPPED"))
+    if learning is not None:
+        metrics["learning"] = read_learning(target, learning, exp, out_dir)
     fault_exc = None
     if seen is not None:
         fault, k = seen

@@ -121,6 +121,11 @@ def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
 
 
 def _sampled_wave(exp: Any) -> tuple[dict[str, float], list[float]]:
+    lr = getattr(exp, "learning", None)
+    if lr is not None and exp.reference.t0 == 0 and lr["n"] <= WAVE_TABLE_POINTS:
+        # a periodic reference with learning: one period, repeated (the learning's period)
+        period = [float(exp.reference(k * exp.Ts)) for k in range(lr["n"])]
+        return table_wave(period, repeat=0)
     n = exp.n_steps
     if n > WAVE_TABLE_POINTS:
         raise ValueError(
