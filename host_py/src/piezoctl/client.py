@@ -125,8 +125,8 @@ class BenchClient:
         """The server's runs: id, done, exit code."""
         return self._request("GET", "api/runs")
 
-    def subscribe(self, seconds: float | None = None, frames: int | None = None
-                  ) -> Iterator[dict[str, Any]]:
+    def subscribe(self, seconds: float | None = None, frames: int | None = None,
+                  history: bool = False) -> Iterator[dict[str, Any]]:
         """The stream's frames as they come (each: ``t``, ``r``, ``y``, ``e``, ``u``,
         ``Q``, ``Qdot``, ``status`` lists, min/max per bin; ``seq``, ``run``, and on the
         newest of a batch ``samples`` and ``missed``).
@@ -137,12 +137,15 @@ class BenchClient:
             Stop after this many seconds.
         frames : int, optional
             Stop after this many frames.
+        history : bool, optional
+            Begin with the frames the server still keeps (about the last 30 s) instead
+            of the next new one.
 
         Yields
         ------
         dict
         """
-        after = self._request("GET", "api/frames?after=-1")["seq"]
+        after = -1 if history else int(self.state()["seq"])
         end = None if seconds is None else time.monotonic() + seconds
         n = 0
         while (end is None or time.monotonic() < end) and (frames is None or n < frames):
