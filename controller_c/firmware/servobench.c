@@ -5,6 +5,7 @@
  * line; on the STM32F407 the counter is DWT->CYCCNT, i.e. the same lines give cycles.
  *
  * Output: "CAL instr ticks hz", then "PART name n ticks" per part:
+ *   isr_ilc10  the same with the servo's learning on (10 harmonics, 1000-sample period)
  *   isr        servo_fe_complete: plausibility, wave, observer correct, ICSMC (+ its MRC),
  *              clamp, DAC write (stubbed: the code computation only), observer predict,
  *              recorder (12 channels)
@@ -17,7 +18,7 @@
  *   ilc_h10    pz_ilc_step, 10 harmonics, a 1000-sample period (one period: its update
  *              included once); ilc_h64 the same with 64 harmonics (PZ_ILC_HARM_MAX)
  *   base       the loop with an empty call (subtracted by the script)
- * and "MAX name ticks" for the ilc parts: the dearest sample (the period's end). */
+ * and "MAX name ticks" for the isr and ilc parts: the dearest sample. */
 #include <math.h>
 #include <stdint.h>
 
@@ -70,9 +71,11 @@ static fe_sample_t sample(uint32_t k)
 static fe_sample_t seq[PZ_BENCH_N];
 static float recv[REC_NCH];
 
-enum { P_ISR, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64, P_BASE, P_N };
-static const char *const names[P_N] = {"isr", "frontend", "observer", "icsmc_mrc", "wave",
-                                       "recorder", "icsmc_ff", "ilc_h10", "ilc_h64", "base"};
+enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64, P_BASE,
+       P_N };
+static const char *const names[P_N] = {"isr", "isr_ilc10", "frontend", "observer",
+                                       "icsmc_mrc", "wave", "recorder", "icsmc_ff", "ilc_h10",
+                                       "ilc_h64", "base"};
 
 /* the learning: a 1000-sample period (10 Hz at 10 kHz), its cos / sin table */
 #define BENCH_ILC_N 1000u
@@ -114,6 +117,7 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
 {
     switch (which) {
     case P_ISR:
+    case P_ISR_ILC:
         servo_fe_complete(s);
         break;
     case P_FE: {
@@ -178,6 +182,22 @@ int main(void)
         (void)servo_param(PZ_PARAM_WAVE_KIND, 1, &v);
         v = 1e-5f;
         (void)servo_param(PZ_PARAM_WAVE_AMPLITUDE, 1, &v);
+        if (p == P_ISR_ILC) { /* the servo's learning on: 10 harmonics, a 1000-sample period */
+            const uint16_t ids[] = {PZ_PARAM_ILC_N, PZ_PARAM_ILC_HARMONICS, PZ_PARAM_ILC_ENABLE};
+            const float vals[] = {(float)BENCH_ILC_N, 10.0f, 1.0f};
+            for (uint32_t i = 0; i < 3u; ++i) {
+                v = vals[i];
+                (void)servo_param(ids[i], 1, &v);
+            }
+            for (uint32_t h = 0; h <= 10u; ++h) {
+                v = (float)h;
+                (void)servo_param(PZ_PARAM_ILC_SEL, 1, &v);
+                v = 0.5f;
+                (void)servo_param(PZ_PARAM_ILC_L_RE, 1, &v);
+                v = 1.0f;
+                (void)servo_param(PZ_PARAM_ILC_Q, 1, &v);
+            }
+        }
         v = 1.0f;
         (void)servo_param(PZ_PARAM_SERVO_COMMAND, 1, &v); /* arm */
         wave_trigger();
@@ -194,7 +214,8 @@ int main(void)
         }
         const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
         pz_bench_line("PART", names[p], rep, 3u);
-        if (p == P_ILC10 || p == P_ILC64) pz_bench_line("MAX", names[p], &worst, 1u);
+        if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC)
+            pz_bench_line("MAX", names[p], &worst, 1u);
     }
     pz_bench_puts("END 0\n");
     sh_exit(0);
