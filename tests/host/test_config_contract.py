@@ -169,7 +169,7 @@ CASES = [
     case("ctrl_c_four_entries", "ctrl.toml", sub(r"^c = .*$", "c = [23.174, 1.20028, 3581.8, 1.0]"), "manifold.c"),
     case("ctrl_lambda_negative", "ctrl.toml", sub(r"^lambda = .*$", "lambda = -1e-5"), "gains.lambda"),
     case("ctrl_delta_zero", "ctrl.toml", sub(r"^delta = .*$", "delta = [0.1, 0.0, 0.1, 0.1]"), "gains.delta[1]"),
-    case("ctrl_kind_unknown", "ctrl.toml", sub(r'^kind = "icsmc"$', 'kind = "pid"'), "controller.kind"),
+    case("ctrl_kind_unknown", "ctrl.toml", sub(r'^kind = "icsmc"$', 'kind = "pdq"'), "controller.kind"),
     case("ctrl_nominal_plant_missing", "ctrl.toml", sub(r'^nominal_plant = .*$', 'nominal_plant = "gone.toml"'), "controller.nominal_plant"),
     case("ctrl_hysteresis_preset_missing", "ctrl.toml", sub(r'^preset = .*$', 'preset = "gone.toml"'), "hysteresis_estimate.preset"),
     case("ctrl_unknown_table", "ctrl.toml", append("\n[tuning]\nk = 1.0\n"), "tuning"),
