@@ -8,3 +8,8 @@ MEMORY
 }
 STACK_SIZE = DEFINED(STACK_SIZE) ? STACK_SIZE : 0x800;
 INCLUDE sections_cm4.ld
+/* the .ccm section of the STM32F407 (its core-coupled RAM) is plain RAM here */
+SECTIONS
+{
+    .ccm (NOLOAD) : ALIGN(4) { *(.ccm .ccm.*) } > RAM
+}

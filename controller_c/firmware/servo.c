@@ -27,7 +27,7 @@ static volatile float lim_tip, lim_charge, lim_current, ramp_rate = 100.0f;
  * of the period (computed at the arm, in double, rounded to float: as the host's twin). */
 static pz_ilc_params_t ilc_p = {.limit = 1e-5f, .grow = 2.0f, .n = 1000u, .periods = 20u};
 static pz_ilc_t fw_ilc;
-static float ilc_cs[PZ_ILC_TABLE(ILC_N_MAX)];
+static float ilc_cs[PZ_ILC_TABLE(ILC_N_MAX)] __attribute__((section(".ccm.ilc_cs")));
 static uint32_t ilc_enable, ilc_start, ilc_sel, ilc_index, ilc_on, ilc_held;
 
 static void set_host_timeout(uint32_t ms)

@@ -27,9 +27,10 @@
 #include "pz/pz_observer.h"
 
 /** Capacity of the learning feedforward's period in samples (its cos / sin table: 8 bytes
- * a sample). */
+ * a sample, in the .ccm section: the STM32F407's core-coupled RAM). The Makefile's
+ * ILC_N_MAX (default 5000: a 10 Hz scan at 50 kHz). */
 #ifndef ILC_N_MAX
-#define ILC_N_MAX 2048u
+#define ILC_N_MAX 5000u
 #endif
 
 /** The law the servo steps: a PZ_LAW_* id of the table pz/pz_laws.h (reset, step through

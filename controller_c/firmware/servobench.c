@@ -68,7 +68,8 @@ static fe_sample_t sample(uint32_t k)
     return s;
 }
 
-static fe_sample_t seq[PZ_BENCH_N];
+/* in .ccm (the STM32F407's core-coupled RAM: the recorder fills its SRAM); written first */
+static fe_sample_t seq[PZ_BENCH_N] __attribute__((section(".ccm.bench_seq")));
 static float recv[REC_NCH];
 
 enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64, P_BASE,
@@ -79,7 +80,7 @@ static const char *const names[P_N] = {"isr", "isr_ilc10", "frontend", "observer
 
 /* the learning: a 1000-sample period (10 Hz at 10 kHz), its cos / sin table */
 #define BENCH_ILC_N 1000u
-static float ilc_cs[PZ_ILC_TABLE(BENCH_ILC_N)];
+static float ilc_cs[PZ_ILC_TABLE(BENCH_ILC_N)] __attribute__((section(".ccm.bench_cs")));
 static pz_ilc_t ilc;
 static pz_icsmc_ff_t ff_ctl;
 
