@@ -53,6 +53,10 @@ def _upload(tg, setup, observer: str) -> None:
     if table is not None:  # an excitation reference: sampled into the wave table
         tg.upload_table(table)
     tg.configure({**wave, **recorder_config()})
+    from piezoctl.engines.target import upload_learning
+
+    if upload_learning(tg, setup.experiment, observer) is None:  # [learning], read back
+        tg.set("ILC_ENABLE", 0)
 
 
 def _summary(exp, res, out: Path) -> None:
@@ -63,6 +67,10 @@ def _summary(exp, res, out: Path) -> None:
     if m["records"]:
         print(f"  peak |u| = {m['peak_abs_u_V']:.3f} V, error rms "
               f"{m['rms_error_m'] * 1e6:.4f} um, final {m['final_error_m'] * 1e9:.3f} nm")
+    lr = m.get("learning")
+    if lr is not None:  # the learning feedforward (docs/learning.md): how it ended
+        print(f"  learning: {lr['updates']} updates, {lr['frozen'] or 'still learning'}; "
+              f"table: {lr['table_file']}")
     print(f"  log: {out / 'log.csv'}\n  metrics: {out / 'metrics.json'}"
           + (f"\n  plot: {out / 'plot.png'}" if m["records"] else ""))
     (out / "target_faults.json").write_text(json.dumps(res.faults) + "\n")
