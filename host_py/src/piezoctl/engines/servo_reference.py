@@ -110,8 +110,9 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     held = False
     # a periodic table wave with learning plays one period again and again on the target
     # (engines.target_config): its r is the period's sample k mod n, to the bit
-    wrap = (exp.learning["n"] if learning is not None and exp.reference.wave is not None
-            and exp.reference.t0 == 0 else 0)
+    wrap = (exp.learning["n"] if learning is not None and exp.reference.t0 == 0
+            and (exp.reference.wave is not None or exp.reference.kind in ("sine", "square"))
+            else 0)
     for k in range(n):
         codes = world.codes()
         meas = tuple(float(F32(c - fe.mid) * lsb[i]) for i, c in enumerate(codes))

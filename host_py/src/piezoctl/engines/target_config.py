@@ -88,8 +88,10 @@ def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
     Square: period ``rate / frequency`` samples (must be an integer, even). Sine: period
     ``rate / frequency`` samples and the phase. Zero: kind 0. The excitation kinds
     (chirp, multisine, PRBS, triangle, CSV) are sampled at the control rate into the wave
-    table, played once from the first sample. Returns ``(params, table)``: ``table`` is
-    None for the kinds generated on the target, else the points to upload.
+    table, played once from the first sample. With ``[learning]`` a periodic reference
+    (sine, square, triangle, multisine from t = 0) is one period of the table played
+    forever, so that its r is the host's to the bit. Returns ``(params, table)``: ``table``
+    is None for the kinds generated on the target, else the points to upload.
 
     Raises
     ------
@@ -99,8 +101,10 @@ def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:
     """
     ref = exp.reference
     Ts = exp.Ts
-    if ref.kind not in GENERATED_KINDS:
-        return _sampled_wave(exp)
+    lr = getattr(exp, "learning", None)
+    if ref.kind not in GENERATED_KINDS or (lr is not None and ref.kind in ("sine", "square")
+                                           and ref.t0 == 0 and lr["n"] <= WAVE_TABLE_POINTS):
+        return _sampled_wave(exp)  # with learning: one period of the table, repeated
     p: dict[str, float] = {"WAVE_KIND": WAVE_KINDS[ref.kind], "WAVE_AMPLITUDE":
                            ref.amplitude, "WAVE_OFFSET": ref.offset, "WAVE_RATE_DIV": 1,
                            "WAVE_REPEAT": 0, "WAVE_TRIGGER": 0, "WAVE_PHASE": ref.phase}
