@@ -12,7 +12,7 @@ def test_run_log_has_no_third_party_debug(tmp_path):
     assert main(["sim", "paper_step_disturbance", "--out", str(out), "-q", "--duration",
                  "0.2"]) == 0
     text = (out / "run.log").read_text()
-    assert "INFO piezoctl.engines.sim" in text  # piezoctl's own messages are there
+    assert "INFO piezoctl.sim" in text  # piezoctl's own messages are there
     lines = text.splitlines()
     assert all(" piezoctl" in ln.split(":", 3)[-2] or " WARNING " in ln or " ERROR " in ln
                for ln in lines if ln[:4].isdigit()), text
