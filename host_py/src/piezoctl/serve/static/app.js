@@ -69,7 +69,7 @@
              {label: "y", stroke: "#1f5fbf", width: 1.2}, {label: "e", stroke: "#c0392b", width: 1}],
     // an empty right axis as wide as the other plot's two: both time axes line up
     axes: [{label: "t [s]"}, {label: "µm", size: 60},
-           {side: 1, size: 120, values: () => [], grid: {show: false}, ticks: {show: false}}],
+           {side: 1, size: 180, values: () => [], grid: {show: false}, ticks: {show: false}}],
   }, [[], [], [], []], $("plot-pos"));
   const drive = new uPlot({
     title: "command u [V], charge Q [µC], current dQ/dt [µA]", width: width(), height: 220,
