@@ -349,3 +349,26 @@ def test_a_flood_of_refusals_does_not_flood_the_log(tmp_path, caplog):
     assert lines[:LOG_PER_S] == [f"refused {i}" for i in range(LOG_PER_S)]
     assert lines[LOG_PER_S:] == [f"... and {100 - LOG_PER_S} more refusals in that second "
                                  "(not logged one by one)", "refused 100"]
+
+
+def test_beyond_loopback_reading_needs_the_token_too(tmp_path):
+    import aiohttp
+
+    with serve_in_thread(EXP, tmp_path, public=True) as srv:
+        with pytest.raises(ServerRefused) as e:
+            BenchClient(srv.url).state()
+        assert e.value.status == 401
+        with pytest.raises(ServerRefused):
+            BenchClient(srv.url, "y" * 32).params()
+        assert connect(srv.url, srv.token).state()["state"] == "idle"
+
+        async def ws(q: str) -> int:
+            async with aiohttp.ClientSession() as s:
+                try:
+                    async with s.ws_connect(srv.url.replace("http", "ws") + "api/stream" + q):
+                        return 101
+                except aiohttp.WSServerHandshakeError as exc:
+                    return exc.status
+
+        assert asyncio.run(ws("")) == 401
+        assert asyncio.run(ws(f"?token={srv.token}")) == 101

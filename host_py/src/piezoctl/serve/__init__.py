@@ -87,7 +87,8 @@ class Served:
 
 
 def serve_in_thread(experiment: str, out: str | Path, port: int = 0,
-                    token: str | None = None, **options: Any) -> Served:
+                    token: str | None = None, public: bool = False,
+                    **options: Any) -> Served:
     """Serve ``experiment`` on 127.0.0.1 from a background thread.
 
     Parameters
@@ -100,6 +101,9 @@ def serve_in_thread(experiment: str, out: str | Path, port: int = 0,
         0: any free port.
     token : str, optional
         The control token (default: a new random one).
+    public : bool, optional
+        Reading needs the token too, as on an address beyond loopback (it still listens
+        on 127.0.0.1).
     **options
         ``piezoctl serve``'s options (:func:`namespace`).
 
@@ -112,7 +116,7 @@ def serve_in_thread(experiment: str, out: str | Path, port: int = 0,
 
     session = BenchSession(experiment, namespace(**options), Path(out))
     tok = token or secrets.token_urlsafe(24)
-    server = Server(session, tok, "127.0.0.1", port)
+    server = Server(session, tok, "127.0.0.1", port, public=public)
     loop = asyncio.new_event_loop()
     ready = threading.Event()
     err: list[BaseException] = []
