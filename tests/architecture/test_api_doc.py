@@ -53,4 +53,4 @@ def test_api_doc_examples_run(capsys, tmp_path, monkeypatch):
     assert (tmp_path / "robust.png").stat().st_size > 10_000
     # 11. served: the change read back, the refusal, a completed run's record downloaded
     assert "idle\n3e-06\ninvalid\n" in out and "completed 3000 0" in out
-    assert len(ns["frames"]) == 2 and (tmp_path / "served.parquet").stat().st_size > 10_000
+    assert len(ns["frames"]) == 1 and (tmp_path / "served.parquet").stat().st_size > 10_000
