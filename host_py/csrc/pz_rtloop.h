@@ -54,6 +54,7 @@
 
 #include <stdint.h>
 
+#include "pz/pz_filter.h"
 #include "pz/pz_frame.h"
 #include "pz/pz_observer.h"
 #include "pz/pz_protocol.h"
@@ -150,6 +151,12 @@ typedef struct {
     uint8_t protocol_version;    /**< for the Heartbeat that asks for sample 0 */
     int rt_priority;           /**< > 0: try SCHED_FIFO at this priority for the run */
     int lock_memory;           /**< 1: try mlockall(MCL_CURRENT | MCL_FUTURE) for the run */
+    pz_filter_t *filt_u;       /**< the law's filter stage on its command (initialised
+                                    chain, pz/pz_filter.h), or NULL: u = clip(chain(u_law),
+                                    filt_limit), logged u_unsat = the chain's output, its
+                                    status OR'ed in before the fault check (as pz_batch.c
+                                    and the Python loop); must be NULL for PZ_LAW_NONE */
+    double filt_limit;         /**< with filt_u: voltage limit [V], > 0 */
 } pz_rtloop_config_t;
 
 /** Why the loop stopped and what it counted (valid after pz_rtloop_run returns). */

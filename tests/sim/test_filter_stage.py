@@ -1,7 +1,7 @@
 """The law's filter stage on its command (issue 22.3): a controller preset's [filter] runs in
 C in the batch engine (host_py/csrc/pz_batch.c) and in the Python loop (CController), the
 same numbers bit for bit; design --notch-from places the notches from a measured frf.csv;
-the C real-time loop, which has no stage yet, is not used for it."""
+the C real-time loop runs it too (tests/host/test_filter_c_loop.py)."""
 
 from __future__ import annotations
 
@@ -99,12 +99,25 @@ def test_design_notch_from_a_measured_frf(tmp_path):
     assert p.returncode == 2 and "--notch-from" in p.stderr and "no such file" in p.stderr
 
 
-def test_c_realtime_loop_is_not_used_for_a_filter_stage():
-    from piezoctl.engines.rtloop import CLoopUnavailable, controller_binding
-
+def test_c_realtime_loop_takes_the_filter_stage_only_with_a_law_and_a_limit():
+    """The C loop runs the stage (tests/host/test_filter_c_loop.py); pz_rtloop_init refuses
+    it on the open loop or without a positive limit."""
     ctrl = load_controller("icsmc_bench_strong_ff_notch", 1e-4)
-    with pytest.raises(CLoopUnavailable, match="filter"):
-        controller_binding(ctrl, ctrl.lib)
+    ffi, lib = ctrl.ffi, ctrl.lib
+    ref = ffi.new("double[]", [0.0, 0.0])
+    obs = ffi.new("char[]", 4096)  # any non-NULL pointer: init only checks it is set
+    ring = ffi.new("pz_rtloop_sample_t[]", 4)
+    loop = ffi.new("pz_rtloop_t *")
+    cfg = ffi.new("pz_rtloop_config_t *")
+    lib.pz_rtloop_config_default(cfg)
+    cfg.fd, cfg.n_steps, cfg.ref, cfg.obs = 0, 2, ref, ffi.cast("pz_observer_t *", obs)
+    cfg.ctrl_kind, cfg.ctrl = lib.pz_law_kind(b"icsmc_ff"), ffi.cast("void *", ctrl._inst)
+    cfg.filt_u, cfg.filt_limit = ctrl._filt._f, 80.0
+    assert lib.pz_rtloop_init(loop, cfg, ring, 4) == lib.PZ_OK
+    cfg.filt_limit = 0.0
+    assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
+    cfg.filt_limit, cfg.ctrl_kind, cfg.ctrl = 80.0, lib.PZ_LAW_NONE, ffi.NULL
+    assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
 
 
 def test_target_refuses_a_filter_stage_it_would_drop(tmp_path):

@@ -79,9 +79,6 @@ def controller_binding(ctrl: Any, lib: Any) -> tuple[int, Any]:
         The C build it runs in.
     """
     kind = c_kind(ctrl, lib)
-    if getattr(ctrl, "u_filter", None):
-        raise CLoopUnavailable("the controller's [filter] stage runs in the batch engine and "
-                               "the Python loop, not yet in the C real-time loop")
     if kind is not None and kind != lib.PZ_LAW_NONE:
         if getattr(ctrl, "lib", None) is not lib:
             raise CLoopUnavailable("controller and observer precisions differ")
@@ -255,6 +252,13 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     cfg.ctrl_kind = kind
     cfg.ctrl = ffi.NULL if inst is None else ffi.cast("void *", inst)
     cfg.obs = obs._inst
+    filt = getattr(ctrl, "_filt", None)
+    if getattr(ctrl, "u_filter", None) and filt is not None:
+        # the law's filter stage on its command: the controller's own chain (its state is
+        # reset with the controller), run in C after the law as pz_batch.c runs it
+        if filt._lib is not lib:
+            raise CLoopUnavailable("controller filter and observer precisions differ")
+        cfg.filt_u, cfg.filt_limit = filt._f, float(ctrl.params.u_limit)
     cfg.read_timeout, cfg.ramp_steps = read_timeout, ramp_steps
     cfg.first_read_timeout = max(read_timeout, FIRST_SAMPLE_TIMEOUT)
     cfg.tip_limit, cfg.charge_limit, cfg.current_limit = TIP_RANGE_M, CHARGE_RANGE_C, \
