@@ -108,6 +108,10 @@ FE_BITS ?= $(word 5,$(BOARD_ROW))
 # the learning feedforward's longest period in samples (its cos / sin table: 8 bytes a sample,
 # in the STM32F407's 64 KB CCM): 5000 = a 10 Hz scan at 50 kHz
 ILC_N_MAX ?= 5000
+# the reference feedforward's table in rows (20 bytes a row, plain RAM): 4096 on mps2-an386
+# (a 10 Hz sine at 10 kHz: a smoothed first period, then one period); the STM32F407's SRAM
+# and CCM are full (recorder ring, the learning's table): 64 rows there
+FF_N_MAX ?= $(if $(filter stm32f407,$(BOARD)),64,4096)
 # make flash (stm32f407 only)
 PYOCD_TARGET := stm32f407vg
 OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
@@ -129,7 +133,7 @@ FE_DAC_BITS ?= $(if $(filter stm32f407-spi,$(BOARD)-$(FRONTEND)),18,12)
 DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) -DREC_WORDS=$(REC_WORDS)u -DFE_ADC_BITS=$(FE_BITS)u \
         -DFE_DAC_BITS=$(FE_DAC_BITS)u $(if $(PROFILE_H),-DPZ_HAVE_PROFILE=1) \
         $(if $(WATCHDOG_MS),-DPZ_WATCHDOG_MS=$(WATCHDOG_MS)u) \
-        $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u) -DILC_N_MAX=$(ILC_N_MAX)u
+        $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u) -DILC_N_MAX=$(ILC_N_MAX)u -DFF_N_MAX=$(FF_N_MAX)u
 CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
           -fdata-sections -fstack-usage $(ARCH_FLAGS) $(DEFS) -I$(CTRL)/include -I. -I$(BUILD)
 LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(LDSCRIPT) \

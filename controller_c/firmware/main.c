@@ -290,7 +290,9 @@ static void wave_table_msg(const pz_frame_t *f)
         count = r.count;
     }
     const uint32_t st = servo_state();
-    if (count < 1u || count > 12u || index + count > WAVE_TABLE_MAX ||
+    uint32_t cap;
+    float *const tab = servo_table(&cap); /* WAVE_TABLE_SEL: the wave's or the feedforward's */
+    if (count < 1u || count > 12u || index + count > cap ||
         (f->msg_id == PZ_MSG_WAVE_TABLE && st != SERVO_IDLE && st != SERVO_FAULT)) {
         send_fault_main((uint8_t)PZ_ERR_BAD_PARAM, index);
         return;
@@ -298,11 +300,11 @@ static void wave_table_msg(const pz_frame_t *f)
     float *v[12] = {&t.v0, &t.v1, &t.v2, &t.v3, &t.v4, &t.v5,
                     &t.v6, &t.v7, &t.v8, &t.v9, &t.v10, &t.v11};
     if (f->msg_id == PZ_MSG_WAVE_TABLE) {
-        for (uint32_t i = 0; i < count; ++i) wave_table[index + i] = *v[i];
+        for (uint32_t i = 0; i < count; ++i) tab[index + i] = *v[i];
     }
     t.index = (uint16_t)index;
     t.count = (uint8_t)count;
-    for (uint32_t i = 0; i < 12u; ++i) *v[i] = i < count ? wave_table[index + i] : 0.0f;
+    for (uint32_t i = 0; i < 12u; ++i) *v[i] = i < count ? tab[index + i] : 0.0f;
     uint8_t pl[PZ_MSG_WAVE_TABLE_LEN];
     (void)pz_msg_wave_table_encode(&t, pl, sizeof pl);
     (void)link_send_main(PZ_MSG_WAVE_TABLE, f->seq, pl, sizeof pl);

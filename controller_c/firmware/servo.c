@@ -30,6 +30,20 @@ static pz_ilc_t fw_ilc;
 static float ilc_cs[PZ_ILC_TABLE(ILC_N_MAX)] __attribute__((section(".ccm.ilc_cs")));
 static uint32_t ilc_enable, ilc_start, ilc_sel, ilc_index, ilc_on, ilc_held;
 
+/* The reference feedforward (FF_ENABLE: the law FW_LAW with its model inverse, icsmc_ff):
+ * the host's table of rows {r_f and its derivatives 1..4}, one a sample; after row
+ * FF_N - 1 it plays on from row FF_LOOP (the lead-in, then one period forever). The
+ * nominal model is FF_MODEL_*; the inverse's coefficients are set up at each arm. */
+static float ff_tab[FF_N_MAX * 5u];
+static pz_ff_model_t ff_model;
+static uint32_t ff_enable, ff_n = 1u, ff_loop, ff_on, ff_k, table_sel;
+
+float *servo_table(uint32_t *cap)
+{
+    *cap = table_sel ? FF_N_MAX * 5u : WAVE_TABLE_MAX;
+    return table_sel ? ff_tab : wave_table;
+}
+
 static void set_host_timeout(uint32_t ms)
 {
     host_timeout_ms = ms;
@@ -151,6 +165,7 @@ void servo_fe_complete(const fe_sample_t *s)
         (void)pz_law_reset(FW_LAW, &fw_ctl);
         (void)pz_observer_reset(&fw_obs, NULL);
         samples = 0u;
+        ff_k = 0u;
         state = st = SERVO_RUNNING;
         if (wave_cfg.trigger == 0u) {
             wave_trigger();
@@ -202,10 +217,21 @@ void servo_fe_complete(const fe_sample_t *s)
     pz_ctrl_output_t out;
     /* the law FW_LAW through the table (pz/pz_laws.h). The observer ran the MRC at the
      * corrected charge: a law that takes an estimate shares it (one MRC per period); with
-     * the observer's MRC off the law evaluates its own */
-    const uint32_t st_ctl = fw_obs.p.use_mrc
-                                ? pz_law_step_fhat(FW_LAW, &fw_ctl, &in, NULL, ob.fhat, &out)
-                                : pz_law_step(FW_LAW, &fw_ctl, &in, NULL, &out);
+     * the observer's MRC off the law evaluates its own. With the feedforward: its kind
+     * PZ_LAW_ICSMC_FF fed this sample's row (the correction added to r_f) */
+    uint32_t st_ctl;
+    if (ff_on) {
+        const float *row = &ff_tab[ff_k * 5u];
+        const pz_real ffr[5] = {row[0] + c, row[1], row[2], row[3], row[4]};
+        ff_k = ff_k + 1u == ff_n ? ff_loop : ff_k + 1u;
+        st_ctl = fw_obs.p.use_mrc
+                     ? pz_law_step_fhat(PZ_LAW_ICSMC_FF, &fw_ctl, &in, ffr, ob.fhat, &out)
+                     : pz_law_step(PZ_LAW_ICSMC_FF, &fw_ctl, &in, ffr, &out);
+    } else {
+        st_ctl = fw_obs.p.use_mrc
+                     ? pz_law_step_fhat(FW_LAW, &fw_ctl, &in, NULL, ob.fhat, &out)
+                     : pz_law_step(FW_LAW, &fw_ctl, &in, NULL, &out);
+    }
     status = (st_ctl | st_obs) & 0x0FFFu;
     const float lim = fw_u_lim;
     const float u = servo_clamp_output((float)out.u, lim, &status);
@@ -273,7 +299,16 @@ static int cmd(float v)
     int res = PZ_ERR_OK;
     switch (c) {
     case 1: /* arm */
+        if (state == SERVO_IDLE && FW_LAW == PZ_LAW_ICSMC) { /* the feedforward on / off */
+            if (ff_enable && ff_loop < ff_n) {
+                const pz_icsmc_ff_params_t fp = {fw_ctl.p, ff_model};
+                (void)pz_icsmc_ff_init(&fw_ctl, &fp); /* a refused model latches: no arm */
+            } else {
+                fw_ctl.has_ff = 0u;
+            }
+        }
         if (state != SERVO_IDLE || !wave_check(&wave_cfg) || !recorder_check(&rec_cfg) ||
+            (ff_enable && (FW_LAW != PZ_LAW_ICSMC || ff_loop >= ff_n)) ||
             (fw_ctl.status & 0x00FFu) ||
             (ilc_enable && (ilc_p.n > ILC_N_MAX || pz_ilc_init(&fw_ilc, &ilc_p, ilc_cs)))) {
             res = PZ_ERR_BAD_PARAM;
@@ -281,6 +316,7 @@ static int cmd(float v)
         }
         ilc_on = ilc_enable;
         ilc_held = 0u;
+        ff_on = ff_enable;
         wave_reset();
         recorder_arm();
         fe_missed = host_silent = host_flag = 0u;
@@ -305,6 +341,7 @@ static int cmd(float v)
         if (wave_cfg.trigger == 1u && state == SERVO_RUNNING) {
             wave_trigger();
             if (ilc_on) (void)pz_ilc_restart(&fw_ilc); /* the wave restarts: re-phase */
+            ff_k = 0u; /* and the feedforward's table with it */
         }
         break;
     default: /* 4: clear a latched fault */
@@ -424,6 +461,19 @@ int servo_param(uint16_t id, int set, float *value)
     case PZ_PARAM_ILC_TABLE_INDEX: RW_COUNT(ilc_index, 0, ILC_N_MAX - 1u);
     case PZ_PARAM_ILC_TABLE_VALUE: RO(pz_ilc_value(&fw_ilc, ilc_index));
     case PZ_PARAM_ILC_N_MAX: RO(ILC_N_MAX);
+    case PZ_PARAM_FF_ENABLE: RW_COUNT(ff_enable, 0, 1);
+    case PZ_PARAM_FF_N: RW_COUNT(ff_n, 1, FF_N_MAX);
+    case PZ_PARAM_FF_LOOP: RW_COUNT(ff_loop, 0, FF_N_MAX - 1u);
+    case PZ_PARAM_FF_N_MAX: RO(FF_N_MAX);
+    case PZ_PARAM_FF_MODEL_M: RW_FLOAT(ff_model.m, v > 0.0f && FIN(v));
+    case PZ_PARAM_FF_MODEL_G: RW_FLOAT(ff_model.g, FIN(v));
+    case PZ_PARAM_FF_MODEL_K: RW_FLOAT(ff_model.k, FIN(v));
+    case PZ_PARAM_FF_MODEL_K1: RW_FLOAT(ff_model.k1, v != 0.0f && FIN(v));
+    case PZ_PARAM_FF_MODEL_K2: RW_FLOAT(ff_model.k2, FIN(v));
+    case PZ_PARAM_FF_MODEL_K3: RW_FLOAT(ff_model.k3, FIN(v));
+    case PZ_PARAM_FF_MODEL_L: RW_FLOAT(ff_model.L, v > 0.0f && FIN(v));
+    case PZ_PARAM_FF_MODEL_R: RW_FLOAT(ff_model.R, FIN(v));
+    case PZ_PARAM_WAVE_TABLE_SEL: RW_COUNT(table_sel, 0, 1);
     default:
         return -1;
     }

@@ -33,6 +33,12 @@
 #define ILC_N_MAX 5000u
 #endif
 
+/** Capacity of the reference feedforward's table in rows (FF_ENABLE, docs/learning.md): a
+ * row {r_f and its derivatives 1..4} per sample, 20 bytes. The Makefile's FF_N_MAX. */
+#ifndef FF_N_MAX
+#define FF_N_MAX 4096u
+#endif
+
 /** The law the servo steps: a PZ_LAW_* id of the table pz/pz_laws.h (reset, step through
  *  pz_law_reset / pz_law_step[_fhat]); its instance is fw_ctl. */
 #ifndef FW_LAW
@@ -62,6 +68,10 @@ int servo_param(uint16_t id, int set, float *value);
 uint32_t servo_state(void);
 /** Main loop work (recorder stream). @return 1 if it did something */
 int servo_poll(void);
+
+/** The table WaveTable / WaveTableRead address (WAVE_TABLE_SEL: 0 the wave's, 1 the
+ * feedforward's, row-major, 5 values a row) and its capacity in values. */
+float *servo_table(uint32_t *cap);
 
 /** Cost per part, for the self-test benchmark: one sample through each part alone. */
 float servo_bench_frontend(const fe_sample_t *s);

@@ -145,6 +145,19 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_ILC_TABLE_INDEX 0x025Du /**< learning: sample k (0..ILC_N-1) that ILC_TABLE_VALUE reads [] */
 #define PZ_PARAM_ILC_TABLE_VALUE 0x025Eu /**< learning: the learned correction c(k) at ILC_TABLE_INDEX, as the next period applies it (read-only) (read-only) [m] */
 #define PZ_PARAM_ILC_N_MAX 0x025Fu /**< learning: capacity of the correction period in samples (read-only) (read-only) [] */
+#define PZ_PARAM_FF_ENABLE 0x0260u /**< reference feedforward: 1 = the servo steps icsmc_ff (the nominal inverse FF_MODEL_* along the table's rows, the MRC estimate, ICSMC on x - x_d), 0 = the feedback law; set up at the arm [] */
+#define PZ_PARAM_FF_N 0x0261u /**< reference feedforward: rows of the table (1..FF_N_MAX), one a sample from the arm: {r_f, r_f', r_f'', r_f''', r_f''''} [] */
+#define PZ_PARAM_FF_LOOP 0x0262u /**< reference feedforward: the row played after row FF_N - 1 (< FF_N: the lead-in, then one period forever) [] */
+#define PZ_PARAM_FF_N_MAX 0x0263u /**< reference feedforward: capacity of the table in rows (read-only) (read-only) [] */
+#define PZ_PARAM_FF_MODEL_M 0x0264u /**< reference feedforward: nominal model's equivalent mass m, > 0 [kg] */
+#define PZ_PARAM_FF_MODEL_G 0x0265u /**< reference feedforward: nominal model's damping g [N*s/m] */
+#define PZ_PARAM_FF_MODEL_K 0x0266u /**< reference feedforward: nominal model's stiffness k [N/m] */
+#define PZ_PARAM_FF_MODEL_K1 0x0267u /**< reference feedforward: nominal model's coupling k1 of Q into (8a), != 0 [] */
+#define PZ_PARAM_FF_MODEL_K2 0x0268u /**< reference feedforward: nominal model's inverse capacitance k2 [1/F] */
+#define PZ_PARAM_FF_MODEL_K3 0x0269u /**< reference feedforward: nominal model's coupling k3 of q into (8b) [] */
+#define PZ_PARAM_FF_MODEL_L 0x026Au /**< reference feedforward: nominal model's shunt inductance L, > 0 [H] */
+#define PZ_PARAM_FF_MODEL_R 0x026Bu /**< reference feedforward: nominal model's shunt resistance R [Ohm] */
+#define PZ_PARAM_WAVE_TABLE_SEL 0x026Cu /**< the table WaveTable / WaveTableRead address: 0 the wave's, 1 the reference feedforward's (row-major, index = 5 row + column) [] */
 
 /* CAN: 11-bit id = (can_id << PZ_CAN_NODE_BITS) | sender node; seq mod 256 at bit 0. */
 #define PZ_CAN_BITRATE 1000000u
