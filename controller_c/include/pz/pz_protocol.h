@@ -158,6 +158,15 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_FF_MODEL_L 0x026Au /**< reference feedforward: nominal model's shunt inductance L, > 0 [H] */
 #define PZ_PARAM_FF_MODEL_R 0x026Bu /**< reference feedforward: nominal model's shunt resistance R [Ohm] */
 #define PZ_PARAM_WAVE_TABLE_SEL 0x026Cu /**< the table WaveTable / WaveTableRead address: 0 the wave's, 1 the reference feedforward's (row-major, index = 5 row + column) [] */
+#define PZ_PARAM_FILT_N 0x0280u /**< filter stage: biquad sections in the chain on the law's command, 0 (off) ..FILT_MAX (set while idle; an unstable or non-finite section refuses the arm) [] */
+#define PZ_PARAM_FILT_SEL 0x0281u /**< filter stage: section i (0..FILT_MAX-1) that FILT_B0..FILT_A2 read and write [] */
+#define PZ_PARAM_FILT_B0 0x0282u /**< filter stage: section FILT_SEL numerator b0 (normalized, a0 = 1) [] */
+#define PZ_PARAM_FILT_B1 0x0283u /**< filter stage: section FILT_SEL numerator b1 (z^-1) [] */
+#define PZ_PARAM_FILT_B2 0x0284u /**< filter stage: section FILT_SEL numerator b2 (z^-2) [] */
+#define PZ_PARAM_FILT_A1 0x0285u /**< filter stage: section FILT_SEL denominator a1 (z^-1) [] */
+#define PZ_PARAM_FILT_A2 0x0286u /**< filter stage: section FILT_SEL denominator a2 (z^-2) [] */
+#define PZ_PARAM_FILT_LIMIT 0x0287u /**< filter stage: clip of the chain's output (the law's u_limit), > 0 [V] */
+#define PZ_PARAM_FILT_MAX 0x0288u /**< filter stage: most sections in the chain (read-only) [] */
 
 /* CAN: 11-bit id = (can_id << PZ_CAN_NODE_BITS) | sender node; seq mod 256 at bit 0. */
 #define PZ_CAN_BITRATE 1000000u
