@@ -306,9 +306,11 @@ class FirmwareStepper:
         else:
             ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
         params = getattr(ctrl, "params", None)
-        if params is None or type(params).__name__ != "IcsmcParams":
+        kind = type(params).__name__
+        if params is None or kind not in ("IcsmcParams", "IcsmcFfParams"):
             raise self._config_error(f"{self._role} runs the ICSMC; {exp.controller!r} is not one")
-        self.upload_controller(params)
+        # icsmc_ff: its feedback law here; the servo's feedforward by upload_feedforward
+        self.upload_controller(params.feedback() if kind == "IcsmcFfParams" else params)
         self.upload_observer(load_observer_design(observer, exp.Ts))
         return params
 

@@ -54,7 +54,7 @@ def dac_code(volts: float, dac_lsb: float, bits: int = 12) -> int:
 def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalman",
                    u_limit: float = 80.0, n: int | None = None,
                    frontend: Any = None, learning: Any = None,
-                   learn_from: int = 0) -> dict[str, np.ndarray]:
+                   learn_from: int = 0, target_ff: bool = False) -> dict[str, np.ndarray]:
     """Run ``exp`` as the servo would; the log columns the target records, by name.
 
     Returns ``r, y, u, u_unsat, q, qdot, Q, Qdot, s, z, fhat, status, dac, y_true`` per
@@ -85,6 +85,10 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     learn_from : int, optional
         The sample the learning starts at (before it: no correction; a whole number of
         periods after the reference's start keeps the table in phase).
+    target_ff : bool, optional
+        A law with a reference feedforward follows the rows the target's servo is uploaded
+        (:func:`piezoctl.engines.target_config.feedforward_table`, float32, the lead-in then
+        one period looped), with or without learning: what the QEMU servo runs, to the bit.
     """
     from piezoctl_emulator.frontend_bridge import ServoWorld
 
@@ -104,9 +108,15 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
     lim = F32(u_limit)
     cols = {c: np.zeros(n) for c in ("r", "y", "u", "u_unsat", "q", "qdot", "Q", "Qdot", "s",
                                      "z", "fhat", "status", "dac", "y_true", "c")}
-    step_ff = getattr(ctrl, "step_ff", None) if learning is not None else None
+    step_ff = (getattr(ctrl, "step_ff", None) if learning is not None or target_ff
+               else None)
+    ff_rows = None
     if step_ff is not None:
         from piezoctl.design.ffref import feedforward_reference
+        if target_ff:
+            from piezoctl.engines.target_config import feedforward_row, feedforward_table
+
+            ff_rows, ff_loop = feedforward_table(exp, ctrl.params.smooth_s)
     held = False
     # a periodic table wave with learning plays one period again and again on the target
     # (engines.target_config): its r is the period's sample k mod n, to the bit
@@ -122,7 +132,9 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
         if learning is not None and k >= learn_from:
             c_k = learning.step(float(F32(F32(r) - F32(meas[0]))), held)
         if step_ff is not None:
-            rf = feedforward_reference(exp.reference, k * exp.Ts, ctrl.params.smooth_s)
+            rf = (feedforward_reference(exp.reference, k * exp.Ts, ctrl.params.smooth_s)
+                  if ff_rows is None else
+                  [float(v) for v in ff_rows[feedforward_row(k, len(ff_rows), ff_loop)]])
             out = step_ff(x, float(F32(F32(rf[0]) + F32(c_k))), rf[1:])
         elif learning is not None:
             out = ctrl.step(x, float(F32(F32(r) + F32(c_k))))
@@ -192,6 +204,6 @@ def twin_deviation(exp: Any, bench: dict[str, Any], log: Any,
                            grow=learning["grow"], periods=learning["periods"])
         ilc, learn_from = Ilc(params, "f32"), int(learning["start"])
     ref = simulate_servo(exp, DeviceConfig.from_dict(bench), observer=observer,
-                         learning=ilc, learn_from=learn_from)
+                         learning=ilc, learn_from=learn_from, target_ff=True)
     return {"max_abs_du_V": float(np.max(np.abs(np.asarray(log["u"]) - ref["u"]))),
             "max_abs_dy_m": float(np.max(np.abs(np.asarray(log["y"]) - ref["y"])))}

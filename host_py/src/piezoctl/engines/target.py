@@ -48,7 +48,9 @@ __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAU
            "WAVE_TABLE_POINTS", "Target", "TargetError", "TargetFault",
            "check_gap_free", "describe_fault", "fault_exit_code", "open_target",
            "recorder_config", "records_to_log", "refuse_feedforward", "run_on_target",
-           "read_learning", "table_wave", "upload_learning", "wave_config"]
+           "read_learning", "table_wave", "upload_feedforward", "upload_filter",
+           "upload_learning",
+           "wave_config"]
 
 
 class TargetFault(TargetError):
@@ -116,6 +118,53 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
     if "status" in order:
         log["status"] = vals[:, order.index("status")].astype(np.int64).astype(np.float64)
     return log
+
+
+def upload_feedforward(target: Target, params: Any, exp: Any) -> dict[str, Any] | None:
+    """Upload the reference feedforward of an ``icsmc_ff`` law (docs/learning.md): its
+    nominal model (``FF_MODEL_*``), the table of r_f and its derivatives per sample
+    (:func:`piezoctl.engines.target_config.feedforward_table`, through ``WaveTable`` with
+    ``WAVE_TABLE_SEL`` 1, every value read back), ``FF_N``, ``FF_LOOP`` and ``FF_ENABLE``.
+    Any other law: ``FF_ENABLE`` 0.
+
+    Parameters
+    ----------
+    target : Target
+        The connected target.
+    params : IcsmcParams or IcsmcFfParams
+        The law's parameters (:meth:`Target.upload_experiment`).
+    exp : Experiment
+        The experiment.
+
+    Returns
+    -------
+    dict or None
+        ``rows`` (FF_N) and ``loop`` (FF_LOOP) uploaded, None without the feedforward.
+    """
+    if type(params).__name__ != "IcsmcFfParams":
+        try:
+            target.set("FF_ENABLE", 0)
+        except KeyError:  # a firmware before the feedforward: nothing to switch off
+            pass
+        return None
+    from piezoctl.engines.target_config import feedforward_table
+
+    rows, loop = feedforward_table(exp, params.smooth_s)
+    cap = int(target.get("FF_N_MAX"))
+    if len(rows) > cap:
+        raise TargetError(f"{exp.name}: the feedforward's table of {len(rows)} rows exceeds "
+                          f"the target's FF_N_MAX {cap} (a periodic reference from t = 0 "
+                          "needs the smoothed periods and one more; rebuild with FF_N_MAX)")
+    md = params.model
+    target.configure({f"FF_MODEL_{k.upper()}": float(getattr(md, k))
+                      for k in ("m", "g", "k", "k1", "k2", "k3", "L", "R")})
+    target.set("WAVE_TABLE_SEL", 1)
+    try:
+        target.upload_table([float(v) for v in rows.ravel()], cap * 5)
+    finally:
+        target.set("WAVE_TABLE_SEL", 0)
+    target.configure({"FF_N": len(rows), "FF_LOOP": loop, "FF_ENABLE": 1})
+    return {"rows": len(rows), "loop": loop}
 
 
 def upload_learning(target: Target, exp: Any, observer: str) -> Any:
@@ -204,6 +253,53 @@ def read_learning(target: Target, params: Any, exp: Any, out_dir: str | Path | N
             "Q": list(params.Q)}
 
 
+def upload_filter(target: Target, exp: Any) -> dict[str, Any] | None:
+    """Upload the law's filter stage (the controller preset's ``[filter]``, docs/frf.md):
+    each biquad section through ``FILT_SEL`` / ``FILT_B0..FILT_A2``, the clip
+    ``FILT_LIMIT`` (the law's ``u_limit``) and ``FILT_N``, every value read back (float32).
+    Without ``[filter]``: ``FILT_N`` 0 (the stage off).
+
+    Parameters
+    ----------
+    target : Target
+        The connected target.
+    exp : Setup or Experiment
+        The resolved setup (its law) or the experiment (its controller loaded here).
+
+    Returns
+    -------
+    dict or None
+        ``sections`` (FILT_N) and ``limit_V`` uploaded, None without a stage.
+    """
+    from piezoctl.setup import Setup
+
+    if isinstance(exp, Setup):
+        ctrl, exp = exp.law, exp.experiment
+    else:
+        from piezoctl.laws.controller import load_controller
+
+        ctrl = load_controller(exp.controller, exp.Ts, "f32", exp.controller_overrides)
+    sections = getattr(ctrl, "u_filter", None) or []
+    if not sections:
+        try:
+            target.set("FILT_N", 0)
+        except KeyError:  # a firmware before the filter stage: nothing to switch off
+            pass
+        return None
+    cap = int(target.get("FILT_MAX"))
+    if len(sections) > cap:
+        raise TargetError(f"{exp.controller}: [filter] has {len(sections)} sections, the "
+                          f"target's FILT_MAX is {cap}")
+    target.set("FILT_N", 0)  # off while the sections change
+    for i, sec in enumerate(sections):
+        b0, b1, b2, a1, a2 = (float(v) for v in sec)
+        target.configure({"FILT_SEL": i, "FILT_B0": b0, "FILT_B1": b1, "FILT_B2": b2,
+                          "FILT_A1": a1, "FILT_A2": a2})
+    limit = float(ctrl.params.u_limit)
+    target.configure({"FILT_LIMIT": limit, "FILT_N": len(sections)})
+    return {"sections": len(sections), "limit_V": limit}
+
+
 def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                   observer: str = "paper_kalman", extra: dict[str, float] | None = None,
                   table: list[float] | None = None, record_timeout: float = 30.0,
@@ -269,7 +365,9 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     n = exp.n_steps
     rec = recorder_config(length=n)  # exactly the experiment's samples, then the stream ends
     target.configure({**wave, **rec, **(extra or {})})
+    feedforward = upload_feedforward(target, params, exp)
     learning = upload_learning(target, exp, observer)
+    filt = upload_filter(target, setup or exp)  # [filter]: the stage's sections, read back
     info = target.info()
     target.records.clear()
     target.faults.clear()
@@ -320,6 +418,10 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
     metrics["recorder_dropped"] = int(target.get("REC_DROPPED"))
     if learning is not None:
         metrics["learning"] = read_learning(target, learning, exp, out_dir)
+    if filt is not None:
+        metrics["filter"] = filt
+    if feedforward is not None:
+        metrics["feedforward"] = feedforward
     fault_exc = None
     if seen is not None:
         fault, k = seen

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CHANNELS", "SERVO_STATES", "recorder_config", "refuse_feedforward", "table_wave",
+__all__ = ["CHANNELS", "SERVO_STATES", "feedforward_row", "feedforward_table",
+           "recorder_config", "refuse_feedforward", "table_wave",
            "wave_config"]
 
 #: Recorder channels, bit i of REC_CHANNELS (controller_c/firmware/recorder.h).
@@ -32,11 +33,12 @@ FLAG_FAULT, FLAG_RAMP = 0x01 << 16, 0x02 << 16
 _STATUS = CHANNELS.index("status")
 
 
-def refuse_feedforward(exp: Any, what: str) -> None:
+def refuse_feedforward(exp: Any, what: str, servo: bool = False) -> None:
     """Refuse, before any port is opened, an experiment whose controller is the
-    feedforward ICSMC (kind ``icsmc_ff``): the firmware servo runs the feedback law alone
-    (it has no table of r_f and its derivatives per sample); or an ``open_loop`` (a
-    ``[controller.drive]`` the target would not play).
+    feedforward ICSMC (kind ``icsmc_ff``) where it does not run (the co-processor of
+    ``run --remote`` steps the feedback law alone; the servo, ``servo=True``, runs it from
+    :func:`feedforward_table`); or an ``open_loop`` (a ``[controller.drive]`` the target
+    would not play).
 
     Parameters
     ----------
@@ -44,6 +46,8 @@ def refuse_feedforward(exp: Any, what: str) -> None:
         The experiment to run or upload.
     what : str
         The command, for the message (e.g. ``"target run"``).
+    servo : bool, optional
+        The firmware servo (``target run`` / ``target upload``): icsmc_ff is accepted.
 
     Raises
     ------
@@ -55,13 +59,12 @@ def refuse_feedforward(exp: Any, what: str) -> None:
     from piezoctl.laws.controller import controller_kind
 
     path, kind = controller_kind(exp.controller)
-    if kind == "icsmc_ff":
+    if kind == "icsmc_ff" and not servo:
         raise ConfigError(path, "controller.kind",
                           f"{what}: controller {exp.controller!r} is kind icsmc_ff (reference "
-                          "feedforward), which the firmware servo does not run (feedback "
-                          "only): use a kind icsmc design on the target (e.g. "
-                          "icsmc_auto_strong, the same feedback), or the host loop "
-                          "`piezoctl run` / `piezoctl sim` for icsmc_ff")
+                          "feedforward), which the firmware co-processor does not run "
+                          "(feedback only): run it on the target's servo (`piezoctl target "
+                          "run`), or with the host loop `piezoctl run` / `piezoctl sim`")
     if kind == "open_loop":  # a drive would not be played: refuse, never 0 V instead
         raise ConfigError(path, "controller.kind",
                           f"{what}: controller {exp.controller!r} is kind open_loop (an "
@@ -70,15 +73,72 @@ def refuse_feedforward(exp: Any, what: str) -> None:
                           "`piezoctl run` (serial, TCP, inproc) or `piezoctl sim`")
     from piezoctl_core.config import load_toml
 
-    if "filter" in load_toml(path):  # the firmware has pz_filter.c but no stage wired yet
+    if not servo and "filter" in load_toml(path):  # the servo runs it (FILT_*), not the
+        # co-processor's ControlRequest step of run --remote
         raise ConfigError(path, "filter",
                           f"{what}: controller {exp.controller!r} has a [filter] stage, which "
-                          "the firmware servo does not run yet (it would be dropped): run it "
-                          "with the host loop `piezoctl run` (Python loop) or `piezoctl sim`")
+                          "the firmware co-processor does not run (it would be dropped): run "
+                          "it on the target's servo (`piezoctl target run`), or with the host "
+                          "loop `piezoctl run` / `piezoctl sim`")
 
 
 def _f32(x: float) -> float:
     return float(np.float32(x))
+
+
+def feedforward_table(exp: Any, smooth_s: float) -> tuple[np.ndarray, int]:
+    """The servo's reference-feedforward table (``FF_*``, docs/learning.md): rows
+    r_f and its derivatives 1..4 in float32, one a sample from the arm
+    (:func:`piezoctl.design.ffref.feedforward_reference` at ``k Ts``), and the row the
+    servo plays on from after the last (``FF_LOOP``).
+
+    A periodic reference (sine, square, triangle, multisine from ``t0 = 0`` with a whole
+    number ``n`` of samples per period): the whole periods that cover the smoothing, then
+    one period, looped. Anything else: the run's samples, the last row held.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment.
+    smooth_s : float
+        The law's ``[feedforward] smooth_s`` [s].
+
+    Returns
+    -------
+    (ndarray of shape (N, 5), int)
+        The rows and ``FF_LOOP``.
+    """
+    from piezoctl.design.ffref import feedforward_reference
+
+    ref = exp.reference
+    per = (exp.rate_hz / ref.frequency if ref.kind in ("sine", "square", "triangle",
+                                                        "multisine")
+           and ref.t0 == 0 and getattr(ref, "frequency", 0) else 0.0)
+    if per and abs(per - round(per)) < 1e-9 and round(per) >= 2:
+        n = round(per)
+        lead = n * max(1, int(np.ceil(smooth_s * exp.rate_hz / n - 1e-9)))
+        total, loop = lead + n, lead
+    else:
+        total = exp.n_steps
+        loop = total - 1
+    rows = np.array([feedforward_reference(ref, k * exp.Ts, smooth_s) for k in range(total)],
+                    dtype=np.float32)
+    return rows, loop
+
+
+def feedforward_row(k: int, n_rows: int, loop: int) -> int:
+    """The table row the servo feeds at sample ``k`` after the arm (``ff_k`` of servo.c).
+
+    Parameters
+    ----------
+    k : int
+        Sample since the arm.
+    n_rows : int
+        ``FF_N``.
+    loop : int
+        ``FF_LOOP``.
+    """
+    return k if k < n_rows else loop + (k - n_rows) % (n_rows - loop)
 
 
 def wave_config(exp: Any) -> tuple[dict[str, float], list[float] | None]:

@@ -109,9 +109,10 @@ class Target(FirmwareStepper):
         for name, value in params.items():
             self.set(name, value)
 
-    def upload_table(self, values: list[float]) -> None:
-        """Write the wave table and read it back (12 points per frame)."""
-        vmax = int(self.get("WAVE_TABLE_MAX"))
+    def upload_table(self, values: list[float], vmax: int | None = None) -> None:
+        """Write the wave table (or the one WAVE_TABLE_SEL selects, of ``vmax`` values) and
+        read it back (12 points per frame)."""
+        vmax = int(self.get("WAVE_TABLE_MAX")) if vmax is None else vmax
         if not 1 <= len(values) <= vmax:
             raise TargetError(f"wave table of {len(values)} points: the target holds 1..{vmax}")
         for i in range(0, len(values), 12):
