@@ -141,7 +141,8 @@ LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(
 LDLIBS := -lc -lm -lgcc
 
 CTRL_SRCS := $(CTRL)/src/pz_mrc.c $(CTRL)/src/pz_icsmc.c $(CTRL)/src/pz_observer.c \
-             $(CTRL)/src/pz_frame.c $(CTRL)/src/pz_protocol.c $(CTRL)/src/pz_ilc.c
+             $(CTRL)/src/pz_frame.c $(CTRL)/src/pz_protocol.c $(CTRL)/src/pz_ilc.c \
+             $(CTRL)/src/pz_filter.c
 COMMON_SRCS := startup_cm4.c $(BOARD_SRC)
 FW_SRCS := main.c link.c servo.c wave.c recorder.c $(FE_SRC)
 ST_SRCS := selftest.c semihosting.c benchio.c

@@ -6,6 +6,7 @@
 
 #include "board/board.h"
 #include "link.h"
+#include "pz/pz_filter.h"
 #include "pz/pz_ilc.h"
 #include "pz/pz_protocol.h"
 #include "recorder.h"
@@ -37,6 +38,13 @@ static uint32_t ilc_enable, ilc_start, ilc_sel, ilc_index, ilc_on, ilc_held;
 static float ff_tab[FF_N_MAX * 5u];
 static pz_ff_model_t ff_model;
 static uint32_t ff_enable, ff_n = 1u, ff_loop, ff_on, ff_k, table_sel;
+
+/* The filter stage on the law's command (FILT_*, docs/frf.md): the sections (main loop,
+ * while idle), the chain (initialised, state zeroed, at each arm), its clip FILT_LIMIT. */
+static pz_filter_params_t filt_p;
+static pz_filter_t fw_filt;
+static uint32_t filt_sel, filt_on;
+static float filt_lim = 80.0f;
 
 float *servo_table(uint32_t *cap)
 {
@@ -232,6 +240,12 @@ void servo_fe_complete(const fe_sample_t *s)
                      ? pz_law_step_fhat(FW_LAW, &fw_ctl, &in, NULL, ob.fhat, &out)
                      : pz_law_step(FW_LAW, &fw_ctl, &in, NULL, &out);
     }
+    if (filt_on) { /* the filter stage: u = clip(chain(u_law), FILT_LIMIT), as the host's */
+        pz_real yf;
+        st_ctl |= pz_filter_step(&fw_filt, out.u, &yf);
+        out.u_unsat = yf;
+        out.u = yf > filt_lim ? filt_lim : (yf < -filt_lim ? -filt_lim : yf);
+    }
     status = (st_ctl | st_obs) & 0x0FFFu;
     const float lim = fw_u_lim;
     const float u = servo_clamp_output((float)out.u, lim, &status);
@@ -310,10 +324,12 @@ static int cmd(float v)
         if (state != SERVO_IDLE || !wave_check(&wave_cfg) || !recorder_check(&rec_cfg) ||
             (ff_enable && (FW_LAW != PZ_LAW_ICSMC || ff_loop >= ff_n)) ||
             (fw_ctl.status & 0x00FFu) ||
-            (ilc_enable && (ilc_p.n > ILC_N_MAX || pz_ilc_init(&fw_ilc, &ilc_p, ilc_cs)))) {
+            (ilc_enable && (ilc_p.n > ILC_N_MAX || pz_ilc_init(&fw_ilc, &ilc_p, ilc_cs))) ||
+            (filt_p.n_sections && pz_filter_init(&fw_filt, &filt_p))) {
             res = PZ_ERR_BAD_PARAM;
             break;
         }
+        filt_on = filt_p.n_sections != 0u;
         ilc_on = ilc_enable;
         ilc_held = 0u;
         ff_on = ff_enable;
@@ -474,6 +490,15 @@ int servo_param(uint16_t id, int set, float *value)
     case PZ_PARAM_FF_MODEL_L: RW_FLOAT(ff_model.L, v > 0.0f && FIN(v));
     case PZ_PARAM_FF_MODEL_R: RW_FLOAT(ff_model.R, FIN(v));
     case PZ_PARAM_WAVE_TABLE_SEL: RW_COUNT(table_sel, 0, 1);
+    case PZ_PARAM_FILT_N: RW_COUNT(filt_p.n_sections, 0, PZ_FILTER_MAX_SECTIONS);
+    case PZ_PARAM_FILT_SEL: RW_COUNT(filt_sel, 0, PZ_FILTER_MAX_SECTIONS - 1u);
+    case PZ_PARAM_FILT_B0: RW_FLOAT(filt_p.s[filt_sel].b0, FIN(v));
+    case PZ_PARAM_FILT_B1: RW_FLOAT(filt_p.s[filt_sel].b1, FIN(v));
+    case PZ_PARAM_FILT_B2: RW_FLOAT(filt_p.s[filt_sel].b2, FIN(v));
+    case PZ_PARAM_FILT_A1: RW_FLOAT(filt_p.s[filt_sel].a1, FIN(v));
+    case PZ_PARAM_FILT_A2: RW_FLOAT(filt_p.s[filt_sel].a2, FIN(v));
+    case PZ_PARAM_FILT_LIMIT: RW_FLOAT(filt_lim, v > 0.0f && FIN(v));
+    case PZ_PARAM_FILT_MAX: RO(PZ_FILTER_MAX_SECTIONS);
     default:
         return -1;
     }

@@ -120,7 +120,9 @@ def test_c_realtime_loop_takes_the_filter_stage_only_with_a_law_and_a_limit():
     assert lib.pz_rtloop_init(loop, cfg, ring, 4) != lib.PZ_OK
 
 
-def test_target_refuses_a_filter_stage_it_would_drop(tmp_path):
+def test_target_takes_a_filter_stage_and_remote_refuses_it(tmp_path):
+    """The servo runs the stage (tests/firmware/test_filter_qemu.py): `target run` gets to
+    the port (nothing listens: exit 3); `run --remote` refuses the preset in one line."""
     base = (config_dir() / "controllers" / "icsmc_auto_strong.toml").read_text()
     base = base.replace('nominal_plant = "paper_strong"',
                         f'nominal_plant = "{config_dir() / "plants" / "paper_strong.toml"}"')
@@ -128,5 +130,9 @@ def test_target_refuses_a_filter_stage_it_would_drop(tmp_path):
     p.write_text(base + "\n[filter]\nnotch_hz = [226.5]\n")
     r = _cli("target", "run", "track_sine_1hz_strong", "--set", f"experiment.controller={p}",
              "--port", "socket://127.0.0.1:9", "--out", str(tmp_path / "t"), timeout=120)
+    assert r.returncode == 3 and "filter" not in r.stderr, r.stderr
+    r = _cli("run", "track_sine_1hz_strong", "--set", f"experiment.controller={p}",
+             "--transport", "inproc", "--remote", "firmware:socket://127.0.0.1:9",
+             "--out", str(tmp_path / "r"), timeout=120)
     assert r.returncode == 2, r.stderr
-    assert "field filter" in r.stderr and "firmware servo does not run" in r.stderr
+    assert "field filter" in r.stderr and "co-processor does not run" in r.stderr
