@@ -202,23 +202,25 @@ def test_feedforward_table_is_sims(ff_runs):
     assert feedforward_table(load_controller("icsmc_auto_strong", exp.Ts), exp) is None
 
 
-def test_remote_and_target_refuse_the_feedforward_kind(tmp_path, capsys):
-    """The firmware servo runs the feedback law only: `target run`/`upload` and
-    `run --remote` refuse icsmc_ff with one line, exit 2, before any port is opened (the
-    port named here does not exist)."""
+def test_remote_refuses_the_feedforward_kind_the_target_servo_takes_it(tmp_path, capsys):
+    """`run --remote` (the co-processor steps the feedback law only) refuses icsmc_ff with
+    one line, exit 2, before any port is opened; `target run` / `target upload` (the
+    servo runs it, issue 21.1) take it and get as far as the port (which does not exist)."""
     from piezoctl.cli import main
 
     exp = tmp_path / "ff.toml"
     text = Path(Experiment.load("track_sine_5hz_strong").source).read_text()
     exp.write_text(re.sub(r'(?m)^controller = ".*"$', f'controller = "{FF}"', text))
+    code = main(["run", str(exp), "--transport", "inproc", "--remote",
+                 "firmware:/nonexistent/tty", "--out", str(tmp_path / "r"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2, err
+    assert len(err) == 1 and "icsmc_ff" in err[0] and FF in err[0], err
+    assert "co-processor" in err[0] and "piezoctl target run" in err[0], err
     for argv in (["target", "run", str(exp), "--port", "/nonexistent/tty", "--out",
                   str(tmp_path / "t")],
-                 ["target", "upload", str(exp), "--port", "/nonexistent/tty"],
-                 ["run", str(exp), "--transport", "inproc", "--remote",
-                  "firmware:/nonexistent/tty", "--out", str(tmp_path / "r"), "--quiet"]):
+                 ["target", "upload", str(exp), "--port", "/nonexistent/tty"]):
         code = main(argv)
-        err = capsys.readouterr().err.strip().splitlines()
-        assert code == 2, (argv, err)
-        assert len(err) == 1 and "icsmc_ff" in err[0] and FF in err[0], err
-        assert "kind icsmc" in err[0] and "piezoctl run" in err[0], err
+        err = capsys.readouterr().err
+        assert code != 0 and "icsmc_ff" not in err and "/nonexistent/tty" in err, (argv, err)
     assert not (tmp_path / "t").exists() and not (tmp_path / "r").exists()
