@@ -38,8 +38,8 @@ from pathlib import Path
 
 from bench_realtime import build_floor, floor, proc_cpu
 from piezoctl.engines.runner import run_experiment
+from piezoctl.link.transport import CanTransport, SerialTransport
 from piezoctl.logs.recorder import COLUMNS, read_log
-from piezoctl.transport import CanTransport, SerialTransport
 from piezoctl_core.experiment import Experiment
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 from piezoctl.engines.runner import run_experiment
+from piezoctl.link.transport import SerialTransport
 from piezoctl.logs.recorder import read_log
-from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
 
 HERE = Path(__file__).resolve().parent

@@ -6,7 +6,7 @@ the `open_loop` controller so that a lost sample cannot destabilise the beam and
 run) answers each with a command. Reported: achieved loop rate, latency from measurement
 arrival to command sent (p50/p99), missed samples and deadline misses. CAN frames carry the
 sequence number mod 256; the host measures a gap from the arrival times
-(``piezoctl.can_transport.CanSeqUnwrapper``), so a gap of any length is counted as missed.
+(``piezoctl.link.can_transport.CanSeqUnwrapper``), so a gap of any length is counted as missed.
 Also the lockstep round trip per period, which bounds how fast CI can run an experiment.
 Ratios are against inproc in the same run.
 
@@ -24,7 +24,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from piezoctl.engines.runner import run_experiment
-from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
+from piezoctl.link.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl_core.experiment import Experiment
 
 BIN = Path(sys.executable).parent

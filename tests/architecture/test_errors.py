@@ -29,7 +29,7 @@ def _exception_classes():
 
 def test_every_error_derives_from_the_base():
     found = dict(_exception_classes())
-    assert "piezoctl_core.schema.ConfigError" in found and "piezoctl.transport_base.LinkError" in found
+    assert "piezoctl_core.schema.ConfigError" in found and "piezoctl.link.transport_base.LinkError" in found
     bad = [name for name, cls in found.items()
            if name not in NOT_USER_FACING and not issubclass(cls, PiezoctlError)]
     assert not bad, bad
@@ -37,7 +37,7 @@ def test_every_error_derives_from_the_base():
 
 def test_errors_keep_their_builtin_bases():
     from piezoctl.errors import ConfigError, ProtocolError
-    from piezoctl.transport import LinkError
+    from piezoctl.link.transport import LinkError
 
     assert issubclass(ConfigError, ValueError) and issubclass(ProtocolError, ValueError)
     assert issubclass(LinkError, RuntimeError)

@@ -79,7 +79,7 @@ def experiment():
 
 def _bench_transport(exp):
     """The emulated bench in-process; a minimal Plant wrapper if bench.py is absent."""
-    from piezoctl.transport import InprocTransport
+    from piezoctl.link.transport import InprocTransport
 
     try:
         from piezoctl_emulator.bench import EmulatedBench
@@ -95,7 +95,7 @@ class _PlantTransport:
     """Lockstep transport straight on piezoctl_emulator.plant.Plant (ideal sensors)."""
 
     def __init__(self, exp) -> None:
-        from piezoctl.transport import LinkCounters
+        from piezoctl.link.transport import LinkCounters
         from piezoctl_emulator.disturbance import make_disturbance
         from piezoctl_emulator.plant import Plant
         from piezoctl_emulator.presets import load_plant
@@ -111,7 +111,7 @@ class _PlantTransport:
         self._pending = True
 
     def _meas(self):
-        from piezoctl.transport import Measurement
+        from piezoctl.link.transport import Measurement
 
         x = self.plant.x
         return Measurement(self.k, self.phi_l * x[0], x[2], x[3], self.u, 0, time.monotonic())
@@ -188,7 +188,7 @@ def test_hil_firmware_vs_host(build, experiment, tmp_path):
 
 def test_services_watchdog_and_bad_frames(build, experiment):
     from piezoctl.engines.remote import FW_PARAM_CTRL_COMMIT, FW_PARAM_CTRL_WORD, RemoteError
-    from piezoctl.transport import LinkError
+    from piezoctl.link.transport import LinkError
     from piezoctl_core.protocol import encode_message
 
     exp = experiment
@@ -259,7 +259,7 @@ def test_services_watchdog_and_bad_frames(build, experiment):
 def test_dead_target_raises_link_error():
     """A listener that never answers: LinkError after the timeout, not a hang."""
     from piezoctl.engines.remote import open_remote
-    from piezoctl.transport import LinkError
+    from piezoctl.link.transport import LinkError
     from piezoctl_core.experiment import Experiment
 
     exp = Experiment.load("paper_step_disturbance")

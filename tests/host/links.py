@@ -7,7 +7,7 @@ import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from piezoctl.transport import SerialTransport
+from piezoctl.link.transport import SerialTransport
 
 
 @contextmanager

@@ -10,10 +10,10 @@ import subprocess
 from dataclasses import replace
 
 import pytest
-from piezoctl.bench_check import BenchMismatch, query_bench
 from piezoctl.engines.runner import run_experiment
 from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK, EXIT_OK
-from piezoctl.transport import InprocTransport
+from piezoctl.link.bench_check import BenchMismatch, query_bench
+from piezoctl.link.transport import InprocTransport
 from piezoctl_core.experiment import Experiment
 from piezoctl_core.protocol import load_protocol
 

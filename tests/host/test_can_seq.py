@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from piezoctl.transport import CanSeqUnwrapper, CanTransport
+from piezoctl.link.transport import CanSeqUnwrapper, CanTransport
 from piezoctl_core.protocol import CanCodec
 
 TS = 1e-4  # 10 kHz

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 from piezoctl.engines.remote import FirmwareStepper
-from piezoctl.transport import LinkError
+from piezoctl.link.transport import LinkError
 from piezoctl_core.protocol import encode_message, load_protocol
 
 

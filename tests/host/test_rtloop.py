@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from piezoctl.engines.runner import EXIT_OK, run_experiment
+from piezoctl.link.transport import SerialTransport
 from piezoctl.logs.recorder import read_log
-from piezoctl.transport import SerialTransport
 from piezoctl_core.experiment import Experiment
 from piezoctl_core.protocol import load_protocol
 

@@ -21,8 +21,8 @@ import pytest
 from piezoctl.cli import main
 from piezoctl.engines.runner import EXIT_LINK, EXIT_OK, EXIT_SENSOR, run_experiment
 from piezoctl.engines.sim import simulate
+from piezoctl.link.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl.logs.recorder import read_log
-from piezoctl.transport import CanTransport, InprocTransport, SerialTransport
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_core.protocol import encode_message
 
@@ -287,7 +287,7 @@ def test_rate_the_link_cannot_carry_is_refused(capsys):
 
 def test_device_layer_over_the_wire():
     """Amplifier parameters through ParamGet/ParamSet against the emulator process."""
-    from piezoctl.devices import Bench, DeviceError
+    from piezoctl.link.devices import Bench, DeviceError
 
     with emulator("--serial", "pty", "--watchdog-ms", "20") as (_, line):
         bench = Bench(SerialTransport(line[3]))
@@ -378,7 +378,7 @@ def test_can_transport_from_python_can_config_puts_dbc_frames_on_the_bus(monkeyp
 
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "piezoctl-test")
-    from piezoctl.transport import open_transport
+    from piezoctl.link.transport import open_transport
 
     tr = open_transport("can")
     peer = can.Bus(interface="virtual", channel="piezoctl-test")

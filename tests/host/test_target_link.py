@@ -10,7 +10,7 @@ import struct
 import termios
 import time
 
-from piezoctl.transport import SerialTransport
+from piezoctl.link.transport import SerialTransport
 from piezoctl_core.protocol import encode_message
 
 

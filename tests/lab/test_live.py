@@ -10,10 +10,10 @@ from dataclasses import replace
 import numpy as np
 from piezoctl.cli import main
 from piezoctl.engines.runner import EXIT_OK, run_experiment
+from piezoctl.link.transport import InprocTransport
 from piezoctl.logs.live import LiveFeed
 from piezoctl.logs.logfiles import LogOptions
 from piezoctl.logs.recorder import read_log
-from piezoctl.transport import InprocTransport
 from piezoctl_core.experiment import Experiment
 
 

@@ -14,7 +14,7 @@ refused while another client holds the bench (at accept, or a candidate outpaced
 one ``Fault BUSY`` frame (when it first talks, or 0.5 s after accept) and is closed once
 the peer closes (drained for at most 30 s, so the Fault is not lost to a reset); a
 silent client gets ``Fault LINK_LOST`` (detail = ms of silence) and is closed. On a pty
-the host takes the lock (``piezoctl.transport``), so a second host cannot open it; a
+the host takes the lock (``piezoctl.link.transport``), so a second host cannot open it; a
 silent holder gets ``Fault LINK_LOST`` too (its session ends, the bench is reset; it
 cannot be closed) and its next bytes start a new session (a LINK_LOST left unread is
 discarded then, so it is never read as the reply to them).

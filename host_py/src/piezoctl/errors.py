@@ -5,11 +5,11 @@ derives from.
 :class:`PiezoctlError`                 the base (defined in :mod:`piezoctl_core.errors`)
 :class:`~piezoctl_core.config.ConfigError`   an invalid configuration file or field (``ValueError``)
 :class:`~piezoctl_core.protocol.ProtocolError`  a protocol definition or payload error (``ValueError``)
-:class:`piezoctl.transport.LinkError`  a dead, silent or broken link (``RuntimeError``)
-:class:`piezoctl.devices.DeviceError`  a device refused or faulted (``RuntimeError``)
+:class:`piezoctl.link.transport.LinkError`  a dead, silent or broken link (``RuntimeError``)
+:class:`piezoctl.link.devices.DeviceError`  a device refused or faulted (``RuntimeError``)
 :class:`piezoctl.engines.remote.RemoteError`   the firmware refused a request (``ValueError``)
 :class:`piezoctl.engines.rtloop.CLoopUnavailable`  the C real-time loop cannot run here (``ValueError``)
-:class:`piezoctl.bench_check.BenchMismatch`  the bench does not fit the run (``ValueError``)
+:class:`piezoctl.link.bench_check.BenchMismatch`  the bench does not fit the run (``ValueError``)
 =====================================  ==========================================
 
 Example

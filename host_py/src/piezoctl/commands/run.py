@@ -122,8 +122,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     """
     from piezoctl_core.protocol import link_capacity
 
-    from piezoctl.bench_check import bench_summary
     from piezoctl.exitcodes import EXIT_CONFIG, EXIT_LINK
+    from piezoctl.link.bench_check import bench_summary
     from piezoctl.preflight import warn_design_rate
     from piezoctl.setup import resolve
 
@@ -193,7 +193,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_run"
 
     from piezoctl.engines.runner import run_experiment
-    from piezoctl.transport import LinkError, open_transport
+    from piezoctl.link.transport import LinkError, open_transport
 
     def bench():
         return inproc_bench
@@ -208,7 +208,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             live.close()
         print(f"piezoctl: error: {exc}", file=sys.stderr)
         return EXIT_LINK
-    from piezoctl.bench_check import BenchMismatch, check_bench, query_bench
+    from piezoctl.link.bench_check import BenchMismatch, check_bench, query_bench
 
     try:  # what is at the other end, before anything is written
         lt0 = args.link_timeout or (5.0 if args.clock == "lockstep" else 1.0)

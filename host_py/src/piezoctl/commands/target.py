@@ -84,7 +84,7 @@ def cmd_target(args: argparse.Namespace) -> int:
 
     from piezoctl.engines.remote import RemoteError
     from piezoctl.engines.target import CMD_ARM, TargetError, TargetFault, run_on_target
-    from piezoctl.transport import LinkError
+    from piezoctl.link.transport import LinkError
 
     exp = None
     if args.action in ("upload", "run"):

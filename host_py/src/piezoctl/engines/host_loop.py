@@ -20,14 +20,14 @@ from piezoctl import signals
 from piezoctl.engines.rtloop import FIRST_SAMPLE_TIMEOUT, LoopOutcome
 from piezoctl.engines.sim import Progress
 from piezoctl.laws.controller import FAULT_MASK, StepOutput
-from piezoctl.logs.recorder import Recorder
-from piezoctl.sensor_limits import (
+from piezoctl.link.sensor_limits import (
     CHARGE_RANGE_C,
     CURRENT_RANGE_A,
     DEVICE_FAULT_BITS,
     TIP_RANGE_M,
 )
-from piezoctl.transport import LinkError, Measurement, Transport
+from piezoctl.link.transport import LinkError, Measurement, Transport
+from piezoctl.logs.recorder import Recorder
 
 # exit codes (documented in `piezoctl run --help`)
 EXIT_OK, EXIT_CONFIG, EXIT_LINK, EXIT_SENSOR, EXIT_DEVICE, EXIT_INTERRUPT = 0, 2, 3, 4, 5, 130

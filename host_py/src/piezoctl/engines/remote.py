@@ -9,7 +9,7 @@ Per sample ``k`` the host sends ``ControlRequest`` seq ``k mod 2^16`` (tip, char
 current, reference) and waits for the ``ControlOutput`` of the same seq (u, status,
 tick). The firmware runs ``pz_observer_correct -> pz_icsmc_step -> pz_observer_predict``
 in float32 in its SysTick ISR. A silent or dead target raises
-:class:`piezoctl.transport.LinkError` after ``timeout`` seconds, never hangs; so does a
+:class:`piezoctl.link.transport.LinkError` after ``timeout`` seconds, never hangs; so does a
 firmware watchdog trip during a run (the target went to 0 V and will reset its state).
 
 :func:`open_remote` opens the link, checks the protocol version (Heartbeat) and the
@@ -30,7 +30,7 @@ from piezoctl_core.protocol import decode_message, encode_message, load_protocol
 
 from piezoctl.errors import PiezoctlError
 from piezoctl.laws.controller import StepOutput
-from piezoctl.transport import LinkError, SerialTransport
+from piezoctl.link.transport import LinkError, SerialTransport
 
 __all__ = ["FW_PARAM_CTRL_COMMIT", "FW_PARAM_CTRL_WORD", "FW_PARAM_OBS_COMMIT",
            "FW_PARAM_OBS_WORD", "FirmwareStepper", "RemoteError", "firmware_params",
@@ -112,14 +112,14 @@ def struct_words(ffi: Any, ctype: str, cdata: Any) -> list[float]:
 class FirmwareStepper:
     """The firmware as a :class:`piezoctl.engines.host_loop.RemoteStepper` over a serial URL.
 
-    The link is a :class:`piezoctl.transport.SerialTransport` (:attr:`link`: opening,
+    The link is a :class:`piezoctl.link.transport.SerialTransport` (:attr:`link`: opening,
     framing, read/write errors); this class adds the firmware's request/reply services
     and keeps the frames that arrive behind an awaited reply for the next wait.
 
     Parameters
     ----------
     url, baudrate, connect_timeout
-        As for :class:`~piezoctl.transport.SerialTransport` (``connect_timeout``: QEMU
+        As for :class:`~piezoctl.link.transport.SerialTransport` (``connect_timeout``: QEMU
         still starting).
     timeout : float
         Seconds to wait for any single answer (ControlOutput, ParamValue, Heartbeat).
@@ -140,7 +140,7 @@ class FirmwareStepper:
         self.faults: list[dict[str, Any]] = []
         self.watchdog_reports: list[tuple[int, int]] = []  # (seq, tick) of 0 V reports
         self._seq_hb = self._seq_param = 0
-        #: The serial link (:class:`piezoctl.transport.SerialTransport`; None once closed).
+        #: The serial link (:class:`piezoctl.link.transport.SerialTransport`; None once closed).
         self.link: SerialTransport | None = SerialTransport(
             url, baudrate, name=self.name, write_timeout=self.timeout,
             connect_timeout=connect_timeout)

@@ -215,7 +215,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         raise ValueError(f"ring_capacity must be a power of two >= 2, got {ring_capacity}")
     from piezoctl_core.protocol import load_protocol
 
-    from piezoctl.sensor_limits import (
+    from piezoctl.link.sensor_limits import (
         CHARGE_RANGE_C,
         CURRENT_RANGE_A,
         DEVICE_FAULT_BITS,

@@ -1,5 +1,5 @@
 """The host loop: measurement -> observer -> C controller -> command, at a fixed rate,
-over any :mod:`piezoctl.transport`.
+over any :mod:`piezoctl.link.transport`.
 
 Safety (docs/decisions/007-host-loop-safety.md): on Ctrl-C, SIGTERM or SIGHUP
 (:mod:`piezoctl.signals`), a link error, a sensor fault (non-finite, out of range, stale or
@@ -33,16 +33,16 @@ from piezoctl.engines.host_loop import (  # noqa: F401 - also read as runner.X
 from piezoctl.engines.result import RunResult
 from piezoctl.engines.rtloop import FIRST_SAMPLE_TIMEOUT
 from piezoctl.engines.sim import Progress
-from piezoctl.logs.logfiles import open_recorder
-from piezoctl.logs.metrics import compute_metrics
-from piezoctl.sensor_limits import (  # noqa: F401 - also read as runner.X
+from piezoctl.link.sensor_limits import (  # noqa: F401 - also read as runner.X
     CHARGE_RANGE_C,
     CURRENT_RANGE_A,
     DEVICE_FAULT_BITS,
     TIP_RANGE_M,
 )
+from piezoctl.link.transport import Transport
+from piezoctl.logs.logfiles import open_recorder
+from piezoctl.logs.metrics import compute_metrics
 from piezoctl.setup import Setup, feedforward_table, resolve  # noqa: F401 - runner.feedforward_table
-from piezoctl.transport import Transport
 
 log = logging.getLogger("piezoctl.run")
 
@@ -68,8 +68,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
     Before sample 0 and before anything is written, the bench's rate, clock mode and
-    protocol version are checked against the run (:func:`piezoctl.bench_check.check_bench`
-    raises :class:`~piezoctl.bench_check.BenchMismatch`, exit 2 or 3).
+    protocol version are checked against the run (:func:`piezoctl.link.bench_check.check_bench`
+    raises :class:`~piezoctl.link.bench_check.BenchMismatch`, exit 2 or 3).
 
     Parameters
     ----------
@@ -78,8 +78,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
         ``observer``: law, observer, feedforward table, checks), or an experiment
         (controller, reference, duration [s], rate [Hz]) resolved here with ``observer``.
     transport : Transport
-        The link to the bench (:func:`piezoctl.transport.open_transport`,
-        :class:`~piezoctl.transport.InprocTransport`, ``SerialTransport``, ``CanTransport``).
+        The link to the bench (:func:`piezoctl.link.transport.open_transport`,
+        :class:`~piezoctl.link.transport.InprocTransport`, ``SerialTransport``, ``CanTransport``).
     out_dir : str or Path
         Folder for ``log.csv``, ``metrics.json`` and ``plot.png`` (created).
     observer : str, optional
@@ -110,7 +110,7 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
     log_options : piezoctl.logs.logfiles.LogOptions, optional
         Formats, channels, decimation and live feed of the files.
     bench_info : dict, optional
-        What the bench said at connect (:func:`piezoctl.bench_check.query_bench`); None:
+        What the bench said at connect (:func:`piezoctl.link.bench_check.query_bench`); None:
         asked here.
     **c_loop_options
         Passed to the C loop (:mod:`piezoctl.engines.rtloop`).
@@ -122,8 +122,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
         the verdict of a completed run (:func:`piezoctl.logs.verdict.run_verdict` with the
         flags; ``meta["verdict_figures"]`` their figures, also of a stopped run).
     """
-    from piezoctl.bench_check import bench_summary, check_bench, query_bench
     from piezoctl.engines.rtloop import CLoopUnavailable, controller_binding, transport_fd
+    from piezoctl.link.bench_check import bench_summary, check_bench, query_bench
 
     if loop not in LOOPS:
         raise ValueError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")

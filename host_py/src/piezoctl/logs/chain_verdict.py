@@ -143,7 +143,7 @@ class FrontEnd:
     def host(cls) -> FrontEnd:
         """The host's own plausibility ranges (:mod:`piezoctl.engines.runner`: a reading beyond
         them stops ``run`` with a sensor fault)."""
-        from piezoctl.sensor_limits import CHARGE_RANGE_C, CURRENT_RANGE_A, TIP_RANGE_M
+        from piezoctl.link.sensor_limits import CHARGE_RANGE_C, CURRENT_RANGE_A, TIP_RANGE_M
 
         return cls("host", TIP_RANGE_M, CHARGE_RANGE_C, CURRENT_RANGE_A)
 

@@ -424,7 +424,7 @@ class _LoggingBus:
 
 
 def attach_can_log(transport: Any, path: str | Path) -> Path:
-    """Log every CAN frame of ``transport`` (a :class:`~piezoctl.can_transport.CanTransport`)
+    """Log every CAN frame of ``transport`` (a :class:`~piezoctl.link.can_transport.CanTransport`)
     to ``path`` in a python-can log format chosen by its suffix (``.asc``, ``.blf``, ...;
     read it back with ``can.LogReader``). ValueError for a transport that is not CAN.
 

@@ -324,7 +324,7 @@ class BenchSession:
     def _open(self, exp: Any) -> Any:
         from piezoctl_emulator.options import make_bench
 
-        from piezoctl.transport import open_transport
+        from piezoctl.link.transport import open_transport
 
         spec = self.args.transport
         bench = None
@@ -333,11 +333,11 @@ class BenchSession:
         return open_transport(spec, bench_factory=lambda: bench)
 
     def _run(self, rid: int, exp: Any, out: Path) -> None:
-        from piezoctl.bench_check import BenchMismatch, bench_summary, check_bench, query_bench
         from piezoctl.engines.runner import run_experiment
         from piezoctl.exitcodes import EXIT_LINK
+        from piezoctl.link.bench_check import BenchMismatch, bench_summary, check_bench, query_bench
+        from piezoctl.link.transport import LinkError
         from piezoctl.logs.logfiles import LogOptions
-        from piezoctl.transport import LinkError
 
         args = self.args
         observer = args.observer or exp.observer or "paper_kalman"

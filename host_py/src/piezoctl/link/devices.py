@@ -16,7 +16,7 @@ from typing import Any
 from piezoctl_core.protocol import load_protocol
 
 from piezoctl.errors import PiezoctlError
-from piezoctl.transport import LinkError, Measurement, Transport
+from piezoctl.link.transport import LinkError, Measurement, Transport
 
 
 class DeviceError(PiezoctlError, RuntimeError):

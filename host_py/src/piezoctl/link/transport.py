@@ -18,7 +18,7 @@ from typing import Any, Protocol
 
 from piezoctl_core.protocol import FrameDecoder, decode_message, encode_message, load_protocol
 
-from piezoctl.transport_base import (
+from piezoctl.link.transport_base import (
     FaultReport,
     LinkCounters,
     LinkError,
@@ -343,7 +343,7 @@ def open_transport(spec: str, bench_factory: Any = None) -> Transport:
         url, _, baud = rest.partition("@")
         return SerialTransport(url, int(float(baud)) if baud else 921_600)
     if spec == "can":
-        from piezoctl.can_transport import CanTransport
+        from piezoctl.link.can_transport import CanTransport
 
         return CanTransport(None, None)
     if kind == "can" and rest:
@@ -351,7 +351,7 @@ def open_transport(spec: str, bench_factory: Any = None) -> Transport:
         chan, _, rate = chan.partition("@")
         if not iface or not chan:
             raise ValueError(f"CAN transport needs can:INTERFACE:CHANNEL, got {spec!r}")
-        from piezoctl.can_transport import CanTransport
+        from piezoctl.link.can_transport import CanTransport
 
         return CanTransport(iface, chan, int(float(rate)) if rate else 1_000_000)
     if kind == "inproc":
@@ -363,10 +363,10 @@ def open_transport(spec: str, bench_factory: Any = None) -> Transport:
 
 
 def __getattr__(name: str) -> Any:
-    # the CAN classes live in piezoctl.can_transport (python-can loaded only when used);
-    # ``from piezoctl.transport import CanTransport`` keeps working
+    # the CAN classes live in piezoctl.link.can_transport (python-can loaded only when used);
+    # ``from piezoctl.link.transport import CanTransport`` keeps working
     if name in ("CanTransport", "CanSeqUnwrapper"):
-        from piezoctl import can_transport
+        from piezoctl.link import can_transport
 
         return getattr(can_transport, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

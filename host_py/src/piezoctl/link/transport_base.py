@@ -1,7 +1,7 @@
 """What every transport shares: the link's error, the measurement and fault records, the
 frame counters, the common base (Measurement / Fault / other replies) and the exclusive lock
-on a serial device. :mod:`piezoctl.transport` (serial, inproc, the registry
-``open_transport``) and :mod:`piezoctl.can_transport` both build on it, so neither imports
+on a serial device. :mod:`piezoctl.link.transport` (serial, inproc, the registry
+``open_transport``) and :mod:`piezoctl.link.can_transport` both build on it, so neither imports
 the other back.
 """
 

@@ -76,7 +76,7 @@ def query_bench(transport: Any, timeout: float = 1.0) -> BenchInfo:
 
     Parameters
     ----------
-    transport : piezoctl.transport.Transport
+    transport : piezoctl.link.transport.Transport
     timeout : float
         Seconds to wait for all three answers.
 
@@ -88,7 +88,7 @@ def query_bench(transport: Any, timeout: float = 1.0) -> BenchInfo:
     ------
     BenchMismatch
         (exit 3) No answer in time, or a bench that does not serve a parameter.
-    piezoctl.transport.LinkError
+    piezoctl.link.transport.LinkError
         The link failed (or the bench refused the connection: BUSY).
     """
     from piezoctl_core.protocol import load_protocol

@@ -1,5 +1,5 @@
 """The CAN transport (python-can): the Measurement/Command exchange of
-:mod:`piezoctl.transport` carried by CAN frames, and the unwrapping of the 8-bit sequence
+:mod:`piezoctl.link.transport` carried by CAN frames, and the unwrapping of the 8-bit sequence
 number those frames carry. Imported only when a ``can:`` transport is opened (python-can
 is not loaded for serial or inproc runs)."""
 
@@ -10,7 +10,7 @@ import os
 import time
 from typing import Any
 
-from piezoctl.transport_base import LinkError, Measurement, _Base, _lock_device
+from piezoctl.link.transport_base import LinkError, Measurement, _Base, _lock_device
 
 
 class CanSeqUnwrapper:
