@@ -55,6 +55,8 @@ SERVO_DOC = {
     "wave": "wave_next (step)",
     "recorder": "recorder_sample, 12 channels every sample",
     "isr": "servo_fe_complete: all of the above, MRC once, clamp, status",
+    "filt2": "pz_filter_step, 2 biquads (the filter stage's chain alone)",
+    "isr_filt2": "servo_fe_complete with the filter stage on (2 biquads, notches)",
 }
 CASES = {
     "paper4_small": "ICSMC only: paper preset, 4 MRC elements, small signals",
@@ -115,7 +117,8 @@ def main() -> int:
                   f"{a.cpi}; goal: whole ISR <= {SERVO_GOAL_CYCLES} cycles = half of 20 us at "
                   f"{a.mhz:g} MHz)")
             parts = {}
-            for name in ("frontend", "observer", "icsmc_mrc", "wave", "recorder", "isr"):
+            for name in ("frontend", "observer", "icsmc_mrc", "wave", "recorder", "isr",
+                         "filt2", "isr_filt2"):
                 n, t = sb[name]
                 parts[name] = (t - base) * sipt / n
                 cyc = parts[name] * a.cpi

@@ -17,6 +17,8 @@
  *   icsmc_ff   pz_icsmc_ff_step (ICSMC + MRC + the reference feedforward, issue 21)
  *   ilc_h10    pz_ilc_step, 10 harmonics, a 1000-sample period (one period: its update
  *              included once); ilc_h64 the same with 64 harmonics (PZ_ILC_HARM_MAX)
+ *   isr_filt2  servo_fe_complete with the filter stage on: 2 biquads (notches 300 / 900 Hz)
+ *   filt2      pz_filter_step, the same 2-biquad chain alone
  *   base       the loop with an empty call (subtracted by the script)
  * and "MAX name ticks" for the isr and ilc parts: the dearest sample. */
 #include <math.h>
@@ -26,6 +28,7 @@
 #include "board/board.h"
 #include "board/frontend.h"
 #include "params_gen.h"
+#include "pz/pz_filter.h"
 #include "pz/pz_ilc.h"
 #include "pz/pz_protocol.h"
 #include "recorder.h"
@@ -72,11 +75,18 @@ static fe_sample_t sample(uint32_t k)
 static fe_sample_t seq[PZ_BENCH_N] __attribute__((section(".ccm.bench_seq")));
 static float recv[REC_NCH];
 
-enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64, P_BASE,
-       P_N };
+enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64,
+       P_ISR_FILT, P_FILT, P_BASE, P_N };
 static const char *const names[P_N] = {"isr", "isr_ilc10", "frontend", "observer",
                                        "icsmc_mrc", "wave", "recorder", "icsmc_ff", "ilc_h10",
-                                       "ilc_h64", "base"};
+                                       "ilc_h64", "isr_filt2", "filt2", "base"};
+
+/* the filter stage: notches at 300 and 900 Hz at 10 kHz (piezoctl.laws.filters.notch,
+ * widths 60 / 180 Hz, 40 dB), as float32 {b0, b1, b2, a1, a2} */
+static const float filt_sec[2][5] = {
+    {0.98179048f, -1.92843914f, 0.98142260f, -1.92843914f, 0.96321303f},
+    {0.94965100f, -1.60277486f, 0.94863385f, -1.60277486f, 0.89828479f}};
+static pz_filter_t filt;
 
 /* the learning: a 1000-sample period (10 Hz at 10 kHz), its cos / sin table */
 #define BENCH_ILC_N 1000u
@@ -119,6 +129,7 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
     switch (which) {
     case P_ISR:
     case P_ISR_ILC:
+    case P_ISR_FILT:
         servo_fe_complete(s);
         break;
     case P_FE: {
@@ -160,6 +171,12 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
         recv[2] = c;
         break;
     }
+    case P_FILT: {
+        pz_real y;
+        (void)pz_filter_step(&filt, s->tip * 1e5f, &y);
+        recv[3] = y;
+        break;
+    }
     case P_REC:
         recv[1] = s->tip;
         recorder_sample(recv);
@@ -199,12 +216,38 @@ int main(void)
                 (void)servo_param(PZ_PARAM_ILC_Q, 1, &v);
             }
         }
+        v = p == P_ISR_FILT ? 2.0f : 0.0f; /* the filter stage: 2 biquads, or off */
+        if (p == P_ISR_FILT) {
+            static const uint16_t ids[5] = {PZ_PARAM_FILT_B0, PZ_PARAM_FILT_B1,
+                                            PZ_PARAM_FILT_B2, PZ_PARAM_FILT_A1,
+                                            PZ_PARAM_FILT_A2};
+            for (uint32_t i = 0; i < 2u; ++i) {
+                float w = (float)i;
+                (void)servo_param(PZ_PARAM_FILT_SEL, 1, &w);
+                for (uint32_t j = 0; j < 5u; ++j) {
+                    w = filt_sec[i][j];
+                    (void)servo_param(ids[j], 1, &w);
+                }
+            }
+            float off = 0.0f; /* the learning of isr_ilc10 off again */
+            (void)servo_param(PZ_PARAM_ILC_ENABLE, 1, &off);
+        }
+        (void)servo_param(PZ_PARAM_FILT_N, 1, &v);
         v = 1.0f;
         (void)servo_param(PZ_PARAM_SERVO_COMMAND, 1, &v); /* arm */
         wave_trigger();
         recorder_trigger();
         if (p == P_ILC10 || p == P_ILC64) ilc_setup(p == P_ILC10 ? 10u : PZ_ILC_HARM_MAX);
         if (p == P_FF) ff_setup();
+        if (p == P_FILT) {
+            static pz_filter_params_t fp;
+            fp.n_sections = 2u;
+            for (uint32_t i = 0; i < 2u; ++i) {
+                fp.s[i] = (pz_biquad_t){filt_sec[i][0], filt_sec[i][1], filt_sec[i][2],
+                                        filt_sec[i][3], filt_sec[i][4]};
+            }
+            (void)pz_filter_init(&filt, &fp);
+        }
         uint32_t total = 0, worst = 0;
         for (uint32_t k = 0; k < PZ_BENCH_N; ++k) {
             const uint32_t t0 = board_counter_read();
@@ -215,7 +258,7 @@ int main(void)
         }
         const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
         pz_bench_line("PART", names[p], rep, 3u);
-        if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC)
+        if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC || p == P_ISR_FILT)
             pz_bench_line("MAX", names[p], &worst, 1u);
     }
     pz_bench_puts("END 0\n");

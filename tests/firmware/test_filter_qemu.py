@@ -76,3 +76,35 @@ def test_run_remote_still_refuses_a_filter_in_one_line(tmp_path):
     assert r.returncode == 2, (r.stdout, r.stderr)
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "[filter]" in err[0] and "target run" in err[0], err
+
+
+CPI, CORE_HZ, PERIOD_S = 1.3, 168e6, 20e-6
+
+
+def test_servo_isr_with_a_two_biquad_chain_within_half_of_20us(firmware_build):
+    """piezoctl_servobench.elf in QEMU -icount shift=0 (1 instruction = 1 ns of virtual
+    time, calibrated by the CAL line): the whole sample ISR with the stage on (2 biquads,
+    part isr_filt2) against the ISR without it and the chain alone (filt2). Cycles assume
+    CPI 1.3 at 168 MHz (docs/firmware.md "Budget"); the goal is half a 20 us period."""
+    build, _ = firmware_build("RATE_HZ=10000")
+    res = subprocess.run(fwrun.qemu_cmd(build / "piezoctl_servobench.elf",
+                                        "-semihosting-config", "enable=on,target=native",
+                                        "-serial", "stdio"),
+                         capture_output=True, text=True, timeout=300, **fwrun.popen_kwargs())
+    assert res.returncode == 0, res.stdout + res.stderr
+    parts, cal = {}, None
+    for line in res.stdout.splitlines():
+        f = line.split()
+        if f[:1] == ["CAL"]:
+            cal = int(f[1]) / int(f[2])
+        elif f[:1] == ["PART"]:
+            parts[f[1]] = [int(v) for v in f[2:]]
+    assert cal and {"isr", "isr_filt2", "filt2", "base"} <= parts.keys()
+    instr = {k: (v[1] - parts["base"][1]) * cal / v[0] for k, v in parts.items()}
+    print({k: round(v, 1) for k, v in instr.items()})
+    assert parts["isr_filt2"][2] == 2  # SERVO_STATE running: the arm took the chain
+    # 2 sections x 5 multiply-adds + loads / stores / the finiteness check
+    assert 40 < instr["filt2"] < 120
+    added = instr["isr_filt2"] - instr["isr"]
+    assert instr["filt2"] <= added < instr["filt2"] + 30  # the stage is the chain + a clip
+    assert instr["isr_filt2"] * CPI / CORE_HZ < 0.5 * PERIOD_S
