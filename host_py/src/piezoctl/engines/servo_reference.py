@@ -8,8 +8,9 @@ observer and controller:
 
     codes -> SI in float32 ((code - mid) * lsb, as board/frontend.h) -> plausibility ->
     r_k = float32(exp.reference(k Ts)) (the sequence ``sim`` feeds its controller) ->
-    observer correct -> ICSMC -> VOLTAGE_LIMIT clamp -> DAC code (fe_volts_to_dac, in
-    float32) -> observer predict(u)
+    observer correct -> ICSMC -> the law's filter stage when the preset has ``[filter]``
+    (the same C chain, clipped at the law's u_limit: FILT_* on the target) ->
+    VOLTAGE_LIMIT clamp -> DAC code (fe_volts_to_dac, in float32) -> observer predict(u)
 
 so the difference to the target is only what the two compilers and libms do differently.
 """
