@@ -19,6 +19,9 @@
  *              included once); ilc_h64 the same with 64 harmonics (PZ_ILC_HARM_MAX)
  *   isr_filt2  servo_fe_complete with the filter stage on: 2 biquads (notches 300 / 900 Hz)
  *   filt2      pz_filter_step, the same 2-biquad chain alone
+ *   isr_ff     servo_fe_complete with the reference feedforward on (FF_ENABLE: icsmc_ff fed
+ *              a 1000-row table of a 10 Hz sine, issue 21.1); isr_ff_ilc10 the same with the
+ *              learning of isr_ilc10
  *   base       the loop with an empty call (subtracted by the script)
  * and "MAX name ticks" for the isr and ilc parts: the dearest sample. */
 #include <math.h>
@@ -76,10 +79,11 @@ static fe_sample_t seq[PZ_BENCH_N] __attribute__((section(".ccm.bench_seq")));
 static float recv[REC_NCH];
 
 enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64,
-       P_ISR_FILT, P_FILT, P_BASE, P_N };
+       P_ISR_FILT, P_FILT, P_ISR_FF, P_ISR_FF_ILC, P_BASE, P_N };
 static const char *const names[P_N] = {"isr", "isr_ilc10", "frontend", "observer",
                                        "icsmc_mrc", "wave", "recorder", "icsmc_ff", "ilc_h10",
-                                       "ilc_h64", "isr_filt2", "filt2", "base"};
+                                       "ilc_h64", "isr_filt2", "filt2", "isr_ff",
+                                       "isr_ff_ilc10", "base"};
 
 /* the filter stage: notches at 300 and 900 Hz at 10 kHz (piezoctl.laws.filters.notch,
  * widths 60 / 180 Hz, 40 dB), as float32 {b0, b1, b2, a1, a2} */
@@ -124,12 +128,52 @@ static void ff_setup(void)
     (void)pz_icsmc_ff_init(&ff_ctl, &fp);
 }
 
+/* the servo's reference feedforward (FF_*): the paper_strong model of ff_setup and a
+ * 1000-row table of a 10 um, 10 Hz sine with its derivatives (FF_LOOP 0); on = 0: off */
+static void ff_table(float on)
+{
+    static const uint16_t ids[8] = {PZ_PARAM_FF_MODEL_M, PZ_PARAM_FF_MODEL_G, PZ_PARAM_FF_MODEL_K,
+                                    PZ_PARAM_FF_MODEL_K1, PZ_PARAM_FF_MODEL_K2,
+                                    PZ_PARAM_FF_MODEL_K3, PZ_PARAM_FF_MODEL_L,
+                                    PZ_PARAM_FF_MODEL_R};
+    static const float md[8] = {4.6056e-4f, 1.0e-3f, 24.52f, -1240.67f, 4.0597e6f,
+                                -433.04f, 76.092f, 3090.0f};
+    float v;
+    if (on != 0.0f) {
+        for (uint32_t i = 0; i < 8u; ++i) {
+            v = md[i];
+            (void)servo_param(ids[i], 1, &v);
+        }
+        v = 1.0f;
+        (void)servo_param(PZ_PARAM_WAVE_TABLE_SEL, 1, &v);
+        uint32_t cap;
+        float *tab = servo_table(&cap);
+        const float w = 6.28318530718f * 10.0f;
+        for (uint32_t k = 0; k < BENCH_ILC_N && 5u * k + 4u < cap; ++k) {
+            const float th = w * (float)k / (float)PZ_RATE_HZ;
+            const float sn = 1e-5f * sinf(th), cs = 1e-5f * cosf(th);
+            const float row[5] = {sn, w * cs, -w * w * sn, -w * w * w * cs, w * w * w * w * sn};
+            for (uint32_t j = 0; j < 5u; ++j) tab[5u * k + j] = row[j];
+        }
+        v = 0.0f;
+        (void)servo_param(PZ_PARAM_WAVE_TABLE_SEL, 1, &v);
+        v = (float)BENCH_ILC_N;
+        (void)servo_param(PZ_PARAM_FF_N, 1, &v);
+        v = 0.0f;
+        (void)servo_param(PZ_PARAM_FF_LOOP, 1, &v);
+    }
+    v = on;
+    (void)servo_param(PZ_PARAM_FF_ENABLE, 1, &v);
+}
+
 __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s, uint32_t k)
 {
     switch (which) {
     case P_ISR:
     case P_ISR_ILC:
     case P_ISR_FILT:
+    case P_ISR_FF:
+    case P_ISR_FF_ILC:
         servo_fe_complete(s);
         break;
     case P_FE: {
@@ -200,7 +244,8 @@ int main(void)
         (void)servo_param(PZ_PARAM_WAVE_KIND, 1, &v);
         v = 1e-5f;
         (void)servo_param(PZ_PARAM_WAVE_AMPLITUDE, 1, &v);
-        if (p == P_ISR_ILC) { /* the servo's learning on: 10 harmonics, a 1000-sample period */
+        if (p == P_ISR_FF || p == P_ISR_FF_ILC) ff_table(1.0f);
+        if (p == P_ISR_ILC || p == P_ISR_FF_ILC) { /* the servo's learning on: 10 harmonics, a 1000-sample period */
             const uint16_t ids[] = {PZ_PARAM_ILC_N, PZ_PARAM_ILC_HARMONICS, PZ_PARAM_ILC_ENABLE};
             const float vals[] = {(float)BENCH_ILC_N, 10.0f, 1.0f};
             for (uint32_t i = 0; i < 3u; ++i) {
@@ -258,8 +303,10 @@ int main(void)
         }
         const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
         pz_bench_line("PART", names[p], rep, 3u);
-        if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC || p == P_ISR_FILT)
+        if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC || p == P_ISR_FILT ||
+            p == P_ISR_FF || p == P_ISR_FF_ILC)
             pz_bench_line("MAX", names[p], &worst, 1u);
+        if (p == P_ISR_FF || p == P_ISR_FF_ILC) ff_table(0.0f); /* FF_ENABLE 0 again */
     }
     pz_bench_puts("END 0\n");
     sh_exit(0);
