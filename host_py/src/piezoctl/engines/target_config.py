@@ -92,9 +92,9 @@ def feedforward_table(exp: Any, smooth_s: float) -> tuple[np.ndarray, int]:
     (:func:`piezoctl.design.ffref.feedforward_reference` at ``k Ts``), and the row the
     servo plays on from after the last (``FF_LOOP``).
 
-    A periodic reference (sine, square, triangle, multisine from ``t0 = 0`` with a whole
-    number ``n`` of samples per period): the whole periods that cover the smoothing, then
-    one period, looped. Anything else: the run's samples, the last row held.
+    A periodic reference from ``t0 = 0`` (with ``[learning]``: its period ``n``; else a sine or
+    square of a whole number ``n`` of samples per period): the whole periods that cover the
+    smoothing, then one period, looped. Anything else: the run's samples, the last row held.
 
     Parameters
     ----------
@@ -111,9 +111,12 @@ def feedforward_table(exp: Any, smooth_s: float) -> tuple[np.ndarray, int]:
     from piezoctl.design.ffref import feedforward_reference
 
     ref = exp.reference
-    per = (exp.rate_hz / ref.frequency if ref.kind in ("sine", "square", "triangle",
-                                                        "multisine")
-           and ref.t0 == 0 and getattr(ref, "frequency", 0) else 0.0)
+    lr = getattr(exp, "learning", None)
+    per = 0.0
+    if ref.t0 == 0 and lr is not None:  # the learning's period (checked periodic)
+        per = float(lr["n"])
+    elif ref.t0 == 0 and ref.kind in ("sine", "square") and ref.wave is None:
+        per = exp.rate_hz / ref.frequency
     if per and abs(per - round(per)) < 1e-9 and round(per) >= 2:
         n = round(per)
         lead = n * max(1, int(np.ceil(smooth_s * exp.rate_hz / n - 1e-9)))
