@@ -94,7 +94,7 @@ def paper_run(repeat: int) -> dict[str, float]:
 
 def robust_corners() -> dict[str, float]:
     """``piezoctl robust icsmc_paper`` with its default nonlinear runs (2 s each)."""
-    from piezoctl.robust import analyse
+    from piezoctl.analysis.robust import analyse
     from piezoctl_core.experiment import Reference
 
     exp = replace(Experiment.load("paper_step_disturbance"), name="robust_step", duration=2.0,

@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from piezoctl.analysis.robust import analyse
 from piezoctl.engines.sim import simulate
-from piezoctl.robust import analyse
 from piezoctl_core.experiment import Experiment
 
 
@@ -44,7 +44,7 @@ def test_step_disturbance_rejected():
 
 
 def test_report_tracking_section():
-    from piezoctl.tracking import CONTROLLERS, tracking_markdown, tracking_rows
+    from piezoctl.analysis.tracking import CONTROLLERS, tracking_markdown, tracking_rows
 
     rows = tracking_rows()
     assert len(rows) == 6

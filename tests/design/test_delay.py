@@ -14,12 +14,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from piezoctl.analysis.robust import closed_loop_matrix, controller_jacobian, equilibrium_state
 from piezoctl.cli import build_parser, main
 from piezoctl.design.check import check_controller_design
 from piezoctl.engines.sim import simulate
 from piezoctl.laws.controller import controller_kind, load_controller
 from piezoctl.logs.verdict import sim_verdict
-from piezoctl.robust import closed_loop_matrix, controller_jacobian, equilibrium_state
 from piezoctl_core.experiment import Experiment
 from piezoctl_emulator.bench import EmulatedBench
 from piezoctl_emulator.plant import Plant

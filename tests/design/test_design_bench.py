@@ -100,7 +100,7 @@ def test_design_bench_option_errors(tmp_path: Path) -> None:
 
 def test_design_auto_on_the_realistic_bench_quick(tmp_path: Path) -> None:
     """A reduced --auto (1 generation, population 2 per parameter, 2 corners) on the
-    realistic bench. design writes only what the chain check (piezoctl.robust_chain, the
+    realistic bench. design writes only what the chain check (piezoctl.analysis.robust_chain, the
     check of `robust --bench --observer`) passes: the fast feedback's hard 10 um step peaks
     the current beyond the target's ±102.4 uA, so it is refused (exit 1, no file); with
     --force the file is written, its [checked] table names the bench, the observer, the

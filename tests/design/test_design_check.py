@@ -8,10 +8,10 @@ import re
 import tomllib
 
 import pytest
+from piezoctl.analysis.robust import box_corners
 from piezoctl.cli import build_parser
 from piezoctl.design.check import parse_box
 from piezoctl.preflight import design_rate_warning
-from piezoctl.robust import box_corners
 
 
 def _run(argv: list[str]) -> tuple[int, str]:

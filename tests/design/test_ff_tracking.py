@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from piezoctl.analysis.robust import analyse
 from piezoctl.engines.sim import simulate
-from piezoctl.robust import analyse
 from piezoctl_core.experiment import Experiment
 
 FF = "icsmc_auto_strong_ff"
@@ -68,7 +68,7 @@ def test_step_disturbance_rejected_and_the_step_smoothed():
 def test_equal_voltage_comparison():
     """The report's comparison: the LQR's gain bisected to the feedforward design's peak
     |u| (within 1 %), and the feedforward design tracks better than both baselines."""
-    from piezoctl.tracking import BASELINES, equal_voltage_markdown, equal_voltage_rows
+    from piezoctl.analysis.tracking import BASELINES, equal_voltage_markdown, equal_voltage_rows
 
     rows = equal_voltage_rows()
     by = {(r.frequency_hz, r.controller): r for r in rows}

@@ -157,7 +157,7 @@ def test_chain_flags_the_noisy_design_and_passes_lqr() -> None:
     """Through realistic + paper_kalman on paper_strong, 4 corners (m, k at ±10 %):
     icsmc_auto_strong is noisy in every corner (7 V rms and more), lqr_paper ok in all
     (39 mV rms, under the 50 mV limit)."""
-    from piezoctl.robust_chain import check_chain
+    from piezoctl.analysis.robust_chain import check_chain
 
     box = {"m": 0.1, "k": 0.1}
     noisy = check_chain("icsmc_auto_strong", "paper_strong", rel=box, duration_s=0.5)
@@ -267,8 +267,8 @@ def test_linearized_chain_agrees_with_the_full_state_loop() -> None:
     to 5e-5 (the observer's poles are faster than the loop's slowest): lqr_paper 0.99822;
     with one period of command delay icsmc_auto_strong is unstable in both (chain 1.12,
     full state 1.29 at -10 um)."""
-    from piezoctl.robust import analyse
-    from piezoctl.robust_chain import check_chain
+    from piezoctl.analysis.robust import analyse
+    from piezoctl.analysis.robust_chain import check_chain
 
     box = {"m": 0.1}
     for ctrl, delay in (("lqr_paper", 0), ("icsmc_auto_strong", 1)):
@@ -288,7 +288,7 @@ def test_linearized_chain_agrees_with_the_full_state_loop() -> None:
 def test_design_check_refuses_the_noisy_design() -> None:
     """design's hook (robust_chain.design_check): refusals name the kind, the count and a
     corner with its reason; none for lqr_paper."""
-    from piezoctl.robust_chain import design_check
+    from piezoctl.analysis.robust_chain import design_check
     from piezoctl_emulator.devices import DeviceConfig
 
     kw = {"rate_hz": 1e4, "box": {"k": 0.1}, "bench": DeviceConfig.realistic(),

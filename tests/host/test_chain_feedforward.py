@@ -24,7 +24,7 @@ def test_robust_ff_through_the_chain_agrees_with_run(tmp_path: Path) -> None:
     plant: every corner ok, its peak current within 20 % of the run's (measured: corners
     58-72 uA, run 61.7 uA; on 5bafb77 434-475 uA, 0/256 ok); the nominal corner of
     check_chain is the run's loop to the bit (the same peak |u|, 9.7407 V, and u noise)."""
-    from piezoctl.robust_chain import check_chain
+    from piezoctl.analysis.robust_chain import check_chain
 
     rob = tmp_path / "rob"
     rc = main(["robust", "icsmc_bench_strong_ff", *CHAIN, "--duration", "0.5",

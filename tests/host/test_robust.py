@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from piezoctl.analysis.robust import analyse
 from piezoctl.cli import main
 from piezoctl.engines.sim import simulate
-from piezoctl.robust import analyse
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_emulator.presets import load_plant
 

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl.analysis.robust import PARAMETERS
 from piezoctl.cli import main
 from piezoctl.commands import COMMANDS
 from piezoctl.engines.sim import simulate
 from piezoctl.exitcodes import TABLE
 from piezoctl.logs.recorder import read_log
 from piezoctl.logs.verdict import sim_verdict
-from piezoctl.robust import PARAMETERS
 from piezoctl_core.config import config_dir
 from piezoctl_core.experiment import Experiment, Reference
 from piezoctl_emulator.presets import load_plant

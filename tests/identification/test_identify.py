@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl.analysis.identify import play, stop
 from piezoctl.cli import main
-from piezoctl.identify import play, stop
 from piezoctl_core.plant import load_plant_params
 
 from tests.identification.drives import (

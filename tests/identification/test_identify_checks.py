@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl.analysis.identify_checks import BAND_DB, REL_SE_MAX, data_warnings, excitation_band
 from piezoctl.cli import main
-from piezoctl.identify_checks import BAND_DB, REL_SE_MAX, data_warnings, excitation_band
 from piezoctl.logs.recorder import read_log
 
 from tests.identification.drives import drive_experiment

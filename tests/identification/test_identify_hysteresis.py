@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl.analysis.identify import stop
+from piezoctl.analysis.identify_hysteresis import pi_columns, pi_weights, stops
 from piezoctl.cli import main
-from piezoctl.identify import stop
-from piezoctl.identify_hysteresis import pi_columns, pi_weights, stops
 from piezoctl_emulator.hysteresis import MRCModel
 from piezoctl_emulator.prandtl_ishlinskii import PIModel
 from piezoctl_emulator.presets import load_plant

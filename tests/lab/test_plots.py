@@ -7,8 +7,8 @@ import math
 import matplotlib
 import numpy as np
 import pytest
+from piezoctl.analysis.robust import PARAMETERS, Corner, RobustResult
 from piezoctl.logs.plots import corner_verdict, robust_figure, run_figure
-from piezoctl.robust import PARAMETERS, Corner, RobustResult
 
 
 def synthetic_log(peak_u: float, spike_at: float | None = None, with_fm: bool = True):

@@ -10,7 +10,7 @@ controller kind of the uncontrolled cases is :mod:`piezoctl.open_loop`, listed i
 * :mod:`.claims` -- :class:`CaseStudy`, :class:`Run`, :class:`ClaimResult`, the verdicts.
 * :mod:`.evaluate` -- per-figure claims (quoted from the paper) and their evaluation.
 * :mod:`.plots` -- the case-study figures.
-* :mod:`.cases` -- :data:`CASES`: every case study; :mod:`piezoctl.report` runs them.
+* :mod:`.cases` -- :data:`CASES`: every case study; :mod:`piezoctl.analysis.report` runs them.
 * :mod:`.lqr_fit` -- :func:`fit_lqr_equal_peak`: the Fig. 8 LQR input-weight search that
   produced ``config/controllers/lqr_fig8.toml`` (``python -m piezoctl.casestudies
   fit-lqr-fig8``).

@@ -402,7 +402,7 @@ Q_ROBUST = ("We assume the system described by Eq. (8) has the following bounds 
 
 
 def _special_robust() -> dict[str, Any]:
-    from piezoctl.robust import analyse
+    from piezoctl.analysis.robust import analyse
 
     out = {}
     for c in ("icsmc_paper", "icsmc_robust"):
@@ -421,7 +421,7 @@ def _eval_robust(res: dict[str, Any]) -> list[ClaimResult]:
                 f"(linearized, 10 kHz; worst ρ = {worst.spectral_radius:.6f}); icsmc_robust: "
                 f"{rr.n_unstable} unstable")
     why = ("Read as: the Table 5 design, made for this box, is stable at every corner. "
-           "piezoctl.robust.analyse(..., nonlinear=False): eigenvalues of the linearized "
+           "piezoctl.analysis.robust.analyse(..., nonlinear=False): eigenvalues of the linearized "
            "sampled loop with the C controller's own Jacobian at each corner of the ±10 % box "
            "(m, g, k, k1, L, R, k2, k3). Unstable corners of Table 5 include e.g. "
            + (", ".join(single) if single else "none") + ".")

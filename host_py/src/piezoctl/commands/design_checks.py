@@ -149,9 +149,9 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
 def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
                     chain, out: TextIO, ff_smooth: float | None = None) -> list[str]:
     """Hook for the one check through the chain (issue 20 point 3): when
-    :mod:`piezoctl.robust_chain` is there, every corner of ``box`` through the observer and
+    :mod:`piezoctl.analysis.robust_chain` is there, every corner of ``box`` through the observer and
     the bench's devices; the reasons to refuse (empty: it passed, or the chain check is not
-    available: then the design is checked by :mod:`piezoctl.robust` as before).
+    available: then the design is checked by :mod:`piezoctl.analysis.robust` as before).
     ``ff_smooth`` (``--feedforward``): the law checked is :func:`with_feedforward` of
     ``design`` with that smoothing time, the file ``design`` writes.
 
@@ -175,7 +175,7 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
     if chain is None:
         return []
     try:
-        from piezoctl import robust_chain  # noqa: F401
+        from piezoctl.analysis import robust_chain  # noqa: F401
     except ImportError:
         return []
     fn = getattr(robust_chain, "design_check", None)

@@ -46,8 +46,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     """Run ``piezoctl identify``; returns the exit status."""
     from piezoctl_core.plant import load_plant_params
 
-    from piezoctl.identify import fit_runs, load_run
-    from piezoctl.identify_checks import data_warnings
+    from piezoctl.analysis.identify import fit_runs, load_run
+    from piezoctl.analysis.identify_checks import data_warnings
 
     try:
         geom = load_plant_params(args.geometry)
@@ -191,7 +191,7 @@ def _validate_and_write(args, partial: _Partial, plant_doc: dict, hyst_path, res
                "amplifier_bandwidth_hz": (res.amp_bandwidth
                                           if math.isfinite(res.amp_bandwidth) else None),
                "warnings": warnings}
-    from piezoctl.identify_report import validate, write_report
+    from piezoctl.analysis.identify_report import validate, write_report
 
     # the validation fit: the held-out run, else the first fitting run (said so)
     summary["validation"] = {**validate(partial.plant, held if held is not None else runs[0]),

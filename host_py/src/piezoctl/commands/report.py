@@ -29,9 +29,9 @@ DESCRIPTION = (
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Run ``piezoctl report``; returns the exit status."""
+    from piezoctl.analysis.report import run_report
     from piezoctl.casestudies import CASES
     from piezoctl.engines.sim import set_default_engine
-    from piezoctl.report import run_report
 
     set_default_engine(args.engine)
     names = [c.name for c in CASES]
@@ -46,8 +46,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.bench is not None or args.observer is not None:
         from piezoctl_core.config import ConfigError
 
+        from piezoctl.analysis.report import ChainSpec
         from piezoctl.observer import ObserverConfig
-        from piezoctl.report import ChainSpec
 
         try:
             chain = ChainSpec.make(args.bench or "realistic", args.observer or "paper_kalman",

@@ -22,7 +22,7 @@ DESCRIPTION = (
     "(stable, but the error is above --settle-tol at the end of the run: too slow for "
     "--duration) or ok. Writes corners.txt and robust.png; the exit code is the worst "
     "verdict present. With --bench and/or --observer, each corner runs through the chain "
-    "instead (piezoctl.robust_chain): the C loop with the observer reading the bench's "
+    "instead (piezoctl.analysis.robust_chain): the C loop with the observer reading the bench's "
     "sensors (seeded noise, gain errors, drift, quantisation, as run --transport inproc "
     "--bench B) and the amplifier's bandwidth, slew rate and rails before the plant, plus "
     "the linearized chain (plant, observer, amplifier, command delay) at the origin and at "
@@ -62,11 +62,11 @@ def cmd_robust(args: argparse.Namespace) -> int:
     import json
     from dataclasses import replace
 
+    from piezoctl.analysis.robust import analyse, plot_robust
     from piezoctl.cli_lab import load_experiment
     from piezoctl.engines.sim import Progress
     from piezoctl.logs.verdict import EXIT_CODES, worst
     from piezoctl.preflight import check_controller, check_plant
-    from piezoctl.robust import analyse, plot_robust
 
     _check_args(args)
     if args.bench is not None or args.observer is not None:
@@ -112,14 +112,14 @@ def cmd_robust(args: argparse.Namespace) -> int:
 
 
 def _robust_chain(args: argparse.Namespace) -> int:
-    """``robust CTRL --bench B --observer O``: :func:`piezoctl.robust_chain.check_chain`."""
+    """``robust CTRL --bench B --observer O``: :func:`piezoctl.analysis.robust_chain.check_chain`."""
     import json
 
+    from piezoctl.analysis.robust_chain import check_chain
     from piezoctl.engines.sim import Progress
     from piezoctl.logs.verdict import EXIT_CODES, FrontEnd
     from piezoctl.observer import ObserverConfig
     from piezoctl.preflight import check_controller, check_plant
-    from piezoctl.robust_chain import check_chain
 
     if getattr(args, "overrides", None):
         raise ConfigError("--set", None, "not taken with --bench/--observer (the chain's run "

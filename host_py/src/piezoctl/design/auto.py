@@ -4,7 +4,7 @@ Objective: the largest tracking bandwidth -- the slowest sliding pole ``w1`` [ra
 such that
 
 * every corner of the box is stable with a margin: spectral radius of the sampled
-  closed loop <= 1 - eps (the linearized loop of :mod:`piezoctl.robust`, the C
+  closed loop <= 1 - eps (the linearized loop of :mod:`piezoctl.analysis.robust`, the C
   controller's own Jacobian, one per candidate);
 * the peak voltage on the nominal plant for a stated reference (default a 10 um, 1 Hz
   sine) stays within ``u_frac`` of the limit, and the run does not ride the rails;
@@ -13,10 +13,10 @@ such that
   still lose the loop once a large step saturates the amplifier).
 
 With ``delay`` (whole periods of command delay, a real-time bench over a wire) both the
-corner loops (:func:`piezoctl.robust.closed_loop_matrix`) and the nonlinear runs
+corner loops (:func:`piezoctl.analysis.robust.closed_loop_matrix`) and the nonlinear runs
 (``Experiment.command_delay``) have the delay in the loop, and each corner is also
 linearized at the rest states of ± the reference amplitude
-(:func:`piezoctl.robust.operating_jacobians`: the switching gain grows with the state).
+(:func:`piezoctl.analysis.robust.operating_jacobians`: the switching gain grows with the state).
 
 The search is :func:`scipy.optimize.differential_evolution` over
 ``log10 w1, log10(w2/w1), log10 w3, log10 lambda, log10 delta`` (``w4 = 1.4 w3``),
@@ -182,7 +182,7 @@ def _poles(x: np.ndarray) -> tuple[float, float, float, float]:
 
 
 class _Evaluator:
-    """Scores candidates; reuses :mod:`piezoctl.robust` for the corners and
+    """Scores candidates; reuses :mod:`piezoctl.analysis.robust` for the corners and
     :func:`piezoctl.engines.sim.simulate` for the reference run."""
 
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
@@ -191,7 +191,7 @@ class _Evaluator:
                  chain: ChainSpec | None = None, ff_smooth: float | None = None) -> None:
         from piezoctl_emulator.presets import load_plant
 
-        from piezoctl.robust import box_corners
+        from piezoctl.analysis.robust import box_corners
 
         self.plant, self.rate_hz, self.Ts = plant, rate_hz, 1.0 / rate_hz
         self.reference, self.duration = reference, duration
@@ -231,9 +231,9 @@ class _Evaluator:
     def evaluate(self, poles, lam, delta, *, full: bool = False) -> Candidate:
         from piezoctl_core.experiment import Experiment
 
+        from piezoctl.analysis.robust import closed_loop_matrix, operating_jacobians
         from piezoctl.engines.sim import simulate
         from piezoctl.laws.controller import load_controller
-        from piezoctl.robust import closed_loop_matrix, operating_jacobians
 
         from .icsmc import write_controller_toml
 
@@ -344,10 +344,10 @@ class _Evaluator:
 
     def _step_ok(self, path: Path) -> bool:
         """The nominal 10 um step of :mod:`piezoctl.design.check` passes (the same
-        :func:`piezoctl.robust.analyse` run and verdict the check applies)."""
+        :func:`piezoctl.analysis.robust.analyse` run and verdict the check applies)."""
         from piezoctl_core.experiment import Experiment, Reference
 
-        from piezoctl.robust import analyse
+        from piezoctl.analysis.robust import analyse
 
         from .check import STEP_AMPLITUDE_M, STEP_DURATION_S
 
@@ -377,7 +377,7 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     rate_hz : float
         Control rate [Hz] of the check.
     box : float or mapping
-        Uncertainty box (:func:`piezoctl.robust.box_corners`).
+        Uncertainty box (:func:`piezoctl.analysis.robust.box_corners`).
     eps : float
         Margin: worst spectral radius <= 1 - eps.
     u_frac : float

@@ -1,7 +1,7 @@
 """The check ``piezoctl design`` runs before it writes a controller: the sampled closed loop
 at the stated rate, at the nominal plant and at every corner of the stated box.
 
-Nothing here re-implements the analysis: the corners are :func:`piezoctl.robust.analyse`
+Nothing here re-implements the analysis: the corners are :func:`piezoctl.analysis.robust.analyse`
 (linearized discrete loop with the C controller's own Jacobian), and the nominal plant is
 also run through it nonlinearly (the paper's 10 um step) so a design that rails at ±80 V
 is caught too.
@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from piezoctl.robust import PARAMETERS, Corner, RobustResult
+from piezoctl.analysis.robust import PARAMETERS, Corner, RobustResult
 
 #: The nonlinear run at the nominal plant: the robust command's 10 um step, no disturbance.
 STEP_AMPLITUDE_M = 1e-5
@@ -184,7 +184,7 @@ def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: 
         Also run the nominal plant's 10 um step (catches a loop riding the rails).
     delay : int
         Whole periods of command delay, in the linearized corners and the nominal step
-        (:func:`piezoctl.robust.closed_loop_matrix`, ``Experiment.command_delay``); with a
+        (:func:`piezoctl.analysis.robust.closed_loop_matrix`, ``Experiment.command_delay``); with a
         delay every corner is also linearized at the rest states of ± the 10 um step.
 
     Returns
@@ -193,10 +193,10 @@ def check_controller_design(controller: str | Path, plant: str | Path, rate_hz: 
     """
     from piezoctl_core.experiment import Experiment, Reference
 
-    from piezoctl.robust import analyse
+    from piezoctl.analysis.robust import analyse
 
     # with a delay, also at the rest states of the +-10 um step, where the ICSMC's
-    # state-dependent switching gain is higher (piezoctl.robust.operating_jacobians)
+    # state-dependent switching gain is higher (piezoctl.analysis.robust.operating_jacobians)
     levels = (STEP_AMPLITUDE_M, -STEP_AMPLITUDE_M) if delay else ()
     corners = analyse(controller, str(plant), rel=dict(box) if isinstance(box, Mapping) else box,
                       rate_hz=rate_hz, nonlinear=False, delay=delay, levels=levels)

@@ -426,8 +426,8 @@ def controller_noise_gains(ctrl_factory: Callable[[], Any], plant: str, Ts: floa
 
     from piezoctl_emulator.presets import load_plant
 
+    from piezoctl.analysis.robust import controller_jacobian
     from piezoctl.observer import load_observer_design
-    from piezoctl.robust import controller_jacobian
 
     nominal, hyst = load_plant(plant)
     p = replace(nominal, **{k: getattr(nominal, k) * v for k, v in (factors or {}).items()})

@@ -228,7 +228,7 @@ def log_flags(log: Mapping[str, np.ndarray], Ts: float, *, f_ref: float = 0.0,
               judge_noise: bool = True, not_logged: Collection[str] = (),
               u_limit: float | None = None) -> tuple[dict[str, Any], list[Verdict]]:
     """The figures and flags (noisy, out of range) of a ``sim`` or ``run`` log, the same
-    judgment as each corner of ``robust --bench`` (:mod:`piezoctl.robust_chain`).
+    judgment as each corner of ``robust --bench`` (:mod:`piezoctl.analysis.robust_chain`).
 
     The channels judged against ``front_end``: the log's tip ``y`` (``sim``: the true tip;
     ``run``: the sensor's reading) and its ``Q``, ``Qdot`` (the controller's state: the

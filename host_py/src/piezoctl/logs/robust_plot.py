@@ -183,7 +183,8 @@ def plot_robust(res: Any, path: str | Path, axes: Sequence[str] | None = None) -
     Parameters
     ----------
     res : RobustResult or ChainResult
-        The analysis (:func:`piezoctl.robust.analyse`, :func:`piezoctl.robust_chain.check_chain`).
+        The analysis (:func:`piezoctl.analysis.robust.analyse`,
+        :func:`piezoctl.analysis.robust_chain.check_chain`).
     path : str or Path
         The PNG to write.
     axes : sequence of str, optional

@@ -25,7 +25,7 @@ varies: a grid and/or seeded random draws per plant parameter::
     "experiment.rate_hz" = [5000.0, 10000.0]
 
 Every point runs the nonlinear closed loop of the experiment in C (:mod:`piezoctl.engines.batch`)
-and the linearised stability check of :mod:`piezoctl.robust` (the discrete closed loop
+and the linearised stability check of :mod:`piezoctl.analysis.robust` (the discrete closed loop
 with the C controller's own Jacobian), and gives one row:
 
 * ``unstable``: spectral radius >= 1, or the voltage at the limit over the last 10 % of

@@ -60,9 +60,9 @@ def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
     from piezoctl_emulator.plant import Plant
     from piezoctl_emulator.presets import load_plant
 
+    from piezoctl.analysis.robust import closed_loop_matrix, controller_jacobian
     from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
     from piezoctl.laws.controller import FAULT_MASK
-    from piezoctl.robust import closed_loop_matrix, controller_jacobian
 
     exp = spec.experiment
     g = point["grid"]

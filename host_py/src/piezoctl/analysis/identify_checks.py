@@ -103,7 +103,7 @@ def data_warnings(combos: dict[str, tuple[float, float]],
     combos : dict
         The fitted combinations, ``{name: (value, standard error)}``.
     runs : sequence of dict
-        The fitting runs (:func:`piezoctl.identify.load_run`: ``t``, ``u``, ``source``).
+        The fitting runs (:func:`piezoctl.analysis.identify.load_run`: ``t``, ``u``, ``source``).
     """
     out = []
     for k, (v, se) in combos.items():

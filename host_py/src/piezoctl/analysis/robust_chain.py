@@ -2,13 +2,13 @@
 the bench's devices in the loop (issue 20, point 3: one check that ``design``, ``robust``,
 ``sim`` and ``run`` share).
 
-For every corner of the ±rel box (:func:`piezoctl.robust.box_corners`) of a plant:
+For every corner of the ±rel box (:func:`piezoctl.analysis.robust.box_corners`) of a plant:
 
 * **linearized**: the discrete closed loop with the observer and the amplifier, at the
   origin and at the rest states of ±the reference (:func:`chain_matrix`): state
   ``[x_k, z_{k-1}, xm_k, v_{k-1}, u_{k-1} .. u_{k-d}]`` (plant, the controller's
   integral, the observer's prior, the amplifier's output, the commands in flight). The
-  controller's Jacobian is the C controller's own (:func:`piezoctl.robust.controller_jacobian`),
+  controller's Jacobian is the C controller's own (:func:`piezoctl.analysis.robust.controller_jacobian`),
   the observer's the C observer's (:func:`observer_jacobian`, central differences of one
   correct + predict), the amplifier its first-order bandwidth and gain (the slew rate is
   not linear: the nonlinear runs judge it). Stable iff the spectral radius is < 1.
@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from piezoctl.chain_linear import _operating_points, chain_matrix, observer_jacobian
+from piezoctl.analysis.chain_linear import _operating_points, chain_matrix, observer_jacobian
 from piezoctl.logs.verdict import (
     NOISY,
     NOT_SETTLED,
@@ -269,10 +269,10 @@ def _run_corners(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
 def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     from piezoctl_emulator.presets import load_plant
 
+    from piezoctl.analysis.robust import box_corners
     from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
     from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
-    from piezoctl.robust import box_corners
 
     Ts = 1.0 / job.rate_hz
     dev = job.devices
@@ -366,7 +366,7 @@ def check_chain(controller: str | Path, plant: str, *, bench: str | Any = "reali
     observer : str, optional
         Observer preset or file (default ``paper_kalman``).
     rel : float or mapping, optional
-        The box (:func:`piezoctl.robust.box_corners`), default ±10 % on all 8 parameters.
+        The box (:func:`piezoctl.analysis.robust.box_corners`), default ±10 % on all 8 parameters.
     rate_hz : float, optional
         Control rate [Hz].
     delay : int, optional
@@ -401,8 +401,8 @@ def check_chain(controller: str | Path, plant: str, *, bench: str | Any = "reali
     from piezoctl_emulator.devices import DeviceConfig
     from piezoctl_emulator.options import device_config
 
+    from piezoctl.analysis.robust import box_corners
     from piezoctl.logs.verdict import U_NOISE_LIMIT_V
-    from piezoctl.robust import box_corners
 
     t0 = time.monotonic()
     if isinstance(bench, DeviceConfig):

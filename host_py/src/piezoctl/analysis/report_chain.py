@@ -1,7 +1,7 @@
 """``piezoctl report --bench B --observer O``: the case studies again through the chain
 (:class:`ChainSpec`: the bench's devices, the observer, the front end), each claim's second
 verdict, the table of both verdicts and the words explaining a change
-(:func:`explain_change`); the outcomes :mod:`piezoctl.report` collects
+(:func:`explain_change`); the outcomes :mod:`piezoctl.analysis.report` collects
 (:class:`CaseOutcome`).
 """
 
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from piezoctl.analysis.report_progress import ProgressBar
 from piezoctl.casestudies import CaseStudy, ClaimResult
-from piezoctl.report_progress import ProgressBar
 
 __all__ = ["CaseOutcome", "ChainOutcome", "ChainSpec", "chain_claims_table", "explain_change",
            "run_case_chain", "run_verdict_with_flags"]
@@ -115,8 +115,8 @@ def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
 
 
 class _ChainAsRobust:
-    """A :class:`piezoctl.robust_chain.ChainResult` read as the robust case's evaluator
-    reads a :class:`piezoctl.robust.RobustResult`: a corner is stable unless its verdict
+    """A :class:`piezoctl.analysis.robust_chain.ChainResult` read as the robust case's evaluator
+    reads a :class:`piezoctl.analysis.robust.RobustResult`: a corner is stable unless its verdict
     is unstable."""
 
     def __init__(self, res: Any) -> None:
@@ -160,7 +160,7 @@ def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
             if bar:
                 bar.step(f"{c.name}: chain analysis")
             return out
-        from piezoctl.robust_chain import check_chain
+        from piezoctl.analysis.robust_chain import check_chain
 
         for ctrl in ("icsmc_paper", "icsmc_robust"):
             results[ctrl] = _ChainAsRobust(check_chain(
@@ -188,7 +188,7 @@ def run_case_chain(c: CaseStudy, chain: ChainSpec, ideal: dict[str, Any],
     claims = c.evaluate(results)
     if c.name == "robust_table5":
         for cl in claims:
-            cl.why = (f"Through the chain ({chain.label()}): piezoctl.robust_chain.check_chain, "
+            cl.why = (f"Through the chain ({chain.label()}): piezoctl.analysis.robust_chain.check_chain, "
                       "every corner's linearized chain (plant, observer, amplifier) at 0 and "
                       "±10 µm and its 1 s step run through the devices; a corner counts as "
                       "unstable when its verdict is. " + cl.why.split(". ", 1)[-1])

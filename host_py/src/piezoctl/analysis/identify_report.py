@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.identify import IdentResult, fit_percent, measured_loop
-from piezoctl.identify_hysteresis import mrc_loop, pi_loop
+from piezoctl.analysis.identify import IdentResult, fit_percent, measured_loop
+from piezoctl.analysis.identify_hysteresis import mrc_loop, pi_loop
 
 __all__ = ["loop_curves", "simulate_log", "validate", "write_report"]
 
@@ -78,7 +78,7 @@ def _frf(u: np.ndarray, y: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarra
 
 def loop_curves(res: IdentResult, run: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Hysteresis loops along one run: ``Q``, the ``measured`` element voltage
-    (:func:`piezoctl.identify.measured_loop`) and each fitted model class's ``k2 Q + f(Q)``
+    (:func:`piezoctl.analysis.identify.measured_loop`) and each fitted model class's ``k2 Q + f(Q)``
     on the measured Q (``MRC``; ``PI`` when it was fitted), from the virgin state.
 
     Parameters
@@ -86,7 +86,7 @@ def loop_curves(res: IdentResult, run: dict[str, np.ndarray]) -> dict[str, np.nd
     res : IdentResult
         The fit.
     run : dict of str to numpy.ndarray
-        A run's columns (:func:`piezoctl.identify.load_run`).
+        A run's columns (:func:`piezoctl.analysis.identify.load_run`).
     """
     Q, v = measured_loop(res, run)
     k2 = res.combos["k2"][0]

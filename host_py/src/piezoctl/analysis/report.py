@@ -15,8 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from piezoctl.casestudies import CASES, CaseStudy, ClaimResult, case
-from piezoctl.report_chain import (
+from piezoctl.analysis.report_chain import (
     CaseOutcome,
     ChainOutcome,
     ChainSpec,
@@ -27,7 +26,8 @@ from piezoctl.report_chain import (
     run_case_chain,
     run_verdict_with_flags,
 )
-from piezoctl.report_progress import ProgressBar
+from piezoctl.analysis.report_progress import ProgressBar
+from piezoctl.casestudies import CASES, CaseStudy, ClaimResult, case
 
 __all__ = ["CaseOutcome", "ChainOutcome", "ChainSpec", "ProgressBar", "chain_claims_table",
            "claims_table", "explain_change", "hysteresis_table", "run_case", "run_case_chain",
@@ -127,7 +127,7 @@ def hysteresis_table(o: CaseOutcome) -> str:
 def write_report(outcomes: Sequence[CaseOutcome], out: Path,
                  extra: Sequence[str] = (), chain: ChainSpec | None = None) -> Path:
     """Write ``report.md`` for the outcomes into ``out`` (``extra``: markdown lines of
-    further sections, e.g. :func:`piezoctl.tracking.tracking_markdown`); with ``chain``,
+    further sections, e.g. :func:`piezoctl.analysis.tracking.tracking_markdown`); with ``chain``,
     both verdicts side by side and every change explained (:func:`explain_change`).
 
     Parameters
@@ -288,7 +288,7 @@ def run_report(out: str | Path, only: Sequence[str] | None = None, progress: boo
         bar.close()
     extra: list[str] = []
     if not only:  # the whole report: also the tracking section (issue 15.3)
-        from piezoctl.tracking import (
+        from piezoctl.analysis.tracking import (
             equal_voltage_markdown,
             equal_voltage_rows,
             plot_equal_voltage,

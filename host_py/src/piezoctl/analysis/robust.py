@@ -291,7 +291,7 @@ def analyse(controller: str | Path, plant_preset: str, rel: float | Mapping[str,
         Control rate [Hz] of the linearized loop and the runs.
     experiment : Experiment, optional
         The nonlinear run of every corner; default the paper's 10 um step
-        (:func:`piezoctl.robust_chain.step_experiment`).
+        (:func:`piezoctl.analysis.robust_chain.step_experiment`).
     nonlinear : bool, optional
         Also simulate every corner (stable, saturated, settled); False: the linearized
         spectral radius only.

@@ -1,4 +1,4 @@
-"""The linearized chain of :mod:`piezoctl.robust_chain`: the discrete closed loop with the
+"""The linearized chain of :mod:`piezoctl.analysis.robust_chain`: the discrete closed loop with the
 observer and the amplifier (:func:`chain_matrix`), the C observer's Jacobian
 (:func:`observer_jacobian`) and the operating points it is taken at.
 """
@@ -86,7 +86,7 @@ def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.n
     Cm : ndarray, shape (3, 4)
         The readings per state (tip, charge with its gain error, current).
     Jx, Jz
-        The controller's Jacobian (:func:`piezoctl.robust.controller_jacobian`).
+        The controller's Jacobian (:func:`piezoctl.analysis.robust.controller_jacobian`).
     obs_jac : tuple
         :func:`observer_jacobian`.
     amp_a, amp_gain : float
@@ -132,7 +132,7 @@ def _operating_points(ctrl_factory: Callable[[], Any], obs_factory: Callable[[],
                       params: Any, Cm: np.ndarray, levels: Sequence[float]
                       ) -> list[tuple[float, np.ndarray, float, tuple[np.ndarray, ...]]]:
     """``(r, Jx, Jz, observer Jacobian)`` at the origin and at the rest state of each level."""
-    from piezoctl.robust import controller_jacobian, equilibrium_state
+    from piezoctl.analysis.robust import controller_jacobian, equilibrium_state
 
     out = []
     for r in (0.0, *(float(v) for v in levels if v)):

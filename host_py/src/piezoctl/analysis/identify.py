@@ -20,7 +20,7 @@ The hysteresis is a sum of elasto-slide (stop) operators of slip widths
 r_j = e_rc,j / beta_j in D = Q / (w_p l_p): ``f = h_p sum_j beta_j s_{r_j}(D)``.  First on a
 fixed, ordered grid of widths (linear in beta >= 0); the strongest (at most 8) are then
 refined, widths and beta jointly, by bounded nonlinear least squares (ordered widths,
-beta >= 0; :func:`piezoctl.identify_hysteresis.refine_mrc`).  A Prandtl-Ishlinskii model
+beta >= 0; :func:`piezoctl.analysis.identify_hysteresis.refine_mrc`).  A Prandtl-Ishlinskii model
 (play operators on a denser grid, signed weights with every partial sum >= 0, bounded
 least squares in the partial sums) is fitted on the same data for comparison.
 """
@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, signal
 
-from piezoctl.identify_hysteresis import pi_columns, pi_weights, refine_mrc, stops
+from piezoctl.analysis.identify_hysteresis import pi_columns, pi_weights, refine_mrc, stops
 
 __all__ = ["IdentResult", "fit_percent", "fit_runs", "load_run", "measured_loop", "play",
            "stop"]
@@ -228,7 +228,7 @@ def _columns(sig: dict[str, np.ndarray], Ts: float, cutoff: float | None,
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Regression columns of one run (signals u, y, Q, Qdot): mechanical X, b; electrical
     X (L, R, k2, k3/phi, then one stop column per width), b; the PI columns of the partial
-    sums c_0..c_n (:func:`piezoctl.identify_hysteresis.pi_columns`; c_0 replaces k2).
+    sums c_0..c_n (:func:`piezoctl.analysis.identify_hysteresis.pi_columns`; c_0 replaces k2).
     ``amp_a``: pole of the amplifier lag V_k = a V_k-1 + (1 - a) u_k (0: V = u).
     ``pi_widths``: the PI grid (``widths`` is then every other one of them); None: no PI
     columns."""
@@ -350,7 +350,7 @@ def fit_runs(runs: Sequence[dict[str, np.ndarray]], *, m: float, phi_l: float, h
         columns do not depend on it); the value is in ``IdentResult.amp_bandwidth``.
     refine : bool, optional
         Refine the MRC slip widths and beta of the grid fit by bounded nonlinear least
-        squares (:func:`piezoctl.identify_hysteresis.refine_mrc`; default).  False: the
+        squares (:func:`piezoctl.analysis.identify_hysteresis.refine_mrc`; default).  False: the
         elements stay on the grid.
 
     Returns
