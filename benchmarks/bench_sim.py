@@ -109,7 +109,7 @@ def sweep_efficiency(n_points: int) -> dict[str, float]:
     """Wall time of an ``n_points`` paper_box_montecarlo sweep with 1 and 2 LocalCluster
     workers (cluster start-up excluded), and in this process without Dask."""
     from distributed import Client, LocalCluster
-    from piezoctl.sweep import load_sweep, run_sweep
+    from piezoctl.analysis.sweep import load_sweep, run_sweep
 
     spec = load_sweep("paper_box_montecarlo").with_n(n_points)
     out: dict[str, float] = {}
@@ -120,7 +120,7 @@ def sweep_efficiency(n_points: int) -> dict[str, float]:
         for k in (1, 2):
             with LocalCluster(n_workers=k, threads_per_worker=1, processes=True,
                               dashboard_address=None) as cluster, Client(cluster) as client:
-                client.run(lambda: __import__("piezoctl.sweep"))  # warm imports
+                client.run(lambda: __import__("piezoctl.analysis.sweep"))  # warm imports
                 t0 = time.perf_counter()
                 run_sweep(spec, Path(d) / f"w{k}", client=client, progress=False,
                           log=lambda m: None)

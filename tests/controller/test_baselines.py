@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from piezoctl.design import (
+from piezoctl.analysis.design import (
     PAPER_CSMC_POLES,
     csmc_bounds,
     csmc_manifold_coefficients,
@@ -184,7 +184,7 @@ def test_float32_builds_close_to_reference(csmc_params, ivsc_params, lqr_params,
 
 
 def test_csmc_preset_is_table3_with_erratum(csmc_params, plant):
-    """The preset's numbers are Table 3; recomputed with piezoctl.design they agree to
+    """The preset's numbers are Table 3; recomputed with piezoctl.analysis.design they agree to
     2e-4, including sup gamma = -4.8459e7 (printed -4.8459e-4)."""
     c = csmc_manifold_coefficients(plant, PAPER_CSMC_POLES)
     b = csmc_bounds(plant, c)
@@ -228,7 +228,7 @@ def test_lqr_preset_gains_are_the_design(lqr_params, plant):
     # for Ts = 1e-4 is within a few per cent, and both closed loops are stable
     Kd = lqr_design(plant, lqr_params.q, lqr_params.r, Ts=TS)
     assert np.allclose(Kd, K, rtol=0.05)
-    from piezoctl.design import augmented_plant
+    from piezoctl.analysis.design import augmented_plant
 
     A, B = augmented_plant(plant)
     assert np.all(np.linalg.eigvals(A - B @ K[None, :]).real < -20)

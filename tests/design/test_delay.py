@@ -14,9 +14,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from piezoctl.analysis.design.check import check_controller_design
 from piezoctl.analysis.robust import closed_loop_matrix, controller_jacobian, equilibrium_state
 from piezoctl.cli import build_parser, main
-from piezoctl.design.check import check_controller_design
 from piezoctl.engines.sim import simulate
 from piezoctl.laws.controller import controller_kind, load_controller
 from piezoctl.logs.verdict import sim_verdict

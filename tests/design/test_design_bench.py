@@ -29,10 +29,10 @@ def _log(path: Path) -> dict[str, np.ndarray]:
 
 def test_noise_gains_agree_with_a_seeded_run_through_the_chain(tmp_path: Path) -> None:
     """Zero reference, realistic bench, strong_kalman: the Lyapunov figures of
-    piezoctl.design.noise against the steady part (after 0.3 s) of a 1 s seeded run of
+    piezoctl.analysis.design.noise against the steady part (after 0.3 s) of a 1 s seeded run of
     `piezoctl run --transport inproc` (measured: 43.6 vs 44.4 mV, 0.100 vs 0.101 V).
     Tolerance 15 % on u rms and |du| p99, 15 % on the measured tip rms."""
-    from piezoctl.design.noise import controller_noise_gains, load_bench
+    from piezoctl.analysis.design.noise import controller_noise_gains, load_bench
     from piezoctl.laws.controller import load_controller
 
     Ts = 1e-4
@@ -60,7 +60,7 @@ def test_noise_gains_agree_with_a_seeded_run_through_the_chain(tmp_path: Path) -
 def test_icsmc_auto_strong_noise_gain_is_what_the_bench_showed() -> None:
     """The ideal-bench design's noise gain through paper_kalman: ~7 V rms, |du| p99 ~19 V
     (the issue measured 6.5-7.3 V and 20 V on the bench)."""
-    from piezoctl.design.noise import controller_noise_gains, load_bench
+    from piezoctl.analysis.design.noise import controller_noise_gains, load_bench
     from piezoctl.laws.controller import load_controller
 
     Ts = 1e-4

@@ -8,9 +8,9 @@ import re
 import tomllib
 
 import pytest
+from piezoctl.analysis.design.check import parse_box
 from piezoctl.analysis.robust import box_corners
 from piezoctl.cli import build_parser
-from piezoctl.design.check import parse_box
 from piezoctl.preflight import design_rate_warning
 
 
@@ -125,7 +125,7 @@ def test_auto_on_mk30_passes_every_corner(tmp_path):
 
 
 def test_auto_is_deterministic_for_a_seed():
-    from piezoctl.design.auto import auto_design
+    from piezoctl.analysis.design.auto import auto_design
 
     a, b = (auto_design("paper", maxiter=1, popsize=2, seed=3) for _ in range(2))
     assert a.candidates == b.candidates and a.best == b.best

@@ -1,4 +1,4 @@
-"""piezoctl.design against the paper's printed Tables 5 (ICSMC) and 3 (CSMC).
+"""piezoctl.analysis.design against the paper's printed Tables 5 (ICSMC) and 3 (CSMC).
 
 The numbers below are typed in from the paper as printed (two exceptions are marked).
 Everything is recomputed from the `paper` plant preset and the manifold poles only:
@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from piezoctl import design as d
+from piezoctl.analysis import design as d
 from piezoctl.commands.design import add_parser, parse_poles
 from piezoctl.laws.controller import Icsmc, IcsmcParams
 from piezoctl_core.config import resolve_preset

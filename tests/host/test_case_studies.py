@@ -1,4 +1,4 @@
-"""The paper's case studies (piezoctl.casestudies): every experiment file loads and runs,
+"""The paper's case studies (piezoctl.analysis.casestudies): every experiment file loads and runs,
 and short runs show the physics each case is about. `piezoctl report --only` writes a
 claims table. Durations are shortened with dataclasses.replace to keep CI time low."""
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl import casestudies as cs
-from piezoctl.casestudies import evaluate as cs_eval
+from piezoctl.analysis import casestudies as cs
+from piezoctl.analysis.casestudies import evaluate as cs_eval
 from piezoctl.cli import main
 from piezoctl.engines.sim import simulate
 from piezoctl_core.config import config_dir
@@ -146,7 +146,7 @@ def test_fhat_on_the_strong_preset():
 
 
 def test_lqr_fig8_has_the_icsmc_peak_voltage():
-    from piezoctl.design import lqr_design
+    from piezoctl.analysis.design import lqr_design
     from piezoctl.laws.baselines import LqrParams
     from piezoctl_core.plant import PlantParams
 

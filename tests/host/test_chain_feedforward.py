@@ -86,9 +86,9 @@ def test_auto_step_current_judges_the_law_written(tmp_path: Path) -> None:
     step."""
     from types import SimpleNamespace
 
-    from piezoctl.design import Uncertainty
-    from piezoctl.design.auto import _Evaluator
-    from piezoctl.design.icsmc import write_controller_toml
+    from piezoctl.analysis.design import Uncertainty
+    from piezoctl.analysis.design.auto import _Evaluator
+    from piezoctl.analysis.design.icsmc import write_controller_toml
     from piezoctl.logs.verdict import FrontEnd
     from piezoctl_core.experiment import Reference
 

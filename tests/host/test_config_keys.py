@@ -74,7 +74,7 @@ def _load(kind: str, path: Path) -> None:
 
         ObserverConfig.from_toml(path)
     else:
-        from piezoctl.sweep.spec import load_sweep
+        from piezoctl.analysis.sweep.spec import load_sweep
 
         load_sweep(path)
 

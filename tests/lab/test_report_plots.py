@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 import matplotlib.pyplot as plt
 import numpy as np
-from piezoctl.casestudies.plots import runs_figure
+from piezoctl.analysis.casestudies.plots import runs_figure
 from piezoctl.logs.plots import metric_value
 from piezoctl_core.experiment import Experiment
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from piezoctl.analysis.sweep import load_sweep, points, run_sweep, wilson_interval
 from piezoctl.cli import main
-from piezoctl.sweep import load_sweep, points, run_sweep, wilson_interval
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS = ("m", "g", "k", "k1", "L", "R", "k2", "k3")

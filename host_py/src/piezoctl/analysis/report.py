@@ -1,6 +1,6 @@
 """``piezoctl report``: run the paper's case studies and write ``report.md``.
 
-For every case study of :data:`piezoctl.casestudies.CASES` (or the ``only`` subset): run
+For every case study of :data:`piezoctl.analysis.casestudies.CASES` (or the ``only`` subset): run
 its experiments in process (:func:`piezoctl.engines.sim.simulate`, no logs written), or its
 analysis (Bode, robustness), extract the metrics of its claims, draw one PNG figure, and
 collect a claims table -- claim (quoted), measured values, verdict, why.
@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from piezoctl.analysis.casestudies import CASES, CaseStudy, ClaimResult, case
 from piezoctl.analysis.report_chain import (
     CaseOutcome,
     ChainOutcome,
@@ -27,7 +28,6 @@ from piezoctl.analysis.report_chain import (
     run_verdict_with_flags,
 )
 from piezoctl.analysis.report_progress import ProgressBar
-from piezoctl.casestudies import CASES, CaseStudy, ClaimResult, case
 
 __all__ = ["CaseOutcome", "ChainOutcome", "ChainSpec", "ProgressBar", "chain_claims_table",
            "claims_table", "explain_change", "hysteresis_table", "run_case", "run_case_chain",
@@ -78,7 +78,7 @@ def run_case(c: CaseStudy, fig_dir: Path, bar: ProgressBar | None = None,
     if c.name == "fig08_sine_lqr_vs_icsmc":  # the Fig. 7 10 % frequency, for the 'why'
         from piezoctl_core.experiment import Experiment
 
-        from piezoctl.casestudies import bode_data, bode_metrics
+        from piezoctl.analysis.casestudies import bode_data, bode_metrics
 
         results["_f10"] = bode_metrics(bode_data(Experiment.load("fig07_bode")))[
             "tracking_error_10pct_f_hz"]

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from piezoctl.analysis.casestudies import CaseStudy, ClaimResult
 from piezoctl.analysis.report_progress import ProgressBar
-from piezoctl.casestudies import CaseStudy, ClaimResult
 
 __all__ = ["CaseOutcome", "ChainOutcome", "ChainSpec", "chain_claims_table", "explain_change",
            "run_case_chain", "run_verdict_with_flags"]

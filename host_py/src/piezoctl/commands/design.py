@@ -18,7 +18,8 @@ from typing import Any, TextIO
 from piezoctl_core.config import ConfigError
 from piezoctl_core.plant import PlantParams
 
-from piezoctl import design as _d
+from piezoctl.analysis import design as _d
+from piezoctl.analysis.design.ffref import SMOOTH_S
 from piezoctl.commands._common import add_command
 from piezoctl.commands.design_checks import (
     _chain,
@@ -30,7 +31,6 @@ from piezoctl.commands.design_checks import (
     run_noise,
     with_feedforward,
 )
-from piezoctl.design.ffref import SMOOTH_S
 
 __all__ = ["DESCRIPTION", "HELP", "add_parser", "cmd_design", "parse_poles", "print_csmc",
            "print_icsmc", "run_auto", "run_chain_check", "run_check", "run_noise",
@@ -115,7 +115,7 @@ def print_icsmc(plant: PlantParams, poles, c, b: _d.IcsmcBounds, out: TextIO = s
     c : sequence of float
         The manifold coefficients.
     b : IcsmcBounds
-        The bounds (:func:`piezoctl.design.bounds.icsmc_bounds`).
+        The bounds (:func:`piezoctl.analysis.design.bounds.icsmc_bounds`).
     out : TextIO, optional
         Where to print.
     """
@@ -135,7 +135,7 @@ def print_csmc(plant: PlantParams, poles, c, b: _d.CsmcBounds, out: TextIO = sys
     c : sequence of float
         The manifold coefficients.
     b : CsmcBounds
-        The bounds (:func:`piezoctl.design.bounds.csmc_bounds`).
+        The bounds (:func:`piezoctl.analysis.design.bounds.csmc_bounds`).
     out : TextIO, optional
         Where to print.
     """
@@ -307,7 +307,7 @@ def _rate_and_box(args: argparse.Namespace) -> tuple[float, float | dict[str, fl
     """``--rate`` (default: ``--experiment``'s rate, else 10 kHz) and ``--box``."""
     import math
 
-    from piezoctl.design.check import parse_box
+    from piezoctl.analysis.design.check import parse_box
 
     rate = args.rate
     if rate is None and args.experiment:

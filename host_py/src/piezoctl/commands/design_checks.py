@@ -12,7 +12,7 @@ from typing import TextIO
 
 from piezoctl_core.config import ConfigError
 
-from piezoctl import design as _d
+from piezoctl.analysis import design as _d
 
 __all__ = ["run_auto", "run_chain_check", "run_check", "run_noise", "with_feedforward"]
 
@@ -28,7 +28,7 @@ def with_feedforward(design: dict, smooth_s: float) -> dict:
     Parameters
     ----------
     design : dict
-        The tables of :func:`piezoctl.design.design_icsmc`, plant references resolved.
+        The tables of :func:`piezoctl.analysis.design.design_icsmc`, plant references resolved.
     smooth_s : float
         ``[feedforward] smooth_s`` [s], >= 0.
 
@@ -48,10 +48,10 @@ def with_feedforward(design: dict, smooth_s: float) -> dict:
 
 def _chain(args: argparse.Namespace, rate_hz: float):
     """The bench and observer of ``--bench`` / ``--loop`` / ``--observer`` as a
-    :class:`~piezoctl.design.auto.ChainSpec` (None: the ideal bench with no observer, the
+    :class:`~piezoctl.analysis.design.auto.ChainSpec` (None: the ideal bench with no observer, the
     design as before)."""
-    from piezoctl.design.auto import ChainSpec
-    from piezoctl.design.noise import LOOP_DELAY, load_bench, obs_fhat_slope
+    from piezoctl.analysis.design.auto import ChainSpec
+    from piezoctl.analysis.design.noise import LOOP_DELAY, load_bench, obs_fhat_slope
     from piezoctl.observer import load_observer_design
 
     bench_spec = args.bench
@@ -92,7 +92,7 @@ def _chain_record(chain, args: argparse.Namespace) -> dict[str, object]:
 def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
               out: TextIO) -> list[str]:
     """Noise gains of ``design`` with the bench and observer of ``chain``
-    (:mod:`piezoctl.design.noise`); prints them, records them in ``design["noise"]`` for
+    (:mod:`piezoctl.analysis.design.noise`); prints them, records them in ``design["noise"]`` for
     ``[checked]``, returns the reasons to refuse (empty: none).
 
     Parameters
@@ -110,7 +110,7 @@ def run_noise(design: dict, args: argparse.Namespace, rate_hz: float, chain,
     """
     import tempfile
 
-    from piezoctl.design.noise import controller_noise_gains, limits_text
+    from piezoctl.analysis.design.noise import controller_noise_gains, limits_text
     from piezoctl.laws.controller import load_controller
 
     Ts = 1.0 / rate_hz
@@ -158,7 +158,7 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
     Parameters
     ----------
     design : dict
-        The design (:func:`piezoctl.design.icsmc.design_icsmc`).
+        The design (:func:`piezoctl.analysis.design.icsmc.design_icsmc`).
     args : argparse.Namespace
         The parsed ``piezoctl design`` command line.
     rate_hz : float
@@ -205,7 +205,7 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
 
 
 def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None):
-    """``--auto``: :func:`piezoctl.design.auto.auto_design`, its trade-off table and plot.
+    """``--auto``: :func:`piezoctl.analysis.design.auto.auto_design`, its trade-off table and plot.
 
     Parameters
     ----------
@@ -224,8 +224,8 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
     """
     from piezoctl_core.experiment import Reference
 
-    from piezoctl.design.auto import auto_design
-    from piezoctl.design.auto_plot import plot_tradeoff
+    from piezoctl.analysis.design.auto import auto_design
+    from piezoctl.analysis.design.auto_plot import plot_tradeoff
 
     for opt, v in (("--ref-amplitude", args.ref_amplitude), ("--ref-frequency", args.ref_frequency)):
         if not (math.isfinite(v) and v > 0):
@@ -264,9 +264,9 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
 
 def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
               box: float | dict[str, float], out: TextIO):
-    """Write ``design`` to a temporary file, check it (:mod:`piezoctl.design.check`), print
+    """Write ``design`` to a temporary file, check it (:mod:`piezoctl.analysis.design.check`), print
     the verdict, the failing corners and what to change; returns the
-    :class:`~piezoctl.design.check.DesignCheck`.
+    :class:`~piezoctl.analysis.design.check.DesignCheck`.
 
     Parameters
     ----------
@@ -283,7 +283,7 @@ def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
     """
     import tempfile
 
-    from piezoctl.design.check import check_controller_design
+    from piezoctl.analysis.design.check import check_controller_design
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp_design = {k: dict(v) for k, v in design.items()}

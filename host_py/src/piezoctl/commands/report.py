@@ -12,11 +12,11 @@ from piezoctl.commands._common import add_command
 #: The line of ``piezoctl --help`` and the text of ``piezoctl report --help``.
 HELP = "run the paper's case studies and write report.md with a claims table"
 DESCRIPTION = (
-    "Run every case study of piezoctl.casestudies (Figs. 5, 7-15, the "
+    "Run every case study of piezoctl.analysis.casestudies (Figs. 5, 7-15, the "
     "hysteresis-compensation and robustness claims) in process, draw one PNG per case "
     "and write DIR/report.md: each claim quoted from the paper, the measured values, a "
     "verdict (reproduced / not reproduced / reproduced only under stated conditions) "
-    "and why. Also DIR/claims.json. Names for --only: see piezoctl.casestudies.CASES "
+    "and why. Also DIR/claims.json. Names for --only: see piezoctl.analysis.casestudies.CASES "
     "(an unknown name lists them). With --bench B --observer O (e.g. --bench realistic "
     "--observer paper_kalman), every case study also runs through the chain (O estimating "
     "the state from B's sensors, the plant behind B's amplifier, the C loop) and its "
@@ -29,8 +29,8 @@ DESCRIPTION = (
 
 def cmd_report(args: argparse.Namespace) -> int:
     """Run ``piezoctl report``; returns the exit status."""
+    from piezoctl.analysis.casestudies import CASES
     from piezoctl.analysis.report import run_report
-    from piezoctl.casestudies import CASES
     from piezoctl.engines.sim import set_default_engine
 
     set_default_engine(args.engine)

@@ -48,7 +48,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / exp.name
     setup_logging(out, args.verbose)
     if exp.analysis is not None:  # e.g. [analysis] kind = "bode": no simulation
-        from piezoctl.casestudies import run_analysis
+        from piezoctl.analysis.casestudies import run_analysis
 
         return run_analysis(exp, out)
     from piezoctl.engines.sim import simulate

@@ -27,8 +27,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     from piezoctl_core.config import ConfigError
 
+    from piezoctl.analysis.sweep import MAX_POINTS, load_sweep, run_sweep
     from piezoctl.preflight import check_experiment
-    from piezoctl.sweep import MAX_POINTS, load_sweep, run_sweep
 
     try:
         if args.n is not None and not 1 <= args.n <= MAX_POINTS:

@@ -4,7 +4,7 @@ integral action (Section 4.1), as thin classes over the C code in ``controller_c
 As for the ICSMC (:mod:`piezoctl.laws.controller`), no control law runs in Python: parameters
 are validated, packed into the C structs and every step is a C call. The only numerics
 here are design-time: the IVSC equivalent-control gains from the nominal plant
-(:func:`ivsc_equivalent_gains`); the LQR gains come from :func:`piezoctl.design.lqr_design`
+(:func:`ivsc_equivalent_gains`); the LQR gains come from :func:`piezoctl.analysis.design.lqr_design`
 (a Riccati equation solved by SciPy) and are written into ``config/controllers/lqr_*.toml``.
 
 The kinds ``csmc``, ``ivsc`` and ``lqr`` are listed in
@@ -170,7 +170,7 @@ class LqrParams(LawParams):
 
     @classmethod
     def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
-        # [gains] k as written by piezoctl.design.lqr_design; the [design] weights are
+        # [gains] k as written by piezoctl.analysis.design.lqr_design; the [design] weights are
         # carried for the record (and checked by the tests).
         des = root.sub("design", required=False)
         des.choice("method", ["continuous"], "continuous")

@@ -8,7 +8,7 @@ such that
   controller's own Jacobian, one per candidate);
 * the peak voltage on the nominal plant for a stated reference (default a 10 um, 1 Hz
   sine) stays within ``u_frac`` of the limit, and the run does not ride the rails;
-* the nominal 10 um step of the design check (:mod:`piezoctl.design.check`) settles
+* the nominal 10 um step of the design check (:mod:`piezoctl.analysis.design.check`) settles
   without riding the rails (a fast design can be linearly stable at every corner and
   still lose the loop once a large step saturates the amplifier).
 
@@ -65,7 +65,7 @@ class Candidate:
     saturated: bool
     #: The check's nominal 10 um step settles without riding the rails (None: not run).
     step_ok: bool | None = None
-    #: Noise gains on the bench (:class:`piezoctl.design.noise.NoiseGains`; None: no bench).
+    #: Noise gains on the bench (:class:`piezoctl.analysis.design.noise.NoiseGains`; None: no bench).
     noise: Any = None
     #: Why the noise alone is not acceptable on the bench (empty: it is).
     noise_refusals: tuple[str, ...] = ()
@@ -143,7 +143,7 @@ class ChainSpec:
     Attributes
     ----------
     bench : DesignBench
-        Devices, front end and command delay (:func:`piezoctl.design.noise.load_bench`).
+        Devices, front end and command delay (:func:`piezoctl.analysis.design.noise.load_bench`).
     observer : ObserverDesign
         The observer at the design's rate.
     obs_slope : float
@@ -343,7 +343,7 @@ class _Evaluator:
         return ()
 
     def _step_ok(self, path: Path) -> bool:
-        """The nominal 10 um step of :mod:`piezoctl.design.check` passes (the same
+        """The nominal 10 um step of :mod:`piezoctl.analysis.design.check` passes (the same
         :func:`piezoctl.analysis.robust.analyse` run and verdict the check applies)."""
         from piezoctl_core.experiment import Experiment, Reference
 
@@ -393,12 +393,12 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     maxiter, popsize : int
         Differential-evolution budget.
     design_kw : mapping, optional
-        Extra arguments of :func:`piezoctl.design.design_icsmc` (uncertainty, F_m_max...).
+        Extra arguments of :func:`piezoctl.analysis.design.design_icsmc` (uncertainty, F_m_max...).
     delay : int
         Whole periods of command delay in the loop (corners, reference run and step).
     chain : ChainSpec, optional
         Design for this bench and observer: the corners are the loop with the observer
-        and the amplifier (:func:`piezoctl.design.noise.loop_matrices`), the search space
+        and the amplifier (:func:`piezoctl.analysis.design.noise.loop_matrices`), the search space
         has a damped pole pair (:data:`BENCH_BOUNDS`), and a candidate whose noise gains
         break the limits is infeasible.
     popsize_override : int, optional

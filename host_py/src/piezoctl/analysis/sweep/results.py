@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.sweep.spec import STATUSES, UNITS, SweepSpec
+from piezoctl.analysis.sweep.spec import STATUSES, UNITS, SweepSpec
 
 
 def _schema(rows: Sequence[Mapping[str, Any]], spec: SweepSpec) -> Any:

@@ -42,11 +42,11 @@ arrive, so an interrupted sweep keeps them and a rerun skips them.
 
 from __future__ import annotations
 
-from piezoctl.sweep.driver import SweepResult, run_sweep
-from piezoctl.sweep.plot import plot_sweep
-from piezoctl.sweep.point import evaluate_point, evaluate_points
-from piezoctl.sweep.results import separating_pair, summarize, wilson_interval
-from piezoctl.sweep.spec import (
+from piezoctl.analysis.sweep.driver import SweepResult, run_sweep
+from piezoctl.analysis.sweep.plot import plot_sweep
+from piezoctl.analysis.sweep.point import evaluate_point, evaluate_points
+from piezoctl.analysis.sweep.results import separating_pair, summarize, wilson_interval
+from piezoctl.analysis.sweep.spec import (
     DISTRIBUTIONS,
     MAX_POINTS,
     PARAMETERS,

@@ -12,7 +12,7 @@ import numpy as np
 from piezoctl_core.config import ConfigError
 from piezoctl_core.experiment import Experiment
 
-from piezoctl.sweep.spec import PARAMETERS, SweepSpec
+from piezoctl.analysis.sweep.spec import PARAMETERS, SweepSpec
 
 _CACHE: dict[Any, Any] = {}
 
@@ -53,7 +53,7 @@ def evaluate_point(spec: SweepSpec, point: Mapping[str, Any]) -> dict[str, Any]:
     spec : SweepSpec
         The sweep.
     point : mapping
-        The point (:func:`piezoctl.sweep.spec.points`): ``factors`` (coefficient name ->
+        The point (:func:`piezoctl.analysis.sweep.spec.points`): ``factors`` (coefficient name ->
         factor of its nominal value) and ``grid`` (``plant.X`` / ``controller.X`` /
         reference key -> value).
     """

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from piezoctl.sweep.plot import plot_sweep
-from piezoctl.sweep.point import evaluate_points
-from piezoctl.sweep.results import _read_rows, _write_parquet, summarize
-from piezoctl.sweep.spec import SweepSpec, points
+from piezoctl.analysis.sweep.plot import plot_sweep
+from piezoctl.analysis.sweep.point import evaluate_points
+from piezoctl.analysis.sweep.results import _read_rows, _write_parquet, summarize
+from piezoctl.analysis.sweep.spec import SweepSpec, points
 
 
 @dataclass

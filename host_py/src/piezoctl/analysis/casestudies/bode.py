@@ -18,13 +18,13 @@ from piezoctl_core.plant import PlantParams
 def bode_data(exp) -> dict[str, np.ndarray]:
     """Signal (r_d -> y) and disturbance (F_m -> y) responses of eq. (29)-(30).
 
-    A_sm from :func:`piezoctl.design.sliding_matrix` with the experiment's plant and the
+    A_sm from :func:`piezoctl.analysis.design.sliding_matrix` with the experiment's plant and the
     manifold c1..c5 of its controller; B_sm = [[0, 0], [0, 1/m], [0, 0], [1, 0]]
     (columns r_d, F_m), C_sm = [phi, 0, 0, 0].
     """
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.design import sliding_matrix
+    from piezoctl.analysis.design import sliding_matrix
 
     plant = PlantParams.from_preset(exp.plant)
     c = _manifold(exp.controller)

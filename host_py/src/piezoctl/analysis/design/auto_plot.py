@@ -1,5 +1,5 @@
 """``tradeoff.png`` of ``piezoctl design --auto``: the candidates the search
-(:func:`piezoctl.design.auto.auto_design`) evaluated, bandwidth against worst-corner
+(:func:`piezoctl.analysis.design.auto.auto_design`) evaluated, bandwidth against worst-corner
 margin, coloured by the peak voltage."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from piezoctl.design.auto import AutoResult
+from piezoctl.analysis.design.auto import AutoResult
 
 __all__ = ["plot_tradeoff"]
 

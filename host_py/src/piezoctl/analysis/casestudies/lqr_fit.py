@@ -1,5 +1,5 @@
 """The Fig. 8 LQR input-weight search that produced ``config/controllers/lqr_fig8.toml``
-(``python -m piezoctl.casestudies fit-lqr-fig8``).
+(``python -m piezoctl.analysis.casestudies fit-lqr-fig8``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def fit_lqr_equal_peak(icsmc_experiment: str = "fig08_sine_lqr_vs_icsmc_icsmc",
     from piezoctl_core.experiment import Experiment
     from scipy.optimize import brentq
 
-    from piezoctl.design import lqr_design
+    from piezoctl.analysis.design import lqr_design
     from piezoctl.engines.sim import simulate
     from piezoctl.laws.baselines import Lqr, LqrParams
 
@@ -82,13 +82,13 @@ def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fi
 
     head = f"""# LQR with integral action for Fig. 8 ("we adjust the weightings in the LQR design so that
 # the peak control voltage requirements for both controllers are the same under zero external
-# excitations"). Written by `python -m piezoctl.casestudies fit-lqr-fig8 --experiment
+# excitations"). Written by `python -m piezoctl.analysis.casestudies fit-lqr-fig8 --experiment
 # {fit['experiment']} --name {name}`
-# (piezoctl.casestudies.fit_lqr_equal_peak): the state weights q are those of lqr_paper.toml;
+# (piezoctl.analysis.casestudies.fit_lqr_equal_peak): the state weights q are those of lqr_paper.toml;
 # the input weight r was searched with scipy.optimize.brentq over log10 r in [-6, 2] so that
 # the LQR's peak |u| on {fit['experiment']} (F_m = 0, paper plant, 10 kHz)
 # equals the ICSMC's: target {fit['target_peak_u_V']:.6f} V, reached {fit['peak_u_V']:.6f} V
-# after {len(fit['evaluations'])} simulations. K = piezoctl.design.lqr_design(
+# after {len(fit['evaluations'])} simulations. K = piezoctl.analysis.design.lqr_design(
 # PlantParams.from_preset("paper"), q, r) (continuous Riccati), u = -K [x1, x2, x3, x4, z].
 # design.q: diag weights on [x1, x2, x3, x4, z] (SI), as lqr_paper; design.r [1/V^2] found
 # by the search. hysteresis_estimate off: the paper's LQR treats the hysteresis as a
@@ -113,7 +113,7 @@ def write_lqr_fig8(path: str | Path, fit: Mapping[str, Any], name: str = "lqr_fi
 def _main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
-    p = argparse.ArgumentParser(prog="python -m piezoctl.casestudies")
+    p = argparse.ArgumentParser(prog="python -m piezoctl.analysis.casestudies")
     p.add_argument("command", choices=["fit-lqr-fig8"])
     p.add_argument("--experiment", default="fig08_sine_lqr_vs_icsmc_icsmc",
                    help="the ICSMC experiment whose peak |u| the LQR must match")

@@ -12,7 +12,7 @@ controller kind of the uncontrolled cases is :mod:`piezoctl.open_loop`, listed i
 * :mod:`.plots` -- the case-study figures.
 * :mod:`.cases` -- :data:`CASES`: every case study; :mod:`piezoctl.analysis.report` runs them.
 * :mod:`.lqr_fit` -- :func:`fit_lqr_equal_peak`: the Fig. 8 LQR input-weight search that
-  produced ``config/controllers/lqr_fig8.toml`` (``python -m piezoctl.casestudies
+  produced ``config/controllers/lqr_fig8.toml`` (``python -m piezoctl.analysis.casestudies
   fit-lqr-fig8``).
 
 Nothing here tunes a controller to make a claim pass: the experiments are fixed files in

@@ -138,7 +138,7 @@ def _toml_ready(v: Any) -> Any:
 
 
 _HEADER = """\
-# ICSMC controller preset written by `piezoctl design` (piezoctl.design).
+# ICSMC controller preset written by `piezoctl design` (piezoctl.analysis.design).
 # Manifold by pole placement on eq. (31) = eq. (32); bounds by term-by-term interval
 # arithmetic over the uncertainty box (docs/decisions/004-design-bounds.md):
 # alpha_bar nominal, beta_bar = (sup + inf)/2 with F_m in [0, F_m_max], gamma = L/c4.

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from piezoctl.sweep.results import separating_pair
-from piezoctl.sweep.spec import SweepSpec
+from piezoctl.analysis.sweep.results import separating_pair
+from piezoctl.analysis.sweep.spec import SweepSpec
 
 
 def plot_sweep(rows: Sequence[Mapping[str, Any]], spec: SweepSpec, out: Path) -> list[Path]:
