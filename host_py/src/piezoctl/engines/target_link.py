@@ -111,7 +111,15 @@ class Target(FirmwareStepper):
 
     def upload_table(self, values: list[float], vmax: int | None = None) -> None:
         """Write the wave table (or the one WAVE_TABLE_SEL selects, of ``vmax`` values) and
-        read it back (12 points per frame)."""
+        read it back (12 points per frame).
+
+        Parameters
+        ----------
+        values : list of float
+            The points, from index 0.
+        vmax : int, optional
+            The table's capacity (default the target's ``WAVE_TABLE_MAX``).
+        """
         vmax = int(self.get("WAVE_TABLE_MAX")) if vmax is None else vmax
         if not 1 <= len(values) <= vmax:
             raise TargetError(f"wave table of {len(values)} points: the target holds 1..{vmax}")
