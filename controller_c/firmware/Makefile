@@ -12,7 +12,7 @@
 #   make hil-qemu               the HIL test: firmware in QEMU as the controller of the
 #                               emulated plant, vs the host controller (tests/firmware)
 #   make hil-servo              the loop on the target in QEMU, the emulator bridge as its
-#                               analog front end (tools/hil_servo.py): ../../runs/hil_servo
+#                               analog front end (python -m piezoctl.engines.hil_servo): ../../runs/hil_servo
 #   make hil-daq                the host C loop <-> the DAQ image in QEMU <-> the emulator
 #                               bridge (tools/hil_daq.py): ../../runs/hil_daq
 #   make flash BOARD=stm32f407  program the real board (pyocd, or FLASHER=openocd)
@@ -266,7 +266,7 @@ HIL_SERVO_OUT ?= $(abspath ../../runs/hil_servo)
 # EXPERIMENT=NAME (a preset of config/experiments) or an absolute path; default the paper's
 HIL_SERVO_EXPERIMENT ?= $(if $(EXPERIMENT),$(EXPERIMENT),$(abspath ../../config/experiments/paper_step_disturbance.toml))
 hil-servo:
-	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) tools/hil_servo.py $(HIL_SERVO_EXPERIMENT) \
+	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) -m piezoctl.engines.hil_servo $(HIL_SERVO_EXPERIMENT) \
 	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT)
 
 # The host loop against the DAQ role: deterministic (the bridge is the sample clock and

@@ -167,32 +167,21 @@ def test_host_has_no_import_loops() -> None:
     assert not loops, "import loops:\n" + "\n".join(" -> ".join(c) for c in loops)
 
 
-#: Imports of the host still made by a tool, as (file, module): make hil-servo drives the run
-#: in process (run_on_target ramps the target on a signal) and compares with the twin. May
-#: only shrink (the next step: the run moves into the host, which then calls fwrun).
-PENDING_TOOL_IMPORTS = {
-    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.engines.target"),
-    ("controller_c/firmware/tools/hil_servo.py", "piezoctl.engines.servo_reference"),
-}
-
-
 def test_tools_import_piezoctl_core_only() -> None:
     """controller_c/firmware/tools/*.py and tools/*.py import neither the host (piezoctl)
     nor the emulator (piezoctl_emulator), at module level or in a function. A subprocess
     (fwrun's ``python -m piezoctl_emulator.frontend_bridge``, the Makefile's ``python -m
-    piezoctl.firmware_defaults``) is a process boundary, not an import."""
+    piezoctl.firmware_defaults``, make hil-servo's ``python -m piezoctl.engines.hil_servo``)
+    is a process boundary, not an import."""
     assert len(TOOLS) >= 6
-    seen, bad = set(), []
+    assert not (ROOT / "controller_c" / "firmware" / "tools" / "hil_servo.py").exists()
+    bad = []
     for f in TOOLS:
         rel = f.relative_to(ROOT).as_posix()
         for line, mod in _imports(f):
-            if mod.split(".")[0] not in ("piezoctl", "piezoctl_emulator"):
-                continue
-            seen.add((rel, mod))
-            if (rel, mod) not in PENDING_TOOL_IMPORTS:
+            if mod.split(".")[0] in ("piezoctl", "piezoctl_emulator"):
                 bad.append(f"{rel}:{line} imports {mod}")
     assert not bad, "\n".join(bad)
-    assert PENDING_TOOL_IMPORTS <= seen, f"no longer imported, remove: {PENDING_TOOL_IMPORTS - seen}"
 
 
 def test_firmware_defaults_from_the_host_render_the_same_header(tmp_path) -> None:

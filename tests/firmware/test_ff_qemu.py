@@ -29,7 +29,7 @@ AMPLITUDE = 5e-6
 
 
 def _run(exp: str, duration: float, out: Path) -> tuple[dict, dict, np.ndarray]:
-    import hil_servo
+    from piezoctl.engines import hil_servo
 
     assert hil_servo.main([exp, "--duration", str(duration), "--out", str(out),
                            "--time-limit", "600"]) == 0

@@ -44,7 +44,7 @@ def _files(tmp: Path, with_filter: bool = True) -> Path:
 
 
 def test_filter_on_the_target_equals_the_twin_to_the_bit(tmp_path):
-    import hil_servo
+    from piezoctl.engines import hil_servo
     from piezoctl.engines.servo_reference import simulate_servo
     from piezoctl.logs.recorder import read_log
     from piezoctl_core.experiment import Experiment

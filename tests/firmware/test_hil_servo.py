@@ -1,6 +1,6 @@
 """``make hil-servo``: the full paper experiment with the loop on the target in QEMU.
 
-Runs controller_c/firmware/tools/hil_servo.py exactly as the make target does:
+Runs piezoctl.engines.hil_servo (python -m) exactly as the make target does:
 config/experiments/paper_step_disturbance.toml, 5 s at 10 kHz (50 000 samples), the
 emulator bridge as the analog front end, the host only configuring and recording. Asserts
 what the tool asserts (no missed sample, gap-free recorder, the log equal to the float32
@@ -34,7 +34,7 @@ if _missing and not os.environ.get("PIEZOCTL_REQUIRE_ARM"):
 
 
 def test_hil_servo_paper_run(tmp_path):
-    import hil_servo
+    from piezoctl.engines import hil_servo
     from piezoctl.logs.recorder import read_log
 
     args = ["--out", str(tmp_path / "hil_servo"), "--time-limit", "900"]

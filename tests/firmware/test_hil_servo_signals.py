@@ -95,7 +95,7 @@ def test_killing_make_hil_servo_leaves_no_qemu(tmp_path, who, sig):
         time.sleep(0.5)  # the bridge connects, the run begins
         ps = _procs()
         started = {p: ps[p][1][0] for p in _tree(make.pid, ps) - {make.pid} if ps[p][1]}
-        driver = [p for p in started if ps[p][1][1:2] and ps[p][1][1].endswith("hil_servo.py")]
+        driver = [p for p in started if "piezoctl.engines.hil_servo" in ps[p][1][1:3]]
         assert len(driver) == 1, started
         if who == "make":
             os.kill(make.pid, sig)

@@ -27,7 +27,7 @@ EXP = "scan_triangle_10hz_strong_learn_fb"
 
 
 def test_learning_on_the_target_equals_the_twin_to_the_bit(tmp_path):
-    import hil_servo
+    from piezoctl.engines import hil_servo
     from piezoctl.engines.learning_twin import learning_params, warm_periods
     from piezoctl.engines.servo_reference import simulate_servo
     from piezoctl.laws.learning import Ilc, load_table

@@ -169,8 +169,8 @@ def twin_deviation(exp: Any, bench: dict[str, Any], log: Any,
                    learning: dict[str, Any] | None = None) -> dict[str, float]:
     """How far a target's log is from the twin with the same devices.
 
-    For ``make hil-servo`` (``controller_c/firmware/tools/hil_servo.py``), so that the
-    firmware's tool does not need the emulator's device classes.
+    For ``make hil-servo`` (:mod:`piezoctl.engines.hil_servo`), which compares the
+    target's log with the twin without the emulator's device classes.
 
     Parameters
     ----------

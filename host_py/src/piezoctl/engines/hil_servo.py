@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """``make hil-servo``: the loop closed on the target in QEMU, the emulator as its front end.
 
 Builds the firmware (mps2-an386, RATE_HZ = the experiment's), boots QEMU with UART0 = host
@@ -10,9 +9,12 @@ in-process float32 twin with the same device models (``piezoctl.engines.servo_re
 
 Fails (exit 1, one line on stderr) if the target misses a sample (the bridge times out on
 a sample's command), the recorder sequence has a gap, the whole run exceeds ``--time-limit``
-or the log is outside the derived bound. Usage:
+or the log is outside the derived bound. A host job (it runs the host's
+``run_on_target``), so it lives in the host and uses the firmware's tools (``fwrun``: the
+build, QEMU, the bridge) as tools; the firmware's tools import ``piezoctl_core`` only. Usage:
 
-    hil_servo.py [EXPERIMENT] [--out DIR] [--time-limit S] [--duration S] [--no-compare]
+    python -m piezoctl.engines.hil_servo [EXPERIMENT] [--out DIR] [--time-limit S]
+        [--duration S] [--no-compare]
 """
 
 from __future__ import annotations
@@ -27,7 +29,11 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from piezoctl.exitcodes import EXIT_HANGUP, EXIT_INTERRUPT, EXIT_TERMINATED
+
+#: The firmware's tools (``fwrun``) in the repository this module runs from.
+FW_TOOLS = Path(__file__).resolve().parents[4] / "controller_c" / "firmware" / "tools"
+sys.path.insert(0, str(FW_TOOLS))
 import fwrun  # noqa: E402
 
 #: Sensor noise of the emulated devices (the observer design's figures, docs/firmware.md);
@@ -48,6 +54,18 @@ def bound() -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Build, boot, run the experiment on the target and compare it with the twin.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command line (default ``sys.argv[1:]``); see the module's usage.
+
+    Returns
+    -------
+    int
+        0 when the run is gap-free, within the bound and the time limit; 1 otherwise.
+    """
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("experiment", nargs="?",
                     default=str(fwrun.REPO / "config/experiments/paper_step_disturbance.toml"))
@@ -58,8 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     t_start = time.monotonic()
 
-    from piezoctl.engines.target import TargetError, open_target, run_on_target
     from piezoctl_core.experiment import Experiment
+
+    from piezoctl.engines.target import TargetError, open_target, run_on_target
 
     exp = Experiment.load(a.experiment)
     observer = exp.observer or "paper_kalman"  # [experiment] observer, as sim / run take it
@@ -143,11 +162,6 @@ def script(argv: list[str] | None = None) -> int:
     with SIGINT ignored, as a background job) stop the run like Ctrl-C, and this process
     gets SIGTERM when its parent (make's shell) ends, so killing make ends the run, QEMU
     and the bridge. Exit 143 / 129 / 130."""
-    # 128 + the signal's number: piezoctl's EXIT_TERMINATED / EXIT_HANGUP / EXIT_INTERRUPT
-    # (143 / 129 / 130, README), without importing the host
-    EXIT_TERMINATED, EXIT_HANGUP, EXIT_INTERRUPT = (128 + int(s) for s in (
-        signal.SIGTERM, signal.SIGHUP, signal.SIGINT))
-
     fwrun.popen_kwargs()  # resolves prctl
     fwrun.die_with_parent()
     for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
