@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from piezoctl.exitcodes import EXIT_HANGUP, EXIT_INTERRUPT, EXIT_TERMINATED
+from piezoctl.signals import StopSignal
 
 #: The firmware's tools (``fwrun``) in the repository this module runs from.
 FW_TOOLS = Path(__file__).resolve().parents[4] / "controller_c" / "firmware" / "tools"
@@ -142,19 +143,12 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-class Stopped(KeyboardInterrupt):
-    """SIGTERM / SIGHUP / SIGINT arrived: unwinds like Ctrl-C (the target is stopped with
-    the ramp by run_on_target, QEMU and the bridge are ended by QemuServo's exit)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
 def _on_signal(signum: int, _frame) -> None:
     for s in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):  # one unwind; cleanup is bounded
         signal.signal(s, signal.SIG_IGN)
-    raise Stopped(signum)
+    # unwinds like Ctrl-C: the target is stopped with the ramp by run_on_target, QEMU and
+    # the bridge are ended by QemuServo's exit
+    raise StopSignal(signum)
 
 
 def script(argv: list[str] | None = None) -> int:
