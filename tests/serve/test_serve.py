@@ -335,7 +335,7 @@ def test_missed_samples_and_gaps_are_counted_from_the_rows():
 
 
 def test_a_flood_of_refusals_does_not_flood_the_log(tmp_path, caplog):
-    from piezoctl.serve.app import LOG_PER_S
+    from piezoctl.serve.guard import LOG_PER_S
 
     caplog.set_level(logging.WARNING, "piezoctl.serve")
     with serve_in_thread(EXP, tmp_path) as srv:

@@ -5,7 +5,7 @@
 sample 0, the same safety, log, metrics, plot and verdict), in its own thread, so the
 server's event loop and its clients never sit between a measurement and its command. The
 loop is the Python reference loop (``--loop python``): it is the loop that reads the stop
-request (:class:`StopTransport`) between two samples.
+request (:class:`~piezoctl.serve.stop.StopTransport`) between two samples.
 
 What the session reports (:meth:`BenchSession.state`) is the loop's own state: ``running``
 while the loop thread runs, ``ramping`` from the moment the loop took a stop request until
@@ -36,15 +36,13 @@ from typing import Any
 from piezoctl_core.config import ConfigError
 
 from piezoctl.errors import PiezoctlError
+from piezoctl.serve.stop import StopTransport
 from piezoctl.serve.stream import ScopeFeed
 
-__all__ = ["PARAM_KEYS", "STOP_REASON", "BenchSession", "Busy", "StopTransport",
-           "read_back"]
+__all__ = ["PARAM_KEYS", "BenchSession", "Busy", "read_back"]
 
 log = logging.getLogger("piezoctl.serve")
 
-#: The reason a run stopped by the controlling client gives (metrics.json ``reason``).
-STOP_REASON = "stopped by the controlling client"
 #: The parameters the page shows (any ``--set`` key can be set).
 PARAM_KEYS = ("experiment.duration", "experiment.rate_hz", "reference.kind",
               "reference.amplitude", "reference.frequency", "reference.offset",
@@ -55,66 +53,6 @@ FAULT_CODES = (3, 4, 5)
 
 class Busy(PiezoctlError, RuntimeError):
     """The bench cannot do that now (a run is under way, or none is); the message says why."""
-
-
-class StopTransport:
-    """A transport that hands the loop a stop request, and remembers the commands sent.
-
-    Every call goes to ``inner``; :meth:`read_measurement` raises the runner's ``Stop``
-    once a stop was requested, so the loop ends between two samples, ramps the output to
-    0 V (``run``'s own ramp, through :meth:`write_command`) and writes its files.
-
-    Parameters
-    ----------
-    inner : Transport
-        The link to the bench.
-    stop : threading.Event
-        Set to request the stop.
-    """
-
-    def __init__(self, inner: Any, stop: threading.Event) -> None:
-        self._inner = inner
-        self._stop = stop
-        #: (exit code, reason) of the stop; None: the controlling client's (130)
-        self.why: tuple[int, str] | None = None
-        self.ramping = False
-        self.last_u = 0.0
-        self.after_stop: list[float] = []
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._inner, name)
-
-    def read_measurement(self, timeout: float) -> Any:
-        """The inner transport's measurement, or ``Stop`` once a stop is requested.
-
-        Parameters
-        ----------
-        timeout : float
-            Seconds to wait.
-        """
-        if self._stop.is_set() and not self.ramping:
-            from piezoctl.engines.runner import Stop
-            from piezoctl.exitcodes import EXIT_INTERRUPT
-
-            self.ramping = True
-            code, reason = getattr(self._stop, "why", None) or (EXIT_INTERRUPT, STOP_REASON)
-            raise Stop(code, reason)
-        return self._inner.read_measurement(timeout)
-
-    def write_command(self, seq: int, voltage: float) -> None:
-        """Send the command; remember it (the ramp's commands after a stop too).
-
-        Parameters
-        ----------
-        seq : int
-            Sequence number of the sample the command answers.
-        voltage : float
-            Amplifier command [V].
-        """
-        self._inner.write_command(seq, voltage)
-        self.last_u = float(voltage)
-        if self.ramping:
-            self.after_stop.append(float(voltage))
 
 
 def _get(exp: Any, key: str) -> Any:
