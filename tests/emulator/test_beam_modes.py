@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 from piezoctl_core.config import ConfigError, config_dir
-from piezoctl_core.plant import linear_model, load_plant_params, modal_linear_model
+from piezoctl_core.plant import load_plant_params
+from piezoctl_core.plant_model import linear_model, modal_linear_model
 from piezoctl_emulator import beam
 from piezoctl_emulator.cplant import CPlant
 from piezoctl_emulator.plant import Plant

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl_core.plant import modal_linear_model
+from piezoctl_core.plant_model import modal_linear_model
 from piezoctl_emulator.devices import DeviceConfig
 from piezoctl_emulator.presets import load_plant
 from scipy import signal

@@ -307,7 +307,7 @@ class Plant(PlantSettings):
     # ------------------------------------------------------------------ analysis
     def linearized(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """State-space matrices of eq. (10b-d) about the origin
-        (:func:`piezoctl_core.plant.linear_model`).
+        (:func:`piezoctl_core.plant_model.linear_model`).
 
         The hysteresis slope at Q = 0 in the virgin state (all elements elastic,
         ``h_p*sum(beta)/area``) is folded into the Q column: ``k2_eff = k2 + dF/dQ``.

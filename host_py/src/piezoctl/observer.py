@@ -35,7 +35,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as sig
 from piezoctl_core.config import Table, load_toml, resolve_preset
-from piezoctl_core.plant import PlantParams, linear_model
+from piezoctl_core.plant import PlantParams
+from piezoctl_core.plant_model import linear_model
 
 from piezoctl.cstruct import pack
 from piezoctl.laws.controller import MrcParams, backend

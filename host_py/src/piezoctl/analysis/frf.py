@@ -11,7 +11,7 @@ segment, so there is no leakage). The estimate is H1 = S_uy / S_uu at the excite
 only, for the tip (m/V) and the charge (C/V) over the command ``u``.
 
 The model it is compared with (:func:`model_response`) is the linear part of the plant the
-experiment names, every bending mode (:func:`piezoctl_core.plant.modal_linear_model`),
+experiment names, every bending mode (:func:`piezoctl_core.plant_model.modal_linear_model`),
 with the hysteresis slope at the origin folded into ``k2`` (what a small-signal
 measurement sees), sampled as the loop samples it: zero-order hold over ``Ts``, the
 measurement of sample k before command k acts, the path's command delay, and the
@@ -188,7 +188,7 @@ def model_response(params: Any, hysteresis: Any, f_hz: np.ndarray, Ts: float, *,
     """The linear model's tip/u [m/V] and charge/u [C/V] at ``f_hz``, as the loop samples
     the plant.
 
-    The whole beam (:func:`piezoctl_core.plant.modal_linear_model`, hysteresis slope at the
+    The whole beam (:func:`piezoctl_core.plant_model.modal_linear_model`, hysteresis slope at the
     origin in k2) discretised with a zero-order hold over ``Ts``; the measurement of
     sample k is taken before command k acts (``C (zI - Ad)^-1 Bd``), times ``z^-delay``
     and the bench amplifier ``gain (1 - a) / (1 - a z^-1)``, ``a = exp(-2 pi f_bw Ts)``.
@@ -208,7 +208,7 @@ def model_response(params: Any, hysteresis: Any, f_hz: np.ndarray, Ts: float, *,
     amp_gain, amp_bandwidth_hz : float, optional
         The bench amplifier (default ideal).
     """
-    from piezoctl_core.plant import modal_linear_model
+    from piezoctl_core.plant_model import modal_linear_model
     from scipy.linalg import expm
 
     slope = float(hysteresis.slope_at_origin()) if hysteresis is not None and \

@@ -161,7 +161,7 @@ def write_report(out: Path, res: IdentResult, runs: list, held: Any, plant_toml:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from piezoctl_core.plant import linear_model
+    from piezoctl_core.plant_model import linear_model
     from piezoctl_emulator.presets import load_plant
 
     out.mkdir(parents=True, exist_ok=True)

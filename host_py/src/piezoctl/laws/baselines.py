@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 from piezoctl_core.config import Table
-from piezoctl_core.plant import PlantParams, linear_model
+from piezoctl_core.plant import PlantParams
+from piezoctl_core.plant_model import linear_model
 
 from piezoctl.laws.controller import CController
 from piezoctl.laws.presets import LawParams, SlidingModeParams, manifold_c
