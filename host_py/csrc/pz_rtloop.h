@@ -44,7 +44,7 @@
  * clips it, in lockstep and in real time.
  *
  * Reference feedforward (an FF law of pz/pz_laws.h, e.g. PZ_LAW_ICSMC_FF): the C does not
- * differentiate. The host precomputes r_f and its first four derivatives for every sample (piezoctl.analysis.design.ffref:
+ * differentiate. The host precomputes r_f and its first four derivatives for every sample (piezoctl.laws.ffref:
  * the numbers `piezoctl sim` gives the controller) and hands the loop the table cfg.rd;
  * sample k (also the newest one after a real-time gap) reads row k. No allocation, no
  * Python, bounded time.

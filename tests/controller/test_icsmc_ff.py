@@ -1,6 +1,6 @@
 """The C ICSMC with reference feedforward (kind icsmc_ff) against the independent Python
 implementation in tests/reference/icsmc_ff_reference.py, its safety properties (|u| <= the
-limit, NaN -> 0 V), and the host's feedforward reference (piezoctl.analysis.design.ffref)."""
+limit, NaN -> 0 V), and the host's feedforward reference (piezoctl.laws.ffref)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from piezoctl.analysis.design.ffref import feedforward_reference
 from piezoctl.laws.controller import FAULT_MASK, STATUS_BITS
+from piezoctl.laws.ffref import feedforward_reference
 from piezoctl.laws.icsmc_ff import IcsmcFf, IcsmcFfParams
 from piezoctl_core.experiment import Experiment, Reference
 

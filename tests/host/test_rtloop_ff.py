@@ -143,10 +143,10 @@ def test_realtime_gap_reads_the_table_at_the_newest_sample(tmp_path, paper_pole_
     """Real time with lost samples: the controller is stepped once, on the newest sample k,
     with row k of the feedforward table (not the next row of a counter). Both loops give
     the same log, and an independent replay of the rule (the C observer and controller
-    through Python, the reference by piezoctl.analysis.design.ffref at k Ts) gives the logged
+    through Python, the reference by piezoctl.laws.ffref at k Ts) gives the logged
     estimate and command at every sample."""
-    from piezoctl.analysis.design.ffref import feedforward_reference
     from piezoctl.laws.controller import load_controller
+    from piezoctl.laws.ffref import feedforward_reference
     from piezoctl.observer import load_observer
     from piezoctl_emulator.bench import EmulatedBench
     from piezoctl_emulator.devices import DeviceConfig
@@ -188,9 +188,9 @@ def test_realtime_gap_reads_the_table_at_the_newest_sample(tmp_path, paper_pole_
 
 def test_feedforward_table_is_sims(ff_runs):
     """The table both loops read is the one `sim` steps the controller with."""
-    from piezoctl.analysis.design.ffref import feedforward_reference
     from piezoctl.engines.runner import feedforward_table
     from piezoctl.laws.controller import load_controller
+    from piezoctl.laws.ffref import feedforward_reference
 
     exp = _exp(0.4)
     ctrl = load_controller(exp.controller, exp.Ts, exp.precision)

@@ -135,7 +135,7 @@ def feedforward_table(ctrl: Any, exp: Experiment) -> np.ndarray | None:
     """The feedforward reference of a feedforward ICSMC (kind ``icsmc_ff``) for the run.
 
     Binds ``exp.reference`` to ``ctrl`` and returns r_f and its derivatives 1..4 at
-    ``k Ts`` for every sample (:func:`piezoctl.analysis.design.ffref.feedforward_series`: the numbers
+    ``k Ts`` for every sample (:func:`piezoctl.laws.ffref.feedforward_series`: the numbers
     ``piezoctl sim`` gives the controller), so both loops read row k for sample k, also
     the newest sample after a real-time gap.
 

@@ -298,7 +298,7 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     ctrl, obs = ctrl_factory(), obs_factory()
     u_limit = float(ctrl.params.u_limit)
     # icsmc_ff: r_f and its derivatives 1..4 along the smoothed step ([feedforward]
-    # smooth_s), the table sim and run give it (piezoctl.analysis.design.ffref.feedforward_series)
+    # smooth_s), the table sim and run give it (piezoctl.laws.ffref.feedforward_series)
     bind_ref = hasattr(ctrl, "set_reference")
     corners = box_corners(job.rel)
     out = []

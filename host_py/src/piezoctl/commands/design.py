@@ -19,7 +19,6 @@ from piezoctl_core.config import ConfigError
 from piezoctl_core.plant import PlantParams
 
 from piezoctl.analysis import design as _d
-from piezoctl.analysis.design.ffref import SMOOTH_S
 from piezoctl.commands._common import add_command
 from piezoctl.commands.design_checks import (
     _chain,
@@ -31,6 +30,7 @@ from piezoctl.commands.design_checks import (
     run_noise,
     with_feedforward,
 )
+from piezoctl.laws.ffref import SMOOTH_S
 
 __all__ = ["DESCRIPTION", "HELP", "add_parser", "cmd_design", "parse_poles", "print_csmc",
            "print_icsmc", "run_auto", "run_chain_check", "run_check", "run_noise",

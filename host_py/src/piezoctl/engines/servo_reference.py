@@ -82,7 +82,7 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
         r - y; a sample after a saturated one teaches nothing. Column ``c`` holds it. A law
         with a reference feedforward (``icsmc_ff``) then follows the experiment's
         feedforward reference and its derivatives
-        (:func:`piezoctl.analysis.design.ffref.feedforward_reference`), the correction added to its r.
+        (:func:`piezoctl.laws.ffref.feedforward_reference`), the correction added to its r.
     learn_from : int, optional
         The sample the learning starts at (before it: no correction; a whole number of
         periods after the reference's start keeps the table in phase).
@@ -113,7 +113,7 @@ def simulate_servo(exp: Any, devices: Any = None, *, observer: str = "paper_kalm
                else None)
     ff_rows = None
     if step_ff is not None:
-        from piezoctl.analysis.design.ffref import feedforward_reference
+        from piezoctl.laws.ffref import feedforward_reference
         if target_ff:
             from piezoctl.engines.target_config import feedforward_row, feedforward_table
 

@@ -89,7 +89,7 @@ def _f32(x: float) -> float:
 def feedforward_table(exp: Any, smooth_s: float) -> tuple[np.ndarray, int]:
     """The servo's reference-feedforward table (``FF_*``, docs/learning.md): rows
     r_f and its derivatives 1..4 in float32, one a sample from the arm
-    (:func:`piezoctl.analysis.design.ffref.feedforward_reference` at ``k Ts``), and the row the
+    (:func:`piezoctl.laws.ffref.feedforward_reference` at ``k Ts``), and the row the
     servo plays on from after the last (``FF_LOOP``).
 
     A periodic reference from ``t0 = 0`` (with ``[learning]``: its period ``n``; else a sine or
@@ -108,7 +108,7 @@ def feedforward_table(exp: Any, smooth_s: float) -> tuple[np.ndarray, int]:
     (ndarray of shape (N, 5), int)
         The rows and ``FF_LOOP``.
     """
-    from piezoctl.analysis.design.ffref import feedforward_reference
+    from piezoctl.laws.ffref import feedforward_reference
 
     ref = exp.reference
     lr = getattr(exp, "learning", None)

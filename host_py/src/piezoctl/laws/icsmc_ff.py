@@ -5,7 +5,7 @@ feedback the inverse of the nominal model (8) along the reference: the state ``x
 the voltage ``u_lin`` that make the nominal linear model follow ``r`` exactly, the MRC
 estimate for the hysteresis part, and the ICSMC acting on ``x - x_d``. It needs the
 reference's first four derivatives; the C does not differentiate. They come from the
-reference's description (:func:`piezoctl.analysis.design.ffref.feedforward_reference`: analytic
+reference's description (:func:`piezoctl.laws.ffref.feedforward_reference`: analytic
 for a sine, jumps and the start of a sine smoothed over ``[feedforward] smooth_s``),
 evaluated at ``k Ts`` for the k-th step since reset: the same numbers on the Python and
 the C batch engine (``docs/design.md``).
@@ -21,9 +21,9 @@ import numpy as np
 from piezoctl_core.config import Table
 from piezoctl_core.plant import PlantParams
 
-from piezoctl.analysis.design.ffref import SMOOTH_S, feedforward_reference, feedforward_series
 from piezoctl.cstruct import pack
 from piezoctl.laws.controller import CController, IcsmcParams, StepOutput
+from piezoctl.laws.ffref import SMOOTH_S, feedforward_reference, feedforward_series
 
 __all__ = ["IcsmcFf", "IcsmcFfParams"]
 
@@ -39,7 +39,7 @@ class IcsmcFfParams(IcsmcParams):
     A preset of kind ``icsmc_ff`` has the tables of an ICSMC preset and ``[feedforward]``
     with ``model`` = the plant preset the inverse is taken of (default: the
     ``nominal_plant``) and ``smooth_s`` [s] (default 0.02,
-    :func:`piezoctl.analysis.design.ffref.feedforward_reference`).
+    :func:`piezoctl.laws.ffref.feedforward_reference`).
     """
 
     model: PlantParams = field(kw_only=True)
