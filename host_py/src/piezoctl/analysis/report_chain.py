@@ -101,16 +101,17 @@ def run_verdict_with_flags(res: Any, chain: ChainSpec, through: bool = False
     """
     import math as _m
 
-    from piezoctl.commands.sim import _driven
     from piezoctl.engines.sim import build_controller
     from piezoctl.logs.verdict import log_flags, sim_verdict, with_flags
 
     exp = res.experiment
-    u_limit = float(build_controller(exp).params.u_limit)
+    ctrl = build_controller(exp)
+    u_limit = float(ctrl.params.u_limit)
+    driven = bool(getattr(ctrl, "driven", False))
     f_ref = float(getattr(exp.reference, "frequency", 0.0) or 0.0)
     figs, flags = log_flags(res.log, exp.Ts, f_ref=f_ref, front_end=chain.front_end,
                             slew_v_per_s=chain.devices.amp_slew_v_per_s if through else _m.inf,
-                            judge_noise=not _driven(exp), u_limit=u_limit)
+                            judge_noise=not driven, u_limit=u_limit)
     return with_flags(sim_verdict(res.log, u_limit), *flags), figs
 
 
