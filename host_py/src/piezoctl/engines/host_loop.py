@@ -105,14 +105,20 @@ class RemoteStepper(Protocol):
 
 def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,
                  bar: Progress, clock: str, read_timeout: float, ramp_steps: int,
-                 remote: RemoteStepper | None, ff: np.ndarray | None = None) -> LoopOutcome:
+                 remote: RemoteStepper | None, ff: np.ndarray | None = None,
+                 live: Any = None) -> LoopOutcome:
     """The reference loop: every per-sample step in Python, calling the C law (cffi).
-    ``ff``: the feedforward table of :func:`feedforward_table` (row k for sample k)."""
+    ``ff``: the feedforward table of :func:`feedforward_table` (row k for sample k).
+    ``live``: a :class:`piezoctl.serve.live.LiveChanges` (``piezoctl serve``): its slot is
+    looked at once per sample, a change in it taken at that sample boundary."""
     Ts, n = exp.Ts, exp.n_steps
     ff_rows = ff.tolist() if ff is not None else None
     play = ctrl.at if getattr(ctrl, "driven", False) else None  # OpenLoop with a drive
     nan4 = (math.nan,) * 4
     ref = exp.reference
+    slot = live.slot if live is not None else None
+    if live is not None:
+        live.bind(ref, ctrl)
     seen_faults = 0
     k = 0
     u_last = 0.0
@@ -169,6 +175,8 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
                     for _ in range(k_new - k):
                         obs.predict(u_last)
                 k = k_new
+            if slot:  # a live change (piezoctl serve): from this sample on
+                ref, ctrl = live.take(k)
             check_measurement(m, k)
             t = k * Ts
             r = ref(t)

@@ -63,7 +63,7 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                    ramp_steps: int = 20, progress: bool = True,
                    remote: RemoteStepper | None = None, loop: str = "auto",
                    rt_priority: int | None = None, lock_memory: bool | None = None,
-                   log_options: Any = None, bench_info: Any = None,
+                   log_options: Any = None, bench_info: Any = None, live: Any = None,
                    **c_loop_options: Any) -> RunResult:
     """Run ``exp`` through ``transport``; write log.csv, metrics.json, plot.png to out_dir.
 
@@ -112,6 +112,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
     bench_info : dict, optional
         What the bench said at connect (:func:`piezoctl.link.bench_check.query_bench`); None:
         asked here.
+    live : piezoctl.serve.live.LiveChanges, optional
+        Changes taken while the loop runs (``piezoctl serve``; the Python loop only).
     **c_loop_options
         Passed to the C loop (:mod:`piezoctl.engines.rtloop`).
 
@@ -150,6 +152,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                          "run it on the host (no --remote)")
     obs = setup.observer
     use_c = False
+    if live is not None and loop != "python":
+        raise ValueError("live changes are taken by the Python loop only (loop='python')")
     if loop != "python":
         try:
             if remote is not None:
@@ -191,7 +195,7 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                              feedforward=ff, **c_loop_options)
         else:
             res = _python_loop(exp, transport, ctrl, obs, rec, bar, clock, read_timeout,
-                               ramp_steps, remote, ff)
+                               ramp_steps, remote, ff, live)
         if res.code == EXIT_OK:
             bar.update(n)
         else:

@@ -288,7 +288,9 @@ class Server(Guard):
                 raise self._refuse(request, 400, f"set: {k}: {v!r} is not a number, "
                                    "boolean or short string", "malformed")
         try:
-            out = self.session.set_params(changes)
+            # in the executor: a live change waits (briefly) for the loop to take it
+            out = await asyncio.get_running_loop().run_in_executor(
+                None, self.session.set_params, changes)
         except Busy as exc:
             raise self._refuse(request, 409, str(exc), "running") from None
         except (ConfigError, ValueError) as exc:

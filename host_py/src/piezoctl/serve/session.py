@@ -17,8 +17,11 @@ STATUS_SATURATED bit) and ``degraded`` (missed samples beyond the verdict's limi
 Parameters are the keys of ``--set`` (``reference.amplitude``, ``experiment.duration``,
 ``controller.u_limit``, ...). A change is validated by the rules of the files (the
 experiment is loaded again with it, and every file it names is checked as ``run`` checks
-them), and the front end's tip range; it is taken between runs (the next start uses it)
-and read back from the experiment so loaded.
+them), and the front end's tip range; between runs it is kept for the next start and
+read back from the experiment so loaded. During a run the keys of
+:data:`~piezoctl.serve.live.LIVE_KEYS` are changed live (:mod:`piezoctl.serve.live`): the
+loop takes the change at a sample boundary and the read-back is the loop's own; the change
+and its sample go into the run's ``log.meta.json`` (``live_changes``).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from typing import Any
 from piezoctl_core.config import ConfigError
 
 from piezoctl.errors import PiezoctlError
+from piezoctl.serve.live import LIVE_KEYS, LiveChange, LiveChanges
 from piezoctl.serve.stop import StopTransport
 from piezoctl.serve.stream import ScopeFeed
 
@@ -137,6 +141,8 @@ class BenchSession:
         self._phase = "idle"
         self._result: dict[str, Any] = {}
         self._started_at = math.nan
+        self._live: LiveChanges | None = None
+        self._run_u_limit = math.nan
         self.on_change: Any = None  # called (from the loop thread) when a run ends
 
     # --- parameters ---------------------------------------------------------------
@@ -179,18 +185,61 @@ class BenchSession:
         ConfigError
             A key, type or range the file would refuse (nothing is changed).
         Busy
-            A run is under way (its parameters are those it started with).
+            The run ended before the loop took a live change.
         """
         from piezoctl_core.experiment import Experiment
 
         if self.running():
-            raise Busy("a run is under way: its parameters are fixed; stop it, then set")
+            return self._set_live(changes)
         merged = {**self.overrides, **changes}
         exp = self._validated(Experiment.load(self.name, merged))
         with self._lock:
             self.overrides, self.exp = merged, exp
         log.info("parameters set: %s", json.dumps(changes, default=str))
         return self.params()
+
+    def _set_live(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """A change during a run: validated here, taken by the loop at a sample boundary
+        (:mod:`piezoctl.serve.live`); the read-back is the loop's own."""
+        from piezoctl_core.experiment import Experiment
+
+        live = self._live
+        not_live = [k for k in changes if k not in LIVE_KEYS]
+        if not_live:
+            raise ConfigError("--set", not_live[0], "is not taken during a run (live: "
+                              f"{', '.join(LIVE_KEYS)}); stop the run, then set it")
+        if live is None or not live.bound.wait(5.0):
+            raise Busy("the run has not reached its first sample yet: set again")
+        merged = {**self.overrides, **changes}
+        exp = self._validated(Experiment.load(self.name, merged))
+        law = live.law
+        ref_keys = any(k.startswith("reference.") for k in changes)
+        if ref_keys and (getattr(law, "driven", False) or hasattr(law, "step_ff")):
+            raise ConfigError("--set", next(iter(changes)), f"the law {exp.controller!r} "
+                              "plays a table made from the reference before sample 0; "
+                              "change the reference between runs")
+        new_law = None
+        if "controller.u_limit" in changes:
+            u = float(changes["controller.u_limit"])
+            if u > self._run_u_limit:
+                raise ConfigError("--set", "controller.u_limit", f"{u:g} V is above the "
+                                  f"run's start value {self._run_u_limit:g} V: during a run "
+                                  "u_limit only goes down (or back up to it)")
+            with_ = getattr(getattr(law, "params", None), "with_", None)
+            if with_ is None or not hasattr(law, "set_u_filter"):
+                raise ConfigError("--set", "controller.u_limit", f"the law "
+                                  f"{exp.controller!r} does not take a live u_limit")
+            new_law = type(law)(with_(u_limit=u), law.precision)  # the C checks it
+            new_law.set_u_filter(law.u_filter)
+        change = LiveChange(dict(changes), exp.reference if ref_keys else None, new_law)
+        got = live.post(change, self.running)
+        if got is None:
+            raise Busy("the run ended before the loop took the change: nothing changed")
+        with self._lock:  # the next run starts with them too
+            self.overrides, self.exp = merged, exp
+        log.info("live change at sample %d: %s", got["sample"],
+                 json.dumps(changes, default=str))
+        return {**self.params(), "live": got}
 
     # --- runs ---------------------------------------------------------------------
 
@@ -217,6 +266,7 @@ class BenchSession:
             self._stop = threading.Event()
             self._phase = "starting"
             self._result = {}
+            self._live = None
             self.events.clear()
             self.feed.reset(self.exp.Ts)
             self._started_at = time.time()
@@ -310,10 +360,18 @@ class BenchSession:
                 "remote": None, "served_by": "piezoctl serve", "serve_run": rid,
                 "plant_disturbance_x0": bench_summary(None, args.transport == "inproc")[
                     "plant_disturbance_x0"]})
+            from piezoctl.commands.sim import _u_limit
+
+            self._run_u_limit = float(_u_limit(exp))
+            live = self._live = LiveChanges(exp.Ts)
             self._phase = "running"
-            res = run_experiment(exp, tr, out, observer=observer, clock=args.clock,
-                                 progress=False, loop="python", log_options=opts,
-                                 read_timeout=args.link_timeout, bench_info=info)
+            try:
+                res = run_experiment(exp, tr, out, observer=observer, clock=args.clock,
+                                     progress=False, loop="python", log_options=opts,
+                                     read_timeout=args.link_timeout, bench_info=info,
+                                     live=live)
+            finally:
+                _record_live(out, live.applied)
             result = {"code": res.exit_code, "reason": res.reason, "samples": res.steps,
                       "metrics": _metrics_summary(res.metrics)}
             if res.exit_code == 0 and res.log is not None:
@@ -396,6 +454,7 @@ class BenchSession:
             "ramped_to_0V": ramped, "verdict": res.get("verdict"),
             "verdict_line": res.get("verdict_line"), "metrics": res.get("metrics"),
             "Ts": self.exp.Ts,
+            "live_changes": list(self._live.applied) if self._live is not None else [],
         }
         return out
 
@@ -408,6 +467,20 @@ class BenchSession:
         """Every run of this server: id, done, exit code."""
         return [{"id": r["id"], "done": r["done"], "code": r.get("code")}
                 for r in self.runs.values()]
+
+
+def _record_live(out: Path, applied: list[dict[str, Any]]) -> None:
+    """The run's live changes into its ``log.meta.json`` (``live_changes``: each with the
+    first sample it acted on)."""
+    from piezoctl.logs.logfiles import META_NAME
+
+    path = out / META_NAME
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    meta["live_changes"] = list(applied)
+    path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
 
 def _metrics_summary(m: dict[str, Any]) -> dict[str, Any]:
