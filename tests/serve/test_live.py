@@ -17,8 +17,8 @@ from piezoctl.serve import serve_in_thread
 from piezoctl_core.experiment import Experiment
 
 EXP = "sine_icsmc_paper"
-SETS = ["experiment.duration=1.0", "controller.u_limit=60"]
-BASE = {"experiment.duration": 1.0, "controller.u_limit": 60.0}
+SETS = ["experiment.duration=1.5", "controller.u_limit=60"]
+BASE = {"experiment.duration": 1.5, "controller.u_limit": 60.0}
 
 
 def _log(run_dir: Path) -> dict[str, np.ndarray]:
@@ -52,24 +52,31 @@ def test_a_live_change_takes_effect_at_its_sample_and_is_refused_when_invalid(tm
         for bad, why in (({"controller.u_limit": 95.0}, "(0, 80]"),
                          ({"controller.u_limit": 70.0}, "above the run's start value"),
                          ({"reference.amplitude": 2e-3}, "tip sensor range"),
-                         ({"experiment.rate_hz": 5000}, "not taken during a run")):
+                         ({"experiment.rate_hz": 5000}, "not taken during a run"),
+                         ({"gains.lambda": -1.0}, "positive")):
             with pytest.raises(ServerRefused) as e:
                 c.set_params(bad)
             assert e.value.code == "invalid" and why in e.value.reason, e.value.reason
         got = c.set_params({"reference.amplitude": 3e-6, "reference.offset": 1e-6,
                             "controller.u_limit": 30.0})
+        lam = got["live"]["read_back"]["gains.lambda"]
+        got2 = c.set_params({"gains.lambda": 2 * lam})  # the law's gain, on top of the first
         st = c.wait()
         assert st["state"] == "completed", st
-    k0 = got["live"]["sample"]
+    k0, k1 = got["live"]["sample"], got2["live"]["sample"]
     assert got["live"]["read_back"] == {"reference.amplitude": 3e-6, "reference.offset": 1e-6,
                                         "reference.frequency": got["values"][
-                                            "reference.frequency"], "controller.u_limit": 30.0}
+                                            "reference.frequency"], "controller.u_limit": 30.0,
+                                        "gains.lambda": lam, "gains.delta_d": got["live"][
+                                            "read_back"]["gains.delta_d"]}
+    assert got2["live"]["read_back"]["gains.lambda"] == 2 * lam
+    assert got2["live"]["read_back"]["controller.u_limit"] == 30.0
     meta = json.loads((tmp_path / "run002" / "log.meta.json").read_text())
-    assert [m["sample"] for m in meta["live_changes"]] == [k0]  # the refused ones: absent
+    assert [m["sample"] for m in meta["live_changes"]] == [k0, k1]  # the refused: absent
     assert json.loads((tmp_path / "run001" / "log.meta.json").read_text())["live_changes"] == []
     a, b = _log(tmp_path / "run001"), _log(tmp_path / "run002")
     n = a["t"].size
-    assert b["t"].size == n and 300 <= k0 < n
+    assert b["t"].size == n and 300 <= k0 < k1 < n
     for col in ("t", "r", "y", "u", "q", "qdot", "Q", "Qdot", "z", "status"):
         assert np.array_equal(a[col][:k0], b[col][:k0]), col  # before: bit for bit
     assert not np.array_equal(a["u"][k0:], b["u"][k0:])
@@ -79,7 +86,10 @@ def test_a_live_change_takes_effect_at_its_sample_and_is_refused_when_invalid(tm
     # after: the new law (re-initialised at k0) on the loop's own state estimate
     law = build_controller(new)
     assert law.params.u_limit == 30.0
-    assert np.array_equal(_replay(law, b, range(k0, n), new.reference), b["u"][k0:])
+    assert np.array_equal(_replay(law, b, range(k0, k1), new.reference), b["u"][k0:k1])
+    law2 = type(law)(law.params.with_(lam=2 * lam), law.precision)  # re-initialised at k1
+    assert np.array_equal(_replay(law2, b, range(k1, n), new.reference), b["u"][k1:])
+    assert not np.array_equal(_replay(law, b, range(k1, n), new.reference), b["u"][k1:])
     assert np.abs(b["u"][k0:]).max() <= 30.0
     # and the old law replays the samples before it
     old = Experiment.load(EXP, BASE)

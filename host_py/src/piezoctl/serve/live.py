@@ -10,10 +10,11 @@ sample boundary, for that sample and all after it. The loop never waits on the s
 an empty slot costs it one truth test.
 
 What changes live: :data:`LIVE_KEYS`. The reference's amplitude, offset and frequency
-(the new reference is evaluated at the same ``t = k Ts``: the law keeps its memory), and
-``controller.u_limit`` (the law is built again with the new limit and re-initialised at
-the boundary: its memory, the integral and the hysteresis estimate, starts again, as
-``pz_<law>_init`` does). Everything else is taken between runs.
+(the new reference is evaluated at the same ``t = k Ts``: the law keeps its memory),
+``controller.u_limit`` and the gains ``gains.lambda``, ``gains.delta_d``
+(:data:`GAIN_FIELDS`): the law is built again with them and re-initialised at the
+boundary, so its memory (the integral, the hysteresis estimate) starts again, as
+``pz_<law>_init`` does. Everything else is taken between runs.
 """
 
 from __future__ import annotations
@@ -23,11 +24,14 @@ import threading
 import time
 from typing import Any, NamedTuple
 
-__all__ = ["LIVE_KEYS", "LiveChange", "LiveChanges"]
+__all__ = ["GAIN_FIELDS", "LIVE_KEYS", "LiveChange", "LiveChanges"]
 
-#: The ``--set`` keys a run takes while it runs.
+#: The law's gains taken live (the preset's ``[gains]`` name -> the parameter field), for
+#: a law that has them (ICSMC, CSMC); live only: between runs the preset file has them.
+GAIN_FIELDS = {"gains.lambda": "lam", "gains.delta_d": "delta_d"}
+#: The ``--set`` keys a run takes while it runs (and the gains).
 LIVE_KEYS = ("reference.amplitude", "reference.offset", "reference.frequency",
-             "controller.u_limit")
+             "controller.u_limit", *GAIN_FIELDS)
 
 
 class LiveChange(NamedTuple):
@@ -96,11 +100,15 @@ class LiveChanges:
         """The live parameters as the loop has them (its reference and law objects)."""
         ref, law = self.reference, self.law
         params = getattr(law, "params", None)
-        return {"reference.amplitude": getattr(ref, "amplitude", None),
-                "reference.offset": getattr(ref, "offset", None),
-                "reference.frequency": getattr(ref, "frequency", None),
-                "controller.u_limit": (float(params.u_limit) if params is not None
-                                       else None)}
+        out = {"reference.amplitude": getattr(ref, "amplitude", None),
+               "reference.offset": getattr(ref, "offset", None),
+               "reference.frequency": getattr(ref, "frequency", None),
+               "controller.u_limit": (float(params.u_limit) if params is not None
+                                      else None)}
+        for key, name in GAIN_FIELDS.items():
+            if hasattr(params, name):
+                out[key] = float(getattr(params, name))
+        return out
 
     def post(self, change: LiveChange, alive: Any, wait: float = 5.0) -> dict[str, Any] | None:
         """Hand ``change`` to the loop and wait (at most ``wait`` s) until it took it.

@@ -39,7 +39,7 @@ from typing import Any
 from piezoctl_core.config import ConfigError
 
 from piezoctl.errors import PiezoctlError
-from piezoctl.serve.live import LIVE_KEYS, LiveChange, LiveChanges
+from piezoctl.serve.live import GAIN_FIELDS, LIVE_KEYS, LiveChange, LiveChanges
 from piezoctl.serve.stop import StopTransport
 from piezoctl.serve.stream import ScopeFeed
 
@@ -210,26 +210,42 @@ class BenchSession:
                               f"{', '.join(LIVE_KEYS)}); stop the run, then set it")
         if live is None or not live.bound.wait(5.0):
             raise Busy("the run has not reached its first sample yet: set again")
-        merged = {**self.overrides, **changes}
+        # the gains are the preset's: not --set keys, checked here (as the file: positive)
+        merged = {**self.overrides, **{k: v for k, v in changes.items()
+                                       if k not in GAIN_FIELDS}}
         exp = self._validated(Experiment.load(self.name, merged))
         law = live.law
+        params = getattr(law, "params", None)
         ref_keys = any(k.startswith("reference.") for k in changes)
         if ref_keys and (getattr(law, "driven", False) or hasattr(law, "step_ff")):
             raise ConfigError("--set", next(iter(changes)), f"the law {exp.controller!r} "
                               "plays a table made from the reference before sample 0; "
                               "change the reference between runs")
-        new_law = None
+        fields: dict[str, float] = {}
+        for key, name in GAIN_FIELDS.items():
+            if key not in changes:
+                continue
+            v = changes[key]
+            if not hasattr(params, name):
+                raise ConfigError("--set", key, f"the law {exp.controller!r} has no "
+                                  f"[gains] {key.partition('.')[2]}")
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                    math.isfinite(v) and v > 0):
+                raise ConfigError("--set", key, f"must be a positive number, got {v!r}")
+            fields[name] = float(v)
         if "controller.u_limit" in changes:
             u = float(changes["controller.u_limit"])
             if u > self._run_u_limit:
                 raise ConfigError("--set", "controller.u_limit", f"{u:g} V is above the "
                                   f"run's start value {self._run_u_limit:g} V: during a run "
                                   "u_limit only goes down (or back up to it)")
-            with_ = getattr(getattr(law, "params", None), "with_", None)
-            if with_ is None or not hasattr(law, "set_u_filter"):
-                raise ConfigError("--set", "controller.u_limit", f"the law "
-                                  f"{exp.controller!r} does not take a live u_limit")
-            new_law = type(law)(with_(u_limit=u), law.precision)  # the C checks it
+            fields["u_limit"] = u
+        new_law = None
+        if fields:
+            if not hasattr(params, "with_") or not hasattr(law, "set_u_filter"):
+                raise ConfigError("--set", next(iter(changes)), f"the law "
+                                  f"{exp.controller!r} does not take live parameters")
+            new_law = type(law)(params.with_(**fields), law.precision)  # the C checks them
             new_law.set_u_filter(law.u_filter)
         change = LiveChange(dict(changes), exp.reference if ref_keys else None, new_law)
         got = live.post(change, self.running)
