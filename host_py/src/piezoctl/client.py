@@ -194,7 +194,11 @@ class BenchClient:
 
     def set_params(self, changes: dict[str, Any]) -> dict[str, Any]:
         """Set parameters (``--set`` keys), validated by the files' rules; returns
-        :meth:`params` as read back. Between runs only (a run keeps its own).
+        :meth:`params` as read back. During a run only the live keys
+        (:data:`piezoctl.serve.live.LIVE_KEYS`: the reference's amplitude, offset,
+        frequency, ``controller.u_limit`` down, ``gains.lambda``, ``gains.delta_d``): the
+        loop takes them at a sample boundary, and the answer's ``live`` says which
+        (``sample``) and what the loop has then (``read_back``).
 
         Parameters
         ----------
@@ -202,6 +206,16 @@ class BenchClient:
             e.g. ``{"reference.amplitude": 4e-6, "experiment.duration": 0.5}``.
         """
         return self._control("api/params", {"set": changes})
+
+    def learning(self, action: str) -> dict[str, Any]:
+        """Freeze, reset or restart the learning feedforward (``[learning]``). The served
+        loop does not run ``[learning]`` yet: refused with the reason (``invalid``).
+
+        Parameters
+        ----------
+        action : {"freeze", "reset", "restart"}
+        """
+        return self._control("api/learning", {"do": action})
 
     def start(self) -> int:
         """Start a run with the current parameters; returns its id."""

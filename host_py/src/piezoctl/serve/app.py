@@ -119,6 +119,7 @@ class Server(Guard):
         r.add_post("/api/start", self._start)
         r.add_post("/api/stop", self._stop)
         r.add_post("/api/params", self._set_params)
+        r.add_post("/api/learning", self._learning)
         return app
 
     async def start(self) -> None:
@@ -293,6 +294,20 @@ class Server(Guard):
                 None, self.session.set_params, changes)
         except Busy as exc:
             raise self._refuse(request, 409, str(exc), "running") from None
+        except (ConfigError, ValueError) as exc:
+            raise self._refuse(request, 400, " ".join(str(exc).splitlines()), "invalid"
+                               ) from None
+        return web.json_response(_json_safe(out))
+
+    async def _learning(self, request: web.Request) -> web.StreamResponse:
+        self._check_lease(request)
+        data = await self._body(request, ("do",))
+        action = data.get("do")
+        if action not in ("freeze", "reset", "restart"):
+            raise self._refuse(request, 400, "do: 'freeze', 'reset' or 'restart'",
+                               "malformed")
+        try:
+            out = self.session.learning(action)
         except (ConfigError, ValueError) as exc:
             raise self._refuse(request, 400, " ".join(str(exc).splitlines()), "invalid"
                                ) from None

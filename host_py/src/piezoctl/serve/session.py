@@ -257,6 +257,28 @@ class BenchSession:
                  json.dumps(changes, default=str))
         return {**self.params(), "live": got}
 
+    def learning(self, action: str) -> dict[str, Any]:
+        """Freeze, reset or restart the learning feedforward of the experiment's
+        ``[learning]``; refused with the reason: the served loop (``run``'s Python loop)
+        does not run ``[learning]`` (it runs in ``piezoctl learn`` and on the target).
+
+        Parameters
+        ----------
+        action : {"freeze", "reset", "restart"}
+
+        Raises
+        ------
+        ConfigError
+            Always, with the reason (no ``[learning]``, or the loop does not run it).
+        """
+        exp = self.exp
+        if getattr(exp, "learning", None) is None:
+            raise ConfigError(exp.source, "learning", f"{action}: {exp.name} has no "
+                              "[learning] table: nothing to freeze or reset")
+        raise ConfigError(exp.source, "learning", f"{action}: the served loop (run's Python "
+                          "loop) does not run [learning] (piezoctl learn and the target do); "
+                          "this server runs the feedback law without it")
+
     # --- runs ---------------------------------------------------------------------
 
     def running(self) -> bool:
