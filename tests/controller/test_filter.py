@@ -98,7 +98,8 @@ def test_chain_guards():
 
 
 def test_notches_from_a_measured_frf(tmp_path):
-    from piezoctl.analysis.frf import FrfResult, model_response, write_frf_csv
+    from piezoctl.analysis.frf import FrfResult, model_response
+    from piezoctl.logs.frf_csv import write_frf_csv
     from piezoctl_emulator.presets import load_plant
 
     params, hyst = load_plant("euler_bernoulli_3modes")

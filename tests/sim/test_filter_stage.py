@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.analysis.frf import FrfResult, model_response, write_frf_csv
+from piezoctl.analysis.frf import FrfResult, model_response
 from piezoctl.laws.controller import load_controller
 from piezoctl.laws.filters import chain_response
+from piezoctl.logs.frf_csv import write_frf_csv
 from piezoctl.logs.recorder import read_log
 from piezoctl_core.config import ConfigError, config_dir
 from piezoctl_emulator.presets import load_plant

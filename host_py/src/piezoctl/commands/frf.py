@@ -77,6 +77,7 @@ def cmd_frf(args: argparse.Namespace) -> int:
     from piezoctl.cli import build_parser
     from piezoctl.engines.sim import build_controller
     from piezoctl.exitcodes import EXIT_CONFIG
+    from piezoctl.logs.frf_csv import write_frf_csv
     from piezoctl.logs.recorder import read_log
 
     exp, _ = cli_lab.load_experiment(args.experiment, args)
@@ -133,7 +134,7 @@ def cmd_frf(args: argparse.Namespace) -> int:
         return frf.model_response(params, hyst, f, exp.Ts, delay=delay, **amp)
 
     m_tip, m_q = model(res.f_hz)
-    frf.write_frf_csv(out / "frf.csv", res)
+    write_frf_csv(out / "frf.csv", res)
     modes = frf.locate_modes(res, lambda f: model(f)[0])
     cmp = frf.compare(res, m_tip, m_q, args.min_coherence)
     summary = {

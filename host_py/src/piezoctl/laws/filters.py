@@ -174,7 +174,7 @@ def notches_from_frf(path: str | Path, fs: float, above_hz: float, *, depth_db: 
     """
     from scipy.signal import find_peaks
 
-    from piezoctl.analysis.frf import read_frf_csv
+    from piezoctl.logs.frf_csv import read_frf_csv
 
     d = read_frf_csv(path)
     ok = d["coherence"] >= min_coherence
