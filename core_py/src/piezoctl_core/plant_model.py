@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["linear_model", "modal_linear_model"]
+__all__ = ["linear_model", "modal_linear_model", "residual_design_params"]
 
 
 def linear_model(p: Any, k2_extra: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -100,3 +100,41 @@ def modal_linear_model(p: Any, k2_extra: float = 0.0
     B[ii, 0] = 1.0 / p.L
     C[1, iq] = 1.0
     return A, B, D, C
+
+
+def residual_design_params(p: Any) -> Any:
+    """Mode 1 with the higher modes' quasi-static (residual) compliance folded in.
+
+    The design model of a multi-mode beam: one mode (the structure every law and observer
+    is built on), its frequency ``sqrt(k/m)`` and damping unchanged, its couplings ``k1``
+    and ``k3`` rescaled so that the static tip per charge and the static back-coupling
+    voltage per charge are the whole beam's::
+
+        phi_l k1' / k = sum_i phi_l_i k1_i / k_i      (static tip per charge, sign -)
+        k3' k1' / k   = sum_i k3_i k1_i / k_i          (static back-coupling V per C)
+
+    Below mode 2 the higher modes respond quasi-statically (their static deflection is
+    what a one-mode inverse misses), so the rescaled mode is the beam's response up to
+    mode 1 with the residual modes' DC share; above mode 2 it is not the beam.
+
+    Parameters
+    ----------
+    p : PlantParams
+        The plant. Without higher modes it is returned unchanged (the same object).
+
+    Returns
+    -------
+    PlantParams
+        A single-mode plant (``modes = ()``) with the corrected ``k1``, ``k3``; every other
+        field (name, source, hysteresis) as ``p``'s.
+    """
+    import dataclasses
+
+    modes = tuple(getattr(p, "modes", ()))
+    if not modes:
+        return p
+    s_tip = p.phi_l * p.k1 / p.k + sum(md.phi_l * md.k1 / md.k for md in modes)
+    s_back = p.k3 * p.k1 / p.k + sum(md.k3 * md.k1 / md.k for md in modes)
+    k1 = s_tip * p.k / p.phi_l
+    k3 = s_back * p.k / k1
+    return dataclasses.replace(p, k1=k1, k3=k3, modes=())
