@@ -111,3 +111,17 @@ def test_learning_freeze_and_reset_are_refused_with_the_reason(tmp_path):
             with pytest.raises(ServerRefused) as e:
                 c.learning("forget")
             assert e.value.code == "malformed"
+
+
+def test_a_change_the_loop_did_not_take_is_withdrawn():
+    from piezoctl.serve.live import LiveChange, LiveChanges
+
+    live = LiveChanges(1e-4)
+    live.bind("ref", "law")
+    live.closed = True  # the loop is past its last sample
+    assert live.post(LiveChange({"reference.offset": 1e-6}, "new", None), lambda: True) is None
+    assert not live.slot and live.applied == [] and live.reference == "ref"
+    live.closed = False
+    live.slot.append(LiveChange({"reference.offset": 1e-6}, "new", None))
+    assert live.take(7) == ("new", "law")
+    assert live.applied[0]["sample"] == 7 and live.applied[0]["t"] == 7e-4

@@ -215,6 +215,8 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the code says which
         code, reason = signals.exit_code(exc), signals.reason(exc)
     cpu = time.thread_time() - cpu0
+    if live is not None:
+        live.closed = True  # no sample takes a change after this one
     ramp_error = ""
     if code != EXIT_OK:
         ramp_error = _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)

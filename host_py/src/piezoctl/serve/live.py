@@ -20,11 +20,22 @@ boundary, so its memory (the integral, the hysteresis estimate) starts again, as
 from __future__ import annotations
 
 import collections
+import json
+import logging
+import math
 import threading
 import time
+from pathlib import Path
 from typing import Any, NamedTuple
 
-__all__ = ["GAIN_FIELDS", "LIVE_KEYS", "LiveChange", "LiveChanges"]
+from piezoctl_core.config import ConfigError
+
+from piezoctl.errors import PiezoctlError
+
+log = logging.getLogger("piezoctl.serve")
+
+__all__ = ["GAIN_FIELDS", "LIVE_KEYS", "Busy", "LiveChange", "LiveChanges", "learning", "record_live",
+           "set_live"]
 
 #: The law's gains taken live (the preset's ``[gains]`` name -> the parameter field), for
 #: a law that has them (ICSMC, CSMC); live only: between runs the preset file has them.
@@ -32,6 +43,10 @@ GAIN_FIELDS = {"gains.lambda": "lam", "gains.delta_d": "delta_d"}
 #: The ``--set`` keys a run takes while it runs (and the gains).
 LIVE_KEYS = ("reference.amplitude", "reference.offset", "reference.frequency",
              "controller.u_limit", *GAIN_FIELDS)
+
+
+class Busy(PiezoctlError, RuntimeError):
+    """The bench cannot do that now (a run is under way, or none is); the message says why."""
 
 
 class LiveChange(NamedTuple):
@@ -73,12 +88,21 @@ class LiveChanges:
         self.reference: Any = None
         self.law: Any = None
         self.bound = threading.Event()
+        self.closed = False  # set by the loop after its last sample
         self._post = threading.Lock()  # server side only: one poster at a time
 
     # --- the loop's side (no lock, no wait) -----------------------------------------
 
     def bind(self, reference: Any, law: Any) -> None:
-        """The loop's reference and law at its start (called by the loop)."""
+        """The loop's reference and law at its start (called by the loop).
+
+        Parameters
+        ----------
+        reference : callable
+            The reference r(t) the loop evaluates.
+        law : object
+            The law it steps.
+        """
         self.reference, self.law = reference, law
         self.bound.set()
 
@@ -118,7 +142,8 @@ class LiveChanges:
         change : LiveChange
             Validated.
         alive : callable
-            Whether the loop still runs.
+            Whether the loop's thread still runs (and :attr:`closed`: the loop is past its
+            last sample).
         wait : float, optional
             Seconds to wait for the loop to take it.
 
@@ -132,7 +157,8 @@ class LiveChanges:
             n = len(self.applied)
             self.slot.append(change)
             end = time.monotonic() + wait
-            while len(self.applied) == n and alive() and time.monotonic() < end:
+            while len(self.applied) == n and alive() and not self.closed and \
+                    time.monotonic() < end:
                 time.sleep(0.0005)
             if len(self.applied) > n:
                 return self.applied[n]
@@ -143,3 +169,144 @@ class LiveChanges:
                 while len(self.applied) == n and time.monotonic() < end:
                     time.sleep(0.0005)
             return self.applied[n] if len(self.applied) > n else None
+
+
+def set_live(session: Any, changes: dict[str, Any]) -> dict[str, Any]:
+    """A change during a run: validated here (module docstring), taken by the loop at a
+    sample boundary; the read-back is the loop's own.
+
+    Parameters
+    ----------
+    session : BenchSession
+        The session whose run takes it.
+    changes : dict
+        :data:`LIVE_KEYS` and their values.
+
+    Returns
+    -------
+    dict
+        The session's parameters and ``live``: the entry of :attr:`LiveChanges.applied`.
+
+    Raises
+    ------
+    ConfigError
+        A key that is not live, or a value the files, the front end or the C refuse.
+    Busy
+        The run had not reached sample 0, or ended before taking a gain change.
+    """
+    from piezoctl_core.experiment import Experiment
+
+
+    not_live = [k for k in changes if k not in LIVE_KEYS]
+    if not_live:
+        raise ConfigError("--set", not_live[0], "is not taken during a run (live: "
+                          f"{', '.join(LIVE_KEYS)}); stop the run, then set it")
+    end = time.monotonic() + 5.0  # a run just started: its loop binds before sample 0
+    while (session._live is None or not session._live.bound.is_set()) and session.running() \
+            and time.monotonic() < end:
+        time.sleep(0.001)
+    live = session._live
+    if not session.running() or (live is not None and live.closed):
+        return _ended_meanwhile(session, changes)
+    if live is None or not live.bound.is_set():
+        raise Busy("the run has not reached its first sample yet: set again")
+    # the gains are the preset's: not --set keys, checked here (as the file: positive)
+    merged = {**session.overrides, **{k: v for k, v in changes.items()
+                                   if k not in GAIN_FIELDS}}
+    exp = session._validated(Experiment.load(session.name, merged))
+    law = live.law
+    params = getattr(law, "params", None)
+    ref_keys = any(k.startswith("reference.") for k in changes)
+    if ref_keys and (getattr(law, "driven", False) or hasattr(law, "step_ff")):
+        raise ConfigError("--set", next(iter(changes)), f"the law {exp.controller!r} "
+                          "plays a table made from the reference before sample 0; "
+                          "change the reference between runs")
+    fields: dict[str, float] = {}
+    for key, name in GAIN_FIELDS.items():
+        if key not in changes:
+            continue
+        v = changes[key]
+        if not hasattr(params, name):
+            raise ConfigError("--set", key, f"the law {exp.controller!r} has no "
+                              f"[gains] {key.partition('.')[2]}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                math.isfinite(v) and v > 0):
+            raise ConfigError("--set", key, f"must be a positive number, got {v!r}")
+        fields[name] = float(v)
+    if "controller.u_limit" in changes:
+        u = float(changes["controller.u_limit"])
+        if u > session._run_u_limit:
+            raise ConfigError("--set", "controller.u_limit", f"{u:g} V is above the "
+                              f"run's start value {session._run_u_limit:g} V: during a run "
+                              "u_limit only goes down (or back up to it)")
+        fields["u_limit"] = u
+    new_law = None
+    if fields:
+        if not hasattr(params, "with_") or not hasattr(law, "set_u_filter"):
+            raise ConfigError("--set", next(iter(changes)), f"the law "
+                              f"{exp.controller!r} does not take live parameters")
+        new_law = type(law)(params.with_(**fields), law.precision)  # the C checks them
+        new_law.set_u_filter(law.u_filter)
+    change = LiveChange(dict(changes), exp.reference if ref_keys else None, new_law)
+    got = live.post(change, session.running)
+    if got is None:
+        return _ended_meanwhile(session, changes)
+    with session._lock:  # the next run starts with them too
+        session.overrides, session.exp = merged, exp
+    log.info("live change at sample %d: %s", got["sample"],
+             json.dumps(changes, default=str))
+    return {**session.params(), "live": got}
+
+def _ended_meanwhile(session: Any, changes: dict[str, Any]) -> dict[str, Any]:
+    """The run ended before its loop took ``changes``: they are for the next run (the
+    gains, live only, are refused)."""
+
+    if any(k in GAIN_FIELDS for k in changes):
+        raise Busy("the run ended before the loop took the change: nothing changed")
+    return session._set_next(changes)
+
+
+def learning(exp: Any, action: str) -> dict[str, Any]:
+    """Freeze, reset or restart the learning feedforward of the experiment's
+    ``[learning]``; refused with the reason: the served loop (``run``'s Python loop)
+    does not run ``[learning]`` (it runs in ``piezoctl learn`` and on the target).
+
+    Parameters
+    ----------
+    exp : Experiment
+        The served experiment.
+    action : {"freeze", "reset", "restart"}
+
+    Raises
+    ------
+    ConfigError
+        Always, with the reason (no ``[learning]``, or the loop does not run it).
+    """
+    if getattr(exp, "learning", None) is None:
+        raise ConfigError(exp.source, "learning", f"{action}: {exp.name} has no "
+                          "[learning] table: nothing to freeze or reset")
+    raise ConfigError(exp.source, "learning", f"{action}: the served loop (run's Python "
+                      "loop) does not run [learning] (piezoctl learn and the target do); "
+                      "this server runs the feedback law without it")
+
+
+def record_live(out: Path, applied: list[dict[str, Any]]) -> None:
+    """The run's live changes into its ``log.meta.json`` (``live_changes``: each with the
+    first sample it acted on).
+
+    Parameters
+    ----------
+    out : Path
+        The run's folder.
+    applied : list of dict
+        :attr:`LiveChanges.applied`.
+    """
+    from piezoctl.logs.logfiles import META_NAME
+
+    path = out / META_NAME
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    meta["live_changes"] = list(applied)
+    path.write_text(json.dumps(meta, indent=2, default=str) + "\n")

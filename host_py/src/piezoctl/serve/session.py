@@ -38,8 +38,7 @@ from typing import Any
 
 from piezoctl_core.config import ConfigError
 
-from piezoctl.errors import PiezoctlError
-from piezoctl.serve.live import GAIN_FIELDS, LIVE_KEYS, LiveChange, LiveChanges
+from piezoctl.serve.live import Busy, LiveChanges, record_live
 from piezoctl.serve.stop import StopTransport
 from piezoctl.serve.stream import ScopeFeed
 
@@ -53,10 +52,6 @@ PARAM_KEYS = ("experiment.duration", "experiment.rate_hz", "reference.kind",
               "controller.u_limit")
 #: Exit codes of a fault (link, sensor, device).
 FAULT_CODES = (3, 4, 5)
-
-
-class Busy(PiezoctlError, RuntimeError):
-    """The bench cannot do that now (a run is under way, or none is); the message says why."""
 
 
 def _get(exp: Any, key: str) -> Any:
@@ -187,10 +182,14 @@ class BenchSession:
         Busy
             The run ended before the loop took a live change.
         """
+        if self.running() and not (self._live is not None and self._live.closed):
+            return self._set_live(changes)
+        return self._set_next(changes)
+
+    def _set_next(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """``changes`` for the next run (no loop runs, or it is past its last sample)."""
         from piezoctl_core.experiment import Experiment
 
-        if self.running():
-            return self._set_live(changes)
         merged = {**self.overrides, **changes}
         exp = self._validated(Experiment.load(self.name, merged))
         with self._lock:
@@ -199,85 +198,16 @@ class BenchSession:
         return self.params()
 
     def _set_live(self, changes: dict[str, Any]) -> dict[str, Any]:
-        """A change during a run: validated here, taken by the loop at a sample boundary
-        (:mod:`piezoctl.serve.live`); the read-back is the loop's own."""
-        from piezoctl_core.experiment import Experiment
+        from piezoctl.serve.live import set_live
 
-        live = self._live
-        not_live = [k for k in changes if k not in LIVE_KEYS]
-        if not_live:
-            raise ConfigError("--set", not_live[0], "is not taken during a run (live: "
-                              f"{', '.join(LIVE_KEYS)}); stop the run, then set it")
-        if live is None or not live.bound.wait(5.0):
-            raise Busy("the run has not reached its first sample yet: set again")
-        # the gains are the preset's: not --set keys, checked here (as the file: positive)
-        merged = {**self.overrides, **{k: v for k, v in changes.items()
-                                       if k not in GAIN_FIELDS}}
-        exp = self._validated(Experiment.load(self.name, merged))
-        law = live.law
-        params = getattr(law, "params", None)
-        ref_keys = any(k.startswith("reference.") for k in changes)
-        if ref_keys and (getattr(law, "driven", False) or hasattr(law, "step_ff")):
-            raise ConfigError("--set", next(iter(changes)), f"the law {exp.controller!r} "
-                              "plays a table made from the reference before sample 0; "
-                              "change the reference between runs")
-        fields: dict[str, float] = {}
-        for key, name in GAIN_FIELDS.items():
-            if key not in changes:
-                continue
-            v = changes[key]
-            if not hasattr(params, name):
-                raise ConfigError("--set", key, f"the law {exp.controller!r} has no "
-                                  f"[gains] {key.partition('.')[2]}")
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (
-                    math.isfinite(v) and v > 0):
-                raise ConfigError("--set", key, f"must be a positive number, got {v!r}")
-            fields[name] = float(v)
-        if "controller.u_limit" in changes:
-            u = float(changes["controller.u_limit"])
-            if u > self._run_u_limit:
-                raise ConfigError("--set", "controller.u_limit", f"{u:g} V is above the "
-                                  f"run's start value {self._run_u_limit:g} V: during a run "
-                                  "u_limit only goes down (or back up to it)")
-            fields["u_limit"] = u
-        new_law = None
-        if fields:
-            if not hasattr(params, "with_") or not hasattr(law, "set_u_filter"):
-                raise ConfigError("--set", next(iter(changes)), f"the law "
-                                  f"{exp.controller!r} does not take live parameters")
-            new_law = type(law)(params.with_(**fields), law.precision)  # the C checks them
-            new_law.set_u_filter(law.u_filter)
-        change = LiveChange(dict(changes), exp.reference if ref_keys else None, new_law)
-        got = live.post(change, self.running)
-        if got is None:
-            raise Busy("the run ended before the loop took the change: nothing changed")
-        with self._lock:  # the next run starts with them too
-            self.overrides, self.exp = merged, exp
-        log.info("live change at sample %d: %s", got["sample"],
-                 json.dumps(changes, default=str))
-        return {**self.params(), "live": got}
+        return set_live(self, changes)
 
     def learning(self, action: str) -> dict[str, Any]:
-        """Freeze, reset or restart the learning feedforward of the experiment's
-        ``[learning]``; refused with the reason: the served loop (``run``'s Python loop)
-        does not run ``[learning]`` (it runs in ``piezoctl learn`` and on the target).
+        """Freeze, reset or restart the learning of ``[learning]``: refused with the reason
+        (:func:`piezoctl.serve.live.learning`)."""
+        from piezoctl.serve.live import learning
 
-        Parameters
-        ----------
-        action : {"freeze", "reset", "restart"}
-
-        Raises
-        ------
-        ConfigError
-            Always, with the reason (no ``[learning]``, or the loop does not run it).
-        """
-        exp = self.exp
-        if getattr(exp, "learning", None) is None:
-            raise ConfigError(exp.source, "learning", f"{action}: {exp.name} has no "
-                              "[learning] table: nothing to freeze or reset")
-        raise ConfigError(exp.source, "learning", f"{action}: the served loop (run's Python "
-                          "loop) does not run [learning] (piezoctl learn and the target do); "
-                          "this server runs the feedback law without it")
+        return learning(self.exp, action)
 
     # --- runs ---------------------------------------------------------------------
 
@@ -409,7 +339,7 @@ class BenchSession:
                                      read_timeout=args.link_timeout, bench_info=info,
                                      live=live)
             finally:
-                _record_live(out, live.applied)
+                record_live(out, live.applied)
             result = {"code": res.exit_code, "reason": res.reason, "samples": res.steps,
                       "metrics": _metrics_summary(res.metrics)}
             if res.exit_code == 0 and res.log is not None:
@@ -505,20 +435,6 @@ class BenchSession:
         """Every run of this server: id, done, exit code."""
         return [{"id": r["id"], "done": r["done"], "code": r.get("code")}
                 for r in self.runs.values()]
-
-
-def _record_live(out: Path, applied: list[dict[str, Any]]) -> None:
-    """The run's live changes into its ``log.meta.json`` (``live_changes``: each with the
-    first sample it acted on)."""
-    from piezoctl.logs.logfiles import META_NAME
-
-    path = out / META_NAME
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return
-    meta["live_changes"] = list(applied)
-    path.write_text(json.dumps(meta, indent=2, default=str) + "\n")
 
 
 def _metrics_summary(m: dict[str, Any]) -> dict[str, Any]:
