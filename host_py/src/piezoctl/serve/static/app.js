@@ -323,7 +323,9 @@
     try {
       const p = await api("POST", "/api/params", {set});
       showParams(p);
-      say("set and read back: " + Object.keys(set).map((k) => k + " = " + p.values[k]).join(", "), true);
+      const lv = p.live;  // during a run: the sample the loop took it at, its own read-back
+      say((lv ? "taken by the loop at sample " + lv.sample + ", read back: " : "set and read back: ") +
+          Object.keys(set).map((k) => k + " = " + (lv ? lv.read_back[k] : p.values[k])).join(", "), true);
     } catch (e) { say(e.message, false); }
   };
 
