@@ -23,7 +23,11 @@ DESCRIPTION = (
     "start and stop; metrics; record download) and a JSON/WebSocket API (piezoctl.client). "
     "Listens on 127.0.0.1 unless --host ADDR --allow-remote --token-file FILE. Changing "
     "anything needs the token (in --token-file, default OUT/serve.token) and the control "
-    "lease, held by one client at a time. Each run writes OUT/runNNN (log.parquet, "
+    "lease, held by one client at a time. During a run the controlling client changes the "
+    "reference's amplitude, offset and frequency, controller.u_limit (down) and the law's "
+    "gains.lambda / gains.delta_d live: the loop takes each at a sample boundary, reads it "
+    "back and records it in log.meta.json (live_changes); other parameters are taken "
+    "between runs. Each run writes OUT/runNNN (log.parquet, "
     "log.meta.json, metrics.json, plot.png, as run). SIGINT, SIGTERM or SIGHUP stop the "
     "server: a run under way is ramped to 0 V and its files written (exit 130, 143, 129)."
 )

@@ -9,8 +9,9 @@ the runs and their records (``GET /api/runs``, ``/api/runs/N/log.parquet``,
 Changing needs the token (``Authorization: Bearer TOKEN``) and the control lease: one
 client at a time holds it (``POST /api/control/claim``; a second claim is refused with who
 holds it since when; the lease ends on ``/api/control/release`` or after
-:data:`LEASE_S` seconds without a request). ``POST /api/start``, ``/api/params`` need the
-lease; ``POST /api/stop`` the token only (stopping is always allowed to who may control).
+:data:`LEASE_S` seconds without a request). ``POST /api/start``, ``/api/params`` (during a run: the live
+changes of :mod:`piezoctl.serve.live`), ``/api/learning`` need the lease;
+``POST /api/stop`` the token only (stopping is always allowed to who may control).
 
 Every request body is a small JSON object with known keys (at most
 :data:`MAX_BODY` bytes); every viewer message a small JSON object (``{"type": "ping"}``, at
