@@ -30,7 +30,11 @@ DESCRIPTION = (
     "Prints the validation fit (the identified plant simulated on a run's recorded u). "
     "The plant, its hysteresis and the report are put in place only when complete: "
     "stopped by Ctrl-C, SIGTERM or SIGHUP (exit 130, 143, 129), identify leaves none of "
-    "them (nor a partial file)."
+    "them (nor a partial file). With --frf DIR/frf.csv (a piezoctl frf measurement) "
+    "instead of runs: the linear model of --geometry (every mode of its [modes]) fitted "
+    "in the frequency domain (scipy least_squares on log(H_model/H_measured) of tip and "
+    "charge, lines with coherence >= 0.99): each mode's frequency, damping and coupling, "
+    "and k2, L, R; the path's command delay and bench from DIR/frf.json; docs/frf.md."
 )
 
 #: Plant values fitted, in the order of the written file.
@@ -53,6 +57,12 @@ def cmd_identify(args: argparse.Namespace) -> int:
         geom = load_plant_params(args.geometry)
     except FileNotFoundError as exc:
         return _fail(f"--geometry: {exc}")
+    if args.frf is not None:
+        if args.runs:
+            return _fail(f"--frf: takes no RUN_DIR, got {' '.join(args.runs)}")
+        return _identify_frf(args, geom)
+    if not args.runs:
+        return _fail("RUN_DIR: at least one run folder (or --frf DIR/frf.csv)")
     m = args.mass if args.mass is not None else geom.m
     phi = args.phi_l if args.phi_l is not None else geom.phi_l
     for name, v in (("--mass", m), ("--phi-l", phi)):
@@ -218,10 +228,86 @@ def _validate_and_write(args, partial: _Partial, plant_doc: dict, hyst_path, res
     return 0
 
 
+def _identify_frf(args: argparse.Namespace, geom) -> int:
+    """``identify --frf``: the frequency-domain fit, the plant written with its modes."""
+    import tomli_w
+    from piezoctl_emulator.presets import load_plant
+
+    from piezoctl.analysis.frf_fit import fit_frf, read_frf_csv
+
+    if not (100.0 <= args.rate <= 100000.0):
+        return _fail(f"--rate: must be in 100..100000 Hz, got {args.rate!r}")
+    src = Path(args.frf)
+    try:
+        data = read_frf_csv(src)
+    except ValueError as exc:
+        return _fail(f"--frf: {exc}")
+    meta_path = src.with_name("frf.json")
+    delay, amp = 0, {}
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text())
+        delay = int(meta.get("command_delay", 0) or 0)
+        bench = meta.get("bench")
+        if bench not in (None, "ideal"):
+            from piezoctl_emulator.options import device_config
+
+            dev = device_config(str(bench), None)
+            amp = {"amp_gain": dev.amp_gain, "amp_bandwidth_hz": dev.amp_bandwidth_hz}
+    _, hyst = load_plant(args.geometry)
+    start = geom
+    if args.mass is not None or args.phi_l is not None:
+        from dataclasses import replace
+
+        start = replace(geom, m=args.mass or geom.m, phi_l=args.phi_l or geom.phi_l)
+    try:
+        fit = fit_frf(data, start, hyst, 1.0 / args.rate, delay=delay, **amp)
+    except ValueError as exc:
+        return _fail(f"--frf {src}: {exc}")
+    p = fit.params
+    out = Path(args.out)
+    doc: dict = {
+        "plant": {"name": out.stem, "description": f"identified by piezoctl identify --frf "
+                  f"{src} (geometry {args.geometry})",
+                  **{k: float(getattr(p, k)) for k in _ORDER}, "phi_l": float(p.phi_l)},
+        "patch": {"h_p": p.h_p, "w_p": p.w_p, "l_p": p.l_p},
+        "hysteresis": {"preset": geom.hysteresis_preset or "none"},
+    }
+    if p.modes:
+        doc["modes"] = {f: [float(getattr(md, f)) for md in p.modes]
+                        for f in ("m", "g", "k", "k1", "k3", "phi_l")}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.partial.toml")
+    with open(tmp, "wb") as fh:
+        tomli_w.dump(doc, fh)
+    import os
+
+    os.replace(tmp, out)
+    for i, md in enumerate(fit.modes, 1):
+        print(f"mode {i}: {md['f_hz']:.4f} Hz  zeta {md['zeta']:.5g}  "
+              f"static tip per charge {md['tip_per_charge_m_per_c']:.6g} m/C")
+    print(f"k2 {p.k2:.6g} V/C  L {p.L:.6g} H  R {p.R:.6g} ohm")
+    print(f"fit: {fit.lines[0]} tip + {fit.lines[1]} charge lines, rms {fit.rms_db:.3g} dB, "
+          f"{fit.rms_deg:.3g} deg ({fit.nfev} evaluations)")
+    if args.report:
+        rep = Path(args.report)
+        rep.mkdir(parents=True, exist_ok=True)
+        (rep / "identify.json").write_text(json.dumps(
+            {"frf": str(src), "geometry": args.geometry, "command_delay": delay, **amp,
+             "modes": fit.modes, "lines": fit.lines, "rms_db": fit.rms_db,
+             "rms_deg": fit.rms_deg, "plant": doc["plant"]}, indent=2))
+    print(f"identify: {out}")
+    return 0
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register the ``identify`` subcommand."""
     p = add_command(subparsers, "identify", cmd_identify, help=HELP, description=DESCRIPTION)
-    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders with log.csv")
+    p.add_argument("runs", nargs="*", metavar="RUN_DIR", help="run folders with log.csv")
+    p.add_argument("--frf", metavar="DIR/frf.csv",
+                   help="fit the linear model in the frequency domain to a piezoctl frf "
+                   "measurement instead of runs (start and geometry: --geometry)")
+    p.add_argument("--rate", type=float, default=10000.0, metavar="HZ",
+                   help="--frf: the sample rate the frf was measured at (default 10000)")
     p.add_argument("--out", required=True, metavar="PLANT.toml", help="plant file written")
     p.add_argument("--report", metavar="DIR", help="write plots and identify.json here")
     p.add_argument("--validate", metavar="RUN_DIR",
