@@ -215,7 +215,7 @@ def cmd_design(args: argparse.Namespace) -> int:
         if args.out and Path(args.out).exists() and not args.force:
             raise FileExistsError(f"{args.out} exists (pass --force to replace it)")
         print_icsmc(plant, poles, c, b, out)
-        check = run_check(design, args, rate_hz, box, out)
+        check = run_check(design, args, rate_hz, box, out, notches=notches)
         noise_refused: list[str] = []
         if chain is not None:
             noise_refused = run_noise(design, args, rate_hz, chain, out)
@@ -297,8 +297,11 @@ def _write_notches(path: Path, notches: Any, args: argparse.Namespace) -> None:
     from piezoctl.laws.filters import render_filter_table
 
     text = path.read_text()
+    ran = ("the checks above ran with it, on every mode of the plant"
+           if PlantParams.from_preset(args.plant).modes
+           else "the checks above ran without it")
     path.write_text(text.rstrip("\n") + "\n\n# The filter stage on the command, placed by "
-                    "--notch-from on the measured resonances (the checks above ran without it)\n"
+                    f"--notch-from on the measured resonances ({ran})\n"
                     + render_filter_table([(f, 0.2 * f) for f, _ in notches], args.notch_depth,
                                           str(args.notch_from)))
 
@@ -365,7 +368,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--notch-from", metavar="FRF.csv", help="place a notch on each resonance "
                    "of a measured frequency response (piezoctl frf's frf.csv) above "
                    "--notch-above and write them as the preset's [filter] stage on the command "
-                   "(0.2 f wide, --notch-depth deep); the checks run on the law without it")
+                   "(0.2 f wide, --notch-depth deep); the checks run on the law without it, "
+                   "or with it on a plant with [modes] (the loop with every mode)")
     p.add_argument("--notch-above", type=float, default=None, metavar="HZ",
                    help="--notch-from: only resonances above HZ (default twice the nominal "
                    "plant's mode)")

@@ -263,10 +263,12 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
 
 
 def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
-              box: float | dict[str, float], out: TextIO):
+              box: float | dict[str, float], out: TextIO, notches=None):
     """Write ``design`` to a temporary file, check it (:mod:`piezoctl.analysis.design.check`), print
     the verdict, the failing corners and what to change; returns the
-    :class:`~piezoctl.analysis.design.check.DesignCheck`.
+    :class:`~piezoctl.analysis.design.check.DesignCheck`. On a plant with higher modes the
+    check's loop has every mode and, with ``notches`` (``--notch-from``), the filter stage
+    the file will have; on a single-mode plant the law is checked without it, as before.
 
     Parameters
     ----------
@@ -280,22 +282,36 @@ def run_check(design: dict, args: argparse.Namespace, rate_hz: float,
         The uncertainty box.
     out : TextIO
         Where to print.
+    notches : list of (float, float), optional
+        The notches of ``--notch-from`` (frequency [Hz], depth), written as the [filter].
     """
     import tempfile
 
+    from piezoctl_core.plant import PlantParams
+
     from piezoctl.analysis.design.check import check_controller_design
+    from piezoctl.laws.filters import render_filter_table
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp_design = {k: dict(v) for k, v in design.items()}
         _file_refs(tmp_design, args.plant, None)
         path = _d.write_controller_toml(Path(tmp) / "candidate.toml", tmp_design)
+        if notches and PlantParams.from_preset(_plant_ref(args.plant, absolute=True)).modes:
+            path = Path(path)
+            path.write_text(path.read_text(encoding="utf-8").rstrip("\n") + "\n\n"
+                            + render_filter_table([(f, 0.2 * f) for f, _ in notches],
+                                                  args.notch_depth, str(args.notch_from)),
+                            encoding="utf-8")
         check = check_controller_design(path, _plant_ref(args.plant, absolute=True), rate_hz,
                                         box, eps=args.margin, delay=args.delay)
     print(check.verdict_line(), file=out)
     bad = check.failing()
     for corner in bad[:10]:
+        modal = ("" if not math.isfinite(corner.modal_spectral_radius) else
+                 f", with every mode {corner.modal_spectral_radius:.6f} (pole at "
+                 f"{corner.worst_pole_hz:.4g} Hz)")
         print(f"  failing corner #{corner.index} {corner.label()}: spectral radius "
-              f"{corner.spectral_radius:.6f}", file=out)
+              f"{corner.spectral_radius:.6f}{modal}", file=out)
     if len(bad) > 10:
         print(f"  ... and {len(bad) - 10} more failing corners", file=out)
     for tip in check.advice():

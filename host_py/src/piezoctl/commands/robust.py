@@ -96,10 +96,18 @@ def cmd_robust(args: argparse.Namespace) -> int:
     table = res.table()
     (out / "corners.txt").write_text(table + "\n")
     plot_robust(res, out / "robust.png")
-    (out / "robust.json").write_text(json.dumps({
+    record = {
         "controller": str(args.controller), "plant": args.plant, "rel": args.rel,
         "rate_hz": rate_hz, "command_delay": res.delay, "summary": res.summary(),
-        "overrides": overrides}, indent=2, default=str) + "\n")
+        "overrides": overrides}
+    wm = res.worst_modal()
+    if wm is not None:  # a beam with higher modes: the loop with every mode (spillover)
+        record["modes"] = {"n_modes": res.n_modes, "filter_sections": res.filter_sections,
+                           "unstable_corners": sum(c.modal_spectral_radius >= 1.0
+                                                   for c in res.corners),
+                           "worst_spectral_radius": wm.modal_spectral_radius,
+                           "worst_pole_hz": wm.worst_pole_hz, "worst_corner": wm.label()}
+    (out / "robust.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     print("\n".join(table.splitlines()[:2]))
     verdicts = [res.verdict(c) for c in res.corners]
     for c, v in zip(res.corners, verdicts, strict=True):

@@ -78,15 +78,37 @@ class DesignCheck:
         dly = f", {self.delay}-period command delay" if self.delay else ""
         at_r = f" (at r = {w.worst_level_m * 1e6:+g} um)" if w.worst_level_m else ""
         return (f"check at {self.rate_hz:g} Hz{dly}, {box_text(self.box)} box: {state} "
-                f"({n - bad}/{n} corners with spectral radius <= {1 - self.eps:.6g}; worst "
+                f"({n - bad}/{n} corners with spectral radius <= {1 - self.eps:.6g}"
+                f"{' and every mode stable' if self.corners.n_modes > 1 else ''}; worst "
                 f"{w.spectral_radius:.6f} = slowest pole {w.slowest_pole_rad_s:.3g} rad/s at "
-                f"{w.label()}{at_r}; nominal 10 um step: {self.nominal_verdict})")
+                f"{w.label()}{at_r}{self.modal_text()}; nominal 10 um step: "
+                f"{self.nominal_verdict})")
+
+    def modal_text(self) -> str:
+        """``""`` on a single-mode plant; else ``; with the beam's 3 modes ...: worst
+        spectral radius ... (pole at ... Hz) at ...`` (spillover: the higher modes in the
+        loop, :func:`piezoctl.analysis.robust.modal_closed_loop_matrix`)."""
+        w = self.corners.worst_modal()
+        if w is None:
+            return ""
+        bad = sum(c.modal_spectral_radius >= 1.0 for c in self.corners.corners)
+        state = f"UNSTABLE at {bad} corners" if bad else "stable"
+        return (f"; {self.corners.modal_text()}: {state}, worst spectral radius "
+                f"{w.modal_spectral_radius:.6f} (pole at {w.worst_pole_hz:.4g} Hz) at "
+                f"{w.label()}")
 
     def advice(self) -> list[str]:
         """What to change when the check failed (one line each)."""
         tips: list[str] = []
         w = self.worst
-        if self.failing():
+        spill = [c for c in self.corners.corners if c.modal_spectral_radius >= 1.0]
+        if spill:
+            f = max(spill, key=lambda c: c.modal_spectral_radius).worst_pole_hz
+            tips.append(f"a higher mode spills over (the loop with every mode of the plant is "
+                        f"unstable, its pole at {f:.4g} Hz): slow the sliding poles, or put a "
+                        f"notch on it (`piezoctl design --notch-from DIR/frf.csv`, or a "
+                        f"[filter] table)")
+        if self.failing() and not spill:
             if w.spectral_radius >= 1.0 and self.delay:
                 tips.append(f"a corner is unstable with the {self.delay}-period command "
                             "delay: the delay's phase lag (w * delay * Ts at w rad/s) "
@@ -120,6 +142,10 @@ class DesignCheck:
         else:
             out["box_rel"] = float(self.box)
         out["worst_spectral_radius"] = float(self.worst.spectral_radius)
+        wm = self.corners.worst_modal()
+        if wm is not None:
+            out["modes"] = int(self.corners.n_modes)
+            out["worst_modal_spectral_radius"] = float(wm.modal_spectral_radius)
         out["verdict"] = "ok" if self.ok else "failed (written with --force)"
         return out
 
