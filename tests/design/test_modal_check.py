@@ -1,0 +1,132 @@
+"""The design check and robust's linearized loop with the beam's higher modes (issue 22.3):
+the law designed on mode 1, the plant with every mode (spillover), the filter stage in the
+loop, the box scaling every mode; single-mode plants unchanged.
+
+icsmc_euler_bernoulli (poles -40, -200, -1500, -2000 rad/s, checked ok on euler_bernoulli)
+is unstable on euler_bernoulli_3modes: its closed loop has a pole outside the unit circle
+at mode 2 (163 Hz at the worst corner, spectral radius 1.0137), and the nonlinear run rails at 80 V. Before
+issue 22.3 both checks passed it (mode 1 only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from piezoctl.analysis.robust import (
+    analyse,
+    closed_loop_matrix,
+    corner_plant,
+    filter_state_space,
+    modal_closed_loop_matrix,
+)
+from piezoctl.exitcodes import EXIT_OK, EXIT_UNSTABLE
+from piezoctl.laws.filters import chain_response, lowpass, notch
+from piezoctl_core.plant import PlantParams
+
+PIEZOCTL = str(Path(sys.executable).with_name("piezoctl"))
+EB_POLES = "--poles=-40,-200,-1500,-2000"
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([PIEZOCTL, *args], capture_output=True, text=True, timeout=300,
+                          cwd=cwd)
+
+
+def test_modal_matrix_is_the_one_mode_matrix_on_one_mode():
+    p = PlantParams.from_preset("paper")
+    A, B, _ = p.linear_model()
+    Jx, Jz = np.array([-3e6, -2e3, 4e7, 5e2]), 7e3
+    for d in (0, 1, 2):
+        np.testing.assert_array_equal(
+            modal_closed_loop_matrix(A, B, 1e-4, np.eye(4), p.phi_l, Jx, Jz, d),
+            closed_loop_matrix(A, B, 1e-4, p.phi_l, Jx, Jz, d))
+
+
+def test_filter_state_space_is_the_chain():
+    fs = 1e4
+    secs = [notch(226.5, fs, 45.3), lowpass(900.0, fs), notch(631.3, fs, 126.3)]
+    Af, Bf, Cf, Df = filter_state_space(secs)
+    f = np.array([10.0, 226.5, 400.0, 631.3, 2000.0])
+    z = np.exp(2j * np.pi * f / fs)
+    ss = np.array([Cf @ np.linalg.solve(zi * np.eye(len(Bf)) - Af, Bf) + Df for zi in z])
+    np.testing.assert_allclose(ss, chain_response(secs, f, fs), rtol=1e-9, atol=1e-12)
+
+
+def test_box_scales_every_mode():
+    p = PlantParams.from_preset("euler_bernoulli_3modes")
+    c = corner_plant(p, {"m": 0.9, "k": 1.1, "g": 1.1, "k1": 0.9, "k3": 1.1})
+    for md, mc in zip(p.modes, c.modes, strict=True):
+        assert mc.natural_frequency_hz == pytest.approx(
+            md.natural_frequency_hz * math.sqrt(1.1 / 0.9), rel=1e-12)
+        assert (mc.g, mc.k1, mc.k3, mc.phi_l) == pytest.approx(
+            (md.g * 1.1, md.k1 * 0.9, md.k3 * 1.1, md.phi_l), rel=1e-12)
+
+
+@pytest.mark.parametrize(("ctrl", "plant", "delay", "rho"), [
+    ("icsmc_paper", "paper", 0, 1.005572283241839),
+    ("icsmc_strong", "paper_strong", 0, 1.0055749315880542),
+    ("icsmc_bench_strong_ff_notch", "paper_strong", 1, 0.9982943984872011),
+])
+def test_one_mode_plants_unchanged(ctrl, plant, delay, rho):
+    # the worst spectral radii of 805d35d (before the modal loop), to the last digit
+    res = analyse(ctrl, plant, 0.1, nonlinear=False, delay=delay,
+                  levels=(1e-5, -1e-5) if delay else ())
+    assert max(c.spectral_radius for c in res.corners) == rho
+    assert res.n_modes == 1 and res.worst_modal() is None
+    assert all(math.isnan(c.modal_spectral_radius) for c in res.corners)
+    assert "modes" not in res.table()
+
+
+def test_filter_stage_is_in_the_modal_loop():
+    res = analyse("icsmc_bench_strong_ff_notch", "paper_strong_3modes", {"k": 0.1},
+                  nonlinear=False)
+    assert (res.n_modes, res.filter_sections) == (3, 2)
+    assert all(c.modal_spectral_radius < 1.0 for c in res.corners)
+
+
+def test_design_check_one_mode_unchanged_cli(tmp_path):
+    r = _cli("design", "--plant", "euler_bernoulli", EB_POLES, "--out", "eb.toml",
+             cwd=tmp_path)
+    assert r.returncode == EXIT_OK, r.stderr
+    line = next(s for s in r.stdout.splitlines() if s.startswith("check at"))
+    assert line == ("check at 10000 Hz, ±0.1 box: ok (256/256 corners with spectral radius "
+                    "<= 1; worst 0.999852 = slowest pole 1.48 rad/s at m+ g- k+ k1- L+ R- "
+                    "k2+ k3-; nominal 10 um step: ok)")
+    assert "modes" not in (tmp_path / "eb.toml").read_text()
+
+
+def test_design_check_flags_spillover_cli(tmp_path):
+    r = _cli("design", "--plant", "euler_bernoulli_3modes", EB_POLES, "--out", "eb3.toml",
+             cwd=tmp_path)
+    assert r.returncode == 1, r.stdout
+    assert not (tmp_path / "eb3.toml").exists()
+    line = next(s for s in r.stdout.splitlines() if s.startswith("check at"))
+    assert ": FAILED (0/256 corners" in line
+    assert "the beam's 3 modes, no filter stage, in the linearized loop: UNSTABLE at 256 " \
+        "corners, worst spectral radius 1.01369" in line
+    assert "a higher mode spills over" in r.stdout
+
+
+def test_robust_flags_spillover_cli(tmp_path):
+    r = _cli("robust", "icsmc_euler_bernoulli", "--plant", "euler_bernoulli_3modes",
+             "--out", "rob", "-q", cwd=tmp_path)
+    assert r.returncode == EXIT_UNSTABLE, r.stdout + r.stderr
+    modes = json.loads((tmp_path / "rob" / "robust.json").read_text())["modes"]
+    assert modes["n_modes"] == 3 and modes["unstable_corners"] == 256
+    assert modes["worst_spectral_radius"] == pytest.approx(1.01370, abs=1e-5)
+    assert 150 < modes["worst_pole_hz"] < 200  # mode 2 (180 Hz nominal) spills over
+
+
+def test_shipped_3modes_design_passes_on_the_beam_cli(tmp_path):
+    r = _cli("robust", "icsmc_bench_strong_3modes_ff", "--plant", "paper_strong_3modes",
+             "--out", "rob", "-q", cwd=tmp_path)
+    assert r.returncode == EXIT_OK, r.stdout + r.stderr
+    assert "256 corners: 256 ok" in r.stdout
+    modes = json.loads((tmp_path / "rob" / "robust.json").read_text())["modes"]
+    assert modes["unstable_corners"] == 0 and modes["worst_spectral_radius"] < 1.0
