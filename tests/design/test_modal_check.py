@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from piezoctl.analysis.frf import FrfResult, model_response
 from piezoctl.analysis.robust import (
     analyse,
     closed_loop_matrix,
@@ -27,7 +28,9 @@ from piezoctl.analysis.robust import (
 )
 from piezoctl.exitcodes import EXIT_OK, EXIT_UNSTABLE
 from piezoctl.laws.filters import chain_response, lowpass, notch
+from piezoctl.logs.frf_csv import write_frf_csv
 from piezoctl_core.plant import PlantParams
+from piezoctl_emulator.presets import load_plant
 
 PIEZOCTL = str(Path(sys.executable).with_name("piezoctl"))
 EB_POLES = "--poles=-40,-200,-1500,-2000"
@@ -130,3 +133,16 @@ def test_shipped_3modes_design_passes_on_the_beam_cli(tmp_path):
     assert "256 corners: 256 ok" in r.stdout
     modes = json.loads((tmp_path / "rob" / "robust.json").read_text())["modes"]
     assert modes["unstable_corners"] == 0 and modes["worst_spectral_radius"] < 1.0
+
+
+def test_design_check_has_the_notches_on_the_beam_cli(tmp_path):
+    params, hyst = load_plant("paper_strong_3modes")
+    f = np.arange(2.0, 700.0, 0.5)
+    tip, q = model_response(params, hyst, f, 1e-4)
+    one = np.ones_like(f)
+    write_frf_csv(tmp_path / "frf.csv", FrfResult(f, tip, q, one, one, 11, 3, 2.0))
+    r = _cli("design", "--plant", "paper_strong_3modes", "--poles=-4,-80,-1500,-2000",
+             "--force", "--notch-from", "frf.csv", "--out", "n.toml", cwd=tmp_path)
+    line = next(s for s in r.stdout.splitlines() if s.startswith("check at"))
+    assert "the beam's 3 modes and the 2-section filter stage in the linearized loop" in line
+    assert "the checks above ran with it, on every mode" in (tmp_path / "n.toml").read_text()
