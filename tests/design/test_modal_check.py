@@ -146,3 +146,34 @@ def test_design_check_has_the_notches_on_the_beam_cli(tmp_path):
     line = next(s for s in r.stdout.splitlines() if s.startswith("check at"))
     assert "the beam's 3 modes and the 2-section filter stage in the linearized loop" in line
     assert "the checks above ran with it, on every mode" in (tmp_path / "n.toml").read_text()
+
+
+def test_noise_gains_with_the_modes():
+    from piezoctl.analysis.design.noise import controller_noise_gains, load_bench, loop_matrices
+    from piezoctl.laws.controller import load_controller
+    from piezoctl.observer import load_observer_design
+    from piezoctl_core.plant_model import modal_linear_model
+
+    Ts = 1e-4
+    bench = load_bench("realistic", "lockstep", None, 1e4)
+    # one mode: the figures of 805d35d, to the last digit
+    g1 = controller_noise_gains(lambda: load_controller("icsmc_bench_strong_ff", Ts),
+                                "paper_strong", Ts, "strong_kalman", bench)
+    assert (g1.u_rms_V, g1.spectral_radius) == (0.03926685959516714, 0.9962710164724046)
+    # the modal form of a one-mode plant is the one-mode loop, bit for bit
+    p = PlantParams.from_preset("paper_strong")
+    A, B, _ = p.linear_model()
+    Am, Bm, _, C = modal_linear_model(p)
+    obs = load_observer_design("strong_kalman", Ts)
+    Jx, Jz = np.array([-3e6, -2e3, 4e7, 5e2]), 7e3
+    for d in (0, 1):
+        F1, G1, _ = loop_matrices(A, B, p.phi_l, Ts, Jx, Jz, obs, 0.0, bench.devices, d)
+        F2, G2, _ = loop_matrices(Am, Bm, p.phi_l, Ts, Jx, Jz, obs, 0.0, bench.devices, d,
+                                  Cp=np.vstack([C, np.eye(4)[-1]]))
+        np.testing.assert_array_equal(F1, F2)
+        np.testing.assert_array_equal(G1, G2)
+    # the beam: every mode in the noise loop (its radius is mode 3's damping, not mode 1's)
+    g3 = controller_noise_gains(lambda: load_controller("icsmc_bench_strong_3modes_ff", Ts),
+                                "paper_strong_3modes", Ts, "strong_kalman_3modes", bench)
+    assert 0.9999 < g3.spectral_radius < 1.0
+    assert g3.u_rms_V == pytest.approx(0.0397875, rel=1e-4)

@@ -181,7 +181,8 @@ def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarra
 
 
 def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.ndarray,
-                  Jz: float, obs: Any, obs_slope: float, devices: Any, delay: int = 0
+                  Jz: float, obs: Any, obs_slope: float, devices: Any, delay: int = 0,
+                  Cp: np.ndarray | None = None, sections: Any = None
                   ) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """The sampled observer-based loop ``xi_{k+1} = F xi_k + G n_k`` and its outputs.
 
@@ -210,6 +211,14 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
         The bench's devices (amplifier bandwidth, sensor noise).
     delay : int, optional
         Whole periods of command delay.
+    Cp : numpy.ndarray, optional
+        A plant of any order (a beam with higher modes,
+        :func:`piezoctl_core.plant_model.modal_linear_model`; ``A, B`` its): 3 x n, the rows
+        of the true tip, charge and current from its state (then ``x`` has n entries; None:
+        the 4-state plant, the tip ``phi_l q``).
+    sections : sequence of Section, optional
+        The law's filter stage on the command (:mod:`piezoctl.laws.filters`): its states
+        follow ``z_{k-1}``; the plant, the observer and ``u`` get the filtered command.
 
     Returns
     -------
@@ -225,17 +234,28 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     del slew  # the slew limit is not linear: it is compared with the figures
     a = 0.0 if math.isinf(bw) else math.exp(-2 * math.pi * bw * Ts)
     g = float(devices.amp_gain)
-    Cm = np.zeros((3, 4))
-    Cm[0, 0] = phi_l
-    Cm[1, 2] = 1.0 + float(devices.charge_gain_error)
-    Cm[2, 3] = 1.0
+    npl = A.shape[0]
+    if Cp is None:
+        Cm = np.zeros((3, 4))
+        Cm[0, 0] = phi_l
+        Cm[1, 2] = 1.0 + float(devices.charge_gain_error)
+        Cm[2, 3] = 1.0
+    else:
+        Cm = np.array(Cp, dtype=float)
+        Cm[1] *= 1.0 + float(devices.charge_gain_error)
     Lo, Co, Ao, Bo = obs.L, obs.C, obs.Ad, obs.Bd
     # x+ = P xm + Lo Cm x + Lo n
     P = np.eye(4) - Lo @ Co
-    n = 4 + 1 + 4 + 1 + d + 1
-    ix, iv, ixm, iz = slice(0, 4), 4, slice(5, 9), 9
-    iq = list(range(10, 10 + d))  # u_{k-1} .. u_{k-d}
-    iup = 10 + d                  # u_{k-1} for du
+    from piezoctl.analysis.robust import filter_state_space
+
+    Af, Bf, Cf, Df = filter_state_space(sections or [])
+    nf = Af.shape[0]
+    n = npl + 1 + 4 + 1 + nf + d + 1
+    ix, iv, ixm, iz = slice(0, npl), npl, slice(npl + 1, npl + 5), npl + 5
+    iw = slice(npl + 6, npl + 6 + nf)   # the filter stage's states
+    i0 = npl + 6 + nf
+    iq = list(range(i0, i0 + d))  # u_{k-1} .. u_{k-d}
+    iup = i0 + d                  # u_{k-1} for du
     # rows of x+ and u as maps of (xi, n)
     Xp_xi = np.zeros((4, n))
     Xp_xi[:, ix] = Lo @ Cm
@@ -244,6 +264,14 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     U_xi = Jx @ Xp_xi
     U_xi[iz] += Jz
     U_n = Jx @ Xp_n
+    F = np.zeros((n, n))
+    G = np.zeros((n, 3))
+    if nf:  # the law's command through the stage: u = Cf w + Df u_law
+        F[iw] = np.outer(Bf, U_xi)
+        F[iw, iw] += Af
+        G[iw] = np.outer(Bf, U_n)
+        U_xi, U_n = Df * U_xi, Df * U_n
+        U_xi[iw] += Cf
     # the command that acts: u_k (d = 0) or u_{k-d}
     if d == 0:
         W_xi, W_n = U_xi, U_n
@@ -254,8 +282,6 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     V_xi = (1 - a) * g * W_xi
     V_xi[iv] += a
     V_n = (1 - a) * g * W_n
-    F = np.zeros((n, n))
-    G = np.zeros((n, 3))
     F[ix] = np.outer(Bd, V_xi)
     F[ix, ix] += Ad
     G[ix] = np.outer(Bd, V_n)
@@ -274,13 +300,18 @@ def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.
     F[iup], G[iup] = U_xi, U_n
     du_xi = U_xi.copy()
     du_xi[iup] -= 1.0
-    e = np.zeros((4, n))
-    e[:, ix] = np.eye(4)
+    if Cp is None:
+        e = np.zeros((4, n))
+        e[:, ix] = np.eye(4)
+        tip, charge, current = phi_l * e[0], e[2], e[3]
+    else:
+        tip, charge, current = (np.zeros(n) for _ in range(3))
+        tip[ix], charge[ix], current[ix] = Cp[0], Cp[1], Cp[2]
     outputs = {
         "u": (U_xi, U_n), "du": (du_xi, U_n),
-        "tip": (phi_l * e[0], np.zeros(3)),
-        "tip_meas": (phi_l * e[0], np.array([1.0, 0.0, 0.0])),
-        "charge": (e[2], np.zeros(3)), "current": (e[3], np.zeros(3)),
+        "tip": (tip, np.zeros(3)),
+        "tip_meas": (tip, np.array([1.0, 0.0, 0.0])),
+        "charge": (charge, np.zeros(3)), "current": (current, np.zeros(3)),
     }
     return F, G, outputs
 
@@ -336,7 +367,8 @@ def _scale_vector(n: int, d: int, obs: Any) -> np.ndarray:
 
 
 def noise_gains(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.ndarray,
-                Jz: float, obs: Any, obs_slope: float, bench: DesignBench) -> NoiseGains:
+                Jz: float, obs: Any, obs_slope: float, bench: DesignBench,
+                Cp: np.ndarray | None = None, sections: Any = None) -> NoiseGains:
     """The rms figures of :class:`NoiseGains` for the bench's sensor noise.
 
     An unstable loop gives infinite figures (and ``spectral_radius >= 1``).
@@ -359,16 +391,26 @@ def noise_gains(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.nd
         Slope of the observer's fhat [V/C].
     bench : DesignBench
         The bench (devices, front end, delay).
+    Cp, sections : optional
+        A plant with higher modes and the law's filter stage (:func:`loop_matrices`).
     """
     F, G, outs = loop_matrices(A, B, phi_l, Ts, np.asarray(Jx, float), float(Jz), obs,
-                               obs_slope, bench.devices, bench.delay)
+                               obs_slope, bench.devices, bench.delay, Cp=Cp,
+                               sections=sections)
     rho = float(np.max(np.abs(np.linalg.eigvals(F))))
     sig = bench.sensor_rms()
     names = ("u", "du", "tip", "tip_meas", "charge", "current")
     if rho >= 1.0:
         return NoiseGains(math.inf, math.inf, math.inf, math.inf, math.inf, math.inf, rho,
                           {c: {"u_rms_V": math.inf} for c in CHANNELS}, sig)
-    S = _scale_vector(F.shape[0], bench.delay, obs)
+    if Cp is None and not sections:
+        S = _scale_vector(F.shape[0], bench.delay, obs)
+    else:  # modal q_i, q_i' as mode 1's, the filter's states in volts
+        sx = np.asarray(obs.x_scale, float)
+        nm = (A.shape[0] - 2) // 2
+        nf = F.shape[0] - A.shape[0] - 7 - bench.delay
+        S = np.concatenate([np.tile(sx[:2], nm), sx[2:], [10.0], sx, [1e-6],
+                            np.full(nf + bench.delay + 1, 10.0)])
     Si = 1.0 / S
     Fs = (Si[:, None] * F) * S[None, :]
     var = dict.fromkeys(names, 0.0)
@@ -430,9 +472,30 @@ def controller_noise_gains(ctrl_factory: Callable[[], Any], plant: str, Ts: floa
     from piezoctl.observer import load_observer_design
 
     nominal, hyst = load_plant(plant)
-    p = replace(nominal, **{k: getattr(nominal, k) * v for k, v in (factors or {}).items()})
-    A, B, _ = p.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
     obs = load_observer_design(observer, Ts) if isinstance(observer, str) else observer
+    slope = hyst.slope_at_origin() if hyst is not None else 0.0
+    if nominal.modes:
+        # the whole beam (the box on every mode), the law without its filter stage and
+        # the stage in the loop, as piezoctl.analysis.robust.analyse
+        from piezoctl_core.plant_model import modal_linear_model
+
+        from piezoctl.analysis.robust import corner_plant
+
+        p = corner_plant(nominal, factors or {})
+        A, B, _, C = modal_linear_model(p, slope)
+        Cp = np.vstack([C, np.eye(A.shape[0])[-1]])
+        sections = ctrl_factory().u_filter
+
+        def law() -> Any:
+            c = ctrl_factory()
+            c.set_u_filter(None)
+            return c
+
+        Jx, Jz = controller_jacobian(law)
+        return noise_gains(A, B, p.phi_l, Ts, Jx, Jz, obs, obs_fhat_slope(obs), bench,
+                           Cp=Cp, sections=sections)
+    p = replace(nominal, **{k: getattr(nominal, k) * v for k, v in (factors or {}).items()})
+    A, B, _ = p.linear_model(slope)
     Jx, Jz = controller_jacobian(ctrl_factory)
     return noise_gains(A, B, p.phi_l, Ts, Jx, Jz, obs, obs_fhat_slope(obs), bench)
 
