@@ -30,6 +30,11 @@ static pz_ilc_params_t ilc_p = {.limit = 1e-5f, .grow = 2.0f, .n = 1000u, .perio
 static pz_ilc_t fw_ilc;
 static float ilc_cs[PZ_ILC_TABLE(ILC_N_MAX)] __attribute__((section(".ccm.ilc_cs")));
 static uint32_t ilc_enable, ilc_start, ilc_sel, ilc_index, ilc_on, ilc_held;
+/* The table a run starts from (a saved table, `learning.table`): its harmonics, uploaded
+ * through WaveTable with WAVE_TABLE_SEL 2 (a_0..a_HMAX, then b_0..b_HMAX, read back; all
+ * 0: learn from zero) and set into the instance at each arm, as pz_ilc_load sets them. */
+#define ILC_AB_N (2u * (PZ_ILC_HARM_MAX + 1u))
+static float ilc_ab[ILC_AB_N];
 
 /* The reference feedforward (FF_ENABLE: the law FW_LAW with its model inverse, icsmc_ff):
  * the host's table of rows {r_f and its derivatives 1..4}, one a sample; after row
@@ -48,6 +53,10 @@ static float filt_lim = 80.0f;
 
 float *servo_table(uint32_t *cap)
 {
+    if (table_sel == 2u) {
+        *cap = ILC_AB_N;
+        return ilc_ab;
+    }
     *cap = table_sel ? FF_N_MAX * 5u : WAVE_TABLE_MAX;
     return table_sel ? ff_tab : wave_table;
 }
@@ -329,6 +338,22 @@ static int cmd(float v)
             res = PZ_ERR_BAD_PARAM;
             break;
         }
+        if (ilc_enable) { /* the starting table's harmonics: finite, |a_h|, |b_h| <= 2 limit */
+            int ok = ilc_ab[PZ_ILC_HARM_MAX + 1u] == 0.0f;
+            for (uint32_t h = 0; h <= ilc_p.harmonics; ++h) {
+                const float a = ilc_ab[h], b = ilc_ab[PZ_ILC_HARM_MAX + 1u + h];
+                ok = ok && a == a && b == b && fabsf(a) <= 2.0f * ilc_p.limit &&
+                     fabsf(b) <= 2.0f * ilc_p.limit;
+            }
+            if (!ok) {
+                res = PZ_ERR_BAD_PARAM;
+                break;
+            }
+            for (uint32_t h = 0; h <= ilc_p.harmonics; ++h) {
+                fw_ilc.a[h] = ilc_ab[h];
+                fw_ilc.b[h] = ilc_ab[PZ_ILC_HARM_MAX + 1u + h];
+            }
+        }
         filt_on = filt_p.n_sections != 0u;
         ilc_on = ilc_enable;
         ilc_held = 0u;
@@ -489,7 +514,7 @@ int servo_param(uint16_t id, int set, float *value)
     case PZ_PARAM_FF_MODEL_K3: RW_FLOAT(ff_model.k3, FIN(v));
     case PZ_PARAM_FF_MODEL_L: RW_FLOAT(ff_model.L, v > 0.0f && FIN(v));
     case PZ_PARAM_FF_MODEL_R: RW_FLOAT(ff_model.R, FIN(v));
-    case PZ_PARAM_WAVE_TABLE_SEL: RW_COUNT(table_sel, 0, 1);
+    case PZ_PARAM_WAVE_TABLE_SEL: RW_COUNT(table_sel, 0, 2);
     case PZ_PARAM_FILT_N: RW_COUNT(filt_p.n_sections, 0, PZ_FILTER_MAX_SECTIONS);
     case PZ_PARAM_FILT_SEL: RW_COUNT(filt_sel, 0, PZ_FILTER_MAX_SECTIONS - 1u);
     case PZ_PARAM_FILT_B0: RW_FLOAT(filt_p.s[filt_sel].b0, FIN(v));

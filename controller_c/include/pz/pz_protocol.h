@@ -157,7 +157,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_FF_MODEL_K3 0x0269u /**< reference feedforward: nominal model's coupling k3 of q into (8b) [] */
 #define PZ_PARAM_FF_MODEL_L 0x026Au /**< reference feedforward: nominal model's shunt inductance L, > 0 [H] */
 #define PZ_PARAM_FF_MODEL_R 0x026Bu /**< reference feedforward: nominal model's shunt resistance R [Ohm] */
-#define PZ_PARAM_WAVE_TABLE_SEL 0x026Cu /**< the table WaveTable / WaveTableRead address: 0 the wave's, 1 the reference feedforward's (row-major, index = 5 row + column) [] */
+#define PZ_PARAM_WAVE_TABLE_SEL 0x026Cu /**< the table WaveTable / WaveTableRead address: 0 the wave's, 1 the reference feedforward's (row-major, index = 5 row + column), 2 the learning's starting harmonics (a_0..a_64 at 0..64, b_0..b_64 at 65..129; set into the learning at each arm) [] */
 #define PZ_PARAM_FILT_N 0x0280u /**< filter stage: biquad sections in the chain on the law's command, 0 (off) ..FILT_MAX (set while idle; an unstable or non-finite section refuses the arm) [] */
 #define PZ_PARAM_FILT_SEL 0x0281u /**< filter stage: section i (0..FILT_MAX-1) that FILT_B0..FILT_A2 read and write [] */
 #define PZ_PARAM_FILT_B0 0x0282u /**< filter stage: section FILT_SEL numerator b0 (normalized, a0 = 1) [] */

@@ -74,14 +74,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=900.0)
     ap.add_argument("--duration", type=float, default=None, help="shorten the experiment")
     ap.add_argument("--no-compare", action="store_true")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="KEY=VALUE", help="override an experiment value (as target run: "
+                    "e.g. learning.table=DIR to start from a saved table)")
     a = ap.parse_args(argv)
     t_start = time.monotonic()
 
     from piezoctl_core.experiment import Experiment
+    from piezoctl_core.overrides import parse_overrides
 
     from piezoctl.engines.target import TargetError, open_target, run_on_target
 
-    exp = Experiment.load(a.experiment)
+    exp = Experiment.load(a.experiment, parse_overrides(a.overrides))
     observer = exp.observer or "paper_kalman"  # [experiment] observer, as sim / run take it
     exp_file = Path(exp.source)
     tmp = Path(tempfile.mkdtemp(prefix="hil_servo_"))

@@ -202,7 +202,8 @@ def twin_deviation(exp: Any, bench: dict[str, Any], log: Any,
                                                     zip(learning["L_re"], learning["L_im"],
                                                         strict=True)),
                            Q=tuple(learning["Q"]), limit=learning["limit"],
-                           grow=learning["grow"], periods=learning["periods"])
+                           grow=learning["grow"], periods=learning["periods"],
+                           table=learning.get("table"))  # the table it started from
         ilc, learn_from = Ilc(params, "f32"), int(learning["start"])
     ref = simulate_servo(exp, DeviceConfig.from_dict(bench), observer=observer,
                          learning=ilc, learn_from=learn_from, target_ff=True)

@@ -49,7 +49,7 @@ __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAU
            "check_gap_free", "describe_fault", "fault_exit_code", "open_target",
            "recorder_config", "records_to_log", "refuse_feedforward", "run_on_target",
            "read_learning", "table_wave", "upload_feedforward", "upload_filter",
-           "upload_learning",
+           "upload_learning", "upload_learning_start",
            "wave_config"]
 
 
@@ -203,8 +203,38 @@ def upload_learning(target: Target, exp: Any, observer: str) -> Any:
     for h in range(params.harmonics + 1):
         target.configure({"ILC_SEL": h, "ILC_L_RE": params.L[h].real,
                           "ILC_L_IM": params.L[h].imag, "ILC_Q": params.Q[h]})
+    upload_learning_start(target, params)
     target.set("ILC_ENABLE", 1)
     return params
+
+
+def upload_learning_start(target: Target, params: Any) -> None:
+    """Upload the table the run starts from (``learning.table``, a saved
+    ``learning_table.csv``; none: zero): its harmonics as the float32 C computes them from
+    the file (:meth:`piezoctl.laws.learning.Ilc.coefficients`, so the target starts where
+    the twin does, to the bit), through ``WaveTable`` with ``WAVE_TABLE_SEL`` 2 (a_0..a_64
+    at 0..64, b_0..b_64 at 65..129), every frame read back. The servo sets them into the
+    learning at the arm.
+
+    Parameters
+    ----------
+    target : Target
+        The connected target.
+    params : IlcParams
+        The learning (``params.table``: the file, or None).
+    """
+    from piezoctl.laws.learning import Ilc
+
+    hmax = 64  # PZ_ILC_HARM_MAX: the firmware's layout
+    ab = np.zeros(2 * (hmax + 1))
+    if params.table:
+        a, b = Ilc(params, "f32").coefficients()
+        ab[:a.size], ab[hmax + 1:hmax + 1 + b.size] = a, b
+    target.set("WAVE_TABLE_SEL", 2)
+    try:
+        target.upload_table([float(v) for v in ab], ab.size)
+    finally:
+        target.set("WAVE_TABLE_SEL", 0)
 
 
 def read_learning(target: Target, params: Any, exp: Any, out_dir: str | Path | None
@@ -249,6 +279,7 @@ def read_learning(target: Target, params: Any, exp: Any, out_dir: str | Path | N
             # what was uploaded, so that a twin can run the same learning
             "n": params.n, "start": int(target.get("ILC_START")), "limit": params.limit,
             "grow": params.grow, "periods": params.periods,
+            "table": str(params.table) if params.table else None,
             "L_re": [v.real for v in params.L], "L_im": [v.imag for v in params.L],
             "Q": list(params.Q)}
 

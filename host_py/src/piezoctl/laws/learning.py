@@ -261,6 +261,13 @@ class Ilc:
         self.lib.pz_ilc_table(self._inst, out, n)
         return np.array(list(out), dtype=float)
 
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """The table's harmonics a_0..a_H, b_0..b_H [m] (what ``pz_ilc_load`` computed
+        from a loaded table; the target is given these, WAVE_TABLE_SEL 2)."""
+        H = self.params.harmonics
+        return (np.array([float(self._inst.a[h]) for h in range(H + 1)]),
+                np.array([float(self._inst.b[h]) for h in range(H + 1)]))
+
     def load(self, table: np.ndarray) -> None:
         """Start from ``table``: its harmonics 0..H become the correction, sample 0.
 
