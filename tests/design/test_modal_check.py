@@ -177,3 +177,39 @@ def test_noise_gains_with_the_modes():
                                 "paper_strong_3modes", Ts, "strong_kalman_3modes", bench)
     assert 0.9999 < g3.spectral_radius < 1.0
     assert g3.u_rms_V == pytest.approx(0.0397875, rel=1e-4)
+
+
+def test_chain_matrix_with_the_modes_and_a_stage():
+    from piezoctl.analysis.chain_linear import chain_matrix
+    from piezoctl_core.plant_model import modal_linear_model
+
+    p = PlantParams.from_preset("paper_strong")
+    A, B, _ = p.linear_model()
+    Am, Bm, _, C = modal_linear_model(p)
+    rng = np.random.default_rng(1)
+    oj = (rng.normal(size=(4, 4)), rng.normal(size=(4, 3)), 0.1 * rng.normal(size=(4, 4)),
+          rng.normal(size=(4, 3)), rng.normal(size=4))
+    Cm = np.zeros((3, 4))
+    Cm[0, 0], Cm[1, 2], Cm[2, 3] = p.phi_l, 1.01, 1.0
+    Cp = np.vstack([C[0], 1.01 * C[1], np.eye(4)[-1]])
+    Jx, Jz = np.array([-3e6, -2e3, 4e7, 5e2]), 7e3
+    for d in (0, 1):
+        one = chain_matrix(A, B, 1e-4, p.phi_l, Cm, Jx, Jz, oj, 0.3, 1.02, d)
+        np.testing.assert_array_equal(
+            one, chain_matrix(Am, Bm, 1e-4, p.phi_l, Cp, Jx, Jz, oj, 0.3, 1.02, d))
+        # a pass-through section adds two poles at 0 and changes nothing else
+        ev = np.sort_complex(np.linalg.eigvals(chain_matrix(
+            A, B, 1e-4, p.phi_l, Cm, Jx, Jz, oj, 0.3, 1.02, d, [(1.0, 0, 0, 0, 0)])))
+        np.testing.assert_allclose(
+            ev, np.sort_complex(np.r_[np.linalg.eigvals(one), 0.0, 0.0]), atol=1e-9)
+
+
+def test_shipped_3modes_design_passes_the_chain_on_the_beam_cli(tmp_path):
+    r = _cli("robust", "icsmc_bench_strong_3modes_ff", "--plant", "paper_strong_3modes",
+             "--bench", "realistic", "--observer", "strong_kalman_3modes", "--out", "rob",
+             "-q", cwd=tmp_path)
+    assert r.returncode == EXIT_OK, r.stdout + r.stderr
+    corners = json.loads((tmp_path / "rob" / "robust.json").read_text())["corners"]
+    assert len(corners) == 256 and all(c["verdict"] == "ok" for c in corners)
+    # the chain's radius is the beam's (modes 2, 3 barely damped: 0.99989..0.99996)
+    assert all(0.9998 < c["spectral_radius"] < 1.0 for c in corners)

@@ -69,9 +69,10 @@ def observer_jacobian(obs_factory: Callable[[], Any], x_op: Sequence[float],
 
 def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.ndarray,
                  Jx: np.ndarray, Jz: float, obs_jac: tuple[np.ndarray, ...],
-                 amp_a: float = 0.0, amp_gain: float = 1.0, delay: int = 0) -> np.ndarray:
+                 amp_a: float = 0.0, amp_gain: float = 1.0, delay: int = 0,
+                 sections: Sequence[Sequence[float]] | None = None) -> np.ndarray:
     """The linearized discrete chain, square in ``[x_k, z_{k-1}, xm_k, v_{k-1}, u_{k-1} ..
-    u_{k-d}]``.
+    u_{k-d}, w_k]`` (``w``: the filter stage's states, with ``sections``).
 
     Per period: ``y = Cm x``; ``x+ = Px xm + Py y``; ``u = Jx x+ + Jz z_{k-1}``; ``z_k =
     z_{k-1} - Ts phi_l x+_0``; ``xm' = Mx xm + My y + Mu u``; the amplifier gets ``u_a =
@@ -81,9 +82,10 @@ def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.n
     Parameters
     ----------
     A, B : ndarray
-        The plant's continuous linear model (4x4, 4x1).
+        The plant's continuous linear model (n x n, n x 1: 4 states, or a beam with higher
+        modes, :func:`piezoctl_core.plant_model.modal_linear_model`).
     Ts, phi_l : float
-    Cm : ndarray, shape (3, 4)
+    Cm : ndarray, shape (3, n)
         The readings per state (tip, charge with its gain error, current).
     Jx, Jz
         The controller's Jacobian (:func:`piezoctl.analysis.robust.controller_jacobian`).
@@ -93,19 +95,27 @@ def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.n
         The amplifier's pole ``exp(-2 pi f_bw Ts)`` (0: no bandwidth limit) and gain.
     delay : int
         Whole periods of command delay.
+    sections : sequence of Section, optional
+        The law's filter stage on the command (``Jx, Jz`` then the law's without it):
+        the observer, the queue and the amplifier get its output.
 
     Returns
     -------
     ndarray
     """
+    from piezoctl.analysis.robust import filter_state_space
+
     Px, Py, Mx, My, Mu = obs_jac
-    n, d = 4, int(delay)
+    n, d = A.shape[0], int(delay)
     M = np.zeros((n + 1, n + 1))
     M[:n, :n], M[:n, n:] = A, B
     E = expm(M * Ts)
     Ad, Bd = E[:n, :n], E[:n, n]
-    N = 4 + 1 + 4 + 1 + d
-    ix, iz, im, iv, iq = slice(0, 4), 4, slice(5, 9), 9, 10
+    Af, Bf, Cf, Df = filter_state_space(sections or [])
+    nf = Af.shape[0]
+    N = n + 1 + 4 + 1 + d + nf
+    ix, iz, im, iv, iq = slice(0, n), n, slice(n + 1, n + 5), n + 5, n + 6
+    iw = slice(n + 6 + d, N)
     # u_k as a row over the state: Jx (Px xm + Py Cm x) + Jz z
     urow = np.zeros(N)
     urow[ix] = Jx @ Py @ Cm
@@ -114,6 +124,10 @@ def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.n
     xp0 = np.zeros(N)  # x+_0 as a row
     xp0[ix] = (Py @ Cm)[0]
     xp0[im] = Px[0]
+    law = urow
+    if nf:  # the stage: u = Cf w + Df u_law
+        urow = Df * law
+        urow[iw] += Cf
     ua = urow if d == 0 else np.eye(N)[iq + d - 1]
     vrow = amp_a * np.eye(N)[iv] + (1.0 - amp_a) * amp_gain * ua
     cl = np.zeros((N, N))
@@ -125,6 +139,9 @@ def chain_matrix(A: np.ndarray, B: np.ndarray, Ts: float, phi_l: float, Cm: np.n
         cl[iq] = urow
         for i in range(1, d):
             cl[iq + i, iq + i - 1] = 1.0
+    if nf:
+        cl[iw] = np.outer(Bf, law)
+        cl[iw, iw] += Af
     return cl
 
 

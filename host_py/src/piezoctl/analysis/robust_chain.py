@@ -267,9 +267,10 @@ def _run_corners(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
 
 
 def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
+    from piezoctl_core.plant_model import modal_linear_model, residual_design_params
     from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.analysis.robust import box_corners
+    from piezoctl.analysis.robust import box_corners, corner_plant
     from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
     from piezoctl.laws.controller import load_controller
     from piezoctl.observer import load_observer
@@ -292,7 +293,22 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
 
     Cm = np.zeros((3, 4))
     Cm[0, 0], Cm[1, 2], Cm[2, 3] = nominal.phi_l, 1.0 + dev.charge_gain_error, 1.0
-    ops = _operating_points(ctrl_factory, obs_factory, nominal, Cm, (STEP_M, -STEP_M))
+    modal = bool(nominal.modes)
+    sections = None
+    if modal:
+        # the beam with every mode (issue 22.3): the law without its filter stage, the
+        # stage as states of the chain, the rest states of the beam's static gains
+        sections = ctrl_factory().u_filter
+
+        def law_factory() -> Any:
+            c = ctrl_factory()
+            c.set_u_filter(None)
+            return c
+
+        ops = _operating_points(law_factory, obs_factory, residual_design_params(nominal),
+                                Cm, (STEP_M, -STEP_M))
+    else:
+        ops = _operating_points(ctrl_factory, obs_factory, nominal, Cm, (STEP_M, -STEP_M))
     bw = dev.amp_bandwidth_hz
     amp_a = 0.0 if math.isinf(bw) else math.exp(-2.0 * math.pi * bw * Ts)
     ctrl, obs = ctrl_factory(), obs_factory()
@@ -304,13 +320,21 @@ def _run_corners_1(job: _Job, indices: Sequence[int]) -> list[ChainCorner]:
     out = []
     for idx in indices:
         factors = corners[idx]
-        params = replace(nominal, **{p: getattr(nominal, p) * f for p, f in factors.items()})
-        A, B, _ = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
-        Cm_c = Cm.copy()
-        Cm_c[0, 0] = params.phi_l
+        if modal:
+            params = corner_plant(nominal, factors)
+            A, B, _, Cb = modal_linear_model(
+                params, hyst.slope_at_origin() if hyst is not None else 0.0)
+            Cm_c = np.vstack([Cb[0], Cb[1] * (1.0 + dev.charge_gain_error),
+                              np.eye(A.shape[0])[-1]])
+        else:
+            params = replace(nominal, **{p: getattr(nominal, p) * f
+                                         for p, f in factors.items()})
+            A, B, _ = params.linear_model(hyst.slope_at_origin() if hyst is not None else 0.0)
+            Cm_c = Cm.copy()
+            Cm_c[0, 0] = params.phi_l
         rho, r_worst = max((float(np.max(np.abs(np.linalg.eigvals(chain_matrix(
-            A, B, Ts, params.phi_l, Cm_c, Jx, Jz, oj, amp_a, dev.amp_gain, job.delay))))), lv)
-            for lv, Jx, Jz, oj in ops)
+            A, B, Ts, params.phi_l, Cm_c, Jx, Jz, oj, amp_a, dev.amp_gain, job.delay,
+            sections))))), lv) for lv, Jx, Jz, oj in ops)
         ctrl.reset()
         if bind_ref:  # a feedforward law follows the run's reference as sim and run feed it
             ctrl.set_reference(exp.reference)
