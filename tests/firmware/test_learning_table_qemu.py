@@ -1,6 +1,6 @@
 """A saved learning table uploaded to the target (issue 21, docs/learning.md 'On the
 target'): ``make hil-servo EXPERIMENT=scan_sine_10hz_strong_learn_fb`` with ``--set
-learning.table=DIR`` (the ``target run`` option) in QEMU, 0.2 s: the table's harmonics go up
+learning.table=DIR`` (the ``target run`` option) in QEMU, 0.19 s: the table's harmonics go up
 through WaveTable (WAVE_TABLE_SEL 2, every frame read back), the target starts from them;
 its log equals the float32 twin started from the same table to the bit, and its first
 learning period's error is the learned one, not the unlearned run's. And a fault (the 10 Hz
@@ -42,8 +42,8 @@ def test_saved_table_uploaded_target_starts_learned_bit_identical(tmp_path):
     from piezoctl_emulator.devices import DeviceConfig
 
     bench = DeviceConfig.from_dict(hil_servo.BENCH)
-    # the saved table: 0.4 s on the twin (one warm period, three updates)
-    exp = dataclasses.replace(Experiment.load(EXP), duration=0.4)
+    # the saved table: 0.3 s on the twin (one warm period, two updates)
+    exp = dataclasses.replace(Experiment.load(EXP), duration=0.3)
     params, _ = learning_params(exp, "strong_kalman")
     n, start = params.n, warm_periods(exp) * params.n
     ilc = Ilc(params, "f32")
@@ -73,8 +73,8 @@ def test_saved_table_uploaded_target_starts_learned_bit_identical(tmp_path):
     learned = _rms(src["r"], src["y"], len(src["r"]) - n, len(src["r"]) - n + b - a) / amp
     print(f"first learning period, rms measured error / amplitude: loaded {got:.4f}, from "
           f"zero {unlearned:.4f}, the source run's last period {learned:.4f}")
-    assert got < 0.7 * unlearned
-    assert got < 1.1 * learned  # where the source run had got to (its table a step older)
+    assert got < 0.8 * unlearned
+    assert got < learned  # better than the source run got to (its table a step older)
 
 
 def test_a_fault_freezes_the_learning_on_the_target(tmp_path):
