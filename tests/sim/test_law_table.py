@@ -126,4 +126,10 @@ def test_a_law_is_named_in_its_own_files_and_the_tables():
                "host_py/src/piezoctl/engines/rtloop.py"]
     for name in ("csmc", "ivsc", "lqr", "icsmc_ff", "pid"):
         rx = re.compile(rf"(^|[^a-zA-Z]){name}([^a-zA-Z]|$)", re.IGNORECASE)
-        assert not [e for e in engines if rx.search((ROOT / e).read_text())], name
+        named = {e for e in engines if rx.search((ROOT / e).read_text())}
+        assert named == ENGINES_NAMING.get(name, set()), name
+
+
+#: Engines that still name a law, shrink-only: the firmware servo's feedforward mode
+#: (FF_ENABLE, issue 21) pairs its ICSMC with icsmc_ff's model inverse by name.
+ENGINES_NAMING = {"icsmc_ff": {"controller_c/firmware/servo.c"}}
