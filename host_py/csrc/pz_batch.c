@@ -136,15 +136,7 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         }
         in.r = (pz_real)b->r[k];
         (void)pz_batch_control(b, &in, &out);
-        if (b->filt_u != NULL) { /* the law's filter stage on its command */
-            pz_real yf;
-            out.status |= pz_filter_step(b->filt_u, out.u, &yf);
-            double v = (double)yf;
-            if (v > b->filt_limit) v = b->filt_limit;
-            if (v < -b->filt_limit) v = -b->filt_limit;
-            out.u_unsat = yf;
-            out.u = (pz_real)v;
-        }
+        if (b->filt_u != NULL) pz_filter_stage(b->filt_u, b->filt_limit, &out);
         double u = (double)out.u;
         double u_unsat = (double)out.u_unsat;
         if (b->drive != NULL) {

@@ -637,15 +637,7 @@ int pz_rtloop_run(pz_rtloop_t *loop)
         for (int i = 0; i < 4; ++i) in.x[i] = est.x[i];
         in.r = (pz_real)r;
         (void)pz_rt_ctrl_step(c, k, &in, &out);
-        if (c->filt_u != NULL) { /* the law's filter stage on its command (as pz_batch.c) */
-            pz_real yf;
-            out.status |= pz_filter_step(c->filt_u, out.u, &yf);
-            double v = (double)yf;
-            if (v > c->filt_limit) v = c->filt_limit;
-            if (v < -c->filt_limit) v = -c->filt_limit;
-            out.u_unsat = yf;
-            out.u = (pz_real)v;
-        }
+        if (c->filt_u != NULL) pz_filter_stage(c->filt_u, c->filt_limit, &out);
         if ((out.status & c->ctrl_fault_mask) != 0u) {
             L->res.status = out.status;
             pz_rt_stop(L, PZ_RTLOOP_EXIT_DEVICE, PZ_RTLOOP_R_CTRL_FAULT, k);
