@@ -31,6 +31,13 @@ __all__ = ["FaultReport", "InprocTransport", "LinkCounters", "LinkError", "Measu
            "SerialTransport", "Transport", "open_transport"]
 
 
+def _failed(what: str, exc: BaseException) -> str:
+    """``"read failed: <why>"`` once: pyserial's own message already starts with
+    ``"read failed: "`` (``"write failed: "``), which is not repeated."""
+    why = str(exc)
+    return f"{what} failed: {why.removeprefix(f'{what} failed: ')}"
+
+
 class Transport(Protocol):
     """The one transport interface the host loops use: serial/pty/TCP, CAN, inproc."""
 
@@ -159,7 +166,7 @@ class SerialTransport(_Base):
             self._ser.write(data)
         except (self._serial_exc, OSError) as exc:
             self._check_refused()
-            raise LinkError(f"{self.name}: write failed: {exc}") from exc
+            raise LinkError(f"{self.name}: {_failed('write', exc)}") from exc
 
     def send(self, msg: str, fields: dict[str, Any], seq: int) -> None:
         """See :meth:`Transport.send`.
@@ -210,7 +217,7 @@ class SerialTransport(_Base):
             except (self._serial_exc, OSError) as exc:
                 self._feed_frames(first)  # the peer's last words may say why
                 self._check_refused()
-                raise LinkError(f"{self.name}: read failed: {exc}") from exc
+                raise LinkError(f"{self.name}: {_failed('read', exc)}") from exc
             self._feed_frames(first + rest)
             c = self._dec.counters
             self.counters.dropped = c.bad_crc + c.bad_length + c.overlong + c.garbage + \
@@ -247,7 +254,7 @@ class SerialTransport(_Base):
                 self._ser.timeout = 0
             data = first + self._ser.read(1 << 16)
         except (self._serial_exc, OSError) as exc:
-            raise LinkError(f"{self.name}: read failed: {exc}") from exc
+            raise LinkError(f"{self.name}: {_failed('read', exc)}") from exc
         return self._dec.feed(data) if data else []
 
     @property
