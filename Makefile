@@ -11,7 +11,10 @@
 #   make flash            flash the STM32F407 board (pyocd or openocd)
 #   make hil-qemu         firmware in QEMU as the controller of the emulated plant (lockstep)
 #   make hil-servo        the loop ON the target in QEMU, the emulator as its analog front end:
-#                         runs/hil_servo/{log.csv,metrics.json,plot.png,compare.json}
+#                         runs/hil_servo/{log.csv,metrics.json,plot.png,compare.json};
+#                         EXPERIMENT=NAME, ARGS='...' more options of python -m
+#                         piezoctl.engines.hil_servo (e.g. ARGS='--set learning.table=$$PWD/DIR';
+#                         it runs in controller_c/firmware: give paths absolute)
 #   make hil-daq          the host C loop (piezoctl run) <-> the DAQ firmware in QEMU <-> the
 #                         emulator's front-end bridge: runs/hil_daq/{log.csv,metrics.json,
 #                         plot.png,compare.json} (deterministic; vs the in-process run)
@@ -24,7 +27,8 @@
 #   make clean
 #
 # Variables: PYTHON (interpreter for the venv, default python3), VENV (default .venv),
-#            EXPERIMENT (for `make run`), OUT (output directory for `make run`).
+#            EXPERIMENT (for `make run`, `make hil-servo`), OUT (output directory for
+#            `make run`), ARGS (more options for `make hil-servo`).
 PYTHON ?= python3
 VENV ?= .venv
 EXPERIMENT ?= config/experiments/paper_step_disturbance.toml
@@ -76,7 +80,7 @@ hil-qemu: $(STAMP)
 	$(MAKE) -C controller_c/firmware hil-qemu PYTHON=$(abspath $(PY))
 
 hil-servo: $(STAMP)
-	$(MAKE) -C controller_c/firmware hil-servo PYTHON=$(abspath $(PY))
+	$(MAKE) -C controller_c/firmware hil-servo PYTHON=$(abspath $(PY)) HIL_SERVO_ARGS='$(ARGS)'
 
 hil-daq: $(STAMP)
 	$(MAKE) -C controller_c/firmware hil-daq PYTHON=$(abspath $(PY))

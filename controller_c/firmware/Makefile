@@ -265,9 +265,12 @@ HIL_SERVO_LIMIT ?= 900
 HIL_SERVO_OUT ?= $(abspath ../../runs/hil_servo)
 # EXPERIMENT=NAME (a preset of config/experiments) or an absolute path; default the paper's
 HIL_SERVO_EXPERIMENT ?= $(if $(EXPERIMENT),$(EXPERIMENT),$(abspath ../../config/experiments/paper_step_disturbance.toml))
+# ARGS='...' (or HIL_SERVO_ARGS): more options of piezoctl.engines.hil_servo, e.g.
+# ARGS='--set learning.table=/abs/DIR' (paths absolute: this runs in controller_c/firmware)
+HIL_SERVO_ARGS ?= $(ARGS)
 hil-servo:
 	PREFIX=$(PREFIX) QEMU=$(QEMU) $(PYTHON) -m piezoctl.engines.hil_servo $(HIL_SERVO_EXPERIMENT) \
-	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT)
+	    --out $(HIL_SERVO_OUT) --time-limit $(HIL_SERVO_LIMIT) $(HIL_SERVO_ARGS)
 
 # The host loop against the DAQ role: deterministic (the bridge is the sample clock and
 # waits for each DAC code, the DAQ for each command): a repeat gives the same log.csv.
