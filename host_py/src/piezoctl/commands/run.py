@@ -225,7 +225,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl.engines.remote import open_remote
 
         try:
-            remote = open_remote(args.remote, setup)
+            remote = open_remote(args.remote, setup, observer=observer)  # the one asked for
         except (LinkError, ValueError, OSError) as exc:
             transport.close()
             if live is not None:

@@ -345,7 +345,7 @@ class FirmwareStepper:
             self.link = None
 
 
-def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
+def open_remote(spec: str, exp: Any, *, observer: str | None = None,
                 watchdog_ms: float | None = None, timeout: float = 5.0,
                 connect_timeout: float = 0.0, upload: bool = True) -> FirmwareStepper:
     """``firmware:URL[@BAUD]`` -> a connected, configured :class:`FirmwareStepper`.
@@ -363,7 +363,8 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
         The resolved setup (:func:`piezoctl.setup.resolve`) or the experiment whose
         controller (with its overrides) is uploaded.
     observer : str, optional
-        Observer preset designed for ``exp.Ts`` and uploaded.
+        Observer preset designed for ``exp.Ts`` and uploaded; None: the setup's (the one
+        ``run --observer`` chose), else the experiment's ``observer``, else ``paper_kalman``.
     watchdog_ms : float, optional
         The target's WATCHDOG_MS [ms]; None: left as is.
     timeout : float, optional
@@ -376,6 +377,9 @@ def open_remote(spec: str, exp: Any, *, observer: str = "paper_kalman",
     from piezoctl.setup import Setup
 
     setup, exp = (exp, exp.experiment) if isinstance(exp, Setup) else (None, exp)
+    if observer is None:  # the observer the run asked for, not a fixed one
+        observer = ((setup.observer_name if setup is not None else None)
+                    or getattr(exp, "observer", None) or "paper_kalman")
     kind, _, rest = spec.partition(":")
     if kind != "firmware" or not rest:
         raise ValueError(f"unknown remote {spec!r}: use firmware:URL[@BAUD] "
