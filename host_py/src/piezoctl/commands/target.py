@@ -46,20 +46,9 @@ def _open(args: argparse.Namespace):
 
 
 def _upload(tg, setup, observer: str) -> None:
-    from piezoctl.engines.target_config import recorder_config, wave_config
+    from piezoctl.engines.target import upload_setup
 
-    params = tg.upload_experiment(setup, observer)  # the ICSMC (checked), the observer
-    wave, table = wave_config(setup.experiment)
-    if table is not None:  # an excitation reference: sampled into the wave table
-        tg.upload_table(table)
-    tg.configure({**wave, **recorder_config()})
-    from piezoctl.engines.target import upload_feedforward, upload_filter, upload_learning
-
-    upload_feedforward(tg, params, setup.experiment)  # icsmc_ff: its table, read back
-    upload_filter(tg, setup)  # [filter]: the stage's sections, read back (FILT_N 0 without)
-
-    if upload_learning(tg, setup.experiment, observer) is None:  # [learning], read back
-        tg.set("ILC_ENABLE", 0)
+    upload_setup(tg, setup, observer)  # law, observer, wave, recorder, ff, filter, learning
 
 
 def _summary(exp, res, out: Path) -> None:

@@ -49,7 +49,7 @@ __all__ = ["CHANNELS", "CMD_ARM", "CMD_CLEAR", "CMD_STOP", "CMD_TRIGGER", "DEFAU
            "check_gap_free", "describe_fault", "fault_exit_code", "open_target",
            "recorder_config", "records_to_log", "refuse_feedforward", "run_on_target",
            "read_learning", "table_wave", "upload_feedforward", "upload_filter",
-           "upload_learning", "upload_learning_start",
+           "upload_learning", "upload_learning_start", "upload_setup", "StopRequest",
            "wave_config"]
 
 
@@ -78,6 +78,25 @@ class TargetFault(TargetError):
         self.exit_code = exit_code
         self.run = run
 
+
+
+class StopRequest(KeyboardInterrupt):
+    """A stop asked for from another thread (``run_on_target(stop=...)``): the run ends
+    as on Ctrl-C (the ramp to 0 V, the records up to the stop written) with this exit
+    code and reason instead of the signal's.
+
+    Parameters
+    ----------
+    exit_code : int
+        The run's exit code (``metrics.json`` ``exit_code``).
+    reason : str
+        Its reason (``metrics.json`` ``reason``).
+    """
+
+    def __init__(self, exit_code: int, reason: str) -> None:
+        super().__init__(reason)
+        self.exit_code = int(exit_code)
+        self.reason = str(reason)
 
 
 def check_gap_free(records: list[tuple[int, tuple[float, ...]]]) -> None:
@@ -118,6 +137,37 @@ def records_to_log(records: list[tuple[int, tuple[float, ...]]], channels: tuple
     if "status" in order:
         log["status"] = vals[:, order.index("status")].astype(np.int64).astype(np.float64)
     return log
+
+
+def upload_setup(target: Target, setup: Any, observer: str) -> Any:
+    """Upload an experiment as ``piezoctl target upload`` does: the law (checked), the
+    observer, the wave (and its table), the recorder, the feedforward, the filter stage
+    and the learning (``ILC_ENABLE`` 0 without ``[learning]``); every value read back.
+
+    Parameters
+    ----------
+    target : Target
+        The connected target (idle).
+    setup : Setup
+        The resolved setup (:func:`piezoctl.setup.resolve`).
+    observer : str
+        The observer preset.
+
+    Returns
+    -------
+    IcsmcParams
+        The law's parameters uploaded.
+    """
+    params = target.upload_experiment(setup, observer)  # the ICSMC (checked), the observer
+    wave, table = wave_config(setup.experiment)
+    if table is not None:  # an excitation reference: sampled into the wave table
+        target.upload_table(table)
+    target.configure({**wave, **recorder_config()})
+    upload_feedforward(target, params, setup.experiment)  # icsmc_ff: its table, read back
+    upload_filter(target, setup)  # [filter]: the stage's sections, read back (FILT_N 0 without)
+    if upload_learning(target, setup.experiment, observer) is None:  # [learning], read back
+        target.set("ILC_ENABLE", 0)
+    return params
 
 
 def upload_feedforward(target: Target, params: Any, exp: Any) -> dict[str, Any] | None:
@@ -334,7 +384,8 @@ def upload_filter(target: Target, exp: Any) -> dict[str, Any] | None:
 def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                   observer: str = "paper_kalman", extra: dict[str, float] | None = None,
                   table: list[float] | None = None, record_timeout: float = 30.0,
-                  progress: bool = False, log_options: Any = None) -> RunResult:
+                  progress: bool = False, log_options: Any = None,
+                  stop_event: Any = None) -> RunResult:
     """Configure the target for ``exp``, run it, record ``exp.n_steps`` samples, stop.
 
     Uploads the experiment's controller (with overrides, at Ts) and the observer design,
@@ -373,6 +424,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         A progress bar on stderr.
     log_options : piezoctl.logs.logfiles.LogOptions, optional
         Formats, channels, decimation of the log.
+    stop_event : threading.Event, optional
+        Set from another thread to stop the run as Ctrl-C does (looked at as the records
+        come); its ``why`` attribute, ``(exit code, reason)``, names the stop (default
+        130, "interrupted (Ctrl-C)"). The :class:`StopRequest` is raised with the result
+        as its ``run``, as the KeyboardInterrupt is.
     """
     from piezoctl.logs.metrics import compute_metrics
     from piezoctl.logs.recorder import COLUMNS
@@ -420,6 +476,11 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
             if progress and now - last[0] > 5.0:
                 last[0] = now
                 print(f"target {exp.name}: {k}/{n} records", flush=True)
+            if stop_event is not None and stop_event.is_set():  # asked for by another thread
+                from piezoctl.exitcodes import EXIT_INTERRUPT
+
+                raise StopRequest(*(getattr(stop_event, "why", None) or
+                                    (EXIT_INTERRUPT, "interrupted (Ctrl-C)")))
 
         records = target.collect(n, record_timeout, show)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: stop, keep the records
@@ -436,7 +497,7 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
         target.stop()  # the ramp to 0 V (a repeated SIGTERM / SIGHUP is ignored meanwhile)
         records = _drain(target, n)
         seen = None
-        stopped = signals.exit_code(stop)
+        stopped = getattr(stop, "exit_code", None) or signals.exit_code(stop)
     else:
         target.stop()
         seen = target.fault_seen()  # the run ended at a fault: keep what came up to it
@@ -468,8 +529,9 @@ def run_on_target(exp: Any, target: Target, out_dir: str | Path | None, *,
                                   "sample": k, "words": words}})
         fault_exc = TargetFault(f"target fault: {words}", code)
     elif stop is not None:
-        why = f"{signals.reason(stopped)} at sample {len(records)} of {n}"
-        metrics.update({"exit_code": stopped, "reason": signals.reason(stopped),
+        said = getattr(stop, "reason", None) or signals.reason(stopped)
+        why = f"{said} at sample {len(records)} of {n}"
+        metrics.update({"exit_code": stopped, "reason": said,
                         "samples_planned": n, "verdict": "interrupted",
                         "verdict_reason": why, "verdict_exit_code": stopped})
     else:
