@@ -34,9 +34,17 @@ static void pz_ilc_clear_error(pz_ilc_t *inst)
     inst->cur = 0u;
     inst->pend = 0u;
     inst->pend_learn = 0u;
+    inst->sw = 0u;
+    inst->blend = 0u;
+    inst->jump = (pz_real)0;
+    inst->c_sw = (pz_real)0;
     inst->k = 0u;
     inst->peak = (pz_real)0;
 }
+
+/* The table the output runs (act) and the other one (the update's). */
+static inline const pz_real *pz_ilc_ta(const pz_ilc_t *inst) { return inst->act ? inst->na : inst->a; }
+static inline const pz_real *pz_ilc_tb(const pz_ilc_t *inst) { return inst->act ? inst->nb : inst->b; }
 
 /* Harmonic h of the last period's update, C_h <- Q_h (C_h + L_h E_h), into *a, *b. */
 static void pz_ilc_updated(const pz_ilc_t *inst, uint32_t h, pz_real *a, pz_real *b)
@@ -44,20 +52,21 @@ static void pz_ilc_updated(const pz_ilc_t *inst, uint32_t h, pz_real *a, pz_real
     const pz_ilc_params_t *p = &inst->p;
     const uint32_t old = 1u - inst->cur;
     const pz_real lim = p->limit;
+    const pz_real *ta = pz_ilc_ta(inst), *tb = pz_ilc_tb(inst);
     if (h == 0u) {
-        *a = pz_clip(p->q[0] * (inst->a[0] + p->l_re[0] * (inst->ea[old][0] * inst->inv_n)),
-                     lim);
+        *a = pz_clip(p->q[0] * (ta[0] + p->l_re[0] * (inst->ea[old][0] * inst->inv_n)), lim);
         *b = (pz_real)0;
         return;
     }
     const pz_real sa = inst->ea[old][h] * inst->two_n, sb = inst->eb[old][h] * inst->two_n;
-    const pz_real na = p->q[h] * (inst->a[h] + p->l_re[h] * sa + p->l_im[h] * sb);
-    const pz_real nb = p->q[h] * (inst->b[h] - p->l_im[h] * sa + p->l_re[h] * sb);
+    const pz_real na = p->q[h] * (ta[h] + p->l_re[h] * sa + p->l_im[h] * sb);
+    const pz_real nb = p->q[h] * (tb[h] - p->l_im[h] * sa + p->l_re[h] * sb);
     *a = pz_clip(na, lim);
     *b = pz_clip(nb, lim);
 }
 
-/* Apply one pending harmonic of the last period's update (and clear its sums). */
+/* Compute one pending harmonic of the last period's update into the other table (and
+ * clear its sums); after the last one the new table switches in at the next sample. */
 static void pz_ilc_apply_one(pz_ilc_t *inst)
 {
     const uint32_t h = inst->p.harmonics + 1u - inst->pend;
@@ -65,20 +74,39 @@ static void pz_ilc_apply_one(pz_ilc_t *inst)
     if (inst->pend_learn) {
         pz_real a, b;
         pz_ilc_updated(inst, h, &a, &b);
-        inst->a[h] = a;
-        inst->b[h] = b;
+        (inst->act ? inst->a : inst->na)[h] = a;
+        (inst->act ? inst->b : inst->nb)[h] = b;
     }
     inst->ea[old][h] = (pz_real)0;
     inst->eb[old][h] = (pz_real)0;
     inst->pend -= 1u;
+    if (inst->pend == 0u) inst->sw = inst->pend_learn;
+}
+
+/* The table back into a, b (act 0), a pending update computed and switched in, no blend:
+ * O(H), outside the sample ISR's steady path (restart, load). */
+static void pz_ilc_settle(pz_ilc_t *inst)
+{
+    while (inst->pend != 0u) pz_ilc_apply_one(inst);
+    if (inst->sw) inst->act ^= 1u;
+    if (inst->act) {
+        for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
+            inst->a[h] = inst->na[h];
+            inst->b[h] = inst->nb[h];
+        }
+        inst->act = 0u;
+    }
+    inst->sw = 0u;
+    inst->blend = 0u;
 }
 
 static void pz_ilc_clear(pz_ilc_t *inst)
 {
     for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
-        inst->a[h] = (pz_real)0;
-        inst->b[h] = (pz_real)0;
+        inst->a[h] = inst->na[h] = (pz_real)0;
+        inst->b[h] = inst->nb[h] = (pz_real)0;
     }
+    inst->act = 0u;
     pz_ilc_clear_error(inst);
     inst->updates = 0u;
     inst->periods_done = 0u;
@@ -105,6 +133,8 @@ pz_status_t pz_ilc_init(pz_ilc_t *inst, const pz_ilc_params_t *p, const pz_real 
     inst->cs = cs;
     inst->inv_n = (pz_real)1 / (pz_real)p->n;
     inst->two_n = (pz_real)2 / (pz_real)p->n;
+    inst->blend_n = p->n / 8u ? p->n / 8u : 1u;
+    inst->inv_blend = (pz_real)1 / (pz_real)inst->blend_n;
     inst->status = PZ_OK;
     for (uint32_t h = 0; h <= PZ_ILC_HARM_MAX; ++h) {
         inst->ea[0][h] = inst->eb[0][h] = inst->ea[1][h] = inst->eb[1][h] = (pz_real)0;
@@ -125,7 +155,7 @@ pz_status_t pz_ilc_restart(pz_ilc_t *inst)
 {
     const pz_status_t st = pz_ilc_guard(inst);
     if (st != PZ_OK) return st;
-    while (inst->pend != 0u) pz_ilc_apply_one(inst);
+    pz_ilc_settle(inst);
     pz_ilc_clear_error(inst);
     return PZ_OK;
 }
@@ -168,6 +198,9 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n)
     for (uint32_t i = 0; i < n; ++i) {
         if (!pz_isfinite(table[i]) || pz_abs(table[i]) > inst->p.limit) return PZ_FAULT_INPUT;
     }
+    inst->pend = 0u;
+    inst->sw = 0u;
+    inst->act = 0u;
     const pz_real *cs = inst->cs;
     const pz_real two_n = (pz_real)2 / (pz_real)n;
     for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
@@ -208,6 +241,7 @@ static void pz_ilc_period_end(pz_ilc_t *inst)
     inst->cur = 1u - inst->cur; /* this period's sums become the last period's */
     inst->pend = p->harmonics + 1u;
     inst->pend_learn = learn;
+    inst->sw = 0u;
     inst->k = 0u;
     inst->peak = (pz_real)0;
 }
@@ -228,21 +262,40 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
         if (m > inst->peak) inst->peak = m;
         if (hold) ek = (pz_real)0;
     }
-    if (inst->pend != 0u) pz_ilc_apply_one(inst);
+    uint32_t switched = 0u;
+    if (inst->pend != 0u) {
+        pz_ilc_apply_one(inst);
+    } else if (inst->sw) { /* sample H + 1: the new table, whole */
+        inst->act ^= 1u;
+        inst->sw = 0u;
+        switched = 1u;
+    }
     /* the output and the error's Fourier sums in one pass over the harmonics */
     const uint32_t n = inst->p.n, nh = inst->p.harmonics, k = inst->k;
-    const pz_real *cs = inst->cs;
+    const pz_real *co = inst->cs, *si = inst->cs + n;
+    const pz_real *ta = pz_ilc_ta(inst), *tb = pz_ilc_tb(inst);
     pz_real *ea = inst->ea[inst->cur], *eb = inst->eb[inst->cur];
-    pz_real acc = inst->a[0];
+    pz_real acc = ta[0];
     ea[0] += ek;
     uint32_t idx = 0u;
     for (uint32_t h = 1u; h <= nh; ++h) {
         idx += k;
         if (idx >= n) idx -= n;
-        const pz_real co = cs[idx], si = cs[n + idx];
-        acc += inst->a[h] * co + inst->b[h] * si;
-        ea[h] += ek * co;
-        eb[h] += ek * si;
+        const pz_real cv = co[idx], sv = si[idx];
+        acc += ta[h] * cv + tb[h] * sv;
+        ea[h] += ek * cv;
+        eb[h] += ek * sv;
+    }
+    if (k == nh + 1u) { /* the switch's step against the old table here, a period ago */
+        if (switched) {
+            inst->jump = acc - inst->c_sw;
+            inst->blend = inst->blend_n;
+        }
+        inst->c_sw = acc;
+    }
+    if (inst->blend != 0u) { /* bumpless: the step blended out over m samples */
+        acc -= inst->jump * ((pz_real)inst->blend * inst->inv_blend);
+        inst->blend -= 1u;
     }
     *c = pz_clip(acc, inst->p.limit);
     if (k + 1u < n) {
@@ -257,10 +310,14 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
 static void pz_ilc_next(const pz_ilc_t *inst, pz_real *ca, pz_real *cb)
 {
     const uint32_t first = inst->p.harmonics + 1u - inst->pend; /* first pending harmonic */
+    const int upd = inst->pend_learn && (inst->pend != 0u || inst->sw);
+    /* the table the next period runs: the update's (computed, then pending) or the active */
+    const int other = upd ? !inst->act : (int)inst->act;
+    const pz_real *ta = other ? inst->na : inst->a, *tb = other ? inst->nb : inst->b;
     for (uint32_t h = 0; h <= inst->p.harmonics; ++h) {
-        ca[h] = inst->a[h];
-        cb[h] = inst->b[h];
-        if (h >= first && inst->pend_learn) pz_ilc_updated(inst, h, &ca[h], &cb[h]);
+        ca[h] = ta[h];
+        cb[h] = tb[h];
+        if (upd && h >= first && inst->pend != 0u) pz_ilc_updated(inst, h, &ca[h], &cb[h]);
     }
 }
 

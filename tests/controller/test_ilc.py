@@ -74,8 +74,10 @@ def test_learning_converges_on_a_loop_it_inverts():
         y = np.fft.irfft(np.fft.rfft(c) * np.r_[P, np.zeros(N // 2 + 1 - H - 1)], N)
         e = r - y
         applied = np.array([c_ilc.step(v) for v in e])
-        # the update switches in over samples 0..H, then the whole new table runs
-        np.testing.assert_allclose(applied[H + 1:], c[H + 1:], rtol=0, atol=1e-18)
+        # the update switches in at sample H + 1, its step blended out over N // 8 samples,
+        # then the whole new table runs
+        m = N // 8
+        np.testing.assert_allclose(applied[H + 1 + m:], c[H + 1 + m:], rtol=0, atol=1e-18)
         peaks.append(np.max(np.abs(e)))
     assert peaks[-1] < 1e-4 * peaks[0]
 

@@ -4,8 +4,10 @@ from the C code): the oracle for tests/controller/test_ilc.py.
 
 The C sums the error's Fourier series sample by sample; this reference takes the whole
 period's error through ``numpy.fft.rfft`` once per period and keeps the table as complex
-harmonics C_h = a_h - j b_h; the new harmonic h takes effect at sample h of the next
-period (the C spreads the update: sample k <= H runs the new 0..k, the old k+1..H)::
+harmonics C_h = a_h - j b_h; the new table takes effect whole at sample H + 1 of the next
+period (the C computes it one harmonic a sample over samples 0..H), bumpless: its step
+J = c_new(H + 1) - c_old(H + 1) (unclipped) is blended out over m = n // 8 samples,
+c(k) = clip(c_new(k) - J (m - i) / m) at the i-th sample after the switch::
 
     E_h = 2 X_h / n (h >= 1), X_0 / n,      X = rfft(e)
     C_h <- Q_h (C_h + L_h E_h)              (real and imaginary parts clipped to the limit)
@@ -48,12 +50,18 @@ class ReferenceIlc:
         self._e = np.zeros(self.n)
         self._peak = 0.0
         self._new: np.ndarray | None = None  # the update being switched in
+        self._m = max(self.n // 8, 1)
+        self._blend = 0
+        self._jump = 0.0
+        self._c_sw = 0.0
 
-    def value(self, k: int, C: np.ndarray | None = None) -> float:
+    def raw(self, k: int, C: np.ndarray | None = None) -> float:
         C = self.C if C is None else C
         h = np.arange(len(C))
-        v = float(np.real(np.sum(C * np.exp(1j * 2 * np.pi * h * k / self.n))))
-        return float(np.clip(v, -self.limit, self.limit))
+        return float(np.real(np.sum(C * np.exp(1j * 2 * np.pi * h * k / self.n))))
+
+    def value(self, k: int, C: np.ndarray | None = None) -> float:
+        return float(np.clip(self.raw(k, C), -self.limit, self.limit))
 
     def table(self) -> np.ndarray:
         """What the next whole period applies (a pending update included)."""
@@ -61,11 +69,19 @@ class ReferenceIlc:
         return np.array([self.value(k, C) for k in range(self.n)])
 
     def step(self, e: float, hold: bool = False) -> float:
-        if self._new is not None:
-            self.C[self.k] = self._new[self.k]
-            if self.k == len(self.C) - 1:
-                self._new = None
-        c = self.value(self.k)
+        s = len(self.C)  # the switch sample H + 1
+        switched = self.k == s and self._new is not None
+        if switched:
+            self.C, self._new = self._new, None
+        v = self.raw(self.k)
+        if self.k == s:
+            if switched:
+                self._jump, self._blend = v - self._c_sw, self._m
+            self._c_sw = v
+        if self._blend:
+            v -= self._jump * (self._blend / self._m)
+            self._blend -= 1
+        c = float(np.clip(v, -self.limit, self.limit))
         if np.isfinite(e):
             self._peak = max(self._peak, abs(e))
         self._e[self.k] = 0.0 if (hold or not np.isfinite(e)) else e

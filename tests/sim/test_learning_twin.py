@@ -46,3 +46,24 @@ def test_learning_cuts_the_last_period_error_and_freezes_when_done(setup, tmp_pa
     ilc = Ilc(later, "f32")
     np.testing.assert_allclose(ilc.table(), learn.ilc.table(), atol=1e-12)
     assert convergence(P, np.array(params.L), np.array(params.Q)).max() < 1
+
+
+def test_the_correction_is_continuous_across_an_update():
+    """Issue 21: the learned correction switched in one harmonic a sample over samples
+    0..H (partial Fourier sums: a 1.4 um step of c, 0.84 V of u between samples 0 and 1 of
+    the first updated period on the 5 um sine with the feedback law). Now the new table
+    switches in whole at sample H + 1, its step blended out over n / 8 samples: across
+    every update c moves no more per sample than the table's own slope elsewhere."""
+    exp = Experiment.load("scan_sine_10hz_strong_learn_fb", {"learning.periods": 4})
+    run = run_learning(exp, observer=OBS, periods=4)
+    c, u, n = run.cols["c"], run.cols["u"], exp.learning["n"]
+    assert run.ilc.updates == 4
+    dc, du = np.abs(np.diff(c)), np.abs(np.diff(u))
+    for j in range(2, len(c) // n):  # the periods after an update (the warm one first)
+        s = j * n
+        near = slice(s - 2, s + n // 8 + 20)
+        inner = slice(s + n // 8 + 20, s + n - 2)
+        assert dc[near].max() < 0.2e-6, (j, dc[near].max())  # was 1.43 um in period 2
+        assert dc[near].max() <= 1.05 * dc[inner].max() or dc[near].max() < 0.01e-6, j
+        assert du[near].max() < 0.15, (j, du[near].max())  # was 0.84 V
+    assert run.per_period[-1] < 0.5 * run.per_period[1]  # and it still learns

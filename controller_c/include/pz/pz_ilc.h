@@ -20,9 +20,14 @@
  *
  * Bounded time: each sample costs H + 1 harmonics (the output and the error's Fourier
  * sums, 4 multiply-adds each). The period's update is spread over the next period: its
- * sample h (h = 0..H) updates harmonic h before its output, so sample k <= H applies the
- * new harmonics 0..k and the old k+1..H, every later sample the new table; the sums are
- * double-buffered. No sample costs more than one harmonic's update.
+ * sample h (h = 0..H) computes harmonic h of the new table into the second table (the
+ * tables and the sums are double-buffered), while the output runs the old table whole;
+ * at sample H + 1 the new table switches in at once. The switch is bumpless: the step
+ * J = c_new(H + 1) - c_old(H + 1) (c_old(H + 1) kept from the last period's sample H + 1)
+ * is blended out linearly over m = n / 8 samples, c(k) = c_new(k) - J (m - i) / m at the
+ * i-th sample after the switch, so the correction is continuous across an update (no
+ * step beyond the table's own slope plus J / m). No sample costs more than one
+ * harmonic's update plus O(1).
  * No heap, no libm: the caller owns the cos / sin table of the period (PZ_ILC_TABLE(n)
  * reals: cos(2 pi k / n), then sin(2 pi k / n), k = 0..n-1, e.g. from the host).
  *
@@ -64,14 +69,26 @@ typedef struct {
     pz_ilc_params_t p;
     const pz_real *cs; /**< caller's table: cos at cs[k], sin at cs[n + k] */
     pz_real inv_n, two_n; /**< 1 / n, 2 / n */
-    pz_real a[PZ_ILC_HARM_MAX + 1u]; /**< the table's cosine coefficients a_0..a_H [m] */
+    pz_real a[PZ_ILC_HARM_MAX + 1u]; /**< the table's cosine coefficients a_0..a_H [m] (while
+                                      *   act is 1 na holds them; init, reset, restart and
+                                      *   load leave act 0) */
     pz_real b[PZ_ILC_HARM_MAX + 1u]; /**< sine coefficients (b_0 = 0) [m] */
     pz_real ea[2][PZ_ILC_HARM_MAX + 1u]; /**< error sums, cosine: [cur] this period's,
                                           *   [1 - cur] the last period's (being used) */
     pz_real eb[2][PZ_ILC_HARM_MAX + 1u]; /**< sine */
+    pz_real na[PZ_ILC_HARM_MAX + 1u]; /**< the second table (double buffer): a, b and na, nb
+                                       *   take turns as the table the output runs (act) */
+    pz_real nb[PZ_ILC_HARM_MAX + 1u];
+    uint32_t act;      /**< 0: the output runs a, b; 1: na, nb (the other one gets the update) */
     uint32_t cur;      /**< which sums this period accumulates */
-    uint32_t pend;     /**< harmonics of the last period's update still to apply */
+    uint32_t pend;     /**< harmonics of the last period's update still to compute */
     uint32_t pend_learn; /**< 1: they update the table; 0: their sums are only cleared */
+    uint32_t sw;       /**< 1: the computed update switches in at the next sample (H + 1) */
+    uint32_t blend;    /**< samples of the switch's blend still to run (m .. 1; 0: none) */
+    uint32_t blend_n;  /**< m, the blend's length: n / 8 (at least 1) */
+    pz_real inv_blend; /**< 1 / m */
+    pz_real jump;      /**< the switch's step at sample H + 1: new table - old, blended out */
+    pz_real c_sw;      /**< the table's value (unclipped) at sample H + 1 of this period */
     uint32_t k;        /**< sample of the period, 0..n-1 */
     uint32_t updates;  /**< periods whose error updated the table */
     uint32_t periods_done; /**< whole periods run since reset / restart */
@@ -141,7 +158,8 @@ pz_status_t pz_ilc_load(pz_ilc_t *inst, const pz_real *table, uint32_t n);
 /**
  * @brief One sample: the correction for this sample, and the error measured in it.
  *
- * Applies one harmonic of the last period's update while one is pending, returns c(k),
+ * Computes one harmonic of the last period's update while one is pending (the new table
+ * switches in at sample H + 1, blended: see above), returns c(k),
  * adds e(k) into the period's error harmonics, advances k; after the period's last sample
  * the freeze rules run and the update (unless frozen) is scheduled.
  * @param inst initialised instance
