@@ -17,15 +17,17 @@ static double pz_batch_clock(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* The law's step through the table (pz/pz_laws.h); an FF law gets row k of rd. */
+/* The law's step through the table (pz/pz_laws.h); an FF law gets row k of rd, the
+ * learning's correction *c (NULL: none) added to its r_f (in.r already has it). */
 static uint32_t pz_batch_control(const pz_batch_t *b, const pz_ctrl_input_t *in,
-                                 pz_ctrl_output_t *out)
+                                 const pz_real *c, pz_ctrl_output_t *out)
 {
     pz_real ff[5];
     const pz_real *row = NULL;
     if (b->rd != NULL) {
         const double *rf = b->rd + 5u * (size_t)b->k;
         for (int i = 0; i < 5; ++i) ff[i] = (pz_real)rf[i];
+        if (c != NULL) ff[0] = ff[0] + *c;
         row = ff;
     }
     return pz_law_step(b->kind, b->ctrl, in, row, out);
@@ -93,7 +95,8 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         (b->obs != NULL && b->x_true == NULL) || b->delay > PZ_BATCH_DELAY_MAX ||
         (b->dev != NULL && (b->obs == NULL || b->dev->noise == NULL || b->dev->meas == NULL)) ||
         (b->drive != NULL && (b->kind != PZ_LAW_NONE || !(b->u_limit > 0.0))) ||
-        (b->filt_u != NULL && (b->kind == PZ_LAW_NONE || !(b->filt_limit > 0.0)))) {
+        (b->filt_u != NULL && (b->kind == PZ_LAW_NONE || !(b->filt_limit > 0.0))) ||
+        (b->ilc != NULL && (b->kind == PZ_LAW_NONE || b->drive != NULL))) {
         return 0u;
     }
     if (b->k == 0u) b->t_start = b->timing ? pz_batch_clock() : 0.0;
@@ -108,17 +111,21 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
         pz_ctrl_input_t in;
         pz_ctrl_output_t out;
         double xc[4];
+        double tip = phi_l * x[0]; /* the tip the learning's error is measured from */
+        int tip_ok = 1;
         if (b->obs != NULL) {
             pz_observer_meas_t meas;
             pz_observer_output_t est;
             double y[3] = {phi_l * x[0], x[2], x[3]};
             if (b->dev != NULL && !pz_batch_read(b->dev, x, phi_l, t, k, y)) {
                 ++b->dev->range_samples;
+                tip_ok = 0;
             }
             if (b->perturb != NULL) {
                 for (int i = 0; i < 3; ++i) y[i] = y[i] + b->perturb[3u * k + (uint32_t)i];
             }
             for (int i = 0; i < 3; ++i) meas.y[i] = (pz_real)y[i];
+            tip = y[0];
             if (b->dev != NULL) {
                 for (int i = 0; i < 3; ++i) b->dev->meas[4u * (size_t)k + (uint32_t)i] = y[i];
             }
@@ -135,8 +142,24 @@ uint32_t pz_batch_run(pz_batch_t *b, uint32_t max_steps)
             }
         }
         in.r = (pz_real)b->r[k];
-        (void)pz_batch_control(b, &in, &out);
+        pz_real c = (pz_real)0;
+        const int learn = b->ilc != NULL && k >= b->ilc_from;
+        if (learn) {
+            if (!tip_ok) (void)pz_ilc_freeze(b->ilc, PZ_ILC_FROZEN_CALLER);
+            const pz_real e = (pz_real)b->r[k] - (pz_real)tip;
+            (void)pz_ilc_step(b->ilc, e, b->ilc_held, &c);
+            in.r = in.r + c;
+        }
+        (void)pz_batch_control(b, &in, learn ? &c : NULL, &out);
         if (b->filt_u != NULL) pz_filter_stage(b->filt_u, b->filt_limit, &out);
+        if (b->ilc != NULL) {
+            b->ilc_held = (out.status & PZ_STATUS_SATURATED) != 0u;
+            if ((out.status & PZ_FAULT_MASK) != 0u) {
+                (void)pz_ilc_freeze(b->ilc, PZ_ILC_FROZEN_CALLER);
+            }
+            if (b->c_rec != NULL) b->c_rec[k] = (double)c;
+            if (b->ilc->frozen != 0u && b->ilc_frozen_k == UINT32_MAX) b->ilc_frozen_k = k;
+        }
         double u = (double)out.u;
         double u_unsat = (double)out.u_unsat;
         if (b->drive != NULL) {

@@ -21,6 +21,14 @@
  *   from the devices' generators; u_a goes through the amplifier (gain, limit, first-order
  *   bandwidth, slew rate, rails) before the plant; dev->meas[k] = the readings and the
  *   voltage applied over period k.
+ * With the learning feedforward (ilc != NULL, pz/pz_ilc.h, docs/learning.md), from sample
+ * ilc_from on, as the firmware servo and its twin (piezoctl.engines.servo_reference) run it:
+ *   e = (pz_real)r[k] - (pz_real)tip (tip: the observer's tip reading y[0], or phi_l x0
+ *   without an observer); pz_ilc_step(ilc, e, held, &c) with held = the last sample's output
+ *   saturated (PZ_STATUS_SATURATED); the law's reference is (pz_real)r[k] + c (an FF law:
+ *   r_f + c, the derivatives unchanged); c_rec[k] = c. A law fault (PZ_FAULT_MASK) or a tip
+ *   reading out of the sensor's range freezes it (PZ_ILC_FROZEN_CALLER); ilc_frozen_k is
+ *   the first sample after which it was frozen (set it to UINT32_MAX before the run).
  * Rows have PZ_BATCH_NCOL columns, in the order of piezoctl.logs.recorder.COLUMNS:
  *   t r y u u_unsat q qdot Q Qdot s z fhat F_m status t_wall latency
  * (t_wall and latency are wall-clock diagnostics, NaN unless timing is set; nothing
@@ -35,6 +43,7 @@
 #include "pz/pz_observer.h"
 #include "pz_emu_plant.h"
 #include "pz/pz_filter.h"
+#include "pz/pz_ilc.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -97,6 +106,13 @@ typedef struct {
                                    status bits OR'ed into the law's; observer and plant get
                                    the filtered u, the record's u_unsat is the filter's output */
     double filt_limit;        /**< with filt_u: the clip [V], > 0 (the law's u_limit) */
+    pz_ilc_t *ilc;            /**< the learning feedforward (initialised, same precision), or
+                                   NULL: none (the loop exactly as without it) */
+    uint32_t ilc_from;        /**< with ilc: the first sample it runs at (before: c = 0) */
+    double *c_rec;            /**< with ilc: n corrections c(k) [m] (out), or NULL */
+    uint32_t ilc_frozen_k;    /**< with ilc (out): the first sample after which it was
+                                   frozen; UINT32_MAX: not frozen */
+    uint32_t ilc_held;        /**< with ilc (state): the last sample's output saturated */
 } pz_batch_t;
 
 /**

@@ -113,7 +113,8 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
         (cfg->drive != NULL &&
          (cfg->ctrl_kind != PZ_LAW_NONE || !pz_rt_positive(cfg->u_limit))) ||
         (cfg->filt_u != NULL &&
-         (cfg->ctrl_kind == PZ_LAW_NONE || !pz_rt_positive(cfg->filt_limit)))) {
+         (cfg->ctrl_kind == PZ_LAW_NONE || !pz_rt_positive(cfg->filt_limit))) ||
+        (cfg->ilc != NULL && cfg->ctrl_kind == PZ_LAW_NONE)) {
         return PZ_FAULT_PARAM;
     }
     loop->cfg = *cfg;
@@ -122,6 +123,7 @@ uint32_t pz_rtloop_init(pz_rtloop_t *loop, const pz_rtloop_config_t *cfg,
     pz_frame_decoder_init(&loop->dec);
     loop->res.exit_code = PZ_RTLOOP_EXIT_OK;
     loop->res.reason = PZ_RTLOOP_R_COMPLETED;
+    loop->res.ilc_frozen_k = UINT32_MAX;
     loop->ring_wait_s = 10.0;
     return PZ_OK;
 }
@@ -476,15 +478,18 @@ static int pz_rt_check(pz_rtloop_t *L, const pz_rtloop_meas_t *m, uint32_t k)
     return 0;
 }
 
-/* The law's step for sample k through the table (pz/pz_laws.h); an FF law gets row k of rd. */
+/* The law's step for sample k through the table (pz/pz_laws.h); an FF law gets row k of
+ * rd, the learning's correction *cl (NULL: none) added to its r_f (in->r already has it). */
 static uint32_t pz_rt_ctrl_step(const pz_rtloop_config_t *c, uint32_t k,
-                                const pz_ctrl_input_t *in, pz_ctrl_output_t *out)
+                                const pz_ctrl_input_t *in, const pz_real *cl,
+                                pz_ctrl_output_t *out)
 {
     pz_real ff[5];
     const pz_real *row = NULL;
     if (c->rd != NULL) {
         const double *rf = c->rd + 5u * (size_t)k;
         for (int i = 0; i < 5; ++i) ff[i] = (pz_real)rf[i];
+        if (cl != NULL) ff[0] = ff[0] + *cl;
         row = ff;
     }
     return pz_law_step((uint32_t)c->ctrl_kind, c->ctrl, in, row, out);
@@ -582,6 +587,8 @@ int pz_rtloop_run(pz_rtloop_t *loop)
 
     uint32_t k = 0;
     double u_last = 0.0;
+    uint32_t ilc_held = 0u; /* the learning: the last sample's output saturated */
+    pz_real cl = (pz_real)0;
     double T0 = 0.0; /* real time: schedule anchor, sample k is due at T0 + k Ts */
     int anchored = 0;
     pz_rtloop_meas_t m;
@@ -620,6 +627,10 @@ int pz_rtloop_run(pz_rtloop_t *loop)
                 gap = kk - k;
                 /* gap rule: the amplifier held u_last over the missed periods */
                 for (uint32_t g = 0; g < gap; ++g) (void)pz_observer_predict(c->obs, (pz_real)u_last);
+                /* the learning keeps in phase: a skipped sample teaches nothing */
+                for (uint32_t g = k; c->ilc != NULL && g < kk; ++g) {
+                    if (g >= c->ilc_from) (void)pz_ilc_step(c->ilc, (pz_real)0, 1u, &cl);
+                }
                 k = kk;
             }
             if (!anchored) {
@@ -636,8 +647,19 @@ int pz_rtloop_run(pz_rtloop_t *loop)
         (void)pz_observer_correct(c->obs, &om, &est);
         for (int i = 0; i < 4; ++i) in.x[i] = est.x[i];
         in.r = (pz_real)r;
-        (void)pz_rt_ctrl_step(c, k, &in, &out);
+        cl = (pz_real)0;
+        const int learn = c->ilc != NULL && k >= c->ilc_from;
+        if (learn) {
+            const pz_real e = (pz_real)r - (pz_real)m.tip;
+            (void)pz_ilc_step(c->ilc, e, ilc_held, &cl);
+            in.r = in.r + cl;
+        }
+        (void)pz_rt_ctrl_step(c, k, &in, learn ? &cl : NULL, &out);
         if (c->filt_u != NULL) pz_filter_stage(c->filt_u, c->filt_limit, &out);
+        if (c->ilc != NULL) {
+            ilc_held = (out.status & PZ_STATUS_SATURATED) != 0u;
+            if (c->ilc->frozen != 0u && L->res.ilc_frozen_k == UINT32_MAX) L->res.ilc_frozen_k = k;
+        }
         if ((out.status & c->ctrl_fault_mask) != 0u) {
             L->res.status = out.status;
             pz_rt_stop(L, PZ_RTLOOP_EXIT_DEVICE, PZ_RTLOOP_R_CTRL_FAULT, k);
@@ -683,6 +705,10 @@ int pz_rtloop_run(pz_rtloop_t *loop)
     }
     pz_rt_stop(L, PZ_RTLOOP_EXIT_OK, PZ_RTLOOP_R_COMPLETED, c->n_steps);
 stop:
+    if (L->res.exit_code != PZ_RTLOOP_EXIT_OK && c->ilc != NULL) {
+        (void)pz_ilc_freeze(c->ilc, PZ_ILC_FROZEN_CALLER);
+        if (L->res.ilc_frozen_k == UINT32_MAX) L->res.ilc_frozen_k = L->res.k;
+    }
     if (L->res.exit_code != PZ_RTLOOP_EXIT_OK) pz_rt_ramp(L, L->res.k, u_last);
     {
         const pz_frame_counters_t *fc = &L->dec.counters;

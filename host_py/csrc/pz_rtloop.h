@@ -48,6 +48,14 @@
  * the numbers `piezoctl sim` gives the controller) and hands the loop the table cfg.rd;
  * sample k (also the newest one after a real-time gap) reads row k. No allocation, no
  * Python, bounded time.
+ *
+ * Learning feedforward (cfg.ilc, pz/pz_ilc.h, docs/learning.md): from sample ilc_from on,
+ * as pz_batch.c and the Python loop: e = (pz_real)ref[k] - (pz_real)tip, pz_ilc_step(e,
+ * held) with held = the last sample's output saturated, the law's reference ref[k] + c (an
+ * FF law: r_f + c). Real time: each skipped sample of a gap steps it once with hold (no
+ * learning, the table stays in phase with the reference). A stop other than completion
+ * freezes it (PZ_ILC_FROZEN_CALLER); res.ilc_frozen_k is the first sample after which it
+ * was frozen (UINT32_MAX: never).
  */
 #ifndef PZ_RTLOOP_H
 #define PZ_RTLOOP_H
@@ -56,6 +64,7 @@
 
 #include "pz/pz_filter.h"
 #include "pz/pz_frame.h"
+#include "pz/pz_ilc.h"
 #include "pz/pz_observer.h"
 #include "pz/pz_protocol.h"
 #include "pz/pz_types.h"
@@ -157,6 +166,9 @@ typedef struct {
                                     status OR'ed in before the fault check (as pz_batch.c
                                     and the Python loop); must be NULL for PZ_LAW_NONE */
     double filt_limit;         /**< with filt_u: voltage limit [V], > 0 */
+    pz_ilc_t *ilc;             /**< the learning feedforward (initialised, same precision),
+                                    or NULL; must be NULL for PZ_LAW_NONE */
+    uint32_t ilc_from;         /**< with ilc: the first sample it runs at (before: c = 0) */
 } pz_rtloop_config_t;
 
 /** Why the loop stopped and what it counted (valid after pz_rtloop_run returns). */
@@ -192,6 +204,8 @@ typedef struct {
     int memory_locked;   /**< 1: mlockall succeeded */
     double cpu_s;        /**< CPU time of the loop thread [s] */
     double wall_s;       /**< wall time of the loop [s] */
+    uint32_t ilc_frozen_k; /**< with cfg.ilc: first sample after which it was frozen
+                                (UINT32_MAX: never) */
 } pz_rtloop_result_t;
 
 /** A decoded Measurement waiting for the loop. */

@@ -24,7 +24,10 @@ DESCRIPTION = (
     "precedence unstable > noisy > out of range > saturated; the exit code says which, "
     "metrics.json has the figures (u_noise_V, du_p99_V, peak_*, flags). Every file the "
     "experiment "
-    "names is validated before DIR is created. Stopped by Ctrl-C, SIGTERM or SIGHUP, it "
+    "names is validated before DIR is created. With a [learning] table (docs/learning.md) "
+    "the learning feedforward runs in the loop (the C the target runs) and the run writes "
+    "DIR/learning_table.csv and prints how far it learned and when and why it froze. "
+    "Stopped by Ctrl-C, SIGTERM or SIGHUP, it "
     "writes the files of the samples done with the verdict interrupted (exit 130, 143, "
     "129)."
 )
@@ -45,6 +48,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
                     front_end=args.front_end)
     exp = setup.experiment
     warn_design_rate(exp)
+    from piezoctl.engines.learning_host import prepare
+
+    prepare(setup)  # a [learning] table file that does not fit: refused before DIR exists
     out = Path(args.out) if args.out else Path("runs") / exp.name
     setup_logging(out, args.verbose)
     if exp.analysis is not None:  # e.g. [analysis] kind = "bode": no simulation
@@ -71,6 +77,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
           f", final {m['final_error_m'] * 1e9:.3f} nm")
     if figs is not None:
         print(f"  {flags_line(figs)}")
+    if "learning" in m:  # [learning]: how far it learned, when and why it froze
+        from piezoctl.engines.learning_host import summary
+
+        print(f"  {summary(m['learning'])}")
     print(f"  {verdict.line()}")
     print(f"  log:     {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}")
     print(f"  metrics: {out / 'metrics.json'}")

@@ -135,13 +135,15 @@ class BatchRun:
     plant states (n, 4) when an observer was in the loop (else None). With the bench's
     devices in the loop: ``meas`` (n, 4), per sample the readings of tip [m], charge [C],
     current [A] the observer got and the voltage the amplifier applied over the period
-    [V]; ``range_samples``, the samples whose tip reading was out of the sensor's range."""
+    [V]; ``range_samples``, the samples whose tip reading was out of the sensor's range;
+    with the learning feedforward ``c`` (n,), its correction per sample [m]."""
 
     rec: np.ndarray
     x_true: np.ndarray | None
     nonfinite_plant_inputs: int
     meas: np.ndarray | None = None
     range_samples: int = 0
+    c: np.ndarray | None = None
 
     def log(self) -> dict[str, np.ndarray]:
         """The record by column name (views into ``rec``)."""
@@ -200,7 +202,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
               precision: str = "f64", perturb: np.ndarray | None = None,
               on_chunk: Callable[[np.ndarray, int, int], None] | None = None,
               chunk_steps: int = CHUNK_STEPS, timing: bool = True,
-              command_delay: int = 0, devices: Any = None) -> BatchRun:
+              command_delay: int = 0, devices: Any = None, learning: Any = None) -> BatchRun:
     """Run ``n`` steps of the closed loop in C.
 
     Parameters
@@ -237,6 +239,10 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         and the plant gets the amplifier's output (gain, bandwidth, slew rate, rails), as
         ``piezoctl run --transport inproc --bench ...`` in lockstep; None: ideal sensors
         and amplifier.
+    learning : piezoctl.engines.learning_host.HostLearning, optional
+        The learning feedforward (``[learning]``): its C instance stepped per sample by
+        the C loop (pz_batch.h), from ``learning.start`` on; the corrections are in the
+        result's ``c``, ``learning.frozen_at`` is set.
 
     Returns
     -------
@@ -321,6 +327,14 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
         dev = _devices_struct(ffi, devices, Ts, device_noise(devices, n), meas, keep)
         keep.append(dev)
         b.dev = dev
+    c_rec = None
+    if learning is not None:
+        if kind == _OPEN_LOOP or learning.ilc.ffi is not ffi:
+            raise ValueError("learning: needs a closed-loop law of the same precision build")
+        c_rec = np.zeros(n)
+        keep.append(ffi.from_buffer("double[]", c_rec))
+        b.ilc, b.ilc_from, b.c_rec = learning.ilc._inst, int(learning.start), keep[-1]
+        b.ilc_frozen_k, b.ilc_held = 0xFFFFFFFF, 0
     b.Ts, b.n, b.k, b.timing = Ts, n, 0, int(bool(timing))
     while b.k < n:
         k0 = b.k
@@ -328,5 +342,7 @@ def run_batch(ctrl: Any, obs: Any, plant_params: Any, hysteresis: Any, *, Ts: fl
             raise RuntimeError("pz_batch_run made no progress")  # pragma: no cover
         if on_chunk is not None:
             on_chunk(rec, k0, b.k)
+    if learning is not None:
+        learning.from_c(int(b.ilc_frozen_k))
     return BatchRun(rec, x_true, int(plant.nonfinite_inputs), meas,
-                    int(b.dev.range_samples) if meas is not None else 0)
+                    int(b.dev.range_samples) if meas is not None else 0, c_rec)

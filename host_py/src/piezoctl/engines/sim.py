@@ -177,6 +177,12 @@ def simulate(setup: Setup | Experiment, out_dir: str | Path | None = None,
     dist = setup.disturbance
     ref = exp.reference
     Ts, n, phi_l = exp.Ts, exp.n_steps, params.phi_l
+    from piezoctl.engines.learning_host import prepare
+
+    learning = prepare(setup)  # [learning]: the same C as the servo, per sample
+    if learning is not None and getattr(ctrl, "driven", False):
+        raise ValueError(f"sim {exp.name}: [learning] corrects the reference of a feedback "
+                         "law; an open-loop drive has none")
     if devices is not None and (obs is None or engine != "c"):
         raise ValueError(f"sim {exp.name}: the bench's devices need an observer and the C "
                          "engine")
@@ -213,14 +219,17 @@ def simulate(setup: Setup | Experiment, out_dir: str | Path | None = None,
     true_states: list = []  # with an observer: the true x, to report its estimation error
     if engine == "c":
         data, true_x, stop = _run_c(exp, ctrl, obs, params, hysteresis, dist, rec, bar,
-                                    perturb, stop_on_interrupt, devices)
+                                    perturb, stop_on_interrupt, devices, learning)
         return _finish(setup, data, true_x if true_x is not None else [], out_path, t_wall,
-                       stop, engine)
+                       stop, engine, learning)
     plant = Plant(params, hysteresis, Ts=exp.Ts, substeps=exp.substeps)
     plant.reset(exp.x0)
     delay = int(exp.command_delay)
     queue = [0.0] * delay  # slot k % delay: the command of step k - delay
     stop: BaseException | None = None
+    # with learning a feedforward law follows its rows r_f + c (the batch engine's numbers)
+    ff_rows = (ctrl.feedforward_series(n).tolist() if learning is not None
+               and hasattr(ctrl, "step_ff") else None)
     try:
         x = plant.x
         for k in range(n):
@@ -229,15 +238,25 @@ def simulate(setup: Setup | Experiment, out_dir: str | Path | None = None,
             t0 = clock()
             # with an observer the controller sees the estimate from the ideal sensors
             # (tip, Q, dQ/dt), exactly as `piezoctl run` does from the wire
+            tip = phi_l * x[0]
             if obs is not None:
                 meas = (phi_l * x[0], x[2], x[3])
                 if perturb is not None:
                     meas = tuple(a + b for a, b in zip(meas, perturb(k), strict=True))
                 xc = obs.correct(meas).x
+                tip = meas[0]
                 true_states.append(x)
             else:
                 xc = x
-            out = ctrl.step(xc, r)
+            if learning is None:
+                out = ctrl.step(xc, r)
+            else:  # pz_batch.c's order: the correction from this sample's error
+                c = learning.step(k, r, tip)
+                if ff_rows is not None:
+                    out = ctrl.step_ff(xc, learning.law_ref(ff_rows[k][0], c), ff_rows[k][1:])
+                else:
+                    out = ctrl.step(xc, learning.law_ref(r, c))
+                learning.after(k, out.status)
             if obs is not None:
                 obs.predict(out.u)
             f_m = dist.value(t)
@@ -257,13 +276,14 @@ def simulate(setup: Setup | Experiment, out_dir: str | Path | None = None,
     finally:
         rec.close()
     data = rec.array()
-    return _finish(setup, data, true_states[:len(data["t"])], out_path, t_wall, stop, engine)
+    return _finish(setup, data, true_states[:len(data["t"])], out_path, t_wall, stop, engine,
+                   learning)
 
 
 def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis: Any,
            dist: Any, rec: Any, bar: Progress,
            perturb: Callable[[int], tuple[float, float, float]] | None,
-           stop_on_interrupt: bool = False, devices: Any = None
+           stop_on_interrupt: bool = False, devices: Any = None, learning: Any = None
            ) -> tuple[dict[str, np.ndarray], np.ndarray | None, BaseException | None]:
     """The experiment in C (:func:`piezoctl.engines.batch.run_batch`); the log chunk by chunk.
     With ``stop_on_interrupt`` a KeyboardInterrupt returns the chunks done (no true
@@ -292,7 +312,7 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
                         r=reference_series(exp.reference, n, Ts),
                         f_m=disturbance_series(dist, n, Ts), precision=exp.precision,
                         perturb=pert, on_chunk=on_chunk, command_delay=exp.command_delay,
-                        devices=devices)
+                        devices=devices, learning=learning)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the chunks done
         if not stop_on_interrupt:
             raise
@@ -306,7 +326,7 @@ def _run_c(exp: Experiment, ctrl: Controller, obs: Any, params: Any, hysteresis:
 
 def _finish(setup: Setup, data: dict[str, np.ndarray], true_states: Any,
             out_path: Path | None, t_wall: float, stop: BaseException | None = None,
-            engine: str = "c") -> RunResult:
+            engine: str = "c", learning: Any = None) -> RunResult:
     """Metrics, the verdict, metrics.json (written once) and the plots from a finished (or
     stopped: ``stop``) run's log."""
     exp, ctrl = setup.experiment, setup.law
@@ -326,6 +346,10 @@ def _finish(setup: Setup, data: dict[str, np.ndarray], true_states: Any,
         err = np.column_stack([data[c] for c in ("q", "qdot", "Q", "Qdot")]) - np.array(true_states)
         for name, col in zip(("q", "qdot", "Q", "Qdot"), err.T, strict=True):
             metrics[f"observer_rms_error_{name}"] = float(np.sqrt(np.mean(col**2)))
+    if learning is not None:  # the table into the run folder, the record into metrics.json
+        if stopped:
+            learning.stop(int(metrics["n_samples"]))
+        metrics["learning"] = learning.finish(data, out_path, exp.rate_hz)
     verdict, figs = _judge(setup, data, metrics, stopped)
     meta = {"experiment": exp.name, "source": exp.source, "plant": exp.plant,
             "controller": exp.controller, "observer": exp.observer,
@@ -345,6 +369,8 @@ def _finish(setup: Setup, data: dict[str, np.ndarray], true_states: Any,
 
             plot_observer(data, np.array(true_states), out_path / "observer.png",
                           title=f"{exp.name}: observer {exp.observer}")
+    if learning is not None:  # the learned table, also without a folder
+        meta["learning_table"] = learning.ilc.table()
     return RunResult(log=data, metrics=metrics, verdict=verdict,
                      meta={**meta, "engine": engine, "verdict_figures": figs}, experiment=exp,
                      out_dir=out_path, exit_code=stopped,
