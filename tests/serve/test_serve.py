@@ -290,7 +290,8 @@ def test_serve_cli_sigint_ramps_and_exits_130(tmp_path):
     (["--host", "0.0.0.0"], "--host: '0.0.0.0' is not a loopback address: add --allow-remote"),
     (["--host", "0.0.0.0", "--allow-remote"], "--token-file: listening on '0.0.0.0' needs"),
     (["--port", "70000"], "--port: 70000: not a port number"),
-    (["--target", "4321"], "--target: '4321': serving the target servo is not implemented"),
+    (["--target", "4321"], "--transport: give --transport SPEC|inproc (a bench) or "
+     "--target PORT (the target servo), one of them: got --target '4321' too"),
     (["--set", "experiment.rate_hz=1e9"], "1e+09 Hz is outside 100..100000 Hz"),
 ])
 def test_serve_cli_refuses_with_one_line(tmp_path, argv, needle):

@@ -1,5 +1,5 @@
-"""``piezoctl serve EXPERIMENT --transport SPEC|inproc [--port N]``: a bench server with a
-browser scope and a Python client (docs/serve.md)."""
+"""``piezoctl serve EXPERIMENT --transport SPEC|inproc | --target PORT [--port N]``: a bench
+server with a browser scope and a Python client (docs/serve.md)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,11 @@ DESCRIPTION = (
     "gains.lambda / gains.delta_d live: the loop takes each at a sample boundary, reads it "
     "back and records it in log.meta.json (live_changes); other parameters are taken "
     "between runs. Each run writes OUT/runNNN (log.parquet, "
-    "log.meta.json, metrics.json, plot.png, as run). SIGINT, SIGTERM or SIGHUP stop the "
+    "log.meta.json, metrics.json, plot.png, as run). --target PORT instead serves the "
+    "target servo (as piezoctl target run --port PORT: upload read back, arm, the "
+    "recorder's records live, stop with the ramp to 0 V, the state the servo's own, the "
+    "fault in words); the servo takes parameters only while idle (read back from it), and "
+    "its learning reset/restart between runs. SIGINT, SIGTERM or SIGHUP stop the "
     "server: a run under way is ramped to 0 V and its files written (exit 130, 143, 129)."
 )
 
@@ -66,10 +70,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from piezoctl.commands.run import check_transport_spec
     from piezoctl.exitcodes import EXIT_CONFIG
 
-    check_transport_spec(args.transport)
+    if (args.transport is None) == (args.target is None):
+        raise ConfigError("--transport", None, "give --transport SPEC|inproc (a bench) or "
+                          "--target PORT (the target servo), one of them"
+                          + (f": got --target {args.target!r} too" if args.target else ""))
     if args.target is not None:
-        raise ConfigError("--target", None, f"{args.target!r}: serving the target servo is "
-                          "not implemented yet; serve --transport SPEC|inproc")
+        bad = [o for o, v in (("--bench", args.bench), ("--seed", args.seed),
+                              ("--watchdog-ms", args.watchdog_ms)) if v is not None]
+        if args.clock != "lockstep":
+            bad.append("--clock")
+        if bad:
+            raise ConfigError(bad[0], None, "does not apply to --target (the servo's "
+                              "loop is paced by its own front end)"
+                              + (f"; nor do {', '.join(bad[1:])}" if bad[1:] else ""))
+    else:
+        check_transport_spec(args.transport)
     if not _is_loopback(args.host):
         if not args.allow_remote:
             raise ConfigError("--host", None, f"{args.host!r} is not a loopback address: "
@@ -80,6 +95,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
                               "16 characters)")
     if not 0 <= args.port <= 65535:
         raise ConfigError("--port", None, f"{args.port}: not a port number (0..65535)")
+    ct = args.connect_timeout
+    if not (ct >= 0 and ct <= 600):
+        raise ConfigError("--connect-timeout", None, f"{ct!r}: must be in [0, 600] seconds")
     bench_opt = args.bench
     if args.transport == "inproc" and bench_opt not in (None, "ideal", "realistic") and \
             not (str(bench_opt).endswith(".toml") and Path(bench_opt).is_file()):
@@ -88,7 +106,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from piezoctl_emulator.options import bench_options_given
 
     given = bench_options_given(args, ("seed", "watchdog_ms"))
-    if given and args.transport != "inproc":
+    if given and args.transport not in ("inproc", None):
         raise ConfigError(given[0], None, f"{', '.join(given)} apply to --transport inproc "
                           "only (the emulator process takes the same options)")
     lt = args.link_timeout
@@ -100,7 +118,23 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     name = Path(str(args.experiment)).stem
     out = Path(args.out) if args.out else Path("runs") / f"{name}_serve"
-    session = BenchSession(args.experiment, args, out)  # validates the experiment, --set
+    if args.target is not None:
+        from piezoctl.engines.remote import RemoteError
+        from piezoctl.engines.target import TargetError
+        from piezoctl.exitcodes import EXIT_DEVICE, EXIT_LINK
+        from piezoctl.link.transport import LinkError
+        from piezoctl.serve.target import TargetSession
+
+        try:  # opens the port, uploads the experiment (read back)
+            session: BenchSession = TargetSession(args.experiment, args, out)
+        except (LinkError, OSError) as exc:
+            print(f"piezoctl: error: --target {args.target}: {exc}", file=sys.stderr)
+            return EXIT_LINK
+        except (TargetError, RemoteError) as exc:
+            print(f"piezoctl: error: --target {args.target}: {exc}", file=sys.stderr)
+            return EXIT_DEVICE
+    else:
+        session = BenchSession(args.experiment, args, out)  # validates the experiment, --set
     if args.transport == "inproc":
         from piezoctl_emulator.options import make_bench
 
@@ -117,7 +151,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         (out / "serve.json").write_text(json.dumps({"url": url, "port": server.port,
                                                     "pid": os.getpid(),
                                                     "token_file": str(token_path)}) + "\n")
-        print(f"serving {session.exp.name} ({args.transport}, {args.clock}) on {url}\n"
+        where = f"target {args.target}" if args.target else f"{args.transport}, {args.clock}"
+        print(f"serving {session.exp.name} ({where}) on {url}\n"
               f"  control token: {token_path} (open {url}#token=<the token> to control)\n"
               f"  runs: {out}/runNNN; Ctrl-C stops (a run under way ramps to 0 V)",
               flush=True)
@@ -141,11 +176,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
     s = add_command(subparsers, "serve", cmd_serve, help=HELP, description=DESCRIPTION)
     s.add_argument("experiment", help="experiment TOML file or preset name")
-    s.add_argument("--transport", required=True, metavar="SPEC",
+    s.add_argument("--transport", default=None, metavar="SPEC",
                    help="serial:PATH|URL[@BAUD] | can[:IFACE:CHANNEL[@BITRATE]] | inproc "
-                   "(as piezoctl run)")
+                   "(as piezoctl run); or --target")
     s.add_argument("--target", metavar="PORT", default=None,
-                   help="(not implemented yet) serve the target servo on PORT")
+                   help="serve the target servo on PORT instead (as piezoctl target run "
+                   "--port: /dev/ttyACM0[@BAUD], /dev/pts/N, socket://127.0.0.1:PORT); "
+                   "--link-timeout is then its answer timeout (default 2 s)")
+    s.add_argument("--connect-timeout", type=float, default=0.0, metavar="S",
+                   help="--target: keep retrying to open the port this long (default 0)")
     s.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0: any "
                    "free one, printed and written to OUT/serve.json)")
     s.add_argument("--host", default="127.0.0.1", metavar="ADDR",

@@ -2,6 +2,8 @@
 
 * :mod:`piezoctl.serve.session` -- the bench and its runs (the loop of ``piezoctl run``, in
   its own thread; the state it reports is the loop's own);
+* :mod:`piezoctl.serve.target` -- the target servo as the bench (``--target PORT``: the
+  runs of ``piezoctl target run``; the state the servo's own);
 * :mod:`piezoctl.serve.stream` -- the viewers' stream, decimated with min/max;
 * :mod:`piezoctl.serve.app` -- HTTP and WebSocket (aiohttp): token, control lease,
   validation, limits;
@@ -36,12 +38,15 @@ def namespace(transport: str = "inproc", clock: str = "lockstep", **kw: Any
         ``--clock``.
     **kw
         Any other option by its attribute name (``bench``, ``seed``, ``observer``,
-        ``overrides`` as a list of ``KEY=VALUE``, ``duration``, ``rate``, ...).
+        ``overrides`` as a list of ``KEY=VALUE``, ``duration``, ``rate``, ``target``
+        (the servo's port: :class:`~piezoctl.serve.target.TargetSession`),
+        ``connect_timeout``, ...).
     """
     d: dict[str, Any] = {"transport": transport, "clock": clock, "observer": None,
                          "bench": None, "seed": None, "watchdog_ms": None,
                          "link_timeout": None, "front_end": "host", "overrides": [],
-                         "rate": None, "duration": None}
+                         "rate": None, "duration": None, "target": None,
+                         "connect_timeout": 0.0}
     d.update(kw)
     return argparse.Namespace(**d)
 
@@ -114,7 +119,13 @@ def serve_in_thread(experiment: str, out: str | Path, port: int = 0,
     from piezoctl.serve.app import Server
     from piezoctl.serve.session import BenchSession
 
-    session = BenchSession(experiment, namespace(**options), Path(out))
+    args = namespace(**options)
+    if args.target is not None:
+        from piezoctl.serve.target import TargetSession
+
+        session: Any = TargetSession(experiment, args, Path(out))
+    else:
+        session = BenchSession(experiment, args, Path(out))
     tok = token or secrets.token_urlsafe(24)
     server = Server(session, tok, "127.0.0.1", port, public=public)
     loop = asyncio.new_event_loop()
