@@ -49,6 +49,9 @@ static uint32_t ff_enable, ff_n = 1u, ff_loop, ff_on, ff_k, table_sel;
 static pz_filter_params_t filt_p;
 static pz_filter_t fw_filt;
 static uint32_t filt_sel, filt_on;
+/* Open-loop drive (SERVO_DRIVE 1, piezoctl frf --target): the wave is the command u [V]
+ * for the next run only (the arm takes it into drive_run and clears SERVO_DRIVE). */
+static uint32_t drive_on, drive_run;
 static float filt_lim = 80.0f;
 
 float *servo_table(uint32_t *cap)
@@ -237,7 +240,11 @@ void servo_fe_complete(const fe_sample_t *s)
      * the observer's MRC off the law evaluates its own. With the feedforward: its kind
      * PZ_LAW_ICSMC_FF fed this sample's row (the correction added to r_f) */
     uint32_t st_ctl;
-    if (ff_on) {
+    if (drive_run) { /* open-loop drive: the wave is the command */
+        out = zero_out;
+        out.u = out.u_unsat = r;
+        st_ctl = 0u;
+    } else if (ff_on) {
         const float *row = &ff_tab[ff_k * 5u];
         const pz_real ffr[5] = {row[0] + c, row[1], row[2], row[3], row[4]};
         ff_k = ff_k + 1u == ff_n ? ff_loop : ff_k + 1u;
@@ -358,6 +365,8 @@ static int cmd(float v)
         ilc_on = ilc_enable;
         ilc_held = 0u;
         ff_on = ff_enable;
+        drive_run = drive_on;
+        drive_on = 0u;
         wave_reset();
         recorder_arm();
         fe_missed = host_silent = host_flag = 0u;
@@ -444,6 +453,7 @@ int servo_param(uint16_t id, int set, float *value)
     case PZ_PARAM_SERVO_FAULT: RO(fault_code);
     case PZ_PARAM_SERVO_SAMPLES: RO(samples & 0xFFFFFFu);
     case PZ_PARAM_SERVO_RAMP_V_PER_S: RW_FLOAT(ramp_rate, v > 0.0f && v <= 1e7f);
+    case PZ_PARAM_SERVO_DRIVE: RW_COUNT(drive_on, 0, 1);
     case PZ_PARAM_FE_WATCHDOG_PERIODS: RW_COUNT(fe_wd_periods, 1, 1000);
     case PZ_PARAM_HOST_POLICY: RW_COUNT(host_policy, 0, 1);
     case PZ_PARAM_HOST_TIMEOUT_MS:

@@ -94,6 +94,7 @@ _Static_assert(PZ_STATUS_INT_HELD == 0x0200u, "pz_types.h and the protocol disag
 #define PZ_PARAM_SERVO_FAULT 0x0202u /**< latched servo fault code (errors table), 0 = none (read-only) (read-only) [] */
 #define PZ_PARAM_SERVO_SAMPLES 0x0203u /**< samples processed since arm, mod 2^24 (read-only) (read-only) [] */
 #define PZ_PARAM_SERVO_RAMP_V_PER_S 0x0204u /**< ramp rate to 0 V on stop / host silence (> 0) [V/s] */
+#define PZ_PARAM_SERVO_DRIVE 0x0205u /**< 0: the law closes the loop on the wave (the reference, m); 1: open-loop drive for piezoctl frf --target: the wave is the command u [V] (the law and its feedforward skipped; the filter stage and VOLTAGE_LIMIT still apply; set while idle; the next arm takes it for its run and sets it back to 0) [] */
 #define PZ_PARAM_FE_WATCHDOG_PERIODS 0x0210u /**< front-end watchdog: sample ticks without a completed conversion before 0 V + fault (1..1000) [] */
 #define PZ_PARAM_HOST_POLICY 0x0211u /**< host silent: 0 keep running, 1 ramp to 0 V [] */
 #define PZ_PARAM_HOST_TIMEOUT_MS 0x0212u /**< host silent for this long (counted in sample periods) triggers HOST_POLICY (1..60000) [ms] */

@@ -24,8 +24,10 @@ DESCRIPTION = (
     "coherence; rectangular window, no leakage on a periodic excitation), H1 = S_uy/S_uu. "
     "Paths: sim (default: the C batch loop, full state), run --transport inproc|serial:...|"
     "can:... with --clock lockstep|realtime (the tip is the bench's reading, the charge "
-    "the observer's estimate), and --bench ideal|realistic|FILE.toml alone = run "
-    "--transport inproc --bench (lockstep). --set experiment.plant=P measures another "
+    "the observer's estimate), --bench ideal|realistic|FILE.toml alone = run "
+    "--transport inproc --bench (lockstep), and --target SPEC: the firmware servo plays "
+    "the drive open loop (SERVO_DRIVE 1) from its wave generator and records every "
+    "sample (the charge is the measured one). --set experiment.plant=P measures another "
     "plant. Writes DIR/frf.csv (f_hz, mag_m_per_v, phase_deg, coherence, q_mag_c_per_v, "
     "q_phase_deg, q_coherence: the excited band only), DIR/frf.png (Bode magnitude and "
     "phase with coherence, the linear model overlaid), DIR/frf.json (errors against the "
@@ -63,6 +65,49 @@ def _run_argv(args: argparse.Namespace, out: Path) -> tuple[str, list[str]]:
     if args.observer is not None:
         argv += ["--observer", args.observer]
     return "run", argv
+
+
+def _run_target(args: argparse.Namespace, exp: Any, drive: Any, out: Path) -> int:
+    """``--target SPEC``: the drive played open loop by the firmware servo
+    (:mod:`piezoctl.engines.target_frf`); the run's exit code (a fault: its code, the
+    records up to it written)."""
+    import sys
+
+    from piezoctl.engines.remote import RemoteError
+    from piezoctl.engines.target_faults import TargetError
+    from piezoctl.engines.target_frf import drive_wave, run_frf_on_target
+    from piezoctl.engines.target_link import open_target
+    from piezoctl.exitcodes import EXIT_DEVICE, EXIT_LINK
+    from piezoctl.link.transport import LinkError
+
+    try:
+        drive_wave(drive, exp.rate_hz)  # what the target cannot play: exit 2, no port
+    except ValueError as e:
+        raise ConfigError(exp.source or args.experiment, "controller.drive", str(e)) from None
+    try:
+        tg = open_target(args.target, timeout=args.timeout,
+                         connect_timeout=args.connect_timeout)
+    except (LinkError, OSError, ValueError) as e:
+        print(f"piezoctl: error: --target {args.target}: {e}", file=sys.stderr)
+        return EXIT_LINK
+    try:
+        res = run_frf_on_target(exp, drive, tg, out, observer=args.observer or exp.observer
+                                or "paper_kalman", progress=not args.quiet)
+    except (TargetError, RemoteError) as e:
+        print(f"piezoctl: error: {e}", file=sys.stderr)
+        return EXIT_DEVICE
+    except LinkError as e:
+        print(f"piezoctl: error: {e}", file=sys.stderr)
+        return EXIT_LINK
+    finally:
+        tg.close()
+    m = res["metrics"]
+    print(f"frf {exp.name} on the target {args.target}: {m['records']} samples played open "
+          f"loop (SERVO_DRIVE 1), recorder gap-free, dropped {m['recorder_dropped']}, wall "
+          f"{m['wall_s']:.1f} s")
+    if res["exit_code"]:
+        print(f"piezoctl: error: {res['reason']}", file=sys.stderr)
+    return int(res["exit_code"])
 
 
 def cmd_frf(args: argparse.Namespace) -> int:
@@ -107,7 +152,16 @@ def cmd_frf(args: argparse.Namespace) -> int:
         raise ConfigError("--bench", None, str(e).removeprefix("--bench: ")) from None
     params, hyst = load_plant(exp.plant)
     out = Path(args.out) if args.out else Path("runs") / f"{exp.name}_frf"
-    if args.log is not None:  # a log recorded before (e.g. piezoctl target run): no run
+    if args.target is not None:
+        for opt, given in (("--transport", args.transport), ("--log", args.log),
+                           ("--clock", args.clock != "lockstep")):
+            if given:
+                raise ConfigError(opt, None, "not with --target (the target's front end "
+                                  "paces its own loop)")
+        path = "target"
+        code = _run_target(args, exp, drive, out)
+        log_csv = out / "log.csv"
+    elif args.log is not None:  # a log recorded before: no run
         log_csv = Path(args.log)
         if not log_csv.is_file():
             raise ConfigError("--log", None, f"{args.log}: no such file")
@@ -139,7 +193,7 @@ def cmd_frf(args: argparse.Namespace) -> int:
     cmp = frf.compare(res, m_tip, m_q, args.min_coherence)
     summary = {
         "experiment": exp.name, "plant": exp.plant, "path": path,
-        "transport": args.transport or ("inproc" if path == "run" else None),
+        "transport": args.target or args.transport or ("inproc" if path == "run" else None),
         "log": str(log_csv),
         "clock": args.clock, "bench": args.bench or "ideal",
         "excitation": exc.kind, "band_hz": [exc.f_lo_hz, exc.f_hi_hz],
@@ -153,6 +207,7 @@ def cmd_frf(args: argparse.Namespace) -> int:
     (out / "frf.json").write_text(json.dumps(summary, indent=2) + "\n")
     frf.plot_frf(out / "frf.png", res, m_tip, m_q,
                  f"{exp.name} on {exp.plant} ({path}"
+                 + (f" {args.target}" if args.target else "")
                  + (f", bench {args.bench}" if args.bench else "") + ")", modes)
     _print(exp, exc, res, cmp, modes, out)
     return code
@@ -200,6 +255,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--transport", metavar="SPEC", help="measure through piezoctl run over "
                    "this transport (inproc, serial:PATH|URL[@BAUD], can:IFACE:CHANNEL); "
                    "default: sim")
+    p.add_argument("--target", metavar="SPEC", help="measure on the firmware servo at this "
+                   "port (as target run --port: /dev/ttyACM0[@BAUD], /dev/pts/N, "
+                   "socket://127.0.0.1:PORT of make qemu-servo): the drive is played open "
+                   "loop (SERVO_DRIVE 1) by its wave generator (a multisine from the wave "
+                   "table, a linear chirp generated) and every sample recorded; the charge "
+                   "is the measured one; the model is the ideal bench's unless --bench names "
+                   "the devices")
+    p.add_argument("--timeout", type=float, default=2.0, help="--target: seconds per answer")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
+                   help="--target: keep retrying to open the port this long (default 10)")
     p.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep",
                    help="run's clock (default lockstep; realtime: the model has one more "
                    "period of command delay)")
