@@ -8,6 +8,7 @@
     piezoctl sweep SWEEP.toml                   Monte Carlo / grid over the plant box (Dask)
     piezoctl identify RUN_DIR --out PLANT.toml  fit eq. (8) to recorded runs
     piezoctl serve EXPERIMENT --transport SPEC  a bench server: browser scope, Python client
+    piezoctl serve EXPERIMENT --target PORT     the same, owning the target servo
 
 Each subcommand lives in its own module with an ``add_parser(subparsers)`` hook. Exit
 codes: :mod:`piezoctl.exitcodes` (also at the end of every ``--help``).

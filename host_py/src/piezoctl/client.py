@@ -194,7 +194,9 @@ class BenchClient:
 
     def set_params(self, changes: dict[str, Any]) -> dict[str, Any]:
         """Set parameters (``--set`` keys), validated by the files' rules; returns
-        :meth:`params` as read back. During a run only the live keys
+        :meth:`params` as read back (a served target: also ``target``, read back from
+        it; only between runs, the servo takes parameters only while idle). During a run
+        only the live keys
         (:data:`piezoctl.serve.live.LIVE_KEYS`: the reference's amplitude, offset,
         frequency, ``controller.u_limit`` down, ``gains.lambda``, ``gains.delta_d``): the
         loop takes them at a sample boundary, and the answer's ``live`` says which

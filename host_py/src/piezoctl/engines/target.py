@@ -81,7 +81,7 @@ class TargetFault(TargetError):
 
 
 class StopRequest(KeyboardInterrupt):
-    """A stop asked for from another thread (``run_on_target(stop=...)``): the run ends
+    """A stop asked for from another thread (``run_on_target(stop_event=...)``): the run ends
     as on Ctrl-C (the ramp to 0 V, the records up to the stop written) with this exit
     code and reason instead of the signal's.
 

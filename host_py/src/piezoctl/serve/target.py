@@ -23,8 +23,9 @@ tip range, the wave generator, the law ``target run`` uploads), uploaded as ``ta
 upload`` does and read back from the target (:func:`read_target`). The learning
 (``[learning]``): the servo has no freeze or reset command during a run (it freezes on
 its own rules, ``ILC_PERIODS``, ``ILC_GROW``, a fault); between runs ``reset`` makes the
-next run start from a zero table and ``restart`` from the table the last run learned
-(``learning.table``, uploaded through ``WAVE_TABLE_SEL`` 2 and read back).
+next run start from a zero table, and ``learning.table`` (a ``--set`` key: the last
+run's folder, ``state()["learning"]["table_file"]``) from a learned one (uploaded through
+``WAVE_TABLE_SEL`` 2 and read back).
 """
 
 from __future__ import annotations
@@ -131,7 +132,6 @@ class TargetSession(BenchSession):
         self._last_status = 0
         self._last_u = math.nan
         self._target_read: dict[str, Any] = {}
-        self._learned: Path | None = None  # the last run's learning_table.csv
         self._closed = threading.Event()
         try:
             self._rate = float(self.target.get("SAMPLE_RATE"))
@@ -224,55 +224,52 @@ class TargetSession(BenchSession):
 
     def learning(self, action: str) -> dict[str, Any]:
         """The learning of ``[learning]`` on the servo (module docstring): during a run
-        refused (the servo has no learning command); between runs ``reset`` (the next run
-        starts from a zero table) and ``restart`` (from the last run's table); ``freeze``
-        refused (nothing learns between runs).
+        refused (the servo has no learning command); between runs ``reset`` makes the next
+        run start from a zero table (``learning.table`` dropped; ``set_params({"learning.
+        table": DIR})`` starts it from a saved one); ``freeze`` and ``unfreeze`` refused
+        (nothing learns between runs).
 
         Parameters
         ----------
-        action : {"freeze", "reset", "restart"}
+        action : {"freeze", "unfreeze", "reset"}
 
         Returns
         -------
         dict
-            :meth:`params` after the change, and ``learning``: what the next run starts from.
+            :meth:`params` after the change, and ``learning``: what the next run starts
+            from (``starts_from``: ``"zero"``).
 
         Raises
         ------
         ConfigError
-            No ``[learning]``, a run under way, ``freeze``, or no learned table yet.
+            No ``[learning]``; ``freeze`` / ``unfreeze``; a preset whose own table is
+            where each run starts.
+        Busy
+            A run is under way.
         """
+        from piezoctl_core.experiment import Experiment
+
         exp = self.exp
         if getattr(exp, "learning", None) is None:
             raise ConfigError(exp.source, "learning", f"{action}: {exp.name} has no "
                               "[learning] table: nothing to freeze or reset")
         if self.running():
-            raise ConfigError(exp.source, "learning", f"{action}: the servo's learning "
-                              "takes no command during a run (servo.c: its parameters "
-                              "only while idle); it freezes by its own rules (ILC_PERIODS "
-                              "updates, ILC_GROW, a fault): stop the run, then reset or "
-                              "restart it for the next run")
-        if action == "freeze":
-            raise ConfigError(exp.source, "learning", "freeze: no run is under way, "
-                              "nothing learns; the servo freezes by its own rules during "
-                              "a run (ILC_PERIODS, ILC_GROW, a fault)")
-        if action == "restart":
-            if self._learned is None or not self._learned.is_file():
-                raise ConfigError(exp.source, "learning", "restart: no run of this server "
-                                  "has learned a table yet")
-            out = self._set_next({"learning.table": str(self._learned)})
-        else:  # reset: the next run from zero
-            merged = {k: v for k, v in self.overrides.items() if k != "learning.table"}
-            from piezoctl_core.experiment import Experiment
-
-            own = (Experiment.load(self.name, merged).learning or {}).get("table")
-            if own:
-                raise ConfigError(exp.source, "learning.table", f"reset: {exp.name}'s own "
-                                  f"[learning] table = {own!r} is where each run starts: "
-                                  "edit the file to start from zero")
-            out = self._apply(merged, {"learning.table": None})
-        table = self.overrides.get("learning.table")
-        return {**out, "learning": {"action": action, "starts_from": table or "zero"}}
+            raise Busy(f"learning {action}: the servo's learning takes no command during "
+                       "a run (its parameters only while idle); it freezes by its own "
+                       "rules (ILC_PERIODS updates, ILC_GROW, a fault): stop the run, then "
+                       "reset it for the next run")
+        if action != "reset":
+            raise ConfigError(exp.source, "learning", f"{action}: no run is under way, "
+                              "nothing learns; on the servo the learning freezes by its own "
+                              "rules during a run (ILC_PERIODS, ILC_GROW, a fault)")
+        merged = {k: v for k, v in self.overrides.items() if k != "learning.table"}
+        own = (Experiment.load(self.name, merged).learning or {}).get("table")
+        if own:
+            raise ConfigError(exp.source, "learning.table", f"reset: {exp.name}'s own "
+                              f"[learning] table = {own!r} is where each run starts: "
+                              "edit the file to start from zero")
+        out = self._apply(merged, {"learning.table": None})
+        return {**out, "learning": {"action": action, "starts_from": "zero"}}
 
     # --- runs ---------------------------------------------------------------------
 
@@ -403,7 +400,6 @@ class TargetSession(BenchSession):
         result["ramped_to_0V"] = (u == 0.0) if res.exit_code != 0 else servo == "idle"
         lr = m.get("learning")
         if lr and lr.get("table_file"):
-            self._learned = Path(lr["table_file"])
             result["learning"] = {k: lr.get(k) for k in ("updates", "frozen", "table_file")}
 
     # --- the servo's own state ----------------------------------------------------
