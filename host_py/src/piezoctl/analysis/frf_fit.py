@@ -16,13 +16,13 @@ mode's start frequency is moved to the measured peak nearest it before the fit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FrfFit", "fit_frf", "read_frf_csv"]
+__all__ = ["FrfFit", "fit_frf", "fit_frf_file", "plant_document", "read_frf_csv"]
 
 #: Fitted fields of [plant] (mode 1 and the electrical part) and of each higher mode.
 PLANT_FIT = ("k", "g", "k1", "k2", "k3", "L", "R")
@@ -82,6 +82,11 @@ class FrfFit:
     #: scipy's status and the number of function evaluations.
     status: int
     nfev: int
+    #: What :func:`fit_frf_file` read beside the csv: the path's command delay [samples],
+    #: its bench amplifier (``amp_gain``, ``amp_bandwidth_hz``; empty: ideal), the rate [Hz].
+    delay: int = 0
+    amp: dict[str, float] = field(default_factory=dict)
+    rate_hz: float = 0.0
 
 
 def _mode_table(p: Any) -> list[dict[str, float]]:
@@ -182,3 +187,85 @@ def fit_frf(frf: dict[str, np.ndarray], start: Any, hysteresis: Any, Ts: float, 
                   rms_db=float(np.sqrt(np.mean((r[:nl] * 20 / math.log(10)) ** 2))),
                   rms_deg=float(np.degrees(np.sqrt(np.mean(r[nl:] ** 2)))),
                   status=int(sol.status), nfev=int(sol.nfev))
+
+
+#: The [plant] fields of a plant TOML, in the file's order.
+PLANT_ORDER = ("m", "g", "k", "k1", "k2", "k3", "L", "R")
+
+
+def fit_frf_file(src: str | Path, geometry: str, rate_hz: float | None = None, *,
+                 mass: float | None = None, phi_l: float | None = None) -> tuple[FrfFit, Any]:
+    """:func:`fit_frf` of a ``piezoctl frf`` measurement on disk, as ``identify --frf`` and
+    ``design --frf`` run it: ``frf.csv``, the path's command delay and bench amplifier from
+    the ``frf.json`` beside it, the start and geometry from the plant ``geometry``.
+
+    Parameters
+    ----------
+    src : str or Path
+        The ``frf.csv``.
+    geometry : str
+        Plant preset or file: the start, m, phi(l), patch, modes kept, its hysteresis.
+    rate_hz : float, optional
+        The measurement's sample rate [Hz] (default: ``frf.json``'s ``rate_hz``, else
+        10000).
+    mass, phi_l : float, optional
+        Override the geometry's modal mass and phi(l).
+
+    Returns
+    -------
+    (FrfFit, PlantParams)
+        The fit and the geometry it started from.
+
+    Raises
+    ------
+    ValueError
+        An unreadable file, a rate outside 100..100000 Hz, too few coherent lines (the
+        message names the file).
+    """
+    import json
+
+    from piezoctl_core.plant import load_plant_params
+    from piezoctl_emulator.presets import load_plant
+
+    src = Path(src)
+    data = read_frf_csv(src)
+    meta_path = src.with_name("frf.json")
+    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    delay = int(meta.get("command_delay", 0) or 0)
+    amp: dict[str, float] = {}
+    bench = meta.get("bench")
+    if bench not in (None, "ideal"):
+        from piezoctl_emulator.options import device_config
+
+        dev = device_config(str(bench), None)
+        amp = {"amp_gain": dev.amp_gain, "amp_bandwidth_hz": dev.amp_bandwidth_hz}
+    rate = float(rate_hz if rate_hz is not None else meta.get("rate_hz", 10000.0))
+    if not 100.0 <= rate <= 100000.0:
+        raise ValueError(f"the sample rate must be in 100..100000 Hz, got {rate!r}")
+    geom = load_plant_params(geometry)
+    _, hyst = load_plant(geometry)
+    start = geom
+    if mass is not None or phi_l is not None:
+        start = replace(geom, m=mass or geom.m, phi_l=phi_l or geom.phi_l)
+    try:
+        fit = fit_frf(data, start, hyst, 1.0 / rate, delay=delay, **amp)
+    except ValueError as exc:
+        raise ValueError(f"{src}: {exc}") from None
+    fit.delay, fit.amp, fit.rate_hz = delay, amp, rate
+    return fit, geom
+
+
+def plant_document(fit: FrfFit, geom: Any, name: str, description: str) -> dict[str, Any]:
+    """The plant TOML (as a dict for ``tomli_w``) of a fit: [plant], [patch], the
+    geometry's [hysteresis], and [modes] when it has them."""
+    p = fit.params
+    doc: dict[str, Any] = {
+        "plant": {"name": name, "description": description,
+                  **{k: float(getattr(p, k)) for k in PLANT_ORDER}, "phi_l": float(p.phi_l)},
+        "patch": {"h_p": p.h_p, "w_p": p.w_p, "l_p": p.l_p},
+        "hysteresis": {"preset": geom.hysteresis_preset or "none"},
+    }
+    if p.modes:
+        doc["modes"] = {f: [float(getattr(md, f)) for md in p.modes]
+                        for f in ("m", "g", "k", "k1", "k3", "phi_l")}
+    return doc

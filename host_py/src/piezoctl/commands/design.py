@@ -173,6 +173,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         poles = parse_poles(args.poles) if args.poles else None
         if poles and not all(math.isfinite(abs(w)) for w in poles):
             raise ConfigError("--poles", None, "every pole must be finite")
+        if args.frf is not None:  # a measured frf: identify's fit, the plant designed on
+            args.plant = _plant_from_frf(args, out)
         check_plant(args.plant)
         plant = PlantParams.from_preset(args.plant)
         rate_hz, box = _rate_and_box(args)
@@ -264,6 +266,42 @@ def cmd_design(args: argparse.Namespace) -> int:
         print(f"piezoctl design: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+def _plant_from_frf(args: argparse.Namespace, out: TextIO) -> str:
+    """``--frf DIR/frf.csv``: the linear model of ``--plant`` (the start and the geometry)
+    fitted to the measurement by ``identify --frf``'s frequency-domain fit
+    (:func:`piezoctl.analysis.frf_fit.fit_frf_file`), written as a plant file the design
+    and its preset name: ``--out``'s folder / ``<stem>_plant.toml``, or a temporary file
+    without ``--out``. Returns its path."""
+    import tempfile
+
+    import tomli_w
+
+    from piezoctl.analysis.frf_fit import fit_frf_file, plant_document
+
+    src = Path(args.frf)
+    if not src.is_file():
+        raise ConfigError("--frf", None, f"{src}: no such file")
+    try:
+        fit, geom = fit_frf_file(src, args.plant)
+    except ValueError as exc:
+        raise ConfigError("--frf", None, str(exc)) from None
+    if args.out:
+        path = Path(args.out).with_name(f"{Path(args.out).stem}_plant.toml")
+    else:
+        path = Path(tempfile.mkdtemp(prefix="design_frf_")) / "frf_plant.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = plant_document(fit, geom, path.stem, f"fitted by piezoctl design --frf {src} "
+                         f"(start and geometry {args.plant}; identify --frf's fit)")
+    with open(path, "wb") as fh:
+        tomli_w.dump(doc, fh)
+    for i, md in enumerate(fit.modes, 1):
+        print(f"frf fit, mode {i}: {md['f_hz']:.4f} Hz, zeta {md['zeta']:.5g}, static tip "
+              f"per charge {md['tip_per_charge_m_per_c']:.6g} m/C", file=out)
+    print(f"frf fit: {fit.lines[0]} tip + {fit.lines[1]} charge lines, rms "
+          f"{fit.rms_db:.3g} dB, {fit.rms_deg:.3g} deg; plant: {path}", file=out)
+    return str(path)
+
 
 def _notch_above(args: argparse.Namespace, plant: PlantParams) -> float:
     """``--notch-above`` (default: twice the nominal plant's mode, the modelled one)."""
@@ -365,6 +403,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    help="relative bound on m, g, k, k1, k2, k3, L, R (default 0.10)")
     p.add_argument("--name", help="[controller] name (default: the output file's stem)")
     p.add_argument("--out", metavar="FILE", help="controller TOML to write (icsmc only)")
+    p.add_argument("--frf", metavar="DIR/frf.csv", help="design on the plant fitted to this "
+                   "piezoctl frf measurement (identify --frf's frequency-domain fit, started "
+                   "from --plant, which gives m, phi(l), the patch, the modes kept and the "
+                   "hysteresis; the path's delay and bench from DIR/frf.json); the fitted "
+                   "plant is written beside --out as <stem>_plant.toml and the preset names "
+                   "it")
     p.add_argument("--notch-from", metavar="FRF.csv", help="place a notch on each resonance "
                    "of a measured frequency response (piezoctl frf's frf.csv) above "
                    "--notch-above and write them as the preset's [filter] stage on the command "

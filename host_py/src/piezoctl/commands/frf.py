@@ -199,7 +199,8 @@ def cmd_frf(args: argparse.Namespace) -> int:
         "excitation": exc.kind, "band_hz": [exc.f_lo_hz, exc.f_hi_hz],
         "lines": int(exc.lines.size), "period_s": exc.period_s,
         "settle_periods": res.settle_periods, "averages": res.n_averages,
-        "bench_time_s": exp.duration, "command_delay": delay, "model": {
+        "bench_time_s": exp.duration, "rate_hz": exp.rate_hz, "command_delay": delay,
+        "model": {
             "modes": params.n_modes, "hysteresis_slope_in_k2": hyst is not None,
             **amp},
         "vs_model": cmp, "modes": modes, "run_exit_code": code,

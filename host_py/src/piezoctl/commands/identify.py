@@ -231,50 +231,21 @@ def _validate_and_write(args, partial: _Partial, plant_doc: dict, hyst_path, res
 def _identify_frf(args: argparse.Namespace, geom) -> int:
     """``identify --frf``: the frequency-domain fit, the plant written with its modes."""
     import tomli_w
-    from piezoctl_emulator.presets import load_plant
 
-    from piezoctl.analysis.frf_fit import fit_frf, read_frf_csv
+    from piezoctl.analysis.frf_fit import fit_frf_file, plant_document
 
     if not (100.0 <= args.rate <= 100000.0):
         return _fail(f"--rate: must be in 100..100000 Hz, got {args.rate!r}")
     src = Path(args.frf)
     try:
-        data = read_frf_csv(src)
+        fit, geom = fit_frf_file(src, args.geometry, args.rate, mass=args.mass,
+                                 phi_l=args.phi_l)
     except ValueError as exc:
-        return _fail(f"--frf: {exc}")
-    meta_path = src.with_name("frf.json")
-    delay, amp = 0, {}
-    if meta_path.is_file():
-        meta = json.loads(meta_path.read_text())
-        delay = int(meta.get("command_delay", 0) or 0)
-        bench = meta.get("bench")
-        if bench not in (None, "ideal"):
-            from piezoctl_emulator.options import device_config
-
-            dev = device_config(str(bench), None)
-            amp = {"amp_gain": dev.amp_gain, "amp_bandwidth_hz": dev.amp_bandwidth_hz}
-    _, hyst = load_plant(args.geometry)
-    start = geom
-    if args.mass is not None or args.phi_l is not None:
-        from dataclasses import replace
-
-        start = replace(geom, m=args.mass or geom.m, phi_l=args.phi_l or geom.phi_l)
-    try:
-        fit = fit_frf(data, start, hyst, 1.0 / args.rate, delay=delay, **amp)
-    except ValueError as exc:
-        return _fail(f"--frf {src}: {exc}")
-    p = fit.params
+        return _fail(f"--frf: {exc}")  # names the file
+    p, delay, amp = fit.params, fit.delay, fit.amp
     out = Path(args.out)
-    doc: dict = {
-        "plant": {"name": out.stem, "description": f"identified by piezoctl identify --frf "
-                  f"{src} (geometry {args.geometry})",
-                  **{k: float(getattr(p, k)) for k in _ORDER}, "phi_l": float(p.phi_l)},
-        "patch": {"h_p": p.h_p, "w_p": p.w_p, "l_p": p.l_p},
-        "hysteresis": {"preset": geom.hysteresis_preset or "none"},
-    }
-    if p.modes:
-        doc["modes"] = {f: [float(getattr(md, f)) for md in p.modes]
-                        for f in ("m", "g", "k", "k1", "k3", "phi_l")}
+    doc = plant_document(fit, geom, out.stem, f"identified by piezoctl identify --frf {src} "
+                         f"(geometry {args.geometry})")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.partial.toml")
     with open(tmp, "wb") as fh:
