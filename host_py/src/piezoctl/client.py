@@ -236,7 +236,9 @@ class BenchClient:
                              timeout=self.timeout + wait)
 
     def wait(self, timeout: float = 60.0, poll: float = 0.1) -> dict[str, Any]:
-        """Wait until no run is under way; returns the state.
+        """Wait until no run is under way (its exit code known: a served target says
+        ``faulted`` from the faulted record on, while its records still come); returns
+        the state.
 
         Parameters
         ----------
@@ -248,7 +250,8 @@ class BenchClient:
         end = time.monotonic() + timeout
         while True:
             st = self.state()
-            if st["state"] not in ("starting", "running", "ramping") or \
+            ended = st["state"] == "idle" or st.get("exit_code") is not None
+            if (st["state"] not in ("starting", "running", "ramping") and ended) or \
                     time.monotonic() > end:
                 return st
             time.sleep(poll)

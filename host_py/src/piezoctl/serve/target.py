@@ -443,14 +443,16 @@ class TargetSession(BenchSession):
         servo = dict(self._servo)
         alive = self.running()
         if alive:
-            if self._last_status & FLAG_FAULT:
+            if self._last_status & FLAG_FAULT:  # the records up to it still come
                 out["state"] = "faulted"
+                out["fault"] = (f"the servo latched a fault at sample {self.feed.rows - 1} "
+                                "(its words once the run's records are in)")
             elif self._stop.is_set() or self._last_status & FLAG_RAMP:
                 out["state"] = "ramping"
         elif self.run_id == 0 and servo.get("state") == "fault":
             out["state"], out["fault"] = "faulted", servo.get("fault")
-        if out["state"] == "faulted" and not out.get("fault"):
-            out["fault"] = res.get("fault") or res.get("reason") or servo.get("fault")
+        if out["state"] == "faulted" and not alive:  # in words, as target run prints it
+            out["fault"] = res.get("fault") or out.get("fault") or servo.get("fault")
         if not alive and self.run_id:
             out["ramped_to_0V"] = res.get("ramped_to_0V")
             out["output_V"] = res.get("output_V")
