@@ -98,10 +98,9 @@ def test_a_live_change_takes_effect_at_its_sample_and_is_refused_when_invalid(tm
 
 
 def test_learning_freeze_and_reset_are_refused_with_the_reason(tmp_path):
-    # the served loop is run's Python loop: it does not run [learning] (learn and the
-    # target do); the client hears why instead of a change that did nothing
-    for exp, why in ((EXP, "has no [learning] table"),
-                     ("scan_sine_10hz_strong_learn", "does not run [learning]")):
+    # without [learning] the client hears why instead of a change that did nothing (the
+    # served learning itself: tests/serve/test_learning_serve.py)
+    for exp, why in ((EXP, "has no [learning] table"),):
         with serve_in_thread(exp, tmp_path / exp, overrides=["experiment.duration=0.1"]) as srv:
             c = connect(srv.url, srv.token)
             for action in ("freeze", "reset"):

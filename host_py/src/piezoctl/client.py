@@ -210,12 +210,17 @@ class BenchClient:
         return self._control("api/params", {"set": changes})
 
     def learning(self, action: str) -> dict[str, Any]:
-        """Freeze, reset or restart the learning feedforward (``[learning]``). The served
-        loop does not run ``[learning]`` yet: refused with the reason (``invalid``).
+        """Freeze, unfreeze or reset the running loop's learning feedforward
+        (``[learning]``, docs/learning.md): taken by the loop at a sample boundary (a reset,
+        table 0 and learning armed, at the table's next period boundary), recorded in the
+        run's ``log.meta.json`` ``live_changes``. Returns ``learning`` (the loop's
+        read-back: ``updates``, ``frozen`` -- "learning", "done", "error grew", "frozen by
+        the loop" --, ``frozen_at_sample``, ``table_peak_m``) and ``live`` (``sample``).
+        Refused (``invalid``) without ``[learning]``, (``running``, 409) without a run.
 
         Parameters
         ----------
-        action : {"freeze", "reset", "restart"}
+        action : {"freeze", "unfreeze", "reset"}
         """
         return self._control("api/learning", {"do": action})
 

@@ -30,7 +30,9 @@ DESCRIPTION = (
     "completed run gets the verdict of `piezoctl sim` (ok, unstable, saturated) from the "
     "columns its engine logs, and 'degraded' (exit 9) when it missed more than 1 % of "
     "its samples or one gap was longer than 10 periods. A rate the link cannot carry in "
-    "real time is refused (exit 2)."
+    "real time is refused (exit 2). With a [learning] table (docs/learning.md) both loops "
+    "run the learning feedforward (the C the target runs), write DIR/learning_table.csv "
+    "and print how far it learned and when and why it froze (not with --remote)."
 )
 
 TRANSPORT_FORMS = ("serial:PATH|URL[@BAUD], can (python-can's own configuration), "
@@ -157,6 +159,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl.engines.target_config import refuse_feedforward
 
         refuse_feedforward(exp, "run --remote")
+        if exp.learning is not None:
+            raise ConfigError(exp.source, "learning", "run --remote: the remote stepper "
+                              "runs the feedback law only; the learning runs in the host "
+                              "loop (no --remote) or on the target (piezoctl target run)")
+    from piezoctl.engines.learning_host import prepare
+
+    prepare(setup)  # a [learning] table file that does not fit: refused before DIR exists
     kind = args.transport.split(":", 1)[0]
     if args.loop == "c" and (kind != "serial" or args.remote):
         raise ConfigError("--loop", None, "c: the C loop needs a serial:PATH|URL transport "
@@ -279,6 +288,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from piezoctl.logs.judge import flags_line
 
         print(f"  {flags_line(figs)} (exit {code} stands: the run stopped)")
+    if "learning" in m:  # [learning]: how far it learned, when and why it froze
+        from piezoctl.engines.learning_host import summary
+
+        print(f"  {summary(m['learning'])}")
     print(f"  log: {', '.join(str(out / f) for f in cli_lab.log_files(lopts))}\n"
           f"  metrics: {out / 'metrics.json'}\n  plot: {out / 'plot.png'}")
     return code

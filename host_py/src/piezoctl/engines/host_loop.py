@@ -106,9 +106,11 @@ class RemoteStepper(Protocol):
 def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec: Recorder,
                  bar: Progress, clock: str, read_timeout: float, ramp_steps: int,
                  remote: RemoteStepper | None, ff: np.ndarray | None = None,
-                 live: Any = None) -> LoopOutcome:
+                 live: Any = None, learning: Any = None) -> LoopOutcome:
     """The reference loop: every per-sample step in Python, calling the C law (cffi).
     ``ff``: the feedforward table of :func:`feedforward_table` (row k for sample k).
+    ``learning``: a :class:`piezoctl.engines.learning_host.HostLearning` (``[learning]``):
+    the pz_ilc C per sample through cffi, in the C loop's order (pz_rtloop.h).
     ``live``: a :class:`piezoctl.serve.live.LiveChanges` (``piezoctl serve``): its slot is
     looked at once per sample, a change in it taken at that sample boundary."""
     Ts, n = exp.Ts, exp.n_steps
@@ -118,7 +120,7 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
     ref = exp.reference
     slot = live.slot if live is not None else None
     if live is not None:
-        live.bind(ref, ctrl)
+        live.bind(ref, ctrl, learning)
     seen_faults = 0
     k = 0
     u_last = 0.0
@@ -174,6 +176,9 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
                 if remote is None:  # gap rule: the amplifier held u_last meanwhile
                     for _ in range(k_new - k):
                         obs.predict(u_last)
+                if learning is not None:  # skipped samples teach nothing, keep the phase
+                    for kk in range(k, k_new):
+                        learning.skip(kk)
                 k = k_new
             if slot:  # a live change (piezoctl serve): from this sample on
                 ref, ctrl = live.take(k)
@@ -184,6 +189,14 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
                 est = obs.correct((m.tip, m.charge, m.current))
                 if play is not None:  # the open-loop drive: sample k of the waveform
                     o = play(k)
+                elif learning is not None:  # the correction from this sample's error
+                    c = learning.step(k, r, m.tip)
+                    if ff_rows is None:
+                        o = ctrl.step(est.x, learning.law_ref(r, c))
+                    else:
+                        row = ff_rows[k]
+                        o = ctrl.step_ff(est.x, learning.law_ref(row[0], c), row[1:])
+                    learning.after(k, o.status)
                 elif ff_rows is None:
                     o = ctrl.step(est.x, r)
                 else:  # the feedforward ICSMC: r_f and its derivatives at sample k
@@ -217,6 +230,8 @@ def _python_loop(exp: Experiment, transport: Transport, ctrl: Any, obs: Any, rec
     cpu = time.thread_time() - cpu0
     if live is not None:
         live.closed = True  # no sample takes a change after this one
+    if learning is not None and code != EXIT_OK:  # a stop freezes the table
+        learning.stop(k)
     ramp_error = ""
     if code != EXIT_OK:
         ramp_error = _ramp_to_zero(transport, k, u_last, ramp_steps, Ts, clock)

@@ -261,7 +261,7 @@ def prepare(setup: Any, P_model: np.ndarray | None = None) -> HostLearning | Non
     observer = setup.observer_name or DEFAULT_OBSERVER
     table = exp.learning.get("table")
     skip = ("learning.table", "experiment.duration")
-    key = (exp.name, str(exp.source), observer, exp.precision,
+    key = (exp.name, str(exp.source), observer,  # the twin is float32 whatever the run's
            repr(sorted((k, repr(v)) for k, v in exp.overrides.items()
                        if not k.startswith(skip))))
     params = _FILTERS.get(key)

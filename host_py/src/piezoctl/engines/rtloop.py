@@ -167,7 +167,7 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
                lock_memory: bool = False, ring_capacity: int | None = None,
                drain_period: float = 0.01,
                consumer_delay: Callable[[], None] | None = None,
-               feedforward: np.ndarray | None = None) -> LoopOutcome:
+               feedforward: np.ndarray | None = None, learning: Any = None) -> LoopOutcome:
     """Run the C loop to the end of ``ref`` or to a stop (see the module docstring).
 
     Parameters
@@ -204,6 +204,9 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         For an FF law of the table (``pz_law_takes_ff``): r_f and its derivatives 1..4 per
         sample (the controller's ``feedforward_series``); None: r and derivatives 0 (the
         static inverse). Not allowed for the other kinds.
+    learning : piezoctl.engines.learning_host.HostLearning, optional
+        The learning feedforward (``[learning]``): its C instance stepped per sample by the
+        C loop (pz_rtloop.h), from ``learning.start`` on; ``learning.frozen_at`` is set.
     """
     fd = transport_fd(transport)
     lib, ffi = obs.lib, obs.ffi
@@ -259,6 +262,11 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
         if filt._lib is not lib:
             raise CLoopUnavailable("controller filter and observer precisions differ")
         cfg.filt_u, cfg.filt_limit = filt._f, float(ctrl.params.u_limit)
+    if learning is not None:
+        if kind == lib.PZ_LAW_NONE or learning.ilc.lib is not lib:
+            raise CLoopUnavailable("learning: needs a closed-loop law of the observer's "
+                                   "precision")
+        cfg.ilc, cfg.ilc_from = learning.ilc._inst, int(learning.start)
     cfg.read_timeout, cfg.ramp_steps = read_timeout, ramp_steps
     cfg.first_read_timeout = max(read_timeout, FIRST_SAMPLE_TIMEOUT)
     cfg.tip_limit, cfg.charge_limit, cfg.current_limit = TIP_RANGE_M, CHARGE_RANGE_C, \
@@ -318,6 +326,8 @@ def run_c_loop(transport: Any, ctrl: Any, obs: Any, ref: np.ndarray, Ts: float, 
     while drain():
         pass
     res = loop.res
+    if learning is not None:
+        learning.from_c(int(res.ilc_frozen_k))
     reason = _reason(res, lib, transport.name, read_timeout)
     note = scheduling_note(res, int(rt_priority), bool(lock_memory))
     if rt_priority > 0 or lock_memory:

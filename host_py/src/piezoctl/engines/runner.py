@@ -151,6 +151,12 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                          "remote stepper runs its own feedback law and would not play it; "
                          "run it on the host (no --remote)")
     obs = setup.observer
+    from piezoctl.engines.learning_host import prepare
+
+    learning = prepare(setup)  # [learning]: the same pz_ilc C in both loops
+    if learning is not None and (remote is not None or getattr(ctrl, "driven", False)):
+        raise ValueError(f"run {exp.name}: [learning] corrects the reference of the host's "
+                         "feedback law: not with a remote stepper or an open-loop drive")
     use_c = False
     if live is not None and loop != "python":
         raise ValueError("live changes are taken by the Python loop only (loop='python')")
@@ -192,10 +198,10 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                              rt_priority=(80 if realtime else 0) if rt_priority is None
                              else rt_priority,
                              lock_memory=realtime if lock_memory is None else lock_memory,
-                             feedforward=ff, **c_loop_options)
+                             feedforward=ff, learning=learning, **c_loop_options)
         else:
             res = _python_loop(exp, transport, ctrl, obs, rec, bar, clock, read_timeout,
-                               ramp_steps, remote, ff, live)
+                               ramp_steps, remote, ff, live, learning)
         if res.code == EXIT_OK:
             bar.update(n)
         else:
@@ -237,6 +243,8 @@ def run_experiment(setup: Setup | Experiment, transport: Transport, out_dir: str
                     else [],
                     "frames_dropped": counters["dropped"], "fault_frames": counters["faults"],
                     "commands_sent": counters["commands"], "loop": "python", **res.extra})
+    if learning is not None:  # the table into the run folder, the record into metrics.json
+        metrics["learning"] = learning.finish(data, out, exp.rate_hz)
     verdict, figs = _judge(setup, data, metrics, code)
     from piezoctl.logs.judge import metrics_record, write_metrics
 

@@ -304,11 +304,15 @@ class Server(Guard):
         self._check_lease(request)
         data = await self._body(request, ("do",))
         action = data.get("do")
-        if action not in ("freeze", "reset", "restart"):
-            raise self._refuse(request, 400, "do: 'freeze', 'reset' or 'restart'",
+        if action not in ("freeze", "unfreeze", "reset"):
+            raise self._refuse(request, 400, "do: 'freeze', 'unfreeze' or 'reset'",
                                "malformed")
         try:
-            out = self.session.learning(action)
+            # in the executor: the loop takes it at a sample (a reset: period) boundary
+            out = await asyncio.get_running_loop().run_in_executor(
+                None, self.session.learning, action)
+        except Busy as exc:
+            raise self._refuse(request, 409, str(exc), "running") from None
         except (ConfigError, ValueError) as exc:
             raise self._refuse(request, 400, " ".join(str(exc).splitlines()), "invalid"
                                ) from None

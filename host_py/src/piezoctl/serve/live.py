@@ -15,6 +15,14 @@ What changes live: :data:`LIVE_KEYS`. The reference's amplitude, offset and freq
 (:data:`GAIN_FIELDS`): the law is built again with them and re-initialised at the
 boundary, so its memory (the integral, the hysteresis estimate) starts again, as
 ``pz_<law>_init`` does. Everything else is taken between runs.
+
+The learning feedforward (``[learning]``, docs/learning.md) runs in the served loop too;
+the controlling client freezes, unfreezes or resets it (:func:`learning`, ``POST
+/api/learning``) through the same slot: a freeze or an unfreeze at the next sample, a reset
+(table 0, learning armed) at the next period boundary of the table, so it stays in phase
+with the reference. Each is recorded in ``live_changes`` like the other changes, with the
+learning as the loop has it after it (``read_back["learning"]``). With ``[learning]`` the
+reference is not changed live (the table is learned for it): between runs.
 """
 
 from __future__ import annotations
@@ -34,8 +42,8 @@ from piezoctl.errors import PiezoctlError
 
 log = logging.getLogger("piezoctl.serve")
 
-__all__ = ["GAIN_FIELDS", "LIVE_KEYS", "Busy", "LiveChange", "LiveChanges", "learning", "record_live",
-           "set_live"]
+__all__ = ["GAIN_FIELDS", "LEARNING_ACTIONS", "LIVE_KEYS", "Busy", "LiveChange", "LiveChanges",
+           "learning", "record_live", "set_live"]
 
 #: The law's gains taken live (the preset's ``[gains]`` name -> the parameter field), for
 #: a law that has them (ICSMC, CSMC); live only: between runs the preset file has them.
@@ -60,11 +68,14 @@ class LiveChange(NamedTuple):
         The new reference (None: unchanged).
     law : object or None
         The new law, initialised (None: unchanged).
+    learning : str or None
+        A learning action: ``"freeze"``, ``"unfreeze"`` or ``"reset"`` (None: none).
     """
 
     changes: dict[str, Any]
     reference: Any
     law: Any
+    learning: str | None = None
 
 
 class LiveChanges:
@@ -79,6 +90,8 @@ class LiveChanges:
         ``set`` (the keys and values) and ``read_back`` (the loop's own values after it).
     reference, law : object
         What the loop uses now (bound by the loop at its start, swapped at each change).
+    learn : piezoctl.engines.learning_host.HostLearning or None
+        The loop's learning feedforward (None: the experiment has no ``[learning]``).
     """
 
     def __init__(self, Ts: float) -> None:
@@ -87,13 +100,14 @@ class LiveChanges:
         self.applied: list[dict[str, Any]] = []
         self.reference: Any = None
         self.law: Any = None
+        self.learn: Any = None
         self.bound = threading.Event()
         self.closed = False  # set by the loop after its last sample
         self._post = threading.Lock()  # server side only: one poster at a time
 
     # --- the loop's side (no lock, no wait) -----------------------------------------
 
-    def bind(self, reference: Any, law: Any) -> None:
+    def bind(self, reference: Any, law: Any, learning: Any = None) -> None:
         """The loop's reference and law at its start (called by the loop).
 
         Parameters
@@ -102,18 +116,27 @@ class LiveChanges:
             The reference r(t) the loop evaluates.
         law : object
             The law it steps.
+        learning : HostLearning, optional
+            Its learning feedforward.
         """
-        self.reference, self.law = reference, law
+        self.reference, self.law, self.learn = reference, law, learning
         self.bound.set()
 
     def take(self, k: int) -> tuple[Any, Any]:
         """Take the waiting change at the boundary of sample ``k`` (called by the loop,
-        only when the slot holds one); returns the reference and law to use from ``k``."""
-        ch = self.slot.popleft()
+        only when the slot holds one); returns the reference and law to use from ``k``.
+        A learning reset waits in the slot for the table's next period boundary."""
+        ch = self.slot[0]
+        if ch.learning == "reset" and self.learn is not None and \
+                not self.learn.at_boundary(k):
+            return self.reference, self.law
+        self.slot.popleft()
         if ch.reference is not None:
             self.reference = ch.reference
         if ch.law is not None:
             self.law = ch.law
+        if ch.learning is not None and self.learn is not None:
+            self.learn.apply(k, ch.learning)
         self.applied.append({"sample": k, "t": k * self.Ts, "set": dict(ch.changes),
                              "read_back": self.values()})
         return self.reference, self.law
@@ -132,6 +155,8 @@ class LiveChanges:
         for key, name in GAIN_FIELDS.items():
             if hasattr(params, name):
                 out[key] = float(getattr(params, name))
+        if self.learn is not None:
+            out["learning"] = self.learn.state()
         return out
 
     def post(self, change: LiveChange, alive: Any, wait: float = 5.0) -> dict[str, Any] | None:
@@ -217,6 +242,10 @@ def set_live(session: Any, changes: dict[str, Any]) -> dict[str, Any]:
     law = live.law
     params = getattr(law, "params", None)
     ref_keys = any(k.startswith("reference.") for k in changes)
+    if ref_keys and live.learn is not None:
+        raise ConfigError("--set", next(k for k in changes if k.startswith("reference.")),
+                          "the learning's table is learned for this reference: change it "
+                          "between runs (or reset the learning: /api/learning)")
     if ref_keys and (getattr(law, "driven", False) or hasattr(law, "step_ff")):
         raise ConfigError("--set", next(iter(changes)), f"the law {exp.controller!r} "
                           "plays a table made from the reference before sample 0; "
@@ -266,28 +295,60 @@ def _ended_meanwhile(session: Any, changes: dict[str, Any]) -> dict[str, Any]:
     return session._set_next(changes)
 
 
-def learning(exp: Any, action: str) -> dict[str, Any]:
-    """Freeze, reset or restart the learning feedforward of the experiment's
-    ``[learning]``; refused with the reason: the served loop (``run``'s Python loop)
-    does not run ``[learning]`` (it runs in ``piezoctl learn`` and on the target).
+#: The learning actions of ``POST /api/learning``.
+LEARNING_ACTIONS = ("freeze", "unfreeze", "reset")
+
+
+def learning(session: Any, action: str) -> dict[str, Any]:
+    """Freeze, unfreeze or reset the running loop's learning feedforward (``[learning]``):
+    handed to the loop through the slot and taken at a sample boundary (a reset at the
+    table's next period boundary); the answer is what the loop has after it.
 
     Parameters
     ----------
-    exp : Experiment
-        The served experiment.
-    action : {"freeze", "reset", "restart"}
+    session : BenchSession
+        The session whose run takes it.
+    action : {"freeze", "unfreeze", "reset"}
+
+    Returns
+    -------
+    dict
+        ``learning``: the loop's learning after it (updates, frozen, frozen_at_sample,
+        table_peak_m), and ``live``: the entry of :attr:`LiveChanges.applied`.
 
     Raises
     ------
     ConfigError
-        Always, with the reason (no ``[learning]``, or the loop does not run it).
+        No ``[learning]`` in the experiment, or an unknown action.
+    Busy
+        No run is under way, it has not reached sample 0, or it ended before the loop
+        took the action.
     """
+    exp = session.exp
+    if action not in LEARNING_ACTIONS:
+        raise ConfigError(exp.source, "learning", f"{action!r}: one of "
+                          f"{', '.join(LEARNING_ACTIONS)}")
     if getattr(exp, "learning", None) is None:
         raise ConfigError(exp.source, "learning", f"{action}: {exp.name} has no "
                           "[learning] table: nothing to freeze or reset")
-    raise ConfigError(exp.source, "learning", f"{action}: the served loop (run's Python "
-                      "loop) does not run [learning] (piezoctl learn and the target do); "
-                      "this server runs the feedback law without it")
+    end = time.monotonic() + 10.0  # a run just started: its learning filter is being made
+    while (session._live is None or not session._live.bound.is_set()) and session.running() \
+            and time.monotonic() < end:
+        time.sleep(0.001)
+    live = session._live
+    if not session.running() or live is None or live.closed:
+        raise Busy(f"learning {action}: no run is under way (each run starts from "
+                   "[learning] table, 0 by default)")
+    if not live.bound.is_set():
+        raise Busy("the run has not reached its first sample yet: ask again")
+    if live.learn is None:  # pragma: no cover - a [learning] experiment's loop has one
+        raise ConfigError(exp.source, "learning", f"{action}: the loop runs no learning")
+    got = live.post(LiveChange({"learning": action}, None, None, action), session.running)
+    if got is None:
+        raise Busy(f"learning {action}: the run ended before the loop took it")
+    log.info("learning %s at sample %d: %s", action, got["sample"],
+             json.dumps(got["read_back"].get("learning"), default=str))
+    return {"learning": got["read_back"].get("learning"), "live": got}
 
 
 def record_live(out: Path, applied: list[dict[str, Any]]) -> None:

@@ -203,11 +203,11 @@ class BenchSession:
         return set_live(self, changes)
 
     def learning(self, action: str) -> dict[str, Any]:
-        """Freeze, reset or restart the learning of ``[learning]``: refused with the reason
+        """Freeze, unfreeze or reset the running loop's learning of ``[learning]``
         (:func:`piezoctl.serve.live.learning`)."""
         from piezoctl.serve.live import learning
 
-        return learning(self.exp, action)
+        return learning(self, action)
 
     # --- runs ---------------------------------------------------------------------
 

@@ -273,6 +273,8 @@
     $("start").disabled = !mine || ["running", "ramping", "starting"].includes(st.state);
     $("stop").disabled = !token || !["running", "ramping", "starting"].includes(st.state);
     $("apply").disabled = !mine;
+    for (const b of document.querySelectorAll("button.learn"))
+      b.disabled = !mine || st.state !== "running";
     $("controller").textContent = mine ? "you control the bench" : (st.controller ? "controlled by " + st.controller.peer : "");
   }
 
@@ -291,6 +293,15 @@
     try { const r = await api("POST", "/api/start", {}); say("run " + r.run + " started", true); armTriggerKeep(); }
     catch (e) { say(e.message, false); }
   };
+  for (const act of ["freeze", "unfreeze", "reset"]) {
+    $("learn-" + act).onclick = async () => {  // taken by the loop, read back from it
+      try {
+        const r = await api("POST", "/api/learning", {do: act});
+        say("learning " + act + " at sample " + r.live.sample + ": " + r.learning.frozen +
+            ", " + r.learning.updates + " updates", true);
+      } catch (e) { say(e.message, false); }
+    };
+  }
   function armTriggerKeep() { if (trig.mode !== "off") armTrigger(); else follow(); }
   $("stop").onclick = async () => {
     try { await api("POST", "/api/stop", {wait: 0}); say("stop requested: the loop ramps to 0 V", true); }
