@@ -84,15 +84,15 @@ def test_serve_target_read_back_second_controller_stop_ramp(elf, tmp_path):
                 tv = bench.params()["target"]
                 assert tv["values"]["reference.amplitude"] == f32(1e-5)
                 assert tv["params"]["SAMPLE_RATE"] == 10000.0
-                got = bench.set_params({"reference.amplitude": 8e-6})
-                assert got["target"]["values"]["reference.amplitude"] == f32(8e-6)
-                assert got["target"]["params"]["WAVE_AMPLITUDE"] == f32(8e-6)
-                assert got["overrides"]["reference.amplitude"] == 8e-6
+                got = bench.set_params({"reference.amplitude": 1.5e-5})
+                assert got["target"]["values"]["reference.amplitude"] == f32(1.5e-5)
+                assert got["target"]["params"]["WAVE_AMPLITUDE"] == f32(1.5e-5)
+                assert got["overrides"]["reference.amplitude"] == 1.5e-5
                 # a value the files refuse changes nothing on the target
                 with pytest.raises(ServerRefused) as e:
-                    bench.set_params({"reference.amplitude": 3e-5})
+                    bench.set_params({"reference.amplitude": 3e-5})  # > 25.6 um
                 assert e.value.status == 400 and "tip range" in e.value.reason
-                assert bench.params()["target"]["params"]["WAVE_AMPLITUDE"] == f32(8e-6)
+                assert bench.params()["target"]["params"]["WAVE_AMPLITUDE"] == f32(1.5e-5)
                 # a second controller is refused with the reason; no token, no change
                 with pytest.raises(ServerRefused) as e:
                     BenchClient(url, token=token).claim()
@@ -109,7 +109,8 @@ def test_serve_target_read_back_second_controller_stop_ramp(elf, tmp_path):
                 rid = bench.start()
                 frame = next(iter(bench.subscribe(seconds=60, frames=1)))  # live records
                 assert frame["run"] == rid and len(frame["u"]) > 0
-                _wait_for(lambda: bench.state()["samples"] >= 50, "50 records")
+                # u has grown to a few 100 mV (from 0 V, chattering) by then: the ramp shows
+                _wait_for(lambda: bench.state()["samples"] >= 250, "250 records")
                 st = bench.state()
                 assert st["state"] == "running" and st["run"] == rid
                 with pytest.raises(ServerRefused) as e:  # the servo: only while idle
@@ -123,7 +124,7 @@ def test_serve_target_read_back_second_controller_stop_ramp(elf, tmp_path):
                 assert st["ramped_to_0V"] is True and st["output_V"] == 0.0
                 assert st["servo"]["state"] == "idle" and st["servo"]["fault"] is None
                 rows = st["samples"]
-                assert 50 <= rows < 10_000 and st["records"] == rows
+                assert 250 <= rows < 10_000 and st["records"] == rows
                 bench.download(rid, tmp_path / "served.parquet")
                 meta = json.loads(bench.download(rid, tmp_path / "m.json",
                                                  "log.meta.json").read_text())
@@ -147,7 +148,7 @@ def test_serve_target_read_back_second_controller_stop_ramp(elf, tmp_path):
     ramp = np.nonzero(status & FLAG_RAMP)[0]
     assert ramp.size >= 2 and ramp[-1] == rows - 1 and np.all(np.diff(ramp) == 1)
     k = ramp[0]
-    assert k >= 50 and np.all(r[:k] == f32(8e-6))
+    assert k >= 250 and np.all(r[:k] == f32(1.5e-5))
     u0 = abs(u[k])  # the ramp starts at the DAC's output when the stop came
     assert u0 <= abs(u[k - 1]) + DAC_LSB
     steps = np.diff(np.abs(u[k:]))
@@ -156,6 +157,6 @@ def test_serve_target_read_back_second_controller_stop_ramp(elf, tmp_path):
     # the metadata and metrics of target run's log
     assert (meta["mode"], meta["bench"], meta["transport"]) == ("target", "target", port)
     assert meta["served_by"] == "piezoctl serve" and meta["files"] == ["log.parquet"]
-    assert meta["overrides"]["reference.amplitude"] == 8e-6
+    assert meta["overrides"]["reference.amplitude"] == 1.5e-5
     assert metrics["exit_code"] == 130 and metrics["verdict"] == "interrupted"
     assert metrics["records"] == rows and metrics["reason"] == "stopped by the controlling client"

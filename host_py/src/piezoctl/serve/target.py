@@ -167,14 +167,12 @@ class TargetSession(BenchSession):
 
     def _upload(self, exp: Any, overrides: dict[str, Any]) -> None:
         """Upload ``exp`` as ``target upload`` does and read it back (the link held)."""
-        from piezoctl.engines.target import CMD_CLEAR, upload_setup
+        from piezoctl.engines.target import upload_setup
         from piezoctl.setup import resolve
 
         observer = self.args.observer or exp.observer or "paper_kalman"
         setup = resolve(exp, overrides, observer=observer, strict=False)
-        if self.target.state() == "fault":
-            self.target.command(CMD_CLEAR)
-        upload_setup(self.target, setup, observer)
+        upload_setup(self.target, setup, observer)  # idle or faulted: the fault stays
         self._target_read = read_target(self.target)
 
     def params(self) -> dict[str, Any]:
