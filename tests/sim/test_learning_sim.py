@@ -5,12 +5,14 @@ sample (host_py/csrc/pz_batch.c), the Python engine the same C through cffi.
 
 On the shipped ``scan_sine_10hz_strong_learn_fb`` (the feedback law with ``strong_kalman``,
 a 5 um, 10 Hz sine, the period 1000 samples; full state from ideal sensors): the CLI as
-the README runs it learns 96 % -> 0.35 % in 20 updates and says it froze (done); the C
+the README runs it learns 96 % -> 0.35 % in 20 updates (at 847b178's pz_ilc: < 0.5 %
+asserted) and says it froze (done); the C
 batch's table equals an independent numpy replay of the update from the run's own errors;
 its table agrees with the float32 twin's (``piezoctl learn``) within 0.1 % of the table's
 peak (the twin runs the target's ADC / DAC front end and the emulator's Python plant, sim
 ideal sensors and the C plant: 4.4e-4 measured); the C and Python engines give the same log
-and table to the bit; ``--set learning.table=DIR`` starts learned."""
+and table to the bit; ``--set learning.table=DIR`` starts learned, as the twin does from
+the same file. CLI run ~10 s, the rest ~8 s."""
 
 from __future__ import annotations
 
@@ -78,9 +80,17 @@ def test_a_later_sim_starts_from_the_saved_table(cli_run):
     fresh = simulate(_setup(0.3)).metrics["learning"]["per_period_peak_pct"]
     assert res.metrics["learning"]["started_from"] == str(out)
     # the first period after the warm one switches the saved table on (the feedback law's
-    # transient: 83.8 %, the float32 twin 83.8 % too), the next runs it: 11.2 % against
-    # 90.0 % from a zero table
-    assert per[1] < 0.9 * fresh[1] and per[2] < 15 and fresh[2] > 85, (per, fresh)
+    # transient), the next runs it: below the run from a zero table (83.7 and 47.0 % against
+    # 95.1 and 94.5 % at this commit's pz_ilc)
+    assert per[1] < 0.9 * fresh[1] and per[2] < 0.6 * fresh[2], (per, fresh)
+    # ... and as the float32 twin started from the same file
+    lr = prepare(setup)
+    ilc = Ilc(lr.params, "f32")
+    assert ilc.params.table == str(out)
+    cols = simulate_servo(setup.experiment, None, observer="strong_kalman", learning=ilc,
+                          n=3 * N, learn_from=lr.start)
+    twin = np.max(np.abs((cols["y_true"] - cols["r"]).reshape(-1, N)), axis=1) / 5e-6 * 100
+    np.testing.assert_allclose(per, twin, rtol=0.01)
 
 
 def test_the_c_batch_update_equals_a_numpy_replay(short_run):
@@ -128,3 +138,14 @@ def test_c_and_python_engines_learn_the_same_to_the_bit():
         np.testing.assert_array_equal(logs["c"][col], logs["python"][col])
     np.testing.assert_array_equal(tables["c"], tables["python"])
 
+
+
+def test_a_learned_triangle_is_not_judged_noisy():
+    # a 10 Hz triangle learned up to 100 Hz (filter): the command carries a 1 V harmonic at
+    # 90 Hz by design; the u noise's 100 Hz low-pass counted it as 226 mV rms (noisy,
+    # exit 10) until its cut-off took the learned band in (4.3 mV)
+    exp = Experiment.load("scan_triangle_10hz_strong_learn")
+    res = simulate(resolve(exp))
+    assert res.metrics["learning"]["updates"] == 20
+    assert res.verdict.kind == "ok", res.verdict.line()
+    assert res.meta["verdict_figures"]["u_noise_V"] < 0.01

@@ -61,10 +61,20 @@ def judge_with_flags(exp: Any, log: Mapping[str, Any], law: Any, *, u_limit: flo
         The amplifier's slew rate [V/s] (inf: none).
     not_logged : sequence of str, optional
         Columns the run does not log (NaN by construction, not judged).
+
+    Notes
+    -----
+    With ``[learning]`` the u noise's cut-off is at least twice the learning's ``filter``
+    (the learned harmonics are in the command by design: a 10 Hz triangle learned up to
+    100 Hz has a 1 V harmonic at 90 Hz, which a 100 Hz cut-off counted as 226 mV of noise).
     """
     from piezoctl.logs.verdict import FrontEnd, log_flags, with_flags
 
     f_ref = float(getattr(exp.reference, "frequency", 0.0) or 0.0)
+    lr = getattr(exp, "learning", None)
+    if lr:  # the learned correction's harmonics up to [learning] filter are the loop's
+        # pace, not noise: the u noise's low-pass cuts at twice that band at least
+        f_ref = max(f_ref, 0.2 * float(lr["filter"]))
     fe = FrontEnd.target() if front_end == "target" else FrontEnd.host()
     figs, flags = log_flags(log, exp.Ts, f_ref=f_ref, slew_v_per_s=slew_v_per_s,
                             front_end=fe, judge_noise=not driven, not_logged=not_logged,
