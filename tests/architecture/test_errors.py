@@ -13,7 +13,8 @@ from piezoctl.errors import PiezoctlError
 
 #: control flow inside the host loop, never shown to a user; SIGTERM / SIGHUP raised as a
 #: KeyboardInterrupt (a BaseException: no ``except Exception`` may swallow the stop)
-NOT_USER_FACING = {"piezoctl.engines.host_loop.Stop", "piezoctl.signals.StopSignal"}
+NOT_USER_FACING = {"piezoctl.engines.host_loop.Stop", "piezoctl.signals.StopSignal",
+                   "piezoctl.engines.target.StopRequest"}  # a stop, as KeyboardInterrupt
 
 
 def _exception_classes():

@@ -34,7 +34,7 @@ DESCRIPTION = (
     "target servo (as piezoctl target run --port PORT: upload read back, arm, the "
     "recorder's records live, stop with the ramp to 0 V, the state the servo's own, the "
     "fault in words); the servo takes parameters only while idle (read back from it), and "
-    "its learning reset/restart between runs. SIGINT, SIGTERM or SIGHUP stop the "
+    "its learning reset between runs. SIGINT, SIGTERM or SIGHUP stop the "
     "server: a run under way is ramped to 0 V and its files written (exit 130, 143, 129)."
 )
 
