@@ -116,7 +116,15 @@ class HostLearning:
 
     def law_ref(self, r: float, c: float | None) -> float:
         """The reference the law follows: ``(pz_real) r + c`` (``r`` itself when ``c`` is
-        None)."""
+        None).
+
+        Parameters
+        ----------
+        r : float
+            The reference (or the feedforward's r_f) [m].
+        c : float or None
+            The correction of :meth:`step`.
+        """
         if c is None:
             return r
         if self.precision == "f32":
@@ -124,8 +132,16 @@ class HostLearning:
         return r + c
 
     def after(self, k: int, status: int) -> None:
-        """After the law's step of sample ``k`` (its status word): the hold of the next
-        sample, a law fault freezes, when it froze."""
+        """After the law's step of sample ``k``: the hold of the next sample, a law fault
+        freezes, when it froze.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        status : int
+            The law's status word of that sample.
+        """
         self.held = bool(status & _SATURATED)
         if status & _FAULT_MASK:
             self.ilc.freeze()
