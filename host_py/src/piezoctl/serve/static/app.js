@@ -258,6 +258,8 @@
       ["missed samples", st.missed + " (longest gap " + st.longest_gap + ")"],
       ["saturated samples", st.saturated_samples], ["last command", fmt(st.output_V) + " V"],
       ["viewers", st.viewers], ["controlled by", st.controller ? st.controller.peer : "nobody"]];
+    if (st.servo) rows.push(["servo (target)", (st.servo.state || "?") +  // its own SERVO_STATE
+      (st.servo.link && st.servo.link !== "ok" ? " · link: " + st.servo.link : "")]);
     const mm = st.metrics || {};
     if (st.metrics) rows.push(["rms error", fmt(mm.rms_error_m * 1e6) + " µm"],
       ["peak |u|", fmt(mm.peak_abs_u_V) + " V"], ["loop rate", fmt(mm.loop_rate_hz, 3) + " Hz"],
@@ -266,7 +268,8 @@
     for (const [k, v] of rows) { const tr = tb.insertRow(); tr.insertCell().textContent = k; tr.insertCell().textContent = v; }
     $("verdict").textContent = st.verdict_line || (st.reason && st.state !== "running" ? st.reason : "");
     const dl = $("download");
-    const ended = st.run && ["completed", "stopped", "faulted"].includes(st.state);
+    const ended = st.run && ["completed", "stopped", "faulted"].includes(st.state) &&
+      st.exit_code !== null;  // a served target says faulted before its files are written
     dl.hidden = !ended;
     if (ended) dl.href = "/api/runs/" + st.run + "/log.parquet";
     const mine = lease !== null;
