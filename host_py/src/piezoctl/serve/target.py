@@ -125,18 +125,21 @@ class TargetSession(BenchSession):
 
         args.front_end = "target"
         self.port = str(args.target)
-        self.target = open_target(self.port, timeout=args.link_timeout or 2.0,
-                                  connect_timeout=getattr(args, "connect_timeout", 0) or 0.0)
         self._link = threading.Lock()  # one user of the link at a time (run, watcher, set)
         self._servo: dict[str, Any] = {}
         self._last_status = 0
         self._last_u = math.nan
         self._target_read: dict[str, Any] = {}
         self._closed = threading.Event()
+        self._rate = math.nan  # the target's, once connected
+        # the files' rules and what target run refuses, before the port is opened
+        super().__init__(experiment, args, out_root)
+        self.target = open_target(self.port, timeout=args.link_timeout or 2.0,
+                                  connect_timeout=getattr(args, "connect_timeout", 0) or 0.0)
         try:
             self._rate = float(self.target.get("SAMPLE_RATE"))
             self._info = self.target.info()
-            super().__init__(experiment, args, out_root)
+            self._validated(self.exp)  # and its rate
             with self._link:
                 self._upload(self.exp, self.overrides)
                 self._watch_once()
@@ -160,7 +163,7 @@ class TargetSession(BenchSession):
             wave_config(exp)
         except ValueError as exc:
             raise ConfigError("--set", "reference", str(exc)) from None
-        if abs(self._rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
+        if math.isfinite(self._rate) and abs(self._rate - exp.rate_hz) > 1e-6 * exp.rate_hz:
             raise ConfigError("--set", "experiment.rate_hz", f"{exp.rate_hz:g} Hz: the "
                               f"target on {self.port} samples at {self._rate:g} Hz")
         return exp
