@@ -92,7 +92,8 @@ class Setup:
         The engine asked for (``"c"`` / ``"python"`` for sim, ``"auto"`` / ``"c"`` /
         ``"python"`` for a host loop); None: the engine's default.
     learning : object, optional
-        The learning feedforward table (none yet: None).
+        Unused (None): the engines make the learning of ``[learning]`` per run
+        (:func:`piezoctl.engines.learning_host.prepare`: its state is the run's).
     """
 
     experiment: Experiment
