@@ -112,7 +112,7 @@ def test_design_check_flags_spillover_cli(tmp_path):
     line = next(s for s in r.stdout.splitlines() if s.startswith("check at"))
     assert ": FAILED (0/256 corners" in line
     assert "the beam's 3 modes, no filter stage, in the linearized loop: UNSTABLE at 256 " \
-        "corners, worst spectral radius 1.01369" in line
+        "corners, worst spectral radius 1.01476" in line  # the law on the design model
     assert "a higher mode spills over" in r.stdout
 
 

@@ -381,8 +381,12 @@ class ObserverConfig:
         )
 
     def design(self, Ts: float) -> ObserverDesign:
-        """The observer designed for sample time ``Ts`` on the preset's plant."""
-        pp = PlantParams.from_preset(self.plant)
+        """The observer designed for sample time ``Ts`` on the preset's plant (a plant with
+        ``[modes]``: on its one-mode design model, mode 1 with the residual modes' static
+        compliance, :func:`piezoctl_core.plant_model.residual_design_params`)."""
+        from piezoctl_core.plant_model import residual_design_params
+
+        pp = residual_design_params(PlantParams.from_preset(self.plant))
         mrc = None
         if self.hysteresis is not None:
             mrc = MrcParams.from_preset(self.hysteresis, h_p=pp.h_p, area=pp.w_p * pp.l_p)

@@ -366,14 +366,14 @@ def modal_closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, Cm: np.nda
     sections : sequence of Section, optional
         The filter stage on the command.
     """
+    from piezoctl.analysis.design.noise import _zoh  # cached: the same corners again and again
+
     n = A.shape[0]
     d = int(delay)
     if d < 0:
         raise ValueError(f"delay: must be >= 0 periods, got {delay!r}")
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n:] = A, B
-    E = expm(M * Ts)
-    Ad, Bd = E[:n, :n], E[:n, n:][:, 0]
+    Ad, Bd = _zoh(A, np.reshape(B, (n, 1)), Ts)
+    Bd = Bd[:, 0]
     Af, Bf, Cf, Df = filter_state_space(sections or [])
     nf = Af.shape[0]
     iz, iw = n, n + 1

@@ -17,6 +17,7 @@ from typing import Any, TextIO
 
 from piezoctl_core.config import ConfigError
 from piezoctl_core.plant import PlantParams
+from piezoctl_core.plant_model import residual_design_params
 
 from piezoctl.analysis import design as _d
 from piezoctl.commands._common import add_command
@@ -176,7 +177,15 @@ def cmd_design(args: argparse.Namespace) -> int:
         if args.frf is not None:  # a measured frf: identify's fit, the plant designed on
             args.plant = _plant_from_frf(args, out)
         check_plant(args.plant)
-        plant = PlantParams.from_preset(args.plant)
+        beam = PlantParams.from_preset(args.plant)
+        # on a beam with higher modes the law is designed on its design model: mode 1 with
+        # the residual modes' static compliance (a one-mode plant is its own)
+        plant = residual_design_params(beam)
+        if beam.modes and args.kind == "icsmc":
+            print(f"design model of {beam.name} ({beam.n_modes} modes): mode 1 with the static "
+                  f"compliance of modes 2..{beam.n_modes} (k1 x {plant.k1 / beam.k1:.5f}, k3 x "
+                  f"{plant.k3 / beam.k3:.5f}; piezoctl_core.plant_model.residual_design_params);"
+                  " the checks close the loop with every mode", file=out)
         rate_hz, box = _rate_and_box(args)
         notches = _notches(args, plant, rate_hz)
         _check_delay(args)
@@ -197,7 +206,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             if poles:
                 raise ConfigError("--poles", None, "--auto chooses the poles; give one or "
                                   "the other")
-            auto = run_auto(args, rate_hz, box, unc, out, chain)
+            auto = run_auto(args, rate_hz, box, unc, out, chain, notches=notches)
             if auto.best is None:
                 print("piezoctl design: --auto found no design that meets the margin and the "
                       "voltage limit: widen the rate, shrink the box or lower --margin",
@@ -470,7 +479,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--auto", action="store_true",
                    help="choose the poles, lambda and delta by optimisation: the largest "
                    "bandwidth with every corner within the margin and the peak voltage on "
-                   "the reference sine within 95 %% of the limit")
+                   "the reference sine within 95 %% of the limit; on a plant with [modes] "
+                   "the law is designed on its design model (mode 1 with the static "
+                   "compliance of the higher modes) and every corner's loop with every mode "
+                   "and the filter stage must be stable (docs/design.md)")
     p.add_argument("--feedforward", action="store_true",
                    help="write the feedforward ICSMC (kind icsmc_ff, with a [feedforward] "
                    "table: the inverse of the nominal plant along the reference, "

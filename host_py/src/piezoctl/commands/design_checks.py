@@ -204,7 +204,8 @@ def run_chain_check(design: dict, args: argparse.Namespace, rate_hz: float, box,
     return bad
 
 
-def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None):
+def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, chain=None,
+             notches=None):
     """``--auto``: :func:`piezoctl.analysis.design.auto.auto_design`, its trade-off table and plot.
 
     Parameters
@@ -221,6 +222,9 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
         Where to print.
     chain : ChainSpec, optional
         The bench and observer of ``--bench`` (None: the ideal bench).
+    notches : list of (float, Section), optional
+        ``--notch-from``'s notches: on a plant with higher modes the search's loop with
+        every mode has them, as the check after it.
     """
     from piezoctl_core.experiment import Reference
 
@@ -243,7 +247,8 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
                       seed=args.seed, maxiter=args.budget,
                       design_kw={"uncertainty": unc, "F_m_max": args.fm_max, "c4": args.c4},
                       delay=args.delay, chain=chain, popsize_override=args.popsize,
-                      ff_smooth=args.ff_smooth if args.feedforward else None)
+                      ff_smooth=args.ff_smooth if args.feedforward else None,
+                      sections=[sec for _, sec in notches] if notches else None)
     feas = sum(res.feasible(c) for c in res.candidates)
     dly = f" with a {args.delay}-period command delay" if args.delay else ""
     if chain is not None:
@@ -251,9 +256,13 @@ def run_auto(args: argparse.Namespace, rate_hz: float, box, unc, out: TextIO, ch
                 f"<= {chain.u_noise_max * 1e3:g} mV rms"
                 + (f", tip <= {chain.tip_ratio_max:g}x the sensor" if chain.tip_ratio_max
                    else "") + ", 3 sigma of du within the slew, noise within the ranges)")
+    modes = ("" if not any(math.isfinite(c.modal_rho) for c in res.candidates) else
+             ", the loop with every mode of the beam"
+             + (" and the filter stage" if notches else "") + " < 1 at every corner")
     print(f"--auto{dly}: {len(res.candidates)} candidates evaluated, {feas} feasible (every corner "
-          f"spectral radius <= {1 - eps:.6g}, peak |u| <= {res.u_max_V:g} V, no rail on the "
-          f"{args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine); trade-off:", file=out)
+          f"spectral radius <= {1 - eps:.6g}{modes}, peak |u| <= {res.u_max_V:g} V, no rail on "
+          f"the {args.ref_amplitude * 1e6:g} um {args.ref_frequency:g} Hz sine); trade-off:",
+          file=out)
     print(res.table(), file=out)
     plot = Path(args.plot) if args.plot else (
         Path(args.out).with_name(Path(args.out).stem + "_tradeoff.png") if args.out else None)

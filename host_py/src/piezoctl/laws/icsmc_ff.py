@@ -38,7 +38,8 @@ class IcsmcFfParams(IcsmcParams):
 
     A preset of kind ``icsmc_ff`` has the tables of an ICSMC preset and ``[feedforward]``
     with ``model`` = the plant preset the inverse is taken of (default: the
-    ``nominal_plant``) and ``smooth_s`` [s] (default 0.02,
+    ``nominal_plant``; a plant with ``[modes]``: its design model,
+    :func:`piezoctl_core.plant_model.residual_design_params`) and ``smooth_s`` [s] (default 0.02,
     :func:`piezoctl.laws.ffref.feedforward_reference`).
     """
 
@@ -51,9 +52,14 @@ class IcsmcFfParams(IcsmcParams):
 
     @classmethod
     def _law_fields(cls, root: Table, nominal: PlantParams) -> dict[str, Any]:
+        from piezoctl_core.plant_model import residual_design_params
+
         ff = root.sub("feedforward", required=False)
         model = (PlantParams.from_preset(ff.preset("model", "plants")) if ff.has("model")
                  else nominal)
+        # a beam with higher modes: the one-mode inverse of its design model (mode 1 with
+        # the residual modes' static compliance); a one-mode plant is its own
+        model = residual_design_params(model)
         return dict(super()._law_fields(root, nominal), model=model,
                     smooth_s=ff.number("smooth_s", SMOOTH_S, nonnegative=True))
 

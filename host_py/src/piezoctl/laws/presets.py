@@ -240,7 +240,9 @@ DESIGN_FIELDS = ("rate_hz", "command_delay", "box", "box_rel", "plant",
                  "worst_spectral_radius", "verdict", "auto",
                  # design --bench (issue 20): the bench, loop and observer it was made for,
                  # and its noise gains ([checked.noise])
-                 "bench", "loop", "observer", "noise", "chain")
+                 "bench", "loop", "observer", "noise", "chain",
+                 # a plant with [modes] (issue 22.3): how many, and the loop with every mode
+                 "modes", "worst_modal_spectral_radius")
 
 
 #: Fields of ``[checked.noise]`` (``piezoctl design --bench``).
@@ -256,6 +258,10 @@ def _check_design_table(root: Table) -> Table:
         d.number("worst_spectral_radius", nonnegative=True)
     if d.has("command_delay"):
         d.integer("command_delay", minimum=0)
+    if d.has("modes"):
+        d.integer("modes", minimum=1)
+    if d.has("worst_modal_spectral_radius"):
+        d.number("worst_modal_spectral_radius", nonnegative=True)
     if d.has("plant"):
         d.string("plant")
     if d.has("noise"):  # [checked.noise]: the noise gains design --bench wrote

@@ -12,6 +12,18 @@ such that
   without riding the rails (a fast design can be linearly stable at every corner and
   still lose the loop once a large step saturates the amplifier).
 
+On a beam with higher modes (a plant with ``[modes]``) the law is designed on the beam's
+design model, mode 1 with the residual (quasi-static) compliance of the higher modes
+(:func:`piezoctl_core.plant_model.residual_design_params`), and every corner is also
+closed with the whole beam, linearized at the origin and at the rest states of ± the
+reference amplitude and ± the check's 10 um step: the loop with every mode and the law's filter
+stage (:func:`piezoctl.analysis.robust.modal_closed_loop_matrix`; on a bench the loop
+with the observer and the amplifier, :func:`piezoctl.analysis.design.noise.loop_matrices`
+with the modes), the box scaling every mode (:func:`piezoctl.analysis.robust.corner_plant`)
+as ``robust`` and the design check do. A candidate whose loop with the modes has a
+spectral radius >= 1 at a corner (spillover) is infeasible; the margin stays mode 1's
+(a higher mode barely damped by the loop has its own damping's radius).
+
 With ``delay`` (whole periods of command delay, a real-time bench over a wire) both the
 corner loops (:func:`piezoctl.analysis.robust.closed_loop_matrix`) and the nonlinear runs
 (``Experiment.command_delay``) have the delay in the loop, and each corner is also
@@ -39,6 +51,10 @@ import numpy as np
 
 #: Search box: log10 of w1 [rad/s], w2/w1, w3 [rad/s], lambda, delta.
 BOUNDS = ((0.0, 3.3), (0.05, 1.0), (2.7, 3.9), (-6.0, -3.0), (-2.0, 0.0))
+#: On a beam with higher modes (ideal bench): the fast pair from 100 rad/s. A fast pair
+#: above ~500 rad/s drives the velocity of mode 2 through q' = tip'/phi_1 and spills over
+#: on euler_bernoulli_3modes at every pole set of :data:`BOUNDS` (docs/design.md).
+MODAL_BOUNDS = ((0.0, 3.3), (0.05, 1.0), (2.0, 3.9), (-6.0, -3.0), (-2.0, 0.0))
 #: w4 = W4_RATIO * w3 (distinct fast poles).
 W4_RATIO = 1.4
 #: On a bench: the nominal 10 um step's peak current within this fraction of the front
@@ -74,6 +90,10 @@ class Candidate:
     #: (hysteresis error, a charge calibration error through the law's charge terms); the
     #: objective on a bench.
     rejection_m_per_V: float = math.nan
+    #: On a plant with higher modes: the worst spectral radius over the corners of the
+    #: loop with every mode and the filter stage (must be < 1; NaN: one mode, or not
+    #: evaluated because mode 1's loop already failed).
+    modal_rho: float = math.nan
 
     @property
     def bandwidth_rad_s(self) -> float:
@@ -97,7 +117,8 @@ class AutoResult:
     def feasible(self, c: Candidate) -> bool:
         """Within the margin, the voltage limit and (on a bench) the noise limits."""
         return (c.worst_rho <= 1.0 - self.eps and c.peak_u_V <= self.u_max_V
-                and not c.saturated and c.step_ok is not False and not c.noise_refusals)
+                and not c.saturated and c.step_ok is not False and not c.noise_refusals
+                and not c.modal_rho >= 1.0)
 
     def tradeoff(self, n: int = 12) -> list[Candidate]:
         """Non-dominated feasible candidates (bandwidth up, margin up, peak |u| down),
@@ -117,8 +138,10 @@ class AutoResult:
     def table(self) -> str:
         """The trade-off as text."""
         bench = any(c.noise is not None for c in self.candidates)
+        modal = any(math.isfinite(c.modal_rho) for c in self.candidates)
         rows = [f"{'bandwidth':>10s} {'poles [rad/s]':>40s} {'lambda':>9s} {'delta':>7s} "
                 f"{'worst rho':>10s} {'margin':>9s} {'peak|u|':>8s} {'peak err':>9s}"
+                + (f" {'rho modes':>10s}" if modal else "")
                 + (f" {'u noise':>9s} {'du p99':>7s} {'tip/sn':>6s} {'I noise':>8s} "
                    f"{'tip/V':>9s}" if bench else "")]
         for c in self.tradeoff():
@@ -128,6 +151,8 @@ class AutoResult:
                    f"{','.join(_fmt_pole(p) for p in c.poles):>40s} {c.lam:9.2e} "
                    f"{c.delta:7.3f} {c.worst_rho:10.6f} {c.margin():9.2e} "
                    f"{c.peak_u_V:7.1f}V {c.peak_err_rel:8.2%}")
+            if modal:
+                row += f" {c.modal_rho:10.6f}"
             if bench and c.noise is not None:
                 g = c.noise
                 row += (f" {g.u_rms_V * 1e3:7.1f}mV {g.du_p99_V:6.3f}V {g.tip_ratio:6.3f} "
@@ -188,10 +213,13 @@ class _Evaluator:
     def __init__(self, plant: str, rate_hz: float, box: float | Mapping[str, float],
                  reference: Any, duration: float, design_kw: Mapping[str, Any],
                  tmp: Path, u_max_V: float = 76.0, delay: int = 0,
-                 chain: ChainSpec | None = None, ff_smooth: float | None = None) -> None:
+                 chain: ChainSpec | None = None, ff_smooth: float | None = None,
+                 sections: Any = None) -> None:
+        from piezoctl_core.plant import PlantParams
+        from piezoctl_core.plant_model import modal_linear_model, residual_design_params
         from piezoctl_emulator.presets import load_plant
 
-        from piezoctl.analysis.robust import box_corners
+        from piezoctl.analysis.robust import box_corners, corner_plant, sensor_matrix
 
         self.plant, self.rate_hz, self.Ts = plant, rate_hz, 1.0 / rate_hz
         self.reference, self.duration = reference, duration
@@ -205,14 +233,46 @@ class _Evaluator:
         amp = abs(float(getattr(reference, "amplitude", 0.0)))
         self.levels = (amp, -amp) if self.delay and amp else ()
         nominal, self.hyst = load_plant(plant)
+        # the law's model: the plant, or on a beam with higher modes its design model
+        # (mode 1 with the residual modes' static compliance; a one-mode plant unchanged)
+        self._design_params = residual_design_params(PlantParams.from_preset(plant))
         slope = self.hyst.slope_at_origin() if self.hyst is not None else 0.0
         self.models = []
+        #: on a beam with higher modes, per corner (A, B, Cm, phi_l) of the whole beam:
+        #: Cm the sensors' state (ideal bench) or the rows of tip, charge, current (bench)
+        self.modal_models: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []
+        self.sections = list(sections) if sections else None
+        modal = bool(getattr(nominal, "modes", ()))
+        if modal:
+            # on a beam with higher modes also at the rest states of +-the reference and
+            # +-the check's 10 um step: the switching gain grows with the state, and a loop
+            # stable at the origin can spill over there (euler_bernoulli_3modes: 0.9998 at
+            # the origin, 1.0055 at 10 um; the nonlinear step then rides the rails)
+            from .check import STEP_AMPLITUDE_M
+
+            lv = sorted({a for a in (amp, STEP_AMPLITUDE_M) if a}, reverse=True)
+            self.levels = tuple(x for a in lv for x in (a, -a))
         for f in box_corners(box):
             p = replace(nominal, **{k: getattr(nominal, k) * v for k, v in f.items()})
             A, B, _ = p.linear_model(slope)
             self.models.append((A, B, p.phi_l))
-        self.nominal_model = nominal.linear_model(slope)[:2] + (nominal.phi_l,)
+            if modal:
+                pc = corner_plant(nominal, f)
+                Am, Bm, _, Cb = modal_linear_model(pc, slope)
+                Cm = (sensor_matrix(pc) if chain is None
+                      else np.vstack([Cb, np.eye(Am.shape[0])[-1]]))
+                self.modal_models.append((Am, Bm, Cm, pc.phi_l))
+        dp = self._design_params if modal else nominal  # one mode: as before, to the bit
+        self.nominal_model = dp.linear_model(slope)[:2] + (dp.phi_l,)
+        #: the nominal plant of the noise gains: the whole beam on a plant with modes (as
+        #: design's noise figures, :func:`piezoctl.analysis.design.noise.controller_noise_gains`)
+        self.noise_model: tuple[Any, ...] | None = None
+        if modal and chain is not None:
+            Am, Bm, _, Cb = modal_linear_model(nominal, slope)
+            self.noise_model = (Am, Bm, nominal.phi_l, np.vstack([Cb, np.eye(Am.shape[0])[-1]]))
         self.models.sort(key=lambda m: -float(np.max(np.abs(np.linalg.eigvals(m[0])))))
+        # the corners most likely to spill over first (the search stops at an unstable one)
+        self.modal_models.sort(key=lambda m: -float(np.max(np.abs(np.linalg.eigvals(m[0])))))
         self.seen: dict[tuple[float, ...], Candidate] = {}
         self.count = itertools.count()
 
@@ -224,9 +284,9 @@ class _Evaluator:
 
     @property
     def plant_params(self):
-        from piezoctl_core.plant import PlantParams
-
-        return PlantParams.from_preset(self.plant)
+        """The law's design model (:func:`piezoctl_core.plant_model.residual_design_params`
+        of the plant: the plant itself when it has one mode)."""
+        return self._design_params
 
     def evaluate(self, poles, lam, delta, *, full: bool = False) -> Candidate:
         from piezoctl_core.experiment import Experiment
@@ -250,8 +310,13 @@ class _Evaluator:
             ch = self.chain
             A, B, phi_l = self.nominal_model
             _, Jx0, Jz0 = jacs[0]
-            noise = noise_gains(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer, ch.obs_slope,
-                                ch.bench)
+            if self.noise_model is not None:  # the whole beam, the law's filter stage
+                An, Bn, phin, Cpn = self.noise_model
+                noise = noise_gains(An, Bn, phin, self.Ts, Jx0, Jz0, ch.observer,
+                                    ch.obs_slope, ch.bench, Cp=Cpn, sections=self.sections)
+            else:
+                noise = noise_gains(A, B, phi_l, self.Ts, Jx0, Jz0, ch.observer,
+                                    ch.obs_slope, ch.bench)
             refusals = tuple(limits_text(noise, ch.bench, self.Ts, ch.u_noise_max))
             from .noise import voltage_rejection
 
@@ -282,8 +347,12 @@ class _Evaluator:
             worst = max(worst, rho)
             if rho >= 1.0 and not full:
                 break  # unstable: no need for the other corners
+        modal_rho = math.nan
+        if self.modal_models and (worst < 1.0 or full):
+            modal_rho = self._modal_rho(jacs, full)
+        stable = worst < 1.0 and not modal_rho >= 1.0
         peak_u, err, sat = math.inf, math.inf, True
-        if worst < 1.0 or full:
+        if stable or full:
             exp = Experiment(name="auto", plant=self.plant, controller=str(path),
                              duration=self.duration, rate_hz=self.rate_hz,
                              reference=self.reference, disturbance={"kind": "none"},
@@ -298,14 +367,40 @@ class _Evaluator:
                 err = float(np.max(np.abs((log["r"] - log["y"])[tail]))) / amp
                 sat = bool(np.count_nonzero(np.abs(u[tail]) >= 80 * (1 - 1e-6)) > 0)
         step_ok = None
-        if worst < 1.0 and not sat and peak_u <= self.u_max_V and not refusals:
+        if stable and not sat and peak_u <= self.u_max_V and not refusals:
             step_ok = self._step_ok(path)
             if step_ok and self.chain is not None:
                 refusals += self._step_current(path)
         path.unlink(missing_ok=True)
         return Candidate(tuple(complex(p) if complex(p).imag else float(complex(p).real)
                                for p in poles), float(lam), float(delta), worst,
-                         peak_u, err, sat, step_ok, noise, refusals, rejection)
+                         peak_u, err, sat, step_ok, noise, refusals, rejection, modal_rho)
+
+    def _modal_rho(self, jacs, full: bool) -> float:
+        """The worst spectral radius over the corners of the loop with every mode of the
+        beam and the filter stage (:func:`piezoctl.analysis.robust.modal_closed_loop_matrix`;
+        on a bench :func:`piezoctl.analysis.design.noise.loop_matrices` with ``Cp``), as
+        :func:`piezoctl.analysis.robust.analyse` and the chain check take it; stops at the
+        first corner >= 1 unless ``full``. ``jacs``: the law's Jacobians (the candidate has
+        no filter stage of its own: :attr:`sections` is the one the design writes)."""
+        from piezoctl.analysis.robust import modal_closed_loop_matrix
+
+        worst = 0.0
+        for A, B, Cm, phi_l in self.modal_models:
+            for _, Jx, Jz in jacs:
+                if self.chain is None:
+                    M = modal_closed_loop_matrix(A, B, self.Ts, Cm, phi_l, Jx, Jz, self.delay,
+                                                 self.sections)
+                else:
+                    from .noise import loop_matrices
+
+                    M = loop_matrices(A, B, phi_l, self.Ts, Jx, Jz, self.chain.observer,
+                                      self.chain.obs_slope, self.chain.bench.devices,
+                                      self.delay, Cp=Cm, sections=self.sections)[0]
+                worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(M)))))
+            if worst >= 1.0 and not full:
+                break
+        return worst
 
     def _step_current(self, path: Path) -> tuple[str, ...]:
         """On a bench: the nominal 10 um step's peak current (the state, full-state run of
@@ -367,7 +462,7 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
                 maxiter: int = 8, popsize: int = 5,
                 design_kw: Mapping[str, Any] | None = None, delay: int = 0,
                 chain: ChainSpec | None = None, popsize_override: int | None = None,
-                ff_smooth: float | None = None) -> AutoResult:
+                ff_smooth: float | None = None, sections: Any = None) -> AutoResult:
     """Search the poles, lambda and delta (see the module docstring).
 
     Parameters
@@ -407,6 +502,9 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
         ``design --feedforward``'s ``--ff-smooth`` [s]: on a bench the step-current limit
         judges the feedforward law along its smoothed step (what the chain check runs);
         None: the feedback along the hard step.
+    sections : sequence of Section, optional
+        The filter stage the design will have (``design --notch-from``): in the loop with
+        every mode on a plant with higher modes (ignored on a one-mode plant, as the check).
 
     Returns
     -------
@@ -421,8 +519,9 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=1):
         ev = _Evaluator(plant, rate_hz, box, reference, duration,
                         {"u_limit": u_limit, **(design_kw or {})}, Path(tmp), res.u_max_V,
-                        delay, chain, ff_smooth)
-        to_poles, bounds = (_poles, BOUNDS) if chain is None else (_bench_poles, BENCH_BOUNDS)
+                        delay, chain, ff_smooth, sections)
+        to_poles, bounds = (_poles, MODAL_BOUNDS if ev.modal_models else BOUNDS) \
+            if chain is None else (_bench_poles, BENCH_BOUNDS)
         n_lam = len(bounds) - 2
 
         def score(x: np.ndarray) -> float:
@@ -431,6 +530,8 @@ def auto_design(plant: str, rate_hz: float = 1e4, box: float | Mapping[str, floa
             pen = 0.0
             if c.worst_rho > 1 - eps:
                 pen += 10 + min(c.worst_rho - (1 - eps), 10.0) / eps
+            if c.modal_rho >= 1.0:  # a higher mode spills over
+                pen += 10 + min(c.modal_rho - (1 - eps), 10.0) / eps
             if not math.isfinite(c.peak_u_V):
                 pen += 100
             else:
