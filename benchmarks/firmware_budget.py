@@ -57,6 +57,11 @@ SERVO_DOC = {
     "isr": "servo_fe_complete: all of the above, MRC once, clamp, status",
     "filt2": "pz_filter_step, 2 biquads (the filter stage's chain alone)",
     "isr_filt2": "servo_fe_complete with the filter stage on (2 biquads, notches)",
+    "ilc_h10": "pz_ilc_step, 10 harmonics, a 400-sample period (two updates)",
+    "isr_ilc10": "servo_fe_complete with the learning (10 harmonics)",
+    "icsmc_ff": "pz_icsmc_ff_step (ICSMC + MRC + the reference feedforward)",
+    "isr_ff": "servo_fe_complete with the feedforward (FF_ENABLE, icsmc_ff)",
+    "isr_ff_ilc10": "servo_fe_complete with the feedforward and the learning (issue 21)",
 }
 CASES = {
     "paper4_small": "ICSMC only: paper preset, 4 MRC elements, small signals",
@@ -118,7 +123,8 @@ def main() -> int:
                   f"{a.mhz:g} MHz)")
             parts = {}
             for name in ("frontend", "observer", "icsmc_mrc", "wave", "recorder", "isr",
-                         "filt2", "isr_filt2"):
+                         "filt2", "isr_filt2", "ilc_h10", "isr_ilc10", "icsmc_ff", "isr_ff",
+                         "isr_ff_ilc10"):
                 n, t = sb[name]
                 parts[name] = (t - base) * sipt / n
                 cyc = parts[name] * a.cpi

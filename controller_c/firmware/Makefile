@@ -37,8 +37,14 @@
 #   OPT            optimisation level                             (default: -Os, as `make arm`)
 #   HOT_OPT        extra flags for HOT_FILES, the per-step code where unrolling pays: the
 #                  observer's fixed 4x3 loops go from ~790 to ~530 instructions for +1.9 KB
-#                  flash (default: -O2 -funroll-loops; empty = OPT)
-#   HOT_FILES      objects compiled with HOT_OPT                  (default: pz_observer.o)
+#                  flash; -O3 (issue 21.4) another ~60 off the servo ISR
+#                  (default: -O3 -funroll-loops; empty = OPT)
+#   HOT_FILES      controller objects compiled with HOT_OPT (default: pz_observer.o pz_mrc.o
+#                  pz_icsmc.o: the servo ISR's law and estimator; pz_ilc.o stays -Os, its
+#                  loop is shorter so)
+#   FW_HOT_FILES   firmware objects compiled with HOT_OPT (default: servo.o recorder.o wave.o;
+#                  with the two above and -O3 the servo ISR (icsmc_ff + learning) ~145
+#                  instructions shorter a sample, docs/learning.md "ISR budget at 50 kHz")
 #   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
 #   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
 #   PYTHON         interpreter with piezoctl (python -m piezoctl.firmware_defaults, hil-qemu)
@@ -70,8 +76,9 @@ CONTROLLER ?= icsmc_paper
 OBSERVER ?= paper_kalman
 UART_BAUD ?=
 OPT ?= -Os
-HOT_OPT ?= -O2 -funroll-loops
-HOT_FILES ?= pz_observer.o
+HOT_OPT ?= -O3 -funroll-loops
+HOT_FILES ?= pz_observer.o pz_mrc.o pz_icsmc.o
+FW_HOT_FILES ?= servo.o recorder.o wave.o
 STACK_SIZE ?= 1024
 PREFIX ?= arm-none-eabi-
 VENV_PY := $(wildcard $(abspath ../../.venv/bin/python))
@@ -108,10 +115,12 @@ FE_BITS ?= $(word 5,$(BOARD_ROW))
 # the learning feedforward's longest period in samples (its cos / sin table: 8 bytes a sample,
 # in the STM32F407's 64 KB CCM): 5000 = a 10 Hz scan at 50 kHz
 ILC_N_MAX ?= 5000
-# the reference feedforward's table in rows (20 bytes a row, plain RAM): 4096 on mps2-an386
-# (a 10 Hz sine at 10 kHz: a smoothed first period, then one period); the STM32F407's SRAM
-# and CCM are full (recorder ring, the learning's table): 64 rows there
-FF_N_MAX ?= $(if $(filter stm32f407,$(BOARD)),64,4096)
+# the reference feedforward's table in rows (20 bytes a row): 4096 on mps2-an386 (plain RAM;
+# a 10 Hz sine at 10 kHz: a smoothed first period, then one period); on the STM32F407 its
+# SRAM holds the recorder ring, so the table is in the CCM next to the learning's 40 KB:
+# 1100 rows (22 KB; 64 before, in SRAM)
+FF_N_MAX ?= $(if $(filter stm32f407,$(BOARD)),1100,4096)
+FF_CCM := $(if $(filter stm32f407,$(BOARD)),-DFF_IN_CCM=1)
 # make flash (stm32f407 only)
 PYOCD_TARGET := stm32f407vg
 OPENOCD_CFG := -f interface/stlink.cfg -f target/stm32f4x.cfg
@@ -133,7 +142,7 @@ FE_DAC_BITS ?= $(if $(filter stm32f407-spi,$(BOARD)-$(FRONTEND)),18,12)
 DEFS := -DPZ_RATE_HZ=$(RATE_HZ)u -DPZ_NUM_IRQ=$(NUM_IRQ) -DREC_WORDS=$(REC_WORDS)u -DFE_ADC_BITS=$(FE_BITS)u \
         -DFE_DAC_BITS=$(FE_DAC_BITS)u $(if $(PROFILE_H),-DPZ_HAVE_PROFILE=1) \
         $(if $(WATCHDOG_MS),-DPZ_WATCHDOG_MS=$(WATCHDOG_MS)u) \
-        $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u) -DILC_N_MAX=$(ILC_N_MAX)u -DFF_N_MAX=$(FF_N_MAX)u
+        $(if $(UART_BAUD),-DPZ_UART_BAUD=$(UART_BAUD)u) -DILC_N_MAX=$(ILC_N_MAX)u -DFF_N_MAX=$(FF_N_MAX)u $(FF_CCM)
 CFLAGS := -std=c11 $(WARN) $(OPT) -g -ffreestanding -fno-math-errno -ffunction-sections \
           -fdata-sections -fstack-usage $(ARCH_FLAGS) $(DEFS) -I$(CTRL)/include -I. -I$(BUILD)
 LDFLAGS := $(ARCH_FLAGS) -nostartfiles -specs=nano.specs -specs=nosys.specs -T$(LDSCRIPT) \
@@ -196,7 +205,7 @@ $(BUILD)/profile_gen.h: FORCE
 	$(Q)$(PYTHON) tools/board_profile.py $(PROFILE) --header $@
 
 # the control-rate code is compiled for speed (HOT_OPT comes after OPT, so it wins)
-HOT_OBJS := $(addprefix $(BUILD)/obj/ctrl/src/,$(HOT_FILES))
+HOT_OBJS := $(addprefix $(BUILD)/obj/ctrl/src/,$(HOT_FILES)) $(addprefix $(BUILD)/obj/,$(FW_HOT_FILES))
 $(HOT_OBJS): CFLAGS += $(HOT_OPT)
 
 $(BUILD)/obj/ctrl/%.o: $(CTRL)/%.c $(HDRS)

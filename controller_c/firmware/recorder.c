@@ -11,6 +11,7 @@ rec_cfg_t rec_cfg;
 
 static uint32_t ring[REC_WORDS];
 static uint32_t stride = 2u, cap = REC_WORDS / 2u, nsel, span;
+static uint32_t first12; /* the selection is channels 0..11 in order (the log's default) */
 static uint8_t sel[REC_NCH];        /* selected channel indices, in channel order */
 static uint32_t wpos, rpos;         /* word offsets of the next write / read entry */
 static volatile uint32_t head, tail; /* entries; head written by the ISR, tail by main */
@@ -44,6 +45,7 @@ void recorder_arm(void)
     for (uint32_t i = 0; i < REC_NCH; ++i)
         if (rec_cfg.channels & (1u << i)) sel[nsel++] = (uint8_t)i;
     stride = nsel + 1u;
+    first12 = rec_cfg.channels == 0x0FFFu;
     cap = REC_WORDS / stride;
     span = cap * stride;
     head = tail = 0u;
@@ -79,12 +81,16 @@ void recorder_sample(const float v[REC_NCH])
     }
     uint32_t *dst = &ring[wpos];
     dst[0] = index;
-    for (uint32_t i = 0; i < nsel; ++i) {
-        union {
-            float f;
-            uint32_t u;
-        } w = {v[sel[i]]}; /* raw bits (no memcpy call: -ffreestanding) */
-        dst[1u + i] = w.u;
+    if (first12) { /* the default selection: one block copy of the 12 channels' bits */
+        __builtin_memcpy(&dst[1], v, 12u * sizeof(float));
+    } else {
+        for (uint32_t i = 0; i < nsel; ++i) {
+            union {
+                float f;
+                uint32_t u;
+            } w = {v[sel[i]]}; /* raw bits (no memcpy call: -ffreestanding) */
+            dst[1u + i] = w.u;
+        }
     }
     wpos = wpos + stride >= span ? 0u : wpos + stride;
     head = h + 1u;
@@ -115,4 +121,5 @@ int recorder_poll(void)
 
 uint32_t recorder_capacity(void) { return REC_WORDS / (popcount(rec_cfg.channels) + 1u); }
 uint32_t recorder_count(void) { return taken; }
+int recorder_done(void) { return rec_cfg.length != 0u && taken >= rec_cfg.length; }
 uint32_t recorder_dropped(void) { return dropped; }

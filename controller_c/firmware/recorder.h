@@ -43,6 +43,8 @@ int recorder_poll(void);
 /** @return records the ring holds at the current channel count */
 uint32_t recorder_capacity(void);
 uint32_t recorder_count(void);
+/** 1 when REC_LENGTH records were taken (REC_LENGTH 0: never): the servo ends the run. */
+int recorder_done(void);
 uint32_t recorder_dropped(void);
 /** @return 1 if cfg is valid (1..14 channels, rate_div 1..65535, trigger known) */
 int recorder_check(const rec_cfg_t *cfg);

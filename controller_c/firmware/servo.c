@@ -40,7 +40,11 @@ static float ilc_ab[ILC_AB_N];
  * the host's table of rows {r_f and its derivatives 1..4}, one a sample; after row
  * FF_N - 1 it plays on from row FF_LOOP (the lead-in, then one period forever). The
  * nominal model is FF_MODEL_*; the inverse's coefficients are set up at each arm. */
+#ifdef FF_IN_CCM /* STM32F407: in the CCM next to the learning's table (SRAM: the recorder) */
+static float ff_tab[FF_N_MAX * 5u] __attribute__((section(".ccm.ff_tab")));
+#else
 static float ff_tab[FF_N_MAX * 5u];
+#endif
 static pz_ff_model_t ff_model;
 static uint32_t ff_enable, ff_n = 1u, ff_loop, ff_on, ff_k, table_sel;
 
@@ -73,6 +77,7 @@ static void set_host_timeout(uint32_t ms)
 void servo_init(uint32_t rate_hz)
 {
     rate = rate_hz;
+    for (uint32_t i = 0; i < FF_N_MAX * 5u; ++i) ff_tab[i] = 0.0f; /* .ccm is not zeroed */
     wave_defaults();
     recorder_defaults();
     /* default plausibility: inside the ADC range (the rail codes 0 and FE_ADC_MAX are out) */
@@ -181,9 +186,7 @@ void servo_fe_complete(const fe_sample_t *s)
     uint32_t flags = host_check();
     fe_missed = 0u;
     uint32_t st = state;
-    if (st == SERVO_ARMED) {
-        (void)pz_law_reset(FW_LAW, &fw_ctl);
-        (void)pz_observer_reset(&fw_obs, NULL);
+    if (st == SERVO_ARMED) { /* law and observer were reset by the arm (cmd), not here */
         samples = 0u;
         ff_k = 0u;
         state = st = SERVO_RUNNING;
@@ -199,8 +202,9 @@ void servo_fe_complete(const fe_sample_t *s)
     samples = samples + 1u;
     const float r = wave_next();
     uint32_t status = 0u;
-    if (!in_range(s->tip, lim_tip) || !in_range(s->charge, lim_charge) ||
-        !in_range(s->current, lim_current)) {
+    /* the plausibility check in one test (|v| <= lim, lim > 0: in_range; NaN fails) */
+    if (!((uint32_t)(fabsf(s->tip) <= lim_tip) & (uint32_t)(fabsf(s->charge) <= lim_charge) &
+          (uint32_t)(fabsf(s->current) <= lim_current))) {
         /* detail: bits 0..2 the channels out of range (tip, charge, current), bits 3..5
          * those of them that were NaN (an invalid conversion) */
         const uint32_t which = (uint32_t)!in_range(s->tip, lim_tip) |
@@ -270,6 +274,10 @@ void servo_fe_complete(const fe_sample_t *s)
     const uint32_t st2 = pz_observer_predict(&fw_obs, (pz_real)u);
     status |= st2 & 0x0FFFu;
     record(r, s, &out, in.x, u, status, flags | SERVO_FLAG_RUNNING);
+    if (recorder_done()) { /* the recorded length ends the run here: the ramp to 0 V */
+        ramp_u = board_fe_volts;
+        state = SERVO_RAMP;
+    }
 }
 
 void servo_fe_tick_missed(void)
@@ -294,6 +302,10 @@ void servo_fe_tick_missed(void)
     const float u = board_fe_volts; /* hold the last output */
     board_fe_write(u, 0u);
     record(r, &none, &zero_out, zero_x, u, 0u, flags);
+    if (st == SERVO_RUNNING && recorder_done()) { /* as servo_fe_complete */
+        ramp_u = u;
+        state = SERVO_RAMP;
+    }
 }
 
 int servo_poll(void)
@@ -317,6 +329,10 @@ static int cmd(float v)
     if (!is_count(v, 1.0f, 4.0f)) return PZ_ERR_BAD_PARAM;
     const uint32_t c = (uint32_t)v;
     last_cmd = c;
+    if (c == 1u && state == SERVO_IDLE) { /* the run starts from a reset law and observer */
+        (void)pz_law_reset(FW_LAW, &fw_ctl);
+        (void)pz_observer_reset(&fw_obs, NULL);
+    }
     if (c == 1u && state == SERVO_IDLE && ilc_enable && ilc_p.n <= ILC_N_MAX) {
         const uint32_t n = ilc_p.n; /* the period's table, here rather than in the ISR */
         for (uint32_t k = 0; k < n; ++k) {

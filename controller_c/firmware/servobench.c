@@ -5,7 +5,8 @@
  * line; on the STM32F407 the counter is DWT->CYCCNT, i.e. the same lines give cycles.
  *
  * Output: "CAL instr ticks hz", then "PART name n ticks" per part:
- *   isr_ilc10  the same with the servo's learning on (10 harmonics, 1000-sample period)
+ *   isr_ilc10  the same with the servo's learning on (10 harmonics, 400-sample period: two
+ *              updates in the 1000 samples)
  *   isr        servo_fe_complete: plausibility, wave, observer correct, ICSMC (+ its MRC),
  *              clamp, DAC write (stubbed: the code computation only), observer predict,
  *              recorder (12 channels)
@@ -15,8 +16,8 @@
  *   wave       wave_next (step)
  *   recorder   recorder_sample (12 of 14 channels, every sample)
  *   icsmc_ff   pz_icsmc_ff_step (ICSMC + MRC + the reference feedforward, issue 21)
- *   ilc_h10    pz_ilc_step, 10 harmonics, a 1000-sample period (one period: its update
- *              included once); ilc_h64 the same with 64 harmonics (PZ_ILC_HARM_MAX)
+ *   ilc_h10    pz_ilc_step, 10 harmonics, a 400-sample period (two updates); ilc_h64 the
+ *              same with 64 harmonics (PZ_ILC_HARM_MAX)
  *   isr_filt2  servo_fe_complete with the filter stage on: 2 biquads (notches 300 / 900 Hz)
  *   filt2      pz_filter_step, the same 2-biquad chain alone
  *   isr_ff     servo_fe_complete with the reference feedforward on (FF_ENABLE: icsmc_ff fed
@@ -74,8 +75,9 @@ static fe_sample_t sample(uint32_t k)
     return s;
 }
 
-/* in .ccm (the STM32F407's core-coupled RAM: the recorder fills its SRAM); written first */
-static fe_sample_t seq[PZ_BENCH_N] __attribute__((section(".ccm.bench_seq")));
+/* the samples are made before each one is timed (the same sequence for every part: the
+ * generator restarts), not stored: the STM32F407's CCM holds the learning's and the
+ * feedforward's tables, its SRAM the recorder ring */
 static float recv[REC_NCH];
 
 enum { P_ISR, P_ISR_ILC, P_FE, P_OBS, P_CTL, P_WAVE, P_REC, P_FF, P_ILC10, P_ILC64,
@@ -92,8 +94,11 @@ static const float filt_sec[2][5] = {
     {0.94965100f, -1.60277486f, 0.94863385f, -1.60277486f, 0.89828479f}};
 static pz_filter_t filt;
 
-/* the learning: a 1000-sample period (10 Hz at 10 kHz), its cos / sin table */
-#define BENCH_ILC_N 1000u
+/* the learning: a 400-sample period (25 Hz at 10 kHz: the 1000 samples run two updates,
+ * each computed over samples 0..H and switched in at H + 1), its cos / sin table; the
+ * feedforward's table: 1000 rows */
+#define BENCH_ILC_N 400u
+#define BENCH_FF_N 1000u
 static float ilc_cs[PZ_ILC_TABLE(BENCH_ILC_N)] __attribute__((section(".ccm.bench_cs")));
 static pz_ilc_t ilc;
 static pz_icsmc_ff_t ff_ctl;
@@ -149,7 +154,7 @@ static void ff_table(float on)
         uint32_t cap;
         float *tab = servo_table(&cap);
         const float w = 6.28318530718f * 10.0f;
-        for (uint32_t k = 0; k < BENCH_ILC_N && 5u * k + 4u < cap; ++k) {
+        for (uint32_t k = 0; k < BENCH_FF_N && 5u * k + 4u < cap; ++k) {
             const float th = w * (float)k / (float)PZ_RATE_HZ;
             const float sn = 1e-5f * sinf(th), cs = 1e-5f * cosf(th);
             const float row[5] = {sn, w * cs, -w * w * sn, -w * w * w * cs, w * w * w * w * sn};
@@ -157,7 +162,7 @@ static void ff_table(float on)
         }
         v = 0.0f;
         (void)servo_param(PZ_PARAM_WAVE_TABLE_SEL, 1, &v);
-        v = (float)BENCH_ILC_N;
+        v = (float)BENCH_FF_N;
         (void)servo_param(PZ_PARAM_FF_N, 1, &v);
         v = 0.0f;
         (void)servo_param(PZ_PARAM_FF_LOOP, 1, &v);
@@ -234,7 +239,6 @@ __attribute__((noinline)) static void part(uint32_t which, const fe_sample_t *s,
 int main(void)
 {
     board_init();
-    for (uint32_t k = 0; k < PZ_BENCH_N; ++k) seq[k] = sample(k);
     (void)pz_bench_calibrate(100000u); /* the CAL line */
     for (uint32_t p = 0; p < P_N; ++p) {
         (void)pz_icsmc_init(&fw_ctl, &pz_default_params);
@@ -294,13 +298,26 @@ int main(void)
             (void)pz_filter_init(&filt, &fp);
         }
         uint32_t total = 0, worst = 0;
+        lcg = 12345u; /* every part the same samples */
         for (uint32_t k = 0; k < PZ_BENCH_N; ++k) {
+            const fe_sample_t sk = sample(k);
             const uint32_t t0 = board_counter_read();
-            part(p, &seq[k], k);
+            part(p, &sk, k);
             const uint32_t dt = board_counter_read() - t0;
             total += dt;
             if (dt > worst) worst = dt;
+#ifdef PZ_BENCH_TRACE /* make OPT="-Os -DPZ_BENCH_TRACE": every sample's ticks */
+            const uint32_t tr[2] = {k, dt};
+            pz_bench_line("T", names[p], tr, 2u);
+#endif
         }
+#ifdef PZ_BENCH_SECTIONS
+        {
+            extern uint32_t servo_prof[12];
+            pz_bench_line("SEC", names[p], servo_prof, 10u);
+            for (uint32_t i = 0; i < 12u; ++i) servo_prof[i] = 0u;
+        }
+#endif
         const uint32_t rep[3] = {PZ_BENCH_N, total, servo_state()};
         pz_bench_line("PART", names[p], rep, 3u);
         if (p == P_ILC10 || p == P_ILC64 || p == P_ISR || p == P_ISR_ILC || p == P_ISR_FILT ||

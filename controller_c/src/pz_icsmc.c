@@ -182,12 +182,17 @@ static inline uint32_t icsmc_run(pz_icsmc_t *inst, const pz_icsmc_input_t *in,
     if (ff) {
         const pz_real v[5] = {r, rd ? rd[0] : zero, rd ? rd[1] : zero, rd ? rd[2] : zero,
                               rd ? rd[3] : zero};
+        /* x_d = ff_x . v over the inverse's nonzero entries only (icsmc_ff_coefficients
+         * zeroes the rest): the same sums as the whole rows (a zero product adds nothing
+         * to a finite sum; at most the sign of an exact zero differs), 12 multiply-adds
+         * fewer a sample */
+        const pz_real(*f)[5] = inst->ff_x;
         pz_real xd[4];
-        for (int i = 0; i < 4; ++i) {
-            const pz_real *f = inst->ff_x[i];
-            xd[i] = f[0] * v[0] + f[1] * v[1] + f[2] * v[2] + f[3] * v[3] + f[4] * v[4];
-            inst->xd[i] = xd[i];
-        }
+        xd[0] = f[0][0] * v[0];
+        xd[1] = f[1][1] * v[1];
+        xd[2] = f[2][0] * v[0] + f[2][1] * v[1] + f[2][2] * v[2];
+        xd[3] = f[3][1] * v[1] + f[3][2] * v[2] + f[3][3] * v[3];
+        for (int i = 0; i < 4; ++i) inst->xd[i] = xd[i];
         const pz_real *fu = inst->ff_u;
         u_ref = fu[0] * v[0] + fu[1] * v[1] + fu[2] * v[2] + fu[3] * v[3] + fu[4] * v[4];
         inst->u_ff = u_ref;

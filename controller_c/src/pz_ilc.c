@@ -3,6 +3,19 @@
 
 #include "pz_numeric.h"
 
+/* The sample path's helpers, inlined (the sample ISR's budget, docs/learning.md). */
+#if defined(__GNUC__)
+#define PZ_ILC_HOT static inline __attribute__((always_inline))
+#else
+#define PZ_ILC_HOT static inline
+#endif
+
+/* pz_clip, inlined: [-lim, lim], NaN -> 0 */
+PZ_ILC_HOT pz_real pz_ilc_clip(pz_real v, pz_real lim)
+{
+    return v > lim ? lim : (v < -lim ? -lim : (v == v ? v : (pz_real)0));
+}
+
 static pz_status_t pz_ilc_guard(const pz_ilc_t *inst)
 {
     if (inst == NULL) return PZ_FAULT_UNINIT;
@@ -47,22 +60,23 @@ static inline const pz_real *pz_ilc_ta(const pz_ilc_t *inst) { return inst->act 
 static inline const pz_real *pz_ilc_tb(const pz_ilc_t *inst) { return inst->act ? inst->nb : inst->b; }
 
 /* Harmonic h of the last period's update, C_h <- Q_h (C_h + L_h E_h), into *a, *b. */
-static void pz_ilc_updated(const pz_ilc_t *inst, uint32_t h, pz_real *a, pz_real *b)
+PZ_ILC_HOT void pz_ilc_updated(const pz_ilc_t *inst, uint32_t h, pz_real *a, pz_real *b)
 {
     const pz_ilc_params_t *p = &inst->p;
     const uint32_t old = 1u - inst->cur;
     const pz_real lim = p->limit;
     const pz_real *ta = pz_ilc_ta(inst), *tb = pz_ilc_tb(inst);
     if (h == 0u) {
-        *a = pz_clip(p->q[0] * (ta[0] + p->l_re[0] * (inst->ea[old][0] * inst->inv_n)), lim);
+        *a = pz_ilc_clip(p->q[0] * (ta[0] + p->l_re[0] * (inst->ea[old][0] * inst->inv_n)),
+                         lim);
         *b = (pz_real)0;
         return;
     }
     const pz_real sa = inst->ea[old][h] * inst->two_n, sb = inst->eb[old][h] * inst->two_n;
     const pz_real na = p->q[h] * (ta[h] + p->l_re[h] * sa + p->l_im[h] * sb);
     const pz_real nb = p->q[h] * (tb[h] - p->l_im[h] * sa + p->l_re[h] * sb);
-    *a = pz_clip(na, lim);
-    *b = pz_clip(nb, lim);
+    *a = pz_ilc_clip(na, lim);
+    *b = pz_ilc_clip(nb, lim);
 }
 
 /* Compute one pending harmonic of the last period's update into the other table (and
@@ -72,10 +86,8 @@ static void pz_ilc_apply_one(pz_ilc_t *inst)
     const uint32_t h = inst->p.harmonics + 1u - inst->pend;
     const uint32_t old = 1u - inst->cur;
     if (inst->pend_learn) {
-        pz_real a, b;
-        pz_ilc_updated(inst, h, &a, &b);
-        (inst->act ? inst->a : inst->na)[h] = a;
-        (inst->act ? inst->b : inst->nb)[h] = b;
+        pz_real *a = inst->act ? inst->a : inst->na, *b = inst->act ? inst->b : inst->nb;
+        pz_ilc_updated(inst, h, &a[h], &b[h]);
     }
     inst->ea[old][h] = (pz_real)0;
     inst->eb[old][h] = (pz_real)0;
@@ -250,15 +262,15 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
 {
     if (c == NULL) return PZ_FAULT_UNINIT;
     *c = (pz_real)0;
-    const pz_status_t st = pz_ilc_guard(inst);
-    if (st != PZ_OK) return st;
+    if (inst == NULL || inst->magic != PZ_INIT_MAGIC) return PZ_FAULT_UNINIT;
+    if (inst->status != PZ_OK) return inst->status;
     pz_status_t res = PZ_OK;
     pz_real ek = e;
-    if (!pz_isfinite(e)) {
+    const pz_real m = pz_abs(e);
+    if (!(m <= PZ_REAL_MAX)) { /* NaN, inf */
         res = PZ_FAULT_INPUT;
         ek = (pz_real)0;
     } else {
-        const pz_real m = pz_abs(e);
         if (m > inst->peak) inst->peak = m;
         if (hold) ek = (pz_real)0;
     }
@@ -297,7 +309,7 @@ pz_status_t pz_ilc_step(pz_ilc_t *inst, pz_real e, uint32_t hold, pz_real *c)
         acc -= inst->jump * ((pz_real)inst->blend * inst->inv_blend);
         inst->blend -= 1u;
     }
-    *c = pz_clip(acc, inst->p.limit);
+    *c = pz_ilc_clip(acc, inst->p.limit);
     if (k + 1u < n) {
         inst->k = k + 1u;
     } else {

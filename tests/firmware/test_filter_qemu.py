@@ -81,24 +81,34 @@ def test_run_remote_still_refuses_a_filter_in_one_line(tmp_path):
 CPI, CORE_HZ, PERIOD_S = 1.3, 168e6, 20e-6
 
 
-def test_servo_isr_with_a_two_biquad_chain_within_half_of_20us(firmware_build):
+@pytest.fixture(scope="module")
+def servobench(firmware_build):
     """piezoctl_servobench.elf in QEMU -icount shift=0 (1 instruction = 1 ns of virtual
-    time, calibrated by the CAL line): the whole sample ISR with the stage on (2 biquads,
-    part isr_filt2) against the ISR without it and the chain alone (filt2). Cycles assume
-    CPI 1.3 at 168 MHz (docs/firmware.md "Budget"); the goal is half a 20 us period."""
+    time, calibrated by the CAL line), once: (parts {name: (n, ticks, state)}, MAX lines
+    {name: ticks}, instructions per tick)."""
     build, _ = firmware_build("RATE_HZ=10000")
     res = subprocess.run(fwrun.qemu_cmd(build / "piezoctl_servobench.elf",
                                         "-semihosting-config", "enable=on,target=native",
                                         "-serial", "stdio"),
                          capture_output=True, text=True, timeout=300, **fwrun.popen_kwargs())
     assert res.returncode == 0, res.stdout + res.stderr
-    parts, cal = {}, None
+    parts, mx, cal = {}, {}, None
     for line in res.stdout.splitlines():
         f = line.split()
         if f[:1] == ["CAL"]:
             cal = int(f[1]) / int(f[2])
         elif f[:1] == ["PART"]:
             parts[f[1]] = [int(v) for v in f[2:]]
+        elif f[:1] == ["MAX"]:
+            mx[f[1]] = int(f[2])
+    return parts, mx, cal
+
+
+def test_servo_isr_with_a_two_biquad_chain_within_half_of_20us(servobench):
+    """The whole sample ISR with the stage on (2 biquads, part isr_filt2) against the ISR
+    without it and the chain alone (filt2). Cycles assume CPI 1.3 at 168 MHz
+    (docs/firmware.md "Budget"); the goal is half a 20 us period."""
+    parts, _, cal = servobench
     assert cal and {"isr", "isr_filt2", "filt2", "base"} <= parts.keys()
     instr = {k: (v[1] - parts["base"][1]) * cal / v[0] for k, v in parts.items()}
     print({k: round(v, 1) for k, v in instr.items()})
@@ -108,3 +118,22 @@ def test_servo_isr_with_a_two_biquad_chain_within_half_of_20us(firmware_build):
     added = instr["isr_filt2"] - instr["isr"]
     assert instr["filt2"] <= added < instr["filt2"] + 30  # the stage is the chain + a clip
     assert instr["isr_filt2"] * CPI / CORE_HZ < 0.5 * PERIOD_S
+
+
+def test_servo_isr_with_feedforward_and_learning(servobench):
+    """Issue 21.4: the whole ISR with the feedforward (icsmc_ff) and the learning (10
+    harmonics, a 400-sample period: the 1000 samples include two updates), mean and the
+    dearest sample (the counter's 40-instruction resolution). On 8e7f357 (same bench):
+    1581 / 1922 (the arm's sample: law and observer reset in the ISR), feedback only
+    1083 / 1419; now ~1414 / ~1500 and ~973 / ~1000 (the resets at the arm, the law's
+    feedforward over its nonzero entries, -O3 on the ISR's law, estimator and servo)."""
+    parts, mx, cal = servobench
+    base = parts["base"][1] / parts["base"][0]
+    mean = {k: (v[1] / v[0] - base) * cal for k, v in parts.items()}
+    worst = {k: (t - base) * cal for k, t in mx.items()}
+    print({k: (round(mean[k]), round(worst[k])) for k in worst})
+    assert parts["isr_ff_ilc10"][2] == 2 and parts["isr_ilc10"][2] == 2  # running
+    assert mean["isr_ff_ilc10"] < 1480 and worst["isr_ff_ilc10"] < 1620
+    assert worst["isr"] < mean["isr"] + 120  # the arm's sample is no longer the dearest
+    # the learning's share: its step (10 harmonics) and the update samples' extra
+    assert mean["ilc_h10"] < 360 and worst["ilc_h10"] < mean["ilc_h10"] + 130

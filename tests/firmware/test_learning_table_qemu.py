@@ -65,7 +65,7 @@ def test_saved_table_uploaded_target_starts_learned_bit_identical(tmp_path):
                           learning=Ilc(params, "f32"), learn_from=start)
     amp = float(np.max(np.abs(src["r"])))
     # the first period the table runs (after the warm one), up to the run's end (0.19 s: the
-    # run stops before the next period's update, whose first samples step c: see the docs)
+    # run stops before the next period's update)
     a, b = start, len(log["r"])
     assert b == 1900
     got = _rms(log["r"], log["y"], a, b) / amp
@@ -97,15 +97,18 @@ def test_a_fault_freezes_the_learning_on_the_target(tmp_path):
     k = m["fault"]["sample"]
     lr = m["learning"]
     assert lr["frozen"] == "frozen by the loop"
-    assert 2000 < k < 3000 and lr["updates"] == 1  # it learned once, then the fault froze it
-    # the table it kept: the twin's after the same single update, to the bit
+    # it learned (one update a 1000-sample period after the warm one), then the fault froze
+    # it: at sample 3040 after 2 updates (2152 after 1 while an update stepped c, issue 21.3)
+    assert 2000 < k < 4000 and lr["updates"] == k // 1000 - 1
+    # the table it kept: the twin's after the same updates, to the bit
     exp = dataclasses.replace(Experiment.load("scan_sine_10hz_strong_learn_fb",
-                                              {"reference.amplitude": 9.5e-6}), duration=0.25)
+                                              {"reference.amplitude": 9.5e-6}),
+                              duration=(lr["updates"] + 1) * 0.1 + 0.05)
     params, _ = learning_params(exp, "strong_kalman")
     ilc = Ilc(params, "f32")
     simulate_servo(exp, DeviceConfig.from_dict(hil_servo.BENCH), observer="strong_kalman",
                    learning=ilc, learn_from=int(lr["start"]))
-    assert ilc.updates == 1
+    assert ilc.updates == lr["updates"]
     kept = load_table(out / "learning_table.csv", params.n, params.limit)
     np.testing.assert_array_equal(kept, ilc.table())
     assert np.max(np.abs(kept)) > 1e-8

@@ -324,6 +324,27 @@ def test_safety_host_silent(elf, tmp_path, policy):
     assert ramp[-1] == 0.0 and np.all(st[200:] & FLAG_RAMP)
 
 
+def test_the_recorded_length_ends_the_run_with_the_ramp(elf, tmp_path):
+    """Issue 21: after REC_LENGTH records the servo ramps to 0 V by itself, as a stop does,
+    and stops the sample clock: the run ends at the same sample every time. Before, it ran
+    on until the host's stop came (here: never), so a fault a few samples past the recorded
+    length (the rail at sample 170) latched or not depending on when the stop landed."""
+    f = experiment_file(tmp_path, 0.04, '[reference]\nkind = "step"\namplitude = 5.0e-6\n'
+                        't0 = 0.0')
+    s = session(elf, tmp_path, f, 400, params={"REC_LENGTH": 150, "SERVO_RAMP_V_PER_S": 1e3},
+                inject={"rail": {"170": 0}})
+    assert [r[0] for r in sorted(s.records)] == list(range(150))
+    assert s.faults == [] and s.state == "idle", (s.faults, s.state)
+    v = volts(s.trace[:, 1])
+    assert abs(v[149]) > 0.3  # it was driving the actuator at the last recorded sample
+    ramp = v[150:]
+    assert len(ramp) >= abs(v[149]) / 0.1 - 1 and np.all(ramp[:-1] != 0.0)  # a ramp, not a cut
+    assert np.all(np.diff(np.abs(np.r_[v[149], ramp])) <= DAC_LSB / 2 + 1e-12)  # toward 0 V
+    assert np.all(np.abs(np.diff(np.r_[v[149], ramp])) <= 1e3 * 1e-4 + DAC_LSB)  # 0.1 V/sample
+    assert ramp[-1] == 0.0 and len(v) < 170  # 0 V, the sample clock stopped before 170
+    assert f"stopped by the firmware at sample {len(v)}" in s.bridge_out
+
+
 def test_safety_voltage_limit(elf, tmp_path):
     f = experiment_file(tmp_path, 0.03, '[reference]\nkind = "step"\namplitude = 1.0e-5\n'
                         't0 = 0.0')
