@@ -293,7 +293,7 @@ class QemuServo:
 
     def start_bridge(self, experiment: str, *, bench: str | None = None,
                      inject: str | None = None, trace: Path | None = None,
-                     max_samples: int | None = None, timeout: float = 10.0,
+                     max_samples: int | None = None, timeout: float = 120.0,
                      serve: bool = False, capture: bool = True) -> None:
         cmd = [sys.executable, "-m", "piezoctl_emulator.frontend_bridge", experiment,
                "--connect", f"127.0.0.1:{self.fe_port}", "--timeout", str(timeout)]

@@ -7,11 +7,12 @@ own process: plant + devices + ADC/DAC, the sample clock), and runs the experime
 ``OUT/{log.csv,metrics.json,plot.png}`` plus ``OUT/compare.json``: the log against the
 in-process float32 twin with the same device models (``piezoctl.engines.servo_reference``).
 
-Fails (exit 1, one line on stderr) if the target misses a sample (the bridge times out on
-a sample's command), the recorder sequence has a gap, the whole run exceeds ``--time-limit``
-or the log is outside the derived bound. A host job (it runs the host's
-``run_on_target``), so it lives in the host and uses the firmware's tools (``fwrun``: the
-build, QEMU, the bridge) as tools; the firmware's tools import ``piezoctl_core`` only. Usage:
+Fails (exit 1, one line on stderr) if the target misses a sample (no command for a sample
+within 120 s: the bridge is the clock, so that is a liveness bound, not a deadline), the
+recorder sequence has a gap, the whole run exceeds ``--time-limit`` or the log is outside
+the derived bound. A host job (it runs the host's ``run_on_target``), so it lives in the
+host and uses the firmware's tools (``fwrun``: the build, QEMU, the bridge) as tools; the
+firmware's tools import ``piezoctl_core`` only. Usage:
 
     python -m piezoctl.engines.hil_servo [EXPERIMENT] [--out DIR] [--time-limit S]
         [--duration S] [--no-compare]
@@ -39,6 +40,7 @@ import fwrun  # noqa: E402
 
 #: Sensor noise of the emulated devices (the observer design's figures, docs/firmware.md);
 #: the ADC then quantises (board/frontend.h). Seeded: every run draws the same noise.
+LIVENESS_S = 120.0
 BENCH = {"seed": 1, "sensor_noise_m": 1e-9, "charge_noise_c": 1e-10, "current_noise_a": 1e-6}
 
 
@@ -102,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"hil-servo: {exp.name}, {exp.n_steps} samples at {exp.rate_hz:g} Hz, loop on the "
           "target (QEMU mps2-an386), front end = emulator bridge", flush=True)
     with fwrun.QemuServo(elf, timeout_s=a.time_limit) as q:
-        q.start_bridge(str(exp_file), bench=json.dumps(BENCH), trace=tmp / "bridge.csv")
+        # The bridge is the sample clock, so these waits are liveness bounds only: they must
+        # outlast any stall of a loaded machine (a 10 s bound failed at load 17).
+        q.start_bridge(str(exp_file), bench=json.dumps(BENCH), trace=tmp / "bridge.csv",
+                       timeout=LIVENESS_S)
         try:
-            tg = open_target(q.host_url(), timeout=5.0, connect_timeout=30.0)
+            tg = open_target(q.host_url(), timeout=30.0, connect_timeout=30.0)
             res = run_on_target(exp, tg, out, progress=True, observer=observer,
-                                record_timeout=max(60.0, a.time_limit / 10))
+                                record_timeout=max(LIVENESS_S + 30.0, a.time_limit / 10))
             tg.close()
         except (TargetError, OSError, ValueError) as exc:
             code, bout, berr = q.bridge_result(10)
