@@ -65,7 +65,7 @@ run: $(STAMP)
 	$(VENV)/bin/piezoctl sim $(EXPERIMENT) --out $(OUT)
 
 test: $(STAMP) lint
-	$(PY) -m pytest tests -q
+	$(PY) -m pytest tests -q -n 2 --dist loadgroup
 
 controller-arm:
 	$(MAKE) -C controller_c arm

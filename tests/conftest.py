@@ -23,3 +23,16 @@ def paper_params():
     from piezoctl.laws.controller import IcsmcParams
 
     return IcsmcParams.from_toml("icsmc_paper", Ts=1e-4)
+
+
+def pytest_collection_modifyitems(config, items):
+    """`make test` runs the suite on two pytest-xdist workers (``-n 2 --dist loadgroup``).
+    A test file stays on one worker, so its module fixtures are built once; the firmware
+    tests (QEMU, the cross-compiled images) all stay on one worker, so two QEMU runs and
+    their front-end bridges never contend with each other. Without xdist the marks do
+    nothing."""
+    tests = ROOT / "tests"
+    for item in items:
+        rel = Path(str(item.fspath)).resolve().relative_to(tests)
+        group = "firmware" if rel.parts[0] == "firmware" else rel.as_posix()
+        item.add_marker(pytest.mark.xdist_group(group))
