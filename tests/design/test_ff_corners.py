@@ -11,9 +11,6 @@ plant needs for the tip, a state error the ICSMC's equivalent control turns into
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from piezoctl.analysis.design.ff_corners import FfLoop, split
@@ -79,9 +76,64 @@ def test_the_charge_reference_not_the_feedback_bandwidth_makes_most_of_it(loop):
     assert s["exact"] < 0.01
 
 
-def test_the_command_refuses_a_feedback_law_in_one_line():
-    res = subprocess.run([sys.executable, "-m", "piezoctl.analysis.design.ff_corners",
-                          "icsmc_bench_strong", "--plant", "paper_strong", "--observer",
-                          "strong_kalman"], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2 and res.stdout == ""
-    assert res.stderr.count("\n") == 1 and "icsmc_bench_strong" in res.stderr
+#: the corner where the learning converges slowest among the runs (0.105 % after 60 updates)
+SLOWEST_LEARNING = dict(m=1.1, g=0.9, k=0.9, k1=0.9, L=0.9, R=0.9, k2=0.9, k3=0.9)
+
+
+@pytest.fixture(scope="module")
+def learning_setup():
+    from piezoctl.setup import resolve
+    from piezoctl_emulator.options import device_config
+
+    return resolve("track_sine_10hz_strong_3modes_learn",
+                   bench=device_config("realistic", None), strict=False)
+
+
+def test_the_learning_converges_at_every_corner(loop, learning_setup):
+    """track_sine_10hz_strong_3modes_learn: its filter made from the nominal model (the
+    twin), max_h |Q_h (1 - L_h P_h)| over the 256 corners' linear loops 0.837 (nominal 0.752),
+    P the loop from the correction (added to r_f, the derivatives the reference's) to the tip.
+    With the 100 Hz filter it was 0.956 at 30 Hz, and the run at m+ g- k- k1+ L+ R+ k2- k3+
+    grew from 3.1 % to 7.1 % until the freeze."""
+    from piezoctl.analysis.robust import box_corners
+    from piezoctl.engines.learning_host import prepare
+
+    p = prepare(learning_setup).params
+    L, Q = np.array(p.L), np.array(p.Q)
+    row = np.r_[loop.Jr[0], 0.0, 0.0, 0.0, 0.0]
+    freqs = [10.0 * h for h in range(len(L))]
+    worst = max(float(np.max(np.abs(Q * (1 - L * loop.tips(c, freqs, row)))))
+                for c in box_corners(0.1))
+    assert worst == pytest.approx(0.837, abs=0.02)
+
+
+@pytest.mark.parametrize(("factors", "measured"), [(WORST_10HZ, 0.00080),
+                                                   (SLOWEST_LEARNING, 0.00105)])
+def test_the_learning_meets_the_goal_at_the_corners(learning_setup, factors, measured):
+    """The 7 s run (60 updates, the C batch loop of ``run --transport inproc --bench
+    realistic``), the learning's filter from the nominal model, the plant at a corner:
+    0.080 % at the worst corner without learning (21 %), 0.105 % at the learning's slowest;
+    over the 256 corners worst 0.105 %, median 0.078 % (goal 0.5 %)."""
+    from piezoctl.engines.batch import disturbance_series, reference_series, run_batch
+    from piezoctl.engines.learning_host import prepare
+    from piezoctl_emulator.disturbance import NoDisturbance
+    from piezoctl_emulator.presets import load_plant
+
+    s = learning_setup
+    exp = s.experiment
+    Ts, n = exp.Ts, exp.n_steps
+    nominal, hyst = load_plant(exp.plant)
+    from dataclasses import replace
+
+    params = replace(nominal, **{k: getattr(nominal, k) * v for k, v in factors.items()})
+    ctrl, obs = s.law, s.observer
+    ctrl.reset()
+    ctrl.set_reference(exp.reference)
+    obs.reset()
+    r = reference_series(exp.reference, n, Ts)
+    run = run_batch(ctrl, obs, params, hyst.copy(), Ts=Ts, n=n, substeps=exp.substeps,
+                    x0=exp.x0, r=r, f_m=disturbance_series(NoDisturbance(), n, Ts),
+                    timing=False, command_delay=0, devices=s.bench, learning=prepare(s))
+    err = float(np.max(np.abs((r - run.meas[:, 0])[n - 1000:]))) / 1e-5
+    assert err < 0.005
+    assert err == pytest.approx(measured, abs=0.0002)

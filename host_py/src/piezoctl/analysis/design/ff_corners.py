@@ -82,7 +82,8 @@ def inverse_rows(model: Any) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True)
 class CornerTracking:
     """One corner at one frequency: the peak error (fraction of the amplitude), the loop's
-    input sensitivity ``|Sv|``, the open-loop tip per volt and the chain's spectral radius."""
+    input sensitivity ``|Sv|``, the open-loop tip per volt, the chain's spectral radius and
+    the tip per reference (complex: the loop from the law's reference to the true tip)."""
 
     factors: Mapping[str, float]
     f_hz: float
@@ -90,6 +91,7 @@ class CornerTracking:
     sv: float
     plant_m_per_v: float
     rho: float
+    tip: complex = 0j
 
     @property
     def label(self) -> str:
@@ -177,6 +179,56 @@ class FfLoop:
         _, fu = inverse_rows(u_model)
         return fu + self.slope * fx[2] - self.Jx @ fx + np.r_[self.Jz * self.Ts, 0, 0, 0, 0]
 
+    def _loop(self, factors: Mapping[str, float]) -> tuple[Any, ...]:
+        """``(F, Bd, Ad, tip row, n)`` of the chain at a corner."""
+        from piezoctl_core.plant_model import modal_linear_model
+        from scipy.linalg import expm
+
+        from piezoctl.analysis.chain_linear import chain_matrix
+
+        p = self.corner_params(factors)
+        A, B, _, Cb = modal_linear_model(p, self.slope)
+        n = A.shape[0]
+        cge = float(self.dev.charge_gain_error)
+        Cm = np.vstack([Cb[0], Cb[1] * (1.0 + cge), np.eye(n)[-1]])
+        F = chain_matrix(A, B, self.Ts, p.phi_l, Cm, self.Jx, self.Jz, self.obs_jac,
+                         self.amp_a, float(self.dev.amp_gain), 0, None)
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n:] = A, B
+        E = expm(M * self.Ts)
+        return F, E[:n, n], E[:n, :n], Cb[0], n
+
+    def tips(self, factors: Mapping[str, float], freqs: Sequence[float],
+             row: np.ndarray | None = None) -> np.ndarray:
+        """The tip per reference (complex) at each frequency, one corner's loop.
+
+        Parameters
+        ----------
+        factors : mapping of str to float
+            The corner (``{}``: nominal).
+        freqs : sequence of float
+            Frequencies [Hz] (0: DC).
+        row : ndarray, optional
+            The reference row (default the law's, :attr:`Jr`).
+        """
+        F, Bd, _, ctip, n = self._loop(factors)
+        return np.array([self._tip(F, Bd, ctip, n, f, row) for f in freqs])
+
+    def _tip(self, F: np.ndarray, Bd: np.ndarray, ctip: np.ndarray, n: int, f_hz: float,
+             row: np.ndarray | None) -> complex:
+        a, g = self.amp_a, float(self.dev.amp_gain)
+        w = 2.0 * math.pi * f_hz
+        ur = (self.Jr if row is None else row) @ np.array([(1j * w) ** i for i in range(5)])
+        N = F.shape[0]
+        # chain_matrix's state [x, z, xm (4), v]: u_k = ... + ur, z_k = ... + Ts r_k
+        gcol = np.zeros(N, complex)
+        gcol[:n] = Bd * (1 - a) * g * ur
+        gcol[n] = self.Ts
+        gcol[n + 1:n + 5] = self.obs_jac[4] * ur
+        gcol[n + 5] = (1 - a) * g * ur
+        zI = np.exp(1j * w * self.Ts) * np.eye(N)
+        return complex(ctip @ np.linalg.solve(zI - F, gcol)[:n])
+
     def track(self, factors: Mapping[str, float], f_hz: float,
               row: np.ndarray | None = None) -> CornerTracking:
         """The steady-state sine response at a corner.
@@ -190,40 +242,17 @@ class FfLoop:
         row : ndarray, optional
             The reference row (default the law's, :attr:`Jr`).
         """
-        from piezoctl_core.plant_model import modal_linear_model
-        from scipy.linalg import expm
-
-        from piezoctl.analysis.chain_linear import chain_matrix
-
-        p = self.corner_params(factors)
-        A, B, _, Cb = modal_linear_model(p, self.slope)
-        n = A.shape[0]
-        cge = float(self.dev.charge_gain_error)
-        Cm = np.vstack([Cb[0], Cb[1] * (1.0 + cge), np.eye(n)[-1]])
-        Ts, a, g = self.Ts, self.amp_a, float(self.dev.amp_gain)
-        F = chain_matrix(A, B, Ts, p.phi_l, Cm, self.Jx, self.Jz, self.obs_jac, a, g, 0, None)
+        F, Bd, Ad, ctip, n = self._loop(factors)
         rho = float(np.max(np.abs(np.linalg.eigvals(F))))
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n], M[:n, n:] = A, B
-        E = expm(M * Ts)
-        Ad, Bd = E[:n, :n], E[:n, n]
-        w = 2.0 * math.pi * f_hz
-        ur = (self.Jr if row is None else row) @ np.array([(1j * w) ** i for i in range(5)])
+        tip = self._tip(F, Bd, ctip, n, f_hz, row)
         N = F.shape[0]
-        # chain_matrix's state [x, z, xm (4), v]: u_k = ... + ur, z_k = ... + Ts r_k
-        gcol = np.zeros(N, complex)
-        gcol[:n] = Bd * (1 - a) * g * ur
-        gcol[n] = Ts
-        gcol[n + 1:n + 5] = self.obs_jac[4] * ur
-        gcol[n + 5] = (1 - a) * g * ur
-        zI = np.exp(1j * w * Ts) * np.eye(N)
-        tip = Cb[0] @ np.linalg.solve(zI - F, gcol)[:n]
+        zI = np.exp(2j * math.pi * f_hz * self.Ts) * np.eye(N)
         gd = np.zeros(N, complex)
         gd[:n] = Bd
-        closed = Cb[0] @ np.linalg.solve(zI - F, gd)[:n]
-        open_ = Cb[0] @ np.linalg.solve(zI[:n, :n] - Ad, Bd)
+        closed = ctip @ np.linalg.solve(zI - F, gd)[:n]
+        open_ = ctip @ np.linalg.solve(zI[:n, :n] - Ad, Bd)
         return CornerTracking(dict(factors), f_hz, float(abs(1.0 - tip)),
-                              float(abs(closed / open_)), float(abs(open_)), rho)
+                              float(abs(closed / open_)), float(abs(open_)), rho, complex(tip))
 
     def corners(self, rel: float, f_hz: float) -> list[CornerTracking]:
         """:meth:`track` at every corner of ``piezoctl robust``'s box.
