@@ -52,7 +52,7 @@ def _run_corner(loop: FfLoop, factors: dict, f: float, duration: float) -> float
 
 
 def test_the_linear_loop_gives_the_worst_corner_of_the_runs(loop):
-    """10 Hz, worst corner: linear 21.09 %, the 0.5 s nonlinear run 21.0 % (the 3 s runs of
+    """10 Hz, worst corner: linear 21.09 %, the 0.5 s nonlinear run 21.16 % (the 3 s runs of
     the benchmark 21.1 %); nominal linear 0.186 % (the run 0.182 %)."""
     lin = loop.track(WORST_10HZ, 10.0)
     assert lin.rho < 1.0
