@@ -324,7 +324,9 @@ static int is_count(float v, float lo, float hi)
     return v >= lo && v <= hi && (float)(uint32_t)v == v;
 }
 
-static int cmd(float v)
+/* not inlined: its arm path's locals stay out of servo_param's frame, which every ParamGet
+ * takes while the sample ISR may nest on top (1 KB stack) */
+__attribute__((noinline)) static int cmd(float v)
 {
     if (!is_count(v, 1.0f, 4.0f)) return PZ_ERR_BAD_PARAM;
     const uint32_t c = (uint32_t)v;

@@ -336,9 +336,29 @@ static void pz_ilc_next(const pz_ilc_t *inst, pz_real *ca, pz_real *cb)
 pz_real pz_ilc_value(const pz_ilc_t *inst, uint32_t k)
 {
     if (pz_ilc_guard(inst) != PZ_OK || k >= inst->p.n) return (pz_real)0;
-    pz_real ca[PZ_ILC_HARM_MAX + 1u], cb[PZ_ILC_HARM_MAX + 1u];
-    pz_ilc_next(inst, ca, cb);
-    return pz_ilc_eval(inst, ca, cb, k);
+    /* as pz_ilc_table's value k (pz_ilc_next, pz_ilc_eval), the same operations in the
+     * same order, without the 2 (H + 1) reals of coefficients on the stack: the firmware
+     * reads the table back one value at a time from its main loop (1 KB stack) */
+    const uint32_t n = inst->p.n, nh = inst->p.harmonics;
+    const uint32_t first = nh + 1u - inst->pend;
+    const int upd = inst->pend_learn && (inst->pend != 0u || inst->sw);
+    const int other = upd ? !inst->act : (int)inst->act;
+    const pz_real *ta = other ? inst->na : inst->a, *tb = other ? inst->nb : inst->b;
+    const pz_real *cs = inst->cs;
+    pz_real acc = (pz_real)0;
+    uint32_t idx = 0u;
+    for (uint32_t h = 0; h <= nh; ++h) {
+        pz_real a = ta[h], b = tb[h];
+        if (upd && h >= first && inst->pend != 0u) pz_ilc_updated(inst, h, &a, &b);
+        if (h == 0u) {
+            acc = a;
+            continue;
+        }
+        idx += k;
+        if (idx >= n) idx -= n;
+        acc += a * cs[idx] + b * cs[n + idx];
+    }
+    return pz_clip(acc, inst->p.limit);
 }
 
 pz_status_t pz_ilc_table(const pz_ilc_t *inst, pz_real *out, uint32_t n)
