@@ -59,7 +59,7 @@ def frf_on_target(firmware_build, tmp_path_factory):
                          host_wait=False) as q:
         q.start_bridge(str(exp), bench=BENCH, serve=True, timeout=30.0)
         r = subprocess.run([str(PIEZOCTL), "frf", str(exp), "--target", q.url, "--out",
-                            str(out), "--settle", "0.05", "-q"],
+                            str(out), "--settle", "0.05", "--timeout", "10", "-q"],
                            capture_output=True, text=True, timeout=240)
         from piezoctl.engines.target_link import open_target
 
@@ -90,8 +90,9 @@ def test_frf_through_the_target_meets_the_model(frf_on_target):
 
 
 def test_the_target_played_the_drive_open_loop(frf_on_target):
-    """The recorded command is the drive's table in float32, sample for sample (the law
-    was not in the loop), and SERVO_DRIVE is 0 again after the run."""
+    """The recorded command is the drive's table, each point on a whole DAC step (what the
+    DAC puts out), sample for sample (the law was not in the loop), and SERVO_DRIVE is 0
+    again after the run."""
     from piezoctl.engines.sim import build_controller
     from piezoctl.logs.recorder import read_log
     from piezoctl_core.experiment import Experiment
@@ -100,7 +101,8 @@ def test_the_target_played_the_drive_open_loop(frf_on_target):
     exp = Experiment.load(str(exp_file))
     drive = build_controller(exp).params.drive
     log = read_log(out / "log.csv")
-    want = np.float32([drive(k * exp.Ts) for k in range(500)])
+    lsb = 80.0 / 2048  # FE_DAC_LSB of the 12-bit DAC
+    want = np.float32([round(drive(k * exp.Ts) / lsb) * lsb for k in range(500)])
     np.testing.assert_array_equal(np.float32(log["u"][:2000]), np.tile(want, 4))
     assert np.all(np.isfinite(log["Q"])) and np.max(np.abs(log["Q"])) > 0.0
     assert after == ("idle", 0.0)

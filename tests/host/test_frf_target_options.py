@@ -30,6 +30,10 @@ def test_drive_wave_multisine_table_and_chirp():
     assert p["WAVE_RATE_DIV"] == 5 and p["WAVE_TABLE_LEN"] == 4000 and len(table) == 4000
     assert p["WAVE_KIND"] == 5 and p["WAVE_REPEAT"] == 0
     np.testing.assert_array_equal(table[:3], [ms(0.0), ms(5e-4), ms(1e-3)])
+    lsb = 80.0 / 2048
+    q = drive_wave(ms, 10000.0, lsb)[1]
+    np.testing.assert_array_equal(np.round(np.array(q) / lsb) * lsb, q)
+    assert max(abs(a - b) for a, b in zip(q, table, strict=True)) <= lsb / 2
     short = _drive(kind="multisine", amplitude=1.0, f_min=20.0, f_max=500.0, period=0.05)
     assert drive_wave(short, 10000.0)[0]["WAVE_RATE_DIV"] == 1
     ch = _drive(kind="chirp", amplitude=1.0, f0=2.0, f1=500.0, sweep_time=2.0)
