@@ -37,6 +37,8 @@ def _functions() -> list[tuple[str, str, bool, list[str], str]]:
     out = []
     for fname, text in _sources().items():
         text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+        # a file's own storage-class macros (pz_ilc.c: PZ_ILC_HOT = static inline ...)
+        static_macros = set(re.findall(r"#\s*define\s+(\w+)\s+static\b", text))
         for m in DEF.finditer(text):
             head = m["head"].strip().splitlines()[-1] if m["head"].strip() else ""
             if re.search(r"\b(if|for|while|switch|return)\b", head) or not head:
@@ -46,7 +48,9 @@ def _functions() -> list[tuple[str, str, bool, list[str], str]]:
                 p = p.strip()
                 if "*" in p or "[" in p:
                     ptrs.append(re.findall(r"[A-Za-z_]\w*", p.split("[")[0])[-1])
-            out.append((fname, m["name"], "static" in head, ptrs,
+            static = "static" in head or any(re.search(rf"\b{w}\b", head)
+                                             for w in static_macros)
+            out.append((fname, m["name"], static, ptrs,
                         _body(text, m.end() - 1)))
     return out
 
