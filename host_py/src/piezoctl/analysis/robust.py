@@ -366,7 +366,7 @@ def modal_closed_loop_matrix(A: np.ndarray, B: np.ndarray, Ts: float, Cm: np.nda
     sections : sequence of Section, optional
         The filter stage on the command.
     """
-    from piezoctl.analysis.design.noise import _zoh  # cached: the same corners again and again
+    from piezoctl.analysis.discrete import zoh as _zoh  # cached: the same corners again and again
 
     n = A.shape[0]
     d = int(delay)

@@ -30,6 +30,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from piezoctl.analysis.discrete import zoh as _zoh
+
 #: Sensor channels, in the observer's order.
 CHANNELS = ("tip", "charge", "current")
 #: p99 of |X| for a zero-mean Gaussian X, in units of its rms.
@@ -170,29 +172,6 @@ class NoiseGains:
                 "charge_rms_c": self.charge_rms_c, "current_rms_a": self.current_rms_a,
                 "spectral_radius": self.spectral_radius,
                 "u_rms_per_channel_V": {k: v["u_rms_V"] for k, v in self.per_channel.items()}}
-
-
-#: ZOH discretisations already computed, by (A, B, Ts) bytes: ``design --auto`` closes the
-#: same corner plants with every candidate (and with each operating point), and the expm
-#: was most of its time on a beam with higher modes. Same input, same bits.
-_ZOH_CACHE: dict[tuple[Any, ...], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    key = (A.shape, B.shape, A.tobytes(), B.tobytes(), float(Ts))
-    hit = _ZOH_CACHE.get(key)
-    if hit is not None:
-        return hit[0].copy(), hit[1].copy()
-    n = A.shape[0]
-    M = np.zeros((n + B.shape[1], n + B.shape[1]))
-    M[:n, :n], M[:n, n:] = A, B
-    E = sla.expm(M * Ts)
-    if len(_ZOH_CACHE) >= 4096:
-        _ZOH_CACHE.clear()
-    _ZOH_CACHE[key] = (E[:n, :n].copy(), E[:n, n:].copy())
-    return E[:n, :n], E[:n, n:]
 
 
 def loop_matrices(A: np.ndarray, B: np.ndarray, phi_l: float, Ts: float, Jx: np.ndarray,
