@@ -77,8 +77,8 @@ def test_frf_through_the_target_meets_the_model(frf_on_target):
     s = json.loads((out / "frf.json").read_text())
     assert s["path"] == "target" and s["lines"] == 25 and s["averages"] == 3
     tip, q = s["vs_model"]["tip"], s["vs_model"]["charge"]
-    # measured here: tip 8 lines 20-160 Hz (above, the 1 nm sensor noise), 0.32 dB 1.6 deg;
-    # charge 25 of 25, 0.12 dB 0.77 deg (the goal of the ideal bench: 0.5 dB, 3 deg)
+    # measured here: tip 8 lines 20-160 Hz (above, the 1 nm sensor noise), 0.31 dB 1.5 deg;
+    # charge 25 of 25, 0.13 dB 0.77 deg (the goal of the ideal bench: 0.5 dB, 3 deg)
     assert tip["lines"] >= 6 and tip["band_hz"][0] == 20.0
     assert tip["max_mag_err_db"] < 0.5 and tip["max_phase_err_deg"] < 3.0
     assert q["lines"] == 25
