@@ -52,7 +52,8 @@ def test_wire_run_plays_the_drive_bit_for_bit_as_sim(tmp_path, drive):
     sim = _piezoctl("sim", str(exp), "--out", "sim", cwd=tmp_path)
     assert sim.returncode == 0, sim.stderr
     want = read_log(tmp_path / "sim" / "log.csv")
-    assert np.max(np.abs(want["u"])) > 0.5  # the drive is not 0 V over the run
+    # the drive is not 0 V over the run (drive_frf_target plays 0.4 V: the front end's range)
+    assert np.max(np.abs(want["u"])) > 0.2
     with emulator("--serial", "pty", exp=str(exp), idle=30.0) as (_, line):
         pty = next(w for w in line if w.startswith("/dev/"))
         for loop in ("c", "python"):

@@ -257,7 +257,17 @@ def fit_frf_file(src: str | Path, geometry: str, rate_hz: float | None = None, *
 
 def plant_document(fit: FrfFit, geom: Any, name: str, description: str) -> dict[str, Any]:
     """The plant TOML (as a dict for ``tomli_w``) of a fit: [plant], [patch], the
-    geometry's [hysteresis], and [modes] when it has them."""
+    geometry's [hysteresis], and [modes] when it has them.
+
+    Parameters
+    ----------
+    fit : FrfFit
+        The frequency-domain fit (its ``params`` are written).
+    geom : Any
+        The geometry preset's plant: its hysteresis preset is kept.
+    name, description : str
+        The [plant] table's name and description.
+    """
     p = fit.params
     doc: dict[str, Any] = {
         "plant": {"name": name, "description": description,
