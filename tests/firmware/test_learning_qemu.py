@@ -88,23 +88,26 @@ def test_a_new_wave_is_a_new_arm_that_learns_from_the_uploaded_table(tmp_path,
     exp_file.write_text(Path(exp_a.source).read_text())
     with fwrun.QemuServo(elf, timeout_s=300) as q:
         q.start_bridge(str(exp_file), bench=json.dumps(hil_servo.BENCH), serve=True)
-        tg = open_target(q.host_url(), timeout=5.0, connect_timeout=30.0)
+        tg = open_target(q.host_url(), timeout=30.0, connect_timeout=30.0)
         try:
             fast = {"SERVO_RAMP_V_PER_S": 1e5}  # the ends' ramps: a few samples
             a = run_on_target(exp_a, tg, tmp_path / "a", observer="strong_kalman", extra=fast)
             la = a.metrics["learning"]
             learned = load_table(tmp_path / "a" / "learning_table.csv", 200, 1.5e-5)
             assert la["updates"] == 1 and np.max(np.abs(learned)) > 1e-9
-            # while it runs, the wave's parameters are refused (read back unchanged)
-            amp = tg.get("WAVE_AMPLITUDE")
             _until_idle(tg)  # the run's end: the ramp to 0 V, then idle
+            b = run_on_target(exp_b, tg, tmp_path / "b", observer="strong_kalman", extra=fast)
+            # while it runs, the wave's parameters are refused (read back unchanged). Checked
+            # after run b: an arm stopped by hand runs for as long as the host takes (wall
+            # time), and the bridge's plant carries that into the next run.
+            amp = tg.get("WAVE_AMPLITUDE")
+            _until_idle(tg)
             tg.command(CMD_ARM)
             with pytest.raises(RemoteError):
                 tg.set("WAVE_AMPLITUDE", 0.5e-6)
             assert tg.get("WAVE_AMPLITUDE") == amp and tg.state() in ("armed", "running")
             tg.command(CMD_STOP)
             _until_idle(tg)
-            b = run_on_target(exp_b, tg, tmp_path / "b", observer="strong_kalman", extra=fast)
         finally:
             tg.close()
     lb = b.metrics["learning"]
