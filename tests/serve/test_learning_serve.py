@@ -22,8 +22,10 @@ N = 1000
 
 def _until_samples(c, n: int) -> None:
     end = time.monotonic() + 60
+    # 20 looks a second: the server refuses a client that reads more than 50 times a second
+    # (HTTP 429), which a 5 ms poll did on a quiet machine
     while c.state()["samples"] < n and time.monotonic() < end:
-        time.sleep(0.005)
+        time.sleep(0.05)
 
 
 @pytest.fixture(scope="module")

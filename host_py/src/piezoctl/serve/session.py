@@ -356,18 +356,22 @@ class BenchSession:
                 result["output_V"] = tr_.last_u
                 result["ramp_commands"] = len(tr_.after_stop)
             result["events"] = list(self.events)
-            with self._lock:
-                self._result = result
-                self._phase = "ended"
-                self.runs[rid]["done"] = True
-                self.runs[rid]["code"] = result.get("code")
-            log.info("run %d ended: exit %s: %s", rid, result.get("code"), result.get("reason"))
-            cb = self.on_change
-            if cb is not None:
-                try:
-                    cb()
-                except Exception:  # noqa: BLE001
-                    pass
+            self._run_ended(rid, result)
+
+    def _run_ended(self, rid: int, result: dict[str, Any]) -> None:
+        """Publish run ``rid``'s result (state "ended") and tell the server."""
+        with self._lock:
+            self._result = result
+            self._phase = "ended"
+            self.runs[rid]["done"] = True
+            self.runs[rid]["code"] = result.get("code")
+        log.info("run %d ended: exit %s: %s", rid, result.get("code"), result.get("reason"))
+        cb = self.on_change
+        if cb is not None:
+            try:
+                cb()
+            except Exception:  # noqa: BLE001 - a viewer's hook never ends the loop's thread
+                pass
 
     # --- state --------------------------------------------------------------------
 

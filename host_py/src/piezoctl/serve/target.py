@@ -363,18 +363,7 @@ class TargetSession(BenchSession):
             if res is not None:
                 self._after(res, result, out)
             result.setdefault("samples", self.feed.rows)
-            with self._lock:
-                self._result = result
-                self._phase = "ended"
-                self.runs[rid]["done"] = True
-                self.runs[rid]["code"] = result.get("code")
-            log.info("run %d ended: exit %s: %s", rid, result.get("code"), result.get("reason"))
-            cb = self.on_change
-            if cb is not None:
-                try:
-                    cb()
-                except Exception:  # noqa: BLE001
-                    pass
+            self._run_ended(rid, result)
 
     def _after(self, res: Any, result: dict[str, Any], out: Path) -> None:
         """The run's result from the target's record; the records the viewers did not get
