@@ -36,3 +36,12 @@ def pytest_collection_modifyitems(config, items):
         rel = Path(str(item.fspath)).resolve().relative_to(tests)
         group = "firmware" if rel.parts[0] == "firmware" else rel.as_posix()
         item.add_marker(pytest.mark.xdist_group(group))
+        if group == "firmware":
+            # Known open defect (docs/firmware.md 'Known stall'): about one QEMU lockstep run
+            # in twenty under load stops answering the bridge within its first samples; the
+            # run is then re-run once, for that error only, and pytest reports the rerun.
+            item.add_marker(pytest.mark.flaky(reruns=1, only_rerun=[QEMU_STALL]))
+
+
+#: The words of the QEMU lockstep stall (host side, bridge side).
+QEMU_STALL = r"the target missed samples|the firmware missed sample"
