@@ -37,9 +37,9 @@ def pytest_collection_modifyitems(config, items):
         group = "firmware" if rel.parts[0] == "firmware" else rel.as_posix()
         item.add_marker(pytest.mark.xdist_group(group))
         if group == "firmware":
-            # Known open defect (docs/firmware.md 'Known stall'): about one QEMU lockstep run
-            # in twenty under load stops answering the bridge within its first samples; the
-            # run is then re-run once, for that error only, and pytest reports the rerun.
+            # Guard for the first-samples stall (docs/firmware.md: a stack overflow into the
+            # front-end decoder, fixed with a 4 KB stack): a run that still stops answering the
+            # bridge is re-run once, for that error only, and pytest reports the rerun.
             item.add_marker(pytest.mark.flaky(reruns=1, only_rerun=[QEMU_STALL]))
 
 

@@ -45,7 +45,7 @@
 #   FW_HOT_FILES   firmware objects compiled with HOT_OPT (default: servo.o recorder.o wave.o;
 #                  with the two above and -O3 the servo ISR (icsmc_ff + learning) ~145
 #                  instructions shorter a sample, docs/learning.md "ISR budget at 50 kHz")
-#   STACK_SIZE     bytes reserved for the main stack             (default: 1024)
+#   STACK_SIZE     bytes reserved for the main stack             (default: 4096)
 #   PREFIX         cross toolchain prefix                         (default: arm-none-eabi-)
 #   PYTHON         interpreter with piezoctl (python -m piezoctl.firmware_defaults, hil-qemu)
 #                  (default: ../../.venv/bin/python if present, else python3)
@@ -79,7 +79,7 @@ OPT ?= -Os
 HOT_OPT ?= -O3 -funroll-loops
 HOT_FILES ?= pz_observer.o pz_mrc.o pz_icsmc.o
 FW_HOT_FILES ?= servo.o recorder.o wave.o
-STACK_SIZE ?= 1024
+STACK_SIZE ?= 4096
 PREFIX ?= arm-none-eabi-
 VENV_PY := $(wildcard $(abspath ../../.venv/bin/python))
 PYTHON ?= $(if $(VENV_PY),$(VENV_PY),python3)
