@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.engines.runner import EXIT_OK, feedforward_table, run_experiment
+from piezoctl.engines.runner import feedforward_table
 from piezoctl.laws.controller import load_controller
 from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
-from tests.host.test_rtloop import _EmulatedTime, assert_same_log, served
+from tests.host.test_rtloop import assert_same_log, lockstep_run
 from tests.host.test_run_transports import emulator
 
 BIN = Path(sys.executable).parent
@@ -37,17 +37,8 @@ def _exp(precision: str = "f64") -> Experiment:
                    controller=NOTCH, observer=OBSERVER, duration=0.3, precision=precision)
 
 
-def _run(exp: Experiment, out: Path, loop: str) -> dict:
-    from piezoctl_emulator.bench import EmulatedBench
-    from piezoctl_emulator.devices import DeviceConfig
-
-    bench = EmulatedBench(exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    with served(_EmulatedTime(bench)) as tr:
-        res = run_experiment(exp, tr, out, OBSERVER, progress=False, loop=loop,
-                             read_timeout=10.0)
-    assert res.exit_code == EXIT_OK, res.reason
-    assert res.metrics["loop"] == loop
-    return read_log(out / "log.csv")
+def _run(exp: Experiment, out, loop: str):
+    return lockstep_run(exp, out, OBSERVER, loop)[0]
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])

@@ -21,12 +21,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from piezoctl.engines.runner import EXIT_OK, run_experiment
 from piezoctl.laws.learning import load_table
-from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
-from tests.host.test_rtloop import _EmulatedTime, assert_same_log, served
+from tests.host.test_rtloop import assert_same_log, lockstep_run
 
 PIEZOCTL = str(Path(sys.executable).parent / "piezoctl")
 EXP = "scan_sine_10hz_strong_learn_fb"
@@ -34,17 +32,9 @@ OBSERVER = "strong_kalman"
 N = 1000
 
 
-def _run(exp: Experiment, out: Path, loop: str) -> tuple[dict, dict]:
-    from piezoctl_emulator.bench import EmulatedBench
-    from piezoctl_emulator.devices import DeviceConfig
-
-    bench = EmulatedBench(exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    with served(_EmulatedTime(bench)) as tr:
-        res = run_experiment(exp, tr, out, OBSERVER, progress=False, loop=loop,
-                             read_timeout=10.0)
-    assert res.exit_code == EXIT_OK, res.reason
-    assert res.metrics["loop"] == loop
-    return read_log(out / "log.csv"), res.metrics["learning"]
+def _run(exp: Experiment, out, loop: str):
+    log, res = lockstep_run(exp, out, OBSERVER, loop)
+    return log, res.metrics["learning"]
 
 
 @pytest.mark.parametrize("precision", ["f64", "f32"])

@@ -97,6 +97,23 @@ class _EmulatedTime:
         return self.bench.tick(self.bench.t)
 
 
+def lockstep_run(exp: Experiment, out: Path, observer: str, loop: str):
+    """``piezoctl run``'s loop ``loop`` ("c" / "python") over a pty against the ideal emulated
+    bench in lockstep (its own sample time as the wall clock); returns ``(log, RunResult)``
+    after asserting a completed run on that loop."""
+    from piezoctl_emulator.bench import EmulatedBench
+    from piezoctl_emulator.devices import DeviceConfig
+
+    bench = EmulatedBench(exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
+    with served(_EmulatedTime(bench)) as tr:
+        # a generous link timeout: what is tested is the log, not a loaded machine
+        res = run_experiment(exp, tr, out, observer, progress=False, loop=loop,
+                             read_timeout=10.0)
+    assert res.exit_code == EXIT_OK, res.reason
+    assert res.metrics["loop"] == loop
+    return read_log(out / "log.csv"), res
+
+
 _CLOCK_MODE = next(p.id for p in load_protocol().params if p.name == "CLOCK_MODE")
 
 

@@ -22,7 +22,7 @@ from piezoctl.engines.sim import simulate
 from piezoctl.logs.recorder import read_log
 from piezoctl_core.experiment import Experiment
 
-from tests.host.test_rtloop import _EmulatedTime, assert_same_log, served
+from tests.host.test_rtloop import assert_same_log, lockstep_run, served
 
 FF = "icsmc_auto_strong_ff"
 OBSERVER = "paper_kalman"
@@ -37,17 +37,7 @@ def _exp(duration: float, precision: str = "f64") -> Experiment:
 
 
 def _run(exp: Experiment, out, loop: str):
-    from piezoctl_emulator.bench import EmulatedBench
-    from piezoctl_emulator.devices import DeviceConfig
-
-    bench = EmulatedBench(exp, DeviceConfig.ideal(), clock="lockstep", watchdog_ms=1000)
-    with served(_EmulatedTime(bench)) as tr:
-        # a generous link timeout: what is tested is the log, not a loaded machine
-        res = run_experiment(exp, tr, out, OBSERVER, progress=False, loop=loop,
-                             read_timeout=10.0)
-    assert res.exit_code == EXIT_OK, res.reason
-    assert res.metrics["loop"] == loop
-    return read_log(out / "log.csv")
+    return lockstep_run(exp, out, OBSERVER, loop)[0]
 
 
 def _tail_peak_error(log: dict, f: float) -> float:
